@@ -1,0 +1,38 @@
+# nncs-conformance: every entry point a user or CI needs.
+#   make venv   .venv from the project's own pinned files (idempotent)
+#   make run    the main job on the embedded default network
+#   make test   the test suite (CI runs this through .ci/run)
+#   make bench  speed and memory figures into BENCHMARKS.md
+PYTHON ?= python3
+VENV   := .venv
+BIN    := $(VENV)/bin
+STAMP  := $(VENV)/.installed
+RUN    ?= runs/default
+
+.PHONY: venv run test bench benchmark-folder clean
+
+venv: $(STAMP)
+
+# Re-installs only when a pinned file changes. torch==2.13.0 resolves to the CPU wheel these
+# machines carry; never loosen that pin (a looser one pulls a multi-GB CUDA build).
+$(STAMP): requirements.lock requirements-test.lock pyproject.toml
+	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install -q -r requirements.lock -r requirements-test.lock
+	$(BIN)/python -m pip install -q --no-deps --no-build-isolation -e .
+	touch $(STAMP)
+
+run: venv
+	$(BIN)/python -m reach.main_job --out $(RUN)
+
+test: venv
+	$(BIN)/python -m pytest -q
+
+bench: venv
+	$(BIN)/python -m benchmarks.run_all --out BENCHMARKS.md
+
+# Rebuild the ready-to-submit VNN-COMP benchmark folder of the default network.
+benchmark-folder: venv
+	$(BIN)/python -m vnngen.submission --out benchmarks/vnncomp_taxinet_default
+
+clean:
+	rm -rf $(VENV) runs build *.egg-info

@@ -1,0 +1,12 @@
+"""Closed-loop system descriptions: grid, network contract, plants. Registry by name."""
+from __future__ import annotations
+
+from reach.systems.closed_loop import ClosedLoopSystem, NetworkContract, Plant, StateVar
+from reach.systems.grid import Grid, parse_cell_id, parse_cell_spec
+from reach.systems.taxinet import TaxiNetPlant, taxinet
+
+__all__ = ["ClosedLoopSystem", "NetworkContract", "Plant", "StateVar", "Grid", "parse_cell_id",
+           "parse_cell_spec", "TaxiNetPlant", "taxinet", "SYSTEMS"]
+
+# name -> factory(cells) ; a new system adds one line here and nothing in the pipeline.
+SYSTEMS = {"taxinet": taxinet}

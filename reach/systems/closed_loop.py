@@ -1,0 +1,97 @@
+"""How a closed loop is described: states, grid, network contract, plant.
+
+A system is data plus a plant object; the pipeline never names TaxiNet. To add a system, write
+a module like ``reach/systems/taxinet.py`` that builds a :class:`ClosedLoopSystem` and register
+it in ``reach/systems/__init__.py``.
+
+Glossary: latent = a nuisance input of the network (not a state), contract = how the network's
+input vector is formed from (latents, states) and what its output means.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+
+from reach.systems.grid import Grid
+
+__all__ = ["StateVar", "NetworkContract", "Plant", "ClosedLoopSystem"]
+
+
+@dataclass(frozen=True)
+class StateVar:
+    """One state: its name, unit, grid range and number of cells."""
+
+    name: str
+    unit: str
+    low: float
+    high: float
+    cells: int
+
+
+@dataclass(frozen=True)
+class NetworkContract:
+    """Network input = [latents..., state / state_scale...] in that order; one scalar output.
+
+    ``latent_low/high`` bound the latents; ``output_name``/``output_unit`` say what it means.
+    """
+
+    latent_low: tuple[float, ...]
+    latent_high: tuple[float, ...]
+    state_scale: tuple[float, ...]
+    output_name: str
+    output_unit: str
+
+    @property
+    def n_latent(self) -> int:
+        """Number of latent inputs."""
+        return len(self.latent_low)
+
+    @property
+    def n_inputs(self) -> int:
+        """Length of the network's input vector."""
+        return self.n_latent + len(self.state_scale)
+
+    def network_input(self, states: np.ndarray, latents: np.ndarray) -> np.ndarray:
+        """Rows [z, s/scale] for states (N, n_s) and latents (N, n_z)."""
+        return np.concatenate([latents, states / np.asarray(self.state_scale)], axis=1)
+
+    def input_box(self, state_box: np.ndarray) -> np.ndarray:
+        """Network-input box (n_inputs, 2) of a state box × the full latent box.
+
+        The division by a positive scale is monotone, so the image of a box is the box of the
+        divided ends; float rounding of that division is covered by the verifier's margins.
+        """
+        lat = np.stack([self.latent_low, self.latent_high], axis=1)
+        return np.concatenate([lat, np.asarray(state_box) / np.asarray(self.state_scale)[:, None]])
+
+
+class Plant(Protocol):
+    """The plant ẋ = f(x, φ) with x the states and φ the network's (scalar) output."""
+
+    def f(self, x: np.ndarray, phi: np.ndarray) -> np.ndarray:
+        """Vector field, batched: x (N, n), φ (N,) -> (N, n)."""
+        ...
+
+
+@dataclass(frozen=True)
+class ClosedLoopSystem:
+    """A plant, its states and grid, and the contract of the network that closes the loop."""
+
+    name: str
+    states: tuple[StateVar, ...]
+    contract: NetworkContract
+    plant: Plant
+    step_s: float = 1.0
+
+    @property
+    def grid(self) -> Grid:
+        """The cell grid over the states."""
+        return Grid(tuple(s.low for s in self.states), tuple(s.high for s in self.states),
+                    tuple(s.cells for s in self.states))
+
+    @property
+    def n_states(self) -> int:
+        """Number of states."""
+        return len(self.states)
