@@ -1,0 +1,58 @@
+"""`make bench`: run every benchmarks/bench_*.py and write their Markdown sections to one file.
+
+Each bench module exposes ``run() -> str`` and measures whole processes (wall time, peak RSS of
+the children) with its baseline in the same command, so ratios are comparable on one machine.
+A failing bench is reported in the file, not hidden, and makes the command exit non-zero.
+"""
+from __future__ import annotations
+
+import argparse
+import datetime as _dt
+import importlib
+import os
+import platform
+import sys
+import time
+import traceback
+from pathlib import Path
+
+BENCH_DIR = Path(__file__).resolve().parent
+
+
+def _machine() -> str:
+    """One line describing where the figures were measured."""
+    return (f"{platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}, "
+            f"measured {_dt.datetime.now(_dt.timezone.utc):%Y-%m-%d %H:%M} UTC")
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the selected benches (all by default) and write the Markdown report atomically."""
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", default="BENCHMARKS.md", help="Markdown file to write")
+    ap.add_argument("--only", default="", help="comma list of bench names, e.g. checker,vnngen")
+    args = ap.parse_args(argv)
+    names = sorted(p.stem[len("bench_"):] for p in BENCH_DIR.glob("bench_*.py"))
+    if args.only:
+        names = [n for n in names if n in set(args.only.split(","))]
+    sections, failed = [], []
+    for name in names:
+        t0 = time.perf_counter()
+        print(f"[bench] {name} ...", flush=True)
+        try:
+            text = importlib.import_module(f"benchmarks.bench_{name}").run()
+        except Exception:  # a bench failure is a finding: record it and go on
+            failed.append(name)
+            text = f"## {name}\n\nFAILED:\n\n```\n{traceback.format_exc()}```\n"
+        sections.append(text.rstrip() + f"\n\n_(bench `{name}` took {time.perf_counter() - t0:.0f} s)_\n")
+    body = (f"# Benchmarks\n\nWritten by `make bench` ({_machine()}). Regenerate with `make bench`;"
+            f" one section: `python -m benchmarks.run_all --only NAME`.\n\n" + "\n".join(sections))
+    out = Path(args.out)
+    tmp = out.with_suffix(out.suffix + ".tmp")
+    tmp.write_text(body)
+    os.replace(tmp, out)
+    print(f"[bench] wrote {out}" + (f"; FAILED: {', '.join(failed)}" if failed else ""))
+    return 1 if failed else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
