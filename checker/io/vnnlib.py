@@ -1,0 +1,314 @@
+"""VNN-LIB property file -> :class:`checker.spec.Spec` (a union of input boxes x disjuncts).
+
+What it reads:
+
+* VNN-LIB 1.0: ``(declare-const X_i Real)`` / ``(declare-const Y_j Real)``, ``(assert F)`` where F
+  nests ``and`` / ``or`` to any depth over comparisons ``<= >= < > =`` of linear terms built with
+  ``+ - *`` (constants times variables in any order and nesting), numbers in any float notation
+  (``1``, ``-1.5``, ``1e-3``, ``.5``, ``1.0E+2``), ``;`` comments, whitespace anywhere;
+* comparisons that mix inputs X and outputs Y in one term (the joint conformance form
+  ``U_lb <= Y_0 - (a . X + b) <= U_ub`` of this project), written as plain VNN-LIB 1.0 text;
+* the single-network subset of VNN-LIB 2.0: ``(vnnlib-version <2.0>)``, one
+  ``(declare-network N (declare-input X Real [shape]) (declare-output Y Real [shape]))``, tensor
+  elements ``X[i,j]`` (flattened in C order, as the ONNX loader flattens), ``==``. Other 2.0
+  constructs (several networks, hidden nodes, ``initialized``, ``!=``, equal-to/isomorphic-to)
+  are rejected with an 'unsupported' error, never guessed at. ``.gz`` files are read too.
+
+Normal form (why it is exact): the conjunction of all asserts is expanded into disjunctive normal
+form. In each conjunction, comparisons on one input variable alone are bounds of that query's
+input box; every other comparison (on outputs, or mixing several variables) becomes a row
+``a_x . x + a_y . y <= b`` of one :class:`Disjunct`. Conjunctions with equal boxes are grouped into
+one :class:`Query`. This is a rewriting of the same set, with two deliberate enlargements that are
+on the safe side for ``unsat`` (a proof over a superset of the violation set is a proof):
+
+* strict ``<`` / ``>`` are read as ``<=`` / ``>=``: the violation set becomes its closure, a
+  superset, so ``unsat`` stays sound; a counterexample could only differ on the boundary, a set of
+  measure zero, and VNN-COMP itself checks counterexamples with a tolerance;
+* a bound ``c * X_i <= k`` with ``|c| != 1`` gives ``X_i <= k / c`` rounded one ulp outward
+  (``k / c`` is correctly rounded, so the next float out contains the true bound); with ``|c| = 1``
+  the bound is exact.
+
+Constants are read as the nearest float64; folding ``(* 2 (* 3 X_0))`` or sums of constants costs
+at most a few float64 ulps, orders below the float32-inference margin the verifier applies to
+every ``unsat``. Input constraints must give every query a bounded, non-empty box, and the
+variable counts are checked against the network (:func:`check_sizes`); all errors are
+:class:`InputError` with file, line:column and a fix.
+"""
+from __future__ import annotations
+
+import gzip
+import math
+import os
+import re
+
+import numpy as np
+
+from checker.errors import InputError
+from checker.io._declarations import Declarations, unsupported, xname
+from checker.io._sexpr import SAtom, SList, Source, fold, read_sexprs
+from checker.spec import Disjunct, Query, Spec
+
+__all__ = ["read_vnnlib", "parse_vnnlib", "check_sizes", "MAX_DISJUNCTS"]
+
+MAX_DISJUNCTS = 100_000          # DNF expansion limit: past it the file is rejected, not truncated
+
+_NUMBER = re.compile(r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?\Z")
+_COMPARISONS = {"<=", ">=", "<", ">", "=", "=="}
+_ARITH = {"+", "-", "*"}
+_IO_HINT = ("a comparison takes exactly two terms, e.g. (<= Y_0 0.5); the linearizenn *_io.vnnlib "
+            "files are known to be malformed this way: use the matching prop_*.vnnlib file")
+
+# A linear term: ({variable index: coefficient}, constant). A constraint: (term, pos, strict)
+# meaning term <= 0 (term < 0 when strict). A DNF: list of conjunctions, each a tuple of them.
+_Lin = tuple[dict[int, float], float]
+_Con = tuple[dict[int, float], float, int, bool]
+
+
+def read_vnnlib(path: str) -> Spec:
+    """Parse a .vnnlib (or .vnnlib.gz) file into a Spec; InputError on anything malformed."""
+    path = os.fspath(path)
+    if not os.path.exists(path):
+        raise InputError("file not found", file=path, fix="check the path of the VNN-LIB file")
+    try:
+        if path.endswith(".gz"):
+            with gzip.open(path, "rt", encoding="utf-8") as fh:
+                text = fh.read()
+        else:
+            with open(path, encoding="utf-8") as fh:
+                text = fh.read()
+    except (OSError, UnicodeDecodeError, EOFError) as exc:
+        raise InputError(f"cannot read the file ({type(exc).__name__}: {exc})", file=path,
+                         fix="give a UTF-8 text .vnnlib file (or a gzip of one)") from None
+    return parse_vnnlib(text, path)
+
+
+def parse_vnnlib(text: str, name: str = "<string>") -> Spec:
+    """Parse VNN-LIB text; `name` is used in error messages."""
+    src = Source(text, name)
+    forms = read_sexprs(src)
+    vars_ = Declarations(src, forms)
+    asserts = [f for f in forms if f.head == "assert"]
+    for f in forms:
+        if f.head not in ("assert", "declare-const", "declare-network", "vnnlib-version"):
+            raise unsupported(src, f, "a top-level statement")
+    common: list[_Con] = []             # asserts without 'or' (most of them): one conjunction
+    cases: list[list[tuple[_Con, ...]]] = []
+    for f in asserts:
+        if len(f.items) != 2:
+            raise src.error(f.pos, f"assert takes one formula, got {len(f.items) - 1}",
+                            "write (assert (<= X_0 1.0)); combine several with (and ...)")
+        dnf = _formula(src, vars_, f.items[1])
+        if len(dnf) == 1:
+            common.extend(dnf[0])
+        else:
+            cases.append(dnf)
+    pos = asserts[0].pos if asserts else 0
+    return _normalise(src, vars_, _and(src, pos, [[tuple(common)], *cases]))
+
+
+def check_sizes(spec: Spec, n_inputs: int, n_outputs: int, vnnlib: str, onnx: str) -> None:
+    """InputError unless the property declares exactly the network's inputs and outputs."""
+    for what, ns, nn, v in (("inputs", spec.n_x, n_inputs, "X"),
+                            ("outputs", spec.n_y, n_outputs, "Y")):
+        if ns != nn:
+            raise InputError(f"the property declares {ns} {what} ({v}_0..{v}_{ns - 1}) but the "
+                             f"network {os.path.basename(onnx)} has {nn}", file=vnnlib,
+                             fix="pair the property with the network it was written for")
+
+
+# --------------------------------------------------------------------------------------------
+# Terms and formulas
+
+
+def _linear(src: Source, vars_: Declarations, node: SAtom | SList) -> _Lin:
+    """The linear term a node denotes, or InputError (non-linear, unknown name, bad operator)."""
+
+    def children(n: SAtom | SList) -> tuple[SAtom | SList, ...]:
+        if isinstance(n, SAtom):
+            return ()
+        if n.head not in _ARITH:
+            if n.head in _COMPARISONS or n.head in ("and", "or"):
+                raise src.error(n.pos, f"'{n.head}' where a number or variable is expected",
+                                "a comparison compares two arithmetic terms")
+            if n.head is None or _NUMBER.match(n.head) or n.head in vars_.names:
+                raise src.error(n.pos, "a parenthesised term must start with an operator",
+                                "write (+ a b), (- a b) or (* c X_0); " + _IO_HINT)
+            raise unsupported(src, n, "an arithmetic operator")
+        if len(n.items) < 2:
+            raise src.error(n.pos, f"'{n.head}' needs at least one argument",
+                            f"write ({n.head} a b)")
+        return n.items[1:]
+
+    def combine(n: SAtom | SList, vals: list[_Lin]) -> _Lin:
+        if isinstance(n, SAtom):
+            if _NUMBER.match(n.text):
+                v = float(n.text)
+                if not math.isfinite(v):
+                    raise src.error(n.pos, f"number {n.text} is outside the float64 range",
+                                    "use a finite constant")
+                return {}, v
+            return {vars_.index(n): 1.0}, 0.0
+        if n.head == "+":
+            return _sum(vals, [1.0] * len(vals))
+        if n.head == "-":
+            return _sum(vals, [-1.0] if len(vals) == 1 else [1.0] + [-1.0] * (len(vals) - 1))
+        return _product(src, n, vals)
+
+    return fold(node, children, combine)
+
+
+def _sum(vals: list[_Lin], signs: list[float]) -> _Lin:
+    coefs: dict[int, float] = {}
+    const = 0.0
+    for (c, k), s in zip(vals, signs):
+        for i, a in c.items():
+            coefs[i] = coefs.get(i, 0.0) + s * a
+        const += s * k
+    return coefs, const
+
+
+def _product(src: Source, node: SList, vals: list[_Lin]) -> _Lin:
+    scale, term = 1.0, None
+    for c, k in vals:
+        if any(c.values()):
+            if term is not None:
+                raise src.error(node.pos, "non-linear term: a product of two terms with variables",
+                                "only constants times variables are linear")
+            term = (c, k)
+        else:
+            scale *= k
+    if term is None:
+        return {}, scale
+    return {i: scale * a for i, a in term[0].items()}, scale * term[1]
+
+
+def _formula(src: Source, vars_: Declarations, node: SAtom | SList) -> list[tuple[_Con, ...]]:
+    """DNF of a Boolean formula: a list of conjunctions of `term <= 0` constraints."""
+
+    def children(n: SAtom | SList) -> tuple[SAtom | SList, ...]:
+        if isinstance(n, SAtom):
+            raise src.error(n.pos, f"{n.text!r} where a formula is expected",
+                            "assert a comparison such as (<= Y_0 0.5), or an and/or of them")
+        if n.head in ("and", "or"):
+            if len(n.items) < 2:
+                raise src.error(n.pos, f"empty ({n.head})", "give it at least one formula")
+            return n.items[1:]
+        return ()
+
+    def combine(n: SList, vals: list[list[tuple[_Con, ...]]]) -> list[tuple[_Con, ...]]:
+        if n.head == "and":
+            return _and(src, n.pos, vals)
+        if n.head == "or":
+            out = [t for v in vals for t in v]
+            if len(out) > MAX_DISJUNCTS:
+                raise _too_many(src, n.pos)
+            return out
+        return [_comparison(src, vars_, n)]
+
+    return fold(node, children, combine)
+
+
+def _comparison(src: Source, vars_: Declarations, n: SList) -> tuple[_Con, ...]:
+    """(<= a b) -> a - b <= 0, etc.; strict is kept only for comparisons of constants.
+
+    A strict comparison with variables is decided as its closure (see the module docstring).
+    """
+    if n.head not in _COMPARISONS:
+        if n.head in _ARITH or n.head is None:
+            raise src.error(n.pos, "an arithmetic term where a formula is expected",
+                            "compare it: (<= term 0.5)")
+        raise unsupported(src, n, "a formula")
+    if len(n.items) != 3:
+        k = len(n.items) - 1
+        raise src.error(n.pos, f"malformed comparison: '{n.head}' has {k} argument"
+                        f"{'' if k == 1 else 's'}, it needs 2", _IO_HINT)
+    (ca, ka), (cb, kb) = (_linear(src, vars_, a) for a in n.items[1:])
+    diff = _sum([(ca, ka), (cb, kb)], [1.0, -1.0])            # a - b
+    neg = _sum([diff], [-1.0])                                # b - a
+    strict = n.head in ("<", ">")
+    if n.head in ("<=", "<"):
+        return ((*diff, n.pos, strict),)
+    if n.head in (">=", ">"):
+        return ((*neg, n.pos, strict),)
+    return ((*diff, n.pos, False), (*neg, n.pos, False))
+
+
+def _and(src: Source, pos: int, vals: list[list[tuple[_Con, ...]]]) -> list[tuple[_Con, ...]]:
+    """Conjunction of DNFs: all combinations of one conjunction from each."""
+    out: list[tuple[_Con, ...]] = [()]
+    for v in vals:
+        if len(out) * len(v) > MAX_DISJUNCTS:
+            raise _too_many(src, pos)
+        out = [a + b for a in out for b in v]
+    return out
+
+
+def _too_many(src: Source, pos: int) -> InputError:
+    return src.error(pos, f"the property expands to more than {MAX_DISJUNCTS} disjuncts",
+                     "split it into several files, one per case")
+
+
+# --------------------------------------------------------------------------------------------
+# Normal form
+
+
+def _normalise(src: Source, vars_: Declarations, dnf: list[tuple[_Con, ...]]) -> Spec:
+    """Boxes from one-input bounds, rows from the rest, grouped into queries by box."""
+    n_x, n = vars_.n_x, vars_.n_x + vars_.n_y
+    if n_x == 0:
+        raise src.error(None, "no input variables declared",
+                        "declare the network's inputs, e.g. (declare-const X_0 Real)")
+    groups: dict[bytes, tuple[np.ndarray, list[Disjunct]]] = {}
+    empty: str | None = None
+    for conj in dnf:
+        lo, hi = np.full(n_x, -np.inf), np.full(n_x, np.inf)
+        lo_at, hi_at = [None] * n_x, [None] * n_x
+        rows: list[tuple[np.ndarray, float]] = []
+        feasible = True
+        for coefs, const, pos, strict in conj:
+            nz = {i: a for i, a in coefs.items() if a != 0.0}
+            if not nz:                                     # a comparison of constants: exact
+                if not (const < 0.0 if strict else const <= 0.0):
+                    feasible = False
+                continue
+            if len(nz) == 1 and next(iter(nz)) < n_x:
+                (i, a), = nz.items()
+                bound = -const / a
+                if a > 0 and bound < hi[i]:     # a x + k <= 0  <=>  x <= -k/a
+                    hi[i] = bound if a == 1.0 else np.nextafter(bound, np.inf)
+                    hi_at[i] = pos
+                elif a < 0 and bound > lo[i]:   # x >= -k/a
+                    lo[i] = bound if a == -1.0 else np.nextafter(bound, -np.inf)
+                    lo_at[i] = pos
+                continue
+            row = np.zeros(n)
+            for i, a in nz.items():
+                row[i] = a
+            rows.append((row, -const))
+        if not feasible:
+            continue
+        _check_bounded(src, vars_, lo, hi)
+        bad = np.flatnonzero(lo > hi)
+        if bad.size:
+            i = int(bad[0])
+            empty = empty or (f"empty input box: {xname(vars_, i)} >= {float(lo[i])!r} (at "
+                              f"{src.where(lo_at[i])}) and <= {float(hi[i])!r} (at {src.where(hi_at[i])})")
+            continue
+        box = np.stack([lo, hi], axis=1)
+        a = np.array([r for r, _ in rows]).reshape(len(rows), n)
+        d = Disjunct(a[:, :n_x].copy(), a[:, n_x:].copy(), np.array([b for _, b in rows]))
+        groups.setdefault(box.tobytes(), (box, []))[1].append(d)
+    if not groups:
+        raise src.error(None, empty or "the assertions can never hold together (a comparison "
+                        "of constants is false)", "check the input bounds and the constants")
+    queries = tuple(Query(box, tuple(ds)) for box, ds in groups.values())
+    return Spec(n_x, vars_.n_y, queries)
+
+
+def _check_bounded(src: Source, vars_: Declarations, lo: np.ndarray, hi: np.ndarray) -> None:
+    for side, arr, word in (("lower", lo, ">="), ("upper", hi, "<=")):
+        bad = np.flatnonzero(~np.isfinite(arr))
+        if bad.size:
+            name = xname(vars_, int(bad[0]))
+            raise src.error(None, f"input {name} has no {side} bound, so the input box is "
+                            "unbounded", f"add (assert ({word} {name} <number>))")
