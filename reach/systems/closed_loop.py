@@ -16,7 +16,7 @@ import numpy as np
 
 from reach.systems.grid import Grid
 
-__all__ = ["StateVar", "NetworkContract", "Plant", "ClosedLoopSystem"]
+__all__ = ["StateVar", "NetworkContract", "Plant", "DifferentiablePlant", "ClosedLoopSystem"]
 
 
 @dataclass(frozen=True)
@@ -72,6 +72,23 @@ class Plant(Protocol):
 
     def f(self, x: np.ndarray, phi: np.ndarray) -> np.ndarray:
         """Vector field, batched: x (N, n), φ (N,) -> (N, n)."""
+        ...
+
+
+class DifferentiablePlant(Plant, Protocol):
+    """A plant with what the reach engine needs (CORA ``nonlinearSys``: function + derivatives).
+
+    Derivatives are taken in w = (x, φ). ``hessian_bounds`` must be *sound*: every second
+    derivative of f over the box lies in the returned interval (outward rounded), and it returns
+    infinite bounds where f is undefined on the box.
+    """
+
+    def jacobian(self, x: np.ndarray, phi: float) -> tuple[np.ndarray, np.ndarray]:
+        """(∂f/∂x (n, n), ∂f/∂φ (n,)) at one point (float rounding allowed: nearest)."""
+        ...
+
+    def hessian_bounds(self, box: np.ndarray) -> np.ndarray:
+        """Bounds (n, n+1, n+1, 2) of ∂²f_i/∂w_j∂w_k over the box (n+1, 2) of w = (x, φ)."""
         ...
 
 

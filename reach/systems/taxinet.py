@@ -6,9 +6,19 @@ Plant, v = L = 5:
     θ̇ = (180/π) · (v/L) · tan(φ · π/180)
 Network input [z1, z2, p / 6.36615, θ / 17.247995], z ∈ [-0.8, 0.8]²; output φ = steering [deg].
 Grid: p ∈ [-10, 10], θ ∈ [-30, 30], 128 × 128 cells; one graph step = 1 s.
+
+Derivatives for the reach engine (``DifferentiablePlant``), in w = (p, θ, φ):
+    ∂ṗ/∂θ = v·d·cos(θ d),  ∂θ̇/∂φ = K·d·sec²(φ d),  d = π/180, K = (180/π)(v/L);
+    the only second derivatives: ∂²ṗ/∂θ² = -v d² sin(θ d), ∂²θ̇/∂φ² = 2 K d² (t + t³), t = tan(φ d).
+Why the Hessian bounds are sound: sin is bounded by its end values unless a ±90°+k·360° lies in
+the range (then ±1); t + t³ is increasing in φ on (-90°, 90°), so the end values bound it; a φ
+range reaching |φ| ≥ 89.9° returns infinite bounds (the reach engine then reports EXPLODED).
+libm results are widened by a relative 1e-12 plus an absolute 1e-13·(1 + |argument in rad|),
+well beyond libm's few-ulp errors and the rounding of θ·d.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -20,6 +30,23 @@ __all__ = ["TaxiNetPlant", "taxinet", "P_SCALE", "THETA_SCALE"]
 P_SCALE = 6.36615
 THETA_SCALE = 17.247995
 DEG = np.pi / 180.0
+_REL = 1e-12
+_PHI_MAX_DEG = 89.9
+
+
+def _sin_deg_bounds(lo: float, hi: float) -> tuple[float, float]:
+    """Outward bounds of sin(x·π/180) over x ∈ [lo, hi] degrees."""
+    if hi - lo >= 360.0 or max(abs(lo), abs(hi)) > 1e4:
+        return -1.0, 1.0
+    a, b = math.sin(lo * DEG), math.sin(hi * DEG)
+    s_lo, s_hi = min(a, b), max(a, b)
+    # a maximum at 90 + 360k or a minimum at -90 + 360k inside [lo, hi]
+    if math.floor((hi - 90.0) / 360.0) >= math.ceil((lo - 90.0) / 360.0):
+        s_hi = 1.0
+    if math.floor((hi + 90.0) / 360.0) >= math.ceil((lo + 90.0) / 360.0):
+        s_lo = -1.0
+    slack = 1e-13 * (1.0 + max(abs(lo), abs(hi)) * DEG)
+    return max(-1.0, s_lo - _REL * abs(s_lo) - slack), min(1.0, s_hi + _REL * abs(s_hi) + slack)
 
 
 @dataclass(frozen=True)
@@ -40,6 +67,34 @@ class TaxiNetPlant:
         dp = self.v * np.sin(x[:, 1] * DEG)
         dtheta = self.turn_gain * np.tan(np.asarray(phi, dtype=float) * DEG)
         return np.stack([dp, dtheta], axis=1)
+
+    def jacobian(self, x: np.ndarray, phi: float) -> tuple[np.ndarray, np.ndarray]:
+        """(∂f/∂x (2, 2), ∂f/∂φ (2,)) at one point x = [p, θ], φ in degrees."""
+        dp_dtheta = self.v * DEG * math.cos(float(x[1]) * DEG)
+        c = math.cos(float(phi) * DEG)
+        dth_dphi = self.turn_gain * DEG / (c * c) if c != 0.0 else math.inf
+        return np.array([[0.0, dp_dtheta], [0.0, 0.0]]), np.array([0.0, dth_dphi])
+
+    def hessian_bounds(self, box: np.ndarray) -> np.ndarray:
+        """Interval bounds (2, 3, 3, 2) of ∂²f_i/∂w_j∂w_k over the box (3, 2) of w = (p, θ, φ).
+
+        Infinite where f is undefined or ill-conditioned (|φ| ≥ 89.9°).
+        """
+        h = np.zeros((2, 3, 3, 2))
+        s_lo, s_hi = _sin_deg_bounds(float(box[1, 0]), float(box[1, 1]))
+        k1 = self.v * DEG * DEG * (1.0 + _REL)
+        h[0, 1, 1] = (-k1 * s_hi if s_hi >= 0 else -k1 * s_hi / (1.0 + _REL) ** 2,
+                      -k1 * s_lo if s_lo <= 0 else -k1 * s_lo / (1.0 + _REL) ** 2)
+        f_lo, f_hi = float(box[2, 0]), float(box[2, 1])
+        if not (-_PHI_MAX_DEG < f_lo and f_hi < _PHI_MAX_DEG):
+            h[1, 2, 2] = (-math.inf, math.inf)
+            return h
+        k2 = 2.0 * self.turn_gain * DEG * DEG
+        t_lo, t_hi = math.tan(f_lo * DEG), math.tan(f_hi * DEG)
+        g_lo, g_hi = k2 * (t_lo + t_lo ** 3), k2 * (t_hi + t_hi ** 3)
+        slack = 1e-13 * (1.0 + k2 * (1.0 + t_lo * t_lo + t_hi * t_hi) ** 2)
+        h[1, 2, 2] = (g_lo - 1e-11 * abs(g_lo) - slack, g_hi + 1e-11 * abs(g_hi) + slack)
+        return h
 
 
 def taxinet(cells: tuple[int, int] = (128, 128), v: float = 5.0, wheelbase: float = 5.0
