@@ -1,0 +1,199 @@
+"""``vnngen check DIR``: is a benchmark folder complete and readable by a verifier?
+
+Checks, each reported as one line naming the file (nothing is repaired):
+
+- ``instances.csv`` exists, has no header, three fields per row, positive timeouts summing to at
+  most 6 hours (the VNN-COMP rule); ``pool.csv`` (if present) likewise, without the sum rule;
+- every listed file exists (plain or ``.gz``); ``README.md`` and ``generate_properties.py`` exist;
+- every distinct network loads with ``checker.io.onnx_graph.load_network`` (the verifier's own
+  reader: supported operators, finite weights) and passes ``onnx.checker``;
+- every property parses with ``checker.io.vnnlib`` when that parser is available, else with a
+  structural reader here (balanced s-expressions, ``X_0..`` / ``Y_0..`` declared contiguously);
+  either way the declared variables must match the network's input and output sizes.
+"""
+from __future__ import annotations
+
+import csv
+import gzip
+import os
+import re
+from dataclasses import dataclass, field
+
+from vnngen._generate_properties import BUDGET_S
+from vnngen.errors import InputError
+
+__all__ = ["CheckReport", "check_benchmark"]
+
+_DECL = re.compile(r"\(\s*declare-const\s+([XY])_(\d+)\s+Real\s*\)")
+
+
+@dataclass
+class CheckReport:
+    """Result of a folder check: counts and the problems found (empty = valid)."""
+
+    folder: str
+    n_instances: int = 0
+    n_pool: int = 0
+    n_networks: int = 0
+    n_properties: int = 0
+    timeout_sum_s: float = 0.0
+    parser: str = ""
+    problems: list[str] = field(default_factory=list)
+
+    @property
+    def ok(self) -> bool:
+        """No problem found."""
+        return not self.problems
+
+
+def _read_text(path: str) -> str:
+    """Text of a plain or gzipped file."""
+    if path.endswith(".gz"):
+        with gzip.open(path, "rt", encoding="utf-8") as fh:
+            return fh.read()
+    with open(path, encoding="utf-8") as fh:
+        return fh.read()
+
+
+def _find(folder: str, rel: str) -> str | None:
+    """Path of a listed file or its .gz, None if neither exists."""
+    for cand in (rel, rel + ".gz"):
+        p = os.path.join(folder, cand)
+        if os.path.isfile(p):
+            return p
+    return None
+
+
+def _read_csv(path: str, rep: CheckReport) -> list[tuple[str, str, float]]:
+    """Rows of an instances-style csv; problems go to the report."""
+    rows = []
+    with open(path, newline="", encoding="utf-8") as fh:
+        for n, row in enumerate(csv.reader(fh), start=1):
+            where = f"{path}:{n}"
+            if len(row) != 3:
+                rep.problems.append(f"{where}: expected onnx,vnnlib,timeout, got {row}")
+                continue
+            try:
+                t = float(row[2])
+            except ValueError:
+                rep.problems.append(f"{where}: timeout {row[2]!r} is not a number "
+                                    "(no header line allowed)")
+                continue
+            if not t > 0:
+                rep.problems.append(f"{where}: timeout must be > 0, got {t:g}")
+            rows.append((row[0].strip(), row[1].strip(), t))
+    return rows
+
+
+def _structural_counts(text: str, path: str) -> tuple[int, int]:
+    """(n_x, n_y) declared in a VNN-LIB text; InputError if malformed."""
+    depth = 0
+    body = re.sub(r";[^\n]*", "", text)
+    for pos, ch in enumerate(body):
+        depth += ch == "("
+        depth -= ch == ")"
+        if depth < 0:
+            raise InputError("unbalanced ')'", file=path, where=f"char {pos}", fix="fix the file")
+    if depth:
+        raise InputError("unbalanced '('", file=path, fix="fix the file")
+    decl = {"X": set(), "Y": set()}
+    for kind, idx in _DECL.findall(body):
+        decl[kind].add(int(idx))
+    for kind, got in decl.items():
+        if got != set(range(len(got))) or not got:
+            raise InputError(f"{kind}_i not declared as {kind}_0..{kind}_{len(got) - 1}",
+                             file=path, fix="declare every variable")
+    if "(assert" not in body:
+        raise InputError("no assert", file=path, fix="a property needs assertions")
+    return len(decl["X"]), len(decl["Y"])
+
+
+def _property_parser():
+    """checker's VNN-LIB reader ``read_vnnlib(path) -> Spec`` if this build has it, else None."""
+    try:
+        from checker.io.vnnlib import read_vnnlib
+    except ImportError:
+        return None
+    return read_vnnlib
+
+
+def _check_networks(folder: str, rows, rep: CheckReport) -> dict[str, tuple[int, int]]:
+    """Load each distinct network; (n_inputs, n_outputs) per listed name."""
+    import onnx
+
+    from checker.io.onnx_graph import load_network
+    sizes: dict[str, tuple[int, int]] = {}
+    for rel in sorted({r[0] for r in rows}):
+        path = _find(folder, rel)
+        if path is None:
+            rep.problems.append(f"{os.path.join(folder, rel)}: network missing (nor .gz)")
+            continue
+        try:
+            net = load_network(path)
+            proto = (onnx.load_from_string(gzip.decompress(open(path, "rb").read()))
+                     if path.endswith(".gz") else onnx.load(path))
+            onnx.checker.check_model(proto)
+            sizes[rel] = (net.n_inputs, net.n_outputs)
+        except Exception as exc:   # checker/onnx errors: report, keep checking
+            msg = exc.one_line() if hasattr(exc, "one_line") else str(exc).splitlines()[0]
+            rep.problems.append(f"{path}: network does not load: {msg}")
+    rep.n_networks = len(sizes)
+    return sizes
+
+
+def _check_properties(folder: str, rows, sizes, rep: CheckReport) -> None:
+    """Parse each listed property and compare its variables with its network."""
+    parser = _property_parser()
+    rep.parser = "checker.io.vnnlib" if parser else "structural"
+    seen: set[tuple[str, str]] = set()
+    for net_rel, prop_rel, _ in rows:
+        if (net_rel, prop_rel) in seen:
+            continue
+        seen.add((net_rel, prop_rel))
+        path = _find(folder, prop_rel)
+        if path is None:
+            rep.problems.append(f"{os.path.join(folder, prop_rel)}: property missing (nor .gz)")
+            continue
+        want = sizes.get(net_rel)
+        try:
+            if parser is not None and want is not None:
+                spec = parser(path)
+                got = (spec.n_x, spec.n_y)
+            else:
+                got = _structural_counts(_read_text(path), path)
+        except Exception as exc:   # any parser's InputError: report it
+            msg = exc.one_line() if hasattr(exc, "one_line") else str(exc).splitlines()[0]
+            rep.problems.append(f"{path}: does not parse: {msg}")
+            continue
+        rep.n_properties += 1
+        if want is not None and tuple(got) != tuple(want):
+            rep.problems.append(f"{path}: declares {got[0]} inputs / {got[1]} outputs, network "
+                                f"{net_rel} has {want[0]} / {want[1]}")
+
+
+def check_benchmark(folder: str) -> CheckReport:
+    """Validate a benchmark folder; InputError only if it is not a folder at all."""
+    if not os.path.isdir(folder):
+        raise InputError("not a folder", file=folder, fix="pass the DIR of `vnngen export`")
+    rep = CheckReport(folder=folder)
+    inst = os.path.join(folder, "instances.csv")
+    if not os.path.isfile(inst):
+        rep.problems.append(f"{inst}: missing")
+        return rep
+    rows = _read_csv(inst, rep)
+    rep.n_instances = len(rows)
+    rep.timeout_sum_s = sum(r[2] for r in rows)
+    if rep.timeout_sum_s > BUDGET_S:
+        rep.problems.append(f"{inst}: timeouts sum to {rep.timeout_sum_s:g} s > {BUDGET_S:g} s")
+    if not rows:
+        rep.problems.append(f"{inst}: no instances")
+    for name in ("README.md", "generate_properties.py"):
+        if not os.path.isfile(os.path.join(folder, name)):
+            rep.problems.append(f"{os.path.join(folder, name)}: missing")
+    pool_path = os.path.join(folder, "pool.csv")
+    pool = _read_csv(pool_path, rep) if os.path.isfile(pool_path) else []
+    rep.n_pool = len(pool)
+    listed = list(dict.fromkeys(rows + pool))
+    sizes = _check_networks(folder, listed, rep)
+    _check_properties(folder, listed, sizes, rep)
+    return rep

@@ -1,0 +1,162 @@
+"""``vnngen``: export the conformance queries of a reach analysis as a VNN-COMP benchmark.
+
+Front end only: parse arguments, build :class:`ExportOptions`, call the library, print a
+summary. Any InputError (from vnngen, reach or checker) is one line on stderr and exit 2.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import shlex
+import sys
+
+from checker.errors import InputError as CheckerInputError
+from reach.errors import InputError as ReachInputError
+from reach.systems.grid import parse_cell_spec
+from vnngen.check import check_benchmark
+from vnngen.errors import InputError
+from vnngen.layout import ExportOptions, export_benchmark
+from vnngen.models import Domain
+from vnngen.network import Form
+from vnngen.query import resolve_models, resolve_network, resolve_system
+
+__all__ = ["main", "build_parser"]
+
+_INPUT_ERRORS = (InputError, ReachInputError, CheckerInputError)
+
+_EXPORT_HELP = """\
+Write DIR/ in the VNN-COMP layout: onnx/, vnnlib/, pool.csv (every instance),
+instances.csv (a seeded selection, timeouts <= 6 h), generate_properties.py SEED, models.json,
+README.md. Each instance asks whether the cell's linear model phi ~= a.s + b + u, u in U, is
+sound: sat = NN(x) - (a.s + b) leaves U for some x in the domain.
+
+forms:
+  skip     one network with outputs [NN(x), x]; per cell only a VNN-LIB file (default;
+           16384 cells cost one network)
+  percell  per cell a network [NN(x) - a.s, a.s - NN(x)] (the VNN-COMP 2024 linearizenn form)
+  io       the original network; the property mixes X and Y
+
+models: --models FILE.json (a list of cell models as `reach show RUN cell_K --json` prints them:
+id, box, gamma, slope, intercept, U; or ../shared/taxinet/paper_cells.json as it is), or
+--run RUN (a `reach run` folder; its grid and network are used).
+
+examples:
+  vnngen export --models ../shared/taxinet/paper_cells.json --cells all --form percell \\
+      --domain cell --network ../shared/taxinet/AllInOne.onnx --out bench_2024
+  vnngen export --run runs/default --cells all --out bench_all --gzip
+  vnngen check bench_all
+"""
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argparse tree of ``vnngen``."""
+    p = argparse.ArgumentParser(
+        prog="vnngen", formatter_class=argparse.RawDescriptionHelpFormatter,
+        description="Turn per-cell linear controller models into VNN-COMP benchmark folders.",
+        epilog="`vnngen export --help` explains the forms and the model sources.")
+    sub = p.add_subparsers(dest="command", required=True)
+    e = sub.add_parser("export", help="write a benchmark folder", description=_EXPORT_HELP,
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    e.add_argument("--cells", default="all",
+                   help="which cells: all, 0-99, cell_5,cell_7, cell_10_10 (default: all)")
+    e.add_argument("--out", required=True, metavar="DIR", help="the folder to create")
+    e.add_argument("--form", choices=[f.value for f in Form], default=Form.SKIP.value,
+                   help="how network and property split the query (default: skip)")
+    e.add_argument("--domain", choices=[d.value for d in Domain], default=Domain.GAMMA.value,
+                   help="gamma x latents (sound, default) or cell x latents (as in 2024)")
+    src = e.add_mutually_exclusive_group(required=True)
+    src.add_argument("--models", metavar="FILE", help="cell models JSON (list, or paper_cells)")
+    src.add_argument("--run", metavar="RUN", help="a `reach run` folder")
+    e.add_argument("--network", metavar="PATH",
+                   help="controller ONNX (default: the run's network, else the shipped default)")
+    e.add_argument("--system", default="taxinet", help="system name (default: taxinet)")
+    e.add_argument("--grid", metavar="NxM", help="grid cells per state for --models "
+                   "(default: the system's, 128x128 for taxinet)")
+    e.add_argument("--timeout", type=float, default=ExportOptions.timeout_s, metavar="S",
+                   help="per-instance timeout in seconds (default: %(default)g)")
+    e.add_argument("--seed", type=int, default=0,
+                   help="seed of the instances.csv selection (default: 0)")
+    e.add_argument("--gzip", action="store_true", help="store onnx/vnnlib files gzipped")
+    e.add_argument("--force", action="store_true", help="replace DIR if it exists")
+    e.add_argument("--json", action="store_true", help="print the summary as JSON")
+    e.add_argument("--no-progress", action="store_true", help="no progress bars")
+    c = sub.add_parser("check", help="validate a benchmark folder",
+                       description="Check files present, networks load (checker's reader), "
+                                   "properties parse, timeouts sum to <= 6 h. Exit 0 = valid, "
+                                   "1 = problems listed, 2 = not a folder.")
+    c.add_argument("dir", metavar="DIR")
+    c.add_argument("--json", action="store_true", help="print the report as JSON")
+    return p
+
+
+def _grid(text: str | None) -> tuple[int, ...] | None:
+    """``128x128`` -> (128, 128)."""
+    if text is None:
+        return None
+    try:
+        shape = tuple(int(v) for v in text.lower().split("x"))
+    except ValueError:
+        shape = ()
+    if not shape or any(v < 1 for v in shape):
+        raise InputError(f"bad grid {text!r}", where="--grid", fix="write e.g. 128x128")
+    return shape
+
+
+def _export(args: argparse.Namespace, argv: list[str]) -> int:
+    """``vnngen export``."""
+    system = resolve_system(args.system, _grid(args.grid), args.run)
+    mset = resolve_models(system, args.models, args.run)
+    cells = None if args.cells.strip() == "all" else parse_cell_spec(args.cells, system.grid)
+    models = mset.select(cells)
+    network = resolve_network(args.network, mset)
+    opts = ExportOptions(form=Form(args.form), domain=Domain(args.domain),
+                         timeout_s=args.timeout, gzip=args.gzip, seed=args.seed)
+    prov = {"command": "vnngen " + " ".join(shlex.quote(a) for a in argv),
+            "models_source": f"{mset.source} ({len(models)} cells used)"}
+    s = export_benchmark(models, system, network, args.out, opts, provenance=prov,
+                         force=args.force, progress=not args.no_progress)
+    if args.json:
+        d = {k: v for k, v in s.__dict__.items() if k != "cells"}
+        print(json.dumps(d))
+    else:
+        print(f"{s.out_dir}: {s.n_instances} instances ({s.form}, domain {s.domain}), "
+              f"{s.n_networks} network(s), {s.bytes_on_disk / 1e6:.1f} MB, "
+              f"instances.csv {s.n_selected} selected ({s.selected_timeout_s:g} s), "
+              f"{s.seconds:.1f} s")
+        if mset.without_model and cells is None:
+            print(f"note: {len(mset.without_model)} cell(s) without a model were skipped",
+                  file=sys.stderr)
+    return 0
+
+
+def _check(args: argparse.Namespace) -> int:
+    """``vnngen check``."""
+    rep = check_benchmark(args.dir)
+    if args.json:
+        print(json.dumps(rep.__dict__ | {"ok": rep.ok}))
+    else:
+        for line in rep.problems:
+            print(line)
+        print(f"{args.dir}: {'valid' if rep.ok else 'INVALID'}: {rep.n_instances} instances "
+              f"({rep.timeout_sum_s:g} s), pool {rep.n_pool}, {rep.n_networks} network(s), "
+              f"{rep.n_properties} properties parsed ({rep.parser}), "
+              f"{len(rep.problems)} problem(s)")
+    return 0 if rep.ok else 1
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``vnngen`` console script."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    args = build_parser().parse_args(argv)
+    try:
+        return _export(args, argv) if args.command == "export" else _check(args)
+    except _INPUT_ERRORS as exc:
+        print(f"vnngen: error: {exc.one_line()}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("vnngen: interrupted", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,323 @@
+"""Per-cell linear models of the controller, read from a models file or a reach run.
+
+A cell model is the paper's local linear abstraction of the network over one grid cell
+(Sec. "conservative linearization"): φ ≈ a·s + b + u with u ∈ U, valid over γ × latents, where s
+is the state in physical units (m, deg). vnngen only *reads* these models; it turns each one into
+a query "does NN(x) − (a·s + b) leave U for some x in D?" (see ``properties.py``).
+
+Sources (all give the same :class:`CellModel`):
+
+- a JSON list of cell-model objects as ``reach show RUN cell_K --json`` prints them (interface #1:
+  ``id``, ``box``, ``gamma``, ``slope``, ``intercept``, ``U``; ``index`` optional and checked);
+  a single such object is accepted too;
+- the paper's ``paper_cells.json`` as it is (keys ``i_j``, ``slope_deg_per_m_and_deg_per_deg``,
+  ``intercept_deg``, ``U_deg``, ``gamma_p_m``, ``gamma_theta_deg``; the cell box comes from the
+  grid, since that file does not carry it);
+- a reach run folder, through ``reach.store.RunStore`` (the store's read API only).
+
+Glossary: box = the cell, gamma_box = γ (the region the model is fitted and valid on),
+residual_bounds = U = [U_lb, U_ub] in the output's unit.
+
+Every model is validated here so that nothing downstream can export a query about a wrong cell:
+the id must lie in the grid, a given box must be the grid's box of that cell, γ must contain the
+box, all numbers finite, U_lb <= U_ub. A cell whose model fields are null (a reach cell that was
+not resolved) has no model and is listed in ``ModelSet.without_model``.
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+import re
+from dataclasses import dataclass, field
+from enum import Enum
+from typing import Any
+
+import numpy as np
+
+from reach.systems.grid import Grid, parse_cell_id
+from vnngen.errors import InputError
+
+__all__ = ["CellModel", "Domain", "ModelSet", "load_models", "models_from_run",
+           "parse_model_entry", "REQUIRED_FIELDS"]
+
+REQUIRED_FIELDS = ("id", "box", "gamma", "slope", "intercept", "U")
+_PAPER_FIELDS = ("slope_deg_per_m_and_deg_per_deg", "intercept_deg", "U_deg", "gamma_p_m",
+                 "gamma_theta_deg")
+_PAPER_KEY = re.compile(r"^(\d+)_(\d+)$")
+# A box read from a file is compared with the grid's box to this tolerance (relative to the grid
+# width): files round-trip float64, so anything larger means another grid.
+_BOX_RTOL = 1e-9
+
+
+class Domain(Enum):
+    """Which state box the query quantifies over (latents always span their full range)."""
+
+    GAMMA = "gamma"   # γ × latents: the region the model must hold on (sound choice, default)
+    CELL = "cell"     # cell × latents: what the VNN-COMP 2024 benchmark used
+
+
+@dataclass(frozen=True)
+class CellModel:
+    """φ ≈ slope·s + intercept + u, u ∈ residual_bounds, valid over gamma_box × latents."""
+
+    cell: int
+    index: tuple[int, ...]
+    box: np.ndarray                     # (n_states, 2), physical units
+    gamma_box: np.ndarray               # (n_states, 2), physical units
+    slope: np.ndarray                   # (n_states,), output unit per state unit
+    intercept: float
+    residual_bounds: tuple[float, float]
+
+    @property
+    def id(self) -> str:
+        """Canonical id ``cell_<k>``."""
+        return f"cell_{self.cell}"
+
+    def state_box(self, domain: Domain) -> np.ndarray:
+        """The state box of the query for ``domain``."""
+        return self.gamma_box if domain is Domain.GAMMA else self.box
+
+
+@dataclass(frozen=True)
+class ModelSet:
+    """Models by flat cell id, cells seen without a model, and where they came from."""
+
+    models: dict[int, CellModel]
+    without_model: tuple[int, ...] = ()
+    source: str = ""
+    network_path: str | None = None      # the network the models were fitted on, if known
+    network_sha256: str | None = None
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    def select(self, cells: list[int] | None) -> list[CellModel]:
+        """Models of ``cells`` (None = every model); InputError if a named cell has none."""
+        if cells is None:
+            return [self.models[k] for k in sorted(self.models)]
+        missing = [k for k in cells if k not in self.models]
+        if missing:
+            shown = ", ".join(f"cell_{k}" for k in missing[:5])
+            more = f" and {len(missing) - 5} more" if len(missing) > 5 else ""
+            raise InputError(f"no model for {shown}{more}", file=self.source or None,
+                             where="--cells",
+                             fix="pick cells the models file or run holds, or use --cells all")
+        return [self.models[k] for k in cells]
+
+
+def _num(value: Any, where: str, source: str, what: str) -> float:
+    """A finite float, else InputError."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise InputError(f"{what} must be a finite number, got {value!r}", file=source,
+                         where=where, fix="write a JSON number")
+    return float(value)
+
+
+def _array(value: Any, shape: tuple[int, ...], where: str, source: str, what: str) -> np.ndarray:
+    """A finite float array of ``shape``, else InputError."""
+    try:
+        arr = np.array(value, dtype=float)
+    except (TypeError, ValueError):
+        arr = None
+    if arr is None or arr.shape != shape or not np.all(np.isfinite(arr)):
+        raise InputError(f"{what} must be finite numbers of shape {list(shape)}, got {value!r}",
+                         file=source, where=where, fix=f"write {what} as nested JSON lists")
+    return arr
+
+
+def _interval_box(value: Any, n: int, where: str, source: str, what: str) -> np.ndarray:
+    """An (n, 2) box with lo <= hi."""
+    box = _array(value, (n, 2), where, source, what)
+    if np.any(box[:, 0] > box[:, 1]):
+        raise InputError(f"{what} has a lower end above its upper end: {value!r}", file=source,
+                         where=where, fix="write [[lo, hi], ...] with lo <= hi")
+    return box
+
+
+def _build(grid: Grid, cell: int, box: np.ndarray, gamma: np.ndarray, slope: np.ndarray,
+           intercept: float, u: np.ndarray, where: str, source: str) -> CellModel:
+    """Cross-checks shared by every source, then the model."""
+    grid_box = grid.box(cell)
+    tol = _BOX_RTOL * grid.widths[:, None]
+    if np.any(np.abs(box - grid_box) > tol):
+        raise InputError(f"box {box.tolist()} is not the grid's box {grid_box.tolist()} of "
+                         f"cell_{cell}", file=source, where=where,
+                         fix="export with the grid the models were made on")
+    if np.any(gamma[:, 0] > box[:, 0] + tol[:, 0]) or np.any(gamma[:, 1] < box[:, 1] - tol[:, 0]):
+        raise InputError(f"gamma {gamma.tolist()} does not contain the cell box "
+                         f"{box.tolist()}", file=source, where=where,
+                         fix="gamma must be a superset of the cell (the paper's γ)")
+    if u[0] > u[1]:
+        raise InputError(f"U = {u.tolist()} has U_lb > U_ub", file=source, where=where,
+                         fix="write U as [lower, upper]")
+    return CellModel(cell=cell, index=grid.index_of(cell), box=grid_box.copy(), gamma_box=gamma,
+                     slope=slope, intercept=intercept, residual_bounds=(float(u[0]), float(u[1])))
+
+
+def _cell_of(text: Any, grid: Grid, where: str, source: str) -> int:
+    """Flat id of an id string, with the file named in the error."""
+    if not isinstance(text, str):
+        raise InputError(f"id must be a string like 'cell_12', got {text!r}", file=source,
+                         where=where, fix="write \"id\": \"cell_<k>\"")
+    try:
+        return parse_cell_id(text, grid)
+    except Exception as exc:   # reach.errors.InputError: re-raise as ours, naming the file
+        msg = getattr(exc, "message", str(exc))
+        raise InputError(msg, file=source, where=where,
+                         fix=f"the grid has cells cell_0 .. cell_{grid.n_cells - 1}") from None
+
+
+def parse_model_entry(entry: Any, grid: Grid, where: str, source: str) -> CellModel | int:
+    """One interface-#1 object -> CellModel, or its flat id when its model fields are null."""
+    if not isinstance(entry, dict):
+        raise InputError(f"a cell model must be a JSON object, got {type(entry).__name__}",
+                         file=source, where=where, fix="see `vnngen export --help` for the fields")
+    missing = [f for f in REQUIRED_FIELDS if f not in entry]
+    if missing:
+        raise InputError(f"cell model is missing field(s) {', '.join(missing)}", file=source,
+                         where=where, fix=f"each model needs {', '.join(REQUIRED_FIELDS)}")
+    cell = _cell_of(entry["id"], grid, where, source)
+    where = f"{where} ({entry['id']})"
+    if "index" in entry and entry["index"] is not None:
+        if list(entry["index"]) != list(grid.index_of(cell)):
+            raise InputError(f"index {entry['index']} does not match id {entry['id']} "
+                             f"(index {list(grid.index_of(cell))})", file=source, where=where,
+                             fix="k = i*n_theta + j; fix the id or the index")
+    if any(entry[f] is None for f in ("gamma", "slope", "intercept", "U")):
+        return cell
+    n = len(grid.shape)
+    box = _interval_box(entry["box"], n, where, source, "box")
+    gamma = _interval_box(entry["gamma"], n, where, source, "gamma")
+    slope = _array(entry["slope"], (n,), where, source, "slope")
+    intercept = _num(entry["intercept"], where, source, "intercept")
+    u = _array(entry["U"], (2,), where, source, "U")
+    return _build(grid, cell, box, gamma, slope, intercept, u, where, source)
+
+
+def _paper_entry(key: str, entry: Any, grid: Grid, source: str) -> CellModel:
+    """One ``paper_cells.json`` item (2-D grids only) -> CellModel; box from the grid."""
+    m = _PAPER_KEY.match(key)
+    if not m or not isinstance(entry, dict):
+        raise InputError(f"unexpected item {key!r}", file=source, where=key,
+                         fix="paper_cells.json maps 'i_j' to an object")
+    missing = [f for f in _PAPER_FIELDS if f not in entry]
+    if missing:
+        raise InputError(f"paper cell is missing field(s) {', '.join(missing)}", file=source,
+                         where=key, fix=f"each item needs {', '.join(_PAPER_FIELDS)}")
+    if len(grid.shape) != 2:
+        raise InputError("paper_cells.json describes a 2-state (p, theta) grid", file=source,
+                         fix="use a models list for other systems")
+    index = (int(m.group(1)), int(m.group(2)))
+    try:
+        cell = grid.flat_of(index)
+    except Exception as exc:   # reach.errors.InputError
+        raise InputError(getattr(exc, "message", str(exc)), file=source, where=key,
+                         fix=f"i < {grid.shape[0]}, j < {grid.shape[1]}") from None
+    for name, val in (("p_index", index[0]), ("theta_index", index[1])):
+        if name in entry and entry[name] != val:
+            raise InputError(f"{name} = {entry[name]} disagrees with key {key}", file=source,
+                             where=key, fix="make the key i_j match p_index, theta_index")
+    gamma = _interval_box([entry["gamma_p_m"], entry["gamma_theta_deg"]], 2, key, source,
+                          "gamma_p_m/gamma_theta_deg")
+    slope = _array(entry["slope_deg_per_m_and_deg_per_deg"], (2,), key, source, "slope")
+    intercept = _num(entry["intercept_deg"], key, source, "intercept_deg")
+    u = _array(entry["U_deg"], (2,), key, source, "U_deg")
+    return _build(grid, cell, grid.box(cell), gamma, slope, intercept, u, key, source)
+
+
+def load_models(path: str, grid: Grid) -> ModelSet:
+    """Read a models JSON (a list of cell models, one model, or paper_cells.json)."""
+    if not os.path.isfile(path):
+        raise InputError("models file not found", file=path, fix="pass an existing --models FILE")
+    try:
+        with open(path, encoding="utf-8") as fh:
+            data = json.load(fh)
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise InputError(f"not a readable JSON file ({exc})", file=path,
+                         fix="write the models as JSON") from None
+    if isinstance(data, dict) and "id" in data:
+        data = [data]
+    models: dict[int, CellModel] = {}
+    without: list[int] = []
+    if isinstance(data, list):
+        for n, entry in enumerate(data):
+            got = parse_model_entry(entry, grid, f"[{n}]", path)
+            k = got if isinstance(got, int) else got.cell
+            if k in models or k in without:
+                raise InputError(f"cell_{k} appears twice", file=path, where=f"[{n}]",
+                                 fix="keep one model per cell")
+            if isinstance(got, int):
+                without.append(got)
+            else:
+                models[k] = got
+    elif isinstance(data, dict):
+        for key, entry in data.items():
+            model = _paper_entry(key, entry, grid, path)
+            if model.cell in models:
+                raise InputError(f"cell_{model.cell} appears twice", file=path, where=key,
+                                 fix="keep one model per cell")
+            models[model.cell] = model
+    else:
+        raise InputError(f"expected a JSON list of cell models, got {type(data).__name__}",
+                         file=path, fix="see `vnngen export --help` for the format")
+    if not models:
+        raise InputError("no cell models in the file", file=path,
+                         fix="export needs at least one cell with slope, intercept and U")
+    return ModelSet(models=models, without_model=tuple(sorted(without)), source=path)
+
+
+def models_from_run(run_dir: str, grid: Grid) -> ModelSet:
+    """Models of a reach run, read only through ``reach.store.RunStore``'s read API."""
+    if not os.path.isdir(run_dir):
+        raise InputError("run folder not found", file=run_dir, fix="pass --run RUN of `reach run`")
+    try:
+        from reach.store import RunStore
+    except ImportError:
+        raise InputError("this build has no reach store (reach/store.py)", file=run_dir,
+                         fix="use --models FILE.json instead") from None
+    try:
+        with RunStore.open(run_dir) as store:
+            meta = store.meta()
+            rows = list(store.cells())
+    except InputError:
+        raise
+    except Exception as exc:   # the store's own InputError (reach.errors) or sqlite trouble
+        raise InputError(getattr(exc, "message", str(exc)), file=run_dir,
+                         fix="point --run at a folder written by `reach run`") from None
+    shape = meta.get("grid", {}).get("shape") if isinstance(meta.get("grid"), dict) \
+        else meta.get("grid")
+    if shape is not None and list(shape) != list(grid.shape):
+        raise InputError(f"the run's grid {list(shape)} is not the system's {list(grid.shape)}",
+                         file=run_dir, fix="export with the grid the run used")
+    models: dict[int, CellModel] = {}
+    without: list[int] = []
+    for n, row in enumerate(rows):
+        got = parse_model_entry(row, grid, f"cell row {n}", run_dir)
+        if isinstance(got, int):
+            without.append(got)
+        else:
+            models[got.cell] = got
+    if not models:
+        raise InputError("the run holds no finished cell models yet", file=run_dir,
+                         fix="let `reach run` finish some cells, or use --models")
+    net = meta.get("network")
+    path = net.get("path") if isinstance(net, dict) else net
+    sha = net.get("sha256") if isinstance(net, dict) else meta.get("network_sha256")
+    return ModelSet(models=models, without_model=tuple(sorted(without)), source=run_dir,
+                    network_path=path, network_sha256=sha, extra={"meta": meta})
+
+
+def run_system_spec(run_dir: str) -> tuple[str | None, tuple[int, ...] | None]:
+    """(system name, grid shape) recorded in a reach run's meta, None where absent."""
+    try:
+        from reach.store import RunStore
+        with RunStore.open(run_dir) as store:
+            meta = store.meta()
+    except ImportError:
+        raise InputError("this build has no reach store (reach/store.py)", file=run_dir,
+                         fix="use --models FILE.json instead") from None
+    except Exception as exc:   # the store's InputError (reach.errors) or sqlite trouble
+        raise InputError(getattr(exc, "message", str(exc)), file=run_dir,
+                         fix="point --run at a folder written by `reach run`") from None
+    grid = meta.get("grid")
+    shape = grid.get("shape") if isinstance(grid, dict) else grid
+    return meta.get("system"), (tuple(int(v) for v in shape) if shape else None)

@@ -1,0 +1,240 @@
+"""Networks of the exported queries, built by editing the controller's ONNX graph.
+
+The network is never re-implemented: each form keeps the original graph (every node, weight and
+opset) and appends a few standard nodes with ``onnx.helper``, so any ONNX controller with the
+system's contract (one input [1, n], one scalar output) works.
+
+Forms (glossary: w = the model's slope in network-input units, w_k = a_k · state_scale_k on the
+state inputs and 0 on the latents, so a·s = w·x for x = [z, s / scale]):
+
+- ``skip``: outputs [NN(x), x] (Concat of the original output and the input). One network for
+  every cell; each cell's property is linear in Y alone.
+- ``percell``: outputs [NN(x) − w·x, w·x − NN(x)], the VNN-COMP 2024 ``linearizenn`` form:
+  Concat(NN(x), x @ W) @ [[1, −1], [−1, 1]] with W the (n, 1) column of w in the graph's float type.
+- ``io``: the original network unchanged; the property mixes X and Y.
+
+Why this is safe: every built network is checked with ``onnx.checker`` and compared with
+onnxruntime on the original file at random points of the input box (``verify_edit``); a mismatch
+is an InputError (the edit did not preserve the network), never a silent export. The float32
+rounding of w in ``percell`` is not hidden: ``properties.py`` tightens the property's constants by
+a bound on |w_used − a·scale|·|x| so the exported query is never easier than the model's.
+"""
+from __future__ import annotations
+
+import gzip
+import os
+from dataclasses import dataclass
+from enum import Enum
+
+import numpy as np
+import onnx
+from onnx import TensorProto, helper, numpy_helper
+
+from vnngen.errors import InputError
+
+__all__ = ["Form", "GraphShape", "read_onnx", "inspect_graph", "skip_network",
+           "percell_network", "verify_edit", "run_onnx", "model_bytes"]
+
+_FLOAT_TYPES = {TensorProto.FLOAT: np.float32, TensorProto.DOUBLE: np.float64}
+_PREFIX = "vnngen_"
+
+
+class Form(Enum):
+    """How a cell's query is split between network and property."""
+
+    SKIP = "skip"
+    PERCELL = "percell"
+    IO = "io"
+
+
+@dataclass(frozen=True)
+class GraphShape:
+    """What the edit needs to know about a graph: its single input and output."""
+
+    input_name: str
+    output_name: str
+    n_inputs: int
+    dtype: type
+    elem_type: int
+    output_rank: int
+
+
+def read_onnx(path: str) -> onnx.ModelProto:
+    """Load an ONNX file (``.onnx`` or ``.onnx.gz``); InputError if missing or not ONNX."""
+    if not os.path.isfile(path):
+        raise InputError("network file not found", file=path, fix="pass --network PATH.onnx")
+    try:
+        if path.endswith(".gz"):
+            with gzip.open(path, "rb") as fh:
+                return onnx.load_from_string(fh.read())
+        return onnx.load(path)
+    except Exception as exc:   # onnx raises DecodeError and friends
+        raise InputError(f"not an ONNX model ({type(exc).__name__})", file=path,
+                         fix="pass an .onnx file") from None
+
+
+def _dims(value_info: onnx.ValueInfoProto) -> list[int | None]:
+    """Static dims of a tensor (None for symbolic ones)."""
+    return [d.dim_value if d.HasField("dim_value") else None
+            for d in value_info.type.tensor_type.shape.dim]
+
+
+def inspect_graph(model: onnx.ModelProto, n_inputs: int, path: str) -> GraphShape:
+    """Check the graph is one that the edits handle; InputError naming the problem otherwise."""
+    g = model.graph
+    inits = {t.name for t in g.initializer}
+    inputs = [i for i in g.input if i.name not in inits]
+    if len(inputs) != 1 or len(g.output) != 1:
+        raise InputError(f"the graph has {len(inputs)} inputs and {len(g.output)} outputs; the "
+                         "edit handles one input and one output", file=path, where="graph",
+                         fix="export the controller with a single input and a single output")
+    x, y = inputs[0], g.output[0]
+    if x.type.tensor_type.elem_type not in _FLOAT_TYPES:
+        raise InputError(f"input {x.name!r} is not float32/float64", file=path, where=x.name,
+                         fix="export the network with a float input")
+    if y.type.tensor_type.elem_type != x.type.tensor_type.elem_type:
+        raise InputError(f"output {y.name!r} and input {x.name!r} have different types",
+                         file=path, where=y.name, fix="export input and output in one float type")
+    xd, yd = _dims(x), _dims(y)
+    if len(xd) != 2 or xd[0] not in (1, None) or xd[1] != n_inputs:
+        raise InputError(f"input {x.name!r} has shape {xd}; the edit needs [1, {n_inputs}] "
+                         "(batch, features)", file=path, where=x.name,
+                         fix=f"export the controller with a flat input of {n_inputs} features")
+    if len(yd) < 2 or yd[0] not in (1, None) or any(d != 1 for d in yd[1:]):
+        raise InputError(f"output {y.name!r} has shape {yd}; the edit needs [1, 1]", file=path,
+                         where=y.name, fix="the controller must have one scalar output")
+    return GraphShape(x.name, y.name, n_inputs, _FLOAT_TYPES[x.type.tensor_type.elem_type],
+                      x.type.tensor_type.elem_type, len(yd))
+
+
+def _rename_output(model: onnx.ModelProto, shape: GraphShape) -> tuple[onnx.ModelProto, str]:
+    """A copy whose old output tensor is renamed, so the new output can keep the old name."""
+    new = onnx.ModelProto()
+    new.CopyFrom(model)
+    inner = _PREFIX + "nn_out"
+    names = {n for node in new.graph.node for n in list(node.input) + list(node.output)}
+    while inner in names:
+        inner = "_" + inner
+    for node in new.graph.node:
+        node.output[:] = [inner if o == shape.output_name else o for o in node.output]
+        node.input[:] = [inner if i == shape.output_name else i for i in node.input]
+    if shape.output_name == shape.input_name:
+        raise InputError("the graph's output is its input", fix="pass a real controller")
+    return new, inner
+
+
+def _flat_output(g: onnx.GraphProto, shape: GraphShape, inner: str) -> str:
+    """The NN output as a [1, 1] tensor (a Flatten is added only when its rank exceeds 2)."""
+    if shape.output_rank == 2:
+        return inner
+    flat = _PREFIX + "nn_flat"
+    g.node.append(helper.make_node("Flatten", [inner], [flat], axis=1, name=flat))
+    return flat
+
+
+def _finish(model: onnx.ModelProto, shape: GraphShape, n_out: int, doc: str,
+            path: str) -> onnx.ModelProto:
+    """Set the single [1, n_out] output, check the model, return it."""
+    g = model.graph
+    del g.output[:]
+    g.output.append(helper.make_tensor_value_info(shape.output_name, shape.elem_type, [1, n_out]))
+    model.doc_string = (model.doc_string + "\n" if model.doc_string else "") + doc
+    try:
+        onnx.checker.check_model(model, full_check=True)
+    except Exception as exc:   # onnx.checker.ValidationError, shape inference errors
+        raise InputError(f"the edited graph does not pass onnx.checker ({exc})".splitlines()[0],
+                         file=path, where="graph",
+                         fix="check the original with onnx.checker; the edit needs a valid graph"
+                         ) from None
+    return model
+
+
+def skip_network(model: onnx.ModelProto, shape: GraphShape, path: str) -> onnx.ModelProto:
+    """The original graph with outputs [NN(x), x] (one Concat)."""
+    new, inner = _rename_output(model, shape)
+    g = new.graph
+    nn = _flat_output(g, shape, inner)
+    g.node.append(helper.make_node("Concat", [nn, shape.input_name], [shape.output_name],
+                                   axis=1, name=_PREFIX + "skip_concat"))
+    return _finish(new, shape, 1 + shape.n_inputs,
+                   "vnngen skip form: outputs [NN(x), x]", path)
+
+
+def percell_network(model: onnx.ModelProto, shape: GraphShape, weights: np.ndarray,
+                    path: str) -> onnx.ModelProto:
+    """The original graph with outputs [NN(x) - w·x, w·x - NN(x)] (the 2024 benchmark's form)."""
+    weights = np.asarray(weights, dtype=float).reshape(-1)
+    if weights.shape != (shape.n_inputs,):
+        raise InputError(f"slope has {weights.size} entries for {shape.n_inputs} inputs",
+                         file=path, fix="the model's slope must match the network's states")
+    new, inner = _rename_output(model, shape)
+    g = new.graph
+    nn = _flat_output(g, shape, inner)
+    w_name, mix_name = _PREFIX + "slope_w", _PREFIX + "mix"
+    g.initializer.append(numpy_helper.from_array(
+        weights.astype(shape.dtype).reshape(-1, 1), w_name))
+    g.initializer.append(numpy_helper.from_array(
+        np.array([[1.0, -1.0], [-1.0, 1.0]], dtype=shape.dtype), mix_name))
+    lin, cat = _PREFIX + "linear", _PREFIX + "concat"
+    g.node.append(helper.make_node("MatMul", [shape.input_name, w_name], [lin], name=lin))
+    g.node.append(helper.make_node("Concat", [nn, lin], [cat], axis=1, name=cat))
+    g.node.append(helper.make_node("MatMul", [cat, mix_name], [shape.output_name],
+                                   name=_PREFIX + "difference"))
+    return _finish(new, shape, 2, "vnngen percell form: outputs [NN(x) - w.x, w.x - NN(x)]",
+                   path)
+
+
+def model_bytes(model: onnx.ModelProto) -> bytes:
+    """Serialized model."""
+    return model.SerializeToString()
+
+
+def run_onnx(model: onnx.ModelProto | bytes, x: np.ndarray) -> np.ndarray:
+    """onnxruntime outputs for rows of ``x`` (N, n), one row per run (batch dim may be fixed)."""
+    import onnxruntime as ort
+    opts = ort.SessionOptions()
+    opts.intra_op_num_threads = 1
+    opts.inter_op_num_threads = 1
+    opts.log_severity_level = 3
+    data = model if isinstance(model, bytes) else model.SerializeToString()
+    sess = ort.InferenceSession(data, opts, providers=["CPUExecutionProvider"])
+    inp = sess.get_inputs()[0]
+    dtype = np.float64 if "double" in inp.type else np.float32
+    rows = [sess.run(None, {inp.name: row.reshape(1, -1).astype(dtype)})[0].reshape(-1)
+            for row in np.asarray(x)]
+    return np.array(rows, dtype=float)
+
+
+def verify_edit(original: onnx.ModelProto, built: onnx.ModelProto, form: Form,
+                box: np.ndarray, weights: np.ndarray | None, path: str, n_points: int = 16,
+                seed: int = 0) -> float:
+    """Max deviation of ``built`` from its definition via the original, at random box points.
+
+    The reference is onnxruntime on the *original* model; the tolerance allows float32
+    re-association only (1e-4 relative to the output's magnitude, 1e-5 absolute).
+    """
+    rng = np.random.default_rng(seed)
+    box = np.asarray(box, dtype=float)
+    x = box[:, 0] + rng.random((n_points, len(box))) * (box[:, 1] - box[:, 0])
+    x = x.astype(np.float32).astype(float)          # points the float32 graph sees exactly
+    nn = run_onnx(original, x)[:, :1]
+    got = run_onnx(built, x)
+    if form is Form.SKIP:
+        want = np.concatenate([nn, x], axis=1)
+    elif form is Form.PERCELL:
+        assert weights is not None
+        lin = x @ np.asarray(weights, dtype=float).astype(np.float32).astype(float)
+        want = np.concatenate([nn[:, 0:1] - lin[:, None], lin[:, None] - nn[:, 0:1]], axis=1)
+    else:
+        want = nn
+    if got.shape != want.shape:
+        raise InputError(f"edited network returns shape {got.shape[1:]}, expected "
+                         f"{want.shape[1:]}", file=path, where="graph",
+                         fix="the controller's graph cannot be edited safely")
+    err = float(np.max(np.abs(got - want)))
+    scale = float(np.max(np.abs(want))) + 1.0
+    if not err <= 1e-5 + 1e-4 * scale:
+        raise InputError(f"edited network differs from the original by {err:.3g} at random "
+                         "inputs", file=path, where="graph",
+                         fix="the controller's graph cannot be edited safely; report this graph")
+    return err

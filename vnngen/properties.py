@@ -1,0 +1,175 @@
+"""The conformance property of one cell, as a ``checker`` Spec and as VNN-LIB text.
+
+Paper step: the query that makes the continuous-time analysis sound (the per-cell linear model
+must over-approximate the network). For a cell model φ ≈ a·s + b + u, u ∈ U = [U_lb, U_ub],
+valid on D (γ × latents by default, or cell × latents), the property is
+
+    violated (sat)  iff  for some x in D:  NN(x) − (a·s + b) > U_ub  or  < U_lb,
+
+i.e. sat = the model is unsound on the cell. With x = [z, s / scale] and w = a·scale (zero on
+the latents), a·s = w·x, so both disjuncts are linear in (x, NN(x)):
+
+    NN(x) − w·x >= c_upper = U_ub + b       or       NN(x) − w·x <= c_lower = U_lb + b.
+
+Soundness of the exported numbers (the exported query is never easier than the true one, i.e.
+its input box contains D and its violation set contains the true one):
+
+- input box: ``NetworkContract.input_box`` divides the state box by the scales; each divided end
+  is moved one ulp outward (``np.nextafter``), which covers the <= ½ ulp rounding of the division.
+  Latent bounds are the contract's float64 values, printed exactly.
+- slope: the weights used (float64 products a_k·scale_k, or their float32 rounding in the
+  percell network) differ from the exact a_k·scale_k by err_k <= |w_used − fl(a·scale)| +
+  ulp(fl(a·scale)); so |(a·s) − w_used·x| <= δ = Σ err_k·max|x_k| over the box, and the constants
+  are tightened by δ: c_upper − δ, c_lower + δ.
+- constants: every float operation on them is followed by one ulp toward the larger violation set
+  (c_upper down, c_lower up); numbers are printed with the shortest decimal that round-trips
+  float64, so the file holds exactly these values.
+- ``>=`` / ``<=`` include the boundary, a superset of the strict violation.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from checker.spec import Disjunct, Query, Spec
+from reach.systems.closed_loop import NetworkContract
+from vnngen.models import CellModel, Domain
+from vnngen.network import Form
+
+__all__ = ["CellQuery", "build_query", "format_number", "net_weights"]
+
+_UP, _DOWN = np.inf, -np.inf
+
+
+def format_number(v: float) -> str:
+    """Shortest positional decimal that reads back as exactly this float64."""
+    return np.format_float_positional(float(v), unique=True, trim="0")
+
+
+def _up(v: float) -> float:
+    """One ulp up (covers ½-ulp rounding of the operation that produced v)."""
+    return float(np.nextafter(v, _UP))
+
+
+def _down(v: float) -> float:
+    """One ulp down."""
+    return float(np.nextafter(v, _DOWN))
+
+
+def net_weights(model: CellModel, contract: NetworkContract) -> np.ndarray:
+    """w = a·scale on the state inputs, 0 on the latents (float64 products)."""
+    w = np.zeros(contract.n_inputs)
+    w[contract.n_latent:] = np.asarray(model.slope) * np.asarray(contract.state_scale)
+    return w
+
+
+def _outward_box(model: CellModel, contract: NetworkContract, domain: Domain) -> np.ndarray:
+    """Network-input box of the domain, state rows rounded one ulp outward."""
+    box = np.array(contract.input_box(model.state_box(domain)), dtype=float)
+    s = slice(contract.n_latent, None)
+    box[s, 0] = np.nextafter(box[s, 0], _DOWN)
+    box[s, 1] = np.nextafter(box[s, 1], _UP)
+    return box
+
+
+def _slope_margin(w_exact: np.ndarray, w_used: np.ndarray, box: np.ndarray) -> float:
+    """δ >= |(a·scale)·x − w_used·x| for all x in box (rounded up)."""
+    err = np.abs(w_used - w_exact) + np.where(w_exact != 0, np.spacing(np.abs(w_exact)), 0.0)
+    reach = np.max(np.abs(box), axis=1)
+    delta = float(np.sum(err * reach))
+    return _up(delta * (1.0 + 1e-12)) if delta > 0 else 0.0
+
+
+@dataclass(frozen=True)
+class CellQuery:
+    """One cell's query in one form: box, weights used, tightened constants."""
+
+    model: CellModel
+    form: Form
+    domain: Domain
+    input_box: np.ndarray       # (n_x, 2) network units
+    weights: np.ndarray         # w_used (n_x,), as the network / property holds it
+    margin: float               # δ of the slope rounding
+    c_upper: float              # violated if NN(x) − w·x >= c_upper
+    c_lower: float              # violated if NN(x) − w·x <= c_lower
+
+    @property
+    def n_x(self) -> int:
+        """Number of network inputs."""
+        return int(self.input_box.shape[0])
+
+    @property
+    def n_y(self) -> int:
+        """Number of outputs of this form's network."""
+        return {Form.SKIP: 1 + self.n_x, Form.PERCELL: 2, Form.IO: 1}[self.form]
+
+    def spec(self) -> Spec:
+        """The query as a ``checker.spec.Spec`` (rows A_x x + A_y y <= b)."""
+        n_x, n_y, w = self.n_x, self.n_y, self.weights
+        ax, ay = np.zeros((1, n_x)), np.zeros((1, n_y))
+        if self.form is Form.PERCELL:          # Y_0 = NN − w·x, Y_1 = w·x − NN
+            hi = Disjunct(ax, np.array([[-1.0, 0.0]]), np.array([-self.c_upper]))
+            lo = Disjunct(ax, np.array([[0.0, -1.0]]), np.array([self.c_lower]))
+        elif self.form is Form.SKIP:           # Y_0 = NN, Y_{1+k} = x_k
+            row = np.concatenate([[1.0], -w])[None, :]
+            hi = Disjunct(ax, -row, np.array([-self.c_upper]))
+            lo = Disjunct(ax, row, np.array([self.c_lower]))
+        else:                                  # Y_0 = NN, joint in X and Y
+            hi = Disjunct(w[None, :].copy(), -np.ones((1, 1)), np.array([-self.c_upper]))
+            lo = Disjunct(-w[None, :], np.ones((1, 1)), np.array([self.c_lower]))
+        return Spec(n_x=n_x, n_y=n_y, queries=(Query(self.input_box.copy(), (hi, lo)),))
+
+    def _term(self) -> str:
+        """NN(x) − w·x as an SMT-LIB term of this form's variables."""
+        if self.form is Form.PERCELL:
+            return "Y_0"
+        var = "Y_{}" if self.form is Form.SKIP else "X_{}"
+        off = 1 if self.form is Form.SKIP else 0
+        parts = [f"(* {format_number(-wk)} {var.format(k + off)})"
+                 for k, wk in enumerate(self.weights) if wk != 0.0]
+        return f"(+ Y_0 {' '.join(parts)})" if parts else "Y_0"
+
+    def vnnlib(self, comment: str = "") -> str:
+        """VNN-LIB 1.0 text (linear terms; the io form mixes X and Y in one term)."""
+        m, lines = self.model, []
+        lines += [f"; {ln}" for ln in comment.splitlines()] if comment else []
+        lines += [f"; vnngen conformance query for {m.id} (index {list(m.index)}), "
+                  f"form {self.form.value}, domain {self.domain.value}.",
+                  f"; model: phi = {' + '.join(f'{float(a)!r}*s{k}' for k, a in enumerate(m.slope))} "
+                  f"+ {m.intercept!r} + u, u in [{m.residual_bounds[0]!r}, "
+                  f"{m.residual_bounds[1]!r}]",
+                  f"; sat = the model is unsound: NN(x) - w.x leaves [{self.c_lower!r}, "
+                  f"{self.c_upper!r}] for some x in the box",
+                  f"; (box rounded outward, constants tightened by the slope-rounding margin "
+                  f"{self.margin!r}: never easier than the model's query)", ""]
+        lines += [f"(declare-const X_{i} Real)" for i in range(self.n_x)] + [""]
+        lines += [f"(declare-const Y_{i} Real)" for i in range(self.n_y)] + ["", "; Input box:"]
+        for i, (lo, hi) in enumerate(self.input_box):
+            lines += [f"(assert (<= X_{i} {format_number(hi)}))",
+                      f"(assert (>= X_{i} {format_number(lo)}))"]
+        lines += ["", "; Violation (unsound model):", "(assert (or"]
+        if self.form is Form.PERCELL:
+            lines += [f"    (and (>= Y_0 {format_number(self.c_upper)}))",
+                      f"    (and (>= Y_1 {format_number(-self.c_lower)}))"]
+        else:
+            t = self._term()
+            lines += [f"    (and (>= {t} {format_number(self.c_upper)}))",
+                      f"    (and (<= {t} {format_number(self.c_lower)}))"]
+        lines += ["))", ""]
+        return "\n".join(lines)
+
+
+def build_query(model: CellModel, contract: NetworkContract, form: Form,
+                domain: Domain = Domain.GAMMA, dtype: type = np.float32) -> CellQuery:
+    """The cell's query; ``dtype`` = float type of the percell network's weights."""
+    box = _outward_box(model, contract, domain)
+    w_exact = net_weights(model, contract)
+    w_used = w_exact.astype(dtype).astype(float) if form is Form.PERCELL else w_exact
+    delta = _slope_margin(w_exact, w_used, box)
+    u_lb, u_ub = model.residual_bounds
+    b = float(model.intercept)
+    c_upper = _down(_down(u_ub + b) - delta) if delta else _down(u_ub + b)
+    c_lower = _up(_up(u_lb + b) + delta) if delta else _up(u_lb + b)
+    return CellQuery(model=model, form=form, domain=domain, input_box=box, weights=w_used,
+                     margin=delta, c_upper=c_upper, c_lower=c_lower)
