@@ -19,12 +19,15 @@ import gzip
 import os
 from dataclasses import dataclass, field
 
+from typing import TYPE_CHECKING
+
 import numpy as np
-import onnx
-from onnx import helper, numpy_helper
-from onnx.reference import ReferenceEvaluator
 
 from checker.errors import InputError
+
+if TYPE_CHECKING:                # onnx is imported where a file is converted: `import onnx`
+    import onnx                  # costs ~0.9 s, and a cached Network (checker.vnncomp.cache)
+    from onnx.reference import ReferenceEvaluator   # needs only these dataclasses
 
 __all__ = ["Affine", "Relu", "Network", "load_network", "AFFINE_OPS"]
 
@@ -138,6 +141,7 @@ class Network:
 
 
 def _read_model(path: str) -> onnx.ModelProto:
+    import onnx
     if not os.path.exists(path):
         raise InputError("file not found", file=path, fix="check the path of the ONNX network")
     try:
@@ -172,6 +176,7 @@ class _Builder:
     """Turns the ONNX graph into IR nodes, one ONNX node at a time."""
 
     def __init__(self, model: onnx.ModelProto, path: str) -> None:
+        from onnx import helper
         self.model, self.path = model, path
         self.opset = [o for o in model.opset_import if o.domain in ("", "ai.onnx")]
         self.opset = self.opset or [helper.make_opsetid("", 13)]
@@ -198,6 +203,9 @@ class _Builder:
                              "check its attributes and input shapes") from None
 
     def _make_evaluator(self, node: onnx.NodeProto, names: list[str]) -> ReferenceEvaluator:
+        import onnx
+        from onnx import helper
+        from onnx.reference import ReferenceEvaluator
         clone = helper.make_node(node.op_type, [n if node.input[k] else "" for k, n in
                                                 enumerate(names)],
                                  [f"o{k}" for k in range(len(node.output))])
@@ -267,6 +275,7 @@ class _Builder:
             self.exprs[name] = _Expr(tuple(base[oi].shape), terms, c)
 
     def convert(self) -> Network:
+        from onnx import numpy_helper
         g = self.model.graph
         for init in g.initializer:
             self.consts[init.name] = _as_f64(numpy_helper.to_array(init))
