@@ -130,8 +130,11 @@ def _check_networks(folder: str, rows, rep: CheckReport) -> dict[str, tuple[int,
             continue
         try:
             net = load_network(path)
-            proto = (onnx.load_from_string(gzip.decompress(open(path, "rb").read()))
-                     if path.endswith(".gz") else onnx.load(path))
+            if path.endswith(".gz"):
+                with gzip.open(path, "rb") as fh:
+                    proto = onnx.load_from_string(fh.read())
+            else:
+                proto = onnx.load(path)
             onnx.checker.check_model(proto)
             sizes[rel] = (net.n_inputs, net.n_outputs)
         except Exception as exc:   # checker/onnx errors: report, keep checking
