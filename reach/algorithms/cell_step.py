@@ -1,0 +1,179 @@
+"""One graph transition per cell: simulate, fit γ and the linear model, reach, successors.
+
+Paper loop (``runall_parallel.py``), per cell:
+
+1. simulate ``n_sims`` closed-loop runs of one step (``simulate``);
+2. γ = hull(cell, end points) widened by ``bloat`` per side; fit φ ≈ a·s + b + U over γ
+   (``linearize``);
+3. sound reachability of the abstract loop ṡ = f(s, a·s + b + u), u(t) ∈ U, over one step from
+   the cell box, stopped as soon as a time-interval set leaves γ (``reach_step(region=γ)``);
+4. if a set left γ: bloat ×= ``bloat_growth``, re-fit over the larger γ and redo, at most
+   ``max_bloat_retries`` times; a cell that never fits is ``unresolved`` (and unsafe);
+5. successors = the cells the final set's box touches (closed boxes, shared faces count).
+
+Why the result is sound for the abstract loop: while every set stays in γ the linear model is
+the one the verifier checks over γ × latents, so trajectories of the network loop whose control
+lies in a·s + b + U stay in the computed sets (the engine's guarantee); the final set then lies
+in the union of the listed successor cells or outside the grid (``leaves_grid``).
+
+Two choices stricter or cheaper than the paper, both only ever *remove* safe cells:
+* ``leaves_grid`` is set when the final box *or any time-interval box* leaves the grid (the
+  paper looked at the final set only; leaving the runway during the step is also unsafe).
+* As in the paper, a cell whose sets leave γ *and* already leave the grid is not bloated further
+  (it is unsafe either way); we report it as ``unresolved`` with ``leaves_grid`` true.
+
+Glossary: bf -> ``bloat``, γ -> ``gamma``, U -> ``residual_bounds``.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from reach.algorithms.abstract_sim import escapes
+from reach.algorithms.linearize import LinearFit, gamma_box, linearize_batch
+from reach.algorithms.network_eval import NetworkEvaluator
+from reach.algorithms.reachability import ReachOptions, ReachStatus, reach_step
+from reach.algorithms.simulate import simulate
+from reach.options import PipelineOptions
+from reach.systems.closed_loop import ClosedLoopSystem
+from reach.systems.grid import Grid
+from reach.systems.linear_controller import LinearControllerModel
+
+__all__ = ["CellStatus", "CellResult", "cell_rng", "process_cells"]
+
+
+class CellStatus:
+    """Closed set of per-cell outcomes (strings: they are stored and printed as they are)."""
+
+    OK = "ok"
+    UNRESOLVED = "unresolved"
+
+
+@dataclass
+class CellResult:
+    """Everything one cell produced; ``model()`` is the store's/``reach show``'s JSON."""
+
+    k: int
+    index: tuple[int, ...]
+    box: np.ndarray
+    fit: LinearFit
+    bloat: float
+    retries: int
+    status: str
+    successors: list[int]
+    leaves_grid: bool
+    evaluations: int
+    seconds: float
+    reach: Any = field(default=None, repr=False)   # the last ReachResult (in memory only)
+    sim_end: np.ndarray | None = field(default=None, repr=False)
+
+    def model(self) -> dict:
+        """The cell model JSON (team interface #1)."""
+        return {
+            "id": f"cell_{self.k}", "index": list(self.index),
+            "box": np.asarray(self.box).tolist(), "gamma": np.asarray(self.fit.gamma).tolist(),
+            "slope": [float(v) for v in self.fit.slope], "intercept": float(self.fit.intercept),
+            "U": [float(v) for v in self.fit.residual_bounds], "bloat": float(self.bloat),
+            "successors": [f"cell_{s}" for s in self.successors],
+            "leaves_grid": bool(self.leaves_grid), "status": self.status,
+            "verified_U": None, "control_bounds": None,
+        }
+
+    def stats(self) -> dict:
+        """Bookkeeping kept beside the model (not part of interface #1)."""
+        fb = None if self.reach is None else np.asarray(self.reach.final_box).tolist()
+        return {"retries": self.retries, "evaluations": self.evaluations,
+                "seconds": self.seconds, "raw_residuals": list(self.fit.raw_residuals),
+                "final_box": fb,
+                "reach_status": None if self.reach is None else self.reach.status.name}
+
+
+def cell_rng(seed: int, k: int) -> np.random.Generator:
+    """The random stream of cell k: independent of chunking and worker count."""
+    return np.random.default_rng([seed, k])
+
+
+def _leaves(grid: Grid, boxes: np.ndarray) -> bool:
+    """Whether any of the boxes (K, d, 2) reaches outside the grid."""
+    boxes = np.asarray(boxes, dtype=float).reshape(-1, len(grid.shape), 2)
+    if boxes.size == 0:
+        return False
+    return bool(np.any(boxes[:, :, 0] < np.array(grid.low)) or
+                np.any(boxes[:, :, 1] > np.array(grid.high)))
+
+
+def _reach_boxes(res: Any, d: int) -> np.ndarray:
+    """All boxes a reach result computed (time-interval boxes and the final box), (K, d, 2)."""
+    parts = [np.asarray(res.interval_boxes, dtype=float).reshape(-1, d, 2)]
+    if res.final_box is not None:
+        parts.append(np.asarray(res.final_box, dtype=float)[None])
+    return np.concatenate(parts)
+
+
+def _model(fit: LinearFit) -> LinearControllerModel:
+    """The linear controller model of a fit."""
+    return LinearControllerModel(slope=np.asarray(fit.slope, dtype=float),
+                                 intercept=float(fit.intercept),
+                                 residual_bounds=tuple(fit.residual_bounds))
+
+
+def process_cells(system: ClosedLoopSystem, network: NetworkEvaluator, cells: list[int],
+                  options: PipelineOptions, reach_options: ReachOptions) -> list[CellResult]:
+    """Run the per-cell loop for ``cells`` together (batched network calls); one result each."""
+    t0 = time.perf_counter()
+    grid = system.grid
+    boxes = np.stack([grid.box(k) for k in cells])
+    rngs = [cell_rng(options.seed, k) for k in cells]
+    sim = simulate(system, network, boxes, options, rngs)
+    evals = {k: sim.network_calls * options.n_sims for k in cells}
+    done: dict[int, CellResult] = {}
+    pending = list(range(len(cells)))
+    prev_samples: dict[int, Any] = {}
+    bloat = options.bloat
+    for attempt in range(options.max_bloat_retries + 1):
+        gammas = np.stack([gamma_box(boxes[i], sim.end[i], bloat) for i in pending])
+        fits, samples = linearize_batch(system.contract, network, gammas, options.n_regression,
+                                        options.residual_scale, [rngs[i] for i in pending],
+                                        [prev_samples.get(i) for i in pending])
+        still = []
+        for i, fit, smp in zip(pending, fits, samples):
+            k = cells[i]
+            prev_samples[i] = smp
+            evals[k] += smp.n_new
+            last = attempt == options.max_bloat_retries
+            model = _model(fit)
+            left, hull = escapes(system.plant, model, boxes[i], fit.gamma, system.step_s, rngs[i])
+            res = None
+            if left:                      # the sound set would leave γ too: skip reach_step
+                ok, out_of_grid = False, _leaves(grid, hull[None])
+            else:
+                res = reach_step(system.plant, model, boxes[i], system.step_s, reach_options,
+                                 region=fit.gamma)
+                ok = res.status is ReachStatus.OK
+                out_of_grid = _leaves(grid, _reach_boxes(res, len(grid.shape)))
+            if ok or out_of_grid or last:
+                succ: list[int] = []
+                if ok:
+                    succ, final_leaves = grid.cells_touching(np.asarray(res.final_box))
+                    out_of_grid = out_of_grid or final_leaves
+                done[i] = CellResult(
+                    k=k, index=grid.index_of(k), box=boxes[i], fit=fit, bloat=bloat,
+                    retries=attempt, status=CellStatus.OK if ok else CellStatus.UNRESOLVED,
+                    successors=succ, leaves_grid=out_of_grid, evaluations=0, seconds=0.0,
+                    reach=res, sim_end=sim.end[i])
+            else:
+                still.append(i)
+        pending = still
+        if not pending:
+            break
+        bloat *= options.bloat_growth
+    seconds = (time.perf_counter() - t0) / len(cells)
+    out = []
+    for i, k in enumerate(cells):
+        r = done[i]
+        r.evaluations, r.seconds = evals[k], seconds
+        out.append(r)
+    return out

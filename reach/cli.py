@@ -1,0 +1,219 @@
+"""`reach`: the continuous-time (∞ Hz) closed-loop analysis from the command line.
+
+    reach run     [--network PATH] [--out RUN] [--cells SPEC] [--workers N] [--grid 128x128]
+    reach show    RUN cell_K [--json]
+    reach summary RUN [--json]
+
+Front end only: parse, build options, call ``reach.pipeline``, print. A user error
+(:class:`InputError`) is one line on stderr and exit status 2; anything else is a bug and keeps
+its traceback.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import re
+import sys
+from dataclasses import fields
+from enum import Enum
+from typing import Any
+
+from reach.errors import InputError
+from reach.options import PipelineOptions, option_help
+
+__all__ = ["main"]
+
+_EPILOG_RUN = """\
+examples:
+  reach run --network ../shared/taxinet/AllInOne.onnx --out runs/paper --workers 2
+  reach run --network ../shared/taxinet/AllInOne.onnx --out runs/try --cells 8000-8063
+  reach run --out runs/paper            # resume: cells already stored are skipped
+
+cell SPEC: 'all', flat ids 'cell_<k>' with k = i*n_theta + j (i = p index, j = theta index,
+0 = lowest), 'cell_<i>_<j>', plain numbers, ranges 'A-B' (inclusive), comma lists.
+Results go to RUN/reach.sqlite one cell at a time, so a killed run resumes where it stopped;
+cells made with other options (or another network) are recomputed.
+"""
+
+
+def _default_network() -> str:
+    """The embedded default network, or an InputError saying what to pass instead."""
+    try:
+        from reach.default_net import default_network_path
+        path = default_network_path()
+    except ImportError:
+        path = ""
+    if path and os.path.exists(path):
+        return path
+    raise InputError("no default network is installed", where="--network",
+                     fix="pass --network ../shared/taxinet/AllInOne.onnx")
+
+
+def _parse_grid(text: str) -> tuple[int, ...]:
+    """'128x128' -> (128, 128)."""
+    if not re.fullmatch(r"\d+(x\d+)*", text.strip()) or any(int(v) < 1 for v in text.split("x")):
+        raise InputError(f"bad grid {text!r}", where="--grid", fix="write e.g. --grid 128x128")
+    return tuple(int(v) for v in text.strip().split("x"))
+
+
+def _add_dataclass_flags(p: argparse.ArgumentParser, cls: type, prefix: str, skip: set[str],
+                         title: str) -> None:
+    """One --flag per option field, help from the field's metadata (one registry)."""
+    g = p.add_argument_group(title)
+    helps = option_help(cls)
+    for f in fields(cls):
+        if f.name in skip:
+            continue
+        default = f.default
+        flag = "--" + prefix + f.name.replace("_", "-")
+        if isinstance(default, Enum):
+            g.add_argument(flag, dest=prefix + f.name, default=None,
+                           choices=[m.value for m in type(default)],
+                           help=f"{helps[f.name]} (default {default.value})")
+        elif isinstance(default, bool):
+            g.add_argument(flag, dest=prefix + f.name, default=None,
+                           type=lambda s: s.lower() in ("1", "true", "yes"),
+                           help=f"{helps[f.name]} (default {default})")
+        elif isinstance(default, (int, float, str)):
+            g.add_argument(flag, dest=prefix + f.name, default=None, type=type(default),
+                           help=f"{helps[f.name]} (default {default})")
+
+
+def _build(cls: type, args: argparse.Namespace, prefix: str) -> Any:
+    """Options dataclass from the flags that were given; bad values -> InputError."""
+    values = {}
+    for f in fields(cls):
+        v = getattr(args, prefix + f.name, None)
+        if v is not None:
+            values[f.name] = type(f.default)(v) if isinstance(f.default, Enum) else v
+    try:
+        return cls(**values)
+    except ValueError as exc:
+        raise InputError(str(exc), where="options", fix="see `reach run --help`") from None
+
+
+def _parser() -> argparse.ArgumentParser:
+    from reach.algorithms.reachability import ReachOptions
+
+    ap = argparse.ArgumentParser(
+        prog="reach", description="Continuous-time (∞ Hz) verification of a neural-network "
+        "control loop: per grid cell a local linear model of the network, sound one-step "
+        "reachability, the cell graph and its properties P1 (safe cells) and P2 (forward reach).")
+    sub = ap.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    r = sub.add_parser("run", help="compute (or resume) the cells of a run",
+                       description="Simulate, linearize and reach every requested cell; store "
+                       "each one in RUN/reach.sqlite.", epilog=_EPILOG_RUN,
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    r.add_argument("--network", help="controller ONNX (default: the embedded default network)")
+    r.add_argument("--out", default="runs/reach", help="run folder (default runs/reach)")
+    r.add_argument("--cells", default="all", help="cell SPEC (default all; see below)")
+    r.add_argument("--workers", type=int, default=1, help="worker processes (default 1)")
+    r.add_argument("--grid", default="128x128", help="cells per state (default 128x128)")
+    r.add_argument("--system", default="taxinet", help="registered system (default taxinet)")
+    r.add_argument("--no-progress", action="store_true", help="no progress bar")
+    _add_dataclass_flags(r, PipelineOptions, "", set(), "linearization options (paper defaults)")
+    _add_dataclass_flags(r, ReachOptions, "reach_", set(), "reach engine options (paper defaults)")
+
+    s = sub.add_parser("show", help="print one cell's model and successors",
+                       description="Print a stored cell: box, gamma, slope [deg/m, deg/deg], "
+                       "intercept [deg], U [deg], bloat, successors, leaves-grid flag, status.",
+                       epilog="example: reach show runs/paper cell_8256 --json")
+    s.add_argument("run", metavar="RUN", help="run folder")
+    s.add_argument("cell", metavar="CELL", help="cell_<k> or cell_<i>_<j>")
+    s.add_argument("--json", action="store_true", help="print the cell model JSON")
+
+    m = sub.add_parser("summary", help="cells done, P1 safe %%, P2 result of a run",
+                       description="P1: cells from which the loop provably never leaves the "
+                       "grid, as %% of all cells (the paper: 84 %%). P2: cells reachable from "
+                       "the initial set per 1 s step, until a fixpoint or 30 steps.",
+                       epilog="example: reach summary runs/paper --json")
+    m.add_argument("run", metavar="RUN", help="run folder")
+    m.add_argument("--json", action="store_true", help="print JSON")
+    return ap
+
+
+def _cmd_run(args: argparse.Namespace) -> int:
+    from reach import pipeline
+    from reach.algorithms.reachability import ReachOptions
+    from reach.systems.grid import parse_cell_spec
+
+    options = _build(PipelineOptions, args, "")
+    reach_options = _build(ReachOptions, args, "reach_")
+    grid_shape = _parse_grid(args.grid)
+    system = pipeline.build_system(args.system, grid_shape)
+    cells = parse_cell_spec(args.cells, system.grid)
+    network = args.network or _default_network()
+    req = pipeline.RunRequest(network_path=network, run_dir=args.out, cells=cells,
+                              workers=args.workers, system=args.system, grid_shape=grid_shape)
+    rep = pipeline.run(req, options, reach_options, progress=not args.no_progress)
+    print(f"{rep.computed} cells computed, {rep.skipped} already stored, "
+          f"{rep.seconds:.1f} s, {rep.evaluations} network evaluations -> {args.out}")
+    return 0
+
+
+def _cmd_show(args: argparse.Namespace) -> int:
+    from reach import pipeline
+    from reach.store import RunStore
+    from reach.systems.grid import parse_cell_id
+
+    with RunStore.open(args.run) as store:
+        meta = store.meta()
+        system = pipeline.build_system(meta.get("system", "taxinet"),
+                                       tuple(meta.get("grid", (128, 128))))
+        k = parse_cell_id(args.cell, system.grid)
+        model = store.cell(k)
+    if args.json:
+        print(json.dumps(model, indent=1))
+        return 0
+    units = [f"{s.name} [{s.unit}]" for s in system.states]
+    print(f"{model['id']}  index {model['index']}  status {model['status']}")
+    print(f"  box      {model['box']}   ({', '.join(units)})")
+    print(f"  gamma    {model['gamma']}   (bloat {model['bloat']:.4g})")
+    print(f"  model    phi = {model['slope']} . s + {model['intercept']:.6g} + u, "
+          f"u in {model['U']}  [{system.contract.output_unit}]")
+    print(f"  successors ({len(model['successors'])}): {' '.join(model['successors'])}")
+    print(f"  leaves grid: {'yes' if model['leaves_grid'] else 'no'}")
+    return 0
+
+
+def _cmd_summary(args: argparse.Namespace) -> int:
+    from reach import pipeline
+
+    s = pipeline.summarize(args.run)
+    if args.json:
+        print(json.dumps(s, indent=1))
+        return 0
+    p1, p2 = s["p1"], s["p2"]
+    print(f"run {s['run']}: {s['system']} on {'x'.join(map(str, s['grid']))}, "
+          f"{s['cells_done']}/{s['cells_total']} cells done "
+          f"({s['unresolved']} unresolved, {s['leaves_grid']} leave the grid"
+          + (f", {s['cells_stale']} stale" if s["cells_stale"] else "") + ")")
+    note = "" if p1["complete"] else "  (incomplete run: missing cells count as unsafe)"
+    print(f"P1: {p1['safe_cells']} safe cells = {p1['safe_percent']:.2f} % "
+          f"(paper: {p1['paper_safe_percent']:.0f} %){note}")
+    conv = (f"converged at step {p2['converged_step']}" if p2["converged"]
+            else f"not converged within {p2['steps']} steps")
+    unsafe = (f"; reaches an unsafe cell at step {p2['first_unsafe_step']}"
+              if p2["reaches_unsafe"] else "; never reaches an unsafe cell")
+    print(f"P2: from {p2['initial_box']}: {conv}{unsafe}")
+    print(f"    cells per step: {p2['cells_per_step']}")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the `reach` console script."""
+    args = _parser().parse_args(argv)
+    try:
+        return {"run": _cmd_run, "show": _cmd_show, "summary": _cmd_summary}[args.command](args)
+    except InputError as exc:
+        print(f"reach: error: {exc.one_line()}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("reach: interrupted (stored cells are kept; run again to resume)", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,133 @@
+"""Options of the ∞ Hz pipeline's per-cell steps and of the cell-graph properties.
+
+The method (how many simulations, how wide γ, how U is padded, how often γ may grow) is one
+frozen dataclass per algorithm, with the paper's values as defaults (read from its companion
+code: ``sim_cell.py`` and ``runall_parallel.py``). The question (which network, which cells) is
+not in here. Validation happens in ``__post_init__`` with one message shape:
+``<Class>.<field> must be <range>, got <value>``.
+
+Glossary (paper symbol -> field): bf -> ``bloat``, bf ×= 1.5 -> ``bloat_growth``, γ -> gamma
+box, U -> residual bounds, padding of U (the paper's ``1 + uncertainty_bloat``) ->
+``residual_scale``.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import asdict, dataclass, field, fields
+from enum import Enum
+from typing import Any
+
+__all__ = ["SimMethod", "PipelineOptions", "GraphOptions", "options_hash", "options_to_dict",
+           "option_help"]
+
+
+class SimMethod(Enum):
+    """Fixed-step integrator of the closed-loop simulations (network called at every stage)."""
+
+    EULER = "euler"
+    HEUN = "heun"
+    RK4 = "rk4"
+
+
+def _check(cls: str, name: str, ok: bool, rule: str, value: Any) -> None:
+    """Raise the uniform option error when ``ok`` is False."""
+    if not ok:
+        raise ValueError(f"{cls}.{name} must be {rule}, got {value!r}")
+
+
+@dataclass(frozen=True)
+class PipelineOptions:
+    """Per-cell linearization and γ-fitting of the continuous-time (∞ Hz) pipeline."""
+
+    n_sims: int = field(default=300, metadata={
+        "help": "closed-loop simulations per cell (the 4 corners included)"})
+    sim_time_s: float = field(default=1.0, metadata={
+        "help": "length of each simulation [s]; equals the graph's time step"})
+    sim_step_s: float = field(default=0.1, metadata={
+        "help": "fixed integration step of the simulations [s] (the paper used adaptive RK45)"})
+    sim_method: SimMethod = field(default=SimMethod.HEUN, metadata={
+        "help": "integrator of the simulations: euler, heun or rk4"})
+    n_regression: int = field(default=10000, metadata={
+        "help": "samples of gamma x latents for the least-squares fit"})
+    bloat: float = field(default=0.2, metadata={
+        "help": "initial widening of gamma per side, as a fraction of its width (paper bf)"})
+    bloat_growth: float = field(default=1.5, metadata={
+        "help": "bloat is multiplied by this when a reach set leaves gamma"})
+    max_bloat_retries: int = field(default=6, metadata={
+        "help": "retries with a larger gamma before a cell is reported UNRESOLVED"})
+    residual_scale: float = field(default=1.1, metadata={
+        "help": "U = [min, max] residual, each end pushed away from 0 by this factor"})
+    seed: int = field(default=0, metadata={
+        "help": "random seed; each cell draws from its own stream (seed, cell id)"})
+    chunk_cells: int = field(default=8, metadata={
+        "help": "cells simulated and fitted together in one batched network call"})
+
+    def __post_init__(self) -> None:
+        c = "PipelineOptions"
+        _check(c, "n_sims", isinstance(self.n_sims, int) and self.n_sims >= 4, "an int >= 4",
+               self.n_sims)
+        _check(c, "sim_time_s", self.sim_time_s > 0, "> 0", self.sim_time_s)
+        _check(c, "sim_step_s", 0 < self.sim_step_s <= self.sim_time_s,
+               "in (0, sim_time_s]", self.sim_step_s)
+        _check(c, "sim_method", isinstance(self.sim_method, SimMethod),
+               "one of " + ", ".join(m.value for m in SimMethod), self.sim_method)
+        _check(c, "n_regression", isinstance(self.n_regression, int) and self.n_regression >= 8,
+               "an int >= 8", self.n_regression)
+        _check(c, "bloat", 0 <= self.bloat <= 100, "in [0, 100]", self.bloat)
+        _check(c, "bloat_growth", self.bloat_growth > 1, "> 1", self.bloat_growth)
+        _check(c, "max_bloat_retries", isinstance(self.max_bloat_retries, int) and
+               0 <= self.max_bloat_retries <= 50, "an int in [0, 50]", self.max_bloat_retries)
+        _check(c, "residual_scale", 1 <= self.residual_scale <= 100, "in [1, 100]",
+               self.residual_scale)
+        _check(c, "seed", isinstance(self.seed, int) and self.seed >= 0, "an int >= 0", self.seed)
+        _check(c, "chunk_cells", isinstance(self.chunk_cells, int) and self.chunk_cells >= 1,
+               "an int >= 1", self.chunk_cells)
+
+
+@dataclass(frozen=True)
+class GraphOptions:
+    """The paper's two properties on the cell graph."""
+
+    p2_initial_box: tuple[tuple[float, float], ...] = field(
+        default=((-9.0, 9.0), (-10.0, 10.0)),
+        metadata={"help": "P2 initial set, one (low, high) per state (TaxiNet: p, theta)"})
+    p2_steps: int = field(default=30, metadata={
+        "help": "P2 horizon in graph steps (30 steps of 1 s = 30 s)"})
+
+    def __post_init__(self) -> None:
+        c = "GraphOptions"
+        _check(c, "p2_initial_box", all(len(b) == 2 and b[0] <= b[1]
+                                         for b in self.p2_initial_box),
+               "(low, high) pairs with low <= high", self.p2_initial_box)
+        _check(c, "p2_steps", isinstance(self.p2_steps, int) and self.p2_steps >= 1,
+               "an int >= 1", self.p2_steps)
+
+
+def _jsonable(value: Any) -> Any:
+    """Options as plain JSON values (enums by value, dataclasses as dicts)."""
+    if isinstance(value, Enum):
+        return value.value
+    if isinstance(value, dict):
+        return {k: _jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_jsonable(v) for v in value]
+    return value
+
+
+def options_to_dict(opts: Any) -> dict:
+    """A dataclass of options as a JSON-ready dict."""
+    return _jsonable(asdict(opts))
+
+
+def options_hash(*parts: Any) -> str:
+    """sha256 (first 16 hex) of the canonical JSON of dataclasses / plain values."""
+    norm = [options_to_dict(p) if hasattr(p, "__dataclass_fields__") else _jsonable(p)
+            for p in parts]
+    text = json.dumps(norm, sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def option_help(cls: type) -> dict[str, str]:
+    """Field name -> help string, for front ends building ``--help`` from the one registry."""
+    return {f.name: f.metadata.get("help", "") for f in fields(cls)}

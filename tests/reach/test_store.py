@@ -1,0 +1,77 @@
+"""Run store: round trip, atomic per-cell rows, resume by hash, corrupt / foreign files."""
+from __future__ import annotations
+
+import sqlite3
+
+import pytest
+
+from reach.errors import InputError
+from reach.store import STORE_FILE, RunStore
+
+
+def _model(k: int) -> dict:
+    return {"id": f"cell_{k}", "index": [0, k], "box": [[0, 1], [0, 1]],
+            "gamma": [[-1, 2], [-1, 2]], "slope": [1.0, 2.0], "intercept": 0.5,
+            "U": [-0.1, 0.2], "bloat": 0.2, "successors": [f"cell_{k}"], "leaves_grid": False,
+            "status": "ok", "verified_U": None, "control_bounds": None}
+
+
+def test_round_trip_and_resume(tmp_path):
+    with RunStore.open(str(tmp_path / "run"), create=True) as st:
+        st.set_meta({"system": "taxinet", "grid": [2, 2], "options_hash": "h1"})
+        st.put_cell(3, _model(3), "h1", {"evaluations": 7})
+        st.put_cell(1, _model(1), "h2", {})
+    with RunStore.open(str(tmp_path / "run")) as st:
+        assert st.meta()["grid"] == [2, 2]
+        assert st.cell(3) == _model(3)
+        assert st.cell_stats(3) == {"evaluations": 7}
+        assert [m["id"] for m in st.cells()] == ["cell_1", "cell_3"]
+        assert [m["id"] for m in st.cells("h1")] == ["cell_3"]
+        assert st.done_cells("h1") == {3} and st.done_cells("h2") == {1}
+        st.put_cell(1, _model(1), "h1")          # recomputed with the new options
+        assert st.done_cells("h1") == {1, 3}
+
+
+def test_failed_write_leaves_nothing(tmp_path):
+    with RunStore.open(str(tmp_path), create=True) as st:
+        with pytest.raises(TypeError):
+            st.put_cell(5, {"bad": object()}, "h")   # not JSON: raised before the row exists
+        assert st.n_cells() == 0
+
+
+def test_missing_store(tmp_path):
+    with pytest.raises(InputError, match="no reach store here"):
+        RunStore.open(str(tmp_path))
+
+
+def test_garbage_file_is_input_error(tmp_path):
+    (tmp_path / STORE_FILE).write_bytes(b"this is not sqlite at all" * 100)
+    with pytest.raises(InputError, match="corrupt or not a reach store") as ei:
+        RunStore.open(str(tmp_path))
+    assert STORE_FILE in ei.value.one_line() and "\n" not in ei.value.one_line()
+
+
+def test_foreign_sqlite_is_input_error(tmp_path):
+    conn = sqlite3.connect(tmp_path / STORE_FILE)
+    conn.execute("CREATE TABLE other (x INTEGER)")
+    conn.commit()
+    conn.close()
+    with pytest.raises(InputError, match="not a reach store"):
+        RunStore.open(str(tmp_path), create=True)
+
+
+def test_corrupt_row_is_input_error(tmp_path):
+    with RunStore.open(str(tmp_path), create=True) as st:
+        st.put_cell(0, _model(0), "h")
+    conn = sqlite3.connect(tmp_path / STORE_FILE)
+    conn.execute("UPDATE cells SET model='{broken' WHERE k=0")
+    conn.commit()
+    conn.close()
+    with RunStore.open(str(tmp_path)) as st, pytest.raises(InputError, match="corrupt JSON"):
+        st.cell(0)
+
+
+def test_unknown_cell(tmp_path):
+    with RunStore.open(str(tmp_path), create=True) as st, \
+            pytest.raises(InputError, match="cell_9 has not been computed"):
+        st.cell(9)
