@@ -1,0 +1,103 @@
+"""Front-end lookup of one grid cell's conformance query: in a vnngen benchmark folder, or a run.
+
+``bench_instance(DIR, cell)`` finds the row of the cell in ``DIR/pool.csv`` (every exported
+instance) or ``DIR/instances.csv`` (the seeded selection): vnngen names the property
+``vnnlib/cell_<k>.vnnlib`` (``.gz`` when gzipped), ``k`` the flat cell id; ``cell_<i>_<j>`` is
+translated to ``k`` through ``DIR/models.json`` (each model records its ``id`` and ``index``).
+
+``run_query(RUN, cell)`` asks vnngen's in-memory API (:func:`vnngen.query.query_for_cell`, io
+form) for the cell's Spec and the network file it is about; nothing is written. That path reads
+the reach run's store through vnngen, so it is imported only here, on demand: the verifier
+itself never imports ``reach``.
+"""
+from __future__ import annotations
+
+import json
+import os
+import re
+
+from checker.errors import InputError
+from checker.instance import read_instances
+
+__all__ = ["bench_instance", "run_query"]
+
+_FLAT = re.compile(r"(?:cell_)?(\d+)\Z")
+_MULTI = re.compile(r"cell_(\d+(?:_\d+)+)\Z")
+
+
+def _flat_id(folder: str, cell: str) -> str:
+    """`cell_<k>` for a cell argument, using DIR/models.json for `cell_<i>_<j>`."""
+    m = _FLAT.match(cell.strip())
+    if m:
+        return f"cell_{int(m.group(1))}"
+    m = _MULTI.match(cell.strip())
+    if not m:
+        raise InputError(f"unknown cell id {cell!r}", where="verify",
+                         fix="write cell_<k> or cell_<i>_<j>")
+    index = [int(v) for v in m.group(1).split("_")]
+    path = os.path.join(folder, "models.json")
+    try:
+        with open(path, encoding="utf-8") as fh:
+            models = json.load(fh)
+    except (OSError, ValueError):
+        raise InputError(f"{cell} needs {path} to translate the index", file=path,
+                         fix="use the flat id cell_<k>, or a folder written by vnngen") from None
+    for entry in models if isinstance(models, list) else []:
+        if isinstance(entry, dict) and list(entry.get("index", [])) == index:
+            return str(entry["id"])
+    raise InputError(f"no cell with index {index} in the benchmark", file=path,
+                     fix="list the cells with: python -m json.tool models.json")
+
+
+def _cell_of(vnnlib_path: str) -> str:
+    name = os.path.basename(vnnlib_path)
+    for ext in (".gz", ".vnnlib"):
+        name = name[: -len(ext)] if name.endswith(ext) else name
+    return name
+
+
+def bench_instance(folder: str, cell: str) -> tuple[str, str, float]:
+    """(onnx path, vnnlib path, timeout) of the cell's instance in a vnngen benchmark folder."""
+    if not os.path.isdir(folder):
+        raise InputError("benchmark folder not found", file=folder,
+                         fix="give a folder written by `vnngen export` (with instances.csv)")
+    want = _flat_id(folder, cell)
+    tables = [os.path.join(folder, n) for n in ("pool.csv", "instances.csv")]
+    tables = [t for t in tables if os.path.isfile(t)]
+    if not tables:
+        raise InputError("no pool.csv or instances.csv in the benchmark folder", file=folder,
+                         fix="give a folder written by `vnngen export`")
+    for table in tables:
+        for inst in read_instances(table):
+            if _cell_of(inst.vnnlib) == want:
+                return inst.onnx, inst.vnnlib, inst.timeout_s
+    raise InputError(f"{want} has no instance in this benchmark", file=tables[0],
+                     fix="pick a cell listed there (vnnlib/cell_<k>.vnnlib)")
+
+
+def run_query(run: str, cell: str):
+    """(Spec, network path, label) of the cell's io-form query built from a reach run."""
+    if not os.path.isdir(run):
+        raise InputError("run folder not found", file=run, fix="give a folder written by reach")
+    try:
+        from vnngen.query import query_for_cell
+    except ImportError as exc:
+        raise InputError(f"vnngen's in-memory query API is unavailable ({exc})", where="--run",
+                         fix="export the benchmark with vnngen and use --bench DIR") from None
+    foreign = _foreign_input_errors()
+    try:
+        bundle = query_for_cell(cell, run=run)
+    except foreign as exc:
+        raise InputError(exc.message, file=exc.file, where=exc.where, fix=exc.fix) from None
+    return bundle.spec, bundle.network_path, f"{run}:{bundle.cell}"
+
+
+def _foreign_input_errors() -> tuple[type[Exception], ...]:
+    """The InputError classes of vnngen and reach (same shape as ours, other packages)."""
+    out = []
+    for mod in ("vnngen.errors", "reach.errors"):
+        try:
+            out.append(__import__(mod, fromlist=["InputError"]).InputError)
+        except ImportError:
+            pass
+    return tuple(out)

@@ -1,0 +1,229 @@
+"""``checker``: decide VNN-COMP instances (ONNX network + VNN-LIB property) from the shell.
+
+Commands (``checker COMMAND --help`` explains each):
+
+    checker verify MODEL.onnx PROP.vnnlib [--timeout S] [--json] [--device cpu|cuda]
+    checker verify cell_123 --bench DIR     the cell's instance in a vnngen benchmark folder
+    checker verify cell_123 --run RUN       the cell's query built in memory from a reach run
+    checker batch instances.csv [--json]    a whole benchmark in one process
+
+Verdict words: ``sat`` (a counterexample exists and onnxruntime on the original file confirmed
+it), ``unsat`` (proved), ``timeout``, ``unknown``. Exit status 0 for every verdict; 2 for bad
+input (one line on stderr: file, place, fix; no traceback), 130 when interrupted. Only
+:class:`InputError` is caught: anything else is a bug and keeps its traceback.
+
+Start-up is kept cheap (one process per instance in VNN-COMP): this module imports only the
+standard library and the options dataclass; the parser, the engine and onnx load on first use.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from dataclasses import MISSING, fields
+
+from checker.errors import InputError
+from checker.options import VerifyOptions
+
+__all__ = ["main"]
+
+_EXPLICIT = {"timeout_s", "device"}          # options with their own documented flags
+
+
+def _add_engine_flags(p: argparse.ArgumentParser, timeout_help: str) -> None:
+    """--timeout, --device and one flag per other VerifyOptions field (help from its metadata)."""
+    p.add_argument("--timeout", type=float, metavar="S", help=timeout_help)
+    p.add_argument("--device", choices=["cpu", "cuda"], help="where bounds are computed "
+                   "(default cpu; cuda needs a GPU)")
+    p.add_argument("--json", action="store_true", help="machine-readable output (see above)")
+    p.add_argument("--no-cache", action="store_true", help="convert the ONNX file even if a "
+                   "converted copy is cached (the cache is keyed by the file's SHA-256)")
+    g = p.add_argument_group("engine options (defaults in parentheses)")
+    helps = VerifyOptions.help_texts()
+    for f in fields(VerifyOptions):
+        if f.name in _EXPLICIT or f.default is MISSING:
+            continue
+        g.add_argument("--" + f.name.replace("_", "-"), type=type(f.default), dest=f.name,
+                       metavar=type(f.default).__name__.upper(),
+                       help=f"{helps[f.name]} ({f.default})")
+
+
+def _parser() -> argparse.ArgumentParser:
+    top = argparse.ArgumentParser(
+        prog="checker", description=__doc__.split("\n\nStart-up")[0],
+        epilog="Example: checker verify net.onnx prop.vnnlib --timeout 60 --json",
+        formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = top.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    v = sub.add_parser(
+        "verify", help="decide one instance", formatter_class=argparse.RawDescriptionHelpFormatter,
+        description="Decide one instance. Prints sat, unsat, timeout or unknown; with --json one "
+        'object {"result", "seconds", "counterexample": {"X": [...], "Y": [...]} | null} '
+        "(seconds: reading + verifying).",
+        epilog="examples:\n  checker verify net.onnx prop.vnnlib --timeout 60\n"
+        "  checker verify cell_1290 --bench benchmarks/vnncomp_taxinet_default --json\n"
+        "  checker verify cell_10_10 --run runs/default")
+    v.add_argument("target", nargs="+", metavar="MODEL.onnx PROP.vnnlib | CELL",
+                   help="a network and a property (.gz accepted), or a cell id "
+                   "(cell_<k> or cell_<i>_<j>) with --bench or --run")
+    src = v.add_mutually_exclusive_group()
+    src.add_argument("--bench", metavar="DIR", help="vnngen benchmark folder holding the cell "
+                     "(DIR/pool.csv or DIR/instances.csv, DIR/vnnlib/cell_<k>.vnnlib)")
+    src.add_argument("--run", metavar="RUN", help="reach run folder: the cell's conformance "
+                     "query is built in memory (vnngen, io form)")
+    v.add_argument("-v", "--verbose", action="store_true", help="engine statistics on stderr")
+    _add_engine_flags(v, "wall-clock budget in seconds (default: the benchmark's timeout with "
+                      f"--bench, else {VerifyOptions().timeout_s:g})")
+    v.set_defaults(func=_cmd_verify)
+    b = sub.add_parser(
+        "batch", help="decide every instance of an instances.csv in one process",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        description="Decide every row 'onnx,vnnlib,timeout' of a VNN-COMP instances.csv (paths "
+        "relative to the csv's folder) in one process: one line per instance, then a summary. "
+        "With --json: one JSON object per instance, then {\"summary\": {...}}. A row with bad "
+        "input prints 'error' and the run goes on; the exit status is then 2.",
+        epilog="example:\n  checker batch ../shared/vnncomp2024/linearizenn/instances.csv")
+    b.add_argument("csv", metavar="instances.csv")
+    _add_engine_flags(b, "per-instance budget in seconds (default: the csv's timeout column)")
+    b.set_defaults(func=_cmd_batch)
+    return top
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``checker`` console script; returns the exit status."""
+    try:
+        args = _parser().parse_args(argv)
+    except SystemExit as exc:              # argparse: --help (0) or a usage error (2)
+        return int(exc.code or 0)
+    try:
+        return args.func(args)
+    except InputError as exc:
+        print(f"checker: error: {exc.one_line()}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("checker: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
+
+
+# --------------------------------------------------------------------------------------------
+
+
+def _options(args: argparse.Namespace, timeout_s: float | None) -> VerifyOptions:
+    """VerifyOptions from the flags given (the dataclass validates every value)."""
+    d = {f.name: getattr(args, f.name) for f in fields(VerifyOptions)
+         if f.name not in _EXPLICIT and getattr(args, f.name, None) is not None}
+    if args.device:
+        d["device"] = args.device
+    t = args.timeout if args.timeout is not None else timeout_s
+    if t is not None:
+        d["timeout_s"] = t
+    try:
+        return VerifyOptions(**d)
+    except InputError as exc:
+        flag = "--" + (exc.where or "").split(".")[-1].replace("_", "-").replace("timeout-s",
+                                                                                   "timeout")
+        raise InputError(exc.message, where=flag, fix=exc.fix) from None
+
+
+def _loader(args: argparse.Namespace):
+    """ONNX path -> Network, through the converted-network cache unless --no-cache."""
+    if args.no_cache:
+        from checker.io.onnx_graph import load_network
+        return load_network
+    from checker.io.network_cache import load_network_cached
+    return load_network_cached
+
+
+def _cmd_verify(args: argparse.Namespace) -> int:
+    from checker.instance import run_instance
+    t0 = time.perf_counter()
+    spec = None
+    if args.bench or args.run:
+        if len(args.target) != 1:
+            raise InputError(f"with --{'bench' if args.bench else 'run'} give one cell id, got "
+                             f"{len(args.target)} arguments", where="verify",
+                             fix="checker verify cell_123 --bench DIR")
+        if args.bench:
+            from checker.cells import bench_instance
+            onnx_path, vnnlib_path, timeout = bench_instance(args.bench, args.target[0])
+        else:
+            from checker.cells import run_query
+            spec, onnx_path, vnnlib_path = run_query(args.run, args.target[0])
+            timeout = None
+    else:
+        if len(args.target) != 2:
+            raise InputError(f"expected MODEL.onnx PROP.vnnlib, got {len(args.target)} "
+                             "argument(s)", where="verify",
+                             fix="checker verify net.onnx prop.vnnlib, or a cell id with --bench")
+        onnx_path, vnnlib_path = args.target
+        timeout = None
+    out = run_instance(onnx_path, vnnlib_path, _options(args, timeout), load=_loader(args),
+                       spec=spec)
+    out.seconds = time.perf_counter() - t0
+    if args.json:
+        print(json.dumps(out.as_json()))
+    else:
+        print(out.result)
+    if args.verbose:
+        print(json.dumps(out.stats, default=str), file=sys.stderr)
+    return 0
+
+
+def _cmd_batch(args: argparse.Namespace) -> int:
+    from checker.instance import read_instances, run_instance
+    t_wall = time.perf_counter()
+    rows = read_instances(args.csv)
+    folder = os.path.dirname(os.path.abspath(args.csv))
+    nets: dict[str, object] = {}
+    load_one = _loader(args)
+
+    def load(path: str):
+        if path not in nets:
+            nets[path] = load_one(path)
+        return nets[path]
+
+    bar = None
+    if not args.json and sys.stderr.isatty():
+        from tqdm import tqdm
+        bar = tqdm(total=len(rows), unit="inst", file=sys.stderr, leave=False)
+    emit = bar.write if bar is not None else print
+    counts = {k: 0 for k in ("sat", "unsat", "timeout", "unknown", "error")}
+    seconds: list[float] = []
+    for k, inst in enumerate(rows, start=1):
+        names = [os.path.relpath(p, folder) for p in (inst.onnx, inst.vnnlib)]
+        t0 = time.perf_counter()
+        try:
+            out = run_instance(inst.onnx, inst.vnnlib, _options(args, inst.timeout_s), load=load)
+            result, cex = out.result, out.as_json()["counterexample"]
+        except InputError as exc:
+            print(f"checker: error: {args.csv}:{inst.line}: {exc.one_line()}", file=sys.stderr)
+            result, cex = "error", None
+        dt = time.perf_counter() - t0
+        counts[result] += 1
+        seconds.append(dt)
+        if args.json:
+            emit(json.dumps({"index": k, "onnx": names[0], "vnnlib": names[1], "result": result,
+                             "seconds": round(dt, 4), "counterexample": cex}))
+        else:
+            emit(f"[{k:{len(str(len(rows)))}d}/{len(rows)}] {result:<8s} {dt:8.2f} s  "
+                 f"{names[0]}  {names[1]}")
+        if bar is not None:
+            bar.update(1)
+    if bar is not None:
+        bar.close()
+    srt = sorted(seconds)
+    median = (srt[(len(srt) - 1) // 2] + srt[len(srt) // 2]) / 2
+    summary = {"instances": len(rows), **counts, "total_s": round(sum(seconds), 3),
+               "median_s": round(median, 4), "wall_s": round(time.perf_counter() - t_wall, 3)}
+    if args.json:
+        print(json.dumps({"summary": summary}))
+    else:
+        print(f"{len(rows)} instances: " + ", ".join(f"{counts[k]} {k}" for k in counts) +
+              f"; total {summary['total_s']:.2f} s, median {median:.2f} s, "
+              f"wall {summary['wall_s']:.2f} s")
+    return 2 if counts["error"] else 0

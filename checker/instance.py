@@ -1,0 +1,108 @@
+"""One VNN-COMP instance end to end (read, check, verify), and instances.csv files.
+
+Front-end helper shared by ``checker verify``, ``checker batch`` and the VNN-COMP adaptor: it
+reads the property (:mod:`checker.io.vnnlib`) before the network, so a malformed property fails
+in milliseconds; checks that the property declares exactly the network's inputs and outputs;
+and calls :func:`checker.verify.verify`. Nothing is decided here: the verdict, and the onnxruntime
+confirmation behind every ``sat``, come from the engine. Heavy modules (the engine, onnx) are
+imported on first use so that a front end's start-up stays cheap.
+"""
+from __future__ import annotations
+
+import csv
+import os
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+from checker.errors import InputError
+
+__all__ = ["Instance", "Outcome", "read_instances", "resolve_file", "run_instance"]
+
+
+@dataclass(frozen=True)
+class Instance:
+    """A row of instances.csv: network, property, timeout (paths resolved)."""
+
+    onnx: str
+    vnnlib: str
+    timeout_s: float
+    line: int = 0
+
+
+@dataclass
+class Outcome:
+    """Verdict word, seconds (reading + verifying), counterexample (x list, y list) or None."""
+
+    result: str
+    seconds: float
+    counterexample: tuple[list[float], list[float]] | None = None
+    stats: dict | None = None
+
+    def as_json(self) -> dict:
+        """The ``--json`` object of ``checker verify``."""
+        cex = None
+        if self.counterexample is not None:
+            cex = {"X": self.counterexample[0], "Y": self.counterexample[1]}
+        return {"result": self.result, "seconds": round(self.seconds, 4), "counterexample": cex}
+
+
+def resolve_file(folder: str, rel: str, what: str, where: str | None = None) -> str:
+    """folder/rel, or folder/rel.gz when only the gzipped file exists (as benchmarks ship)."""
+    path = os.path.join(folder, rel)
+    for cand in (path, path + ".gz"):
+        if os.path.isfile(cand):
+            return cand
+    raise InputError(f"{what} {rel!r} not found (nor {rel}.gz)", file=where or path,
+                     fix="paths in instances.csv are relative to the csv's folder")
+
+
+def read_instances(csv_path: str) -> list[Instance]:
+    """Rows onnx,vnnlib,timeout of a VNN-COMP instances.csv, paths relative to its folder."""
+    if not os.path.isfile(csv_path):
+        raise InputError("file not found", file=csv_path, fix="give the benchmark's instances.csv")
+    folder = os.path.dirname(os.path.abspath(csv_path))
+    out = []
+    with open(csv_path, newline="", encoding="utf-8") as fh:
+        for n, row in enumerate(csv.reader(fh), start=1):
+            row = [c.strip() for c in row]
+            if not any(row) or row[0].startswith("#"):
+                continue
+            try:
+                timeout = float(row[2]) if len(row) == 3 else float("nan")
+            except ValueError:
+                timeout = float("nan")
+            if len(row) != 3 or not timeout > 0:
+                raise InputError(f"expected 'onnx,vnnlib,timeout' with a timeout > 0, got "
+                                 f"{','.join(row)!r}", file=csv_path, where=str(n),
+                                 fix="one instance per line, no header, as VNN-COMP writes them")
+            where = f"{csv_path}:{n}"
+            out.append(Instance(resolve_file(folder, row[0], "network", where),
+                                resolve_file(folder, row[1], "property", where), timeout, n))
+    if not out:
+        raise InputError("no instances listed", file=csv_path, fix="add onnx,vnnlib,timeout rows")
+    return out
+
+
+def run_instance(onnx_path: str, vnnlib_path: str, options, *,
+                 load: Callable[[str], object] | None = None,
+                 spec=None) -> Outcome:
+    """Read (unless spec is given), check sizes, verify; InputError on bad input."""
+    from checker.io.vnnlib import check_sizes, read_vnnlib
+    t0 = time.perf_counter()
+    if spec is None:
+        spec = read_vnnlib(vnnlib_path)
+    if load is None:
+        from checker.io.onnx_graph import load_network as load
+    network = load(onnx_path)
+    check_sizes(spec, network.n_inputs, network.n_outputs, vnnlib_path, onnx_path)
+    from checker.verify import verify
+    res = verify(network, spec, options)
+    cex = None
+    if res.verdict.value == "sat" and res.counterexample is None:
+        from checker.errors import SoundnessViolation
+        raise SoundnessViolation("the engine answered sat without a counterexample")
+    if res.counterexample is not None:
+        x, y = res.counterexample
+        cex = ([float(v) for v in x], [float(v) for v in y])
+    return Outcome(res.verdict.value, time.perf_counter() - t0, cex, dict(res.stats))
