@@ -8,40 +8,62 @@ set. With w = (x, φ) and Δw = w - w*, Taylor's theorem with Lagrange remainder
 
 so L_i ∈ ½ Σ_j [H_ijj]·[Δw_j]² + Σ_{j<k} [H_ijk]·[Δw_j]·[Δw_k] when [H] bounds the Hessians over a
 box holding the whole segment (the caller passes the hull of w* and the set) and [Δw] bounds Δw.
+The plant lists only the entries that can be non-zero (``DifferentiablePlant.hessian_bounds``).
 
-Why sound: interval arithmetic over those enclosures, with the squares taken as squares (an
-interval [a]² ⊆ [a]·[a] still contains every Δw_j²), and a final relative widening of 1e-10 of
-the magnitudes plus a denormal floor, which covers the float rounding of the at most (n+1)² + 1
-products and sums (relative error below 1e-14).
+Why sound: interval arithmetic over those enclosures, with squares taken as squares (the
+interval [a]² still contains every Δw_j²), and a final widening of 1e-10 of the summed
+magnitudes plus a denormal floor, which covers the float rounding of the few products and sums
+(each of relative error 2^-53).
 """
 from __future__ import annotations
 
-import numpy as np
+from collections.abc import Sequence
 
 __all__ = ["lagrange_remainder"]
 
+_INF = float("inf")
 
-def lagrange_remainder(hessian_bounds: np.ndarray, dw_lo: np.ndarray, dw_hi: np.ndarray
-                       ) -> tuple[np.ndarray, np.ndarray]:
-    """Bounds (lo, hi), each (n,), of ½ Δwᵀ H_i Δw over H ∈ hessian_bounds (n, m, m, 2), Δw ∈ box."""
-    if not (np.all(np.isfinite(hessian_bounds)) and np.all(np.isfinite(dw_lo))
-            and np.all(np.isfinite(dw_hi))):
-        n = hessian_bounds.shape[0]
-        return np.full(n, -np.inf), np.full(n, np.inf)
-    # products [Δw_j]·[Δw_k] with the diagonal as squares
-    c = np.stack([np.multiply.outer(dw_lo, dw_lo), np.multiply.outer(dw_lo, dw_hi),
-                  np.multiply.outer(dw_hi, dw_lo), np.multiply.outer(dw_hi, dw_hi)])
-    p_lo, p_hi = c.min(axis=0), c.max(axis=0)
-    sq_hi = np.maximum(dw_lo * dw_lo, dw_hi * dw_hi)
-    sq_lo = np.where((dw_lo <= 0) & (dw_hi >= 0), 0.0, np.minimum(dw_lo * dw_lo, dw_hi * dw_hi))
-    m = dw_lo.shape[0]
-    diag = np.arange(m)
-    p_lo[diag, diag], p_hi[diag, diag] = sq_lo, sq_hi
-    # weights: ½ on the diagonal, 1 on j < k, 0 below (H is symmetric)
-    w = np.triu(np.ones((m, m)), 1) + 0.5 * np.eye(m)
-    h_lo, h_hi = hessian_bounds[..., 0], hessian_bounds[..., 1]
-    t = np.stack([h_lo * p_lo, h_lo * p_hi, h_hi * p_lo, h_hi * p_hi])
-    t_lo, t_hi = t.min(axis=0) * w, t.max(axis=0) * w
-    lo, hi = t_lo.sum(axis=(1, 2)), t_hi.sum(axis=(1, 2))
-    slack = 1e-10 * (np.abs(t_lo).sum(axis=(1, 2)) + np.abs(t_hi).sum(axis=(1, 2))) + 1e-300
-    return lo - slack, hi + slack
+
+def _mul(a_lo: float, a_hi: float, b_lo: float, b_hi: float) -> tuple[float, float]:
+    """Interval product (round to nearest; the caller widens)."""
+    p = (a_lo * b_lo, a_lo * b_hi, a_hi * b_lo, a_hi * b_hi)
+    return min(p), max(p)
+
+
+def _square(lo: float, hi: float) -> tuple[float, float]:
+    """{x² : x ∈ [lo, hi]}."""
+    a, b = lo * lo, hi * hi
+    return (0.0 if lo <= 0.0 <= hi else min(a, b)), max(a, b)
+
+
+def lagrange_remainder(hessian: Sequence[tuple[int, int, int, float, float]], n: int,
+                       dw_lo: Sequence[float], dw_hi: Sequence[float]
+                       ) -> tuple[list[float], list[float]]:
+    """Bounds (lo, hi) of ½ Δwᵀ H_i Δw, i < n, for the sparse Hessian bounds and Δw ∈ [dw_lo, dw_hi]."""
+    for v in dw_lo:
+        if not -_INF < v < _INF:
+            return [-_INF] * n, [_INF] * n
+    for v in dw_hi:
+        if not -_INF < v < _INF:
+            return [-_INF] * n, [_INF] * n
+    lo = [0.0] * n
+    hi = [0.0] * n
+    mag = [0.0] * n
+    for i, j, k, h_lo, h_hi in hessian:
+        if not (-_INF < h_lo <= h_hi < _INF):
+            return [-_INF] * n, [_INF] * n
+        if j == k:
+            p_lo, p_hi = _square(dw_lo[j], dw_hi[j])
+            t_lo, t_hi = _mul(h_lo, h_hi, p_lo, p_hi)
+            t_lo, t_hi = 0.5 * t_lo, 0.5 * t_hi
+        else:
+            p_lo, p_hi = _mul(dw_lo[j], dw_hi[j], dw_lo[k], dw_hi[k])
+            t_lo, t_hi = _mul(h_lo, h_hi, p_lo, p_hi)
+        lo[i] += t_lo
+        hi[i] += t_hi
+        mag[i] += abs(t_lo) + abs(t_hi)
+    for i in range(n):
+        s = 1e-10 * mag[i] + 1e-300
+        lo[i] -= s
+        hi[i] += s
+    return lo, hi

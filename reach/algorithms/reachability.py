@@ -39,21 +39,18 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from enum import Enum
 from fractions import Fraction
 
 import numpy as np
 
-from reach.algorithms.abstraction_error import lagrange_remainder
-from reach.algorithms.taylor_enclosure import taylor_enclosure
-from reach.sets.zonotope import Zonotope, box_radius, girard_reduce
+from reach.algorithms.conservative_linearization import LinearizationRun, ReachStatus
+from reach.sets.zonotope import Zonotope
 from reach.systems.closed_loop import DifferentiablePlant
 from reach.systems.linear_controller import LinearControllerModel
 
 __all__ = ["ReachOptions", "ReachStatus", "ReachResult", "reach_step"]
 
-_REL = 1e-12
-_TINY = 1e-300
+_MAX_GENERATORS = 4000
 
 
 def _check(name: str, ok: bool, allowed: str, value: object) -> None:
@@ -91,14 +88,6 @@ class ReachOptions:
                and 0 < self.error_margin <= 10, "a number in (0, 10]", self.error_margin)
         _check("max_radius", isinstance(self.max_radius, (int, float))
                and 0 < self.max_radius < math.inf, "a finite number > 0", self.max_radius)
-
-
-class ReachStatus(Enum):
-    """How a one-step computation ended."""
-
-    OK = "ok"
-    LEFT_REGION = "left_region"
-    EXPLODED = "exploded"
 
 
 @dataclass(frozen=True, eq=False)
@@ -152,157 +141,13 @@ def reach_step(plant: DifferentiablePlant, model: LinearControllerModel, init_bo
     reg = None if region is None else np.asarray(region, dtype=float)
     if reg is not None and reg.shape != (n, 2):
         raise ValueError(f"reach_step: region must have shape ({n}, 2), got {reg.shape}")
+    if options.zonotope_order * n > _MAX_GENERATORS:
+        raise ValueError(f"reach_step: zonotope_order·n = {options.zonotope_order * n} exceeds "
+                         f"{_MAX_GENERATORS} (the rounding margins assume fewer generators)")
     k_steps, r = _steps(float(horizon_s), options.step_s)
-    return _Run(plant, model, box0, k_steps, r, float(horizon_s), options, reg).run()
-
-
-class _Run:
-    """The state of one reach_step call (plain arrays; the hot loop avoids object overhead)."""
-
-    def __init__(self, plant: DifferentiablePlant, model: LinearControllerModel, box0: np.ndarray,
-                 k_steps: int, r: float, horizon_s: float, options: ReachOptions,
-                 region: np.ndarray | None) -> None:
-        self.plant, self.opt, self.region = plant, options, region
-        self.k_steps, self.r = k_steps, r
-        self.time_err = float(Fraction(r) * k_steps - Fraction(horizon_s)) * (1 + 1e-9)
-        self.a = model.slope.astype(float)
-        self.b = model.intercept
-        u_lo, u_hi = model.residual_bounds
-        self.u_mid = 0.5 * (u_lo + u_hi)
-        self.u_rad = float(np.nextafter(max(u_hi - self.u_mid, self.u_mid - u_lo), np.inf))
-        z0 = Zonotope.from_box(box0)
-        self.c, self.g = z0.center, z0.generators
-        self.n = box0.shape[0]
-        self.boxes = np.empty((k_steps, self.n, 2))
-        self.err_lo = np.zeros(self.n)
-        self.err_hi = np.zeros(self.n)
-        self.iterations = 0
-
-    def result(self, status: ReachStatus, k_done: int, message: str = "",
-               exit_step: int | None = None) -> ReachResult:
-        """Pack the outcome."""
-        final = Zonotope(self.c, self.g) if status is ReachStatus.OK else None
-        return ReachResult(status, final, None if final is None else final.box(),
-                           self.boxes[:k_done].copy(), exit_step, self.r, self.k_steps, message,
-                           self.iterations)
-
-    def run(self) -> ReachResult:
-        """All steps; stop at the first that leaves the region or explodes."""
-        for k in range(self.k_steps):
-            msg = self.step(k, last=k == self.k_steps - 1)
-            if msg:
-                return self.result(ReachStatus.EXPLODED, k, f"step {k}: {msg}")
-            bk = self.boxes[k]
-            if not np.all(np.isfinite(bk)) or np.any(bk[:, 1] - bk[:, 0] > 2 * self.opt.max_radius):
-                return self.result(ReachStatus.EXPLODED, k + 1, f"step {k}: set wider than "
-                                   f"2*max_radius={2 * self.opt.max_radius}")
-            reg = self.region
-            if reg is not None and (np.any(bk[:, 0] < reg[:, 0]) or np.any(bk[:, 1] > reg[:, 1])):
-                return self.result(ReachStatus.LEFT_REGION, k + 1,
-                                   f"time-interval set {k} leaves the region", exit_step=k)
-        return self.result(ReachStatus.OK, self.k_steps)
-
-    def step(self, k: int, last: bool) -> str:
-        """One conservative-linearization step from (c, g); '' on success, else why it failed."""
-        plant, a, r, c, g = self.plant, self.a, self.r, self.c, self.g
-        phi_c = float(a @ c) + self.b + self.u_mid
-        f_c = plant.f(c[None, :], np.array([phi_c]))[0]
-        xs = c + f_c * (0.5 * r)
-        phis = float(a @ xs) + self.b + self.u_mid
-        fs = plant.f(xs[None, :], np.array([phis]))[0]
-        fx, fphi = plant.jacobian(xs, phis)
-        a_mat = fx + np.outer(fphi, a)
-        if not (np.all(np.isfinite(fs)) and np.all(np.isfinite(a_mat))):
-            return "linearization point outside the plant's domain"
-        te = taylor_enclosure(a_mat, r, self.opt.taylor_terms)
-        if te is None:
-            return f"‖A‖·r too large for the Taylor remainder (‖A‖ = {np.abs(a_mat).max():.3g})"
-        abs_a = np.abs(a)
-        abs_b = np.abs(fphi)
-        # rounding of φ* = a·x* + b + u*, folded into the input radius
-        u_rad = (self.u_rad + _REL * (float(abs_a @ np.abs(xs)) + abs(self.b) + abs(self.u_mid)
-                                      + abs(phis)) + _TINY)
-        cy = c - xs
-        gy1 = te.exp @ g
-        r0rad = box_radius(g)
-        r1rad = box_radius(gy1)
-        y0abs = np.abs(cy) + r0rad
-        s0 = float(np.abs(a @ g).sum()) if g.shape[1] else 0.0
-        s1 = float(np.abs(a @ gy1).sum()) if g.shape[1] else 0.0
-        ac0 = float(a @ cy)
-        bu = abs_b * u_rad
-        hom = te.exp_rad @ y0abs
-        corr_hom = te.corr_state @ y0abs
-        lin_mag = 1.0 + np.abs(fs)
-        abs_amat1 = np.abs(a_mat) + 1.0
-        err_lo, err_hi = self.err_lo, self.err_hi
-        margin = self.opt.error_margin
-        for _ in range(self.opt.max_error_iterations):
-            self.iterations += 1
-            s_lo, s_hi, dphi_lo, dphi_hi, cy1, fin = self._sets(
-                te, cy, r0rad, r1rad, s0, s1, ac0, abs_a, bu, u_rad, hom, corr_hom, fs, err_lo, err_hi)
-            w_lo = np.append(xs + np.minimum(s_lo, 0.0), phis + min(dphi_lo, 0.0))
-            w_hi = np.append(xs + np.maximum(s_hi, 0.0), phis + max(dphi_hi, 0.0))
-            hb = plant.hessian_bounds(np.stack([w_lo, w_hi], axis=1))
-            l_lo, l_hi = lagrange_remainder(hb, np.append(s_lo, dphi_lo), np.append(s_hi, dphi_hi))
-            ymax = np.maximum(np.abs(s_lo), np.abs(s_hi))
-            slack = _REL * (lin_mag + abs_amat1 @ ymax + (abs_b + 1.0) * u_rad) + _TINY
-            l_lo, l_hi = l_lo - slack, l_hi + slack
-            if not (np.all(np.isfinite(l_lo)) and np.all(np.isfinite(l_hi))):
-                return "abstraction error unbounded (set outside the plant's domain)"
-            if np.all(err_lo < l_lo) and np.all(l_hi < err_hi):
-                break
-            pad = margin * np.maximum(np.abs(l_lo), np.abs(l_hi)) + 1e-15
-            err_lo, err_hi = l_lo - pad, l_hi + pad
-        else:
-            return (f"abstraction-error bound did not converge in "
-                    f"{self.opt.max_error_iterations} iterations")
-        # the time-interval box, in x coordinates (outward)
-        self.boxes[k, :, 0] = np.nextafter(xs + s_lo, -np.inf)
-        self.boxes[k, :, 1] = np.nextafter(xs + s_hi, np.inf)
-        # next guess: the computed bound plus the margin; final set with the computed bound
-        pad = margin * np.maximum(np.abs(l_lo), np.abs(l_hi)) + 1e-15
-        self.err_lo, self.err_hi = l_lo - pad, l_hi + pad
-        cy1, fin, fmax = self._final(te, cy, hom, abs_b, u_rad, fs, l_lo, l_hi, a_mat, ymax)
-        gen_u = (fphi * (r * u_rad))[:, None]
-        rnd = _REL * (np.abs(xs) + np.abs(cy1) + np.abs(te.exp) @ (y0abs + r1rad) + fin) + _TINY
-        extra = fin + rnd + (fmax * self.time_err if last and self.time_err > 0 else 0.0)
-        self.c = xs + cy1
-        self.g = girard_reduce(np.concatenate([gy1, gen_u, np.diag(extra)], axis=1),
-                               self.opt.zonotope_order)
-        return ""
-
-    def _sets(self, te, cy, r0rad, r1rad, s0, s1, ac0, abs_a, bu, u_rad, hom, corr_hom, fs,
-              err_lo, err_hi):  # noqa: ANN001, ANN202 - hot internal helper
-        """Time-interval box (y coords), Δφ range, nominal end center, final box terms."""
-        r = self.r
-        l_c = 0.5 * (err_lo + err_hi)
-        l_r = np.nextafter(0.5 * (err_hi - err_lo), np.inf)
-        cconst = fs + l_c
-        absc = np.abs(cconst)
-        cy1 = te.exp @ cy + te.integral @ cconst
-        vabs = bu + l_r
-        fin = hom + te.integral_rad @ absc + r * l_r + te.input_higher @ vabs
-        ti = fin + corr_hom + te.corr_input @ absc + r * bu
-        mag = np.abs(cy) + np.abs(cy1) + r0rad + r1rad + ti
-        ti = ti + _REL * mag + _TINY
-        s_lo = np.minimum(cy - r0rad, cy1 - r1rad) - ti
-        s_hi = np.maximum(cy + r0rad, cy1 + r1rad) + ti
-        ac1 = float(self.a @ cy1)
-        ext = float(abs_a @ ti) + u_rad + _REL * (float(abs_a @ mag) + s0 + s1)
-        dphi_lo = min(ac0 - s0, ac1 - s1) - ext
-        dphi_hi = max(ac0 + s0, ac1 + s1) + ext
-        return s_lo, s_hi, dphi_lo, dphi_hi, cy1, fin
-
-    def _final(self, te, cy, hom, abs_b, u_rad, fs, l_lo, l_hi, a_mat, ymax):  # noqa: ANN001, ANN202
-        """End-of-step center (y coords), box terms, and a bound of |f| over the step."""
-        r = self.r
-        l_c = 0.5 * (l_lo + l_hi)
-        l_r = np.nextafter(0.5 * (l_hi - l_lo), np.inf)
-        cconst = fs + l_c
-        absc = np.abs(cconst)
-        cy1 = te.exp @ cy + te.integral @ cconst
-        fin = hom + te.integral_rad @ absc + r * l_r + te.input_higher @ (abs_b * u_rad + l_r)
-        fmax = np.abs(fs) + np.abs(a_mat) @ ymax + abs_b * u_rad + np.maximum(np.abs(l_lo),
-                                                                              np.abs(l_hi))
-        return cy1, fin, fmax
+    run = LinearizationRun(plant, model, box0, k_steps, r, float(horizon_s), options, reg)
+    status, k_done, message = run.run()
+    final = Zonotope(np.array(run.c), run.g) if status is ReachStatus.OK else None
+    return ReachResult(status, final, None if final is None else final.box(),
+                       run.boxes[:k_done].copy(), run.exit_step, r, k_steps, message,
+                       run.iterations)

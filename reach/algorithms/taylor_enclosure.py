@@ -8,19 +8,21 @@ With a = ‖A‖∞·r and E = Σ_{i>η} aⁱ/i! ≤ a^{η+1}/(η+1)! / (1 - a/(
 valid for a < η+2; we require a ≤ (η+2)/2), every entry of every tail matrix is at most E:
 
 - e^{Ar} ∈ Σ_{i≤η} (Ar)ⁱ/i! ± E                                              (``exp``, ``exp_rad``)
-- T(r) = ∫₀ʳ e^{As} ds ∈ Σ_{i≤η} Aⁱ r^{i+1}/(i+1)! ± r·E                         (``integral``, …)
+- T(r) = ∫₀ʳ e^{As} ds ∈ Σ_{i≤η} Aⁱ r^{i+1}/(i+1)! ± r·E                  (``integral``, ``…_rad``)
 - homogeneous time-interval correction, for all t ∈ [0, r]:
   e^{At}y₀ - y₀ - (t/r)(e^{Ar} - I)y₀ = Σ_{i≥2} (tⁱ - t r^{i-1}) Aⁱ/i! y₀ with
-  tⁱ - t r^{i-1} ∈ [(i^{-i/(i-1)} - i^{-1/(i-1)}) rⁱ, 0]; so |…| ≤ F·|y₀|,
-  F = Σ_{2≤i≤η} |γᵢ| rⁱ |A|ⁱ/i! + E                                               (``corr_state``)
+  tⁱ - t r^{i-1} ∈ [-γᵢ rⁱ, 0], γᵢ = i^{-1/(i-1)} - i^{-i/(i-1)}; so |…| ≤ F·|y₀|,
+  F = Σ_{2≤i≤η} γᵢ rⁱ |A|ⁱ/i! + E                                                 (``corr_state``)
 - constant-input correction T(t)c - (t/r)T(r)c: |…| ≤ F̃·|c|,
-  F̃ = Σ_{2≤i≤η+1} |γᵢ| rⁱ |A|^{i-1}/i! + r·E                                      (``corr_input``)
+  F̃ = Σ_{2≤i≤η+1} γᵢ rⁱ |A|^{i-1}/i! + r·E                                        (``corr_input``)
 - time-varying input w(s) ∈ V, 0 ∈ V: ∫₀ʳ e^{A(r-s)}w(s) ds ∈ r·V ⊕ box(P·|V|),
-  P = Σ_{1≤i≤η} |A|ⁱ r^{i+1}/(i+1)! + r·E                                        (``input_higher``)
+  P = Σ_{1≤i≤η} |A|ⁱ r^{i+1}/(i+1)! + r·E                                      (``input_higher``)
+
+(|Aⁱ| ≤ |A|ⁱ entrywise, so the absolute bounds use powers of |A|.)
 
 Why sound in float64: the polynomial parts are evaluated in float; their rounding error is below
-1e-14 of Σ|A|ⁱrⁱ/i! (at most η+1 terms of 2x2..nxn products), and we add 1e-12 times that
-magnitude to the radii. The absolute-value bounds (F, F̃, P, E) are inflated by a relative 1e-10.
+1e-14 of Σ|A|ⁱrⁱ/i! (η+2 terms of small products), and we add 1e-12 times that magnitude to the
+radii. The absolute-value bounds (F, F̃, P) are inflated by a relative 1e-10 plus a denormal floor.
 """
 from __future__ import annotations
 
@@ -29,70 +31,95 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["TaylorEnclosure", "taylor_enclosure"]
+__all__ = ["TaylorEnclosure", "TaylorCoefficients", "taylor_enclosure"]
 
 _REL = 1e-12
 
 
-@dataclass(frozen=True, eq=False)
-class TaylorEnclosure:
-    """The matrices of one linear step; ``*_rad`` and ``corr_*``/``input_higher`` are ≥ 0."""
-
-    exp: np.ndarray
-    exp_rad: np.ndarray
-    integral: np.ndarray
-    integral_rad: np.ndarray
-    corr_state: np.ndarray
-    corr_input: np.ndarray
-    input_higher: np.ndarray
-
-
-def _gamma_abs(i: int) -> float:
-    """|i^{-i/(i-1)} - i^{-1/(i-1)}|, rounded up (the min of tⁱ - t r^{i-1} over [0, r], / rⁱ)."""
+def _gamma(i: int) -> float:
+    """γᵢ = i^{-1/(i-1)} - i^{-i/(i-1)} (> 0), rounded up: -min over t ∈ [0, r] of (tⁱ - t r^{i-1})/rⁱ."""
     return (i ** (-1.0 / (i - 1)) - i ** (-i / (i - 1.0))) * (1.0 + 1e-12)
 
 
-def taylor_enclosure(a_mat: np.ndarray, r: float, terms: int) -> TaylorEnclosure | None:
-    """Enclosures for ẏ = A y + c + w over one step r; None if ‖A‖r is too large for the tail."""
+@dataclass(frozen=True, eq=False)
+class TaylorCoefficients:
+    """Scalar weights of the matrix powers, fixed per (r, η): rows = outputs, columns = powers."""
+
+    r: float
+    terms: int
+    signed: np.ndarray    # (2, η+1): exp, integral (on Aⁱ)
+    absolute: np.ndarray  # (5, η+1): mag_exp, mag_int, corr_state, corr_input, input_higher (on |A|ⁱ)
+    stacked: np.ndarray   # (7, η+1): both
+
+    @classmethod
+    def make(cls, r: float, terms: int) -> TaylorCoefficients:
+        """Coefficients for step r and η = terms."""
+        p = terms + 1
+        signed = np.zeros((2, p))
+        absolute = np.zeros((5, p))
+        for i in range(terms + 1):
+            signed[0, i] = r ** i / math.factorial(i)
+            signed[1, i] = r ** (i + 1) / math.factorial(i + 1)
+        absolute[0], absolute[1] = signed[0], signed[1]
+        for i in range(2, terms + 1):
+            absolute[2, i] = _gamma(i) * r ** i / math.factorial(i)
+        for i in range(2, terms + 2):
+            absolute[3, i - 1] = _gamma(i) * r ** i / math.factorial(i)
+        absolute[4, 1:terms + 1] = signed[1, 1:terms + 1]
+        return cls(r, terms, signed, absolute, np.concatenate([signed, absolute]))
+
+
+@dataclass(frozen=True, eq=False)
+class TaylorEnclosure:
+    """The matrices of one linear step: ``exp`` is numpy (it maps the generators); the rest are
+    nested lists of floats (n×n), ``*_rad``, ``corr_*`` and ``input_higher`` entrywise ≥ 0."""
+
+    exp: np.ndarray
+    exp_list: list[list[float]]
+    exp_abs: list[list[float]]
+    exp_rad: list[list[float]]
+    integral: list[list[float]]
+    integral_abs: list[list[float]]
+    integral_rad: list[list[float]]
+    corr_state: list[list[float]]
+    corr_input: list[list[float]]
+    input_higher: list[list[float]]
+
+
+def taylor_enclosure(a_mat: np.ndarray, coef: TaylorCoefficients) -> TaylorEnclosure | None:
+    """Enclosures for ẏ = A y + c + w over one step; None if ‖A‖r is too large for the tail bound."""
     n = a_mat.shape[0]
-    a_norm = float(np.abs(a_mat).sum(axis=1).max()) * r * (1.0 + 1e-12)
+    r, terms = coef.r, coef.terms
+    abs_a = np.abs(a_mat)
+    a_norm = float(abs_a.sum(axis=1).max()) * r * (1.0 + 1e-12)
     if not math.isfinite(a_norm) or a_norm > 0.5 * (terms + 2):
         return None
     tail = a_norm ** (terms + 1) / math.factorial(terms + 1) / (1.0 - a_norm / (terms + 2))
     tail = tail * (1.0 + 1e-10) + 1e-300
-    abs_a = np.abs(a_mat)
-    power = np.eye(n)            # Aⁱ
-    abs_power = np.eye(n)        # |A|ⁱ (≥ |Aⁱ|)
-    exp = np.eye(n)
-    integral = np.eye(n) * r
-    mag_exp = np.eye(n)
-    mag_int = np.eye(n) * r
-    corr_state = np.zeros((n, n))
-    corr_input = np.zeros((n, n))
-    input_higher = np.zeros((n, n))
-    for i in range(1, terms + 2):
-        prev_abs = abs_power
-        if i <= terms:
-            power = power @ a_mat
-            abs_power = abs_power @ abs_a
-            ri = r ** i / math.factorial(i)
-            ri1 = r ** (i + 1) / math.factorial(i + 1)
-            exp = exp + power * ri
-            integral = integral + power * ri1
-            mag_exp = mag_exp + abs_power * ri
-            mag_int = mag_int + abs_power * ri1
-            input_higher = input_higher + abs_power * ri1
-            if i >= 2:
-                corr_state = corr_state + _gamma_abs(i) * abs_power * ri
-        if i >= 2:
-            corr_input = corr_input + _gamma_abs(i) * prev_abs * (r ** i / math.factorial(i))
+    # powers of the block matrix diag(A, |A|): one small matmul per power
+    m = np.zeros((2 * n, 2 * n))
+    m[:n, :n] = a_mat
+    m[n:, n:] = abs_a
+    pw = np.empty((terms + 1, 2 * n, 2 * n))
+    pw[0] = np.eye(2 * n)
+    for i in range(1, terms + 1):
+        np.matmul(pw[i - 1], m, out=pw[i])
+    both = (coef.stacked @ pw.reshape(terms + 1, 4 * n * n)).reshape(7, 2 * n, 2 * n)
+    exp = both[0, :n, :n]
+    s = both[:2, :n, :n].tolist()
+    t = both[2:, n:, n:].tolist()
     inflate = 1.0 + 1e-10
+    rng = range(n)
+    rt = r * tail
     return TaylorEnclosure(
         exp=exp,
-        exp_rad=tail + _REL * mag_exp,
-        integral=integral,
-        integral_rad=r * tail + _REL * mag_int,
-        corr_state=(corr_state + tail) * inflate,
-        corr_input=(corr_input + r * tail) * inflate,
-        input_higher=(input_higher + r * tail) * inflate,
+        exp_list=s[0],
+        exp_abs=[[abs(v) for v in row] for row in s[0]],
+        exp_rad=[[tail + _REL * t[0][i][j] for j in rng] for i in rng],
+        integral=s[1],
+        integral_abs=[[abs(v) for v in row] for row in s[1]],
+        integral_rad=[[rt + _REL * t[1][i][j] for j in rng] for i in rng],
+        corr_state=[[(t[2][i][j] + tail) * inflate + 1e-300 for j in rng] for i in rng],
+        corr_input=[[(t[3][i][j] + rt) * inflate + 1e-300 for j in rng] for i in rng],
+        input_higher=[[(t[4][i][j] + rt) * inflate + 1e-300 for j in rng] for i in rng],
     )

@@ -42,14 +42,14 @@ def rounding_box_of_map(matrix: np.ndarray, center: np.ndarray, generators: np.n
     return np.nextafter(gamma * mag * (1.0 + 1e-10), np.inf) + 1e-300
 
 
-def girard_reduce(generators: np.ndarray, order: int) -> np.ndarray:
-    """Girard's reduction to at most ``order``·n generators (sound enclosure)."""
+def girard_reduce(generators: np.ndarray, max_generators: int) -> np.ndarray:
+    """Girard's reduction to at most ``max_generators`` (≥ n) generators (sound enclosure)."""
     n, m = generators.shape
-    if m <= order * n:
+    if m <= max_generators:
         return generators
     absg = np.abs(generators)
     score = absg.sum(axis=0) - absg.max(axis=0)
-    n_keep = order * n - n
+    n_keep = max_generators - n
     if n_keep > 0:
         idx = np.argpartition(score, m - n_keep)
         small, keep = idx[: m - n_keep], idx[m - n_keep:]
@@ -139,7 +139,7 @@ class Zonotope:
         """Girard-reduced enclosure with at most ``order``·n generators."""
         if order < 1:
             raise ValueError(f"Zonotope.reduce: order must be >= 1, got {order}")
-        return Zonotope(self.center, girard_reduce(self.generators, order))
+        return Zonotope(self.center, girard_reduce(self.generators, order * self.dim))
 
     def contained_in_box(self, box: np.ndarray) -> bool:
         """True if the (outward) interval hull lies in the closed box (n, 2)."""

@@ -10,6 +10,7 @@ input vector is formed from (latents, states) and what its output means.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from collections.abc import Sequence
 from typing import Protocol
 
 import numpy as np
@@ -80,15 +81,22 @@ class DifferentiablePlant(Plant, Protocol):
 
     Derivatives are taken in w = (x, φ). ``hessian_bounds`` must be *sound*: every second
     derivative of f over the box lies in the returned interval (outward rounded), and it returns
-    infinite bounds where f is undefined on the box.
+    infinite bounds where f is undefined on the box. Point methods take and return Python floats:
+    the reach engine calls them once per 0.01 s step, where numpy's per-call cost would dominate.
     """
 
-    def jacobian(self, x: np.ndarray, phi: float) -> tuple[np.ndarray, np.ndarray]:
-        """(∂f/∂x (n, n), ∂f/∂φ (n,)) at one point (float rounding allowed: nearest)."""
+    def value_and_jacobian(self, x: Sequence[float], phi: float
+                           ) -> tuple[list[float], list[list[float]], list[float]]:
+        """(f (n,), ∂f/∂x (n×n), ∂f/∂φ (n,)) at one point, as Python floats (round to nearest).
+
+        Infinite values where f is undefined there.
+        """
         ...
 
-    def hessian_bounds(self, box: np.ndarray) -> np.ndarray:
-        """Bounds (n, n+1, n+1, 2) of ∂²f_i/∂w_j∂w_k over the box (n+1, 2) of w = (x, φ)."""
+    def hessian_bounds(self, lo: Sequence[float], hi: Sequence[float]
+                       ) -> list[tuple[int, int, int, float, float]]:
+        """Sparse outward bounds (i, j, k, lo, hi), j ≤ k, of ∂²f_i/∂w_j∂w_k over the box
+        [lo, hi] of w = (x, φ) (length n+1); unlisted entries are zero on the whole box."""
         ...
 
 

@@ -19,6 +19,7 @@ well beyond libm's few-ulp errors and the rounding of θ·d.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -68,33 +69,43 @@ class TaxiNetPlant:
         dtheta = self.turn_gain * np.tan(np.asarray(phi, dtype=float) * DEG)
         return np.stack([dp, dtheta], axis=1)
 
-    def jacobian(self, x: np.ndarray, phi: float) -> tuple[np.ndarray, np.ndarray]:
-        """(∂f/∂x (2, 2), ∂f/∂φ (2,)) at one point x = [p, θ], φ in degrees."""
-        dp_dtheta = self.v * DEG * math.cos(float(x[1]) * DEG)
-        c = math.cos(float(phi) * DEG)
-        dth_dphi = self.turn_gain * DEG / (c * c) if c != 0.0 else math.inf
-        return np.array([[0.0, dp_dtheta], [0.0, 0.0]]), np.array([0.0, dth_dphi])
+    def value_and_jacobian(self, x: Sequence[float], phi: float
+                           ) -> tuple[list[float], list[list[float]], list[float]]:
+        """(f, ∂f/∂x, ∂f/∂φ) at one point x = [p, θ], φ in degrees, as Python floats."""
+        th = float(x[1]) * DEG
+        ph = float(phi) * DEG
+        c = math.cos(ph)
+        if abs(float(phi)) >= _PHI_MAX_DEG:
+            inf = math.inf
+            return [inf, inf], [[inf, inf], [inf, inf]], [inf, inf]
+        k = self.turn_gain
+        return ([self.v * math.sin(th), k * math.tan(ph)],
+                [[0.0, self.v * DEG * math.cos(th)], [0.0, 0.0]],
+                [0.0, k * DEG / (c * c)])
 
-    def hessian_bounds(self, box: np.ndarray) -> np.ndarray:
-        """Interval bounds (2, 3, 3, 2) of ∂²f_i/∂w_j∂w_k over the box (3, 2) of w = (p, θ, φ).
+    def hessian_bounds(self, lo: Sequence[float], hi: Sequence[float]
+                       ) -> list[tuple[int, int, int, float, float]]:
+        """Sparse bounds (i, j, k, lo, hi), j ≤ k, of ∂²f_i/∂w_j∂w_k over the box of w = (p, θ, φ).
 
-        Infinite where f is undefined or ill-conditioned (|φ| ≥ 89.9°).
+        Entries not listed are zero everywhere; infinite bounds where |φ| may reach 89.9°.
         """
-        h = np.zeros((2, 3, 3, 2))
-        s_lo, s_hi = _sin_deg_bounds(float(box[1, 0]), float(box[1, 1]))
-        k1 = self.v * DEG * DEG * (1.0 + _REL)
-        h[0, 1, 1] = (-k1 * s_hi if s_hi >= 0 else -k1 * s_hi / (1.0 + _REL) ** 2,
-                      -k1 * s_lo if s_lo <= 0 else -k1 * s_lo / (1.0 + _REL) ** 2)
-        f_lo, f_hi = float(box[2, 0]), float(box[2, 1])
+        s_lo, s_hi = _sin_deg_bounds(float(lo[1]), float(hi[1]))
+        k1 = self.v * DEG * DEG
+        k1_up, k1_dn = k1 * (1.0 + _REL), k1 * (1.0 - _REL)
+        # -k1·sin over [s_lo, s_hi], with k1 itself known to a relative _REL
+        h_lo = -(k1_up if s_hi >= 0 else k1_dn) * s_hi
+        h_hi = -(k1_up if s_lo <= 0 else k1_dn) * s_lo
+        out = [(0, 1, 1, h_lo - 1e-300, h_hi + 1e-300)]
+        f_lo, f_hi = float(lo[2]), float(hi[2])
         if not (-_PHI_MAX_DEG < f_lo and f_hi < _PHI_MAX_DEG):
-            h[1, 2, 2] = (-math.inf, math.inf)
-            return h
+            out.append((1, 2, 2, -math.inf, math.inf))
+            return out
         k2 = 2.0 * self.turn_gain * DEG * DEG
         t_lo, t_hi = math.tan(f_lo * DEG), math.tan(f_hi * DEG)
         g_lo, g_hi = k2 * (t_lo + t_lo ** 3), k2 * (t_hi + t_hi ** 3)
         slack = 1e-13 * (1.0 + k2 * (1.0 + t_lo * t_lo + t_hi * t_hi) ** 2)
-        h[1, 2, 2] = (g_lo - 1e-11 * abs(g_lo) - slack, g_hi + 1e-11 * abs(g_hi) + slack)
-        return h
+        out.append((1, 2, 2, g_lo - 1e-11 * abs(g_lo) - slack, g_hi + 1e-11 * abs(g_hi) + slack))
+        return out
 
 
 def taxinet(cells: tuple[int, int] = (128, 128), v: float = 5.0, wheelbase: float = 5.0
