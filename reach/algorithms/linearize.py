@@ -94,8 +94,8 @@ def _draw(gamma: np.ndarray, n: int, contract: NetworkContract, rng: np.random.G
 
     Without ``previous``: γ's corners + uniform points of γ. With a previous sample set over
     γ₀ ⊆ γ: a uniform point of γ lies in γ₀ with probability p = vol γ₀ / vol γ and is then
-    uniform in γ₀, else uniform in γ \ γ₀. So we keep Binomial(N, p) of the previous iid points
-    and draw the rest uniformly in γ \ γ₀ (rejection from γ): the same distribution as a fresh
+    uniform in γ₀, else uniform in γ − γ₀. So we keep Binomial(N, p) of the previous iid points
+    and draw the rest uniformly in γ − γ₀ (rejection from γ): the same distribution as a fresh
     draw, at a fraction 1 − p of the network calls.
     """
     lo, hi = np.asarray(contract.latent_low), np.asarray(contract.latent_high)
