@@ -7,9 +7,11 @@ import numpy as np
 import pytest
 
 from checker.io.onnx_graph import load_network
-from checker.options import VerifyOptions
 from checker.spec import Verdict
-from checker.verify import verify
+
+# interface #4 (checker engine, built concurrently): skip only while it is not in the tree
+verify = pytest.importorskip("checker.verify").verify
+VerifyOptions = pytest.importorskip("checker.options").VerifyOptions
 from tests.conftest import PAPER_ONNX, SHARED
 from tests.vnngen.conftest import synthetic_models
 from vnngen.network import Form, read_onnx, run_onnx
