@@ -1,0 +1,96 @@
+"""The repo's ready-to-submit VNN-COMP benchmark for the default network (``make benchmark-folder``).
+
+``python -m vnngen.submission --out benchmarks/vnncomp_taxinet_default`` takes the cell models of
+a reach run (default ``runs/default``, what ``make run`` writes) or of ``--models FILE``, draws a
+seeded sample of cells that have a model (default 48), and exports them in the skip form over
+γ × latents (the sound domain) with the run's network, else the shipped default network. The
+folder stays small (one network, one VNN-LIB file per sampled cell) and is rebuilt whole
+(atomically replaced) each time; ``instances.csv`` is the seed's <= 6 h selection and
+``generate_properties.py SEED`` redraws it.
+"""
+from __future__ import annotations
+
+import argparse
+import shlex
+import sys
+
+import numpy as np
+
+from checker.errors import InputError as CheckerInputError
+from reach.errors import InputError as ReachInputError
+from vnngen.check import check_benchmark
+from vnngen.errors import InputError
+from vnngen.layout import ExportOptions, ExportSummary, export_benchmark
+from vnngen.models import Domain
+from vnngen.network import Form
+from vnngen.query import resolve_models, resolve_network, resolve_system
+
+__all__ = ["build_submission", "main", "sample_cells"]
+
+DEFAULT_RUN = "runs/default"
+
+
+def sample_cells(available: list[int], n: int, seed: int) -> list[int]:
+    """``n`` of the ``available`` cells (all if fewer), drawn with ``seed``, sorted."""
+    if n < 1:
+        raise InputError(f"--cells must be >= 1, got {n}", where="--cells", fix="e.g. --cells 48")
+    avail = sorted(available)
+    if len(avail) <= n:
+        return avail
+    pick = np.random.default_rng(seed).choice(len(avail), size=n, replace=False)
+    return sorted(avail[int(i)] for i in pick)
+
+
+def build_submission(out: str, *, run: str | None = None, models: str | None = None,
+                     network: str | None = None, n_cells: int = 48, seed: int = 0,
+                     timeout_s: float = 300.0, command: str = "") -> ExportSummary:
+    """Export the sampled cells into ``out`` (replacing it) and check the result."""
+    if run is None and models is None:
+        run = DEFAULT_RUN
+    system = resolve_system("taxinet", None, run)
+    mset = resolve_models(system, models, run)
+    cells = sample_cells(list(mset.models), n_cells, seed)
+    net = resolve_network(network, mset)
+    opts = ExportOptions(form=Form.SKIP, domain=Domain.GAMMA, timeout_s=timeout_s, seed=seed)
+    prov = {"command": command or "python -m vnngen.submission",
+            "models_source": f"{mset.source} ({len(cells)} of {len(mset.models)} cells, "
+                             f"seed {seed})"}
+    summary = export_benchmark(mset.select(cells), system, net, out, opts, provenance=prov,
+                               force=True)
+    rep = check_benchmark(summary.out_dir)
+    if not rep.ok:
+        raise InputError(f"the built folder fails its check: {rep.problems[0]}", file=out,
+                         fix="report this; the exporter wrote an invalid folder")
+    return summary
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point: ``python -m vnngen.submission --out DIR``."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    p = argparse.ArgumentParser(prog="python -m vnngen.submission",
+                                description=__doc__.split("\n\n")[0])
+    p.add_argument("--out", required=True, metavar="DIR", help="folder to (re)build")
+    src = p.add_mutually_exclusive_group()
+    src.add_argument("--run", metavar="RUN", help=f"reach run folder (default: {DEFAULT_RUN})")
+    src.add_argument("--models", metavar="FILE", help="cell models JSON instead of a run")
+    p.add_argument("--network", metavar="PATH", help="controller ONNX (default: the run's, "
+                   "else the shipped default network)")
+    p.add_argument("--cells", type=int, default=48, help="how many cells to sample (default 48)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the sample and the selection")
+    p.add_argument("--timeout", type=float, default=300.0, help="per-instance timeout, s")
+    a = p.parse_args(argv)
+    try:
+        s = build_submission(a.out, run=a.run, models=a.models, network=a.network,
+                             n_cells=a.cells, seed=a.seed, timeout_s=a.timeout,
+                             command="python -m vnngen.submission " +
+                                     " ".join(shlex.quote(x) for x in argv))
+    except (InputError, ReachInputError, CheckerInputError) as exc:
+        print(f"vnngen.submission: error: {exc.one_line()}", file=sys.stderr)
+        return 2
+    print(f"{s.out_dir}: {s.n_instances} instances, {s.n_selected} in instances.csv "
+          f"({s.selected_timeout_s:g} s), {s.bytes_on_disk / 1e6:.1f} MB; checked")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
