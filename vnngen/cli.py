@@ -76,6 +76,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="per-instance timeout in seconds (default: %(default)g)")
     e.add_argument("--seed", type=int, default=0,
                    help="seed of the instances.csv selection (default: 0)")
+    e.add_argument("--verified-u", action="store_true",
+                   help="use each model's verified_U (paper_cells: U_after_verification_deg) "
+                   "where it has one, else U")
     e.add_argument("--gzip", action="store_true", help="store onnx/vnnlib files gzipped")
     e.add_argument("--force", action="store_true", help="replace DIR if it exists")
     e.add_argument("--json", action="store_true", help="print the summary as JSON")
@@ -105,7 +108,7 @@ def _grid(text: str | None) -> tuple[int, ...] | None:
 def _export(args: argparse.Namespace, argv: list[str]) -> int:
     """``vnngen export``."""
     system = resolve_system(args.system, _grid(args.grid), args.run)
-    mset = resolve_models(system, args.models, args.run)
+    mset = resolve_models(system, args.models, args.run, args.verified_u)
     cells = None if args.cells.strip() == "all" else parse_cell_spec(args.cells, system.grid)
     models = mset.select(cells)
     network = resolve_network(args.network, mset)

@@ -166,8 +166,13 @@ def _cell_of(text: Any, grid: Grid, where: str, source: str) -> int:
                          fix=f"the grid has cells cell_0 .. cell_{grid.n_cells - 1}") from None
 
 
-def parse_model_entry(entry: Any, grid: Grid, where: str, source: str) -> CellModel | int:
-    """One interface-#1 object -> CellModel, or its flat id when its model fields are null."""
+def parse_model_entry(entry: Any, grid: Grid, where: str, source: str,
+                      use_verified: bool = False) -> CellModel | int:
+    """One interface-#1 object -> CellModel, or its flat id when its model fields are null.
+
+    ``use_verified``: take ``verified_U`` (the U left after the checker re-bloated it) where the
+    entry has one, else ``U``.
+    """
     if not isinstance(entry, dict):
         raise InputError(f"a cell model must be a JSON object, got {type(entry).__name__}",
                          file=source, where=where, fix="see `vnngen export --help` for the fields")
@@ -189,11 +194,13 @@ def parse_model_entry(entry: Any, grid: Grid, where: str, source: str) -> CellMo
     gamma = _interval_box(entry["gamma"], n, where, source, "gamma")
     slope = _array(entry["slope"], (n,), where, source, "slope")
     intercept = _num(entry["intercept"], where, source, "intercept")
-    u = _array(entry["U"], (2,), where, source, "U")
+    u_key = "verified_U" if use_verified and entry.get("verified_U") is not None else "U"
+    u = _array(entry[u_key], (2,), where, source, u_key)
     return _build(grid, cell, box, gamma, slope, intercept, u, where, source)
 
 
-def _paper_entry(key: str, entry: Any, grid: Grid, source: str) -> CellModel:
+def _paper_entry(key: str, entry: Any, grid: Grid, source: str,
+                 use_verified: bool = False) -> CellModel:
     """One ``paper_cells.json`` item (2-D grids only) -> CellModel; box from the grid."""
     m = _PAPER_KEY.match(key)
     if not m or not isinstance(entry, dict):
@@ -220,11 +227,13 @@ def _paper_entry(key: str, entry: Any, grid: Grid, source: str) -> CellModel:
                           "gamma_p_m/gamma_theta_deg")
     slope = _array(entry["slope_deg_per_m_and_deg_per_deg"], (2,), key, source, "slope")
     intercept = _num(entry["intercept_deg"], key, source, "intercept_deg")
-    u = _array(entry["U_deg"], (2,), key, source, "U_deg")
+    u_key = "U_after_verification_deg" if use_verified and entry.get(
+        "U_after_verification_deg") is not None else "U_deg"
+    u = _array(entry[u_key], (2,), key, source, u_key)
     return _build(grid, cell, grid.box(cell), gamma, slope, intercept, u, key, source)
 
 
-def load_models(path: str, grid: Grid) -> ModelSet:
+def load_models(path: str, grid: Grid, use_verified: bool = False) -> ModelSet:
     """Read a models JSON (a list of cell models, one model, or paper_cells.json)."""
     if not os.path.isfile(path):
         raise InputError("models file not found", file=path, fix="pass an existing --models FILE")
@@ -240,7 +249,7 @@ def load_models(path: str, grid: Grid) -> ModelSet:
     without: list[int] = []
     if isinstance(data, list):
         for n, entry in enumerate(data):
-            got = parse_model_entry(entry, grid, f"[{n}]", path)
+            got = parse_model_entry(entry, grid, f"[{n}]", path, use_verified)
             k = got if isinstance(got, int) else got.cell
             if k in models or k in without:
                 raise InputError(f"cell_{k} appears twice", file=path, where=f"[{n}]",
@@ -251,7 +260,7 @@ def load_models(path: str, grid: Grid) -> ModelSet:
                 models[k] = got
     elif isinstance(data, dict):
         for key, entry in data.items():
-            model = _paper_entry(key, entry, grid, path)
+            model = _paper_entry(key, entry, grid, path, use_verified)
             if model.cell in models:
                 raise InputError(f"cell_{model.cell} appears twice", file=path, where=key,
                                  fix="keep one model per cell")
@@ -265,7 +274,7 @@ def load_models(path: str, grid: Grid) -> ModelSet:
     return ModelSet(models=models, without_model=tuple(sorted(without)), source=path)
 
 
-def models_from_run(run_dir: str, grid: Grid) -> ModelSet:
+def models_from_run(run_dir: str, grid: Grid, use_verified: bool = False) -> ModelSet:
     """Models of a reach run, read only through ``reach.store.RunStore``'s read API."""
     if not os.path.isdir(run_dir):
         raise InputError("run folder not found", file=run_dir, fix="pass --run RUN of `reach run`")
@@ -291,7 +300,7 @@ def models_from_run(run_dir: str, grid: Grid) -> ModelSet:
     models: dict[int, CellModel] = {}
     without: list[int] = []
     for n, row in enumerate(rows):
-        got = parse_model_entry(row, grid, f"cell row {n}", run_dir)
+        got = parse_model_entry(row, grid, f"cell row {n}", run_dir, use_verified)
         if isinstance(got, int):
             without.append(got)
         else:

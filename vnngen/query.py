@@ -64,12 +64,14 @@ def resolve_system(system: str = "taxinet", grid: tuple[int, ...] | None = None,
 
 
 def resolve_models(system: ClosedLoopSystem, models: str | None = None,
-                   run: str | None = None) -> ModelSet:
+                   run: str | None = None, use_verified: bool = False) -> ModelSet:
     """Models from exactly one of a models file and a run."""
     if (models is None) == (run is None):
         raise InputError("give exactly one source of cell models", where="--models/--run",
                          fix="pass --models FILE.json or --run RUN")
-    return load_models(models, system.grid) if models else models_from_run(run, system.grid)
+    if models:
+        return load_models(models, system.grid, use_verified)
+    return models_from_run(run, system.grid, use_verified)
 
 
 def resolve_network(network: str | None, model_set: ModelSet | None = None) -> str:
@@ -105,12 +107,13 @@ def _cell_index(cell: str | int, system: ClosedLoopSystem) -> int:
 def query_for_cell(cell: str | int, *, run: str | None = None, models: str | None = None,
                    network: str | None = None, form: Form | str = Form.IO,
                    domain: Domain | str = Domain.GAMMA, system: str = "taxinet",
-                   grid: tuple[int, ...] | None = None) -> CellQueryBundle:
+                   grid: tuple[int, ...] | None = None,
+                   use_verified: bool = False) -> CellQueryBundle:
     """The query of one cell (from a run or a models file) as Spec + network + VNN-LIB."""
     form = Form(form) if not isinstance(form, Form) else form
     domain = Domain(domain) if not isinstance(domain, Domain) else domain
     sysm = resolve_system(system, grid, run)
-    mset = resolve_models(sysm, models, run)
+    mset = resolve_models(sysm, models, run, use_verified)
     k = _cell_index(cell, sysm)
     model: CellModel = mset.select([k])[0]
     path = resolve_network(network, mset)

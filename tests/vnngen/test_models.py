@@ -113,3 +113,28 @@ def test_paper_form_errors(tmp_path):
     del item["U_deg"]
     with pytest.raises(InputError, match=r"0_0: paper cell is missing field\(s\) U_deg"):
         load_models(_write(tmp_path, {"0_0": item}), GRID)
+
+
+def test_verified_u(tmp_path):
+    a, b = synthetic_models([3, 4])
+    a["verified_U"] = [-5.0, 5.0]
+    path = _write(tmp_path, [a, b])
+    plain = load_models(path, GRID)
+    ver = load_models(path, GRID, use_verified=True)
+    assert plain.models[3].residual_bounds == tuple(a["U"])
+    assert ver.models[3].residual_bounds == (-5.0, 5.0)
+    assert ver.models[4].residual_bounds == tuple(b["U"])      # no verified_U: U
+    a["verified_U"] = [1.0, -1.0]
+    with pytest.raises(InputError, match="U_lb > U_ub"):
+        load_models(_write(tmp_path, [a]), GRID, use_verified=True)
+
+
+@pytest.mark.shared
+def test_paper_verified_u():
+    if not PAPER_CELLS.exists():
+        pytest.skip("../shared absent")
+    raw = json.loads(PAPER_CELLS.read_text())
+    key = next(k for k, v in raw.items() if "U_after_verification_deg" in v)
+    cell = GRID.flat_of(tuple(int(v) for v in key.split("_")))
+    ms = load_models(str(PAPER_CELLS), GRID, use_verified=True)
+    assert ms.models[cell].residual_bounds == tuple(raw[key]["U_after_verification_deg"])
