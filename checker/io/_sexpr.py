@@ -50,15 +50,13 @@ class SAtom:
 class SList:
     """A parenthesised list of items."""
 
-    __slots__ = ("items", "pos")
+    __slots__ = ("items", "pos", "head")
 
     def __init__(self, items: tuple[SAtom | SList, ...], pos: int) -> None:
         self.items, self.pos = items, pos
-
-    @property
-    def head(self) -> str | None:
-        """The text of the first item when it is an atom (the operator), else None."""
-        return self.items[0].text if self.items and isinstance(self.items[0], SAtom) else None
+        # the text of the first item when it is an atom (the operator), else None
+        self.head: str | None = (items[0].text if items and isinstance(items[0], SAtom)
+                                 else None)
 
     def __repr__(self) -> str:
         return f"SList({list(self.items)!r})"

@@ -103,7 +103,7 @@ def parse_vnnlib(text: str, name: str = "<string>") -> Spec:
         else:
             cases.append(dnf)
     pos = asserts[0].pos if asserts else 0
-    return _normalise(src, vars_, _and(src, pos, [[tuple(common)], *cases]))
+    return _normalise(src, vars_, common, _and(src, pos, cases))
 
 
 def check_sizes(spec: Spec, n_inputs: int, n_outputs: int, vnnlib: str, onnx: str) -> None:
@@ -154,6 +154,8 @@ def _linear(src: Source, vars_: Declarations, node: SAtom | SList) -> _Lin:
             return _sum(vals, [-1.0] if len(vals) == 1 else [1.0] + [-1.0] * (len(vals) - 1))
         return _product(src, n, vals)
 
+    if isinstance(node, SAtom):                # the common case: a name or a number
+        return combine(node, [])
     return fold(node, children, combine)
 
 
@@ -252,51 +254,81 @@ def _too_many(src: Source, pos: int) -> InputError:
 # Normal form
 
 
-def _normalise(src: Source, vars_: Declarations, dnf: list[tuple[_Con, ...]]) -> Spec:
-    """Boxes from one-input bounds, rows from the rest, grouped into queries by box."""
+class _Conjunction:
+    """One conjunction being normalised: box bounds (with where they came from) and rows."""
+
+    def __init__(self, n_x: int) -> None:
+        self.n_x = n_x
+        self.lo, self.hi = [-math.inf] * n_x, [math.inf] * n_x
+        self.lo_at: list[int | None] = [None] * n_x
+        self.hi_at: list[int | None] = [None] * n_x
+        self.rows: list[tuple[dict[int, float], float]] = []
+        self.feasible = True
+
+    def copy(self) -> _Conjunction:
+        c = _Conjunction.__new__(_Conjunction)
+        c.n_x, c.feasible, c.rows = self.n_x, self.feasible, list(self.rows)
+        c.lo, c.hi, c.lo_at, c.hi_at = list(self.lo), list(self.hi), list(self.lo_at), \
+            list(self.hi_at)
+        return c
+
+    def add(self, constraints) -> None:
+        """Fold constraints `term <= 0` in: one-input ones tighten the box, others are rows."""
+        n_x = self.n_x
+        for coefs, const, pos, strict in constraints:
+            nz = {i: a for i, a in coefs.items() if a != 0.0}
+            if not nz:                                     # a comparison of constants: exact
+                if not (const < 0.0 if strict else const <= 0.0):
+                    self.feasible = False
+            elif len(nz) == 1 and next(iter(nz)) < n_x:
+                (i, a), = nz.items()
+                bound = -const / a          # correctly rounded; exact when |a| = 1
+                if a > 0:                   # a x + k <= 0  <=>  x <= -k/a
+                    bound = bound if a == 1.0 else math.nextafter(bound, math.inf)
+                    if bound < self.hi[i]:
+                        self.hi[i], self.hi_at[i] = bound, pos
+                else:                       # x >= -k/a
+                    bound = bound if a == -1.0 else math.nextafter(bound, -math.inf)
+                    if bound > self.lo[i]:
+                        self.lo[i], self.lo_at[i] = bound, pos
+            else:
+                self.rows.append((nz, -const))
+
+
+def _normalise(src: Source, vars_: Declarations, common: list[_Con],
+               cases: list[tuple[_Con, ...]]) -> Spec:
+    """Boxes from one-input bounds, rows from the rest, grouped into queries by box.
+
+    ``common`` holds the constraints shared by every conjunction (asserts without ``or``), so
+    they are folded once; ``cases`` is the DNF of the remaining asserts.
+    """
     n_x, n = vars_.n_x, vars_.n_x + vars_.n_y
     if n_x == 0:
         raise src.error(None, "no input variables declared",
                         "declare the network's inputs, e.g. (declare-const X_0 Real)")
+    base = _Conjunction(n_x)
+    base.add(common)
     groups: dict[bytes, tuple[np.ndarray, list[Disjunct]]] = {}
     empty: str | None = None
-    for conj in dnf:
-        lo, hi = np.full(n_x, -np.inf), np.full(n_x, np.inf)
-        lo_at, hi_at = [None] * n_x, [None] * n_x
-        rows: list[tuple[np.ndarray, float]] = []
-        feasible = True
-        for coefs, const, pos, strict in conj:
-            nz = {i: a for i, a in coefs.items() if a != 0.0}
-            if not nz:                                     # a comparison of constants: exact
-                if not (const < 0.0 if strict else const <= 0.0):
-                    feasible = False
-                continue
-            if len(nz) == 1 and next(iter(nz)) < n_x:
-                (i, a), = nz.items()
-                bound = -const / a
-                if a > 0 and bound < hi[i]:     # a x + k <= 0  <=>  x <= -k/a
-                    hi[i] = bound if a == 1.0 else np.nextafter(bound, np.inf)
-                    hi_at[i] = pos
-                elif a < 0 and bound > lo[i]:   # x >= -k/a
-                    lo[i] = bound if a == -1.0 else np.nextafter(bound, -np.inf)
-                    lo_at[i] = pos
-                continue
-            row = np.zeros(n)
-            for i, a in nz.items():
-                row[i] = a
-            rows.append((row, -const))
-        if not feasible:
+    for case in cases:
+        conj = base.copy() if case else base
+        conj.add(case)
+        if not conj.feasible:
             continue
+        lo, hi = np.array(conj.lo), np.array(conj.hi)
         _check_bounded(src, vars_, lo, hi)
         bad = np.flatnonzero(lo > hi)
         if bad.size:
             i = int(bad[0])
             empty = empty or (f"empty input box: {xname(vars_, i)} >= {float(lo[i])!r} (at "
-                              f"{src.where(lo_at[i])}) and <= {float(hi[i])!r} (at {src.where(hi_at[i])})")
+                              f"{src.where(conj.lo_at[i])}) and <= {float(hi[i])!r} (at "
+                              f"{src.where(conj.hi_at[i])})")
             continue
         box = np.stack([lo, hi], axis=1)
-        a = np.array([r for r, _ in rows]).reshape(len(rows), n)
-        d = Disjunct(a[:, :n_x].copy(), a[:, n_x:].copy(), np.array([b for _, b in rows]))
+        a = np.zeros((len(conj.rows), n))
+        for r, (nz, _) in enumerate(conj.rows):
+            a[r, list(nz)] = list(nz.values())
+        d = Disjunct(a[:, :n_x].copy(), a[:, n_x:].copy(), np.array([b for _, b in conj.rows]))
         groups.setdefault(box.tobytes(), (box, []))[1].append(d)
     if not groups:
         raise src.error(None, empty or "the assertions can never hold together (a comparison "
