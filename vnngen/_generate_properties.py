@@ -87,7 +87,8 @@ def main(argv: list[str] | None = None) -> int:
     """Entry point: ``generate_properties.py SEED``."""
     args = sys.argv[1:] if argv is None else argv
     if len(args) != 1 or not args[0].isdigit():
-        print("usage: python generate_properties.py SEED   (SEED: an integer >= 0)", file=sys.stderr)
+        print("usage: python generate_properties.py SEED   (SEED: an integer >= 0)",
+              file=sys.stderr)
         return 2
     folder = os.path.dirname(os.path.abspath(__file__))
     rows = select(read_pool(folder), int(args[0]))

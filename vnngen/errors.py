@@ -1,7 +1,8 @@
 """Errors of the benchmark exporter.
 
     NncsError                 base of everything this package raises on purpose
-    ├── InputError            a user can cause it: a model file with a missing field, a cell outside the grid, an ONNX graph the edit cannot handle,
+    ├── InputError            a user can cause it: a model file with a missing field, a cell
+    │                         outside the grid, an ONNX graph the edit cannot handle, a
     │                         missing file. Carries file, place and a fix hint; the CLI prints
     │                         it as one line and exits 2.
     ├── SolverError           a numerical engine failed in a way the user cannot fix by input

@@ -134,13 +134,13 @@ class CellQuery:
         """VNN-LIB 1.0 text (linear terms; the io form mixes X and Y in one term)."""
         m, lines = self.model, []
         lines += [f"; {ln}" for ln in comment.splitlines()] if comment else []
+        terms = " + ".join(f"{float(a)!r}*s{k}" for k, a in enumerate(m.slope))
         lines += [f"; vnngen conformance query for {m.id} (index {list(m.index)}), "
                   f"form {self.form.value}, domain {self.domain.value}.",
-                  f"; model: phi = {' + '.join(f'{float(a)!r}*s{k}' for k, a in enumerate(m.slope))} "
-                  f"+ {m.intercept!r} + u, u in [{m.residual_bounds[0]!r}, "
-                  f"{m.residual_bounds[1]!r}]",
-                  f"; sat = the model is unsound: NN(x) - w.x leaves [{self.c_lower!r}, "
-                  f"{self.c_upper!r}] for some x in the box",
+                  f"; model: phi = {terms} + {m.intercept!r} + u, u in "
+                  f"[{m.residual_bounds[0]!r}, {m.residual_bounds[1]!r}]",
+                  f"; sat = the model is unsound: NN(x) - w.x >= {self.c_upper!r} or <= "
+                  f"{self.c_lower!r} for some x in the box (w = slope * state scale)",
                   f"; (box rounded outward, constants tightened by the slope-rounding margin "
                   f"{self.margin!r}: never easier than the model's query)", ""]
         lines += [f"(declare-const X_{i} Real)" for i in range(self.n_x)] + [""]

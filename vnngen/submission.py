@@ -1,4 +1,4 @@
-"""The repo's ready-to-submit VNN-COMP benchmark for the default network (``make benchmark-folder``).
+"""The repo's ready-to-submit VNN-COMP benchmark of the default network (make benchmark-folder).
 
 ``python -m vnngen.submission --out benchmarks/vnncomp_taxinet_default`` takes the cell models of
 a reach run (default ``runs/default``, what ``make run`` writes) or of ``--models FILE``, draws a

@@ -58,7 +58,8 @@ def test_missing_field(tmp_path, field):
     entry = synthetic_models([3])[0]
     del entry[field]
     path = _write(tmp_path, [entry])
-    with pytest.raises(InputError, match=rf"m\.json:\[0\]: cell model is missing field\(s\) {field}"):
+    want = rf"m\.json:\[0\]: cell model is missing field\(s\) {field}"
+    with pytest.raises(InputError, match=want):
         load_models(path, GRID)
 
 

@@ -11,7 +11,8 @@ from vnngen.submission import main, sample_cells
 
 def test_sample_cells_seeded():
     a = sample_cells(list(range(1000)), 10, 0)
-    assert a == sample_cells(list(range(1000)), 10, 0) and a != sample_cells(list(range(1000)), 10, 1)
+    assert a == sample_cells(list(range(1000)), 10, 0)
+    assert a != sample_cells(list(range(1000)), 10, 1)
     assert a == sorted(a) and len(set(a)) == 10
     assert sample_cells([3, 1], 10, 0) == [1, 3]
     with pytest.raises(InputError, match="--cells must be"):
