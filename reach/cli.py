@@ -168,11 +168,14 @@ def _cmd_show(args: argparse.Namespace) -> int:
         print(json.dumps(model, indent=1))
         return 0
     units = [f"{s.name} [{s.unit}]" for s in system.states]
+    rng = lambda b: " x ".join(f"[{lo:.6g}, {hi:.6g}]" for lo, hi in b)  # noqa: E731
+    terms = " ".join(f"{a:+.6g}*{s.name}" for a, s in zip(model["slope"], system.states))
+    out_unit = system.contract.output_unit
     print(f"{model['id']}  index {model['index']}  status {model['status']}")
-    print(f"  box      {model['box']}   ({', '.join(units)})")
-    print(f"  gamma    {model['gamma']}   (bloat {model['bloat']:.4g})")
-    print(f"  model    phi = {model['slope']} . s + {model['intercept']:.6g} + u, "
-          f"u in {model['U']}  [{system.contract.output_unit}]")
+    print(f"  box      {rng(model['box'])}   ({' x '.join(units)})")
+    print(f"  gamma    {rng(model['gamma'])}   (bloat {model['bloat']:.4g})")
+    print(f"  model    {system.contract.output_name} = {terms} {model['intercept']:+.6g} + u,"
+          f"  u in [{model['U'][0]:.6g}, {model['U'][1]:.6g}] {out_unit}")
     print(f"  successors ({len(model['successors'])}): {' '.join(model['successors'])}")
     print(f"  leaves grid: {'yes' if model['leaves_grid'] else 'no'}")
     return 0

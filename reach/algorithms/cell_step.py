@@ -16,6 +16,12 @@ the one the verifier checks over γ × latents, so trajectories of the network l
 lies in a·s + b + U stay in the computed sets (the engine's guarantee); the final set then lies
 in the union of the listed successor cells or outside the grid (``leaves_grid``).
 
+Two savings that do not change what a cell ends with: before each ``reach_step`` call the
+abstract loop is simulated (``abstract_sim.escapes``); if a trajectory leaves γ the sound set
+would too, so the call is skipped and γ grows at once. A retry re-fits over the larger γ from a
+fresh uniform sample of it, reusing the old points that fall in the old γ (``linearize._draw``).
+The simulations are not redone on a retry (the paper re-simulated; γ's hull stays the same).
+
 Two choices stricter or cheaper than the paper, both only ever *remove* safe cells:
 * ``leaves_grid`` is set when the final box *or any time-interval box* leaves the grid (the
   paper looked at the final set only; leaving the runway during the step is also unsafe).
