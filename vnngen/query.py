@@ -79,10 +79,15 @@ def resolve_network(network: str | None, model_set: ModelSet | None = None) -> s
     if network:
         return network
     if model_set is not None and model_set.network_path:
-        if not os.path.isfile(model_set.network_path):
-            raise InputError("the run's network file is gone", file=model_set.network_path,
+        path = model_set.network_path
+        if not os.path.isfile(path):
+            raise InputError("the run's network file is gone", file=path,
                              fix="pass --network PATH")
-        return model_set.network_path
+        want = model_set.network_sha256
+        if want and len(want) == 64 and _sha256(path) != want:
+            raise InputError("the run's network file changed since the run (sha256 differs)",
+                             file=path, fix="pass --network PATH to export for another file")
+        return path
     try:
         from reach.default_net import default_network_path
         path = default_network_path()
@@ -92,6 +97,16 @@ def resolve_network(network: str | None, model_set: ModelSet | None = None) -> s
         return path
     raise InputError("no network given and no default network in this build",
                      where="--network", fix="pass --network PATH.onnx")
+
+
+def _sha256(path: str) -> str:
+    """Hex SHA-256 of a file."""
+    import hashlib
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for chunk in iter(lambda: fh.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
 
 
 def _cell_index(cell: str | int, system: ClosedLoopSystem) -> int:

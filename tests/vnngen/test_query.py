@@ -62,6 +62,15 @@ def test_query_errors(run_dir, tmp_path):
         query_for_cell("cell_5", run=str(tmp_path))
 
 
+def test_changed_network_refused(run_dir, tiny_net):
+    import hashlib
+    with RunStore.open(str(run_dir)) as st:
+        st.set_meta({"network_sha256": hashlib.sha256(b"other").hexdigest()})
+    with pytest.raises(InputError, match="changed since the run"):
+        query_for_cell("cell_5", run=str(run_dir))
+    assert query_for_cell("cell_5", run=str(run_dir), network=str(tiny_net)).cell == "cell_5"
+
+
 def test_public_api_and_docstrings():
     for name in vnngen.__all__:
         assert hasattr(vnngen, name), name
