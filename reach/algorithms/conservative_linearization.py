@@ -151,7 +151,9 @@ class LinearizationRun:
         abs_amat1 = [[abs(v) + 1.0 for v in row] for row in amat]
         err_lo, err_hi = self.err_lo, self.err_hi
         margin = self.opt.error_margin
-        geo = (te, cy, r0rad, r1rad, s0, s1, ac0, bu, u_rad, hom, corr_hom, ecy, fs)
+        # |e^{Ar}|·|y₀|: magnitude of the float products e^{Ar}·c and e^{Ar}·G (rounding margins)
+        y0mag = _mv(te.exp_abs, y0abs)
+        geo = (te, cy, r0rad, r1rad, s0, s1, ac0, bu, u_rad, hom, corr_hom, ecy, fs, y0mag)
         for _ in range(self.opt.max_error_iterations):
             self.iterations += 1
             s_lo, s_hi, dphi_lo, dphi_hi = self._interval_set(geo, err_lo, err_hi)
@@ -187,8 +189,8 @@ class LinearizationRun:
         cy1, fin, absc = self._end_terms(geo, l_lo, l_hi)
         extra = []
         for i in rn:
-            rnd = _REL * (abs(xs[i]) + abs(cy1[i]) + _dot(te.exp_abs[i], y0abs)
-                          + _dot(te.integral_abs[i], absc) + fin[i]) + _TINY
+            rnd = _REL * (abs(xs[i]) + abs(cy1[i]) + y0mag[i] + _dot(te.integral_abs[i], absc)
+                          + fin[i] + r * bu[i]) + _TINY
             e = fin[i] + rnd
             if last and self.time_err > 0:
                 fmax = (abs(fs[i]) + _dot([abs(v) for v in amat[i]], ymax) + bu[i]
@@ -214,7 +216,7 @@ class LinearizationRun:
     def _end_terms(self, geo: tuple, l_lo: list[float], l_hi: list[float]
                    ) -> tuple[list[float], list[float], list[float]]:
         """End-set center (y coords), its box terms and |constant input|, for error box [l]."""
-        te, cy, r0rad, r1rad, s0, s1, ac0, bu, u_rad, hom, corr_hom, ecy, fs = geo
+        te, cy, r0rad, r1rad, s0, s1, ac0, bu, u_rad, hom, corr_hom, ecy, fs, _ = geo
         r, rn = self.r, range(self.n)
         l_c = [0.5 * (lo + hi) for lo, hi in zip(l_lo, l_hi)]
         l_r = [(0.5 * (hi - lo)) * (1.0 + _U2) for lo, hi in zip(l_lo, l_hi)]
@@ -229,11 +231,11 @@ class LinearizationRun:
     def _interval_set(self, geo: tuple, err_lo: list[float], err_hi: list[float]
                       ) -> tuple[list[float], list[float], float, float]:
         """Box (y coords) of the time-interval set and the range of Δφ, assuming error [err]."""
-        te, cy, r0rad, r1rad, s0, s1, ac0, bu, u_rad, hom, corr_hom, ecy, fs = geo
+        te, cy, r0rad, r1rad, s0, s1, ac0, bu, u_rad, hom, corr_hom, ecy, fs, y0mag = geo
         r, rn = self.r, range(self.n)
         cy1, fin, absc = self._end_terms(geo, err_lo, err_hi)
         ti = [fin[i] + corr_hom[i] + _dot(te.corr_input[i], absc) + r * bu[i] for i in rn]
-        mag = [abs(cy[i]) + abs(cy1[i]) + r0rad[i] + r1rad[i] + ti[i]
+        mag = [abs(cy[i]) + abs(cy1[i]) + r0rad[i] + r1rad[i] + ti[i] + y0mag[i]
                + _dot(te.integral_abs[i], absc) for i in rn]
         ti = [ti[i] + _REL * mag[i] + _TINY for i in rn]
         s_lo = [min(cy[i] - r0rad[i], cy1[i] - r1rad[i]) - ti[i] for i in rn]
