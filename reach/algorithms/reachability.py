@@ -14,7 +14,18 @@ the paper's defaults r = 0.01 s, η = 4 Taylor terms, zonotope order 50. Per ste
 3. bound the Lagrange remainder over that time-interval set (``abstraction_error``); if it lies
    strictly inside [L̄], accept, else enlarge [L̄] and redo (at most ``max_error_iterations``).
    The final set is then rebuilt with the computed (smaller) remainder bound;
-4. Girard-reduce the final zonotope to order 50.
+4. Girard-reduce the final zonotope (when it passes order 50, down to 90 % of that, so the sort
+   runs every few steps; the order never exceeds 50).
+
+Choices that make it tight for this problem class (still CORA's method): the remainder is taken
+in w = (x, φ), where TaxiNet's Hessian is diagonal, and the range of Δφ = a·Δx + Δu comes from the
+zonotope's support function in direction a, not from the box; squares are taken as squares, so
+the remainder bound is one-sided where the curvature has one sign; the time-interval box is the
+exact box hull of R₀ and the end set (the box of a convex hull is the hull of the boxes) plus the
+correction terms, so no convex-hull generators are created. Measured on TaxiNet cells, the final
+box is within a few percent of the box of 10,000 simulated end states
+(``benchmarks/bench_reach_tightness.py``), so a different validated method (Taylor models,
+higher-order linearization) would gain little.
 
 Why sound:
 - step 3 is the standard fixpoint argument, made rigorous by the strict inclusion: let τ be the
