@@ -105,21 +105,16 @@ def taylor_enclosure(a_mat: np.ndarray, coef: TaylorCoefficients) -> TaylorEnclo
     for i in range(1, terms + 1):
         np.matmul(pw[i - 1], m, out=pw[i])
     both = (coef.stacked @ pw.reshape(terms + 1, 4 * n * n)).reshape(7, 2 * n, 2 * n)
-    exp = both[0, :n, :n]
-    s = both[:2, :n, :n].tolist()
-    t = both[2:, n:, n:].tolist()
-    inflate = 1.0 + 1e-10
-    rng = range(n)
+    out = np.empty((9, n, n))
+    out[:2] = both[:2, :n, :n]
     rt = r * tail
-    return TaylorEnclosure(
-        exp=exp,
-        exp_list=s[0],
-        exp_abs=[[abs(v) for v in row] for row in s[0]],
-        exp_rad=[[tail + _REL * t[0][i][j] for j in rng] for i in rng],
-        integral=s[1],
-        integral_abs=[[abs(v) for v in row] for row in s[1]],
-        integral_rad=[[rt + _REL * t[1][i][j] for j in rng] for i in rng],
-        corr_state=[[(t[2][i][j] + tail) * inflate + 1e-300 for j in rng] for i in rng],
-        corr_input=[[(t[3][i][j] + rt) * inflate + 1e-300 for j in rng] for i in rng],
-        input_higher=[[(t[4][i][j] + rt) * inflate + 1e-300 for j in rng] for i in rng],
-    )
+    # rows: exp_rad, integral_rad, corr_state, corr_input, input_higher (see the module docstring)
+    scale = np.array([_REL, _REL, 1.0 + 1e-10, 1.0 + 1e-10, 1.0 + 1e-10])
+    offset = np.array([tail, rt, tail * (1.0 + 1e-10) + 1e-300, rt * (1.0 + 1e-10) + 1e-300,
+                       rt * (1.0 + 1e-10) + 1e-300])
+    out[2:7] = both[2:, n:, n:] * scale[:, None, None] + offset[:, None, None]
+    np.abs(out[:2], out=out[7:])
+    m_ = out.tolist()
+    return TaylorEnclosure(exp=out[0], exp_list=m_[0], exp_abs=m_[7], exp_rad=m_[2],
+                           integral=m_[1], integral_abs=m_[8], integral_rad=m_[3],
+                           corr_state=m_[4], corr_input=m_[5], input_higher=m_[6])
