@@ -39,11 +39,42 @@ def test_linearize_batch_covers_samples_and_is_per_cell():
         return 1.5 * p - 0.3 * th + 2.0 + 0.25 * x[:, 0]
 
     gammas = np.stack([system.grid.box(3), system.grid.box(40)])
-    fits = linearize_batch(system.contract, net, gammas, 400, 1.1,
-                           [np.random.default_rng(k) for k in range(2)])
+    fits, samples = linearize_batch(system.contract, net, gammas, 400, 1.1,
+                                    [np.random.default_rng(k) for k in range(2)])
+    assert [s.n_new for s in samples] == [400, 400]
     assert calls == [800]                                   # one batched call for both cells
     for f in fits:
         assert np.allclose(f.slope, [1.5, -0.3], atol=0.05)
         lo, hi = f.residual_bounds
         assert lo <= f.raw_residuals[0] and hi >= f.raw_residuals[1]
         assert -0.25 <= f.raw_residuals[0] and f.raw_residuals[1] <= 0.25
+
+
+def test_retry_reuses_points_and_stays_uniform():
+    """A retry over a larger γ keeps the old points inside the old γ, draws the rest outside it,
+    and the union is uniform over the new γ (share inside the old γ = volume ratio)."""
+    system = taxinet((8, 8))
+    evaluated = []
+
+    def net(x):
+        evaluated.append(len(x))
+        return x[:, 2] + np.sin(3 * x[:, 3]) + 0.1 * x[:, 0]
+
+    rng = np.random.default_rng(3)
+    g0 = np.array([[0.0, 1.0], [0.0, 2.0]])
+    g1 = np.array([[-0.5, 1.5], [-1.0, 3.0]])                  # volume ratio 2 / 8
+    n = 20000
+    _, (s0,) = linearize_batch(system.contract, net, g0[None], n, 1.1, [rng])
+    fits, (s1,) = linearize_batch(system.contract, net, g1[None], n, 1.1, [rng], [s0])
+    assert len(s1.states) == n and s1.n_new < 0.8 * n and evaluated[-1] == s1.n_new
+    inside = np.all((s1.states >= g0[:, 0]) & (s1.states <= g0[:, 1]), axis=1)
+    assert abs(inside[4:].mean() - 0.25) < 0.015
+    assert np.all((s1.states >= g1[:, 0]) & (s1.states <= g1[:, 1]))
+    for col in range(2):                                           # uniform marginals in γ1
+        u = (s1.states[4:, col] - g1[col, 0]) / (g1[col, 1] - g1[col, 0])
+        hist = np.histogram(u, bins=8, range=(0, 1))[0] / len(u)
+        assert np.all(np.abs(hist - 1 / 8) < 0.012)
+    # the values of reused points are the network's at those points
+    assert np.allclose(s1.phi, net(system.contract.network_input(s1.states, s1.latents)))
+    lo, hi = fits[0].residual_bounds
+    assert lo <= fits[0].raw_residuals[0] and hi >= fits[0].raw_residuals[1]
