@@ -79,7 +79,6 @@ class LinearizationRun:
         self.q = np.zeros((2 * n + 2, n))
         self.q[:n] = np.eye(n)
         self.q[n] = self.a
-        self.a_np = np.array(self.a)
         self.boxes = np.empty((k_steps, n, 2))
         self.err_lo = [0.0] * n
         self.err_hi = [0.0] * n
@@ -124,13 +123,13 @@ class LinearizationRun:
         if not all(math.isfinite(v) for row in amat for v in row) or not all(
                 math.isfinite(v) for v in fs):
             return "linearization point outside the plant's domain"
-        te = taylor_enclosure(np.array(amat), self.coef)
+        te = taylor_enclosure(amat, self.coef)
         if te is None:
             return "‖A‖·r too large for the Taylor remainder bound"
         # generator-side quantities, one matmul: rows I, a, e^{Ar}, a·e^{Ar}
         q = self.q
-        q[n + 1:2 * n + 1] = te.exp
-        q[2 * n + 1] = self.a_np @ te.exp
+        ex = te.exp_list
+        q[n + 1:] = ex + [[_dot(a, [ex[i][j] for i in rn]) for j in rn]]
         qg = q @ g
         fac = 1.0 + (g.shape[1] + 2) * _U2
         sums = (np.abs(qg).sum(axis=1) * fac).tolist()
@@ -202,7 +201,7 @@ class LinearizationRun:
         new = np.empty((n, m + 1 + n))
         new[:, :m] = gy1
         new[:, m] = [fphi[i] * (r * u_rad) for i in rn]
-        new[:, m + 1:] = np.diag(extra)
+        new[:, m + 1:] = [[extra[i] if i == j else 0.0 for j in rn] for i in rn]
         self.g = girard_reduce(new, self.reduce_to) if m + 1 + n > self.max_gens else new
         return ""
 
