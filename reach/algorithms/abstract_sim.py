@@ -1,14 +1,12 @@
 """Simulations of the *abstract* loop ẋ = f(x, a·x + b + u), u(t) ∈ U (no network).
 
-Two uses:
-
-* a cheap pre-check in ``cell_step``: if a simulated abstract trajectory leaves γ, the sound
-  reach set (which contains every abstract trajectory) must leave γ too, so the expensive
-  ``reach_step`` call would fail and γ is grown at once. This only prunes calls whose outcome is
-  already known, so the γ a cell ends with is the one the paper's loop would reach; a point
-  counts as outside only beyond a tolerance of 1e-6 × the width of γ (far above the RK4 error
-  at the step used), so integration error cannot trigger a needless bloat.
-* the soundness tests, with many more trajectories and adversarial inputs.
+A cheap pre-check for ``cell_step``: if a simulated abstract trajectory leaves γ, the sound
+reach set (which contains every abstract trajectory) must leave γ too, so the expensive
+``reach_step`` call would fail and γ is grown at once. This only prunes calls whose outcome is
+already known, so the γ a cell ends with is the one the paper's loop would reach; a point
+counts as outside only beyond a tolerance of 1e-3 × the width of γ (orders of magnitude above
+the RK4 error at the 0.05 s step used), so integration error cannot trigger a needless bloat.
+(The soundness tests use their own, denser simulation.)
 
 Inputs tried: u constant at either end of U, and u switching at random between the ends (the
 extremes are where a bounded input pushes hardest). Integration: classic RK4, fixed step.
@@ -61,8 +59,8 @@ def _u_paths(model: LinearControllerModel, n: int, k_steps: int,
 
 
 def escapes(plant: Plant, model: LinearControllerModel, cell_box: np.ndarray, gamma: np.ndarray,
-            horizon_s: float, rng: np.random.Generator, n_starts: int = 32,
-            step_s: float = 0.02) -> tuple[bool, np.ndarray]:
+            horizon_s: float, rng: np.random.Generator, n_starts: int = 24,
+            step_s: float = 0.05) -> tuple[bool, np.ndarray]:
     """(whether an abstract trajectory from the cell leaves γ beyond tolerance, hull of states)."""
     k_steps = max(1, int(round(horizon_s / step_s)))
     starts = start_states(cell_box, n_starts, rng)
@@ -71,7 +69,7 @@ def escapes(plant: Plant, model: LinearControllerModel, cell_box: np.ndarray, ga
     flat = xs.reshape(-1, xs.shape[-1])
     flat = flat[np.all(np.isfinite(flat), axis=1)]
     hull = np.stack([flat.min(axis=0), flat.max(axis=0)], axis=1)
-    tol = 1e-6 * (gamma[:, 1] - gamma[:, 0])
+    tol = 1e-3 * (gamma[:, 1] - gamma[:, 0])
     left = bool(len(flat) < xs.shape[0] * xs.shape[1] or np.any(hull[:, 0] < gamma[:, 0] - tol)
                 or np.any(hull[:, 1] > gamma[:, 1] + tol))
     return left, hull

@@ -98,7 +98,11 @@ class CellResult:
 
 
 def cell_rng(seed: int, k: int) -> np.random.Generator:
-    """The random stream of cell k: independent of chunking and worker count."""
+    """The random stream of cell k: independent of chunking and worker count.
+
+    The abstract-loop pre-check draws from its own stream (seed, k, 1, attempt), so tuning it
+    never changes the simulations or the fit.
+    """
     return np.random.default_rng([seed, k])
 
 
@@ -151,7 +155,8 @@ def process_cells(system: ClosedLoopSystem, network: NetworkEvaluator, cells: li
             evals[k] += smp.n_new
             last = attempt == options.max_bloat_retries
             model = _model(fit)
-            left, hull = escapes(system.plant, model, boxes[i], fit.gamma, system.step_s, rngs[i])
+            left, hull = escapes(system.plant, model, boxes[i], fit.gamma, system.step_s,
+                                 np.random.default_rng([options.seed, k, 1, attempt]))
             res = None
             if left:                      # the sound set would leave γ too: skip reach_step
                 ok, out_of_grid = False, _leaves(grid, hull[None])
