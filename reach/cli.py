@@ -200,7 +200,7 @@ def _cmd_summary(args: argparse.Namespace) -> int:
             else f"not converged within {p2['steps']} steps")
     unsafe = (f"; reaches an unsafe cell at step {p2['first_unsafe_step']}"
               if p2["reaches_unsafe"] else "; never reaches an unsafe cell")
-    print(f"P2: from {p2['initial_box']}: {conv}{unsafe}")
+    print(f"P2: from {p2['initial_box']}: {conv}{unsafe}{note}")
     print(f"    cells per step: {p2['cells_per_step']}")
     return 0
 

@@ -11,7 +11,8 @@ Contract (what every reader may rely on):
   ``cell_stats(k)`` the bookkeeping beside it (evaluations, seconds, retries).
 * ``put_cell(k, model, options_hash, stats)`` writes one cell in its own transaction, so a run
   killed at any moment leaves only whole cells; ``done_cells(hash)`` are the cells to skip on
-  resume (same options hash; a cell made with other options is recomputed).
+  resume (same options hash; a cell made with other options is recomputed);
+  ``update_cell(k, verified_U=..., control_bounds=...)`` sets fields later steps add.
 
 Stdlib only (``sqlite3``, ``json``) so that ``vnngen`` can read models without numpy or torch.
 Writes happen from one process (the pipeline's parent); readers may open it concurrently (WAL).
@@ -165,6 +166,21 @@ class RunStore:
         with self._tx():
             self._conn.execute("INSERT OR REPLACE INTO cells VALUES (?, ?, ?, ?)",
                                (k, options_hash, json.dumps(model), json.dumps(stats or {})))
+
+    def update_cell(self, k: int, **fields: Any) -> dict:
+        """Set fields of cell k's model (e.g. ``verified_U``, ``control_bounds``) atomically.
+
+        Keeps its options hash and bookkeeping; returns the new model. Unknown cell: InputError.
+        """
+        with self._tx():
+            rows = self._conn.execute("SELECT model FROM cells WHERE k=?", (k,)).fetchall()
+            if not rows:
+                raise InputError(f"cell_{k} has not been computed in this run", file=self.path,
+                                 fix=f"run `reach run --out RUN --cells cell_{k}` first")
+            model = self._decode(rows[0][0], f"cell_{k}")
+            model.update(fields)
+            self._conn.execute("UPDATE cells SET model=? WHERE k=?", (json.dumps(model), k))
+        return model
 
     def _tx(self) -> "_Transaction":
         return _Transaction(self._conn)

@@ -75,3 +75,13 @@ def test_unknown_cell(tmp_path):
     with RunStore.open(str(tmp_path), create=True) as st, \
             pytest.raises(InputError, match="cell_9 has not been computed"):
         st.cell(9)
+
+
+def test_update_cell_keeps_hash_and_stats(tmp_path):
+    with RunStore.open(str(tmp_path), create=True) as st:
+        st.put_cell(2, _model(2), "h", {"evaluations": 3})
+        new = st.update_cell(2, verified_U=[-0.2, 0.3], control_bounds=[-1.0, 2.0])
+        assert new["verified_U"] == [-0.2, 0.3] and st.cell(2) == new
+        assert st.done_cells("h") == {2} and st.cell_stats(2) == {"evaluations": 3}
+        with pytest.raises(InputError, match="cell_7 has not been computed"):
+            st.update_cell(7, verified_U=[0, 1])
