@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
+from enum import Enum
 from typing import Any
 
 import numpy as np
@@ -51,8 +52,8 @@ from reach.systems.linear_controller import LinearControllerModel
 __all__ = ["CellStatus", "CellResult", "cell_rng", "process_cells"]
 
 
-class CellStatus:
-    """Closed set of per-cell outcomes (strings: they are stored and printed as they are)."""
+class CellStatus(str, Enum):
+    """Closed set of per-cell outcomes; the value is what the store and ``reach show`` print."""
 
     OK = "ok"
     UNRESOLVED = "unresolved"
@@ -68,7 +69,7 @@ class CellResult:
     fit: LinearFit
     bloat: float
     retries: int
-    status: str
+    status: CellStatus
     successors: list[int]
     leaves_grid: bool
     evaluations: int
@@ -84,7 +85,7 @@ class CellResult:
             "slope": [float(v) for v in self.fit.slope], "intercept": float(self.fit.intercept),
             "U": [float(v) for v in self.fit.residual_bounds], "bloat": float(self.bloat),
             "successors": [f"cell_{s}" for s in self.successors],
-            "leaves_grid": bool(self.leaves_grid), "status": self.status,
+            "leaves_grid": bool(self.leaves_grid), "status": self.status.value,
             "verified_U": None, "control_bounds": None,
         }
 
