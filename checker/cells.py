@@ -50,6 +50,7 @@ def _flat_id(folder: str, cell: str) -> str:
 
 
 def _cell_of(vnnlib_path: str) -> str:
+    """`cell_5` of `.../vnnlib/cell_5.vnnlib(.gz)`."""
     name = os.path.basename(vnnlib_path)
     for ext in (".gz", ".vnnlib"):
         name = name[: -len(ext)] if name.endswith(ext) else name

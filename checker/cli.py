@@ -51,6 +51,7 @@ def _add_engine_flags(p: argparse.ArgumentParser, timeout_help: str) -> None:
 
 
 def _parser() -> argparse.ArgumentParser:
+    """The argparse tree: verify and batch, engine flags generated from VerifyOptions."""
     top = argparse.ArgumentParser(
         prog="checker", description=__doc__.split("\n\nStart-up")[0],
         epilog="Example: checker verify net.onnx prop.vnnlib --timeout 60 --json",
@@ -140,6 +141,7 @@ def _loader(args: argparse.Namespace):
 
 
 def _cmd_verify(args: argparse.Namespace) -> int:
+    """`checker verify`: one instance (files, a benchmark's cell, or a run's cell)."""
     from checker.instance import run_instance
     t0 = time.perf_counter()
     spec = None
@@ -175,9 +177,11 @@ def _cmd_verify(args: argparse.Namespace) -> int:
 
 
 def _cmd_batch(args: argparse.Namespace) -> int:
+    """`checker batch`: every row of an instances.csv, one line each, then a summary."""
     from checker.instance import read_instances, run_instance
     t_wall = time.perf_counter()
     rows = read_instances(args.csv)
+    _options(args, rows[0].timeout_s)          # bad flags fail once, before any instance
     folder = os.path.dirname(os.path.abspath(args.csv))
     nets: dict[str, object] = {}
     load_one = _loader(args)

@@ -53,6 +53,7 @@ class Declarations:
             self._v1(forms)
 
     def _v1(self, forms: list[SList]) -> None:
+        """VNN-LIB 1.0: scalars X_i / Y_j numbered without gaps."""
         seen: dict[str, dict[int, int]] = {"X": {}, "Y": {}}
         for f in forms:
             if f.head == "declare-network":
@@ -87,6 +88,7 @@ class Declarations:
         self.x_name, self.y_name = "X_i", "Y_j"
 
     def _v2(self, versions: list[SList], forms: list[SList]) -> None:
+        """VNN-LIB 2.0: one network, one input and one output tensor."""
         v = versions[0]
         if forms[0] is not v or len(versions) > 1:
             raise self.src.error(v.pos, "(vnnlib-version ...) must come first, once",

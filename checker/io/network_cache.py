@@ -70,6 +70,7 @@ def _converter_source() -> str:
 
 
 def _path_for(key: str) -> str:
+    """The cache file of a key."""
     return os.path.join(cache_dir(), f"{key}.npz")
 
 

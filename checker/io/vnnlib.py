@@ -160,6 +160,7 @@ def _linear(src: Source, vars_: Declarations, node: SAtom | SList) -> _Lin:
 
 
 def _sum(vals: list[_Lin], signs: list[float]) -> _Lin:
+    """Σ sign_k · term_k."""
     coefs: dict[int, float] = {}
     const = 0.0
     for (c, k), s in zip(vals, signs):
@@ -170,6 +171,7 @@ def _sum(vals: list[_Lin], signs: list[float]) -> _Lin:
 
 
 def _product(src: Source, node: SList, vals: list[_Lin]) -> _Lin:
+    """Product of terms of which at most one has variables (else non-linear: InputError)."""
     scale, term = 1.0, None
     for c, k in vals:
         if any(c.values()):
@@ -246,6 +248,7 @@ def _and(src: Source, pos: int, vals: list[list[tuple[_Con, ...]]]) -> list[tupl
 
 
 def _too_many(src: Source, pos: int) -> InputError:
+    """The error for a DNF past MAX_DISJUNCTS."""
     return src.error(pos, f"the property expands to more than {MAX_DISJUNCTS} disjuncts",
                      "split it into several files, one per case")
 
@@ -266,6 +269,7 @@ class _Conjunction:
         self.feasible = True
 
     def copy(self) -> _Conjunction:
+        """An independent copy (the shared part is folded once, then copied per case)."""
         c = _Conjunction.__new__(_Conjunction)
         c.n_x, c.feasible, c.rows = self.n_x, self.feasible, list(self.rows)
         c.lo, c.hi, c.lo_at, c.hi_at = list(self.lo), list(self.hi), list(self.lo_at), \
@@ -338,6 +342,7 @@ def _normalise(src: Source, vars_: Declarations, common: list[_Con],
 
 
 def _check_bounded(src: Source, vars_: Declarations, lo: np.ndarray, hi: np.ndarray) -> None:
+    """InputError naming the first input without a finite lower or upper bound."""
     for side, arr, word in (("lower", lo, ">="), ("upper", hi, "<=")):
         bad = np.flatnonzero(~np.isfinite(arr))
         if bad.size:

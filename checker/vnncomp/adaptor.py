@@ -89,6 +89,7 @@ def run(onnx_path: str, vnnlib_path: str, results: str, timeout_s: float,
 
 
 def _parser() -> argparse.ArgumentParser:
+    """prepare / run sub-commands."""
     p = argparse.ArgumentParser(prog="python -m checker.vnncomp",
                                 description="VNN-COMP adaptor (called by the .sh scripts).")
     sub = p.add_subparsers(dest="command", required=True)
