@@ -55,11 +55,12 @@ from fractions import Fraction
 import numpy as np
 
 from reach.algorithms.conservative_linearization import LinearizationRun, ReachStatus
+from reach.algorithms.conservative_linearization_batch import BatchRun
 from reach.sets.zonotope import Zonotope
-from reach.systems.closed_loop import DifferentiablePlant
+from reach.systems.closed_loop import BatchDifferentiablePlant, DifferentiablePlant
 from reach.systems.linear_controller import LinearControllerModel
 
-__all__ = ["ReachOptions", "ReachStatus", "ReachResult", "reach_step"]
+__all__ = ["ReachOptions", "ReachStatus", "ReachResult", "reach_step", "reach_step_batch"]
 
 _MAX_GENERATORS = 4000
 
@@ -136,12 +137,12 @@ def _steps(horizon_s: float, step_s: float) -> tuple[int, float]:
     return k, r
 
 
-def reach_step(plant: DifferentiablePlant, model: LinearControllerModel, init_box: np.ndarray,
-               horizon_s: float, options: ReachOptions,
-               region: np.ndarray | None = None) -> ReachResult:
-    """Sound reach sets of ẋ = f(x, a·x + b + u), u(t) ∈ U, from ``init_box`` (n, 2) over the horizon."""
+def _validate(model: LinearControllerModel, init_box: np.ndarray, horizon_s: float,
+              options: ReachOptions, region: np.ndarray | None) -> tuple[np.ndarray,
+                                                                           np.ndarray | None]:
+    """Checked float arrays (box, region); ValueError naming the bad argument."""
     box0 = np.asarray(init_box, dtype=float)
-    n = box0.shape[0]
+    n = box0.shape[0] if box0.ndim == 2 else -1
     if box0.shape != (n, 2) or not np.all(np.isfinite(box0)) or np.any(box0[:, 0] > box0[:, 1]):
         raise ValueError(f"reach_step: init_box must be a finite (n, 2) array of [lo, hi] rows, "
                          f"got {box0.tolist()}")
@@ -155,6 +156,14 @@ def reach_step(plant: DifferentiablePlant, model: LinearControllerModel, init_bo
     if options.zonotope_order * n > _MAX_GENERATORS:
         raise ValueError(f"reach_step: zonotope_order·n = {options.zonotope_order * n} exceeds "
                          f"{_MAX_GENERATORS} (the rounding margins assume fewer generators)")
+    return box0, reg
+
+
+def reach_step(plant: DifferentiablePlant, model: LinearControllerModel, init_box: np.ndarray,
+               horizon_s: float, options: ReachOptions,
+               region: np.ndarray | None = None) -> ReachResult:
+    """Sound reach sets of ẋ = f(x, a·x + b + u), u(t) ∈ U, from ``init_box`` (n, 2) over the horizon."""
+    box0, reg = _validate(model, init_box, horizon_s, options, region)
     k_steps, r = _steps(float(horizon_s), options.step_s)
     run = LinearizationRun(plant, model, box0, k_steps, r, float(horizon_s), options, reg)
     status, k_done, message = run.run()
@@ -162,3 +171,42 @@ def reach_step(plant: DifferentiablePlant, model: LinearControllerModel, init_bo
     return ReachResult(status, final, None if final is None else final.box(),
                        run.boxes[:k_done].copy(), run.exit_step, r, k_steps, message,
                        run.iterations)
+
+
+def reach_step_batch(plant: BatchDifferentiablePlant, models: list[LinearControllerModel],
+                     init_boxes: list[np.ndarray] | np.ndarray, horizon_s: float,
+                     options: ReachOptions, regions: list[np.ndarray | None] | np.ndarray | None
+                     = None) -> list[ReachResult]:
+    """``reach_step`` for many cells at once (same sets, one numpy call per step for all cells).
+
+    ``regions`` is None or one region per cell (a None entry means no region for that cell).
+    """
+    if len(models) != len(init_boxes) or (regions is not None and len(regions) != len(models)):
+        raise ValueError(f"reach_step_batch: {len(models)} models, {len(init_boxes)} boxes"
+                         + ("" if regions is None else f", {len(regions)} regions"))
+    if not models:
+        return []
+    checked = [_validate(m, b, horizon_s, options, None if regions is None else regions[i])
+               for i, (m, b) in enumerate(zip(models, init_boxes))]
+    boxes = np.stack([b for b, _ in checked])
+    if len({b.shape for b, _ in checked}) != 1:
+        raise ValueError("reach_step_batch: all init_boxes must have the same shape")
+    regs = None
+    if regions is not None:
+        big = np.array([-np.inf, np.inf])
+        regs = np.stack([np.broadcast_to(big, b.shape) if r is None else r for b, r in checked])
+    k_steps, r = _steps(float(horizon_s), options.step_s)
+    run = BatchRun(plant, np.stack([m.slope for m in models]).astype(float),
+                   np.array([m.intercept for m in models]),
+                   np.array([m.residual_bounds[0] for m in models]),
+                   np.array([m.residual_bounds[1] for m in models]), boxes, k_steps, r,
+                   float(horizon_s), options, regs)
+    run.run()
+    out = []
+    for i in range(len(models)):
+        ok = run.status[i] is ReachStatus.OK
+        final = Zonotope(run.c[i], run.g[i]) if ok else None
+        out.append(ReachResult(run.status[i], final, None if final is None else final.box(),
+                               run.boxes[i, :run.k_done[i]].copy(), run.exit_step[i], r, k_steps,
+                               run.messages[i], int(run.iterations[i])))
+    return out

@@ -17,7 +17,8 @@ import numpy as np
 
 from reach.systems.grid import Grid
 
-__all__ = ["StateVar", "NetworkContract", "Plant", "DifferentiablePlant", "ClosedLoopSystem"]
+__all__ = ["StateVar", "NetworkContract", "Plant", "DifferentiablePlant", "BatchDifferentiablePlant",
+           "ClosedLoopSystem"]
 
 
 @dataclass(frozen=True)
@@ -99,6 +100,19 @@ class DifferentiablePlant(Plant, Protocol):
         [lo, hi] of w = (x, φ) (length n+1); unlisted entries are zero on the whole box."""
         ...
 
+
+
+class BatchDifferentiablePlant(DifferentiablePlant, Protocol):
+    """A plant that also gives its derivatives for B points at once (``reach_step_batch``)."""
+
+    def value_and_jacobian_batch(self, x: np.ndarray, phi: np.ndarray
+                                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """x (B, n), φ (B,) -> f (B, n), ∂f/∂x (B, n, n), ∂f/∂φ (B, n); inf where undefined."""
+        ...
+
+    def hessian_bounds_batch(self, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+        """Boxes (B, n+1) of w -> dense sound bounds (B, n, n+1, n+1, 2) of ∂²f_i/∂w_j∂w_k."""
+        ...
 
 @dataclass(frozen=True)
 class ClosedLoopSystem:

@@ -50,6 +50,22 @@ def _sin_deg_bounds(lo: float, hi: float) -> tuple[float, float]:
     return max(-1.0, s_lo - _REL * abs(s_lo) - slack), min(1.0, s_hi + _REL * abs(s_hi) + slack)
 
 
+
+def _sin_deg_bounds_batch(lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Vectorized ``_sin_deg_bounds``."""
+    with np.errstate(all="ignore"):
+        a, b = np.sin(lo * DEG), np.sin(hi * DEG)
+        s_lo, s_hi = np.minimum(a, b), np.maximum(a, b)
+        top = np.floor((hi - 90.0) / 360.0) >= np.ceil((lo - 90.0) / 360.0)
+        bottom = np.floor((hi + 90.0) / 360.0) >= np.ceil((lo + 90.0) / 360.0)
+        s_hi = np.where(top, 1.0, s_hi)
+        s_lo = np.where(bottom, -1.0, s_lo)
+        slack = 1e-13 * (1.0 + np.maximum(np.abs(lo), np.abs(hi)) * DEG)
+        s_lo = np.maximum(-1.0, s_lo - _REL * np.abs(s_lo) - slack)
+        s_hi = np.minimum(1.0, s_hi + _REL * np.abs(s_hi) + slack)
+    wide = ~((hi - lo < 360.0) & (np.maximum(np.abs(lo), np.abs(hi)) <= 1e4))
+    return np.where(wide, -1.0, s_lo), np.where(wide, 1.0, s_hi)
+
 @dataclass(frozen=True)
 class TaxiNetPlant:
     """Kinematic taxiing model with speed ``v`` [m/s] and wheelbase ``wheelbase`` [m]."""
@@ -105,6 +121,48 @@ class TaxiNetPlant:
         g_lo, g_hi = k2 * (t_lo + t_lo ** 3), k2 * (t_hi + t_hi ** 3)
         slack = 1e-13 * (1.0 + k2 * (1.0 + t_lo * t_lo + t_hi * t_hi) ** 2)
         out.append((1, 2, 2, g_lo - 1e-11 * abs(g_lo) - slack, g_hi + 1e-11 * abs(g_hi) + slack))
+        return out
+
+    def value_and_jacobian_batch(self, x: np.ndarray, phi: np.ndarray
+                                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Batched ``value_and_jacobian``: x (B, 2), φ (B,) -> f (B, 2), ∂f/∂x (B, 2, 2), ∂f/∂φ (B, 2)."""
+        x = np.asarray(x, dtype=float)
+        phi = np.asarray(phi, dtype=float)
+        th, ph = x[:, 1] * DEG, phi * DEG
+        bad = ~(np.abs(phi) < _PHI_MAX_DEG)
+        with np.errstate(all="ignore"):
+            c = np.cos(ph)
+            f = np.stack([self.v * np.sin(th), self.turn_gain * np.tan(ph)], axis=1)
+            fx = np.zeros((x.shape[0], 2, 2))
+            fx[:, 0, 1] = self.v * DEG * np.cos(th)
+            fphi = np.zeros((x.shape[0], 2))
+            fphi[:, 1] = self.turn_gain * DEG / (c * c)
+        f[bad] = np.inf
+        fx[bad] = np.inf
+        fphi[bad] = np.inf
+        return f, fx, fphi
+
+    def hessian_bounds_batch(self, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+        """Batched dense ``hessian_bounds``: boxes (B, 3) -> bounds (B, 2, 3, 3, 2), zeros where
+        the Hessian is zero, infinite where |φ| may reach 89.9°."""
+        lo = np.asarray(lo, dtype=float)
+        hi = np.asarray(hi, dtype=float)
+        out = np.zeros((lo.shape[0], 2, 3, 3, 2))
+        s_lo, s_hi = _sin_deg_bounds_batch(lo[:, 1], hi[:, 1])
+        k1 = self.v * DEG * DEG
+        k1_up, k1_dn = k1 * (1.0 + _REL), k1 * (1.0 - _REL)
+        out[:, 0, 1, 1, 0] = -np.where(s_hi >= 0, k1_up, k1_dn) * s_hi - 1e-300
+        out[:, 0, 1, 1, 1] = -np.where(s_lo <= 0, k1_up, k1_dn) * s_lo + 1e-300
+        f_lo, f_hi = lo[:, 2], hi[:, 2]
+        ok = (-_PHI_MAX_DEG < f_lo) & (f_hi < _PHI_MAX_DEG)
+        k2 = 2.0 * self.turn_gain * DEG * DEG
+        with np.errstate(all="ignore"):
+            t_lo = np.tan(np.where(ok, f_lo, 0.0) * DEG)
+            t_hi = np.tan(np.where(ok, f_hi, 0.0) * DEG)
+        g_lo, g_hi = k2 * (t_lo + t_lo ** 3), k2 * (t_hi + t_hi ** 3)
+        slack = 1e-13 * (1.0 + k2 * (1.0 + t_lo * t_lo + t_hi * t_hi) ** 2)
+        out[:, 1, 2, 2, 0] = np.where(ok, g_lo - 1e-11 * np.abs(g_lo) - slack, -np.inf)
+        out[:, 1, 2, 2, 1] = np.where(ok, g_hi + 1e-11 * np.abs(g_hi) + slack, np.inf)
         return out
 
 
