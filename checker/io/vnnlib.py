@@ -111,7 +111,8 @@ def check_sizes(spec: Spec, n_inputs: int, n_outputs: int, vnnlib: str, onnx: st
     for what, ns, nn, v in (("inputs", spec.n_x, n_inputs, "X"),
                             ("outputs", spec.n_y, n_outputs, "Y")):
         if ns != nn:
-            raise InputError(f"the property declares {ns} {what} ({v}_0..{v}_{ns - 1}) but the "
+            word = what if ns != 1 else what[:-1]
+            raise InputError(f"the property declares {ns} {word} ({v}_0..{v}_{ns - 1}) but the "
                              f"network {os.path.basename(onnx)} has {nn}", file=vnnlib,
                              fix="pair the property with the network it was written for")
 

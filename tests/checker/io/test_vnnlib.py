@@ -277,5 +277,5 @@ def test_check_sizes_names_both_counts():
     with pytest.raises(InputError, match=r"declares 2 inputs \(X_0..X_1\) but the network "
                        r"net.onnx has 4"):
         check_sizes(spec, 4, 1, "p.vnnlib", "dir/net.onnx")
-    with pytest.raises(InputError, match="declares 1 outputs"):
+    with pytest.raises(InputError, match="declares 1 output "):
         check_sizes(spec, 2, 2, "p.vnnlib", "net.onnx")
