@@ -4,7 +4,7 @@ Per cell: ratio = area(final box) / area(box of 10,000 simulated end states) of 
 ẋ = f(x, a·x + b + u), u ∈ U (aim ≤ 1.5), and the time of one ``reach_step`` call (1 s, 100
 steps, paper options). Cells: the 10 cells of ``../shared/taxinet/paper_cells.json`` with the
 paper's own models (when present), and 50 random cells of the 128×128 grid with random models
-(slopes in the paper's ranges, U widths 0.5-8 deg). Simulations: RK4 with dt = 5 ms from the
+(slopes in the paper's ranges, U widths 0.5-8 deg); and ``reach_step_batch`` on 256 cells. Simulations: RK4 with dt = 5 ms from the
 corners and uniform points, 1/5 each constant u = u_lo, u = u_hi, one switch, bang-bang with
 random dwell, random piecewise-constant levels. A simulated end state outside the final box
 would be a soundness bug: the bench raises instead of reporting.
@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from reach.algorithms.reachability import ReachOptions, ReachStatus, reach_step
+from reach.algorithms.reachability import ReachOptions, ReachStatus, reach_step, reach_step_batch
 from reach.systems.linear_controller import LinearControllerModel
 from reach.systems.taxinet import TaxiNetPlant, taxinet
 
@@ -109,11 +109,31 @@ def _cases(rng: np.random.Generator) -> list[tuple[str, str, LinearControllerMod
     return cases
 
 
+def _batch_timing(plant: TaxiNetPlant, opts: ReachOptions, rng: np.random.Generator,
+                  n_cells: int) -> tuple[float, float, float]:
+    """(CPU ms per cell batched, CPU ms per cell one at a time, max |difference|) on n_cells."""
+    cases = [c for c in _cases(rng) if c[0] == "random"]
+    while len(cases) < n_cells:
+        cases += [c for c in _cases(rng) if c[0] == "random"]
+    cases = cases[:n_cells]
+    models, boxes = [c[2] for c in cases], [c[3] for c in cases]
+    t0 = time.process_time()
+    batch = reach_step_batch(plant, models, boxes, 1.0, opts)
+    t_batch = (time.process_time() - t0) / n_cells * 1e3
+    t0 = time.process_time()
+    single = [reach_step(plant, m, b, 1.0, opts) for m, b in zip(models, boxes)]
+    t_single = (time.process_time() - t0) / n_cells * 1e3
+    diff = max((float(np.max(np.abs(a.final_box - b.final_box))) for a, b in zip(single, batch)
+                if a.ok and b.ok), default=0.0)
+    return t_batch, t_single, diff
+
+
 def run() -> str:
-    """Markdown section: per-group medians, then the paper cells one by one."""
+    """Markdown section: per-group medians, batched timing, then the paper cells one by one."""
     rng = np.random.default_rng(2024)
     plant, opts = TaxiNetPlant(), ReachOptions()
     rows = [(g, label, _cell(plant, m, box, rng, opts)) for g, label, m, box in _cases(rng)]
+    timing = _batch_timing(plant, opts, np.random.default_rng(7), 256)
     lines = ["## Reach engine: tightness and speed (`reach_step`, 1 s, paper options)", "",
              "Ratio = area(final box) / area(box of 10,000 simulated end states of the abstract "
              "loop; constant, one-switch, bang-bang and random piecewise-constant u). Times: one "
@@ -132,7 +152,10 @@ def run() -> str:
                      f"{np.median([r['cpu_ms'] for r in sel]):.1f} | "
                      f"{np.median([r['wall_ms'] for r in sel]):.1f} | "
                      f"{np.median([r['iters_per_step'] for r in sel]):.2f} |")
-    lines += ["", "| paper cell | status | ratio (p, θ widths) | CPU ms |", "|---|---|---|---|"]
+    lines += ["", f"Batched (`reach_step_batch`, 256 random cells in one call): "
+              f"{timing[0]:.2f} ms CPU per cell, against {timing[1]:.1f} ms per cell one at a "
+              f"time on the same cells; largest final-box difference {timing[2]:.1e}.", ""]
+    lines += ["| paper cell | status | ratio (p, θ widths) | CPU ms |", "|---|---|---|---|"]
     for g, label, r in rows:
         if g == "paper":
             rat = (f"{r['ratio']:.3f} ({r['ratio_p']:.3f}, {r['ratio_theta']:.3f})"
