@@ -1,0 +1,227 @@
+"""Input-space branch and bound on batches of boxes (issue 3, engine point 3).
+
+A query holds on a box when every disjunct has a row whose CROWN (or alpha-CROWN) lower bound of
+``A_x x + A_y N(x) - b`` exceeds the float32 rounding bound of that row (see
+:func:`checker.bounds.float32_error`): then no float32 inference in the box can satisfy all rows
+of that disjunct. Boxes that are not decided are split in half along the dimension whose two
+halves leave the least total gap (trial splits: both halves of every candidate dimension are
+bounded in one batch and the best pair is kept, so no bound is computed twice; candidates are all
+dimensions up to ``split_trials``, else the ``split_trials`` largest ``|slope_j| * width_j``, the
+"smear" estimate of Wang et al. 2018). Slope-times-width alone misleads on these networks: the
+narrow p/theta inputs have large but *linear* effects that CROWN already captures exactly. Disjuncts refuted on a box stay
+refuted on its children, so each box carries its pending set. Each undecided box also yields
+two candidate points (centre and the minimiser of the linear bound) that are handed to the
+onnxruntime check; a box split ``milp_depth`` times goes to the complete leaf solver (MILP).
+
+Soundness: a box is discarded only when every disjunct is refuted with the margin above, and
+the union of the children is the parent box (split at the midpoint, both halves closed).
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from checker.alpha import optimize_alpha
+from checker.bounds import crown_pre, float32_error, linear_lower
+from checker.confirm import confirm
+from checker.falsify import margins, stack_rows
+from checker.io.onnx_graph import Network
+from checker.options import VerifyOptions
+from checker.spec import Query
+
+__all__ = ["BabOutcome", "branch_and_bound", "row_margins"]
+
+
+@dataclass
+class BabOutcome:
+    """Result of branch and bound on one query: status in holds/violated/undecided/timeout."""
+
+    status: str
+    counterexample: tuple[np.ndarray, np.ndarray] | None = None
+    stats: dict = field(default_factory=dict)
+
+
+# leaf(lo, hi, pending disjunct ids) -> ("holds" | "violated" | "unknown", (x, y) | None)
+LeafSolver = Callable[[np.ndarray, np.ndarray, list[int]], tuple[str, object]]
+
+
+def row_margins(net: Network, bnd, ax: np.ndarray, ay: np.ndarray, safety: float) -> np.ndarray:
+    """Margin (B, M) a row's lower bound must exceed: float32 error of A_y N(x) and of A_x x."""
+    x_mag = np.maximum(np.abs(bnd.lo), np.abs(bnd.hi))
+    ax_err = 2.0 ** -23 * (x_mag @ np.abs(ax).T)
+    return safety * (float32_error(net, bnd, ay) + ax_err) + 1e-12
+
+
+def _refuted(lb: np.ndarray, marg: np.ndarray, owner: np.ndarray, nd: int) -> np.ndarray:
+    """(B, nd): is some row of the disjunct above its margin on the whole box?"""
+    ok = lb > marg
+    return np.stack([ok[:, owner == k].any(axis=1) for k in range(nd)], axis=1)
+
+
+def _gap(lb, marg, pending, owner, nd):
+    """(B,) score of a box: sum over pending disjuncts of min(0, best row's lb - margin)."""
+    slack = lb - marg
+    tot = np.zeros(len(lb))
+    for k in range(nd):
+        best = slack[:, owner == k].max(axis=1)
+        tot += np.where(pending[:, k], np.minimum(best, 0.0), 0.0)
+    return tot
+
+
+def _candidate_dims(lo, hi, a0, lb, marg, pending, owner, limit):
+    """Up to ``limit`` split dimensions per box, by |slope| * width of the worst pending row."""
+    n = lo.shape[1]
+    if n <= limit:
+        return np.broadcast_to(np.arange(n), (len(lo), n))
+    gap = np.where(pending[:, owner], lb - marg, np.inf)
+    worst = np.argmin(gap, axis=1)
+    score = np.abs(a0[np.arange(len(lo)), worst]) * (hi - lo) + 1e-12 * (hi - lo)
+    return np.argsort(-score, axis=1)[:, :limit]
+
+
+def _halves(lo, hi, dims):
+    """Children of each box for each candidate dim: lo, hi of shape (B, D, 2, n)."""
+    b, d = dims.shape
+    mid = 0.5 * (lo[np.arange(b)[:, None], dims] + hi[np.arange(b)[:, None], dims])  # (B, D)
+    clo = np.repeat(np.repeat(lo[:, None, None, :], d, 1), 2, 2)
+    chi = clo.copy()
+    chi[:] = hi[:, None, None, :]
+    bi, di = np.meshgrid(np.arange(b), np.arange(d), indexing="ij")
+    chi[bi, di, 0, dims] = mid
+    clo[bi, di, 1, dims] = mid
+    return clo, chi
+
+
+def _bound(net, lo, hi, ax, ay, b, owner, nd, pend, options, stats, known=None, lb_known=None):
+    """CROWN (+ alpha-CROWN on the undecided) bounds; returns lb, a0, margins, pending, pre.
+
+    known / lb_known: bounds valid on a box containing each box (its parent), intersected in.
+    """
+    stats["boxes"] += len(lo)
+    bnd = crown_pre(net, lo, hi, known)
+    lb, a0 = linear_lower(net, bnd, ax, ay, -b)
+    if lb_known is not None:
+        lb = np.maximum(lb, lb_known)
+    marg = row_margins(net, bnd, ax, ay, options.float_safety)
+    pend = pend & ~_refuted(lb, marg, owner, nd)
+    open_ = pend.any(axis=1)
+    if options.alpha_steps and open_.any():
+        sel = np.nonzero(open_)[0]
+        stats["alpha_boxes"] += len(sel)
+        lb_a, a0_a = optimize_alpha(net, bnd.subset(sel), ax, ay, -b, options.alpha_steps,
+                                    lb[sel], a0[sel])
+        lb[sel], a0[sel] = lb_a, a0_a
+        pend[sel] = pend[sel] & ~_refuted(lb_a, marg[sel], owner, nd)
+    return lb, a0, marg, pend, bnd.pre
+
+
+def branch_and_bound(net: Network, query: Query, options: VerifyOptions, deadline: float,
+                     leaf: LeafSolver | None = None) -> BabOutcome:
+    """Decide one query by input splitting; holds / violated / undecided / timeout."""
+    ax, ay, b, owner = stack_rows(query)
+    nd = len(query.disjuncts)
+    box = np.asarray(query.input_box, dtype=np.float64)
+    stats = {"boxes": 0, "max_depth": 0, "leaf_calls": 0, "alpha_boxes": 0}
+    lo, hi = box[None, :, 0].copy(), box[None, :, 1].copy()
+    root_width = np.maximum(hi - lo, 1e-300)
+    lb, a0, marg, pend, pre = _bound(net, lo, hi, ax, ay, b, owner, nd,
+                                     np.ones((1, nd), bool), options, stats)
+    # stack of open boxes whose bounds are known: (lo, hi, a0, lb, marg, pend, depth, pre)
+    stack = [(lo, hi, a0, lb, marg, pend, np.zeros(1, np.int64), pre)]
+    undecided = False
+    while stack:
+        if time.monotonic() > deadline:
+            return BabOutcome("timeout", stats=stats)
+        if stats["boxes"] > options.bab_max_boxes:
+            return BabOutcome("undecided", stats=stats)
+        item = stack.pop()
+        keep = item[5].any(axis=1)
+        if not keep.any():
+            continue
+        lo, hi, a0, lb, marg, pend, depth = (v[keep] for v in item[:7])
+        pre = _take(item[7], keep)
+        cex = _try_points(net, query, lo, hi, a0, lb, pend, owner)
+        if cex is not None:
+            return BabOutcome("violated", cex, stats)
+        stats["max_depth"] = max(stats["max_depth"], int(depth.max()))
+        deep = depth >= options.milp_depth
+        for i in np.nonzero(deep)[0]:
+            status, res = _leaf(leaf, lo[i], hi[i], pend[i], stats)
+            if status == "violated":
+                return BabOutcome("violated", res, stats)
+            undecided |= status != "holds"
+            if time.monotonic() > deadline:
+                return BabOutcome("timeout", stats=stats)
+        sel = ~deep
+        if not sel.any():
+            continue
+        lo, hi, a0, lb, marg, pend, depth = (v[sel] for v in (lo, hi, a0, lb, marg, pend,
+                                                                depth))
+        pre = _take(pre, sel)
+        dims = _candidate_dims(lo, hi, a0, lb, marg, pend, owner, options.split_trials)
+        per = max(1, options.bab_batch // (2 * dims.shape[1]))
+        if len(lo) > per:                     # expand at most ``per`` boxes per round
+            rest = np.arange(per, len(lo))
+            stack.append(tuple(v[per:] for v in (lo, hi, a0, lb, marg, pend, depth))
+                         + (_take(pre, rest),))
+            head = np.arange(per)
+            lo, hi, a0, lb, marg, pend, depth, dims = (v[:per] for v in (lo, hi, a0, lb, marg,
+                                                                         pend, depth, dims))
+            pre = _take(pre, head)
+        stack.append(_expand(net, lo, hi, lb, marg, pend, depth, dims, pre, ax, ay, b, owner, nd,
+                             options, stats, root_width))
+    return BabOutcome("undecided" if undecided else "holds", stats=stats)
+
+
+def _leaf(leaf, lo, hi, pend_row, stats):
+    """Run the complete leaf solver on one box (or report 'unknown' without one)."""
+    if leaf is None:
+        return "unknown", None
+    stats["leaf_calls"] += 1
+    return leaf(lo, hi, [k for k in range(len(pend_row)) if pend_row[k]])
+
+
+def _take(pre: dict, idx) -> dict:
+    """Rows idx (mask or indices) of every array of a pre-activation bounds dict."""
+    return {k: (l[idx], u[idx]) for k, (l, u) in pre.items()}
+
+
+def _expand(net, lo, hi, lb, marg, pend, depth, dims, pre, ax, ay, b, owner, nd, options, stats,
+            root_width):
+    """Bound both halves along every candidate dim; keep the split that leaves least gap."""
+    bsz, d = dims.shape
+    n = lo.shape[1]
+    clo, chi = _halves(lo, hi, dims)
+    rep = np.repeat(np.arange(bsz), 2 * d)            # child -> parent index
+    cpend = pend[rep]
+    clb, ca0, cmarg, cp, cpre = _bound(net, clo.reshape(-1, n), chi.reshape(-1, n), ax, ay, b,
+                                       owner, nd, cpend, options, stats, _take(pre, rep), lb[rep])
+    score = _gap(clb, cmarg, cp, owner, nd).reshape(bsz, d, 2).sum(axis=2)
+    best = np.argmax(score, axis=1)
+    # One-step lookahead is greedy: where no trial closes >= 10 % of the parent's gap, split
+    # the candidate that is widest relative to the query box (longest-edge rule, which makes
+    # every box shrink in every dimension and so guarantees convergence).
+    parent = 2.0 * _gap(lb, marg, pend, owner, nd)
+    stuck = (score.max(axis=1) - parent[:, None].ravel()) < 0.1 * np.abs(parent)
+    rel = np.take_along_axis((hi - lo) / root_width, dims, axis=1)
+    best = np.where(stuck, np.argmax(rel, axis=1), best)
+    pick = ((np.arange(bsz)[:, None] * d + best[:, None]) * 2 + np.arange(2)[None]).ravel()
+    return (clo.reshape(-1, n)[pick], chi.reshape(-1, n)[pick], ca0[pick], clb[pick],
+            cmarg[pick], cp[pick], np.repeat(depth + 1, 2), _take(cpre, pick))
+
+
+def _try_points(net, query, lo, hi, a0, lb, pend, owner):
+    """Centre and linear-bound minimiser of each box; onnxruntime-confirmed violation or None."""
+    rowpend = pend[:, owner]
+    worst = np.argmin(np.where(rowpend, lb, np.inf), axis=1)
+    slope = a0[np.arange(len(lo)), worst]
+    vert = np.where(slope > 0, lo, hi)
+    pts = np.concatenate([0.5 * (lo + hi), vert])
+    m = margins(net, query, pts)
+    bad = np.nonzero(m <= 0.0)[0]
+    if bad.size == 0:
+        return None
+    return confirm(net, query, pts[bad[np.argsort(m[bad])][:8]])

@@ -1,0 +1,306 @@
+"""Incomplete bounds on a ReLU DAG over batches of input boxes: interval and CROWN.
+
+Paper step: the conformance query asks for the range of NN(x) - (a.x + b) over a box; this
+module bounds any linear form ``A_x x + A_y N(x) + c`` from below over each box (issue 3,
+engine point 2).
+
+* ``interval`` (IBP): centre/radius propagation; sound because |W r| <= |W| r per row.
+* CROWN (Zhang et al. 2018): every unstable ReLU (l < 0 < u) is enclosed by the lines
+  ``alpha z <= relu(z) <= u (z - l) / (u - l)`` with alpha in [0, 1]; a backward pass through
+  the DAG (skip connections = an :class:`Affine` with several parents, whose coefficient is
+  accumulated into every parent) yields ``A_0 x + const <= form`` for every x in the box, and the
+  box minimum of that linear function is ``const + A_0 c - |A_0| r``. Positive coefficients on a
+  ReLU output take the lower line, negative ones the upper line, so each step is a valid lower
+  bound. Pre-activation bounds of each ReLU are computed the same way (rows of the identity),
+  intersected with IBP, and only for neurons IBP leaves unstable (the others are already exact).
+* The joint input-output form folds ``A_x`` into ``A_0`` and ``A_y`` into the objective on the
+  output node: the objective is linear in x and y, so no extra relaxation is needed.
+
+Everything is float64 on the exact float64 weights read from the file. The float64 rounding of
+these computations (relative ~1e-16 of the magnitudes involved) is covered by the float32 margin of
+:func:`float32_error`, which is larger by eight orders of magnitude; see ``checker/verify.py``.
+
+Glossary: ``pre[k]`` = (l, u), each (B, size), bounds of the input of ReLU node k; ``relax[k]`` =
+(lower slope, upper slope, upper intercept) of ReLU node k.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from checker.io.onnx_graph import Affine, Network, Relu
+
+__all__ = ["Bounds", "interval", "crown_pre", "relaxation", "backward", "linear_lower",
+           "backward_alpha", "concretize_min",
+           "float32_error", "unstable_count"]
+
+_F32_U = 2.0 ** -24          # unit roundoff of float32
+
+
+@dataclass
+class Bounds:
+    """Pre-activation bounds of every ReLU node for a batch of boxes."""
+
+    lo: np.ndarray                       # (B, n) input box lower ends
+    hi: np.ndarray                       # (B, n)
+    pre: dict[int, tuple[np.ndarray, np.ndarray]]
+
+    def subset(self, idx: np.ndarray) -> "Bounds":
+        """The bounds of boxes idx only."""
+        return Bounds(self.lo[idx], self.hi[idx],
+                      {k: (l[idx], u[idx]) for k, (l, u) in self.pre.items()})
+
+
+def _affine_interval(node: Affine, vals: list) -> tuple[np.ndarray, np.ndarray]:
+    """Interval of an affine node from the intervals of its parents (centre/radius form)."""
+    c = node.bias[None, :]
+    r = 0.0
+    for p, w in zip(node.parents, node.weights):
+        lo, hi = vals[p]
+        c = c + (0.5 * (lo + hi)) @ w.T
+        r = r + (0.5 * (hi - lo)) @ np.abs(w).T
+    return c - r, c + r
+
+
+def interval(net: Network, lo: np.ndarray, hi: np.ndarray) -> list:
+    """IBP: (l, u) of every node's output for boxes lo, hi (B, n)."""
+    vals: list = [(lo, hi)]
+    for node in net.nodes[1:]:
+        if isinstance(node, Relu):
+            l, u = vals[node.parent]
+            vals.append((np.maximum(l, 0.0), np.maximum(u, 0.0)))
+        else:
+            vals.append(_affine_interval(node, vals))
+    return vals
+
+
+def relaxation(l: np.ndarray, u: np.ndarray, alpha: np.ndarray | None = None):
+    """(lower slope, upper slope, upper intercept) of relu on [l, u], elementwise.
+
+    Stable active: identity; stable inactive: zero; unstable: chord above, alpha z below
+    (alpha defaults to CROWN's adaptive choice 1 if u >= -l else 0).
+    """
+    act = l >= 0.0
+    unst = (l < 0.0) & (u > 0.0)
+    denom = np.where(unst, u - l, 1.0)
+    up_s = np.where(act, 1.0, np.where(unst, u / denom, 0.0))
+    up_t = np.where(unst, -l * u / denom, 0.0)
+    if alpha is None:
+        alpha = (u >= -l).astype(np.float64)
+    lo_s = np.where(act, 1.0, np.where(unst, alpha, 0.0))
+    return lo_s, up_s, up_t
+
+
+def _rowdot(a: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """sum_j a[b, m, j] v[b, j] for a of shape (m, j) or (B, m, j); v (B, j)."""
+    if a.ndim == 2:
+        return v @ a.T
+    return np.einsum("bmj,bj->bm", a, v)
+
+
+def _matmul(a: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """(..., m, k) @ (k, n) as one BLAS call."""
+    return (a.reshape(-1, a.shape[-1]) @ w).reshape(a.shape[:-1] + (w.shape[1],))
+
+
+def backward(net: Network, start: int, coef: np.ndarray, relax: dict, batch: int,
+             keep: bool = False):
+    """Backward linear relaxation from node ``start`` with objective rows ``coef``.
+
+    coef: (m, size) or (B, m, size). Returns (A_0 (B, m, n), const (B, m)[, coefficients of each
+    ReLU output when keep]) such that coef @ node_start(x) >= A_0 x + const on each box.
+    """
+    acc: dict[int, np.ndarray] = {start: coef}
+    const = np.zeros((batch, coef.shape[-2]))
+    kept: dict[int, np.ndarray] = {}
+    for k in range(start, 0, -1):
+        a = acc.pop(k, None)
+        if a is None:
+            continue
+        node = net.nodes[k]
+        if isinstance(node, Affine):
+            const = const + a @ node.bias
+            for p, w in zip(node.parents, node.weights):
+                contrib = _matmul(a, w)
+                acc[p] = acc[p] + contrib if p in acc else contrib
+        else:
+            if keep:
+                kept[k] = a
+            lo_s, up_s, up_t = relax[k]
+            pos, neg = np.maximum(a, 0.0), np.minimum(a, 0.0)
+            nxt = pos * lo_s[:, None, :] + neg * up_s[:, None, :]
+            const = const + _rowdot(neg, up_t)
+            p = node.parent
+            acc[p] = acc[p] + nxt if p in acc else nxt
+    a0 = acc.get(0, np.zeros(coef.shape[-2:-1] + (net.n_inputs,)))
+    a0 = np.broadcast_to(a0, (batch,) + a0.shape[-2:])
+    const = np.broadcast_to(const, (batch, coef.shape[-2]))
+    return (a0, const, kept) if keep else (a0, const)
+
+
+def concretize_min(a0: np.ndarray, const: np.ndarray, lo: np.ndarray, hi: np.ndarray):
+    """min over each box of a0 x + const: const + a0 c - |a0| r."""
+    c, r = 0.5 * (lo + hi), 0.5 * (hi - lo)
+    return const + np.einsum("bmn,bn->bm", a0, c) - np.einsum("bmn,bn->bm", np.abs(a0), r)
+
+
+def crown_pre(net: Network, lo: np.ndarray, hi: np.ndarray, known: dict | None = None) -> Bounds:
+    """CROWN pre-activation bounds of every ReLU node for boxes lo, hi (B, n).
+
+    ``known`` (optional) holds valid bounds of the same ReLUs on boxes containing these (the
+    parent box in branch and bound): they are intersected in, which keeps the bounds monotone
+    under splitting (CROWN's adaptive slopes alone are not monotone).
+    """
+    batch = lo.shape[0]
+    vals: list = [(lo, hi)]
+    pre: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+    relax: dict = {}
+    for k, node in enumerate(net.nodes[1:], start=1):
+        if isinstance(node, Affine):
+            vals.append(_affine_interval(node, vals))
+            continue
+        p = node.parent
+        l, u = vals[p]
+        if known is not None:
+            l, u = np.maximum(l, known[k][0]), np.minimum(u, known[k][1])
+            u = np.maximum(u, l)
+        pnode = net.nodes[p]
+        if isinstance(pnode, Affine) and any(q != 0 for q in pnode.parents):
+            rows = np.nonzero(np.any((l < 0.0) & (u > 0.0), axis=0))[0]
+            if rows.size:
+                eye = np.zeros((2 * rows.size, node.size))
+                eye[np.arange(rows.size), rows] = 1.0
+                eye[rows.size + np.arange(rows.size), rows] = -1.0
+                a0, const = backward(net, p, eye, relax, batch)
+                b = concretize_min(a0, const, lo, hi)
+                l, u = l.copy(), u.copy()
+                l[:, rows] = np.maximum(l[:, rows], b[:, :rows.size])
+                u[:, rows] = np.minimum(u[:, rows], -b[:, rows.size:])
+                u = np.maximum(u, l)          # float noise on a point box
+                vals[p] = (l, u)
+        pre[k] = (l, u)
+        relax[k] = relaxation(l, u)
+        vals.append((np.maximum(l, 0.0), np.maximum(u, 0.0)))
+    return Bounds(lo, hi, pre)
+
+
+def linear_lower(net: Network, bounds: Bounds, a_x: np.ndarray, a_y: np.ndarray,
+                 c: np.ndarray, alphas: dict | None = None):
+    """Lower bounds (B, m) of rows a_x x + a_y N(x) + c over each box, and their A_0 (B, m, n).
+
+    a_x (m, n), a_y (m, n_out), c (m,); alphas[k] (B, m, size) optional lower slopes per row.
+    """
+    batch = bounds.lo.shape[0]
+    if alphas is None:
+        relax = {k: relaxation(l, u) for k, (l, u) in bounds.pre.items()}
+        a0, const = backward(net, net.output_node, a_y, relax, batch)
+    else:
+        a0, const = backward_alpha(net, bounds, a_y, alphas)[:2]
+    a0 = a0 + a_x[None]
+    const = const + c[None]
+    return concretize_min(a0, const, bounds.lo, bounds.hi), a0
+
+
+def backward_alpha(net: Network, bounds: Bounds, a_y: np.ndarray, alphas: dict):
+    """Backward pass with per-row lower slopes alphas[k] (B, m, size); returns a0, const, kept."""
+    batch, m = bounds.lo.shape[0], a_y.shape[0]
+    acc: dict[int, np.ndarray] = {net.output_node: a_y}
+    const = np.zeros((batch, m))
+    kept: dict[int, np.ndarray] = {}
+    for k in range(net.output_node, 0, -1):
+        a = acc.pop(k, None)
+        if a is None:
+            continue
+        node = net.nodes[k]
+        if isinstance(node, Affine):
+            const = const + a @ node.bias
+            for p, w in zip(node.parents, node.weights):
+                contrib = _matmul(a, w)
+                acc[p] = acc[p] + contrib if p in acc else contrib
+        else:
+            kept[k] = a
+            l, u = bounds.pre[k]
+            lo_s, up_s, up_t = relaxation(l, u)
+            unst = ((l < 0.0) & (u > 0.0))[:, None, :]
+            lo_s = np.where(unst, alphas[k], lo_s[:, None, :])
+            pos, neg = np.maximum(a, 0.0), np.minimum(a, 0.0)
+            nxt = pos * lo_s + neg * up_s[:, None, :]
+            const = const + _rowdot(neg, up_t)
+            acc[node.parent] = acc[node.parent] + nxt if node.parent in acc else nxt
+    a0 = np.broadcast_to(acc.get(0, np.zeros((m, net.n_inputs))), (batch, m, net.n_inputs))
+    return a0, const, kept
+
+
+def unstable_count(bounds: Bounds) -> np.ndarray:
+    """Number of unstable ReLUs per box (B,)."""
+    total = np.zeros(bounds.lo.shape[0], dtype=np.int64)
+    for l, u in bounds.pre.values():
+        total += np.sum((l < 0.0) & (u > 0.0), axis=1)
+    return total
+
+
+def float32_error(net: Network, bounds: Bounds, a_y: np.ndarray) -> np.ndarray:
+    """Bound (B, m) on |a_y (float32 inference - exact N(x))| for x in each box.
+
+    Forward error analysis (Higham, Thm 3.5): a float32 dot product of length n plus a bias is
+    within delta_k = gamma_{n+1} (|W| |h| + |b|) of the exact one, gamma_n = n u / (1 - n u),
+    u = 2^-24, whatever the summation order (FMA included); ReLU is exact. The rounding delta_k
+    made at affine node k reaches the rows a_y through the rest of the network, whose Jacobian
+    is enclosed by interval arithmetic over the box (ReLU masks 1 / 0 / [0, 1] for active /
+    inactive / unstable neurons); by the mean-value theorem along the perturbed path the row error
+    is at most sum_k sup|J_k| delta_k. Neurons are classed stable only if their bounds clear 0 by
+    a relative 1e-3 (far above the accumulated float32 error, measured ~1e-6 relative), so
+    paths that flip a neuron are covered by the [0, 1] mask. First order: O(u^2) terms are
+    dropped; the caller multiplies by ``VerifyOptions.float_safety`` (default 4).
+    The input rounding fl32(x) is included (delta_0 = u |x|).
+    """
+    lo, hi = bounds.lo, bounds.hi
+    batch = lo.shape[0]
+    mag: list = [np.maximum(np.abs(lo), np.abs(hi))]
+    delta: dict[int, np.ndarray] = {0: _F32_U * mag[0]}
+    for k, node in enumerate(net.nodes[1:], start=1):
+        if isinstance(node, Relu):
+            mag.append(np.maximum(bounds.pre[k][1], 0.0))
+            continue
+        fan_in = sum(w.shape[1] for w in node.weights) + 1
+        gamma = fan_in * _F32_U / (1.0 - fan_in * _F32_U)
+        dot = np.abs(node.bias)[None, :]
+        for p, w in zip(node.parents, node.weights):
+            dot = dot + mag[p] @ np.abs(w).T
+        delta[k] = 1.01 * gamma * dot          # 1.01: |h| of float path vs exact path
+        mag.append(dot)
+    # backward interval Jacobian of the rows a_y w.r.t. every node's output
+    m = a_y.shape[0]
+    jl: dict[int, np.ndarray] = {net.output_node: np.broadcast_to(a_y, (batch, m, a_y.shape[1]))}
+    jh: dict[int, np.ndarray] = {net.output_node: jl[net.output_node]}
+    total = np.zeros((batch, m))
+    for k in range(net.output_node, -1, -1):
+        if k not in jl:
+            continue
+        lo_k, hi_k = jl.pop(k), jh.pop(k)
+        if k in delta:
+            total = total + np.einsum("bmj,bj->bm", np.maximum(np.abs(lo_k), np.abs(hi_k)),
+                                      delta[k])
+        if k == 0:
+            break
+        node = net.nodes[k]
+        if isinstance(node, Relu):
+            l, u = bounds.pre[k]
+            slack = 1e-3 * (np.abs(l) + np.abs(u)) + 1e-9
+            act = (l > slack)[:, None, :]
+            dead = (u < -slack)[:, None, :]
+            nl = np.where(act, lo_k, np.where(dead, 0.0, np.minimum(lo_k, 0.0)))
+            nh = np.where(act, hi_k, np.where(dead, 0.0, np.maximum(hi_k, 0.0)))
+            parts = [(node.parent, nl, nh)]
+        else:
+            mid, rad = 0.5 * (lo_k + hi_k), 0.5 * (hi_k - lo_k)
+            parts = [(p, _matmul(mid, w) - _matmul(rad, np.abs(w)),
+                      _matmul(mid, w) + _matmul(rad, np.abs(w)))
+                     for p, w in zip(node.parents, node.weights)]
+        for p, nl, nh in parts:
+            if p in jl:
+                jl[p], jh[p] = jl[p] + nl, jh[p] + nh
+            else:
+                jl[p], jh[p] = nl, nh
+    return total

@@ -1,0 +1,121 @@
+"""Falsifier: random and corner sampling plus PGD on the property margin (issue 3, engine 1).
+
+For a :class:`checker.spec.Query` the *margin* of a point is
+
+    margin(x) = min over disjuncts d of  max over rows i of d  (A_x x + A_y N(x) - b)_i
+
+and x violates the query iff margin(x) <= 0 (all rows of some disjunct hold). Sampling finds
+easy violations; projected sign-gradient descent on the margin (the gradient of the active row,
+by backpropagation through the ReLU DAG in numpy float64) finds the narrow ones. Nothing found
+here is believed: :mod:`checker.confirm` re-runs every candidate in onnxruntime.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from checker.io.onnx_graph import Affine, Network, Relu
+from checker.spec import Query
+
+__all__ = ["margins", "margin_and_grad", "falsify", "stack_rows"]
+
+
+def stack_rows(query: Query):
+    """All disjunct rows stacked: (a_x (M, n), a_y (M, n_out), b (M,), disjunct id (M,))."""
+    ax = np.concatenate([d.a_x for d in query.disjuncts]).astype(np.float64)
+    ay = np.concatenate([d.a_y for d in query.disjuncts]).astype(np.float64)
+    b = np.concatenate([d.b for d in query.disjuncts]).astype(np.float64)
+    owner = np.concatenate([np.full(len(d.b), k) for k, d in enumerate(query.disjuncts)])
+    return ax, ay, b, owner
+
+
+def _disjunct_max(rows: np.ndarray, owner: np.ndarray, n_disj: int) -> np.ndarray:
+    """(N, M) row values -> (N, n_disj) max over each disjunct's rows."""
+    out = np.full((rows.shape[0], n_disj), -np.inf)
+    for k in range(n_disj):
+        out[:, k] = rows[:, owner == k].max(axis=1)
+    return out
+
+
+def margins(net: Network, query: Query, x: np.ndarray) -> np.ndarray:
+    """margin(x) per row of x (N, n); <= 0 means violated (float64 model)."""
+    ax, ay, b, owner = stack_rows(query)
+    rows = x @ ax.T + net.evaluate(x) @ ay.T - b
+    return _disjunct_max(rows, owner, len(query.disjuncts)).min(axis=1)
+
+
+def _forward_keep(net: Network, x: np.ndarray) -> list:
+    vals = [x]
+    for node in net.nodes[1:]:
+        if isinstance(node, Relu):
+            vals.append(np.maximum(vals[node.parent], 0.0))
+        else:
+            out = np.broadcast_to(node.bias, (x.shape[0], node.size)).copy()
+            for p, w in zip(node.parents, node.weights):
+                out += vals[p] @ w.T
+            vals.append(out)
+    return vals
+
+
+def _vjp(net: Network, vals: list, v: np.ndarray) -> np.ndarray:
+    """v (N, n_out) -> v^T dN/dx (N, n) at the points of ``vals``."""
+    grads: dict[int, np.ndarray] = {net.output_node: v}
+    for k in range(net.output_node, 0, -1):
+        g = grads.pop(k, None)
+        if g is None:
+            continue
+        node = net.nodes[k]
+        if isinstance(node, Affine):
+            parts = [(p, g @ w) for p, w in zip(node.parents, node.weights)]
+        else:
+            parts = [(node.parent, g * (vals[node.parent] > 0.0))]
+        for p, gp in parts:
+            grads[p] = grads[p] + gp if p in grads else gp
+    return grads.get(0, np.zeros_like(vals[0]))
+
+
+def margin_and_grad(net: Network, query: Query, x: np.ndarray):
+    """(margin (N,), d margin / dx (N, n)) through the active row of the active disjunct."""
+    ax, ay, b, owner = stack_rows(query)
+    vals = _forward_keep(net, x)
+    rows = x @ ax.T + vals[-1] @ ay.T - b
+    nd = len(query.disjuncts)
+    best_row = np.zeros((x.shape[0], nd), dtype=np.int64)
+    dmax = np.full((x.shape[0], nd), -np.inf)
+    for k in range(nd):
+        idx = np.nonzero(owner == k)[0]
+        j = rows[:, idx].argmax(axis=1)
+        best_row[:, k] = idx[j]
+        dmax[:, k] = rows[np.arange(len(x)), idx[j]]
+    kd = dmax.argmin(axis=1)
+    r = best_row[np.arange(len(x)), kd]
+    grad = ax[r] + _vjp(net, vals, ay[r])
+    return dmax[np.arange(len(x)), kd], grad
+
+
+def falsify(net: Network, query: Query, rng: np.random.Generator, samples: int, steps: int,
+            restarts: int, box: np.ndarray | None = None) -> np.ndarray:
+    """Candidate points (K, n) sorted by margin, most violating first (may be non-violating)."""
+    box = query.input_box if box is None else box
+    lo, hi = box[:, 0], box[:, 1]
+    n = len(lo)
+    pts = [0.5 * (lo + hi)[None]]
+    if n <= 10:
+        corners = (np.arange(2 ** n)[:, None] >> np.arange(n)[None]) & 1
+        pts.append(np.where(corners == 1, hi, lo))
+    pts.append(lo + rng.random((samples, n)) * (hi - lo))
+    x = np.concatenate(pts)
+    m = margins(net, query, x)
+    if steps == 0 or np.any(m <= 0):
+        order = np.argsort(m)
+        return x[order[:max(restarts, 1)]]
+    start = x[np.argsort(m)[:restarts]]
+    found = [start]
+    cur = start.copy()
+    width = hi - lo
+    for t in range(steps):
+        _, g = margin_and_grad(net, query, cur)
+        step = width * (0.1 * (1.0 - t / steps) + 0.002)
+        cur = np.clip(cur - step * np.sign(g), lo, hi)
+        found.append(cur.copy())
+    allx = np.concatenate(found)
+    return allx[np.argsort(margins(net, query, allx))[:restarts]]

@@ -1,0 +1,66 @@
+"""How the verifier works: one frozen options object for :func:`checker.verify.verify`.
+
+The question (network + spec) and the method (these options) are separate objects. Defaults are
+tuned for the small-input ReLU controllers of this project (4 inputs, ~200k multiply-adds) on a
+CPU; every field is validated in ``__post_init__`` with a message naming the option, the allowed
+range and the value received. Front ends build this object from flags (``VerifyOptions(**d)``);
+unknown keys fail because the dataclass is frozen and has no ``**kwargs``.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field, fields
+
+from checker.errors import InputError
+
+__all__ = ["VerifyOptions"]
+
+
+def _opt(default, help_text: str):
+    return field(default=default, metadata={"help": help_text})
+
+
+@dataclass(frozen=True)
+class VerifyOptions:
+    """Configuration of falsifier, bounds, branch and bound and MILP (see field help)."""
+
+    timeout_s: float = _opt(300.0, "wall-clock budget of one verify() call in seconds")
+    device: str = _opt("cpu", "'cpu' (numpy float64) or 'cuda' (torch; needs a GPU)")
+    seed: int = _opt(0, "seed of every random choice (sampling, PGD restarts)")
+    falsify_samples: int = _opt(512, "random + corner samples per query before PGD")
+    pgd_steps: int = _opt(40, "projected-gradient steps on the property margin")
+    pgd_restarts: int = _opt(16, "parallel PGD starting points per query")
+    alpha_steps: int = _opt(12, "alpha-CROWN slope-optimisation steps on undecided boxes "
+                                "(0 = plain CROWN)")
+    bab_batch: int = _opt(128, "boxes bounded together in one branch-and-bound step")
+    split_trials: int = _opt(8, "input dimensions tried per split (bound both halves of each, "
+                                "keep the best); the widest-gain ones when there are more")
+    bab_max_boxes: int = _opt(2_000_000, "give up (UNKNOWN) after bounding this many boxes")
+    milp_depth: int = _opt(18, "an undecided box split this many times goes to the MILP")
+    milp_time_limit_s: float = _opt(20.0, "time limit of one leaf MILP (killed if ignored)")
+    float_safety: float = _opt(4.0, "factor on the derived float32 rounding bound that an "
+                                    "'unsat' margin must exceed")
+
+    def __post_init__(self) -> None:
+        def bad(name: str, allowed: str) -> InputError:
+            return InputError(f"option {name} must be {allowed}, got {getattr(self, name)!r}",
+                              where=f"VerifyOptions.{name}", fix=f"give {name} {allowed}")
+
+        for name in ("timeout_s", "milp_time_limit_s"):
+            v = getattr(self, name)
+            if not isinstance(v, (int, float)) or not v > 0:
+                raise bad(name, "a number > 0")
+        if self.device not in ("cpu", "cuda"):
+            raise bad("device", "'cpu' or 'cuda'")
+        for name, lo in (("seed", 0), ("falsify_samples", 0), ("pgd_steps", 0),
+                         ("pgd_restarts", 1), ("alpha_steps", 0), ("bab_batch", 1), ("split_trials", 1),
+                         ("bab_max_boxes", 1), ("milp_depth", 1)):
+            v = getattr(self, name)
+            if not isinstance(v, int) or isinstance(v, bool) or v < lo:
+                raise bad(name, f"an integer >= {lo}")
+        if not isinstance(self.float_safety, (int, float)) or not self.float_safety >= 1.0:
+            raise bad("float_safety", "a number >= 1")
+
+    @classmethod
+    def help_texts(cls) -> dict[str, str]:
+        """Field name -> help string (for --help of the front ends)."""
+        return {f.name: f.metadata["help"] for f in fields(cls)}

@@ -1,0 +1,122 @@
+"""The verifier's driver: falsify, then bound and branch, MILP on the hard leaves.
+
+``verify(network, spec, options)`` decides a :class:`checker.spec.Spec` (a union of queries,
+each an input box and a disjunction of linear violation polytopes over (X, Y)):
+
+1. falsify every query (sampling, corners, PGD; :mod:`checker.falsify`), and report VIOLATED
+   only for a point that onnxruntime on the original file confirms (:mod:`checker.confirm`);
+2. input-space branch and bound with CROWN / alpha-CROWN bounds (:mod:`checker.bab`);
+3. boxes still undecided after ``milp_depth`` splits go to a HiGHS MILP with big-M constants from
+   the CROWN bounds of the leaf (:mod:`checker.milp`), the complete fallback.
+
+Soundness margin for an ``unsat`` answer (issue 3, point 5): bounds are float64 on the exact
+float64 values of the float32 weights; onnxruntime evaluates in float32. A disjunct is refuted on
+a box only if a row's lower bound exceeds ``float_safety`` x the derived bound on the float32
+rounding of that row over the box (:func:`checker.bounds.float32_error`: gamma_{n+1} (|W||h|+|b|)
+per layer, propagated through an interval enclosure of the rest of the network's Jacobian;
+on the TaxiNet networks ~2e-3 deg against ~7e-6 deg measured). The float64 rounding of the bound
+computation itself is ~1e-13 there, five orders below that margin. The MILP's dual bound must
+clear the same margin plus its own tolerance (:mod:`checker.milp`).
+
+Time: the whole call honours ``options.timeout_s`` (TIMEOUT otherwise); ``stats`` records the
+boxes bounded, the leaf MILPs and the time per phase.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from checker.bab import branch_and_bound
+from checker.confirm import confirm
+from checker.errors import InputError
+from checker.falsify import falsify, margins
+from checker.io.onnx_graph import Network
+from checker.options import VerifyOptions
+from checker.spec import Spec, Verdict
+
+__all__ = ["VerifyResult", "verify"]
+
+
+@dataclass
+class VerifyResult:
+    """Verdict, the confirmed counterexample (x, y) for VIOLATED, seconds and statistics."""
+
+    verdict: Verdict
+    counterexample: tuple[np.ndarray, np.ndarray] | None
+    seconds: float
+    stats: dict = field(default_factory=dict)
+
+
+def _check(network: Network, spec: Spec) -> None:
+    """Sizes and boxes must make sense; InputError otherwise."""
+    if spec.n_x != network.n_inputs or spec.n_y != network.n_outputs:
+        raise InputError(f"the property has {spec.n_x} inputs and {spec.n_y} outputs, the network "
+                         f"{network.n_inputs} and {network.n_outputs}", file=network.path or None,
+                         fix="use the VNN-LIB file written for this network")
+    for qi, q in enumerate(spec.queries):
+        box = np.asarray(q.input_box, dtype=np.float64)
+        if box.shape != (spec.n_x, 2) or not np.all(np.isfinite(box)):
+            raise InputError(f"query {qi}: input box must be finite with shape ({spec.n_x}, 2)",
+                             fix="bound every input X_i from both sides")
+        if np.any(box[:, 0] > box[:, 1]):
+            i = int(np.argmax(box[:, 0] > box[:, 1]))
+            raise InputError(f"query {qi}: empty input box (X_{i} in [{box[i, 0]}, {box[i, 1]}])",
+                             fix="the lower bound of each input must not exceed its upper bound")
+
+
+def verify(network: Network, spec: Spec, options: VerifyOptions | None = None) -> VerifyResult:
+    """Decide spec on network: VIOLATED (confirmed by onnxruntime), HOLDS, TIMEOUT or UNKNOWN."""
+    options = options or VerifyOptions()
+    t0 = time.monotonic()
+    deadline = t0 + options.timeout_s
+    _check(network, spec)
+    rng = np.random.default_rng(options.seed)
+    stats: dict = {"queries": len(spec.queries), "boxes": 0, "leaf_calls": 0, "max_depth": 0}
+
+    def done(verdict: Verdict, cex=None) -> VerifyResult:
+        stats["seconds_total"] = time.monotonic() - t0
+        return VerifyResult(verdict, cex, time.monotonic() - t0, stats)
+
+    for q in spec.queries:
+        cands = falsify(network, q, rng, options.falsify_samples, options.pgd_steps,
+                        options.pgd_restarts)
+        m = margins(network, q, cands)
+        if np.any(m <= 0.0):
+            cex = confirm(network, q, cands[m <= 0.0])
+            if cex is not None:
+                stats["found_by"] = "falsifier"
+                return done(Verdict.VIOLATED, cex)
+        if time.monotonic() > deadline:
+            return done(Verdict.TIMEOUT)
+    stats["seconds_falsify"] = time.monotonic() - t0
+
+    leaf = _leaf_solver(network, options, deadline)
+    undecided = False
+    for q in spec.queries:
+        out = branch_and_bound(network, q, options, deadline, leaf=leaf(q))
+        for k in ("boxes", "leaf_calls"):
+            stats[k] += out.stats.get(k, 0)
+        stats["max_depth"] = max(stats["max_depth"], out.stats.get("max_depth", 0))
+        if out.status == "violated":
+            stats["found_by"] = "branch_and_bound"
+            return done(Verdict.VIOLATED, out.counterexample)
+        if out.status == "timeout":
+            return done(Verdict.TIMEOUT)
+        undecided |= out.status == "undecided"
+    return done(Verdict.UNKNOWN if undecided else Verdict.HOLDS)
+
+
+def _leaf_solver(network: Network, options: VerifyOptions, deadline: float):
+    """Per query: the MILP leaf solver closure used by branch and bound."""
+    from checker.milp import solve_leaf
+
+    def for_query(q):
+        def leaf(lo, hi, pending):
+            limit = min(options.milp_time_limit_s, max(deadline - time.monotonic(), 0.0))
+            if limit <= 0.0:
+                return "unknown", None
+            return solve_leaf(network, q, lo, hi, pending, options, limit)
+        return leaf
+    return for_query
