@@ -37,7 +37,7 @@ _PHI_MAX_DEG = 89.9
 
 def _sin_deg_bounds(lo: float, hi: float) -> tuple[float, float]:
     """Outward bounds of sin(x·π/180) over x ∈ [lo, hi] degrees."""
-    if hi - lo >= 360.0 or max(abs(lo), abs(hi)) > 1e4:
+    if not (abs(lo) <= 1e4 and abs(hi) <= 1e4 and hi - lo < 360.0):  # also catches NaN
         return -1.0, 1.0
     a, b = math.sin(lo * DEG), math.sin(hi * DEG)
     s_lo, s_hi = min(a, b), max(a, b)
