@@ -82,6 +82,8 @@ def check_trajectories(res: ReachResult, model: LinearControllerModel, x0: np.nd
 
     inside(0, x, 0.0)
     for s in range(u.shape[0]):
+        if (s + 1) * dt > k_all * r + 1e-12:   # a partial result (region left) ends here
+            return
         uu = u[s]
         k1 = f(x, uu)
         k2 = f(x + 0.5 * dt * k1, uu)
@@ -94,6 +96,8 @@ def check_trajectories(res: ReachResult, model: LinearControllerModel, x0: np.nd
             if 0 <= k < k_all:
                 inside(k, x, t)
     fb = res.final_box
+    if not res.ok:   # a region left in the last step: no final set to check
+        return
     ok = np.all((x >= fb[:, 0] - TOL) & (x <= fb[:, 1] + TOL), axis=1)
     assert ok.all(), f"end state {x[~ok][0]} outside the final box {fb.tolist()}"
 
@@ -122,6 +126,25 @@ def test_random_cells_simulations_stay_inside():
 @pytest.mark.slow
 def test_random_cells_simulations_stay_inside_many():
     assert _run_cells(seed=12, n_cells=40, n_traj=300) >= 30
+
+
+def test_partial_sets_before_leaving_a_region_contain_simulations():
+    """LEFT_REGION results: the boxes computed before the exit still hold every trajectory."""
+    rng = np.random.default_rng(8)
+    seen = 0
+    for cell in rng.choice(GRID.n_cells, 12, replace=False):
+        box = GRID.box(int(cell))
+        model = random_model(rng, box)
+        region = box + np.array([[-0.1, 0.1], [-1.0, 1.0]])
+        res = reach_step(PLANT, model, box, 1.0, ReachOptions(), region=region)
+        if res.status is not ReachStatus.LEFT_REGION:
+            continue
+        seen += 1
+        k = res.first_exit_step
+        assert res.interval_boxes.shape[0] == k + 1
+        check_trajectories(res, model, start_points(rng, box, 100), u_signals(rng, model, 100, 1000),
+                           1e-3)
+    assert seen >= 6
 
 
 @pytest.mark.parametrize("horizon", [0.5, 0.01])
