@@ -1,0 +1,266 @@
+"""Per-cell bounds [φ_min, φ_max] of the network's output over the cell × latent box.
+
+Used by the fixed-frequency baseline (paper, Sec. "comparison with fixed-frequency analysis"):
+at f Hz the control is held over one period with φ anywhere in the cell's control interval.
+
+Two modes (:class:`ControlBoundsMode`):
+
+* ``SOUND`` -- input-space branch and bound over the 4-d network-input box of each cell, on the
+  checker's bound engine (``checker.bounds``, injected as a *bounder*: boxes -> sound output
+  bounds). For the maximum: a leaf box whose upper bound is <= the best value seen so far
+  (``best``, a real network value at a sampled point) cannot hold anything above ``best`` and is
+  dropped; a leaf with upper bound in (best, best + tol] is settled; a leaf above best + tol is
+  bisected. At the end ``φ_max = max(best, settled, open leaves)`` is >= the true maximum,
+  because every point of the cell lies in a leaf and each leaf's bound is sound; and
+  ``φ_max - best <= tol`` whenever no leaf was left open (the cell is then ``converged``). The
+  minimum is the maximum of -φ. A budget on boxes per cell keeps a cell from running forever:
+  the bound returned is still sound, only wider than ``tol`` (``converged`` = False).
+  Floating point: the default bounder (:func:`network_bounder`) is the checker's CROWN in
+  float64 on the exact float64 weights, widened by the checker's rigorous float32 error bound
+  (``checker.bounds.float32_error``, forward error analysis) times the verifier's safety factor
+  4, so the interval holds for float32 inference as well as for the exact network;
+  ``float_margin_deg`` (default 0) adds a further outward margin if wanted.
+* ``SAMPLED`` -- the paper's bounds: min/max of the network at sampled points (the 16 corners
+  of the input box plus uniform random points). **Unsound**: the true range can be wider.
+
+Glossary: cell box = (n_states, 2) state box; input box = network-input box (latents × scaled
+states) from ``NetworkContract.input_box``; bounder = callable (lo (B, n_in), hi (B, n_in)) ->
+(out_lo (B,), out_hi (B,)) giving sound bounds of the (scalar) output over each box.
+"""
+from __future__ import annotations
+
+import itertools
+from dataclasses import dataclass
+from enum import Enum
+from typing import Callable
+
+import numpy as np
+
+from reach.systems.closed_loop import ClosedLoopSystem
+
+__all__ = ["ControlBoundsMode", "ControlBoundsOptions", "ControlBounds", "Bounder",
+           "compute_control_bounds", "sampled_bounds", "cross_check", "network_bounder",
+           "CrossCheck"]
+
+Bounder = Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]
+Evaluator = Callable[[np.ndarray], np.ndarray]
+
+
+class ControlBoundsMode(Enum):
+    """How the per-cell control interval is obtained."""
+
+    SOUND = "sound"
+    SAMPLED = "sampled"   # the paper's: unsound
+
+
+@dataclass(frozen=True)
+class ControlBoundsOptions:
+    """Options of :func:`compute_control_bounds` (defaults: issue 5 / the paper)."""
+
+    mode: ControlBoundsMode = ControlBoundsMode.SOUND
+    tolerance_deg: float = 0.05        # stop when bound - best sampled value <= this
+    samples_per_cell: int = 256        # random points per cell (plus the 16 corners)
+    max_boxes_per_cell: int = 2000     # BaB budget per cell and direction (bound stays sound)
+    batch_boxes: int = 4096            # boxes per bounder call
+    float_margin_deg: float = 0.0      # extra outward margin on top of the bounder's own
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.mode, ControlBoundsMode):
+            raise ValueError(f"ControlBoundsOptions.mode must be a ControlBoundsMode, "
+                             f"got {self.mode!r}")
+        for name, ok, rule in (("tolerance_deg", self.tolerance_deg > 0, "> 0"),
+                               ("float_margin_deg", self.float_margin_deg >= 0, ">= 0")):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and np.isfinite(v) and ok):
+                raise ValueError(f"ControlBoundsOptions.{name} must be a finite number {rule}, "
+                                 f"got {v!r}")
+        for name in ("samples_per_cell", "max_boxes_per_cell", "batch_boxes"):
+            v = getattr(self, name)
+            if not (isinstance(v, int) and v >= 1):
+                raise ValueError(f"ControlBoundsOptions.{name} must be an integer >= 1, "
+                                 f"got {v!r}")
+
+
+@dataclass(frozen=True)
+class ControlBounds:
+    """Bounds per cell: ``lo``/``hi`` (N,), sampled extremes, and how they were made."""
+
+    cells: np.ndarray          # (N,) flat cell ids
+    lo: np.ndarray             # (N,) φ_min bound [deg]
+    hi: np.ndarray             # (N,) φ_max bound [deg]
+    sampled_lo: np.ndarray     # (N,) smallest network value seen
+    sampled_hi: np.ndarray     # (N,) largest network value seen
+    converged: np.ndarray      # (N,) bool: both gaps <= tolerance (always True when sampled)
+    sound: bool
+    boxes: int                 # bounder calls' total boxes (0 when sampled)
+
+    @property
+    def width(self) -> np.ndarray:
+        """hi - lo per cell [deg]."""
+        return self.hi - self.lo
+
+
+def network_bounder(network) -> Bounder:
+    """Sound bounder over the network's scalar output: checker CROWN + its float32 margin.
+
+    ``crown_pre`` + ``linear_lower`` give lower bounds of +φ and -φ over each box that hold for
+    the exact network; ``float32_error`` bounds |float32 inference - exact| over the box, taken
+    times the verifier's safety factor (``VerifyOptions.float_safety``, 4), so the interval also
+    holds for float32 inference (and covers the float64 rounding of the bound computation).
+    """
+    from checker.bounds import crown_pre, float32_error, linear_lower
+    from checker.options import VerifyOptions
+
+    a_y, a_x, c = np.array([[1.0], [-1.0]]), np.zeros((2, network.n_inputs)), np.zeros(2)
+    safety = VerifyOptions().float_safety
+
+    def bound(lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        bnd = crown_pre(network, np.asarray(lo, float), np.asarray(hi, float))
+        lb, _ = linear_lower(network, bnd, a_x, a_y, c)
+        m = safety * float32_error(network, bnd, a_y)
+        return lb[:, 0] - m[:, 0], -lb[:, 1] + m[:, 1]
+    return bound
+
+
+def _input_boxes(system: ClosedLoopSystem, cells: np.ndarray) -> np.ndarray:
+    """Network-input boxes (N, n_in, 2) of the cells × full latent box."""
+    grid = system.grid
+    return np.stack([system.contract.input_box(grid.box(int(k))) for k in cells])
+
+
+def _sample_points(boxes: np.ndarray, n_random: int, rng: np.random.Generator) -> np.ndarray:
+    """(N, 2^n + n_random, n_in) points per box: all corners, then uniform random points."""
+    n_in = boxes.shape[1]
+    corners = np.array(list(itertools.product((0, 1), repeat=n_in)), dtype=float)  # (2^n, n)
+    lo, w = boxes[:, None, :, 0], (boxes[:, :, 1] - boxes[:, :, 0])[:, None, :]
+    pts_c = lo + corners[None] * w
+    pts_r = lo + rng.random((boxes.shape[0], n_random, n_in)) * w
+    return np.concatenate([pts_c, pts_r], axis=1)
+
+
+def _eval_batched(evaluate: Evaluator, x: np.ndarray, chunk: int = 65536) -> np.ndarray:
+    """Scalar network output at points x (M, n_in), in chunks."""
+    return np.concatenate([np.asarray(evaluate(x[i:i + chunk])).reshape(-1)
+                           for i in range(0, x.shape[0], chunk)]) if x.shape[0] else np.zeros(0)
+
+
+def sampled_bounds(evaluate: Evaluator, boxes: np.ndarray, n_random: int,
+                   rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """Min and max of the network at corners + random points of each box (UNSOUND)."""
+    pts = _sample_points(boxes, n_random, rng)
+    y = _eval_batched(evaluate, pts.reshape(-1, boxes.shape[1])).reshape(pts.shape[:2])
+    return y.min(axis=1), y.max(axis=1)
+
+
+def _bab_max(sign: float, bounder: Bounder, evaluate: Evaluator, boxes: np.ndarray,
+             best: np.ndarray, opts: ControlBoundsOptions) -> tuple[np.ndarray, np.ndarray,
+                                                                     np.ndarray, int]:
+    """Sound upper bound of max(sign·φ) per box by input bisection; see module docstring.
+
+    Returns (bound, best, converged, boxes_bounded); ``best`` (N,) is updated with the network
+    values at the midpoints of split boxes (real values, so still a lower bound of the max).
+    """
+    n, n_in = boxes.shape[0], boxes.shape[1]
+    best = best.copy()
+    settled = np.full(n, -np.inf)
+    converged = np.ones(n, dtype=bool)
+    budget = np.zeros(n, dtype=int)
+    owner = np.arange(n)
+    lo, hi = boxes[:, :, 0].copy(), boxes[:, :, 1].copy()
+    total = 0
+    while owner.size:
+        ub = np.empty(owner.size)
+        for s in range(0, owner.size, opts.batch_boxes):
+            blo, bhi = bounder(lo[s:s + opts.batch_boxes], hi[s:s + opts.batch_boxes])
+            ub[s:s + opts.batch_boxes] = bhi if sign > 0 else -blo
+        total += owner.size
+        np.add.at(budget, owner, 1)
+        # drop leaves that cannot beat best; settle those within tolerance
+        keep = ub > best[owner]
+        ok = keep & (ub <= best[owner] + opts.tolerance_deg)
+        np.maximum.at(settled, owner[ok], ub[ok])
+        split = keep & ~ok
+        over = split & (budget[owner] >= opts.max_boxes_per_cell)
+        if np.any(over):  # budget spent: keep the (sound) bound, mark the cell unconverged
+            np.maximum.at(settled, owner[over], ub[over])
+            converged[owner[over]] = False
+            split &= ~over
+        owner, lo, hi = owner[split], lo[split], hi[split]
+        if not owner.size:
+            break
+        # bisect along the dimension with the largest |gradient| x width at the midpoint
+        mid = 0.5 * (lo + hi)
+        y_mid, grad = _value_and_grad(evaluate, mid)
+        np.maximum.at(best, owner, sign * y_mid)
+        score = np.abs(grad) * (hi - lo) + 1e-12 * (hi - lo)
+        dim = np.argmax(score, axis=1)
+        rows = np.arange(owner.size)
+        cut = mid[rows, dim]
+        hi_a, lo_b = hi.copy(), lo.copy()
+        hi_a[rows, dim] = cut
+        lo_b[rows, dim] = cut
+        lo, hi = np.concatenate([lo, lo_b]), np.concatenate([hi_a, hi])
+        owner = np.concatenate([owner, owner])
+        assert lo.shape[1] == n_in
+    bound = np.maximum(best, settled)
+    return bound, best, converged, total
+
+
+def _value_and_grad(evaluate: Evaluator, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Network value and a finite-difference gradient proxy (for branching only)."""
+    n, d = x.shape
+    h = 1e-4
+    pts = np.concatenate([x] + [x + h * np.eye(d)[i] for i in range(d)])
+    y = _eval_batched(evaluate, pts).reshape(d + 1, n)
+    return y[0], ((y[1:] - y[0]) / h).T
+
+
+def compute_control_bounds(system: ClosedLoopSystem, evaluate: Evaluator, cells: np.ndarray,
+                           options: ControlBoundsOptions,
+                           bounder: Bounder | None = None) -> ControlBounds:
+    """Control bounds of ``cells`` (flat ids), batched; ``bounder`` is needed in SOUND mode."""
+    cells = np.asarray(cells, dtype=int).reshape(-1)
+    rng = np.random.default_rng(options.seed)
+    boxes = _input_boxes(system, cells) if cells.size else np.zeros((0, system.contract.n_inputs, 2))
+    s_lo, s_hi = sampled_bounds(evaluate, boxes, options.samples_per_cell, rng)
+    if options.mode is ControlBoundsMode.SAMPLED:
+        return ControlBounds(cells, s_lo, s_hi, s_lo, s_hi, np.ones(cells.size, dtype=bool),
+                             sound=False, boxes=0)
+    if bounder is None:
+        raise ValueError("compute_control_bounds: SOUND mode needs a bounder "
+                         "(e.g. network_bounder(network))")
+    hi, b_hi, conv_hi, n1 = _bab_max(+1.0, bounder, evaluate, boxes, s_hi, options)
+    neg_lo, neg_best, conv_lo, n2 = _bab_max(-1.0, bounder, evaluate, boxes, -s_lo, options)
+    m = options.float_margin_deg
+    return ControlBounds(cells, -neg_lo - m, hi + m, -neg_best, b_hi, conv_hi & conv_lo,
+                         sound=True, boxes=n1 + n2)
+
+
+@dataclass(frozen=True)
+class CrossCheck:
+    """Result of :func:`cross_check`."""
+
+    points: int
+    violations: int
+    worst_excess_deg: float    # max over points of how far outside its cell's bounds (<= 0: ok)
+    mean_width_deg: float
+
+
+def cross_check(system: ClosedLoopSystem, evaluate: Evaluator, bounds: ControlBounds,
+                n_points: int, seed: int = 1) -> CrossCheck:
+    """Evaluate the network at ``n_points`` random points of the bounded cells (× latents).
+
+    Counts points whose value lies outside their cell's [lo, hi]; sound bounds give 0.
+    """
+    rng = np.random.default_rng(seed)
+    grid, c = system.grid, system.contract
+    pick = rng.integers(0, bounds.cells.size, n_points)
+    boxes = np.stack([grid.box(int(k)) for k in bounds.cells])[pick]         # (M, n_s, 2)
+    states = boxes[:, :, 0] + rng.random(boxes.shape[:2]) * (boxes[:, :, 1] - boxes[:, :, 0])
+    lat_lo, lat_hi = np.array(c.latent_low), np.array(c.latent_high)
+    latents = lat_lo + rng.random((n_points, c.n_latent)) * (lat_hi - lat_lo)
+    y = _eval_batched(evaluate, c.network_input(states, latents))
+    excess = np.maximum(bounds.lo[pick] - y, y - bounds.hi[pick])
+    return CrossCheck(n_points, int(np.sum(excess > 0)), float(excess.max()),
+                      float(np.mean(bounds.width)))

@@ -1,0 +1,206 @@
+"""`reach` subcommands of the baseline and the report: table, plot, report, bounds-check; --hz.
+
+Registered by ``reach/cli.py`` (``add_subcommands``, ``add_run_flags``, ``COMMANDS``,
+``run_fixed_if_requested``), so that module stays the one entry point. Front end only: parse,
+call the library, print; an :class:`InputError` becomes one line on stderr and exit 2 in
+``reach.cli.main``.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+
+from reach.errors import InputError
+
+__all__ = ["add_subcommands", "add_run_flags", "run_fixed_if_requested", "COMMANDS",
+           "parse_hz"]
+
+_EPILOG_TABLE = """\
+examples:
+  reach table runs/hz1 runs/hz2 runs/hz10 runs/hz100 runs/paper runs/paper-verified
+  reach table runs/* --json
+
+Frequencies come from each run's metadata (`reach run --hz F`; no --hz = ∞ Hz). P2 runs over
+30 s of physical time: 30 graph steps at ∞ Hz, round(30 F) control periods at F Hz.
+Paper (P1 safe %): 1 Hz 90, 2 Hz 89, 10 Hz 76, 100 Hz 0, ∞ 84, ∞ with verified U 83.
+"""
+
+
+def parse_hz(text: str) -> float:
+    """'10' -> 10.0, 'inf' / '∞' -> math.inf; InputError for anything not > 0."""
+    t = str(text).strip().lower()
+    if t in ("inf", "infinity", "∞"):
+        return math.inf
+    try:
+        v = float(t)
+    except ValueError:
+        v = float("nan")
+    if not (v > 0):
+        raise InputError(f"bad frequency {text!r}", where="--hz",
+                         fix="give a number > 0 (e.g. --hz 10) or --hz inf")
+    return v
+
+
+def add_run_flags(run_parser: argparse.ArgumentParser) -> None:
+    """--hz and the control-bound flags of `reach run`."""
+    g = run_parser.add_argument_group(
+        "fixed-frequency baseline (--hz F): the network is read every 1/F s and its output "
+        "held; per cell the held value lies in the cell's control interval")
+    g.add_argument("--hz", default="inf",
+                   help="control frequency F > 0 in Hz, or 'inf' (default) for the "
+                   "continuous-time method")
+    g.add_argument("--control-bounds", dest="control_bounds", choices=["sound", "sampled"],
+                   default="sound",
+                   help="control interval per cell: 'sound' = checker bounds refined by input "
+                   "branch and bound (default), 'sampled' = the paper's min/max of samples "
+                   "(UNSOUND, for comparison)")
+    g.add_argument("--cb-tolerance", dest="cb_tolerance", type=float, default=None,
+                   help="sound mode: stop refining when bound - best sample <= this [deg] "
+                   "(default 0.05)")
+    g.add_argument("--cb-samples", dest="cb_samples", type=int, default=None,
+                   help="random samples per cell, plus the 16 corners (default 256)")
+    g.add_argument("--cb-max-boxes", dest="cb_max_boxes", type=int, default=None,
+                   help="sound mode: branch-and-bound budget per cell and direction; the bound "
+                   "stays sound, only wider (default 2000)")
+
+
+def run_fixed_if_requested(args: argparse.Namespace, reach_options) -> int | None:
+    """Run `reach run --hz F` (finite F) and return its exit code; None for ∞ Hz."""
+    hz = parse_hz(getattr(args, "hz", "inf"))
+    if math.isinf(hz):
+        return None
+    from reach import pipeline
+    from reach.algorithms.control_bounds import ControlBoundsMode, ControlBoundsOptions
+    from reach.algorithms.fixed_frequency import FixedFrequencyOptions
+    from reach.cli import _default_network, _parse_grid
+    from reach.fixed_pipeline import run_fixed
+    from reach.systems.grid import parse_cell_spec
+
+    cbv = {"mode": ControlBoundsMode(args.control_bounds)}
+    for flag, name in (("cb_tolerance", "tolerance_deg"), ("cb_samples", "samples_per_cell"),
+                       ("cb_max_boxes", "max_boxes_per_cell")):
+        if getattr(args, flag, None) is not None:
+            cbv[name] = getattr(args, flag)
+    try:
+        cb = ControlBoundsOptions(**cbv)
+        ff = FixedFrequencyOptions(hz=hz)
+    except ValueError as exc:
+        raise InputError(str(exc), where="options", fix="see `reach run --help`") from None
+    grid_shape = _parse_grid(args.grid)
+    system = pipeline.build_system(args.system, grid_shape)
+    cells = parse_cell_spec(args.cells, system.grid)
+    req = pipeline.RunRequest(network_path=args.network or _default_network(),
+                              run_dir=args.out, cells=cells, workers=args.workers,
+                              system=args.system, grid_shape=grid_shape)
+    rep = run_fixed(req, ff, cb, reach_options, progress=not getattr(args, "no_progress", False))
+    label = "SAMPLED control bounds (unsound)" if cb.mode is ControlBoundsMode.SAMPLED else \
+        "sound control bounds"
+    print(f"{hz:g} Hz, {label}: {rep.computed} cells computed, {rep.skipped} already stored, "
+          f"{rep.seconds:.1f} s -> {args.out}")
+    return 0
+
+
+def add_subcommands(sub: argparse._SubParsersAction) -> None:
+    """Add table, plot, report and bounds-check to the `reach` subparsers."""
+    t = sub.add_parser("table", help="the paper's table: P1/P2/time per run beside the paper",
+                       description="One row per run: frequency, P1 safe %% (and the paper's), "
+                       "P2 converged and cells, control-bound mode, wall time.",
+                       epilog=_EPILOG_TABLE, formatter_class=argparse.RawDescriptionHelpFormatter)
+    t.add_argument("runs", nargs="+", metavar="RUN", help="run folders")
+    t.add_argument("--json", action="store_true", help="print a JSON list of rows")
+
+    p = sub.add_parser("plot", help="PNG figures of a run (P1 map, P2 snapshots, a cell, models)",
+                       description="Writes p1_map.png, p2_snapshots.png, cell_<k>.png and "
+                       "linear_models.png into DIR (p [m] on x, θ [deg] on y).",
+                       epilog="example: reach plot runs/paper --out figs/paper --cell cell_8256")
+    p.add_argument("run", metavar="RUN", help="run folder")
+    p.add_argument("--out", required=True, metavar="DIR", help="folder for the PNGs")
+    p.add_argument("--cell", default=None, help="cell of the one-cell figure (default: middle)")
+    p.add_argument("--network", default=None, help="network, if not at the run's recorded path")
+
+    r = sub.add_parser("report", help="one self-contained HTML page: table, figures, parameters",
+                       description="DIR/report.html with the table beside the paper, every "
+                       "figure of every run (embedded), the parameters of each run and the "
+                       "causes of every gap > 5 points.",
+                       epilog="example: reach report runs/hz1 runs/hz10 runs/paper --out report "
+                       "--notes notes.txt")
+    r.add_argument("runs", nargs="+", metavar="RUN", help="run folders")
+    r.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    r.add_argument("--notes", default=None, help="text file with the author's explanations")
+    r.add_argument("--cell", default=None, help="cell of the one-cell figures")
+    r.add_argument("--network", default=None, help="network, if not at the runs' recorded path")
+
+    b = sub.add_parser("bounds-check", help="cross-check a run's control bounds by sampling",
+                       description="Evaluate the network at N random points (cell x latents) "
+                       "of the run's cells and count values outside their cell's stored "
+                       "control_bounds; prints the mean width. Sound bounds must give 0.",
+                       epilog="example: reach bounds-check runs/hz10 --points 100000 --json")
+    b.add_argument("run", metavar="RUN", help="run folder (made with --hz F)")
+    b.add_argument("--points", type=int, default=100_000, help="random points (default 1e5)")
+    b.add_argument("--seed", type=int, default=1, help="random seed (default 1)")
+    b.add_argument("--network", default=None, help="network, if not at the run's recorded path")
+    b.add_argument("--json", action="store_true", help="print JSON")
+
+
+def _cell_arg(run_dir: str, text: str | None) -> int | None:
+    """Flat id of --cell (None when not given)."""
+    if text is None:
+        return None
+    from reach.report.table import load_run
+    from reach.systems.grid import parse_cell_id
+
+    return parse_cell_id(text, load_run(run_dir).system.grid)
+
+
+def cmd_table(args: argparse.Namespace) -> int:
+    """`reach table`."""
+    from reach.report.table import format_table, load_run, missing_paper_columns, run_row, \
+        sort_rows
+
+    rows = sort_rows([run_row(load_run(r)) for r in args.runs])
+    if args.json:
+        print(json.dumps([r.to_json() for r in rows], indent=1))
+        return 0
+    print(format_table(rows, markdown=False))
+    missing = missing_paper_columns(rows)
+    if missing:
+        print(f"(paper columns without a run here: {', '.join(missing)})")
+    return 0
+
+
+def cmd_plot(args: argparse.Namespace) -> int:
+    """`reach plot`."""
+    from reach.report.plots import make_figures
+
+    for path in make_figures(args.run, args.out, _cell_arg(args.run, args.cell), args.network):
+        print(path)
+    return 0
+
+
+def cmd_report(args: argparse.Namespace) -> int:
+    """`reach report`."""
+    from reach.report.html import write_report
+
+    cell = _cell_arg(args.runs[0], args.cell)
+    print(write_report(args.runs, args.out, args.notes, cell, args.network))
+    return 0
+
+
+def cmd_bounds_check(args: argparse.Namespace) -> int:
+    """`reach bounds-check`."""
+    from reach.report.bounds_check import check_run
+
+    res = check_run(args.run, args.points, args.seed, args.network)
+    if args.json:
+        print(json.dumps(res, indent=1))
+    else:
+        print(f"{res['points']} points in {res['cells']} cells ({res['mode']} bounds): "
+              f"{res['violations']} outside their cell's bounds (worst excess "
+              f"{res['worst_excess_deg']:.3g} deg); mean width {res['mean_width_deg']:.3f} deg")
+    return 0 if res["violations"] == 0 or res["mode"] != "sound" else 1
+
+
+COMMANDS = {"table": cmd_table, "plot": cmd_plot, "report": cmd_report,
+            "bounds-check": cmd_bounds_check}
+

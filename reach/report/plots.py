@@ -1,0 +1,258 @@
+"""PNG figures of a run, as in the paper (issue 5): `reach plot RUN --out DIR`.
+
+* ``p1_map.png``: P1 -- safe cells white, the rest black, p [m] on the x axis, θ [deg] on y,
+  lowest values bottom-left (the right way up).
+* ``p2_snapshots.png``: P2 -- the reachable cells every 5 s of the 30 s horizon (at f Hz, one
+  snapshot every 5·f control periods), and the number of cells over time.
+* ``cell_<k>.png``: one cell -- its box, γ (∞ Hz; at fixed frequency the hull of the states of the
+  period), the successor cells, and sampled start and end points of the real closed loop (network
+  in the loop with random latents; at fixed frequency the control is read once and held).
+* ``linear_models.png``: the network at cell centres (mean over random latents) next to the fitted
+  models a·s + b at the same points (∞ Hz) or the held-control midpoints (fixed frequency), and
+  the width of U / of the control interval.
+
+Front end (reads the store, writes files; atomic: temp file then ``os.replace``). Nothing here
+is a soundness step: the figures only show what the store holds and what simulation gives.
+"""
+from __future__ import annotations
+
+import math
+import os
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+from matplotlib.patches import Rectangle  # noqa: E402
+
+from reach.algorithms.graph import safe_region  # noqa: E402
+from reach.errors import InputError  # noqa: E402
+from reach.report.table import LoadedRun, load_run, p2_sets, run_row  # noqa: E402
+
+__all__ = ["make_figures", "p1_map", "p2_snapshots", "cell_figure", "linear_models_figure",
+           "default_cell"]
+
+_DPI = 110
+
+
+def _axes_labels(ax, run: LoadedRun) -> None:
+    """p on x, θ on y, with units; limits = the grid."""
+    s = run.system.states
+    ax.set_xlabel(f"{s[0].name} (crosstrack error) [{s[0].unit}]" if s[0].name == "p"
+                  else f"{s[0].name} [{s[0].unit}]")
+    ax.set_ylabel("θ (heading error) [deg]" if s[1].name == "theta"
+                  else f"{s[1].name} [{s[1].unit}]")
+    ax.set_xlim(s[0].low, s[0].high)
+    ax.set_ylim(s[1].low, s[1].high)
+
+
+def _image(mask_or_values: np.ndarray, run: LoadedRun) -> np.ndarray:
+    """Per-cell values (n_cells,) as an image [θ index, p index] for origin='lower'."""
+    shape = run.system.grid.shape
+    return np.asarray(mask_or_values).reshape(shape).T
+
+
+def _extent(run: LoadedRun) -> list[float]:
+    s = run.system.states
+    return [s[0].low, s[0].high, s[1].low, s[1].high]
+
+
+def _save(fig, path: str) -> str:
+    """Write a figure atomically."""
+    tmp = path + ".tmp.png"
+    fig.savefig(tmp, dpi=_DPI, bbox_inches="tight")
+    plt.close(fig)
+    os.replace(tmp, path)
+    return path
+
+
+def _title(run: LoadedRun) -> str:
+    r = run_row(run)
+    g = "x".join(map(str, run.system.grid.shape))
+    return f"{r.label}, {g} grid" + (f", control bounds {r.control_bounds}"
+                                     if r.control_bounds != "-" else "")
+
+
+def p1_map(run: LoadedRun, path: str) -> str:
+    """P1 map: safe cells white, the rest black."""
+    p1 = safe_region(run.graph)
+    fig, ax = plt.subplots(figsize=(6.4, 5.2))
+    ax.imshow(_image(p1.safe_mask.astype(float), run), origin="lower", extent=_extent(run),
+              cmap="gray", vmin=0, vmax=1, aspect="auto", interpolation="nearest")
+    _axes_labels(ax, run)
+    ax.set_title(f"P1: safe cells (white) = {p1.percent:.1f} % of {p1.total}\n{_title(run)}",
+                 fontsize=10)
+    return _save(fig, path)
+
+
+def p2_snapshots(run: LoadedRun, path: str, every_s: float = 5.0) -> str:
+    """P2: reachable cells every ``every_s`` seconds, and the count over time."""
+    sets = p2_sets(run)
+    period = 1.0 if math.isinf(run.hz) else 1.0 / run.hz
+    horizon = run.graph_options.p2_steps * period
+    times = np.arange(0.0, horizon + 1e-9, every_s)
+    fig, axes = plt.subplots(2, 4, figsize=(14, 6.6), sharex=False, sharey=False)
+    box = np.asarray(run.graph_options.p2_initial_box)
+    for ax, t in zip(axes.ravel(), times):
+        step = min(int(round(t / period)), len(sets) - 1)
+        ax.imshow(_image(sets[step].astype(float), run), origin="lower", extent=_extent(run),
+                  cmap="Blues", vmin=0, vmax=1.4, aspect="auto", interpolation="nearest")
+        ax.add_patch(Rectangle((box[0, 0], box[1, 0]), box[0, 1] - box[0, 0],
+                               box[1, 1] - box[1, 0], fill=False, ec="red", ls="--", lw=1))
+        _axes_labels(ax, run)
+        fixed = " (fixpoint)" if step == len(sets) - 1 and step < int(round(t / period)) else ""
+        ax.set_title(f"t = {t:g} s: {int(sets[step].sum())} cells{fixed}", fontsize=9)
+    ax = axes.ravel()[-1]
+    counts = [int(s.sum()) for s in sets]
+    ax.plot(np.arange(len(counts)) * period, counts, "-", color="tab:blue")
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("reachable cells")
+    ax.set_title("P2 cells over time" + (" (converged)" if len(sets) - 1 <
+                                         run.graph_options.p2_steps else ""), fontsize=9)
+    ax.grid(alpha=0.3)
+    for extra in axes.ravel()[len(times):-1]:
+        extra.axis("off")
+    fig.suptitle(f"P2: cells reachable from the initial set (red dashed)  --  {_title(run)}",
+                 fontsize=11)
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def default_cell(run: LoadedRun) -> int:
+    """A computed cell near the middle of the grid (the first stored one otherwise)."""
+    grid = run.system.grid
+    mid = grid.flat_of(tuple(n // 2 for n in grid.shape))
+    ids = {int(m["id"].split("_")[1]) for m in run.models}
+    if mid in ids or not ids:
+        return mid
+    return min(ids, key=lambda k: abs(k - mid))
+
+
+def _network(run: LoadedRun, network: str | None):
+    """The run's network evaluator (its recorded path, or ``network``)."""
+    from reach.algorithms.network_eval import NetworkEvaluator
+    from reach.pipeline import load_controller
+
+    path = network or run.meta.get("network", "")
+    if not path or not os.path.exists(path):
+        raise InputError("the run's network file is not here", file=path or "(none recorded)",
+                         fix="pass --network PATH of the run's controller")
+    return NetworkEvaluator(load_controller(path, run.system))
+
+
+def _simulate_cell(run: LoadedRun, ev, box: np.ndarray, n: int, seed: int):
+    """Start and end points from ``box``: ∞ Hz network in the loop; f Hz read once and held."""
+    from reach.algorithms.simulate import simulate, start_states
+    from reach.options import PipelineOptions
+
+    rng = np.random.default_rng(seed)
+    if math.isinf(run.hz):
+        res = simulate(run.system, ev, box[None], PipelineOptions(n_sims=n), [rng])
+        return res.start[0], res.end[0]
+    c = run.system.contract
+    x0 = start_states(box, n, rng)
+    z = rng.uniform(c.latent_low, c.latent_high, size=(n, c.n_latent))
+    phi = ev(c.network_input(x0, z))
+    x, steps = x0.copy(), 50
+    h = (1.0 / run.hz) / steps
+    f = run.system.plant.f
+    for _ in range(steps):            # RK4 with the held control
+        k1 = f(x, phi)
+        k2 = f(x + 0.5 * h * k1, phi)
+        k3 = f(x + 0.5 * h * k2, phi)
+        k4 = f(x + h * k3, phi)
+        x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    return x0, x
+
+
+def cell_figure(run: LoadedRun, k: int, path: str, network: str | None = None,
+                n_sims: int = 300, seed: int = 0) -> str:
+    """One cell: box, γ, successor cells, sampled start and end points."""
+    model = next((m for m in run.models if m["id"] == f"cell_{k}"), None)
+    if model is None:
+        raise InputError(f"cell_{k} is not in this run", file=run.path,
+                         fix="pick a computed cell (see `reach summary RUN`)")
+    ev = _network(run, network)
+    box = np.asarray(model["box"])
+    start, end = _simulate_cell(run, ev, box, n_sims, seed)
+    fig, ax = plt.subplots(figsize=(7.0, 5.6))
+    grid = run.system.grid
+    for s in model["successors"]:
+        b = grid.box(int(s.split("_")[1]))
+        ax.add_patch(Rectangle((b[0, 0], b[1, 0]), b[0, 1] - b[0, 0], b[1, 1] - b[1, 0],
+                               fc="0.88", ec="0.6", lw=0.5))
+    g = np.asarray(model["gamma"])
+    gname = "γ" if math.isinf(run.hz) else "hull of the period's reach sets"
+    ax.add_patch(Rectangle((g[0, 0], g[1, 0]), g[0, 1] - g[0, 0], g[1, 1] - g[1, 0],
+                           fill=False, ec="tab:blue", ls="--", lw=1.5, label=gname))
+    ax.add_patch(Rectangle((box[0, 0], box[1, 0]), box[0, 1] - box[0, 0], box[1, 1] - box[1, 0],
+                           fill=False, ec="black", lw=1.5, label="cell"))
+    ax.plot(start[:, 0], start[:, 1], ".", color="tab:green", ms=3, label="start points")
+    ax.plot(end[:, 0], end[:, 1], "x", color="tab:red", ms=3, label="end points")
+    ax.plot([], [], "s", color="0.88", mec="0.6", label=f"successor cells "
+            f"({len(model['successors'])})")
+    pts = np.concatenate([start, end, g.T, box.T])
+    pad = 0.15 * (pts.max(axis=0) - pts.min(axis=0)) + 1e-9
+    lo, hi = pts.min(axis=0) - pad, pts.max(axis=0) + pad
+    ax.set_xlim(lo[0], hi[0])
+    ax.set_ylim(lo[1], hi[1])
+    s = run.system.states
+    ax.set_xlabel(f"p (crosstrack error) [{s[0].unit}]")
+    ax.set_ylabel(f"θ (heading error) [{s[1].unit}]")
+    step = "1 s" if math.isinf(run.hz) else f"one period (1/{run.hz:g} s)"
+    extra = (f"U = [{model['U'][0]:.3g}, {model['U'][1]:.3g}] deg" if math.isinf(run.hz) else
+             f"φ held in [{model['control_bounds'][0]:.3g}, {model['control_bounds'][1]:.3g}] "
+             f"deg")
+    ax.set_title(f"cell_{k} {tuple(model['index'])}: {n_sims} simulations over {step}; {extra}"
+                 f"\n{_title(run)}", fontsize=9)
+    ax.legend(fontsize=8, loc="best")
+    return _save(fig, path)
+
+
+def linear_models_figure(run: LoadedRun, path: str, network: str | None = None,
+                         n_latent: int = 16, seed: int = 0) -> str:
+    """Network at cell centres vs the stored per-cell models, and the width of U."""
+    ev = _network(run, network)
+    grid, c = run.system.grid, run.system.contract
+    rng = np.random.default_rng(seed)
+    centres = np.array([grid.box(k).mean(axis=1) for k in range(grid.n_cells)])
+    rep = np.repeat(centres, n_latent, axis=0)
+    z = rng.uniform(c.latent_low, c.latent_high, size=(rep.shape[0], c.n_latent))
+    net = ev(c.network_input(rep, z)).reshape(grid.n_cells, n_latent).mean(axis=1)
+    model_val = np.full(grid.n_cells, np.nan)
+    width = np.full(grid.n_cells, np.nan)
+    for m in run.models:
+        k = int(m["id"].split("_")[1])
+        model_val[k] = float(np.dot(m["slope"], centres[k]) + m["intercept"])
+        width[k] = m["U"][1] - m["U"][0]
+    vmin, vmax = np.nanpercentile(np.concatenate([net, model_val]), [1, 99])
+    fig, axes = plt.subplots(1, 3, figsize=(16, 4.8))
+    what = ("fitted model a·s + b at cell centres" if math.isinf(run.hz)
+            else "held-control midpoint at cell centres")
+    wname = "width of U [deg]" if math.isinf(run.hz) else "width of [φ_min, φ_max] [deg]"
+    for ax, vals, title, cm, lim in (
+            (axes[0], net, f"network φ at cell centres (mean of {n_latent} latent samples)",
+             "coolwarm", (vmin, vmax)),
+            (axes[1], model_val, what, "coolwarm", (vmin, vmax)),
+            (axes[2], width, wname, "viridis", (None, None))):
+        im = ax.imshow(_image(vals, run), origin="lower", extent=_extent(run), cmap=cm,
+                       vmin=lim[0], vmax=lim[1], aspect="auto", interpolation="nearest")
+        _axes_labels(ax, run)
+        ax.set_title(title, fontsize=9)
+        fig.colorbar(im, ax=ax, label="deg")
+    fig.suptitle(f"controller models over the state space  --  {_title(run)}", fontsize=11)
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def make_figures(run_dir: str, out_dir: str, cell: int | None = None,
+                 network: str | None = None) -> list[str]:
+    """All figures of one run into ``out_dir``; returns their paths."""
+    run = load_run(run_dir)
+    os.makedirs(out_dir, exist_ok=True)
+    k = default_cell(run) if cell is None else cell
+    return [p1_map(run, os.path.join(out_dir, "p1_map.png")),
+            p2_snapshots(run, os.path.join(out_dir, "p2_snapshots.png")),
+            cell_figure(run, k, os.path.join(out_dir, f"cell_{k}.png"), network),
+            linear_models_figure(run, os.path.join(out_dir, "linear_models.png"), network)]
