@@ -1,0 +1,61 @@
+"""Retraining smoke test: the whole train -> compose -> export -> check path runs on tiny data."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import onnx
+import onnxruntime as ort
+import pytest
+
+from checker.io.onnx_graph import load_network
+from reach.default_net import NETWORK_FILE, PROVENANCE_FILE
+from reach.default_net.export import compose_layers, forward_layers
+from reach.default_net.train import TrainOptions, main
+
+
+def test_compose_folds_the_image_layer_exactly() -> None:
+    rng = np.random.default_rng(0)
+    sizes_g, sizes_e = [4, 6, 5, 9], [9, 3, 2]
+    gen = [(rng.normal(size=(b, a)), rng.normal(size=b)) for a, b in zip(sizes_g, sizes_g[1:])]
+    est = [(rng.normal(size=(b, a)), rng.normal(size=b)) for a, b in zip(sizes_e, sizes_e[1:])]
+    x = rng.normal(size=(20, 4))
+    h = x
+    for k, (w, b) in enumerate(gen):
+        h = h @ w.T + b
+        h = np.maximum(h, 0) if k < len(gen) - 1 else h
+    for k, (w, b) in enumerate(est):
+        h = h @ w.T + b
+        h = np.maximum(h, 0) if k < len(est) - 1 else h
+    layers = compose_layers(gen, est)
+    assert [w.shape for w, _ in layers] == [(6, 4), (5, 6), (3, 5), (2, 3)]
+    np.testing.assert_allclose(forward_layers(layers, x), h @ [[-0.74], [-0.44]], rtol=1e-12)
+
+
+def test_retrain_smoke(tmp_path) -> None:
+    argv = ["--out", str(tmp_path), "--n-train", "600", "--n-val", "50", "--gen-steps", "30",
+            "--est-steps", "30", "--batch", "64", "--closed-loop-runs", "5", "--threads", "1"]
+    assert main(argv) == 0
+    path = tmp_path / NETWORK_FILE
+    net = load_network(str(path))
+    assert net.n_inputs == 4 and net.n_outputs == 1
+    meta = {p.key: p.value for p in onnx.load(str(path)).metadata_props}
+    assert json.loads(meta["data_size"]) == 600
+    assert "--n-train 600" in meta["training_command"]
+    prov = json.loads((tmp_path / PROVENANCE_FILE).read_text())
+    assert prov["closed_loop"]["runs"] == 5
+    x = np.array([[0.1, -0.2, 0.3, -0.4]], np.float32)
+    sess = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+    ref = sess.run(None, {sess.get_inputs()[0].name: x})[0]
+    np.testing.assert_allclose(net.evaluate(x), ref, rtol=1e-4, atol=1e-4)
+    assert not list(tmp_path.glob(".tmp_*"))
+
+
+def test_bad_option_exit_2(capsys) -> None:
+    assert main(["--gen-steps", "0"]) == 2
+    assert "TrainOptions.gen_steps" in capsys.readouterr().err
+
+
+def test_options_validated() -> None:
+    with pytest.raises(ValueError, match="TrainOptions.lr"):
+        TrainOptions(lr=-1.0)
