@@ -2,7 +2,7 @@
 
 Each ``sat`` counterexample is re-checked here with a fresh onnxruntime session on the original
 file, independently of the checker's own confirmation. The default tier runs one instance per
-network size class plus the sat one; the ``slow`` tier runs all 60 in one process.
+grid size class plus the sat one; the ``slow`` tier runs all 60 in one process.
 """
 from __future__ import annotations
 
@@ -30,9 +30,9 @@ def _rows():
 
 
 ROWS = _rows()
-SUBSET = [r for r in ROWS if r[1] in ("prop_10_10.vnnlib", "prop_10_10_3.vnnlib",
-                                      "prop_50_120_1.vnnlib", "prop_120_30_4.vnnlib",
-                                      "prop_80_80.vnnlib")]
+# the sat instance, and unsat ones on a small, a medium and a large grid's network
+SUBSET = [r for r in ROWS if r[1] in ("prop_10_10.vnnlib", "prop_10_10_4.vnnlib",
+                                      "prop_30_30_1.vnnlib", "prop_120_30_4.vnnlib")]
 _NETS: dict[str, object] = {}
 
 
