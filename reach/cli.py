@@ -112,6 +112,9 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--workers", type=int, default=1, help="worker processes (default 1)")
     r.add_argument("--grid", default="128x128", help="cells per state (default 128x128)")
     r.add_argument("--system", default="taxinet", help="registered system (default taxinet)")
+    r.add_argument("--chunk-cells", type=int, default=32,
+                   help="cells per batched network/reach call (default 32; results do not "
+                   "depend on it)")
     r.add_argument("--no-progress", action="store_true", help="no progress bar")
     _add_dataclass_flags(r, PipelineOptions, "", set(), "linearization options (paper defaults)")
     _add_dataclass_flags(r, ReachOptions, "reach_", set(), "reach engine options (paper defaults)")
@@ -146,7 +149,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
     cells = parse_cell_spec(args.cells, system.grid)
     network = args.network or _default_network()
     req = pipeline.RunRequest(network_path=network, run_dir=args.out, cells=cells,
-                              workers=args.workers, system=args.system, grid_shape=grid_shape)
+                              workers=args.workers, system=args.system, grid_shape=grid_shape,
+                              chunk_cells=args.chunk_cells)
     rep = pipeline.run(req, options, reach_options, progress=not args.no_progress)
     print(f"{rep.computed} cells computed, {rep.skipped} already stored, "
           f"{rep.seconds:.1f} s, {rep.evaluations} network evaluations -> {args.out}")

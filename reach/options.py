@@ -60,8 +60,6 @@ class PipelineOptions:
         "help": "U = [min, max] residual, each end pushed away from 0 by this factor"})
     seed: int = field(default=0, metadata={
         "help": "random seed; each cell draws from its own stream (seed, cell id)"})
-    chunk_cells: int = field(default=8, metadata={
-        "help": "cells simulated and fitted together in one batched network call"})
 
     def __post_init__(self) -> None:
         c = "PipelineOptions"
@@ -81,8 +79,6 @@ class PipelineOptions:
         _check(c, "residual_scale", 1 <= self.residual_scale <= 100, "in [1, 100]",
                self.residual_scale)
         _check(c, "seed", isinstance(self.seed, int) and self.seed >= 0, "an int >= 0", self.seed)
-        _check(c, "chunk_cells", isinstance(self.chunk_cells, int) and self.chunk_cells >= 1,
-               "an int >= 1", self.chunk_cells)
 
 
 @dataclass(frozen=True)

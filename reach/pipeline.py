@@ -43,6 +43,8 @@ class RunRequest:
     workers: int = 1
     system: str = "taxinet"
     grid_shape: tuple[int, ...] = (128, 128)
+    chunk_cells: int = 32                   # cells per batched network / reach call (no effect
+                                            # on results: each cell has its own random stream)
 
 
 @dataclass(frozen=True)
@@ -132,6 +134,9 @@ def run(req: RunRequest, options: PipelineOptions, reach_options: ReachOptions,
     if req.workers < 1:
         raise InputError(f"--workers must be >= 1, got {req.workers}", where="--workers",
                          fix="e.g. --workers 2")
+    if req.chunk_cells < 1:
+        raise InputError(f"--chunk-cells must be >= 1, got {req.chunk_cells}",
+                         where="--chunk-cells", fix="e.g. --chunk-cells 32")
     system = build_system(req.system, req.grid_shape)
     load_controller(req.network_path, system)             # fail fast, in the parent
     cells = list(range(system.grid.n_cells)) if req.cells is None else list(req.cells)
@@ -154,12 +159,12 @@ def run(req: RunRequest, options: PipelineOptions, reach_options: ReachOptions,
         try:
             if req.workers == 1:
                 _init_worker(*init)
-                results: Iterator = map(_work, _chunks(todo, options.chunk_cells))
+                results: Iterator = map(_work, _chunks(todo, req.chunk_cells))
                 evaluations = _drain(results, store, digest, bar)
             else:
                 ctx = mp.get_context("spawn")
                 with ctx.Pool(req.workers, initializer=_init_worker, initargs=init) as pool:
-                    results = pool.imap_unordered(_work, _chunks(todo, options.chunk_cells))
+                    results = pool.imap_unordered(_work, _chunks(todo, req.chunk_cells))
                     evaluations = _drain(results, store, digest, bar)
         finally:
             bar.close()

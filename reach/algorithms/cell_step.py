@@ -42,7 +42,7 @@ import numpy as np
 from reach.algorithms.abstract_sim import escapes
 from reach.algorithms.linearize import LinearFit, gamma_box, linearize_batch
 from reach.algorithms.network_eval import NetworkEvaluator
-from reach.algorithms.reachability import ReachOptions, ReachStatus, reach_step
+from reach.algorithms.reachability import ReachOptions, ReachStatus, reach_step_batch
 from reach.algorithms.simulate import simulate
 from reach.options import PipelineOptions
 from reach.systems.closed_loop import ClosedLoopSystem
@@ -149,21 +149,25 @@ def process_cells(system: ClosedLoopSystem, network: NetworkEvaluator, cells: li
         fits, samples = linearize_batch(system.contract, network, gammas, options.n_regression,
                                         options.residual_scale, [rngs[i] for i in pending],
                                         [prev_samples.get(i) for i in pending])
+        models = [_model(fit) for fit in fits]
+        checks = [escapes(system.plant, m, boxes[i], fit.gamma, system.step_s,
+                          np.random.default_rng([options.seed, cells[i], 1, attempt]))
+                  for i, m, fit in zip(pending, models, fits)]
+        # the sound reach, batched over the cells whose abstract simulations stayed in γ
+        to_reach = [n for n, (left, _) in enumerate(checks) if not left]
+        reached = dict(zip(to_reach, reach_step_batch(
+            system.plant, [models[n] for n in to_reach], [boxes[pending[n]] for n in to_reach],
+            system.step_s, reach_options, [fits[n].gamma for n in to_reach])))
         still = []
-        for i, fit, smp in zip(pending, fits, samples):
+        for n, (i, fit, smp) in enumerate(zip(pending, fits, samples)):
             k = cells[i]
             prev_samples[i] = smp
             evals[k] += smp.n_new
             last = attempt == options.max_bloat_retries
-            model = _model(fit)
-            left, hull = escapes(system.plant, model, boxes[i], fit.gamma, system.step_s,
-                                 np.random.default_rng([options.seed, k, 1, attempt]))
-            res = None
-            if left:                      # the sound set would leave γ too: skip reach_step
-                ok, out_of_grid = False, _leaves(grid, hull[None])
+            res = reached.get(n)
+            if res is None:               # the sound set would leave γ too: no reach call
+                ok, out_of_grid = False, _leaves(grid, checks[n][1][None])
             else:
-                res = reach_step(system.plant, model, boxes[i], system.step_s, reach_options,
-                                 region=fit.gamma)
                 ok = res.status is ReachStatus.OK
                 out_of_grid = _leaves(grid, _reach_boxes(res, len(grid.shape)))
             if ok or out_of_grid or last:

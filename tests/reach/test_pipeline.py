@@ -15,15 +15,17 @@ from reach.options import PipelineOptions
 from reach.pipeline import RunRequest, run, summarize
 from reach.store import RunStore
 
-FAST = PipelineOptions(n_sims=12, n_regression=200, chunk_cells=3)
+FAST = PipelineOptions(n_sims=12, n_regression=200)
 
 
 def test_workers_give_identical_cells(tmp_path, tiny_onnx):
     cells = list(range(20, 30))
     a, b = str(tmp_path / "a"), str(tmp_path / "b")
-    ra = run(RunRequest(str(tiny_onnx), a, cells, workers=1, grid_shape=(8, 8)), FAST,
+    ra = run(RunRequest(str(tiny_onnx), a, cells, workers=1, grid_shape=(8, 8), chunk_cells=4),
+             FAST,
              ReachOptions(), progress=False)
-    rb = run(RunRequest(str(tiny_onnx), b, cells, workers=2, grid_shape=(8, 8)), FAST,
+    rb = run(RunRequest(str(tiny_onnx), b, cells, workers=2, grid_shape=(8, 8), chunk_cells=3),
+             FAST,
              ReachOptions(), progress=False)
     assert ra.computed == rb.computed == 10 and ra.evaluations == rb.evaluations > 0
     with RunStore.open(a) as sa, RunStore.open(b) as sb:
