@@ -105,12 +105,20 @@ def _summary_row(name: str, runs) -> str:
             f"{max(r[1] for r in runs) / 1024:.0f} | {right}/{len(runs)} |")
 
 
-def run() -> str:
-    """Markdown section with total/median wall time and peak memory for the three protocols."""
+def run(limit: int | None = None) -> str:
+    """Markdown section with total/median wall time and peak memory for the three protocols.
+
+    ``limit`` (or $BENCH_CHECKER_LIMIT) runs only the first instances: a smoke test of this
+    script, never a reported figure (the section then says so).
+    """
     if not LINEARIZENN.exists():
         return "## checker\n\nskipped: ../shared/vnncomp2024/linearizenn is not present.\n"
     rows = _expected()
-    lines = ["## checker: linearizenn (VNN-COMP 2024), 60 instances", ""]
+    limit = limit or int(os.environ.get("BENCH_CHECKER_LIMIT", "0")) or None
+    rows = rows[:limit] if limit else rows
+    lines = [f"## checker: linearizenn (VNN-COMP 2024), {len(rows)} instances", ""]
+    if limit:
+        lines += [f"**Smoke run on the first {len(rows)} instances only, not the benchmark.**", ""]
     with tempfile.TemporaryDirectory(prefix="bench_checker_") as tmp:
         tmp_dir = Path(tmp)
         env = dict(os.environ, CHECKER_CACHE_DIR=str(tmp_dir / "cache"))
@@ -118,10 +126,15 @@ def run() -> str:
         prepared = _per_instance(rows, env, prepare=True, fresh_cache_each=False, out_dir=tmp_dir)
         cold = _per_instance(rows, env, prepare=False, fresh_cache_each=True, out_dir=tmp_dir)
         benv = dict(env, CHECKER_CACHE_DIR=str(tmp_dir / "batch-cache"))
+        csv_path = LINEARIZENN / "instances.csv"
+        if limit:                      # same rows, in a csv next to the benchmark's files
+            csv_path = tmp_dir / "instances.csv"
+            csv_path.write_text("".join(f"{LINEARIZENN / 'onnx' / o},{LINEARIZENN / 'vnnlib' / v},"
+                                        f"900\n" for o, v, _ in rows))
         with open(tmp_dir / "batch.jsonl", "w") as fh:
             t_batch, rss_batch, rc, err = _timed(
-                [sys.executable, "-m", "checker", "batch", str(LINEARIZENN / "instances.csv"),
-                 "--json"], benv, stdout=fh)
+                [sys.executable, "-m", "checker", "batch", str(csv_path), "--json"], benv,
+                stdout=fh)
         batch_out = (tmp_dir / "batch.jsonl").read_text()
     objs = [json.loads(line) for line in batch_out.splitlines() if line.strip()]
     by_name = {o["vnnlib"].split("/")[-1]: o for o in objs if "result" in o}
