@@ -154,3 +154,14 @@ def test_damaged_cache_entry_is_rebuilt(tmp_path):
     entry.write_bytes(b"garbage")
     assert load_cached(p) is None
     assert load_network_cached(p).n_inputs == 2
+
+
+def test_hard_guard_writes_timeout_when_the_process_overstays(tmp_path, monkeypatch):
+    hang = tmp_path / "hang.sh"
+    hang.write_text("#!/bin/sh\nexec sleep 60\n")
+    hang.chmod(0o755)
+    monkeypatch.setenv("CHECKER_PYTHON", str(hang))       # a "python" that never answers
+    res = tmp_path / "res.txt"
+    proc = _sh("run_instance.sh", "v1", "t", "n.onnx", "p.vnnlib", res, 0.5, timeout=30)
+    assert proc.returncode == 0 and res.read_text() == "timeout\n"
+    assert sorted(os.listdir(tmp_path)) == ["hang.sh", "res.txt"]
