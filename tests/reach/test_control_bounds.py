@@ -1,0 +1,116 @@
+"""Control bounds per cell: sound ones contain every sampled network value; BaB meets its tolerance."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from checker.io.onnx_graph import load_network
+from reach.algorithms.control_bounds import (ControlBoundsMode, ControlBoundsOptions,
+                                             compute_control_bounds, cross_check,
+                                             network_bounder, sampled_bounds)
+from reach.algorithms.network_eval import NetworkEvaluator
+from reach.systems.taxinet import taxinet
+from tests.reach.baseline_helpers import write_random_mlp
+
+
+@pytest.fixture(scope="module")
+def rand_net(tmp_path_factory):
+    path = write_random_mlp(tmp_path_factory.mktemp("cb") / "rand.onnx", seed=3)
+    return load_network(str(path))
+
+
+def _dense_range(system, net, k, n=40000, seed=5):
+    """Min/max of the network (float64) at n uniform points of cell k × latents."""
+    rng = np.random.default_rng(seed)
+    box = system.contract.input_box(system.grid.box(k))
+    x = rng.uniform(box[:, 0], box[:, 1], (n, box.shape[0]))
+    y = net.evaluate(x)[:, 0]
+    return y.min(), y.max()
+
+
+def test_sound_bounds_contain_1e5_points_and_meet_tolerance(rand_net):
+    system = taxinet((6, 6))
+    cells = np.arange(system.grid.n_cells)
+    opts = ControlBoundsOptions(tolerance_deg=0.05, max_boxes_per_cell=4000)
+    cb = compute_control_bounds(system, NetworkEvaluator(rand_net), cells, opts,
+                                network_bounder(rand_net))
+    assert cb.sound and cb.converged.all() and cb.boxes > 2 * cells.size   # BaB did split
+    res = cross_check(system, NetworkEvaluator(rand_net), cb, n_points=100_000, seed=11)
+    assert res.points == 100_000 and res.violations == 0 and res.worst_excess_deg <= 0
+    assert res.mean_width_deg == pytest.approx(float(np.mean(cb.hi - cb.lo)))
+    # the tolerance: each end within tol (+ the float32 margin) of a value the network takes
+    for i, k in enumerate(cells[:6]):
+        lo, hi = _dense_range(system, rand_net, int(k))
+        assert cb.lo[i] <= lo and cb.hi[i] >= hi
+        assert cb.hi[i] - cb.sampled_hi[i] <= 0.05 + 0.01
+        assert cb.sampled_lo[i] - cb.lo[i] <= 0.05 + 0.01
+
+
+def test_budget_keeps_bounds_sound_but_unconverged(rand_net):
+    system = taxinet((4, 4))
+    cb = compute_control_bounds(system, NetworkEvaluator(rand_net), np.arange(16),
+                                ControlBoundsOptions(max_boxes_per_cell=1),
+                                network_bounder(rand_net))
+    assert not cb.converged.any()
+    assert cross_check(system, NetworkEvaluator(rand_net), cb, 20_000).violations == 0
+
+
+def test_sampled_mode_is_labelled_unsound_and_inside_sound(rand_net):
+    system = taxinet((4, 4))
+    ev = NetworkEvaluator(rand_net)
+    s = compute_control_bounds(system, ev, np.arange(16),
+                               ControlBoundsOptions(mode=ControlBoundsMode.SAMPLED))
+    assert not s.sound and s.boxes == 0
+    t = compute_control_bounds(system, ev, np.arange(16), ControlBoundsOptions(),
+                               network_bounder(rand_net))
+    assert np.all(t.lo <= s.lo) and np.all(t.hi >= s.hi)
+
+
+def test_narrowed_bounds_are_caught_by_the_cross_check(rand_net):
+    """The cross-check can fail: sound bounds pulled in by 10 % of their width miss points."""
+    from dataclasses import replace
+
+    system = taxinet((4, 4))
+    ev = NetworkEvaluator(rand_net)
+    cb = compute_control_bounds(system, ev, np.arange(16), ControlBoundsOptions(),
+                                network_bounder(rand_net))
+    w = cb.hi - cb.lo
+    bad = replace(cb, lo=cb.lo + 0.1 * w, hi=cb.hi - 0.1 * w)
+    res = cross_check(system, ev, bad, 20_000)
+    assert res.violations > 0 and res.worst_excess_deg > 0
+
+
+def test_sampled_bounds_hit_the_corners():
+    boxes = np.array([[[0.0, 1.0], [0.0, 2.0]]])
+    lo, hi = sampled_bounds(lambda x: x.sum(axis=1), boxes, 0, np.random.default_rng(0))
+    assert lo[0] == 0.0 and hi[0] == 3.0
+
+
+@pytest.mark.parametrize("kw, msg", [({"tolerance_deg": 0}, "tolerance_deg"),
+                                     ({"samples_per_cell": 0}, "samples_per_cell"),
+                                     ({"max_boxes_per_cell": 1.5}, "max_boxes_per_cell"),
+                                     ({"float_margin_deg": -1.0}, "float_margin_deg"),
+                                     ({"mode": "sound"}, "mode")])
+def test_options_are_validated(kw, msg):
+    with pytest.raises(ValueError, match=msg):
+        ControlBoundsOptions(**kw)
+
+
+def test_sound_mode_needs_a_bounder(rand_net):
+    with pytest.raises(ValueError, match="bounder"):
+        compute_control_bounds(taxinet((2, 2)), NetworkEvaluator(rand_net), np.arange(4),
+                               ControlBoundsOptions())
+
+
+@pytest.mark.shared
+@pytest.mark.slow
+def test_paper_network_one_cell_sound(paper_onnx):
+    """On AllInOne.onnx, a budgeted sound bound of one cell holds at 20,000 random points."""
+    net = load_network(str(paper_onnx))
+    system = taxinet()
+    k = system.grid.flat_of((64, 64))
+    cb = compute_control_bounds(system, NetworkEvaluator(net), np.array([k]),
+                                ControlBoundsOptions(max_boxes_per_cell=24, batch_boxes=64),
+                                network_bounder(net))
+    res = cross_check(system, NetworkEvaluator(net), cb, 20_000)
+    assert res.violations == 0 and cb.lo[0] <= cb.sampled_lo[0] <= cb.sampled_hi[0] <= cb.hi[0]

@@ -1,0 +1,110 @@
+"""Fixed-frequency baseline: held-control trajectories stay in the reported cells; run + resume."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from reach.algorithms.control_bounds import ControlBoundsMode, ControlBoundsOptions
+from reach.algorithms.fixed_frequency import (FixedFrequencyOptions, fixed_frequency_cell,
+                                              graph_options_for)
+from reach.algorithms.reachability import ReachOptions
+from reach.fixed_pipeline import run_fixed
+from reach.pipeline import RunRequest
+from reach.store import RunStore
+from reach.systems.taxinet import taxinet
+from tests.reach.baseline_helpers import write_random_mlp
+
+
+def _held_trajectories(system, box, lo, hi, period, n, rng, substeps=40):
+    """RK4 runs from random starts in box with a constant φ in [lo, hi] (ends included)."""
+    x = rng.uniform(box[:, 0], box[:, 1], (n, box.shape[0]))
+    phi = rng.uniform(lo, hi, n)
+    phi[: n // 4], phi[n // 4: n // 2] = lo, hi
+    f, h, path = system.plant.f, period / substeps, [x]
+    for _ in range(substeps):
+        k1 = f(x, phi)
+        k2 = f(x + 0.5 * h * k1, phi)
+        k3 = f(x + 0.5 * h * k2, phi)
+        k4 = f(x + h * k3, phi)
+        x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        path.append(x)
+    return np.stack(path)                                   # (substeps + 1, n, d)
+
+
+@pytest.mark.parametrize("hz", [1.0, 2.0, 10.0, 100.0])
+def test_held_control_trajectories_end_in_successors(hz):
+    system = taxinet((32, 32))
+    grid, rng = system.grid, np.random.default_rng(int(hz))
+    opts = FixedFrequencyOptions(hz=hz)
+    for k in rng.choice(grid.n_cells, 6, replace=False):
+        lo = float(rng.uniform(-8, 4))
+        hi = lo + float(rng.uniform(0.0, 4.0))
+        res = fixed_frequency_cell(system, int(k), (lo, hi), opts, ReachOptions())
+        assert res.status == "ok"
+        path = _held_trajectories(system, grid.box(int(k)), lo, hi, opts.period_s, 400, rng)
+        # every state of the period is in the hull (it contains the time-interval boxes)
+        assert np.all(path >= res.period_hull[:, 0] - 1e-9)
+        assert np.all(path <= res.period_hull[:, 1] + 1e-9)
+        ends = path[-1]
+        inside = np.all((ends >= np.array(grid.low)) & (ends <= np.array(grid.high)), axis=1)
+        if not inside.all() or np.any(path < np.array(grid.low)) or \
+                np.any(path > np.array(grid.high)):
+            assert res.leaves_grid
+        if not inside.any():
+            continue
+        boxes = np.stack([grid.box(m) for m in res.successors])
+        for e in ends[inside]:
+            assert np.any(np.all((e >= boxes[:, :, 0] - 1e-9) & (e <= boxes[:, :, 1] + 1e-9),
+                                 axis=1)), f"end state {e} of cell_{k} outside its successors"
+
+
+def test_high_frequency_keeps_the_cell_itself():
+    """At 100 Hz a cell reaches itself within one period: the graph has self-loops."""
+    system = taxinet((128, 128))
+    k = system.grid.flat_of((64, 64))
+    res = fixed_frequency_cell(system, k, (-1.0, 0.5), FixedFrequencyOptions(hz=100),
+                               ReachOptions())
+    assert k in res.successors and not res.leaves_grid
+
+
+def test_a_cell_at_the_edge_leaves_the_grid():
+    system = taxinet((16, 16))
+    k = system.grid.flat_of((15, 15))          # p near 10 m, θ near 30 deg, steering right
+    res = fixed_frequency_cell(system, k, (5.0, 10.0), FixedFrequencyOptions(hz=1),
+                               ReachOptions())
+    assert res.leaves_grid
+
+
+def test_options_and_p2_horizon():
+    assert FixedFrequencyOptions(hz=10).p2_steps == 300
+    assert FixedFrequencyOptions(hz=2).period_s == 0.5
+    assert graph_options_for(FixedFrequencyOptions(hz=100)).p2_steps == 3000
+    for bad in (0, -1, math.inf, "10"):
+        with pytest.raises(ValueError, match="hz"):
+            FixedFrequencyOptions(hz=bad)
+    with pytest.raises(ValueError):
+        fixed_frequency_cell(taxinet((4, 4)), 0, (1.0, 0.0), FixedFrequencyOptions(),
+                             ReachOptions())
+
+
+def test_run_stores_control_bounds_and_resumes(tmp_path):
+    net = write_random_mlp(tmp_path / "rand.onnx", seed=1)
+    out = str(tmp_path / "run")
+    req = RunRequest(str(net), out, cells=list(range(10, 22)), grid_shape=(8, 8))
+    cb = ControlBoundsOptions(mode=ControlBoundsMode.SOUND)
+    rep = run_fixed(req, FixedFrequencyOptions(hz=10), cb, ReachOptions(), chunk_cells=5,
+                    progress=False)
+    assert rep.computed == 12
+    with RunStore.open(out) as st:
+        meta = st.meta()
+        assert meta["hz"] == 10.0 and meta["control_bounds_mode"] == "sound"
+        assert meta["wall_seconds"] > 0
+        m = st.cell(15)
+        lo, hi = m["control_bounds"]
+        assert lo <= m["control_bounds_sampled"][0] <= m["control_bounds_sampled"][1] <= hi
+        assert m["slope"] == [0.0, 0.0] and m["U"][0] == pytest.approx(lo - m["intercept"])
+        assert m["control_bounds_sound"] is True
+    again = run_fixed(req, FixedFrequencyOptions(hz=10), cb, ReachOptions(), progress=False)
+    assert again.computed == 0 and again.skipped == 12
