@@ -40,6 +40,8 @@ def _add_engine_flags(p: argparse.ArgumentParser, timeout_help: str) -> None:
     p.add_argument("--json", action="store_true", help="machine-readable output (see above)")
     p.add_argument("--no-cache", action="store_true", help="convert the ONNX file even if a "
                    "converted copy is cached (the cache is keyed by the file's SHA-256)")
+    p.add_argument("--config", metavar="FILE", help="engine options from a .toml or .json file "
+                   "(keys = the option names below with '_', e.g. timeout_s = 60); flags win")
     g = p.add_argument_group("engine options (defaults in parentheses)")
     helps = VerifyOptions.help_texts()
     for f in fields(VerifyOptions):
@@ -114,21 +116,44 @@ if __name__ == "__main__":
 # --------------------------------------------------------------------------------------------
 
 
+def _config(path: str) -> dict:
+    """Engine options from a TOML or JSON file; unknown keys are an InputError."""
+    try:
+        if path.endswith(".toml"):
+            import tomllib
+            with open(path, "rb") as fh:
+                d = tomllib.load(fh)
+        else:
+            with open(path, encoding="utf-8") as fh:
+                d = json.load(fh)
+    except (OSError, ValueError) as exc:           # tomllib/json errors are ValueErrors
+        raise InputError(f"cannot read the options file ({exc})", file=path,
+                         fix="give a .toml or .json file of option = value pairs") from None
+    names = {f.name for f in fields(VerifyOptions)}
+    if not isinstance(d, dict) or set(d) - names:
+        bad = sorted(set(d) - names) if isinstance(d, dict) else d
+        raise InputError(f"unknown option(s) {bad}", file=path,
+                         fix="valid keys: " + ", ".join(sorted(names)))
+    return d
+
+
 def _options(args: argparse.Namespace, timeout_s: float | None) -> VerifyOptions:
-    """VerifyOptions from the flags given (the dataclass validates every value)."""
-    d = {f.name: getattr(args, f.name) for f in fields(VerifyOptions)
-         if f.name not in _EXPLICIT and getattr(args, f.name, None) is not None}
+    """VerifyOptions from --config, then the flags given (the dataclass validates values)."""
+    d = _config(args.config) if args.config else {}
+    if timeout_s is not None:
+        d.setdefault("timeout_s", timeout_s)
+    d.update({f.name: getattr(args, f.name) for f in fields(VerifyOptions)
+              if f.name not in _EXPLICIT and getattr(args, f.name, None) is not None})
     if args.device:
         d["device"] = args.device
-    t = args.timeout if args.timeout is not None else timeout_s
-    if t is not None:
-        d["timeout_s"] = t
+    if args.timeout is not None:
+        d["timeout_s"] = args.timeout
     try:
         return VerifyOptions(**d)
     except InputError as exc:
-        flag = "--" + (exc.where or "").split(".")[-1].replace("_", "-").replace("timeout-s",
-                                                                                   "timeout")
-        raise InputError(exc.message, where=flag, fix=exc.fix) from None
+        name = (exc.where or "").split(".")[-1]
+        flag = "--timeout" if name == "timeout_s" else "--" + name.replace("_", "-")
+        raise InputError(exc.message, file=args.config, where=flag, fix=exc.fix) from None
 
 
 def _loader(args: argparse.Namespace):

@@ -207,3 +207,19 @@ def test_console_script_bad_input_in_a_fresh_process(tmp_path):
     assert proc.returncode == 2 and proc.stdout == ""
     assert proc.stderr.count("\n") == 1 and "unsupported operator Sigmoid" in proc.stderr
     assert "node 'act' (Sigmoid)" in proc.stderr and "Traceback" not in proc.stderr
+
+
+def test_config_file_then_flags(tmp_path, capsys, net):
+    prop = write_prop(tmp_path / "p.vnnlib", "unsat")
+    cfg = tmp_path / "opts.toml"
+    cfg.write_text("timeout_s = 30\nfalsify_samples = 64\n")
+    assert _run(capsys, "verify", net, prop, "--config", cfg)[:2] == (0, "unsat\n")
+    (tmp_path / "o.json").write_text('{"falsify_samples": 8, "bogus": 1}')
+    rc, _, err = _run(capsys, "verify", net, prop, "--config", tmp_path / "o.json")
+    assert rc == 2 and "unknown option(s) ['bogus']" in err and "o.json" in err
+    cfg.write_text("pgd_steps = -3\n")
+    rc, _, err = _run(capsys, "verify", net, prop, "--config", cfg)
+    assert rc == 2 and "opts.toml:--pgd-steps: option pgd_steps must be" in err
+    cfg.write_text("pgd_steps = [\n")
+    rc, _, err = _run(capsys, "verify", net, prop, "--config", cfg)
+    assert rc == 2 and "cannot read the options file" in err and err.count("\n") == 1
