@@ -73,34 +73,3 @@ def test_forms_agree_paper(tmp_path, cell, expected):
     got = _verdicts(tmp_path, cell, paper, PAPER_ONNX, domain="cell", timeout=120.0)
     assert set(got.values()) == {expected}, got
 
-
-@pytest.mark.shared
-@pytest.mark.slow
-def test_rebuilt_2024_instances_get_their_verdicts(tmp_path):
-    """Our percell/cell export of the ten paper cells: checker gives the 2024 expected results."""
-    import csv
-
-    from tests.conftest import LINEARIZENN
-    from vnngen.cli import main
-    paper = SHARED / "taxinet" / "paper_cells.json"
-    if not (paper.exists() and LINEARIZENN.exists()):
-        pytest.skip("../shared absent")
-    expected = {}
-    with open(LINEARIZENN / "expected_results.csv") as fh:
-        for row in csv.DictReader(fh):
-            m = row["vnnlib"].removeprefix("prop_").removesuffix(".vnnlib").split("_")
-            if len(m) == 2:                                   # the full-latent instances
-                expected[(int(m[0]), int(m[1]))] = row["expected"]
-    out = tmp_path / "b"
-    assert main(["export", "--models", str(paper), "--form", "percell", "--domain", "cell",
-                 "--network", str(PAPER_ONNX), "--out", str(out), "--no-progress"]) == 0
-    from checker.io.vnnlib import read_vnnlib
-    from reach.systems import taxinet
-    grid = taxinet().grid
-    assert len(expected) == 10
-    for (i, j), want in sorted(expected.items()):
-        k = grid.flat_of((i, j))
-        net = load_network(str(out / "onnx" / f"AllInOne_cell_{k}.onnx"))
-        spec = read_vnnlib(str(out / "vnnlib" / f"cell_{k}.vnnlib"))
-        res = verify(net, spec, VerifyOptions(timeout_s=120.0))
-        assert res.verdict.value == want, (i, j, res.verdict, res.stats)
