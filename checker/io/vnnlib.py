@@ -23,7 +23,8 @@ on the safe side for ``unsat`` (a proof over a superset of the violation set is 
 
 * strict ``<`` / ``>`` are read as ``<=`` / ``>=``: the violation set becomes its closure, a
   superset, so ``unsat`` stays sound; a counterexample could only differ on the boundary, a set of
-  measure zero, and VNN-COMP itself checks counterexamples with a tolerance;
+  measure zero, and VNN-COMP itself checks counterexamples with a tolerance (a comparison of
+  constants alone, such as ``(< 3 3)``, is evaluated exactly);
 * a bound ``c * X_i <= k`` with ``|c| != 1`` gives ``X_i <= k / c`` rounded one ulp outward
   (``k / c`` is correctly rounded, so the next float out contains the true bound); with ``|c| = 1``
   the bound is exact.
