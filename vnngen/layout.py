@@ -134,8 +134,10 @@ def _readme(system: ClosedLoopSystem, network_path: str, opts: ExportOptions, n:
         "**sat** = for some input x in the domain, NN(x) - (a.s + b) leaves [U_lb, U_ub], i.e. "
         "the model (and the analysis built on it) is unsound on that cell; **unsat** = the model "
         "holds.", "",
-        f"- states: {states}; network input x = [{inputs}], latents in "
-        f"[{c.latent_low}, {c.latent_high}]; output {c.output_name} [{c.output_unit}]",
+        f"- states: {states}; network input x = [{inputs}], latents "
+        + ", ".join(f"z{k + 1} in [{lo:g}, {hi:g}]"
+                    for k, (lo, hi) in enumerate(zip(c.latent_low, c.latent_high)))
+        + f"; output {c.output_name} [{c.output_unit}]",
         f"- form `{opts.form.value}`: {form[opts.form]}",
         f"- domain `{opts.domain.value}`: {dom}",
         "- the slope in network units is w_k = a_k * scale_k on the state inputs",
