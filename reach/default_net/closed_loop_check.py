@@ -80,8 +80,12 @@ class ClosedLoopResult:
         return asdict(self)
 
 
-def network_controller(path: str) -> Callable[[np.ndarray], np.ndarray]:
-    """φ(x_in) for network-input rows (N, 4), from an ONNX file (float32, batched)."""
+def network_controller(path: str, threads: int = 1) -> Callable[[np.ndarray], np.ndarray]:
+    """φ(x_in) for network-input rows (N, 4), from an ONNX file (float32, batched).
+
+    Evaluates with ``threads`` torch threads (restored afterwards): on a shared, oversubscribed
+    machine one thread is over 10× faster than torch's default for these small matrices.
+    """
     import torch  # local: only needed to run the check
 
     from checker.io.onnx_graph import load_network
@@ -92,8 +96,13 @@ def network_controller(path: str) -> Callable[[np.ndarray], np.ndarray]:
 
     def phi(x_in: np.ndarray) -> np.ndarray:
         """Batched φ in degrees."""
-        with torch.no_grad():
-            out = net.torch_forward(torch.as_tensor(x_in, dtype=torch.float32))
+        prev = torch.get_num_threads()
+        torch.set_num_threads(threads)
+        try:
+            with torch.no_grad():
+                out = net.torch_forward(torch.as_tensor(x_in, dtype=torch.float32))
+        finally:
+            torch.set_num_threads(prev)
         return out.numpy()[:, 0].astype(np.float64)
     return phi
 

@@ -170,7 +170,8 @@ def _estimator_metrics(est: nn.Sequential, layers, mu, sd, rng, n_val: int) -> d
     phi = forward_layers(layers, xs)[:, 0].reshape(len(st), len(zg))
     spread = phi.max(1) - phi.min(1)
     out["phi_latent_spread_deg"] = {"mean": float(spread.mean()), "max": float(spread.max())}
-    out["linear_fit_residual_width_deg"] = _residual_widths(layers, rng)
+    out["linear_fit_residual_width_deg"] = _residual_widths(layers, rng,
+                                                            n=min(2000, max(100, n_val // 2)))
     return out
 
 
@@ -251,7 +252,7 @@ def train(opt: TrainOptions, out_dir: Path, command: str) -> dict:
         write_atomic(build_model(layers, {}), probe)
         print(f"closed-loop check on {opt.closed_loop_runs} runs ...", flush=True)
         cl_opt = ClosedLoopOptions(runs=opt.closed_loop_runs, seed=opt.seed)
-        cl = simulate(network_controller(str(probe)), cl_opt)
+        cl = simulate(network_controller(str(probe), threads=opt.threads), cl_opt)
     provenance["closed_loop"] = {**cl.to_dict(), "options": asdict(cl_opt)}
     meta = {k: (v if isinstance(v, str) else json.dumps(v, sort_keys=True))
             for k, v in provenance.items()}

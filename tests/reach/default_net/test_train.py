@@ -59,3 +59,16 @@ def test_bad_option_exit_2(capsys) -> None:
 def test_options_validated() -> None:
     with pytest.raises(ValueError, match="TrainOptions.lr"):
         TrainOptions(lr=-1.0)
+
+
+def test_retrain_is_deterministic(tmp_path) -> None:
+    # Same seed, same options, one thread: the same weights, bit for bit.
+    argv = ["--n-train", "300", "--n-val", "20", "--gen-steps", "20", "--est-steps", "20",
+            "--batch", "32", "--closed-loop-runs", "2", "--threads", "1"]
+    weights = []
+    for sub in ("a", "b"):
+        out = tmp_path / sub
+        assert main(["--out", str(out), *argv]) == 0
+        model = onnx.load(str(out / NETWORK_FILE))
+        weights.append([onnx.numpy_helper.to_array(t) for t in model.graph.initializer])
+    assert all(np.array_equal(a, b) for a, b in zip(*weights))
