@@ -31,7 +31,7 @@ import shlex
 import sys
 import tempfile
 import time
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 
 import numpy as np
@@ -56,18 +56,24 @@ _P_RANGE, _THETA_RANGE, _Z_RANGE = 11.0, 32.0, 0.85
 class TrainOptions:
     """Everything that determines the trained network (defaults = the shipped file)."""
 
-    seed: int = 0
-    n_train: int = 100000
-    n_val: int = 4000
-    gen_steps: int = 20000
-    est_steps: int = 20000
-    batch: int = 256
-    lr: float = 2e-3
-    weight_decay: float = 1e-4
-    pixel_noise: float = 0.01
-    phi_weight: float = 1.0
-    threads: int = 1
-    closed_loop_runs: int = 1000
+    seed: int = field(default=0, metadata={"help": "seed of numpy and torch"})
+    n_train: int = field(default=100000, metadata={"help": "rendered training images"})
+    n_val: int = field(default=4000, metadata={"help": "fresh validation states for the "
+                                                       "accuracy figures"})
+    gen_steps: int = field(default=20000, metadata={"help": "generator minibatch steps"})
+    est_steps: int = field(default=20000, metadata={"help": "estimator minibatch steps"})
+    batch: int = field(default=256, metadata={"help": "minibatch size"})
+    lr: float = field(default=2e-3, metadata={"help": "peak AdamW learning rate (one-cycle)"})
+    weight_decay: float = field(default=1e-4, metadata={"help": "AdamW weight decay (keeps "
+                                                                "the Lipschitz constant small)"})
+    pixel_noise: float = field(default=0.01, metadata={"help": "std of pixel noise on rendered "
+                                                               "images for the estimator"})
+    phi_weight: float = field(default=1.0, metadata={"help": "weight of the phi error in the "
+                                                             "estimator loss"})
+    threads: int = field(default=1, metadata={"help": "torch threads (1 = bit-reproducible "
+                                                      "and fastest on a shared machine)"})
+    closed_loop_runs: int = field(default=1000, metadata={"help": "runs of the closed-loop "
+                                                                  "check of the written file"})
 
     def __post_init__(self) -> None:
         """Validate ranges with one uniform message per option."""
@@ -192,10 +198,25 @@ def _residual_widths(layers, rng: np.random.Generator, boxes: int = 40, n: int =
 
 
 def train(opt: TrainOptions, out_dir: Path, command: str) -> dict:
-    """Train, export ``out_dir/taxinet_default.onnx`` + ``provenance.json``; return provenance."""
-    t0 = time.perf_counter()
+    """Train, export ``out_dir/taxinet_default.onnx`` + ``provenance.json``; return provenance.
+
+    Runs with ``opt.threads`` torch threads and denormals flushed to zero (tiny Adam moments
+    otherwise make steps ~50x slower); both process-wide settings are restored afterwards.
+    """
+    prev_threads = torch.get_num_threads()
     torch.set_num_threads(opt.threads)
     torch.set_flush_denormal(True)
+    try:
+        return _train(opt, out_dir, command)
+    finally:
+        torch.set_flush_denormal(False)
+        torch.set_num_threads(prev_threads)
+
+
+def _train(opt: TrainOptions, out_dir: Path, command: str) -> dict:
+    """The body of :func:`train`."""
+    t0 = time.perf_counter()
+    out_dir.mkdir(parents=True, exist_ok=True)      # fail before minutes of training, not after
     torch.manual_seed(opt.seed)
     gen = torch.Generator().manual_seed(opt.seed)
     rng = np.random.default_rng(opt.seed)
@@ -246,7 +267,6 @@ def train(opt: TrainOptions, out_dir: Path, command: str) -> dict:
         "contract": "input [z1, z2, p/6.36615, theta/17.247995] shape [1,4], z in [-0.8,0.8]; "
                     "output phi [deg] shape [1,1]",
     }
-    out_dir.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(dir=out_dir) as tmp:
         probe = Path(tmp) / NETWORK_FILE
         write_atomic(build_model(layers, {}), probe)
@@ -268,13 +288,13 @@ def main(argv: list[str] | None = None) -> int:
         prog="python -m reach.default_net.train",
         description="Retrain the embedded default TaxiNet-like network (renderer -> generator + "
                     "state estimator -> one ReLU MLP in ONNX) and write it with its provenance. "
-                    "Defaults reproduce the shipped file (a few minutes on 2 cores).")
+                    "Defaults reproduce the shipped file (about 6-10 minutes on 2 shared cores).")
     ap.add_argument("--out", type=Path, default=Path(__file__).resolve().parent,
                     help="folder for taxinet_default.onnx and provenance.json "
                          "(default: the package folder, i.e. replace the shipped network)")
     for f in fields(TrainOptions):
         ap.add_argument("--" + f.name.replace("_", "-"), type=type(f.default), default=f.default,
-                        help=f"(default {f.default})")
+                        help=f"{f.metadata['help']} (default {f.default})")
     args = ap.parse_args(argv)
     try:
         opt = TrainOptions(**{f.name: getattr(args, f.name) for f in fields(TrainOptions)})
@@ -282,7 +302,12 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     command = " ".join(["python -m reach.default_net.train", *map(shlex.quote, argv)])
-    prov = train(opt, args.out, command)
+    try:
+        prov = train(opt, args.out, command)
+    except OSError as exc:
+        print(f"{args.out}: cannot write the network: {exc.strerror or exc} "
+              "(fix: pass --out with a writable folder)", file=sys.stderr)
+        return 2
     acc = prov["accuracy"]["composed_network"]
     cl = prov["closed_loop"]
     print(f"wrote {args.out / NETWORK_FILE} in {prov['train_seconds']} s: composed RMSE "

@@ -98,3 +98,12 @@ def test_cli_bad_network_is_one_line_exit_2(tmp_path, capsys) -> None:
 def test_options_validated() -> None:
     with pytest.raises(ValueError, match="ClosedLoopOptions.runs"):
         ClosedLoopOptions(runs=0)
+
+
+def test_phi_close_to_the_proportional_law_over_the_grid(net) -> None:
+    # Independent of provenance.json: φ(z, p, θ) ≈ -0.74 p - 0.44 θ on fresh states of the grid.
+    rng = np.random.default_rng(3)
+    s = np.stack([rng.uniform(-10, 10, 3000), rng.uniform(-30, 30, 3000)], axis=1)
+    x = np.concatenate([rng.uniform(-0.8, 0.8, (3000, 2)), s / [6.36615, 17.247995]], axis=1)
+    err = net.evaluate(x)[:, 0] - s @ [-0.74, -0.44]
+    assert np.sqrt(np.mean(err ** 2)) < 0.3

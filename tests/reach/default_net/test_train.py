@@ -72,3 +72,13 @@ def test_retrain_is_deterministic(tmp_path) -> None:
         model = onnx.load(str(out / NETWORK_FILE))
         weights.append([onnx.numpy_helper.to_array(t) for t in model.graph.initializer])
     assert all(np.array_equal(a, b) for a, b in zip(*weights))
+
+
+def test_unwritable_out_is_one_line_exit_2(tmp_path, capsys) -> None:
+    blocker = tmp_path / "file"
+    blocker.write_text("not a folder")
+    argv = ["--out", str(blocker / "sub"), "--n-train", "100", "--n-val", "10", "--gen-steps",
+            "2", "--est-steps", "2", "--batch", "16", "--closed-loop-runs", "1"]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert "--out" in err and len(err.strip().splitlines()) == 1
