@@ -1,12 +1,13 @@
 """The repo's ready-to-submit VNN-COMP benchmark of the default network (make benchmark-folder).
 
-``python -m vnngen.submission --out benchmarks/vnncomp_taxinet_default`` takes the cell models of
-a reach run (default ``runs/default``, what ``make run`` writes) or of ``--models FILE``, draws a
-seeded sample of cells that have a model (default 48), and exports them in the skip form over
-γ × latents (the sound domain) with the run's network, else the shipped default network. The
-folder stays small (one network, one VNN-LIB file per sampled cell) and is rebuilt whole
-(atomically replaced) each time; ``instances.csv`` is the seed's <= 6 h selection and
-``generate_properties.py SEED`` redraws it.
+``python -m vnngen.submission --out benchmarks/vnncomp_taxinet_default`` draws a seeded sample of
+cells (default 48) of the paper's 128 × 128 TaxiNet grid, computes their models with the
+continuous-time analysis (``reach run --cells ...`` on the shipped default network, into
+``runs/submission``; resumable, a few minutes on 2 cores), and exports them in the skip form over
+γ × latents (the sound domain). With ``--run RUN`` or ``--models FILE`` the sample is drawn from
+the cells that source already has a model for, and nothing is computed. The folder stays small
+(one network, one VNN-LIB file per cell) and is rebuilt whole (atomically replaced) each time;
+``instances.csv`` is the seed's <= 6 h selection and ``generate_properties.py SEED`` redraws it.
 """
 from __future__ import annotations
 
@@ -25,9 +26,9 @@ from vnngen.models import Domain
 from vnngen.network import Form
 from vnngen.query import resolve_models, resolve_network, resolve_system
 
-__all__ = ["build_submission", "main", "sample_cells"]
+__all__ = ["build_submission", "compute_run", "main", "sample_cells"]
 
-DEFAULT_RUN = "runs/default"
+WORK_RUN = "runs/submission"
 
 
 def sample_cells(available: list[int], n: int, seed: int) -> list[int]:
@@ -41,12 +42,27 @@ def sample_cells(available: list[int], n: int, seed: int) -> list[int]:
     return sorted(avail[int(i)] for i in pick)
 
 
+def compute_run(work: str, n_cells: int, seed: int, network: str | None,
+                progress: bool = True) -> str:
+    """Run the reach analysis on a seeded sample of the 128 x 128 grid's cells; the run folder."""
+    from reach.cli import main as reach_main
+    cells = sample_cells(list(range(resolve_system("taxinet").grid.n_cells)), n_cells, seed)
+    argv = ["run", "--out", work, "--cells", ",".join(str(k) for k in cells), "--grid",
+            "128x128", "--network", resolve_network(network)]
+    rc = reach_main(argv + ([] if progress else ["--no-progress"]))
+    if rc != 0:
+        raise InputError(f"`reach {' '.join(argv)}` failed with exit {rc}", file=work,
+                         fix="see the message above; the run resumes when started again")
+    return work
+
+
 def build_submission(out: str, *, run: str | None = None, models: str | None = None,
                      network: str | None = None, n_cells: int = 48, seed: int = 0,
-                     timeout_s: float = 300.0, command: str = "") -> ExportSummary:
+                     timeout_s: float = 300.0, command: str = "", work: str = WORK_RUN,
+                     progress: bool = True) -> ExportSummary:
     """Export the sampled cells into ``out`` (replacing it) and check the result."""
     if run is None and models is None:
-        run = DEFAULT_RUN
+        run = compute_run(work, n_cells, seed, network, progress)
     system = resolve_system("taxinet", None, run)
     mset = resolve_models(system, models, run)
     cells = sample_cells(list(mset.models), n_cells, seed)
@@ -71,8 +87,12 @@ def main(argv: list[str] | None = None) -> int:
                                 description=__doc__.split("\n\n")[0])
     p.add_argument("--out", required=True, metavar="DIR", help="folder to (re)build")
     src = p.add_mutually_exclusive_group()
-    src.add_argument("--run", metavar="RUN", help=f"reach run folder (default: {DEFAULT_RUN})")
-    src.add_argument("--models", metavar="FILE", help="cell models JSON instead of a run")
+    src.add_argument("--run", metavar="RUN", help="sample from this reach run's cells "
+                     "(default: compute a fresh sample)")
+    src.add_argument("--models", metavar="FILE", help="sample from this cell models JSON")
+    p.add_argument("--work", default=WORK_RUN, metavar="RUN",
+                   help=f"run folder of the computed sample (default {WORK_RUN})")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.add_argument("--network", metavar="PATH", help="controller ONNX (default: the run's, "
                    "else the shipped default network)")
     p.add_argument("--cells", type=int, default=48, help="how many cells to sample (default 48)")
@@ -82,6 +102,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         s = build_submission(a.out, run=a.run, models=a.models, network=a.network,
                              n_cells=a.cells, seed=a.seed, timeout_s=a.timeout,
+                             work=a.work, progress=not a.no_progress,
                              command="python -m vnngen.submission " +
                                      " ".join(shlex.quote(x) for x in argv))
     except (InputError, ReachInputError, CheckerInputError) as exc:

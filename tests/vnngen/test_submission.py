@@ -42,8 +42,17 @@ def test_submission_paper_cells(tmp_path):
     assert check_benchmark(str(out)).n_pool == 10
 
 
-def test_submission_without_run(tmp_path, capsys, monkeypatch):
-    monkeypatch.chdir(tmp_path)
-    assert main(["--out", str(tmp_path / "s")]) == 2
+def test_submission_computes_its_sample(tmp_path, tiny_net, capsys):
+    """No --run/--models: reach runs on the sampled cells, then the export (2 cells, tiny net)."""
+    out, work = tmp_path / "sub", tmp_path / "work"
+    assert main(["--out", str(out), "--network", str(tiny_net), "--cells", "2", "--work",
+                 str(work), "--no-progress"]) == 0
+    rep = check_benchmark(str(out))
+    assert rep.ok and rep.n_pool == 2
+    assert (work / "reach.sqlite").is_file()
+
+
+def test_submission_bad_run(tmp_path, capsys):
+    assert main(["--out", str(tmp_path / "s"), "--run", str(tmp_path / "none")]) == 2
     err = capsys.readouterr().err
-    assert err.count("\n") == 1 and "runs/default" in err and "fix:" in err
+    assert err.count("\n") == 1 and "none" in err and "fix:" in err
