@@ -222,7 +222,8 @@ def compute_control_bounds(system: ClosedLoopSystem, evaluate: Evaluator, cells:
     """Control bounds of ``cells`` (flat ids), batched; ``bounder`` is needed in SOUND mode."""
     cells = np.asarray(cells, dtype=int).reshape(-1)
     rng = np.random.default_rng(options.seed)
-    boxes = _input_boxes(system, cells) if cells.size else np.zeros((0, system.contract.n_inputs, 2))
+    n_in = system.contract.n_inputs
+    boxes = _input_boxes(system, cells) if cells.size else np.zeros((0, n_in, 2))
     s_lo, s_hi = sampled_bounds(evaluate, boxes, options.samples_per_cell, rng)
     if options.mode is ControlBoundsMode.SAMPLED:
         return ControlBounds(cells, s_lo, s_hi, s_lo, s_hi, np.ones(cells.size, dtype=bool),

@@ -130,6 +130,9 @@ def add_subcommands(sub: argparse._SubParsersAction) -> None:
     r.add_argument("--notes", default=None, help="text file with the author's explanations")
     r.add_argument("--cell", default=None, help="cell of the one-cell figures")
     r.add_argument("--network", default=None, help="network, if not at the runs' recorded path")
+    r.add_argument("--bounds-check", dest="bounds_check", type=int, default=0, metavar="N",
+                   help="also cross-check each fixed-frequency run's control bounds at N random "
+                   "points (as `reach bounds-check`; default 0 = skip)")
 
     b = sub.add_parser("bounds-check", help="cross-check a run's control bounds by sampling",
                        description="Evaluate the network at N random points (cell x latents) "
@@ -183,7 +186,23 @@ def cmd_report(args: argparse.Namespace) -> int:
     from reach.report.html import write_report
 
     cell = _cell_arg(args.runs[0], args.cell)
-    print(write_report(args.runs, args.out, args.notes, cell, args.network))
+    extra = []
+    if args.bounds_check > 0:
+        from reach.report.bounds_check import check_run
+        from reach.report.table import load_run
+
+        lines = []
+        for run in args.runs:
+            if not any(m.get("control_bounds") for m in load_run(run).models):
+                continue
+            res = check_run(run, args.bounds_check, network=args.network)
+            lines.append(f"{run}: {res['mode']} bounds, {res['points']} points in "
+                         f"{res['cells']} cells: {res['violations']} outside their cell's "
+                         f"bounds (worst excess {res['worst_excess_deg']:.3g} deg), mean width "
+                         f"{res['mean_width_deg']:.3f} deg")
+        extra.append(("Cross-check of the control bounds (network at random points)",
+                      "\n".join(lines) or "no run with control bounds"))
+    print(write_report(args.runs, args.out, args.notes, cell, args.network, extra))
     return 0
 
 

@@ -4,9 +4,10 @@
   lowest values bottom-left (the right way up).
 * ``p2_snapshots.png``: P2 -- the reachable cells every 5 s of the 30 s horizon (at f Hz, one
   snapshot every 5·f control periods), and the number of cells over time.
-* ``cell_<k>.png``: one cell -- its box, γ (∞ Hz; at fixed frequency the hull of the states of the
-  period), the successor cells, and sampled start and end points of the real closed loop (network
-  in the loop with random latents; at fixed frequency the control is read once and held).
+* ``cell_<k>.png``: one cell -- its box, γ (∞ Hz; at fixed frequency the hull of the states of
+  the period), the successor cells, and sampled start and end points of the real closed loop
+  (network in the loop with random latents; at fixed frequency the control is read once and
+  held).
 * ``linear_models.png``: the network at cell centres (mean over random latents) next to the fitted
   models a·s + b at the same points (∞ Hz) or the held-control midpoints (fixed frequency), and
   the width of U / of the control interval.

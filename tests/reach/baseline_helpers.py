@@ -9,7 +9,7 @@ from onnx import TensorProto, helper, numpy_helper
 
 
 def write_random_mlp(path: Path, seed: int = 0, hidden: int = 12) -> Path:
-    """4 -> hidden -> hidden -> 1 ReLU MLP (Gemm) whose output is a few degrees, plus -4.7 p̂ - 7.6 θ̂.
+    """4 -> hidden -> hidden -> 1 ReLU MLP (Gemm): a few degrees plus -4.7 p̂ - 7.6 θ̂.
 
     Non-linear in every input, so CROWN is not exact on it and branch and bound has work to do.
     """

@@ -1,4 +1,4 @@
-"""Control bounds per cell: sound ones contain every sampled network value; BaB meets its tolerance."""
+"""Control bounds per cell: sound ones contain every sampled network value; BaB meets its tol."""
 from __future__ import annotations
 
 import numpy as np

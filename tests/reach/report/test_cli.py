@@ -1,0 +1,56 @@
+"""`reach run --hz`, `reach table`, `reach plot`, `reach report`, `reach bounds-check` in-process."""
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from reach.cli import main
+from tests.reach.baseline_helpers import write_random_mlp
+from tests.reach.report.conftest import make_store
+
+
+def test_run_hz_then_table_show_and_bounds_check(tmp_path, capsys):
+    net = write_random_mlp(tmp_path / "rand.onnx", seed=4)
+    out = str(tmp_path / "hz2")
+    rc = main(["run", "--network", str(net), "--out", out, "--grid", "6x6", "--hz", "2",
+               "--control-bounds", "sound", "--no-progress"])
+    assert rc == 0 and "2 Hz, sound control bounds: 36 cells computed" in capsys.readouterr().out
+    assert main(["show", out, "cell_7", "--json"]) == 0
+    model = json.loads(capsys.readouterr().out)
+    lo, hi = model["control_bounds"]
+    assert lo < hi and model["slope"] == [0.0, 0.0]
+    assert main(["table", out, "--json"]) == 0
+    row = json.loads(capsys.readouterr().out)[0]
+    assert row["hz"] == 2 and row["paper_p1_percent"] == 89 and row["p2_steps"] == 60
+    assert main(["bounds-check", out, "--points", "100000", "--json"]) == 0
+    chk = json.loads(capsys.readouterr().out)
+    assert chk["points"] == 100000 and chk["violations"] == 0 and chk["mode"] == "sound"
+    assert main(["table", out]) == 0
+    assert "2 Hz" in capsys.readouterr().out
+
+
+def test_plot_and_report(tmp_path, capsys, fixed_run):
+    assert main(["plot", fixed_run, "--out", str(tmp_path / "f"), "--cell", "cell_3_4"]) == 0
+    printed = capsys.readouterr().out.split()
+    assert any(p.endswith("cell_28.png") for p in printed) and len(printed) == 4
+    assert main(["report", fixed_run, "--out", str(tmp_path / "r")]) == 0
+    assert capsys.readouterr().out.strip().endswith("report.html")
+
+
+@pytest.mark.parametrize("argv, msg", [
+    (["run", "--hz", "0", "--network", "x.onnx"], "bad frequency"),
+    (["run", "--hz", "abc", "--network", "x.onnx"], "--hz"),
+    (["table", "/nonexistent/run"], "no reach store here"),
+    (["plot", "/nonexistent/run", "--out", "o"], "no reach store here"),
+])
+def test_bad_input_is_one_line_exit_2(argv, msg, capsys):
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert msg in err and err.count("\n") == 1 and "Traceback" not in err
+
+
+def test_bounds_check_needs_control_bounds(tmp_path, capsys):
+    run = make_store(tmp_path / "inf", {k: [k] for k in range(9)}, set())
+    assert main(["bounds-check", run]) == 2
+    assert "no cell of this run has control bounds" in capsys.readouterr().err
