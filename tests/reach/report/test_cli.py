@@ -11,8 +11,8 @@ from tests.reach.report.conftest import make_store
 
 # TEMPORARY until reach/cli.py registers the baseline commands (hook lands after 22:45)
 pytestmark = pytest.mark.skipif(
-    "add_subcommands" not in open(__import__("reach.cli").cli.__file__).read(),
-    reason="baseline subcommands not registered in reach/cli.py yet")
+    "add_subcommands" not in __import__("pathlib").Path(__import__("reach.cli").cli.__file__)
+    .read_text(), reason="baseline subcommands not registered in reach/cli.py yet")
 
 
 def test_run_hz_then_table_show_and_bounds_check(tmp_path, capsys):
