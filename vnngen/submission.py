@@ -1,13 +1,14 @@
 """The repo's ready-to-submit VNN-COMP benchmark of the default network (make benchmark-folder).
 
 ``python -m vnngen.submission --out benchmarks/vnncomp_taxinet_default`` draws a seeded sample of
-cells (default 48) of the paper's 128 × 128 TaxiNet grid, computes their models with the
+cells (default 96) of the paper's 128 × 128 TaxiNet grid, computes their models with the
 continuous-time analysis (``reach run --cells ...`` on the shipped default network, into
 ``runs/submission``; resumable, a few minutes on 2 cores), and exports them in the skip form over
 γ × latents (the sound domain). With ``--run RUN`` or ``--models FILE`` the sample is drawn from
 the cells that source already has a model for, and nothing is computed. The folder stays small
 (one network, one VNN-LIB file per cell) and is rebuilt whole (atomically replaced) each time;
-``instances.csv`` is the seed's <= 6 h selection and ``generate_properties.py SEED`` redraws it.
+96 cells x 300 s = 8 h of timeouts, so ``instances.csv`` (the seed's <= 6 h selection, 72
+instances) depends on the seed that ``generate_properties.py SEED`` is given.
 """
 from __future__ import annotations
 
@@ -43,8 +44,8 @@ def sample_cells(available: list[int], n: int, seed: int) -> list[int]:
 
 
 def compute_run(work: str, n_cells: int, seed: int, network: str | None,
-                progress: bool = True) -> str:
-    """Run the reach analysis on a seeded sample of the 128 x 128 grid's cells; the run folder."""
+                progress: bool = True) -> list[int]:
+    """Run the reach analysis on a seeded sample of the 128 x 128 grid's cells; those cells."""
     from reach.cli import main as reach_main
     cells = sample_cells(list(range(resolve_system("taxinet").grid.n_cells)), n_cells, seed)
     argv = ["run", "--out", work, "--cells", ",".join(str(k) for k in cells), "--grid",
@@ -53,19 +54,22 @@ def compute_run(work: str, n_cells: int, seed: int, network: str | None,
     if rc != 0:
         raise InputError(f"`reach {' '.join(argv)}` failed with exit {rc}", file=work,
                          fix="see the message above; the run resumes when started again")
-    return work
+    return cells
 
 
 def build_submission(out: str, *, run: str | None = None, models: str | None = None,
-                     network: str | None = None, n_cells: int = 48, seed: int = 0,
+                     network: str | None = None, n_cells: int = 96, seed: int = 0,
                      timeout_s: float = 300.0, command: str = "", work: str = WORK_RUN,
                      progress: bool = True) -> ExportSummary:
     """Export the sampled cells into ``out`` (replacing it) and check the result."""
+    computed = None
     if run is None and models is None:
-        run = compute_run(work, n_cells, seed, network, progress)
+        computed = compute_run(work, n_cells, seed, network, progress)
+        run = work
     system = resolve_system("taxinet", None, run)
     mset = resolve_models(system, models, run)
-    cells = sample_cells(list(mset.models), n_cells, seed)
+    # a computed sample is exported exactly (the work run may hold older cells too)
+    cells = computed if computed is not None else sample_cells(list(mset.models), n_cells, seed)
     net = resolve_network(network, mset)
     opts = ExportOptions(form=Form.SKIP, domain=Domain.GAMMA, timeout_s=timeout_s, seed=seed)
     prov = {"command": command or "python -m vnngen.submission",
@@ -95,7 +99,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.add_argument("--network", metavar="PATH", help="controller ONNX (default: the run's, "
                    "else the shipped default network)")
-    p.add_argument("--cells", type=int, default=48, help="how many cells to sample (default 48)")
+    p.add_argument("--cells", type=int, default=96, help="how many cells to sample (default 96)")
     p.add_argument("--seed", type=int, default=0, help="seed of the sample and the selection")
     p.add_argument("--timeout", type=float, default=300.0, help="per-instance timeout, s")
     a = p.parse_args(argv)
