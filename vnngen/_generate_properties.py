@@ -91,6 +91,8 @@ def main(argv: list[str] | None = None) -> int:
               file=sys.stderr)
         return 2
     folder = os.path.dirname(os.path.abspath(__file__))
+    # this script sits beside the benchmark's onnx/ folder, which would shadow the onnx package
+    sys.path[:] = [p for p in sys.path if os.path.abspath(p or os.curdir) != folder]
     rows = select(read_pool(folder), int(args[0]))
     check_files(folder, rows)
     path = write_instances(folder, rows)

@@ -72,8 +72,9 @@ def test_generate_properties_seeded(tmp_path, tiny_net):
     env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
 
     def run(seed):
-        r = subprocess.run([sys.executable, "-I", script, str(seed)], capture_output=True,
-                           text=True, env=env, cwd=str(tmp_path))
+        # as the competition runs it: from the folder itself, beside its onnx/ directory
+        r = subprocess.run([sys.executable, "generate_properties.py", str(seed)],
+                           capture_output=True, text=True, env=env, cwd=str(out))
         assert r.returncode == 0, r.stderr
         return (out / "instances.csv").read_bytes()
 
