@@ -221,6 +221,9 @@ def export_benchmark(models: list[CellModel], system: ClosedLoopSystem, network_
     if not os.path.isdir(parent):
         raise InputError("parent folder of --out does not exist", file=parent,
                          fix="create it first or choose another --out")
+    if os.path.lexists(out_dir) and not force:      # fail before the work, not after it
+        raise InputError("output folder exists", file=out_dir,
+                         fix="pass --force to replace it, or choose another --out")
     prov = dict(provenance or {})
     prov.setdefault("network_sha256", _sha256(network_path))
     tmp = tempfile.mkdtemp(prefix=f".{os.path.basename(out_dir)}.tmp-", dir=parent)
