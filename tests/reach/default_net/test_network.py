@@ -107,3 +107,9 @@ def test_phi_close_to_the_proportional_law_over_the_grid(net) -> None:
     x = np.concatenate([rng.uniform(-0.8, 0.8, (3000, 2)), s / [6.36615, 17.247995]], axis=1)
     err = net.evaluate(x)[:, 0] - s @ [-0.74, -0.44]
     assert np.sqrt(np.mean(err ** 2)) < 0.3
+
+
+def test_cli_json_on_the_default_network(capsys) -> None:
+    assert main(["--runs", "20", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["network"] == default_network_path() and out["runs"] == 20 and out["passed"]
