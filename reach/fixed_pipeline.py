@@ -28,13 +28,13 @@ from reach.options import options_hash, options_to_dict
 from reach.pipeline import RunReport, RunRequest, _sha256, build_system, load_controller
 from reach.store import RunStore
 
-__all__ = ["run_fixed"]
+__all__ = ["run_fixed", "cached_bounds"]
 
 _W: dict[str, Any] = {}
 
 
 def _init(req: RunRequest, ff: FixedFrequencyOptions, cb: ControlBoundsOptions,
-          ro: ReachOptions, threads: int) -> None:
+          ro: ReachOptions, threads: int, cached: dict | None = None) -> None:
     """Per worker: system, network evaluator, bounder."""
     import torch
 
@@ -43,7 +43,7 @@ def _init(req: RunRequest, ff: FixedFrequencyOptions, cb: ControlBoundsOptions,
     torch.set_num_threads(threads)
     system = build_system(req.system, req.grid_shape)
     net = load_controller(req.network_path, system)
-    _W.update(system=system, ev=NetworkEvaluator(net), ff=ff, cb=cb, ro=ro,
+    _W.update(system=system, ev=NetworkEvaluator(net), ff=ff, cb=cb, ro=ro, cached=cached or {},
               bounder=network_bounder(net) if cb.mode is ControlBoundsMode.SOUND else None)
 
 
@@ -51,26 +51,57 @@ def _work(cells: list[int]) -> list[tuple[int, dict, dict]]:
     """One chunk: control bounds (batched), then one period per cell."""
     w = _W
     t0 = time.perf_counter()
-    bounds = compute_control_bounds(w["system"], w["ev"], np.array(cells), w["cb"], w["bounder"])
+    todo = [k for k in cells if k not in w["cached"]]
+    got = {}
+    if todo:
+        b = compute_control_bounds(w["system"], w["ev"], np.array(todo), w["cb"], w["bounder"])
+        got = {k: (float(b.lo[i]), float(b.hi[i]), float(b.sampled_lo[i]),
+                   float(b.sampled_hi[i]), bool(b.converged[i])) for i, k in enumerate(todo)}
     t_cb = (time.perf_counter() - t0) / max(1, len(cells))
     out = []
-    grid, sound = w["system"].grid, bounds.sound
-    for i, k in enumerate(cells):
+    grid, sound = w["system"].grid, w["cb"].mode is ControlBoundsMode.SOUND
+    for k in cells:
         t1 = time.perf_counter()
-        res = fixed_frequency_cell(w["system"], k, (float(bounds.lo[i]), float(bounds.hi[i])),
-                                   w["ff"], w["ro"])
+        lo, hi, s_lo, s_hi, conv = w["cached"].get(k) or got[k]
+        res = fixed_frequency_cell(w["system"], k, (lo, hi), w["ff"], w["ro"])
         model = res.model(grid.index_of(k), sound)
-        model["control_bounds_converged"] = bool(bounds.converged[i])
-        model["control_bounds_sampled"] = [float(bounds.sampled_lo[i]),
-                                           float(bounds.sampled_hi[i])]
+        model["control_bounds_converged"] = conv
+        model["control_bounds_sampled"] = [s_lo, s_hi]
         stats = {"seconds": t_cb + time.perf_counter() - t1, "message": res.message}
         out.append((k, model, stats))
     return out
 
 
+def cached_bounds(run_dir: str, meta: dict, cb: ControlBoundsOptions) -> dict:
+    """Control bounds stored by another fixed-frequency run of the same network, grid, options.
+
+    Bounds depend only on the network, the cell and the control-bound options (not on the
+    frequency), so they are reused as they are; anything else is an InputError.
+    """
+    with RunStore.open(run_dir) as st:
+        other = st.meta()
+        models = list(st.cells(other.get("options_hash")))
+    for key in ("system", "grid", "network_sha256"):
+        if other.get(key) != meta[key]:
+            raise InputError(f"--control-bounds-from run has {key} {other.get(key)}, this run "
+                             f"{meta[key]}", file=run_dir, fix="give a run of the same network "
+                             "and grid")
+    if other.get("options", {}).get("control_bounds") != options_to_dict(cb):
+        raise InputError("--control-bounds-from run used other control-bound options",
+                         file=run_dir, fix="use the same --control-bounds/--cb-* flags")
+    return {int(m["id"].split("_")[1]): (*m["control_bounds"], *m["control_bounds_sampled"],
+                                         bool(m["control_bounds_converged"]))
+            for m in models if m.get("control_bounds") is not None}
+
+
 def run_fixed(req: RunRequest, ff: FixedFrequencyOptions, cb: ControlBoundsOptions,
-              ro: ReachOptions, chunk_cells: int = 64, progress: bool = True) -> RunReport:
-    """Compute (or resume) a fixed-frequency run into ``req.run_dir``."""
+              ro: ReachOptions, chunk_cells: int = 64, progress: bool = True,
+              bounds_from: str | None = None) -> RunReport:
+    """Compute (or resume) a fixed-frequency run into ``req.run_dir``.
+
+    ``bounds_from``: a fixed-frequency run whose stored control bounds are reused (the bounds do
+    not depend on the frequency); cells it lacks are computed.
+    """
     if req.workers < 1:
         raise InputError(f"--workers must be >= 1, got {req.workers}", where="--workers",
                          fix="e.g. --workers 2")
@@ -97,7 +128,8 @@ def run_fixed(req: RunRequest, ff: FixedFrequencyOptions, cb: ControlBoundsOptio
         done = store.done_cells(digest)
         todo = [k for k in cells if k not in done]
         threads = max(1, (os.cpu_count() or 1) // req.workers)
-        init = (req, ff, cb, ro, threads)
+        cached = cached_bounds(bounds_from, meta, cb) if bounds_from else {}
+        init = (req, ff, cb, ro, threads, cached)
         chunks = [todo[s:s + chunk_cells] for s in range(0, len(todo), chunk_cells)]
         bar = _bar(len(todo), progress, ff.hz)
         try:

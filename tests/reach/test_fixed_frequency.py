@@ -108,3 +108,24 @@ def test_run_stores_control_bounds_and_resumes(tmp_path):
         assert m["control_bounds_sound"] is True
     again = run_fixed(req, FixedFrequencyOptions(hz=10), cb, ReachOptions(), progress=False)
     assert again.computed == 0 and again.skipped == 12
+
+
+def test_control_bounds_are_reused_across_frequencies(tmp_path):
+    from reach.errors import InputError
+
+    net = write_random_mlp(tmp_path / "rand.onnx", seed=1)
+    cells = list(range(20, 26))
+    cb = ControlBoundsOptions(max_boxes_per_cell=50)
+    a, b = str(tmp_path / "a"), str(tmp_path / "b")
+    run_fixed(RunRequest(str(net), a, cells=cells, grid_shape=(8, 8)),
+              FixedFrequencyOptions(hz=10), cb, ReachOptions(), progress=False)
+    run_fixed(RunRequest(str(net), b, cells=cells + [30], grid_shape=(8, 8)),
+              FixedFrequencyOptions(hz=1), cb, ReachOptions(), progress=False, bounds_from=a)
+    with RunStore.open(a) as sa, RunStore.open(b) as sb:
+        for k in cells:
+            assert sa.cell(k)["control_bounds"] == sb.cell(k)["control_bounds"]
+        assert sb.cell(30)["control_bounds"] is not None
+    with pytest.raises(InputError, match="other control-bound options"):
+        run_fixed(RunRequest(str(net), str(tmp_path / "c"), cells=cells, grid_shape=(8, 8)),
+                  FixedFrequencyOptions(hz=2), ControlBoundsOptions(max_boxes_per_cell=60),
+                  ReachOptions(), progress=False, bounds_from=a)
