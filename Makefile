@@ -9,7 +9,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 RUN    ?= runs/default
 
-.PHONY: venv run test bench benchmark-folder clean
+.PHONY: venv run test bench benchmark-folder retrain-default-net clean
 
 venv: $(STAMP)
 
@@ -33,6 +33,10 @@ bench: venv
 # Rebuild the ready-to-submit VNN-COMP benchmark folder of the default network.
 benchmark-folder: venv
 	$(BIN)/python -m vnngen.submission --out benchmarks/vnncomp_taxinet_default
+
+# Retrain the embedded default network (reach/default_net/taxinet_default.onnx), ~10 min.
+retrain-default-net: venv
+	$(BIN)/python -m reach.default_net.train
 
 clean:
 	rm -rf $(VENV) runs build *.egg-info

@@ -1,7 +1,12 @@
 """Shared fixtures: paths to ../shared and small systems."""
 from __future__ import annotations
 
+import os
 from pathlib import Path
+
+# One BLAS/OpenMP thread per test process: the suites are many small batched evaluations, where
+# thread start-up costs more than it gains (and CI has 2 cores).
+os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import pytest
 

@@ -1,0 +1,93 @@
+"""`make run`: the main job, end to end, on the embedded default network.
+
+1. the ∞ Hz analysis (``reach run``) on a grid (32 × 32 by default: a few minutes on 2 cores;
+   ``--grid 128x128`` is the paper's full grid);
+2. the export of every cell's conformance query as a VNN-COMP benchmark (``vnngen export``);
+3. ``checker`` on an evenly spread sample of those queries (``checker batch``);
+4. the report (``reach report``) and the summary (``reach summary``).
+
+Front end only: each step is the public CLI of its package called in-process, so this file shows
+a user exactly which commands to type for each step. A step that fails stops the job with its
+exit status; a killed job resumes (the store keeps finished cells, exports are atomic).
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import os
+import sys
+import time
+from collections.abc import Callable
+
+__all__ = ["main"]
+
+
+def _step(title: str, fn: Callable[[list[str]], int], argv: list[str]) -> None:
+    """Run one CLI step, echoing the equivalent shell command; stop the job if it fails."""
+    name = fn.__module__.split(".")[0]
+    print(f"\n== {title}\n$ {name} {' '.join(argv)}", flush=True)
+    t0 = time.perf_counter()
+    rc = fn(argv)
+    print(f"-- {title}: {'ok' if rc == 0 else f'exit {rc}'} in {time.perf_counter() - t0:.0f} s",
+          flush=True)
+    if rc != 0:
+        raise SystemExit(rc)
+
+
+def _sample_instances(bench_dir: str, n: int) -> str:
+    """Write ``sample.csv``: n instances spread evenly over the benchmark's full pool."""
+    pool = os.path.join(bench_dir, "pool.csv")
+    if not os.path.exists(pool):
+        pool = os.path.join(bench_dir, "instances.csv")
+    with open(pool, newline="") as fh:
+        rows = [r for r in csv.reader(fh) if r]
+    stride = max(1, len(rows) // max(1, n))
+    chosen = rows[::stride][:n]
+    out = os.path.join(bench_dir, "sample.csv")
+    tmp = out + ".tmp"
+    with open(tmp, "w", newline="") as fh:
+        csv.writer(fh).writerows(chosen)
+    os.replace(tmp, out)
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Parse the job's few knobs and run the four steps."""
+    ap = argparse.ArgumentParser(
+        prog="python -m reach.main_job",
+        description=__doc__.split("\n\n")[0],
+        epilog="The full paper-sized grid: python -m reach.main_job --grid 128x128 "
+               "(about the full-grid time in BENCHMARKS.md).")
+    ap.add_argument("--out", default="runs/default", help="run folder (default runs/default)")
+    ap.add_argument("--grid", default="32x32", help="cells per state (default 32x32)")
+    ap.add_argument("--network", default=None, help="controller ONNX (default: embedded)")
+    ap.add_argument("--workers", type=int, default=os.cpu_count() or 1,
+                    help="worker processes for the analysis (default: all cores)")
+    ap.add_argument("--check", type=int, default=8,
+                    help="how many exported queries checker decides (default 8)")
+    ap.add_argument("--timeout", type=float, default=120.0,
+                    help="checker timeout per query in seconds (default 120)")
+    args = ap.parse_args(argv)
+
+    from checker.cli import main as checker_main
+    from reach.cli import main as reach_main
+    from vnngen.cli import main as vnngen_main
+
+    net = ["--network", args.network] if args.network else []
+    bench = os.path.join(args.out, "benchmark")
+    report = os.path.join(args.out, "report")
+    _step("1/5 the ∞ Hz analysis", reach_main,
+          ["run", "--out", args.out, "--grid", args.grid, "--workers", str(args.workers), *net])
+    _step("2/5 export the conformance queries", vnngen_main,
+          ["export", "--run", args.out, "--cells", "all", "--out", bench, "--force"])
+    sample = _sample_instances(bench, args.check)
+    _step(f"3/5 checker on {args.check} of them", checker_main,
+          ["batch", sample, "--timeout", str(args.timeout)])
+    _step("4/5 the report", reach_main, ["report", args.out, "--out", report])
+    _step("5/5 summary", reach_main, ["summary", args.out])
+    print(f"\nreport: {os.path.join(report, 'index.html')}\nbenchmark: {bench}/")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
