@@ -104,15 +104,26 @@ def _matmul(a: np.ndarray, w: np.ndarray) -> np.ndarray:
     return (a.reshape(-1, a.shape[-1]) @ w).reshape(a.shape[:-1] + (w.shape[1],))
 
 
-def backward(net: Network, start: int, coef: np.ndarray, relax: dict, batch: int,
-             keep: bool = False):
+def _relax_entry(l: np.ndarray, u: np.ndarray) -> tuple:
+    """relaxation(l, u) plus the columns unstable in some box of the batch."""
+    lo_s, up_s, up_t = relaxation(l, u)
+    return lo_s, up_s, up_t, np.nonzero(np.any((l < 0.0) & (u > 0.0), axis=0))[0]
+
+
+def backward(net: Network, start: int, coef: np.ndarray | None, relax: dict, batch: int,
+             keep: bool = False, acc: dict | None = None, const: np.ndarray | None = None):
     """Backward linear relaxation from node ``start`` with objective rows ``coef``.
 
-    coef: (m, size) or (B, m, size). Returns (A_0 (B, m, n), const (B, m)[, coefficients of each
-    ReLU output when keep]) such that coef @ node_start(x) >= A_0 x + const on each box.
+    coef: (m, size) or (B, m, size) on node ``start``; or coef None and ``acc``/``const`` the
+    coefficients already propagated to nodes below ``start``. Returns (A_0 (B, m, n), const
+    (B, m)[, coefficients of each ReLU output when keep]) with coef @ node_start(x) >=
+    A_0 x + const on each box. ``relax[k]`` is a :func:`_relax_entry`. At a ReLU, stable columns
+    have equal lower and upper slopes, so only the unstable columns need the sign split.
     """
-    acc: dict[int, np.ndarray] = {start: coef}
-    const = np.zeros((batch, coef.shape[-2]))
+    if acc is None:
+        acc = {start: coef}
+        const = np.zeros((batch, coef.shape[-2]))
+    m = const.shape[-1]
     kept: dict[int, np.ndarray] = {}
     for k in range(start, 0, -1):
         a = acc.pop(k, None)
@@ -124,18 +135,21 @@ def backward(net: Network, start: int, coef: np.ndarray, relax: dict, batch: int
             for p, w in zip(node.parents, node.weights):
                 contrib = _matmul(a, w)
                 acc[p] = acc[p] + contrib if p in acc else contrib
-        else:
-            if keep:
-                kept[k] = a
-            lo_s, up_s, up_t = relax[k]
-            pos, neg = np.maximum(a, 0.0), np.minimum(a, 0.0)
-            nxt = pos * lo_s[:, None, :] + neg * up_s[:, None, :]
-            const = const + _rowdot(neg, up_t)
-            p = node.parent
-            acc[p] = acc[p] + nxt if p in acc else nxt
-    a0 = acc.get(0, np.zeros(coef.shape[-2:-1] + (net.n_inputs,)))
+            continue
+        if keep:
+            kept[k] = a
+        lo_s, up_s, up_t, ucols = relax[k]
+        nxt = a * up_s[:, None, :]
+        if ucols.size:
+            au = a[..., ucols]
+            pos = np.maximum(au, 0.0)
+            nxt[..., ucols] += pos * (lo_s[:, ucols] - up_s[:, ucols])[:, None, :]
+            const = const + _rowdot(au - pos, up_t[:, ucols])
+        p = node.parent
+        acc[p] = acc[p] + nxt if p in acc else nxt
+    a0 = acc.get(0, np.zeros((m, net.n_inputs)))
     a0 = np.broadcast_to(a0, (batch,) + a0.shape[-2:])
-    const = np.broadcast_to(const, (batch, coef.shape[-2]))
+    const = np.broadcast_to(const, (batch, m))
     return (a0, const, kept) if keep else (a0, const)
 
 
@@ -145,43 +159,135 @@ def concretize_min(a0: np.ndarray, const: np.ndarray, lo: np.ndarray, hi: np.nda
     return const + np.einsum("bmn,bn->bm", a0, c) - np.einsum("bmn,bn->bm", np.abs(a0), r)
 
 
-def crown_pre(net: Network, lo: np.ndarray, hi: np.ndarray, known: dict | None = None) -> Bounds:
+def _sym_affine(node: Affine, sym: list, batch: int, n: int):
+    """Forward linear bounds of an affine node: L' = W+ L + W- U + b, U' = W+ U + W- L + b.
+
+    Layout (size, B, n + 1), last column the constant, so each product is one BLAS call.
+    """
+    f_lo = np.zeros((node.size, batch * (n + 1)))
+    for p, w in zip(node.parents, node.weights):
+        wp, wn = np.maximum(w, 0.0), np.minimum(w, 0.0)
+        pl, ph = (f.reshape(f.shape[0], -1) for f in sym[p])
+        if p == 0:                       # exact input: L = U = x
+            f_lo += w @ pl
+            continue
+        f_lo += wp @ pl + wn @ ph
+    f_lo = f_lo.reshape(node.size, batch, n + 1)
+    f_hi = f_lo.copy()
+    for p, w in zip(node.parents, node.weights):
+        if p == 0:
+            continue
+        wp, wn = np.maximum(w, 0.0), np.minimum(w, 0.0)
+        pl, ph = (f.reshape(f.shape[0], -1) for f in sym[p])
+        f_hi += (wp @ (ph - pl) + wn @ (pl - ph)).reshape(node.size, batch, n + 1)
+    f_lo[..., n] += node.bias[:, None]
+    f_hi[..., n] += node.bias[:, None]
+    return f_lo, f_hi
+
+
+def _sym_conc(f_lo, f_hi, c, r):
+    """(B, size) box minimum of the lower and maximum of the upper linear functions."""
+    n = c.shape[1]
+    lo_v = (np.einsum("jbn,bn->bj", f_lo[..., :n], c)
+            - np.einsum("jbn,bn->bj", np.abs(f_lo[..., :n]), r) + f_lo[..., n].T)
+    hi_v = (np.einsum("jbn,bn->bj", f_hi[..., :n], c)
+            + np.einsum("jbn,bn->bj", np.abs(f_hi[..., :n]), r) + f_hi[..., n].T)
+    return lo_v, hi_v
+
+
+def _crown_rows(net: Network, p: int, l, u, relax: dict, lo, hi):
+    """Tighten (l, u) of node p by CROWN, for each box's unstable neurons only.
+
+    The rows (box b, neuron i) are flattened into one matrix, +e_i and -e_i for the lower and
+    upper bound, so no work is spent on stable neurons or on padding; each row uses the
+    relaxation of its own box. The first step through node p is a gather of W rows.
+    """
+    bidx, nidx = np.nonzero((l < 0.0) & (u > 0.0))
+    if bidx.size == 0:
+        return l, u
+    node = net.nodes[p]
+    acc = {q: np.concatenate([w[nidx], -w[nidx]]) for q, w in zip(node.parents, node.weights)}
+    const = np.concatenate([node.bias[nidx], -node.bias[nidx]])
+    rb = np.concatenate([bidx, bidx])
+    for k in range(p - 1, 0, -1):
+        a = acc.pop(k, None)
+        if a is None:
+            continue
+        nd = net.nodes[k]
+        if isinstance(nd, Affine):
+            const = const + a @ nd.bias
+            for q, w in zip(nd.parents, nd.weights):
+                acc[q] = acc[q] + a @ w if q in acc else a @ w
+            continue
+        lo_s, up_s, up_t, ucols = relax[k]
+        nxt = a * up_s[rb]
+        if ucols.size:
+            au = a[:, ucols]
+            pos = np.maximum(au, 0.0)
+            nxt[:, ucols] += pos * (lo_s[rb][:, ucols] - up_s[rb][:, ucols])
+            const = const + np.sum((au - pos) * up_t[rb][:, ucols], axis=1)
+        acc[nd.parent] = acc[nd.parent] + nxt if nd.parent in acc else nxt
+    a0 = acc.get(0, np.zeros((rb.size, net.n_inputs)))
+    c, r = 0.5 * (lo + hi), 0.5 * (hi - lo)
+    bnd = const + np.sum(a0 * c[rb], axis=1) - np.sum(np.abs(a0) * r[rb], axis=1)
+    rows = bidx.size
+    l, u = l.copy(), u.copy()
+    l[bidx, nidx] = np.maximum(l[bidx, nidx], bnd[:rows])
+    u[bidx, nidx] = np.minimum(u[bidx, nidx], -bnd[rows:])
+    return l, np.maximum(u, l)          # float noise on a point box
+
+
+def crown_pre(net: Network, lo: np.ndarray, hi: np.ndarray, known: dict | None = None,
+              symbolic: bool = True) -> Bounds:
     """CROWN pre-activation bounds of every ReLU node for boxes lo, hi (B, n).
 
-    ``known`` (optional) holds valid bounds of the same ReLUs on boxes containing these (the
-    parent box in branch and bound): they are intersected in, which keeps the bounds monotone
-    under splitting (CROWN's adaptive slopes alone are not monotone).
+    Per layer, the bounds are the intersection of IBP, forward symbolic bounds (when
+    ``symbolic``; cheap, see :func:`_sym_affine`) and ``known``, then CROWN (backward) for the
+    neurons that are still unstable. ``known`` holds valid bounds of the same ReLUs on boxes
+    containing these (the parent box in branch and bound): intersecting them keeps the bounds
+    monotone under splitting (CROWN's adaptive slopes alone are not monotone). Forward bounds:
+    L(x) <= v <= U(x) per neuron; ReLU below by alpha L (relu(z) >= alpha z >= alpha L for
+    alpha >= 0), above by the chord s (U - l) (s = u / (u - l) >= 0, relu(z) <= s (z - l)).
     """
-    batch = lo.shape[0]
+    batch, n = lo.shape
+    c, r = 0.5 * (lo + hi), 0.5 * (hi - lo)
     vals: list = [(lo, hi)]
+    eye = np.ascontiguousarray(np.broadcast_to(
+        np.concatenate([np.eye(n), np.zeros((n, 1))], axis=1)[:, None, :], (n, batch, n + 1)))
+    sym: list = [(eye, eye)]
     pre: dict[int, tuple[np.ndarray, np.ndarray]] = {}
     relax: dict = {}
     for k, node in enumerate(net.nodes[1:], start=1):
         if isinstance(node, Affine):
-            vals.append(_affine_interval(node, vals))
+            il, iu = _affine_interval(node, vals)
+            if symbolic:
+                f_lo, f_hi = _sym_affine(node, sym, batch, n)
+                cl, cu = _sym_conc(f_lo, f_hi, c, r)
+                il, iu = np.maximum(il, cl), np.minimum(iu, cu)
+                sym.append((f_lo, f_hi))
+            else:
+                sym.append(None)
+            vals.append((il, iu))
             continue
         p = node.parent
         l, u = vals[p]
         if known is not None:
             l, u = np.maximum(l, known[k][0]), np.minimum(u, known[k][1])
-            u = np.maximum(u, l)
+        u = np.maximum(u, l)
         pnode = net.nodes[p]
         if isinstance(pnode, Affine) and any(q != 0 for q in pnode.parents):
-            rows = np.nonzero(np.any((l < 0.0) & (u > 0.0), axis=0))[0]
-            if rows.size:
-                eye = np.zeros((2 * rows.size, node.size))
-                eye[np.arange(rows.size), rows] = 1.0
-                eye[rows.size + np.arange(rows.size), rows] = -1.0
-                a0, const = backward(net, p, eye, relax, batch)
-                b = concretize_min(a0, const, lo, hi)
-                l, u = l.copy(), u.copy()
-                l[:, rows] = np.maximum(l[:, rows], b[:, :rows.size])
-                u[:, rows] = np.minimum(u[:, rows], -b[:, rows.size:])
-                u = np.maximum(u, l)          # float noise on a point box
-                vals[p] = (l, u)
+            l, u = _crown_rows(net, p, l, u, relax, lo, hi)
+        vals[p] = (l, u)
         pre[k] = (l, u)
-        relax[k] = relaxation(l, u)
+        relax[k] = _relax_entry(l, u)
         vals.append((np.maximum(l, 0.0), np.maximum(u, 0.0)))
+        if symbolic:
+            pl, ph = sym[p]
+            f_hi = ph * relax[k][1].T[..., None]
+            f_hi[..., n] += relax[k][2].T
+            sym.append((pl * relax[k][0].T[..., None], f_hi))
+        else:
+            sym.append(None)
     return Bounds(lo, hi, pre)
 
 
@@ -193,7 +299,7 @@ def linear_lower(net: Network, bounds: Bounds, a_x: np.ndarray, a_y: np.ndarray,
     """
     batch = bounds.lo.shape[0]
     if alphas is None:
-        relax = {k: relaxation(l, u) for k, (l, u) in bounds.pre.items()}
+        relax = {k: _relax_entry(l, u) for k, (l, u) in bounds.pre.items()}
         a0, const = backward(net, net.output_node, a_y, relax, batch)
     else:
         a0, const = backward_alpha(net, bounds, a_y, alphas)[:2]

@@ -21,7 +21,10 @@ the limit plus a grace period.
 """
 from __future__ import annotations
 
+import contextlib
 import multiprocessing as mp
+import os
+import sys
 import time
 
 import numpy as np
@@ -109,15 +112,33 @@ def build_model(net: Network, lo: np.ndarray, hi: np.ndarray, pre: dict, a_x: np
             "x_cols": vals[0]}
 
 
-def _solve_in_process(model: dict, time_limit: float, prove_above: float) -> dict:
+@contextlib.contextmanager
+def _stdout_silenced():
+    """Point file descriptor 1 at /dev/null for the duration (C code bypasses sys.stdout)."""
+    sys.stdout.flush()
+    saved = os.dup(1)
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(devnull, 1)
+        yield
+    finally:
+        os.dup2(saved, 1)
+        os.close(saved)
+        os.close(devnull)
+
+
+def _solve_in_process(model: dict, time_limit: float, prove_above: float,
+                      stop_below: float = -1e-9) -> dict:
     """Run HiGHS on the model; returns status, objective, dual bound and x of the incumbent."""
     import highspy
 
-    h = highspy.Highs()
+    with _stdout_silenced():          # the constructor prints a banner on file descriptor 1
+        h = highspy.Highs()
     h.setOptionValue("output_flag", False)
     h.setOptionValue("time_limit", float(time_limit))
     h.setOptionValue("threads", 1)
-    h.setOptionValue("objective_target", -1e-9)     # stop at the first t < 0 (a candidate)
+    if np.isfinite(stop_below):       # stop at the first t < 0 (a candidate)
+        h.setOptionValue("objective_target", float(stop_below))
     lp = highspy.HighsLp()
     n = len(model["col_lo"])
     lp.num_col_, lp.num_row_ = n, len(model["rows"])
@@ -150,20 +171,22 @@ def _solve_in_process(model: dict, time_limit: float, prove_above: float) -> dic
             "x": None if sol is None or len(sol) < n else sol[model["x_cols"]]}
 
 
-def _child(conn, model, time_limit, prove_above) -> None:
+def _child(conn, model, time_limit, prove_above, stop_below) -> None:
     try:
-        conn.send(_solve_in_process(model, time_limit, prove_above))
+        conn.send(_solve_in_process(model, time_limit, prove_above, stop_below))
     except Exception as exc:  # reported to the parent, which treats it as "unknown"
         conn.send({"status": f"error: {type(exc).__name__}: {exc}", "proved": False,
                    "dual": -np.inf, "objective": np.inf, "x": None})
     conn.close()
 
 
-def _solve_killable(model: dict, time_limit: float, prove_above: float) -> dict:
+def _solve_killable(model: dict, time_limit: float, prove_above: float,
+                    stop_below: float = -1e-9) -> dict:
     """_solve_in_process in a forked child, killed after time_limit + grace."""
     ctx = mp.get_context("fork")
     parent, child = ctx.Pipe(duplex=False)
-    proc = ctx.Process(target=_child, args=(child, model, time_limit, prove_above), daemon=True)
+    proc = ctx.Process(target=_child, args=(child, model, time_limit, prove_above, stop_below),
+                       daemon=True)
     proc.start()
     child.close()
     res = None

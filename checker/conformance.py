@@ -1,0 +1,159 @@
+"""The project's conformance query and the re-bloating loop around it.
+
+Paper step: a cell's controller model is phi ~= a . s + b + u with u in U (glossary: ``slope``
+= a, ``intercept`` = b, ``residual_bounds`` = U). The network must conform on the box gamma
+(``input_box``, in the NETWORK's input units, latents included):
+
+    for all x in input_box:  U_lb <= N(x)[output] - (slope . x + intercept) <= U_ub
+
+Each side is one VNN-LIB-style disjunct over (X, Y) (the joint form): violation of the lower
+side is ``y - a.x - b <= U_lb``, of the upper side ``y - a.x - b >= U_ub`` (non-strict: the
+sound side for a HOLDS). :func:`check` decides both with :func:`checker.verify.verify`.
+
+:func:`rebloat` repairs a U that was sampled (and so may be too narrow): after a confirmed
+counterexample with residual r on, say, the lower side, that side moves to r - pad and its
+distance from the midpoint of U is then scaled by ``growth`` (x1.1, the paper's factor), and the
+query is verified again, until both sides HOLD (the returned U is then verified, not sampled) or
+a side is undecided (TIMEOUT / UNKNOWN: nothing is claimed). A slope given in physical units
+converts with :func:`slope_in_network_units` (x_net = x_phys / scale).
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from checker.errors import InputError
+from checker.io.onnx_graph import Network
+from checker.options import VerifyOptions
+from checker.spec import Disjunct, Query, Spec, Verdict
+from checker.verify import VerifyResult, verify
+
+__all__ = ["ConformanceQuery", "ConformanceResult", "RebloatResult", "check", "rebloat",
+           "side_spec", "slope_in_network_units"]
+
+SIDES = ("lower", "upper")
+
+
+@dataclass(frozen=True)
+class ConformanceQuery:
+    """Box (n, 2), slope (n,), intercept and residual bounds U = (lo, hi), in network units."""
+
+    input_box: np.ndarray
+    slope: np.ndarray
+    intercept: float
+    residual_bounds: tuple[float, float]
+    output: int = 0
+
+    def __post_init__(self) -> None:
+        box = np.asarray(self.input_box, dtype=np.float64)
+        if box.ndim != 2 or box.shape[1] != 2 or np.any(box[:, 0] > box[:, 1]):
+            raise InputError(f"input_box must be (n, 2) with lo <= hi, got {box.tolist()}",
+                             where="ConformanceQuery", fix="give [[lo, hi], ...] per input")
+        if np.asarray(self.slope).shape != (box.shape[0],):
+            raise InputError(f"slope has shape {np.asarray(self.slope).shape}, the box "
+                             f"{box.shape[0]} inputs", where="ConformanceQuery",
+                             fix="give one slope per network input (0 for latents)")
+        lo, hi = self.residual_bounds
+        if not lo <= hi:
+            raise InputError(f"residual bounds U = [{lo}, {hi}] are empty",
+                             where="ConformanceQuery", fix="give U_lb <= U_ub")
+
+    def with_bounds(self, lo: float, hi: float) -> "ConformanceQuery":
+        """The same query with U = [lo, hi]."""
+        return ConformanceQuery(self.input_box, self.slope, self.intercept, (lo, hi),
+                                self.output)
+
+    def residual(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """N(x)[output] - (slope . x + intercept) for batched x, y."""
+        return np.atleast_2d(y)[:, self.output] - (np.atleast_2d(x) @ self.slope +
+                                                   self.intercept)
+
+
+def slope_in_network_units(slope_phys: np.ndarray, scale: np.ndarray) -> np.ndarray:
+    """Slope per network input when x_net = x_phys / scale (so phi = (slope * scale) . x_net)."""
+    return np.asarray(slope_phys, dtype=np.float64) * np.asarray(scale, dtype=np.float64)
+
+
+def side_spec(q: ConformanceQuery, n_outputs: int, side: str) -> Spec:
+    """The violation of one side of U as a one-disjunct spec over (X, Y)."""
+    n = len(q.slope)
+    e = np.zeros((1, n_outputs))
+    e[0, q.output] = 1.0
+    a = np.asarray(q.slope, dtype=np.float64)[None, :]
+    lo, hi = q.residual_bounds
+    if side == "lower":      # y - a.x - b <= U_lb
+        d = Disjunct(-a, e, np.array([lo + q.intercept]))
+    else:                    # y - a.x - b >= U_ub  <=>  a.x - y <= -U_ub - b
+        d = Disjunct(a, -e, np.array([-hi - q.intercept]))
+    return Spec(n, n_outputs, (Query(np.asarray(q.input_box, dtype=np.float64), (d,)),))
+
+
+@dataclass
+class ConformanceResult:
+    """Verdict per side; HOLDS overall only if both sides hold."""
+
+    verdict: Verdict
+    sides: dict[str, VerifyResult]
+    seconds: float
+
+    def residual_at_counterexample(self, q: ConformanceQuery, side: str) -> float | None:
+        """Residual of the confirmed counterexample of one side, if any."""
+        cex = self.sides[side].counterexample
+        return None if cex is None else float(q.residual(cex[0], cex[1])[0])
+
+
+def check(network: Network, q: ConformanceQuery, options: VerifyOptions) -> ConformanceResult:
+    """Decide both sides of the conformance query (each within options.timeout_s)."""
+    t0 = time.monotonic()
+    sides = {s: verify(network, side_spec(q, network.n_outputs, s), options) for s in SIDES}
+    verdicts = [r.verdict for r in sides.values()]
+    if Verdict.VIOLATED in verdicts:
+        verdict = Verdict.VIOLATED
+    elif all(v == Verdict.HOLDS for v in verdicts):
+        verdict = Verdict.HOLDS
+    elif Verdict.TIMEOUT in verdicts:
+        verdict = Verdict.TIMEOUT
+    else:
+        verdict = Verdict.UNKNOWN
+    return ConformanceResult(verdict, sides, time.monotonic() - t0)
+
+
+@dataclass
+class RebloatResult:
+    """The U reached, whether it is verified, and one history entry per round."""
+
+    residual_bounds: tuple[float, float]
+    verified: bool
+    history: list[dict] = field(default_factory=list)
+
+
+def rebloat(network: Network, q: ConformanceQuery, options: VerifyOptions,
+            growth: float = 1.1, pad: float = 1e-3, max_rounds: int = 20) -> RebloatResult:
+    """Enlarge the violated sides of U until the query holds (verified) or cannot be decided."""
+    if not growth >= 1.0 or not pad >= 0.0 or max_rounds < 1:
+        raise InputError(f"rebloat needs growth >= 1, pad >= 0, max_rounds >= 1; got {growth}, "
+                         f"{pad}, {max_rounds}", where="rebloat", fix="use the defaults")
+    lo, hi = q.residual_bounds
+    history: list[dict] = []
+    for _ in range(max_rounds):
+        cur = q.with_bounds(lo, hi)
+        res = check(network, cur, options)
+        entry = {"U": [lo, hi], "seconds": res.seconds,
+                 **{s: res.sides[s].verdict.value for s in SIDES}}
+        history.append(entry)
+        if res.verdict == Verdict.HOLDS:
+            return RebloatResult((lo, hi), True, history)
+        if res.verdict != Verdict.VIOLATED:
+            return RebloatResult((lo, hi), False, history)
+        mid = 0.5 * (lo + hi)
+        r_lo = res.residual_at_counterexample(cur, "lower")
+        r_hi = res.residual_at_counterexample(cur, "upper")
+        if r_lo is not None:
+            entry["residual_lower"] = r_lo
+            lo = mid - growth * (mid - (min(r_lo, lo) - pad))
+        if r_hi is not None:
+            entry["residual_upper"] = r_hi
+            hi = mid + growth * ((max(r_hi, hi) + pad) - mid)
+    return RebloatResult((lo, hi), False, history)
