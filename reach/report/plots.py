@@ -207,7 +207,7 @@ def cell_figure(run: LoadedRun, k: int, path: str, network: str | None = None,
              f"deg")
     ax.set_title(f"cell_{k} {tuple(model['index'])}: {n_sims} simulations over {step}; {extra}"
                  f"\n{_title(run)}", fontsize=9)
-    ax.legend(fontsize=8, loc="best")
+    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     return _save(fig, path)
 
 
