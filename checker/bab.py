@@ -11,7 +11,8 @@ dimensions up to ``split_trials``, else the ``split_trials`` largest ``|slope_j|
 narrow p/theta inputs have large but *linear* effects that CROWN already captures exactly. Disjuncts refuted on a box stay
 refuted on its children, so each box carries its pending set. Each undecided box also yields
 two candidate points (centre and the minimiser of the linear bound) that are handed to the
-onnxruntime check; a box split ``milp_depth`` times goes to the complete leaf solver (MILP).
+onnxruntime check; a box split ``milp_depth`` times with at most ``milp_max_unstable`` unstable
+ReLUs goes to the complete leaf solver (MILP); wider leaves are split further.
 
 Soundness: a box is discarded only when every disjunct is refuted with the margin above, and
 the union of the children is the parent box (split at the midpoint, both halves closed).
@@ -147,7 +148,8 @@ def branch_and_bound(net: Network, query: Query, options: VerifyOptions, deadlin
         if cex is not None:
             return BabOutcome("violated", cex, stats)
         stats["max_depth"] = max(stats["max_depth"], int(depth.max()))
-        deep = depth >= options.milp_depth
+        # the MILP is fast only with few unstable ReLUs; wider leaves are split further
+        deep = (depth >= options.milp_depth) & (_unstable(pre) <= options.milp_max_unstable)
         for i in np.nonzero(deep)[0]:
             status, res = _leaf(leaf, lo[i], hi[i], pend[i], stats)
             if status == "violated":
@@ -182,6 +184,11 @@ def _leaf(leaf, lo, hi, pend_row, stats):
         return "unknown", None
     stats["leaf_calls"] += 1
     return leaf(lo, hi, [k for k in range(len(pend_row)) if pend_row[k]])
+
+
+def _unstable(pre: dict) -> np.ndarray:
+    """Unstable ReLUs per box."""
+    return sum(np.sum((l < 0.0) & (u > 0.0), axis=1) for l, u in pre.values())
 
 
 def _take(pre: dict, idx) -> dict:

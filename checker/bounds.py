@@ -105,9 +105,10 @@ def _matmul(a: np.ndarray, w: np.ndarray) -> np.ndarray:
 
 
 def _relax_entry(l: np.ndarray, u: np.ndarray) -> tuple:
-    """relaxation(l, u) plus the columns unstable in some box of the batch."""
+    """relaxation(l, u), the columns unstable in some box, and each box's non-dead columns."""
     lo_s, up_s, up_t = relaxation(l, u)
-    return lo_s, up_s, up_t, np.nonzero(np.any((l < 0.0) & (u > 0.0), axis=0))[0]
+    alive = [np.nonzero(row > 0.0)[0] for row in up_s]
+    return lo_s, up_s, up_t, np.nonzero(np.any((l < 0.0) & (u > 0.0), axis=0))[0], alive
 
 
 def backward(net: Network, start: int, coef: np.ndarray | None, relax: dict, batch: int,
@@ -138,7 +139,7 @@ def backward(net: Network, start: int, coef: np.ndarray | None, relax: dict, bat
             continue
         if keep:
             kept[k] = a
-        lo_s, up_s, up_t, ucols = relax[k]
+        lo_s, up_s, up_t, ucols = relax[k][:4]
         nxt = a * up_s[:, None, :]
         if ucols.size:
             au = a[..., ucols]
@@ -195,55 +196,98 @@ def _sym_conc(f_lo, f_hi, c, r):
     return lo_v, hi_v
 
 
+def _support_map(net: Network) -> list:
+    """Per node: the ReLU whose non-dead neurons hold its nonzero backward coefficients.
+
+    A ReLU node maps to itself; an affine node read only by one ReLU maps to that ReLU (a dead
+    neuron passes nothing back); anything else (the input, shared nodes) to None = all columns.
+    """
+    readers: dict[int, list[int]] = {}
+    for k, node in enumerate(net.nodes[1:], start=1):
+        for p in (node.parents if isinstance(node, Affine) else [node.parent]):
+            readers.setdefault(p, []).append(k)
+    out: list = []
+    for k, node in enumerate(net.nodes):
+        rd = readers.get(k, [])
+        if isinstance(node, Relu):
+            out.append(k)
+        elif k != 0 and len(rd) == 1 and isinstance(net.nodes[rd[0]], Relu):
+            out.append(rd[0])
+        else:
+            out.append(None)
+    return out
+
+
 def _crown_rows(net: Network, p: int, l, u, relax: dict, lo, hi):
     """Tighten (l, u) of node p by CROWN, for each box's unstable neurons only.
 
-    The rows (box b, neuron i) are flattened into one matrix, +e_i and -e_i for the lower and
-    upper bound, so no work is spent on stable neurons or on padding; each row uses the
-    relaxation of its own box. The first step through node p is a gather of W rows.
+    Work per box: rows +e_i / -e_i for its unstable neurons i of node p; the backward pass keeps
+    only the columns of neurons that are not dead (u <= 0) in that box, because a dead ReLU has
+    zero slopes and passes a zero coefficient (on these networks ~90 % of the 256-wide layers
+    are dead on a branch-and-bound box, so the products shrink by two orders of magnitude).
+    Each row is an exact CROWN bound with the box's own relaxation.
     """
-    bidx, nidx = np.nonzero((l < 0.0) & (u > 0.0))
-    if bidx.size == 0:
+    unst = (l < 0.0) & (u > 0.0)
+    if not unst.any():
         return l, u
-    node = net.nodes[p]
-    acc = {q: np.concatenate([w[nidx], -w[nidx]]) for q, w in zip(node.parents, node.weights)}
-    const = np.concatenate([node.bias[nidx], -node.bias[nidx]])
-    rb = np.concatenate([bidx, bidx])
-    for k in range(p - 1, 0, -1):
-        a = acc.pop(k, None)
-        if a is None:
-            continue
-        nd = net.nodes[k]
-        if isinstance(nd, Affine):
-            const = const + a @ nd.bias
-            for q, w in zip(nd.parents, nd.weights):
-                acc[q] = acc[q] + a @ w if q in acc else a @ w
-            continue
-        lo_s, up_s, up_t, ucols = relax[k]
-        nxt = a * up_s[rb]
-        if ucols.size:
-            au = a[:, ucols]
-            pos = np.maximum(au, 0.0)
-            nxt[:, ucols] += pos * (lo_s[rb][:, ucols] - up_s[rb][:, ucols])
-            const = const + np.sum((au - pos) * up_t[rb][:, ucols], axis=1)
-        acc[nd.parent] = acc[nd.parent] + nxt if nd.parent in acc else nxt
-    a0 = acc.get(0, np.zeros((rb.size, net.n_inputs)))
-    c, r = 0.5 * (lo + hi), 0.5 * (hi - lo)
-    bnd = const + np.sum(a0 * c[rb], axis=1) - np.sum(np.abs(a0) * r[rb], axis=1)
-    rows = bidx.size
     l, u = l.copy(), u.copy()
-    l[bidx, nidx] = np.maximum(l[bidx, nidx], bnd[:rows])
-    u[bidx, nidx] = np.minimum(u[bidx, nidx], -bnd[rows:])
+    n = net.n_inputs
+    c, r = 0.5 * (lo + hi), 0.5 * (hi - lo)
+    sup_of = _support_map(net)
+    for b in np.nonzero(unst.any(axis=1))[0]:
+        rows = np.nonzero(unst[b])[0]
+
+        def support(k: int):
+            """Columns of node k that can carry a nonzero coefficient (None = all)."""
+            j = sup_of[k]
+            return None if j is None else relax[j][4][b]
+
+        node = net.nodes[p]
+        acc: dict[int, np.ndarray] = {}
+        for q, w in zip(node.parents, node.weights):
+            cols = support(q)
+            wq = w[rows] if cols is None else w[rows][:, cols]
+            acc[q] = np.concatenate([wq, -wq])
+        const = np.concatenate([node.bias[rows], -node.bias[rows]])
+        for k in range(p - 1, 0, -1):
+            a = acc.pop(k, None)
+            if a is None:
+                continue
+            nd = net.nodes[k]
+            sk = support(k)
+            if isinstance(nd, Affine):
+                const = const + a @ (nd.bias if sk is None else nd.bias[sk])
+                for q, w in zip(nd.parents, nd.weights):
+                    wk = w if sk is None else w[sk]
+                    sq = support(q)
+                    contrib = a @ (wk if sq is None else wk[:, sq])
+                    acc[q] = acc[q] + contrib if q in acc else contrib
+                continue
+            lo_s, up_s, up_t = (v[b, sk] for v in relax[k][:3])
+            pos = np.maximum(a, 0.0)
+            nxt = a * up_s + pos * (lo_s - up_s)
+            const = const + (a - pos) @ up_t
+            sq = support(nd.parent)
+            if sup_of[nd.parent] != k:        # parent shared or the input: back to its support
+                full = np.zeros((a.shape[0], net.nodes[nd.parent].size if nd.parent else n))
+                full[:, sk] = nxt
+                nxt = full if sq is None else full[:, sq]
+            acc[nd.parent] = acc[nd.parent] + nxt if nd.parent in acc else nxt
+        a0 = acc.get(0, np.zeros((2 * rows.size, n)))
+        bnd = const + a0 @ c[b] - np.abs(a0) @ r[b]
+        l[b, rows] = np.maximum(l[b, rows], bnd[:rows.size])
+        u[b, rows] = np.minimum(u[b, rows], -bnd[rows.size:])
     return l, np.maximum(u, l)          # float noise on a point box
 
 
 def crown_pre(net: Network, lo: np.ndarray, hi: np.ndarray, known: dict | None = None,
-              symbolic: bool = True) -> Bounds:
+              symbolic: bool = False) -> Bounds:
     """CROWN pre-activation bounds of every ReLU node for boxes lo, hi (B, n).
 
     Per layer, the bounds are the intersection of IBP, forward symbolic bounds (when
-    ``symbolic``; cheap, see :func:`_sym_affine`) and ``known``, then CROWN (backward) for the
-    neurons that are still unstable. ``known`` holds valid bounds of the same ReLUs on boxes
+    ``symbolic``, off by default: since :func:`_crown_rows` skips dead neurons, CROWN on the
+    remaining unstable ones is cheaper than the prefilter) and ``known``, then CROWN (backward)
+    for the neurons that are still unstable. ``known`` holds valid bounds of the same ReLUs on boxes
     containing these (the parent box in branch and bound): intersecting them keeps the bounds
     monotone under splitting (CROWN's adaptive slopes alone are not monotone). Forward bounds:
     L(x) <= v <= U(x) per neuron; ReLU below by alpha L (relu(z) >= alpha z >= alpha L for

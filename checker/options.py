@@ -29,13 +29,15 @@ class VerifyOptions:
     falsify_samples: int = _opt(512, "random + corner samples per query before PGD")
     pgd_steps: int = _opt(40, "projected-gradient steps on the property margin")
     pgd_restarts: int = _opt(16, "parallel PGD starting points per query")
-    alpha_steps: int = _opt(12, "alpha-CROWN slope-optimisation steps on undecided boxes "
+    alpha_steps: int = _opt(0, "alpha-CROWN slope-optimisation steps on undecided boxes "
                                 "(0 = plain CROWN)")
     bab_batch: int = _opt(128, "boxes bounded together in one branch-and-bound step")
     split_trials: int = _opt(8, "input dimensions tried per split (bound both halves of each, "
                                 "keep the best); the widest-gain ones when there are more")
     bab_max_boxes: int = _opt(2_000_000, "give up (UNKNOWN) after bounding this many boxes")
-    milp_depth: int = _opt(18, "an undecided box split this many times goes to the MILP")
+    milp_depth: int = _opt(18, "an undecided box split this many times goes to the MILP ...")
+    milp_max_unstable: int = _opt(48, "... and has at most this many unstable ReLUs (else it is "
+                                      "split further)")
     milp_time_limit_s: float = _opt(20.0, "time limit of one leaf MILP (killed if ignored)")
     float_safety: float = _opt(4.0, "factor on the derived float32 rounding bound that an "
                                     "'unsat' margin must exceed")
@@ -53,7 +55,7 @@ class VerifyOptions:
             raise bad("device", "'cpu' or 'cuda'")
         for name, lo in (("seed", 0), ("falsify_samples", 0), ("pgd_steps", 0),
                          ("pgd_restarts", 1), ("alpha_steps", 0), ("bab_batch", 1), ("split_trials", 1),
-                         ("bab_max_boxes", 1), ("milp_depth", 1)):
+                         ("bab_max_boxes", 1), ("milp_depth", 1), ("milp_max_unstable", 0)):
             v = getattr(self, name)
             if not isinstance(v, int) or isinstance(v, bool) or v < lo:
                 raise bad(name, f"an integer >= {lo}")

@@ -72,6 +72,11 @@ def verify(network: Network, spec: Spec, options: VerifyOptions | None = None) -
     t0 = time.monotonic()
     deadline = t0 + options.timeout_s
     _check(network, spec)
+    if options.device != "cpu":
+        # The engine is numpy float64 on the CPU (faster than torch here: ~200k-MAC networks,
+        # and `import torch` alone costs ~1.75 s per process); no GPU path exists yet.
+        raise InputError(f"device {options.device!r} is not supported by the verifier engine",
+                         where="VerifyOptions.device", fix="use device 'cpu' (the default)")
     rng = np.random.default_rng(options.seed)
     stats: dict = {"queries": len(spec.queries), "boxes": 0, "leaf_calls": 0, "max_depth": 0}
 

@@ -74,3 +74,9 @@ def test_bad_input_is_one_clear_error(tmp_path):
     empty = Query(np.array([[1.0, 0.0], [0.0, 1.0]]), q.disjuncts)
     with pytest.raises(InputError, match=r"empty input box \(X_0 in \[1.0, 0.0\]\)"):
         verify(net, Spec(2, 2, (empty,)), VerifyOptions())
+
+
+def test_cuda_device_is_refused_clearly(tmp_path):
+    net, spec = random_case(tmp_path, 6)
+    with pytest.raises(InputError, match="device 'cuda' is not supported"):
+        verify(net, spec, VerifyOptions(device="cuda"))
