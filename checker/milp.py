@@ -166,7 +166,10 @@ def _solve_in_process(model: dict, time_limit: float, prove_above: float,
     info = h.getInfo()
     status = h.modelStatusToString(h.getModelStatus())
     sol = np.array(h.getSolution().col_value) if info.primal_solution_status else None
-    return {"status": status, "proved": proved["flag"], "dual": float(info.mip_dual_bound),
+    dual = float(info.mip_dual_bound)
+    if not any(model["integ"]) and status == "Optimal":
+        dual = float(info.objective_function_value)     # an LP: optimum = bound (within tol)
+    return {"status": status, "proved": proved["flag"], "dual": dual,
             "objective": float(info.objective_function_value),
             "x": None if sol is None or len(sol) < n else sol[model["x_cols"]]}
 
@@ -214,8 +217,10 @@ def solve_disjunct(net: Network, query: Query, lo: np.ndarray, hi: np.ndarray, k
     model = build_model(net, lo, hi, bnd.pre, ax, ay, b)
     run = _solve_killable if isolate else _solve_in_process
     res = run(model, time_limit, need)
-    if res["proved"] or (res["status"] == "Optimal" and res["objective"] > need) or \
-            res["status"] == "Infeasible":
+    # Only the dual bound proves anything ("Optimal" allows a relative gap of mip_rel_gap
+    # between the incumbent and the bound). An infeasible model means the encoding or the
+    # numerics failed (t is free, so it is always feasible): never read it as a proof.
+    if res["proved"] or (res["status"] == "Optimal" and res["dual"] > need):
         return "holds", None
     if res["x"] is not None:
         x = np.clip(res["x"], lo, hi)
