@@ -2,8 +2,8 @@
 
 A query holds on a box when every disjunct has a row whose CROWN (or alpha-CROWN) lower bound of
 ``A_x x + A_y N(x) - b`` exceeds the float32 rounding bound of that row (see
-:func:`checker.bounds.float32_error`): then no float32 inference in the box can satisfy all rows
-of that disjunct. Boxes that are not decided are split in half along the dimension whose two
+:func:`checker.float_margin.float32_error`): then no float32 inference in the box can satisfy
+all rows of that disjunct. Boxes that are not decided are split in half along the dimension whose two
 halves leave the least total gap (trial splits: both halves of every candidate dimension are
 bounded in one batch and the best pair is kept, so no bound is computed twice; candidates are all
 dimensions up to ``split_trials``, else the ``split_trials`` largest ``|slope_j| * width_j``, the
@@ -26,7 +26,8 @@ from typing import Callable
 import numpy as np
 
 from checker.alpha import optimize_alpha
-from checker.bounds import crown_pre, float32_error, linear_lower
+from checker.bounds import crown_pre, linear_lower
+from checker.float_margin import float32_error
 from checker.confirm import confirm
 from checker.falsify import margins, stack_rows
 from checker.io.onnx_graph import Network

@@ -5,7 +5,8 @@ import numpy as np
 import pytest
 
 from checker.alpha import optimize_alpha
-from checker.bounds import crown_pre, float32_error, interval, linear_lower
+from checker.bounds import crown_pre, interval, linear_lower
+from checker.float_margin import float32_error
 from checker.confirm import run_onnx
 from checker.falsify import _forward_keep
 from tests.checker.nets import save_relu_net
