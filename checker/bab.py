@@ -3,13 +3,14 @@
 A query holds on a box when every disjunct has a row whose CROWN (or alpha-CROWN) lower bound of
 ``A_x x + A_y N(x) - b`` exceeds the float32 rounding bound of that row (see
 :func:`checker.float_margin.float32_error`): then no float32 inference in the box can satisfy
-all rows of that disjunct. Boxes that are not decided are split in half along the dimension whose two
-halves leave the least total gap (trial splits: both halves of every candidate dimension are
+all rows of that disjunct. Boxes that are not decided are split in half along the dimension whose
+two halves leave the least total gap (trial splits: both halves of every candidate dimension are
 bounded in one batch and the best pair is kept, so no bound is computed twice; candidates are all
 dimensions up to ``split_trials``, else the ``split_trials`` largest ``|slope_j| * width_j``, the
 "smear" estimate of Wang et al. 2018). Slope-times-width alone misleads on these networks: the
-narrow p/theta inputs have large but *linear* effects that CROWN already captures exactly. Disjuncts refuted on a box stay
-refuted on its children, so each box carries its pending set. Each undecided box also yields
+narrow p/theta inputs have large but *linear* effects that CROWN already captures exactly.
+Disjuncts refuted on a box stay refuted on its children, so each box carries its pending set;
+its ReLU bounds are passed down and intersected into the children's. Each undecided box also yields
 two candidate points (centre and the minimiser of the linear bound) that are handed to the
 onnxruntime check; a box split ``milp_depth`` times with at most ``milp_max_unstable`` unstable
 ReLUs goes to the complete leaf solver (MILP); wider leaves are split further.

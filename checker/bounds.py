@@ -18,7 +18,8 @@ engine point 2).
 
 Everything is float64 on the exact float64 weights read from the file. The float64 rounding of
 these computations (relative ~1e-16 of the magnitudes involved) is covered by the float32 margin of
-:func:`checker.float_margin.float32_error`, which is larger by eight orders of magnitude; see ``checker/verify.py``.
+:func:`checker.float_margin.float32_error`, which is larger by eight orders of magnitude; see
+``checker/verify.py``.
 
 Glossary: ``pre[k]`` = (l, u), each (B, size), bounds of the input of ReLU node k; ``relax[k]`` =
 (lower slope, upper slope, upper intercept) of ReLU node k.

@@ -54,7 +54,8 @@ class VerifyOptions:
         if self.device not in ("cpu", "cuda"):
             raise bad("device", "'cpu' or 'cuda'")
         for name, lo in (("seed", 0), ("falsify_samples", 0), ("pgd_steps", 0),
-                         ("pgd_restarts", 1), ("alpha_steps", 0), ("bab_batch", 1), ("split_trials", 1),
+                         ("pgd_restarts", 1), ("alpha_steps", 0), ("bab_batch", 1),
+                         ("split_trials", 1),
                          ("bab_max_boxes", 1), ("milp_depth", 1), ("milp_max_unstable", 0)):
             v = getattr(self, name)
             if not isinstance(v, int) or isinstance(v, bool) or v < lo:

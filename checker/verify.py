@@ -13,7 +13,8 @@ Soundness margin for an ``unsat`` answer (issue 3, point 5): bounds are float64 
 float64 values of the float32 weights; onnxruntime evaluates in float32. A disjunct is refuted on
 a box only if a row's lower bound exceeds ``float_safety`` x the derived bound on the float32
 rounding of that row over the box (:func:`checker.float_margin.float32_error`:
-gamma_{n+1} (|W||h|+|b|) per layer, propagated through an interval enclosure of the rest of the network's Jacobian;
+gamma_{n+1} (|W||h|+|b|) per layer, propagated through an interval enclosure of the rest of the
+network's Jacobian;
 on the TaxiNet networks ~2e-3 deg against ~7e-6 deg measured). The float64 rounding of the bound
 computation itself is ~1e-13 there, five orders below that margin. The MILP's dual bound must
 clear the same margin plus its own tolerance (:mod:`checker.milp`).

@@ -83,4 +83,4 @@ def test_float32_error_bound_on_linearizenn():
     lo = np.array([[0.0, 0.0, -1.3253693580627441, -1.4675618410110474]])
     hi = np.array([[0.2, 0.2, -1.3008254766464233, -1.4403847455978394]])
     measured, err = _ort_error_check(net, lo, hi, np.random.default_rng(0))
-    assert np.all(err < 0.05)          # small against the instances' margins (>= 0.3 deg) on a BaB-sized box
+    assert np.all(err < 0.05)   # small against the instances' margins (>= 0.3 deg), BaB-sized box
