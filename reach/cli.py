@@ -3,6 +3,7 @@
     reach run     [--network PATH] [--out RUN] [--cells SPEC] [--workers N] [--grid 128x128]
     reach show    RUN cell_K [--json]
     reach summary RUN [--json]
+    reach verify  RUN [--cells SPEC] [--timeout S] [--workers N] [--json]
 
 Front end only: parse, build options, call ``reach.pipeline``, print. A user error
 (:class:`InputError`) is one line on stderr and exit status 2; anything else is a bug and keeps
@@ -134,6 +135,8 @@ def _parser() -> argparse.ArgumentParser:
                        epilog="example: reach summary runs/paper --json")
     m.add_argument("run", metavar="RUN", help="run folder")
     m.add_argument("--json", action="store_true", help="print JSON")
+    from reach.verify_pass import add_parser as add_verify_parser   # verified-U pass
+    add_verify_parser(sub)
     return ap
 
 
@@ -206,14 +209,24 @@ def _cmd_summary(args: argparse.Namespace) -> int:
               if p2["reaches_unsafe"] else "; never reaches an unsafe cell")
     print(f"P2: from {p2['initial_box']}: {conv}{unsafe}{note}")
     print(f"    cells per step: {p2['cells_per_step']}")
+    if s.get("verified"):                          # P1/P2 on the verified-U graph
+        from reach.verify_pass import format_verified
+        print("\n".join(format_verified(s["verified"])))
     return 0
+
+
+def _cmd_verify(args: argparse.Namespace) -> int:
+    from reach.verify_pass import cmd_verify
+
+    return cmd_verify(args)
 
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the `reach` console script."""
     args = _parser().parse_args(argv)
     try:
-        return {"run": _cmd_run, "show": _cmd_show, "summary": _cmd_summary}[args.command](args)
+        return {"run": _cmd_run, "show": _cmd_show, "summary": _cmd_summary,
+                "verify": _cmd_verify}[args.command](args)
     except InputError as exc:
         print(f"reach: error: {exc.one_line()}", file=sys.stderr)
         return 2

@@ -204,6 +204,8 @@ def summarize(run_dir: str, graph_options: GraphOptions | None = None) -> dict:
         stats = list(store.all_stats(digest))
         stale = store.n_cells() - len(models)
     grid = system.grid
+    from reach.verify_pass import verified_summary   # P1/P2 on the verified-U graph, if any
+    verified = verified_summary(run_dir, graph_options)
     graph = CellGraph.from_models(grid, models)
     p1 = safe_region(graph)
     p2 = forward_reach(graph, initial_cells(grid, graph_options), graph_options)
@@ -223,4 +225,5 @@ def summarize(run_dir: str, graph_options: GraphOptions | None = None) -> dict:
                "steps": graph_options.p2_steps, "cells_per_step": p2.cells_per_step,
                "converged": p2.converged, "converged_step": p2.converged_step,
                "reaches_unsafe": p2.reaches_unsafe, "first_unsafe_step": p2.first_unsafe_step},
+        "verified": verified,
     }
