@@ -185,6 +185,12 @@ def _cmd_show(args: argparse.Namespace) -> int:
           f"  u in [{model['U'][0]:.6g}, {model['U'][1]:.6g}] {out_unit}")
     print(f"  successors ({len(model['successors'])}): {' '.join(model['successors'])}")
     print(f"  leaves grid: {'yes' if model['leaves_grid'] else 'no'}")
+    if model.get("verified_status"):               # fields of `reach verify`
+        vu = model.get("verified_U")
+        print(f"  verified: {model['verified_status']}, U = "
+              + (f"[{vu[0]:.6g}, {vu[1]:.6g}] {out_unit}" if vu else "none (nothing claimed)")
+              + f", {len(model.get('verified_successors') or [])} verified successors, leaves "
+              f"grid: {'yes' if model.get('verified_leaves_grid') else 'no'}")
     return 0
 
 

@@ -111,6 +111,8 @@ def verify_run(run_dir: str, cells: list[int] | None, verify_options: VerifyOpti
                 results: Iterator = map(_work, items)
                 grew = _drain(results, store, digest, counts, bar)
             else:
+                os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")   # one BLAS thread each
+                os.environ.setdefault("OMP_NUM_THREADS", "1")
                 ctx = mp.get_context("spawn")
                 with ctx.Pool(workers, initializer=_init, initargs=init) as pool:
                     grew = _drain(pool.imap_unordered(_work, items), store, digest, counts, bar)

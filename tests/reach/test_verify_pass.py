@@ -162,6 +162,8 @@ def test_pass_stores_fields_resumes_and_summarizes(small_run: str,
     assert main(["verify", small_run, "--cells", f"cell_{CELLS[1]}", "--json",
                  "--no-progress"]) == 0
     assert '"skipped": 1' in capsys.readouterr().out
+    assert main(["show", small_run, f"cell_{CELLS[0]}"]) == 0
+    assert "verified: verified" in capsys.readouterr().out
 
 
 def test_cli_errors_are_one_line(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
