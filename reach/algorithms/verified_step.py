@@ -98,6 +98,8 @@ class VerifiedCell:
     seconds: float
     history: list[dict] = field(default_factory=list)
     reach: Any = field(default=None, repr=False)     # the new ReachResult (in memory only)
+    cpu_seconds: float = 0.0                          # process CPU time of this cell
+
 
     def fields(self, digest: str) -> dict:
         """The cell-model fields this pass adds (``RunStore.update_cell``)."""
@@ -105,7 +107,8 @@ class VerifiedCell:
                 "verified_successors": [f"cell_{s}" for s in self.successors],
                 "verified_leaves_grid": bool(self.leaves_grid),
                 "verified_rounds": self.rounds, "verified_grew": self.grew,
-                "verified_seconds": self.seconds, "verified_hash": digest}
+                "verified_seconds": self.seconds, "verified_cpu_seconds": self.cpu_seconds,
+                "verified_hash": digest}
 
 
 def query_pad(box: np.ndarray, w: np.ndarray, intercept: float, u: tuple[float, float]) -> float:
@@ -145,6 +148,16 @@ def verify_cell(system: ClosedLoopSystem, network: Network, k: int, model: dict,
                 verify_options: VerifyOptions, reach_options: ReachOptions,
                 options: VerifyPassOptions | None = None) -> VerifiedCell:
     """The verified-U outcome of cell k from its stored model (module docstring)."""
+    c0 = time.process_time()
+    out = _verify_cell(system, network, k, model, verify_options, reach_options, options)
+    out.cpu_seconds = time.process_time() - c0
+    return out
+
+
+def _verify_cell(system: ClosedLoopSystem, network: Network, k: int, model: dict,
+                 verify_options: VerifyOptions, reach_options: ReachOptions,
+                 options: VerifyPassOptions | None) -> VerifiedCell:
+    """verify_cell without the CPU-time bookkeeping."""
     options = options or VerifyPassOptions()
     t0 = time.monotonic()
     succ0 = [int(s.split("_")[1]) for s in model["successors"]]
