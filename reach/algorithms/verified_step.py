@@ -119,7 +119,11 @@ def query_pad(box: np.ndarray, w: np.ndarray, intercept: float, u: tuple[float, 
 
 
 def cell_query(system: ClosedLoopSystem, model: dict) -> tuple[ConformanceQuery, float]:
-    """The stored model's query over γ × latents in network units, U shrunk by the pad; pad."""
+    """The stored model's query over γ × latents in network units, U shrunk by the pad; pad.
+
+    Proving the returned query proves the stored U itself, unless U is narrower than 4 pads
+    (then the query is about mid(U) ± pad and proves only mid(U) ± 2 pad, see ``verify_cell``).
+    """
     c = system.contract
     box = np.array(c.input_box(np.asarray(model["gamma"], dtype=float)), dtype=float)
     s = slice(c.n_latent, None)
@@ -170,13 +174,14 @@ def _verify_cell(system: ClosedLoopSystem, network: Network, k: int, model: dict
     if not res.verified:
         return VerifiedCell(k, VerifiedStatus.UNDECIDED, None, [], True, rounds, rounds > 1,
                             time.monotonic() - t0, res.history)
-    if rounds == 1 and model["status"] == "ok":
+    degenerate = model["U"][1] - model["U"][0] < 4 * pad     # query was not U shrunk by pad
+    if rounds == 1 and model["status"] == "ok" and not degenerate:
         # the shrunk sampled U holds, so the sampled U itself is verified and the stored reach
         # step (made with exactly this U, region γ) stands: its successors are sound
         u = [float(v) for v in model["U"]]
         return VerifiedCell(k, VerifiedStatus.VERIFIED, u, succ0, bool(model["leaves_grid"]),
                             1, False, time.monotonic() - t0, res.history)
-    lo, hi = res.residual_bounds
+    lo, hi = res.residual_bounds     # proven for the shrunk query: widen by the pad again
     u = [float(np.nextafter(lo - pad, -np.inf)), float(np.nextafter(hi + pad, np.inf))]
     lin = LinearControllerModel(slope=np.asarray(model["slope"], dtype=float),
                                 intercept=float(model["intercept"]), residual_bounds=tuple(u))
@@ -188,8 +193,9 @@ def _verify_cell(system: ClosedLoopSystem, network: Network, k: int, model: dict
         parts.append(np.asarray(rr.final_box, dtype=float)[None])
     out = _leaves(system, np.concatenate(parts))
     if rr.status is not ReachStatus.OK:
-        return VerifiedCell(k, VerifiedStatus.VERIFIED_UNRESOLVED, u, [], True, rounds, True,
+        return VerifiedCell(k, VerifiedStatus.VERIFIED_UNRESOLVED, u, [], True, rounds,
+                            rounds > 1,
                             time.monotonic() - t0, res.history, rr)
     succ, final_leaves = system.grid.cells_touching(np.asarray(rr.final_box))
     return VerifiedCell(k, VerifiedStatus.VERIFIED, u, list(succ), out or bool(final_leaves),
-                        rounds, True, time.monotonic() - t0, res.history, rr)
+                        rounds, rounds > 1, time.monotonic() - t0, res.history, rr)

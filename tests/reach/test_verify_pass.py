@@ -19,7 +19,8 @@ from checker.falsify import falsify
 from checker.conformance import side_spec
 from checker.options import VerifyOptions
 from reach.algorithms.reachability import ReachOptions
-from reach.algorithms.verified_step import VerifiedStatus, cell_query, verify_cell
+from reach.algorithms.verified_step import (VerifiedStatus, VerifyPassOptions, cell_query,
+                                            verify_cell)
 from reach.cli import main
 from reach.options import PipelineOptions
 from reach.pipeline import RunRequest, build_system, load_controller, run
@@ -95,6 +96,20 @@ def test_verified_u_contains_network_residual(small_run: str) -> None:
         assert r.status in (VerifiedStatus.VERIFIED, VerifiedStatus.VERIFIED_UNRESOLVED), r
         lo, hi = _residual_extremes(system, net, m | {"U": r.verified_U}, rng)
         assert r.verified_U[0] <= lo and hi <= r.verified_U[1], (k, r.verified_U, lo, hi)
+        if r.rounds == 1:       # the sampled U held: it is kept, and so are the stored edges
+            assert r.verified_U == m["U"] and not r.grew
+            assert [f"cell_{s}" for s in r.successors] == m["successors"]
+
+
+def test_reach_leaving_gamma_with_verified_u_is_unresolved(small_run: str) -> None:
+    system, net, models = _setup(small_run)
+    k, m = CELLS[0], models[CELLS[0]]
+    mid = 0.5 * sum(m["U"])
+    tight = m | {"gamma": m["box"], "U": [mid - 0.05, mid + 0.05]}   # γ = the cell itself
+    r = verify_cell(system, net, k, tight, VO, ReachOptions())
+    assert r.grew and r.status is VerifiedStatus.VERIFIED_UNRESOLVED
+    assert r.successors == [] and r.fields("h")["verified_leaves_grid"] is True
+    assert verified_graph(system.grid.n_cells, [tight | r.fields("h")]).unsafe >= {k}
 
 
 def test_broken_sampled_u_grows_and_reach_contains_simulations(small_run: str) -> None:
@@ -105,10 +120,16 @@ def test_broken_sampled_u_grows_and_reach_contains_simulations(small_run: str) -
     rng = np.random.default_rng(1)
     lo, hi = _residual_extremes(system, net, narrow, rng)
     assert lo < narrow["U"][0] and hi > narrow["U"][1]
-    r = verify_cell(system, net, k, narrow, VO, ReachOptions())
+    # growth 1: U ends within the pad of the extreme residuals found, so the containment
+    # below would catch an error of a few 1e-3 deg (the default x1.1 leaves ~10 % slack)
+    r = verify_cell(system, net, k, narrow, VO, ReachOptions(), VerifyPassOptions(growth=1.0))
     assert r.grew and r.rounds > 1
     assert r.verified_U[0] < narrow["U"][0] and r.verified_U[1] > narrow["U"][1]
-    assert r.verified_U[0] <= lo and hi <= r.verified_U[1]
+    # the checker's counterexamples (onnxruntime-confirmed) are network residuals too
+    lo = min([lo] + [h["residual_lower"] for h in r.history if "residual_lower" in h])
+    hi = max([hi] + [h["residual_upper"] for h in r.history if "residual_upper" in h])
+    assert r.verified_U[0] <= lo and hi <= r.verified_U[1], (r.verified_U, lo, hi)
+    assert r.verified_U[0] > lo - 0.01 and r.verified_U[1] < hi + 0.01     # tight: test bites
     assert r.status is VerifiedStatus.VERIFIED and r.reach is not None
     final, ivals = np.asarray(r.reach.final_box), np.asarray(r.reach.interval_boxes)
     # dense simulation: abstract loop with u(t) in the verified U, and the network loop
