@@ -47,16 +47,18 @@ def run() -> str:
             w0, w1 = m["U"][1] - m["U"][0], m["verified_U"][1] - m["verified_U"][0]
             growth.append(w1 / w0)
     per_cell = wall / max(1, len(cells))
+    cpu = sum(float(m.get("verified_cpu_seconds", 0.0)) for m in models) / max(1, len(cells))
     n = len(cells)
     rows = [f"| cells | {n} ({os.path.basename(net)}, 128x128, timeout {timeout:g} s/query) |",
-            f"| wall time | {wall:.1f} s ({per_cell:.1f} s per cell) |",
+            f"| wall time | {wall:.1f} s ({per_cell:.1f} s per cell; CPU {cpu:.1f} s per cell) |",
             f"| outcomes | " + ", ".join(f"{v} {k}" for k, v in rep.counts.items()) + " |",
             f"| sampled U broken | {rep.grew}/{n} |",
             "| U width growth (verified / sampled) | " +
             (", ".join(f"x{g:.2f}" for g in growth) or "none verified after growing") + " |",
             f"| undecided at this timeout | {rep.counts.get('undecided', 0)}/{n} |",
             f"| extrapolated full grid (16384 cells) | {per_cell * 16384 / 3600:.1f} h on 1 "
-            f"worker, {per_cell * 16384 / 7200:.1f} h on 2 |"]
+            f"worker, {per_cell * 16384 / 7200:.1f} h on 2 (from CPU time on idle cores: "
+            f"{cpu * 16384 / 7200:.1f} h on 2) |"]
     return ("## Verified U pass (`reach verify`)\n\n"
             "Noisy: measured on a shared 2-core machine.\n\n| what | value |\n|---|---|\n"
             + "\n".join(rows) + "\n")
