@@ -80,3 +80,14 @@ def test_cuda_device_is_refused_clearly(tmp_path):
     net, spec = random_case(tmp_path, 6)
     with pytest.raises(InputError, match="device 'cuda' is not supported"):
         verify(net, spec, VerifyOptions(device="cuda"))
+
+
+def test_engine_does_not_import_torch_or_onnxruntime_up_front():
+    """Per-instance start-up: torch (~1.75 s) never, onnxruntime only to confirm a candidate."""
+    import subprocess
+    import sys
+
+    code = ("import sys, checker.verify, checker.conformance, checker.milp; "
+            "print('torch' in sys.modules, 'onnxruntime' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.split() == ["False", "False"]
