@@ -176,12 +176,19 @@ def test_pass_stores_fields_resumes_and_summarizes(small_run: str,
     assert len(m["verified_U"]) == 2 and m["verified_U"][0] <= m["verified_U"][1]
     again = verify_run(small_run, CELLS, VO, progress=False)
     assert again.computed == 0 and again.skipped == len(CELLS)
+    # other pass options -> another hash -> recomputed; two workers give the same fields
+    par = verify_run(small_run, CELLS, VO, VerifyPassOptions(skip_unsafe=False), workers=2,
+                     progress=False)
+    assert par.computed == len(CELLS)
+    with RunStore.open(small_run) as st:
+        m2 = st.cell(CELLS[0])
+    assert m2["verified_U"] == m["verified_U"] and m2["verified_hash"] != m["verified_hash"]
     v = verified_summary(small_run)
     assert v is not None and v["cells_with_verified_fields"] == len(CELLS)
     assert main(["summary", small_run]) == 0
     assert "P1 (verified U)" in capsys.readouterr().out
-    assert main(["verify", small_run, "--cells", f"cell_{CELLS[1]}", "--json",
-                 "--no-progress"]) == 0
+    assert main(["verify", small_run, "--cells", f"cell_{CELLS[1]}", "--json", "--check-unsafe",
+                 "--timeout", "60", "--no-progress"]) == 0
     assert '"skipped": 1' in capsys.readouterr().out
     assert main(["show", small_run, f"cell_{CELLS[0]}"]) == 0
     assert "verified: verified" in capsys.readouterr().out
