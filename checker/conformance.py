@@ -130,30 +130,54 @@ class RebloatResult:
 
 
 def rebloat(network: Network, q: ConformanceQuery, options: VerifyOptions,
-            growth: float = 1.1, pad: float = 1e-3, max_rounds: int = 20) -> RebloatResult:
-    """Enlarge the violated sides of U until the query holds (verified) or cannot be decided."""
+            growth: float = 1.1, pad: float = 1e-3, max_rounds: int = 20,
+            widen_undecided: bool = False) -> RebloatResult:
+    """Enlarge the violated sides of U until the query holds (verified) or cannot be decided.
+
+    The two sides are independent queries (lower: y - a.x - b <= U_lb, upper: >= U_ub), so a
+    side that HOLDS is never re-verified while the other one moves: widening U_ub cannot break
+    a proof about U_lb. With ``widen_undecided`` a side that times out is widened like a
+    violated one (about the midpoint by ``growth``) and tried again: any U that is then proved
+    is sound, only possibly looser than needed; off by default (nothing undecided is claimed).
+    """
     if not growth >= 1.0 or not pad >= 0.0 or max_rounds < 1:
         raise InputError(f"rebloat needs growth >= 1, pad >= 0, max_rounds >= 1; got {growth}, "
                          f"{pad}, {max_rounds}", where="rebloat", fix="use the defaults")
     lo, hi = q.residual_bounds
     history: list[dict] = []
+    held = {s: False for s in SIDES}
     for _ in range(max_rounds):
         cur = q.with_bounds(lo, hi)
-        res = check(network, cur, options)
-        entry = {"U": [lo, hi], "seconds": res.seconds,
-                 **{s: res.sides[s].verdict.value for s in SIDES}}
+        t0 = time.monotonic()
+        verdicts: dict[str, Verdict] = {}
+        results: dict[str, VerifyResult] = {}
+        for side in SIDES:
+            if held[side]:
+                verdicts[side] = Verdict.HOLDS   # proved in an earlier round at the same bound
+                continue
+            results[side] = verify(network, side_spec(cur, network.n_outputs, side), options)
+            verdicts[side] = results[side].verdict
+            held[side] = verdicts[side] == Verdict.HOLDS
+        entry = {"U": [lo, hi], "seconds": time.monotonic() - t0,
+                 **{s: verdicts[s].value for s in SIDES}}
         history.append(entry)
-        if res.verdict == Verdict.HOLDS:
+        if all(held.values()):
             return RebloatResult((lo, hi), True, history)
-        if res.verdict != Verdict.VIOLATED:
+        undecided = [s for s in SIDES if verdicts[s] in (Verdict.TIMEOUT, Verdict.UNKNOWN)]
+        if undecided and not widen_undecided:
             return RebloatResult((lo, hi), False, history)
         mid = 0.5 * (lo + hi)
-        r_lo = res.residual_at_counterexample(cur, "lower")
-        r_hi = res.residual_at_counterexample(cur, "upper")
-        if r_lo is not None:
-            entry["residual_lower"] = r_lo
-            lo = mid - growth * (mid - (min(r_lo, lo) - pad))
-        if r_hi is not None:
-            entry["residual_upper"] = r_hi
-            hi = mid + growth * ((max(r_hi, hi) + pad) - mid)
+        for side in SIDES:
+            if held[side]:
+                continue
+            cex = results[side].counterexample
+            r = None if cex is None else float(cur.residual(cex[0], cex[1])[0])
+            if side == "lower":
+                if r is not None:
+                    entry["residual_lower"] = r
+                lo = mid - growth * (mid - (min(r if r is not None else lo, lo) - pad))
+            else:
+                if r is not None:
+                    entry["residual_upper"] = r
+                hi = mid + growth * ((max(r if r is not None else hi, hi) + pad) - mid)
     return RebloatResult((lo, hi), False, history)

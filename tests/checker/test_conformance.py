@@ -72,3 +72,37 @@ def test_paper_cell_sampled_u_is_broken_over_gamma():
     res = verify(net, side_spec(q, 1, "upper"), VerifyOptions(timeout_s=60))
     assert res.verdict == Verdict.VIOLATED and res.stats["found_by"] == "falsifier"
     assert q.residual(*res.counterexample)[0] > c["U_deg"][1]
+
+
+def test_rebloat_never_reverifies_a_held_side_and_widens_undecided_only_when_asked(
+        tmp_path, monkeypatch):
+    """Sides are independent: a proved side is not re-run; a timed-out side ends the loop
+    unless widen_undecided, and then the U it ends with is still proved by a real verify."""
+    import checker.conformance as conf
+
+    net, _ = random_case(tmp_path, 23, widths=(8, 8))
+    q, x, r = _query(net, np.random.default_rng(2), 1.5)   # wide U: both sides hold
+    calls: list[tuple[float, float]] = []
+    real_verify = conf.verify
+
+    def flaky(network, spec, options):
+        d = spec.queries[0].disjuncts[0]
+        calls.append((float(d.a_y[0, 0]), float(d.b[0])))
+        if len(calls) == 1:                       # the first side asked: pretend a timeout
+            out = real_verify(network, spec, options)
+            return type(out)(Verdict.TIMEOUT, None, out.seconds, out.stats)
+        return real_verify(network, spec, options)
+
+    monkeypatch.setattr(conf, "verify", flaky)
+    opts = VerifyOptions(timeout_s=30)
+    out = conf.rebloat(net, q, opts)
+    assert not out.verified and out.history[0]["lower"] == "timeout"
+    calls.clear()
+    out = conf.rebloat(net, q, opts, widen_undecided=True)
+    assert out.verified
+    lo, hi = out.residual_bounds
+    assert lo < q.residual_bounds[0] and hi == q.residual_bounds[1]   # only the timed-out side
+    assert len(calls) == 3                         # lower, upper, then lower again only
+    assert lo < r.min() and hi > r.max()
+    monkeypatch.setattr(conf, "verify", real_verify)
+    assert check(net, q.with_bounds(lo, hi), opts).verdict == Verdict.HOLDS
