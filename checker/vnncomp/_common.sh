@@ -9,6 +9,9 @@ else
     PY=python3
 fi
 export PYTHONPATH="$ROOT${PYTHONPATH:+:$PYTHONPATH}"
+# One process per instance on small dense matmuls: BLAS threads cost more than they gain
+# (measured: 4 instances 5.0 s with one thread vs 30.4 s with the default on 2 busy cores).
+export OPENBLAS_NUM_THREADS="${OPENBLAS_NUM_THREADS:-1}" OMP_NUM_THREADS="${OMP_NUM_THREADS:-1}"
 
 check_version() {
     if [ "$1" != "v1" ]; then
