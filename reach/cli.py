@@ -119,6 +119,8 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--no-progress", action="store_true", help="no progress bar")
     _add_dataclass_flags(r, PipelineOptions, "", set(), "linearization options (paper defaults)")
     _add_dataclass_flags(r, ReachOptions, "reach_", set(), "reach engine options (paper defaults)")
+    from reach.report.cli_commands import add_run_flags, add_subcommands  # baseline (issue 5)
+    add_run_flags(r)
 
     s = sub.add_parser("show", help="print one cell's model and successors",
                        description="Print a stored cell: box, gamma, slope [deg/m, deg/deg], "
@@ -137,6 +139,7 @@ def _parser() -> argparse.ArgumentParser:
     m.add_argument("--json", action="store_true", help="print JSON")
     from reach.verify_pass import add_parser as add_verify_parser   # verified-U pass
     add_verify_parser(sub)
+    add_subcommands(sub)          # table, plot, report, bounds-check (issue 5)
     return ap
 
 
@@ -147,6 +150,10 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
     options = _build(PipelineOptions, args, "")
     reach_options = _build(ReachOptions, args, "reach_")
+    from reach.report.cli_commands import run_fixed_if_requested  # --hz F (issue 5)
+    rc = run_fixed_if_requested(args, reach_options)
+    if rc is not None:
+        return rc
     grid_shape = _parse_grid(args.grid)
     system = pipeline.build_system(args.system, grid_shape)
     cells = parse_cell_spec(args.cells, system.grid)
@@ -230,9 +237,10 @@ def _cmd_verify(args: argparse.Namespace) -> int:
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the `reach` console script."""
     args = _parser().parse_args(argv)
+    from reach.report.cli_commands import COMMANDS as _BASELINE  # table, plot, report, ...
     try:
         return {"run": _cmd_run, "show": _cmd_show, "summary": _cmd_summary,
-                "verify": _cmd_verify}[args.command](args)
+                "verify": _cmd_verify, **_BASELINE}[args.command](args)
     except InputError as exc:
         print(f"reach: error: {exc.one_line()}", file=sys.stderr)
         return 2

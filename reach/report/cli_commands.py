@@ -162,10 +162,10 @@ def _cell_arg(run_dir: str, text: str | None) -> int | None:
 
 def cmd_table(args: argparse.Namespace) -> int:
     """`reach table`."""
-    from reach.report.table import format_table, load_run, missing_paper_columns, run_row, \
+    from reach.report.table import format_table, load_views, missing_paper_columns, run_row, \
         sort_rows
 
-    rows = sort_rows([run_row(load_run(r)) for r in args.runs])
+    rows = sort_rows([run_row(v) for r in args.runs for v in load_views(r)])
     if args.json:
         print(json.dumps([r.to_json() for r in rows], indent=1))
         return 0

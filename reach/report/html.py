@@ -20,7 +20,7 @@ import os
 
 from reach.report.plots import make_figures
 from reach.report.table import (GAP_POINTS, PAPER_P1, LoadedRun, RunRow, format_table,
-                                load_run, missing_paper_columns, run_row, sort_rows)
+                                load_views, missing_paper_columns, run_row, sort_rows)
 
 __all__ = ["write_report", "gap_causes"]
 
@@ -89,7 +89,7 @@ def write_report(runs: list[str], out_dir: str, notes: str | None = None,
                  extra_sections: list[tuple[str, str]] | None = None) -> str:
     """Build DIR/report.html for ``runs``; returns its path."""
     os.makedirs(out_dir, exist_ok=True)
-    loaded = [load_run(r) for r in runs]
+    loaded = [v for r in runs for v in load_views(r)]
     rows = [run_row(r) for r in loaded]
     order = sorted(range(len(rows)), key=lambda i: (rows[i].hz, rows[i].verified_u))
     rows_sorted = sort_rows(rows)
@@ -128,8 +128,9 @@ def write_report(runs: list[str], out_dir: str, notes: str | None = None,
     used: set[str] = set()
     for i in order:
         run, row = loaded[i], rows[i]
-        sub = os.path.join(out_dir, _slug(run.path, used))
-        figs = make_figures(run.path, sub, cell=cell, network=network)
+        sub = os.path.join(out_dir, _slug(run.path + ("-verified" if run.verified else ""),
+                                          used))
+        figs = make_figures(run, sub, cell=cell, network=network)
         parts.append(f"<h2>Run {html.escape(row.label)}: <code>{html.escape(run.path)}</code>"
                      f"</h2>")
         parts.extend(_img(f) for f in figs)

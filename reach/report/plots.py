@@ -226,12 +226,14 @@ def linear_models_figure(run: LoadedRun, path: str, network: str | None = None,
     for m in run.models:
         k = int(m["id"].split("_")[1])
         model_val[k] = float(np.dot(m["slope"], centres[k]) + m["intercept"])
-        width[k] = m["U"][1] - m["U"][0]
+        u = m["verified_U"] if run.verified and m.get("verified_U") else m["U"]
+        width[k] = u[1] - u[0]
     vmin, vmax = np.nanpercentile(np.concatenate([net, model_val]), [1, 99])
     fig, axes = plt.subplots(1, 3, figsize=(16, 4.8))
     what = ("fitted model a·s + b at cell centres" if math.isinf(run.hz)
             else "held-control midpoint at cell centres")
-    wname = "width of U [deg]" if math.isinf(run.hz) else "width of [φ_min, φ_max] [deg]"
+    wname = ("width of verified U [deg]" if run.verified else "width of U [deg]") \
+        if math.isinf(run.hz) else "width of [φ_min, φ_max] [deg]"
     for ax, vals, title, cm, lim in (
             (axes[0], net, f"network φ at cell centres (mean of {n_latent} latent samples)",
              "coolwarm", (vmin, vmax)),
@@ -247,10 +249,10 @@ def linear_models_figure(run: LoadedRun, path: str, network: str | None = None,
     return _save(fig, path)
 
 
-def make_figures(run_dir: str, out_dir: str, cell: int | None = None,
+def make_figures(run_dir: str | LoadedRun, out_dir: str, cell: int | None = None,
                  network: str | None = None) -> list[str]:
-    """All figures of one run into ``out_dir``; returns their paths."""
-    run = load_run(run_dir)
+    """All figures of one run (a folder or a loaded run/view) into ``out_dir``; their paths."""
+    run = load_run(run_dir) if isinstance(run_dir, str) else run_dir
     os.makedirs(out_dir, exist_ok=True)
     k = default_cell(run) if cell is None else cell
     return [p1_map(run, os.path.join(out_dir, "p1_map.png")),

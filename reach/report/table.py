@@ -1,8 +1,9 @@
 """The paper's comparison table: one row per run, beside the paper's numbers (issue 5).
 
-A run is a folder made by ``reach run`` (∞ Hz, ``reach/pipeline.py``), ``reach run --hz F``
-(fixed frequency, ``reach/fixed_pipeline.py``) or a verified-U run (its cells carry
-``verified_U``). Everything is read from the run's store and recomputed from the stored cell
+A run is a folder made by ``reach run`` (∞ Hz, ``reach/pipeline.py``) or ``reach run --hz F``
+(fixed frequency, ``reach/fixed_pipeline.py``). An ∞ Hz run on which ``reach verify`` ran also
+gives the "∞ with verified U" column: its graph uses the verified successors only
+(``reach.verify_pass.verified_graph``; cells without verified fields count as unsafe). Everything is read from the run's store and recomputed from the stored cell
 graph: P1 (safe %) by the backward closure, P2 by forward reach over 30 s of physical time
 (``round(30·f)`` graph steps at f Hz, 30 steps of 1 s at ∞ Hz).
 
@@ -22,7 +23,8 @@ from reach.options import GraphOptions
 from reach.pipeline import build_system
 from reach.store import RunStore
 
-__all__ = ["PAPER_P1", "GAP_POINTS", "LoadedRun", "RunRow", "load_run", "run_row", "format_table",
+__all__ = ["PAPER_P1", "GAP_POINTS", "LoadedRun", "RunRow", "load_run", "load_views", "run_row",
+           "has_verified", "format_table",
            "paper_key", "sort_rows", "missing_paper_columns", "successor_matrix", "p2_sets"]
 
 # (key, label, P1 safe %) of the paper's table, in its column order
@@ -79,15 +81,16 @@ class RunRow:
         return d
 
 
-def _is_verified(meta: dict, models: list[dict]) -> bool:
-    """A verified-U run: flagged in the metadata, or every cell carries a verified U."""
-    if meta.get("verified_U") or meta.get("method") in ("verified-U", "rebloat"):
-        return True
-    return bool(models) and all(m.get("verified_U") is not None for m in models)
+def has_verified(models: list[dict]) -> bool:
+    """Did ``reach verify`` write verified fields into some cell of this run?"""
+    return any(m.get("verified_status") is not None for m in models)
 
 
-def load_run(path: str) -> LoadedRun:
-    """Read a run folder: metadata, current cells, the cell graph and P2's horizon."""
+def load_run(path: str, verified: bool = False) -> LoadedRun:
+    """Read a run folder: metadata, current cells, the cell graph and P2's horizon.
+
+    ``verified``: the "∞ with verified U" view of an ∞ Hz run (graph on verified successors).
+    """
     with RunStore.open(path) as store:
         meta = store.meta()
         if "options_hash" not in meta:
@@ -100,9 +103,20 @@ def load_run(path: str) -> LoadedRun:
     hz = float(meta["hz"]) if meta.get("hz") not in (None, "inf") else math.inf
     gopt = (graph_options_for(FixedFrequencyOptions(hz=hz)) if math.isfinite(hz)
             else GraphOptions())
-    graph = CellGraph.from_models(system.grid, models)
-    return LoadedRun(path, meta, system, models, stats, hz, _is_verified(meta, models), graph,
-                     gopt)
+    if verified:
+        from reach.verify_pass import verified_graph
+
+        graph = verified_graph(system.grid.n_cells, models)
+        models = [m for m in models if m.get("verified_status") is not None]
+    else:
+        graph = CellGraph.from_models(system.grid, models)
+    return LoadedRun(path, meta, system, models, stats, hz, verified, graph, gopt)
+
+
+def load_views(path: str) -> list[LoadedRun]:
+    """The run, and its verified-U view when ``reach verify`` ran on it."""
+    run = load_run(path)
+    return [run] + ([load_run(path, verified=True)] if has_verified(run.models) else [])
 
 
 def paper_key(hz: float, verified: bool) -> str | None:

@@ -30,7 +30,10 @@ def make_store(path: Path, successors: dict[int, list[int]], unsafe: set[int], g
                             "successors": [f"cell_{m}" for m in succ],
                             "leaves_grid": k in unsafe, "status": "ok",
                             "verified_U": [-1.2, 1.2] if verified else None,
-                            "control_bounds": None}, "h", {"seconds": 2.0})
+                            "control_bounds": None,
+                            **({"verified_status": "verified", "verified_leaves_grid": k in unsafe,
+                                "verified_successors": [f"cell_{m}" for m in succ if m != 5]}
+                               if verified and k != 4 else {})}, "h", {"seconds": 2.0})
     return str(path)
 
 

@@ -9,12 +9,6 @@ from reach.cli import main
 from tests.reach.baseline_helpers import write_random_mlp
 from tests.reach.report.conftest import make_store
 
-# TEMPORARY until reach/cli.py registers the baseline commands (hook lands after 22:45)
-pytestmark = pytest.mark.skipif(
-    "add_subcommands" not in __import__("pathlib").Path(__import__("reach.cli").cli.__file__)
-    .read_text(), reason="baseline subcommands not registered in reach/cli.py yet")
-
-
 def test_run_hz_then_table_show_and_bounds_check(tmp_path, capsys):
     net = write_random_mlp(tmp_path / "rand.onnx", seed=4)
     out = str(tmp_path / "hz2")

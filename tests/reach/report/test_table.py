@@ -5,8 +5,8 @@ import math
 
 import pytest
 
-from reach.report.table import (PAPER_P1, format_table, load_run, missing_paper_columns,
-                                p2_sets, paper_key, run_row, sort_rows)
+from reach.report.table import (PAPER_P1, format_table, load_run, load_views,
+                                missing_paper_columns, p2_sets, paper_key, run_row, sort_rows)
 from tests.reach.report.conftest import make_store
 
 # 3x3 grid: 0 -> 1 -> 2 (2 leaves the grid); 3..8 loop on themselves; so 0, 1, 2 unsafe
@@ -36,8 +36,13 @@ def test_fixed_frequency_run_uses_30_f_steps_and_its_wall_time(tmp_path):
 
 
 def test_verified_run_and_unknown_frequency(tmp_path):
-    v = run_row(load_run(make_store(tmp_path / "v", EDGES, {2}, verified=True)))
+    views = load_views(make_store(tmp_path / "v", EDGES, {2}, verified=True))
+    assert [w.verified for w in views] == [False, True]
+    v = run_row(views[1])
     assert v.verified_u and v.label == "∞ Hz, verified U" and v.paper_p1_percent == 83
+    # cell 4 has no verified fields: unsafe in the verified graph (only), nothing reaches it
+    assert v.p1_safe_cells == 5 and run_row(views[0]).p1_safe_cells == 6
+    assert v.cells_done == 8
     odd = run_row(load_run(make_store(tmp_path / "o", EDGES, {2}, meta={"hz": 3.0})))
     assert odd.paper_p1_percent is None and odd.gap_points is None and odd.label == "3 Hz"
     rows = sort_rows([v, odd])
