@@ -9,6 +9,7 @@ from reach.cli import main
 from tests.reach.baseline_helpers import write_random_mlp
 from tests.reach.report.conftest import make_store
 
+
 def test_run_hz_then_table_show_and_bounds_check(tmp_path, capsys):
     net = write_random_mlp(tmp_path / "rand.onnx", seed=4)
     out = str(tmp_path / "hz2")
