@@ -52,7 +52,8 @@ def run() -> str:
     rows = [f"| cells | {n} ({os.path.basename(net)}, 128x128, timeout {timeout:g} s/query) |",
             f"| wall time | {wall:.1f} s ({per_cell:.1f} s per cell; CPU {cpu:.1f} s per cell) |",
             f"| outcomes | " + ", ".join(f"{v} {k}" for k, v in rep.counts.items()) + " |",
-            f"| sampled U broken | {rep.grew}/{n} |",
+            f"| sampled U broken (confirmed counterexample) | {rep.broken}/{n} |",
+            f"| U grew (counterexample or widening after a timeout) | {rep.grew}/{n} |",
             "| U width growth (verified / sampled) | " +
             (", ".join(f"x{g:.2f}" for g in growth) or "none verified after growing") + " |",
             f"| undecided at this timeout | {rep.counts.get('undecided', 0)}/{n} |",

@@ -44,6 +44,7 @@ class VerifyReport:
     seconds: float
     counts: dict[str, int]
     grew: int
+    broken: int
 
 
 def pass_hash(meta: dict, verify_options: VerifyOptions, options: VerifyPassOptions) -> str:
@@ -100,7 +101,7 @@ def verify_run(run_dir: str, cells: list[int] | None, verify_options: VerifyOpti
                              fix="run `reach run --out RUN --cells ...` for them first")
         todo = [k for k in wanted if models[k].get("verified_hash") != digest]
         counts: dict[str, int] = {s.value: 0 for s in VerifiedStatus}
-        grew = 0
+        grew = broken = 0
         from tqdm import tqdm
         bar = tqdm(total=len(todo), unit="cell", desc="verify", disable=not progress)
         init = (meta, verify_options, options)
@@ -109,28 +110,32 @@ def verify_run(run_dir: str, cells: list[int] | None, verify_options: VerifyOpti
             if workers == 1:
                 _init(*init)
                 results: Iterator = map(_work, items)
-                grew = _drain(results, store, digest, counts, bar)
+                grew, broken = _drain(results, store, digest, counts, bar)
             else:
                 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")   # one BLAS thread each
                 os.environ.setdefault("OMP_NUM_THREADS", "1")
                 ctx = mp.get_context("spawn")
                 with ctx.Pool(workers, initializer=_init, initargs=init) as pool:
-                    grew = _drain(pool.imap_unordered(_work, items), store, digest, counts, bar)
+                    grew, broken = _drain(pool.imap_unordered(_work, items), store, digest,
+                                          counts, bar)
         finally:
             bar.close()
     return VerifyReport(len(todo), len(wanted) - len(todo), time.perf_counter() - t0, counts,
-                        grew)
+                        grew, broken)
 
 
-def _drain(results: Iterator, store: RunStore, digest: str, counts: dict, bar: Any) -> int:
-    """Store each cell's verified fields atomically; returns how many U grew."""
-    grew = 0
+def _drain(results: Iterator, store: RunStore, digest: str, counts: dict,
+           bar: Any) -> tuple[int, int]:
+    """Store each cell's verified fields atomically; (how many U grew, how many were broken)."""
+    grew = broken = 0
     for r in results:
-        store.update_cell(r.k, **r.fields(digest))
+        f = r.fields(digest)
+        store.update_cell(r.k, **f)
         counts[r.status.value] += 1
         grew += int(r.grew)
+        broken += int(f["verified_broken"])
         bar.update(1)
-    return grew
+    return grew, broken
 
 
 # -- the verified graph -----------------------------------------------------------------------
@@ -165,9 +170,10 @@ def verified_summary(run_dir: str, graph_options: GraphOptions | None = None) ->
     p1 = safe_region(graph)
     p2 = forward_reach(graph, initial_cells(grid, graph_options), graph_options)
     by = {s.value: sum(m["verified_status"] == s.value for m in models) for s in VerifiedStatus}
-    broken = sum(bool(m.get("verified_grew")) for m in models)
+    broken = sum(bool(m.get("verified_broken")) for m in models)
+    grew = sum(bool(m.get("verified_grew")) for m in models)
     return {"cells_with_verified_fields": len(models), "status_counts": by,
-            "sampled_U_broken": broken,
+            "sampled_U_broken": broken, "U_grew": grew,
             "p1": {"safe_cells": p1.safe, "safe_percent": p1.percent,
                    "paper_safe_percent": 83.0, "complete": len(models) == grid.n_cells},
             "p2": {"converged": p2.converged, "converged_step": p2.converged_step,
@@ -183,7 +189,7 @@ def format_verified(v: dict) -> list[str]:
     return [f"verified U: {v['cells_with_verified_fields']} cells with verified fields "
             f"({c['verified']} verified, {c['verified_unresolved']} verified but leave gamma, "
             f"{c['undecided']} undecided, {c['not_checked']} already unsafe; "
-            f"{v['sampled_U_broken']} sampled U broken)",
+            f"{v['sampled_U_broken']} sampled U broken by a counterexample, {v['U_grew']} U grew)",
             f"P1 (verified U): {p1['safe_cells']} safe cells = {p1['safe_percent']:.2f} % "
             f"(paper: {p1['paper_safe_percent']:.0f} %){note}",
             "P2 (verified U): " + (f"converged at step {p2['converged_step']}" if p2["converged"]
@@ -219,6 +225,10 @@ def add_parser(sub: Any) -> None:
     v.add_argument("--workers", type=int, default=1, help="worker processes (default 1)")
     v.add_argument("--growth", type=float, default=1.1, help="U growth factor (default 1.1)")
     v.add_argument("--max-rounds", type=int, default=20, help="re-bloat rounds (default 20)")
+    v.add_argument("--undecided-retries", type=int, default=2,
+                   help="after a timeout, widen U and verify again this many times (default 2)")
+    v.add_argument("--undecided-widen", type=float, default=1.2,
+                   help="factor on U's half-width before such a retry (default 1.2)")
     v.add_argument("--check-unsafe", action="store_true",
                    help="also check cells already unsafe in the sampled graph")
     v.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -236,7 +246,9 @@ def cmd_verify(args: argparse.Namespace) -> int:
         raise InputError(getattr(exc, "message", str(exc)), where="--timeout",
                          fix="give a number of seconds > 0") from None
     po = VerifyPassOptions(growth=args.growth, max_rounds=args.max_rounds,
-                           skip_unsafe=not args.check_unsafe)
+                           skip_unsafe=not args.check_unsafe,
+                           undecided_retries=args.undecided_retries,
+                           undecided_widen=args.undecided_widen)
     cells = None
     if args.cells != "all":
         with RunStore.open(args.run) as store:
@@ -246,10 +258,11 @@ def cmd_verify(args: argparse.Namespace) -> int:
     rep = verify_run(args.run, cells, vo, po, args.workers, progress=not args.no_progress)
     if args.json:
         print(json.dumps({"computed": rep.computed, "skipped": rep.skipped,
-                          "seconds": rep.seconds, "counts": rep.counts, "grew": rep.grew},
+                          "seconds": rep.seconds, "counts": rep.counts, "grew": rep.grew,
+                          "broken": rep.broken},
                          indent=1))
     else:
         print(f"{rep.computed} cells verified, {rep.skipped} already done, {rep.seconds:.1f} s: "
               + ", ".join(f"{n} {s}" for s, n in rep.counts.items())
-              + f"; sampled U broken (grew) in {rep.grew}")
+              + f"; sampled U broken by a counterexample in {rep.broken}, U grew in {rep.grew}")
     return 0

@@ -1,12 +1,14 @@
 """Verified U of one cell: check the stored model on γ × latents, re-bloat, redo the reach step.
 
-Paper step "∞ with verified U": the ∞ Hz pipeline fits φ ≈ a·s + b + u with a *sampled* residual
-bound U over γ; nothing makes that U sound (most sampled U are broken). Per cell this module
+Paper step "∞ with verified U": the ∞ Hz pipeline fits φ ≈ a·s + b + u with a *sampled*
+residual bound U over γ; nothing makes that U sound (most sampled U are broken). Per cell:
 
 1. builds the conformance query of the stored model over γ × the full latent box, in network
    units (``checker.conformance.ConformanceQuery``) and calls ``checker.conformance.rebloat``:
    after each onnxruntime-confirmed counterexample the violated side of U grows, until both
-   sides HOLD (U is then *verified*) or a side is TIMEOUT/UNKNOWN (nothing is claimed);
+   sides HOLD (U is then *verified*) or a side is TIMEOUT/UNKNOWN; then U is widened
+   (``undecided_widen``) and verified again, at most ``undecided_retries`` times (a wider U
+   leaves the proof more margin); still undecided: nothing is claimed;
 2. if U had to grow, redoes the sound reach step (``reach_step``) from the cell box with the
    verified U and region = γ: still inside γ -> new successors and leaves-grid flag; leaving γ
    -> the model is not known to hold along the whole step: ``verified_unresolved`` (unsafe).
@@ -35,7 +37,7 @@ from typing import Any
 
 import numpy as np
 
-from checker.conformance import ConformanceQuery, rebloat
+from checker.conformance import ConformanceQuery, RebloatResult, rebloat
 from checker.io.onnx_graph import Network
 from checker.options import VerifyOptions
 from reach.algorithms.reachability import ReachOptions, ReachStatus, reach_step
@@ -67,6 +69,10 @@ class VerifyPassOptions:
     max_rounds: int = field(default=20, metadata={"help": "verify/re-bloat rounds per cell"})
     skip_unsafe: bool = field(default=True, metadata={"help": "do not check cells already unsafe "
                                                               "in the sampled graph"})
+    undecided_retries: int = field(default=2, metadata={
+        "help": "after a TIMEOUT/UNKNOWN, widen U and verify again this many times"})
+    undecided_widen: float = field(default=1.2, metadata={
+        "help": "factor on U's half-width before such a retry (more margin: easier proof)"})
 
     def __post_init__(self) -> None:
         if not isinstance(self.growth, (int, float)) or not 1.0 <= self.growth <= 10.0:
@@ -75,6 +81,14 @@ class VerifyPassOptions:
         if not isinstance(self.pad, (int, float)) or not 0.0 <= self.pad <= 10.0:
             raise InputError(f"pad must be in [0, 10], got {self.pad!r}", where="--pad",
                              fix="e.g. --pad 0.001")
+        if not isinstance(self.undecided_retries, int) or not 0 <= self.undecided_retries <= 20:
+            raise InputError(f"undecided_retries must be an integer in [0, 20], got "
+                             f"{self.undecided_retries!r}", where="--undecided-retries",
+                             fix="e.g. 2")
+        if not isinstance(self.undecided_widen, (int, float)) or \
+                not 1.0 <= self.undecided_widen <= 10.0:
+            raise InputError(f"undecided_widen must be in [1, 10], got {self.undecided_widen!r}",
+                             where="--undecided-widen", fix="e.g. 1.2")
         if not isinstance(self.max_rounds, int) or not 1 <= self.max_rounds <= 1000:
             raise InputError(f"max_rounds must be an integer in [1, 1000], got "
                              f"{self.max_rounds!r}", where="--max-rounds", fix="e.g. 20")
@@ -107,6 +121,8 @@ class VerifiedCell:
                 "verified_successors": [f"cell_{s}" for s in self.successors],
                 "verified_leaves_grid": bool(self.leaves_grid),
                 "verified_rounds": self.rounds, "verified_grew": self.grew,
+                "verified_broken": any("sat" in (h.get("lower"), h.get("upper"))
+                                       for h in self.history),
                 "verified_seconds": self.seconds, "verified_cpu_seconds": self.cpu_seconds,
                 "verified_hash": digest}
 
@@ -140,6 +156,30 @@ def cell_query(system: ClosedLoopSystem, model: dict) -> tuple[ConformanceQuery,
     return ConformanceQuery(box, w, b, (lo + pad, hi - pad)), pad
 
 
+def _rebloat_with_retries(network: Network, q: ConformanceQuery, verify_options: VerifyOptions,
+                          options: VerifyPassOptions) -> RebloatResult:
+    """``rebloat``; after an undecided end, widen the last U and go on (bounded retries).
+
+    Sound: only a final HOLDS makes a U verified; widening only ever asks a weaker question.
+    """
+    history: list[dict] = []
+    res = None
+    for _ in range(options.undecided_retries + 1):
+        left = options.max_rounds - len(history)
+        if left < 1:
+            break
+        res = rebloat(network, q, verify_options, growth=options.growth, pad=options.pad,
+                      max_rounds=left)
+        history += res.history
+        if res.verified:
+            break
+        lo, hi = res.residual_bounds
+        mid, f = 0.5 * (lo + hi), options.undecided_widen
+        q = q.with_bounds(mid - f * (mid - lo), mid + f * (hi - mid))
+    assert res is not None
+    return RebloatResult(res.residual_bounds, res.verified, history)
+
+
 def _leaves(system: ClosedLoopSystem, boxes: np.ndarray) -> bool:
     """Whether any box (K, d, 2) reaches outside the grid."""
     g = system.grid
@@ -168,8 +208,7 @@ def _verify_cell(system: ClosedLoopSystem, network: Network, k: int, model: dict
     if options.skip_unsafe and (model["status"] != "ok" or model["leaves_grid"]):
         return VerifiedCell(k, VerifiedStatus.NOT_CHECKED, None, [], True, 0, False, 0.0)
     q, pad = cell_query(system, model)
-    res = rebloat(network, q, verify_options, growth=options.growth, pad=options.pad,
-                  max_rounds=options.max_rounds)
+    res = _rebloat_with_retries(network, q, verify_options, options)
     rounds = len(res.history)
     if not res.verified:
         return VerifiedCell(k, VerifiedStatus.UNDECIDED, None, [], True, rounds, rounds > 1,

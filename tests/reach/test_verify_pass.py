@@ -166,6 +166,18 @@ def _rk4(f, x, phi, dt):
     return x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
 
 
+def test_timeout_claims_nothing_and_retries_with_wider_u(small_run: str) -> None:
+    system, net, models = _setup(small_run)
+    k, m = CELLS[0], models[CELLS[0]]
+    # a deadline that passes during falsification: every side that is not violated TIMEOUTs
+    r = verify_cell(system, net, k, m, VerifyOptions(timeout_s=1e-6), ReachOptions(),
+                    VerifyPassOptions(undecided_retries=2, undecided_widen=1.5))
+    assert r.status is VerifiedStatus.UNDECIDED and r.verified_U is None
+    assert r.fields("h")["verified_leaves_grid"] and r.successors == []
+    us = [h["U"] for h in r.history]
+    assert len(us) == 3 and all(b[0] < a[0] and b[1] > a[1] for a, b in zip(us, us[1:]))
+
+
 def test_pass_stores_fields_resumes_and_summarizes(small_run: str,
                                                    capsys: pytest.CaptureFixture) -> None:
     rep = verify_run(small_run, CELLS, VO, progress=False)
