@@ -109,7 +109,8 @@ def network_bounder(network) -> Bounder:
     times the verifier's safety factor (``VerifyOptions.float_safety``, 4), so the interval also
     holds for float32 inference (and covers the float64 rounding of the bound computation).
     """
-    from checker.bounds import crown_pre, float32_error, linear_lower
+    from checker.bounds import crown_pre, linear_lower
+    from checker.float_margin import float32_error
     from checker.options import VerifyOptions
 
     a_y, a_x, c = np.array([[1.0], [-1.0]]), np.zeros((2, network.n_inputs)), np.zeros(2)
