@@ -5,7 +5,9 @@ four frequencies takes longer than a bench should on a shared machine, so by def
 frequency runs on a SLICE of the grid (every ``STRIDE``-th cell, spread over the whole grid) as a
 whole ``reach run --hz F --control-bounds sampled --workers 2`` process, and the full-grid time is
 extrapolated linearly in the number of cells (per-cell work is independent; the fixed start-up
-cost is measured separately by a 1-cell run and not scaled). Set ``BENCH_BASELINE_FULL=1`` to
+cost is measured separately by a 1-cell run and not scaled; the per-cell part is the sum of the
+cells' own seconds recorded in the store, divided by the 2 workers, so start-up noise cannot make
+it negative). Set ``BENCH_BASELINE_FULL=1`` to
 time the full grid instead. The sound control bounds are timed on a few cells and extrapolated
 the same way. Needs ../shared/taxinet/AllInOne.onnx (skipped with a note otherwise).
 """
@@ -33,6 +35,14 @@ def _reach(args: list[str]) -> float:
     return time.perf_counter() - t0
 
 
+def _cell_seconds(run_dir: str) -> float:
+    """Sum of the per-cell seconds a run recorded (control bounds share + one period)."""
+    from reach.store import RunStore
+
+    with RunStore.open(run_dir) as st:
+        return float(sum(float(s.get("seconds", 0.0)) for s in st.all_stats()))
+
+
 def _spec(stride: int) -> str:
     """Every stride-th cell as a comma list."""
     return ",".join(str(k) for k in range(0, N_CELLS, stride))
@@ -49,17 +59,19 @@ def run() -> str:
     lines = [head, f"`reach run --hz F --control-bounds sampled --workers 2` on "
              f"{'the full grid' if full else f'{cells} cells (every {stride}th of 16384)'}, "
              f"AllInOne.onnx, {os.cpu_count()} cores (shared with other jobs: noisy).\n",
-             "| frequency | cells | wall [s] | start-up [s] | full grid [min] | target |",
-             "|---|---|---|---|---|---|"]
+             "| frequency | cells | wall [s] | start-up [s] | cell-seconds / worker | "
+             "full grid [min] | target |", "|---|---|---|---|---|---|---|"]
     with tempfile.TemporaryDirectory() as tmp:
         for hz in FREQS:
             base = ["run", "--network", str(NET), "--hz", str(hz), "--control-bounds",
                     "sampled", "--workers", "2"]
             t1 = _reach(base + ["--out", f"{tmp}/one{hz}", "--cells", "0"])
             t = _reach(base + ["--out", f"{tmp}/hz{hz}", "--cells", _spec(stride)])
-            est = t if full else t1 + (t - t1) * N_CELLS / cells
+            per_cell = _cell_seconds(f"{tmp}/hz{hz}") / cells / 2      # 2 workers
+            est = t if full else t1 + per_cell * N_CELLS
             kind = "measured" if full else "extrapolated"
-            lines.append(f"| {hz} Hz | {cells} | {t:.1f} | {t1:.1f} | {est / 60:.1f} ({kind})"
+            lines.append(f"| {hz} Hz | {cells} | {t:.1f} | {t1:.1f} | {per_cell * cells:.1f} | "
+                         f"{est / 60:.1f} ({kind})"
                          f" | {'ok' if est <= 900 else 'MISSED'} (<= 15 min) |")
         ts = _reach(["run", "--network", str(NET), "--hz", "10", "--control-bounds", "sound",
                      "--cb-max-boxes", "100", "--workers", "1", "--out", f"{tmp}/sound",
