@@ -20,6 +20,7 @@ import json
 import multiprocessing as mp
 import os
 import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from typing import Any, Iterator
 
@@ -114,10 +115,13 @@ def verify_run(run_dir: str, cells: list[int] | None, verify_options: VerifyOpti
             else:
                 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")   # one BLAS thread each
                 os.environ.setdefault("OMP_NUM_THREADS", "1")
+                # non-daemonic workers (ProcessPoolExecutor): the checker forks MILP children
                 ctx = mp.get_context("spawn")
-                with ctx.Pool(workers, initializer=_init, initargs=init) as pool:
-                    grew, broken = _drain(pool.imap_unordered(_work, items), store, digest,
-                                          counts, bar)
+                with ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init,
+                                         initargs=init) as pool:
+                    futures = [pool.submit(_work, it) for it in items]
+                    grew, broken = _drain((f.result() for f in as_completed(futures)), store,
+                                          digest, counts, bar)
         finally:
             bar.close()
     return VerifyReport(len(todo), len(wanted) - len(todo), time.perf_counter() - t0, counts,

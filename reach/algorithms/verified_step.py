@@ -173,9 +173,11 @@ def _rebloat_with_retries(network: Network, q: ConformanceQuery, verify_options:
         history += res.history
         if res.verified:
             break
-        lo, hi = res.residual_bounds
-        mid, f = 0.5 * (lo + hi), options.undecided_widen
-        q = q.with_bounds(mid - f * (mid - lo), mid + f * (hi - mid))
+        lo, hi = res.residual_bounds     # widen only the sides left undecided
+        last, mid, f = res.history[-1], 0.5 * (lo + hi), options.undecided_widen
+        undecided = {s for s in ("lower", "upper") if last[s] in ("timeout", "unknown")}
+        q = q.with_bounds(mid - f * (mid - lo) if "lower" in undecided else lo,
+                          mid + f * (hi - mid) if "upper" in undecided else hi)
     assert res is not None
     return RebloatResult(res.residual_bounds, res.verified, history)
 
