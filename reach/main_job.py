@@ -85,7 +85,7 @@ def main(argv: list[str] | None = None) -> int:
           ["batch", sample, "--timeout", str(args.timeout)])
     _step("4/5 the report", reach_main, ["report", args.out, "--out", report])
     _step("5/5 summary", reach_main, ["summary", args.out])
-    print(f"\nreport: {os.path.join(report, "report.html")}\nbenchmark: {bench}/")
+    print(f"\nreport: {os.path.join(report, 'report.html')}\nbenchmark: {bench}/")
     return 0
 
 
