@@ -54,7 +54,7 @@ class PipelineOptions:
         "help": "initial widening of gamma per side, as a fraction of its width (paper bf)"})
     bloat_growth: float = field(default=1.5, metadata={
         "help": "bloat is multiplied by this when a reach set leaves gamma"})
-    max_bloat_retries: int = field(default=8, metadata={
+    max_bloat_retries: int = field(default=12, metadata={
         "help": "retries with a larger gamma before a cell is reported UNRESOLVED"})
     residual_scale: float = field(default=1.1, metadata={
         "help": "U = [min, max] residual, each end pushed away from 0 by this factor"})
