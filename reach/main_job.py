@@ -4,7 +4,9 @@
    ``--grid 128x128`` is the paper's full grid);
 2. the export of every cell's conformance query as a VNN-COMP benchmark (``vnngen export``);
 3. ``checker`` on an evenly spread sample of those queries (``checker batch``);
-4. the report (``reach report``) and the summary (``reach summary``).
+4. for the same cells, U re-bloated until the checker proves it (``reach verify``): a sampled U
+   is never called sound, and a broken one is usually found here;
+5. the report (``reach report``) and the summary (``reach summary``, sampled and verified graph).
 
 Front end only: each step is the public CLI of its package called in-process, so this file shows
 a user exactly which commands to type for each step. A step that fails stops the job with its
@@ -34,8 +36,8 @@ def _step(title: str, fn: Callable[[list[str]], int], argv: list[str]) -> None:
         raise SystemExit(rc)
 
 
-def _sample_instances(bench_dir: str, n: int) -> str:
-    """Write ``sample.csv``: n instances spread evenly over the benchmark's full pool."""
+def _sample_instances(bench_dir: str, n: int) -> tuple[str, list[str]]:
+    """Write ``sample.csv`` (n instances spread evenly over the pool); return it and the cells."""
     pool = os.path.join(bench_dir, "pool.csv")
     if not os.path.exists(pool):
         pool = os.path.join(bench_dir, "instances.csv")
@@ -48,7 +50,8 @@ def _sample_instances(bench_dir: str, n: int) -> str:
     with open(tmp, "w", newline="") as fh:
         csv.writer(fh).writerows(chosen)
     os.replace(tmp, out)
-    return out
+    cells = [os.path.basename(r[1]).split(".")[0] for r in chosen]   # vnnlib/cell_<k>.vnnlib
+    return out, cells
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -65,8 +68,8 @@ def main(argv: list[str] | None = None) -> int:
                     help="worker processes for the analysis (default: all cores)")
     ap.add_argument("--check", type=int, default=8,
                     help="how many exported queries checker decides (default 8)")
-    ap.add_argument("--timeout", type=float, default=120.0,
-                    help="checker timeout per query in seconds (default 120)")
+    ap.add_argument("--timeout", type=float, default=30.0,
+                    help="checker timeout per query in seconds (default 30)")
     args = ap.parse_args(argv)
 
     from checker.cli import main as checker_main
@@ -76,15 +79,18 @@ def main(argv: list[str] | None = None) -> int:
     net = ["--network", args.network] if args.network else []
     bench = os.path.join(args.out, "benchmark")
     report = os.path.join(args.out, "report")
-    _step("1/5 the ∞ Hz analysis", reach_main,
+    _step("1/6 the ∞ Hz analysis", reach_main,
           ["run", "--out", args.out, "--grid", args.grid, "--workers", str(args.workers), *net])
-    _step("2/5 export the conformance queries", vnngen_main,
+    _step("2/6 export the conformance queries", vnngen_main,
           ["export", "--run", args.out, "--cells", "all", "--out", bench, "--force"])
-    sample = _sample_instances(bench, args.check)
-    _step(f"3/5 checker on {args.check} of them", checker_main,
+    sample, cells = _sample_instances(bench, args.check)
+    _step(f"3/6 checker on {len(cells)} of them", checker_main,
           ["batch", sample, "--timeout", str(args.timeout)])
-    _step("4/5 the report", reach_main, ["report", args.out, "--out", report])
-    _step("5/5 summary", reach_main, ["summary", args.out])
+    _step("4/6 re-bloat U of those cells until verified", reach_main,
+          ["verify", args.out, "--cells", ",".join(cells), "--timeout", str(args.timeout),
+           "--workers", str(args.workers)])
+    _step("5/6 the report", reach_main, ["report", args.out, "--out", report])
+    _step("6/6 summary", reach_main, ["summary", args.out])
     print(f"\nreport: {os.path.join(report, 'report.html')}\nbenchmark: {bench}/")
     return 0
 
