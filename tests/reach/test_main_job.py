@@ -1,0 +1,27 @@
+"""`make run`'s main job runs end to end on the embedded default network (tiny grid)."""
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from reach.main_job import main
+
+
+@pytest.mark.slow
+def test_main_job_end_to_end(tmp_path, capsys):
+    run = tmp_path / "run"
+    assert main(["--out", str(run), "--grid", "2x2", "--workers", "1", "--check", "1",
+                 "--timeout", "5"]) == 0
+    out = capsys.readouterr().out
+    for step in ("1/6", "2/6", "3/6", "4/6", "5/6", "6/6"):
+        assert f"== {step}" in out and f"-- {step}" in out
+    assert (run / "reach.sqlite").exists()
+    assert (run / "benchmark" / "instances.csv").exists()
+    assert (run / "benchmark" / "sample.csv").read_text().count("\n") == 1
+    assert (run / "report" / "report.html").stat().st_size > 10_000
+    from reach.store import RunStore
+    models = list(RunStore.open(str(run)).cells())
+    assert len(models) == 4
+    assert sum(1 for m in models if m.get("verified_status")) == 1   # the checked cell
+    json.dumps(models)   # the store round-trips to JSON
