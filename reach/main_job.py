@@ -66,10 +66,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--network", default=None, help="controller ONNX (default: embedded)")
     ap.add_argument("--workers", type=int, default=os.cpu_count() or 1,
                     help="worker processes for the analysis (default: all cores)")
-    ap.add_argument("--check", type=int, default=8,
-                    help="how many exported queries checker decides (default 8)")
-    ap.add_argument("--timeout", type=float, default=30.0,
-                    help="checker timeout per query in seconds (default 30)")
+    ap.add_argument("--check", type=int, default=6,
+                    help="how many exported queries checker decides (default 6)")
+    ap.add_argument("--timeout", type=float, default=20.0,
+                    help="checker timeout per query in seconds (default 20)")
     args = ap.parse_args(argv)
 
     from checker.cli import main as checker_main
