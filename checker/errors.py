@@ -1,4 +1,5 @@
-"""Errors of the verifier.
+"""Errors of the verifier, and the one error hierarchy of the whole project (reach.errors and
+vnngen.errors re-export it).
 
     NncsError                 base of everything this package raises on purpose
     ├── InputError            a user can cause it: unsupported ONNX operator, malformed VNN-LIB,
