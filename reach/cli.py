@@ -67,7 +67,7 @@ def _add_dataclass_flags(p: argparse.ArgumentParser, cls: type, prefix: str, ski
         if f.name in skip:
             continue
         default = f.default
-        flag = "--" + prefix + f.name.replace("_", "-")
+        flag = "--" + (prefix + f.name).replace("_", "-")   # --reach-step-s, not --reach_step-s
         if isinstance(default, Enum):
             g.add_argument(flag, dest=prefix + f.name, default=None,
                            choices=[m.value for m in type(default)],
