@@ -108,7 +108,7 @@ def run_fixed_if_requested(args: argparse.Namespace, reach_options) -> int | Non
 def add_subcommands(sub: argparse._SubParsersAction) -> None:
     """Add table, plot, report and bounds-check to the `reach` subparsers."""
     t = sub.add_parser("table", help="the paper's table: P1/P2/time per run beside the paper",
-                       description="One row per run: frequency, P1 safe %% (and the paper's), "
+                       description="One row per run: frequency, P1 safe % (and the paper's), "
                        "P2 converged and cells, control-bound mode, wall time.",
                        epilog=_EPILOG_TABLE, formatter_class=argparse.RawDescriptionHelpFormatter)
     t.add_argument("runs", nargs="+", metavar="RUN", help="run folders")
