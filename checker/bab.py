@@ -4,10 +4,14 @@ A query holds on a box when every disjunct has a row whose CROWN (or alpha-CROWN
 ``A_x x + A_y N(x) - b`` exceeds the float32 rounding bound of that row (see
 :func:`checker.float_margin.float32_error`): then no float32 inference in the box can satisfy
 all rows of that disjunct. Boxes that are not decided are split in half along the dimension whose
-two halves leave the least total gap (trial splits: both halves of every candidate dimension are
-bounded in one batch and the best pair is kept, so no bound is computed twice; candidates are all
-dimensions up to ``split_trials``, else the ``split_trials`` largest ``|slope_j| * width_j``, the
-"smear" estimate of Wang et al. 2018). Slope-times-width alone misleads on these networks: the
+two halves leave the least total gap (trial splits; candidates are all dimensions up to
+``split_trials``, else the ``split_trials`` largest ``|slope_j| * width_j``, the "smear" estimate
+of Wang et al. 2018). ``split_score='full'`` (default) bounds both halves of every candidate with
+CROWN in one batch and keeps the best pair (no bound is computed twice); ``'cheap'`` scores the
+trial halves with the parent's ReLU bounds intersected with IBP and one backward pass, and
+computes CROWN only for the two halves kept (about 4x less work per split on 4-input networks,
+but a weaker choice: on linearizenn prop_120_30 it needed 95 leaf MILPs and ~55 s, and the 60
+instances twice the CPU time of 'full'). Slope-times-width alone misleads on these networks: the
 narrow p/theta inputs have large but *linear* effects that CROWN already captures exactly.
 Disjuncts refuted on a box stay refuted on its children, so each box carries its pending set;
 its ReLU bounds are passed down and intersected into the children's. Each undecided box also yields
@@ -127,7 +131,8 @@ def branch_and_bound(net: Network, query: Query, options: VerifyOptions, deadlin
     ax, ay, b, owner = stack_rows(query)
     nd = len(query.disjuncts)
     box = np.asarray(query.input_box, dtype=np.float64)
-    stats = {"boxes": 0, "max_depth": 0, "leaf_calls": 0, "alpha_boxes": 0}
+    stats = {"boxes": 0, "max_depth": 0, "leaf_calls": 0, "alpha_boxes": 0,
+             "volume_closed": 0.0}
     lo, hi = box[None, :, 0].copy(), box[None, :, 1].copy()
     root_width = np.maximum(hi - lo, 1e-300)
     lb, a0, marg, pend, pre = _bound(net, lo, hi, ax, ay, b, owner, nd,
@@ -142,6 +147,7 @@ def branch_and_bound(net: Network, query: Query, options: VerifyOptions, deadlin
             return BabOutcome("undecided", stats=stats)
         item = stack.pop()
         keep = item[5].any(axis=1)
+        stats["volume_closed"] += _volume(item[0][~keep], item[1][~keep], root_width)
         if not keep.any():
             continue
         lo, hi, a0, lb, marg, pend, depth = (v[keep] for v in item[:7])
@@ -157,6 +163,8 @@ def branch_and_bound(net: Network, query: Query, options: VerifyOptions, deadlin
             if status == "violated":
                 return BabOutcome("violated", res, stats)
             undecided |= status != "holds"
+            if status == "holds":
+                stats["volume_closed"] += _volume(lo[i:i + 1], hi[i:i + 1], root_width)
             if time.monotonic() > deadline:
                 return BabOutcome("timeout", stats=stats)
         sel = ~deep
@@ -166,7 +174,8 @@ def branch_and_bound(net: Network, query: Query, options: VerifyOptions, deadlin
                                                                 depth))
         pre = _take(pre, sel)
         dims = _candidate_dims(lo, hi, a0, lb, marg, pend, owner, options.split_trials)
-        per = max(1, options.bab_batch // (2 * dims.shape[1]))
+        per = max(1, options.bab_batch // (2 * (dims.shape[1] if options.split_score == "full"
+                                                  else 1)))
         if len(lo) > per:                     # expand at most ``per`` boxes per round
             rest = np.arange(per, len(lo))
             stack.append(tuple(v[per:] for v in (lo, hi, a0, lb, marg, pend, depth))
@@ -178,6 +187,12 @@ def branch_and_bound(net: Network, query: Query, options: VerifyOptions, deadlin
         stack.append(_expand(net, lo, hi, lb, marg, pend, depth, dims, pre, ax, ay, b, owner, nd,
                              options, stats, root_width))
     return BabOutcome("undecided" if undecided else "holds", stats=stats)
+
+
+def _volume(lo, hi, root_width) -> float:
+    """Sum of the boxes' volumes as a fraction of the query box (progress statistic only)."""
+    return float(np.prod(np.where(root_width > 1e-300, (hi - lo) / root_width, 1.0),
+                         axis=1).sum())
 
 
 def _leaf(leaf, lo, hi, pend_row, stats):
@@ -200,15 +215,28 @@ def _take(pre: dict, idx) -> dict:
 
 def _expand(net, lo, hi, lb, marg, pend, depth, dims, pre, ax, ay, b, owner, nd, options, stats,
             root_width):
-    """Bound both halves along every candidate dim; keep the split that leaves least gap."""
+    """Split each box along the candidate dim whose two halves leave the least gap.
+
+    split_score 'full': both halves of every candidate are bounded with full CROWN and the best
+    pair is kept. 'cheap': candidates are scored with the parent's ReLU bounds intersected with
+    IBP (no CROWN rows), and only the chosen halves get full bounds. The score only picks the
+    dimension; every kept child's bounds are the full ones, so soundness does not depend on it.
+    """
     bsz, d = dims.shape
     n = lo.shape[1]
     clo, chi = _halves(lo, hi, dims)
     rep = np.repeat(np.arange(bsz), 2 * d)            # child -> parent index
     cpend = pend[rep]
-    clb, ca0, cmarg, cp, cpre = _bound(net, clo.reshape(-1, n), chi.reshape(-1, n), ax, ay, b,
-                                       owner, nd, cpend, options, stats, _take(pre, rep), lb[rep])
-    score = _gap(clb, cmarg, cp, owner, nd).reshape(bsz, d, 2).sum(axis=2)
+    if options.split_score == "full" or d == 1:
+        clb, ca0, cmarg, cp, cpre = _bound(net, clo.reshape(-1, n), chi.reshape(-1, n), ax, ay,
+                                           b, owner, nd, cpend, options, stats,
+                                           _take(pre, rep), lb[rep])
+        score = _gap(clb, cmarg, cp, owner, nd).reshape(bsz, d, 2).sum(axis=2)
+    else:
+        bnd = crown_pre(net, clo.reshape(-1, n), chi.reshape(-1, n), _take(pre, rep),
+                        tighten=False)
+        slb = np.maximum(linear_lower(net, bnd, ax, ay, -b)[0], lb[rep])
+        score = _gap(slb, marg[rep], cpend, owner, nd).reshape(bsz, d, 2).sum(axis=2)
     best = np.argmax(score, axis=1)
     # One-step lookahead is greedy: where no trial closes >= 10 % of the parent's gap, split
     # the candidate that is widest relative to the query box (longest-edge rule, which makes
@@ -218,6 +246,11 @@ def _expand(net, lo, hi, lb, marg, pend, depth, dims, pre, ax, ay, b, owner, nd,
     rel = np.take_along_axis((hi - lo) / root_width, dims, axis=1)
     best = np.where(stuck, np.argmax(rel, axis=1), best)
     pick = ((np.arange(bsz)[:, None] * d + best[:, None]) * 2 + np.arange(2)[None]).ravel()
+    if options.split_score != "full" and d > 1:
+        clo, chi = clo.reshape(-1, n)[pick], chi.reshape(-1, n)[pick]
+        clb, ca0, cmarg, cp, cpre = _bound(net, clo, chi, ax, ay, b, owner, nd, cpend[pick],
+                                           options, stats, _take(pre, rep[pick]), lb[rep[pick]])
+        return clo, chi, ca0, clb, cmarg, cp, np.repeat(depth + 1, 2), cpre
     return (clo.reshape(-1, n)[pick], chi.reshape(-1, n)[pick], ca0[pick], clb[pick],
             cmarg[pick], cp[pick], np.repeat(depth + 1, 2), _take(cpre, pick))
 

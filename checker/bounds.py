@@ -30,12 +30,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from checker.crown_chain import crown_rows_chain, is_chain
 from checker.io.onnx_graph import Affine, Network, Relu
 
 __all__ = ["Bounds", "interval", "crown_pre", "relaxation", "backward", "linear_lower",
-           "backward_alpha", "concretize_min",
-           "unstable_count", "matmul_rows"]
-
+           "backward_alpha", "concretize_min", "unstable_count", "matmul_rows"]
 
 
 @dataclass
@@ -52,6 +51,17 @@ class Bounds:
                       {k: (l[idx], u[idx]) for k, (l, u) in self.pre.items()})
 
 
+_ABS: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+
+
+def _abs_t(w: np.ndarray) -> np.ndarray:
+    """|w|.T, cached per weight array (kept in the cache, so its id is not reused)."""
+    hit = _ABS.get(id(w))
+    if hit is None or hit[0] is not w:
+        hit = _ABS[id(w)] = (w, np.ascontiguousarray(np.abs(w).T))
+    return hit[1]
+
+
 def _affine_interval(node: Affine, vals: list) -> tuple[np.ndarray, np.ndarray]:
     """Interval of an affine node from the intervals of its parents (centre/radius form)."""
     c = node.bias[None, :]
@@ -59,7 +69,7 @@ def _affine_interval(node: Affine, vals: list) -> tuple[np.ndarray, np.ndarray]:
     for p, w in zip(node.parents, node.weights):
         lo, hi = vals[p]
         c = c + (0.5 * (lo + hi)) @ w.T
-        r = r + (0.5 * (hi - lo)) @ np.abs(w).T
+        r = r + (0.5 * (hi - lo)) @ _abs_t(w)
     return c - r, c + r
 
 
@@ -104,10 +114,10 @@ def matmul_rows(a: np.ndarray, w: np.ndarray) -> np.ndarray:
     return (a.reshape(-1, a.shape[-1]) @ w).reshape(a.shape[:-1] + (w.shape[1],))
 
 
-def _relax_entry(l: np.ndarray, u: np.ndarray) -> tuple:
+def _relax_entry(l: np.ndarray, u: np.ndarray, alive: bool = True) -> tuple:
     """relaxation(l, u), the columns unstable in some box, and each box's non-dead columns."""
     lo_s, up_s, up_t = relaxation(l, u)
-    alive = [np.nonzero(row > 0.0)[0] for row in up_s]
+    alive = [np.nonzero(row > 0.0)[0] for row in up_s] if alive else None
     return lo_s, up_s, up_t, np.nonzero(np.any((l < 0.0) & (u > 0.0), axis=0))[0], alive
 
 
@@ -160,42 +170,6 @@ def concretize_min(a0: np.ndarray, const: np.ndarray, lo: np.ndarray, hi: np.nda
     return const + np.einsum("bmn,bn->bm", a0, c) - np.einsum("bmn,bn->bm", np.abs(a0), r)
 
 
-def _sym_affine(node: Affine, sym: list, batch: int, n: int):
-    """Forward linear bounds of an affine node: L' = W+ L + W- U + b, U' = W+ U + W- L + b.
-
-    Layout (size, B, n + 1), last column the constant, so each product is one BLAS call.
-    """
-    f_lo = np.zeros((node.size, batch * (n + 1)))
-    for p, w in zip(node.parents, node.weights):
-        wp, wn = np.maximum(w, 0.0), np.minimum(w, 0.0)
-        pl, ph = (f.reshape(f.shape[0], -1) for f in sym[p])
-        if p == 0:                       # exact input: L = U = x
-            f_lo += w @ pl
-            continue
-        f_lo += wp @ pl + wn @ ph
-    f_lo = f_lo.reshape(node.size, batch, n + 1)
-    f_hi = f_lo.copy()
-    for p, w in zip(node.parents, node.weights):
-        if p == 0:
-            continue
-        wp, wn = np.maximum(w, 0.0), np.minimum(w, 0.0)
-        pl, ph = (f.reshape(f.shape[0], -1) for f in sym[p])
-        f_hi += (wp @ (ph - pl) + wn @ (pl - ph)).reshape(node.size, batch, n + 1)
-    f_lo[..., n] += node.bias[:, None]
-    f_hi[..., n] += node.bias[:, None]
-    return f_lo, f_hi
-
-
-def _sym_conc(f_lo, f_hi, c, r):
-    """(B, size) box minimum of the lower and maximum of the upper linear functions."""
-    n = c.shape[1]
-    lo_v = (np.einsum("jbn,bn->bj", f_lo[..., :n], c)
-            - np.einsum("jbn,bn->bj", np.abs(f_lo[..., :n]), r) + f_lo[..., n].T)
-    hi_v = (np.einsum("jbn,bn->bj", f_hi[..., :n], c)
-            + np.einsum("jbn,bn->bj", np.abs(f_hi[..., :n]), r) + f_hi[..., n].T)
-    return lo_v, hi_v
-
-
 def _support_map(net: Network) -> list:
     """Per node: the ReLU whose non-dead neurons hold its nonzero backward coefficients.
 
@@ -219,14 +193,13 @@ def _support_map(net: Network) -> list:
 
 
 def _crown_rows(net: Network, p: int, l, u, relax: dict, lo, hi):
-    """Tighten (l, u) of node p by CROWN, for each box's unstable neurons only.
+    """Tighten (l, u) of node p by CROWN, for each box's unstable neurons only (any DAG).
 
     Work per box: rows +e_i / -e_i for its unstable neurons i of node p; the backward pass keeps
     only the columns of neurons that are not dead (u <= 0) in that box, because a dead ReLU has
     zero slopes and passes a zero coefficient (on these networks ~90 % of the 256-wide layers
     are dead on a branch-and-bound box, so the products shrink by two orders of magnitude).
-    Each row is an exact CROWN bound with the box's own relaxation.
-    """
+    Each row is an exact CROWN bound with the box's own relaxation."""
     unst = (l < 0.0) & (u > 0.0)
     if not unst.any():
         return l, u
@@ -281,37 +254,23 @@ def _crown_rows(net: Network, p: int, l, u, relax: dict, lo, hi):
 
 
 def crown_pre(net: Network, lo: np.ndarray, hi: np.ndarray, known: dict | None = None,
-              symbolic: bool = False) -> Bounds:
+              tighten: bool = True) -> Bounds:
     """CROWN pre-activation bounds of every ReLU node for boxes lo, hi (B, n).
 
-    Per layer, the bounds are the intersection of IBP, forward symbolic bounds (when
-    ``symbolic``, off by default: since :func:`_crown_rows` skips dead neurons, CROWN on the
-    remaining unstable ones is cheaper than the prefilter) and ``known``, then CROWN (backward)
-    for the neurons that are still unstable. ``known`` holds valid bounds of the same ReLUs on boxes
-    containing these (the parent box in branch and bound): intersecting them keeps the bounds
-    monotone under splitting (CROWN's adaptive slopes alone are not monotone). Forward bounds:
-    L(x) <= v <= U(x) per neuron; ReLU below by alpha L (relu(z) >= alpha z >= alpha L for
-    alpha >= 0), above by the chord s (U - l) (s = u / (u - l) >= 0, relu(z) <= s (z - l)).
+    Per layer, the bounds are the intersection of IBP and ``known``, then CROWN (backward) for
+    the neurons that are still unstable (skipped when not ``tighten``: IBP and ``known`` alone,
+    looser but still valid bounds, used to score trial splits). ``known`` holds valid bounds of
+    the same ReLUs on boxes containing these (the parent box in branch and bound): intersecting
+    them keeps the bounds monotone under splitting (CROWN's adaptive slopes alone are not
+    monotone).
     """
-    batch, n = lo.shape
-    c, r = 0.5 * (lo + hi), 0.5 * (hi - lo)
     vals: list = [(lo, hi)]
-    eye = np.ascontiguousarray(np.broadcast_to(
-        np.concatenate([np.eye(n), np.zeros((n, 1))], axis=1)[:, None, :], (n, batch, n + 1)))
-    sym: list = [(eye, eye)]
     pre: dict[int, tuple[np.ndarray, np.ndarray]] = {}
     relax: dict = {}
+    rows = crown_rows_chain if is_chain(net) else _crown_rows   # same bounds, batched
     for k, node in enumerate(net.nodes[1:], start=1):
         if isinstance(node, Affine):
-            il, iu = _affine_interval(node, vals)
-            if symbolic:
-                f_lo, f_hi = _sym_affine(node, sym, batch, n)
-                cl, cu = _sym_conc(f_lo, f_hi, c, r)
-                il, iu = np.maximum(il, cl), np.minimum(iu, cu)
-                sym.append((f_lo, f_hi))
-            else:
-                sym.append(None)
-            vals.append((il, iu))
+            vals.append(_affine_interval(node, vals))
             continue
         p = node.parent
         l, u = vals[p]
@@ -319,19 +278,12 @@ def crown_pre(net: Network, lo: np.ndarray, hi: np.ndarray, known: dict | None =
             l, u = np.maximum(l, known[k][0]), np.minimum(u, known[k][1])
         u = np.maximum(u, l)
         pnode = net.nodes[p]
-        if isinstance(pnode, Affine) and any(q != 0 for q in pnode.parents):
-            l, u = _crown_rows(net, p, l, u, relax, lo, hi)
+        if tighten and isinstance(pnode, Affine) and any(q != 0 for q in pnode.parents):
+            l, u = rows(net, p, l, u, relax, lo, hi)
         vals[p] = (l, u)
         pre[k] = (l, u)
-        relax[k] = _relax_entry(l, u)
+        relax[k] = _relax_entry(l, u, rows is _crown_rows) if tighten else None
         vals.append((np.maximum(l, 0.0), np.maximum(u, 0.0)))
-        if symbolic:
-            pl, ph = sym[p]
-            f_hi = ph * relax[k][1].T[..., None]
-            f_hi[..., n] += relax[k][2].T
-            sym.append((pl * relax[k][0].T[..., None], f_hi))
-        else:
-            sym.append(None)
     return Bounds(lo, hi, pre)
 
 
@@ -343,7 +295,7 @@ def linear_lower(net: Network, bounds: Bounds, a_x: np.ndarray, a_y: np.ndarray,
     """
     batch = bounds.lo.shape[0]
     if alphas is None:
-        relax = {k: _relax_entry(l, u) for k, (l, u) in bounds.pre.items()}
+        relax = {k: _relax_entry(l, u, False) for k, (l, u) in bounds.pre.items()}
         a0, const = backward(net, net.output_node, a_y, relax, batch)
     else:
         a0, const = backward_alpha(net, bounds, a_y, alphas)[:2]

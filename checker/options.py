@@ -34,6 +34,9 @@ class VerifyOptions:
     bab_batch: int = _opt(128, "boxes bounded together in one branch-and-bound step")
     split_trials: int = _opt(8, "input dimensions tried per split (bound both halves of each, "
                                 "keep the best); the widest-gain ones when there are more")
+    split_score: str = _opt("full", "how trial splits are scored: 'full' (CROWN on both halves "
+                                     "of every candidate) or 'cheap' (parent ReLU bounds + IBP, "
+                                     "full CROWN only on the halves kept)")
     bab_max_boxes: int = _opt(2_000_000, "give up (UNKNOWN) after bounding this many boxes")
     milp_depth: int = _opt(18, "an undecided box split this many times goes to the MILP ...")
     milp_max_unstable: int = _opt(48, "... and has at most this many unstable ReLUs (else it is "
@@ -51,6 +54,8 @@ class VerifyOptions:
             v = getattr(self, name)
             if not isinstance(v, (int, float)) or not v > 0:
                 raise bad(name, "a number > 0")
+        if self.split_score not in ("full", "cheap"):
+            raise bad("split_score", "'full' or 'cheap'")
         if self.device not in ("cpu", "cuda"):
             raise bad("device", "'cpu' or 'cuda'")
         for name, lo in (("seed", 0), ("falsify_samples", 0), ("pgd_steps", 0),

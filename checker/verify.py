@@ -102,8 +102,8 @@ def verify(network: Network, spec: Spec, options: VerifyOptions | None = None) -
     undecided = False
     for q in spec.queries:
         out = branch_and_bound(network, q, options, deadline, leaf=leaf(q))
-        for k in ("boxes", "leaf_calls"):
-            stats[k] += out.stats.get(k, 0)
+        for k in ("boxes", "leaf_calls", "volume_closed"):
+            stats[k] = stats.get(k, 0) + out.stats.get(k, 0)
         stats["max_depth"] = max(stats["max_depth"], out.stats.get("max_depth", 0))
         if out.status == "violated":
             stats["found_by"] = "branch_and_bound"

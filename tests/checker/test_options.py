@@ -18,6 +18,7 @@ def test_defaults_are_valid_and_documented():
     ({"bab_batch": 0}, "bab_batch"), ({"pgd_restarts": 0}, "pgd_restarts"),
     ({"float_safety": 0.5}, "float_safety"), ({"milp_time_limit_s": -1}, "milp_time_limit_s"),
     ({"seed": 1.5}, "seed"), ({"alpha_steps": True}, "alpha_steps"),
+    ({"split_score": "best"}, "split_score"),
 ])
 def test_bad_values_name_the_option(kw, name):
     with pytest.raises(InputError, match=f"option {name} must be"):
