@@ -43,19 +43,6 @@ def margins(net: Network, query: Query, x: np.ndarray) -> np.ndarray:
     return _disjunct_max(rows, owner, len(query.disjuncts)).min(axis=1)
 
 
-def _forward_keep(net: Network, x: np.ndarray) -> list:
-    vals = [x]
-    for node in net.nodes[1:]:
-        if isinstance(node, Relu):
-            vals.append(np.maximum(vals[node.parent], 0.0))
-        else:
-            out = np.broadcast_to(node.bias, (x.shape[0], node.size)).copy()
-            for p, w in zip(node.parents, node.weights):
-                out += vals[p] @ w.T
-            vals.append(out)
-    return vals
-
-
 def _vjp(net: Network, vals: list, v: np.ndarray) -> np.ndarray:
     """v (N, n_out) -> v^T dN/dx (N, n) at the points of ``vals``."""
     grads: dict[int, np.ndarray] = {net.output_node: v}
@@ -76,7 +63,7 @@ def _vjp(net: Network, vals: list, v: np.ndarray) -> np.ndarray:
 def margin_and_grad(net: Network, query: Query, x: np.ndarray):
     """(margin (N,), d margin / dx (N, n)) through the active row of the active disjunct."""
     ax, ay, b, owner = stack_rows(query)
-    vals = _forward_keep(net, x)
+    vals = net.evaluate_all(x)
     rows = x @ ax.T + vals[-1] @ ay.T - b
     nd = len(query.disjuncts)
     best_row = np.zeros((x.shape[0], nd), dtype=np.int64)

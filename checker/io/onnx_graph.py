@@ -98,8 +98,12 @@ class Network:
 
     def evaluate(self, x: np.ndarray) -> np.ndarray:
         """Batched forward pass in numpy float64: x (N, n_inputs) -> (N, n_outputs)."""
+        return self.evaluate_all(x)[-1]
+
+    def evaluate_all(self, x: np.ndarray) -> list[np.ndarray]:
+        """Batched float64 forward pass keeping every node's value (index = node id)."""
         x = np.asarray(x, dtype=np.float64)
-        vals: list[np.ndarray | None] = [x]
+        vals: list[np.ndarray] = [x]
         for node in self.nodes[1:]:
             if isinstance(node, Relu):
                 vals.append(np.maximum(vals[node.parent], 0.0))
@@ -108,7 +112,7 @@ class Network:
                 for p, w in zip(node.parents, node.weights):
                     out += vals[p] @ w.T
                 vals.append(out)
-        return vals[-1]
+        return vals
 
     def torch_forward(self, x, dtype=None):
         """Batched forward pass in torch (float32 by default, the precision of inference)."""
