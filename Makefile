@@ -27,8 +27,9 @@ run: venv
 test: venv
 	$(BIN)/python -m pytest -q
 
+# One BLAS thread: the verifier's many small matmuls run ~2-6x slower with BLAS threads on 2 cores.
 bench: venv
-	$(BIN)/python -m benchmarks.run_all --out BENCHMARKS.md
+	OPENBLAS_NUM_THREADS=1 $(BIN)/python -m benchmarks.run_all --out BENCHMARKS.md
 
 # Rebuild the ready-to-submit VNN-COMP benchmark folder of the default network.
 benchmark-folder: venv
