@@ -8,7 +8,6 @@ from checker.alpha import optimize_alpha
 from checker.bounds import crown_pre, interval, linear_lower
 from checker.float_margin import float32_error
 from checker.confirm import run_onnx
-from checker.falsify import _forward_keep
 from tests.checker.nets import save_relu_net
 from tests.conftest import LINEARIZENN
 from checker.io.onnx_graph import load_network
@@ -36,7 +35,7 @@ def test_bounds_contain_samples(tmp_path, seed):
     for b in range(len(lo)):
         x = lo[b] + rng.random((3000, n_in)) * (hi[b] - lo[b])
         x = np.concatenate([x, lo[b:b + 1], hi[b:b + 1]])
-        vals = _forward_keep(net, x)
+        vals = net.evaluate_all(x)
         for k, (l, u) in bnd.pre.items():
             z = vals[net.nodes[k].parent]
             assert np.all(z >= l[b] - 1e-9) and np.all(z <= u[b] + 1e-9)
