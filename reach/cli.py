@@ -244,6 +244,11 @@ def main(argv: list[str] | None = None) -> int:
     except InputError as exc:
         print(f"reach: error: {exc.one_line()}", file=sys.stderr)
         return 2
+    except BrokenPipeError:
+        # the reader (e.g. `| head`) closed stdout: not an error of ours; keep Python from
+        # printing a second traceback when it flushes stdout at exit
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
     except KeyboardInterrupt:
         print("reach: interrupted (stored cells are kept; run again to resume)", file=sys.stderr)
         return 130

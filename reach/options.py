@@ -18,7 +18,7 @@ from dataclasses import asdict, dataclass, field, fields
 from enum import Enum
 from typing import Any
 
-__all__ = ["SimMethod", "PipelineOptions", "GraphOptions", "options_hash", "options_to_dict",
+__all__ = ["SimMethod", "GammaGrowth", "PipelineOptions", "GraphOptions", "options_hash", "options_to_dict",
            "option_help"]
 
 
@@ -28,6 +28,22 @@ class SimMethod(Enum):
     EULER = "euler"
     HEUN = "heun"
     RK4 = "rk4"
+
+
+class GammaGrowth(Enum):
+    """How γ grows when a reach set (or an abstract simulation) leaves it.
+
+    ``uniform`` is the paper's rule: every side moves out by bf·width, bf ×= 1.5 per retry.
+    ``escape`` grows γ only towards where the abstract loop went: the new γ is the hull of the
+    old γ and the escaping states (abstract-simulation hull, or the sound sets that left),
+    those states widened by the initial bf. The paper's rule also widens the sides nothing
+    crossed, which worsens the fit (larger U), which spreads the sets further: on AllInOne it
+    leaves ~7 % of the cells unresolved. Either rule is only a choice of candidate γ; what
+    makes a cell sound is unchanged (its sets stay inside the γ its model is fitted on).
+    """
+
+    UNIFORM = "uniform"
+    ESCAPE = "escape"
 
 
 def _check(cls: str, name: str, ok: bool, rule: str, value: Any) -> None:
@@ -56,6 +72,9 @@ class PipelineOptions:
         "help": "bloat is multiplied by this when a reach set leaves gamma"})
     max_bloat_retries: int = field(default=12, metadata={
         "help": "retries with a larger gamma before a cell is reported UNRESOLVED"})
+    gamma_growth: GammaGrowth = field(default=GammaGrowth.UNIFORM, metadata={
+        "help": "how gamma grows on a retry: uniform (the paper's bf x= 1.5 on every side) or "
+                "escape (only towards the states that left gamma)"})
     residual_scale: float = field(default=1.1, metadata={
         "help": "U = [min, max] residual, each end pushed away from 0 by this factor"})
     seed: int = field(default=0, metadata={
@@ -76,6 +95,8 @@ class PipelineOptions:
         _check(c, "bloat_growth", self.bloat_growth > 1, "> 1", self.bloat_growth)
         _check(c, "max_bloat_retries", isinstance(self.max_bloat_retries, int) and
                0 <= self.max_bloat_retries <= 50, "an int in [0, 50]", self.max_bloat_retries)
+        _check(c, "gamma_growth", isinstance(self.gamma_growth, GammaGrowth),
+               "one of " + ", ".join(m.value for m in GammaGrowth), self.gamma_growth)
         _check(c, "residual_scale", 1 <= self.residual_scale <= 100, "in [1, 100]",
                self.residual_scale)
         _check(c, "seed", isinstance(self.seed, int) and self.seed >= 0, "an int >= 0", self.seed)

@@ -8,7 +8,9 @@ Paper loop (``runall_parallel.py``), per cell:
 3. sound reachability of the abstract loop ṡ = f(s, a·s + b + u), u(t) ∈ U, over one step from
    the cell box, stopped as soon as a time-interval set leaves γ (``reach_step(region=γ)``);
 4. if a set left γ: bloat ×= ``bloat_growth``, re-fit over the larger γ and redo, at most
-   ``max_bloat_retries`` times; a cell that never fits is ``unresolved`` (and unsafe);
+   ``max_bloat_retries`` times; a cell that never fits is ``unresolved`` (and unsafe).
+   With ``gamma_growth=escape`` γ instead grows only towards the states that left it
+   (``grow_towards``), the bloat staying at its initial value;
 5. successors = the cells the final set's box touches (closed boxes, shared faces count).
 
 Why the result is sound for the abstract loop: while every set stays in γ the linear model is
@@ -44,12 +46,12 @@ from reach.algorithms.linearize import LinearFit, gamma_box, linearize_batch
 from reach.algorithms.network_eval import NetworkEvaluator
 from reach.algorithms.reachability import ReachOptions, ReachStatus, reach_step_batch
 from reach.algorithms.simulate import simulate
-from reach.options import PipelineOptions
+from reach.options import GammaGrowth, PipelineOptions
 from reach.systems.closed_loop import ClosedLoopSystem
 from reach.systems.grid import Grid
 from reach.systems.linear_controller import LinearControllerModel
 
-__all__ = ["CellStatus", "CellResult", "cell_rng", "process_cells"]
+__all__ = ["CellStatus", "CellResult", "cell_rng", "grow_towards", "process_cells"]
 
 
 class CellStatus(str, Enum):
@@ -124,6 +126,24 @@ def _reach_boxes(res: Any, d: int) -> np.ndarray:
     return np.concatenate(parts)
 
 
+def grow_towards(gamma: np.ndarray, escaped: np.ndarray, bloat: float) -> np.ndarray:
+    """γ's next candidate under ``gamma_growth=escape``: hull(γ, escaped box widened by bloat).
+
+    ``escaped`` (d, 2) is the box of the states that left γ (abstract trajectories, or the
+    sound sets up to their exit). The result contains γ, so a retry can reuse γ's samples.
+    """
+    escaped = np.asarray(escaped, dtype=float)
+    pad = bloat * (escaped[:, 1] - escaped[:, 0])
+    return np.stack([np.minimum(gamma[:, 0], escaped[:, 0] - pad),
+                     np.maximum(gamma[:, 1], escaped[:, 1] + pad)], axis=1)
+
+
+def _hull(a: np.ndarray, boxes: np.ndarray) -> np.ndarray:
+    """Box hull of a box (d, 2) and boxes (K, d, 2)."""
+    return np.stack([np.minimum(a[:, 0], boxes[:, :, 0].min(axis=0)),
+                     np.maximum(a[:, 1], boxes[:, :, 1].max(axis=0))], axis=1)
+
+
 def _model(fit: LinearFit) -> LinearControllerModel:
     """The linear controller model of a fit."""
     return LinearControllerModel(slope=np.asarray(fit.slope, dtype=float),
@@ -144,8 +164,11 @@ def process_cells(system: ClosedLoopSystem, network: NetworkEvaluator, cells: li
     pending = list(range(len(cells)))
     prev_samples: dict[int, Any] = {}
     bloat = options.bloat
+    escape_rule = options.gamma_growth is GammaGrowth.ESCAPE
+    grown: dict[int, np.ndarray] = {}          # escape rule: each pending cell's next γ
     for attempt in range(options.max_bloat_retries + 1):
-        gammas = np.stack([gamma_box(boxes[i], sim.end[i], bloat) for i in pending])
+        gammas = np.stack([grown[i] if i in grown else gamma_box(boxes[i], sim.end[i], bloat)
+                           for i in pending])
         fits, samples = linearize_batch(system.contract, network, gammas, options.n_regression,
                                         options.residual_scale, [rngs[i] for i in pending],
                                         [prev_samples.get(i) for i in pending])
@@ -182,10 +205,15 @@ def process_cells(system: ClosedLoopSystem, network: NetworkEvaluator, cells: li
                     reach=res, sim_end=sim.end[i])
             else:
                 still.append(i)
+                if escape_rule:
+                    left_box = checks[n][1] if res is None else _hull(
+                        checks[n][1], _reach_boxes(res, len(grid.shape)))
+                    grown[i] = grow_towards(fit.gamma, left_box, options.bloat)
         pending = still
         if not pending:
             break
-        bloat *= options.bloat_growth
+        if not escape_rule:
+            bloat *= options.bloat_growth
     seconds = (time.perf_counter() - t0) / len(cells)
     out = []
     for i, k in enumerate(cells):

@@ -125,3 +125,34 @@ def test_the_check_can_fail(tiny_onnx):
     r.fit = replace(r.fit, residual_bounds=(lo - 5.0, hi + 5.0))
     with pytest.raises(AssertionError):
         _dense_check(system, r, np.random.default_rng(0), n_starts=40)
+
+
+@pytest.mark.shared
+def test_escape_growth_cells_are_sound(paper_onnx):
+    """γ grown towards the escaping states: the same dense check holds on cells that retried.
+
+    cell_18_95 (p ≈ -7.1 m, θ ≈ 14.8°) never fits under the paper's uniform rule (its U grows
+    with γ faster than γ does); under ``escape`` it fits after one retry.
+    """
+    from reach.options import GammaGrowth
+
+    system = taxinet()
+    net = NetworkEvaluator(load_network(str(paper_onnx)))
+    rng = np.random.default_rng(11)
+    cells = [system.grid.flat_of((18, 95)), system.grid.flat_of((62, 64)),
+             system.grid.flat_of((10, 80))]
+    results, ok = _run_cells(system, net, cells, PipelineOptions(gamma_growth=GammaGrowth.ESCAPE))
+    assert len(ok) == 3 and max(r.retries for r in ok) >= 1, [(r.k, r.status) for r in results]
+    for r in ok:
+        assert np.all(r.fit.gamma[:, 0] <= r.box[:, 0]) and np.all(r.fit.gamma[:, 1] >= r.box[:, 1])
+        _dense_check(system, r, rng)
+
+
+def test_grow_towards_contains_gamma_and_the_escape():
+    from reach.algorithms.cell_step import grow_towards
+
+    gamma = np.array([[0.0, 1.0], [0.0, 1.0]])
+    escaped = np.array([[0.2, 0.8], [-1.0, 1.0]])      # left γ below in the second state only
+    g = grow_towards(gamma, escaped, 0.25)
+    assert np.array_equal(g[0], gamma[0])              # a side nothing crossed does not move
+    assert g[1, 0] == pytest.approx(-1.5) and g[1, 1] == pytest.approx(1.5)
