@@ -78,6 +78,7 @@ class CellResult:
     seconds: float
     reach: Any = field(default=None, repr=False)   # the last ReachResult (in memory only)
     sim_end: np.ndarray | None = field(default=None, repr=False)
+    sim_cells: tuple[list[int], bool] = field(default=([], False), repr=False)
 
     def model(self) -> dict:
         """The cell model JSON (team interface #1)."""
@@ -94,10 +95,13 @@ class CellResult:
     def stats(self) -> dict:
         """Bookkeeping kept beside the model (not part of interface #1)."""
         fb = None if self.reach is None else np.asarray(self.reach.final_box).tolist()
+        sim_cells, sim_leaves = self.sim_cells
         return {"retries": self.retries, "evaluations": self.evaluations,
                 "seconds": self.seconds, "raw_residuals": list(self.fit.raw_residuals),
                 "final_box": fb,
-                "reach_status": None if self.reach is None else self.reach.status.name}
+                "reach_status": None if self.reach is None else self.reach.status.name,
+                # the network loop's own sampled successors (evidence for `reach gap`)
+                "sim_successors": sim_cells, "sim_leaves_grid": sim_leaves}
 
 
 def cell_rng(seed: int, k: int) -> np.random.Generator:
@@ -202,7 +206,7 @@ def process_cells(system: ClosedLoopSystem, network: NetworkEvaluator, cells: li
                     k=k, index=grid.index_of(k), box=boxes[i], fit=fit, bloat=bloat,
                     retries=attempt, status=CellStatus.OK if ok else CellStatus.UNRESOLVED,
                     successors=succ, leaves_grid=out_of_grid, evaluations=0, seconds=0.0,
-                    reach=res, sim_end=sim.end[i])
+                    reach=res, sim_end=sim.end[i], sim_cells=grid.cells_of_points(sim.end[i]))
             else:
                 still.append(i)
                 if escape_rule:

@@ -138,6 +138,15 @@ def add_subcommands(sub: argparse._SubParsersAction) -> None:
                    help="also cross-check each fixed-frequency run's control bounds at N random "
                    "points (as `reach bounds-check`; default 0 = skip)")
 
+    g = sub.add_parser("gap", help="why P1 differs from the paper: P1 of relaxed graphs",
+                       description="Rebuild the cell graph of an ∞ Hz run with one cause of "
+                       "loss removed at a time (the paper's final-set grid rule; unresolved "
+                       "cells given their sampled successors; the purely sampled graph) and "
+                       "print P1 of each. Diagnostics only: the first row is the result.",
+                       epilog="example: reach gap runs/paper --json")
+    g.add_argument("run", metavar="RUN", help="complete ∞ Hz run folder")
+    g.add_argument("--json", action="store_true", help="print JSON")
+
     b = sub.add_parser("bounds-check", help="cross-check a run's control bounds by sampling",
                        description="Evaluate the network at N random points (cell x latents) "
                        "of the run's cells and count values outside their cell's stored "
@@ -210,6 +219,15 @@ def cmd_report(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_gap(args: argparse.Namespace) -> int:
+    """`reach gap RUN`: P1 of the run's graph and of graphs with one cause of loss removed."""
+    from reach.report.gap import format_gap, gap_breakdown
+
+    gap = gap_breakdown(args.run)
+    print(json.dumps(gap, indent=1) if args.json else "\n".join(format_gap(gap)))
+    return 0
+
+
 def cmd_bounds_check(args: argparse.Namespace) -> int:
     """`reach bounds-check`."""
     from reach.report.bounds_check import check_run
@@ -225,5 +243,5 @@ def cmd_bounds_check(args: argparse.Namespace) -> int:
 
 
 COMMANDS = {"table": cmd_table, "plot": cmd_plot, "report": cmd_report,
-            "bounds-check": cmd_bounds_check}
+            "bounds-check": cmd_bounds_check, "gap": cmd_gap}
 

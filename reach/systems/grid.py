@@ -85,6 +85,20 @@ class Grid:
         flat = np.ravel_multi_index([g.ravel() for g in grids], self.shape)
         return sorted(int(v) for v in flat), leaves
 
+    def cells_of_points(self, points: np.ndarray) -> tuple[list[int], bool]:
+        """Flat ids of the cells holding the points (N, d), and whether any point is outside.
+
+        Evidence, not a bound: the simulated end points of a cell give the successors its
+        sampled trajectories reach (every sound successor set contains them).
+        """
+        pts = np.asarray(points, dtype=float).reshape(-1, len(self.shape))
+        low, high = np.array(self.low), np.array(self.high)
+        inside = np.all((pts >= low) & (pts <= high), axis=1)
+        idx = np.floor((pts[inside] - low) / self.widths).astype(int)
+        idx = np.minimum(idx, np.array(self.shape) - 1)       # the upper faces belong to the last cell
+        flat = np.ravel_multi_index(idx.T, self.shape) if len(idx) else np.empty(0, int)
+        return sorted(int(v) for v in np.unique(flat)), bool(not np.all(inside))
+
 
 _ID_FLAT = re.compile(r"^(?:cell_)?(\d+)$")
 _ID_MULTI = re.compile(r"^cell_(\d+(?:_\d+)+)$")

@@ -42,3 +42,14 @@ def test_box_and_touching_cells_cover_every_point():
             assert leaves  # a box with points off the grid must be flagged
         for pt in pts[inside]:
             assert any(np.all((g.box(k)[:, 0] <= pt) & (pt <= g.box(k)[:, 1])) for k in cells)
+
+
+def test_cells_of_points_owns_each_point_once():
+    from reach.systems import taxinet
+
+    grid = taxinet((4, 4)).grid
+    pts = np.array([[-10.0, -30.0], [10.0, 30.0], [0.0, 0.0], [-4.9, 1.0], [11.0, 0.0]])
+    cells, outside = grid.cells_of_points(pts)
+    assert outside                                  # the last point is off the runway
+    assert cells == sorted({0, 15, grid.flat_of((2, 2)), grid.flat_of((1, 2))})
+    assert grid.cells_of_points(pts[:4]) == (cells, False)
