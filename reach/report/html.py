@@ -52,6 +52,12 @@ def gap_causes(row: RunRow, run: LoadedRun) -> list[str]:
     unres = sum(m.get("status") != "ok" for m in run.models)
     if unres:
         causes.append(f"{unres} cells unresolved (their sets never fitted; counted unsafe)")
+    if math.isinf(row.hz) and not run.verified and row.cells_done == row.cells_total:
+        from reach.report.gap import gap_breakdown    # P1 with one cause removed at a time
+        for r in gap_breakdown(run.path)["rows"][1:]:
+            if r["safe_percent"] is not None:
+                causes.append(f"P1 of the graph with {r['name']}: {r['safe_percent']:.1f} % "
+                              f"(diagnostic, see `reach gap`)")
     return causes
 
 
