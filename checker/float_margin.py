@@ -21,33 +21,60 @@ _F32_U = 2.0 ** -24          # unit roundoff of float32
 def float32_error(net: Network, bounds: Bounds, a_y: np.ndarray) -> np.ndarray:
     """Bound (B, m) on |a_y (float32 inference - exact N(x))| for x in each box.
 
-    Forward error analysis (Higham, Thm 3.5): a float32 dot product of length n plus a bias is
-    within delta_k = gamma_{n+1} (|W| |h| + |b|) of the exact one, gamma_n = n u / (1 - n u),
-    u = 2^-24, whatever the summation order (FMA included); ReLU is exact. The rounding delta_k
-    made at affine node k reaches the rows a_y through the rest of the network, whose Jacobian
-    is enclosed by interval arithmetic over the box (ReLU masks 1 / 0 / [0, 1] for active /
-    inactive / unstable neurons); by the mean-value theorem along the perturbed path the row error
-    is at most sum_k sup|J_k| delta_k. Neurons are classed stable only if their bounds clear 0 by
-    a relative 1e-3 (far above the accumulated float32 error, measured ~1e-6 relative), so
-    paths that flip a neuron are covered by the [0, 1] mask. First order: O(u^2) terms are
-    dropped; the caller multiplies by ``VerifyOptions.float_safety`` (default 4).
-    The input rounding fl32(x) is included (delta_0 = u |x|).
+    Forward error analysis (Higham, Thm 3.5): a float32 dot product plus a bias is within
+    delta_k = gamma_{n+1} (|W| |h_f| + |b|) of the exact dot product of the same (float) inputs
+    h_f, gamma_n = n u / (1 - n u), u = 2^-24, whatever the summation order (FMA included), where
+    n counts the terms that can be nonzero: a dead ReLU gives an exact 0.0 in float32, and adding
+    or multiplying an exact zero rounds nothing (the summation tree reduces to one over the live
+    terms). ReLU itself is exact. A forward pass bounds e_k = |h_f - h| per neuron
+    (e_k = |W| e_parent + delta_k at an affine node, 1-Lipschitz at a ReLU), which gives |h_f| <=
+    |h| + e and a rigorous stable/dead test: a neuron counts as active (dead) only if l > t
+    (u < -t) with t = max(e, 1e-3 (|l| + |u|)), so the exact and the float path, and every path
+    in between, sit on the same side of 0 (the relative 1e-3 is extra caution from the first
+    version of this bound). The rounding delta_k made at affine node k reaches the rows a_y
+    through the rest of the network, whose Jacobian along those paths is enclosed by interval
+    arithmetic over the box (ReLU masks 1 / 0 / [0, 1] for active / dead / other neurons); the
+    network is piecewise linear in the injected errors, so by the mean-value theorem along the
+    segment from 0 to the actual errors the row error is at most sum_k sup|J_k| delta_k, with no
+    higher-order term dropped. The input rounding fl32(x) is included (delta_0 = u |x|). The
+    caller still multiplies by ``VerifyOptions.float_safety`` (default 4).
+    Caveat: consecutive affine ONNX ops are composed into one :class:`Affine` when the network is
+    read, so the rounding between them is covered only by that safety factor (on the TaxiNet
+    networks only the last Gemm 8->2 and MatMul 2->1 are composed).
     """
     lo, hi = bounds.lo, bounds.hi
     batch = lo.shape[0]
-    mag: list = [np.maximum(np.abs(lo), np.abs(hi))]
-    delta: dict[int, np.ndarray] = {0: _F32_U * mag[0]}
+    mag: list = [np.maximum(np.abs(lo), np.abs(hi))]     # |exact value| of each node's output
+    err: list = [_F32_U * mag[0]]                          # |float32 - exact| of each output
+    live: list = [np.full(lo.shape, True)]                 # may be nonzero in float32
+    delta: dict[int, np.ndarray] = {0: err[0]}
+    thresh: dict[int, np.ndarray] = {}
     for k, node in enumerate(net.nodes[1:], start=1):
         if isinstance(node, Relu):
-            mag.append(np.maximum(bounds.pre[k][1], 0.0))
+            l, u = bounds.pre[k]
+            e = err[node.parent]
+            # a neuron is stable on the exact and the float path only if its bounds clear 0
+            # by more than the pre-activation's float error (and a relative 1e-3, kept from the
+            # earlier premise, for good measure)
+            thresh[k] = np.maximum(1e-3 * (np.abs(l) + np.abs(u)) + 1e-9, e)
+            dead = u < -thresh[k]
+            mag.append(np.maximum(u, 0.0))
+            err.append(np.where(dead, 0.0, e))             # relu is 1-Lipschitz; dead -> 0.0
+            live.append(~dead)
             continue
-        fan_in = sum(w.shape[1] for w in node.weights) + 1
-        gamma = fan_in * _F32_U / (1.0 - fan_in * _F32_U)
+        # exact zeros (dead ReLUs) add nothing and round nothing: n = live terms + bias
+        fan_in = 1 + sum(live[p].sum(axis=1) for p in node.parents)            # (B,)
+        gamma = (fan_in * _F32_U / (1.0 - fan_in * _F32_U))[:, None]
         dot = np.abs(node.bias)[None, :]
+        fwd = 0.0
         for p, w in zip(node.parents, node.weights):
-            dot = dot + mag[p] @ np.abs(w).T
-        delta[k] = 1.01 * gamma * dot          # 1.01: |h| of float path vs exact path
+            aw = np.abs(w).T
+            dot = dot + (mag[p] + err[p]) @ aw              # |W| |h_float| + |b|
+            fwd = fwd + err[p] @ aw
+        delta[k] = gamma * dot
         mag.append(dot)
+        err.append(fwd + delta[k])
+        live.append(np.full((batch, node.size), True))
     # backward interval Jacobian of the rows a_y w.r.t. every node's output
     m = a_y.shape[0]
     jl: dict[int, np.ndarray] = {net.output_node: np.broadcast_to(a_y, (batch, m, a_y.shape[1]))}
@@ -65,9 +92,8 @@ def float32_error(net: Network, bounds: Bounds, a_y: np.ndarray) -> np.ndarray:
         node = net.nodes[k]
         if isinstance(node, Relu):
             l, u = bounds.pre[k]
-            slack = 1e-3 * (np.abs(l) + np.abs(u)) + 1e-9
-            act = (l > slack)[:, None, :]
-            dead = (u < -slack)[:, None, :]
+            act = (l > thresh[k])[:, None, :]
+            dead = (u < -thresh[k])[:, None, :]
             nl = np.where(act, lo_k, np.where(dead, 0.0, np.minimum(lo_k, 0.0)))
             nh = np.where(act, hi_k, np.where(dead, 0.0, np.maximum(hi_k, 0.0)))
             parts = [(node.parent, nl, nh)]

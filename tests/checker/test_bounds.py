@@ -9,7 +9,7 @@ from checker.bounds import crown_pre, interval, linear_lower
 from checker.float_margin import float32_error
 from checker.confirm import run_onnx
 from tests.checker.nets import save_relu_net
-from tests.conftest import LINEARIZENN
+from tests.conftest import LINEARIZENN, PAPER_ONNX
 from checker.io.onnx_graph import load_network
 
 
@@ -83,3 +83,58 @@ def test_float32_error_bound_on_linearizenn():
     hi = np.array([[0.2, 0.2, -1.3008254766464233, -1.4403847455978394]])
     measured, err = _ort_error_check(net, lo, hi, np.random.default_rng(0))
     assert np.all(err < 0.05)   # small against the instances' margins (>= 0.3 deg), BaB-sized box
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_float32_error_bound_covers_onnxruntime_on_small_boxes(tmp_path, seed):
+    """Small boxes, where most ReLUs are dead and the bound counts only live terms."""
+    rng = np.random.default_rng(100 + seed)
+    net = load_network(str(save_relu_net(tmp_path / "n.onnx", rng, 4, [256, 256, 64], 2)))
+    for _ in range(5):
+        lo = rng.uniform(-1.0, 1.0, (1, 4)) * 30.0          # large inputs: larger roundings
+        _ort_error_check(net, lo, lo + 0.01, rng, n=200)      # asserts measured <= bound
+
+
+@pytest.mark.shared
+def test_float32_error_bound_on_taxinet_small_boxes():
+    """AllInOne (the conformance network): covered at BaB-leaf-sized boxes, and small there."""
+    if not PAPER_ONNX.exists():
+        pytest.skip("taxinet network not present")
+    net = load_network(str(PAPER_ONNX))
+    rng = np.random.default_rng(3)
+    for _ in range(4):
+        lo = np.concatenate([rng.uniform(-0.8, 0.7, 2), rng.uniform(-1.5, 1.4, 2)])[None]
+        measured, err = _ort_error_check(net, lo, lo + np.array([0.05, 0.05, 0.01, 0.02]), rng)
+        assert np.all(err < 0.01)
+
+
+def _cancelling_net(path):
+    """x -> 4 big ReLUs that cancel in the output, plus 200 ReLUs that are dead on x > 0.
+
+    The output's float32 rounding is a large share of the bound here (measured/bound ~ 0.1),
+    so an under-counted rounding term would show; the dead neurons exercise the live count.
+    """
+    from onnx import TensorProto, helper, numpy_helper
+    import onnx
+
+    big = np.array([1.0, 1.0 + 2 ** -20, 1.0, 1.0 + 2 ** -21]) * 3e3
+    w1 = np.concatenate([big, -np.ones(200)])[:, None].astype(np.float32)
+    b1 = np.concatenate([np.zeros(4), -np.ones(200)]).astype(np.float32)
+    w2 = np.concatenate([[1.0, -1.0, 1.0, -1.0], np.full(200, 5.0)])[None].astype(np.float32)
+    inits = [numpy_helper.from_array(a, n) for a, n in
+             ((w1, "W1"), (b1, "b1"), (w2, "W2"), (np.zeros(1, np.float32), "b2"))]
+    nodes = [helper.make_node("Gemm", ["x", "W1", "b1"], ["z"], transB=1),
+             helper.make_node("Relu", ["z"], ["h"]),
+             helper.make_node("Gemm", ["h", "W2", "b2"], ["y"], transB=1)]
+    g = helper.make_graph(nodes, "cancel",
+                          [helper.make_tensor_value_info("x", TensorProto.FLOAT, [1, 1])],
+                          [helper.make_tensor_value_info("y", TensorProto.FLOAT, [1, 1])], inits)
+    onnx.save(helper.make_model(g, opset_imports=[helper.make_opsetid("", 13)]), path)
+    return path
+
+
+def test_float32_error_bound_is_close_where_rounding_dominates(tmp_path):
+    net = load_network(str(_cancelling_net(tmp_path / "c.onnx")))
+    measured, err = _ort_error_check(net, np.array([[0.5]]), np.array([[1.0]]),
+                                     np.random.default_rng(0), n=20000)
+    assert np.all(err < 20.0 * measured)     # sound (checked above) and not far above
