@@ -145,6 +145,9 @@ def add_subcommands(sub: argparse._SubParsersAction) -> None:
                        "print P1 of each. Diagnostics only: the first row is the result.",
                        epilog="example: reach gap runs/paper --json")
     g.add_argument("run", metavar="RUN", help="complete ∞ Hz run folder")
+    g.add_argument("--sampled-from", dest="sampled_from", default=None, metavar="RUN2",
+                   help="take the sampled successors from RUN2, a run with the same network, "
+                   "grid and simulation options (for runs made before they were stored)")
     g.add_argument("--json", action="store_true", help="print JSON")
 
     b = sub.add_parser("bounds-check", help="cross-check a run's control bounds by sampling",
@@ -223,7 +226,7 @@ def cmd_gap(args: argparse.Namespace) -> int:
     """`reach gap RUN`: P1 of the run's graph and of graphs with one cause of loss removed."""
     from reach.report.gap import format_gap, gap_breakdown
 
-    gap = gap_breakdown(args.run)
+    gap = gap_breakdown(args.run, args.sampled_from)
     print(json.dumps(gap, indent=1) if args.json else "\n".join(format_gap(gap)))
     return 0
 

@@ -53,8 +53,33 @@ def _final_box_leaves(grid: Grid, stats: dict) -> bool:
     return leaves
 
 
-def gap_breakdown(run_dir: str) -> dict:
-    """Rows 1-4 (see the module doc) for a complete ∞ Hz run, plus counts of cells per cause."""
+# options that fix a cell's simulations: two runs agreeing on these (and on the network and
+# grid) simulated every cell identically, whatever their γ rule or reach options
+_SIM_KEYS = ("n_sims", "sim_time_s", "sim_step_s", "sim_method", "seed")
+
+
+def _sampled_from(other_dir: str, meta: dict) -> list[dict]:
+    """Stats of ``other_dir`` if its simulations are those of the run with ``meta``."""
+    with RunStore.open(other_dir) as store:
+        other = store.meta()
+        stats = list(store.all_stats(other.get("options_hash", "")))
+    same = (other.get("network_sha256") == meta["network_sha256"]
+            and other.get("grid") == meta["grid"] and other.get("system") == meta["system"]
+            and all(other.get("options", {}).get(k) == meta["options"].get(k) for k in _SIM_KEYS))
+    if not same:
+        raise InputError("its simulations differ from the run's (network, grid or "
+                         "simulation options)", file=other_dir,
+                         fix="give a run of the same network with the same --n-sims, "
+                             "--sim-* and --seed")
+    return stats
+
+
+def gap_breakdown(run_dir: str, sampled_from: str | None = None) -> dict:
+    """Rows 1-4 (see the module doc) for a complete ∞ Hz run, plus counts of cells per cause.
+
+    ``sampled_from``: another run with the same simulations whose stored sampled successors
+    stand in for this run's (for runs made before they were stored).
+    """
     from reach.pipeline import build_system
 
     with RunStore.open(run_dir) as store:
@@ -79,10 +104,15 @@ def gap_breakdown(run_dir: str) -> dict:
     rows = [_row("as computed (sound for the sampled U)", grid, succ, unsafe1)]
     unsafe2 = {k for k, s in zip(ids, stats) if k not in ok or _final_box_leaves(grid, s)}
     rows.append(_row("paper's grid rule (final set only)", grid, succ, unsafe2))
-    have_sim = all("sim_successors" in s for s in stats)
+    sim_stats = dict(zip(ids, stats))
+    if sampled_from is not None:
+        other = _sampled_from(sampled_from, meta)
+        sim_stats = {k: s for k, s in enumerate(other)} if len(other) == grid.n_cells else {}
+    have_sim = len(sim_stats) == grid.n_cells and all(
+        "sim_successors" in s for s in sim_stats.values())
     if have_sim:
-        sim = {k: list(s["sim_successors"]) for k, s in zip(ids, stats)}
-        sim_out = {k for k, s in zip(ids, stats) if s["sim_leaves_grid"]}
+        sim = {k: list(sim_stats[k]["sim_successors"]) for k in ids}
+        sim_out = {k for k in ids if sim_stats[k]["sim_leaves_grid"]}
         succ3 = {k: (succ[k] if k in ok else sim[k]) for k in ids}
         unsafe3 = {k for k in unsafe2 if k in ok} | {k for k in sim_out if k not in ok}
         rows.append(_row("+ unresolved cells given their sampled successors", grid, succ3,

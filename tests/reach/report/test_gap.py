@@ -53,3 +53,20 @@ def test_cli_json_and_incomplete_run(small_run, tmp_path, tiny_onnx, capsys):
     assert main(["gap", part]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "2 of 36 cells" in err
+
+
+def test_sampled_successors_from_a_run_with_the_same_simulations(small_run, tmp_path, tiny_onnx):
+    from reach.errors import InputError
+    from reach.options import GammaGrowth
+
+    other = str(tmp_path / "escape")
+    run(RunRequest(str(tiny_onnx), other, None, workers=1, grid_shape=(6, 6), chunk_cells=5),
+        PipelineOptions(n_sims=12, n_regression=200, gamma_growth=GammaGrowth.ESCAPE),
+        ReachOptions(), progress=False)
+    own, borrowed = gap_breakdown(small_run), gap_breakdown(small_run, sampled_from=other)
+    assert own["rows"][3] == borrowed["rows"][3]          # same simulations, same sampled graph
+    seeded = str(tmp_path / "seed1")
+    run(RunRequest(str(tiny_onnx), seeded, None, workers=1, grid_shape=(6, 6)),
+        PipelineOptions(n_sims=12, n_regression=200, seed=1), ReachOptions(), progress=False)
+    with pytest.raises(InputError, match="simulations differ"):
+        gap_breakdown(small_run, sampled_from=seeded)
