@@ -31,7 +31,7 @@ from typing import Callable
 import numpy as np
 
 from checker.alpha import optimize_alpha
-from checker.bounds import crown_pre, linear_lower
+from checker.bounds import Bounds, crown_pre, linear_lower
 from checker.float_margin import float32_error
 from checker.confirm import confirm
 from checker.falsify import margins, stack_rows
@@ -103,12 +103,14 @@ def _halves(lo, hi, dims):
 
 
 def _bound(net, lo, hi, ax, ay, b, owner, nd, pend, options, stats, known=None, lb_known=None):
-    """CROWN (+ alpha-CROWN on the undecided) bounds; returns lb, a0, margins, pending, pre.
+    """CROWN (+ alpha-CROWN on the undecided) bounds; returns lb, a0, margins, pending, bounds.
 
-    known / lb_known: bounds valid on a box containing each box (its parent), intersected in.
+    known (a :class:`Bounds` per box) / lb_known: bounds valid on a box containing each box
+    (its parent), intersected in (its ReLU bounds, and its linear ones concretized on the box).
     """
     stats["boxes"] += len(lo)
-    bnd = crown_pre(net, lo, hi, known)
+    bnd = crown_pre(net, lo, hi, None if known is None else known.pre,
+                    known_lin=None if known is None else known.lin)
     lb, a0 = linear_lower(net, bnd, ax, ay, -b)
     if lb_known is not None:
         lb = np.maximum(lb, lb_known)
@@ -122,7 +124,7 @@ def _bound(net, lo, hi, ax, ay, b, owner, nd, pend, options, stats, known=None, 
                                     lb[sel], a0[sel])
         lb[sel], a0[sel] = lb_a, a0_a
         pend[sel] = pend[sel] & ~_refuted(lb_a, marg[sel], owner, nd)
-    return lb, a0, marg, pend, bnd.pre
+    return lb, a0, marg, pend, bnd
 
 
 def branch_and_bound(net: Network, query: Query, options: VerifyOptions, deadline: float,
@@ -203,14 +205,14 @@ def _leaf(leaf, lo, hi, pend_row, stats):
     return leaf(lo, hi, [k for k in range(len(pend_row)) if pend_row[k]])
 
 
-def _unstable(pre: dict) -> np.ndarray:
+def _unstable(pre: Bounds) -> np.ndarray:
     """Unstable ReLUs per box."""
-    return sum(np.sum((l < 0.0) & (u > 0.0), axis=1) for l, u in pre.values())
+    return sum(np.sum((l < 0.0) & (u > 0.0), axis=1) for l, u in pre.pre.values())
 
 
-def _take(pre: dict, idx) -> dict:
-    """Rows idx (mask or indices) of every array of a pre-activation bounds dict."""
-    return {k: (l[idx], u[idx]) for k, (l, u) in pre.items()}
+def _take(pre: Bounds, idx) -> Bounds:
+    """The bounds of boxes idx (mask or indices)."""
+    return pre.subset(idx)
 
 
 def _expand(net, lo, hi, lb, marg, pend, depth, dims, pre, ax, ay, b, owner, nd, options, stats,
@@ -233,8 +235,9 @@ def _expand(net, lo, hi, lb, marg, pend, depth, dims, pre, ax, ay, b, owner, nd,
                                            _take(pre, rep), lb[rep])
         score = _gap(clb, cmarg, cp, owner, nd).reshape(bsz, d, 2).sum(axis=2)
     else:
-        bnd = crown_pre(net, clo.reshape(-1, n), chi.reshape(-1, n), _take(pre, rep),
-                        tighten=False)
+        par = _take(pre, rep)
+        bnd = crown_pre(net, clo.reshape(-1, n), chi.reshape(-1, n), par.pre, tighten=False,
+                        known_lin=par.lin)
         slb = np.maximum(linear_lower(net, bnd, ax, ay, -b)[0], lb[rep])
         score = _gap(slb, marg[rep], cpend, owner, nd).reshape(bsz, d, 2).sum(axis=2)
     best = np.argmax(score, axis=1)

@@ -44,11 +44,17 @@ class Bounds:
     lo: np.ndarray                       # (B, n) input box lower ends
     hi: np.ndarray                       # (B, n)
     pre: dict[int, tuple[np.ndarray, np.ndarray]]
+    # lin[k] = (al (B, size, n), cl (B, size), au, cu): al x + cl <= input of ReLU k <= au x + cu
+    # on the box (chain networks only; None elsewhere). Valid on every sub-box, so children
+    # concretize it on their own, smaller box (``crown_pre(known_lin=...)``).
+    lin: dict[int, tuple[np.ndarray, ...]] | None = None
 
     def subset(self, idx: np.ndarray) -> "Bounds":
         """The bounds of boxes idx only."""
         return Bounds(self.lo[idx], self.hi[idx],
-                      {k: (l[idx], u[idx]) for k, (l, u) in self.pre.items()})
+                      {k: (l[idx], u[idx]) for k, (l, u) in self.pre.items()},
+                      None if self.lin is None else
+                      {k: tuple(v[idx] for v in t) for k, t in self.lin.items()})
 
 
 _ABS: dict[int, tuple[np.ndarray, np.ndarray]] = {}
@@ -253,21 +259,37 @@ def _crown_rows(net: Network, p: int, l, u, relax: dict, lo, hi):
     return l, np.maximum(u, l)          # float noise on a point box
 
 
+def _lin_concretize(lin: tuple, lo: np.ndarray, hi: np.ndarray):
+    """(min of the lower line, max of the upper line) of lin = (al, cl, au, cu) over each box."""
+    al, cl, au, cu = lin
+    c, r = 0.5 * (lo + hi), 0.5 * (hi - lo)
+    lmin = cl + np.einsum("bsn,bn->bs", al, c) - np.einsum("bsn,bn->bs", np.abs(al), r)
+    umax = cu + np.einsum("bsn,bn->bs", au, c) + np.einsum("bsn,bn->bs", np.abs(au), r)
+    return lmin, umax
+
+
 def crown_pre(net: Network, lo: np.ndarray, hi: np.ndarray, known: dict | None = None,
-              tighten: bool = True) -> Bounds:
+              tighten: bool = True, known_lin: dict | None = None) -> Bounds:
     """CROWN pre-activation bounds of every ReLU node for boxes lo, hi (B, n).
 
-    Per layer, the bounds are the intersection of IBP and ``known``, then CROWN (backward) for
-    the neurons that are still unstable (skipped when not ``tighten``: IBP and ``known`` alone,
-    looser but still valid bounds, used to score trial splits). ``known`` holds valid bounds of
-    the same ReLUs on boxes containing these (the parent box in branch and bound): intersecting
-    them keeps the bounds monotone under splitting (CROWN's adaptive slopes alone are not
-    monotone).
+    Per layer, the bounds are the intersection of IBP, ``known`` and ``known_lin`` concretized
+    on each box, then CROWN (backward) for the neurons that are still unstable (skipped when not
+    ``tighten``: the others alone, looser but still valid bounds, used to score trial splits).
+    ``known`` / ``known_lin`` hold valid bounds (constant / linear in x) of the same ReLUs on
+    boxes containing these (the parent box in branch and bound): intersecting them keeps the
+    bounds monotone under splitting (CROWN's adaptive slopes alone are not monotone), and a
+    parent's linear bound concretized on a half box often makes a neuron stable with no
+    backward pass at all. On chain networks the result carries ``lin`` for the children: per
+    neuron the CROWN line of this box where it gave the bound, else the inherited line, else
+    the constant l / u (all valid on the box).
     """
     vals: list = [(lo, hi)]
     pre: dict[int, tuple[np.ndarray, np.ndarray]] = {}
     relax: dict = {}
-    rows = crown_rows_chain if is_chain(net) else _crown_rows   # same bounds, batched
+    chain = is_chain(net)
+    rows = crown_rows_chain if chain else _crown_rows   # same bounds, batched
+    lin: dict | None = {} if chain else None
+    batch, n = lo.shape
     for k, node in enumerate(net.nodes[1:], start=1):
         if isinstance(node, Affine):
             vals.append(_affine_interval(node, vals))
@@ -276,15 +298,30 @@ def crown_pre(net: Network, lo: np.ndarray, hi: np.ndarray, known: dict | None =
         l, u = vals[p]
         if known is not None:
             l, u = np.maximum(l, known[k][0]), np.minimum(u, known[k][1])
-        u = np.maximum(u, l)
         pnode = net.nodes[p]
-        if tighten and isinstance(pnode, Affine) and any(q != 0 for q in pnode.parents):
-            l, u = rows(net, p, l, u, relax, lo, hi)
+        deep = isinstance(pnode, Affine) and any(q != 0 for q in pnode.parents)
+        lk = None
+        if lin is not None and deep:
+            if known_lin is not None and k in known_lin:
+                lk = tuple(np.array(v) for v in known_lin[k])
+                lmin, umax = _lin_concretize(lk, lo, hi)
+                l, u = np.maximum(l, lmin), np.minimum(u, umax)
+            else:
+                z = np.zeros((batch, node.size, n))
+                lk = (z, l.copy(), z.copy(), u.copy())
+        u = np.maximum(u, l)
+        if tighten and deep:
+            if chain:
+                l, u = rows(net, p, l, u, relax, lo, hi, lk)
+            else:
+                l, u = rows(net, p, l, u, relax, lo, hi)
         vals[p] = (l, u)
         pre[k] = (l, u)
+        if lk is not None:
+            lin[k] = lk
         relax[k] = _relax_entry(l, u, rows is _crown_rows) if tighten else None
         vals.append((np.maximum(l, 0.0), np.maximum(u, 0.0)))
-    return Bounds(lo, hi, pre)
+    return Bounds(lo, hi, pre, lin)
 
 
 def linear_lower(net: Network, bounds: Bounds, a_x: np.ndarray, a_y: np.ndarray,

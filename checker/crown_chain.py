@@ -50,8 +50,11 @@ def _gather(v: np.ndarray, idx: np.ndarray, valid: np.ndarray) -> np.ndarray:
 
 
 def crown_rows_chain(net: Network, p: int, l: np.ndarray, u: np.ndarray, relax: dict,
-                     lo: np.ndarray, hi: np.ndarray):
-    """Tighten (l, u) (B, size) of affine node p by CROWN on each box's unstable neurons."""
+                     lo: np.ndarray, hi: np.ndarray, lin: tuple | None = None):
+    """Tighten (l, u) (B, size) of affine node p by CROWN on each box's unstable neurons.
+
+    lin = (al, cl, au, cu), optional, updated in place: a neuron whose CROWN bound improves on
+    (l, u) gets its CROWN line (valid on the box, so on every sub-box)."""
     unst = (l < 0.0) & (u > 0.0)
     boxes = np.nonzero(unst.any(axis=1))[0]
     if boxes.size == 0:
@@ -69,12 +72,12 @@ def crown_rows_chain(net: Network, p: int, l: np.ndarray, u: np.ndarray, relax: 
             if (stop + 1 - start) * 2 * max(r, rmax) * cmax > _GROUP_ELEMS:
                 break
             stop += 1
-        _group(net, p, l, u, unst, relax, lo, hi, boxes[start:stop])
+        _group(net, p, l, u, unst, relax, lo, hi, boxes[start:stop], lin)
         start = stop
     return l, np.maximum(u, l)          # float noise on a point box
 
 
-def _group(net, p, l, u, unst, relax, lo, hi, g):
+def _group(net, p, l, u, unst, relax, lo, hi, g, lin=None):
     """Bounds of the unstable neurons of node p for boxes g (in place in l, u)."""
     bsz = g.size
     rows, rvalid = _padded(unst[g])                               # (G, R)
@@ -111,5 +114,14 @@ def _group(net, p, l, u, unst, relax, lo, hi, g):
     nr = rows.shape[1]
     bi, ri = np.nonzero(rvalid)
     box, neuron = g[bi], rows[bi, ri]
-    l[box, neuron] = np.maximum(l[box, neuron], bnd[bi, ri])
-    u[box, neuron] = np.minimum(u[box, neuron], -bnd[bi, nr + ri])
+    new_l, new_u = bnd[bi, ri], -bnd[bi, nr + ri]
+    if lin is not None:
+        al, cl, au, cu = lin
+        better = new_l > l[box, neuron]
+        al[box[better], neuron[better]] = a[bi[better], ri[better]]
+        cl[box[better], neuron[better]] = const[bi[better], ri[better]]
+        better = new_u < u[box, neuron]
+        au[box[better], neuron[better]] = -a[bi[better], nr + ri[better]]
+        cu[box[better], neuron[better]] = -const[bi[better], nr + ri[better]]
+    l[box, neuron] = np.maximum(l[box, neuron], new_l)
+    u[box, neuron] = np.minimum(u[box, neuron], new_u)
