@@ -51,8 +51,9 @@ class BabOutcome:
     stats: dict = field(default_factory=dict)
 
 
-# leaf(lo, hi, pending disjunct ids) -> ("holds" | "violated" | "unknown", (x, y) | None)
-LeafSolver = Callable[[np.ndarray, np.ndarray, list[int]], tuple[str, object]]
+# leaf(lo, hi, pending disjunct ids, known bounds of the box) -> ("holds" | "violated" |
+# "unknown", (x, y) | None); the known bounds (a one-box :class:`Bounds`) tighten the big-M
+LeafSolver = Callable[[np.ndarray, np.ndarray, list[int], Bounds], tuple[str, object]]
 
 
 def row_margins(net: Network, bnd, ax: np.ndarray, ay: np.ndarray, safety: float) -> np.ndarray:
@@ -161,7 +162,7 @@ def branch_and_bound(net: Network, query: Query, options: VerifyOptions, deadlin
         # the MILP is fast only with few unstable ReLUs; wider leaves are split further
         deep = (depth >= options.milp_depth) & (_unstable(pre) <= options.milp_max_unstable)
         for i in np.nonzero(deep)[0]:
-            status, res = _leaf(leaf, lo[i], hi[i], pend[i], stats)
+            status, res = _leaf(leaf, lo[i], hi[i], pend[i], _take(pre, [i]), stats)
             if status == "violated":
                 return BabOutcome("violated", res, stats)
             undecided |= status != "holds"
@@ -197,12 +198,12 @@ def _volume(lo, hi, root_width) -> float:
                          axis=1).sum())
 
 
-def _leaf(leaf, lo, hi, pend_row, stats):
+def _leaf(leaf, lo, hi, pend_row, known, stats):
     """Run the complete leaf solver on one box (or report 'unknown' without one)."""
     if leaf is None:
         return "unknown", None
     stats["leaf_calls"] += 1
-    return leaf(lo, hi, [k for k in range(len(pend_row)) if pend_row[k]])
+    return leaf(lo, hi, [k for k in range(len(pend_row)) if pend_row[k]], known)
 
 
 def _unstable(pre: Bounds) -> np.ndarray:

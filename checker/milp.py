@@ -30,7 +30,7 @@ import time
 import numpy as np
 
 from checker.bab import row_margins
-from checker.bounds import crown_pre
+from checker.bounds import Bounds, crown_pre
 from checker.confirm import confirm
 from checker.falsify import margins
 from checker.io.onnx_graph import Affine, Network
@@ -206,9 +206,15 @@ def _solve_killable(model: dict, time_limit: float, prove_above: float,
 
 
 def solve_disjunct(net: Network, query: Query, lo: np.ndarray, hi: np.ndarray, k: int,
-                   options: VerifyOptions, time_limit: float, isolate: bool = True):
-    """('holds' | 'violated' | 'unknown', (x, y) | None) for disjunct k of query on the box."""
-    bnd = crown_pre(net, lo[None], hi[None])
+                   options: VerifyOptions, time_limit: float, isolate: bool = True,
+                   known: Bounds | None = None):
+    """('holds' | 'violated' | 'unknown', (x, y) | None) for disjunct k of query on the box.
+
+    known: valid bounds of the ReLUs on this box (or a larger one), e.g. branch and bound's;
+    intersected with the box's own CROWN bounds, which shrinks the big-M constants.
+    """
+    bnd = crown_pre(net, lo[None], hi[None], None if known is None else known.pre,
+                    known_lin=None if known is None else known.lin)
     d = query.disjuncts[k]
     ax, ay, b = (np.asarray(v, dtype=np.float64) for v in (d.a_x, d.a_y, d.b))
     marg = float(row_margins(net, bnd, ax, ay, options.float_safety).max())
@@ -233,7 +239,7 @@ def solve_disjunct(net: Network, query: Query, lo: np.ndarray, hi: np.ndarray, k
 
 
 def solve_leaf(net: Network, query: Query, lo: np.ndarray, hi: np.ndarray, pending: list[int],
-               options: VerifyOptions, time_limit: float):
+               options: VerifyOptions, time_limit: float, known: Bounds | None = None):
     """All pending disjuncts on one leaf box: holds only if every one is refuted."""
     t_end = time.monotonic() + time_limit
     status = "holds"
@@ -241,7 +247,7 @@ def solve_leaf(net: Network, query: Query, lo: np.ndarray, hi: np.ndarray, pendi
         left = t_end - time.monotonic()
         if left <= 0:
             return "unknown", None
-        s, cex = solve_disjunct(net, query, lo, hi, k, options, left)
+        s, cex = solve_disjunct(net, query, lo, hi, k, options, left, known=known)
         if s == "violated":
             return s, cex
         if s != "holds":

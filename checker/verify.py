@@ -119,10 +119,10 @@ def _leaf_solver(network: Network, options: VerifyOptions, deadline: float):
     from checker.milp import solve_leaf
 
     def for_query(q):
-        def leaf(lo, hi, pending):
+        def leaf(lo, hi, pending, known=None):
             limit = min(options.milp_time_limit_s, max(deadline - time.monotonic(), 0.0))
             if limit <= 0.0:
                 return "unknown", None
-            return solve_leaf(network, q, lo, hi, pending, options, limit)
+            return solve_leaf(network, q, lo, hi, pending, options, limit, known)
         return leaf
     return for_query

@@ -54,3 +54,24 @@ def test_killed_after_time_limit(tmp_path):
     assert time.monotonic() - t0 < 5.0
     assert res["status"] in ("Time limit reached", "killed", "Optimal",
                              "Target for objective reached", "Infeasible")
+
+
+@pytest.mark.solver
+def test_leaf_milp_with_parent_bounds_agrees(tmp_path):
+    """Bounds of a box containing the leaf (as branch and bound passes them) give the same
+    answers as the leaf's own bounds, and never a 'holds' that the grid contradicts."""
+    from checker.spec import Query
+    for seed in range(6):
+        net, spec = random_case(tmp_path, 40 + seed, n_in=2, widths=(10, 10), n_out=2)
+        q = spec.queries[0]
+        box = q.input_box
+        parent = crown_pre(net, box[None, :, 0], box[None, :, 1])
+        mid = box.mean(axis=1)
+        lo, hi = box[:, 0], np.array([mid[0], box[1, 1]])
+        for k in range(len(q.disjuncts)):
+            a = solve_disjunct(net, q, lo, hi, k, OPTS, 10.0, isolate=False, known=parent)
+            b = solve_disjunct(net, q, lo, hi, k, OPTS, 10.0, isolate=False)
+            assert a[0] == b[0]
+            if a[0] == "holds":
+                sub = Query(np.stack([lo, hi], axis=1), (q.disjuncts[k],))
+                assert grid_min_margin(net, sub, 101) > 0.0
