@@ -3,7 +3,8 @@
 Runs ``reach run`` as a subprocess (the whole process tree is what a user waits for) on
 ``REACH_BENCH_CELLS`` cells (default ``all`` = 16384; a slice such as ``512`` picks that many
 cells spread evenly over the grid and the full-grid time is extrapolated linearly, said so in
-the table) with ``REACH_BENCH_WORKERS`` workers (default 2). Peak memory is the largest sum of
+the table) with ``REACH_BENCH_WORKERS`` workers (default 2), once per γ rule in ``REACH_BENCH_RULES`` (default
+``uniform,escape``: the paper's rule and ours, one column each). Peak memory is the largest sum of
 RSS over the CLI process and its workers, sampled every 0.1 s from /proc, and also the largest
 single process (``getrusage(RUSAGE_CHILDREN)``).
 
@@ -75,25 +76,18 @@ def _cells_spec(n_cells: str) -> tuple[str, int]:
     return ",".join(map(str, ids)), len(ids)
 
 
-def run() -> str:
-    """The Markdown section of BENCHMARKS.md."""
-    from checker.io.onnx_graph import load_network
-    from reach.algorithms.network_eval import macs_per_evaluation
+def _measure(spec: str, n: int, workers: int, rule: str) -> dict:
+    """One `reach run` subprocess over ``spec`` with γ rule ``rule``: its whole-tree figures."""
     from reach.pipeline import summarize
 
-    if not PAPER_ONNX.exists():
-        return "## reach pipeline (∞ Hz)\n\nskipped: ../shared/taxinet/AllInOne.onnx not present\n"
-    spec, n = _cells_spec(os.environ.get("REACH_BENCH_CELLS", "all"))
-    workers = int(os.environ.get("REACH_BENCH_WORKERS", "2"))
-    macs = macs_per_evaluation(load_network(str(PAPER_ONNX)))
-    rate = _matmul_macs_per_cpu_s()
-    cores = min(workers, os.cpu_count() or 1)
     with tempfile.TemporaryDirectory() as tmp:
         out = os.path.join(tmp, "run")
         cmd = [sys.executable, "-m", "reach.cli", "run", "--network", str(PAPER_ONNX), "--out",
-               out, "--cells", spec, "--workers", str(workers), "--no-progress"]
+               out, "--cells", spec, "--workers", str(workers), "--gamma-growth", rule,
+               "--no-progress"]
         before = resource.getrusage(resource.RUSAGE_CHILDREN)
         cpu0 = before.ru_utime + before.ru_stime
+        load = os.getloadavg()[0]
         t0 = time.perf_counter()
         proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                                 text=True)
@@ -106,29 +100,30 @@ def run() -> str:
         if proc.returncode != 0:
             raise RuntimeError(f"reach run failed ({proc.returncode}): {stderr.strip()[-2000:]}")
         usage = resource.getrusage(resource.RUSAGE_CHILDREN)
-        single = usage.ru_maxrss * 1024
-        cpu = usage.ru_utime + usage.ru_stime - cpu0
-        s = summarize(out)
+        return {"wall": wall, "cpu": usage.ru_utime + usage.ru_stime - cpu0, "peak": peak,
+                "single": usage.ru_maxrss * 1024, "summary": summarize(out),
+                "stdout": stdout.strip(), "load": load}
+
+
+def _rows(m: dict, n: int, workers: int, cores: int, macs: int, rate: float) -> list[tuple]:
+    s, wall, cpu = m["summary"], m["wall"], m["cpu"]
     evals = s["evaluations"]
     floor_cpu = evals * macs / rate
     floor = floor_cpu / cores
     full = wall * 16384 / n
     rows = [
-        ("cells run", f"{n}" + ("" if n == 16384 else " (evenly spread slice; full grid extrapolated)")),
-        ("workers", str(workers)),
+        ("load average at start", f"{m['load']:.1f}"),
         ("wall time", f"{wall:.1f} s"),
         ("full-grid wall time" + (" (extrapolated)" if n != 16384 else ""),
          f"{full:.0f} s = {full / 60:.1f} min (target <= 30 min)"),
         ("CPU time, all processes (user + sys)", f"{cpu:.1f} s ({cpu / n * 1000:.0f} ms per cell)"),
         ("full-grid estimate on 2 idle cores (CPU time / 2)",
          f"{cpu * 16384 / n / 2:.0f} s = {cpu * 16384 / n / 120:.1f} min"),
-        ("peak memory, process tree", f"{peak / 2**30:.2f} GiB (target <= 4 GB)"),
-        ("peak memory, largest process", f"{single / 2**30:.2f} GiB"),
+        ("peak memory, process tree", f"{m['peak'] / 2**30:.2f} GiB (target <= 4 GB)"),
+        ("peak memory, largest process", f"{m['single'] / 2**30:.2f} GiB"),
         ("network evaluations", f"{evals:,} ({evals / n:,.0f} per cell)"),
-        ("multiply-adds per evaluation", f"{macs:,}"),
-        ("float32 matmul rate, one core", f"{rate / 1e9:.1f} GMAC per CPU-second"),
         ("network-evaluation floor", f"{floor_cpu:.1f} CPU-s = {floor:.1f} s on {cores} cores"),
-        ("wall / floor", f"{wall / floor:.2f} (target <= 2; inflated by other jobs)"),
+        ("wall / floor", f"{wall / floor:.2f} (target <= 2)"),
         ("CPU time / CPU floor", f"{cpu / floor_cpu:.2f}"),
         ("unresolved cells", str(s["unresolved"])),
     ]
@@ -136,13 +131,39 @@ def run() -> str:
         rows.append(("P1 safe cells", f"{s['p1']['safe_percent']:.2f} % (paper: 84 %)"))
         p2 = s["p2"]
         rows.append(("P2", (f"converged at step {p2['converged_step']}" if p2["converged"]
-                            else "not converged") + f", cells per step {p2['cells_per_step']}"))
-    table = "\n".join(f"| {a} | {b} |" for a, b in rows)
+                            else "not converged") + f" ({p2['cells_per_step'][-1]} cells)"))
+    return rows
+
+
+def run() -> str:
+    """The Markdown section of BENCHMARKS.md: one column per γ rule (REACH_BENCH_RULES)."""
+    from checker.io.onnx_graph import load_network
+    from reach.algorithms.network_eval import macs_per_evaluation
+
+    if not PAPER_ONNX.exists():
+        return "## reach pipeline (∞ Hz)\n\nskipped: ../shared/taxinet/AllInOne.onnx not present\n"
+    spec, n = _cells_spec(os.environ.get("REACH_BENCH_CELLS", "all"))
+    workers = int(os.environ.get("REACH_BENCH_WORKERS", "2"))
+    rules = os.environ.get("REACH_BENCH_RULES", "uniform,escape").split(",")
+    macs = macs_per_evaluation(load_network(str(PAPER_ONNX)))
+    rate = _matmul_macs_per_cpu_s()
+    cores = min(workers, os.cpu_count() or 1)
+    measured = {rule: _measure(spec, n, workers, rule) for rule in rules}
+    table = {rule: _rows(m, n, workers, cores, macs, rate) for rule, m in measured.items()}
+    names = [name for name, _ in table[rules[0]]]
+    head = "| figure | " + " | ".join(f"`--gamma-growth {r}`" for r in rules) + " |"
+    lines = [head, "|---" * (len(rules) + 1) + "|"]
+    for i, name in enumerate(names):
+        lines.append(f"| {name} | " + " | ".join(table[r][i][1] for r in rules) + " |")
+    said = "; ".join(f"{r}: `{m['stdout']}`" for r, m in measured.items())
+    scope = ("all 16384 cells" if n == 16384 else
+             f"{n} cells spread evenly over the grid (full grid extrapolated)")
     return ("## reach pipeline (∞ Hz, AllInOne.onnx)\n\n"
-            f"`reach run --network ../shared/taxinet/AllInOne.onnx --workers {workers}` as a "
-            "subprocess; the machine is shared, so times are noisy (load average at start: "
-            f"{os.getloadavg()[0]:.1f}).\n\n| figure | value |\n|---|---|\n{table}\n\n"
-            f"CLI said: `{stdout.strip()}`\n")
+            f"`reach run --network ../shared/taxinet/AllInOne.onnx --workers {workers} "
+            f"--gamma-growth RULE` as a subprocess on {scope}; {macs:,} multiply-adds per "
+            f"evaluation, float32 matmul rate {rate / 1e9:.1f} GMAC per CPU-second of one core "
+            "(measured in the same command). The machine is shared, so wall times are noisy; "
+            "CPU time is not.\n\n" + "\n".join(lines) + f"\n\nCLI said: {said}\n")
 
 
 if __name__ == "__main__":
