@@ -41,6 +41,8 @@ from checker.spec import Query
 
 __all__ = ["BabOutcome", "branch_and_bound", "row_margins"]
 
+_ASPECT = 8.0        # a box is never split along a dimension 8x thinner (relative) than its widest
+
 
 @dataclass
 class BabOutcome:
@@ -243,12 +245,18 @@ def _expand(net, lo, hi, lb, marg, pend, depth, dims, pre, ax, ay, b, owner, nd,
         score = _gap(slb, marg[rep], cpend, owner, nd).reshape(bsz, d, 2).sum(axis=2)
     best = np.argmax(score, axis=1)
     # One-step lookahead is greedy: where no trial closes >= 10 % of the parent's gap, split
-    # the candidate that is widest relative to the query box (longest-edge rule, which makes
-    # every box shrink in every dimension and so guarantees convergence).
+    # the candidate that is widest relative to the query box (longest-edge rule). A relative
+    # gain alone can go on forever (a gap that shrinks by 10 % per split of one thin dimension
+    # converges to a positive limit, seen on a paper cell: p and theta split to 1e-16 while a
+    # latent stayed at 1/4), so a dimension is split only while its relative width is at least
+    # 1/8 of the box's widest: every box then shrinks in every dimension, which guarantees
+    # convergence.
     parent = 2.0 * _gap(lb, marg, pend, owner, nd)
     stuck = (score.max(axis=1) - parent[:, None].ravel()) < 0.1 * np.abs(parent)
-    rel = np.take_along_axis((hi - lo) / root_width, dims, axis=1)
-    best = np.where(stuck, np.argmax(rel, axis=1), best)
+    rel_all = (hi - lo) / root_width
+    rel = np.take_along_axis(rel_all, dims, axis=1)
+    thin = rel[np.arange(bsz), best] < rel_all.max(axis=1) / _ASPECT
+    best = np.where(stuck | thin, np.argmax(rel, axis=1), best)
     pick = ((np.arange(bsz)[:, None] * d + best[:, None]) * 2 + np.arange(2)[None]).ravel()
     if options.split_score != "full" and d > 1:
         clo, chi = clo.reshape(-1, n)[pick], chi.reshape(-1, n)[pick]

@@ -1,0 +1,51 @@
+"""Branch and bound's split rule: boxes shrink in every dimension; both scorings agree."""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+
+import checker.bab as bab
+from checker.options import VerifyOptions
+from checker.spec import Verdict
+from checker.verify import verify
+from tests.checker.nets import grid_min_margin, random_case
+
+
+@pytest.mark.parametrize("score", ["full", "cheap"])
+def test_split_boxes_keep_bounded_aspect_ratio(tmp_path, monkeypatch, score):
+    """Every box produced has min relative width >= max relative width / (2 * _ASPECT)."""
+    worst = []
+    orig = bab._expand
+
+    def spy(net, lo, hi, *rest):
+        out = orig(net, lo, hi, *rest)
+        root = rest[-1]
+        rel = (out[1] - out[0]) / root
+        worst.append(float((rel.min(axis=1) / rel.max(axis=1)).min()))
+        return out
+
+    monkeypatch.setattr(bab, "_expand", spy)
+    opts = VerifyOptions(timeout_s=20.0, split_score=score, milp_depth=60, falsify_samples=0,
+                         pgd_steps=0)
+    for seed in range(6):
+        net, spec = random_case(tmp_path, 300 + seed, n_in=4, widths=(16, 16), n_out=1)
+        bab.branch_and_bound(net, spec.queries[0], opts, time.monotonic() + 3.0)
+    assert worst and min(worst) >= 1.0 / (2.0 * bab._ASPECT) - 1e-12
+
+
+@pytest.mark.parametrize("seed", range(10))
+def test_cheap_and_full_scoring_agree_with_grid(tmp_path, seed):
+    """Both split scorings give the same decided verdicts; no 'unsat' against a dense grid."""
+    net, spec = random_case(tmp_path, 900 + seed, n_in=2, widths=(12, 12), n_out=2)
+    verdicts = {}
+    for score in ("full", "cheap"):
+        res = verify(net, spec, VerifyOptions(timeout_s=20.0, split_score=score))
+        verdicts[score] = res.verdict
+    grid = grid_min_margin(net, spec.queries[0], 201)
+    for v in verdicts.values():
+        if v == Verdict.HOLDS:
+            assert grid > 0.0
+    decided = {v for v in verdicts.values() if v in (Verdict.HOLDS, Verdict.VIOLATED)}
+    assert len(decided) <= 1
