@@ -138,6 +138,8 @@ def run_row(run: LoadedRun) -> RunRow:
         f"{run.hz:g} Hz"
     mode = run.meta.get("control_bounds_mode")
     cb = "-" if mode is None else ("sound" if mode == "sound" else "sampled (unsound)")
+    if math.isinf(run.hz):          # the γ rule decides much of the ∞ Hz result: say which
+        label += f" (γ {run.meta.get('options', {}).get('gamma_growth', 'uniform')})"
     period = 1.0 if math.isinf(run.hz) else 1.0 / run.hz
     if "wall_seconds" in run.meta:
         wall, kind = float(run.meta["wall_seconds"]), "wall"
