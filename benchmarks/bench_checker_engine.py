@@ -54,27 +54,65 @@ def _linearizenn(options) -> tuple[list[str], dict]:
     return rows, summary
 
 
-def _cells(options) -> list[str]:
-    from checker.conformance import ConformanceQuery, check, slope_in_network_units
-    from checker.io.onnx_graph import load_network
+def _sampled_extremes(net, q, rng) -> tuple[float, float]:
+    """Smallest and largest residual N(x) - (a.x + b) found over the box: 200k uniform samples,
+    then 200 sign-gradient steps from the 64 most extreme (a falsifier's view of how tight each
+    side of U is: U_lb - min and max - U_ub; not a bound)."""
+    from checker.falsify import _vjp
 
-    net = load_network(str(SHARED / "taxinet" / "AllInOne.onnx"))
+    lo, hi = q.input_box[:, 0], q.input_box[:, 1]
+    out = []
+    for sgn in (1.0, -1.0):
+        x = lo + rng.random((200_000, len(lo))) * (hi - lo)
+        r = sgn * q.residual(x, net.evaluate(x))
+        best = float(r.min())
+        cur = x[np.argsort(r)[:64]]
+        for t in range(200):
+            vals = net.evaluate_all(cur)
+            v = np.zeros((len(cur), net.n_outputs))
+            v[:, q.output] = 1.0
+            g = sgn * (_vjp(net, vals, v) - q.slope)
+            cur = np.clip(cur - (hi - lo) * (0.05 * (1 - t / 200) + 0.001) * np.sign(g), lo, hi)
+            best = min(best, float((sgn * q.residual(cur, net.evaluate(cur))).min()))
+        out.append(sgn * best)
+    return out[0], out[1]
+
+
+def paper_queries() -> list[tuple[str, object]]:
+    """(cell key, ConformanceQuery with the paper's sampled U) for each cell of paper_cells.json."""
+    from checker.conformance import ConformanceQuery, slope_in_network_units
+
     out = []
     for key, c in json.loads((SHARED / "taxinet" / "paper_cells.json").read_text()).items():
         box = np.array([[-0.8, 0.8], [-0.8, 0.8], np.array(c["gamma_p_m"]) / SCALE[2],
                         np.array(c["gamma_theta_deg"]) / SCALE[3]])
         slope = slope_in_network_units([0.0, 0.0] + list(c["slope_deg_per_m_and_deg_per_deg"]),
                                        SCALE)
-        q = ConformanceQuery(box, slope, c["intercept_deg"], tuple(c["U_deg"]))
+        out.append((key, ConformanceQuery(box, slope, c["intercept_deg"], tuple(c["U_deg"]))))
+    return out
+
+
+def _cells(options) -> list[str]:
+    from checker.conformance import check
+    from checker.io.onnx_graph import load_network
+
+    net = load_network(str(SHARED / "taxinet" / "AllInOne.onnx"))
+    rng = np.random.default_rng(1)
+    out = []
+    for key, q in paper_queries():
+        c0 = sum(os.times()[:4])             # CPU of this process and its (MILP) children
         res = check(net, q, options)
+        cpu = sum(os.times()[:4]) - c0
+        rmin, rmax = _sampled_extremes(net, q, rng)
+        lo_u, hi_u = q.residual_bounds
         cells = []
-        for side in ("lower", "upper"):
+        for side, slack in (("lower", rmin - lo_u), ("upper", hi_u - rmax)):
             r = res.sides[side]
             resid = res.residual_at_counterexample(q, side)
             extra = f", residual {resid:.3f}" if resid is not None else ""
-            cells.append(f"{r.verdict.value} ({r.seconds:.1f} s{extra})")
-        out.append(f"| {key} | [{c['U_deg'][0]:.3f}, {c['U_deg'][1]:.3f}] | {cells[0]} | "
-                   f"{cells[1]} |")
+            cells.append(f"{r.verdict.value} ({r.seconds:.1f} s{extra}) | {slack:+.4f}")
+        out.append(f"| {key} | [{lo_u:.3f}, {hi_u:.3f}] | {cells[0]} | {cells[1]} | "
+                   f"{cpu:.1f} |")
     return out
 
 
@@ -99,8 +137,11 @@ def run() -> str:
         *rows,
     ]
     if (SHARED / "taxinet" / "paper_cells.json").exists():
-        text += ["", "Paper cells, sampled U checked over gamma (timeout 20 s per side):", "",
-                 "| cell | U (deg) | lower side | upper side |", "|---|---|---|---|",
+        text += ["", "Paper cells, sampled U checked over gamma (timeout 20 s per side). Slack = "
+                 "how far the most extreme residual that sampling + gradient steps found lies "
+                 "inside U (negative: U is broken there; small: a tight side):", "",
+                 "| cell | U (deg) | lower side | lower slack | upper side | upper slack | "
+                 "CPU s (both) |", "|---|---|---|---|---|---|---|",
                  *_cells(VerifyOptions(timeout_s=20.0))]
     return "\n".join(text) + "\n"
 

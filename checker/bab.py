@@ -6,18 +6,24 @@ A query holds on a box when every disjunct has a row whose CROWN (or alpha-CROWN
 all rows of that disjunct. Boxes that are not decided are split in half along the dimension whose
 two halves leave the least total gap (trial splits; candidates are all dimensions up to
 ``split_trials``, else the ``split_trials`` largest ``|slope_j| * width_j``, the "smear" estimate
-of Wang et al. 2018). ``split_score='full'`` (default) bounds both halves of every candidate with
-CROWN in one batch and keeps the best pair (no bound is computed twice); ``'cheap'`` scores the
-trial halves with the parent's ReLU bounds intersected with IBP and one backward pass, and
-computes CROWN only for the two halves kept (about 4x less work per split on 4-input networks,
-but a weaker choice: on linearizenn prop_120_30 it needed 95 leaf MILPs and ~55 s, and the 60
-instances twice the CPU time of 'full'). Slope-times-width alone misleads on these networks: the
-narrow p/theta inputs have large but *linear* effects that CROWN already captures exactly.
-Disjuncts refuted on a box stay refuted on its children, so each box carries its pending set;
-its ReLU bounds are passed down and intersected into the children's. Each undecided box also yields
-two candidate points (centre and the minimiser of the linear bound) that are handed to the
-onnxruntime check; a box split ``milp_depth`` times with at most ``milp_max_unstable`` unstable
-ReLUs goes to the complete leaf solver (MILP); wider leaves are split further.
+of Wang et al. 2018). ``split_score='full'`` bounds both halves of every candidate with CROWN in
+one batch and keeps the best pair; ``'cheap'`` scores the trial halves with bounds that need no
+CROWN rows (IBP intersected with the parent's ReLU bounds and with the parent's linear bounds
+concretized on the half), and computes CROWN only for the kept halves that these cheap bounds
+do not already refute; ``'hybrid'`` (default) scores boxes shallower than ``split_full_depth``
+in full (there the choice matters most and boxes are few) and the rest cheaply. Measured on the
+paper's conformance sides (hard ones, 40 s each, this machine): hybrid proved 30_30 upper in
+17 s CPU and 50_50 lower in 17 s, where full needed 24-25 s; on the 60 linearizenn instances
+hybrid and full cost the same (~11 s in one process) and cheap alone ~40 % more. Slope-times-
+width alone misleads on these networks: the narrow p/theta inputs have large but *linear*
+effects that CROWN already captures exactly. A greedy gain can also stall (10 % of an ever
+smaller gap per split of one thin dimension), so a dimension is split only while its relative
+width is at least 1/``_ASPECT`` of the box's widest. Disjuncts refuted on a box stay refuted on
+its children, so each box carries its pending set; its ReLU bounds and linear bounds are passed
+down and intersected into the children's. Each undecided box also yields two candidate points
+(centre and the minimiser of the linear bound) that are handed to the onnxruntime check; a box
+split ``milp_depth`` times with at most ``milp_max_unstable`` unstable ReLUs goes to the
+complete leaf solver (MILP, given the box's bounds); wider leaves are split further.
 
 Soundness: a box is discarded only when every disjunct is refuted with the margin above, and
 the union of the children is the parent box (split at the midpoint, both halves closed).
@@ -179,8 +185,8 @@ def branch_and_bound(net: Network, query: Query, options: VerifyOptions, deadlin
                                                                 depth))
         pre = _take(pre, sel)
         dims = _candidate_dims(lo, hi, a0, lb, marg, pend, owner, options.split_trials)
-        per = max(1, options.bab_batch // (2 * (dims.shape[1] if options.split_score == "full"
-                                                  else 1)))
+        full = _full_scoring(options, depth)
+        per = max(1, options.bab_batch // (2 * (dims.shape[1] if full.any() else 1)))
         if len(lo) > per:                     # expand at most ``per`` boxes per round
             rest = np.arange(per, len(lo))
             stack.append(tuple(v[per:] for v in (lo, hi, a0, lb, marg, pend, depth))
@@ -189,9 +195,24 @@ def branch_and_bound(net: Network, query: Query, options: VerifyOptions, deadlin
             lo, hi, a0, lb, marg, pend, depth, dims = (v[:per] for v in (lo, hi, a0, lb, marg,
                                                                          pend, depth, dims))
             pre = _take(pre, head)
-        stack.append(_expand(net, lo, hi, lb, marg, pend, depth, dims, pre, ax, ay, b, owner, nd,
-                             options, stats, root_width))
+        full = full[:per]
+        for group in (full, ~full):           # shallow boxes: full scoring; deeper: cheap
+            if not group.any():
+                continue
+            children = _expand(net, lo[group], hi[group], lb[group], marg[group], pend[group],
+                               depth[group], dims[group], _take(pre, group), ax, ay, b, owner,
+                               nd, options, stats, root_width, "full" if group is full else
+                               "cheap")
+            if children is not None:
+                stack.append(children)
     return BabOutcome("undecided" if undecided else "holds", stats=stats)
+
+
+def _full_scoring(options: VerifyOptions, depth: np.ndarray) -> np.ndarray:
+    """Per box: score its trial splits with full CROWN (else cheaply)?"""
+    if options.split_score == "hybrid":
+        return depth < options.split_full_depth
+    return np.full(len(depth), options.split_score == "full")
 
 
 def _volume(lo, hi, root_width) -> float:
@@ -219,20 +240,22 @@ def _take(pre: Bounds, idx) -> Bounds:
 
 
 def _expand(net, lo, hi, lb, marg, pend, depth, dims, pre, ax, ay, b, owner, nd, options, stats,
-            root_width):
+            root_width, mode):
     """Split each box along the candidate dim whose two halves leave the least gap.
 
     split_score 'full': both halves of every candidate are bounded with full CROWN and the best
     pair is kept. 'cheap': candidates are scored with the parent's ReLU bounds intersected with
-    IBP (no CROWN rows), and only the chosen halves get full bounds. The score only picks the
-    dimension; every kept child's bounds are the full ones, so soundness does not depend on it.
+    IBP and the parent's lines (no CROWN rows), and only the chosen halves that these cheap
+    bounds do not already refute get full bounds. The score only picks the dimension; a box is
+    closed only by valid bounds (cheap or full), so soundness does not depend on it. Returns
+    the open children (None when every child is closed).
     """
     bsz, d = dims.shape
     n = lo.shape[1]
     clo, chi = _halves(lo, hi, dims)
     rep = np.repeat(np.arange(bsz), 2 * d)            # child -> parent index
     cpend = pend[rep]
-    if options.split_score == "full" or d == 1:
+    if mode == "full" or d == 1:
         clb, ca0, cmarg, cp, cpre = _bound(net, clo.reshape(-1, n), chi.reshape(-1, n), ax, ay,
                                            b, owner, nd, cpend, options, stats,
                                            _take(pre, rep), lb[rep])
@@ -258,11 +281,24 @@ def _expand(net, lo, hi, lb, marg, pend, depth, dims, pre, ax, ay, b, owner, nd,
     thin = rel[np.arange(bsz), best] < rel_all.max(axis=1) / _ASPECT
     best = np.where(stuck | thin, np.argmax(rel, axis=1), best)
     pick = ((np.arange(bsz)[:, None] * d + best[:, None]) * 2 + np.arange(2)[None]).ravel()
-    if options.split_score != "full" and d > 1:
+    if mode != "full" and d > 1:
         clo, chi = clo.reshape(-1, n)[pick], chi.reshape(-1, n)[pick]
-        clb, ca0, cmarg, cp, cpre = _bound(net, clo, chi, ax, ay, b, owner, nd, cpend[pick],
-                                           options, stats, _take(pre, rep[pick]), lb[rep[pick]])
-        return clo, chi, ca0, clb, cmarg, cp, np.repeat(depth + 1, 2), cpre
+        # A kept half that its cheap bound already refutes needs no CROWN rows: the cheap
+        # pre-activation bounds are valid (IBP, parent's bounds and lines), so are the lower
+        # bound and the float32 margin computed from them.
+        cheap = bnd.subset(pick)
+        cpend_k = cpend[pick] & ~_refuted(slb[pick], row_margins(net, cheap, ax, ay,
+                                                                 options.float_safety),
+                                          owner, nd)
+        open_ = cpend_k.any(axis=1)
+        stats["volume_closed"] += _volume(clo[~open_], chi[~open_], root_width)
+        stats["closed_cheap"] = stats.get("closed_cheap", 0) + int((~open_).sum())
+        if not open_.any():
+            return None
+        clo, chi, src = clo[open_], chi[open_], rep[pick][open_]
+        clb, ca0, cmarg, cp, cpre = _bound(net, clo, chi, ax, ay, b, owner, nd, cpend_k[open_],
+                                           options, stats, _take(pre, src), lb[src])
+        return clo, chi, ca0, clb, cmarg, cp, np.repeat(depth + 1, 2)[open_], cpre
     return (clo.reshape(-1, n)[pick], chi.reshape(-1, n)[pick], ca0[pick], clb[pick],
             cmarg[pick], cp[pick], np.repeat(depth + 1, 2), _take(cpre, pick))
 

@@ -34,12 +34,20 @@ class VerifyOptions:
     bab_batch: int = _opt(128, "boxes bounded together in one branch-and-bound step")
     split_trials: int = _opt(8, "input dimensions tried per split (bound both halves of each, "
                                 "keep the best); the widest-gain ones when there are more")
-    split_score: str = _opt("full", "how trial splits are scored: 'full' (CROWN on both halves "
-                                     "of every candidate) or 'cheap' (parent ReLU bounds + IBP, "
-                                     "full CROWN only on the halves kept)")
+    split_score: str = _opt("hybrid", "how trial splits are scored: 'full' (CROWN on both "
+                                       "halves of every candidate), 'cheap' (parent ReLU bounds "
+                                       "and lines + IBP, full CROWN only on the halves kept and "
+                                       "not already refuted) or 'hybrid' (full while a box is "
+                                       "shallower than split_full_depth, then cheap)")
+    split_full_depth: int = _opt(8, "with split_score 'hybrid': boxes split fewer times than "
+                                    "this are scored 'full'")
     bab_max_boxes: int = _opt(2_000_000, "give up (UNKNOWN) after bounding this many boxes")
-    milp_depth: int = _opt(18, "an undecided box split this many times goes to the MILP ...")
-    milp_max_unstable: int = _opt(48, "... and has at most this many unstable ReLUs (else it is "
+    # On the paper's conformance sides a leaf MILP (0.1-0.3 s) costs as much as ~100-300 boxes,
+    # and at depth 18-24 splitting on closed the subtrees sooner (measured: 30_30 upper 17 s
+    # without MILP, 30 s with it at depth 24); the MILP stays as the complete fallback for boxes
+    # that splitting does not close.
+    milp_depth: int = _opt(40, "an undecided box split this many times goes to the MILP ...")
+    milp_max_unstable: int = _opt(32, "... and has at most this many unstable ReLUs (else it is "
                                       "split further)")
     milp_time_limit_s: float = _opt(20.0, "time limit of one leaf MILP (killed if ignored)")
     float_safety: float = _opt(4.0, "factor on the derived float32 rounding bound that an "
@@ -54,13 +62,13 @@ class VerifyOptions:
             v = getattr(self, name)
             if not isinstance(v, (int, float)) or not v > 0:
                 raise bad(name, "a number > 0")
-        if self.split_score not in ("full", "cheap"):
-            raise bad("split_score", "'full' or 'cheap'")
+        if self.split_score not in ("full", "cheap", "hybrid"):
+            raise bad("split_score", "'full', 'cheap' or 'hybrid'")
         if self.device not in ("cpu", "cuda"):
             raise bad("device", "'cpu' or 'cuda'")
         for name, lo in (("seed", 0), ("falsify_samples", 0), ("pgd_steps", 0),
                          ("pgd_restarts", 1), ("alpha_steps", 0), ("bab_batch", 1),
-                         ("split_trials", 1),
+                         ("split_trials", 1), ("split_full_depth", 0),
                          ("bab_max_boxes", 1), ("milp_depth", 1), ("milp_max_unstable", 0)):
             v = getattr(self, name)
             if not isinstance(v, int) or isinstance(v, bool) or v < lo:

@@ -21,7 +21,9 @@ def test_split_boxes_keep_bounded_aspect_ratio(tmp_path, monkeypatch, score):
 
     def spy(net, lo, hi, *rest):
         out = orig(net, lo, hi, *rest)
-        root = rest[-1]
+        if out is None:                   # every child closed by its cheap bound
+            return out
+        root = rest[-2]                   # (..., root_width, mode)
         rel = (out[1] - out[0]) / root
         worst.append(float((rel.min(axis=1) / rel.max(axis=1)).min()))
         return out
