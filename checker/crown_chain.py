@@ -44,6 +44,20 @@ def _padded(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return np.where(valid, order, 0), valid
 
 
+def _padded_split(up_s: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
+    """Like :func:`_padded` for the non-dead columns (up_s > 0) of a ReLU, ordered unstable
+    (0 < up_s < 1) first; also the largest unstable count U, so that every unstable column of
+    every box lies in the first U padded columns."""
+    alive = up_s > 0.0
+    unst = alive & (up_s < 1.0)
+    cnt = alive.sum(axis=1)
+    width = max(int(cnt.max()), 1)
+    key = np.where(unst, 0, np.where(alive, 1, 2))
+    order = np.argsort(key, axis=1, kind="stable")[:, :width]
+    valid = np.arange(width)[None, :] < cnt[:, None]
+    return np.where(valid, order, 0), valid, int(unst.sum(axis=1).max())
+
+
 def _gather(v: np.ndarray, idx: np.ndarray, valid: np.ndarray) -> np.ndarray:
     """v[b, idx[b, c]] with padded entries set to 0."""
     return np.where(valid, np.take_along_axis(v, idx, axis=1), 0.0)
@@ -81,11 +95,11 @@ def _group(net, p, l, u, unst, relax, lo, hi, g, lin=None):
     """Bounds of the unstable neurons of node p for boxes g (in place in l, u)."""
     bsz = g.size
     rows, rvalid = _padded(unst[g])                               # (G, R)
-    cols, cvalid, slopes = {}, {}, {}
+    cols, cvalid, slopes, n_unst = {}, {}, {}, {}
     for k in range(p - 1, 0, -1):
         if isinstance(net.nodes[k], Relu):
             lo_s, up_s, up_t = (v[g] for v in relax[k][:3])
-            cols[k], cvalid[k] = _padded(up_s > 0.0)
+            cols[k], cvalid[k], n_unst[k] = _padded_split(up_s)
             slopes[k] = tuple(_gather(v, cols[k], cvalid[k]) for v in (lo_s, up_s, up_t))
     node = net.nodes[p]
     q = node.parents[0]                                            # a ReLU (p > 1)
@@ -96,12 +110,18 @@ def _group(net, p, l, u, unst, relax, lo, hi, g, lin=None):
     k = q
     while True:
         lo_s, up_s, up_t = slopes[k]
-        pos = np.maximum(a, 0.0)
-        nxt = a * up_s[:, None, :] + pos * (lo_s - up_s)[:, None, :]
-        const = const + np.einsum("brc,bc->br", a - pos, up_t)
+        # stable (active) columns: lower = upper slope 1, intercept 0, so the sign split is
+        # needed only on the first n_unst[k] padded columns, where every unstable one lies
+        nxt = a * up_s[:, None, :]
+        nu = n_unst[k]
+        if nu:
+            au = a[..., :nu]
+            pos = np.maximum(au, 0.0)
+            nxt[..., :nu] += pos * (lo_s[:, :nu] - up_s[:, :nu])[:, None, :]
+            const = const + np.matmul(au - pos, up_t[:, :nu, None])[..., 0]
         aff = net.nodes[k - 1]                                     # affine feeding ReLU k
-        const = const + np.einsum("brc,bc->br", nxt, _gather(
-            np.broadcast_to(aff.bias, (bsz, aff.size)), cols[k], cvalid[k]))
+        bias_k = _gather(np.broadcast_to(aff.bias, (bsz, aff.size)), cols[k], cvalid[k])
+        const = const + np.matmul(nxt, bias_k[:, :, None])[..., 0]
         wk = aff.weights[0]
         if k - 1 == 1:                                             # reads the input
             a = np.matmul(nxt, wk[cols[k]])                        # (G, 2R, n)
