@@ -262,9 +262,9 @@ def _crown_rows(net: Network, p: int, l, u, relax: dict, lo, hi):
 def _lin_concretize(lin: tuple, lo: np.ndarray, hi: np.ndarray):
     """(min of the lower line, max of the upper line) of lin = (al, cl, au, cu) over each box."""
     al, cl, au, cu = lin
-    c, r = 0.5 * (lo + hi), 0.5 * (hi - lo)
-    lmin = cl + np.einsum("bsn,bn->bs", al, c) - np.einsum("bsn,bn->bs", np.abs(al), r)
-    umax = cu + np.einsum("bsn,bn->bs", au, c) + np.einsum("bsn,bn->bs", np.abs(au), r)
+    c, r = (0.5 * (lo + hi))[:, :, None], (0.5 * (hi - lo))[:, :, None]
+    lmin = cl + np.matmul(al, c)[..., 0] - np.matmul(np.abs(al), r)[..., 0]
+    umax = cu + np.matmul(au, c)[..., 0] + np.matmul(np.abs(au), r)[..., 0]
     return lmin, umax
 
 
@@ -303,7 +303,8 @@ def crown_pre(net: Network, lo: np.ndarray, hi: np.ndarray, known: dict | None =
         lk = None
         if lin is not None and deep:
             if known_lin is not None and k in known_lin:
-                lk = tuple(np.array(v) for v in known_lin[k])
+                # copied only where CROWN rows will overwrite lines in place
+                lk = tuple(np.array(v) if tighten else v for v in known_lin[k])
                 lmin, umax = _lin_concretize(lk, lo, hi)
                 l, u = np.maximum(l, lmin), np.minimum(u, umax)
             else:
