@@ -118,9 +118,10 @@ def _bound(net, lo, hi, ax, ay, b, owner, nd, pend, options, stats, known=None, 
     (its parent), intersected in (its ReLU bounds, and its linear ones concretized on the box).
     """
     stats["boxes"] += len(lo)
-    bnd = crown_pre(net, lo, hi, None if known is None else known.pre,
-                    known_lin=None if known is None else known.lin)
-    lb, a0 = linear_lower(net, bnd, ax, ay, -b)
+    pre_fn, lower_fn = _engine(options)
+    bnd = pre_fn(net, lo, hi, None if known is None else known.pre,
+                 known_lin=None if known is None else known.lin)
+    lb, a0 = lower_fn(net, bnd, ax, ay, -b)
     if lb_known is not None:
         lb = np.maximum(lb, lb_known)
     marg = row_margins(net, bnd, ax, ay, options.float_safety)
@@ -208,6 +209,19 @@ def branch_and_bound(net: Network, query: Query, options: VerifyOptions, deadlin
     return BabOutcome("undecided" if undecided else "holds", stats=stats)
 
 
+def _engine(options: VerifyOptions):
+    """(crown_pre, linear_lower) of the bound engine for options.device: numpy on 'cpu',
+    the same bounds in torch (:mod:`checker.torch_bounds`) on 'cuda'."""
+    if options.device == "cpu":
+        return crown_pre, linear_lower
+    from functools import partial
+
+    from checker import torch_bounds as tb
+
+    dev = tb.DEVICE_MAP.get(options.device, options.device)
+    return (partial(tb.crown_pre_torch, device=dev), partial(tb.linear_lower_torch, device=dev))
+
+
 def _full_scoring(options: VerifyOptions, depth: np.ndarray) -> np.ndarray:
     """Per box: score its trial splits with full CROWN (else cheaply)?"""
     if options.split_score == "hybrid":
@@ -262,9 +276,10 @@ def _expand(net, lo, hi, lb, marg, pend, depth, dims, pre, ax, ay, b, owner, nd,
         score = _gap(clb, cmarg, cp, owner, nd).reshape(bsz, d, 2).sum(axis=2)
     else:
         par = _take(pre, rep)
-        bnd = crown_pre(net, clo.reshape(-1, n), chi.reshape(-1, n), par.pre, tighten=False,
-                        known_lin=par.lin)
-        slb = np.maximum(linear_lower(net, bnd, ax, ay, -b)[0], lb[rep])
+        pre_fn, lower_fn = _engine(options)
+        bnd = pre_fn(net, clo.reshape(-1, n), chi.reshape(-1, n), par.pre, tighten=False,
+                     known_lin=par.lin)
+        slb = np.maximum(lower_fn(net, bnd, ax, ay, -b)[0], lb[rep])
         score = _gap(slb, marg[rep], cpend, owner, nd).reshape(bsz, d, 2).sum(axis=2)
     best = np.argmax(score, axis=1)
     # One-step lookahead is greedy: where no trial closes >= 10 % of the parent's gap, split

@@ -74,10 +74,11 @@ def verify(network: Network, spec: Spec, options: VerifyOptions | None = None) -
     deadline = t0 + options.timeout_s
     _check(network, spec)
     if options.device != "cpu":
-        # The engine is numpy float64 on the CPU (faster than torch here: ~200k-MAC networks,
-        # and `import torch` alone costs ~1.75 s per process); no GPU path exists yet.
-        raise InputError(f"device {options.device!r} is not supported by the verifier engine",
-                         where="VerifyOptions.device", fix="use device 'cpu' (the default)")
+        # 'cpu' is numpy float64 (faster than torch on the CPU here: ~200k-MAC networks, and
+        # `import torch` alone costs ~1.75 s per process); 'cuda' computes the same CROWN bounds
+        # in torch (checker.torch_bounds; chain networks), the rest of the engine is unchanged.
+        from checker.torch_bounds import check_device
+        check_device(network, options.device)
     rng = np.random.default_rng(options.seed)
     stats: dict = {"queries": len(spec.queries), "boxes": 0, "leaf_calls": 0, "max_depth": 0}
 

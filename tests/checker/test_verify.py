@@ -76,9 +76,21 @@ def test_bad_input_is_one_clear_error(tmp_path):
         verify(net, Spec(2, 2, (empty,)), VerifyOptions())
 
 
-def test_cuda_device_is_refused_clearly(tmp_path):
-    net, spec = random_case(tmp_path, 6)
-    with pytest.raises(InputError, match="device 'cuda' is not supported"):
+def test_cuda_device_without_a_gpu_is_refused_clearly(tmp_path):
+    torch = pytest.importorskip("torch")
+    if torch.cuda.is_available():
+        pytest.skip("a CUDA device is present")
+    net, spec = random_case(tmp_path, 6, skip=False)
+    with pytest.raises(InputError, match="no CUDA device"):
+        verify(net, spec, VerifyOptions(device="cuda"))
+
+
+def test_cuda_path_refuses_skip_connections(tmp_path, monkeypatch):
+    pytest.importorskip("torch")
+    from checker import torch_bounds
+    monkeypatch.setitem(torch_bounds.DEVICE_MAP, "cuda", "cpu")
+    net, spec = random_case(tmp_path, 6, skip=True)
+    with pytest.raises(InputError, match="Gemm/Relu chains only"):
         verify(net, spec, VerifyOptions(device="cuda"))
 
 
