@@ -11,14 +11,16 @@ one batch and keeps the best pair; ``'cheap'`` scores the trial halves with boun
 CROWN rows (IBP intersected with the parent's ReLU bounds and with the parent's linear bounds
 concretized on the half), and computes CROWN only for the kept halves that these cheap bounds
 do not already refute; ``'hybrid'`` (default) scores boxes shallower than ``split_full_depth``
-in full (there the choice matters most and boxes are few) and the rest cheaply. Measured on the
-paper's conformance sides (hard ones, 40 s each, this machine): hybrid proved 30_30 upper in
-17 s CPU and 50_50 lower in 17 s, where full needed 24-25 s; on the 60 linearizenn instances
-hybrid and full cost the same (~11 s in one process) and cheap alone ~40 % more. Slope-times-
+in full (there the choice matters most and boxes are few), and so is every box while fewer than
+``split_full_boxes`` have been bounded (small trees, like the linearizenn instances, are fastest
+in full: prop_120_30 489 boxes in full, 892 in cheap); the rest is scored cheaply. Measured on
+the paper's conformance sides (hard ones, 40 s each, this machine): hybrid proved 30_30 upper in
+17 s CPU and 50_50 lower in 17 s, where full needed 24-25 s (50_50 upper: 4.2k boxes against
+16k in full). Slope-times-
 width alone misleads on these networks: the narrow p/theta inputs have large but *linear*
 effects that CROWN already captures exactly. A greedy gain can also stall (10 % of an ever
 smaller gap per split of one thin dimension), so a dimension is split only while its relative
-width is at least 1/``_ASPECT`` of the box's widest. Disjuncts refuted on a box stay refuted on
+width is at least 1/``_ASPECT`` (16) of the box's widest. Disjuncts refuted on a box stay refuted on
 its children, so each box carries its pending set; its ReLU bounds and linear bounds are passed
 down and intersected into the children's. Each undecided box also yields two candidate points
 (centre and the minimiser of the linear bound) that are handed to the onnxruntime check; a box
@@ -47,7 +49,7 @@ from checker.spec import Query
 
 __all__ = ["BabOutcome", "branch_and_bound", "row_margins"]
 
-_ASPECT = 8.0        # a box is never split along a dimension 8x thinner (relative) than its widest
+_ASPECT = 16.0       # a box is never split along a dimension 16x thinner (relative) than its widest
 
 
 @dataclass
@@ -186,7 +188,7 @@ def branch_and_bound(net: Network, query: Query, options: VerifyOptions, deadlin
                                                                 depth))
         pre = _take(pre, sel)
         dims = _candidate_dims(lo, hi, a0, lb, marg, pend, owner, options.split_trials)
-        full = _full_scoring(options, depth)
+        full = _full_scoring(options, depth, stats["boxes"])
         per = max(1, options.bab_batch // (2 * (dims.shape[1] if full.any() else 1)))
         if len(lo) > per:                     # expand at most ``per`` boxes per round
             rest = np.arange(per, len(lo))
@@ -222,10 +224,12 @@ def _engine(options: VerifyOptions):
     return (partial(tb.crown_pre_torch, device=dev), partial(tb.linear_lower_torch, device=dev))
 
 
-def _full_scoring(options: VerifyOptions, depth: np.ndarray) -> np.ndarray:
+def _full_scoring(options: VerifyOptions, depth: np.ndarray, boxes: int) -> np.ndarray:
     """Per box: score its trial splits with full CROWN (else cheaply)?"""
     if options.split_score == "hybrid":
-        return depth < options.split_full_depth
+        # small trees (the linearizenn instances: <= ~1000 boxes) are fastest in full; large
+        # ones (the paper's gamma boxes: 10^4 and more) with cheap scoring below the top levels
+        return (depth < options.split_full_depth) | (boxes < options.split_full_boxes)
     return np.full(len(depth), options.split_score == "full")
 
 
@@ -287,7 +291,7 @@ def _expand(net, lo, hi, lb, marg, pend, depth, dims, pre, ax, ay, b, owner, nd,
     # gain alone can go on forever (a gap that shrinks by 10 % per split of one thin dimension
     # converges to a positive limit, seen on a paper cell: p and theta split to 1e-16 while a
     # latent stayed at 1/4), so a dimension is split only while its relative width is at least
-    # 1/8 of the box's widest: every box then shrinks in every dimension, which guarantees
+    # 1/_ASPECT of the box's widest: every box then shrinks in every dimension, which guarantees
     # convergence.
     parent = 2.0 * _gap(lb, marg, pend, owner, nd)
     stuck = (score.max(axis=1) - parent[:, None].ravel()) < 0.1 * np.abs(parent)

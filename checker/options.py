@@ -40,7 +40,9 @@ class VerifyOptions:
                                        "not already refuted) or 'hybrid' (full while a box is "
                                        "shallower than split_full_depth, then cheap)")
     split_full_depth: int = _opt(8, "with split_score 'hybrid': boxes split fewer times than "
-                                    "this are scored 'full'")
+                                    "this are scored 'full' ...")
+    split_full_boxes: int = _opt(1500, "... and so is every box while fewer than this many "
+                                       "boxes have been bounded")
     bab_max_boxes: int = _opt(2_000_000, "give up (UNKNOWN) after bounding this many boxes")
     # On the paper's conformance sides a leaf MILP (0.1-0.3 s) costs as much as ~100-300 boxes,
     # and at depth 18-24 splitting on closed the subtrees sooner (measured: 30_30 upper 17 s
@@ -68,7 +70,7 @@ class VerifyOptions:
             raise bad("device", "'cpu' or 'cuda'")
         for name, lo in (("seed", 0), ("falsify_samples", 0), ("pgd_steps", 0),
                          ("pgd_restarts", 1), ("alpha_steps", 0), ("bab_batch", 1),
-                         ("split_trials", 1), ("split_full_depth", 0),
+                         ("split_trials", 1), ("split_full_depth", 0), ("split_full_boxes", 0),
                          ("bab_max_boxes", 1), ("milp_depth", 1), ("milp_max_unstable", 0)):
             v = getattr(self, name)
             if not isinstance(v, int) or isinstance(v, bool) or v < lo:
