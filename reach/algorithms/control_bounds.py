@@ -10,7 +10,8 @@ Two modes (:class:`ControlBoundsMode`):
   bounds). For the maximum: a leaf box whose upper bound is <= the best value seen so far
   (``best``, a real network value at a sampled point) cannot hold anything above ``best`` and is
   dropped; a leaf with upper bound in (best, best + tol] is settled; a leaf above best + tol is
-  bisected. At the end ``φ_max = max(best, settled, open leaves)`` is >= the true maximum,
+  bisected, the worst leaves first (best-first: the budget goes where the maximum's bound is
+  decided). At the end ``φ_max = max(best, settled, open leaves)`` is >= the true maximum,
   because every point of the cell lies in a leaf and each leaf's bound is sound; and
   ``φ_max - best <= tol`` whenever no leaf was left open (the cell is then ``converged``). The
   minimum is the maximum of -φ. A budget on boxes per cell keeps a cell from running forever:
@@ -154,57 +155,85 @@ def sampled_bounds(evaluate: Evaluator, boxes: np.ndarray, n_random: int,
     return y.min(axis=1), y.max(axis=1)
 
 
-def _bab_max(sign: float, bounder: Bounder, evaluate: Evaluator, boxes: np.ndarray,
-             best: np.ndarray, opts: ControlBoundsOptions) -> tuple[np.ndarray, np.ndarray,
-                                                                     np.ndarray, int]:
-    """Sound upper bound of max(sign·φ) per box by input bisection; see module docstring.
+def _bound_sign(bounder: Bounder, sign: float, lo: np.ndarray, hi: np.ndarray,
+                batch: int) -> np.ndarray:
+    """Sound upper bounds of sign·φ over the boxes (B, n_in), ``batch`` boxes per call."""
+    out = np.empty(lo.shape[0])
+    for s in range(0, lo.shape[0], batch):
+        blo, bhi = bounder(lo[s:s + batch], hi[s:s + batch])
+        out[s:s + batch] = bhi if sign > 0 else -blo
+    return out
 
-    Returns (bound, best, converged, boxes_bounded); ``best`` (N,) is updated with the network
-    values at the midpoints of split boxes (real values, so still a lower bound of the max).
+
+def _top_per_owner(owner: np.ndarray, key: np.ndarray, quota: np.ndarray) -> np.ndarray:
+    """Indices of the ``quota[owner]`` largest ``key`` entries of each owner."""
+    order = np.lexsort((-key, owner))
+    sorted_owner = owner[order]
+    first = np.r_[True, sorted_owner[1:] != sorted_owner[:-1]]
+    start = np.maximum.accumulate(np.where(first, np.arange(order.size), 0))
+    rank = np.arange(order.size) - start
+    return order[rank < quota[sorted_owner]]
+
+
+def _split_dims(evaluate: Evaluator, lo: np.ndarray, hi: np.ndarray,
+                sign: float) -> tuple[np.ndarray, np.ndarray]:
+    """(sign·φ at the midpoints, dimension to bisect: largest |gradient| × width) per box."""
+    mid = 0.5 * (lo + hi)
+    y_mid, grad = _value_and_grad(evaluate, mid)
+    w = hi - lo
+    return sign * y_mid, np.argmax(np.abs(grad) * w + 1e-12 * w, axis=1)
+
+
+def _bab_max(sign: float, bounder: Bounder, evaluate: Evaluator, boxes: np.ndarray,
+             best: np.ndarray, opts: ControlBoundsOptions,
+             per_round: int = 16) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+    """Sound upper bound of max(sign·φ) per box by best-first input bisection.
+
+    Leaves are kept with their bound ``ub``. Each round every cell bisects its ``per_round``
+    open leaves of largest ``ub`` (open: ub > best + tol); a leaf with ub <= best cannot hold
+    anything above a real network value and is dropped. The result max(best, leaf ubs) is >= the
+    true maximum because the leaves cover the cell minus dropped parts. Splitting the worst
+    leaves first spends the budget where the maximum's bound is decided (breadth-first split
+    every leaf, most of them far from it). Returns (bound, best, converged, boxes bounded);
+    ``best`` is raised by the network values at the midpoints of split leaves.
     """
-    n, n_in = boxes.shape[0], boxes.shape[1]
+    n = boxes.shape[0]
     best = best.copy()
-    settled = np.full(n, -np.inf)
-    converged = np.ones(n, dtype=bool)
-    budget = np.zeros(n, dtype=int)
     owner = np.arange(n)
     lo, hi = boxes[:, :, 0].copy(), boxes[:, :, 1].copy()
-    total = 0
-    while owner.size:
-        ub = np.empty(owner.size)
-        for s in range(0, owner.size, opts.batch_boxes):
-            blo, bhi = bounder(lo[s:s + opts.batch_boxes], hi[s:s + opts.batch_boxes])
-            ub[s:s + opts.batch_boxes] = bhi if sign > 0 else -blo
-        total += owner.size
-        np.add.at(budget, owner, 1)
-        # drop leaves that cannot beat best; settle those within tolerance
+    ub = _bound_sign(bounder, sign, lo, hi, opts.batch_boxes)
+    used = np.ones(n, dtype=int)
+    total = n
+    while True:
         keep = ub > best[owner]
-        ok = keep & (ub <= best[owner] + opts.tolerance_deg)
-        np.maximum.at(settled, owner[ok], ub[ok])
-        split = keep & ~ok
-        over = split & (budget[owner] >= opts.max_boxes_per_cell)
-        if np.any(over):  # budget spent: keep the (sound) bound, mark the cell unconverged
-            np.maximum.at(settled, owner[over], ub[over])
-            converged[owner[over]] = False
-            split &= ~over
-        owner, lo, hi = owner[split], lo[split], hi[split]
-        if not owner.size:
+        owner, lo, hi, ub = owner[keep], lo[keep], hi[keep], ub[keep]
+        open_ = np.nonzero(ub > best[owner] + opts.tolerance_deg)[0]
+        quota = np.minimum(per_round, (opts.max_boxes_per_cell - used) // 2)
+        pick = open_[_top_per_owner(owner[open_], ub[open_], np.maximum(quota, 0))]
+        if not pick.size:
             break
-        # bisect along the dimension with the largest |gradient| x width at the midpoint
-        mid = 0.5 * (lo + hi)
-        y_mid, grad = _value_and_grad(evaluate, mid)
-        np.maximum.at(best, owner, sign * y_mid)
-        score = np.abs(grad) * (hi - lo) + 1e-12 * (hi - lo)
-        dim = np.argmax(score, axis=1)
-        rows = np.arange(owner.size)
-        cut = mid[rows, dim]
-        hi_a, lo_b = hi.copy(), lo.copy()
-        hi_a[rows, dim] = cut
-        lo_b[rows, dim] = cut
-        lo, hi = np.concatenate([lo, lo_b]), np.concatenate([hi_a, hi])
-        owner = np.concatenate([owner, owner])
-        assert lo.shape[1] == n_in
+        p_owner, p_lo, p_hi = owner[pick], lo[pick], hi[pick]
+        y_mid, dim = _split_dims(evaluate, p_lo, p_hi, sign)
+        np.maximum.at(best, p_owner, y_mid)
+        rows = np.arange(pick.size)
+        cut = 0.5 * (p_lo[rows, dim] + p_hi[rows, dim])
+        a_hi, b_lo = p_hi.copy(), p_lo.copy()
+        a_hi[rows, dim] = cut
+        b_lo[rows, dim] = cut
+        c_lo, c_hi = np.concatenate([p_lo, b_lo]), np.concatenate([a_hi, p_hi])
+        c_owner = np.concatenate([p_owner, p_owner])
+        c_ub = _bound_sign(bounder, sign, c_lo, c_hi, opts.batch_boxes)
+        np.add.at(used, c_owner, 1)
+        total += c_owner.size
+        rest = np.ones(owner.size, dtype=bool)
+        rest[pick] = False
+        owner = np.concatenate([owner[rest], c_owner])
+        lo, hi = np.concatenate([lo[rest], c_lo]), np.concatenate([hi[rest], c_hi])
+        ub = np.concatenate([ub[rest], c_ub])
+    settled = np.full(n, -np.inf)
+    np.maximum.at(settled, owner, ub)
     bound = np.maximum(best, settled)
+    converged = bound <= best + opts.tolerance_deg
     return bound, best, converged, total
 
 

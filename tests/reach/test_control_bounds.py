@@ -114,3 +114,27 @@ def test_paper_network_one_cell_sound(paper_onnx):
                                 network_bounder(net))
     res = cross_check(system, NetworkEvaluator(net), cb, 20_000)
     assert res.violations == 0 and cb.lo[0] <= cb.sampled_lo[0] <= cb.sampled_hi[0] <= cb.hi[0]
+
+
+def test_best_first_spends_the_budget_at_the_maximum():
+    """A 1-d bump with a natural interval bounder: the budget must go to the bump's top.
+
+    f(x) = -|x - 0.3| on [-1, 1] (other inputs unused): bisecting breadth-first, 200 boxes reach
+    depth 7 everywhere (gap 2/128 at the top); worst-first they reach depth ~100 at x = 0.3.
+    """
+    from reach.algorithms.control_bounds import _bab_max
+
+    def f(x):
+        return -np.abs(x[:, 0] - 0.3)
+
+    def bounder(lo, hi):
+        top = np.where((lo[:, 0] <= 0.3) & (hi[:, 0] >= 0.3), 0.0,
+                       np.maximum(-np.abs(lo[:, 0] - 0.3), -np.abs(hi[:, 0] - 0.3)))
+        bottom = np.minimum(-np.abs(lo[:, 0] - 0.3), -np.abs(hi[:, 0] - 0.3))
+        return bottom, top
+
+    box = np.array([[[-1.0, 1.0], [0.0, 1.0]]])
+    opts = ControlBoundsOptions(tolerance_deg=1e-6, max_boxes_per_cell=200)
+    bound, best, converged, boxes = _bab_max(+1.0, bounder, f, box, np.array([-5.0]), opts)
+    assert bound[0] >= 0.0 and best[0] <= 0.0            # sound: the true max is 0
+    assert bound[0] - best[0] <= 1e-3 and boxes <= 200
