@@ -136,13 +136,15 @@ def run() -> str:
         "|---|---|---|---|---|---|---|",
         *rows,
     ]
+    side_s = float(os.environ.get("CHECKER_BENCH_SIDE_TIMEOUT", "60"))
     if (SHARED / "taxinet" / "paper_cells.json").exists():
-        text += ["", "Paper cells, sampled U checked over gamma (timeout 20 s per side). Slack = "
+        text += ["", f"Paper cells, sampled U checked over gamma (timeout {side_s:g} s per side, "
+                 "`CHECKER_BENCH_SIDE_TIMEOUT`). Slack = "
                  "how far the most extreme residual that sampling + gradient steps found lies "
                  "inside U (negative: U is broken there; small: a tight side):", "",
                  "| cell | U (deg) | lower side | lower slack | upper side | upper slack | "
                  "CPU s (both) |", "|---|---|---|---|---|---|---|",
-                 *_cells(VerifyOptions(timeout_s=20.0))]
+                 *_cells(VerifyOptions(timeout_s=side_s))]
     return "\n".join(text) + "\n"
 
 
