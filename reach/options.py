@@ -18,8 +18,8 @@ from dataclasses import asdict, dataclass, field, fields
 from enum import Enum
 from typing import Any
 
-__all__ = ["SimMethod", "GammaGrowth", "PipelineOptions", "GraphOptions", "options_hash", "options_to_dict",
-           "option_help"]
+__all__ = ["SimMethod", "GammaGrowth", "PipelineOptions", "GraphOptions", "options_hash",
+           "options_to_dict", "option_help"]
 
 
 class SimMethod(Enum):

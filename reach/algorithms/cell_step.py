@@ -138,8 +138,7 @@ def grow_towards(gamma: np.ndarray, escaped: np.ndarray, bloat: float) -> np.nda
     """
     escaped = np.asarray(escaped, dtype=float)
     pad = bloat * (escaped[:, 1] - escaped[:, 0])
-    return np.stack([np.minimum(gamma[:, 0], escaped[:, 0] - pad),
-                     np.maximum(gamma[:, 1], escaped[:, 1] + pad)], axis=1)
+    return _hull(gamma, np.stack([escaped[:, 0] - pad, escaped[:, 1] + pad], axis=1)[None])
 
 
 def _hull(a: np.ndarray, boxes: np.ndarray) -> np.ndarray:

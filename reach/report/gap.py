@@ -97,17 +97,17 @@ def gap_breakdown(run_dir: str, sampled_from: str | None = None) -> dict:
     if len(models) != grid.n_cells:
         raise InputError(f"the run holds {len(models)} of {grid.n_cells} cells", file=run_dir,
                          fix="finish it first: run the same `reach run` again to resume")
+    graph = CellGraph.from_models(grid, models)           # row 1: the run's own graph
     ids = [int(m["id"].split("_")[1]) for m in models]
-    succ = {k: [int(s.split("_")[1]) for s in m["successors"]] for k, m in zip(ids, models)}
+    succ = graph.successors
     ok = {k for k, m in zip(ids, models) if m["status"] == "ok"}
-    unsafe1 = {k for k, m in zip(ids, models) if m["status"] != "ok" or m["leaves_grid"]}
-    rows = [_row("as computed (sound for the sampled U)", grid, succ, unsafe1)]
+    rows = [_row("as computed (sound for the sampled U)", grid, succ, set(graph.unsafe))]
     unsafe2 = {k for k, s in zip(ids, stats) if k not in ok or _final_box_leaves(grid, s)}
     rows.append(_row("paper's grid rule (final set only)", grid, succ, unsafe2))
     sim_stats = dict(zip(ids, stats))
     if sampled_from is not None:
         other = _sampled_from(sampled_from, meta)
-        sim_stats = {k: s for k, s in enumerate(other)} if len(other) == grid.n_cells else {}
+        sim_stats = dict(enumerate(other)) if len(other) == grid.n_cells else {}
     have_sim = len(sim_stats) == grid.n_cells and all(
         "sim_successors" in s for s in sim_stats.values())
     if have_sim:
@@ -127,7 +127,7 @@ def gap_breakdown(run_dir: str, sampled_from: str | None = None) -> dict:
     return {
         "run": run_dir, "cells": grid.n_cells,
         "unresolved": grid.n_cells - len(ok),
-        "interval_only_grid_exits": len(unsafe1 - unsafe2),
+        "interval_only_grid_exits": len(graph.unsafe - unsafe2),
         "median_successors": n_succ[len(n_succ) // 2] if n_succ else None,
         "median_sampled_successors": (sorted(len(v) for v in sim.values())[len(sim) // 2]
                                       if have_sim else None),
