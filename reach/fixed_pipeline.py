@@ -34,7 +34,8 @@ _W: dict[str, Any] = {}
 
 
 def _init(req: RunRequest, ff: FixedFrequencyOptions, cb: ControlBoundsOptions,
-          ro: ReachOptions, threads: int, cached: dict | None = None) -> None:
+          ro: ReachOptions, threads: int, cached: dict | None = None,
+          engine: str = "auto") -> None:
     """Per worker: system, network evaluator, bounder."""
     import torch
 
@@ -44,7 +45,7 @@ def _init(req: RunRequest, ff: FixedFrequencyOptions, cb: ControlBoundsOptions,
     system = build_system(req.system, req.grid_shape)
     net = load_controller(req.network_path, system)
     _W.update(system=system, ev=NetworkEvaluator(net), ff=ff, cb=cb, ro=ro, cached=cached or {},
-              bounder=network_bounder(net) if cb.mode is ControlBoundsMode.SOUND else None)
+              bounder=network_bounder(net, engine) if cb.mode is ControlBoundsMode.SOUND else None)
 
 
 def _work(cells: list[int]) -> list[tuple[int, dict, dict]]:
@@ -96,11 +97,12 @@ def cached_bounds(run_dir: str, meta: dict, cb: ControlBoundsOptions) -> dict:
 
 def run_fixed(req: RunRequest, ff: FixedFrequencyOptions, cb: ControlBoundsOptions,
               ro: ReachOptions, chunk_cells: int = 64, progress: bool = True,
-              bounds_from: str | None = None) -> RunReport:
+              bounds_from: str | None = None, engine: str = "auto") -> RunReport:
     """Compute (or resume) a fixed-frequency run into ``req.run_dir``.
 
     ``bounds_from``: a fixed-frequency run whose stored control bounds are reused (the bounds do
-    not depend on the frequency); cells it lacks are computed.
+    not depend on the frequency); cells it lacks are computed. ``engine``: the sound bounder's
+    engine (``control_bounds.BOUNDER_ENGINES``; speed only, the bounds are the same).
     """
     if req.workers < 1:
         raise InputError(f"--workers must be >= 1, got {req.workers}", where="--workers",
@@ -129,7 +131,7 @@ def run_fixed(req: RunRequest, ff: FixedFrequencyOptions, cb: ControlBoundsOptio
         todo = [k for k in cells if k not in done]
         threads = max(1, (os.cpu_count() or 1) // req.workers)
         cached = cached_bounds(bounds_from, meta, cb) if bounds_from else {}
-        init = (req, ff, cb, ro, threads, cached)
+        init = (req, ff, cb, ro, threads, cached, engine)
         chunks = [todo[s:s + chunk_cells] for s in range(0, len(todo), chunk_cells)]
         bar = _bar(len(todo), progress, ff.hz)
         try:

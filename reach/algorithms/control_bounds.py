@@ -41,6 +41,7 @@ from reach.systems.closed_loop import ClosedLoopSystem
 
 __all__ = ["ControlBoundsMode", "ControlBoundsOptions", "ControlBounds", "Bounder",
            "compute_control_bounds", "sampled_bounds", "cross_check", "network_bounder",
+           "numpy_bounder", "BOUNDER_ENGINES",
            "CrossCheck"]
 
 Bounder = Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]
@@ -102,14 +103,41 @@ class ControlBounds:
         return self.hi - self.lo
 
 
-def network_bounder(network) -> Bounder:
+BOUNDER_ENGINES = ("auto", "numpy")   # auto: compiled (checker.crown_jit) on chains, else numpy
+
+
+def network_bounder(network, engine: str = "auto") -> Bounder:
     """Sound bounder over the network's scalar output: checker CROWN + its float32 margin.
 
     ``crown_pre`` + ``linear_lower`` give lower bounds of +φ and -φ over each box that hold for
     the exact network; ``float32_error`` bounds |float32 inference - exact| over the box, taken
     times the verifier's safety factor (``VerifyOptions.float_safety``, 4), so the interval also
     holds for float32 inference (and covers the float64 rounding of the bound computation).
+    Chain networks take the compiled path (:mod:`checker.crown_jit`), which computes the same
+    three quantities box by box (tested equal to the numpy engine to 1e-9 relative) about
+    2-3 times faster; other DAGs (and ``engine="numpy"``) the numpy engine. The engine changes
+    the speed, not the bounds, so it is not part of a run's options hash.
     """
+    from checker import crown_jit
+    from checker.options import VerifyOptions
+
+    a_y = np.array([[1.0], [-1.0]])
+    safety = VerifyOptions().float_safety
+    if engine not in BOUNDER_ENGINES:
+        raise ValueError(f"bounder engine must be one of {BOUNDER_ENGINES}, got {engine!r}")
+    if engine == "auto" and crown_jit.available(network):
+        kernel = crown_jit.ChainKernel(network)
+
+        def bound_jit(lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            lb, err = crown_jit.bound_rows(kernel, lo, hi, a_y)
+            m = safety * err
+            return lb[:, 0] - m[:, 0], -lb[:, 1] + m[:, 1]
+        return bound_jit
+    return numpy_bounder(network)
+
+
+def numpy_bounder(network) -> Bounder:
+    """:func:`network_bounder` on the numpy engine (any DAG; the reference the jit path meets)."""
     from checker.bounds import crown_pre, linear_lower
     from checker.float_margin import float32_error
     from checker.options import VerifyOptions

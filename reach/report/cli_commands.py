@@ -63,6 +63,10 @@ def add_run_flags(run_parser: argparse.ArgumentParser) -> None:
     g.add_argument("--cb-max-boxes", dest="cb_max_boxes", type=int, default=None,
                    help="sound mode: branch-and-bound budget per cell and direction; the bound "
                    "stays sound, only wider (default 2000)")
+    g.add_argument("--cb-engine", dest="cb_engine", choices=("auto", "numpy"), default="auto",
+                   help="sound mode: bound engine; 'auto' = compiled CROWN (numba) on plain "
+                   "Gemm/Relu chains, numpy otherwise; 'numpy' = always numpy. Speed only: both "
+                   "give the same bounds, so it is not part of the run's options")
     g.add_argument("--control-bounds-from", dest="control_bounds_from", default=None,
                    metavar="RUN", help="reuse the control bounds stored by another --hz run of "
                    "the same network, grid and control-bound options (they do not depend on F)")
@@ -97,7 +101,8 @@ def run_fixed_if_requested(args: argparse.Namespace, reach_options) -> int | Non
                               run_dir=args.out, cells=cells, workers=args.workers,
                               system=args.system, grid_shape=grid_shape)
     rep = run_fixed(req, ff, cb, reach_options, progress=not getattr(args, "no_progress", False),
-                    bounds_from=getattr(args, "control_bounds_from", None))
+                    bounds_from=getattr(args, "control_bounds_from", None),
+                    engine=getattr(args, "cb_engine", "auto"))
     label = "SAMPLED control bounds (unsound)" if cb.mode is ControlBoundsMode.SAMPLED else \
         "sound control bounds"
     print(f"{hz:g} Hz, {label}: {rep.computed} cells computed, {rep.skipped} already stored, "

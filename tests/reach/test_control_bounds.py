@@ -138,3 +138,25 @@ def test_best_first_spends_the_budget_at_the_maximum():
     bound, best, converged, boxes = _bab_max(+1.0, bounder, f, box, np.array([-5.0]), opts)
     assert bound[0] >= 0.0 and best[0] <= 0.0            # sound: the true max is 0
     assert bound[0] - best[0] <= 1e-3 and boxes <= 200
+
+
+def test_compiled_and_numpy_engines_give_the_same_bounds(tmp_path):
+    """The engine is speed only: same sound bounds (to float64 summation order) either way."""
+    from checker import crown_jit
+    from tests.checker.nets import save_relu_net
+
+    path = save_relu_net(tmp_path / "chain.onnx", np.random.default_rng(4), 4, [12, 12], 1,
+                         False, batch=False)
+    rand_net = load_network(str(path))
+    assert crown_jit.available(rand_net)
+    system = taxinet((4, 4))
+    ev = NetworkEvaluator(rand_net)
+    opts = ControlBoundsOptions(max_boxes_per_cell=60)
+    cells = np.arange(16)
+    a = compute_control_bounds(system, ev, cells, opts, network_bounder(rand_net, "auto"))
+    b = compute_control_bounds(system, ev, cells, opts, network_bounder(rand_net, "numpy"))
+    assert a.boxes == b.boxes
+    np.testing.assert_allclose(a.lo, b.lo, rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(a.hi, b.hi, rtol=1e-9, atol=1e-9)
+    with pytest.raises(ValueError, match="engine"):
+        network_bounder(rand_net, "gpu")

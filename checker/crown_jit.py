@@ -1,0 +1,347 @@
+"""CROWN bounds and the float32 margin for chain networks, compiled per box (numba).
+
+Why this exists: on the branch-and-bound boxes of the TaxiNet networks only a few dozen of the
+256 neurons per layer are alive and a handful unstable, so a box's real work is ~10^5
+multiply-adds; the numpy engine (:mod:`checker.bounds`, :mod:`checker.crown_chain`) spends
+~1 ms per box in array overhead (padding boxes into groups, gathers, dense IBP). This module does
+the *same* computation box by box in compiled loops restricted to the live neurons, which is
+about ten times faster on those boxes (``make bench``, section ``control_bounds``).
+
+What is computed, per box (identical to ``crown_pre(net, lo, hi)`` followed by
+``linear_lower`` and :func:`checker.float_margin.float32_error`, up to float64 summation order,
+tested to 1e-9 relative in ``tests/checker/test_crown_jit.py``):
+
+* pre-activation bounds of every ReLU layer: IBP (centre/radius), then for a layer that does not
+  read the input, CROWN rows (+e_i and -e_i) for each neuron IBP leaves unstable, back through
+  every lower layer with the CROWN relaxation of that layer (chord above; lower slope 1 if
+  u >= -l else 0), intersected with IBP;
+* lower bounds of the rows ``a_x x + a_y N(x) + c_row`` by one more backward pass from the output;
+* the forward-error bound of float32 inference for the rows ``a_y`` (Higham Thm 3.5 with the
+  live-term count, interval Jacobian back from the output): the same formula and thresholds as
+  :func:`checker.float_margin.float32_error`, whose docstring holds the soundness argument.
+
+Soundness is the numpy engine's: every step is a valid linear relaxation in float64 on the
+exact float64 values of the float32 weights; the float64 rounding of these loops (relative ~1e-16
+of the magnitudes involved) is covered by the float32 margin, which the caller multiplies by
+``VerifyOptions.float_safety`` (4). Dead neurons (u <= 0) have zero slopes and pass nothing back,
+so restricting every product to live neurons drops only exact zeros.
+
+Chain networks only (node k reads node k-1, Affine and Relu alternating, the last node Affine);
+:func:`available` says whether a network can take this path.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from checker.crown_chain import is_chain
+from checker.io.onnx_graph import Affine, Network
+
+__all__ = ["available", "ChainKernel", "bound_rows"]
+
+_F32_U = 2.0 ** -24
+
+
+def available(net: Network) -> bool:
+    """Can ``net`` use this path (numba importable, a plain Affine/Relu chain ending in Affine)?"""
+    if _nb is None:
+        return False
+    return is_chain(net) and isinstance(net.nodes[-1], Affine)
+
+
+class ChainKernel:
+    """The chain's weights as numba typed lists (built once per network)."""
+
+    def __init__(self, net: Network) -> None:
+        if not available(net):
+            raise ValueError("ChainKernel needs numba and an Affine/Relu chain network")
+        affines = [n for n in net.nodes[1:] if isinstance(n, Affine)]
+        self.weights = List([np.ascontiguousarray(a.weights[0], dtype=np.float64)
+                             for a in affines])
+        self.abs_weights = List([np.abs(w) for w in self.weights])
+        # transposes: column j of W as a contiguous row, for sums over the live inputs only
+        self.weights_t = List([np.ascontiguousarray(w.T) for w in self.weights])
+        self.abs_weights_t = List([np.ascontiguousarray(np.abs(w).T) for w in self.weights])
+        self.biases = List([np.ascontiguousarray(a.bias, dtype=np.float64) for a in affines])
+        self.n_inputs = net.n_inputs
+        self.n_outputs = int(affines[-1].bias.shape[0])
+
+
+def bound_rows(kernel: ChainKernel, lo: np.ndarray, hi: np.ndarray, a_y: np.ndarray,
+               a_x: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """(lower bounds (B, m) of a_x x + a_y N(x) over each box, float32 error (B, m) of a_y N).
+
+    The error is the unscaled bound of |a_y (float32 inference - exact N)|; sound use is
+    ``lower - float_safety * error``.
+    """
+    lo = np.ascontiguousarray(lo, dtype=np.float64)
+    hi = np.ascontiguousarray(hi, dtype=np.float64)
+    a_y = np.ascontiguousarray(np.atleast_2d(a_y), dtype=np.float64)
+    if a_x is None:
+        a_x = np.zeros((a_y.shape[0], kernel.n_inputs))
+    a_x = np.ascontiguousarray(a_x, dtype=np.float64)
+    if lo.shape != hi.shape or lo.ndim != 2 or lo.shape[1] != kernel.n_inputs:
+        raise ValueError(f"boxes must be (B, {kernel.n_inputs}), got {lo.shape} / {hi.shape}")
+    if a_y.shape[1] != kernel.n_outputs or a_x.shape != (a_y.shape[0], kernel.n_inputs):
+        raise ValueError("a_y must be (m, n_outputs) and a_x (m, n_inputs)")
+    return _bound_boxes(kernel.weights, kernel.abs_weights, kernel.weights_t,
+                        kernel.abs_weights_t, kernel.biases, lo, hi, a_y, a_x)
+
+
+# -- compiled part (module level, so numba caches the machine code in __pycache__) -----------
+try:
+    import numba as _nb
+    from numba import types as _types
+    from numba.typed import List
+except ImportError:                      # available() is then False and nothing below is called
+    _nb = None
+
+if _nb is not None:
+    njit = _nb.njit(cache=True, nogil=True)
+    vec, ivec = _types.float64[::1], _types.intp[::1]
+else:                                    # pragma: no cover
+    def njit(f):
+        return f
+    vec = ivec = None
+
+
+@njit
+def _relax(l, u):
+    """CROWN relaxation per neuron: lower slope, upper slope, upper intercept."""
+    n = l.size
+    lo_s, up_s, up_t = np.zeros(n), np.zeros(n), np.zeros(n)
+    for i in range(n):
+        if l[i] >= 0.0:
+            lo_s[i] = 1.0
+            up_s[i] = 1.0
+        elif u[i] > 0.0:
+            d = u[i] - l[i]
+            up_s[i] = u[i] / d
+            up_t[i] = -l[i] * u[i] / d
+            lo_s[i] = 1.0 if u[i] >= -l[i] else 0.0
+    return lo_s, up_s, up_t
+
+
+@njit
+def _back(a, const, j, weights, biases, alive, rlo, rup, rt, c, r):
+    """Lower bounds of rows a (on the live outputs of ReLU j) + const, down to the input."""
+    rows = a.shape[0]
+    while True:
+        idx = alive[j]
+        lo_s, up_s, up_t = rlo[j], rup[j], rt[j]
+        cols = idx.size
+        nxt = np.empty((rows, cols))
+        for q in range(rows):
+            for s in range(cols):
+                v = a[q, s]
+                col = idx[s]
+                if v >= 0.0:
+                    nxt[q, s] = v * lo_s[col]
+                else:
+                    nxt[q, s] = v * up_s[col]
+                    const[q] += v * up_t[col]
+        w, b = weights[j], biases[j]
+        for q in range(rows):
+            acc = 0.0
+            for s in range(cols):
+                acc += nxt[q, s] * b[idx[s]]
+            const[q] += acc
+        if cols == 0:                   # every neuron of ReLU j dead: nothing passes
+            width = w.shape[1] if j == 0 else alive[j - 1].size
+            a = np.zeros((rows, width))
+            if j == 0:
+                break
+            j -= 1
+            continue
+        if j == 0:
+            wg = np.empty((cols, w.shape[1]))
+            for s in range(cols):
+                wg[s, :] = w[idx[s], :]
+            a = nxt @ wg
+            break
+        idx2 = alive[j - 1]
+        wg = np.empty((cols, idx2.size))
+        for s in range(cols):
+            ws = w[idx[s]]
+            for t in range(idx2.size):
+                wg[s, t] = ws[idx2[t]]
+        a = nxt @ wg
+        j -= 1
+    return a, const
+
+
+@njit
+def _conc_min(a, const, c, r):
+    """min over the box of a x + const."""
+    out = const.copy()
+    for q in range(a.shape[0]):
+        acc = 0.0
+        for t in range(c.size):
+            acc += a[q, t] * c[t] - abs(a[q, t]) * r[t]
+        out[q] += acc
+    return out
+
+
+@njit
+def _col_sum2(base_a, mat_a, v_a, mat_b, v_b):
+    """(base_a + sum_j mat_a[j] v_a[j], sum_j mat_b[j] v_b[j]) in one pass over j."""
+    out_a, out_b = base_a.copy(), np.zeros(base_a.size)
+    n = out_a.size
+    for j in range(v_a.size):
+        va, vb = v_a[j], v_b[j]
+        if va != 0.0 or vb != 0.0:
+            ra, rb = mat_a[j], mat_b[j]
+            for i in range(n):
+                out_a[i] += ra[i] * va
+                out_b[i] += rb[i] * vb
+    return out_a, out_b
+
+
+@njit
+def _row_sum2(mid, mat, rad, abs_mat, cols):
+    """(mid @ mat - rad @ |mat|, mid @ mat + rad @ |mat|) on columns ``cols`` only (0 else).
+
+    Rows whose mid and rad are both 0 are skipped (they add exact zeros)."""
+    m, n = mid.shape[0], mat.shape[1]
+    mw, ra = np.zeros((m, n)), np.zeros((m, n))
+    for t in range(mid.shape[1]):
+        row, arow = mat[t], abs_mat[t]
+        for q in range(m):
+            v, w = mid[q, t], rad[q, t]
+            if v != 0.0 or w != 0.0:
+                for s in range(cols.size):
+                    i = cols[s]
+                    mw[q, i] += row[i] * v
+                    ra[q, i] += arow[i] * w
+    return mw - ra, mw + ra
+
+
+@njit
+def _one_box(weights, abs_weights, weights_t, abs_weights_t, biases, lo, hi, a_y, a_x):
+    n_aff = len(weights)
+    c, r = 0.5 * (lo + hi), 0.5 * (hi - lo)
+    pre_l, pre_u, rlo = List.empty_list(vec), List.empty_list(vec), List.empty_list(vec)
+    rup, rt, alive = List.empty_list(vec), List.empty_list(vec), List.empty_list(ivec)
+    # IBP input of the first affine: the box itself
+    pc, pr = c, r
+    for k in range(n_aff - 1):
+        w, b = weights[k], biases[k]
+        ctr, rad = _col_sum2(b, weights_t[k], pc, abs_weights_t[k], pr)
+        l, u = ctr - rad, ctr + rad
+        if k > 0:
+            un = np.nonzero((l < 0.0) & (u > 0.0))[0]
+            if un.size:
+                idx = alive[k - 1]
+                m = un.size
+                a = np.empty((2 * m, idx.size))
+                const = np.empty(2 * m)
+                for q in range(m):
+                    wq = w[un[q]]
+                    for s in range(idx.size):
+                        a[q, s] = wq[idx[s]]
+                        a[m + q, s] = -wq[idx[s]]
+                    const[q] = b[un[q]]
+                    const[m + q] = -b[un[q]]
+                a0, const = _back(a, const, k - 1, weights, biases, alive, rlo, rup, rt,
+                                 c, r)
+                bnd = _conc_min(a0, const, c, r)
+                for q in range(m):
+                    i = un[q]
+                    l[i] = max(l[i], bnd[q])
+                    u[i] = min(u[i], -bnd[m + q])
+            u = np.maximum(u, l)
+        ls, us, ts = _relax(l, u)
+        pre_l.append(l)
+        pre_u.append(u)
+        alive.append(np.nonzero(us > 0.0)[0])
+        rlo.append(ls)
+        rup.append(us)
+        rt.append(ts)
+        post_l, post_u = np.maximum(l, 0.0), np.maximum(u, 0.0)
+        pc, pr = 0.5 * (post_l + post_u), 0.5 * (post_u - post_l)
+    # rows on the output
+    w, b = weights[n_aff - 1], biases[n_aff - 1]
+    m = a_y.shape[0]
+    idx = alive[n_aff - 2]
+    wy = a_y @ w
+    a = np.empty((m, idx.size))
+    for q in range(m):
+        for s in range(idx.size):
+            a[q, s] = wy[q, idx[s]]
+    const = a_y @ b
+    a0, const = _back(a, const, n_aff - 2, weights, biases, alive, rlo, rup, rt, c, r)
+    lower = _conc_min(a0 + a_x, const, c, r)
+    # float32 forward error (checker.float_margin.float32_error, chain form)
+    mag = np.maximum(np.abs(lo), np.abs(hi))
+    err = _F32_U * mag
+    n_live = lo.size
+    deltas, threshs = List.empty_list(vec), List.empty_list(vec)
+    deltas.append(err.copy())
+    for k in range(n_aff):
+        awt, b = abs_weights_t[k], biases[k]
+        fan_in = 1.0 + n_live
+        gamma = fan_in * _F32_U / (1.0 - fan_in * _F32_U)
+        dot, fwd = _col_sum2(np.abs(b), awt, mag + err, awt, err)
+        delta = gamma * dot
+        deltas.append(delta)
+        if k == n_aff - 1:
+            break
+        l, u = pre_l[k], pre_u[k]
+        e = fwd + delta
+        th = np.maximum(1e-3 * (np.abs(l) + np.abs(u)) + 1e-9, e)
+        threshs.append(th)
+        dead = u < -th
+        mag = np.maximum(u, 0.0)
+        err = np.where(dead, 0.0, e)
+        n_live = int(np.sum(~dead))
+    # interval Jacobian of the rows, from the output back to the input
+    total = np.zeros(m)
+    jl, jh = a_y.copy(), a_y.copy()
+    for k in range(n_aff - 1, -1, -1):
+        dk = deltas[k + 1]
+        for q in range(m):
+            acc = 0.0
+            for t in range(dk.size):
+                acc += max(abs(jl[q, t]), abs(jh[q, t])) * dk[t]
+            total[q] += acc
+        mid, rad = 0.5 * (jl + jh), 0.5 * (jh - jl)
+        if k == 0:
+            jl, jh = _row_sum2(mid, weights[k], rad, abs_weights[k],
+                              np.arange(weights[k].shape[1]))
+            break
+        l, u, th = pre_l[k - 1], pre_u[k - 1], threshs[k - 1]
+        # a dead parent neuron gets Jacobian 0 below, so only the others are computed
+        jl, jh = _row_sum2(mid, weights[k], rad, abs_weights[k], np.nonzero(~(u < -th))[0])
+        for t in range(l.size):
+            if l[t] > th[t]:
+                continue
+            if u[t] < -th[t]:
+                jl[:, t] = 0.0
+                jh[:, t] = 0.0
+            else:
+                for q in range(m):
+                    jl[q, t] = min(jl[q, t], 0.0)
+                    jh[q, t] = max(jh[q, t], 0.0)
+    d0 = deltas[0]
+    for q in range(m):
+        acc = 0.0
+        for t in range(d0.size):
+            acc += max(abs(jl[q, t]), abs(jh[q, t])) * d0[t]
+        total[q] += acc
+    return lower, total
+
+
+@njit
+def _boxes(weights, abs_weights, weights_t, abs_weights_t, biases, lo, hi, a_y, a_x):
+    n = lo.shape[0]
+    m = a_y.shape[0]
+    lower, err = np.empty((n, m)), np.empty((n, m))
+    for i in range(n):
+        low, e = _one_box(weights, abs_weights, weights_t, abs_weights_t, biases, lo[i],
+                         hi[i], a_y, a_x)
+        lower[i, :] = low
+        err[i, :] = e
+    return lower, err
+
+
+def _bound_boxes(*args):
+    return _boxes(*args)
