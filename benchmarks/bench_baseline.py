@@ -1,15 +1,20 @@
 """`make bench` section: wall time of the fixed-frequency baseline per frequency (issue 5).
 
 Target: each frequency on the full 128x128 grid in <= 15 min on 2 cores. A full-grid run of all
-four frequencies takes longer than a bench should on a shared machine, so by default each
-frequency runs on a SLICE of the grid (every ``STRIDE``-th cell, spread over the whole grid) as a
-whole ``reach run --hz F --control-bounds sampled --workers 2`` process, and the full-grid time is
-extrapolated linearly in the number of cells (per-cell work is independent; the fixed start-up
-cost is measured separately by a 1-cell run and not scaled; the per-cell part is the sum of the
-cells' own seconds recorded in the store, divided by the 2 workers, so start-up noise cannot make
-it negative). Set ``BENCH_BASELINE_FULL=1`` to
-time the full grid instead. The sound control bounds are timed on a few cells and extrapolated
-the same way. Needs ../shared/taxinet/AllInOne.onnx (skipped with a note otherwise).
+four frequencies takes longer than a bench should, so by default each frequency runs on a SLICE
+of the grid (every ``STRIDE``-th cell, spread over the whole grid) as a whole ``reach run --hz F
+--workers 2`` process, and the full-grid time is extrapolated linearly in the number of cells
+(per-cell work is independent; the fixed start-up cost is measured separately by a 1-cell run
+and not scaled; the per-cell part is the sum of the cells' own seconds recorded in the store,
+divided by the 2 workers, so start-up noise cannot make it negative). ``BENCH_BASELINE_FULL=1``
+times the full grid instead.
+
+Rows: (1) the paper's sampled control bounds, each frequency on its own; (2) the sound control
+bounds with their default options (tolerance 0.05 deg, 2000 boxes per cell and side): computed
+once in the 1 Hz run, then reused by 2, 10 and 100 Hz (``--control-bounds-from``: the bounds do
+not depend on the frequency); (3) the sound bounds' two engines on the same cells in the same
+command (compiled ``checker.crown_jit`` against ``--cb-engine numpy``), as a ratio.
+Needs ../shared/taxinet/AllInOne.onnx (skipped with a note otherwise).
 """
 from __future__ import annotations
 
@@ -24,6 +29,7 @@ ROOT = Path(__file__).resolve().parents[1]
 NET = ROOT.parent / "shared" / "taxinet" / "AllInOne.onnx"
 N_CELLS = 128 * 128
 STRIDE = int(os.environ.get("BENCH_BASELINE_STRIDE", "64"))     # 256 cells per frequency
+ENGINE_STRIDE = int(os.environ.get("BENCH_BASELINE_ENGINE_STRIDE", "512"))   # 32 cells
 FREQS = (1, 2, 10, 100)
 
 
@@ -48,6 +54,15 @@ def _spec(stride: int) -> str:
     return ",".join(str(k) for k in range(0, N_CELLS, stride))
 
 
+def _row(label: str, cells: int, wall: float, startup: float, run_dir: str, full: bool) -> str:
+    """One table row, with the full-grid estimate."""
+    per_cell = _cell_seconds(run_dir) / cells / 2      # 2 workers
+    est = wall if full else startup + per_cell * N_CELLS
+    kind = "measured" if full else "extrapolated"
+    return (f"| {label} | {cells} | {wall:.1f} | {startup:.1f} | {per_cell * cells:.1f} | "
+            f"{est / 60:.1f} ({kind}) | {'ok' if est <= 900 else 'MISSED'} (<= 15 min) |")
+
+
 def run() -> str:
     """Markdown section with the per-frequency wall times."""
     head = "## baseline (fixed frequency, issue 5)\n\n"
@@ -56,32 +71,39 @@ def run() -> str:
     full = os.environ.get("BENCH_BASELINE_FULL") == "1"
     stride = 1 if full else STRIDE
     cells = len(range(0, N_CELLS, stride))
-    lines = [head, f"`reach run --hz F --control-bounds sampled --workers 2` on "
-             f"{'the full grid' if full else f'{cells} cells (every {stride}th of 16384)'}, "
-             f"AllInOne.onnx, {os.cpu_count()} cores (shared with other jobs: noisy).\n",
-             "| frequency | cells | wall [s] | start-up [s] | cell-seconds / worker | "
+    where = "the full grid" if full else f"{cells} cells (every {stride}th of 16384)"
+    lines = [head, f"`reach run --hz F --workers 2` on {where}, AllInOne.onnx, "
+             f"{os.cpu_count()} cores, `OPENBLAS_NUM_THREADS=1`.\n",
+             "| run | cells | wall [s] | start-up [s] | cell-seconds / worker | "
              "full grid [min] | target |", "|---|---|---|---|---|---|---|"]
+    base = ["run", "--network", str(NET), "--workers", "2"]
     with tempfile.TemporaryDirectory() as tmp:
         for hz in FREQS:
-            base = ["run", "--network", str(NET), "--hz", str(hz), "--control-bounds",
-                    "sampled", "--workers", "2"]
-            t1 = _reach(base + ["--out", f"{tmp}/one{hz}", "--cells", "0"])
-            t = _reach(base + ["--out", f"{tmp}/hz{hz}", "--cells", _spec(stride)])
-            per_cell = _cell_seconds(f"{tmp}/hz{hz}") / cells / 2      # 2 workers
-            est = t if full else t1 + per_cell * N_CELLS
-            kind = "measured" if full else "extrapolated"
-            lines.append(f"| {hz} Hz | {cells} | {t:.1f} | {t1:.1f} | {per_cell * cells:.1f} | "
-                         f"{est / 60:.1f} ({kind})"
-                         f" | {'ok' if est <= 900 else 'MISSED'} (<= 15 min) |")
-        ts = _reach(["run", "--network", str(NET), "--hz", "10", "--control-bounds", "sound",
-                     "--cb-max-boxes", "100", "--workers", "1", "--out", f"{tmp}/sound",
-                     "--cells", "8256,8257"])
-    lines.append(f"\nSound control bounds (checker CROWN + input branch and bound, budget 100 "
-                 f"boxes per cell and direction, 1 worker): {ts:.1f} s for 2 cells including "
-                 f"start-up, i.e. about {ts / 2 * N_CELLS / 3600:.1f} h for the full grid on one"
-                 f" core at that budget; at the default 0.05 deg tolerance a cell of "
-                 f"AllInOne.onnx needs thousands of boxes, so full-grid sound bounds do not fit "
-                 f"this machine (see the report).\n")
+            args = base + ["--hz", str(hz), "--control-bounds", "sampled"]
+            t1 = _reach(args + ["--out", f"{tmp}/one{hz}", "--cells", "0"])
+            t = _reach(args + ["--out", f"{tmp}/hz{hz}", "--cells", _spec(stride)])
+            lines.append(_row(f"{hz} Hz, sampled bounds (unsound)", cells, t, t1,
+                              f"{tmp}/hz{hz}", full))
+        for hz in FREQS:
+            args = base + ["--hz", str(hz)]
+            if hz != FREQS[0]:
+                args += ["--control-bounds-from", f"{tmp}/sound{FREQS[0]}"]
+            t1 = _reach(args + ["--out", f"{tmp}/sone{hz}", "--cells", "0"])
+            t = _reach(args + ["--out", f"{tmp}/sound{hz}", "--cells", _spec(stride)])
+            label = (f"{hz} Hz, sound bounds computed" if hz == FREQS[0] else
+                     f"{hz} Hz, sound bounds reused")
+            lines.append(_row(label, cells, t, t1, f"{tmp}/sound{hz}", full))
+        spec = _spec(ENGINE_STRIDE)
+        n_eng = len(range(0, N_CELLS, ENGINE_STRIDE))
+        eng = {}
+        for engine in ("auto", "numpy"):
+            eng[engine] = _reach(base + ["--hz", "1", "--cb-engine", engine, "--out",
+                                         f"{tmp}/eng_{engine}", "--cells", spec])
+    lines.append(
+        f"\nSound control bounds, compiled engine against numpy on the same {n_eng} cells "
+        f"(`reach run --hz 1 --cb-engine auto|numpy`, whole processes): {eng['auto']:.1f} s "
+        f"against {eng['numpy']:.1f} s, **{eng['numpy'] / eng['auto']:.2f}x**. A frequency "
+        "run from scratch costs its 'computed' row; the other frequencies reuse the bounds.\n")
     return "\n".join(lines) + "\n"
 
 

@@ -4,8 +4,10 @@ Why this exists: on the branch-and-bound boxes of the TaxiNet networks only a fe
 256 neurons per layer are alive and a handful unstable, so a box's real work is ~10^5
 multiply-adds; the numpy engine (:mod:`checker.bounds`, :mod:`checker.crown_chain`) spends
 ~1 ms per box in array overhead (padding boxes into groups, gathers, dense IBP). This module does
-the *same* computation box by box in compiled loops restricted to the live neurons, which is
-about ten times faster on those boxes (``make bench``, section ``control_bounds``).
+the *same* computation box by box in compiled loops restricted to the live neurons: measured on
+AllInOne.onnx cell boxes, 0.25 against 0.65 ms per box at latent width 0.025 and 2.3 against
+7 ms on the whole latent box (the whole-process ratio is in ``make bench``, section
+``baseline``).
 
 What is computed, per box (identical to ``crown_pre(net, lo, hi)`` followed by
 ``linear_lower`` and :func:`checker.float_margin.float32_error`, up to float64 summation order,
@@ -35,6 +37,13 @@ import numpy as np
 
 from checker.crown_chain import is_chain
 from checker.io.onnx_graph import Affine, Network
+
+try:
+    import numba as _nb
+    from numba import types as _types
+    from numba.typed import List
+except ImportError:                      # available() is then False and nothing below is called
+    _nb = None
 
 __all__ = ["available", "ChainKernel", "bound_rows"]
 
@@ -88,13 +97,6 @@ def bound_rows(kernel: ChainKernel, lo: np.ndarray, hi: np.ndarray, a_y: np.ndar
 
 
 # -- compiled part (module level, so numba caches the machine code in __pycache__) -----------
-try:
-    import numba as _nb
-    from numba import types as _types
-    from numba.typed import List
-except ImportError:                      # available() is then False and nothing below is called
-    _nb = None
-
 if _nb is not None:
     njit = _nb.njit(cache=True, nogil=True)
     vec, ivec = _types.float64[::1], _types.intp[::1]
@@ -217,6 +219,7 @@ def _row_sum2(mid, mat, rad, abs_mat, cols):
 
 @njit
 def _one_box(weights, abs_weights, weights_t, abs_weights_t, biases, lo, hi, a_y, a_x):
+    """(row lower bounds (m,), float32 error (m,)) of one box: see the module docstring."""
     n_aff = len(weights)
     c, r = 0.5 * (lo + hi), 0.5 * (hi - lo)
     pre_l, pre_u, rlo = List.empty_list(vec), List.empty_list(vec), List.empty_list(vec)
@@ -332,6 +335,7 @@ def _one_box(weights, abs_weights, weights_t, abs_weights_t, biases, lo, hi, a_y
 
 @njit
 def _boxes(weights, abs_weights, weights_t, abs_weights_t, biases, lo, hi, a_y, a_x):
+    """:func:`_one_box` for every box (B, n)."""
     n = lo.shape[0]
     m = a_y.shape[0]
     lower, err = np.empty((n, m)), np.empty((n, m))
@@ -344,4 +348,5 @@ def _boxes(weights, abs_weights, weights_t, abs_weights_t, biases, lo, hi, a_y, 
 
 
 def _bound_boxes(*args):
+    """The compiled entry point (a seam for tests and profilers)."""
     return _boxes(*args)

@@ -138,6 +138,10 @@ def run_row(run: LoadedRun) -> RunRow:
         f"{run.hz:g} Hz"
     mode = run.meta.get("control_bounds_mode")
     cb = "-" if mode is None else ("sound" if mode == "sound" else "sampled (unsound)")
+    cbo = run.meta.get("options", {}).get("control_bounds", {})
+    if mode == "sound" and cbo:      # the budget decides how tight "sound" is: say it
+        cb += (f" (tol {cbo.get('tolerance_deg', 0.05):g} deg, "
+               f"{cbo.get('max_boxes_per_cell')} boxes)")
     if math.isinf(run.hz):          # the γ rule decides much of the ∞ Hz result: say which
         label += f" (γ {run.meta.get('options', {}).get('gamma_growth', 'uniform')})"
     period = 1.0 if math.isinf(run.hz) else 1.0 / run.hz
