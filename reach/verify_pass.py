@@ -134,7 +134,7 @@ def _drain(results: Iterator, store: RunStore, digest: str, counts: dict,
     grew = broken = 0
     for r in results:
         f = r.fields(digest)
-        store.update_cell(r.k, **f)
+        store.update_cell(r.k, **f, verified_method="checker")
         counts[r.status.value] += 1
         grew += int(r.grew)
         broken += int(f["verified_broken"])
@@ -208,11 +208,16 @@ examples:
   reach verify runs/paper --cells 8000-8063 --timeout 60 --workers 2
   reach verify runs/paper              # resume: cells verified with these options are skipped
   reach summary runs/paper             # adds P1/P2 on the verified graph
+  reach verify runs/paper --u-from-bounds runs/sound/hz1 --workers 2   # no verifier queries
 
 Per cell: the stored model's query over gamma x latents (checker), re-bloat U (x1.1) after each
 onnxruntime-confirmed counterexample until both sides hold; then, if U grew, the sound reach step
 again with the verified U. TIMEOUT/UNKNOWN: nothing is claimed and the cell is unsafe in the
 verified graph. Results go into each cell's model (`reach show RUN cell_K --json`).
+
+--u-from-bounds: U over gamma from the sound per-cell control bounds of a fixed-frequency run
+(interval arithmetic over the cells gamma touches), then the same reach step; when that reach set
+leaves gamma, gamma grows towards the escape (--gamma-retries) with U recomputed for it.
 """
 
 
@@ -233,6 +238,14 @@ def add_parser(sub: Any) -> None:
                    help="after a timeout, widen U and verify again this many times (default 2)")
     v.add_argument("--undecided-widen", type=float, default=1.2,
                    help="factor on U's half-width before such a retry (default 1.2)")
+    v.add_argument("--u-from-bounds", dest="u_from_bounds", default=None, metavar="BOUNDS_RUN",
+                   help="instead of checker queries, take each cell's U from the sound control "
+                   "bounds stored by BOUNDS_RUN (a `reach run --hz F --control-bounds sound` of "
+                   "the same network and grid): sound by interval arithmetic over the cells "
+                   "gamma touches, no verifier call (see reach/algorithms/bounded_u.py)")
+    v.add_argument("--gamma-retries", dest="gamma_retries", type=int, default=3,
+                   help="with --u-from-bounds: times gamma grows towards the escape when the "
+                   "reach set with the sound U leaves it (default 3)")
     v.add_argument("--check-unsafe", action="store_true",
                    help="also check cells already unsafe in the sampled graph")
     v.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -241,9 +254,8 @@ def add_parser(sub: Any) -> None:
 
 def cmd_verify(args: argparse.Namespace) -> int:
     """Run the ``verify`` subcommand; 0 on success."""
-    from reach.pipeline import build_system
-    from reach.systems.grid import parse_cell_spec
-
+    if args.u_from_bounds:
+        return _cmd_verify_from_bounds(args)
     try:
         vo = VerifyOptions(timeout_s=args.timeout)
     except Exception as exc:     # checker.errors.InputError
@@ -253,13 +265,39 @@ def cmd_verify(args: argparse.Namespace) -> int:
                            skip_unsafe=not args.check_unsafe,
                            undecided_retries=args.undecided_retries,
                            undecided_widen=args.undecided_widen)
-    cells = None
-    if args.cells != "all":
-        with RunStore.open(args.run) as store:
-            meta = store.meta()
-        grid = build_system(meta.get("system", "taxinet"), tuple(meta.get("grid", (128, 128))))
-        cells = parse_cell_spec(args.cells, grid.grid)
-    rep = verify_run(args.run, cells, vo, po, args.workers, progress=not args.no_progress)
+    rep = verify_run(args.run, _cells_arg(args), vo, po, args.workers,
+                     progress=not args.no_progress)
+    _print_report(args, rep)
+    return 0
+
+
+def _cells_arg(args: argparse.Namespace) -> list[int] | None:
+    """--cells as flat ids (None = all stored cells)."""
+    from reach.pipeline import build_system
+    from reach.systems.grid import parse_cell_spec
+
+    if args.cells == "all":
+        return None
+    with RunStore.open(args.run) as store:
+        meta = store.meta()
+    grid = build_system(meta.get("system", "taxinet"), tuple(meta.get("grid", (128, 128))))
+    return parse_cell_spec(args.cells, grid.grid)
+
+
+def _cmd_verify_from_bounds(args: argparse.Namespace) -> int:
+    """``reach verify RUN --u-from-bounds BOUNDS_RUN``."""
+    from reach.algorithms.bounded_u import BoundedUOptions
+    from reach.verify_from_bounds import verify_run_from_bounds
+
+    po = BoundedUOptions(gamma_retries=args.gamma_retries, skip_unsafe=not args.check_unsafe)
+    rep = verify_run_from_bounds(args.run, args.u_from_bounds, _cells_arg(args), po,
+                                 args.workers, progress=not args.no_progress)
+    _print_report(args, rep)
+    return 0
+
+
+def _print_report(args: argparse.Namespace, rep: VerifyReport) -> None:
+    """The pass's report, as text or JSON."""
     if args.json:
         print(json.dumps({"computed": rep.computed, "skipped": rep.skipped,
                           "seconds": rep.seconds, "counts": rep.counts, "grew": rep.grew,
@@ -269,4 +307,3 @@ def cmd_verify(args: argparse.Namespace) -> int:
         print(f"{rep.computed} cells verified, {rep.skipped} already done, {rep.seconds:.1f} s: "
               + ", ".join(f"{n} {s}" for s, n in rep.counts.items())
               + f"; sampled U broken by a counterexample in {rep.broken}, U grew in {rep.grew}")
-    return 0

@@ -203,13 +203,42 @@ def _top_per_owner(owner: np.ndarray, key: np.ndarray, quota: np.ndarray) -> np.
     return order[rank < quota[sorted_owner]]
 
 
-def _split_dims(evaluate: Evaluator, lo: np.ndarray, hi: np.ndarray,
-                sign: float) -> tuple[np.ndarray, np.ndarray]:
-    """(sign·φ at the midpoints, dimension to bisect: largest |gradient| × width) per box."""
+_STUCK = 0.9   # a child whose gap above best is > 90 % of its parent's: the split did not help
+
+
+def _split_dims(evaluate: Evaluator, lo: np.ndarray, hi: np.ndarray, sign: float,
+                root_width: np.ndarray, stuck: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(sign·φ at the midpoints, dimension to bisect) per box.
+
+    The dimension of largest |gradient| × width at the midpoint; for a ``stuck`` box (the
+    split that made it closed under 10 % of its parent's gap) the dimension widest relative to
+    the cell's own box (``root_width``) among those φ varies along there. The gradient at one point can misjudge where
+    CROWN's relaxation gap comes from and keep splitting a dimension that does not help: on
+    AllInOne.onnx (600 boxes per side, tolerance 0.5 deg) the gradient rule alone left 1 % of
+    the cells' bounds more than 187 deg wider than their sampled range; on 8 such cells the
+    stuck rule gives 1-8.5 deg (median of 32 random cells 4.7 deg against 3.9, the price of
+    the fallback on easy cells). Only the choice of dimension: soundness does not depend on it.
+    """
     mid = 0.5 * (lo + hi)
     y_mid, grad = _value_and_grad(evaluate, mid)
     w = hi - lo
-    return sign * y_mid, np.argmax(np.abs(grad) * w + 1e-12 * w, axis=1)
+    dim = np.argmax(np.abs(grad) * w + 1e-12 * w, axis=1)
+    rel = np.where(root_width > 0, w / np.where(root_width > 0, root_width, 1.0), 0.0)
+    # a dimension φ does not vary along at the midpoint is not a fallback candidate (unless all)
+    moving = np.abs(grad) > 0
+    rel_moving = np.where(moving.any(axis=1, keepdims=True), np.where(moving, rel, -1.0), rel)
+    return sign * y_mid, np.where(stuck, np.argmax(rel_moving, axis=1), dim)
+
+
+def _bisect(lo: np.ndarray, hi: np.ndarray, dim: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Both halves of each box (B, n) along dim (B,): (lo, hi) of shape (2B, n), lower halves
+    first."""
+    rows = np.arange(lo.shape[0])
+    cut = 0.5 * (lo[rows, dim] + hi[rows, dim])
+    a_hi, b_lo = hi.copy(), lo.copy()
+    a_hi[rows, dim] = cut
+    b_lo[rows, dim] = cut
+    return np.concatenate([lo, b_lo]), np.concatenate([a_hi, hi])
 
 
 def _bab_max(sign: float, bounder: Bounder, evaluate: Evaluator, boxes: np.ndarray,
@@ -229,28 +258,26 @@ def _bab_max(sign: float, bounder: Bounder, evaluate: Evaluator, boxes: np.ndarr
     best = best.copy()
     owner = np.arange(n)
     lo, hi = boxes[:, :, 0].copy(), boxes[:, :, 1].copy()
+    root_width = hi - lo
     ub = _bound_sign(bounder, sign, lo, hi, opts.batch_boxes)
+    stuck = np.zeros(n, dtype=bool)
     used = np.ones(n, dtype=int)
     total = n
     while True:
         keep = ub > best[owner]
-        owner, lo, hi, ub = owner[keep], lo[keep], hi[keep], ub[keep]
+        owner, lo, hi, ub, stuck = owner[keep], lo[keep], hi[keep], ub[keep], stuck[keep]
         open_ = np.nonzero(ub > best[owner] + opts.tolerance_deg)[0]
         quota = np.minimum(per_round, (opts.max_boxes_per_cell - used) // 2)
         pick = open_[_top_per_owner(owner[open_], ub[open_], np.maximum(quota, 0))]
         if not pick.size:
             break
         p_owner, p_lo, p_hi = owner[pick], lo[pick], hi[pick]
-        y_mid, dim = _split_dims(evaluate, p_lo, p_hi, sign)
+        y_mid, dim = _split_dims(evaluate, p_lo, p_hi, sign, root_width[p_owner], stuck[pick])
         np.maximum.at(best, p_owner, y_mid)
-        rows = np.arange(pick.size)
-        cut = 0.5 * (p_lo[rows, dim] + p_hi[rows, dim])
-        a_hi, b_lo = p_hi.copy(), p_lo.copy()
-        a_hi[rows, dim] = cut
-        b_lo[rows, dim] = cut
-        c_lo, c_hi = np.concatenate([p_lo, b_lo]), np.concatenate([a_hi, p_hi])
+        c_lo, c_hi = _bisect(p_lo, p_hi, dim)
         c_owner = np.concatenate([p_owner, p_owner])
         c_ub = _bound_sign(bounder, sign, c_lo, c_hi, opts.batch_boxes)
+        c_stuck = c_ub - best[c_owner] > _STUCK * np.tile(ub[pick] - best[p_owner], 2)
         np.add.at(used, c_owner, 1)
         total += c_owner.size
         rest = np.ones(owner.size, dtype=bool)
@@ -258,6 +285,7 @@ def _bab_max(sign: float, bounder: Bounder, evaluate: Evaluator, boxes: np.ndarr
         owner = np.concatenate([owner[rest], c_owner])
         lo, hi = np.concatenate([lo[rest], c_lo]), np.concatenate([hi[rest], c_hi])
         ub = np.concatenate([ub[rest], c_ub])
+        stuck = np.concatenate([stuck[rest], c_stuck])
     settled = np.full(n, -np.inf)
     np.maximum.at(settled, owner, ub)
     bound = np.maximum(best, settled)

@@ -1,0 +1,152 @@
+"""A sound U over γ from the per-cell sound control bounds, and the reach step that uses it.
+
+The "∞ with verified U" column needs, per cell, a residual bound U with
+``φ(x) − (a·s + b) ∈ U`` for every x in γ × latents. ``reach verify`` (``verified_step``) gets it
+by asking the checker about the whole of γ, which is expensive: γ spans tens of cells in each
+direction and CROWN is loose on such boxes. This module gets a sound U *without a new query*,
+from the sound control bounds [φ_lo(c), φ_hi(c)] of every cell c (``control_bounds``, stored by
+a ``reach run --hz F`` with ``--control-bounds sound``; they do not depend on F):
+
+    γ ⊆ ∪ cells c touching γ, so for s ∈ box(c) ∩ γ and any latent z:
+    φ(s, z) − a·s − b ∈ [φ_lo(c) − max_{box(c)∩γ} a·s − b,  φ_hi(c) − min_{box(c)∩γ} a·s − b]
+
+and U is the hull of these intervals over the cells touching γ, widened outward by a pad that
+covers the float64 rounding of these few operations (each below 1e-15 relative; the pad is
+1e-9 deg + 1e-12 relative). The control bounds themselves hold for float32 inference and for
+the exact network (their own margin). Nothing is claimed when γ leaves the grid (no bounds
+there) or a cell lacks bounds.
+
+Then, as in ``verified_step``: if this U lies inside the stored (sampled) U, the sampled U is
+itself proven and the stored reach step stands; otherwise the sound reach step is redone with
+the new U and region γ. When that reach set leaves γ, γ is grown towards the escape (as
+``--gamma-growth escape``: hull of γ and the escaping sets, widened by the pipeline's initial
+bf), U is recomputed for the larger γ from the same bounds (the linear model a, b is kept: U is
+sound for any fixed a, b) and the step is redone, at most ``gamma_retries`` times; still leaving:
+``verified_unresolved`` (unsafe). Each accepted result is a sound reach step of a model whose U
+is proven over its region, so its successors are sound.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field, fields
+from typing import Mapping
+
+import numpy as np
+
+from reach.algorithms.cell_step import _reach_boxes, grow_towards
+from reach.algorithms.reachability import ReachOptions, ReachStatus, reach_step
+from reach.algorithms.verified_step import VerifiedCell, VerifiedStatus
+from reach.errors import InputError
+from reach.systems.closed_loop import ClosedLoopSystem
+from reach.systems.linear_controller import LinearControllerModel
+
+__all__ = ["BoundedUOptions", "residual_bounds_from_cells", "verify_cell_from_bounds"]
+
+ControlBoundsMap = Mapping[int, tuple[float, float]]
+
+
+@dataclass(frozen=True)
+class BoundedUOptions:
+    """Options of the cell-bounds verified-U pass."""
+
+    gamma_retries: int = field(default=3, metadata={
+        "help": "times γ is grown towards the escape when the reach set with the sound U "
+                "leaves it (0 = never: such a cell is verified_unresolved)"})
+    bloat: float = field(default=0.2, metadata={
+        "help": "widening of the escaping sets when γ grows, as a fraction of their width"})
+    skip_unsafe: bool = field(default=True, metadata={
+        "help": "do not check cells already unsafe in the sampled graph"})
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.gamma_retries, int) or not 0 <= self.gamma_retries <= 20:
+            raise InputError(f"gamma_retries must be an integer in [0, 20], got "
+                             f"{self.gamma_retries!r}", where="--gamma-retries", fix="e.g. 3")
+        if not isinstance(self.bloat, (int, float)) or not 0.0 <= self.bloat <= 10.0:
+            raise InputError(f"bloat must be in [0, 10], got {self.bloat!r}",
+                             where="--bloat", fix="e.g. 0.2")
+
+    def to_dict(self) -> dict:
+        """Plain dict (for the pass hash)."""
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+
+def residual_bounds_from_cells(system: ClosedLoopSystem, gamma: np.ndarray, slope: np.ndarray,
+                               intercept: float, bounds: ControlBoundsMap
+                               ) -> tuple[float, float] | None:
+    """Sound U of φ − (slope·s + intercept) over γ × latents (module docstring), or None."""
+    grid = system.grid
+    gamma = np.asarray(gamma, dtype=float)
+    cells, leaves = grid.cells_touching(gamma)
+    if leaves or not cells or any(k not in bounds for k in cells):
+        return None
+    boxes = np.stack([grid.box(k) for k in cells])                       # (C, d, 2)
+    part = np.stack([np.maximum(boxes[:, :, 0], gamma[:, 0]),
+                     np.minimum(boxes[:, :, 1], gamma[:, 1])], axis=2)  # box(c) ∩ γ
+    a = np.asarray(slope, dtype=float)
+    ends = part * a[None, :, None]                                       # a_i · (lo_i, hi_i)
+    lin_max = ends.max(axis=2).sum(axis=1)
+    lin_min = ends.min(axis=2).sum(axis=1)
+    phi = np.array([bounds[k] for k in cells], dtype=float)              # (C, 2)
+    lo = float(np.min(phi[:, 0] - lin_max - intercept))
+    hi = float(np.max(phi[:, 1] - lin_min - intercept))
+    mag = float(np.max(np.abs(phi)) + np.sum(np.abs(a) * np.max(np.abs(gamma), axis=1))
+                + abs(intercept))
+    pad = 1e-9 + 1e-12 * mag
+    return float(np.nextafter(lo - pad, -np.inf)), float(np.nextafter(hi + pad, np.inf))
+
+
+def verify_cell_from_bounds(system: ClosedLoopSystem, k: int, model: dict,
+                            bounds: ControlBoundsMap, reach_options: ReachOptions,
+                            options: BoundedUOptions | None = None) -> VerifiedCell:
+    """The verified-U outcome of cell k from the per-cell sound control bounds."""
+    options = options or BoundedUOptions()
+    t0, c0 = time.monotonic(), time.process_time()
+
+    def done(status, u, succ, leaves, rounds, grew, rr=None) -> VerifiedCell:
+        out = VerifiedCell(k, status, u, succ, leaves, rounds, grew, time.monotonic() - t0,
+                           [], rr)
+        out.cpu_seconds = time.process_time() - c0
+        return out
+
+    if options.skip_unsafe and (model["status"] != "ok" or model["leaves_grid"]):
+        return done(VerifiedStatus.NOT_CHECKED, None, [], True, 0, False)
+    slope = np.asarray(model["slope"], dtype=float)
+    b = float(model["intercept"])
+    gamma = np.asarray(model["gamma"], dtype=float)
+    u = residual_bounds_from_cells(system, gamma, slope, b, bounds)
+    if u is None:
+        return done(VerifiedStatus.UNDECIDED, None, [], True, 1, False)
+    u_s = [float(v) for v in model["U"]]
+    if model["status"] == "ok" and u_s[0] <= u[0] and u[1] <= u_s[1]:
+        # the sampled U contains a proven U: it is proven itself and the stored step stands
+        succ = [int(s.split("_")[1]) for s in model["successors"]]
+        return done(VerifiedStatus.VERIFIED, u_s, succ, bool(model["leaves_grid"]), 1, False)
+    box = np.asarray(model["box"], dtype=float)
+    rr = None
+    for attempt in range(options.gamma_retries + 1):
+        lin = LinearControllerModel(slope=slope, intercept=b, residual_bounds=tuple(u))
+        rr = reach_step(system.plant, lin, box, system.step_s, reach_options, region=gamma)
+        if rr.status is ReachStatus.OK:
+            succ, final_leaves = system.grid.cells_touching(np.asarray(rr.final_box))
+            leaves = _leaves_grid(system, _reach_boxes(rr, gamma.shape[0])) or final_leaves
+            return done(VerifiedStatus.VERIFIED, list(u), list(succ), bool(leaves),
+                        attempt + 1, True, rr)
+        if attempt == options.gamma_retries:
+            break
+        escaped = _reach_boxes(rr, gamma.shape[0])
+        gamma = grow_towards(gamma, np.stack([escaped[:, :, 0].min(axis=0),
+                                              escaped[:, :, 1].max(axis=0)], axis=1),
+                             options.bloat)
+        u_new = residual_bounds_from_cells(system, gamma, slope, b, bounds)
+        if u_new is None:                 # γ grew past the grid: no bounds there
+            break
+        u = u_new
+    return done(VerifiedStatus.VERIFIED_UNRESOLVED, list(u), [], True,
+                options.gamma_retries + 1, True, rr)
+
+
+def _leaves_grid(system: ClosedLoopSystem, boxes: np.ndarray) -> bool:
+    """Whether any box (K, d, 2) reaches outside the grid."""
+    g = system.grid
+    return bool(boxes.size and (np.any(boxes[:, :, 0] < np.array(g.low)) or
+                                np.any(boxes[:, :, 1] > np.array(g.high))))
