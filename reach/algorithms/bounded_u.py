@@ -134,6 +134,8 @@ def verify_cell_from_bounds(system: ClosedLoopSystem, k: int, model: dict,
         if attempt == options.gamma_retries:
             break
         escaped = _reach_boxes(rr, gamma.shape[0])
+        if not escaped.shape[0]:          # failed before any set: nothing to grow towards
+            break
         gamma = grow_towards(gamma, np.stack([escaped[:, :, 0].min(axis=0),
                                               escaped[:, :, 1].max(axis=0)], axis=1),
                              options.bloat)

@@ -1,0 +1,123 @@
+"""Verified U from sound per-cell control bounds (`reach verify --u-from-bounds`).
+
+The tiny ReLU controller of ``test_verify_pass`` on two cells of the 128 x 128 grid: U over γ
+from the cells' sound bounds must contain every residual that dense samples, corners and PGD
+find; the reach step made with it must contain dense simulations of the true network loop; a γ
+without bounds (outside the grid, or a cell missing) claims nothing; the CLI refuses sampled
+bounds and resumes.
+"""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from reach.algorithms.bounded_u import (BoundedUOptions, residual_bounds_from_cells,
+                                        verify_cell_from_bounds)
+from reach.algorithms.control_bounds import (ControlBoundsOptions, compute_control_bounds,
+                                             network_bounder)
+from reach.algorithms.network_eval import NetworkEvaluator
+from reach.algorithms.reachability import ReachOptions
+from reach.algorithms.verified_step import VerifiedStatus
+from reach.cli import main
+from reach.store import RunStore
+from tests.reach.test_verify_pass import (CELLS, _residual_extremes, _rk4, _setup,  # noqa: F401
+                                          small_run)
+
+
+def _gamma_cells(system, models, grow: float = 1.0) -> list[int]:
+    """Cells that the γ of the models touch, each γ scaled by ``grow`` about its centre."""
+    cells: set[int] = set()
+    for m in models.values():
+        g = np.asarray(m["gamma"])
+        mid, half = g.mean(axis=1), 0.5 * grow * (g[:, 1] - g[:, 0])
+        cells |= set(system.grid.cells_touching(np.stack([mid - half, mid + half], 1))[0])
+    return sorted(cells)
+
+
+@pytest.fixture(scope="module")
+def cell_bounds(small_run):
+    """Sound control bounds of every cell the two γ, grown by half, touch (room for retries)."""
+    system, net, models = _setup(small_run)
+    cells = _gamma_cells(system, models, grow=1.5)
+    b = compute_control_bounds(system, NetworkEvaluator(net), np.array(cells),
+                               ControlBoundsOptions(max_boxes_per_cell=200),
+                               network_bounder(net))
+    assert b.sound
+    return {int(k): (float(lo), float(hi)) for k, lo, hi in zip(b.cells, b.lo, b.hi)}
+
+
+def test_u_from_cell_bounds_contains_network_residual(small_run, cell_bounds):
+    system, net, models = _setup(small_run)
+    rng = np.random.default_rng(0)
+    for m in models.values():
+        u = residual_bounds_from_cells(system, np.asarray(m["gamma"]), np.asarray(m["slope"]),
+                                       m["intercept"], cell_bounds)
+        assert u is not None
+        lo, hi = _residual_extremes(system, net, m, rng)
+        assert u[0] <= lo and hi <= u[1], (u, lo, hi)
+        # not vacuous: within a few degrees of what the network does on γ
+        assert u[1] - u[0] < (hi - lo) + 5.0
+
+
+def test_missing_bounds_or_gamma_off_grid_claims_nothing(small_run, cell_bounds):
+    system, _, models = _setup(small_run)
+    m = models[CELLS[0]]
+    gamma, a, b = np.asarray(m["gamma"]), np.asarray(m["slope"]), m["intercept"]
+    some = _gamma_cells(system, {0: m})[0]
+    partial = {k: v for k, v in cell_bounds.items() if k != some}
+    assert residual_bounds_from_cells(system, gamma, a, b, partial) is None
+    off = gamma + np.array([[0.0, 0.0], [0.0, 40.0]])           # θ beyond 30 deg
+    assert residual_bounds_from_cells(system, off, a, b, cell_bounds) is None
+    r = verify_cell_from_bounds(system, CELLS[0], m, partial, ReachOptions())
+    assert r.status is VerifiedStatus.UNDECIDED and r.verified_U is None
+    assert r.fields("h")["verified_leaves_grid"] is True
+
+
+def test_reach_with_bounded_u_contains_network_simulations(small_run, cell_bounds):
+    system, net, models = _setup(small_run)
+    rng = np.random.default_rng(2)
+    c = system.contract
+    for k, m in models.items():
+        r = verify_cell_from_bounds(system, k, m, cell_bounds, ReachOptions(),
+                                    BoundedUOptions(gamma_retries=2))
+        assert r.status is VerifiedStatus.VERIFIED, r
+        if r.reach is None:              # sampled U contained the proven one: stored step kept
+            assert r.verified_U == m["U"] and r.successors == [
+                int(s.split("_")[1]) for s in m["successors"]]
+            continue
+        ivals, final = np.asarray(r.reach.interval_boxes), np.asarray(r.reach.final_box)
+        box = np.asarray(m["box"])
+        n, steps = 300, 100
+        x = box[:, 0] + rng.random((n, 2)) * (box[:, 1] - box[:, 0])
+        dt = system.step_s / steps
+        for i in range(steps):
+            z = rng.uniform(-0.8, 0.8, size=(n, 2))             # fresh latents per step
+            x = _rk4(system.plant.f, x, lambda s: net.evaluate(c.network_input(s, z))[:, 0], dt)
+            inside = np.all((x >= ivals[i][:, 0] - 1e-9) & (x <= ivals[i][:, 1] + 1e-9), 1)
+            assert inside.all(), (k, i)
+        assert np.all((x >= final[:, 0] - 1e-9) & (x <= final[:, 1] + 1e-9))
+        for p in x:
+            assert any(np.all((p >= system.grid.box(s)[:, 0]) & (p <= system.grid.box(s)[:, 1]))
+                       for s in r.successors) or r.leaves_grid
+
+
+def test_cli_refuses_sampled_bounds_then_verifies_and_resumes(small_run, tmp_path, capsys):
+    system, net, models = _setup(small_run)
+    spec = ",".join(str(k) for k in _gamma_cells(system, models, grow=1.5))
+    with RunStore.open(small_run) as st:
+        net_path = st.meta()["network"]
+    sampled, sound = str(tmp_path / "sampled"), str(tmp_path / "sound")
+    base = ["run", "--network", net_path, "--hz", "1", "--cells", spec, "--no-progress"]
+    assert main(base + ["--out", sampled, "--control-bounds", "sampled"]) == 0
+    assert main(base + ["--out", sound, "--cb-max-boxes", "200"]) == 0
+    capsys.readouterr()
+    assert main(["verify", small_run, "--u-from-bounds", sampled]) != 0
+    err = capsys.readouterr().err
+    assert "SOUND control bounds" in err and "Traceback" not in err
+    assert main(["verify", small_run, "--u-from-bounds", sound, "--no-progress"]) == 0
+    assert f"{len(CELLS)} cells verified" in capsys.readouterr().out
+    with RunStore.open(small_run) as st:
+        m = st.cell(CELLS[0])
+    assert m["verified_method"] == "cell-bounds" and m["verified_status"] == "verified"
+    assert main(["verify", small_run, "--u-from-bounds", sound, "--no-progress"]) == 0
+    assert f"0 cells verified, {len(CELLS)} already done" in capsys.readouterr().out
