@@ -144,6 +144,10 @@ def run_row(run: LoadedRun) -> RunRow:
                f"{cbo.get('max_boxes_per_cell')} boxes)")
     if math.isinf(run.hz):          # the γ rule decides much of the ∞ Hz result: say which
         label += f" (γ {run.meta.get('options', {}).get('gamma_growth', 'uniform')})"
+    if run.verified:                # and how U was made sound
+        methods = {m.get("verified_method", "checker") for m in run.models}
+        label += " [U: " + ", ".join("sound cell bounds" if x == "cell-bounds" else "checker"
+                                     for x in sorted(methods)) + "]"
     period = 1.0 if math.isinf(run.hz) else 1.0 / run.hz
     if "wall_seconds" in run.meta:
         wall, kind = float(run.meta["wall_seconds"]), "wall"

@@ -39,14 +39,14 @@ def test_verified_run_and_unknown_frequency(tmp_path):
     views = load_views(make_store(tmp_path / "v", EDGES, {2}, verified=True))
     assert [w.verified for w in views] == [False, True]
     v = run_row(views[1])
-    assert v.verified_u and v.label == "∞ Hz, verified U (γ uniform)" and v.paper_p1_percent == 83
+    assert v.verified_u and v.label == "∞ Hz, verified U (γ uniform) [U: checker]" and v.paper_p1_percent == 83
     # cell 4 has no verified fields: unsafe in the verified graph (only), nothing reaches it
     assert v.p1_safe_cells == 5 and run_row(views[0]).p1_safe_cells == 6
     assert v.cells_done == 8
     odd = run_row(load_run(make_store(tmp_path / "o", EDGES, {2}, meta={"hz": 3.0})))
     assert odd.paper_p1_percent is None and odd.gap_points is None and odd.label == "3 Hz"
     rows = sort_rows([v, odd])
-    assert [r.label for r in rows] == ["3 Hz", "∞ Hz, verified U (γ uniform)"]
+    assert [r.label for r in rows] == ["3 Hz", "∞ Hz, verified U (γ uniform) [U: checker]"]
     assert "1 Hz" in missing_paper_columns(rows) and "∞ Hz" in missing_paper_columns(rows)
     text = format_table(rows)
     assert text.count("\n") == 3 and "| 3 Hz |" in text
