@@ -77,7 +77,7 @@ def verify_run_from_bounds(run_dir: str, bounds_run: str, cells: list[int] | Non
                            options: BoundedUOptions | None = None, workers: int = 1,
                            progress: bool = True):
     """Give (or resume giving) the requested cells of a run a U from sound cell bounds."""
-    from reach.verify_pass import VerifyReport
+    from reach.verify_pass import VerifyReport, select_cells
 
     options = options or BoundedUOptions()
     if workers < 1:
@@ -91,14 +91,7 @@ def verify_run_from_bounds(run_dir: str, bounds_run: str, cells: list[int] | Non
                              fix="give a run made by `reach run` without --hz")
         bounds, bounds_hash = load_sound_bounds(bounds_run, meta)
         digest = bounds_pass_hash(meta, bounds_hash, options)
-        models = {int(m["id"].split("_")[1]): m for m in store.cells(meta["options_hash"])}
-        wanted = sorted(models) if cells is None else list(cells)
-        missing = [k for k in wanted if k not in models]
-        if missing:
-            raise InputError(f"cell_{missing[0]} (and {len(missing) - 1} more) not computed "
-                             "with the run's current options", file=store.path,
-                             fix="run `reach run --out RUN --cells ...` for them first")
-        todo = [k for k in wanted if models[k].get("verified_hash") != digest]
+        models, wanted, todo = select_cells(store, meta, cells, digest)
         counts: dict[str, int] = {s.value: 0 for s in VerifiedStatus}
         from tqdm import tqdm
         bar = tqdm(total=len(todo), unit="cell", desc="verify (cell bounds)",

@@ -32,8 +32,8 @@ from reach.errors import InputError
 from reach.options import GraphOptions
 from reach.store import RunStore
 
-__all__ = ["VerifyReport", "pass_hash", "verify_run", "verified_graph", "verified_summary",
-           "add_parser", "cmd_verify"]
+__all__ = ["VerifyReport", "pass_hash", "select_cells", "verify_run", "verified_graph",
+           "verified_summary", "add_parser", "cmd_verify"]
 
 
 @dataclass(frozen=True)
@@ -93,14 +93,7 @@ def verify_run(run_dir: str, cells: list[int] | None, verify_options: VerifyOpti
             raise InputError("the run has no metadata yet", file=store.path,
                              fix="run `reach run --out RUN` first")
         digest = pass_hash(meta, verify_options, options)
-        models = {int(m["id"].split("_")[1]): m for m in store.cells(meta["options_hash"])}
-        wanted = sorted(models) if cells is None else list(cells)
-        missing = [k for k in wanted if k not in models]
-        if missing:
-            raise InputError(f"cell_{missing[0]} (and {len(missing) - 1} more) not computed "
-                             "with the run's current options", file=store.path,
-                             fix="run `reach run --out RUN --cells ...` for them first")
-        todo = [k for k in wanted if models[k].get("verified_hash") != digest]
+        models, wanted, todo = select_cells(store, meta, cells, digest)
         counts: dict[str, int] = {s.value: 0 for s in VerifiedStatus}
         grew = broken = 0
         from tqdm import tqdm
@@ -126,6 +119,22 @@ def verify_run(run_dir: str, cells: list[int] | None, verify_options: VerifyOpti
             bar.close()
     return VerifyReport(len(todo), len(wanted) - len(todo), time.perf_counter() - t0, counts,
                         grew, broken)
+
+
+def select_cells(store: RunStore, meta: dict, cells: list[int] | None,
+                 digest: str) -> tuple[dict[int, dict], list[int], list[int]]:
+    """(stored models by cell, the cells asked for, those without fields of pass ``digest``).
+
+    A requested cell the run has not computed with its current options is an InputError.
+    """
+    models = {int(m["id"].split("_")[1]): m for m in store.cells(meta["options_hash"])}
+    wanted = sorted(models) if cells is None else list(cells)
+    missing = [k for k in wanted if k not in models]
+    if missing:
+        raise InputError(f"cell_{missing[0]} (and {len(missing) - 1} more) not computed "
+                         "with the run's current options", file=store.path,
+                         fix="run `reach run --out RUN --cells ...` for them first")
+    return models, wanted, [k for k in wanted if models[k].get("verified_hash") != digest]
 
 
 def _drain(results: Iterator, store: RunStore, digest: str, counts: dict,
