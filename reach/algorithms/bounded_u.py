@@ -33,7 +33,7 @@ from typing import Mapping
 
 import numpy as np
 
-from reach.algorithms.cell_step import _reach_boxes, grow_towards
+from reach.algorithms.cell_step import boxes_leave_grid, grow_towards, reach_boxes
 from reach.algorithms.reachability import ReachOptions, ReachStatus, reach_step
 from reach.algorithms.verified_step import VerifiedCell, VerifiedStatus
 from reach.errors import InputError
@@ -128,12 +128,13 @@ def verify_cell_from_bounds(system: ClosedLoopSystem, k: int, model: dict,
         rr = reach_step(system.plant, lin, box, system.step_s, reach_options, region=gamma)
         if rr.status is ReachStatus.OK:
             succ, final_leaves = system.grid.cells_touching(np.asarray(rr.final_box))
-            leaves = _leaves_grid(system, _reach_boxes(rr, gamma.shape[0])) or final_leaves
+            leaves = boxes_leave_grid(system.grid, reach_boxes(rr, gamma.shape[0])) or \
+                final_leaves
             return done(VerifiedStatus.VERIFIED, list(u), list(succ), bool(leaves),
                         attempt + 1, True, rr)
         if attempt == options.gamma_retries:
             break
-        escaped = _reach_boxes(rr, gamma.shape[0])
+        escaped = reach_boxes(rr, gamma.shape[0])
         if not escaped.shape[0]:          # failed before any set: nothing to grow towards
             break
         gamma = grow_towards(gamma, np.stack([escaped[:, :, 0].min(axis=0),
@@ -146,9 +147,3 @@ def verify_cell_from_bounds(system: ClosedLoopSystem, k: int, model: dict,
     return done(VerifiedStatus.VERIFIED_UNRESOLVED, list(u), [], True,
                 options.gamma_retries + 1, True, rr)
 
-
-def _leaves_grid(system: ClosedLoopSystem, boxes: np.ndarray) -> bool:
-    """Whether any box (K, d, 2) reaches outside the grid."""
-    g = system.grid
-    return bool(boxes.size and (np.any(boxes[:, :, 0] < np.array(g.low)) or
-                                np.any(boxes[:, :, 1] > np.array(g.high))))

@@ -51,7 +51,8 @@ from reach.systems.closed_loop import ClosedLoopSystem
 from reach.systems.grid import Grid
 from reach.systems.linear_controller import LinearControllerModel
 
-__all__ = ["CellStatus", "CellResult", "cell_rng", "grow_towards", "process_cells"]
+__all__ = ["CellStatus", "CellResult", "cell_rng", "grow_towards", "reach_boxes",
+           "boxes_leave_grid", "process_cells"]
 
 
 class CellStatus(str, Enum):
@@ -113,7 +114,7 @@ def cell_rng(seed: int, k: int) -> np.random.Generator:
     return np.random.default_rng([seed, k])
 
 
-def _leaves(grid: Grid, boxes: np.ndarray) -> bool:
+def boxes_leave_grid(grid: Grid, boxes: np.ndarray) -> bool:
     """Whether any of the boxes (K, d, 2) reaches outside the grid."""
     boxes = np.asarray(boxes, dtype=float).reshape(-1, len(grid.shape), 2)
     if boxes.size == 0:
@@ -122,7 +123,7 @@ def _leaves(grid: Grid, boxes: np.ndarray) -> bool:
                 np.any(boxes[:, :, 1] > np.array(grid.high)))
 
 
-def _reach_boxes(res: Any, d: int) -> np.ndarray:
+def reach_boxes(res: Any, d: int) -> np.ndarray:
     """All boxes a reach result computed (time-interval boxes and the final box), (K, d, 2)."""
     parts = [np.asarray(res.interval_boxes, dtype=float).reshape(-1, d, 2)]
     if res.final_box is not None:
@@ -192,10 +193,10 @@ def process_cells(system: ClosedLoopSystem, network: NetworkEvaluator, cells: li
             last = attempt == options.max_bloat_retries
             res = reached.get(n)
             if res is None:               # the sound set would leave γ too: no reach call
-                ok, out_of_grid = False, _leaves(grid, checks[n][1][None])
+                ok, out_of_grid = False, boxes_leave_grid(grid, checks[n][1][None])
             else:
                 ok = res.status is ReachStatus.OK
-                out_of_grid = _leaves(grid, _reach_boxes(res, len(grid.shape)))
+                out_of_grid = boxes_leave_grid(grid, reach_boxes(res, len(grid.shape)))
             if ok or out_of_grid or last:
                 succ: list[int] = []
                 if ok:
@@ -210,7 +211,7 @@ def process_cells(system: ClosedLoopSystem, network: NetworkEvaluator, cells: li
                 still.append(i)
                 if escape_rule:
                     left_box = checks[n][1] if res is None else _hull(
-                        checks[n][1], _reach_boxes(res, len(grid.shape)))
+                        checks[n][1], reach_boxes(res, len(grid.shape)))
                     grown[i] = grow_towards(fit.gamma, left_box, options.bloat)
         pending = still
         if not pending:
