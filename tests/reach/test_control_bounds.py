@@ -160,3 +160,26 @@ def test_compiled_and_numpy_engines_give_the_same_bounds(tmp_path):
     np.testing.assert_allclose(a.hi, b.hi, rtol=1e-9, atol=1e-9)
     with pytest.raises(ValueError, match="engine"):
         network_bounder(rand_net, "gpu")
+
+
+def test_stuck_leaves_split_the_dimension_the_gap_comes_from():
+    """f = x0, but the bounder's looseness is the width of x1 (f does not vary along x1 there).
+
+    The gradient rule alone would bisect x0 for ever and never close the gap (it stays >= the
+    width of x1); a leaf whose split did not help splits its relatively widest dimension.
+    """
+    from reach.algorithms.control_bounds import _bab_max
+
+    def f(x):
+        return x[:, 0] + 1e-9 * x[:, 1]          # x1 moves f (barely): a fallback candidate
+
+    def bounder(lo, hi):
+        loose = hi[:, 1] - lo[:, 1]
+        return lo[:, 0] - loose, hi[:, 0] + loose
+
+    box = np.array([[[0.0, 1.0], [0.0, 1.0]]])
+    opts = ControlBoundsOptions(tolerance_deg=0.05, max_boxes_per_cell=2000)
+    bound, best, converged, boxes = _bab_max(+1.0, bounder, f, box, np.array([0.0]), opts)
+    assert bound[0] >= 1.0                                  # sound: the true max is 1
+    # gradient rule alone: x1 keeps width 1, so the bound stays >= 2
+    assert converged[0] and bound[0] - 1.0 <= 0.051 and boxes <= 2000
