@@ -210,15 +210,15 @@ def _split_dims(evaluate: Evaluator, lo: np.ndarray, hi: np.ndarray, sign: float
                 root_width: np.ndarray, stuck: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(sign·φ at the midpoints, dimension to bisect) per box.
 
-    The dimension of largest |gradient| × width at the midpoint; for a ``stuck`` box (the
-    split that made it closed under 10 % of its parent's gap) the dimension widest relative to
-    the cell's own box (``root_width``) among those φ varies along there. The gradient at one
-    point can misjudge where CROWN's relaxation gap comes from and keep splitting a dimension
-    that does not help: on AllInOne.onnx (600 boxes per side, tolerance 0.5 deg) the gradient
-    rule alone left 1 % of the cells' bounds more than 187 deg wider than their sampled range;
-    on 8 such cells the stuck rule gives 1-8.5 deg, and on the full grid 99 % end within 17 deg (the widest 41);
-    the median of 32 random cells is 4.7 deg against 3.9, the price of the fallback on easy
-    cells. Only the choice of dimension: soundness does not depend on it.
+    The dimension of largest |gradient| × width at the midpoint; for a ``stuck`` box (the split
+    that made it closed under 10 % of its parent's gap) the dimension widest relative to the
+    cell's own box (``root_width``) among those φ varies along there. The gradient at one point
+    can misjudge where CROWN's relaxation gap comes from and keep splitting a dimension that
+    does not help: on AllInOne.onnx (600 boxes per side, tolerance 0.5 deg) the gradient rule
+    alone left 1 % of the cells' bounds more than 187 deg wider than their sampled range; on 8
+    such cells the stuck rule gives 1-8.5 deg, and on the full grid 99 % end within 17 deg (the
+    widest 41); the median of 32 random cells is 4.7 deg against 3.9, the price of the fallback
+    on easy cells. Only the choice of dimension: soundness does not depend on it.
     """
     mid = 0.5 * (lo + hi)
     y_mid, grad = _value_and_grad(evaluate, mid)
