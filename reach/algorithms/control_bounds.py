@@ -132,6 +132,12 @@ def network_bounder(network, engine: str = "auto") -> Bounder:
             lb, err = crown_jit.bound_rows(kernel, lo, hi, a_y)
             m = safety * err
             return lb[:, 0] - m[:, 0], -lb[:, 1] + m[:, 1]
+
+        def upper_jit(sign: float, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+            # one output row instead of two: the same bound of that side, ~25 % less work
+            lb, err = crown_jit.bound_rows(kernel, lo, hi, np.array([[-sign]]))
+            return -(lb[:, 0] - safety * err[:, 0])
+        bound_jit.upper = upper_jit        # type: ignore[attr-defined]
         return bound_jit
     return numpy_bounder(network)
 
@@ -185,9 +191,16 @@ def sampled_bounds(evaluate: Evaluator, boxes: np.ndarray, n_random: int,
 
 def _bound_sign(bounder: Bounder, sign: float, lo: np.ndarray, hi: np.ndarray,
                 batch: int) -> np.ndarray:
-    """Sound upper bounds of sign·φ over the boxes (B, n_in), ``batch`` boxes per call."""
+    """Sound upper bounds of sign·φ over the boxes (B, n_in), ``batch`` boxes per call.
+
+    A bounder may carry ``upper(sign, lo, hi)``, the bound of one side only (the compiled one
+    does: the other side's output row is not computed); otherwise both sides are computed."""
     out = np.empty(lo.shape[0])
+    upper = getattr(bounder, "upper", None)
     for s in range(0, lo.shape[0], batch):
+        if upper is not None:
+            out[s:s + batch] = upper(sign, lo[s:s + batch], hi[s:s + batch])
+            continue
         blo, bhi = bounder(lo[s:s + batch], hi[s:s + batch])
         out[s:s + batch] = bhi if sign > 0 else -blo
     return out

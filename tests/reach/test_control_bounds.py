@@ -162,6 +162,28 @@ def test_compiled_and_numpy_engines_give_the_same_bounds(tmp_path):
         network_bounder(rand_net, "gpu")
 
 
+def test_one_sided_bound_is_the_two_sided_bounds_side(tmp_path):
+    """The compiled bounder's ``upper(sign, ...)`` (one output row) gives the same bound as the
+    two-row call: +1 its upper end, -1 minus its lower end; the numpy one has no such side."""
+    from tests.checker.nets import save_relu_net
+
+    path = save_relu_net(tmp_path / "chain.onnx", np.random.default_rng(6), 4, [12, 12, 8], 1,
+                         False, batch=False)
+    chain = load_network(str(path))
+    assert not hasattr(network_bounder(chain, "numpy"), "upper")
+    bounder = network_bounder(chain, "auto")
+    assert hasattr(bounder, "upper")
+    system = taxinet((4, 4))
+    box = system.contract.input_box(system.grid.box(5))
+    rng = np.random.default_rng(2)
+    lo = box[:, 0] + rng.random((64, 4)) * 0.5 * (box[:, 1] - box[:, 0])
+    hi = lo + rng.random((64, 4)) * 0.5 * (box[:, 1] - box[:, 0])
+    b_lo, b_hi = bounder(lo, hi)
+    np.testing.assert_allclose(bounder.upper(+1.0, lo, hi), b_hi, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(bounder.upper(-1.0, lo, hi), -b_lo, rtol=1e-12, atol=1e-12)
+    assert np.all(b_lo <= b_hi)
+
+
 def test_stuck_leaves_split_the_dimension_the_gap_comes_from():
     """f = x0, but the bounder's looseness is the width of x1 (f does not vary along x1 there).
 
