@@ -11,6 +11,9 @@
 * ``linear_models.png``: the network at cell centres (mean over random latents) next to the fitted
   models a·s + b at the same points (∞ Hz) or the held-control midpoints (fixed frequency), and
   the width of U / of the control interval.
+* ``control_bounds.png`` (fixed frequency with sound control bounds only): the width of each
+  cell's sound interval, its excess over the network range the branch and bound saw (the price
+  of soundness at the run's budget), and the excess histogram with the tolerance marked.
 
 Front end (reads the store, writes files; atomic: temp file then ``os.replace``). Nothing here
 is a soundness step: the figures only show what the store holds and what simulation gives.
@@ -32,7 +35,7 @@ from reach.errors import InputError  # noqa: E402
 from reach.report.table import LoadedRun, load_run, p2_sets, run_row  # noqa: E402
 
 __all__ = ["make_figures", "p1_map", "p2_snapshots", "cell_figure", "linear_models_figure",
-           "default_cell"]
+           "control_bounds_figure", "control_bound_excess", "default_cell"]
 
 _DPI = 110
 
@@ -249,13 +252,70 @@ def linear_models_figure(run: LoadedRun, path: str, network: str | None = None,
     return _save(fig, path)
 
 
+def control_bound_excess(run: LoadedRun) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """Per cell (NaN where not stored): sound width, excess over the seen range, converged.
+
+    The excess is (φ_max − best seen max) + (best seen min − φ_min): how much wider the sound
+    interval is than the network values the branch and bound found inside the cell. None when
+    the run has no sound control bounds."""
+    sound = [m for m in run.models if m.get("control_bounds") is not None
+             and m.get("control_bounds_sound")]
+    if not sound:
+        return None
+    n = run.system.grid.n_cells
+    width, excess, conv = np.full(n, np.nan), np.full(n, np.nan), np.full(n, np.nan)
+    for m in sound:
+        k = int(m["id"].split("_")[1])
+        lo, hi = m["control_bounds"]
+        s_lo, s_hi = m.get("control_bounds_sampled") or (lo, hi)
+        width[k] = hi - lo
+        excess[k] = (hi - s_hi) + (s_lo - lo)
+        conv[k] = float(bool(m.get("control_bounds_converged")))
+    return width, excess, conv
+
+
+def control_bounds_figure(run: LoadedRun, path: str) -> str | None:
+    """Sound control-interval width and excess maps, excess histogram; None if not sound."""
+    got = control_bound_excess(run)
+    if got is None:
+        return None
+    width, excess, conv = got
+    tol = float(run.meta.get("options", {}).get("control_bounds", {}).get("tolerance_deg", 0.05))
+    fig, axes = plt.subplots(1, 3, figsize=(16, 4.8))
+    for ax, vals, title in ((axes[0], width, "width of the sound [φ_min, φ_max] [deg]"),
+                            (axes[1], excess, "excess over the range seen inside the cell [deg]")):
+        hi = float(np.nanpercentile(vals, 99))
+        im = ax.imshow(_image(vals, run), origin="lower", extent=_extent(run), cmap="viridis",
+                       vmin=0.0, vmax=hi, aspect="auto", interpolation="nearest")
+        _axes_labels(ax, run)
+        ax.set_title(title + " (colour capped at its 99th pct)", fontsize=9)
+        fig.colorbar(im, ax=ax, label="deg")
+    ok = excess[~np.isnan(excess)]
+    ax = axes[2]
+    ax.hist(ok, bins=np.linspace(0.0, max(float(np.percentile(ok, 99.5)), 2.5 * tol), 60),
+            color="tab:blue")
+    ax.axvline(2 * tol, color="red", ls="--", label=f"2 × tolerance = {2 * tol:g} deg")
+    ax.set_xlabel("excess of the sound interval over the seen range [deg]")
+    ax.set_ylabel("cells")
+    ax.set_yscale("log")
+    ax.set_title(f"{ok.size} cells, {100 * np.nanmean(conv):.0f} % converged to the tolerance; "
+                 f"mean excess {ok.mean():.2f}, 99th pct {np.percentile(ok, 99):.2f} deg",
+                 fontsize=9)
+    ax.legend(fontsize=8)
+    fig.suptitle(f"sound control bounds  --  {_title(run)}", fontsize=11)
+    fig.tight_layout()
+    return _save(fig, path)
+
+
 def make_figures(run_dir: str | LoadedRun, out_dir: str, cell: int | None = None,
                  network: str | None = None) -> list[str]:
     """All figures of one run (a folder or a loaded run/view) into ``out_dir``; their paths."""
     run = load_run(run_dir) if isinstance(run_dir, str) else run_dir
     os.makedirs(out_dir, exist_ok=True)
     k = default_cell(run) if cell is None else cell
-    return [p1_map(run, os.path.join(out_dir, "p1_map.png")),
+    figs = [p1_map(run, os.path.join(out_dir, "p1_map.png")),
             p2_snapshots(run, os.path.join(out_dir, "p2_snapshots.png")),
             cell_figure(run, k, os.path.join(out_dir, f"cell_{k}.png"), network),
             linear_models_figure(run, os.path.join(out_dir, "linear_models.png"), network)]
+    bounds = control_bounds_figure(run, os.path.join(out_dir, "control_bounds.png"))
+    return figs + ([bounds] if bounds else [])

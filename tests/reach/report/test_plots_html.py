@@ -46,3 +46,31 @@ def test_all_figures_and_report(fixed_run, tmp_path):
     assert "Gaps of more than 5 points" in text
     blob = re.search(r"base64,([A-Za-z0-9+/=]+)", text).group(1)
     assert base64.b64decode(blob)[:4] == b"\x89PNG"
+
+
+def test_control_bounds_figure_only_for_sound_bounds(fixed_run, tmp_path):
+    """A sampled run gets no bounds figure; a sound one gets it, from the stored numbers."""
+    from reach.algorithms.control_bounds import ControlBoundsOptions
+    from reach.algorithms.fixed_frequency import FixedFrequencyOptions
+    from reach.algorithms.reachability import ReachOptions
+    from reach.fixed_pipeline import run_fixed
+    from reach.pipeline import RunRequest
+    from reach.report.plots import control_bound_excess, control_bounds_figure
+    from tests.reach.baseline_helpers import write_random_mlp
+
+    assert control_bounds_figure(load_run(fixed_run), str(tmp_path / "none.png")) is None
+    net = write_random_mlp(tmp_path / "rand.onnx", seed=2)
+    out = str(tmp_path / "sound10")
+    run_fixed(RunRequest(str(net), out, grid_shape=(4, 4)), FixedFrequencyOptions(hz=10),
+              ControlBoundsOptions(max_boxes_per_cell=40), ReachOptions(), progress=False)
+    run = load_run(out)
+    width, excess, conv = control_bound_excess(run)
+    for m in run.models:
+        k = int(m["id"].split("_")[1])
+        (lo, hi), (s_lo, s_hi) = m["control_bounds"], m["control_bounds_sampled"]
+        assert width[k] == hi - lo and excess[k] == (hi - s_hi) + (s_lo - lo) >= 0
+        assert conv[k] == float(m["control_bounds_converged"])
+    figs = make_figures(run, str(tmp_path / "figs"))
+    assert figs[-1].endswith("control_bounds.png")
+    with open(figs[-1], "rb") as fh:
+        assert fh.read(8) == b"\x89PNG\r\n\x1a\n"
