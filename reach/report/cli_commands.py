@@ -121,7 +121,9 @@ def add_subcommands(sub: argparse._SubParsersAction) -> None:
 
     p = sub.add_parser("plot", help="PNG figures of a run (P1 map, P2 snapshots, a cell, models)",
                        description="Writes p1_map.png, p2_snapshots.png, cell_<k>.png and "
-                       "linear_models.png into DIR (p [m] on x, θ [deg] on y).",
+                       "linear_models.png into DIR (p [m] on x, θ [deg] on y), and for a "
+                       "fixed-frequency run with sound control bounds control_bounds.png "
+                       "(interval width and its excess over the range seen, per cell).",
                        epilog="example: reach plot runs/paper --out figs/paper --cell cell_8256")
     p.add_argument("run", metavar="RUN", help="run folder")
     p.add_argument("--out", required=True, metavar="DIR", help="folder for the PNGs")
