@@ -134,7 +134,7 @@ def network_bounder(network, engine: str = "auto") -> Bounder:
             return lb[:, 0] - m[:, 0], -lb[:, 1] + m[:, 1]
 
         def upper_jit(sign: float, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
-            # one output row instead of two: the same bound of that side, ~25 % less work
+            # one output row instead of two: the same bound of that side (~5 % less time per box)
             lb, err = crown_jit.bound_rows(kernel, lo, hi, np.array([[-sign]]))
             return -(lb[:, 0] - safety * err[:, 0])
         bound_jit.upper = upper_jit        # type: ignore[attr-defined]
