@@ -25,6 +25,25 @@ def _machine() -> str:
             f"measured {_dt.datetime.now(_dt.timezone.utc):%Y-%m-%d %H:%M} UTC")
 
 
+def merge_sections(existing: str, sections: list[str]) -> str:
+    """``existing`` with each section (text from its ``## heading`` line) put in place of the
+    section of the same heading, or appended; every other section is kept as it was.
+
+    So ``--only NAME`` re-measures one section without erasing the others."""
+    lines = existing.rstrip("\n").split("\n")
+    for sec in sections:
+        head = sec.split("\n", 1)[0]
+        new = sec.rstrip("\n").split("\n")
+        if head in lines:
+            i = lines.index(head)
+            j = next((n for n in range(i + 1, len(lines)) if lines[n].startswith("## ")),
+                     len(lines))
+            lines[i:j] = new + [""]
+        else:
+            lines += [""] + new
+    return "\n".join(lines).rstrip("\n") + "\n"
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run the selected benches (all by default) and write the Markdown report atomically."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -44,9 +63,13 @@ def main(argv: list[str] | None = None) -> int:
             failed.append(name)
             text = f"## {name}\n\nFAILED:\n\n```\n{traceback.format_exc()}```\n"
         sections.append(text.rstrip() + f"\n\n_(bench `{name}` took {time.perf_counter() - t0:.0f} s)_\n")
-    body = (f"# Benchmarks\n\nWritten by `make bench` ({_machine()}). Regenerate with `make bench`;"
-            f" one section: `python -m benchmarks.run_all --only NAME`.\n\n" + "\n".join(sections))
     out = Path(args.out)
+    if args.only and out.exists():      # one section re-measured: keep the others
+        body = merge_sections(out.read_text(), sections)
+    else:
+        body = (f"# Benchmarks\n\nWritten by `make bench` ({_machine()}). Regenerate with "
+                f"`make bench`; one section: `python -m benchmarks.run_all --only NAME` (merged "
+                f"into the file).\n\n" + "\n".join(sections))
     tmp = out.with_suffix(out.suffix + ".tmp")
     tmp.write_text(body)
     os.replace(tmp, out)
