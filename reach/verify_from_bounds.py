@@ -22,7 +22,8 @@ from reach.algorithms.verified_step import VerifiedStatus
 from reach.errors import InputError
 from reach.store import RunStore
 
-__all__ = ["METHOD", "load_sound_bounds", "bounds_pass_hash", "verify_run_from_bounds"]
+__all__ = ["METHOD", "load_sound_bounds", "merge_sound_bounds", "bounds_pass_hash",
+           "verify_run_from_bounds"]
 
 METHOD = "cell-bounds"
 
@@ -46,6 +47,29 @@ def load_sound_bounds(bounds_run: str, meta: dict) -> tuple[dict[int, tuple[floa
                                           float(m["control_bounds"][1]))
               for m in models if m.get("control_bounds") is not None}
     return bounds, str(other.get("options_hash"))
+
+
+def merge_sound_bounds(runs: list[str], meta: dict) -> tuple[dict[int, tuple[float, float]], str]:
+    """Per-cell intersection of the sound bounds of several bounds runs, and a joint hash.
+
+    Each run's interval contains every network value of the cell (over cell × latents), so
+    their intersection does too: a run refined with a larger budget on some cells tightens
+    those cells and leaves the others as they are. An empty intersection can only come from an
+    unsound bound and is an error, never silently used."""
+    merged: dict[int, tuple[float, float]] = {}
+    hashes = []
+    for run in runs:
+        bounds, digest = load_sound_bounds(run, meta)
+        hashes.append(digest)
+        for k, (lo, hi) in bounds.items():
+            if k in merged:
+                lo, hi = max(lo, merged[k][0]), min(hi, merged[k][1])
+                if lo > hi:
+                    raise InputError(f"the sound bounds of cell_{k} do not overlap across the "
+                                     "--u-from-bounds runs (one of them is not sound)",
+                                     file=run, fix="recompute that run's control bounds")
+            merged[k] = (lo, hi)
+    return merged, "+".join(sorted(hashes)) if len(hashes) > 1 else hashes[0]
 
 
 def bounds_pass_hash(meta: dict, bounds_hash: str, options: BoundedUOptions) -> str:
@@ -73,10 +97,11 @@ def _work(item: tuple[int, dict]) -> Any:
                                    _W["options"])
 
 
-def verify_run_from_bounds(run_dir: str, bounds_run: str, cells: list[int] | None,
+def verify_run_from_bounds(run_dir: str, bounds_run: str | list[str], cells: list[int] | None,
                            options: BoundedUOptions | None = None, workers: int = 1,
                            progress: bool = True):
-    """Give (or resume giving) the requested cells of a run a U from sound cell bounds."""
+    """Give (or resume giving) the requested cells of a run a U from sound cell bounds
+    (several bounds runs: their per-cell intersection, :func:`merge_sound_bounds`)."""
     from reach.verify_pass import VerifyReport, select_cells
 
     options = options or BoundedUOptions()
@@ -89,7 +114,8 @@ def verify_run_from_bounds(run_dir: str, bounds_run: str, cells: list[int] | Non
         if "options_hash" not in meta or meta.get("method") == "fixed-frequency":
             raise InputError("not an ∞ Hz run (or no metadata yet)", file=store.path,
                              fix="give a run made by `reach run` without --hz")
-        bounds, bounds_hash = load_sound_bounds(bounds_run, meta)
+        bounds, bounds_hash = merge_sound_bounds(
+            [bounds_run] if isinstance(bounds_run, str) else list(bounds_run), meta)
         digest = bounds_pass_hash(meta, bounds_hash, options)
         models, wanted, todo = select_cells(store, meta, cells, digest)
         counts: dict[str, int] = {s.value: 0 for s in VerifiedStatus}

@@ -248,10 +248,13 @@ def add_parser(sub: Any) -> None:
     v.add_argument("--undecided-widen", type=float, default=1.2,
                    help="factor on U's half-width before such a retry (default 1.2)")
     v.add_argument("--u-from-bounds", dest="u_from_bounds", default=None, metavar="BOUNDS_RUN",
+                   action="append",
                    help="instead of checker queries, take each cell's U from the sound control "
                    "bounds stored by BOUNDS_RUN (a `reach run --hz F --control-bounds sound` of "
                    "the same network and grid): sound by interval arithmetic over the cells "
-                   "gamma touches, no verifier call (see reach/algorithms/bounded_u.py)")
+                   "gamma touches, no verifier call (see reach/algorithms/bounded_u.py); give "
+                   "it again with a run refined on some cells (e.g. `--cb-max-boxes 8000 "
+                   "--cells ...`) to use the per-cell intersection")
     v.add_argument("--gamma-retries", dest="gamma_retries", type=int, default=3,
                    help="with --u-from-bounds: times gamma grows towards the escape when the "
                    "reach set with the sound U leaves it (default 3)")

@@ -121,3 +121,39 @@ def test_cli_refuses_sampled_bounds_then_verifies_and_resumes(small_run, tmp_pat
     assert m["verified_method"] == "cell-bounds" and m["verified_status"] == "verified"
     assert main(["verify", small_run, "--u-from-bounds", sound, "--no-progress"]) == 0
     assert f"0 cells verified, {len(CELLS)} already done" in capsys.readouterr().out
+
+
+def test_several_bounds_runs_are_intersected_and_a_disjoint_pair_refused(small_run, tmp_path,
+                                                                        capsys):
+    """--u-from-bounds twice: per-cell intersection (sound when each is); disjoint = error."""
+    from reach.errors import InputError
+    from reach.verify_from_bounds import load_sound_bounds, merge_sound_bounds
+
+    system, net, models = _setup(small_run)
+    cells = _gamma_cells(system, models, grow=1.5)
+    with RunStore.open(small_run) as st:
+        meta = st.meta()
+    coarse, fine = str(tmp_path / "coarse"), str(tmp_path / "fine")
+    base = ["run", "--network", meta["network"], "--hz", "1", "--no-progress"]
+    assert main(base + ["--cells", ",".join(map(str, cells)), "--out", coarse,
+                        "--cb-max-boxes", "1"]) == 0          # root box only: loose
+    half = cells[: len(cells) // 2]
+    assert main(base + ["--cells", ",".join(map(str, half)), "--out", fine,
+                        "--cb-max-boxes", "400"]) == 0
+    a, _ = load_sound_bounds(coarse, meta)
+    b, _ = load_sound_bounds(fine, meta)
+    merged, digest = merge_sound_bounds([coarse, fine], meta)
+    assert "+" in digest and set(merged) == set(a)
+    for k in cells:
+        want = (max(a[k][0], b[k][0]), min(a[k][1], b[k][1])) if k in b else a[k]
+        assert merged[k] == want
+    assert any(merged[k][1] - merged[k][0] < a[k][1] - a[k][0] for k in half)   # it tightened
+    capsys.readouterr()
+    assert main(["verify", small_run, "--u-from-bounds", coarse, "--u-from-bounds", fine,
+                 "--no-progress"]) == 0
+    assert f"{len(CELLS)} cells verified" in capsys.readouterr().out
+    k = half[0]
+    with RunStore.open(fine) as st:
+        st.update_cell(k, control_bounds=[a[k][1] + 1.0, a[k][1] + 2.0])   # not sound
+    with pytest.raises(InputError, match=f"cell_{k}"):
+        merge_sound_bounds([coarse, fine], meta)
