@@ -60,7 +60,8 @@ def merge_sound_bounds(runs: list[str], meta: dict) -> tuple[dict[int, tuple[flo
     hashes = []
     for run in runs:
         bounds, digest = load_sound_bounds(run, meta)
-        hashes.append(digest)
+        # with its cell count: a bounds run resumed to more cells makes the pass redo its cells
+        hashes.append(f"{digest}/{len(bounds)}")
         for k, (lo, hi) in bounds.items():
             if k in merged:
                 lo, hi = max(lo, merged[k][0]), min(hi, merged[k][1])
