@@ -148,6 +148,11 @@ def test_several_bounds_runs_are_intersected_and_a_disjoint_pair_refused(small_r
         want = (max(a[k][0], b[k][0]), min(a[k][1], b[k][1])) if k in b else a[k]
         assert merged[k] == want
     assert any(merged[k][1] - merged[k][0] < a[k][1] - a[k][0] for k in half)   # it tightened
+    rng = np.random.default_rng(9)             # and stays sound: dense network values inside
+    for k in half:
+        box = system.contract.input_box(system.grid.box(k))
+        y = net.evaluate(rng.uniform(box[:, 0], box[:, 1], (4000, box.shape[0])))[:, 0]
+        assert merged[k][0] <= y.min() and y.max() <= merged[k][1]
     capsys.readouterr()
     assert main(["verify", small_run, "--u-from-bounds", coarse, "--u-from-bounds", fine,
                  "--no-progress"]) == 0
