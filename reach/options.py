@@ -133,8 +133,16 @@ def _jsonable(value: Any) -> Any:
 
 
 def options_to_dict(opts: Any) -> dict:
-    """A dataclass of options as a JSON-ready dict."""
-    return _jsonable(asdict(opts))
+    """A dataclass of options as a JSON-ready dict.
+
+    A field added after runs were stored carries ``metadata={"omit_default": True}``: at its
+    default it is left out, so the dict (and :func:`options_hash`) of every older run stays the
+    same and resuming or reusing such a run still matches; any other value is written."""
+    out = asdict(opts)
+    for f in fields(opts):
+        if f.metadata.get("omit_default") and out.get(f.name) == f.default:
+            del out[f.name]
+    return _jsonable(out)
 
 
 def options_hash(*parts: Any) -> str:

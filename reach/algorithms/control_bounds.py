@@ -31,7 +31,7 @@ states) from ``NetworkContract.input_box``; bounder = callable (lo (B, n_in), hi
 from __future__ import annotations
 
 import itertools
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from enum import Enum
 from typing import Callable
 
@@ -66,6 +66,10 @@ class ControlBoundsOptions:
     batch_boxes: int = 4096            # boxes per bounder call
     float_margin_deg: float = 0.0      # extra outward margin on top of the bounder's own
     seed: int = 0
+    # consecutive splits that did not help (child gap > 90 % of the parent's) before a box
+    # falls back from the gradient rule to the widest dimension; see _split_dims. Added later,
+    # so at its default it stays out of the options hash (older runs keep matching).
+    stuck_splits: int = field(default=1, metadata={"omit_default": True})
 
     def __post_init__(self) -> None:
         if not isinstance(self.mode, ControlBoundsMode):
@@ -77,7 +81,7 @@ class ControlBoundsOptions:
             if not (isinstance(v, (int, float)) and np.isfinite(v) and ok):
                 raise ValueError(f"ControlBoundsOptions.{name} must be a finite number {rule}, "
                                  f"got {v!r}")
-        for name in ("samples_per_cell", "max_boxes_per_cell", "batch_boxes"):
+        for name in ("samples_per_cell", "max_boxes_per_cell", "batch_boxes", "stuck_splits"):
             v = getattr(self, name)
             if not (isinstance(v, int) and v >= 1):
                 raise ValueError(f"ControlBoundsOptions.{name} must be an integer >= 1, "
@@ -223,15 +227,21 @@ def _split_dims(evaluate: Evaluator, lo: np.ndarray, hi: np.ndarray, sign: float
                 root_width: np.ndarray, stuck: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(sign·φ at the midpoints, dimension to bisect) per box.
 
-    The dimension of largest |gradient| × width at the midpoint; for a ``stuck`` box (the split
-    that made it closed under 10 % of its parent's gap) the dimension widest relative to the
-    cell's own box (``root_width``) among those φ varies along there. The gradient at one point
+    The dimension of largest |gradient| × width at the midpoint; for a ``stuck`` box (the last
+    ``ControlBoundsOptions.stuck_splits`` splits that made it each closed under 10 % of their
+    parent's gap) the dimension widest relative to the cell's own box (``root_width``) among
+    those φ varies along there. The gradient at one point
     can misjudge where CROWN's relaxation gap comes from and keep splitting a dimension that
     does not help: on AllInOne.onnx (600 boxes per side, tolerance 0.5 deg) the gradient rule
     alone left 1 % of the cells' bounds more than 187 deg wider than their sampled range; on 8
     such cells the stuck rule gives 1-8.5 deg, and on the full grid 99 % end within 17 deg (the
     widest 41); the median of 32 random cells is 4.7 deg against 3.9, the price of the fallback
-    on easy cells. Only the choice of dimension: soundness does not depend on it.
+    on easy cells. Falling back only after two such splits in a row (``stuck_splits=2``) keeps
+    most of the cure and most of the easy cells: on 64 cells at 2000 boxes per side (16 of the
+    widest of the full grid, 48 random; ``python -m benchmarks.run_all --only branching_rule``) the
+    median gap above the best value went 0.44 -> 0.20 deg (max) and 0.22 -> 0.09 (min), cells
+    within tolerance 11 -> 20 and 18 -> 31 of 64. Only the choice of dimension: soundness does
+    not depend on it.
     """
     mid = 0.5 * (lo + hi)
     y_mid, grad = _value_and_grad(evaluate, mid)
@@ -274,7 +284,7 @@ def _bab_max(sign: float, bounder: Bounder, evaluate: Evaluator, boxes: np.ndarr
     lo, hi = boxes[:, :, 0].copy(), boxes[:, :, 1].copy()
     root_width = hi - lo
     ub = _bound_sign(bounder, sign, lo, hi, opts.batch_boxes)
-    stuck = np.zeros(n, dtype=bool)
+    stuck = np.zeros(n, dtype=int)          # consecutive splits that did not help, per leaf
     used = np.ones(n, dtype=int)
     total = n
     while True:
@@ -286,12 +296,14 @@ def _bab_max(sign: float, bounder: Bounder, evaluate: Evaluator, boxes: np.ndarr
         if not pick.size:
             break
         p_owner, p_lo, p_hi = owner[pick], lo[pick], hi[pick]
-        y_mid, dim = _split_dims(evaluate, p_lo, p_hi, sign, root_width[p_owner], stuck[pick])
+        y_mid, dim = _split_dims(evaluate, p_lo, p_hi, sign, root_width[p_owner],
+                                 stuck[pick] >= opts.stuck_splits)
         np.maximum.at(best, p_owner, y_mid)
         c_lo, c_hi = _bisect(p_lo, p_hi, dim)
         c_owner = np.concatenate([p_owner, p_owner])
         c_ub = _bound_sign(bounder, sign, c_lo, c_hi, opts.batch_boxes)
-        c_stuck = c_ub - best[c_owner] > _STUCK * np.tile(ub[pick] - best[p_owner], 2)
+        no_help = c_ub - best[c_owner] > _STUCK * np.tile(ub[pick] - best[p_owner], 2)
+        c_stuck = np.where(no_help, np.tile(stuck[pick], 2) + 1, 0)
         np.add.at(used, c_owner, 1)
         total += c_owner.size
         rest = np.ones(owner.size, dtype=bool)

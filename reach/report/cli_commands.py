@@ -63,6 +63,11 @@ def add_run_flags(run_parser: argparse.ArgumentParser) -> None:
     g.add_argument("--cb-max-boxes", dest="cb_max_boxes", type=int, default=None,
                    help="sound mode: branch-and-bound budget per cell and direction; the bound "
                    "stays sound, only wider (default 2000)")
+    g.add_argument("--cb-stuck-splits", dest="cb_stuck_splits", type=int, default=None,
+                   help="sound mode: splits in a row that do not narrow a box's gap (by 10 %%) "
+                   "before it is bisected along its widest dimension instead of the gradient's "
+                   "(default 1; 2 gives tighter bounds for the same budget on AllInOne.onnx, "
+                   "see `python -m benchmarks.run_all --only branching_rule`)")
     g.add_argument("--cb-engine", dest="cb_engine", choices=("auto", "numpy"), default="auto",
                    help="sound mode: bound engine; 'auto' = compiled CROWN (numba) on plain "
                    "Gemm/Relu chains, numpy otherwise; 'numpy' = always numpy. Speed only: both "
@@ -86,7 +91,8 @@ def run_fixed_if_requested(args: argparse.Namespace, reach_options) -> int | Non
 
     cbv = {"mode": ControlBoundsMode(args.control_bounds)}
     for flag, name in (("cb_tolerance", "tolerance_deg"), ("cb_samples", "samples_per_cell"),
-                       ("cb_max_boxes", "max_boxes_per_cell")):
+                       ("cb_max_boxes", "max_boxes_per_cell"),
+                       ("cb_stuck_splits", "stuck_splits")):
         if getattr(args, flag, None) is not None:
             cbv[name] = getattr(args, flag)
     try:

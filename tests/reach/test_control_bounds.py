@@ -205,3 +205,58 @@ def test_stuck_leaves_split_the_dimension_the_gap_comes_from():
     assert bound[0] >= 1.0                                  # sound: the true max is 1
     # gradient rule alone: x1 keeps width 1, so the bound stays >= 2
     assert converged[0] and bound[0] - 1.0 <= 0.051 and boxes <= 2000
+
+
+def test_fallback_after_two_stuck_splits_still_closes_the_gap_and_never_is_live():
+    """``stuck_splits``: the fallback waits for that many unhelpful splits in a row.
+
+    Same pathological bounder as above, where every gradient split is wasted: with 2 a leaf
+    spends two wasted splits per useful one and ends within 0.1 of the maximum in the budget;
+    with a count no leaf reaches, the fallback never fires and the gap stays near 1 (the
+    looseness of x1) -- so the option reaches the branching.
+    """
+    from reach.algorithms.control_bounds import _bab_max
+
+    def f(x):
+        return x[:, 0] + 1e-9 * x[:, 1]
+
+    def bounder(lo, hi):
+        loose = hi[:, 1] - lo[:, 1]
+        return lo[:, 0] - loose, hi[:, 0] + loose
+
+    box = np.array([[[0.0, 1.0], [0.0, 1.0]]])
+    for splits, gap_at_most in ((2, 0.1), (10**6, None)):
+        opts = ControlBoundsOptions(tolerance_deg=0.05, max_boxes_per_cell=2000,
+                                    stuck_splits=splits)
+        bound, best, converged, boxes = _bab_max(+1.0, bounder, f, box, np.array([0.0]), opts)
+        assert bound[0] >= 1.0 and boxes <= 2000            # sound: the true max is 1
+        if gap_at_most is None:
+            assert bound[0] - 1.0 >= 0.9 and not converged[0]
+        else:
+            assert bound[0] - 1.0 <= gap_at_most
+
+
+def test_stuck_splits_two_is_sound_on_a_random_network(rand_net):
+    system = taxinet((5, 5))
+    cells = np.arange(system.grid.n_cells)
+    opts = ControlBoundsOptions(max_boxes_per_cell=300, stuck_splits=2)
+    cb = compute_control_bounds(system, NetworkEvaluator(rand_net), cells, opts,
+                                network_bounder(rand_net))
+    res = cross_check(system, NetworkEvaluator(rand_net), cb, n_points=50_000, seed=4)
+    assert res.violations == 0 and cb.boxes > 2 * cells.size
+    for i in range(4):
+        lo, hi = _dense_range(system, rand_net, int(cells[i]))
+        assert cb.lo[i] <= lo and cb.hi[i] >= hi
+
+
+def test_stuck_splits_stays_out_of_the_options_at_its_default():
+    """Runs stored before the option existed keep their options hash (resume, reuse)."""
+    from reach.options import options_hash, options_to_dict
+
+    d = options_to_dict(ControlBoundsOptions())
+    assert "stuck_splits" not in d and options_to_dict(ControlBoundsOptions(stuck_splits=2))[
+        "stuck_splits"] == 2
+    assert options_hash(ControlBoundsOptions()) != options_hash(ControlBoundsOptions(
+        stuck_splits=2))
+    with pytest.raises(ValueError, match="stuck_splits"):
+        ControlBoundsOptions(stuck_splits=0)
