@@ -24,6 +24,15 @@ bf), U is recomputed for the larger γ from the same bounds (the linear model a,
 sound for any fixed a, b) and the step is redone, at most ``gamma_retries`` times; still leaving:
 ``verified_unresolved`` (unsafe). Each accepted result is a sound reach step of a model whose U
 is proven over its region, so its successors are sound.
+
+γ is clipped to the grid (``clip_to_grid``, default): the bounds exist only on grid cells, and
+a γ that crosses the grid's edge (the paper's γ often does at the p and θ ends) would otherwise
+leave the cell undecided. Sound: U holds on γ ∩ grid, and a trajectory of the network loop
+follows the abstract loop until it first leaves that region, so it stays in the computed sets
+until then. If those sets stay in γ ∩ grid the step stands as above; if a set that left reaches
+past the grid's edge the cell is ``verified_unresolved`` with ``leaves_grid`` (unsafe, as the
+pipeline marks a set leaving the grid); otherwise γ grows towards the escape and is clipped
+again.
 """
 from __future__ import annotations
 
@@ -40,7 +49,8 @@ from reach.errors import InputError
 from reach.systems.closed_loop import ClosedLoopSystem
 from reach.systems.linear_controller import LinearControllerModel
 
-__all__ = ["BoundedUOptions", "residual_bounds_from_cells", "verify_cell_from_bounds"]
+__all__ = ["BoundedUOptions", "residual_bounds_from_cells", "verify_cell_from_bounds",
+           "clip_to_grid"]
 
 ControlBoundsMap = Mapping[int, tuple[float, float]]
 
@@ -56,6 +66,9 @@ class BoundedUOptions:
         "help": "widening of the escaping sets when γ grows, as a fraction of their width"})
     skip_unsafe: bool = field(default=True, metadata={
         "help": "do not check cells already unsafe in the sampled graph"})
+    clip_to_grid: bool = field(default=True, metadata={
+        "help": "use γ ∩ grid as the region (the bounds exist only on the grid; a set that "
+                "reaches the grid's edge leaves the grid: unsafe)"})
 
     def __post_init__(self) -> None:
         if not isinstance(self.gamma_retries, int) or not 0 <= self.gamma_retries <= 20:
@@ -68,6 +81,12 @@ class BoundedUOptions:
     def to_dict(self) -> dict:
         """Plain dict (for the pass hash)."""
         return {f.name: getattr(self, f.name) for f in fields(self)}
+
+
+def clip_to_grid(grid, gamma: np.ndarray) -> np.ndarray:
+    """γ ∩ the grid's box (the cell box, inside both, keeps it non-empty)."""
+    return np.stack([np.maximum(gamma[:, 0], grid.low), np.minimum(gamma[:, 1], grid.high)],
+                    axis=1)
 
 
 def residual_bounds_from_cells(system: ClosedLoopSystem, gamma: np.ndarray, slope: np.ndarray,
@@ -113,6 +132,8 @@ def verify_cell_from_bounds(system: ClosedLoopSystem, k: int, model: dict,
     slope = np.asarray(model["slope"], dtype=float)
     b = float(model["intercept"])
     gamma = np.asarray(model["gamma"], dtype=float)
+    if options.clip_to_grid:
+        gamma = clip_to_grid(system.grid, gamma)
     u = residual_bounds_from_cells(system, gamma, slope, b, bounds)
     if u is None:
         return done(VerifiedStatus.UNDECIDED, None, [], True, 1, False)
@@ -122,7 +143,7 @@ def verify_cell_from_bounds(system: ClosedLoopSystem, k: int, model: dict,
         succ = [int(s.split("_")[1]) for s in model["successors"]]
         return done(VerifiedStatus.VERIFIED, u_s, succ, bool(model["leaves_grid"]), 1, False)
     box = np.asarray(model["box"], dtype=float)
-    rr = None
+    rr, attempt = None, 0
     for attempt in range(options.gamma_retries + 1):
         lin = LinearControllerModel(slope=slope, intercept=b, residual_bounds=tuple(u))
         rr = reach_step(system.plant, lin, box, system.step_s, reach_options, region=gamma)
@@ -137,13 +158,16 @@ def verify_cell_from_bounds(system: ClosedLoopSystem, k: int, model: dict,
         escaped = reach_boxes(rr, gamma.shape[0])
         if not escaped.shape[0]:          # failed before any set: nothing to grow towards
             break
+        if options.clip_to_grid and boxes_leave_grid(system.grid, escaped):
+            break                         # the sets reach past the grid's edge: unsafe anyway
         gamma = grow_towards(gamma, np.stack([escaped[:, :, 0].min(axis=0),
                                               escaped[:, :, 1].max(axis=0)], axis=1),
                              options.bloat)
+        if options.clip_to_grid:
+            gamma = clip_to_grid(system.grid, gamma)
         u_new = residual_bounds_from_cells(system, gamma, slope, b, bounds)
         if u_new is None:                 # γ grew past the grid: no bounds there
             break
         u = u_new
-    return done(VerifiedStatus.VERIFIED_UNRESOLVED, list(u), [], True,
-                options.gamma_retries + 1, True, rr)
+    return done(VerifiedStatus.VERIFIED_UNRESOLVED, list(u), [], True, attempt + 1, True, rr)
 

@@ -162,3 +162,41 @@ def test_several_bounds_runs_are_intersected_and_a_disjoint_pair_refused(small_r
         st.update_cell(k, control_bounds=[a[k][1] + 1.0, a[k][1] + 2.0])   # not sound
     with pytest.raises(InputError, match=f"cell_{k}"):
         merge_sound_bounds([coarse, fine], meta)
+
+
+def test_gamma_across_the_grid_edge_is_clipped_not_undecided():
+    """A γ crossing θ = 30 deg: clipped to the grid it is decided either way.
+
+    Control φ = b ± 0.5 on every cell (the bounds), model φ = b, the third θ row from the top
+    (on the top row the first time-interval set pokes past 30 deg already). Steering down
+    (b = -5 deg: θ̇ ≈ -5 deg/s) the sets stay inside the grid: verified, successors inside and
+    below the start. Steering up (b = +5) they reach past θ = 30: unsafe (leaves the grid), found
+    without using the growth budget. Unclipped, the same γ is undecided (no bounds off the grid).
+    """
+    from reach.pipeline import build_system
+
+    system = build_system("taxinet", (128, 128))
+    grid = system.grid
+    k = grid.flat_of((64, 125))
+    box = grid.box(k)
+    gamma = np.array([[box[0, 0] - 0.5, box[0, 1] + 3.5], [box[1, 0] - 7.0, 31.0]])
+    for b, verified in ((-5.0, True), (5.0, False)):
+        bounds = {c: (b - 0.5, b + 0.5) for c in range(grid.n_cells)}
+        model = {"status": "ok", "leaves_grid": False, "slope": [0.0, 0.0], "intercept": b,
+                 "gamma": gamma.tolist(), "U": [-0.1, 0.1], "box": box.tolist(),
+                 "successors": []}
+        off = verify_cell_from_bounds(system, k, model, bounds, ReachOptions(),
+                                      BoundedUOptions(gamma_retries=8, clip_to_grid=False))
+        assert off.status is VerifiedStatus.UNDECIDED
+        r = verify_cell_from_bounds(system, k, model, bounds, ReachOptions(),
+                                    BoundedUOptions(gamma_retries=8))
+        assert r.verified_U is not None and r.verified_U[0] <= -0.5 and r.verified_U[1] >= 0.5
+        if verified:
+            assert r.status is VerifiedStatus.VERIFIED and not r.leaves_grid and r.successors
+            rows = [grid.index_of(s)[1] for s in r.successors]
+            assert max(rows) < 125 and min(rows) > 100
+            region = np.asarray(r.reach.interval_boxes)
+            assert region[:, 1, 1].max() <= 30.0          # every set inside γ ∩ grid
+        else:
+            assert r.status is VerifiedStatus.VERIFIED_UNRESOLVED and r.leaves_grid
+            assert r.rounds < 9                           # stopped at the edge, not at the budget
