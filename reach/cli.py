@@ -139,6 +139,8 @@ def _parser() -> argparse.ArgumentParser:
     m.add_argument("--json", action="store_true", help="print JSON")
     from reach.verify_pass import add_parser as add_verify_parser   # verified-U pass
     add_verify_parser(sub)
+    from reach.refine_list import add_parser as add_refine_parser   # what to refine next
+    add_refine_parser(sub)
     add_subcommands(sub)          # table, plot, report, bounds-check (issue 5)
     return ap
 
@@ -234,13 +236,19 @@ def _cmd_verify(args: argparse.Namespace) -> int:
     return cmd_verify(args)
 
 
+def _cmd_refine_list(args: argparse.Namespace) -> int:
+    from reach.refine_list import cmd_refine_list
+    return cmd_refine_list(args)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the `reach` console script."""
     args = _parser().parse_args(argv)
     from reach.report.cli_commands import COMMANDS as _BASELINE  # table, plot, report, ...
     try:
         return {"run": _cmd_run, "show": _cmd_show, "summary": _cmd_summary,
-                "verify": _cmd_verify, **_BASELINE}[args.command](args)
+                "verify": _cmd_verify, "refine-list": _cmd_refine_list,
+                **_BASELINE}[args.command](args)
     except InputError as exc:
         print(f"reach: error: {exc.one_line()}", file=sys.stderr)
         return 2

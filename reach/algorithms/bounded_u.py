@@ -50,7 +50,7 @@ from reach.systems.closed_loop import ClosedLoopSystem
 from reach.systems.linear_controller import LinearControllerModel
 
 __all__ = ["BoundedUOptions", "residual_bounds_from_cells", "verify_cell_from_bounds",
-           "clip_to_grid"]
+           "clip_to_grid", "loose_cells"]
 
 ControlBoundsMap = Mapping[int, tuple[float, float]]
 
@@ -89,6 +89,44 @@ def clip_to_grid(grid, gamma: np.ndarray) -> np.ndarray:
                     axis=1)
 
 
+def _linear_range(grid, gamma: np.ndarray, cells: list[int], a: np.ndarray
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """(min, max) of a·s over box(c) ∩ γ for each cell c, (C,) each."""
+    boxes = np.stack([grid.box(k) for k in cells])                       # (C, d, 2)
+    part = np.stack([np.maximum(boxes[:, :, 0], gamma[:, 0]),
+                     np.minimum(boxes[:, :, 1], gamma[:, 1])], axis=2)  # box(c) ∩ γ
+    ends = part * a[None, :, None]                                       # a_i · (lo_i, hi_i)
+    return ends.min(axis=2).sum(axis=1), ends.max(axis=2).sum(axis=1)
+
+
+def loose_cells(system: ClosedLoopSystem, gamma: np.ndarray, slope: np.ndarray,
+                intercept: float, bounds: ControlBoundsMap, seen: ControlBoundsMap,
+                margin: float) -> list[int]:
+    """Cells of γ (clipped to the grid) whose bounds widen U by more than ``margin`` [deg].
+
+    U over γ is the hull over γ's cells of [φ_lo(c) − max a·s − b, φ_hi(c) − min a·s − b]; the
+    same hull of the values the network was *seen* to take (``seen``: real network values, so
+    no sound U can be narrower) is what a perfect bound would give. A cell whose side lies
+    more than ``margin`` beyond that hull widens U by its own looseness: refining its bounds
+    (a larger branch-and-bound budget) is what can narrow U. Cells without bounds are listed
+    too (they must be computed first). Used by ``reach refine-list``; nothing here is a claim.
+    """
+    grid = system.grid
+    gamma = clip_to_grid(grid, np.asarray(gamma, dtype=float))
+    cells, _ = grid.cells_touching(gamma)
+    missing = [k for k in cells if k not in bounds or k not in seen]
+    have = [k for k in cells if k in bounds and k in seen]
+    if not have:
+        return sorted(missing)
+    lin_min, lin_max = _linear_range(grid, gamma, have, np.asarray(slope, dtype=float))
+    phi = np.array([bounds[k] for k in have], dtype=float)
+    obs = np.array([seen[k] for k in have], dtype=float)
+    lo, hi = phi[:, 0] - lin_max - intercept, phi[:, 1] - lin_min - intercept
+    obs_lo, obs_hi = obs[:, 0] - lin_max - intercept, obs[:, 1] - lin_min - intercept
+    bad = (hi > obs_hi.max() + margin) | (lo < obs_lo.min() - margin)
+    return sorted(missing + [k for k, b in zip(have, bad) if b])
+
+
 def residual_bounds_from_cells(system: ClosedLoopSystem, gamma: np.ndarray, slope: np.ndarray,
                                intercept: float, bounds: ControlBoundsMap
                                ) -> tuple[float, float] | None:
@@ -98,13 +136,8 @@ def residual_bounds_from_cells(system: ClosedLoopSystem, gamma: np.ndarray, slop
     cells, leaves = grid.cells_touching(gamma)
     if leaves or not cells or any(k not in bounds for k in cells):
         return None
-    boxes = np.stack([grid.box(k) for k in cells])                       # (C, d, 2)
-    part = np.stack([np.maximum(boxes[:, :, 0], gamma[:, 0]),
-                     np.minimum(boxes[:, :, 1], gamma[:, 1])], axis=2)  # box(c) ∩ γ
     a = np.asarray(slope, dtype=float)
-    ends = part * a[None, :, None]                                       # a_i · (lo_i, hi_i)
-    lin_max = ends.max(axis=2).sum(axis=1)
-    lin_min = ends.min(axis=2).sum(axis=1)
+    lin_min, lin_max = _linear_range(grid, gamma, cells, a)
     phi = np.array([bounds[k] for k in cells], dtype=float)              # (C, 2)
     lo = float(np.min(phi[:, 0] - lin_max - intercept))
     hi = float(np.max(phi[:, 1] - lin_min - intercept))
@@ -121,10 +154,12 @@ def verify_cell_from_bounds(system: ClosedLoopSystem, k: int, model: dict,
     options = options or BoundedUOptions()
     t0, c0 = time.monotonic(), time.process_time()
 
-    def done(status, u, succ, leaves, rounds, grew, rr=None) -> VerifiedCell:
+    def done(status, u, succ, leaves, rounds, grew, rr=None, region=None) -> VerifiedCell:
         out = VerifiedCell(k, status, u, succ, leaves, rounds, grew, time.monotonic() - t0,
                            [], rr)
         out.cpu_seconds = time.process_time() - c0
+        if region is not None:         # the (clipped, grown) γ: `reach refine-list` reads it
+            out.gamma = np.asarray(region, dtype=float).tolist()
         return out
 
     if options.skip_unsafe and (model["status"] != "ok" or model["leaves_grid"]):
@@ -152,7 +187,7 @@ def verify_cell_from_bounds(system: ClosedLoopSystem, k: int, model: dict,
             leaves = boxes_leave_grid(system.grid, reach_boxes(rr, gamma.shape[0])) or \
                 final_leaves
             return done(VerifiedStatus.VERIFIED, list(u), list(succ), bool(leaves),
-                        attempt + 1, True, rr)
+                        attempt + 1, True, rr, gamma)
         if attempt == options.gamma_retries:
             break
         escaped = reach_boxes(rr, gamma.shape[0])
@@ -160,14 +195,15 @@ def verify_cell_from_bounds(system: ClosedLoopSystem, k: int, model: dict,
             break
         if options.clip_to_grid and boxes_leave_grid(system.grid, escaped):
             break                         # the sets reach past the grid's edge: unsafe anyway
-        gamma = grow_towards(gamma, np.stack([escaped[:, :, 0].min(axis=0),
+        grown = grow_towards(gamma, np.stack([escaped[:, :, 0].min(axis=0),
                                               escaped[:, :, 1].max(axis=0)], axis=1),
                              options.bloat)
         if options.clip_to_grid:
-            gamma = clip_to_grid(system.grid, gamma)
-        u_new = residual_bounds_from_cells(system, gamma, slope, b, bounds)
-        if u_new is None:                 # γ grew past the grid: no bounds there
+            grown = clip_to_grid(system.grid, grown)
+        u_new = residual_bounds_from_cells(system, grown, slope, b, bounds)
+        if u_new is None:                 # γ grew past the grid (unclipped) or lacks bounds
             break
-        u = u_new
-    return done(VerifiedStatus.VERIFIED_UNRESOLVED, list(u), [], True, attempt + 1, True, rr)
+        gamma, u = grown, u_new
+    return done(VerifiedStatus.VERIFIED_UNRESOLVED, list(u), [], True, attempt + 1, True, rr,
+                gamma)
 

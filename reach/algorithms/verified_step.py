@@ -113,7 +113,7 @@ class VerifiedCell:
     history: list[dict] = field(default_factory=list)
     reach: Any = field(default=None, repr=False)     # the new ReachResult (in memory only)
     cpu_seconds: float = 0.0                          # process CPU time of this cell
-
+    gamma: list | None = None                         # the region U was proven on, if not γ
 
     def fields(self, digest: str) -> dict:
         """The cell-model fields this pass adds (``RunStore.update_cell``)."""
@@ -124,7 +124,8 @@ class VerifiedCell:
                 "verified_broken": any("sat" in (h.get("lower"), h.get("upper"))
                                        for h in self.history),
                 "verified_seconds": self.seconds, "verified_cpu_seconds": self.cpu_seconds,
-                "verified_hash": digest}
+                "verified_hash": digest,
+                **({} if self.gamma is None else {"verified_gamma": self.gamma})}
 
 
 def query_pad(box: np.ndarray, w: np.ndarray, intercept: float, u: tuple[float, float]) -> float:

@@ -200,3 +200,59 @@ def test_gamma_across_the_grid_edge_is_clipped_not_undecided():
         else:
             assert r.status is VerifiedStatus.VERIFIED_UNRESOLVED and r.leaves_grid
             assert r.rounds < 9                           # stopped at the edge, not at the budget
+
+
+def test_loose_cells_lists_the_cells_that_widen_u_and_those_without_bounds():
+    from reach.algorithms.bounded_u import loose_cells
+    from reach.pipeline import build_system
+
+    system = build_system("taxinet", (128, 128))
+    grid = system.grid
+    gamma = np.array([[0.1, 0.5], [0.2, 1.5]])
+    cells, _ = grid.cells_touching(gamma)
+    seen = {k: (-1.0, 1.0) for k in cells}
+    bounds = {k: (-1.05, 1.05) for k in cells}           # within the margin everywhere
+    slope, b = np.array([0.3, -0.2]), 0.1
+    assert loose_cells(system, gamma, slope, b, bounds, seen, 0.1) == []
+    bounds[cells[2]] = (-1.05, 2.0)                      # 0.95 deg above the seen hull
+    bounds[cells[3]] = (-1.6, 1.0)                       # 0.6 deg below it
+    assert loose_cells(system, gamma, slope, b, bounds, seen, 0.1) == sorted(cells[2:4])
+    assert loose_cells(system, gamma, slope, b, bounds, seen, 0.7) == [cells[2]]
+    del bounds[cells[0]]                                 # no bounds: must be computed first
+    assert loose_cells(system, gamma, slope, b, bounds, seen, 1.0) == [cells[0]]
+
+
+def test_refine_list_cli_names_cells_of_the_unresolved_regions(small_run, tmp_path, capsys):
+    """Root-box bounds and no γ growth leave the two cells unresolved; the list names cells
+    of their stored regions, is written atomically, and a bad margin is a one-line error."""
+    import json
+
+    system, net, models = _setup(small_run)
+    cells = _gamma_cells(system, models, grow=1.5)
+    with RunStore.open(small_run) as st:
+        meta = st.meta()
+    coarse = str(tmp_path / "coarse")
+    assert main(["run", "--network", meta["network"], "--hz", "1", "--no-progress", "--cells",
+                 ",".join(map(str, cells)), "--out", coarse, "--cb-max-boxes", "1"]) == 0
+    vu = str(tmp_path / "vu")
+    import shutil
+    shutil.copytree(small_run, vu)
+    assert main(["verify", vu, "--u-from-bounds", coarse, "--gamma-retries", "0",
+                 "--no-progress"]) == 0
+    with RunStore.open(vu) as st:
+        got = [st.cell(k) for k in CELLS]
+    assert all(m["verified_status"] == "verified_unresolved" for m in got)
+    region_cells = set()
+    for m in got:
+        region_cells |= set(system.grid.cells_touching(np.asarray(m["verified_gamma"]))[0])
+    capsys.readouterr()
+    out = str(tmp_path / "refine.txt")
+    assert main(["refine-list", vu, "--u-from-bounds", coarse, "--out", out, "--json"]) == 0
+    rep = json.loads(capsys.readouterr().out)
+    from pathlib import Path
+    listed = [int(v) for v in Path(out).read_text().strip().split(",")]
+    assert rep["unresolved"] == 2 and rep["list"] == listed and listed
+    assert set(listed) <= region_cells
+    assert main(["refine-list", vu, "--u-from-bounds", coarse, "--margin", "nan"]) == 2
+    err = capsys.readouterr().err
+    assert "--margin" in err and "Traceback" not in err
