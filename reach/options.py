@@ -135,12 +135,14 @@ def _jsonable(value: Any) -> Any:
 def options_to_dict(opts: Any) -> dict:
     """A dataclass of options as a JSON-ready dict.
 
-    A field added after runs were stored carries ``metadata={"omit_default": True}``: at its
-    default it is left out, so the dict (and :func:`options_hash`) of every older run stays the
-    same and resuming or reusing such a run still matches; any other value is written."""
+    A field added after runs were stored carries ``metadata={"omit_if": v}``, v being the
+    value those older runs behaved as: at v it is left out, so the dict (and
+    :func:`options_hash`) of every older run stays the same and resuming or reusing it still
+    matches; any other value is written. (Keyed on v, not on the default, so a later change of
+    the default cannot make new results hash like old ones.)"""
     out = asdict(opts)
     for f in fields(opts):
-        if f.metadata.get("omit_default") and out.get(f.name) == f.default:
+        if "omit_if" in f.metadata and out.get(f.name) == f.metadata["omit_if"]:
             del out[f.name]
     return _jsonable(out)
 

@@ -68,8 +68,8 @@ class ControlBoundsOptions:
     seed: int = 0
     # consecutive splits that did not help (child gap > 90 % of the parent's) before a box
     # falls back from the gradient rule to the widest dimension; see _split_dims. Added later,
-    # so at its default it stays out of the options hash (older runs keep matching).
-    stuck_splits: int = field(default=1, metadata={"omit_default": True})
+    # so at 1 (what older runs did) it stays out of the options hash (they keep matching).
+    stuck_splits: int = field(default=1, metadata={"omit_if": 1})
 
     def __post_init__(self) -> None:
         if not isinstance(self.mode, ControlBoundsMode):
