@@ -100,9 +100,12 @@ def _work(item: tuple[int, dict]) -> Any:
 
 def verify_run_from_bounds(run_dir: str, bounds_run: str | list[str], cells: list[int] | None,
                            options: BoundedUOptions | None = None, workers: int = 1,
-                           progress: bool = True):
+                           progress: bool = True, keep_hashes: frozenset[str] = frozenset()):
     """Give (or resume giving) the requested cells of a run a U from sound cell bounds
-    (several bounds runs: their per-cell intersection, :func:`merge_sound_bounds`)."""
+    (several bounds runs: their per-cell intersection, :func:`merge_sound_bounds`).
+
+    Cells whose verified fields carry a hash in ``keep_hashes`` (another pass's, e.g. the
+    checker fallback's) are left as they are and counted as done."""
     from reach.verify_pass import VerifyReport, select_cells
 
     options = options or BoundedUOptions()
@@ -119,6 +122,7 @@ def verify_run_from_bounds(run_dir: str, bounds_run: str | list[str], cells: lis
             [bounds_run] if isinstance(bounds_run, str) else list(bounds_run), meta)
         digest = bounds_pass_hash(meta, bounds_hash, options)
         models, wanted, todo = select_cells(store, meta, cells, digest)
+        todo = [k for k in todo if models[k].get("verified_hash") not in keep_hashes]
         counts: dict[str, int] = {s.value: 0 for s in VerifiedStatus}
         from tqdm import tqdm
         bar = tqdm(total=len(todo), unit="cell", desc="verify (cell bounds)",

@@ -258,6 +258,10 @@ def add_parser(sub: Any) -> None:
     v.add_argument("--gamma-retries", dest="gamma_retries", type=int, default=3,
                    help="with --u-from-bounds: times gamma grows towards the escape when the "
                    "reach set with the sound U leaves it (default 3)")
+    v.add_argument("--checker-fallback", dest="checker_fallback", action="store_true",
+                   help="with --u-from-bounds: then run the checker pass (the options above) "
+                   "on the cells the cell bounds left verified_unresolved or undecided; a "
+                   "rerun keeps the checker's results")
     v.add_argument("--check-unsafe", action="store_true",
                    help="also check cells already unsafe in the sampled graph")
     v.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -268,6 +272,18 @@ def cmd_verify(args: argparse.Namespace) -> int:
     """Run the ``verify`` subcommand; 0 on success."""
     if args.u_from_bounds:
         return _cmd_verify_from_bounds(args)
+    if getattr(args, "checker_fallback", False):
+        raise InputError("--checker-fallback needs --u-from-bounds", where="--checker-fallback",
+                         fix="add --u-from-bounds BOUNDS_RUN, or drop the flag")
+    vo, po = _checker_options(args)
+    rep = verify_run(args.run, _cells_arg(args), vo, po, args.workers,
+                     progress=not args.no_progress)
+    _print_report(args, rep)
+    return 0
+
+
+def _checker_options(args: argparse.Namespace) -> tuple[VerifyOptions, VerifyPassOptions]:
+    """The checker pass's options from the command line."""
     try:
         vo = VerifyOptions(timeout_s=args.timeout)
     except Exception as exc:     # checker.errors.InputError
@@ -277,10 +293,7 @@ def cmd_verify(args: argparse.Namespace) -> int:
                            skip_unsafe=not args.check_unsafe,
                            undecided_retries=args.undecided_retries,
                            undecided_widen=args.undecided_widen)
-    rep = verify_run(args.run, _cells_arg(args), vo, po, args.workers,
-                     progress=not args.no_progress)
-    _print_report(args, rep)
-    return 0
+    return vo, po
 
 
 def _cells_arg(args: argparse.Namespace) -> list[int] | None:
@@ -302,20 +315,53 @@ def _cmd_verify_from_bounds(args: argparse.Namespace) -> int:
     from reach.verify_from_bounds import verify_run_from_bounds
 
     po = BoundedUOptions(gamma_retries=args.gamma_retries, skip_unsafe=not args.check_unsafe)
-    rep = verify_run_from_bounds(args.run, args.u_from_bounds, _cells_arg(args), po,
-                                 args.workers, progress=not args.no_progress)
-    _print_report(args, rep)
+    cells = _cells_arg(args)
+    keep: frozenset[str] = frozenset()
+    if args.checker_fallback:              # a rerun must not overwrite the checker's results
+        vo, pc = _checker_options(args)
+        with RunStore.open(args.run) as store:
+            keep = frozenset({pass_hash(store.meta(), vo, pc)})
+    rep = verify_run_from_bounds(args.run, args.u_from_bounds, cells, po, args.workers,
+                                 progress=not args.no_progress, keep_hashes=keep)
+    if not args.checker_fallback:
+        _print_report(args, rep)
+        return 0
+    with RunStore.open(args.run) as store:
+        meta = store.meta()
+        models = {int(m["id"].split("_")[1]): m for m in store.cells(meta["options_hash"])}
+    wanted = sorted(models) if cells is None else cells
+    left = [k for k in wanted if models[k].get("verified_method") == "cell-bounds"
+            and models[k].get("verified_status") in (VerifiedStatus.VERIFIED_UNRESOLVED.value,
+                                                     VerifiedStatus.UNDECIDED.value)]
+    left += [k for k in wanted if models[k].get("verified_hash") in keep]   # resume them
+    rep2 = verify_run(args.run, sorted(set(left)), vo, pc, args.workers,
+                      progress=not args.no_progress)
+    _print_report(args, rep, rep2)
     return 0
 
 
-def _print_report(args: argparse.Namespace, rep: VerifyReport) -> None:
-    """The pass's report, as text or JSON."""
+def _report_dict(rep: VerifyReport) -> dict:
+    return {"computed": rep.computed, "skipped": rep.skipped, "seconds": rep.seconds,
+            "counts": rep.counts, "grew": rep.grew, "broken": rep.broken}
+
+
+def _report_line(rep: VerifyReport) -> str:
+    return (f"{rep.computed} cells verified, {rep.skipped} already done, {rep.seconds:.1f} s: "
+            + ", ".join(f"{n} {s}" for s, n in rep.counts.items())
+            + f"; sampled U broken by a counterexample in {rep.broken}, U grew in {rep.grew}")
+
+
+def _print_report(args: argparse.Namespace, rep: VerifyReport,
+                  fallback: VerifyReport | None = None) -> None:
+    """The pass's report (and the checker fallback's), as text or JSON."""
     if args.json:
-        print(json.dumps({"computed": rep.computed, "skipped": rep.skipped,
-                          "seconds": rep.seconds, "counts": rep.counts, "grew": rep.grew,
-                          "broken": rep.broken},
-                         indent=1))
-    else:
-        print(f"{rep.computed} cells verified, {rep.skipped} already done, {rep.seconds:.1f} s: "
-              + ", ".join(f"{n} {s}" for s, n in rep.counts.items())
-              + f"; sampled U broken by a counterexample in {rep.broken}, U grew in {rep.grew}")
+        out = _report_dict(rep)
+        if fallback is not None:
+            out = {"cell_bounds": out, "checker_fallback": _report_dict(fallback)}
+        print(json.dumps(out, indent=1))
+        return
+    if fallback is None:
+        print(_report_line(rep))
+        return
+    print("cell bounds: " + _report_line(rep))
+    print("checker fallback: " + _report_line(fallback))

@@ -256,3 +256,40 @@ def test_refine_list_cli_names_cells_of_the_unresolved_regions(small_run, tmp_pa
     assert main(["refine-list", vu, "--u-from-bounds", coarse, "--margin", "nan"]) == 2
     err = capsys.readouterr().err
     assert "--margin" in err and "Traceback" not in err
+
+
+def test_checker_fallback_takes_the_cells_the_bounds_left_and_a_rerun_keeps_them(
+        small_run, tmp_path, capsys):
+    """--checker-fallback: cells left verified_unresolved by root-box bounds go to the checker,
+    which proves U over γ directly; rerunning keeps the checker's fields (neither pass redoes
+    them); the flag without --u-from-bounds is a one-line error."""
+    import json
+    import shutil
+
+    system, net, models = _setup(small_run)
+    cells = _gamma_cells(system, models, grow=1.5)
+    with RunStore.open(small_run) as st:
+        meta = st.meta()
+    coarse = str(tmp_path / "coarse")
+    assert main(["run", "--network", meta["network"], "--hz", "1", "--no-progress", "--cells",
+                 ",".join(map(str, cells)), "--out", coarse, "--cb-max-boxes", "1"]) == 0
+    vu = str(tmp_path / "vu")
+    shutil.copytree(small_run, vu)
+    cmd = ["verify", vu, "--u-from-bounds", coarse, "--gamma-retries", "0", "--checker-fallback",
+           "--no-progress", "--json"]
+    capsys.readouterr()
+    assert main(cmd) == 0
+    rep = json.loads(capsys.readouterr().out)
+    assert rep["cell_bounds"]["counts"]["verified_unresolved"] == len(CELLS)
+    assert rep["checker_fallback"]["computed"] == len(CELLS)
+    with RunStore.open(vu) as st:
+        got = [st.cell(k) for k in CELLS]
+    assert all(m["verified_method"] == "checker" for m in got)
+    assert all(m["verified_status"] == "verified" for m in got)
+    assert main(cmd) == 0
+    rep = json.loads(capsys.readouterr().out)
+    assert rep["cell_bounds"]["computed"] == 0 and rep["checker_fallback"]["computed"] == 0
+    assert rep["checker_fallback"]["skipped"] == len(CELLS)
+    assert main(["verify", vu, "--checker-fallback", "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert "--u-from-bounds" in err and "Traceback" not in err
