@@ -57,21 +57,22 @@ def _gaps(run_dir: str) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _describe(g: np.ndarray) -> str:
-    """median / mean / max gap and cells within tolerance."""
+    """median | mean | max gap | cells within tolerance (four table cells)."""
     within = int(np.sum(g <= TOLERANCE + 1e-9))
-    return f"{np.median(g):.2f} / {g.mean():.2f} / {g.max():.2f} | {within} / {g.size}"
+    return f"{np.median(g):.2f} | {g.mean():.2f} | {g.max():.2f} | {within} / {g.size}"
 
 
 def run() -> str:
     """Markdown section comparing the rules."""
-    head = "## branching rule of the sound control bounds (issue 5)\n\n"
+    head = "## branching rule of the sound control bounds (issue 5)\n"
     if not NET.exists():
         return head + f"skipped: {NET} not present.\n"
     lines = [head, f"`reach run --hz 1 --cb-stuck-splits N --workers 2` on {len(HARD)} hard + "
              f"{len(RANDOM)} random cells, AllInOne.onnx, 2000 boxes per cell and side. Gap = "
              "sound bound minus the best network value found [deg].\n",
-             "| --cb-stuck-splits | max side: gap median / mean / max \\| within 0.05 | "
-             "min side: same | wall [s] |", "|---|---|---|---|"]
+             "| --cb-stuck-splits | max side: median gap | mean | max | within 0.05 | "
+             "min side: median gap | mean | max | within 0.05 | wall [s] |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     with tempfile.TemporaryDirectory() as tmp:
         for rule in RULES:
             wall = _run(f"{tmp}/rule{rule}", rule)

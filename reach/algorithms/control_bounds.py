@@ -239,8 +239,8 @@ def _split_dims(evaluate: Evaluator, lo: np.ndarray, hi: np.ndarray, sign: float
     on easy cells. Falling back only after two such splits in a row (``stuck_splits=2``) keeps
     most of the cure and most of the easy cells: on 64 cells at 2000 boxes per side (16 of the
     widest of the full grid, 48 random; ``python -m benchmarks.run_all --only branching_rule``) the
-    median gap above the best value went 0.44 -> 0.20 deg (max) and 0.22 -> 0.09 (min), cells
-    within tolerance 11 -> 20 and 18 -> 31 of 64. Only the choice of dimension: soundness does
+    median gap above the best value went 0.47 -> 0.18 deg (max) and 0.23 -> 0.09 (min), cells
+    within tolerance 12 -> 21 and 18 -> 31 of 64. Only the choice of dimension: soundness does
     not depend on it.
     """
     mid = 0.5 * (lo + hi)
