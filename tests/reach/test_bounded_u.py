@@ -293,3 +293,53 @@ def test_checker_fallback_takes_the_cells_the_bounds_left_and_a_rerun_keeps_them
     assert main(["verify", vu, "--checker-fallback", "--no-progress"]) == 2
     err = capsys.readouterr().err
     assert "--u-from-bounds" in err and "Traceback" not in err
+
+
+def test_edge_cell_with_clipped_gamma_contains_network_simulations(small_run, tmp_path):
+    """The tiny controller on a cell two rows under θ = 30 deg, whose γ crosses the edge: with γ
+    clipped to the grid and U from the sound bounds of the cells of γ ∩ grid, dense simulations
+    of the network loop (fresh latents per step) stay inside every computed set, and every set
+    lies in γ ∩ grid."""
+    from reach.algorithms.bounded_u import clip_to_grid
+    from reach.options import PipelineOptions
+    from reach.pipeline import RunRequest, run
+
+    system, net, _ = _setup(small_run)
+    with RunStore.open(small_run) as st:
+        net_path = st.meta()["network"]
+    grid, c = system.grid, system.contract
+    k = grid.flat_of((64, 125))
+    out = str(tmp_path / "edge")
+    run(RunRequest(network_path=net_path, run_dir=out, cells=[k]),
+        PipelineOptions(n_sims=40, n_regression=2000), ReachOptions(), progress=False)
+    with RunStore.open(out) as st:
+        m = st.cell(k)
+    gamma = np.asarray(m["gamma"])
+    assert gamma[1, 1] > 30.0                              # the case: γ crosses the edge
+    region = clip_to_grid(grid, gamma)
+    # bounds for the cells of a generous region (γ may grow), computed soundly
+    grown = np.stack([region[:, 0] - 0.5 * (region[:, 1] - region[:, 0]),
+                      region[:, 1] + 0.5 * (region[:, 1] - region[:, 0])], axis=1)
+    cells = grid.cells_touching(clip_to_grid(grid, grown))[0]
+    b = compute_control_bounds(system, NetworkEvaluator(net), np.array(cells),
+                               ControlBoundsOptions(max_boxes_per_cell=100), network_bounder(net))
+    bounds = {int(q): (float(lo), float(hi)) for q, lo, hi in zip(b.cells, b.lo, b.hi)}
+    r = verify_cell_from_bounds(system, k, m, bounds, ReachOptions(),
+                                BoundedUOptions(gamma_retries=4))
+    assert r.status is VerifiedStatus.VERIFIED and r.gamma is not None
+    used = np.asarray(r.gamma)
+    assert used[1, 1] <= 30.0
+    assert r.reach is not None, "U grew here, so the step was redone with the clipped γ"
+    ivals, final = np.asarray(r.reach.interval_boxes), np.asarray(r.reach.final_box)
+    assert np.all(ivals[:, :, 0] >= used[:, 0] - 1e-9)
+    assert np.all(ivals[:, :, 1] <= used[:, 1] + 1e-9)
+    rng = np.random.default_rng(4)
+    box = grid.box(k)
+    n, steps = 300, 100
+    x = box[:, 0] + rng.random((n, 2)) * (box[:, 1] - box[:, 0])
+    dt = system.step_s / steps
+    for i in range(steps):
+        z = rng.uniform(-0.8, 0.8, size=(n, 2))
+        x = _rk4(system.plant.f, x, lambda s: net.evaluate(c.network_input(s, z))[:, 0], dt)
+        assert np.all((x >= ivals[i][:, 0] - 1e-9) & (x <= ivals[i][:, 1] + 1e-9)), i
+    assert np.all((x >= final[:, 0] - 1e-9) & (x <= final[:, 1] + 1e-9))
