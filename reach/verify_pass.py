@@ -226,7 +226,9 @@ verified graph. Results go into each cell's model (`reach show RUN cell_K --json
 
 --u-from-bounds: U over gamma from the sound per-cell control bounds of a fixed-frequency run
 (interval arithmetic over the cells gamma touches), then the same reach step; when that reach set
-leaves gamma, gamma grows towards the escape (--gamma-retries) with U recomputed for it.
+leaves gamma, gamma grows towards the escape (--gamma-retries) with U recomputed for it;
+--checker-fallback then gives the cells still unresolved to the checker pass. `reach
+refine-list` names the cells whose bounds to refine first.
 """
 
 
@@ -326,18 +328,24 @@ def _cmd_verify_from_bounds(args: argparse.Namespace) -> int:
     if not args.checker_fallback:
         _print_report(args, rep)
         return 0
+    _print_report(args, rep, _checker_fallback(args, cells, vo, pc, keep))
+    return 0
+
+
+def _checker_fallback(args: argparse.Namespace, cells: list[int] | None, vo: VerifyOptions,
+                      pc: VerifyPassOptions, keep: frozenset[str]) -> VerifyReport:
+    """The checker pass on the cells the cell bounds left unresolved or undecided (and on
+    those it already did, ``keep``, which it then skips as done)."""
     with RunStore.open(args.run) as store:
         meta = store.meta()
         models = {int(m["id"].split("_")[1]): m for m in store.cells(meta["options_hash"])}
     wanted = sorted(models) if cells is None else cells
-    left = [k for k in wanted if models[k].get("verified_method") == "cell-bounds"
+    left = {k for k in wanted if models[k].get("verified_method") == "cell-bounds"
             and models[k].get("verified_status") in (VerifiedStatus.VERIFIED_UNRESOLVED.value,
-                                                     VerifiedStatus.UNDECIDED.value)]
-    left += [k for k in wanted if models[k].get("verified_hash") in keep]   # resume them
-    rep2 = verify_run(args.run, sorted(set(left)), vo, pc, args.workers,
+                                                     VerifiedStatus.UNDECIDED.value)}
+    left |= {k for k in wanted if models[k].get("verified_hash") in keep}
+    return verify_run(args.run, sorted(left), vo, pc, args.workers,
                       progress=not args.no_progress)
-    _print_report(args, rep, rep2)
-    return 0
 
 
 def _report_dict(rep: VerifyReport) -> dict:
