@@ -173,6 +173,43 @@ def add_subcommands(sub: argparse._SubParsersAction) -> None:
     b.add_argument("--seed", type=int, default=1, help="random seed (default 1)")
     b.add_argument("--network", default=None, help="network, if not at the run's recorded path")
     b.add_argument("--json", action="store_true", help="print JSON")
+    add_bounds_compare(sub)
+
+
+def add_bounds_compare(sub: argparse._SubParsersAction) -> None:
+    """`reach bounds-compare A B`."""
+    c = sub.add_parser("bounds-compare", help="two runs' control bounds on their common cells",
+                       description="Mean / median width, share converged and seconds per cell "
+                       "of two --hz runs' control bounds on the cells both hold, and which is "
+                       "tighter where. Two sound runs must overlap on every cell: a disjoint "
+                       "cell means one is unsound (exit 1).",
+                       epilog="example: reach bounds-compare runs/sound_default/hz1 "
+                       "runs/sound_s2/hz1 --json")
+    c.add_argument("run_a", metavar="A", help="run folder (made with --hz F)")
+    c.add_argument("run_b", metavar="B", help="another, same network and grid")
+    c.add_argument("--json", action="store_true", help="print JSON")
+
+
+def cmd_bounds_compare(args: argparse.Namespace) -> int:
+    """`reach bounds-compare`."""
+    from reach.report.bounds_compare import compare_bounds
+
+    res = compare_bounds(args.run_a, args.run_b)
+    if args.json:
+        print(json.dumps(res, indent=1))
+    else:
+        print(f"{res['cells']} cells in common")
+        for name in ("a", "b"):
+            r = res[name]
+            sec = r["mean_seconds_per_cell"]
+            print(f"  {r['run']} ({r['mode']}): mean width {r['mean_width_deg']:.3f} deg, "
+                  f"median {r['median_width_deg']:.3f}, converged "
+                  f"{100 * r['converged_fraction']:.1f} %, "
+                  + (f"{sec:.3f} s per cell" if sec is not None else "no timing"))
+        print(f"  tighter: A in {res['a_tighter']} cells, B in {res['b_tighter']}; disjoint: "
+              f"{res['disjoint']}" + (f" ({', '.join(res['disjoint_cells'])})"
+                                      if res["disjoint"] else ""))
+    return 1 if res["disjoint"] and res["both_sound"] else 0
 
 
 def _cell_arg(run_dir: str, text: str | None) -> int | None:
@@ -259,5 +296,6 @@ def cmd_bounds_check(args: argparse.Namespace) -> int:
 
 
 COMMANDS = {"table": cmd_table, "plot": cmd_plot, "report": cmd_report,
-            "bounds-check": cmd_bounds_check, "gap": cmd_gap}
+            "bounds-check": cmd_bounds_check, "gap": cmd_gap,
+            "bounds-compare": cmd_bounds_compare}
 

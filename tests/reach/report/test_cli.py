@@ -55,3 +55,30 @@ def test_bounds_check_needs_control_bounds(tmp_path, capsys):
     run = make_store(tmp_path / "inf", {k: [k] for k in range(9)}, set())
     assert main(["bounds-check", run]) == 2
     assert "no cell of this run has control bounds" in capsys.readouterr().err
+
+
+def test_bounds_compare_ranks_budgets_and_flags_a_disjoint_cell(tmp_path, capsys):
+    """Root-box bounds (1 box) against a real budget on the same cells: the budgeted run is
+    tighter everywhere it differs and converges more; an unsound (shifted) interval is found
+    as disjoint and makes the command exit 1."""
+    from reach.store import RunStore
+
+    net = write_random_mlp(tmp_path / "rand.onnx", seed=4)
+    runs = {}
+    for name, boxes in (("root", "1"), ("bab", "300")):
+        runs[name] = str(tmp_path / name)
+        assert main(["run", "--network", str(net), "--out", runs[name], "--grid", "4x4",
+                     "--hz", "1", "--cb-max-boxes", boxes, "--no-progress"]) == 0
+    capsys.readouterr()
+    assert main(["bounds-compare", runs["root"], runs["bab"], "--json"]) == 0
+    res = json.loads(capsys.readouterr().out)
+    assert res["cells"] == 16 and res["disjoint"] == 0 and res["both_sound"]
+    assert res["a_tighter"] == 0 and res["b_tighter"] > 0
+    assert res["b"]["mean_width_deg"] < res["a"]["mean_width_deg"]
+    assert res["b"]["converged_fraction"] >= res["a"]["converged_fraction"]
+    assert res["a"]["mean_seconds_per_cell"] > 0
+    with RunStore.open(runs["bab"]) as st:
+        lo, hi = st.cell(5)["control_bounds"]
+        st.update_cell(5, control_bounds=[hi + 100.0, hi + 101.0])     # not sound
+    assert main(["bounds-compare", runs["root"], runs["bab"]]) == 1
+    assert "disjoint: 1 (cell_5)" in capsys.readouterr().out
