@@ -8,6 +8,10 @@ bounds and resumes.
 """
 from __future__ import annotations
 
+import json
+import shutil
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -222,12 +226,9 @@ def test_loose_cells_lists_the_cells_that_widen_u_and_those_without_bounds():
     assert loose_cells(system, gamma, slope, b, bounds, seen, 1.0) == [cells[0]]
 
 
-def test_refine_list_cli_names_cells_of_the_unresolved_regions(small_run, tmp_path, capsys):
-    """Root-box bounds and no γ growth leave the two cells unresolved; the list names cells
-    of their stored regions, is written atomically, and a bad margin is a one-line error."""
-    import json
-
-    system, net, models = _setup(small_run)
+def _root_bounds_and_copy(small_run, tmp_path):
+    """(system, a root-box-only bounds run over the γ cells, a copy of the run to verify)."""
+    system, _, models = _setup(small_run)
     cells = _gamma_cells(system, models, grow=1.5)
     with RunStore.open(small_run) as st:
         meta = st.meta()
@@ -235,8 +236,14 @@ def test_refine_list_cli_names_cells_of_the_unresolved_regions(small_run, tmp_pa
     assert main(["run", "--network", meta["network"], "--hz", "1", "--no-progress", "--cells",
                  ",".join(map(str, cells)), "--out", coarse, "--cb-max-boxes", "1"]) == 0
     vu = str(tmp_path / "vu")
-    import shutil
     shutil.copytree(small_run, vu)
+    return system, coarse, vu
+
+
+def test_refine_list_cli_names_cells_of_the_unresolved_regions(small_run, tmp_path, capsys):
+    """Root-box bounds and no γ growth leave the two cells unresolved; the list names cells
+    of their stored regions, is written atomically, and a bad margin is a one-line error."""
+    system, coarse, vu = _root_bounds_and_copy(small_run, tmp_path)
     assert main(["verify", vu, "--u-from-bounds", coarse, "--gamma-retries", "0",
                  "--no-progress"]) == 0
     with RunStore.open(vu) as st:
@@ -249,7 +256,6 @@ def test_refine_list_cli_names_cells_of_the_unresolved_regions(small_run, tmp_pa
     out = str(tmp_path / "refine.txt")
     assert main(["refine-list", vu, "--u-from-bounds", coarse, "--out", out, "--json"]) == 0
     rep = json.loads(capsys.readouterr().out)
-    from pathlib import Path
     listed = [int(v) for v in Path(out).read_text().strip().split(",")]
     assert rep["unresolved"] == 2 and rep["list"] == listed and listed
     assert set(listed) <= region_cells
@@ -263,18 +269,7 @@ def test_checker_fallback_takes_the_cells_the_bounds_left_and_a_rerun_keeps_them
     """--checker-fallback: cells left verified_unresolved by root-box bounds go to the checker,
     which proves U over γ directly; rerunning keeps the checker's fields (neither pass redoes
     them); the flag without --u-from-bounds is a one-line error."""
-    import json
-    import shutil
-
-    system, net, models = _setup(small_run)
-    cells = _gamma_cells(system, models, grow=1.5)
-    with RunStore.open(small_run) as st:
-        meta = st.meta()
-    coarse = str(tmp_path / "coarse")
-    assert main(["run", "--network", meta["network"], "--hz", "1", "--no-progress", "--cells",
-                 ",".join(map(str, cells)), "--out", coarse, "--cb-max-boxes", "1"]) == 0
-    vu = str(tmp_path / "vu")
-    shutil.copytree(small_run, vu)
+    _, coarse, vu = _root_bounds_and_copy(small_run, tmp_path)
     cmd = ["verify", vu, "--u-from-bounds", coarse, "--gamma-retries", "0", "--checker-fallback",
            "--no-progress", "--json"]
     capsys.readouterr()
