@@ -45,9 +45,12 @@ try:
 except ImportError:                      # available() is then False and nothing below is called
     _nb = None
 
-__all__ = ["available", "ChainKernel", "bound_rows"]
+__all__ = ["available", "ChainKernel", "bound_rows", "bound_rows_known"]
 
 _F32_U = 2.0 ** -24
+# widening before the float32 store of known bounds: round-to-nearest moves a normal number by
+# at most 2^-24 of itself, so first moving it outward by 2^-22 of itself keeps it outward
+_OUT_REL = 2.0 ** -22
 
 
 def available(net: Network) -> bool:
@@ -73,6 +76,8 @@ class ChainKernel:
         self.biases = List([np.ascontiguousarray(a.bias, dtype=np.float64) for a in affines])
         self.n_inputs = net.n_inputs
         self.n_outputs = int(affines[-1].bias.shape[0])
+        # pre-activation bounds of all ReLU layers side by side (the layout of bound_rows_known)
+        self.n_relu = int(sum(a.bias.shape[0] for a in affines[:-1]))
 
 
 def bound_rows(kernel: ChainKernel, lo: np.ndarray, hi: np.ndarray, a_y: np.ndarray,
@@ -92,8 +97,46 @@ def bound_rows(kernel: ChainKernel, lo: np.ndarray, hi: np.ndarray, a_y: np.ndar
         raise ValueError(f"boxes must be (B, {kernel.n_inputs}), got {lo.shape} / {hi.shape}")
     if a_y.shape[1] != kernel.n_outputs or a_x.shape != (a_y.shape[0], kernel.n_inputs):
         raise ValueError("a_y must be (m, n_outputs) and a_x (m, n_inputs)")
+    n = lo.shape[0]
+    lower, err, _, _ = _bound_boxes(
+        kernel.weights, kernel.abs_weights, kernel.weights_t, kernel.abs_weights_t,
+        kernel.biases, lo, hi, a_y, a_x, np.full((n, kernel.n_relu), -np.inf, np.float32),
+        np.full((n, kernel.n_relu), np.inf, np.float32), np.ones(n, dtype=np.bool_))
+    return lower, err
+
+
+def bound_rows_known(kernel: ChainKernel, lo: np.ndarray, hi: np.ndarray, a_y: np.ndarray,
+                     known_l: np.ndarray, known_u: np.ndarray, need_err: np.ndarray
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`bound_rows` (a_x = 0) given known pre-activation bounds; also returns this box's.
+
+    ``known_l`` / ``known_u`` (B, ``kernel.n_relu``, float32): valid bounds of every ReLU
+    input on a box containing each box (its parent in branch and bound; -inf / +inf for
+    none). The bounds returned are float32 too, each moved outward by 2^-22 of itself before
+    the store, which round-to-nearest (at most 2^-24 of a normal number) cannot undo. Sound
+    because intersecting valid bounds gives valid bounds; it pays because a neuron stable
+    in the parent is stable in the child with no CROWN backward pass (on AllInOne.onnx cell
+    boxes 8 bisections deep, 2.3x fewer backward rows). Returns (lower (B, m), float32 error
+    (B, m), 0 where not ``need_err[i]``, pre_l, pre_u (B, n_relu) float32): the caller
+    that skips the error must use one valid on a containing box (the parent's is)."""
+    lo = np.ascontiguousarray(lo, dtype=np.float64)
+    hi = np.ascontiguousarray(hi, dtype=np.float64)
+    a_y = np.ascontiguousarray(np.atleast_2d(a_y), dtype=np.float64)
+    n = lo.shape[0]
+    shape = (n, kernel.n_relu)
+    known_l = np.ascontiguousarray(known_l, dtype=np.float32)
+    known_u = np.ascontiguousarray(known_u, dtype=np.float32)
+    need_err = np.ascontiguousarray(need_err, dtype=np.bool_)
+    if lo.shape != hi.shape or lo.ndim != 2 or lo.shape[1] != kernel.n_inputs:
+        raise ValueError(f"boxes must be (B, {kernel.n_inputs}), got {lo.shape} / {hi.shape}")
+    if known_l.shape != shape or known_u.shape != shape or need_err.shape != (n,):
+        raise ValueError(f"known bounds must be {shape} and need_err ({n},)")
+    if a_y.shape[1] != kernel.n_outputs:
+        raise ValueError("a_y must be (m, n_outputs)")
+    a_x = np.zeros((a_y.shape[0], kernel.n_inputs))
     return _bound_boxes(kernel.weights, kernel.abs_weights, kernel.weights_t,
-                        kernel.abs_weights_t, kernel.biases, lo, hi, a_y, a_x)
+                        kernel.abs_weights_t, kernel.biases, lo, hi, a_y, a_x, known_l,
+                        known_u, need_err)
 
 
 # -- compiled part (module level, so numba caches the machine code in __pycache__) -----------
@@ -218,9 +261,17 @@ def _row_sum2(mid, mat, rad, abs_mat, cols):
 
 
 @njit
-def _one_box(weights, abs_weights, weights_t, abs_weights_t, biases, lo, hi, a_y, a_x):
-    """(row lower bounds (m,), float32 error (m,)) of one box: see the module docstring."""
+def _one_box(weights, abs_weights, weights_t, abs_weights_t, biases, lo, hi, a_y, a_x,
+             known_l, known_u, need_err, pre_out_l, pre_out_u):
+    """(row lower bounds (m,), float32 error (m,)) of one box: see the module docstring.
+
+    ``known_l`` / ``known_u`` (flat over the ReLU layers, -inf / +inf where nothing is known)
+    are valid pre-activation bounds on a box containing this one; they are intersected with
+    IBP before CROWN, so a neuron they make stable needs no backward pass. The final
+    pre-activation bounds are written to ``pre_out_l`` / ``pre_out_u`` (same layout). With
+    ``need_err`` False the float32 error is not computed (returned as 0)."""
     n_aff = len(weights)
+    off = 0
     c, r = 0.5 * (lo + hi), 0.5 * (hi - lo)
     pre_l, pre_u, rlo = List.empty_list(vec), List.empty_list(vec), List.empty_list(vec)
     rup, rt, alive = List.empty_list(vec), List.empty_list(vec), List.empty_list(ivec)
@@ -230,6 +281,10 @@ def _one_box(weights, abs_weights, weights_t, abs_weights_t, biases, lo, hi, a_y
         w, b = weights[k], biases[k]
         ctr, rad = _col_sum2(b, weights_t[k], pc, abs_weights_t[k], pr)
         l, u = ctr - rad, ctr + rad
+        n_k = l.size
+        for i in range(n_k):
+            l[i] = max(l[i], known_l[off + i])
+            u[i] = min(u[i], known_u[off + i])
         if k > 0:
             un = np.nonzero((l < 0.0) & (u > 0.0))[0]
             if un.size:
@@ -251,7 +306,12 @@ def _one_box(weights, abs_weights, weights_t, abs_weights_t, biases, lo, hi, a_y
                     i = un[q]
                     l[i] = max(l[i], bnd[q])
                     u[i] = min(u[i], -bnd[m + q])
-            u = np.maximum(u, l)
+        u = np.maximum(u, l)
+        for i in range(n_k):            # to float32 rounded outward (see bound_rows_known),
+            # and never outside the known float32 bounds (valid too): no drift with depth
+            pre_out_l[off + i] = max(np.float32(l[i] - abs(l[i]) * _OUT_REL), known_l[off + i])
+            pre_out_u[off + i] = min(np.float32(u[i] + abs(u[i]) * _OUT_REL), known_u[off + i])
+        off += n_k
         ls, us, ts = _relax(l, u)
         pre_l.append(l)
         pre_u.append(u)
@@ -273,6 +333,8 @@ def _one_box(weights, abs_weights, weights_t, abs_weights_t, biases, lo, hi, a_y
     const = a_y @ b
     a0, const = _back(a, const, n_aff - 2, weights, biases, alive, rlo, rup, rt, c, r)
     lower = _conc_min(a0 + a_x, const, c, r)
+    if not need_err:
+        return lower, np.zeros(m)
     # float32 forward error (checker.float_margin.float32_error, chain form)
     mag = np.maximum(np.abs(lo), np.abs(hi))
     err = _F32_U * mag
@@ -334,17 +396,21 @@ def _one_box(weights, abs_weights, weights_t, abs_weights_t, biases, lo, hi, a_y
 
 
 @njit
-def _boxes(weights, abs_weights, weights_t, abs_weights_t, biases, lo, hi, a_y, a_x):
-    """:func:`_one_box` for every box (B, n)."""
+def _boxes(weights, abs_weights, weights_t, abs_weights_t, biases, lo, hi, a_y, a_x,
+           known_l, known_u, need_err):
+    """:func:`_one_box` for every box (B, n); known_* (B, n_relu), need_err (B,)."""
     n = lo.shape[0]
     m = a_y.shape[0]
     lower, err = np.empty((n, m)), np.empty((n, m))
+    pre_l = np.empty(known_l.shape, dtype=np.float32)
+    pre_u = np.empty(known_u.shape, dtype=np.float32)
     for i in range(n):
         low, e = _one_box(weights, abs_weights, weights_t, abs_weights_t, biases, lo[i],
-                         hi[i], a_y, a_x)
+                         hi[i], a_y, a_x, known_l[i], known_u[i], need_err[i], pre_l[i],
+                         pre_u[i])
         lower[i, :] = low
         err[i, :] = e
-    return lower, err
+    return lower, err, pre_l, pre_u
 
 
 def _bound_boxes(*args):

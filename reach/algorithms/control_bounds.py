@@ -107,10 +107,80 @@ class ControlBounds:
         return self.hi - self.lo
 
 
+@dataclass(frozen=True)
+class KnownBounds:
+    """What a bounder may pass from a box to its halves (the compiled bounder does).
+
+    ``pre_l`` / ``pre_u`` (B, n_relu, float32): valid pre-activation bounds of every ReLU on the box
+    (intersected into the halves' IBP: a neuron stable in the parent needs no CROWN pass in
+    the child). ``margin`` (B,): the float32 margin [deg] (already times the safety factor)
+    valid on the box; a half whose parent's margin is <= ``reuse_margin_below`` reuses it
+    instead of computing its own. Both are sound because a bound valid on a box is valid on
+    every part of it; the reused margin is looser than the half's own by at most itself, so
+    ``reuse_margin_below`` = 0.1 x the tolerance costs at most a tenth of the tolerance.
+    """
+
+    pre_l: np.ndarray
+    pre_u: np.ndarray
+    margin: np.ndarray
+    reuse_margin_below: float
+
+    @staticmethod
+    def root(n_boxes: int, n_relu: int, reuse_margin_below: float) -> "KnownBounds":
+        """Nothing known (the cell's own box)."""
+        return KnownBounds(np.full((n_boxes, n_relu), -np.inf, np.float32),
+                           np.full((n_boxes, n_relu), np.inf, np.float32),
+                           np.full(n_boxes, np.nan), reuse_margin_below)
+
+
+class _KnownPool:
+    """The open leaves' :class:`KnownBounds`, one slot per leaf, in float32 rounded outward.
+
+    Slots (not a per-round concatenation) because these rows are ~10^3 times the size of a
+    leaf's box: rebuilding them every round cost more than the bounds it saved. float32 (the
+    bounder rounds them outward) halves the memory."""
+
+    def __init__(self, n_relu: int, reuse_margin_below: float) -> None:
+        self.pre_l = np.empty((0, n_relu), dtype=np.float32)
+        self.pre_u = np.empty((0, n_relu), dtype=np.float32)
+        self.margin = np.empty(0)
+        self.reuse = reuse_margin_below
+        self.free = np.empty(0, dtype=int)
+
+    def get(self, slots: np.ndarray) -> KnownBounds:
+        return KnownBounds(self.pre_l[slots], self.pre_u[slots], self.margin[slots],
+                           self.reuse)
+
+    def put(self, kb: KnownBounds, slots: np.ndarray | None = None) -> np.ndarray:
+        """Store kb's rows (in ``slots`` if given, else in fresh ones); returns the slots."""
+        if slots is None:
+            slots = self._alloc(kb.pre_l.shape[0])
+        self.pre_l[slots] = kb.pre_l       # float32, rounded outward by the bounder
+        self.pre_u[slots] = kb.pre_u
+        self.margin[slots] = kb.margin
+        return slots
+
+    def release(self, slots: np.ndarray) -> None:
+        self.free = np.concatenate([self.free, slots])
+
+    def _alloc(self, k: int) -> np.ndarray:
+        if self.free.size < k:
+            cap = self.margin.size
+            grow = max(k - self.free.size, cap)
+            self.pre_l = np.concatenate([self.pre_l, np.empty((grow, self.pre_l.shape[1]),
+                                                              dtype=np.float32)])
+            self.pre_u = np.concatenate([self.pre_u, np.empty((grow, self.pre_u.shape[1]),
+                                                              dtype=np.float32)])
+            self.margin = np.concatenate([self.margin, np.empty(grow)])
+            self.free = np.concatenate([self.free, np.arange(cap, cap + grow)])
+        out, self.free = self.free[:k], self.free[k:]
+        return out
+
+
 BOUNDER_ENGINES = ("auto", "numpy")   # auto: compiled (checker.crown_jit) on chains, else numpy
 
 
-def network_bounder(network, engine: str = "auto") -> Bounder:
+def network_bounder(network, engine: str = "auto", inherit: bool = True) -> Bounder:
     """Sound bounder over the network's scalar output: checker CROWN + its float32 margin.
 
     ``crown_pre`` + ``linear_lower`` give lower bounds of +φ and -φ over each box that hold for
@@ -120,7 +190,12 @@ def network_bounder(network, engine: str = "auto") -> Bounder:
     Chain networks take the compiled path (:mod:`checker.crown_jit`), which computes the same
     three quantities box by box (tested equal to the numpy engine to 1e-9 relative) about
     2-3 times faster; other DAGs (and ``engine="numpy"``) the numpy engine. The engine changes
-    the speed, not the bounds, so it is not part of a run's options hash.
+    the speed, not the bounds, so it is not part of a run's options hash. With ``inherit``
+    (compiled path only) the bounder also carries ``upper_known``: branch and bound then hands
+    each half its parent's :class:`KnownBounds` (a further 1.7x per cell on AllInOne.onnx,
+    bounds as tight or tighter; soundness in :class:`KnownBounds`). The bounds then differ
+    from the numpy engine's in the last digits of the tree, so ``inherit=False`` is what
+    the engine-equality test compares.
     """
     from checker import crown_jit
     from checker.options import VerifyOptions
@@ -141,7 +216,20 @@ def network_bounder(network, engine: str = "auto") -> Bounder:
             # one output row instead of two: the same bound of that side (~5 % less time per box)
             lb, err = crown_jit.bound_rows(kernel, lo, hi, np.array([[-sign]]))
             return -(lb[:, 0] - safety * err[:, 0])
+
+        def upper_known_jit(sign: float, lo: np.ndarray, hi: np.ndarray, known: KnownBounds
+                            ) -> tuple[np.ndarray, KnownBounds]:
+            # see KnownBounds: the parent's pre-activation bounds and float32 margin
+            need = ~(known.margin <= known.reuse_margin_below)
+            lb, err, pre_l, pre_u = crown_jit.bound_rows_known(
+                kernel, lo, hi, np.array([[-sign]]), known.pre_l, known.pre_u, need)
+            margin = np.where(need, safety * err[:, 0], known.margin)
+            return -(lb[:, 0] - margin), KnownBounds(pre_l, pre_u, margin,
+                                                     known.reuse_margin_below)
         bound_jit.upper = upper_jit        # type: ignore[attr-defined]
+        if inherit:
+            bound_jit.upper_known = upper_known_jit    # type: ignore[attr-defined]
+            bound_jit.n_relu = kernel.n_relu           # type: ignore[attr-defined]
         return bound_jit
     return numpy_bounder(network)
 
@@ -220,6 +308,8 @@ def _top_per_owner(owner: np.ndarray, key: np.ndarray, quota: np.ndarray) -> np.
     return order[rank < quota[sorted_owner]]
 
 
+# a half reuses its parent's float32 margin when that is <= this x the tolerance (KnownBounds)
+_MARGIN_REUSE = 0.1
 _STUCK = 0.9   # a child whose gap above best is > 90 % of its parent's: the split did not help
 
 
@@ -265,6 +355,24 @@ def _bisect(lo: np.ndarray, hi: np.ndarray, dim: np.ndarray) -> tuple[np.ndarray
     return np.concatenate([lo, b_lo]), np.concatenate([a_hi, hi])
 
 
+def _bound_sign_known(bounder: Bounder, sign: float, lo: np.ndarray, hi: np.ndarray,
+                      known: KnownBounds, batch: int) -> tuple[np.ndarray, KnownBounds]:
+    """:func:`_bound_sign` through ``bounder.upper_known``; also the boxes' own KnownBounds."""
+    ubs, parts = [], []
+    for s in range(0, lo.shape[0], batch):
+        sl = slice(s, s + batch)
+        part = KnownBounds(known.pre_l[sl], known.pre_u[sl], known.margin[sl],
+                           known.reuse_margin_below)
+        ub, kb = bounder.upper_known(sign, lo[sl], hi[sl], part)
+        ubs.append(ub)
+        parts.append(kb)
+    if len(parts) == 1:
+        return ubs[0], parts[0]
+    return np.concatenate(ubs), KnownBounds(
+        np.concatenate([p.pre_l for p in parts]), np.concatenate([p.pre_u for p in parts]),
+        np.concatenate([p.margin for p in parts]), known.reuse_margin_below)
+
+
 def _bab_max(sign: float, bounder: Bounder, evaluate: Evaluator, boxes: np.ndarray,
              best: np.ndarray, opts: ControlBoundsOptions,
              per_round: int = 16) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
@@ -272,27 +380,45 @@ def _bab_max(sign: float, bounder: Bounder, evaluate: Evaluator, boxes: np.ndarr
 
     Leaves are kept with their bound ``ub``. Each round every cell bisects its ``per_round``
     open leaves of largest ``ub`` (open: ub > best + tol); a leaf with ub <= best cannot hold
-    anything above a real network value and is dropped. The result max(best, leaf ubs) is >= the
-    true maximum because the leaves cover the cell minus dropped parts. Splitting the worst
-    leaves first spends the budget where the maximum's bound is decided (breadth-first split
-    every leaf, most of them far from it). Returns (bound, best, converged, boxes bounded);
-    ``best`` is raised by the network values at the midpoints of split leaves.
+    anything above a real network value and is dropped; a settled leaf (best < ub <= best +
+    tol) stays settled as best only rises, so only the largest settled ub per cell is kept.
+    The result max(best, settled, open ubs) is >= the true maximum because the leaves cover
+    the cell minus dropped parts. Splitting the worst leaves first spends the budget where the
+    maximum's bound is decided (breadth-first split every leaf, most of them far from it).
+    A bounder with ``upper_known`` (the compiled one) gets each half its parent's
+    :class:`KnownBounds`, and a half's bound is also capped by its parent's (valid on the
+    half). Returns (bound, best, converged, boxes bounded); ``best`` is raised by the
+    network values at the midpoints of split leaves.
     """
     n = boxes.shape[0]
     best = best.copy()
     owner = np.arange(n)
     lo, hi = boxes[:, :, 0].copy(), boxes[:, :, 1].copy()
     root_width = hi - lo
-    ub = _bound_sign(bounder, sign, lo, hi, opts.batch_boxes)
+    inherit = hasattr(bounder, "upper_known")
+    if inherit:
+        pool = _KnownPool(bounder.n_relu, _MARGIN_REUSE * opts.tolerance_deg)
+        ub, kb = _bound_sign_known(bounder, sign, lo, hi,
+                                   KnownBounds.root(n, bounder.n_relu, pool.reuse),
+                                   opts.batch_boxes)
+        slot = pool.put(kb)
+    else:
+        slot = np.zeros(n, dtype=int)
+        ub = _bound_sign(bounder, sign, lo, hi, opts.batch_boxes)
     stuck = np.zeros(n, dtype=int)          # consecutive splits that did not help, per leaf
     used = np.ones(n, dtype=int)
+    settled = np.full(n, -np.inf)
     total = n
     while True:
-        keep = ub > best[owner]
+        keep = ub > best[owner] + opts.tolerance_deg       # open; the rest dropped or settled
+        done = ~keep & (ub > best[owner])
+        np.maximum.at(settled, owner[done], ub[done])
+        if inherit:
+            pool.release(slot[~keep])
         owner, lo, hi, ub, stuck = owner[keep], lo[keep], hi[keep], ub[keep], stuck[keep]
-        open_ = np.nonzero(ub > best[owner] + opts.tolerance_deg)[0]
+        slot = slot[keep]
         quota = np.minimum(per_round, (opts.max_boxes_per_cell - used) // 2)
-        pick = open_[_top_per_owner(owner[open_], ub[open_], np.maximum(quota, 0))]
+        pick = _top_per_owner(owner, ub, np.maximum(quota, 0))
         if not pick.size:
             break
         p_owner, p_lo, p_hi = owner[pick], lo[pick], hi[pick]
@@ -301,7 +427,22 @@ def _bab_max(sign: float, bounder: Bounder, evaluate: Evaluator, boxes: np.ndarr
         np.maximum.at(best, p_owner, y_mid)
         c_lo, c_hi = _bisect(p_lo, p_hi, dim)
         c_owner = np.concatenate([p_owner, p_owner])
-        c_ub = _bound_sign(bounder, sign, c_lo, c_hi, opts.batch_boxes)
+        if inherit:
+            parent = pool.get(np.tile(slot[pick], 2))      # a copy: the slots are reused below
+            c_ub, c_known = _bound_sign_known(bounder, sign, c_lo, c_hi, parent,
+                                              opts.batch_boxes)
+            c_ub = np.minimum(c_ub, np.tile(ub[pick], 2))
+            # the lower halves take their parent's slot, the upper halves fresh ones
+            c_slot = np.concatenate([slot[pick], np.empty(pick.size, dtype=int)])
+            c_slot[:pick.size] = pool.put(KnownBounds(
+                c_known.pre_l[:pick.size], c_known.pre_u[:pick.size],
+                c_known.margin[:pick.size], pool.reuse), slot[pick])
+            c_slot[pick.size:] = pool.put(KnownBounds(
+                c_known.pre_l[pick.size:], c_known.pre_u[pick.size:],
+                c_known.margin[pick.size:], pool.reuse))
+        else:
+            c_ub = _bound_sign(bounder, sign, c_lo, c_hi, opts.batch_boxes)
+            c_slot = np.zeros(c_owner.size, dtype=int)
         no_help = c_ub - best[c_owner] > _STUCK * np.tile(ub[pick] - best[p_owner], 2)
         c_stuck = np.where(no_help, np.tile(stuck[pick], 2) + 1, 0)
         np.add.at(used, c_owner, 1)
@@ -312,7 +453,7 @@ def _bab_max(sign: float, bounder: Bounder, evaluate: Evaluator, boxes: np.ndarr
         lo, hi = np.concatenate([lo[rest], c_lo]), np.concatenate([hi[rest], c_hi])
         ub = np.concatenate([ub[rest], c_ub])
         stuck = np.concatenate([stuck[rest], c_stuck])
-    settled = np.full(n, -np.inf)
+        slot = np.concatenate([slot[rest], c_slot])
     np.maximum.at(settled, owner, ub)
     bound = np.maximum(best, settled)
     converged = bound <= best + opts.tolerance_deg

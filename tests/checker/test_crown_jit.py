@@ -94,3 +94,78 @@ def test_equals_numpy_engine_on_the_paper_network(paper_onnx):
         hi_all.append(centre + half)
     lo, hi = np.vstack(lo_all), np.vstack(hi_all)
     _assert_same(net, lo, hi, np.zeros((2, 4)), np.array([[1.0], [-1.0]]))
+
+
+def _pre_activations(kernel, x):
+    """Every ReLU layer's input at the points x (N, n_in), side by side (N, n_relu)."""
+    out, v = [], x
+    for w, b in zip(list(kernel.weights)[:-1], list(kernel.biases)[:-1]):
+        z = v @ w.T + b
+        out.append(z)
+        v = np.maximum(z, 0.0)
+    return np.hstack(out)
+
+
+def _root_known(kernel, n):
+    return (np.full((n, kernel.n_relu), -np.inf, np.float32),
+            np.full((n, kernel.n_relu), np.inf, np.float32))
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_known_bounds_flow_to_the_halves_and_stay_valid(tmp_path, seed):
+    """A parent's pre-activation bounds given to its halves: the halves' bounds lie inside
+    them, still hold every sampled pre-activation and output, and without them the same
+    halves get the numpy engine's bound (so the only change is the intersection)."""
+    net, spec = random_case(tmp_path, 900 + seed, n_in=3, widths=(12, 10, 8), n_out=1,
+                            skip=False)
+    k = crown_jit.ChainKernel(net)
+    rng = np.random.default_rng(seed)
+    lo, hi = _subboxes(np.asarray(spec.queries[0].input_box), rng, 30)
+    a_y = np.array([[-1.0]])
+    kl, ku = _root_known(k, lo.shape[0])
+    lb_p, _, pl, pu = crown_jit.bound_rows_known(k, lo, hi, a_y, kl, ku, np.ones(30, bool))
+    assert pl.dtype == np.float32 and pl.shape == (30, k.n_relu)
+    # the float32 store is outward of the float64 bounds the numpy engine computes
+    bnd = crown_pre(net, lo, hi)
+    ref_l = np.hstack([bnd.pre[j][0] for j in sorted(bnd.pre)])
+    ref_u = np.hstack([bnd.pre[j][1] for j in sorted(bnd.pre)])
+    assert np.all(pl <= ref_l) and np.all(pu >= ref_u)
+    assert np.allclose(pl, ref_l, rtol=1e-6, atol=1e-9)
+    mid = 0.5 * (lo + hi)
+    c_lo, c_hi = np.vstack([lo, np.where(np.arange(3) == 0, mid, lo)]), \
+        np.vstack([np.where(np.arange(3) == 0, mid, hi), hi])
+    kl2, ku2 = np.vstack([pl, pl]), np.vstack([pu, pu])
+    lb_c, err_c, cl, cu = crown_jit.bound_rows_known(k, c_lo, c_hi, a_y, kl2, ku2,
+                                                     np.ones(60, bool))
+    assert np.all(cl >= kl2) and np.all(cu <= ku2) and np.all(err_c > 0)
+    x = c_lo[:, None, :] + rng.random((60, 300, 3)) * (c_hi - c_lo)[:, None, :]
+    pre = _pre_activations(k, x.reshape(-1, 3)).reshape(60, 300, -1)
+    assert np.all(pre >= cl[:, None, :]) and np.all(pre <= cu[:, None, :])
+    y = net.evaluate(x.reshape(-1, 3)).reshape(60, 300)
+    assert np.all(-y.max(axis=1) >= lb_c[:, 0] - 1e-9)
+    # no known bounds: exactly the plain path
+    kl0, ku0 = _root_known(k, 60)
+    lb0, _, _, _ = crown_jit.bound_rows_known(k, c_lo, c_hi, a_y, kl0, ku0, np.ones(60, bool))
+    lb_ref, _ = crown_jit.bound_rows(k, c_lo, c_hi, a_y)
+    np.testing.assert_array_equal(lb0, lb_ref)
+
+
+def test_known_bounds_are_used_and_the_error_can_be_skipped(tmp_path):
+    """Forged known bounds (the middle half of each neuron's true range: not valid, so only
+    for this test) change the bound: they are read. need_err False returns a zero error and
+    the same lower bound."""
+    net, spec = random_case(tmp_path, 931, n_in=3, widths=(12, 10), n_out=1, skip=False)
+    k = crown_jit.ChainKernel(net)
+    lo, hi = _subboxes(np.asarray(spec.queries[0].input_box), np.random.default_rng(0), 8)
+    a_y = np.array([[1.0]])
+    kl, ku = _root_known(k, 8)
+    lb, err, pl, pu = crown_jit.bound_rows_known(k, lo, hi, a_y, kl, ku, np.ones(8, bool))
+    lb_s, err_s, _, _ = crown_jit.bound_rows_known(k, lo, hi, a_y, kl, ku, np.zeros(8, bool))
+    np.testing.assert_array_equal(lb, lb_s)
+    assert np.all(err > 0) and np.all(err_s == 0)
+    w = pu - pl
+    lb_f, _, _, _ = crown_jit.bound_rows_known(k, lo, hi, a_y, pl + 0.25 * w, pu - 0.25 * w,
+                                               np.ones(8, bool))
+    assert np.any(np.abs(lb_f - lb) > 1e-6)
+    with pytest.raises(ValueError, match="known bounds"):
+        crown_jit.bound_rows_known(k, lo, hi, a_y, pl[:2], pu, np.ones(8, bool))

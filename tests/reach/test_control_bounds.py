@@ -153,7 +153,8 @@ def test_compiled_and_numpy_engines_give_the_same_bounds(tmp_path):
     ev = NetworkEvaluator(rand_net)
     opts = ControlBoundsOptions(max_boxes_per_cell=60)
     cells = np.arange(16)
-    a = compute_control_bounds(system, ev, cells, opts, network_bounder(rand_net, "auto"))
+    a = compute_control_bounds(system, ev, cells, opts,
+                               network_bounder(rand_net, "auto", inherit=False))
     b = compute_control_bounds(system, ev, cells, opts, network_bounder(rand_net, "numpy"))
     assert a.boxes == b.boxes
     np.testing.assert_allclose(a.lo, b.lo, rtol=1e-9, atol=1e-9)
@@ -260,3 +261,54 @@ def test_stuck_splits_stays_out_of_the_options_at_its_default():
         stuck_splits=2))
     with pytest.raises(ValueError, match="stuck_splits"):
         ControlBoundsOptions(stuck_splits=0)
+
+
+@pytest.fixture(scope="module")
+def chain_net(tmp_path_factory):
+    """A plain Affine/ReLU chain (the compiled bounder's case), 4 inputs like TaxiNet's."""
+    from tests.checker.nets import save_relu_net
+
+    path = save_relu_net(tmp_path_factory.mktemp("chain") / "chain.onnx",
+                         np.random.default_rng(8), 4, [24, 24, 16], 1, False, batch=False)
+    return load_network(str(path))
+
+
+def test_inherited_bounds_are_sound_and_no_wider(chain_net):
+    """Halves given their parent's KnownBounds (the default compiled bounder): still 0 of
+    10^5 points outside, and on average no wider than the plain BaB's bounds beyond the
+    reused float32 margin (at most a tenth of the tolerance per side; per cell the two trees
+    differ, so either may end anywhere within the tolerance)."""
+    rand_net = chain_net
+    system = taxinet((6, 6))
+    cells = np.arange(system.grid.n_cells)
+    opts = ControlBoundsOptions(tolerance_deg=0.05, max_boxes_per_cell=300)
+    ev = NetworkEvaluator(rand_net)
+    inh = network_bounder(rand_net)
+    assert hasattr(inh, "upper_known")
+    a = compute_control_bounds(system, ev, cells, opts, inh)
+    b = compute_control_bounds(system, ev, cells, opts, network_bounder(rand_net, inherit=False))
+    assert cross_check(system, ev, a, n_points=100_000, seed=4).violations == 0
+    assert a.converged.mean() >= b.converged.mean()
+    assert np.mean(a.width) <= np.mean(b.width) + 2 * 0.1 * opts.tolerance_deg
+    both = a.converged & b.converged
+    assert np.all(np.abs(a.hi - b.hi)[both] <= 1.1 * opts.tolerance_deg)
+
+
+def test_a_small_parent_margin_is_reused(chain_net):
+    """upper_known: a parent margin at or below reuse_margin_below is taken as the half's own
+    (sound: valid on the parent box, so on the half); above it the half computes its own."""
+    from reach.algorithms.control_bounds import KnownBounds
+
+    bd = network_bounder(chain_net)
+    system = taxinet((6, 6))
+    box = system.contract.input_box(system.grid.box(7))
+    lo, hi = box[None, :, 0], box[None, :, 1]
+    root = KnownBounds.root(1, bd.n_relu, 0.005)
+    ub, kb = bd.upper_known(1.0, lo, hi, root)
+    assert np.isclose(ub[0], bd.upper(1.0, lo, hi)[0]) and kb.margin[0] > 0
+    reuse = KnownBounds(kb.pre_l, kb.pre_u, np.array([0.004]), 0.005)
+    ub_r, kb_r = bd.upper_known(1.0, lo, hi, reuse)
+    own = KnownBounds(kb.pre_l, kb.pre_u, np.array([0.006]), 0.005)
+    ub_o, kb_o = bd.upper_known(1.0, lo, hi, own)
+    assert kb_r.margin[0] == 0.004 and np.isclose(kb_o.margin[0], kb.margin[0], rtol=1e-6)
+    assert np.isclose(ub_r[0] - 0.004, ub_o[0] - kb.margin[0])
