@@ -19,6 +19,7 @@ from typing import Any, Iterator
 
 import numpy as np
 
+from reach.algorithms.block_bab import block_order
 from reach.algorithms.control_bounds import (ControlBoundsMode, ControlBoundsOptions,
                                              compute_control_bounds, network_bounder)
 from reach.algorithms.fixed_frequency import FixedFrequencyOptions, fixed_frequency_cell
@@ -132,6 +133,9 @@ def run_fixed(req: RunRequest, ff: FixedFrequencyOptions, cb: ControlBoundsOptio
         threads = max(1, (os.cpu_count() or 1) // req.workers)
         cached = cached_bounds(bounds_from, meta, cb) if bounds_from else {}
         init = (req, ff, cb, ro, threads, cached, engine)
+        # the cells of a block (ControlBoundsOptions.block_side) share one BaB tree only
+        # within a chunk: order them block by block (chunks hold whole blocks: 64 = 16 x 4)
+        todo = block_order(todo, system.grid, cb.block_side)
         chunks = [todo[s:s + chunk_cells] for s in range(0, len(todo), chunk_cells)]
         bar = _bar(len(todo), progress, ff.hz)
         try:

@@ -37,6 +37,7 @@ from typing import Callable
 
 import numpy as np
 
+from reach.algorithms.block_bab import KnownBounds, block_bab_max, make_blocks
 from reach.systems.closed_loop import ClosedLoopSystem
 
 __all__ = ["ControlBoundsMode", "ControlBoundsOptions", "ControlBounds", "Bounder",
@@ -62,14 +63,20 @@ class ControlBoundsOptions:
     mode: ControlBoundsMode = ControlBoundsMode.SOUND
     tolerance_deg: float = 0.05        # stop when bound - best sampled value <= this
     samples_per_cell: int = 256        # random points per cell (plus the 16 corners)
-    max_boxes_per_cell: int = 2000     # BaB budget per cell and direction (bound stays sound)
+    # BaB budget per cell and direction (the bound stays sound); a block of n cells shares
+    # n x this. 700 with 2 x 2 blocks matched the old per-cell 2000 (tighter on average) at
+    # ~1/4 of its time on 64 AllInOne cells; see BENCHMARKS.md "control bounds"
+    max_boxes_per_cell: int = 700
     batch_boxes: int = 4096            # boxes per bounder call
     float_margin_deg: float = 0.0      # extra outward margin on top of the bounder's own
     seed: int = 0
     # consecutive splits that did not help (child gap > 90 % of the parent's) before a box
     # falls back from the gradient rule to the widest dimension; see _split_dims. Added later,
     # so at 1 (what older runs did) it stays out of the options hash (they keep matching).
-    stuck_splits: int = field(default=1, metadata={"omit_if": 1})
+    stuck_splits: int = field(default=2, metadata={"omit_if": 1})
+    # cells per state of the blocks that share one BaB tree (compiled bounder only; see
+    # reach.algorithms.block_bab). 1: a tree per cell, what older runs did.
+    block_side: int = field(default=2, metadata={"omit_if": 1})
 
     def __post_init__(self) -> None:
         if not isinstance(self.mode, ControlBoundsMode):
@@ -81,7 +88,8 @@ class ControlBoundsOptions:
             if not (isinstance(v, (int, float)) and np.isfinite(v) and ok):
                 raise ValueError(f"ControlBoundsOptions.{name} must be a finite number {rule}, "
                                  f"got {v!r}")
-        for name in ("samples_per_cell", "max_boxes_per_cell", "batch_boxes", "stuck_splits"):
+        for name in ("samples_per_cell", "max_boxes_per_cell", "batch_boxes", "stuck_splits",
+                     "block_side"):
             v = getattr(self, name)
             if not (isinstance(v, int) and v >= 1):
                 raise ValueError(f"ControlBoundsOptions.{name} must be an integer >= 1, "
@@ -105,76 +113,6 @@ class ControlBounds:
     def width(self) -> np.ndarray:
         """hi - lo per cell [deg]."""
         return self.hi - self.lo
-
-
-@dataclass(frozen=True)
-class KnownBounds:
-    """What a bounder may pass from a box to its halves (the compiled bounder does).
-
-    ``pre_l`` / ``pre_u`` (B, n_relu, float32): valid pre-activation bounds of every ReLU on the box
-    (intersected into the halves' IBP: a neuron stable in the parent needs no CROWN pass in
-    the child). ``margin`` (B,): the float32 margin [deg] (already times the safety factor)
-    valid on the box; a half whose parent's margin is <= ``reuse_margin_below`` reuses it
-    instead of computing its own. Both are sound because a bound valid on a box is valid on
-    every part of it; the reused margin is looser than the half's own by at most itself, so
-    ``reuse_margin_below`` = 0.1 x the tolerance costs at most a tenth of the tolerance.
-    """
-
-    pre_l: np.ndarray
-    pre_u: np.ndarray
-    margin: np.ndarray
-    reuse_margin_below: float
-
-    @staticmethod
-    def root(n_boxes: int, n_relu: int, reuse_margin_below: float) -> "KnownBounds":
-        """Nothing known (the cell's own box)."""
-        return KnownBounds(np.full((n_boxes, n_relu), -np.inf, np.float32),
-                           np.full((n_boxes, n_relu), np.inf, np.float32),
-                           np.full(n_boxes, np.nan), reuse_margin_below)
-
-
-class _KnownPool:
-    """The open leaves' :class:`KnownBounds`, one slot per leaf, in float32 rounded outward.
-
-    Slots (not a per-round concatenation) because these rows are ~10^3 times the size of a
-    leaf's box: rebuilding them every round cost more than the bounds it saved. float32 (the
-    bounder rounds them outward) halves the memory."""
-
-    def __init__(self, n_relu: int, reuse_margin_below: float) -> None:
-        self.pre_l = np.empty((0, n_relu), dtype=np.float32)
-        self.pre_u = np.empty((0, n_relu), dtype=np.float32)
-        self.margin = np.empty(0)
-        self.reuse = reuse_margin_below
-        self.free = np.empty(0, dtype=int)
-
-    def get(self, slots: np.ndarray) -> KnownBounds:
-        return KnownBounds(self.pre_l[slots], self.pre_u[slots], self.margin[slots],
-                           self.reuse)
-
-    def put(self, kb: KnownBounds, slots: np.ndarray | None = None) -> np.ndarray:
-        """Store kb's rows (in ``slots`` if given, else in fresh ones); returns the slots."""
-        if slots is None:
-            slots = self._alloc(kb.pre_l.shape[0])
-        self.pre_l[slots] = kb.pre_l       # float32, rounded outward by the bounder
-        self.pre_u[slots] = kb.pre_u
-        self.margin[slots] = kb.margin
-        return slots
-
-    def release(self, slots: np.ndarray) -> None:
-        self.free = np.concatenate([self.free, slots])
-
-    def _alloc(self, k: int) -> np.ndarray:
-        if self.free.size < k:
-            cap = self.margin.size
-            grow = max(k - self.free.size, cap)
-            self.pre_l = np.concatenate([self.pre_l, np.empty((grow, self.pre_l.shape[1]),
-                                                              dtype=np.float32)])
-            self.pre_u = np.concatenate([self.pre_u, np.empty((grow, self.pre_u.shape[1]),
-                                                              dtype=np.float32)])
-            self.margin = np.concatenate([self.margin, np.empty(grow)])
-            self.free = np.concatenate([self.free, np.arange(cap, cap + grow)])
-        out, self.free = self.free[:k], self.free[k:]
-        return out
 
 
 BOUNDER_ENGINES = ("auto", "numpy")   # auto: compiled (checker.crown_jit) on chains, else numpy
@@ -218,14 +156,15 @@ def network_bounder(network, engine: str = "auto", inherit: bool = True) -> Boun
             return -(lb[:, 0] - safety * err[:, 0])
 
         def upper_known_jit(sign: float, lo: np.ndarray, hi: np.ndarray, known: KnownBounds
-                            ) -> tuple[np.ndarray, KnownBounds]:
-            # see KnownBounds: the parent's pre-activation bounds and float32 margin
+                            ) -> tuple[np.ndarray, KnownBounds, np.ndarray]:
+            # see KnownBounds: the parent's pre-activation bounds and float32 margin; also the
+            # line (a, c) with a x + c <= -sign·φ on each box (exact network), for block BaB
             need = ~(known.margin <= known.reuse_margin_below)
-            lb, err, pre_l, pre_u = crown_jit.bound_rows_known(
+            lb, err, pre_l, pre_u, lin = crown_jit.bound_rows_known(
                 kernel, lo, hi, np.array([[-sign]]), known.pre_l, known.pre_u, need)
             margin = np.where(need, safety * err[:, 0], known.margin)
             return -(lb[:, 0] - margin), KnownBounds(pre_l, pre_u, margin,
-                                                     known.reuse_margin_below)
+                                                     known.reuse_margin_below), lin[:, 0, :]
         bound_jit.upper = upper_jit        # type: ignore[attr-defined]
         if inherit:
             bound_jit.upper_known = upper_known_jit    # type: ignore[attr-defined]
@@ -355,24 +294,6 @@ def _bisect(lo: np.ndarray, hi: np.ndarray, dim: np.ndarray) -> tuple[np.ndarray
     return np.concatenate([lo, b_lo]), np.concatenate([a_hi, hi])
 
 
-def _bound_sign_known(bounder: Bounder, sign: float, lo: np.ndarray, hi: np.ndarray,
-                      known: KnownBounds, batch: int) -> tuple[np.ndarray, KnownBounds]:
-    """:func:`_bound_sign` through ``bounder.upper_known``; also the boxes' own KnownBounds."""
-    ubs, parts = [], []
-    for s in range(0, lo.shape[0], batch):
-        sl = slice(s, s + batch)
-        part = KnownBounds(known.pre_l[sl], known.pre_u[sl], known.margin[sl],
-                           known.reuse_margin_below)
-        ub, kb = bounder.upper_known(sign, lo[sl], hi[sl], part)
-        ubs.append(ub)
-        parts.append(kb)
-    if len(parts) == 1:
-        return ubs[0], parts[0]
-    return np.concatenate(ubs), KnownBounds(
-        np.concatenate([p.pre_l for p in parts]), np.concatenate([p.pre_u for p in parts]),
-        np.concatenate([p.margin for p in parts]), known.reuse_margin_below)
-
-
 def _bab_max(sign: float, bounder: Bounder, evaluate: Evaluator, boxes: np.ndarray,
              best: np.ndarray, opts: ControlBoundsOptions,
              per_round: int = 16) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
@@ -385,26 +306,16 @@ def _bab_max(sign: float, bounder: Bounder, evaluate: Evaluator, boxes: np.ndarr
     The result max(best, settled, open ubs) is >= the true maximum because the leaves cover
     the cell minus dropped parts. Splitting the worst leaves first spends the budget where the
     maximum's bound is decided (breadth-first split every leaf, most of them far from it).
-    A bounder with ``upper_known`` (the compiled one) gets each half its parent's
-    :class:`KnownBounds`, and a half's bound is also capped by its parent's (valid on the
-    half). Returns (bound, best, converged, boxes bounded); ``best`` is raised by the
-    network values at the midpoints of split leaves.
+    Returns (bound, best, converged, boxes bounded); ``best`` is raised by the network values
+    at the midpoints of split leaves. (Bounders with ``upper_known`` take
+    :func:`reach.algorithms.block_bab.block_bab_max` instead, which also does this per cell.)
     """
     n = boxes.shape[0]
     best = best.copy()
     owner = np.arange(n)
     lo, hi = boxes[:, :, 0].copy(), boxes[:, :, 1].copy()
     root_width = hi - lo
-    inherit = hasattr(bounder, "upper_known")
-    if inherit:
-        pool = _KnownPool(bounder.n_relu, _MARGIN_REUSE * opts.tolerance_deg)
-        ub, kb = _bound_sign_known(bounder, sign, lo, hi,
-                                   KnownBounds.root(n, bounder.n_relu, pool.reuse),
-                                   opts.batch_boxes)
-        slot = pool.put(kb)
-    else:
-        slot = np.zeros(n, dtype=int)
-        ub = _bound_sign(bounder, sign, lo, hi, opts.batch_boxes)
+    ub = _bound_sign(bounder, sign, lo, hi, opts.batch_boxes)
     stuck = np.zeros(n, dtype=int)          # consecutive splits that did not help, per leaf
     used = np.ones(n, dtype=int)
     settled = np.full(n, -np.inf)
@@ -413,10 +324,7 @@ def _bab_max(sign: float, bounder: Bounder, evaluate: Evaluator, boxes: np.ndarr
         keep = ub > best[owner] + opts.tolerance_deg       # open; the rest dropped or settled
         done = ~keep & (ub > best[owner])
         np.maximum.at(settled, owner[done], ub[done])
-        if inherit:
-            pool.release(slot[~keep])
         owner, lo, hi, ub, stuck = owner[keep], lo[keep], hi[keep], ub[keep], stuck[keep]
-        slot = slot[keep]
         quota = np.minimum(per_round, (opts.max_boxes_per_cell - used) // 2)
         pick = _top_per_owner(owner, ub, np.maximum(quota, 0))
         if not pick.size:
@@ -427,22 +335,7 @@ def _bab_max(sign: float, bounder: Bounder, evaluate: Evaluator, boxes: np.ndarr
         np.maximum.at(best, p_owner, y_mid)
         c_lo, c_hi = _bisect(p_lo, p_hi, dim)
         c_owner = np.concatenate([p_owner, p_owner])
-        if inherit:
-            parent = pool.get(np.tile(slot[pick], 2))      # a copy: the slots are reused below
-            c_ub, c_known = _bound_sign_known(bounder, sign, c_lo, c_hi, parent,
-                                              opts.batch_boxes)
-            c_ub = np.minimum(c_ub, np.tile(ub[pick], 2))
-            # the lower halves take their parent's slot, the upper halves fresh ones
-            c_slot = np.concatenate([slot[pick], np.empty(pick.size, dtype=int)])
-            c_slot[:pick.size] = pool.put(KnownBounds(
-                c_known.pre_l[:pick.size], c_known.pre_u[:pick.size],
-                c_known.margin[:pick.size], pool.reuse), slot[pick])
-            c_slot[pick.size:] = pool.put(KnownBounds(
-                c_known.pre_l[pick.size:], c_known.pre_u[pick.size:],
-                c_known.margin[pick.size:], pool.reuse))
-        else:
-            c_ub = _bound_sign(bounder, sign, c_lo, c_hi, opts.batch_boxes)
-            c_slot = np.zeros(c_owner.size, dtype=int)
+        c_ub = _bound_sign(bounder, sign, c_lo, c_hi, opts.batch_boxes)
         no_help = c_ub - best[c_owner] > _STUCK * np.tile(ub[pick] - best[p_owner], 2)
         c_stuck = np.where(no_help, np.tile(stuck[pick], 2) + 1, 0)
         np.add.at(used, c_owner, 1)
@@ -453,7 +346,6 @@ def _bab_max(sign: float, bounder: Bounder, evaluate: Evaluator, boxes: np.ndarr
         lo, hi = np.concatenate([lo[rest], c_lo]), np.concatenate([hi[rest], c_hi])
         ub = np.concatenate([ub[rest], c_ub])
         stuck = np.concatenate([stuck[rest], c_stuck])
-        slot = np.concatenate([slot[rest], c_slot])
     np.maximum.at(settled, owner, ub)
     bound = np.maximum(best, settled)
     converged = bound <= best + opts.tolerance_deg
@@ -484,8 +376,20 @@ def compute_control_bounds(system: ClosedLoopSystem, evaluate: Evaluator, cells:
     if bounder is None:
         raise ValueError("compute_control_bounds: SOUND mode needs a bounder "
                          "(e.g. network_bounder(network))")
-    hi, b_hi, conv_hi, n1 = _bab_max(+1.0, bounder, evaluate, boxes, s_hi, options)
-    neg_lo, neg_best, conv_lo, n2 = _bab_max(-1.0, bounder, evaluate, boxes, -s_lo, options)
+    if hasattr(bounder, "upper_known"):
+        blocks = make_blocks(np.array([system.grid.index_of(int(k)) for k in cells]).reshape(
+            cells.size, -1), boxes, options.block_side)
+
+        def side(sign: float, best: np.ndarray):
+            return block_bab_max(sign, bounder, evaluate, blocks, best, options.tolerance_deg,
+                                 options.max_boxes_per_cell, options.stuck_splits,
+                                 options.batch_boxes, _split_dims, _bisect,
+                                 _MARGIN_REUSE * options.tolerance_deg)
+        hi, b_hi, conv_hi, n1 = side(+1.0, s_hi)
+        neg_lo, neg_best, conv_lo, n2 = side(-1.0, -s_lo)
+    else:
+        hi, b_hi, conv_hi, n1 = _bab_max(+1.0, bounder, evaluate, boxes, s_hi, options)
+        neg_lo, neg_best, conv_lo, n2 = _bab_max(-1.0, bounder, evaluate, boxes, -s_lo, options)
     m = options.float_margin_deg
     return ControlBounds(cells, -neg_lo - m, hi + m, -neg_best, b_hi, conv_hi & conv_lo,
                          sound=True, boxes=n1 + n2)

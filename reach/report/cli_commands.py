@@ -61,17 +61,24 @@ def add_run_flags(run_parser: argparse.ArgumentParser) -> None:
     g.add_argument("--cb-samples", dest="cb_samples", type=int, default=None,
                    help="random samples per cell, plus the 16 corners (default 256)")
     g.add_argument("--cb-max-boxes", dest="cb_max_boxes", type=int, default=None,
-                   help="sound mode: branch-and-bound budget per cell and direction; the bound "
-                   "stays sound, only wider (default 2000)")
+                   help="sound mode: branch-and-bound budget per cell and direction (a block "
+                   "of n cells shares n x this); the bound stays sound, only wider (default 700)")
     g.add_argument("--cb-stuck-splits", dest="cb_stuck_splits", type=int, default=None,
                    help="sound mode: splits in a row that do not narrow a box's gap (by 10 %%) "
                    "before it is bisected along its widest dimension instead of the gradient's "
-                   "(default 1; 2 gives tighter bounds for the same budget on AllInOne.onnx, "
-                   "see `python -m benchmarks.run_all --only branching_rule`)")
+                   "(default 2; 1 is what runs before 2026-12-13 used; 2 gives tighter bounds "
+                   "for the same budget on AllInOne.onnx, see `python -m benchmarks.run_all "
+                   "--only branching_rule`)")
+    g.add_argument("--cb-block-side", dest="cb_block_side", type=int, default=None,
+                   help="sound mode, compiled engine: cells per state of the aligned blocks that "
+                   "share one branch-and-bound tree, each cell still getting its own bound from "
+                   "the leaves' linear CROWN bounds (default 2 = 2x2 blocks; 1 = a tree per cell)")
     g.add_argument("--cb-engine", dest="cb_engine", choices=("auto", "numpy"), default="auto",
                    help="sound mode: bound engine; 'auto' = compiled CROWN (numba) on plain "
-                   "Gemm/Relu chains, numpy otherwise; 'numpy' = always numpy. Speed only: both "
-                   "give the same bounds, so it is not part of the run's options")
+                   "Gemm/Relu chains, numpy otherwise; 'numpy' = always numpy, a tree per cell "
+                   "and no bounds handed from box to half (slower, a little looser: the "
+                   "reference the compiled kernel is tested against). Not part of the run's "
+                   "options: both are sound")
     g.add_argument("--control-bounds-from", dest="control_bounds_from", default=None,
                    metavar="RUN", help="reuse the control bounds stored by another --hz run of "
                    "the same network, grid and control-bound options (they do not depend on F)")
@@ -92,7 +99,7 @@ def run_fixed_if_requested(args: argparse.Namespace, reach_options) -> int | Non
     cbv = {"mode": ControlBoundsMode(args.control_bounds)}
     for flag, name in (("cb_tolerance", "tolerance_deg"), ("cb_samples", "samples_per_cell"),
                        ("cb_max_boxes", "max_boxes_per_cell"),
-                       ("cb_stuck_splits", "stuck_splits")):
+                       ("cb_stuck_splits", "stuck_splits"), ("cb_block_side", "block_side")):
         if getattr(args, flag, None) is not None:
             cbv[name] = getattr(args, flag)
     try:

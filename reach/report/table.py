@@ -142,7 +142,9 @@ def run_row(run: LoadedRun) -> RunRow:
     if mode == "sound" and cbo:      # the budget decides how tight "sound" is: say it
         cb += (f" (tol {cbo.get('tolerance_deg', 0.05):g} deg, "
                f"{cbo.get('max_boxes_per_cell')} boxes"
-               + (f", stuck {cbo['stuck_splits']}" if "stuck_splits" in cbo else "") + ")")
+               + (f", stuck {cbo['stuck_splits']}" if "stuck_splits" in cbo else "")
+               + (f", blocks {cbo['block_side']}x{cbo['block_side']}" if "block_side" in cbo
+                  else "") + ")")
     if math.isinf(run.hz):          # the γ rule decides much of the ∞ Hz result: say which
         label += f" (γ {run.meta.get('options', {}).get('gamma_growth', 'uniform')})"
     if run.verified:                # and how U was made sound

@@ -123,7 +123,7 @@ def test_known_bounds_flow_to_the_halves_and_stay_valid(tmp_path, seed):
     lo, hi = _subboxes(np.asarray(spec.queries[0].input_box), rng, 30)
     a_y = np.array([[-1.0]])
     kl, ku = _root_known(k, lo.shape[0])
-    lb_p, _, pl, pu = crown_jit.bound_rows_known(k, lo, hi, a_y, kl, ku, np.ones(30, bool))
+    lb_p, _, pl, pu, _ = crown_jit.bound_rows_known(k, lo, hi, a_y, kl, ku, np.ones(30, bool))
     assert pl.dtype == np.float32 and pl.shape == (30, k.n_relu)
     # the float32 store is outward of the float64 bounds the numpy engine computes
     bnd = crown_pre(net, lo, hi)
@@ -135,7 +135,7 @@ def test_known_bounds_flow_to_the_halves_and_stay_valid(tmp_path, seed):
     c_lo, c_hi = np.vstack([lo, np.where(np.arange(3) == 0, mid, lo)]), \
         np.vstack([np.where(np.arange(3) == 0, mid, hi), hi])
     kl2, ku2 = np.vstack([pl, pl]), np.vstack([pu, pu])
-    lb_c, err_c, cl, cu = crown_jit.bound_rows_known(k, c_lo, c_hi, a_y, kl2, ku2,
+    lb_c, err_c, cl, cu, lin_c = crown_jit.bound_rows_known(k, c_lo, c_hi, a_y, kl2, ku2,
                                                      np.ones(60, bool))
     assert np.all(cl >= kl2) and np.all(cu <= ku2) and np.all(err_c > 0)
     x = c_lo[:, None, :] + rng.random((60, 300, 3)) * (c_hi - c_lo)[:, None, :]
@@ -143,11 +143,42 @@ def test_known_bounds_flow_to_the_halves_and_stay_valid(tmp_path, seed):
     assert np.all(pre >= cl[:, None, :]) and np.all(pre <= cu[:, None, :])
     y = net.evaluate(x.reshape(-1, 3)).reshape(60, 300)
     assert np.all(-y.max(axis=1) >= lb_c[:, 0] - 1e-9)
-    # no known bounds: exactly the plain path
+    # the linear bound: below -y at every sample, its box minimum is the lower bound
+    line = np.einsum("bpn,bn->bp", x, lin_c[:, 0, :3]) + lin_c[:, 0, 3:]
+    assert np.all(-y >= line - 1e-9)
+    a, c = lin_c[:, 0, :3], lin_c[:, 0, 3]
+    np.testing.assert_allclose(c + np.minimum(a * c_lo, a * c_hi).sum(axis=1), lb_c[:, 0],
+                               rtol=1e-9, atol=1e-9)
+    # no known bounds and one slope choice: exactly the plain path; two slopes: never worse
     kl0, ku0 = _root_known(k, 60)
-    lb0, _, _, _ = crown_jit.bound_rows_known(k, c_lo, c_hi, a_y, kl0, ku0, np.ones(60, bool))
+    lb0, _, _, _, _ = crown_jit.bound_rows_known(k, c_lo, c_hi, a_y, kl0, ku0, np.ones(60, bool),
+                                                 two_slopes=False)
     lb_ref, _ = crown_jit.bound_rows(k, c_lo, c_hi, a_y)
     np.testing.assert_array_equal(lb0, lb_ref)
+    lb2, _, _, _, _ = crown_jit.bound_rows_known(k, c_lo, c_hi, a_y, kl0, ku0, np.ones(60, bool))
+    assert np.all(lb2 >= lb0) and np.all(-y.max(axis=1) >= lb2[:, 0] - 1e-9)
+
+
+def test_zero_slopes_help_on_some_boxes_and_stay_below_the_network(tmp_path):
+    """The second relaxation (lower slope 0 at unstable ReLUs) is live and valid: on random
+    boxes it wins somewhere, and the better bound is still below every sampled value."""
+    net, spec = random_case(tmp_path, 950, n_in=3, widths=(16, 16, 12), n_out=1, skip=False)
+    k = crown_jit.ChainKernel(net)
+    rng = np.random.default_rng(2)
+    lo, hi = _subboxes(np.asarray(spec.queries[0].input_box), rng, 200)
+    kl, ku = _root_known(k, 200)
+    for sign in (1.0, -1.0):
+        a_y = np.array([[sign]])
+        one, _, _, _, _ = crown_jit.bound_rows_known(k, lo, hi, a_y, kl, ku, np.ones(200, bool),
+                                                     two_slopes=False)
+        two, _, _, _, lin = crown_jit.bound_rows_known(k, lo, hi, a_y, kl, ku,
+                                                       np.ones(200, bool))
+        assert np.all(two >= one) and np.any(two > one + 1e-9)
+        x = lo[:, None, :] + rng.random((200, 200, 3)) * (hi - lo)[:, None, :]
+        y = sign * net.evaluate(x.reshape(-1, 3)).reshape(200, 200)
+        assert np.all(y.min(axis=1) >= two[:, 0] - 1e-9)
+        line = np.einsum("bpn,bn->bp", x, lin[:, 0, :3]) + lin[:, 0, 3:]
+        assert np.all(y >= line - 1e-9)
 
 
 def test_known_bounds_are_used_and_the_error_can_be_skipped(tmp_path):
@@ -159,12 +190,12 @@ def test_known_bounds_are_used_and_the_error_can_be_skipped(tmp_path):
     lo, hi = _subboxes(np.asarray(spec.queries[0].input_box), np.random.default_rng(0), 8)
     a_y = np.array([[1.0]])
     kl, ku = _root_known(k, 8)
-    lb, err, pl, pu = crown_jit.bound_rows_known(k, lo, hi, a_y, kl, ku, np.ones(8, bool))
-    lb_s, err_s, _, _ = crown_jit.bound_rows_known(k, lo, hi, a_y, kl, ku, np.zeros(8, bool))
+    lb, err, pl, pu, _ = crown_jit.bound_rows_known(k, lo, hi, a_y, kl, ku, np.ones(8, bool))
+    lb_s, err_s, _, _, _ = crown_jit.bound_rows_known(k, lo, hi, a_y, kl, ku, np.zeros(8, bool))
     np.testing.assert_array_equal(lb, lb_s)
     assert np.all(err > 0) and np.all(err_s == 0)
     w = pu - pl
-    lb_f, _, _, _ = crown_jit.bound_rows_known(k, lo, hi, a_y, pl + 0.25 * w, pu - 0.25 * w,
+    lb_f, _, _, _, _ = crown_jit.bound_rows_known(k, lo, hi, a_y, pl + 0.25 * w, pu - 0.25 * w,
                                                np.ones(8, bool))
     assert np.any(np.abs(lb_f - lb) > 1e-6)
     with pytest.raises(ValueError, match="known bounds"):

@@ -201,7 +201,7 @@ def test_stuck_leaves_split_the_dimension_the_gap_comes_from():
         return lo[:, 0] - loose, hi[:, 0] + loose
 
     box = np.array([[[0.0, 1.0], [0.0, 1.0]]])
-    opts = ControlBoundsOptions(tolerance_deg=0.05, max_boxes_per_cell=2000)
+    opts = ControlBoundsOptions(tolerance_deg=0.05, max_boxes_per_cell=2000, stuck_splits=1)
     bound, best, converged, boxes = _bab_max(+1.0, bounder, f, box, np.array([0.0]), opts)
     assert bound[0] >= 1.0                                  # sound: the true max is 1
     # gradient rule alone: x1 keeps width 1, so the bound stays >= 2
@@ -250,15 +250,19 @@ def test_stuck_splits_two_is_sound_on_a_random_network(rand_net):
         assert cb.lo[i] <= lo and cb.hi[i] >= hi
 
 
-def test_stuck_splits_stays_out_of_the_options_at_its_default():
-    """Runs stored before the option existed keep their options hash (resume, reuse)."""
+def test_options_added_later_stay_out_of_the_hash_at_their_old_values():
+    """Runs stored before stuck_splits / block_side existed (both then 1) keep their options
+    hash (resume, --control-bounds-from): at 1 the fields are left out, whatever the default."""
     from reach.options import options_hash, options_to_dict
 
-    d = options_to_dict(ControlBoundsOptions())
-    assert "stuck_splits" not in d and options_to_dict(ControlBoundsOptions(stuck_splits=2))[
-        "stuck_splits"] == 2
+    old = options_to_dict(ControlBoundsOptions(max_boxes_per_cell=2000, stuck_splits=1,
+                                               block_side=1))
+    assert set(old) == {"mode", "tolerance_deg", "samples_per_cell", "max_boxes_per_cell",
+                        "batch_boxes", "float_margin_deg", "seed"}
+    new = options_to_dict(ControlBoundsOptions())
+    assert new["stuck_splits"] == 2 and new["block_side"] == 2
     assert options_hash(ControlBoundsOptions()) != options_hash(ControlBoundsOptions(
-        stuck_splits=2))
+        stuck_splits=1))
     with pytest.raises(ValueError, match="stuck_splits"):
         ControlBoundsOptions(stuck_splits=0)
 
@@ -304,11 +308,11 @@ def test_a_small_parent_margin_is_reused(chain_net):
     box = system.contract.input_box(system.grid.box(7))
     lo, hi = box[None, :, 0], box[None, :, 1]
     root = KnownBounds.root(1, bd.n_relu, 0.005)
-    ub, kb = bd.upper_known(1.0, lo, hi, root)
-    assert np.isclose(ub[0], bd.upper(1.0, lo, hi)[0]) and kb.margin[0] > 0
+    ub, kb, _ = bd.upper_known(1.0, lo, hi, root)
+    assert ub[0] <= bd.upper(1.0, lo, hi)[0] + 1e-12 and kb.margin[0] > 0   # two slopes
     reuse = KnownBounds(kb.pre_l, kb.pre_u, np.array([0.004]), 0.005)
-    ub_r, kb_r = bd.upper_known(1.0, lo, hi, reuse)
+    ub_r, kb_r, _ = bd.upper_known(1.0, lo, hi, reuse)
     own = KnownBounds(kb.pre_l, kb.pre_u, np.array([0.006]), 0.005)
-    ub_o, kb_o = bd.upper_known(1.0, lo, hi, own)
+    ub_o, kb_o, _ = bd.upper_known(1.0, lo, hi, own)
     assert kb_r.margin[0] == 0.004 and np.isclose(kb_o.margin[0], kb.margin[0], rtol=1e-6)
     assert np.isclose(ub_r[0] - 0.004, ub_o[0] - kb.margin[0])

@@ -1,0 +1,311 @@
+"""One branch-and-bound tree for a block of neighbouring cells (the compiled bounder's path).
+
+Why: on TaxiNet the latent box (1.6 wide in network units) is ~60 times wider than a cell's
+states (0.025), so the trees of neighbouring cells split the latents almost the same way. One
+tree over a block of cells (2 x 2 by default) shares those splits, and CROWN's bound is
+*linear* in the input, so a leaf that spans several cells still gives each cell its own bound:
+the leaf's line minimised over the part of the leaf inside that cell. Measured on AllInOne.onnx
+(``reach/algorithms/control_bounds.py`` docstring has the numbers): a 2 x 2 block costs about
+what one cell does at the same budget.
+
+What is computed, per side (``sign`` = +1 for the maximum of φ, -1 for the minimum, i.e. the
+maximum of -φ), for every cell K: an upper bound of max sign·φ over K × latents.
+
+* Leaves are input boxes of the block's tree; each leaf L carries a linear lower bound
+  ``a·x + c <= -sign·φ(x)`` valid on L (exact network; :func:`checker.crown_jit.
+  bound_rows_known`) and its float32 margin m (valid on L, see ``KnownBounds``). For each cell
+  K whose box overlaps L with positive volume, ``ub(L, K) = -(c + min over L∩K of a·x) + m``
+  bounds sign·φ (float32 inference or exact) on L ∩ K; it is also capped by the parent's
+  ``ub(parent, K)``, valid on parent ∩ K ⊇ L ∩ K.
+* Coverage: the leaves tile the block box, which contains every cell box; a point of K lies in
+  a leaf that meets K's interior, i.e. overlaps K with positive volume (cells are closed boxes,
+  so the argument goes through closures). Hence ``max(best_K, max_L ub(L, K))`` over the kept
+  and settled pairs bounds max over K, where a pair with ``ub <= best_K`` (a network value at
+  a point of K) is dropped: nothing in it exceeds a value the network takes in K.
+* Best-first: each round every block bisects its leaves with the largest gap ``ub - best``
+  over their cells (``per_round`` per cell of the block); a pair with gap <= tol is settled
+  (best only rises, so it stays settled); a leaf with no open pair leaves the tree.
+* ``best_K`` is raised by the network at the midpoint of each split leaf's part in K.
+
+Soundness never depends on ``best`` (it is only a threshold under which a pair is already
+covered by ``best`` itself) nor on the split order; it rests on the coverage argument and on
+each ``ub(L, K)`` being valid, i.e. on the bounder (CROWN in float64 plus the rigorous float32
+margin times 4, which also covers the float64 rounding of the concretization here).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+__all__ = ["Blocks", "KnownBounds", "make_blocks", "block_order", "block_bab_max"]
+
+Evaluator = Callable[[np.ndarray], np.ndarray]
+
+
+@dataclass(frozen=True)
+class KnownBounds:
+    """What a bounder may pass from a box to its halves (the compiled bounder does).
+
+    ``pre_l`` / ``pre_u`` (B, n_relu, float32): valid pre-activation bounds of every ReLU on the box
+    (intersected into the halves' IBP: a neuron stable in the parent needs no CROWN pass in
+    the child). ``margin`` (B,): the float32 margin [deg] (already times the safety factor)
+    valid on the box; a half whose parent's margin is <= ``reuse_margin_below`` reuses it
+    instead of computing its own. Both are sound because a bound valid on a box is valid on
+    every part of it; the reused margin is looser than the half's own by at most itself, so
+    ``reuse_margin_below`` = 0.1 x the tolerance costs at most a tenth of the tolerance.
+    """
+
+    pre_l: np.ndarray
+    pre_u: np.ndarray
+    margin: np.ndarray
+    reuse_margin_below: float
+
+    @staticmethod
+    def root(n_boxes: int, n_relu: int, reuse_margin_below: float) -> "KnownBounds":
+        """Nothing known (the cell's own box)."""
+        return KnownBounds(np.full((n_boxes, n_relu), -np.inf, np.float32),
+                           np.full((n_boxes, n_relu), np.inf, np.float32),
+                           np.full(n_boxes, np.nan), reuse_margin_below)
+
+
+class _KnownPool:
+    """The open leaves' :class:`KnownBounds`, one slot per leaf, in float32 rounded outward.
+
+    Slots (not a per-round concatenation) because these rows are ~10^3 times the size of a
+    leaf's box: rebuilding them every round cost more than the bounds it saved. float32 (the
+    bounder rounds them outward) halves the memory."""
+
+    def __init__(self, n_relu: int, reuse_margin_below: float) -> None:
+        self.pre_l = np.empty((0, n_relu), dtype=np.float32)
+        self.pre_u = np.empty((0, n_relu), dtype=np.float32)
+        self.margin = np.empty(0)
+        self.reuse = reuse_margin_below
+        self.free = np.empty(0, dtype=int)
+
+    def get(self, slots: np.ndarray) -> KnownBounds:
+        return KnownBounds(self.pre_l[slots], self.pre_u[slots], self.margin[slots],
+                           self.reuse)
+
+    def put(self, kb: KnownBounds, slots: np.ndarray | None = None) -> np.ndarray:
+        """Store kb's rows (in ``slots`` if given, else in fresh ones); returns the slots."""
+        if slots is None:
+            slots = self._alloc(kb.pre_l.shape[0])
+        self.pre_l[slots] = kb.pre_l       # float32, rounded outward by the bounder
+        self.pre_u[slots] = kb.pre_u
+        self.margin[slots] = kb.margin
+        return slots
+
+    def release(self, slots: np.ndarray) -> None:
+        self.free = np.concatenate([self.free, slots])
+
+    def _alloc(self, k: int) -> np.ndarray:
+        if self.free.size < k:
+            cap = self.margin.size
+            grow = max(k - self.free.size, cap)
+            self.pre_l = np.concatenate([self.pre_l, np.empty((grow, self.pre_l.shape[1]),
+                                                              dtype=np.float32)])
+            self.pre_u = np.concatenate([self.pre_u, np.empty((grow, self.pre_u.shape[1]),
+                                                              dtype=np.float32)])
+            self.margin = np.concatenate([self.margin, np.empty(grow)])
+            self.free = np.concatenate([self.free, np.arange(cap, cap + grow)])
+        out, self.free = self.free[:k], self.free[k:]
+        return out
+
+
+@dataclass(frozen=True)
+class Blocks:
+    """Cells grouped into blocks: ``members`` (nb, S) indices into the cell list (-1 = none),
+    ``cell_boxes`` (n_cells, n_in, 2) network-input boxes, ``roots`` (nb, n_in, 2) the box of
+    each block (the hull of its cells' boxes, so it contains each of them exactly)."""
+
+    members: np.ndarray
+    cell_boxes: np.ndarray
+    roots: np.ndarray
+
+    @property
+    def sizes(self) -> np.ndarray:
+        return np.sum(self.members >= 0, axis=1)
+
+
+def make_blocks(multi_index: np.ndarray, cell_boxes: np.ndarray, side: int) -> Blocks:
+    """Group cells (multi-indices (N, n_s)) into aligned blocks of ``side`` cells per state.
+
+    A block is formed only where all side^n_s of its cells are asked for (so its hull is the
+    union of its cells); every other cell is a block of its own."""
+    n, n_s = multi_index.shape
+    full = side ** n_s
+    keys: dict[tuple, list[int]] = {}
+    for i, idx in enumerate(multi_index):
+        keys.setdefault(tuple(int(v) // side for v in idx), []).append(i)
+    groups: list[list[int]] = []
+    for members in keys.values():
+        if len(members) == full and side > 1:
+            groups.append(members)
+        else:
+            groups.extend([m] for m in members)
+    width = max(len(g) for g in groups) if groups else 1
+    table = np.full((len(groups), width), -1, dtype=int)
+    for b, g in enumerate(groups):
+        table[b, :len(g)] = g
+    safe = np.where(table >= 0, table, table.max(initial=0))
+    roots = np.stack([np.where((table >= 0)[:, :, None], cell_boxes[safe][..., 0], np.inf).min(1),
+                      np.where((table >= 0)[:, :, None], cell_boxes[safe][..., 1], -np.inf).max(1)],
+                     axis=-1) if n else np.zeros((0, cell_boxes.shape[1], 2))
+    return Blocks(table, cell_boxes, roots)
+
+
+def block_order(cells: list[int], grid, side: int) -> list[int]:
+    """``cells`` reordered block by block (aligned blocks of ``side`` cells per state), so
+    that consecutive chunks of a multiple of side^n_s cells keep whole blocks together."""
+    if side <= 1 or not cells:
+        return list(cells)
+    groups: dict[tuple, list[int]] = {}
+    for k in cells:
+        groups.setdefault(tuple(v // side for v in grid.index_of(int(k))), []).append(int(k))
+    full = side ** len(grid.shape)
+    whole = [sorted(g) for key, g in sorted(groups.items()) if len(g) == full]
+    # complete blocks first, so a few stray cells cannot shift a block across a chunk edge
+    rest = sorted(k for g in groups.values() if len(g) != full for k in g)
+    return [k for g in whole for k in g] + rest
+
+
+def _overlap(lo: np.ndarray, hi: np.ndarray, cb: np.ndarray) -> tuple[np.ndarray, np.ndarray,
+                                                                      np.ndarray]:
+    """Leaf ∩ cell boxes: lo, hi (L, S, n) and the positive-volume mask (L, S)."""
+    i_lo = np.maximum(lo[:, None, :], cb[..., 0])
+    i_hi = np.minimum(hi[:, None, :], cb[..., 1])
+    return i_lo, i_hi, np.all(i_hi > i_lo, axis=2)
+
+
+def _pair_bounds(lin: np.ndarray, margin: np.ndarray, lo: np.ndarray, hi: np.ndarray,
+                 owner: np.ndarray, blocks: Blocks) -> np.ndarray:
+    """ub(L, K) (L, S) for each leaf and each cell slot of its block (-inf: no overlap)."""
+    members = blocks.members[owner]                                   # (L, S)
+    cb = blocks.cell_boxes[np.where(members >= 0, members, 0)]        # (L, S, n, 2)
+    i_lo, i_hi, ov = _overlap(lo, hi, cb)
+    ov &= members >= 0
+    a, c = lin[:, None, :-1], lin[:, None, -1]
+    low = c + np.sum(np.minimum(a * i_lo, a * i_hi), axis=2)          # min of the line on L∩K
+    return np.where(ov, -low + margin[:, None], -np.inf)
+
+
+def _top_per_owner(owner: np.ndarray, key: np.ndarray, quota: np.ndarray) -> np.ndarray:
+    """Indices of the ``quota[owner]`` largest ``key`` entries of each owner."""
+    order = np.lexsort((-key, owner))
+    sorted_owner = owner[order]
+    first = np.r_[True, sorted_owner[1:] != sorted_owner[:-1]]
+    start = np.maximum.accumulate(np.where(first, np.arange(order.size), 0))
+    rank = np.arange(order.size) - start
+    return order[rank < quota[sorted_owner]]
+
+
+def block_bab_max(sign: float, bounder, evaluate: Evaluator, blocks: Blocks, best: np.ndarray,
+                  tol: float, max_boxes_per_cell: int, stuck_splits: int, batch: int,
+                  split_dims, bisect, reuse_margin_below: float, per_round: int = 16,
+                  stuck_ratio: float = 0.9) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+    """Upper bounds of max sign·φ per cell (see the module docstring).
+
+    ``best`` (n_cells,): sign·φ at points of each cell (raised here). A block of S cells
+    gets ``S * max_boxes_per_cell`` boxes. ``split_dims`` / ``bisect`` are control_bounds'
+    branching rule and bisection. Returns (bound, best, converged, boxes bounded)."""
+    nb = blocks.members.shape[0]
+    best = best.copy()
+    settled = np.full(best.size, -np.inf)
+    pool = _KnownPool(bounder.n_relu, reuse_margin_below)
+    owner = np.arange(nb)
+    lo, hi = blocks.roots[:, :, 0].copy(), blocks.roots[:, :, 1].copy()
+    root_width = hi - lo
+    _, kb, lin = _bound(bounder, sign, lo, hi, KnownBounds.root(nb, bounder.n_relu,
+                                                                 reuse_margin_below), batch)
+    slot = pool.put(kb)
+    ubc = _pair_bounds(lin, kb.margin, lo, hi, owner, blocks)
+    stuck = np.zeros(nb, dtype=int)
+    used = np.ones(nb, dtype=int)
+    budget = blocks.sizes * max_boxes_per_cell
+    total = nb
+    members_safe = np.where(blocks.members >= 0, blocks.members, 0)
+    while True:
+        b_best = np.where(blocks.members[owner] >= 0, best[members_safe[owner]], np.inf)
+        gap = ubc - b_best                                            # -inf: no pair
+        open_leaf = np.any(gap > tol, axis=1)
+        _settle(settled, members_safe[owner[~open_leaf]], ubc[~open_leaf], gap[~open_leaf])
+        keep = open_leaf
+        pool.release(slot[~keep])
+        owner, lo, hi, ubc, stuck, slot = (owner[keep], lo[keep], hi[keep], ubc[keep],
+                                           stuck[keep], slot[keep])
+        gap = gap[keep]
+        score = gap.max(axis=1) if gap.size else np.zeros(0)
+        quota = np.minimum(per_round * blocks.sizes, (budget - used) // 2)
+        pick = _top_per_owner(owner, score, np.maximum(quota, 0))
+        if not pick.size:
+            break
+        p_owner, p_lo, p_hi = owner[pick], lo[pick], hi[pick]
+        _, dim = split_dims(evaluate, p_lo, p_hi, sign, root_width[p_owner],
+                            stuck[pick] >= stuck_splits)
+        _raise_best(best, evaluate, sign, p_lo, p_hi, p_owner, blocks)
+        c_lo, c_hi = bisect(p_lo, p_hi, dim)
+        c_owner = np.concatenate([p_owner, p_owner])
+        parent = pool.get(np.tile(slot[pick], 2))
+        _, c_kb, c_lin = _bound(bounder, sign, c_lo, c_hi, parent, batch)
+        c_ubc = np.minimum(_pair_bounds(c_lin, c_kb.margin, c_lo, c_hi, c_owner, blocks),
+                           np.tile(ubc[pick], (2, 1)))
+        c_best = np.where(blocks.members[c_owner] >= 0, best[members_safe[c_owner]], np.inf)
+        p_gap = np.tile(score[pick], 2)
+        no_help = (c_ubc - c_best).max(axis=1) > stuck_ratio * p_gap
+        c_stuck = np.where(no_help, np.tile(stuck[pick], 2) + 1, 0)
+        np.add.at(used, c_owner, 1)
+        total += c_owner.size
+        k = pick.size      # lower halves take their parent's slot, upper halves fresh ones
+        c_slot = np.concatenate([
+            pool.put(KnownBounds(c_kb.pre_l[:k], c_kb.pre_u[:k], c_kb.margin[:k],
+                                 reuse_margin_below), slot[pick]),
+            pool.put(KnownBounds(c_kb.pre_l[k:], c_kb.pre_u[k:], c_kb.margin[k:],
+                                 reuse_margin_below))])
+        rest = np.ones(owner.size, dtype=bool)
+        rest[pick] = False
+        owner = np.concatenate([owner[rest], c_owner])
+        lo, hi = np.concatenate([lo[rest], c_lo]), np.concatenate([hi[rest], c_hi])
+        ubc = np.concatenate([ubc[rest], c_ubc])
+        stuck = np.concatenate([stuck[rest], c_stuck])
+        slot = np.concatenate([slot[rest], c_slot])
+    b_best = np.where(blocks.members[owner] >= 0, best[members_safe[owner]], np.inf)
+    _settle(settled, members_safe[owner], ubc, ubc - b_best)
+    bound = np.maximum(best, settled)
+    return bound, best, bound <= best + tol, total
+
+
+def _settle(settled: np.ndarray, cells: np.ndarray, ubc: np.ndarray, gap: np.ndarray) -> None:
+    """settled[K] = max(settled[K], ub) over the pairs above their cell's best."""
+    take = gap > 0
+    np.maximum.at(settled, cells[take], ubc[take])
+
+
+def _raise_best(best: np.ndarray, evaluate: Evaluator, sign: float, lo: np.ndarray,
+                hi: np.ndarray, owner: np.ndarray, blocks: Blocks) -> None:
+    """best[K] = max(best[K], sign·φ at the midpoint of each leaf's part in K)."""
+    members = blocks.members[owner]
+    cb = blocks.cell_boxes[np.where(members >= 0, members, 0)]
+    i_lo, i_hi, ov = _overlap(lo, hi, cb)
+    ov &= members >= 0
+    pts = 0.5 * (i_lo + i_hi)[ov]
+    if pts.size:
+        y = np.asarray(evaluate(pts), dtype=float).reshape(-1)
+        np.maximum.at(best, members[ov], sign * y)
+
+
+def _bound(bounder, sign: float, lo: np.ndarray, hi: np.ndarray, known, batch: int):
+    """``bounder.upper_known`` in batches: (ub (B,), KnownBounds, lin (B, n_in + 1))."""
+    ubs, parts, lins = [], [], []
+    for s in range(0, lo.shape[0], batch):
+        sl = slice(s, s + batch)
+        ub, kb, lin = bounder.upper_known(sign, lo[sl], hi[sl], KnownBounds(
+            known.pre_l[sl], known.pre_u[sl], known.margin[sl], known.reuse_margin_below))
+        ubs.append(ub)
+        parts.append(kb)
+        lins.append(lin)
+    kb = parts[0] if len(parts) == 1 else KnownBounds(
+        np.concatenate([p.pre_l for p in parts]), np.concatenate([p.pre_u for p in parts]),
+        np.concatenate([p.margin for p in parts]), known.reuse_margin_below)
+    return np.concatenate(ubs), kb, np.concatenate(lins)
