@@ -10,7 +10,8 @@ divided by the 2 workers, so start-up noise cannot make it negative). ``BENCH_BA
 times the full grid instead.
 
 Rows: (1) the paper's sampled control bounds, each frequency on its own; (2) the sound control
-bounds with their default options (tolerance 0.05 deg, 2000 boxes per cell and side): computed
+bounds with their default options (tolerance 0.05 deg, 700 boxes per cell and side, 2x2 blocks
+sharing a tree, so the slice is whole blocks): computed
 once in the 1 Hz run, then reused by 2, 10 and 100 Hz (``--control-bounds-from``: the bounds do
 not depend on the frequency); (3) the sound bounds' two engines on the same cells in the same
 command (compiled ``checker.crown_jit`` against ``--cb-engine numpy``), as a ratio.
@@ -28,8 +29,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 NET = ROOT.parent / "shared" / "taxinet" / "AllInOne.onnx"
 N_CELLS = 128 * 128
-STRIDE = int(os.environ.get("BENCH_BASELINE_STRIDE", "64"))     # 256 cells per frequency
-ENGINE_STRIDE = int(os.environ.get("BENCH_BASELINE_ENGINE_STRIDE", "512"))   # 32 cells
+STRIDE = int(os.environ.get("BENCH_BASELINE_STRIDE", "64"))     # 64 blocks = 256 cells
+ENGINE_STRIDE = int(os.environ.get("BENCH_BASELINE_ENGINE_STRIDE", "512"))   # 8 blocks, 32 cells
 FREQS = (1, 2, 10, 100)
 
 
@@ -49,9 +50,27 @@ def _cell_seconds(run_dir: str) -> float:
         return float(sum(float(s.get("seconds", 0.0)) for s in st.all_stats()))
 
 
+def _cells(stride: int) -> list[int]:
+    """1 in ``stride`` aligned 2 x 2 blocks of the grid (a fixed random pick), their cells.
+
+    Whole blocks, because the sound bounds share one branch-and-bound tree per 2 x 2 block
+    (``--cb-block-side``, default 2): every stride-th *cell* would leave each cell alone."""
+    import numpy as np
+
+    side = int(round(N_CELLS ** 0.5))
+    n_blocks = N_CELLS // 4
+    picks = np.sort(np.random.default_rng(0).choice(n_blocks, max(1, n_blocks // stride),
+                                                    replace=False))   # spread, reproducible
+    out = []
+    for b in picks:
+        bi, bj = divmod(int(b), side // 2)
+        out += [(2 * bi + a) * side + 2 * bj + c for a in (0, 1) for c in (0, 1)]
+    return out
+
+
 def _spec(stride: int) -> str:
-    """Every stride-th cell as a comma list."""
-    return ",".join(str(k) for k in range(0, N_CELLS, stride))
+    """:func:`_cells` as a comma list."""
+    return ",".join(str(k) for k in _cells(stride))
 
 
 def _row(label: str, cells: int, wall: float, startup: float, run_dir: str, full: bool) -> str:
@@ -70,8 +89,9 @@ def run() -> str:
         return head + f"skipped: {NET} not present.\n"
     full = os.environ.get("BENCH_BASELINE_FULL") == "1"
     stride = 1 if full else STRIDE
-    cells = len(range(0, N_CELLS, stride))
-    where = "the full grid" if full else f"{cells} cells (every {stride}th of 16384)"
+    cells = len(_cells(stride))
+    where = "the full grid" if full else (f"{cells} cells (1 in {stride} of the 2x2 blocks "
+                                          "of the 128x128 grid, a fixed random pick)")
     lines = [head, f"`reach run --hz F --workers 2` on {where}, AllInOne.onnx, "
              f"{os.cpu_count()} cores, `OPENBLAS_NUM_THREADS=1`.\n",
              "| run | cells | wall [s] | start-up [s] | cell-seconds / worker | "
@@ -94,7 +114,7 @@ def run() -> str:
                      f"{hz} Hz, sound bounds reused")
             lines.append(_row(label, cells, t, t1, f"{tmp}/sound{hz}", full))
         spec = _spec(ENGINE_STRIDE)
-        n_eng = len(range(0, N_CELLS, ENGINE_STRIDE))
+        n_eng = len(_cells(ENGINE_STRIDE))
         eng = {}
         for engine in ("auto", "numpy"):
             eng[engine] = _reach(base + ["--hz", "1", "--cb-engine", engine, "--out",
@@ -102,8 +122,11 @@ def run() -> str:
     lines.append(
         f"\nSound control bounds, compiled engine against numpy on the same {n_eng} cells "
         f"(`reach run --hz 1 --cb-engine auto|numpy`, whole processes): {eng['auto']:.1f} s "
-        f"against {eng['numpy']:.1f} s, **{eng['numpy'] / eng['auto']:.2f}x**. A frequency "
-        "run from scratch costs its 'computed' row; the other frequencies reuse the bounds.\n")
+        f"against {eng['numpy']:.1f} s, **{eng['numpy'] / eng['auto']:.2f}x**. The compiled "
+        "path is also the better algorithm (one tree per 2x2 block, bounds handed from box to "
+        "half, a second output relaxation), so this ratio is engine and algorithm together. "
+        "A frequency run from scratch costs its 'computed' row; the other frequencies reuse "
+        "the bounds.\n")
     return "\n".join(lines) + "\n"
 
 

@@ -3,7 +3,8 @@
 The sound control bounds bisect each box along the dimension of largest |gradient| x width,
 and fall back to the dimension widest relative to the cell after ``--cb-stuck-splits`` splits
 in a row that did not narrow the box's gap (see ``reach.algorithms.control_bounds._split_dims``).
-This section runs ``reach run --hz 1`` at the default budget (2000 boxes per cell and side,
+This section runs ``reach run --hz 1`` at 2000 boxes per cell and side, a tree per cell (the
+defaults before 2x2 blocks; ``--cb-max-boxes 2000 --cb-block-side 1``,
 tolerance 0.05 deg) once per rule on the same 64 cells, each a whole process with 2 workers,
 and reports per side the gap ``bound - best value found`` (how far the sound bound may lie above
 the true extreme), the cells within tolerance, the boxes bounded and the wall time.
@@ -39,7 +40,8 @@ def _run(out: str, rule: int) -> float:
     cells = ",".join(str(k) for k in HARD + RANDOM)
     t0 = time.perf_counter()
     subprocess.run([sys.executable, "-m", "reach.cli", "run", "--network", str(NET), "--hz", "1",
-                    "--cb-stuck-splits", str(rule), "--cells", cells, "--workers", "2",
+                    "--cb-stuck-splits", str(rule), "--cb-max-boxes", "2000",
+                    "--cb-block-side", "1", "--cells", cells, "--workers", "2",
                     "--out", out, "--no-progress"], check=True, cwd=ROOT,
                    stdout=subprocess.DEVNULL)
     return time.perf_counter() - t0

@@ -39,7 +39,7 @@ from typing import Callable
 
 import numpy as np
 
-__all__ = ["Blocks", "KnownBounds", "make_blocks", "block_order", "block_bab_max"]
+__all__ = ["Blocks", "KnownBounds", "make_blocks", "block_order", "block_bab"]
 
 Evaluator = Callable[[np.ndarray], np.ndarray]
 
@@ -77,12 +77,12 @@ class _KnownPool:
     leaf's box: rebuilding them every round cost more than the bounds it saved. float32 (the
     bounder rounds them outward) halves the memory."""
 
-    def __init__(self, n_relu: int, reuse_margin_below: float) -> None:
-        self.pre_l = np.empty((0, n_relu), dtype=np.float32)
-        self.pre_u = np.empty((0, n_relu), dtype=np.float32)
-        self.margin = np.empty(0)
+    def __init__(self, n_relu: int, reuse_margin_below: float, capacity: int = 0) -> None:
+        self.pre_l = np.empty((capacity, n_relu), dtype=np.float32)
+        self.pre_u = np.empty((capacity, n_relu), dtype=np.float32)
+        self.margin = np.empty(capacity)
         self.reuse = reuse_margin_below
-        self.free = np.empty(0, dtype=int)
+        self.free = np.arange(capacity)
 
     def get(self, slots: np.ndarray) -> KnownBounds:
         return KnownBounds(self.pre_l[slots], self.pre_u[slots], self.margin[slots],
@@ -201,59 +201,67 @@ def _top_per_owner(owner: np.ndarray, key: np.ndarray, quota: np.ndarray) -> np.
     return order[rank < quota[sorted_owner]]
 
 
-def block_bab_max(sign: float, bounder, evaluate: Evaluator, blocks: Blocks, best: np.ndarray,
-                  tol: float, max_boxes_per_cell: int, stuck_splits: int, batch: int,
-                  split_dims, bisect, reuse_margin_below: float, per_round: int = 16,
-                  stuck_ratio: float = 0.9) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
-    """Upper bounds of max sign·φ per cell (see the module docstring).
+def block_bab(bounder, evaluate: Evaluator, blocks: Blocks, best_hi: np.ndarray,
+              best_lo: np.ndarray, tol: float, max_boxes_per_cell: int, stuck_splits: int,
+              batch: int, split_dims, bisect, reuse_margin_below: float, per_round: int = 16,
+              stuck_ratio: float = 0.9):
+    """Both sides of every cell's control interval from one tree per block (module docstring).
 
-    ``best`` (n_cells,): sign·φ at points of each cell (raised here). A block of S cells
-    gets ``S * max_boxes_per_cell`` boxes. ``split_dims`` / ``bisect`` are control_bounds'
-    branching rule and bisection. Returns (bound, best, converged, boxes bounded)."""
-    nb = blocks.members.shape[0]
-    best = best.copy()
+    Each box is bounded once for both sides (one kernel call, two output rows: the
+    intermediate bounds, most of the work, are shared). A leaf's pairs are (side, cell): the
+    columns 0..S-1 bound max φ on the block's cells, S..2S-1 bound max -φ. ``best_hi`` /
+    ``best_lo`` (n_cells,): φ seen at points of each cell (largest / smallest; raised / lowered
+    here). A block of S cells gets ``2 S max_boxes_per_cell`` boxes (what two one-sided
+    trees of ``max_boxes_per_cell`` per cell would get). ``split_dims`` / ``bisect`` are
+    control_bounds' branching rule and bisection. Returns (lo, hi, best_lo, best_hi,
+    converged, boxes bounded)."""
+    nb, n_cells = blocks.members.shape[0], best_hi.size
+    best = np.concatenate([best_hi, -best_lo])          # sign·φ per (side, cell)
     settled = np.full(best.size, -np.inf)
-    pool = _KnownPool(bounder.n_relu, reuse_margin_below)
+    pool = _KnownPool(bounder.n_relu, reuse_margin_below, capacity=256 * nb)  # grows x2
     owner = np.arange(nb)
     lo, hi = blocks.roots[:, :, 0].copy(), blocks.roots[:, :, 1].copy()
     root_width = hi - lo
-    _, kb, lin = _bound(bounder, sign, lo, hi, KnownBounds.root(nb, bounder.n_relu,
-                                                                 reuse_margin_below), batch)
+    kb, lin = _bound(bounder, lo, hi, KnownBounds.root(nb, bounder.n_relu,
+                                                        reuse_margin_below), batch)
     slot = pool.put(kb)
-    ubc = _pair_bounds(lin, kb.margin, lo, hi, owner, blocks)
+    ubc = _both_pairs(lin, kb.margin, lo, hi, owner, blocks)
     stuck = np.zeros(nb, dtype=int)
     used = np.ones(nb, dtype=int)
-    budget = blocks.sizes * max_boxes_per_cell
+    budget = 2 * blocks.sizes * max_boxes_per_cell
     total = nb
-    members_safe = np.where(blocks.members >= 0, blocks.members, 0)
+    members = np.concatenate([blocks.members, blocks.members], axis=1)         # (nb, 2S)
+    col = np.where(members >= 0, members, 0) + np.r_[np.zeros(blocks.members.shape[1], int),
+                                                     np.full(blocks.members.shape[1], n_cells)]
+
+    def pair_best(own: np.ndarray) -> np.ndarray:
+        return np.where(members[own] >= 0, best[col[own]], np.inf)
     while True:
-        b_best = np.where(blocks.members[owner] >= 0, best[members_safe[owner]], np.inf)
-        gap = ubc - b_best                                            # -inf: no pair
+        gap = ubc - pair_best(owner)                                  # -inf: no pair
         open_leaf = np.any(gap > tol, axis=1)
-        _settle(settled, members_safe[owner[~open_leaf]], ubc[~open_leaf], gap[~open_leaf])
+        _settle(settled, col[owner[~open_leaf]], ubc[~open_leaf], gap[~open_leaf])
+        pool.release(slot[~open_leaf])
         keep = open_leaf
-        pool.release(slot[~keep])
         owner, lo, hi, ubc, stuck, slot = (owner[keep], lo[keep], hi[keep], ubc[keep],
                                            stuck[keep], slot[keep])
         gap = gap[keep]
         score = gap.max(axis=1) if gap.size else np.zeros(0)
-        quota = np.minimum(per_round * blocks.sizes, (budget - used) // 2)
+        quota = np.minimum(2 * per_round * blocks.sizes, (budget - used) // 2)
         pick = _top_per_owner(owner, score, np.maximum(quota, 0))
         if not pick.size:
             break
         p_owner, p_lo, p_hi = owner[pick], lo[pick], hi[pick]
-        _, dim = split_dims(evaluate, p_lo, p_hi, sign, root_width[p_owner],
+        _, dim = split_dims(evaluate, p_lo, p_hi, 1.0, root_width[p_owner],
                             stuck[pick] >= stuck_splits)
-        _raise_best(best, evaluate, sign, p_lo, p_hi, p_owner, blocks)
+        _raise_best(best, n_cells, evaluate, p_lo, p_hi, p_owner, blocks)
         c_lo, c_hi = bisect(p_lo, p_hi, dim)
         c_owner = np.concatenate([p_owner, p_owner])
         parent = pool.get(np.tile(slot[pick], 2))
-        _, c_kb, c_lin = _bound(bounder, sign, c_lo, c_hi, parent, batch)
-        c_ubc = np.minimum(_pair_bounds(c_lin, c_kb.margin, c_lo, c_hi, c_owner, blocks),
+        c_kb, c_lin = _bound(bounder, c_lo, c_hi, parent, batch)
+        c_ubc = np.minimum(_both_pairs(c_lin, c_kb.margin, c_lo, c_hi, c_owner, blocks),
                            np.tile(ubc[pick], (2, 1)))
-        c_best = np.where(blocks.members[c_owner] >= 0, best[members_safe[c_owner]], np.inf)
-        p_gap = np.tile(score[pick], 2)
-        no_help = (c_ubc - c_best).max(axis=1) > stuck_ratio * p_gap
+        no_help = (c_ubc - pair_best(c_owner)).max(axis=1) > stuck_ratio * np.tile(score[pick],
+                                                                                   2)
         c_stuck = np.where(no_help, np.tile(stuck[pick], 2) + 1, 0)
         np.add.at(used, c_owner, 1)
         total += c_owner.size
@@ -270,10 +278,18 @@ def block_bab_max(sign: float, bounder, evaluate: Evaluator, blocks: Blocks, bes
         ubc = np.concatenate([ubc[rest], c_ubc])
         stuck = np.concatenate([stuck[rest], c_stuck])
         slot = np.concatenate([slot[rest], c_slot])
-    b_best = np.where(blocks.members[owner] >= 0, best[members_safe[owner]], np.inf)
-    _settle(settled, members_safe[owner], ubc, ubc - b_best)
+    _settle(settled, col[owner], ubc, ubc - pair_best(owner))
     bound = np.maximum(best, settled)
-    return bound, best, bound <= best + tol, total
+    conv = bound <= best + tol
+    return (-bound[n_cells:], bound[:n_cells], -best[n_cells:], best[:n_cells],
+            conv[:n_cells] & conv[n_cells:], total)
+
+
+def _both_pairs(lin: np.ndarray, margin: np.ndarray, lo: np.ndarray, hi: np.ndarray,
+                owner: np.ndarray, blocks: Blocks) -> np.ndarray:
+    """(L, 2S): :func:`_pair_bounds` of the max side (line 0), then of the min side (line 1)."""
+    return np.concatenate([_pair_bounds(lin[:, 0], margin, lo, hi, owner, blocks),
+                           _pair_bounds(lin[:, 1], margin, lo, hi, owner, blocks)], axis=1)
 
 
 def _settle(settled: np.ndarray, cells: np.ndarray, ubc: np.ndarray, gap: np.ndarray) -> None:
@@ -282,9 +298,10 @@ def _settle(settled: np.ndarray, cells: np.ndarray, ubc: np.ndarray, gap: np.nda
     np.maximum.at(settled, cells[take], ubc[take])
 
 
-def _raise_best(best: np.ndarray, evaluate: Evaluator, sign: float, lo: np.ndarray,
+def _raise_best(best: np.ndarray, n_cells: int, evaluate: Evaluator, lo: np.ndarray,
                 hi: np.ndarray, owner: np.ndarray, blocks: Blocks) -> None:
-    """best[K] = max(best[K], sign·φ at the midpoint of each leaf's part in K)."""
+    """best[K] (max side) and best[n_cells + K] (min side, -φ) from φ at the midpoint of each
+    leaf's part in K."""
     members = blocks.members[owner]
     cb = blocks.cell_boxes[np.where(members >= 0, members, 0)]
     i_lo, i_hi, ov = _overlap(lo, hi, cb)
@@ -292,20 +309,20 @@ def _raise_best(best: np.ndarray, evaluate: Evaluator, sign: float, lo: np.ndarr
     pts = 0.5 * (i_lo + i_hi)[ov]
     if pts.size:
         y = np.asarray(evaluate(pts), dtype=float).reshape(-1)
-        np.maximum.at(best, members[ov], sign * y)
+        np.maximum.at(best, members[ov], y)
+        np.maximum.at(best, n_cells + members[ov], -y)
 
 
-def _bound(bounder, sign: float, lo: np.ndarray, hi: np.ndarray, known, batch: int):
-    """``bounder.upper_known`` in batches: (ub (B,), KnownBounds, lin (B, n_in + 1))."""
-    ubs, parts, lins = [], [], []
+def _bound(bounder, lo: np.ndarray, hi: np.ndarray, known, batch: int):
+    """``bounder.both_known`` in batches: (KnownBounds, lin (B, 2, n_in + 1))."""
+    parts, lins = [], []
     for s in range(0, lo.shape[0], batch):
         sl = slice(s, s + batch)
-        ub, kb, lin = bounder.upper_known(sign, lo[sl], hi[sl], KnownBounds(
+        kb, lin = bounder.both_known(lo[sl], hi[sl], KnownBounds(
             known.pre_l[sl], known.pre_u[sl], known.margin[sl], known.reuse_margin_below))
-        ubs.append(ub)
         parts.append(kb)
         lins.append(lin)
     kb = parts[0] if len(parts) == 1 else KnownBounds(
         np.concatenate([p.pre_l for p in parts]), np.concatenate([p.pre_u for p in parts]),
         np.concatenate([p.margin for p in parts]), known.reuse_margin_below)
-    return np.concatenate(ubs), kb, np.concatenate(lins)
+    return kb, np.concatenate(lins)

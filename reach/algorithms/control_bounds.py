@@ -37,7 +37,7 @@ from typing import Callable
 
 import numpy as np
 
-from reach.algorithms.block_bab import KnownBounds, block_bab_max, make_blocks
+from reach.algorithms.block_bab import KnownBounds, block_bab, make_blocks
 from reach.systems.closed_loop import ClosedLoopSystem
 
 __all__ = ["ControlBoundsMode", "ControlBoundsOptions", "ControlBounds", "Bounder",
@@ -64,9 +64,10 @@ class ControlBoundsOptions:
     tolerance_deg: float = 0.05        # stop when bound - best sampled value <= this
     samples_per_cell: int = 256        # random points per cell (plus the 16 corners)
     # BaB budget per cell and direction (the bound stays sound); a block of n cells shares
-    # n x this. 700 with 2 x 2 blocks matched the old per-cell 2000 (tighter on average) at
-    # ~1/4 of its time on 64 AllInOne cells; see BENCHMARKS.md "control bounds"
-    max_boxes_per_cell: int = 700
+    # 2 n x this for both directions. 400 with 2 x 2 blocks is tighter than the per-cell,
+    # per-side trees of 2000 were (mean width 2.56 against 2.71 deg, widest 6.2 against 11.8)
+    # in a fifth of the time on 32 AllInOne cells; see BENCHMARKS.md "control bounds"
+    max_boxes_per_cell: int = 400
     batch_boxes: int = 4096            # boxes per bounder call
     float_margin_deg: float = 0.0      # extra outward margin on top of the bounder's own
     seed: int = 0
@@ -128,12 +129,13 @@ def network_bounder(network, engine: str = "auto", inherit: bool = True) -> Boun
     Chain networks take the compiled path (:mod:`checker.crown_jit`), which computes the same
     three quantities box by box (tested equal to the numpy engine to 1e-9 relative) about
     2-3 times faster; other DAGs (and ``engine="numpy"``) the numpy engine. The engine changes
-    the speed, not the bounds, so it is not part of a run's options hash. With ``inherit``
-    (compiled path only) the bounder also carries ``upper_known``: branch and bound then hands
-    each half its parent's :class:`KnownBounds` (a further 1.7x per cell on AllInOne.onnx,
-    bounds as tight or tighter; soundness in :class:`KnownBounds`). The bounds then differ
-    from the numpy engine's in the last digits of the tree, so ``inherit=False`` is what
-    the engine-equality test compares.
+    the speed, not the bounds. With ``inherit`` (compiled path only) the bounder also carries
+    ``both_known``: both sides of a box in one pass, given its parent's :class:`KnownBounds`
+    (soundness argued there), with each box's two CROWN lines; compute_control_bounds then
+    runs :func:`reach.algorithms.block_bab.block_bab` (one tree per block of cells, both sides)
+    instead of the per-cell, per-side trees below, which the numpy engine and ``inherit=False``
+    keep (the engine-equality test compares those). Neither choice is in a run's options
+    hash: both are sound; the block path is faster and tighter (BENCHMARKS.md).
     """
     from checker import crown_jit
     from checker.options import VerifyOptions
@@ -155,19 +157,19 @@ def network_bounder(network, engine: str = "auto", inherit: bool = True) -> Boun
             lb, err = crown_jit.bound_rows(kernel, lo, hi, np.array([[-sign]]))
             return -(lb[:, 0] - safety * err[:, 0])
 
-        def upper_known_jit(sign: float, lo: np.ndarray, hi: np.ndarray, known: KnownBounds
-                            ) -> tuple[np.ndarray, KnownBounds, np.ndarray]:
-            # see KnownBounds: the parent's pre-activation bounds and float32 margin; also the
-            # line (a, c) with a x + c <= -sign·φ on each box (exact network), for block BaB
+        def both_known_jit(lo: np.ndarray, hi: np.ndarray, known: KnownBounds
+                           ) -> tuple[KnownBounds, np.ndarray]:
+            # both sides in one pass (rows -φ and +φ share the intermediate bounds): the
+            # KnownBounds of each box (margin: the larger row's) and its two lines, row 0
+            # a x + c <= -φ (bounds max φ), row 1 a x + c <= φ (bounds max -φ)
             need = ~(known.margin <= known.reuse_margin_below)
-            lb, err, pre_l, pre_u, lin = crown_jit.bound_rows_known(
-                kernel, lo, hi, np.array([[-sign]]), known.pre_l, known.pre_u, need)
-            margin = np.where(need, safety * err[:, 0], known.margin)
-            return -(lb[:, 0] - margin), KnownBounds(pre_l, pre_u, margin,
-                                                     known.reuse_margin_below), lin[:, 0, :]
+            _, err, pre_l, pre_u, lin = crown_jit.bound_rows_known(
+                kernel, lo, hi, np.array([[-1.0], [1.0]]), known.pre_l, known.pre_u, need)
+            margin = np.where(need, safety * err.max(axis=1), known.margin)
+            return KnownBounds(pre_l, pre_u, margin, known.reuse_margin_below), lin
         bound_jit.upper = upper_jit        # type: ignore[attr-defined]
         if inherit:
-            bound_jit.upper_known = upper_known_jit    # type: ignore[attr-defined]
+            bound_jit.both_known = both_known_jit      # type: ignore[attr-defined]
             bound_jit.n_relu = kernel.n_relu           # type: ignore[attr-defined]
         return bound_jit
     return numpy_bounder(network)
@@ -376,20 +378,17 @@ def compute_control_bounds(system: ClosedLoopSystem, evaluate: Evaluator, cells:
     if bounder is None:
         raise ValueError("compute_control_bounds: SOUND mode needs a bounder "
                          "(e.g. network_bounder(network))")
-    if hasattr(bounder, "upper_known"):
+    if hasattr(bounder, "both_known"):
         blocks = make_blocks(np.array([system.grid.index_of(int(k)) for k in cells]).reshape(
             cells.size, -1), boxes, options.block_side)
-
-        def side(sign: float, best: np.ndarray):
-            return block_bab_max(sign, bounder, evaluate, blocks, best, options.tolerance_deg,
-                                 options.max_boxes_per_cell, options.stuck_splits,
-                                 options.batch_boxes, _split_dims, _bisect,
-                                 _MARGIN_REUSE * options.tolerance_deg)
-        hi, b_hi, conv_hi, n1 = side(+1.0, s_hi)
-        neg_lo, neg_best, conv_lo, n2 = side(-1.0, -s_lo)
-    else:
-        hi, b_hi, conv_hi, n1 = _bab_max(+1.0, bounder, evaluate, boxes, s_hi, options)
-        neg_lo, neg_best, conv_lo, n2 = _bab_max(-1.0, bounder, evaluate, boxes, -s_lo, options)
+        lo, hi, b_lo, b_hi, conv, n = block_bab(
+            bounder, evaluate, blocks, s_hi, s_lo, options.tolerance_deg,
+            options.max_boxes_per_cell, options.stuck_splits, options.batch_boxes, _split_dims,
+            _bisect, _MARGIN_REUSE * options.tolerance_deg)
+        m = options.float_margin_deg
+        return ControlBounds(cells, lo - m, hi + m, b_lo, b_hi, conv, sound=True, boxes=n)
+    hi, b_hi, conv_hi, n1 = _bab_max(+1.0, bounder, evaluate, boxes, s_hi, options)
+    neg_lo, neg_best, conv_lo, n2 = _bab_max(-1.0, bounder, evaluate, boxes, -s_lo, options)
     m = options.float_margin_deg
     return ControlBounds(cells, -neg_lo - m, hi + m, -neg_best, b_hi, conv_hi & conv_lo,
                          sound=True, boxes=n1 + n2)

@@ -288,7 +288,7 @@ def test_inherited_bounds_are_sound_and_no_wider(chain_net):
     opts = ControlBoundsOptions(tolerance_deg=0.05, max_boxes_per_cell=300)
     ev = NetworkEvaluator(rand_net)
     inh = network_bounder(rand_net)
-    assert hasattr(inh, "upper_known")
+    assert hasattr(inh, "both_known")
     a = compute_control_bounds(system, ev, cells, opts, inh)
     b = compute_control_bounds(system, ev, cells, opts, network_bounder(rand_net, inherit=False))
     assert cross_check(system, ev, a, n_points=100_000, seed=4).violations == 0
@@ -299,7 +299,7 @@ def test_inherited_bounds_are_sound_and_no_wider(chain_net):
 
 
 def test_a_small_parent_margin_is_reused(chain_net):
-    """upper_known: a parent margin at or below reuse_margin_below is taken as the half's own
+    """both_known: a parent margin at or below reuse_margin_below is taken as the half's own
     (sound: valid on the parent box, so on the half); above it the half computes its own."""
     from reach.algorithms.control_bounds import KnownBounds
 
@@ -307,12 +307,17 @@ def test_a_small_parent_margin_is_reused(chain_net):
     system = taxinet((6, 6))
     box = system.contract.input_box(system.grid.box(7))
     lo, hi = box[None, :, 0], box[None, :, 1]
-    root = KnownBounds.root(1, bd.n_relu, 0.005)
-    ub, kb, _ = bd.upper_known(1.0, lo, hi, root)
-    assert ub[0] <= bd.upper(1.0, lo, hi)[0] + 1e-12 and kb.margin[0] > 0   # two slopes
+    kb, lin = bd.both_known(lo, hi, KnownBounds.root(1, bd.n_relu, 0.005))
+    assert kb.margin[0] > 0 and lin.shape == (1, 2, 5)
+    # line 0 bounds max φ, line 1 max -φ: their box minima are at least the plain bounds
+    a, c = lin[0, :, :4], lin[0, :, 4]
+    low = c + np.minimum(a * lo, a * hi).sum(axis=1)
+    plain_lo, plain_hi = bd(lo, hi)
+    assert -low[0] + kb.margin[0] <= plain_hi[0] + 1e-12
+    assert low[1] - kb.margin[0] >= plain_lo[0] - 1e-12
     reuse = KnownBounds(kb.pre_l, kb.pre_u, np.array([0.004]), 0.005)
-    ub_r, kb_r, _ = bd.upper_known(1.0, lo, hi, reuse)
     own = KnownBounds(kb.pre_l, kb.pre_u, np.array([0.006]), 0.005)
-    ub_o, kb_o, _ = bd.upper_known(1.0, lo, hi, own)
+    kb_r, _ = bd.both_known(lo, hi, reuse)
+    kb_o, _ = bd.both_known(lo, hi, own)
     assert kb_r.margin[0] == 0.004 and np.isclose(kb_o.margin[0], kb.margin[0], rtol=1e-6)
-    assert np.isclose(ub_r[0] - 0.004, ub_o[0] - kb.margin[0])
+
