@@ -28,6 +28,7 @@ from reach.errors import InputError
 from reach.options import options_hash, options_to_dict
 from reach.pipeline import RunReport, RunRequest, _sha256, build_system, load_controller
 from reach.store import RunStore
+from reach.worker_exit import exit_with_parent
 
 __all__ = ["run_fixed", "cached_bounds"]
 
@@ -38,6 +39,7 @@ def _init(req: RunRequest, ff: FixedFrequencyOptions, cb: ControlBoundsOptions,
           ro: ReachOptions, threads: int, cached: dict | None = None,
           engine: str = "auto") -> None:
     """Per worker: system, network evaluator, bounder."""
+    exit_with_parent()
     import torch
 
     from reach.algorithms.network_eval import NetworkEvaluator

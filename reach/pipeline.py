@@ -27,6 +27,7 @@ from reach.options import GraphOptions, PipelineOptions, options_hash, options_t
 from reach.store import RunStore
 from reach.systems import SYSTEMS
 from reach.systems.closed_loop import ClosedLoopSystem
+from reach.worker_exit import exit_with_parent
 
 __all__ = ["RunRequest", "RunReport", "load_controller", "run", "summarize", "PAPER_P1_PERCENT"]
 
@@ -94,6 +95,7 @@ _WORKER: dict[str, Any] = {}   # per worker process: the loaded system, network 
 def _init_worker(req: RunRequest, options: PipelineOptions, reach_options: ReachOptions,
                  threads: int) -> None:
     """Load the system and the network once per worker process."""
+    exit_with_parent()
     import torch
 
     from reach.algorithms.network_eval import NetworkEvaluator

@@ -21,6 +21,7 @@ from reach.algorithms.reachability import ReachOptions
 from reach.algorithms.verified_step import VerifiedStatus
 from reach.errors import InputError
 from reach.store import RunStore
+from reach.worker_exit import exit_with_parent
 
 __all__ = ["METHOD", "load_sound_bounds", "merge_sound_bounds", "bounds_pass_hash",
            "verify_run_from_bounds"]
@@ -85,6 +86,7 @@ _W: dict[str, Any] = {}
 
 def _init(meta: dict, bounds: dict, options: BoundedUOptions) -> None:
     """Load the system and options once per process."""
+    exit_with_parent()
     from reach.pipeline import build_system
 
     _W.update(system=build_system(meta["system"], tuple(meta["grid"])), bounds=bounds,

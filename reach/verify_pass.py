@@ -31,6 +31,7 @@ from reach.algorithms.verified_step import VerifiedStatus, VerifyPassOptions, ve
 from reach.errors import InputError
 from reach.options import GraphOptions
 from reach.store import RunStore
+from reach.worker_exit import exit_with_parent
 
 __all__ = ["VerifyReport", "pass_hash", "select_cells", "verify_run", "verified_graph",
            "verified_summary", "add_parser", "cmd_verify"]
@@ -62,6 +63,7 @@ _W: dict[str, Any] = {}
 
 def _init(meta: dict, verify_options: VerifyOptions, options: VerifyPassOptions) -> None:
     """Load system, network and options once per process (one thread: the machine is shared)."""
+    exit_with_parent()
     from reach.pipeline import build_system, load_controller
 
     system = build_system(meta["system"], tuple(meta["grid"]))
