@@ -173,8 +173,11 @@ def _relax(l, u):
 
 
 @njit
-def _back(a, const, j, weights, biases, alive, rlo, rup, rt, c, r):
-    """Lower bounds of rows a (on the live outputs of ReLU j) + const, down to the input."""
+def _back(a, const, j, gathered, biases, alive, rlo, rup, rt, c, r):
+    """Lower bounds of rows a (on the live outputs of ReLU j) + const, down to the input.
+
+    ``gathered[j]``: affine j restricted to the live neurons of ReLU j (rows) and of ReLU
+    j - 1 (columns; every input column for j = 0), built once per box (:func:`_gather`)."""
     rows = a.shape[0]
     while True:
         idx = alive[j]
@@ -190,34 +193,35 @@ def _back(a, const, j, weights, biases, alive, rlo, rup, rt, c, r):
                 else:
                     nxt[q, s] = v * up_s[col]
                     const[q] += v * up_t[col]
-        w, b = weights[j], biases[j]
+        b = biases[j]
         for q in range(rows):
             acc = 0.0
             for s in range(cols):
                 acc += nxt[q, s] * b[idx[s]]
             const[q] += acc
         if cols == 0:                   # every neuron of ReLU j dead: nothing passes
-            width = w.shape[1] if j == 0 else alive[j - 1].size
+            width = gathered[j].shape[1]
             a = np.zeros((rows, width))
             if j == 0:
                 break
             j -= 1
             continue
+        a = nxt @ gathered[j]
         if j == 0:
-            wg = np.empty((cols, w.shape[1]))
-            for s in range(cols):
-                wg[s, :] = w[idx[s], :]
-            a = nxt @ wg
             break
-        idx2 = alive[j - 1]
-        wg = np.empty((cols, idx2.size))
-        for s in range(cols):
-            ws = w[idx[s]]
-            for t in range(idx2.size):
-                wg[s, t] = ws[idx2[t]]
-        a = nxt @ wg
         j -= 1
     return a, const
+
+
+@njit
+def _gather(w, idx, idx2):
+    """w[idx][:, idx2], contiguous (the operand of every backward pass through this layer)."""
+    wg = np.empty((idx.size, idx2.size))
+    for s in range(idx.size):
+        ws = w[idx[s]]
+        for t in range(idx2.size):
+            wg[s, t] = ws[idx2[t]]
+    return wg
 
 
 @njit
@@ -285,6 +289,7 @@ def _one_box(weights, abs_weights, weights_t, abs_weights_t, biases, lo, hi, a_y
     pre_l, pre_u, rlo = List.empty_list(vec), List.empty_list(vec), List.empty_list(vec)
     rup, rt, alive = List.empty_list(vec), List.empty_list(vec), List.empty_list(ivec)
     rlo0 = List.empty_list(vec)          # lower slope 0 at unstable neurons (two_slopes)
+    gathered = List.empty_list(_types.float64[:, ::1])
     # IBP input of the first affine: the box itself
     pc, pr = c, r
     for k in range(n_aff - 1):
@@ -309,7 +314,7 @@ def _one_box(weights, abs_weights, weights_t, abs_weights_t, biases, lo, hi, a_y
                         a[m + q, s] = -wq[idx[s]]
                     const[q] = b[un[q]]
                     const[m + q] = -b[un[q]]
-                a0, const = _back(a, const, k - 1, weights, biases, alive, rlo, rup, rt,
+                a0, const = _back(a, const, k - 1, gathered, biases, alive, rlo, rup, rt,
                                  c, r)
                 bnd = _conc_min(a0, const, c, r)
                 for q in range(m):
@@ -326,6 +331,10 @@ def _one_box(weights, abs_weights, weights_t, abs_weights_t, biases, lo, hi, a_y
         pre_l.append(l)
         pre_u.append(u)
         alive.append(np.nonzero(us > 0.0)[0])
+        if k == 0:
+            gathered.append(_gather(w, alive[0], np.arange(w.shape[1])))
+        else:
+            gathered.append(_gather(w, alive[k], alive[k - 1]))
         rlo.append(ls)
         rlo0.append(np.where(l >= 0.0, 1.0, 0.0))
         rup.append(us)
@@ -343,12 +352,12 @@ def _one_box(weights, abs_weights, weights_t, abs_weights_t, biases, lo, hi, a_y
             a[q, s] = wy[q, idx[s]]
     const = a_y @ b
     const_z = const.copy()
-    a0, const = _back(a, const, n_aff - 2, weights, biases, alive, rlo, rup, rt, c, r)
+    a0, const = _back(a, const, n_aff - 2, gathered, biases, alive, rlo, rup, rt, c, r)
     lower = _conc_min(a0 + a_x, const, c, r)
     if two_slopes:
         # on AllInOne.onnx BaB leaves the zero slopes alone give a 24 % smaller median gap
         # than CROWN's adaptive ones, the better of both 27 %; each is a valid lower bound
-        a0z, const_z = _back(a, const_z, n_aff - 2, weights, biases, alive, rlo0, rup, rt,
+        a0z, const_z = _back(a, const_z, n_aff - 2, gathered, biases, alive, rlo0, rup, rt,
                              c, r)
         lower_z = _conc_min(a0z + a_x, const_z, c, r)
         for q in range(m):

@@ -41,6 +41,8 @@ import numpy as np
 
 __all__ = ["Blocks", "KnownBounds", "make_blocks", "block_order", "block_bab"]
 
+_REUSE_OF_GAP = 0.05
+
 Evaluator = Callable[[np.ndarray], np.ndarray]
 
 
@@ -218,7 +220,9 @@ def block_bab(bounder, evaluate: Evaluator, blocks: Blocks, best_hi: np.ndarray,
     nb, n_cells = blocks.members.shape[0], best_hi.size
     best = np.concatenate([best_hi, -best_lo])          # sign·φ per (side, cell)
     settled = np.full(best.size, -np.inf)
-    pool = _KnownPool(bounder.n_relu, reuse_margin_below, capacity=256 * nb)  # grows x2
+    budget = 2 * blocks.sizes * max_boxes_per_cell
+    # every box ever bounded fits: no growth (np.empty pages are only touched when written)
+    pool = _KnownPool(bounder.n_relu, reuse_margin_below, capacity=int(budget.sum()) + 2 * nb)
     owner = np.arange(nb)
     lo, hi = blocks.roots[:, :, 0].copy(), blocks.roots[:, :, 1].copy()
     root_width = hi - lo
@@ -228,7 +232,6 @@ def block_bab(bounder, evaluate: Evaluator, blocks: Blocks, best_hi: np.ndarray,
     ubc = _both_pairs(lin, kb.margin, lo, hi, owner, blocks)
     stuck = np.zeros(nb, dtype=int)
     used = np.ones(nb, dtype=int)
-    budget = 2 * blocks.sizes * max_boxes_per_cell
     total = nb
     members = np.concatenate([blocks.members, blocks.members], axis=1)         # (nb, 2S)
     col = np.where(members >= 0, members, 0) + np.r_[np.zeros(blocks.members.shape[1], int),
@@ -257,6 +260,10 @@ def block_bab(bounder, evaluate: Evaluator, blocks: Blocks, best_hi: np.ndarray,
         c_lo, c_hi = bisect(p_lo, p_hi, dim)
         c_owner = np.concatenate([p_owner, p_owner])
         parent = pool.get(np.tile(slot[pick], 2))
+        # a half reuses its parent's float32 margin when it is small next to the parent's
+        # gap (<= 10 %, or below the fixed floor): then it is not what decides the bound
+        parent = KnownBounds(parent.pre_l, parent.pre_u, parent.margin, np.maximum(
+            reuse_margin_below, _REUSE_OF_GAP * np.tile(score[pick], 2)))
         c_kb, c_lin = _bound(bounder, c_lo, c_hi, parent, batch)
         c_ubc = np.minimum(_both_pairs(c_lin, c_kb.margin, c_lo, c_hi, c_owner, blocks),
                            np.tile(ubc[pick], (2, 1)))
@@ -316,13 +323,15 @@ def _raise_best(best: np.ndarray, n_cells: int, evaluate: Evaluator, lo: np.ndar
 def _bound(bounder, lo: np.ndarray, hi: np.ndarray, known, batch: int):
     """``bounder.both_known`` in batches: (KnownBounds, lin (B, 2, n_in + 1))."""
     parts, lins = [], []
+    reuse = known.reuse_margin_below
     for s in range(0, lo.shape[0], batch):
         sl = slice(s, s + batch)
         kb, lin = bounder.both_known(lo[sl], hi[sl], KnownBounds(
-            known.pre_l[sl], known.pre_u[sl], known.margin[sl], known.reuse_margin_below))
+            known.pre_l[sl], known.pre_u[sl], known.margin[sl],
+            reuse[sl] if np.ndim(reuse) else reuse))
         parts.append(kb)
         lins.append(lin)
     kb = parts[0] if len(parts) == 1 else KnownBounds(
         np.concatenate([p.pre_l for p in parts]), np.concatenate([p.pre_u for p in parts]),
-        np.concatenate([p.margin for p in parts]), known.reuse_margin_below)
+        np.concatenate([p.margin for p in parts]), reuse)
     return kb, np.concatenate(lins)
