@@ -71,7 +71,7 @@ def one(index: int) -> dict:
 
 
 def run() -> str:
-    head = "## control bounds: block trees against per-cell trees (issue 5)\n\n"
+    head = "## control bounds: block trees against per-cell trees (issue 5)\n"
     if not NET.exists():
         return head + f"skipped: {NET} not present.\n"
     lines = [head, "Sound control bounds of the same 32 AllInOne.onnx cells (8 random aligned "

@@ -5,8 +5,8 @@ states (0.025), so the trees of neighbouring cells split the latents almost the 
 tree over a block of cells (2 x 2 by default) shares those splits, and CROWN's bound is
 *linear* in the input, so a leaf that spans several cells still gives each cell its own bound:
 the leaf's line minimised over the part of the leaf inside that cell. Measured on AllInOne.onnx
-(``reach/algorithms/control_bounds.py`` docstring has the numbers): a 2 x 2 block costs about
-what one cell does at the same budget.
+(BENCHMARKS.md, "control bounds"): 2 x 2 block trees at 400 boxes per cell and side are
+tighter than per-cell trees at 2000 in about a seventh of the time.
 
 What is computed, per side (``sign`` = +1 for the maximum of φ, -1 for the minimum, i.e. the
 maximum of -φ), for every cell K: an upper bound of max sign·φ over K × latents.
@@ -41,7 +41,7 @@ import numpy as np
 
 __all__ = ["Blocks", "KnownBounds", "make_blocks", "block_order", "block_bab"]
 
-_REUSE_OF_GAP = 0.05
+_REUSE_OF_GAP = 0.05    # see KnownBounds: a margin this small next to the gap is reused
 
 Evaluator = Callable[[np.ndarray], np.ndarray]
 
@@ -53,16 +53,18 @@ class KnownBounds:
     ``pre_l`` / ``pre_u`` (B, n_relu, float32): valid pre-activation bounds of every ReLU on the box
     (intersected into the halves' IBP: a neuron stable in the parent needs no CROWN pass in
     the child). ``margin`` (B,): the float32 margin [deg] (already times the safety factor)
-    valid on the box; a half whose parent's margin is <= ``reuse_margin_below`` reuses it
-    instead of computing its own. Both are sound because a bound valid on a box is valid on
-    every part of it; the reused margin is looser than the half's own by at most itself, so
-    ``reuse_margin_below`` = 0.1 x the tolerance costs at most a tenth of the tolerance.
+    valid on the box; a half whose parent's margin is <= ``reuse_margin_below`` (a number, or
+    one per box) reuses it instead of computing its own. Both are sound because a bound valid
+    on a box is valid on every part of it; the reused margin is looser than the half's own by
+    at most itself. :func:`block_bab` reuses below max(0.1 x tolerance, 5 % of the parent's
+    gap above the best value): where the margin is that small next to the gap, it does not
+    decide the bound (on 32 AllInOne cells: 16 % less time, mean width +0.6 %).
     """
 
     pre_l: np.ndarray
     pre_u: np.ndarray
     margin: np.ndarray
-    reuse_margin_below: float
+    reuse_margin_below: float | np.ndarray
 
     @staticmethod
     def root(n_boxes: int, n_relu: int, reuse_margin_below: float) -> "KnownBounds":

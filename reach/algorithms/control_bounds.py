@@ -21,6 +21,13 @@ Two modes (:class:`ControlBoundsMode`):
   (``checker.bounds.float32_error``, forward error analysis) times the verifier's safety factor
   4, so the interval holds for float32 inference as well as for the exact network;
   ``float_margin_deg`` (default 0) adds a further outward margin if wanted.
+  With the compiled bounder the same branch and bound runs as one tree per block of
+  ``block_side`` x ``block_side`` cells for both sides at once
+  (:mod:`reach.algorithms.block_bab`, which holds its soundness argument): halves inherit
+  their parent's pre-activation bounds and small float32 margins, each box is bounded for φ
+  and -φ in one pass, and each cell of a block gets its own bound from the leaves' CROWN
+  lines. The loop below (``_bab_max``) is the per-cell, per-side form, kept for the numpy
+  engine and any bounder without ``both_known``.
 * ``SAMPLED`` -- the paper's bounds: min/max of the network at sampled points (the 16 corners
   of the input box plus uniform random points). **Unsound**: the true range can be wider.
 

@@ -1,0 +1,78 @@
+"""One BaB tree per block of cells: grouping, soundness, and per-cell bounds from shared leaves."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from checker.io.onnx_graph import load_network
+from reach.algorithms.block_bab import block_order, make_blocks
+from reach.algorithms.control_bounds import (ControlBoundsOptions, compute_control_bounds,
+                                             cross_check, network_bounder)
+from reach.algorithms.network_eval import NetworkEvaluator
+from reach.systems.taxinet import taxinet
+
+
+@pytest.fixture(scope="module")
+def chain_net(tmp_path_factory):
+    from tests.checker.nets import save_relu_net
+
+    path = save_relu_net(tmp_path_factory.mktemp("blk") / "chain.onnx",
+                         np.random.default_rng(21), 4, [24, 24, 16], 1, False, batch=False)
+    return load_network(str(path))
+
+
+def _boxes(system, cells):
+    return np.stack([system.contract.input_box(system.grid.box(int(k))) for k in cells])
+
+
+def test_blocks_are_whole_aligned_squares_and_the_rest_single():
+    system = taxinet((4, 4))
+    grid = system.grid
+    cells = [grid.flat_of(ij) for ij in [(0, 0), (0, 1), (1, 0), (1, 1), (2, 2), (2, 3), (3, 2)]]
+    idx = np.array([grid.index_of(k) for k in cells])
+    blocks = make_blocks(idx, _boxes(system, cells), 2)
+    assert sorted(blocks.sizes.tolist()) == [1, 1, 1, 4]      # (2..3, 2..3) lacks (3, 3)
+    b = int(np.argmax(blocks.sizes))
+    members = blocks.members[b]
+    boxes = blocks.cell_boxes[members]
+    # the root is the hull of its cells, and contains each exactly
+    np.testing.assert_array_equal(blocks.roots[b, :, 0], boxes[..., 0].min(axis=0))
+    np.testing.assert_array_equal(blocks.roots[b, :, 1], boxes[..., 1].max(axis=0))
+    assert make_blocks(idx, _boxes(system, cells), 1).sizes.tolist() == [1] * 7
+    # ordering: whole blocks first and contiguous, nothing lost
+    order = block_order(list(reversed(cells)), grid, 2)
+    assert sorted(order) == sorted(cells) and set(order[:4]) == set(cells[:4])
+    assert block_order(cells, grid, 1) == cells
+
+
+@pytest.mark.parametrize("side", [2, 3])
+def test_block_bounds_are_sound_and_per_cell(chain_net, side):
+    """0 of 10^5 points outside; converged cells end within tol of their own best value; the
+    cells of one block get their own bounds (not the block's), close to the per-cell trees'."""
+    system = taxinet((6, 6))
+    cells = np.arange(system.grid.n_cells)
+    ev = NetworkEvaluator(chain_net)
+    opts = ControlBoundsOptions(tolerance_deg=0.05, max_boxes_per_cell=400, block_side=side,
+                                stuck_splits=2)
+    cb = compute_control_bounds(system, ev, cells, opts, network_bounder(chain_net))
+    res = cross_check(system, ev, cb, n_points=100_000, seed=3)
+    assert res.violations == 0 and res.worst_excess_deg <= 0
+    assert cb.converged.mean() > 0.5
+    conv = cb.converged
+    assert np.all(cb.hi[conv] - cb.sampled_hi[conv] <= opts.tolerance_deg + 1e-12)
+    assert np.all(cb.sampled_lo[conv] - cb.lo[conv] <= opts.tolerance_deg + 1e-12)
+    first = [system.grid.flat_of((i, j)) for i in range(side) for j in range(side)]
+    assert np.unique(np.round(cb.hi[first], 6)).size == len(first)
+    single = compute_control_bounds(system, ev, cells, ControlBoundsOptions(
+        tolerance_deg=0.05, max_boxes_per_cell=400, stuck_splits=2), network_bounder(chain_net))
+    both = conv & single.converged
+    np.testing.assert_allclose(cb.hi[both], single.hi[both], atol=0.06)
+
+
+def test_block_side_stays_out_of_the_options_at_one():
+    from reach.options import options_to_dict
+
+    assert "block_side" not in options_to_dict(ControlBoundsOptions(block_side=1))
+    assert options_to_dict(ControlBoundsOptions(block_side=2))["block_side"] == 2
+    with pytest.raises(ValueError, match="block_side"):
+        ControlBoundsOptions(block_side=0)
