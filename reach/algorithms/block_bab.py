@@ -23,7 +23,7 @@ maximum of -φ), for every cell K: an upper bound of max sign·φ over K × late
   and settled pairs bounds max over K, where a pair with ``ub <= best_K`` (a network value at
   a point of K) is dropped: nothing in it exceeds a value the network takes in K.
 * Best-first: each round every block bisects its leaves with the largest gap ``ub - best``
-  over their cells (``per_round`` per cell of the block); a pair with gap <= tol is settled
+  over their cells (``per_round`` per cell and side of the block); a pair with gap <= tol is settled
   (best only rises, so it stays settled); a leaf with no open pair leaves the tree.
 * ``best_K`` is raised by the network at the midpoint of each split leaf's part in K.
 
@@ -39,7 +39,7 @@ from typing import Callable
 
 import numpy as np
 
-__all__ = ["Blocks", "KnownBounds", "make_blocks", "block_order", "block_bab"]
+__all__ = ["Blocks", "KnownBounds", "make_blocks", "block_order", "block_bab", "top_per_owner"]
 
 _REUSE_OF_GAP = 0.05    # see KnownBounds: a margin this small next to the gap is reused
 
@@ -195,7 +195,7 @@ def _pair_bounds(lin: np.ndarray, margin: np.ndarray, lo: np.ndarray, hi: np.nda
     return np.where(ov, -low + margin[:, None], -np.inf)
 
 
-def _top_per_owner(owner: np.ndarray, key: np.ndarray, quota: np.ndarray) -> np.ndarray:
+def top_per_owner(owner: np.ndarray, key: np.ndarray, quota: np.ndarray) -> np.ndarray:
     """Indices of the ``quota[owner]`` largest ``key`` entries of each owner."""
     order = np.lexsort((-key, owner))
     sorted_owner = owner[order]
@@ -252,7 +252,7 @@ def block_bab(bounder, evaluate: Evaluator, blocks: Blocks, best_hi: np.ndarray,
         gap = gap[keep]
         score = gap.max(axis=1) if gap.size else np.zeros(0)
         quota = np.minimum(2 * per_round * blocks.sizes, (budget - used) // 2)
-        pick = _top_per_owner(owner, score, np.maximum(quota, 0))
+        pick = top_per_owner(owner, score, np.maximum(quota, 0))
         if not pick.size:
             break
         p_owner, p_lo, p_hi = owner[pick], lo[pick], hi[pick]

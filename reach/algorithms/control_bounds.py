@@ -44,7 +44,7 @@ from typing import Callable
 
 import numpy as np
 
-from reach.algorithms.block_bab import KnownBounds, block_bab, make_blocks
+from reach.algorithms.block_bab import KnownBounds, block_bab, make_blocks, top_per_owner
 from reach.systems.closed_loop import ClosedLoopSystem
 
 __all__ = ["ControlBoundsMode", "ControlBoundsOptions", "ControlBounds", "Bounder",
@@ -72,8 +72,8 @@ class ControlBoundsOptions:
     samples_per_cell: int = 256        # random points per cell (plus the 16 corners)
     # BaB budget per cell and direction (the bound stays sound); a block of n cells shares
     # 2 n x this for both directions. 400 with 2 x 2 blocks is tighter than the per-cell,
-    # per-side trees of 2000 were (mean width 2.56 against 2.71 deg, widest 6.2 against 11.8)
-    # in a fifth of the time on 32 AllInOne cells; see BENCHMARKS.md "control bounds"
+    # per-side trees of 2000 were (mean width 2.57 against 2.71 deg, widest 6.4 against 11.8)
+    # in a seventh of the time on 32 AllInOne cells; BENCHMARKS.md "control bounds"
     max_boxes_per_cell: int = 400
     batch_boxes: int = 4096            # boxes per bounder call
     float_margin_deg: float = 0.0      # extra outward margin on top of the bounder's own
@@ -135,8 +135,8 @@ def network_bounder(network, engine: str = "auto", inherit: bool = True) -> Boun
     holds for float32 inference (and covers the float64 rounding of the bound computation).
     Chain networks take the compiled path (:mod:`checker.crown_jit`), which computes the same
     three quantities box by box (tested equal to the numpy engine to 1e-9 relative) about
-    2-3 times faster; other DAGs (and ``engine="numpy"``) the numpy engine. The engine changes
-    the speed, not the bounds. With ``inherit`` (compiled path only) the bounder also carries
+    2-3 times faster; other DAGs (and ``engine="numpy"``) the numpy engine. Per box both
+    engines give the same bounds. With ``inherit`` (compiled path only) the bounder also carries
     ``both_known``: both sides of a box in one pass, given its parent's :class:`KnownBounds`
     (soundness argued there), with each box's two CROWN lines; compute_control_bounds then
     runs :func:`reach.algorithms.block_bab.block_bab` (one tree per block of cells, both sides)
@@ -246,16 +246,6 @@ def _bound_sign(bounder: Bounder, sign: float, lo: np.ndarray, hi: np.ndarray,
     return out
 
 
-def _top_per_owner(owner: np.ndarray, key: np.ndarray, quota: np.ndarray) -> np.ndarray:
-    """Indices of the ``quota[owner]`` largest ``key`` entries of each owner."""
-    order = np.lexsort((-key, owner))
-    sorted_owner = owner[order]
-    first = np.r_[True, sorted_owner[1:] != sorted_owner[:-1]]
-    start = np.maximum.accumulate(np.where(first, np.arange(order.size), 0))
-    rank = np.arange(order.size) - start
-    return order[rank < quota[sorted_owner]]
-
-
 # a half reuses its parent's float32 margin when that is <= this x the tolerance (KnownBounds)
 _MARGIN_REUSE = 0.1
 _STUCK = 0.9   # a child whose gap above best is > 90 % of its parent's: the split did not help
@@ -316,8 +306,8 @@ def _bab_max(sign: float, bounder: Bounder, evaluate: Evaluator, boxes: np.ndarr
     the cell minus dropped parts. Splitting the worst leaves first spends the budget where the
     maximum's bound is decided (breadth-first split every leaf, most of them far from it).
     Returns (bound, best, converged, boxes bounded); ``best`` is raised by the network values
-    at the midpoints of split leaves. (Bounders with ``upper_known`` take
-    :func:`reach.algorithms.block_bab.block_bab_max` instead, which also does this per cell.)
+    at the midpoints of split leaves. (Bounders with ``both_known`` take
+    :func:`reach.algorithms.block_bab.block_bab` instead: the same per cell, on block trees.)
     """
     n = boxes.shape[0]
     best = best.copy()
@@ -335,7 +325,7 @@ def _bab_max(sign: float, bounder: Bounder, evaluate: Evaluator, boxes: np.ndarr
         np.maximum.at(settled, owner[done], ub[done])
         owner, lo, hi, ub, stuck = owner[keep], lo[keep], hi[keep], ub[keep], stuck[keep]
         quota = np.minimum(per_round, (opts.max_boxes_per_cell - used) // 2)
-        pick = _top_per_owner(owner, ub, np.maximum(quota, 0))
+        pick = top_per_owner(owner, ub, np.maximum(quota, 0))
         if not pick.size:
             break
         p_owner, p_lo, p_hi = owner[pick], lo[pick], hi[pick]
