@@ -23,8 +23,8 @@ maximum of -φ), for every cell K: an upper bound of max sign·φ over K × late
   and settled pairs bounds max over K, where a pair with ``ub <= best_K`` (a network value at
   a point of K) is dropped: nothing in it exceeds a value the network takes in K.
 * Best-first: each round every block bisects its leaves with the largest gap ``ub - best``
-  over their cells (``per_round`` per cell and side of the block); a pair with gap <= tol is settled
-  (best only rises, so it stays settled); a leaf with no open pair leaves the tree.
+  over their cells (``per_round`` per cell and side of the block); a pair with gap <= tol is
+  settled (best only rises, so it stays settled); a leaf with no open pair leaves the tree.
 * ``best_K`` is raised by the network at the midpoint of each split leaf's part in K.
 
 Soundness never depends on ``best`` (it is only a threshold under which a pair is already
@@ -50,8 +50,8 @@ Evaluator = Callable[[np.ndarray], np.ndarray]
 class KnownBounds:
     """What a bounder may pass from a box to its halves (the compiled bounder does).
 
-    ``pre_l`` / ``pre_u`` (B, n_relu, float32): valid pre-activation bounds of every ReLU on the box
-    (intersected into the halves' IBP: a neuron stable in the parent needs no CROWN pass in
+    ``pre_l`` / ``pre_u`` (B, n_relu, float32): valid pre-activation bounds of every ReLU on the
+    box (intersected into the halves' IBP: a neuron stable in the parent needs no CROWN pass in
     the child). ``margin`` (B,): the float32 margin [deg] (already times the safety factor)
     valid on the box; a half whose parent's margin is <= ``reuse_margin_below`` (a number, or
     one per box) reuses it instead of computing its own. Both are sound because a bound valid
@@ -154,8 +154,9 @@ def make_blocks(multi_index: np.ndarray, cell_boxes: np.ndarray, side: int) -> B
     for b, g in enumerate(groups):
         table[b, :len(g)] = g
     safe = np.where(table >= 0, table, table.max(initial=0))
-    roots = np.stack([np.where((table >= 0)[:, :, None], cell_boxes[safe][..., 0], np.inf).min(1),
-                      np.where((table >= 0)[:, :, None], cell_boxes[safe][..., 1], -np.inf).max(1)],
+    used = (table >= 0)[:, :, None]
+    roots = np.stack([np.where(used, cell_boxes[safe][..., 0], np.inf).min(1),
+                      np.where(used, cell_boxes[safe][..., 1], -np.inf).max(1)],
                      axis=-1) if n else np.zeros((0, cell_boxes.shape[1], 2))
     return Blocks(table, cell_boxes, roots)
 
