@@ -39,7 +39,8 @@ from typing import Callable
 
 import numpy as np
 
-__all__ = ["Blocks", "KnownBounds", "make_blocks", "block_order", "block_bab", "top_per_owner"]
+__all__ = ["Blocks", "KnownBounds", "make_blocks", "block_order", "block_bab", "replace_leaves",
+           "top_per_owner"]
 
 _REUSE_OF_GAP = 0.05    # see KnownBounds: a margin this small next to the gap is reused
 
@@ -196,6 +197,13 @@ def _pair_bounds(lin: np.ndarray, margin: np.ndarray, lo: np.ndarray, hi: np.nda
     return np.where(ov, -low + margin[:, None], -np.inf)
 
 
+def replace_leaves(pick: np.ndarray, leaves: tuple, children: tuple) -> list[np.ndarray]:
+    """Each leaf array with its ``pick`` rows removed and the children's rows appended."""
+    rest = np.ones(leaves[0].shape[0], dtype=bool)
+    rest[pick] = False
+    return [np.concatenate([a[rest], c]) for a, c in zip(leaves, children)]
+
+
 def top_per_owner(owner: np.ndarray, key: np.ndarray, quota: np.ndarray) -> np.ndarray:
     """Indices of the ``quota[owner]`` largest ``key`` entries of each owner."""
     order = np.lexsort((-key, owner))
@@ -281,13 +289,8 @@ def block_bab(bounder, evaluate: Evaluator, blocks: Blocks, best_hi: np.ndarray,
                                  reuse_margin_below), slot[pick]),
             pool.put(KnownBounds(c_kb.pre_l[k:], c_kb.pre_u[k:], c_kb.margin[k:],
                                  reuse_margin_below))])
-        rest = np.ones(owner.size, dtype=bool)
-        rest[pick] = False
-        owner = np.concatenate([owner[rest], c_owner])
-        lo, hi = np.concatenate([lo[rest], c_lo]), np.concatenate([hi[rest], c_hi])
-        ubc = np.concatenate([ubc[rest], c_ubc])
-        stuck = np.concatenate([stuck[rest], c_stuck])
-        slot = np.concatenate([slot[rest], c_slot])
+        owner, lo, hi, ubc, stuck, slot = replace_leaves(
+            pick, (owner, lo, hi, ubc, stuck, slot), (c_owner, c_lo, c_hi, c_ubc, c_stuck, c_slot))
     _settle(settled, col[owner], ubc, ubc - pair_best(owner))
     bound = np.maximum(best, settled)
     conv = bound <= best + tol

@@ -44,7 +44,8 @@ from typing import Callable
 
 import numpy as np
 
-from reach.algorithms.block_bab import KnownBounds, block_bab, make_blocks, top_per_owner
+from reach.algorithms.block_bab import (KnownBounds, block_bab, make_blocks, replace_leaves,
+                                       top_per_owner)
 from reach.systems.closed_loop import ClosedLoopSystem
 
 __all__ = ["ControlBoundsMode", "ControlBoundsOptions", "ControlBounds", "Bounder",
@@ -339,12 +340,8 @@ def _bab_max(sign: float, bounder: Bounder, evaluate: Evaluator, boxes: np.ndarr
         c_stuck = np.where(no_help, np.tile(stuck[pick], 2) + 1, 0)
         np.add.at(used, c_owner, 1)
         total += c_owner.size
-        rest = np.ones(owner.size, dtype=bool)
-        rest[pick] = False
-        owner = np.concatenate([owner[rest], c_owner])
-        lo, hi = np.concatenate([lo[rest], c_lo]), np.concatenate([hi[rest], c_hi])
-        ub = np.concatenate([ub[rest], c_ub])
-        stuck = np.concatenate([stuck[rest], c_stuck])
+        owner, lo, hi, ub, stuck = replace_leaves(pick, (owner, lo, hi, ub, stuck),
+                                                  (c_owner, c_lo, c_hi, c_ub, c_stuck))
     np.maximum.at(settled, owner, ub)
     bound = np.maximum(best, settled)
     converged = bound <= best + opts.tolerance_deg
