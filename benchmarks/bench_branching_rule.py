@@ -69,8 +69,9 @@ def run() -> str:
     head = "## branching rule of the sound control bounds (issue 5)\n"
     if not NET.exists():
         return head + f"skipped: {NET} not present.\n"
-    lines = [head, f"`reach run --hz 1 --cb-stuck-splits N --workers 2` on {len(HARD)} hard + "
-             f"{len(RANDOM)} random cells, AllInOne.onnx, 2000 boxes per cell and side. Gap = "
+    lines = [head, f"`reach run --hz 1 --cb-stuck-splits N --cb-max-boxes 2000 --cb-block-side 1 "
+             f"--workers 2` on {len(HARD)} hard + {len(RANDOM)} random cells, AllInOne.onnx, "
+             "2000 boxes per cell and side, a tree per cell. Gap = "
              "sound bound minus the best network value found [deg].\n",
              "| --cb-stuck-splits | max side: median gap | mean | max | within 0.05 | "
              "min side: median gap | mean | max | within 0.05 | wall [s] |",

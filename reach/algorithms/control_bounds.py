@@ -269,8 +269,10 @@ def _split_dims(evaluate: Evaluator, lo: np.ndarray, hi: np.ndarray, sign: float
     most of the cure and most of the easy cells: on 64 cells at 2000 boxes per side (16 of the
     widest of the full grid, 48 random; ``python -m benchmarks.run_all --only branching_rule``) the
     median gap above the best value went 0.47 -> 0.18 deg (max) and 0.23 -> 0.09 (min), cells
-    within tolerance 12 -> 21 and 18 -> 31 of 64. Only the choice of dimension: soundness does
-    not depend on it.
+    within tolerance 12 -> 21 and 18 -> 31 of 64 with the per-cell, per-side trees; with the
+    compiled block path (a tree per cell there, inherited bounds, two output relaxations)
+    0.12 -> 0.09 and 0.12 -> 0.09, within tolerance 18 -> 29 and 17 -> 28. Only the choice of
+    dimension: soundness does not depend on it.
     """
     mid = 0.5 * (lo + hi)
     y_mid, grad = _value_and_grad(evaluate, mid)
