@@ -8,8 +8,9 @@ value found (how far a sound end may lie beyond the true extreme). Rows:
 
 * ``per-cell trees, 2000, stuck 1, no inheritance``: what the sound bounds were before the
   block trees (``network_bounder(inherit=False)``, a tree per cell and side);
-* block trees (``--cb-block-side 2``, both sides per tree, halves inheriting their parent's
-  bounds, two output relaxations) at 700, 400 (the default) and 300 boxes per cell and side.
+* block trees (``--cb-block-side 2``, both sides per tree, a 16 x 16 latent grid first, halves
+  inheriting their parent's bounds, two output relaxations) at 400, 250 (the default) and 200
+  boxes per cell and side.
 
 Needs ../shared/taxinet/AllInOne.onnx (skipped with a note otherwise).
 """
@@ -24,9 +25,11 @@ ROOT = Path(__file__).resolve().parents[1]
 NET = ROOT.parent / "shared" / "taxinet" / "AllInOne.onnx"
 CONFIGS = (("per-cell trees, 2000 boxes, stuck 1, no inheritance (before)",
             dict(block_side=1, stuck_splits=1, max_boxes_per_cell=2000), False),
-           ("2x2 block trees, 700 boxes", dict(max_boxes_per_cell=700), True),
-           ("**2x2 block trees, 400 boxes (default)**", dict(), True),
-           ("2x2 block trees, 300 boxes", dict(max_boxes_per_cell=300), True))
+           ("2x2 block trees, 16x16 latent grid first, 400 boxes", dict(max_boxes_per_cell=400),
+            True),
+           ("**2x2 block trees, 16x16 latent grid first, 250 boxes (default)**", dict(), True),
+           ("2x2 block trees, 16x16 latent grid first, 200 boxes", dict(max_boxes_per_cell=200),
+            True))
 
 
 def _cells(system) -> list[int]:

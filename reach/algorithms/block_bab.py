@@ -34,15 +34,17 @@ margin times 4, which also covers the float64 rounding of the concretization her
 """
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
 
-__all__ = ["Blocks", "KnownBounds", "make_blocks", "block_order", "block_bab", "replace_leaves",
-           "top_per_owner"]
+__all__ = ["Blocks", "KnownBounds", "make_blocks", "block_order", "block_bab", "latent_grid",
+           "replace_leaves", "top_per_owner"]
 
 _REUSE_OF_GAP = 0.05    # see KnownBounds: a margin this small next to the gap is reused
+_GRID_MAX = 16          # cuts per latent dimension of a block's first grid (latent_grid)
 
 Evaluator = Callable[[np.ndarray], np.ndarray]
 
@@ -214,10 +216,47 @@ def top_per_owner(owner: np.ndarray, key: np.ndarray, quota: np.ndarray) -> np.n
     return order[rank < quota[sorted_owner]]
 
 
+def latent_grid(roots: np.ndarray, n_latent: int, side: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Each root box (nb, n_in, 2) cut into side[b]^n_latent equal boxes along its first
+    n_latent (latent) dimensions: (lo, hi, owner). The cuts are computed once per edge and
+    shared by both neighbours, and the last edge is the root's own, so the boxes tile it."""
+    los, his, owners = [], [], []
+    for b in range(roots.shape[0]):
+        p = int(side[b]) if n_latent else 1
+        edges = [np.r_[roots[b, d, 0] + (roots[b, d, 1] - roots[b, d, 0]) * np.arange(p) / p,
+                       roots[b, d, 1]] for d in range(n_latent)]
+        for cut in itertools.product(range(p), repeat=n_latent):
+            lo, hi = roots[b, :, 0].copy(), roots[b, :, 1].copy()
+            for d, i in enumerate(cut):
+                lo[d], hi[d] = edges[d][i], edges[d][i + 1]
+            los.append(lo)
+            his.append(hi)
+            owners.append(b)
+    n_in = roots.shape[1]
+    return (np.array(los).reshape(-1, n_in), np.array(his).reshape(-1, n_in),
+            np.array(owners, dtype=int))
+
+
+def _grid_side(budget: np.ndarray, n_latent: int) -> np.ndarray:
+    """Cuts per latent dimension of each block's first grid: the most (up to 16) whose
+    side^n_latent boxes take at most a seventh of the block's budget (at the defaults 16 x 16
+    of a 2 x 2 block's 2 x 4 x 250 boxes, 8 x 8 of a lone cell's 2 x 250).
+
+    Why a grid first: the top of a best-first tree is its dearest part (a box over the whole
+    latent range has hundreds of unstable neurons) and its least useful (every such box is
+    split anyway). On 32 AllInOne cells at 400 boxes per cell and side, a 16 x 16 start cut
+    the mean width from 2.57 to 1.95 deg in 17 % less time (BENCHMARKS.md, control bounds)."""
+    if n_latent == 0:
+        return np.ones(budget.size, dtype=int)
+    side = np.floor((budget / 7.0) ** (1.0 / n_latent) + 1e-9).astype(int)
+    return np.clip(side, 1, _GRID_MAX)
+
+
 def block_bab(bounder, evaluate: Evaluator, blocks: Blocks, best_hi: np.ndarray,
               best_lo: np.ndarray, tol: float, max_boxes_per_cell: int, stuck_splits: int,
-              batch: int, split_dims, bisect, reuse_margin_below: float, per_round: int = 16,
-              stuck_ratio: float = 0.9):
+              batch: int, split_dims, bisect, reuse_margin_below: float, n_latent: int = 0,
+              per_round: int = 16, stuck_ratio: float = 0.9):
     """Both sides of every cell's control interval from one tree per block (module docstring).
 
     Each box is bounded once for both sides (one kernel call, two output rows: the
@@ -234,16 +273,15 @@ def block_bab(bounder, evaluate: Evaluator, blocks: Blocks, best_hi: np.ndarray,
     budget = 2 * blocks.sizes * max_boxes_per_cell
     # every box ever bounded fits: no growth (np.empty pages are only touched when written)
     pool = _KnownPool(bounder.n_relu, reuse_margin_below, capacity=int(budget.sum()) + 2 * nb)
-    owner = np.arange(nb)
-    lo, hi = blocks.roots[:, :, 0].copy(), blocks.roots[:, :, 1].copy()
-    root_width = hi - lo
-    kb, lin = _bound(bounder, lo, hi, KnownBounds.root(nb, bounder.n_relu,
+    root_width = blocks.roots[:, :, 1] - blocks.roots[:, :, 0]
+    lo, hi, owner = latent_grid(blocks.roots, n_latent, _grid_side(budget, n_latent))
+    kb, lin = _bound(bounder, lo, hi, KnownBounds.root(owner.size, bounder.n_relu,
                                                         reuse_margin_below), batch)
     slot = pool.put(kb)
     ubc = _both_pairs(lin, kb.margin, lo, hi, owner, blocks)
-    stuck = np.zeros(nb, dtype=int)
-    used = np.ones(nb, dtype=int)
-    total = nb
+    stuck = np.zeros(owner.size, dtype=int)
+    used = np.bincount(owner, minlength=nb)
+    total = owner.size
     members = np.concatenate([blocks.members, blocks.members], axis=1)         # (nb, 2S)
     col = np.where(members >= 0, members, 0) + np.r_[np.zeros(blocks.members.shape[1], int),
                                                      np.full(blocks.members.shape[1], n_cells)]

@@ -72,10 +72,11 @@ class ControlBoundsOptions:
     tolerance_deg: float = 0.05        # stop when bound - best sampled value <= this
     samples_per_cell: int = 256        # random points per cell (plus the 16 corners)
     # BaB budget per cell and direction (the bound stays sound); a block of n cells shares
-    # 2 n x this for both directions. 400 with 2 x 2 blocks is tighter than the per-cell,
-    # per-side trees of 2000 were (mean width 2.57 against 2.71 deg, widest 6.4 against 11.8)
-    # in a seventh of the time on 32 AllInOne cells; BENCHMARKS.md "control bounds"
-    max_boxes_per_cell: int = 400
+    # 2 n x this for both directions, its first 16 x 16 latent grid included. 250 with 2 x 2
+    # blocks is tighter than the per-cell, per-side trees of 2000 were (mean width 2.19
+    # against 2.71 deg, widest 5.4 against 11.8) in a twelfth of the time on 32 AllInOne
+    # cells; BENCHMARKS.md "control bounds"
+    max_boxes_per_cell: int = 250
     batch_boxes: int = 4096            # boxes per bounder call
     float_margin_deg: float = 0.0      # extra outward margin on top of the bounder's own
     seed: int = 0
@@ -380,7 +381,7 @@ def compute_control_bounds(system: ClosedLoopSystem, evaluate: Evaluator, cells:
         lo, hi, b_lo, b_hi, conv, n = block_bab(
             bounder, evaluate, blocks, s_hi, s_lo, options.tolerance_deg,
             options.max_boxes_per_cell, options.stuck_splits, options.batch_boxes, _split_dims,
-            _bisect, _MARGIN_REUSE * options.tolerance_deg)
+            _bisect, _MARGIN_REUSE * options.tolerance_deg, n_latent=system.contract.n_latent)
         m = options.float_margin_deg
         return ControlBounds(cells, lo - m, hi + m, b_lo, b_hi, conv, sound=True, boxes=n)
     hi, b_hi, conv_hi, n1 = _bab_max(+1.0, bounder, evaluate, boxes, s_hi, options)

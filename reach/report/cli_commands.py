@@ -63,7 +63,7 @@ def add_run_flags(run_parser: argparse.ArgumentParser) -> None:
     g.add_argument("--cb-max-boxes", dest="cb_max_boxes", type=int, default=None,
                    help="sound mode: branch-and-bound budget per cell and direction (a block "
                    "of n cells shares 2n x this for both directions); the bound stays sound, "
-                   "only wider (default 400)")
+                   "only wider (default 250)")
     g.add_argument("--cb-stuck-splits", dest="cb_stuck_splits", type=int, default=None,
                    help="sound mode: splits in a row that do not narrow a box's gap (by 10 %%) "
                    "before it is bisected along its widest dimension instead of the gradient's "
