@@ -76,3 +76,37 @@ def test_block_side_stays_out_of_the_options_at_one():
     assert options_to_dict(ControlBoundsOptions(block_side=2))["block_side"] == 2
     with pytest.raises(ValueError, match="block_side"):
         ControlBoundsOptions(block_side=0)
+
+
+def test_latent_grid_tiles_each_root_exactly():
+    """The first grid cuts only the latent dimensions, p^n_latent boxes per root that share
+    their edges exactly and end at the root's own bounds (so they cover it: the coverage
+    argument of block_bab starts from here)."""
+    from reach.algorithms.block_bab import _grid_side, latent_grid
+
+    rng = np.random.default_rng(0)
+    lo = rng.uniform(-1, 0, (3, 4))
+    roots = np.stack([lo, lo + rng.uniform(0.1, 1.7, (3, 4))], axis=-1)
+    side = np.array([1, 3, 16])
+    g_lo, g_hi, owner = latent_grid(roots, 2, side)
+    assert np.bincount(owner).tolist() == [1, 9, 256]
+    for b in range(3):
+        sel = owner == b
+        # state dimensions untouched, latent ones inside the root
+        assert np.all(g_lo[sel, 2:] == roots[b, 2:, 0]) and np.all(g_hi[sel, 2:] == roots[b, 2:, 1])
+        for d in (0, 1):
+            edges = np.unique(np.r_[g_lo[sel, d], g_hi[sel, d]])
+            assert edges[0] == roots[b, d, 0] and edges[-1] == roots[b, d, 1]
+            assert edges.size == side[b] + 1          # shared edges: no gaps, no slivers
+        vol = np.prod(g_hi[sel, :2] - g_lo[sel, :2], axis=1).sum()
+        assert vol == pytest.approx(np.prod(roots[b, :2, 1] - roots[b, :2, 0]), rel=1e-12)
+    # random points of a root all fall in some grid box of it
+    for b in range(3):
+        x = roots[b, :, 0] + rng.random((500, 4)) * (roots[b, :, 1] - roots[b, :, 0])
+        sel = owner == b
+        inside = np.all((x[:, None, :] >= g_lo[None, sel]) & (x[:, None, :] <= g_hi[None, sel]),
+                        axis=2)
+        assert inside.any(axis=1).all()
+    assert _grid_side(np.array([2000, 500, 8]), 2).tolist() == [16, 8, 1]
+    assert _grid_side(np.array([2000]), 0).tolist() == [1]
+    assert latent_grid(roots, 0, np.array([5, 5, 5]))[2].tolist() == [0, 1, 2]
