@@ -123,8 +123,9 @@ def run() -> str:
         f"\nSound control bounds, compiled engine against numpy on the same {n_eng} cells "
         f"(`reach run --hz 1 --cb-engine auto|numpy`, whole processes): {eng['auto']:.1f} s "
         f"against {eng['numpy']:.1f} s, **{eng['numpy'] / eng['auto']:.2f}x**. The compiled "
-        "path is also the better algorithm (one tree per 2x2 block, bounds handed from box to "
-        "half, a second output relaxation), so this ratio is engine and algorithm together. "
+        "path is also the better algorithm (one tree per 2x2 block from a latent grid, bounds "
+        "handed from box to half, a second output relaxation), so this ratio is engine and "
+        "algorithm together. "
         "A frequency run from scratch costs its 'computed' row; the other frequencies reuse "
         "the bounds.\n")
     return "\n".join(lines) + "\n"

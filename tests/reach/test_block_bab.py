@@ -93,7 +93,8 @@ def test_latent_grid_tiles_each_root_exactly():
     for b in range(3):
         sel = owner == b
         # state dimensions untouched, latent ones inside the root
-        assert np.all(g_lo[sel, 2:] == roots[b, 2:, 0]) and np.all(g_hi[sel, 2:] == roots[b, 2:, 1])
+        assert np.all(g_lo[sel, 2:] == roots[b, 2:, 0])
+        assert np.all(g_hi[sel, 2:] == roots[b, 2:, 1])
         for d in (0, 1):
             edges = np.unique(np.r_[g_lo[sel, d], g_hi[sel, d]])
             assert edges[0] == roots[b, d, 0] and edges[-1] == roots[b, d, 1]
