@@ -141,17 +141,9 @@ def make_blocks(multi_index: np.ndarray, cell_boxes: np.ndarray, side: int) -> B
 
     A block is formed only where all side^n_s of its cells are asked for (so its hull is the
     union of its cells); every other cell is a block of its own."""
-    n, n_s = multi_index.shape
-    full = side ** n_s
-    keys: dict[tuple, list[int]] = {}
-    for i, idx in enumerate(multi_index):
-        keys.setdefault(tuple(int(v) // side for v in idx), []).append(i)
-    groups: list[list[int]] = []
-    for members in keys.values():
-        if len(members) == full and side > 1:
-            groups.append(members)
-        else:
-            groups.extend([m] for m in members)
+    n = multi_index.shape[0]
+    whole, rest = _aligned_groups([tuple(int(v) for v in idx) for idx in multi_index], side)
+    groups = whole + [[m] for m in rest]
     width = max(len(g) for g in groups) if groups else 1
     table = np.full((len(groups), width), -1, dtype=int)
     for b, g in enumerate(groups):
@@ -169,14 +161,25 @@ def block_order(cells: list[int], grid, side: int) -> list[int]:
     that consecutive chunks of a multiple of side^n_s cells keep whole blocks together."""
     if side <= 1 or not cells:
         return list(cells)
-    groups: dict[tuple, list[int]] = {}
-    for k in cells:
-        groups.setdefault(tuple(v // side for v in grid.index_of(int(k))), []).append(int(k))
-    full = side ** len(grid.shape)
-    whole = [sorted(g) for key, g in sorted(groups.items()) if len(g) == full]
+    whole, rest = _aligned_groups([grid.index_of(int(k)) for k in cells], side)
     # complete blocks first, so a few stray cells cannot shift a block across a chunk edge
-    rest = sorted(k for g in groups.values() if len(g) != full for k in g)
-    return [k for g in whole for k in g] + rest
+    return [k for g in whole for k in sorted(int(cells[i]) for i in g)] + \
+        sorted(int(cells[i]) for i in rest)
+
+
+def _aligned_groups(indices: list[tuple], side: int) -> tuple[list[list[int]], list[int]]:
+    """Positions in ``indices`` (multi-indices) grouped by aligned block of ``side`` cells per
+    state: (the complete blocks, in block order, each in position order; the other positions,
+    in order). side 1 makes no blocks."""
+    if side <= 1 or not indices:
+        return [], list(range(len(indices)))
+    keys: dict[tuple, list[int]] = {}
+    for i, idx in enumerate(indices):
+        keys.setdefault(tuple(v // side for v in idx), []).append(i)
+    full = side ** len(indices[0])
+    whole = [g for _, g in sorted(keys.items()) if len(g) == full]
+    rest = sorted(i for g in keys.values() if len(g) != full for i in g)
+    return whole, rest
 
 
 def _overlap(lo: np.ndarray, hi: np.ndarray, cb: np.ndarray) -> tuple[np.ndarray, np.ndarray,
