@@ -137,12 +137,106 @@ def _parser() -> argparse.ArgumentParser:
                        epilog="example: reach summary runs/paper --json")
     m.add_argument("run", metavar="RUN", help="run folder")
     m.add_argument("--json", action="store_true", help="print JSON")
+    _add_certify_parser(sub)
     from reach.verify_pass import add_parser as add_verify_parser   # verified-U pass
     add_verify_parser(sub)
     from reach.refine_list import add_parser as add_refine_parser   # what to refine next
     add_refine_parser(sub)
     add_subcommands(sub)          # table, plot, report, bounds-check (issue 5)
     return ap
+
+
+_EPILOG_CERTIFY = """\
+examples:
+  reach certify runs/cert --grid 32x32 --workers 2          # the embedded default network
+  reach certify runs/paper-cert --network ../shared/taxinet/AllInOne.onnx --workers 2
+  reach certify runs/cert                                     # resume: finished work is kept
+  reach summary runs/cert                                     # certified P1/P2 first
+
+Stages (each resumable; a rerun redoes nothing): 1 the continuous-time analysis (sampled U,
+gamma grows with the escape rule), 2 sound control bounds per cell (RUN/bounds-1hz, also a
+complete 1 Hz baseline run), 3 U proven from the bounds over gamma, gamma grown towards the
+escape when the proven U's set leaves it, 4 the bounds that keep cells unresolved refined with a
+larger budget (RUN/bounds-refined) and those cells proven again, 5 the checker's re-bloat
+(onnxruntime-confirmed counterexamples, U grown until it holds) on the cells still unresolved.
+
+A cell is certified when U is proven over gamma x latents and the sound reach step with it stays
+in gamma; every other cell is unsafe, with its reason: unresolved, leaves_grid,
+left_gamma_with_proven_U, undecided, no_proof. An existing RUN must be a `reach run` folder
+of the same network and grid.
+"""
+
+
+def _add_certify_parser(sub: Any) -> None:
+    """Register ``certify``."""
+    from reach.certify import CertifyOptions
+
+    d = CertifyOptions()
+    c = sub.add_parser("certify", help="the certified analysis in one command (every cell "
+                       "proven or unsafe with its reason)",
+                       description="Chain the continuous-time analysis, sound cell bounds, U "
+                       "proven from them, refinement and the checker's re-bloat, so that every "
+                       "cell counted safe has a proven U and a sound reach step.",
+                       epilog=_EPILOG_CERTIFY, formatter_class=argparse.RawDescriptionHelpFormatter)
+    c.add_argument("run", metavar="RUN", help="run folder (made if missing; an existing `reach "
+                   "run` folder is continued)")
+    c.add_argument("--network", help="controller ONNX (default: the existing run's, else the "
+                   "embedded default network)")
+    c.add_argument("--grid", default=None,
+                   help="cells per state (default: the existing run's, else 128x128)")
+    c.add_argument("--system", default=None,
+                   help="registered system (default: the existing run's, else taxinet)")
+    c.add_argument("--workers", type=int, default=os.cpu_count() or 1,
+                   help="worker processes (default: all cores)")
+    c.add_argument("--gamma-retries", type=int, default=d.gamma_retries,
+                   help=f"gamma growths towards the escape with a proven U (default "
+                   f"{d.gamma_retries})")
+    c.add_argument("--max-boxes", type=int, default=None,
+                   help="branch-and-bound budget per cell and side of the first bounds run "
+                   "(default: that of `reach run --hz 1`)")
+    c.add_argument("--refine-max-boxes", type=int, default=d.refine_max_boxes,
+                   help=f"the same for the refined cells (default {d.refine_max_boxes})")
+    c.add_argument("--refine-margin", type=float, default=d.refine_margin_deg,
+                   help="deg by which a cell's bounds may exceed the values seen before it "
+                   f"is refined (default {d.refine_margin_deg})")
+    c.add_argument("--checker-timeout", type=float, default=d.checker_timeout_s,
+                   help=f"checker seconds per side of U (default {d.checker_timeout_s:g})")
+    c.add_argument("--no-checker", action="store_true", help="skip the checker stage")
+    c.add_argument("--no-progress", action="store_true", help="no progress bars")
+    c.add_argument("--json", action="store_true", help="print the stages and the summary as JSON")
+
+
+def _cmd_certify(args: argparse.Namespace) -> int:
+    from reach import pipeline
+    from reach.certify import CertifyOptions, CertifyRequest, certify, run_defaults
+
+    known = run_defaults(args.run)
+    grid_shape = _parse_grid(args.grid) if args.grid else tuple(known.get("grid", (128, 128)))
+    system = args.system or known.get("system", "taxinet")
+    pipeline.build_system(system, grid_shape)
+    network = args.network or known.get("network") or _default_network()
+    if args.workers < 1:
+        raise InputError(f"--workers must be >= 1, got {args.workers}", where="--workers",
+                         fix="e.g. --workers 2")
+    options = CertifyOptions(gamma_retries=args.gamma_retries, max_boxes=args.max_boxes,
+                             refine_max_boxes=args.refine_max_boxes,
+                             refine_margin_deg=args.refine_margin,
+                             checker_timeout_s=args.checker_timeout, checker=not args.no_checker)
+    req = CertifyRequest(run_dir=args.run, network_path=network,
+                         system=system, grid_shape=grid_shape, workers=args.workers,
+                         progress=not args.no_progress)
+    echo = (lambda s: None) if args.json else (lambda s: print(f"== {s}", flush=True))
+    stages = certify(req, options=options, echo=echo)
+    s = pipeline.summarize(args.run)
+    if args.json:
+        print(json.dumps({"stages": [vars(st) for st in stages], "summary": s}, indent=1))
+        return 0
+    for st in stages:
+        detail = ", ".join(f"{n} {k}" for k, n in st.detail.items() if n)
+        print(f"-- {st.name}: {st.computed} computed, {st.skipped} kept, {st.seconds:.0f} s"
+              + (f" ({detail})" if detail else ""))
+    _print_summary(s)
+    return 0
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
@@ -210,24 +304,34 @@ def _cmd_summary(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(s, indent=1))
         return 0
+    _print_summary(s)
+    return 0
+
+
+def _print_summary(s: dict) -> None:
+    """``reach summary``'s text: the certified figures first when the run has proofs."""
     p1, p2 = s["p1"], s["p2"]
     print(f"run {s['run']}: {s['system']} on {'x'.join(map(str, s['grid']))}, "
           f"{s['cells_done']}/{s['cells_total']} cells done "
           f"({s['unresolved']} unresolved, {s['leaves_grid']} leave the grid"
           + (f", {s['cells_stale']} stale" if s["cells_stale"] else "") + ")")
     note = "" if p1["complete"] else "  (incomplete run: missing cells count as unsafe)"
-    print(f"P1: {p1['safe_cells']} safe cells = {p1['safe_percent']:.2f} % "
+    if s.get("certified"):
+        from reach.certified import format_certified
+        print("\n".join(format_certified(s["certified"], p1["safe_percent"])))
+    label = "P1 (sampled U, unsound)" if s.get("certified") else "P1"
+    print(f"{label}: {p1['safe_cells']} safe cells = {p1['safe_percent']:.2f} % "
           f"(paper: {p1['paper_safe_percent']:.0f} %){note}")
     conv = (f"converged at step {p2['converged_step']}" if p2["converged"]
             else f"not converged within {p2['steps']} steps")
     unsafe = (f"; reaches an unsafe cell at step {p2['first_unsafe_step']}"
               if p2["reaches_unsafe"] else "; never reaches an unsafe cell")
-    print(f"P2: from {p2['initial_box']}: {conv}{unsafe}{note}")
+    print(f"{'P2 (sampled U, unsound)' if s.get('certified') else 'P2'}: from "
+          f"{p2['initial_box']}: {conv}{unsafe}{note}")
     print(f"    cells per step: {p2['cells_per_step']}")
     if s.get("verified"):                          # P1/P2 on the verified-U graph
         from reach.verify_pass import format_verified
         print("\n".join(format_verified(s["verified"])))
-    return 0
 
 
 def _cmd_verify(args: argparse.Namespace) -> int:
@@ -247,6 +351,7 @@ def main(argv: list[str] | None = None) -> int:
     from reach.report.cli_commands import COMMANDS as _BASELINE  # table, plot, report, ...
     try:
         return {"run": _cmd_run, "show": _cmd_show, "summary": _cmd_summary,
+                "certify": _cmd_certify,
                 "verify": _cmd_verify, "refine-list": _cmd_refine_list,
                 **_BASELINE}[args.command](args)
     except InputError as exc:

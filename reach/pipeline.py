@@ -208,6 +208,12 @@ def summarize(run_dir: str, graph_options: GraphOptions | None = None) -> dict:
     grid = system.grid
     from reach.verify_pass import verified_summary   # P1/P2 on the verified-U graph, if any
     verified = verified_summary(run_dir, graph_options)
+    certified = None
+    if verified is not None:
+        from reach.certified import certified_summary
+        certified = certified_summary(models, grid.n_cells, graph_options,
+                                      initial_cells(grid, graph_options),
+                                      (meta.get("certify") or {}).get("proofs"))
     graph = CellGraph.from_models(grid, models)
     p1 = safe_region(graph)
     p2 = forward_reach(graph, initial_cells(grid, graph_options), graph_options)
@@ -228,4 +234,5 @@ def summarize(run_dir: str, graph_options: GraphOptions | None = None) -> dict:
                "converged": p2.converged, "converged_step": p2.converged_step,
                "reaches_unsafe": p2.reaches_unsafe, "first_unsafe_step": p2.first_unsafe_step},
         "verified": verified,
+        "certified": certified,
     }

@@ -24,7 +24,7 @@ import numpy as np
 from reach.errors import InputError
 from reach.store import RunStore
 
-__all__ = ["add_parser", "cmd_refine_list", "seen_ranges"]
+__all__ = ["add_parser", "cmd_refine_list", "cells_to_refine", "seen_ranges"]
 
 
 def seen_ranges(runs: list[str]) -> dict[int, tuple[float, float]]:
@@ -68,21 +68,26 @@ def add_parser(sub: Any) -> None:
     p.add_argument("--json", action="store_true", help="print counts and the list as JSON")
 
 
-def cmd_refine_list(args: argparse.Namespace) -> int:
-    """Run ``refine-list``; 0 on success."""
+def cells_to_refine(run_dir: str, bounds_runs: list[str],
+                    margin: float) -> tuple[list[int], dict]:
+    """(cells whose bounds to refine, counts) for RUN's cell-bounds ``verified_unresolved`` cells.
+
+    Over the region each such cell's pass last tried (``verified_gamma``), the cells whose sound
+    bounds (``bounds_runs`` intersected) lie more than ``margin`` deg beyond the values the
+    network was seen to take there, plus cells without bounds."""
     from reach.algorithms.bounded_u import loose_cells
     from reach.pipeline import build_system
     from reach.verify_from_bounds import merge_sound_bounds
 
-    if not (np.isfinite(args.margin) and args.margin >= 0):
-        raise InputError(f"--margin must be a number >= 0, got {args.margin}", where="--margin",
+    if not (np.isfinite(margin) and margin >= 0):
+        raise InputError(f"--margin must be a number >= 0, got {margin}", where="--margin",
                          fix="e.g. --margin 0.1")
-    with RunStore.open(args.run) as st:
+    with RunStore.open(run_dir) as st:
         meta = st.meta()
         models = list(st.cells(meta.get("options_hash")))
     system = build_system(meta["system"], tuple(meta["grid"]))
-    bounds, _ = merge_sound_bounds(args.u_from_bounds, meta)
-    seen = seen_ranges(args.u_from_bounds)
+    bounds, _ = merge_sound_bounds(bounds_runs, meta)
+    seen = seen_ranges(bounds_runs)
     unresolved = [m for m in models if m.get("verified_status") == "verified_unresolved"
                   and m.get("verified_method") == "cell-bounds"]
     no_region = sum("verified_gamma" not in m for m in unresolved)
@@ -91,8 +96,16 @@ def cmd_refine_list(args: argparse.Namespace) -> int:
         if "verified_gamma" in m:
             need |= set(loose_cells(system, np.asarray(m["verified_gamma"]),
                                     np.asarray(m["slope"]), float(m["intercept"]), bounds, seen,
-                                    args.margin))
+                                    margin))
     cells = sorted(need)
+    return cells, {"unresolved": len(unresolved), "without_region": no_region,
+                   "cells": len(cells), "margin_deg": margin}
+
+
+def cmd_refine_list(args: argparse.Namespace) -> int:
+    """Run ``refine-list``; 0 on success."""
+    cells, summary = cells_to_refine(args.run, args.u_from_bounds, args.margin)
+    no_region = summary["without_region"]
     text = ",".join(str(k) for k in cells)
     if args.out:
         d = os.path.dirname(os.path.abspath(args.out))
@@ -100,8 +113,6 @@ def cmd_refine_list(args: argparse.Namespace) -> int:
         with os.fdopen(fd, "w") as f:
             f.write(text + "\n")
         os.replace(tmp, args.out)
-    summary = {"unresolved": len(unresolved), "without_region": no_region,
-               "cells": len(cells), "margin_deg": args.margin}
     if args.json:
         print(json.dumps({**summary, "list": cells}, indent=1))
     else:
@@ -109,7 +120,7 @@ def cmd_refine_list(args: argparse.Namespace) -> int:
             print(text)
         note = (f" ({no_region} have no stored region: verify them again with this version)"
                 if no_region else "")
-        print(f"{len(cells)} cells to refine for {len(unresolved)} unresolved cells{note}"
+        print(f"{len(cells)} cells to refine for {summary['unresolved']} unresolved cells{note}"
               + (f" -> {args.out}" if args.out else ""), flush=True,
               file=sys.stderr)
     return 0

@@ -1,0 +1,88 @@
+"""What a run has *proven*: each cell's certified status, its reason if not, its proof, P1/P2.
+
+A cell is ``certified`` when its verified fields (``reach verify`` / ``reach certify``) say
+``verified`` and its sound sets stay inside the grid: U is proven over γ × latents and the sound
+reach step with that U stays in γ, so its ``verified_successors`` are sound edges. Every other
+cell is unsafe, with the first reason that applies:
+
+``unresolved``                 the analysis never fitted γ (its sampled sets kept leaving it)
+``leaves_grid``                a sound set (sampled U, or proven U) leaves the grid
+``left_gamma_with_proven_U``   U is proven, but the reach set with it leaves every γ tried
+``undecided``                  no proof either way (no bounds, or the checker timed out)
+``no_proof``                   no verified fields yet (the certify stages have not reached it)
+
+The certified graph is the verified graph (``reach.verify_pass.verified_graph``): it uses only
+verified successors and counts every cell that is not certified as unsafe, so its P1 is sound.
+"""
+from __future__ import annotations
+
+from collections import Counter
+
+__all__ = ["REASONS", "cell_certificate", "certified_summary", "format_certified"]
+
+REASONS = ("unresolved", "leaves_grid", "left_gamma_with_proven_U", "undecided", "no_proof")
+
+
+def cell_certificate(model: dict, proofs: dict[str, str] | None = None) -> tuple[str, str | None]:
+    """(``certified`` or the reason it is not, the proof that certifies it or None).
+
+    ``proofs`` maps a pass hash to the name of the stage that wrote it (``reach certify`` keeps
+    that map in the run's metadata), so the proof names the bounds run or the checker."""
+    vs = model.get("verified_status")
+    if vs is None:
+        if model.get("status") != "ok":
+            return "unresolved", None
+        return ("leaves_grid", None) if model.get("leaves_grid") else ("no_proof", None)
+    if vs == "not_checked":
+        return ("unresolved", None) if model.get("status") != "ok" else ("leaves_grid", None)
+    if vs == "undecided":
+        return "undecided", None
+    if vs == "verified_unresolved":
+        return "left_gamma_with_proven_U", None
+    if model.get("verified_leaves_grid"):
+        return "leaves_grid", None
+    stage = (proofs or {}).get(str(model.get("verified_hash")))
+    method = str(model.get("verified_method") or "checker")
+    return "certified", stage or method
+
+
+def certified_summary(models: list[dict], n_cells: int, graph_options,
+                      initial: list[int], proofs: dict[str, str] | None = None) -> dict:
+    """Certified P1/P2 of a run's cell models and the per-reason counts of the other cells."""
+    from reach.algorithms.graph import forward_reach, safe_region
+    from reach.verify_pass import verified_graph
+
+    certs = [cell_certificate(m, proofs) for m in models]
+    status = Counter(c[0] for c in certs)
+    status["no_proof"] += n_cells - len(models)        # cells the analysis has not computed
+    by_proof = Counter(c[1] for c in certs if c[0] == "certified")
+    graph = verified_graph(n_cells, [m for m in models if m.get("verified_status") is not None])
+    p1 = safe_region(graph)
+    p2 = forward_reach(graph, initial, graph_options)
+    return {
+        "certified_cells": status["certified"],
+        "not_certified": {r: status[r] for r in REASONS},
+        "proofs": dict(sorted(by_proof.items())),
+        "p1": {"safe_cells": p1.safe, "safe_percent": p1.percent,
+               "complete": status["no_proof"] == 0},
+        "p2": {"converged": p2.converged, "converged_step": p2.converged_step,
+               "reaches_unsafe": p2.reaches_unsafe, "first_unsafe_step": p2.first_unsafe_step,
+               "cells_per_step": p2.cells_per_step},
+    }
+
+
+def format_certified(c: dict, sampled_p1_percent: float) -> list[str]:
+    """The lines ``reach summary`` leads with."""
+    p1, p2 = c["p1"], c["p2"]
+    why = ", ".join(f"{n} {r}" for r, n in c["not_certified"].items() if n)
+    proofs = ", ".join(f"{n} by {p}" for p, n in c["proofs"].items())
+    conv = (f"converged at step {p2['converged_step']}" if p2["converged"]
+            else f"not converged within {len(p2['cells_per_step']) - 1} steps")
+    unsafe = (f"; reaches an unsafe cell at step {p2['first_unsafe_step']}"
+              if p2["reaches_unsafe"] else "; never reaches an unsafe cell")
+    note = "" if p1["complete"] else "  (cells without a proof count as unsafe)"
+    return [f"P1 certified: {p1['safe_cells']} safe cells = {p1['safe_percent']:.2f} %"
+            f"   (sampled U, unsound: {sampled_p1_percent:.2f} %){note}",
+            f"P2 certified: {conv}{unsafe}",
+            f"certified cells: {c['certified_cells']}" + (f" ({proofs})" if proofs else "")
+            + (f"; not certified: {why}" if why else "")]

@@ -1,0 +1,331 @@
+"""`reach certify RUN`: the certified analysis, every stage chained, resumable and idempotent.
+
+A cell is **certified** when it has a *proven* U over its region γ (φ(x) − a·s − b ∈ U for every
+x in γ × latents), a sound reach step of the abstract loop with that U whose every time-interval
+set stays inside γ, and sound successors. The stages, each one a resumable driver that skips what
+its store already holds with the same options:
+
+1. ``analysis``   the ∞ Hz pipeline (``reach run``): γ, the fit a·s + b, a *sampled* U, the
+                  reach step and successors. γ grows with the ``escape`` rule by default.
+2. ``bounds``     sound per-cell control bounds over cell × latents (``reach run --hz 1
+                  --control-bounds sound``) into ``RUN/bounds-1hz``: a complete 1 Hz baseline
+                  run as a by-product (its row goes into the report).
+3. ``u-from-bounds``  each cell's U proven from those bounds (``reach verify --u-from-bounds``),
+                  γ growing towards the escape when the proven U's set leaves it.
+4. ``refine``     the cells whose loose bounds keep cells unresolved (what ``reach refine-list``
+                  picks) get bounds with a larger budget (``RUN/bounds-refined``); the unresolved
+                  cells are proven again from the per-cell intersection of both bounds runs.
+5. ``checker``    the cells still unresolved or undecided go to the checker's re-bloat (every
+                  counterexample confirmed by onnxruntime, U grown until both sides hold).
+
+Why the end result is sound: every stage after the first only writes a cell's ``verified_*``
+fields from a proof (interval arithmetic over sound bounds, or an ``unsat`` of the checker), a
+cell without such fields counts as unsafe, and the certified graph (:mod:`reach.certified`) uses
+only verified successors. Stages 3-5 each keep the cells a later stage decided (their pass hashes
+are passed on as ``keep_hashes``), so a rerun redoes nothing and undoes nothing.
+
+Front-end-side module: it calls the drivers and touches the stores; the per-cell work is theirs.
+"""
+from __future__ import annotations
+
+import os
+import time
+from dataclasses import dataclass, field
+from typing import Callable
+
+from reach.errors import InputError
+
+__all__ = ["CertifyRequest", "CertifyOptions", "StageReport", "certify", "run_defaults",
+           "BOUNDS_DIR",
+           "REFINED_DIR"]
+
+BOUNDS_DIR = "bounds-1hz"          # the stage-2 bounds run, inside RUN
+REFINED_DIR = "bounds-refined"     # the stage-4 refined bounds run, inside RUN
+
+
+@dataclass(frozen=True)
+class CertifyOptions:
+    """The certify chain's own knobs (each stage's method options keep their defaults)."""
+
+    gamma_retries: int = 8               # γ growths towards the escape with a proven U
+    refine_margin_deg: float = 0.1       # bounds this far beyond the seen values are loose
+    refine_max_boxes: int = 2000         # branch-and-bound budget per cell and side, stage 4
+    max_boxes: int | None = None         # stage 2 budget (None: the bounds' default)
+    checker_timeout_s: float = 20.0      # per side of U, stage 5
+    checker: bool = True                 # run stage 5 at all
+
+    def __post_init__(self) -> None:
+        checks = (("gamma_retries", isinstance(self.gamma_retries, int)
+                   and 0 <= self.gamma_retries <= 50, "an integer in [0, 50]"),
+                  ("refine_margin_deg", self.refine_margin_deg >= 0, ">= 0"),
+                  ("refine_max_boxes", isinstance(self.refine_max_boxes, int)
+                   and self.refine_max_boxes >= 1, "an integer >= 1"),
+                  ("max_boxes", self.max_boxes is None or (isinstance(self.max_boxes, int)
+                                                           and self.max_boxes >= 1),
+                   "an integer >= 1"),
+                  ("checker_timeout_s", self.checker_timeout_s > 0, "> 0"))
+        for name, ok, rule in checks:
+            if not ok:
+                raise InputError(f"{name} must be {rule}, got {getattr(self, name)!r}",
+                                 where="--" + name.replace("_", "-"), fix=f"give {rule}")
+
+
+@dataclass(frozen=True)
+class CertifyRequest:
+    """Which network, system, grid and folder; how many workers."""
+
+    run_dir: str
+    network_path: str
+    system: str = "taxinet"
+    grid_shape: tuple[int, ...] = (128, 128)
+    workers: int = 1
+    progress: bool = True
+
+
+@dataclass
+class StageReport:
+    """One stage: what it computed and skipped, its seconds."""
+
+    name: str
+    computed: int
+    skipped: int
+    seconds: float
+    detail: dict = field(default_factory=dict)
+
+
+Echo = Callable[[str], None]
+
+
+def certify(req: CertifyRequest, pipeline_options=None, reach_options=None,
+            options: CertifyOptions | None = None,
+            echo: Echo = lambda s: None) -> list[StageReport]:
+    """Run (or resume) every stage of the certified analysis into ``req.run_dir``."""
+    from reach import pipeline
+    from reach.algorithms.reachability import ReachOptions
+    from reach.options import GammaGrowth, PipelineOptions
+
+    options = options or CertifyOptions()
+    pipeline_options = pipeline_options or PipelineOptions(gamma_growth=GammaGrowth.ESCAPE)
+    reach_options = reach_options or ReachOptions()
+    _check_existing_run(req)
+    reports: list[StageReport] = []
+
+    echo("1/5 the ∞ Hz analysis (sampled U)")
+    t0 = time.perf_counter()
+    rep = pipeline.run(pipeline.RunRequest(
+        network_path=req.network_path, run_dir=req.run_dir, workers=req.workers,
+        system=req.system, grid_shape=tuple(req.grid_shape)), pipeline_options, reach_options,
+        progress=req.progress)
+    reports.append(StageReport("analysis", rep.computed, rep.skipped,
+                               time.perf_counter() - t0))
+
+    bounds = os.path.join(req.run_dir, BOUNDS_DIR)
+    echo("2/5 sound control bounds per cell (a 1 Hz baseline run)")
+    reports.append(_bounds_stage("bounds", req, bounds, None, reach_options, options.max_boxes))
+
+    refined = os.path.join(req.run_dir, REFINED_DIR)
+    have_refined = os.path.exists(os.path.join(refined, "reach.sqlite"))
+    keep = _later_hashes(req, options, [bounds, refined] if have_refined else None)
+    echo("3/5 U proven from the bounds")
+    reports.append(_from_bounds_stage("u-from-bounds", req, [bounds], None, options, keep))
+
+    echo("4/5 refine the bounds that keep cells unresolved, prove those cells again")
+    reports.extend(_refine_stage(req, bounds, refined, reach_options, options))
+
+    if options.checker:
+        echo("5/5 checker re-bloat on the cells still unresolved")
+        reports.append(_checker_stage(req, options))
+    _record_proofs(req, options, bounds, refined)
+    return reports
+
+
+# -- stages -----------------------------------------------------------------------------------
+def _bounds_stage(name: str, req: CertifyRequest, run_dir: str, cells: list[int] | None,
+                  reach_options, max_boxes: int | None) -> StageReport:
+    """Sound 1 Hz control bounds of ``cells`` (None: all) into ``run_dir``."""
+    from reach import pipeline
+    from reach.algorithms.control_bounds import ControlBoundsOptions
+    from reach.algorithms.fixed_frequency import FixedFrequencyOptions
+    from reach.fixed_pipeline import run_fixed
+
+    cb = ControlBoundsOptions() if max_boxes is None else \
+        ControlBoundsOptions(max_boxes_per_cell=max_boxes)
+    t0 = time.perf_counter()
+    rep = run_fixed(pipeline.RunRequest(
+        network_path=req.network_path, run_dir=run_dir, cells=cells, workers=req.workers,
+        system=req.system, grid_shape=tuple(req.grid_shape)), FixedFrequencyOptions(hz=1.0), cb,
+        reach_options, progress=req.progress)
+    return StageReport(name, rep.computed, rep.skipped, time.perf_counter() - t0)
+
+
+def _bounded_u_options(options: CertifyOptions):
+    from reach.algorithms.bounded_u import BoundedUOptions
+
+    return BoundedUOptions(gamma_retries=options.gamma_retries)
+
+
+def _from_bounds_stage(name: str, req: CertifyRequest, bounds_runs: list[str],
+                       cells: list[int] | None, options: CertifyOptions,
+                       keep: frozenset[str]) -> StageReport:
+    """U proven from ``bounds_runs`` for ``cells`` (None: all), keeping later stages' cells."""
+    from reach.verify_from_bounds import verify_run_from_bounds
+
+    rep = verify_run_from_bounds(req.run_dir, bounds_runs, cells, _bounded_u_options(options),
+                                 req.workers, progress=req.progress, keep_hashes=keep)
+    return StageReport(name, rep.computed, rep.skipped, rep.seconds, dict(rep.counts))
+
+
+def _refine_stage(req: CertifyRequest, bounds: str, refined: str, reach_options,
+                  options: CertifyOptions) -> list[StageReport]:
+    """Refine the loose bounds of the unresolved cells' regions and prove those cells again.
+
+    The refined cells are chosen from the stage-3 result (the cells whose own bounds lie more
+    than the margin beyond the network values seen there); on a rerun the choice is remade from
+    the same stored results, so the refined run only gains cells it lacks."""
+    from reach.refine_list import cells_to_refine
+
+    unresolved = _cells_with(req.run_dir, "cell-bounds", ("verified_unresolved", "undecided"))
+    runs = [bounds] + ([refined] if os.path.exists(os.path.join(refined, "reach.sqlite"))
+                       else [])
+    need, _ = cells_to_refine(req.run_dir, runs, options.refine_margin_deg)
+    if not unresolved and not need:
+        return [StageReport("refine", 0, 0, 0.0, {"unresolved": 0})]
+    out = []
+    if need:
+        out.append(_bounds_stage("refine-bounds", req, refined, need, reach_options,
+                                 options.refine_max_boxes))
+    if os.path.exists(os.path.join(refined, "reach.sqlite")):
+        keep = _later_hashes(req, options, None)
+        cells = sorted(set(unresolved) | set(_cells_proven_with(req, options,
+                                                                [bounds, refined])))
+        out.append(_from_bounds_stage("refine-u", req, [bounds, refined], cells, options, keep))
+    return out
+
+
+def _checker_stage(req: CertifyRequest, options: CertifyOptions) -> StageReport:
+    """The checker's re-bloat on the cells the bounds left unresolved or undecided."""
+    from reach.verify_pass import verify_run
+
+    vo, po = _checker_options(options)
+    cells = _cells_with(req.run_dir, "cell-bounds", ("verified_unresolved", "undecided"))
+    cells += _cells_with(req.run_dir, "checker", None)     # done on an earlier call: skipped
+    rep = verify_run(req.run_dir, sorted(set(cells)), vo, po, req.workers,
+                     progress=req.progress)
+    return StageReport("checker", rep.computed, rep.skipped, rep.seconds, dict(rep.counts))
+
+
+# -- helpers ----------------------------------------------------------------------------------
+def _checker_options(options: CertifyOptions):
+    from checker.options import VerifyOptions
+    from reach.algorithms.verified_step import VerifyPassOptions
+
+    return VerifyOptions(timeout_s=options.checker_timeout_s), VerifyPassOptions()
+
+
+def _later_hashes(req: CertifyRequest, options: CertifyOptions,
+                  refined_runs: list[str] | None) -> frozenset[str]:
+    """Pass hashes of the stages after stage 3 (their cells are kept by an earlier stage)."""
+    from reach.store import RunStore
+    from reach.verify_from_bounds import bounds_pass_hash, merge_sound_bounds
+    from reach.verify_pass import pass_hash
+
+    with RunStore.open(req.run_dir) as store:
+        meta = store.meta()
+    hashes = set()
+    if options.checker:
+        vo, po = _checker_options(options)
+        hashes.add(pass_hash(meta, vo, po))
+    if refined_runs:
+        _, merged = merge_sound_bounds(refined_runs, meta)
+        hashes.add(bounds_pass_hash(meta, merged, _bounded_u_options(options)))
+    return frozenset(hashes)
+
+
+def _record_proofs(req: CertifyRequest, options: CertifyOptions, bounds: str,
+                   refined: str) -> None:
+    """Keep in the run's metadata which pass hash is which proof (``reach.certified`` reads it)."""
+    from reach.store import RunStore
+    from reach.verify_from_bounds import bounds_pass_hash, merge_sound_bounds
+    from reach.verify_pass import pass_hash
+
+    with RunStore.open(req.run_dir) as store:
+        meta = store.meta()
+        bo = _bounded_u_options(options)
+        proofs = {bounds_pass_hash(meta, merge_sound_bounds([bounds], meta)[1], bo):
+                  "cell bounds"}
+        if os.path.exists(os.path.join(refined, "reach.sqlite")):
+            merged = merge_sound_bounds([bounds, refined], meta)[1]
+            proofs[bounds_pass_hash(meta, merged, bo)] = "refined cell bounds"
+        if options.checker:
+            proofs[pass_hash(meta, *_checker_options(options))] = "checker"
+        store.set_meta({"certify": {"proofs": proofs, "bounds_run": BOUNDS_DIR,
+                                    "refined_run": REFINED_DIR}})
+
+
+def _cells_proven_with(req: CertifyRequest, options: CertifyOptions,
+                       runs: list[str]) -> list[int]:
+    """Cells already carrying the refine pass's fields (so a rerun counts them as done)."""
+    from reach.store import RunStore
+    from reach.verify_from_bounds import bounds_pass_hash, merge_sound_bounds
+
+    with RunStore.open(req.run_dir) as store:
+        meta = store.meta()
+        _, merged = merge_sound_bounds(runs, meta)
+        digest = bounds_pass_hash(meta, merged, _bounded_u_options(options))
+        return [_cell_index(m) for m in store.cells(meta["options_hash"])
+                if m.get("verified_hash") == digest]
+
+
+def _cells_with(run_dir: str, method: str, statuses: tuple[str, ...] | None) -> list[int]:
+    """Cells whose verified fields came from ``method`` (and have one of ``statuses``)."""
+    from reach.store import RunStore
+
+    with RunStore.open(run_dir) as store:
+        meta = store.meta()
+        return [_cell_index(m) for m in store.cells(meta["options_hash"])
+                if m.get("verified_method") == method
+                and (statuses is None or m.get("verified_status") in statuses)]
+
+
+def _cell_index(model: dict) -> int:
+    return int(model["id"].split("_")[1])
+
+
+def run_defaults(run_dir: str) -> dict:
+    """The network, system and grid an existing ∞ Hz run folder was made with ({} if none)."""
+    from reach.store import STORE_FILE, RunStore
+
+    if not os.path.isfile(os.path.join(run_dir, STORE_FILE)):
+        return {}
+    with RunStore.open(run_dir) as store:
+        meta = store.meta()
+    out = {k: meta[k] for k in ("system", "grid") if k in meta}
+    if meta.get("network") and os.path.isfile(meta["network"]):
+        out["network"] = meta["network"]
+    return out
+
+
+def _check_existing_run(req: CertifyRequest) -> None:
+    """An existing run folder must be an ∞ Hz run of this network and grid."""
+    from reach.pipeline import _sha256
+    from reach.store import STORE_FILE, RunStore
+
+    if os.path.exists(req.run_dir) and not os.path.isdir(req.run_dir):
+        raise InputError("is a file, not a run folder", file=req.run_dir,
+                         fix="give a folder (it is made if missing)")
+    if not os.path.exists(os.path.join(req.run_dir, STORE_FILE)):
+        return
+    with RunStore.open(req.run_dir) as store:
+        meta = store.meta()
+    if meta.get("method") == "fixed-frequency":
+        raise InputError("this folder holds a fixed-frequency run", file=req.run_dir,
+                         fix="give an empty folder or an ∞ Hz `reach run` folder")
+    sha = meta.get("network_sha256")
+    if sha and sha != _sha256(req.network_path):
+        raise InputError(f"this run was made with another network ({meta.get('network')})",
+                         file=req.run_dir, fix="pass that --network, or use another folder")
+    if "grid" in meta and list(meta["grid"]) != list(req.grid_shape):
+        raise InputError(f"this run has grid {'x'.join(map(str, meta['grid']))}, not "
+                         f"{'x'.join(map(str, req.grid_shape))}", file=req.run_dir,
+                         fix=f"pass --grid {'x'.join(map(str, meta['grid']))}, or use another "
+                         "folder")

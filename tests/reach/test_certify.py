@@ -1,0 +1,167 @@
+"""`reach certify`: every cell certified or unsafe with its reason; sound; resumable; idempotent.
+
+The small ReLU controller of ``test_verify_pass`` on an 8 x 8 TaxiNet grid (cells 2.5 m x 7.5 deg,
+so the regions are large and every stage has work). The soundness tests try to break the
+certified cells: dense and adversarial samples of γ × latents against the proven U (and a planted
+U shrunk by 1 % of its width must be caught), and simulations of the *network* loop with the
+latents chosen adversarially at every step, which must stay in the proven region and end in the
+cell's certified successors.
+"""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from reach.algorithms.reachability import ReachOptions
+from reach.certified import REASONS, cell_certificate
+from reach.certify import BOUNDS_DIR, CertifyOptions, CertifyRequest, certify
+from reach.cli import main
+from reach.options import GammaGrowth, PipelineOptions
+from reach.pipeline import build_system, load_controller, summarize
+from reach.store import RunStore
+from tests.reach.test_verify_pass import _controller, _rk4
+
+GRID = (8, 8)
+FAST = PipelineOptions(n_sims=40, n_regression=2000, gamma_growth=GammaGrowth.ESCAPE)
+OPTIONS = CertifyOptions(checker_timeout_s=10.0, refine_max_boxes=400)
+
+
+@pytest.fixture(scope="module")
+def certified_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[str, list]:
+    d = tmp_path_factory.mktemp("certify")
+    net = _controller(d / "tiny.onnx")
+    req = CertifyRequest(run_dir=str(d / "run"), network_path=str(net), grid_shape=GRID,
+                         progress=False)
+    stages = certify(req, FAST, ReachOptions(), OPTIONS)
+    return req.run_dir, stages
+
+
+def _models(run_dir: str) -> dict[int, dict]:
+    with RunStore.open(run_dir) as st:
+        meta = st.meta()
+        return {int(m["id"].split("_")[1]): m for m in st.cells(meta["options_hash"])}
+
+
+def test_every_cell_is_certified_or_has_a_reason(certified_run):
+    run_dir, stages = certified_run
+    assert [s.name for s in stages][:3] == ["analysis", "bounds", "u-from-bounds"]
+    models = _models(run_dir)
+    assert len(models) == GRID[0] * GRID[1]
+    certs = [cell_certificate(m) for m in models.values()]
+    assert all(c[0] == "certified" or c[0] in REASONS for c in certs)
+    assert not any(c[0] == "no_proof" for c in certs)        # every stage reached every cell
+    assert sum(c[0] == "certified" for c in certs) > 0
+    s = summarize(run_dir)["certified"]
+    assert s["certified_cells"] == sum(c[0] == "certified" for c in certs)
+    assert s["p1"]["complete"]
+    assert sum(s["not_certified"].values()) + s["certified_cells"] == len(models)
+    # the bounds stage is a complete 1 Hz baseline run beside it
+    with RunStore.open(str(Path(run_dir) / BOUNDS_DIR)) as st:
+        assert st.meta()["hz"] == 1.0 and st.n_cells() == len(models)
+
+
+def test_rerun_computes_nothing_and_changes_nothing(certified_run):
+    run_dir, _ = certified_run
+    before = _models(run_dir)
+    with RunStore.open(run_dir) as st:
+        net = st.meta()["network"]
+    again = certify(CertifyRequest(run_dir=run_dir, network_path=net, grid_shape=GRID,
+                                   progress=False), FAST, ReachOptions(), OPTIONS)
+    assert all(s.computed == 0 for s in again), [(s.name, s.computed) for s in again]
+    assert _models(run_dir) == before
+
+
+def _certified(run_dir: str):
+    with RunStore.open(run_dir) as st:
+        meta = st.meta()
+    system = build_system(meta["system"], tuple(meta["grid"]))
+    net = load_controller(meta["network"], system)
+    cells = {k: m for k, m in _models(run_dir).items() if cell_certificate(m)[0] == "certified"}
+    return system, net, cells
+
+
+def _residuals(system, net, m: dict, rng, n: int) -> np.ndarray:
+    """Network minus the linear model at n samples of γ × latents plus all corners."""
+    c = system.contract
+    region = np.asarray(m.get("verified_gamma") or m["gamma"], dtype=float)
+    region = np.stack([np.maximum(region[:, 0], system.grid.low),
+                       np.minimum(region[:, 1], system.grid.high)], axis=1)
+    s = region[:, 0] + rng.random((n, 2)) * (region[:, 1] - region[:, 0])
+    z = rng.uniform(c.latent_low, c.latent_high, size=(n, c.n_latent))
+    corners = (np.arange(16)[:, None] >> np.arange(4)[None]) & 1
+    full = np.concatenate([np.stack([c.latent_low, c.latent_high], 1), region])
+    xc = np.where(corners == 1, full[:, 1], full[:, 0])
+    s, z = np.concatenate([s, xc[:, 2:]]), np.concatenate([z, xc[:, :2]])
+    phi = net.evaluate(c.network_input(s, z))[:, 0]
+    return phi - (s @ np.asarray(m["slope"]) + m["intercept"])
+
+
+def test_proven_u_contains_dense_residuals_and_a_shrunk_u_is_caught(certified_run):
+    run_dir, _ = certified_run
+    system, net, cells = _certified(run_dir)
+    rng = np.random.default_rng(0)
+    caught = 0
+    for m in cells.values():
+        res = _residuals(system, net, m, rng, 20_000)
+        lo, hi = m["verified_U"]
+        assert lo <= res.min() and res.max() <= hi, (m["id"], m["verified_U"], res.min(),
+                                                     res.max())
+        # planted bug: the proven U moved inwards to 1 % of its width inside the residuals seen
+        w = hi - lo
+        bad = (res.min() + 0.01 * w, res.max() - 0.01 * w)
+        caught += bool(res.min() < bad[0] or res.max() > bad[1])
+    assert caught == len(cells)
+
+
+def test_network_loop_with_adversarial_latents_ends_in_certified_successors(certified_run):
+    """From random starts in certified cells, the ONNX loop with the latents at the corner that
+    pushes φ hardest up (half the runs) or down (the other half) at every step stays in the
+    proven region and ends in one of the cell's verified successors."""
+    run_dir, _ = certified_run
+    system, net, cells = _certified(run_dir)
+    c = system.contract
+    corners = np.array([[a, b] for a in c.latent_low[:1] + c.latent_high[:1]
+                        for b in c.latent_low[1:] + c.latent_high[1:]])
+    rng = np.random.default_rng(1)
+    n, steps = 64, 100
+    sign = np.where(np.arange(n) % 2 == 0, 1.0, -1.0)
+
+    def control(s: np.ndarray) -> np.ndarray:
+        vals = np.stack([net.evaluate(c.network_input(s, np.repeat(z[None], len(s), 0)))[:, 0]
+                         for z in corners], axis=1)
+        return np.where(sign > 0, vals.max(axis=1), vals.min(axis=1))
+
+    for k in sorted(cells)[:6]:
+        m = cells[k]
+        box = system.grid.box(k)
+        region = np.asarray(m.get("verified_gamma") or m["gamma"])
+        x = box[:, 0] + rng.random((n, 2)) * (box[:, 1] - box[:, 0])
+        dt = system.step_s / steps
+        for _ in range(steps):
+            x = _rk4(system.plant.f, x, control, dt)
+            assert np.all((x >= region[:, 0] - 1e-9) & (x <= region[:, 1] + 1e-9)), m["id"]
+        succ = [int(s.split("_")[1]) for s in m["verified_successors"]]
+        for p in x:
+            assert any(np.all((p >= system.grid.box(q)[:, 0] - 1e-9) &
+                              (p <= system.grid.box(q)[:, 1] + 1e-9)) for q in succ), m["id"]
+
+
+def test_cli_summary_leads_with_certified_and_refuses_another_network(certified_run, tmp_path,
+                                                                       capsys):
+    run_dir, _ = certified_run
+    assert main(["summary", run_dir]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert out[1].startswith("P1 certified:") and "unsound" in out[1]
+    assert any(line.startswith("P1 (sampled U, unsound)") for line in out)
+    assert main(["summary", run_dir, "--json"]) == 0
+    s = json.loads(capsys.readouterr().out)
+    assert set(s["certified"]["not_certified"]) == set(REASONS)
+    other = _controller(tmp_path / "other.onnx", seed=5)
+    assert main(["certify", run_dir, "--network", str(other), "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert "another network" in err and "Traceback" not in err and err.count("\n") == 1
+    assert main(["certify", run_dir, "--grid", "4x4", "--no-progress"]) == 2
+    assert "grid 8x8" in capsys.readouterr().err
