@@ -1,16 +1,18 @@
 """`make run`: the main job, end to end, on the embedded default network.
 
-1. the ∞ Hz analysis (``reach run``) on a grid (32 × 32 by default: a few minutes on 2 cores;
-   ``--grid 128x128`` is the paper's full grid);
+1. the certified analysis (``reach certify``): the ∞ Hz analysis, sound control bounds per cell
+   (which are also a complete 1 Hz baseline run), U proven from them, refinement and the
+   checker's re-bloat, so every cell counted safe has a proven U and a sound reach step
+   (32 × 32 cells by default; ``--grid 128x128`` is the paper's full grid);
 2. the export of every cell's conformance query as a VNN-COMP benchmark (``vnngen export``);
-3. ``checker`` on an evenly spread sample of those queries (``checker batch``);
-4. for the same cells, U re-bloated until the checker proves it (``reach verify``): a sampled U
-   is never called sound, and a broken one is usually found here;
-5. the report (``reach report``) and the summary (``reach summary``, sampled and verified graph).
+3. ``checker`` on an evenly spread sample of those queries (``checker batch``): the sampled U
+   of the analysis is never called sound, and here is why (it is broken on some cells);
+4. the report (``reach report``: the certified P1 first, the sampled one and the 1 Hz baseline
+   beside it) and the summary (``reach summary``).
 
 Front end only: each step is the public CLI of its package called in-process, so this file shows
 a user exactly which commands to type for each step. A step that fails stops the job with its
-exit status; a killed job resumes (the store keeps finished cells, exports are atomic).
+exit status; a killed job resumes (every stage keeps its finished cells, exports are atomic).
 """
 from __future__ import annotations
 
@@ -22,6 +24,11 @@ import time
 from collections.abc import Callable
 
 __all__ = ["main"]
+
+# The 32 x 32 cells are 16 times the paper's: at the bounds' default budget their trees cost
+# ~2.4 s CPU a cell on the default network. This budget keeps the whole job within 10 minutes
+# on 2 cores; the bounds stay sound, only wider (BENCHMARKS.md, main job).
+MAIN_JOB_MAX_BOXES = 60
 
 
 def _step(title: str, fn: Callable[[list[str]], int], argv: list[str]) -> None:
@@ -55,7 +62,7 @@ def _sample_instances(bench_dir: str, n: int) -> tuple[str, list[str]]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Parse the job's few knobs and run the four steps."""
+    """Parse the job's few knobs and run the five steps."""
     ap = argparse.ArgumentParser(
         prog="python -m reach.main_job",
         description=__doc__.split("\n\n")[0],
@@ -70,6 +77,10 @@ def main(argv: list[str] | None = None) -> int:
                     help="how many exported queries checker decides (default 6)")
     ap.add_argument("--timeout", type=float, default=20.0,
                     help="checker timeout per query in seconds (default 20)")
+    ap.add_argument("--max-boxes", type=int, default=MAIN_JOB_MAX_BOXES,
+                    help="branch-and-bound budget per cell and side of the sound bounds "
+                    f"(default {MAIN_JOB_MAX_BOXES}: what fits the job in 10 minutes on 2 "
+                    "cores; 0 = the bounds' own default)")
     args = ap.parse_args(argv)
 
     from checker.cli import main as checker_main
@@ -77,20 +88,20 @@ def main(argv: list[str] | None = None) -> int:
     from vnngen.cli import main as vnngen_main
 
     net = ["--network", args.network] if args.network else []
+    budget = ["--max-boxes", str(args.max_boxes)] if args.max_boxes else []
     bench = os.path.join(args.out, "benchmark")
     report = os.path.join(args.out, "report")
-    _step("1/6 the ∞ Hz analysis", reach_main,
-          ["run", "--out", args.out, "--grid", args.grid, "--workers", str(args.workers), *net])
-    _step("2/6 export the conformance queries", vnngen_main,
+    _step("1/5 the certified analysis", reach_main,
+          ["certify", args.out, "--grid", args.grid, "--workers", str(args.workers),
+           "--checker-timeout", str(args.timeout), *budget, *net])
+    _step("2/5 export the conformance queries", vnngen_main,
           ["export", "--run", args.out, "--cells", "all", "--out", bench, "--force"])
     sample, cells = _sample_instances(bench, args.check)
-    _step(f"3/6 checker on {len(cells)} of them", checker_main,
+    _step(f"3/5 checker on {len(cells)} of them", checker_main,
           ["batch", sample, "--timeout", str(args.timeout)])
-    _step("4/6 re-bloat U of those cells until verified", reach_main,
-          ["verify", args.out, "--cells", ",".join(cells), "--timeout", str(args.timeout),
-           "--workers", str(args.workers)])
-    _step("5/6 the report", reach_main, ["report", args.out, "--out", report])
-    _step("6/6 summary", reach_main, ["summary", args.out])
+    _step("4/5 the report", reach_main,
+          ["report", args.out, os.path.join(args.out, "bounds-1hz"), "--out", report])
+    _step("5/5 summary", reach_main, ["summary", args.out])
     print(f"\nreport: {os.path.join(report, 'report.html')}\nbenchmark: {bench}/")
     return 0
 

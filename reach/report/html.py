@@ -90,6 +90,30 @@ def _slug(path: str, used: set[str]) -> str:
     return name
 
 
+def _certified_headline(loaded: list) -> list[str]:
+    """The certified P1/P2 of each ∞ Hz run with proofs, before anything else."""
+    from reach.pipeline import summarize
+
+    out = []
+    for run in loaded:
+        if not run.verified:
+            continue
+        s = summarize(run.path)
+        c = s.get("certified")
+        if not c:
+            continue
+        why = ", ".join(f"{n} {r}" for r, n in c["not_certified"].items() if n) or "none"
+        p2 = c["p2"]
+        out.append(
+            f"<p class='headline'><b>Certified P1: {c['p1']['safe_percent']:.1f} %</b> of the "
+            f"cells of <code>{html.escape(run.path)}</code> ({c['certified_cells']} cells with a "
+            f"proven U and a sound reach step; not certified: {html.escape(why)}). P2 on the "
+            f"certified graph: {'converged at step ' + str(p2['converged_step']) if p2['converged'] else 'not converged'}"
+            f"{', reaches an unsafe cell' if p2['reaches_unsafe'] else ''}. "
+            f"Sampled U (unsound, for comparison): P1 {s['p1']['safe_percent']:.1f} %.</p>")
+    return out
+
+
 def write_report(runs: list[str], out_dir: str, notes: str | None = None,
                  cell: int | None = None, network: str | None = None,
                  extra_sections: list[tuple[str, str]] | None = None) -> str:
@@ -107,6 +131,7 @@ def write_report(runs: list[str], out_dir: str, notes: str | None = None,
              f"never leaves the grid; P2 = cells reachable from p in [-9, 9] m, θ in [-10, 10] "
              f"deg over 30 s. Paper: ArjomandBigdeli, Mata, Bak, <i>Verification of Neural "
              f"Network Control Systems in Continuous Time</i>.</p>",
+             *_certified_headline(loaded),
              "<h2>The table</h2>", _md_table_to_html(format_table(rows_sorted)),
              "<p>Paper (P1 safe %): " + ", ".join(f"{lab} {v:.0f}" for _, lab, v in PAPER_P1)
              + ".</p>"]
@@ -132,6 +157,8 @@ def write_report(runs: list[str], out_dir: str, notes: str | None = None,
     for title, body in extra_sections or []:
         parts.append(f"<h2>{html.escape(title)}</h2><pre>{html.escape(body)}</pre>")
     used: set[str] = set()
+    # the certified (verified-U) views first: their P1 map is what the analysis has proven
+    order = sorted(order, key=lambda i: not loaded[i].verified)
     for i in order:
         run, row = loaded[i], rows[i]
         sub = os.path.join(out_dir, _slug(run.path + ("-verified" if run.verified else ""),

@@ -151,6 +151,10 @@ def run_row(run: LoadedRun) -> RunRow:
         methods = {m.get("verified_method", "checker") for m in run.models}
         label += " [U: " + ", ".join("sound cell bounds" if x == "cell-bounds" else "checker"
                                      for x in sorted(methods)) + "]"
+        if run.meta.get("certify"):  # made by `reach certify`: the run's proven result
+            label = label.replace("verified U", "certified (verified U)")
+    elif math.isinf(run.hz):
+        label += " sampled U, unsound"
     period = 1.0 if math.isinf(run.hz) else 1.0 / run.hz
     if "wall_seconds" in run.meta:
         wall, kind = float(run.meta["wall_seconds"]), "wall"

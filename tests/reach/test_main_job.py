@@ -14,7 +14,7 @@ def test_main_job_end_to_end(tmp_path, capsys):
     assert main(["--out", str(run), "--grid", "2x2", "--workers", "1", "--check", "1",
                  "--timeout", "5"]) == 0
     out = capsys.readouterr().out
-    for step in ("1/6", "2/6", "3/6", "4/6", "5/6", "6/6"):
+    for step in ("1/5", "2/5", "3/5", "4/5", "5/5"):
         assert f"== {step}" in out and f"-- {step}" in out
     assert (run / "reach.sqlite").exists()
     assert (run / "benchmark" / "instances.csv").exists()
@@ -23,5 +23,6 @@ def test_main_job_end_to_end(tmp_path, capsys):
     from reach.store import RunStore
     models = list(RunStore.open(str(run)).cells())
     assert len(models) == 4
-    assert sum(1 for m in models if m.get("verified_status")) == 1   # the checked cell
+    assert all(m.get("verified_status") for m in models)    # certify reached every cell
+    assert "P1 certified:" in out
     json.dumps(models)   # the store round-trips to JSON

@@ -15,7 +15,7 @@ EDGES = {0: [1], 1: [2], 2: [2], **{k: [k] for k in range(3, 9)}}
 
 def test_p1_p2_and_paper_numbers_of_an_inf_run(tmp_path):
     row = run_row(load_run(make_store(tmp_path / "inf", EDGES, {2})))
-    assert math.isinf(row.hz) and row.label == "∞ Hz (γ uniform)" and not row.verified_u
+    assert math.isinf(row.hz) and row.label == "∞ Hz (γ uniform) sampled U, unsound" and not row.verified_u
     assert row.p1_safe_cells == 6 and row.p1_safe_percent == pytest.approx(600 / 9)
     assert row.paper_p1_percent == 84 and row.gap_points == pytest.approx(600 / 9 - 84)
     assert row.p2_steps == 30 and row.control_bounds == "-"
