@@ -1,18 +1,24 @@
 """`reach`: the continuous-time (∞ Hz) closed-loop analysis from the command line.
 
-    reach run     [--network PATH] [--out RUN] [--cells SPEC] [--workers N] [--grid 128x128]
+    reach run     [--network PATH] [--out RUN] [--cells SPEC] [--grid 128x128] [--hz F]
+                  [--workers N | --scheduler ADDRESS|local:N]
     reach show    RUN cell_K [--json]
     reach summary RUN [--json]
-    reach verify  RUN [--cells SPEC] [--timeout S] [--workers N] [--json]
+    reach verify  RUN [--cells SPEC] [--timeout S] [--workers N | --scheduler ...] [--json]
+    reach table|plot|report|gap|bounds-check|bounds-compare|refine-list ...
 
-Front end only: parse, build options, call ``reach.pipeline``, print. A user error
-(:class:`InputError`) is one line on stderr and exit status 2; anything else is a bug and keeps
-its traceback.
+The one front end of ``reach``: every subcommand's flags are parsed here or in the front-end
+modules it registers (``reach.cli_verify``, ``reach.report.cli_commands``,
+``reach.refine_list``); drivers and report modules never parse flags. :func:`main` is the one
+error boundary: a user error (:class:`InputError`) is one line on stderr and exit status 2, a
+failed engine (:class:`SolverError`, e.g. workers that keep dying) one line and exit 1, Ctrl-C
+exit 130 with the stored cells kept; anything else is a bug and keeps its traceback.
 """
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import re
 import sys
@@ -20,10 +26,15 @@ from dataclasses import fields
 from enum import Enum
 from typing import Any
 
-from reach.errors import InputError
+from reach.errors import InputError, SolverError
 from reach.options import PipelineOptions, option_help
 
-__all__ = ["main"]
+from reach.cli_verify import add_executor_flags, cmd_verify
+from reach.cli_verify import add_parser as add_verify_parser
+from reach.report.cli_commands import add_subcommands
+from reach.run_inputs import build_system
+
+__all__ = ["main", "parse_hz"]
 
 _EPILOG_RUN = """\
 examples:
@@ -33,8 +44,10 @@ examples:
 
 cell SPEC: 'all', flat ids 'cell_<k>' with k = i*n_theta + j (i = p index, j = theta index,
 0 = lowest), 'cell_<i>_<j>', plain numbers, ranges 'A-B' (inclusive), comma lists.
-Results go to RUN/reach.sqlite one cell at a time, so a killed run resumes where it stopped;
-cells made with other options (or another network) are recomputed.
+Results go to RUN/reach.sqlite one chunk of cells per transaction, so a killed run resumes
+where it stopped; cells made with other options (or another network) are recomputed. One run
+per folder at a time (a second is refused). --workers N: local processes (default all cores);
+--scheduler tcp://HOST:8786 or local:N: a Dask cluster instead (README: running on a cluster).
 """
 
 
@@ -94,6 +107,96 @@ def _build(cls: type, args: argparse.Namespace, prefix: str) -> Any:
         raise InputError(str(exc), where="options", fix="see `reach run --help`") from None
 
 
+def parse_hz(text: str) -> float:
+    """'10' -> 10.0, 'inf' / '∞' -> math.inf; InputError for anything not > 0."""
+    t = str(text).strip().lower()
+    if t in ("inf", "infinity", "∞"):
+        return math.inf
+    try:
+        v = float(t)
+    except ValueError:
+        v = float("nan")
+    if not (v > 0):
+        raise InputError(f"bad frequency {text!r}", where="--hz",
+                         fix="give a number > 0 (e.g. --hz 10) or --hz inf")
+    return v
+
+
+def _add_hz_flags(run_parser: argparse.ArgumentParser) -> None:
+    """--hz and the control-bound flags of `reach run`."""
+    g = run_parser.add_argument_group(
+        "fixed-frequency baseline (--hz F): the network is read every 1/F s and its output "
+        "held; per cell the held value lies in the cell's control interval")
+    g.add_argument("--hz", default="inf",
+                   help="control frequency F > 0 in Hz, or 'inf' (default) for the "
+                   "continuous-time method")
+    g.add_argument("--control-bounds", dest="control_bounds", choices=["sound", "sampled"],
+                   default="sound",
+                   help="control interval per cell: 'sound' = checker bounds refined by input "
+                   "branch and bound (default), 'sampled' = the paper's min/max of samples "
+                   "(UNSOUND, for comparison)")
+    g.add_argument("--cb-tolerance", dest="cb_tolerance", type=float, default=None,
+                   help="sound mode: stop refining when bound - best sample <= this [deg] "
+                   "(default 0.05)")
+    g.add_argument("--cb-samples", dest="cb_samples", type=int, default=None,
+                   help="random samples per cell, plus the 16 corners (default 256)")
+    g.add_argument("--cb-max-boxes", dest="cb_max_boxes", type=int, default=None,
+                   help="sound mode: branch-and-bound budget per cell and direction (a block "
+                   "of n cells shares 2n x this for both directions); the bound stays sound, "
+                   "only wider (default 250)")
+    g.add_argument("--cb-stuck-splits", dest="cb_stuck_splits", type=int, default=None,
+                   help="sound mode: splits in a row that do not narrow a box's gap (by 10 %%) "
+                   "before it is bisected along its widest dimension instead of the gradient's "
+                   "(default 2; 1 is what runs before 2026-12-13 used; 2 gives tighter bounds "
+                   "for the same budget on AllInOne.onnx, see `python -m benchmarks.run_all "
+                   "--only branching_rule`)")
+    g.add_argument("--cb-block-side", dest="cb_block_side", type=int, default=None,
+                   help="sound mode, compiled engine: cells per state of the aligned blocks that "
+                   "share one branch-and-bound tree, each cell still getting its own bound from "
+                   "the leaves' linear CROWN bounds (default 2 = 2x2 blocks; 1 = a tree per cell)")
+    g.add_argument("--cb-float-safety", dest="cb_float_safety", type=float, default=None,
+                   help="sound mode: factor (>= 1) on the derived float32 rounding bound that "
+                   "each bound is pushed out by (default 4; part of the run's options)")
+    g.add_argument("--cb-engine", dest="cb_engine", choices=("auto", "numpy"), default="auto",
+                   help="sound mode: bound engine; 'auto' = compiled CROWN (numba) on plain "
+                   "Gemm/Relu chains, numpy otherwise; 'numpy' = always numpy, a tree per cell "
+                   "and no bounds handed from box to half (slower, a little looser: the "
+                   "reference the compiled kernel is tested against). Not part of the run's "
+                   "options: both are sound")
+    g.add_argument("--control-bounds-from", dest="control_bounds_from", default=None,
+                   metavar="RUN", help="reuse the control bounds stored by another --hz run of "
+                   "the same network, grid and control-bound options (they do not depend on F)")
+
+
+def _run_fixed(args: argparse.Namespace, hz: float, reach_options: Any) -> int:
+    """`reach run --hz F` (finite F)."""
+    from reach.algorithms.control_bounds import ControlBoundsMode, ControlBoundsOptions
+    from reach.algorithms.fixed_frequency import FixedFrequencyOptions
+    from reach.fixed_pipeline import run_fixed
+
+    cbv: dict[str, Any] = {"mode": ControlBoundsMode(args.control_bounds)}
+    for flag, name in (("cb_tolerance", "tolerance_deg"), ("cb_samples", "samples_per_cell"),
+                       ("cb_max_boxes", "max_boxes_per_cell"),
+                       ("cb_stuck_splits", "stuck_splits"), ("cb_block_side", "block_side"),
+                       ("cb_float_safety", "float_safety")):
+        if getattr(args, flag, None) is not None:
+            cbv[name] = getattr(args, flag)
+    try:
+        cb = ControlBoundsOptions(**cbv)
+        ff = FixedFrequencyOptions(hz=hz)
+    except ValueError as exc:
+        raise InputError(str(exc), where="options", fix="see `reach run --help`") from None
+    rep = run_fixed(_run_request(args), ff, cb, reach_options,
+                    progress=not getattr(args, "no_progress", False),
+                    bounds_from=getattr(args, "control_bounds_from", None),
+                    engine=getattr(args, "cb_engine", "auto"))
+    label = "SAMPLED control bounds (unsound)" if cb.mode is ControlBoundsMode.SAMPLED else \
+        "sound control bounds"
+    print(f"{hz:g} Hz, {label}: {rep.computed} cells computed, {rep.skipped} already stored, "
+          f"{rep.seconds:.1f} s -> {args.out}")
+    return 0
+
+
 def _parser() -> argparse.ArgumentParser:
     from reach.algorithms.reachability import ReachOptions
 
@@ -110,17 +213,16 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--network", help="controller ONNX (default: the embedded default network)")
     r.add_argument("--out", default="runs/reach", help="run folder (default runs/reach)")
     r.add_argument("--cells", default="all", help="cell SPEC (default all; see below)")
-    r.add_argument("--workers", type=int, default=1, help="worker processes (default 1)")
     r.add_argument("--grid", default="128x128", help="cells per state (default 128x128)")
     r.add_argument("--system", default="taxinet", help="registered system (default taxinet)")
     r.add_argument("--chunk-cells", type=int, default=32,
                    help="cells per batched network/reach call (default 32; results do not "
                    "depend on it)")
     r.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_executor_flags(r)
     _add_dataclass_flags(r, PipelineOptions, "", set(), "linearization options (paper defaults)")
     _add_dataclass_flags(r, ReachOptions, "reach_", set(), "reach engine options (paper defaults)")
-    from reach.report.cli_commands import add_run_flags, add_subcommands  # baseline (issue 5)
-    add_run_flags(r)
+    _add_hz_flags(r)
 
     s = sub.add_parser("show", help="print one cell's model and successors",
                        description="Print a stored cell: box, gamma, slope [deg/m, deg/deg], "
@@ -137,47 +239,50 @@ def _parser() -> argparse.ArgumentParser:
                        epilog="example: reach summary runs/paper --json")
     m.add_argument("run", metavar="RUN", help="run folder")
     m.add_argument("--json", action="store_true", help="print JSON")
-    from reach.verify_pass import add_parser as add_verify_parser   # verified-U pass
-    add_verify_parser(sub)
+    add_verify_parser(sub)        # verified-U passes
     from reach.refine_list import add_parser as add_refine_parser   # what to refine next
     add_refine_parser(sub)
-    add_subcommands(sub)          # table, plot, report, bounds-check (issue 5)
+    add_subcommands(sub)          # table, plot, report, gap, bounds-check, bounds-compare
     return ap
+
+
+def _run_request(args: argparse.Namespace, chunk_cells: int | None = None) -> Any:
+    """The RunRequest of `reach run`'s flags."""
+    from reach.pipeline import RunRequest
+    from reach.systems.grid import parse_cell_spec
+
+    grid_shape = _parse_grid(args.grid)
+    system = build_system(args.system, grid_shape)
+    cells = parse_cell_spec(args.cells, system.grid)
+    extra = {} if chunk_cells is None else {"chunk_cells": chunk_cells}
+    return RunRequest(network_path=args.network or _default_network(), run_dir=args.out,
+                      cells=cells, workers=args.workers, system=args.system,
+                      grid_shape=grid_shape, scheduler=args.scheduler, **extra)
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
     from reach import pipeline
     from reach.algorithms.reachability import ReachOptions
-    from reach.systems.grid import parse_cell_spec
 
     options = _build(PipelineOptions, args, "")
     reach_options = _build(ReachOptions, args, "reach_")
-    from reach.report.cli_commands import run_fixed_if_requested  # --hz F (issue 5)
-    rc = run_fixed_if_requested(args, reach_options)
-    if rc is not None:
-        return rc
-    grid_shape = _parse_grid(args.grid)
-    system = pipeline.build_system(args.system, grid_shape)
-    cells = parse_cell_spec(args.cells, system.grid)
-    network = args.network or _default_network()
-    req = pipeline.RunRequest(network_path=network, run_dir=args.out, cells=cells,
-                              workers=args.workers, system=args.system, grid_shape=grid_shape,
-                              chunk_cells=args.chunk_cells)
-    rep = pipeline.run(req, options, reach_options, progress=not args.no_progress)
+    hz = parse_hz(getattr(args, "hz", "inf"))
+    if not math.isinf(hz):
+        return _run_fixed(args, hz, reach_options)
+    rep = pipeline.run(_run_request(args, args.chunk_cells), options, reach_options,
+                       progress=not args.no_progress)
     print(f"{rep.computed} cells computed, {rep.skipped} already stored, "
           f"{rep.seconds:.1f} s, {rep.evaluations} network evaluations -> {args.out}")
     return 0
 
 
 def _cmd_show(args: argparse.Namespace) -> int:
-    from reach import pipeline
     from reach.store import RunStore
     from reach.systems.grid import parse_cell_id
 
     with RunStore.open(args.run) as store:
         meta = store.meta()
-        system = pipeline.build_system(meta.get("system", "taxinet"),
-                                       tuple(meta.get("grid", (128, 128))))
+        system = build_system(meta.get("system", "taxinet"), tuple(meta.get("grid", (128, 128))))
         k = parse_cell_id(args.cell, system.grid)
         model = store.cell(k)
     if args.json:
@@ -225,15 +330,9 @@ def _cmd_summary(args: argparse.Namespace) -> int:
     print(f"P2: from {p2['initial_box']}: {conv}{unsafe}{note}")
     print(f"    cells per step: {p2['cells_per_step']}")
     if s.get("verified"):                          # P1/P2 on the verified-U graph
-        from reach.verify_pass import format_verified
+        from reach.summary import format_verified
         print("\n".join(format_verified(s["verified"])))
     return 0
-
-
-def _cmd_verify(args: argparse.Namespace) -> int:
-    from reach.verify_pass import cmd_verify
-
-    return cmd_verify(args)
 
 
 def _cmd_refine_list(args: argparse.Namespace) -> int:
@@ -247,11 +346,14 @@ def main(argv: list[str] | None = None) -> int:
     from reach.report.cli_commands import COMMANDS as _BASELINE  # table, plot, report, ...
     try:
         return {"run": _cmd_run, "show": _cmd_show, "summary": _cmd_summary,
-                "verify": _cmd_verify, "refine-list": _cmd_refine_list,
+                "verify": cmd_verify, "refine-list": _cmd_refine_list,
                 **_BASELINE}[args.command](args)
     except InputError as exc:
         print(f"reach: error: {exc.one_line()}", file=sys.stderr)
         return 2
+    except SolverError as exc:
+        print(f"reach: error: {exc}", file=sys.stderr)
+        return 1
     except BrokenPipeError:
         # the reader (e.g. `| head`) closed stdout: not an error of ours; keep Python from
         # printing a second traceback when it flushes stdout at exit

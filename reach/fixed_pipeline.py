@@ -3,19 +3,21 @@
 The baseline's counterpart of ``reach/pipeline.py`` (which stays the ∞ Hz run). Per chunk of
 cells: the control interval [φ_min, φ_max] of each cell over cell × latents
 (``algorithms/control_bounds``, SOUND by default, SAMPLED = the paper's, unsound), then the held
-control over one period 1/F (``algorithms/fixed_frequency``); each cell goes to
-``RUN/reach.sqlite`` in its own transaction (team interface #1, ``control_bounds`` filled), so a
-killed run resumes. The run's metadata records ``hz``, the control-bound mode and the options, and
-``wall_seconds`` accumulated over the calls that computed cells.
+control over one period 1/F (``algorithms/fixed_frequency``); the chunks run on the run layer
+(:mod:`reach.runner`: local pool or Dask) and each finished chunk goes to ``RUN/reach.sqlite``
+in one transaction (team interface #1, ``control_bounds`` filled), so a killed run resumes. The
+run's metadata records ``hz``, the control-bound mode and the options, and ``wall_seconds``
+accumulated over the calls that computed cells.
 
-Only this module and the front ends touch the store (STYLE §1).
+Only the drivers and the front ends touch the store (STYLE §1).
 """
 from __future__ import annotations
 
-import multiprocessing as mp
 import os
 import time
-from typing import Any, Iterator
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -24,36 +26,49 @@ from reach.algorithms.control_bounds import (ControlBoundsMode, ControlBoundsOpt
                                              compute_control_bounds, network_bounder)
 from reach.algorithms.fixed_frequency import FixedFrequencyOptions, fixed_frequency_cell
 from reach.algorithms.reachability import ReachOptions
+from reach.cells import CellRecord, models_by_cell
 from reach.errors import InputError
 from reach.options import options_hash, options_to_dict
-from reach.pipeline import RunReport, RunRequest, _sha256, build_system, load_controller
+from reach.pipeline import RunReport, RunRequest, check_meta
+from reach.run_inputs import build_system, load_controller
+from reach.runner import Job, NetworkFile, RunLock, chunked, drain, make_executor
 from reach.store import RunStore
-from reach.worker_exit import exit_with_parent
 
-__all__ = ["run_fixed", "cached_bounds"]
-
-_W: dict[str, Any] = {}
+__all__ = ["run_fixed", "cached_bounds", "load_controller"]
 
 
-def _init(req: RunRequest, ff: FixedFrequencyOptions, cb: ControlBoundsOptions,
-          ro: ReachOptions, threads: int, cached: dict | None = None,
-          engine: str = "auto") -> None:
-    """Per worker: system, network evaluator, bounder."""
-    exit_with_parent()
+@dataclass(frozen=True)
+class _Spec:
+    """What a worker needs for the cells of a fixed-frequency run (travels with the job)."""
+
+    system: str
+    grid_shape: tuple[int, ...]
+    network: NetworkFile
+    ff: FixedFrequencyOptions
+    cb: ControlBoundsOptions
+    ro: ReachOptions
+    cached: dict
+    engine: str
+
+
+def _setup(spec: _Spec, threads: int) -> dict[str, Any]:
+    """Per worker process: system, network evaluator, bounder."""
     import torch
 
     from reach.algorithms.network_eval import NetworkEvaluator
 
     torch.set_num_threads(threads)
-    system = build_system(req.system, req.grid_shape)
-    net = load_controller(req.network_path, system)
-    _W.update(system=system, ev=NetworkEvaluator(net), ff=ff, cb=cb, ro=ro, cached=cached or {},
-              bounder=network_bounder(net, engine) if cb.mode is ControlBoundsMode.SOUND else None)
+    system = build_system(spec.system, spec.grid_shape)
+    net = load_controller(spec.network.local_path(), system)
+    sound = spec.cb.mode is ControlBoundsMode.SOUND
+    return {"system": system, "ev": NetworkEvaluator(net), "ff": spec.ff, "cb": spec.cb,
+            "ro": spec.ro, "cached": spec.cached,
+            "bounder": network_bounder(net, spec.engine, float_safety=spec.cb.float_safety)
+            if sound else None}
 
 
-def _work(cells: list[int]) -> list[tuple[int, dict, dict]]:
+def _work(w: dict[str, Any], cells: Sequence[int]) -> list[CellRecord]:
     """One chunk: control bounds (batched), then one period per cell."""
-    w = _W
     t0 = time.perf_counter()
     todo = [k for k in cells if k not in w["cached"]]
     got = {}
@@ -72,7 +87,7 @@ def _work(cells: list[int]) -> list[tuple[int, dict, dict]]:
         model["control_bounds_converged"] = conv
         model["control_bounds_sampled"] = [s_lo, s_hi]
         stats = {"seconds": t_cb + time.perf_counter() - t1, "message": res.message}
-        out.append((k, model, stats))
+        out.append(CellRecord(k, model, stats))
     return out
 
 
@@ -93,9 +108,9 @@ def cached_bounds(run_dir: str, meta: dict, cb: ControlBoundsOptions) -> dict:
     if other.get("options", {}).get("control_bounds") != options_to_dict(cb):
         raise InputError("--control-bounds-from run used other control-bound options",
                          file=run_dir, fix="use the same --control-bounds/--cb-* flags")
-    return {int(m["id"].split("_")[1]): (*m["control_bounds"], *m["control_bounds_sampled"],
-                                         bool(m["control_bounds_converged"]))
-            for m in models if m.get("control_bounds") is not None}
+    return {k: (*m["control_bounds"], *m["control_bounds_sampled"],
+                bool(m["control_bounds_converged"]))
+            for k, m in models_by_cell(models).items() if m.get("control_bounds") is not None}
 
 
 def run_fixed(req: RunRequest, ff: FixedFrequencyOptions, cb: ControlBoundsOptions,
@@ -107,13 +122,14 @@ def run_fixed(req: RunRequest, ff: FixedFrequencyOptions, cb: ControlBoundsOptio
     not depend on the frequency); cells it lacks are computed. ``engine``: the sound bounder's
     engine (``control_bounds.BOUNDER_ENGINES``; speed only, the bounds are the same).
     """
-    if req.workers < 1:
+    if req.workers is not None and req.workers < 1:
         raise InputError(f"--workers must be >= 1, got {req.workers}", where="--workers",
                          fix="e.g. --workers 2")
     system = build_system(req.system, req.grid_shape)
     load_controller(req.network_path, system)
     cells = list(range(system.grid.n_cells)) if req.cells is None else list(req.cells)
-    sha = _sha256(req.network_path)
+    network = NetworkFile.read(req.network_path)
+    sha = network.sha256
     digest = options_hash("fixed-frequency", req.system, list(req.grid_shape), sha, ff, cb, ro)
     meta = {"system": req.system, "grid": list(req.grid_shape),
             "network": os.path.abspath(req.network_path), "network_sha256": sha,
@@ -123,52 +139,27 @@ def run_fixed(req: RunRequest, ff: FixedFrequencyOptions, cb: ControlBoundsOptio
                         "control_bounds": options_to_dict(cb)},
             "reach_options": options_to_dict(ro), "options_hash": digest}
     t0 = time.perf_counter()
-    with RunStore.open(req.run_dir, create=True) as store:
-        old = store.meta()
-        for key in ("system", "grid", "hz"):
-            if key in old and old[key] != meta[key]:
-                raise InputError(f"this run folder holds {key} {old[key]}, not {meta[key]}",
-                                 file=store.path, fix="use another --out folder")
+    with RunStore.open(req.run_dir, create=True) as store, RunLock(req.run_dir):
+        check_meta(store, meta, ("system", "grid", "hz"))
         store.set_meta(meta)
         done = store.done_cells(digest)
         todo = [k for k in cells if k not in done]
-        threads = max(1, (os.cpu_count() or 1) // req.workers)
         cached = cached_bounds(bounds_from, meta, cb) if bounds_from else {}
-        init = (req, ff, cb, ro, threads, cached, engine)
         # the cells of a block (ControlBoundsOptions.block_side) share one BaB tree only
         # within a chunk: order them block by block (chunks hold whole blocks: 64 = 16 x 4)
         todo = block_order(todo, system.grid, cb.block_side)
-        chunks = [todo[s:s + chunk_cells] for s in range(0, len(todo), chunk_cells)]
-        bar = _bar(len(todo), progress, ff.hz)
-        try:
-            if req.workers == 1:
-                _init(*init)
-                _drain(map(_work, chunks), store, digest, bar)
-            else:
-                with mp.get_context("spawn").Pool(req.workers, _init, init) as pool:
-                    _drain(pool.imap_unordered(_work, chunks), store, digest, bar)
-        finally:
-            bar.close()
-            if todo:
+        if todo:
+            job = Job("reach-fixed", _Spec(req.system, tuple(req.grid_shape), network, ff, cb,
+                                           ro, cached, engine), _setup, _work)
+            executor = make_executor(req.workers, req.scheduler)
+            try:
+                drain(executor, job, chunked(todo, chunk_cells),
+                      lambda records: store.put_records(records, digest),
+                      desc=f"reach {ff.hz:g} Hz", progress=progress)
+            finally:
+                executor.close()
                 prev = float(store.meta().get("wall_seconds", 0.0))
                 store.set_meta({"wall_seconds": prev + time.perf_counter() - t0,
-                                "workers": req.workers})
+                                "workers": executor.workers})
     return RunReport(computed=len(todo), skipped=len(cells) - len(todo),
                      seconds=time.perf_counter() - t0, evaluations=0)
-
-
-def _drain(results: Iterator, store: RunStore, digest: str, bar: Any) -> None:
-    """Write each finished cell in its own transaction."""
-    for chunk in results:
-        for k, model, stats in chunk:
-            store.put_cell(k, model, digest, stats)
-        bar.update(len(chunk))
-
-
-def _bar(total: int, enabled: bool, hz: float) -> Any:
-    """tqdm progress bar on stderr."""
-    from tqdm import tqdm
-
-    return tqdm(total=total, unit="cell", desc=f"reach {hz:g} Hz", disable=not enabled,
-                smoothing=0.05)
-

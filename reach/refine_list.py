@@ -21,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from reach.cells import cell_number
 from reach.errors import InputError
 from reach.store import RunStore
 
@@ -37,7 +38,7 @@ def seen_ranges(runs: list[str]) -> dict[int, tuple[float, float]]:
             s = m.get("control_bounds_sampled")
             if s is None:
                 continue
-            k = int(m["id"].split("_")[1])
+            k = cell_number(m["id"])
             lo, hi = float(s[0]), float(s[1])
             if k in seen:
                 lo, hi = min(lo, seen[k][0]), max(hi, seen[k][1])
@@ -71,7 +72,7 @@ def add_parser(sub: Any) -> None:
 def cmd_refine_list(args: argparse.Namespace) -> int:
     """Run ``refine-list``; 0 on success."""
     from reach.algorithms.bounded_u import loose_cells
-    from reach.pipeline import build_system
+    from reach.run_inputs import build_system
     from reach.verify_from_bounds import merge_sound_bounds
 
     if not (np.isfinite(args.margin) and args.margin >= 0):

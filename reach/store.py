@@ -13,19 +13,25 @@ Contract (what every reader may rely on):
   killed at any moment leaves only whole cells; ``done_cells(hash)`` are the cells to skip on
   resume (same options hash; a cell made with other options is recomputed);
   ``update_cell(k, verified_U=..., control_bounds=...)`` sets fields later steps add.
+* ``put_records(records, options_hash)`` / ``update_records(records)``: a chunk of
+  :class:`reach.cells.CellRecord` in one transaction (the run layer's writer): all or none.
 
 Stdlib only (``sqlite3``, ``json``) so that ``vnngen`` can read models without numpy or torch.
-Writes happen from one process (the pipeline's parent); readers may open it concurrently (WAL).
+Writes happen from one process (the run's client, which holds the folder's lock); readers may
+open it concurrently (WAL).
 """
 from __future__ import annotations
 
 import json
 import os
 import sqlite3
-from collections.abc import Iterator
-from typing import Any
+from collections.abc import Iterable, Iterator
+from typing import TYPE_CHECKING, Any
 
 from reach.errors import InputError
+
+if TYPE_CHECKING:
+    from reach.cells import CellRecord
 
 __all__ = ["RunStore", "STORE_FILE", "FORMAT"]
 
@@ -167,19 +173,37 @@ class RunStore:
             self._conn.execute("INSERT OR REPLACE INTO cells VALUES (?, ?, ?, ?)",
                                (k, options_hash, json.dumps(model), json.dumps(stats or {})))
 
+    def put_records(self, records: "Iterable[CellRecord]", options_hash: str) -> None:
+        """Write a chunk of cells (each record's model and stats) in one transaction."""
+        with self._tx():
+            for r in records:
+                self._conn.execute("INSERT OR REPLACE INTO cells VALUES (?, ?, ?, ?)",
+                                   (r.k, options_hash, json.dumps(r.model), json.dumps(r.stats)))
+
+    def update_records(self, records: "Iterable[CellRecord]") -> None:
+        """Add each record's model fields to its stored cell, the whole chunk in one
+        transaction (an unknown cell: InputError, and nothing of the chunk is written)."""
+        with self._tx():
+            for r in records:
+                self._update(r.k, r.model)
+
     def update_cell(self, k: int, **fields: Any) -> dict:
         """Set fields of cell k's model (e.g. ``verified_U``, ``control_bounds``) atomically.
 
         Keeps its options hash and bookkeeping; returns the new model. Unknown cell: InputError.
         """
         with self._tx():
-            rows = self._conn.execute("SELECT model FROM cells WHERE k=?", (k,)).fetchall()
-            if not rows:
-                raise InputError(f"cell_{k} has not been computed in this run", file=self.path,
-                                 fix=f"run `reach run --out RUN --cells cell_{k}` first")
-            model = self._decode(rows[0][0], f"cell_{k}")
-            model.update(fields)
-            self._conn.execute("UPDATE cells SET model=? WHERE k=?", (json.dumps(model), k))
+            return self._update(k, fields)
+
+    def _update(self, k: int, fields: dict) -> dict:
+        """update_cell inside an open transaction."""
+        rows = self._conn.execute("SELECT model FROM cells WHERE k=?", (k,)).fetchall()
+        if not rows:
+            raise InputError(f"cell_{k} has not been computed in this run", file=self.path,
+                             fix=f"run `reach run --out RUN --cells cell_{k}` first")
+        model = self._decode(rows[0][0], f"cell_{k}")
+        model.update(fields)
+        self._conn.execute("UPDATE cells SET model=? WHERE k=?", (json.dumps(model), k))
         return model
 
     def _tx(self) -> "_Transaction":

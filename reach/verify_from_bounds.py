@@ -1,32 +1,37 @@
 """`reach verify RUN --u-from-bounds BOUNDS_RUN`: verified U from stored sound control bounds.
 
-Front-end-side driver of :mod:`reach.algorithms.bounded_u` (it touches the store, STYLE §1).
+A driver of :mod:`reach.algorithms.bounded_u` (it touches the store, STYLE §1).
 BOUNDS_RUN is a ``reach run --hz F --control-bounds sound`` run of the same network and grid;
 its per-cell bounds [φ_lo, φ_hi] give each cell of RUN a sound U over its γ without a verifier
 query. Results go into the same fields as the checker pass (``verified_U``, ``verified_status``,
 ``verified_successors``, ...), plus ``verified_method = "cell-bounds"``, so ``reach summary``,
 ``reach table`` and the report read them unchanged. Resumable: a cell whose ``verified_hash``
-equals this pass's hash is skipped; ``--workers N`` farms cells to processes.
+equals this pass's hash is skipped; the cells run on the run layer (:mod:`reach.runner`) in
+chunks of 16, each finished chunk stored in one transaction.
 """
 from __future__ import annotations
 
 import hashlib
 import json
-import multiprocessing as mp
 import time
-from typing import Any, Iterator
+from collections.abc import Sequence
+from dataclasses import dataclass
 
 from reach.algorithms.bounded_u import BoundedUOptions, verify_cell_from_bounds
 from reach.algorithms.reachability import ReachOptions
 from reach.algorithms.verified_step import VerifiedStatus
+from reach.cells import CellRecord, models_by_cell
 from reach.errors import InputError
+from reach.run_inputs import build_system
+from reach.runner import Job, RunLock, chunked, drain, make_executor
 from reach.store import RunStore
-from reach.worker_exit import exit_with_parent
+from reach.verify_pass import VerifyReport, select_cells, write_verified
 
 __all__ = ["METHOD", "load_sound_bounds", "merge_sound_bounds", "bounds_pass_hash",
            "verify_run_from_bounds"]
 
 METHOD = "cell-bounds"
+_CHUNK = 16     # cells per task: one cell takes well under a second
 
 
 def load_sound_bounds(bounds_run: str, meta: dict) -> tuple[dict[int, tuple[float, float]], str]:
@@ -44,9 +49,8 @@ def load_sound_bounds(bounds_run: str, meta: dict) -> tuple[dict[int, tuple[floa
             raise InputError(f"--u-from-bounds run has {key} {other.get(key)}, this run "
                              f"{meta.get(key)}", file=bounds_run,
                              fix="give a bounds run of the same network and grid")
-    bounds = {int(m["id"].split("_")[1]): (float(m["control_bounds"][0]),
-                                          float(m["control_bounds"][1]))
-              for m in models if m.get("control_bounds") is not None}
+    bounds = {k: (float(m["control_bounds"][0]), float(m["control_bounds"][1]))
+              for k, m in models_by_cell(models).items() if m.get("control_bounds") is not None}
     return bounds, str(other.get("options_hash"))
 
 
@@ -81,41 +85,51 @@ def bounds_pass_hash(meta: dict, bounds_hash: str, options: BoundedUOptions) -> 
     return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
 
-_W: dict[str, Any] = {}
+@dataclass(frozen=True)
+class _Spec:
+    """What a worker needs for the cell-bounds pass (travels with the job)."""
+
+    system: str
+    grid_shape: tuple[int, ...]
+    bounds: dict
+    options: BoundedUOptions
+    reach_options: ReachOptions
+    digest: str
 
 
-def _init(meta: dict, bounds: dict, options: BoundedUOptions) -> None:
-    """Load the system and options once per process."""
-    exit_with_parent()
-    from reach.pipeline import build_system
-
-    _W.update(system=build_system(meta["system"], tuple(meta["grid"])), bounds=bounds,
-              options=options, reach_options=ReachOptions(**meta.get("reach_options", {})))
+def _setup(spec: _Spec, threads: int) -> tuple:
+    """Per worker process: the system (no network: the bounds stand for it)."""
+    return build_system(spec.system, spec.grid_shape), spec
 
 
-def _work(item: tuple[int, dict]) -> Any:
-    """One cell: its VerifiedCell."""
-    k, model = item
-    return verify_cell_from_bounds(_W["system"], k, model, _W["bounds"], _W["reach_options"],
-                                   _W["options"])
+def _work(context: tuple, items: Sequence[tuple[int, dict]]) -> list[CellRecord]:
+    """Cells (k, stored model): the verified fields of each from the sound cell bounds."""
+    system, spec = context
+    out = []
+    for k, model in items:
+        r = verify_cell_from_bounds(system, k, model, spec.bounds, spec.reach_options,
+                                    spec.options)
+        out.append(CellRecord(r.k, {**r.fields(spec.digest), "verified_method": METHOD}))
+    return out
 
 
 def verify_run_from_bounds(run_dir: str, bounds_run: str | list[str], cells: list[int] | None,
-                           options: BoundedUOptions | None = None, workers: int = 1,
-                           progress: bool = True, keep_hashes: frozenset[str] = frozenset()):
+                           options: BoundedUOptions | None = None, workers: int | None = 1,
+                           progress: bool = True, keep_hashes: frozenset[str] = frozenset(),
+                           scheduler: str | None = None) -> VerifyReport:
     """Give (or resume giving) the requested cells of a run a U from sound cell bounds
     (several bounds runs: their per-cell intersection, :func:`merge_sound_bounds`).
 
     Cells whose verified fields carry a hash in ``keep_hashes`` (another pass's, e.g. the
     checker fallback's) are left as they are and counted as done."""
-    from reach.verify_pass import VerifyReport, select_cells
-
     options = options or BoundedUOptions()
-    if workers < 1:
+    if workers is not None and workers < 1:
         raise InputError(f"--workers must be >= 1, got {workers}", where="--workers",
                          fix="e.g. --workers 2")
     t0 = time.perf_counter()
-    with RunStore.open(run_dir) as store:
+    counts: dict[str, int] = {s.value: 0 for s in VerifiedStatus}
+    tally = {"grew": 0, "broken": 0}
+    with RunStore.open(run_dir) as store, RunLock(run_dir):
         meta = store.meta()
         if "options_hash" not in meta or meta.get("method") == "fixed-frequency":
             raise InputError("not an ∞ Hz run (or no metadata yet)", file=store.path,
@@ -125,33 +139,16 @@ def verify_run_from_bounds(run_dir: str, bounds_run: str | list[str], cells: lis
         digest = bounds_pass_hash(meta, bounds_hash, options)
         models, wanted, todo = select_cells(store, meta, cells, digest)
         todo = [k for k in todo if models[k].get("verified_hash") not in keep_hashes]
-        counts: dict[str, int] = {s.value: 0 for s in VerifiedStatus}
-        from tqdm import tqdm
-        bar = tqdm(total=len(todo), unit="cell", desc="verify (cell bounds)",
-                   disable=not progress)
-        items = [(k, models[k]) for k in todo]
-        grew = 0
-        try:
-            if workers == 1:
-                _init(meta, bounds, options)
-                grew = _drain(map(_work, items), store, digest, counts, bar)
-            else:
-                with mp.get_context("spawn").Pool(workers, _init,
-                                                  (meta, bounds, options)) as pool:
-                    grew = _drain(pool.imap_unordered(_work, items, chunksize=16), store,
-                                  digest, counts, bar)
-        finally:
-            bar.close()
+        if todo:
+            spec = _Spec(meta["system"], tuple(meta["grid"]), bounds, options,
+                         ReachOptions(**meta.get("reach_options", {})), digest)
+            executor = make_executor(workers, scheduler)
+            try:
+                drain(executor, Job("verify-cell-bounds", spec, _setup, _work),
+                      chunked([(k, models[k]) for k in todo], _CHUNK),
+                      lambda recs: write_verified(store, recs, counts, tally),
+                      desc="verify (cell bounds)", progress=progress)
+            finally:
+                executor.close()
     return VerifyReport(len(todo), len(wanted) - len(todo), time.perf_counter() - t0, counts,
-                        grew, 0)
-
-
-def _drain(results: Iterator, store: RunStore, digest: str, counts: dict, bar: Any) -> int:
-    """Store each cell's verified fields in its own transaction; how many U changed."""
-    grew = 0
-    for r in results:
-        store.update_cell(r.k, **r.fields(digest), verified_method=METHOD)
-        counts[r.status.value] += 1
-        grew += int(r.grew)
-        bar.update(1)
-    return grew
+                        tally["grew"], 0)

@@ -1,8 +1,10 @@
 """Imports point one way (STYLE.md §1): sets pull no heavy deps, checker never imports reach."""
 from __future__ import annotations
 
+import ast
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -33,3 +35,97 @@ def test_checker_does_not_import_reach(pkg):
 def test_checker_cpu_path_does_not_import_torch():
     # one fresh process per VNN-COMP instance: `import torch` alone costs ~1.7 s here
     assert "torch" not in _modules_after("import checker.cli")
+
+
+# -- the layering of reach/ (static: every import statement, function-level ones included) --
+_ROOT = Path(__file__).resolve().parents[1]
+_DRIVERS = ("reach.pipeline", "reach.fixed_pipeline", "reach.verify_pass",
+            "reach.verify_from_bounds", "reach.runner", "reach.cli", "reach.cli_verify",
+            "reach.main_job", "reach.refine_list", "reach.summary")
+
+
+def _module_name(path: Path) -> str:
+    parts = list(path.relative_to(_ROOT).with_suffix("").parts)
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+def _runtime_nodes(tree: ast.AST):
+    """Every node, less the bodies of ``if TYPE_CHECKING:`` (imports for annotations only)."""
+    todo = [tree]
+    while todo:
+        node = todo.pop()
+        yield node
+        for child in ast.iter_child_nodes(node):
+            if isinstance(child, ast.If) and "TYPE_CHECKING" in ast.unparse(child.test):
+                todo.extend(child.orelse)
+            else:
+                todo.append(child)
+
+
+def _imports(path: Path) -> set[str]:
+    """Absolute names of every module ``path`` imports (``from a import b``: a.b if that is a
+    module of the tree, else a)."""
+    out = set()
+    for node in _runtime_nodes(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            out.update(a.name for a in node.names)
+        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            for a in node.names:
+                sub = f"{node.module}.{a.name}"
+                is_mod = (_ROOT / Path(*sub.split("."))).with_suffix(".py").exists() or \
+                    (_ROOT / Path(*sub.split("."))).is_dir()
+                out.add(sub if is_mod else node.module)
+    return out
+
+
+def _reach_graph() -> dict[str, set[str]]:
+    mods = {_module_name(p): p for p in (_ROOT / "reach").rglob("*.py")}
+    return {m: {i for i in _imports(p) if i in mods and i != m} for m, p in mods.items()}
+
+
+def test_algorithms_import_neither_store_drivers_nor_argparse():
+    for path in sorted((_ROOT / "reach" / "algorithms").rglob("*.py")):
+        for name in _imports(path):
+            bad = name in ("argparse", "sqlite3", "reach.store") or \
+                any(name == d or name.startswith(d + ".") for d in _DRIVERS)
+            assert not bad, f"{path.relative_to(_ROOT)} imports {name}"
+
+
+def test_no_import_cycles_in_reach():
+    graph = _reach_graph()
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    cycles = []
+
+    def strongconnect(v: str) -> None:      # Tarjan's strongly connected components
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        for w in graph[v]:
+            if w not in index:
+                strongconnect(w)
+                low[v] = min(low[v], low[w])
+            elif w in stack:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = []
+            while True:
+                w = stack.pop()
+                comp.append(w)
+                if w == v:
+                    break
+            if len(comp) > 1:
+                cycles.append(sorted(comp))
+
+    for v in sorted(graph):
+        if v not in index:
+            strongconnect(v)
+    assert not cycles, f"import cycles in reach/: {cycles}"
+
+
+def test_the_cycle_check_can_fail(tmp_path):
+    # planted: two modules importing each other form one strongly connected component
+    a, b = tmp_path / "a.py", tmp_path / "b.py"
+    a.write_text("import b\n")
+    b.write_text("def f():\n    import a\n")
+    assert _imports(a) == {"b"} and _imports(b) == {"a"}

@@ -45,6 +45,7 @@ import numpy as np
 from reach.algorithms.cell_step import boxes_leave_grid, grow_towards, reach_boxes
 from reach.algorithms.reachability import ReachOptions, ReachStatus, reach_step
 from reach.algorithms.verified_step import VerifiedCell, VerifiedStatus
+from reach.cells import cell_number
 from reach.errors import InputError
 from reach.systems.closed_loop import ClosedLoopSystem
 from reach.systems.linear_controller import LinearControllerModel
@@ -175,7 +176,7 @@ def verify_cell_from_bounds(system: ClosedLoopSystem, k: int, model: dict,
     u_s = [float(v) for v in model["U"]]
     if model["status"] == "ok" and u_s[0] <= u[0] and u[1] <= u_s[1]:
         # the sampled U contains a proven U: it is proven itself and the stored step stands
-        succ = [int(s.split("_")[1]) for s in model["successors"]]
+        succ = [cell_number(s) for s in model["successors"]]
         return done(VerifiedStatus.VERIFIED, u_s, succ, bool(model["leaves_grid"]), 1, False)
     box = np.asarray(model["box"], dtype=float)
     rr, attempt = None, 0

@@ -24,6 +24,7 @@ import numpy as np
 
 from reach.algorithms.abstraction_error import lagrange_remainder
 from reach.algorithms.taylor_enclosure import TaylorCoefficients, taylor_enclosure
+from reach.sets.rounding import REL as _REL, TINY as _TINY, U2 as _U2
 from reach.sets.zonotope import Zonotope, girard_reduce
 from reach.systems.closed_loop import DifferentiablePlant
 from reach.systems.linear_controller import LinearControllerModel
@@ -32,10 +33,6 @@ if TYPE_CHECKING:
     from reach.algorithms.reachability import ReachOptions
 
 __all__ = ["ReachStatus", "LinearizationRun"]
-
-_REL = 1e-12
-_TINY = 1e-300
-_U2 = 2.0 ** -52
 
 
 class ReachStatus(Enum):

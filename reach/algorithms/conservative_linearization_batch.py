@@ -19,6 +19,7 @@ import numpy as np
 
 from reach.algorithms.conservative_linearization import ReachStatus
 from reach.algorithms.taylor_enclosure import TaylorCoefficients
+from reach.sets.rounding import REL as _REL, TINY as _TINY, U2 as _U2
 from reach.systems.closed_loop import BatchDifferentiablePlant
 
 if TYPE_CHECKING:
@@ -26,9 +27,6 @@ if TYPE_CHECKING:
 
 __all__ = ["BatchRun"]
 
-_REL = 1e-12
-_TINY = 1e-300
-_U2 = 2.0 ** -52
 _INFL = 1.0 + 1e-10
 
 

@@ -57,6 +57,11 @@ Bounder = Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]
 Evaluator = Callable[[np.ndarray], np.ndarray]
 
 
+# the float32 safety factor of sound bounds that runs made before it was an option used
+# (checker.options.VerifyOptions.float_safety then); tests pin that the two agree
+FLOAT_SAFETY = 4.0
+
+
 class ControlBoundsMode(Enum):
     """How the per-cell control interval is obtained."""
 
@@ -87,6 +92,10 @@ class ControlBoundsOptions:
     # cells per state of the blocks that share one BaB tree (compiled bounder only; see
     # reach.algorithms.block_bab). 1: a tree per cell, what older runs did.
     block_side: int = field(default=2, metadata={"omit_if": 1})
+    # factor on the derived float32 rounding bound each sound bound is pushed out by (the
+    # verifier's VerifyOptions.float_safety, 4, which runs before it was an option used): an
+    # option of the run, so another value can never reuse stored bounds
+    float_safety: float = field(default=FLOAT_SAFETY, metadata={"omit_if": FLOAT_SAFETY})
 
     def __post_init__(self) -> None:
         if not isinstance(self.mode, ControlBoundsMode):
@@ -98,6 +107,10 @@ class ControlBoundsOptions:
             if not (isinstance(v, (int, float)) and np.isfinite(v) and ok):
                 raise ValueError(f"ControlBoundsOptions.{name} must be a finite number {rule}, "
                                  f"got {v!r}")
+        if not (isinstance(self.float_safety, (int, float)) and np.isfinite(self.float_safety)
+                and self.float_safety >= 1.0):
+            raise ValueError("ControlBoundsOptions.float_safety must be a finite number >= 1, "
+                             f"got {self.float_safety!r}")
         for name in ("samples_per_cell", "max_boxes_per_cell", "batch_boxes", "stuck_splits",
                      "block_side"):
             v = getattr(self, name)
@@ -128,12 +141,13 @@ class ControlBounds:
 BOUNDER_ENGINES = ("auto", "numpy")   # auto: compiled (checker.crown_jit) on chains, else numpy
 
 
-def network_bounder(network, engine: str = "auto", inherit: bool = True) -> Bounder:
+def network_bounder(network, engine: str = "auto", inherit: bool = True,
+                    float_safety: float = FLOAT_SAFETY) -> Bounder:
     """Sound bounder over the network's scalar output: checker CROWN + its float32 margin.
 
     ``crown_pre`` + ``linear_lower`` give lower bounds of +φ and -φ over each box that hold for
     the exact network; ``float32_error`` bounds |float32 inference - exact| over the box, taken
-    times the verifier's safety factor (``VerifyOptions.float_safety``, 4), so the interval also
+    times ``float_safety`` (``ControlBoundsOptions.float_safety``, 4), so the interval also
     holds for float32 inference (and covers the float64 rounding of the bound computation).
     Chain networks take the compiled path (:mod:`checker.crown_jit`), which computes the same
     three quantities box by box (tested equal to the numpy engine to 1e-9 relative) about
@@ -147,10 +161,9 @@ def network_bounder(network, engine: str = "auto", inherit: bool = True) -> Boun
     hash: both are sound; the block path is faster and tighter (BENCHMARKS.md).
     """
     from checker import crown_jit
-    from checker.options import VerifyOptions
 
     a_y = np.array([[1.0], [-1.0]])
-    safety = VerifyOptions().float_safety
+    safety = float_safety
     if engine not in BOUNDER_ENGINES:
         raise ValueError(f"bounder engine must be one of {BOUNDER_ENGINES}, got {engine!r}")
     if engine == "auto" and crown_jit.available(network):
@@ -181,17 +194,16 @@ def network_bounder(network, engine: str = "auto", inherit: bool = True) -> Boun
             bound_jit.both_known = both_known_jit      # type: ignore[attr-defined]
             bound_jit.n_relu = kernel.n_relu           # type: ignore[attr-defined]
         return bound_jit
-    return numpy_bounder(network)
+    return numpy_bounder(network, float_safety)
 
 
-def numpy_bounder(network) -> Bounder:
+def numpy_bounder(network, float_safety: float = FLOAT_SAFETY) -> Bounder:
     """:func:`network_bounder` on the numpy engine (any DAG; the reference the jit path meets)."""
     from checker.bounds import crown_pre, linear_lower
     from checker.float_margin import float32_error
-    from checker.options import VerifyOptions
 
     a_y, a_x, c = np.array([[1.0], [-1.0]]), np.zeros((2, network.n_inputs)), np.zeros(2)
-    safety = VerifyOptions().float_safety
+    safety = float_safety
 
     def bound(lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         bnd = crown_pre(network, np.asarray(lo, float), np.asarray(hi, float))

@@ -22,6 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from reach.cells import cell_number
 from reach.options import GraphOptions
 from reach.systems.grid import Grid
 
@@ -42,8 +43,8 @@ class CellGraph:
         succ: dict[int, list[int]] = {}
         unsafe = set(range(grid.n_cells))
         for m in models:
-            k = int(m["id"].split("_")[1])
-            succ[k] = [int(s.split("_")[1]) for s in m["successors"]]
+            k = cell_number(m["id"])
+            succ[k] = [cell_number(s) for s in m["successors"]]
             if m["status"] == "ok" and not m["leaves_grid"]:
                 unsafe.discard(k)
         return cls(grid.n_cells, succ, frozenset(unsafe))

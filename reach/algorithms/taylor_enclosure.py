@@ -34,9 +34,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from reach.sets.rounding import REL as _REL
 __all__ = ["TaylorEnclosure", "TaylorCoefficients", "taylor_enclosure"]
 
-_REL = 1e-12
 _INFL = 1.0 + 1e-10
 
 

@@ -41,6 +41,7 @@ from checker.conformance import ConformanceQuery, RebloatResult, rebloat
 from checker.io.onnx_graph import Network
 from checker.options import VerifyOptions
 from reach.algorithms.reachability import ReachOptions, ReachStatus, reach_step
+from reach.cells import cell_number
 from reach.errors import InputError
 from reach.systems.closed_loop import ClosedLoopSystem
 from reach.systems.linear_controller import LinearControllerModel
@@ -207,7 +208,7 @@ def _verify_cell(system: ClosedLoopSystem, network: Network, k: int, model: dict
     """verify_cell without the CPU-time bookkeeping."""
     options = options or VerifyPassOptions()
     t0 = time.monotonic()
-    succ0 = [int(s.split("_")[1]) for s in model["successors"]]
+    succ0 = [cell_number(s) for s in model["successors"]]
     if options.skip_unsafe and (model["status"] != "ok" or model["leaves_grid"]):
         return VerifiedCell(k, VerifiedStatus.NOT_CHECKED, None, [], True, 0, False, 0.0)
     q, pad = cell_query(system, model)

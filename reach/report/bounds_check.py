@@ -10,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from reach.algorithms.control_bounds import ControlBounds, cross_check
+from reach.cells import cell_number
 from reach.errors import InputError
 from reach.report.table import load_run
 
@@ -24,7 +25,7 @@ def check_run(run_dir: str, n_points: int, seed: int = 1, network: str | None = 
         raise InputError(f"--points must be >= 1, got {n_points}", where="--points",
                          fix="e.g. --points 100000")
     run = load_run(run_dir)
-    rows = [(int(m["id"].split("_")[1]), m["control_bounds"]) for m in run.models
+    rows = [(cell_number(m["id"]), m["control_bounds"]) for m in run.models
             if m.get("control_bounds") is not None]
     if not rows:
         raise InputError("no cell of this run has control bounds", file=run.path,

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from reach.cells import cell_number
 from reach.errors import InputError
 from reach.store import RunStore
 
@@ -27,7 +28,7 @@ def _load(run: str) -> tuple[dict, dict[int, tuple[list, bool, float]]]:
     for m, stats in pairs:
         if m.get("control_bounds") is None:
             continue
-        out[int(m["id"].split("_")[1])] = (m["control_bounds"],
+        out[cell_number(m["id"])] = (m["control_bounds"],
                                            bool(m.get("control_bounds_converged", False)),
                                            float(stats.get("seconds", float("nan"))))
     return meta, out

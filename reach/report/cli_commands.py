@@ -1,20 +1,15 @@
-"""`reach` subcommands of the baseline and the report: table, plot, report, bounds-check; --hz.
+"""`reach` subcommands of the report: table, plot, report, gap, bounds-check, bounds-compare.
 
-Registered by ``reach/cli.py`` (``add_subcommands``, ``add_run_flags``, ``COMMANDS``,
-``run_fixed_if_requested``), so that module stays the one entry point. Front end only: parse,
-call the library, print; an :class:`InputError` becomes one line on stderr and exit 2 in
-``reach.cli.main``.
+Registered by ``reach/cli.py`` (``add_subcommands``, ``COMMANDS``), so that module stays the one
+entry point and error boundary. Front end only: parse, call the report library, print; it runs
+no driver (``reach run --hz`` lives in ``reach/cli.py``).
 """
 from __future__ import annotations
 
 import argparse
 import json
-import math
 
-from reach.errors import InputError
-
-__all__ = ["add_subcommands", "add_run_flags", "run_fixed_if_requested", "COMMANDS",
-           "parse_hz"]
+__all__ = ["add_subcommands", "COMMANDS"]
 
 _EPILOG_TABLE = """\
 examples:
@@ -25,103 +20,6 @@ Frequencies come from each run's metadata (`reach run --hz F`; no --hz = ∞ Hz)
 30 s of physical time: 30 graph steps at ∞ Hz, round(30 F) control periods at F Hz.
 Paper (P1 safe %): 1 Hz 90, 2 Hz 89, 10 Hz 76, 100 Hz 0, ∞ 84, ∞ with verified U 83.
 """
-
-
-def parse_hz(text: str) -> float:
-    """'10' -> 10.0, 'inf' / '∞' -> math.inf; InputError for anything not > 0."""
-    t = str(text).strip().lower()
-    if t in ("inf", "infinity", "∞"):
-        return math.inf
-    try:
-        v = float(t)
-    except ValueError:
-        v = float("nan")
-    if not (v > 0):
-        raise InputError(f"bad frequency {text!r}", where="--hz",
-                         fix="give a number > 0 (e.g. --hz 10) or --hz inf")
-    return v
-
-
-def add_run_flags(run_parser: argparse.ArgumentParser) -> None:
-    """--hz and the control-bound flags of `reach run`."""
-    g = run_parser.add_argument_group(
-        "fixed-frequency baseline (--hz F): the network is read every 1/F s and its output "
-        "held; per cell the held value lies in the cell's control interval")
-    g.add_argument("--hz", default="inf",
-                   help="control frequency F > 0 in Hz, or 'inf' (default) for the "
-                   "continuous-time method")
-    g.add_argument("--control-bounds", dest="control_bounds", choices=["sound", "sampled"],
-                   default="sound",
-                   help="control interval per cell: 'sound' = checker bounds refined by input "
-                   "branch and bound (default), 'sampled' = the paper's min/max of samples "
-                   "(UNSOUND, for comparison)")
-    g.add_argument("--cb-tolerance", dest="cb_tolerance", type=float, default=None,
-                   help="sound mode: stop refining when bound - best sample <= this [deg] "
-                   "(default 0.05)")
-    g.add_argument("--cb-samples", dest="cb_samples", type=int, default=None,
-                   help="random samples per cell, plus the 16 corners (default 256)")
-    g.add_argument("--cb-max-boxes", dest="cb_max_boxes", type=int, default=None,
-                   help="sound mode: branch-and-bound budget per cell and direction (a block "
-                   "of n cells shares 2n x this for both directions); the bound stays sound, "
-                   "only wider (default 250)")
-    g.add_argument("--cb-stuck-splits", dest="cb_stuck_splits", type=int, default=None,
-                   help="sound mode: splits in a row that do not narrow a box's gap (by 10 %%) "
-                   "before it is bisected along its widest dimension instead of the gradient's "
-                   "(default 2; 1 is what runs before 2026-12-13 used; 2 gives tighter bounds "
-                   "for the same budget on AllInOne.onnx, see `python -m benchmarks.run_all "
-                   "--only branching_rule`)")
-    g.add_argument("--cb-block-side", dest="cb_block_side", type=int, default=None,
-                   help="sound mode, compiled engine: cells per state of the aligned blocks that "
-                   "share one branch-and-bound tree, each cell still getting its own bound from "
-                   "the leaves' linear CROWN bounds (default 2 = 2x2 blocks; 1 = a tree per cell)")
-    g.add_argument("--cb-engine", dest="cb_engine", choices=("auto", "numpy"), default="auto",
-                   help="sound mode: bound engine; 'auto' = compiled CROWN (numba) on plain "
-                   "Gemm/Relu chains, numpy otherwise; 'numpy' = always numpy, a tree per cell "
-                   "and no bounds handed from box to half (slower, a little looser: the "
-                   "reference the compiled kernel is tested against). Not part of the run's "
-                   "options: both are sound")
-    g.add_argument("--control-bounds-from", dest="control_bounds_from", default=None,
-                   metavar="RUN", help="reuse the control bounds stored by another --hz run of "
-                   "the same network, grid and control-bound options (they do not depend on F)")
-
-
-def run_fixed_if_requested(args: argparse.Namespace, reach_options) -> int | None:
-    """Run `reach run --hz F` (finite F) and return its exit code; None for ∞ Hz."""
-    hz = parse_hz(getattr(args, "hz", "inf"))
-    if math.isinf(hz):
-        return None
-    from reach import pipeline
-    from reach.algorithms.control_bounds import ControlBoundsMode, ControlBoundsOptions
-    from reach.algorithms.fixed_frequency import FixedFrequencyOptions
-    from reach.cli import _default_network, _parse_grid
-    from reach.fixed_pipeline import run_fixed
-    from reach.systems.grid import parse_cell_spec
-
-    cbv = {"mode": ControlBoundsMode(args.control_bounds)}
-    for flag, name in (("cb_tolerance", "tolerance_deg"), ("cb_samples", "samples_per_cell"),
-                       ("cb_max_boxes", "max_boxes_per_cell"),
-                       ("cb_stuck_splits", "stuck_splits"), ("cb_block_side", "block_side")):
-        if getattr(args, flag, None) is not None:
-            cbv[name] = getattr(args, flag)
-    try:
-        cb = ControlBoundsOptions(**cbv)
-        ff = FixedFrequencyOptions(hz=hz)
-    except ValueError as exc:
-        raise InputError(str(exc), where="options", fix="see `reach run --help`") from None
-    grid_shape = _parse_grid(args.grid)
-    system = pipeline.build_system(args.system, grid_shape)
-    cells = parse_cell_spec(args.cells, system.grid)
-    req = pipeline.RunRequest(network_path=args.network or _default_network(),
-                              run_dir=args.out, cells=cells, workers=args.workers,
-                              system=args.system, grid_shape=grid_shape)
-    rep = run_fixed(req, ff, cb, reach_options, progress=not getattr(args, "no_progress", False),
-                    bounds_from=getattr(args, "control_bounds_from", None),
-                    engine=getattr(args, "cb_engine", "auto"))
-    label = "SAMPLED control bounds (unsound)" if cb.mode is ControlBoundsMode.SAMPLED else \
-        "sound control bounds"
-    print(f"{hz:g} Hz, {label}: {rep.computed} cells computed, {rep.skipped} already stored, "
-          f"{rep.seconds:.1f} s -> {args.out}")
-    return 0
 
 
 def add_subcommands(sub: argparse._SubParsersAction) -> None:

@@ -23,6 +23,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from reach.algorithms.graph import CellGraph, safe_region
+from reach.cells import cell_number
 from reach.errors import InputError
 from reach.store import RunStore
 from reach.systems.grid import Grid
@@ -80,7 +81,7 @@ def gap_breakdown(run_dir: str, sampled_from: str | None = None) -> dict:
     ``sampled_from``: another run with the same simulations whose stored sampled successors
     stand in for this run's (for runs made before they were stored).
     """
-    from reach.pipeline import build_system
+    from reach.run_inputs import build_system
 
     with RunStore.open(run_dir) as store:
         meta = store.meta()
@@ -98,7 +99,7 @@ def gap_breakdown(run_dir: str, sampled_from: str | None = None) -> dict:
         raise InputError(f"the run holds {len(models)} of {grid.n_cells} cells", file=run_dir,
                          fix="finish it first: run the same `reach run` again to resume")
     graph = CellGraph.from_models(grid, models)           # row 1: the run's own graph
-    ids = [int(m["id"].split("_")[1]) for m in models]
+    ids = [cell_number(m["id"]) for m in models]
     succ = graph.successors
     ok = {k for k, m in zip(ids, models) if m["status"] == "ok"}
     rows = [_row("as computed (sound for the sampled U)", grid, succ, set(graph.unsafe))]

@@ -31,6 +31,7 @@ import numpy as np  # noqa: E402
 from matplotlib.patches import Rectangle  # noqa: E402
 
 from reach.algorithms.graph import safe_region  # noqa: E402
+from reach.cells import cell_number
 from reach.errors import InputError  # noqa: E402
 from reach.report.table import LoadedRun, load_run, p2_sets, run_row  # noqa: E402
 
@@ -127,7 +128,7 @@ def default_cell(run: LoadedRun) -> int:
     """A computed cell near the middle of the grid (the first stored one otherwise)."""
     grid = run.system.grid
     mid = grid.flat_of(tuple(n // 2 for n in grid.shape))
-    ids = {int(m["id"].split("_")[1]) for m in run.models}
+    ids = {cell_number(m["id"]) for m in run.models}
     if mid in ids or not ids:
         return mid
     return min(ids, key=lambda k: abs(k - mid))
@@ -136,7 +137,7 @@ def default_cell(run: LoadedRun) -> int:
 def _network(run: LoadedRun, network: str | None):
     """The run's network evaluator (its recorded path, or ``network``)."""
     from reach.algorithms.network_eval import NetworkEvaluator
-    from reach.pipeline import load_controller
+    from reach.run_inputs import load_controller
 
     path = network or run.meta.get("network", "")
     if not path or not os.path.exists(path):
@@ -183,7 +184,7 @@ def cell_figure(run: LoadedRun, k: int, path: str, network: str | None = None,
     fig, ax = plt.subplots(figsize=(7.0, 5.6))
     grid = run.system.grid
     for s in model["successors"]:
-        b = grid.box(int(s.split("_")[1]))
+        b = grid.box(cell_number(s))
         ax.add_patch(Rectangle((b[0, 0], b[1, 0]), b[0, 1] - b[0, 0], b[1, 1] - b[1, 0],
                                fc="0.88", ec="0.6", lw=0.5))
     g = np.asarray(model["gamma"])
@@ -227,7 +228,7 @@ def linear_models_figure(run: LoadedRun, path: str, network: str | None = None,
     model_val = np.full(grid.n_cells, np.nan)
     width = np.full(grid.n_cells, np.nan)
     for m in run.models:
-        k = int(m["id"].split("_")[1])
+        k = cell_number(m["id"])
         model_val[k] = float(np.dot(m["slope"], centres[k]) + m["intercept"])
         u = m["verified_U"] if run.verified and m.get("verified_U") else m["U"]
         width[k] = u[1] - u[0]
@@ -265,7 +266,7 @@ def control_bound_excess(run: LoadedRun) -> tuple[np.ndarray, np.ndarray, np.nda
     n = run.system.grid.n_cells
     width, excess, conv = np.full(n, np.nan), np.full(n, np.nan), np.full(n, np.nan)
     for m in sound:
-        k = int(m["id"].split("_")[1])
+        k = cell_number(m["id"])
         lo, hi = m["control_bounds"]
         s_lo, s_hi = m.get("control_bounds_sampled") or (lo, hi)
         width[k] = hi - lo

@@ -20,7 +20,7 @@ from reach.algorithms.fixed_frequency import FixedFrequencyOptions, graph_option
 from reach.algorithms.graph import CellGraph, forward_reach, initial_cells, safe_region
 from reach.errors import InputError
 from reach.options import GraphOptions
-from reach.pipeline import build_system
+from reach.run_inputs import build_system
 from reach.store import RunStore
 
 __all__ = ["PAPER_P1", "GAP_POINTS", "LoadedRun", "RunRow", "load_run", "load_views", "run_row",
@@ -104,7 +104,7 @@ def load_run(path: str, verified: bool = False) -> LoadedRun:
     gopt = (graph_options_for(FixedFrequencyOptions(hz=hz)) if math.isfinite(hz)
             else GraphOptions())
     if verified:
-        from reach.verify_pass import verified_graph
+        from reach.summary import verified_graph
 
         graph = verified_graph(system.grid.n_cells, models)
         models = [m for m in models if m.get("verified_status") is not None]

@@ -15,11 +15,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from reach.sets.rounding import TINY as _TINY
+
 __all__ = ["Interval", "TRANSCENDENTAL_REL_EPS", "round_down", "round_up", "widen_relative"]
 
 #: Relative widening of libm results (about 450 ulps; libm errors are below 4 ulps).
 TRANSCENDENTAL_REL_EPS = 1e-13
-_TINY = 1e-300
 
 
 def round_down(x: np.ndarray | float) -> np.ndarray:

@@ -24,6 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from reach.sets.rounding import REL as _REL
 from reach.systems.closed_loop import ClosedLoopSystem, NetworkContract, StateVar
 
 __all__ = ["TaxiNetPlant", "taxinet", "P_SCALE", "THETA_SCALE"]
@@ -31,7 +32,6 @@ __all__ = ["TaxiNetPlant", "taxinet", "P_SCALE", "THETA_SCALE"]
 P_SCALE = 6.36615
 THETA_SCALE = 17.247995
 DEG = np.pi / 180.0
-_REL = 1e-12
 _PHI_MAX_DEG = 89.9
 
 

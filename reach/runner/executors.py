@@ -1,0 +1,213 @@
+"""Executors: where the chunks of a job run. A local process pool, or a Dask cluster.
+
+Both satisfy :class:`Executor`: ``run(job, chunks)`` yields each chunk's records as that chunk
+finishes (any order), ``close()`` ends the workers it started, ``workers`` is how many there are.
+Neither touches the store; the caller (:func:`reach.runner.drain.drain`) is the one writer.
+
+* :class:`LocalPoolExecutor` (default, ``--workers N``): ``N`` spawned processes of this machine,
+  each loading the job's context once (``initializer``), torch threads = cores // N. Non-daemonic
+  (``concurrent.futures.ProcessPoolExecutor``), because the checker forks MILP children. Workers
+  end with the client (:func:`reach.worker_exit.exit_with_parent`). A worker that dies (killed,
+  out of memory) breaks the pool: the chunks not yet returned run again on a fresh pool; after
+  :data:`MAX_POOL_RESTARTS` breaks the run stops (what is stored stays; a rerun resumes).
+  ``N == 1`` runs the chunks in this process, without a pool.
+* :class:`DaskExecutor` (``--scheduler tcp://HOST:8786`` or ``--scheduler local:N``): the job is
+  scattered to every worker once, one task per chunk. Dask reschedules the tasks of a lost worker
+  elsewhere (a task that kills ``distributed.scheduler.allowed-failures`` workers fails the run).
+  ``local:N`` starts a ``LocalCluster`` of N single-threaded, non-daemonic worker processes that
+  end with this process.
+
+:func:`make_executor` picks one from the command-line values.
+"""
+from __future__ import annotations
+
+import multiprocessing as mp
+import os
+from collections.abc import Iterator, Sequence
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
+from typing import Any, Protocol
+
+from reach.cells import CellRecord
+from reach.errors import InputError, SolverError
+from reach.runner.job import Job, run_chunk
+from reach.worker_exit import exit_with_parent
+
+__all__ = ["Executor", "LocalPoolExecutor", "DaskExecutor", "make_executor", "MAX_POOL_RESTARTS"]
+
+MAX_POOL_RESTARTS = 3
+
+
+class Executor(Protocol):
+    """Runs the chunks of a job somewhere; yields each chunk's records as it finishes."""
+
+    workers: int
+    description: str
+
+    def run(self, job: Job, chunks: Sequence[Sequence[Any]]) -> Iterator[list[CellRecord]]:
+        """Each chunk's records, in the order chunks finish."""
+        ...
+
+    def close(self) -> None:
+        """End the workers this executor started."""
+        ...
+
+
+# -- local process pool -----------------------------------------------------------------------
+_POOL_JOB: dict[str, Any] = {}   # per pool worker: the job and its torch thread count
+
+
+def _pool_init(job: Job, threads: int) -> None:
+    """Pool worker start: end with the client; remember the job (sent once, not per chunk)."""
+    exit_with_parent()
+    _POOL_JOB.update(job=job, threads=threads)
+
+
+def _pool_chunk(chunk: Sequence[Any]) -> list[CellRecord]:
+    return run_chunk(_POOL_JOB["job"], chunk, _POOL_JOB["threads"])
+
+
+class LocalPoolExecutor:
+    """``workers`` processes of this machine (1: this process); see module docstring."""
+
+    def __init__(self, workers: int | None = None) -> None:
+        workers = os.cpu_count() or 1 if workers is None else workers
+        if workers < 1:
+            raise InputError(f"--workers must be >= 1, got {workers}", where="--workers",
+                             fix="e.g. --workers 2")
+        self.workers = workers
+        self.threads = max(1, (os.cpu_count() or 1) // workers)
+        self.description = f"local pool of {workers} process{'es' if workers > 1 else ''}"
+        self._pool: ProcessPoolExecutor | None = None
+
+    def run(self, job: Job, chunks: Sequence[Sequence[Any]]) -> Iterator[list[CellRecord]]:
+        """Each chunk's records as it finishes (see the class docstring)."""
+        if self.workers == 1:
+            for chunk in chunks:
+                yield run_chunk(job, chunk, self.threads)
+            return
+        left = dict(enumerate(chunks))
+        restarts = 0
+        while left:
+            pool = self._start(job)
+            futures: dict[Future, int] = {pool.submit(_pool_chunk, c): i for i, c in left.items()}
+            try:
+                while futures:
+                    done, _ = wait(futures, return_when=FIRST_COMPLETED)
+                    for f in done:
+                        i = futures.pop(f)
+                        records = f.result()
+                        del left[i]
+                        yield records
+            except BrokenProcessPool:
+                restarts += 1
+                self.close()
+                if restarts > MAX_POOL_RESTARTS:
+                    raise SolverError(f"worker processes died {restarts} times (out of memory? "
+                                      "killed?); the finished chunks are stored, run again to "
+                                      "resume") from None
+            finally:
+                if left and self._pool is not None:   # interrupted, or a chunk raised
+                    self.close()
+        self.close()
+
+    def _start(self, job: Job) -> ProcessPoolExecutor:
+        self._pool = ProcessPoolExecutor(self.workers, mp_context=mp.get_context("spawn"),
+                                         initializer=_pool_init, initargs=(job, self.threads))
+        return self._pool
+
+    def close(self) -> None:
+        """Stop the pool now: queued chunks are cancelled, running ones are terminated (their
+        cells were not stored and run again on resume)."""
+        pool, self._pool = self._pool, None
+        if pool is None:
+            return
+        procs = list(getattr(pool, "_processes", None) or {})   # no public handle on them
+        processes = [pool._processes[p] for p in procs] if procs else []
+        pool.shutdown(wait=False, cancel_futures=True)
+        for p in processes:
+            if p.is_alive():
+                p.terminate()
+        for p in processes:
+            p.join(5)
+
+
+# -- Dask ------------------------------------------------------------------------------------
+class DaskExecutor:
+    """One task per chunk on a Dask cluster: ``tcp://HOST:PORT`` or ``local:N``."""
+
+    def __init__(self, scheduler: str) -> None:
+        try:
+            import dask
+            from distributed import Client, LocalCluster
+        except ImportError:
+            raise InputError("--scheduler needs the `distributed` package", where="--scheduler",
+                             fix="pip install distributed (or run without --scheduler)") from None
+        self._cluster = None
+        if scheduler.startswith("local:"):
+            n = _positive_int(scheduler[len("local:"):])
+            # non-daemonic workers: the checker pass forks MILP solver children
+            dask.config.set({"distributed.worker.daemon": False})
+            self._cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                                         dashboard_address=None, silence_logs=40)
+            self._client = Client(self._cluster)
+            self._client.run(exit_with_parent)      # workers end with this process
+        else:
+            try:
+                self._client = Client(scheduler, timeout="20s")
+            except (OSError, TimeoutError, ValueError) as exc:
+                raise InputError(f"cannot reach the Dask scheduler {scheduler} ({exc})",
+                                 where="--scheduler", fix="start it with `dask scheduler` and "
+                                 "give its address, e.g. tcp://HOST:8786") from None
+        self.workers = max(1, len(self._client.scheduler_info().get("workers", {})))
+        self.description = f"Dask cluster at {self._client.scheduler.address} " \
+                           f"({self.workers} workers at start)"
+
+    @property
+    def client(self) -> Any:
+        """The ``distributed.Client`` (for tests and diagnostics)."""
+        return self._client
+
+    def run(self, job: Job, chunks: Sequence[Sequence[Any]]) -> Iterator[list[CellRecord]]:
+        """Each chunk's records as it finishes; the scheduler retries a lost worker's tasks."""
+        from distributed import KilledWorker, as_completed
+
+        job_future = self._client.scatter(job, broadcast=True, hash=False)
+        futures = [self._client.submit(run_chunk, job_future, list(c), 1, pure=False)
+                   for c in chunks]
+        try:
+            for f in as_completed(futures):
+                try:
+                    records = f.result()
+                except KilledWorker as exc:
+                    raise SolverError(f"a chunk killed {exc.args[0] if exc.args else 'its'} "
+                                      "workers repeatedly (out of memory?); the finished chunks "
+                                      "are stored, run again to resume") from None
+                f.release()
+                yield records
+        finally:
+            self._client.cancel(futures)
+            job_future.release()
+
+    def close(self) -> None:
+        """Disconnect; a ``local:N`` cluster is shut down, a remote one keeps running."""
+        self._client.close()
+        if self._cluster is not None:
+            self._cluster.close()
+
+
+def _positive_int(text: str) -> int:
+    if not text.isdigit() or int(text) < 1:
+        raise InputError(f"bad --scheduler local:{text}", where="--scheduler",
+                         fix="give local:N with N >= 1 workers, e.g. local:2")
+    return int(text)
+
+
+def make_executor(workers: int | None = None, scheduler: str | None = None) -> Executor:
+    """The executor of ``--workers N`` (local pool; None = all cores) or ``--scheduler S``."""
+    if not scheduler:
+        return LocalPoolExecutor(workers)
+    if not (scheduler.startswith("local:") or "://" in scheduler or ":" in scheduler):
+        raise InputError(f"bad --scheduler {scheduler!r}", where="--scheduler",
+                         fix="give a scheduler address (tcp://HOST:8786) or local:N")
+    return DaskExecutor(scheduler)
