@@ -149,7 +149,7 @@ class DaskExecutor:
             # non-daemonic workers: the checker pass forks MILP solver children
             dask.config.set({"distributed.worker.daemon": False})
             self._cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                                         dashboard_address=None, silence_logs=40)
+                                         dashboard_address=":0", silence_logs=40)
             self._client = Client(self._cluster)
             self._client.run(exit_with_parent)      # workers end with this process
         else:
