@@ -69,6 +69,9 @@ class RunStore:
             raise InputError("is a folder, not a store file", file=path, fix="remove it")
         try:
             conn = sqlite3.connect(path, timeout=30.0, isolation_level=None)
+            # WAL + NORMAL: a commit survives any crash of the process (kill -9 included); only
+            # a power loss may drop the last commits (never corrupt): resume recomputes them
+            conn.execute("PRAGMA synchronous=NORMAL")
             tables = {r[0] for r in conn.execute(
                 "SELECT name FROM sqlite_master WHERE type='table'")}
             if not tables and create:
