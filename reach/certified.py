@@ -11,7 +11,7 @@ cell is unsafe, with the first reason that applies:
 ``undecided``                  no proof either way (no bounds, or the checker timed out)
 ``no_proof``                   no verified fields yet (the certify stages have not reached it)
 
-The certified graph is the verified graph (``reach.verify_pass.verified_graph``): it uses only
+The certified graph is the verified graph (``reach.summary.verified_graph``): it uses only
 verified successors and counts every cell that is not certified as unsafe, so its P1 is sound.
 """
 from __future__ import annotations
@@ -46,17 +46,18 @@ def cell_certificate(model: dict, proofs: dict[str, str] | None = None) -> tuple
     return "certified", stage or method
 
 
-def certified_summary(models: list[dict], n_cells: int, graph_options,
-                      initial: list[int], proofs: dict[str, str] | None = None) -> dict:
-    """Certified P1/P2 of a run's cell models and the per-reason counts of the other cells."""
-    from reach.algorithms.graph import forward_reach, safe_region
-    from reach.verify_pass import verified_graph
+def certified_summary(models: list[dict], graph, graph_options, initial: list[int],
+                      proofs: dict[str, str] | None = None) -> dict:
+    """Certified P1/P2 of a run's cell models and the per-reason counts of the other cells.
 
+    ``graph`` is the run's verified graph (``reach.summary.verified_graph``)."""
+    from reach.algorithms.graph import forward_reach, safe_region
+
+    n_cells = graph.n_cells
     certs = [cell_certificate(m, proofs) for m in models]
     status = Counter(c[0] for c in certs)
     status["no_proof"] += n_cells - len(models)        # cells the analysis has not computed
     by_proof = Counter(c[1] for c in certs if c[0] == "certified")
-    graph = verified_graph(n_cells, [m for m in models if m.get("verified_status") is not None])
     p1 = safe_region(graph)
     p2 = forward_reach(graph, initial, graph_options)
     return {

@@ -72,13 +72,14 @@ class CertifyOptions:
 
 @dataclass(frozen=True)
 class CertifyRequest:
-    """Which network, system, grid and folder; how many workers."""
+    """Which network, system, grid and folder; where the cells run (``reach.runner``)."""
 
     run_dir: str
     network_path: str
     system: str = "taxinet"
     grid_shape: tuple[int, ...] = (128, 128)
-    workers: int = 1
+    workers: int | None = 1                 # local processes (None = all cores)
+    scheduler: str | None = None            # or a Dask scheduler address / local:N
     progress: bool = True
 
 
@@ -114,7 +115,8 @@ def certify(req: CertifyRequest, pipeline_options=None, reach_options=None,
     t0 = time.perf_counter()
     rep = pipeline.run(pipeline.RunRequest(
         network_path=req.network_path, run_dir=req.run_dir, workers=req.workers,
-        system=req.system, grid_shape=tuple(req.grid_shape)), pipeline_options, reach_options,
+        system=req.system, grid_shape=tuple(req.grid_shape), scheduler=req.scheduler),
+        pipeline_options, reach_options,
         progress=req.progress)
     reports.append(StageReport("analysis", rep.computed, rep.skipped,
                                time.perf_counter() - t0))
@@ -153,7 +155,8 @@ def _bounds_stage(name: str, req: CertifyRequest, run_dir: str, cells: list[int]
     t0 = time.perf_counter()
     rep = run_fixed(pipeline.RunRequest(
         network_path=req.network_path, run_dir=run_dir, cells=cells, workers=req.workers,
-        system=req.system, grid_shape=tuple(req.grid_shape)), FixedFrequencyOptions(hz=1.0), cb,
+        system=req.system, grid_shape=tuple(req.grid_shape), scheduler=req.scheduler),
+        FixedFrequencyOptions(hz=1.0), cb,
         reach_options, progress=req.progress)
     return StageReport(name, rep.computed, rep.skipped, time.perf_counter() - t0)
 
@@ -171,7 +174,8 @@ def _from_bounds_stage(name: str, req: CertifyRequest, bounds_runs: list[str],
     from reach.verify_from_bounds import verify_run_from_bounds
 
     rep = verify_run_from_bounds(req.run_dir, bounds_runs, cells, _bounded_u_options(options),
-                                 req.workers, progress=req.progress, keep_hashes=keep)
+                                 req.workers, progress=req.progress, keep_hashes=keep,
+                                 scheduler=req.scheduler)
     return StageReport(name, rep.computed, rep.skipped, rep.seconds, dict(rep.counts))
 
 
@@ -210,7 +214,7 @@ def _checker_stage(req: CertifyRequest, options: CertifyOptions) -> StageReport:
     cells = _cells_with(req.run_dir, "cell-bounds", ("verified_unresolved", "undecided"))
     cells += _cells_with(req.run_dir, "checker", None)     # done on an earlier call: skipped
     rep = verify_run(req.run_dir, sorted(set(cells)), vo, po, req.workers,
-                     progress=req.progress)
+                     progress=req.progress, scheduler=req.scheduler)
     return StageReport("checker", rep.computed, rep.skipped, rep.seconds, dict(rep.counts))
 
 
@@ -307,7 +311,7 @@ def run_defaults(run_dir: str) -> dict:
 
 def _check_existing_run(req: CertifyRequest) -> None:
     """An existing run folder must be an ∞ Hz run of this network and grid."""
-    from reach.pipeline import _sha256
+    from reach.run_inputs import file_sha256
     from reach.store import STORE_FILE, RunStore
 
     if os.path.exists(req.run_dir) and not os.path.isdir(req.run_dir):
@@ -321,7 +325,7 @@ def _check_existing_run(req: CertifyRequest) -> None:
         raise InputError("this folder holds a fixed-frequency run", file=req.run_dir,
                          fix="give an empty folder or an ∞ Hz `reach run` folder")
     sha = meta.get("network_sha256")
-    if sha and sha != _sha256(req.network_path):
+    if sha and sha != file_sha256(req.network_path):
         raise InputError(f"this run was made with another network ({meta.get('network')})",
                          file=req.run_dir, fix="pass that --network, or use another folder")
     if "grid" in meta and list(meta["grid"]) != list(req.grid_shape):

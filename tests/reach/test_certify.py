@@ -20,7 +20,8 @@ from reach.certified import REASONS, cell_certificate
 from reach.certify import BOUNDS_DIR, CertifyOptions, CertifyRequest, certify
 from reach.cli import main
 from reach.options import GammaGrowth, PipelineOptions
-from reach.pipeline import build_system, load_controller, summarize
+from reach.pipeline import summarize
+from reach.run_inputs import build_system, load_controller
 from reach.store import RunStore
 from tests.reach.test_verify_pass import _controller, _rk4
 
