@@ -36,8 +36,8 @@ from reach.systems.closed_loop import ClosedLoopSystem
 from vnngen import _generate_properties as genprops
 from vnngen.errors import InputError
 from vnngen.models import CellModel, Domain
-from vnngen.network import (Form, inspect_graph, model_bytes, percell_network, read_onnx,
-                            skip_network, verify_edit)
+from vnngen.network import (Form, inspect_graph, model_bytes, percell_network,
+                            portable_network, read_onnx, skip_network, verify_edit)
 from vnngen.properties import CellQuery, build_query
 
 __all__ = ["ExportOptions", "ExportSummary", "export_benchmark", "model_json"]
@@ -124,7 +124,11 @@ def _readme(system: ClosedLoopSystem, network_path: str, opts: ExportOptions, n:
                        "Y_{1+k} = X_k); each property is linear in Y alone",
             Form.PERCELL: "per cell a network with outputs [NN(x) - w.x, w.x - NN(x)] (the "
                           "VNN-COMP 2024 `linearizenn` form); property `Y_0 >= c0 or Y_1 >= c1`",
-            Form.IO: "the original network; each property mixes X and Y in one linear term"}
+            Form.IO: "the original network; each property mixes X and Y in one linear term",
+            Form.PORTABLE: "per cell a plain Gemm/Relu chain with outputs [NN(x) - w.(x - lb), "
+                           "w.(x - lb) - NN(x)] (the skip carried through the ReLU layers as "
+                           "x - lb >= 0); property `Y_0 >= c0 or Y_1 >= c1`: read unmodified "
+                           "by every VNN-COMP tool's readers"}
     dom = ("gamma x latents (the region the model must hold on)" if opts.domain is Domain.GAMMA
            else "cell x latents (as the 2024 benchmark)")
     lines = [
@@ -162,13 +166,17 @@ def _networks(models: list[CellModel], queries: list[CellQuery], original, shape
               network_path: str, opts: ExportOptions, tmp: str, progress: bool) -> list[str]:
     """Write the networks of the form; returns each cell's onnx path (relative)."""
     stem = os.path.basename(network_path).split(".")[0]
-    if opts.form is Form.PERCELL:
+    if opts.form in (Form.PERCELL, Form.PORTABLE):
         from tqdm import tqdm
         rels = []
-        for q in tqdm(queries, desc="percell networks", disable=not progress, unit="net"):
-            net = percell_network(original, shape, q.weights, network_path)
-            verify_edit(original, net, Form.PERCELL, q.input_box, q.weights, network_path,
-                        n_points=opts.verify_points, seed=q.model.cell)
+        for q in tqdm(queries, desc=f"{opts.form.value} networks", disable=not progress,
+                      unit="net"):
+            if opts.form is Form.PERCELL:
+                net = percell_network(original, shape, q.weights, network_path)
+            else:
+                net = portable_network(original, q.weights, q.carry_offset, network_path)
+            verify_edit(original, net, opts.form, q.input_box, q.weights, network_path,
+                        n_points=opts.verify_points, seed=q.model.cell, offset=q.carry_offset)
             rel = f"onnx/{stem}_{q.model.id}.onnx"
             _write(os.path.join(tmp, rel), model_bytes(net), opts.gzip)
             rels.append(rel)

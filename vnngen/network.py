@@ -12,6 +12,9 @@ state inputs and 0 on the latents, so a·s = w·x for x = [z, s / scale]):
 - ``percell``: outputs [NN(x) − w·x, w·x − NN(x)], the VNN-COMP 2024 ``linearizenn`` form:
   Concat(NN(x), x @ W) @ [[1, −1], [−1, 1]] with W the (n, 1) column of w in the graph's float type.
 - ``io``: the original network unchanged; the property mixes X and Y.
+- ``portable``: per cell a plain Gemm/Relu chain with outputs [NN(x) − w·(x − lb), its negation]
+  (``vnngen._portable``): the form every VNN-COMP tool's readers take (``vnngen.portability``).
+  ``skip``, ``percell`` and ``io`` are for tools that read linear terms or skip connections.
 
 Why this is safe: every built network is checked with ``onnx.checker`` and compared with
 onnxruntime on the original file at random points of the input box (``verify_edit``); a mismatch
@@ -33,7 +36,7 @@ from onnx import TensorProto, helper, numpy_helper
 from vnngen.errors import InputError
 
 __all__ = ["Form", "GraphShape", "read_onnx", "inspect_graph", "skip_network",
-           "percell_network", "verify_edit", "run_onnx", "model_bytes"]
+           "percell_network", "portable_network", "verify_edit", "run_onnx", "model_bytes"]
 
 _FLOAT_TYPES = {TensorProto.FLOAT: np.float32, TensorProto.DOUBLE: np.float64}
 _PREFIX = "vnngen_"
@@ -45,6 +48,7 @@ class Form(Enum):
     SKIP = "skip"
     PERCELL = "percell"
     IO = "io"
+    PORTABLE = "portable"
 
 
 @dataclass(frozen=True)
@@ -184,6 +188,21 @@ def percell_network(model: onnx.ModelProto, shape: GraphShape, weights: np.ndarr
                    path)
 
 
+def portable_network(model: onnx.ModelProto, weights: np.ndarray, offset: np.ndarray,
+                     path: str) -> onnx.ModelProto:
+    """The plain chain [NN(x) - w·(x - lb), w·(x - lb) - NN(x)] (``vnngen._portable``)."""
+    from vnngen import _portable
+    try:
+        layers = _portable.affine_chain(model)
+        return _portable.portable_model(layers, offset, weights,
+                                        doc="vnngen portable form: outputs "
+                                            "[NN(x) - w.(x - lb), w.(x - lb) - NN(x)]")
+    except ValueError as exc:
+        raise InputError(f"cannot build the portable chain: {exc}", file=path, where="graph",
+                         fix="the portable form needs a Gemm/MatMul/Add/Relu chain in float32; "
+                             "use --form percell or skip for other graphs") from None
+
+
 def model_bytes(model: onnx.ModelProto) -> bytes:
     """Serialized model."""
     return model.SerializeToString()
@@ -207,7 +226,7 @@ def run_onnx(model: onnx.ModelProto | bytes, x: np.ndarray) -> np.ndarray:
 
 def verify_edit(original: onnx.ModelProto, built: onnx.ModelProto, form: Form,
                 box: np.ndarray, weights: np.ndarray | None, path: str, n_points: int = 16,
-                seed: int = 0) -> float:
+                seed: int = 0, offset: np.ndarray | None = None) -> float:
     """Max deviation of ``built`` from its definition via the original, at random box points.
 
     The reference is onnxruntime on the *original* model; the tolerance allows float32
@@ -224,6 +243,10 @@ def verify_edit(original: onnx.ModelProto, built: onnx.ModelProto, form: Form,
     elif form is Form.PERCELL:
         assert weights is not None
         lin = x @ np.asarray(weights, dtype=float).astype(np.float32).astype(float)
+        want = np.concatenate([nn[:, 0:1] - lin[:, None], lin[:, None] - nn[:, 0:1]], axis=1)
+    elif form is Form.PORTABLE:
+        assert weights is not None and offset is not None
+        lin = (x - np.asarray(offset, dtype=float)) @ np.asarray(weights, dtype=float)
         want = np.concatenate([nn[:, 0:1] - lin[:, None], lin[:, None] - nn[:, 0:1]], axis=1)
     else:
         want = nn

@@ -25,6 +25,11 @@ its input box contains D and its violation set contains the true one):
   (c_upper down, c_lower up); numbers are printed with the shortest decimal that round-trips
   float64, so the file holds exactly these values.
 - ``>=`` / ``<=`` include the boundary, a superset of the strict violation.
+
+The ``portable`` form computes its box and thresholds in exact rationals instead
+(``vnngen._portable.portable_numbers``, whose docstring gives the argument): its network outputs
+Y_0 = NN(x) − w·(x − lb), so ``c_upper`` / ``c_lower`` are thresholds on Y_0 there (the file says
+``Y_0 >= c_upper`` or ``Y_1 >= −c_lower``) and ``carry_offset`` holds lb.
 """
 from __future__ import annotations
 
@@ -93,6 +98,7 @@ class CellQuery:
     margin: float               # δ of the slope rounding
     c_upper: float              # violated if NN(x) − w·x >= c_upper
     c_lower: float              # violated if NN(x) − w·x <= c_lower
+    carry_offset: np.ndarray | None = None   # portable: lb of the carry x − lb
 
     @property
     def n_x(self) -> int:
@@ -102,13 +108,14 @@ class CellQuery:
     @property
     def n_y(self) -> int:
         """Number of outputs of this form's network."""
-        return {Form.SKIP: 1 + self.n_x, Form.PERCELL: 2, Form.IO: 1}[self.form]
+        return {Form.SKIP: 1 + self.n_x, Form.PERCELL: 2, Form.IO: 1,
+                Form.PORTABLE: 2}[self.form]
 
     def spec(self) -> Spec:
         """The query as a ``checker.spec.Spec`` (rows A_x x + A_y y <= b)."""
         n_x, n_y, w = self.n_x, self.n_y, self.weights
         ax, ay = np.zeros((1, n_x)), np.zeros((1, n_y))
-        if self.form is Form.PERCELL:          # Y_0 = NN − w·x, Y_1 = w·x − NN
+        if self.form in (Form.PERCELL, Form.PORTABLE):   # Y_0 = NN − w·x(+w·lb), Y_1 = −Y_0
             hi = Disjunct(ax, np.array([[-1.0, 0.0]]), np.array([-self.c_upper]))
             lo = Disjunct(ax, np.array([[0.0, -1.0]]), np.array([self.c_lower]))
         elif self.form is Form.SKIP:           # Y_0 = NN, Y_{1+k} = x_k
@@ -133,6 +140,8 @@ class CellQuery:
     def vnnlib(self, comment: str = "") -> str:
         """VNN-LIB 1.0 text (linear terms; the io form mixes X and Y in one term)."""
         m, lines = self.model, []
+        if self.form is Form.PORTABLE:
+            return self._portable_text(comment)
         lines += [f"; {ln}" for ln in comment.splitlines()] if comment else []
         terms = " + ".join(f"{float(a)!r}*s{k}" for k, a in enumerate(m.slope))
         lines += [f"; vnngen conformance query for {m.id} (index {list(m.index)}), "
@@ -160,9 +169,47 @@ class CellQuery:
         return "\n".join(lines)
 
 
+    def _portable_text(self, comment: str = "", version: str = "1.0") -> str:
+        """VNN-LIB text of the portable form (only `Y_i >= c` output terms)."""
+        from vnngen import _portable
+        m = self.model
+        terms = " + ".join(f"{float(a)!r}*s{k}" for k, a in enumerate(m.slope))
+        notes = (comment.splitlines() if comment else []) + [
+            f"vnngen conformance query for {m.id} (index {list(m.index)}), form portable, "
+            f"domain {self.domain.value}.",
+            f"model: phi = {terms} + {m.intercept!r} + u, u in "
+            f"[{m.residual_bounds[0]!r}, {m.residual_bounds[1]!r}]",
+            "network: Y_0 = NN(x) - w.(x - lb), Y_1 = -Y_0 (w = slope * state scale in float32, "
+            "lb = the box's lower corner in float32)",
+            f"sat = the model is unsound; thresholds in exact rationals, rounded down, tightened "
+            f"by the float32 slope margin {self.margin!r}: never easier than the model's query"]
+        return _portable.vnnlib_text(self.input_box, self.c_upper, -self.c_lower, notes, version)
+
+    def vnnlib2(self, comment: str = "") -> str:
+        """VNN-LIB 2.0 twin of the portable property (tensors X[i], Y[j])."""
+        if self.form is not Form.PORTABLE:
+            raise ValueError("the VNN-LIB 2.0 twin is written for the portable form")
+        return self._portable_text(comment, "2.0")
+
+
+def _portable_query(model: CellModel, contract: NetworkContract, domain: Domain) -> CellQuery:
+    """The portable form's query (exact-rational thresholds, see ``vnngen._portable``)."""
+    from vnngen import _portable
+    lat = list(zip(contract.latent_low, contract.latent_high))
+    num = _portable.portable_numbers(model.slope, model.intercept, model.residual_bounds,
+                                     model.state_box(domain), lat, contract.state_scale)
+    return CellQuery(model=model, form=Form.PORTABLE, domain=domain,
+                     input_box=np.array(num["box"], dtype=float),
+                     weights=np.array(num["w32"], dtype=float), margin=num["margin"],
+                     c_upper=num["c0"], c_lower=-num["c1"],
+                     carry_offset=np.array(num["lb32"], dtype=float))
+
+
 def build_query(model: CellModel, contract: NetworkContract, form: Form,
                 domain: Domain = Domain.GAMMA, dtype: type = np.float32) -> CellQuery:
     """The cell's query; ``dtype`` = float type of the percell network's weights."""
+    if form is Form.PORTABLE:
+        return _portable_query(model, contract, domain)
     box = _outward_box(model, contract, domain)
     w_exact = net_weights(model, contract)
     w_used = w_exact.astype(dtype).astype(float) if form is Form.PERCELL else w_exact

@@ -19,8 +19,8 @@ from reach.systems.closed_loop import ClosedLoopSystem
 from vnngen.errors import InputError
 from vnngen.models import (CellModel, Domain, ModelSet, load_models, models_from_run,
                            run_system_spec)
-from vnngen.network import (Form, inspect_graph, model_bytes, percell_network, read_onnx,
-                            skip_network, verify_edit)
+from vnngen.network import (Form, inspect_graph, model_bytes, percell_network,
+                            portable_network, read_onnx, skip_network, verify_edit)
 from vnngen.properties import CellQuery, build_query
 
 __all__ = ["CellQueryBundle", "query_for_cell", "resolve_system", "resolve_models",
@@ -139,9 +139,12 @@ def query_for_cell(cell: str | int, *, run: str | None = None, models: str | Non
         net = skip_network(original, shape, path)
     elif form is Form.PERCELL:
         net = percell_network(original, shape, q.weights, path)
+    elif form is Form.PORTABLE:
+        net = portable_network(original, q.weights, q.carry_offset, path)
     else:
         net = original
     if form is not Form.IO:
-        verify_edit(original, net, form, q.input_box, q.weights, path, n_points=8)
+        verify_edit(original, net, form, q.input_box, q.weights, path, n_points=8,
+                    offset=q.carry_offset)
     return CellQueryBundle(cell=model.id, query=q, spec=q.spec(), network=net,
                            network_path=path, vnnlib=q.vnnlib())
