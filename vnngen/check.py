@@ -9,7 +9,13 @@ Checks, each reported as one line naming the file (nothing is repaired):
   reader: supported operators, finite weights) and passes ``onnx.checker``;
 - every property parses with ``checker.io.vnnlib`` when that parser is available, else with a
   structural reader here (balanced s-expressions, ``X_0..`` / ``Y_0..`` declared contiguously);
-  either way the declared variables must match the network's input and output sizes.
+  either way the declared variables must match the network's input and output sizes;
+- the competition's reader conventions (``vnngen.portability``: the property's term shapes as
+  alpha-beta-CROWN, nnenum, NeuralSAT and the scoring script read them; the network's graph
+  rules of nnenum's ONNX loaders, and the chain as nnenum reads it equal to onnxruntime at a few
+  box points): reported as ``portability`` per folder; with ``require_portable`` (``vnngen check
+  --portable``) each broken convention is a problem too. The ``skip``, ``percell`` and ``io``
+  forms break them on purpose (they are for tools that read linear terms).
 """
 from __future__ import annotations
 
@@ -39,6 +45,7 @@ class CheckReport:
     timeout_sum_s: float = 0.0
     parser: str = ""
     problems: list[str] = field(default_factory=list)
+    portability: list[str] = field(default_factory=list)   # reader conventions broken
 
     @property
     def ok(self) -> bool:
@@ -174,7 +181,45 @@ def _check_properties(folder: str, rows, sizes, rep: CheckReport) -> None:
                                 f"{net_rel} has {want[0]} / {want[1]}")
 
 
-def check_benchmark(folder: str) -> CheckReport:
+def _check_portability(folder: str, rows, sizes, rep: CheckReport) -> None:
+    """Reader conventions (``vnngen.portability``) of every listed network and property."""
+    import numpy as np
+    import onnx
+
+    from vnngen import portability as port
+    from vnngen.network import run_onnx
+    bad: list[str] = []
+    for rel in sorted({r[0] for r in rows}):
+        path = _find(folder, rel)
+        if path is None or rel not in sizes:
+            continue
+        try:
+            if path.endswith(".gz"):
+                with gzip.open(path, "rb") as fh:
+                    model = onnx.load_from_string(fh.read())
+            else:
+                model = onnx.load(path)
+        except Exception:   # reported by _check_networks already
+            continue
+        probs = port.network_problems(model)
+        if not probs:
+            x = np.random.default_rng(0).uniform(-0.5, 0.5, (4, sizes[rel][0]))
+            x = x.astype(np.float32).astype(float)
+            diff = float(np.max(np.abs(port.chain_outputs(model, x) - run_onnx(model, x))))
+            if not diff <= 1e-4:
+                probs = [f"the chain as nnenum reads it differs from onnxruntime by {diff:.3g}"]
+        bad += [f"{path}: {p}" for p in probs]
+    for net_rel, prop_rel in sorted({(r[0], r[1]) for r in rows}):
+        path, want = _find(folder, prop_rel), sizes.get(net_rel)
+        if path is None or want is None:
+            continue
+        probs = port.property_problems(port.read_property_text(path), want[0], want[1],
+                                       prop_rel)
+        bad += [f"{path}: {p}" for p in probs]
+    rep.portability = list(dict.fromkeys(bad))
+
+
+def check_benchmark(folder: str, require_portable: bool = False) -> CheckReport:
     """Validate a benchmark folder; InputError only if it is not a folder at all."""
     if not os.path.isdir(folder):
         raise InputError("not a folder", file=folder, fix="pass the DIR of `vnngen export`")
@@ -199,4 +244,7 @@ def check_benchmark(folder: str) -> CheckReport:
     listed = list(dict.fromkeys(rows + pool))
     sizes = _check_networks(folder, listed, rep)
     _check_properties(folder, listed, sizes, rep)
+    _check_portability(folder, listed, sizes, rep)
+    if require_portable:
+        rep.problems += [f"not tool-portable: {p}" for p in rep.portability]
     return rep

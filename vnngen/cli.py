@@ -89,6 +89,9 @@ def build_parser() -> argparse.ArgumentParser:
                                    "properties parse, timeouts sum to <= 6 h. Exit 0 = valid, "
                                    "1 = problems listed, 2 = not a folder.")
     c.add_argument("dir", metavar="DIR")
+    c.add_argument("--portable", action="store_true",
+                   help="count every broken reader convention of the competition's tools "
+                        "(alpha-beta-CROWN, nnenum, NeuralSAT, the scoring script) as a problem")
     c.add_argument("--json", action="store_true", help="print the report as JSON")
     return p
 
@@ -135,12 +138,19 @@ def _export(args: argparse.Namespace, argv: list[str]) -> int:
 
 def _check(args: argparse.Namespace) -> int:
     """``vnngen check``."""
-    rep = check_benchmark(args.dir)
+    rep = check_benchmark(args.dir, require_portable=args.portable)
     if args.json:
-        print(json.dumps(rep.__dict__ | {"ok": rep.ok}))
+        print(json.dumps(rep.__dict__ | {"ok": rep.ok, "portable": not rep.portability}))
     else:
         for line in rep.problems:
             print(line)
+        if rep.portability and not args.portable:
+            print(f"{args.dir}: tool-portable: no ({len(rep.portability)} broken reader "
+                  f"convention(s), first: {rep.portability[0]}); `--form portable` writes "
+                  "files every competition tool reads")
+        elif not rep.portability:
+            print(f"{args.dir}: tool-portable: yes (the readers of alpha-beta-CROWN, nnenum, "
+                  "NeuralSAT and the scoring script take every file)")
         print(f"{args.dir}: {'valid' if rep.ok else 'INVALID'}: {rep.n_instances} instances "
               f"({rep.timeout_sum_s:g} s), pool {rep.n_pool}, {rep.n_networks} network(s), "
               f"{rep.n_properties} properties parsed ({rep.parser}), "
