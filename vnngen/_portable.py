@@ -159,8 +159,8 @@ def affine_chain(model: onnx.ModelProto) -> list:
     aff = [la for la in layers if la[0] == "affine"]
     if not aff or aff[-1][1].shape[0] != 1 or layers[-1][0] != "affine":
         raise ValueError("the controller must end in a linear layer with one output")
-    if any(la[1].dtype != np.float32 for la in aff):
-        raise ValueError("the portable form needs float32 weights (nnenum reads float32 only)")
+    if len({la[1].dtype for la in aff}) != 1:
+        raise ValueError("the controller mixes float types")
     return layers
 
 
@@ -168,8 +168,8 @@ def affine_chain(model: onnx.ModelProto) -> list:
 
 def _gemm(graph_nodes, inits, name, prev, w, b):
     """Append Gemm(prev, W, b) with transB = 1 (the form every reader takes)."""
-    inits.append(numpy_helper.from_array(np.ascontiguousarray(w, np.float32), name + "_W"))
-    inits.append(numpy_helper.from_array(np.ascontiguousarray(b, np.float32), name + "_B"))
+    inits.append(numpy_helper.from_array(np.ascontiguousarray(w), name + "_W"))
+    inits.append(numpy_helper.from_array(np.ascontiguousarray(b), name + "_B"))
     graph_nodes.append(helper.make_node("Gemm", [prev, name + "_W", name + "_B"], [name],
                                         name=name, transB=1))
     return name
@@ -177,43 +177,65 @@ def _gemm(graph_nodes, inits, name, prev, w, b):
 
 def portable_model(layers: list, lb32, w32, doc: str = "") -> onnx.ModelProto:
     """The chain network Y = [NN(x) - w.(x - lb), -(NN(x) - w.(x - lb))] (see the module doc)."""
-    lb32 = np.asarray(lb32, dtype=np.float32)
-    w32 = np.asarray(w32, dtype=np.float32)
-    n = lb32.shape[0]
+    if layers[-1][1].dtype != np.float32:
+        raise ValueError("the portable form needs float32 weights (nnenum reads float32 only)")
+    return chain_model(layers, w32, lb32, doc)
+
+
+def split_model(layers: list, w, doc: str = "") -> onnx.ModelProto:
+    """The chain Y = [NN(x) - w.x, w.x - NN(x)] for every x: the carry is the pair
+    (relu(x), relu(-x)), which the ReLUs pass unchanged and x = relu(x) - relu(-x) recovers
+    exactly (the ``percell`` form as a plain chain; weights in the controller's float type)."""
+    return chain_model(layers, w, None, doc)
+
+
+def chain_model(layers: list, w, lb=None, doc: str = "") -> onnx.ModelProto:
+    """A Gemm/Relu chain carrying the input past the controller's layers: as x - lb (``lb``
+    given; exact for x >= lb) or as the pair (relu(x), relu(-x)) (``lb`` None; exact for all x);
+    the last Gemm gives [NN - w.carry, w.carry - NN]."""
+    dtype = layers[-1][1].dtype
+    elem = TensorProto.FLOAT if dtype == np.float32 else TensorProto.DOUBLE
+    w = np.asarray(w, dtype=dtype)
+    n = w.shape[0]
+    if lb is None:
+        carry_in = np.concatenate([np.eye(n), -np.eye(n)]).astype(dtype)
+        carry_bias = np.zeros(2 * n, dtype)
+        w_carry = np.concatenate([w, -w])
+    else:
+        carry_in, carry_bias, w_carry = np.eye(n, dtype=dtype), -np.asarray(lb, dtype), w
+    m = carry_in.shape[0]
     n_aff = sum(1 for la in layers if la[0] == "affine")
     if n_aff < 2:
         raise ValueError("the controller has no hidden layer; use the percell form")
     nodes: list = []
     inits: list = []
     prev, k_aff, k_relu = INPUT_NAME, 0, 0
-    eye = np.eye(n, dtype=np.float32)
     for la in layers:
         if la[0] == "relu":
             name = f"relu_{k_relu}"
             nodes.append(helper.make_node("Relu", [prev], [name], name=name))
             prev, k_relu = name, k_relu + 1
             continue
-        w, b = la[1], la[2]
-        m_out, m_in = w.shape
+        wl, bl = la[1], la[2]
+        m_out, m_in = wl.shape
         first, last = k_aff == 0, k_aff == n_aff - 1
         if last:
-            # rows: NN's output row and -w on the carry; then the same negated (exact)
-            big = np.zeros((2, m_in + n), np.float32)
-            big[0, :m_in], big[0, m_in:] = w[0], -w32
+            # rows: the controller's output row and -w on the carry; then the same negated
+            big = np.zeros((2, m_in + m), dtype)
+            big[0, :m_in], big[0, m_in:] = wl[0], -w_carry
             big[1] = -big[0]
-            bias = np.array([b[0], -b[0]], np.float32)
+            bias = np.array([bl[0], -bl[0]], dtype)
             name = OUTPUT_NAME
         else:
-            cols = m_in if first else m_in + n
-            big = np.zeros((m_out + n, cols), np.float32)
-            big[:m_out, :m_in] = w
-            big[m_out:, (0 if first else m_in):] = eye
-            bias = np.concatenate([b, -lb32 if first else np.zeros(n, np.float32)])
+            big = np.zeros((m_out + m, m_in if first else m_in + m), dtype)
+            big[:m_out, :m_in] = wl
+            big[m_out:, (0 if first else m_in):] = carry_in if first else np.eye(m, dtype=dtype)
+            bias = np.concatenate([bl, carry_bias if first else np.zeros(m, dtype)])
             name = f"gemm_{k_aff}"
         prev = _gemm(nodes, inits, name, prev, big, bias)
         k_aff += 1
-    x = helper.make_tensor_value_info(INPUT_NAME, TensorProto.FLOAT, [1, n])
-    y = helper.make_tensor_value_info(OUTPUT_NAME, TensorProto.FLOAT, [1, 2])
+    x = helper.make_tensor_value_info(INPUT_NAME, elem, [1, n])
+    y = helper.make_tensor_value_info(OUTPUT_NAME, elem, [1, 2])
     graph = helper.make_graph(nodes, "portable_chain", [x], [y], inits)
     model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", OPSET)],
                               producer_name="vnngen", doc_string=doc)

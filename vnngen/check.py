@@ -213,8 +213,10 @@ def _check_portability(folder: str, rows, sizes, rep: CheckReport) -> None:
         path, want = _find(folder, prop_rel), sizes.get(net_rel)
         if path is None or want is None:
             continue
-        probs = port.property_problems(port.read_property_text(path), want[0], want[1],
-                                       prop_rel)
+        text = port.read_property_text(path)
+        if "vnnlib-version" in text:      # VNN-LIB 2.0: for 2.0 readers; the 1.0 rules do not apply
+            continue
+        probs = port.property_problems(text, want[0], want[1], prop_rel)
         bad += [f"{path}: {p}" for p in probs]
     rep.portability = list(dict.fromkeys(bad))
 
@@ -236,7 +238,9 @@ def check_benchmark(folder: str, require_portable: bool = False) -> CheckReport:
     if not rows:
         rep.problems.append(f"{inst}: no instances")
     for name in ("README.md", "generate_properties.py"):
-        if not os.path.isfile(os.path.join(folder, name)):
+        # a VNN-LIB 1.0 / 2.0 twin (DIR/1.0, DIR/2.0) shares the parent's README and generator
+        if not any(os.path.isfile(os.path.join(d, name)) for d in (folder, os.path.join(
+                folder, os.pardir))):
             rep.problems.append(f"{os.path.join(folder, name)}: missing")
     pool_path = os.path.join(folder, "pool.csv")
     pool = _read_csv(pool_path, rep) if os.path.isfile(pool_path) else []

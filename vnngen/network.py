@@ -1,8 +1,11 @@
 """Networks of the exported queries, built by editing the controller's ONNX graph.
 
-The network is never re-implemented: each form keeps the original graph (every node, weight and
-opset) and appends a few standard nodes with ``onnx.helper``, so any ONNX controller with the
-system's contract (one input [1, n], one scalar output) works.
+The ``skip`` form keeps the original graph (every node, weight and opset) and appends a few
+standard nodes with ``onnx.helper``, so any ONNX controller with the system's contract (one input
+[1, n], one scalar output) works. ``percell`` and ``portable`` rebuild a controller that is a
+Gemm/MatMul/Add/Relu chain as one plain chain with its weights copied bit for bit and a few rows
+of 0, 1, -1 and w added (``vnngen._portable``), the graph shape every competition tool loads;
+``percell`` falls back to the Concat edit for other graphs.
 
 Forms (glossary: w = the model's slope in network-input units, w_k = a_k · state_scale_k on the
 state inputs and 0 on the latents, so a·s = w·x for x = [z, s / scale]):
@@ -166,11 +169,25 @@ def skip_network(model: onnx.ModelProto, shape: GraphShape, path: str) -> onnx.M
 
 def percell_network(model: onnx.ModelProto, shape: GraphShape, weights: np.ndarray,
                     path: str) -> onnx.ModelProto:
-    """The original graph with outputs [NN(x) - w·x, w·x - NN(x)] (the 2024 benchmark's form)."""
+    """A network with outputs [NN(x) - w·x, w·x - NN(x)] (the 2024 benchmark's form).
+
+    A controller that is a Gemm/MatMul/Add/Relu chain is rebuilt as one plain chain carrying
+    (relu(x), relu(-x)) past its layers (``vnngen._portable.split_model``: exact for every x, so
+    nnenum's loaders read it); any other graph gets the Concat edit below, which those loaders
+    refuse (``vnngen check`` says so).
+    """
     weights = np.asarray(weights, dtype=float).reshape(-1)
     if weights.shape != (shape.n_inputs,):
         raise InputError(f"slope has {weights.size} entries for {shape.n_inputs} inputs",
                          file=path, fix="the model's slope must match the network's states")
+    from vnngen import _portable
+    try:
+        layers = _portable.affine_chain(model)
+    except ValueError:
+        layers = None
+    if layers is not None and sum(la[0] == "affine" for la in layers) >= 2:
+        return _portable.split_model(layers, weights.astype(shape.dtype),
+                                     doc="vnngen percell form: outputs [NN(x) - w.x, w.x - NN(x)]")
     new, inner = _rename_output(model, shape)
     g = new.graph
     nn = _flat_output(g, shape, inner)

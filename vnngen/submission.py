@@ -1,41 +1,74 @@
-"""The repo's ready-to-submit VNN-COMP benchmark of the default network (make benchmark-folder).
+"""The ready-to-submit VNN-COMP benchmark of a controller (``make benchmark-folder``).
 
-``python -m vnngen.submission --out benchmarks/vnncomp_taxinet_default`` draws a seeded sample of
-cells (default 96) of the paper's 128 × 128 TaxiNet grid, computes their models with the
-continuous-time analysis (``reach run --cells ...`` on the shipped default network, into
-``runs/submission``; resumable, a few minutes on 2 cores), and exports them in the skip form over
-γ × latents (the sound domain). With ``--run RUN`` or ``--models FILE`` the sample is drawn from
-the cells that source already has a model for, and nothing is computed. The folder stays small
-(one network, one VNN-LIB file per cell) and is rebuilt whole (atomically replaced) each time;
-96 cells x 300 s = 8 h of timeouts, so ``instances.csv`` (the seed's <= 6 h selection, 72
-instances) depends on the seed that ``generate_properties.py SEED`` is given.
+``python -m vnngen.submission --out DIR`` writes DIR in the competition's conventions:
+
+    DIR/generate_properties.py  SEED -> 1.0/ and 2.0/ (numpy + onnx only; ``vnngen._portable``
+                                inlined), drawing cells and perturbed regions from the seed
+    DIR/benchmark.json          the calibrated cells the generator draws from
+    DIR/network/NET.onnx        the controller (copied only into folders outside the repo when
+                                its licence is not the project's; see --network-license)
+    DIR/LICENSE, DIR/README.md  licence, origin, expected verdict mix, the checker's table
+    DIR/1.0/, DIR/2.0/          the seed's instances (VNN-LIB 1.0 / 2.0 twins), instances.csv
+                                without header; 1.0/counterexamples/ for the sat ones
+
+Calibration (``--calibrate``, or when DIR has no benchmark.json; minutes of checker time): for
+each of ``--cells`` sampled cells, (a) the built-in checker runs the cell's sampled U over gamma
+x latents; a sat answer's counterexample (confirmed with onnxruntime by the checker) becomes the
+cell's *witness*; (b) it tries to prove the sampled U over the cell box widened towards gamma by
+t = 0.25, then t = 0 (the cell itself); the first unsat region is the cell's *proven box*.
+Without --calibrate an existing benchmark.json is reused, so a rebuild only redraws seed 0 and
+reruns the checker for the README's table of verdicts and times.
 """
 from __future__ import annotations
 
 import argparse
-import shlex
+import hashlib
+import inspect
+import json
+import os
+import shutil
+import subprocess
 import sys
+import time
 
 import numpy as np
 
 from checker.errors import InputError as CheckerInputError
 from reach.errors import InputError as ReachInputError
-from vnngen.check import check_benchmark
+from vnngen import _portable
+from vnngen import _submission_generator as generator
 from vnngen.errors import InputError
-from vnngen.layout import ExportOptions, ExportSummary, export_benchmark
-from vnngen.models import Domain
-from vnngen.network import Form
+from vnngen.models import CellModel
 from vnngen.query import resolve_models, resolve_network, resolve_system
 
-__all__ = ["build_submission", "compute_run", "main", "sample_cells"]
+__all__ = ["sample_cells", "write_generator", "calibrate", "build_submission", "main"]
 
-WORK_RUN = "runs/submission"
+_EXPANSIONS = (0.25, 0.0)
+_MIT = """MIT License
+
+Copyright (c) 2026 the nncs-conformance authors
+
+Permission is hereby granted, free of charge, to any person obtaining a copy of this software and
+associated documentation files (the "Software"), to deal in the Software without restriction,
+including without limitation the rights to use, copy, modify, merge, publish, distribute,
+sublicense, and/or sell copies of the Software, and to permit persons to whom the Software is
+furnished to do so, subject to the following conditions:
+
+The above copyright notice and this permission notice shall be included in all copies or
+substantial portions of the Software.
+
+THE SOFTWARE IS PROVIDED "AS IS", WITHOUT WARRANTY OF ANY KIND, EXPRESS OR IMPLIED, INCLUDING BUT
+NOT LIMITED TO THE WARRANTIES OF MERCHANTABILITY, FITNESS FOR A PARTICULAR PURPOSE AND
+NONINFRINGEMENT. IN NO EVENT SHALL THE AUTHORS OR COPYRIGHT HOLDERS BE LIABLE FOR ANY CLAIM,
+DAMAGES OR OTHER LIABILITY, WHETHER IN AN ACTION OF CONTRACT, TORT OR OTHERWISE, ARISING FROM, OUT
+OF OR IN CONNECTION WITH THE SOFTWARE OR THE USE OR OTHER DEALINGS IN THE SOFTWARE.
+"""
 
 
 def sample_cells(available: list[int], n: int, seed: int) -> list[int]:
     """``n`` of the ``available`` cells (all if fewer), drawn with ``seed``, sorted."""
     if n < 1:
-        raise InputError(f"--cells must be >= 1, got {n}", where="--cells", fix="e.g. --cells 48")
+        raise InputError(f"--cells must be >= 1, got {n}", where="--cells", fix="e.g. --cells 12")
     avail = sorted(available)
     if len(avail) <= n:
         return avail
@@ -43,78 +76,302 @@ def sample_cells(available: list[int], n: int, seed: int) -> list[int]:
     return sorted(avail[int(i)] for i in pick)
 
 
-def compute_run(work: str, n_cells: int, seed: int, network: str | None,
-                progress: bool = True) -> list[int]:
-    """Run the reach analysis on a seeded sample of the 128 x 128 grid's cells; those cells."""
-    from reach.cli import main as reach_main
-    cells = sample_cells(list(range(resolve_system("taxinet").grid.n_cells)), n_cells, seed)
-    argv = ["run", "--out", work, "--cells", ",".join(str(k) for k in cells), "--grid",
-            "128x128", "--network", resolve_network(network)]
-    rc = reach_main(argv + ([] if progress else ["--no-progress"]))
-    if rc != 0:
-        raise InputError(f"`reach {' '.join(argv)}` failed with exit {rc}", file=work,
-                         fix="see the message above; the run resumes when started again")
+def write_generator(folder: str) -> str:
+    """DIR/generate_properties.py: ``_portable`` inlined above the generator (one file, so the
+    folder needs nothing but numpy and onnx)."""
+    port = inspect.getsource(_portable)
+    gen = inspect.getsource(generator)
+    gen_lines = [ln for ln in gen.splitlines()
+                 if "# inline-skip" not in ln and not ln.startswith("from __future__")
+                 and not ln.startswith("#!")]
+    port_lines = [ln for ln in port.splitlines()
+                  if not ln.startswith("#!") and not ln.startswith("from __future__")]
+    text = "\n".join(["#!/usr/bin/env python3", *gen_lines[:_doc_end(gen_lines)],
+                      "from __future__ import annotations", "",
+                      "# ---- vnngen/_portable.py (inlined) " + "-" * 60,
+                      *port_lines, "", "# ---- vnngen/_submission_generator.py " + "-" * 56,
+                      *gen_lines[_doc_end(gen_lines):]]) + "\n"
+    path = os.path.join(folder, "generate_properties.py")
+    with open(path + ".tmp", "w", encoding="utf-8") as fh:
+        fh.write(text)
+    os.replace(path + ".tmp", path)
+    return path
+
+
+def _doc_end(lines: list[str]) -> int:
+    """Index just past the module docstring of ``lines``."""
+    quotes = [i for i, ln in enumerate(lines) if '"""' in ln]
+    return quotes[1] + 1 if len(quotes) > 1 and quotes[0] <= 1 else 0
+
+
+def _check_instance(network: str, prop: str, timeout_s: float):
+    """The built-in checker on one instance file pair: (verdict, seconds, counterexample)."""
+    from checker.instance import run_instance
+    from checker.options import VerifyOptions
+    out = run_instance(network, prop, VerifyOptions(timeout_s=timeout_s))
+    return out.result, out.seconds, out.counterexample
+
+
+def _probe(layers, model: CellModel, state_box, contract, tmp: str, timeout_s: float):
+    """Write one portable instance over ``state_box`` x latents and run the checker on it."""
+    import onnx
+    lat = list(zip(contract.latent_low, contract.latent_high))
+    num = _portable.portable_numbers(model.slope, model.intercept, model.residual_bounds,
+                                     state_box, lat, contract.state_scale)
+    net = _portable.portable_model(layers, num["lb32"], num["w32"])
+    onnx.save(net, os.path.join(tmp, "probe.onnx"))
+    with open(os.path.join(tmp, "probe.vnnlib"), "w", encoding="utf-8") as fh:
+        fh.write(_portable.vnnlib_text(num["box"], num["c0"], num["c1"]))
+    return _check_instance(os.path.join(tmp, "probe.onnx"), os.path.join(tmp, "probe.vnnlib"),
+                           timeout_s)
+
+
+def calibrate(models: list[CellModel], network: str, contract, probe_s: float,
+              proof_s: float, log=print) -> list[dict]:
+    """Witness and proven box of each cell (see the module docstring)."""
+    import tempfile
+
+    import onnx
+    layers = _portable.affine_chain(onnx.load(network))
+    n_z = contract.n_latent
+    cells = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for m in models:
+            entry = {"id": m.id, "index": list(m.index), "box": m.box.tolist(),
+                     "gamma": m.gamma_box.tolist(), "slope": [float(v) for v in m.slope],
+                     "intercept": float(m.intercept), "U": [float(v) for v in m.residual_bounds],
+                     "witness": None, "proven_box": None}
+            verdict, secs, cex = _probe(layers, m, m.gamma_box, contract, tmp, probe_s)
+            entry["gamma_check"] = {"verdict": verdict, "seconds": round(secs, 2)}
+            if verdict == "sat" and cex is not None:
+                x = np.asarray(cex[0], dtype=float)
+                entry["witness"] = {"latent": x[:n_z].tolist(),
+                                    "state": (x[n_z:] * np.asarray(contract.state_scale)).tolist()}
+            for t in _EXPANSIONS:
+                box = m.box + t * (m.gamma_box - m.box)
+                verdict, secs, _ = _probe(layers, m, box, contract, tmp, proof_s)
+                if verdict == "unsat":
+                    entry["proven_box"] = box.tolist()
+                    entry["proof"] = {"expansion": t, "seconds": round(secs, 2)}
+                    break
+            log(f"calibrate {m.id}: gamma {entry['gamma_check']['verdict']}, proven "
+                f"{entry.get('proof', {}).get('expansion', 'no')}")
+            cells.append(entry)
     return cells
 
 
-def build_submission(out: str, *, run: str | None = None, models: str | None = None,
-                     network: str | None = None, n_cells: int = 96, seed: int = 0,
-                     timeout_s: float = 300.0, command: str = "", work: str = WORK_RUN,
-                     progress: bool = True) -> ExportSummary:
-    """Export the sampled cells into ``out`` (replacing it) and check the result."""
-    computed = None
-    if run is None and models is None:
-        computed = compute_run(work, n_cells, seed, network, progress)
-        run = work
-    system = resolve_system("taxinet", None, run)
-    mset = resolve_models(system, models, run)
-    # a computed sample is exported exactly (the work run may hold older cells too)
-    cells = computed if computed is not None else sample_cells(list(mset.models), n_cells, seed)
-    net = resolve_network(network, mset)
-    opts = ExportOptions(form=Form.SKIP, domain=Domain.GAMMA, timeout_s=timeout_s, seed=seed)
-    prov = {"command": command or "python -m vnngen.submission",
-            "models_source": f"{mset.source} ({len(cells)} of {len(mset.models)} cells, "
-                             f"seed {seed})"}
-    summary = export_benchmark(mset.select(cells), system, net, out, opts, provenance=prov,
-                               force=True)
-    rep = check_benchmark(summary.out_dir)
-    if not rep.ok:
-        raise InputError(f"the built folder fails its check: {rep.problems[0]}", file=out,
-                         fix="report this; the exporter wrote an invalid folder")
-    return summary
+def _readme(config: dict, rows: list[dict], origin: str, license_note: str, command: str) -> str:
+    """README.md of the folder, with the checker's table."""
+    n_sat = config["n_sat"]
+    n = n_sat + config["n_unsat"]
+    solved = [r for r in rows if r["verdict"] in ("sat", "unsat")]
+    times = sorted(r["seconds"] for r in rows)
+    median = times[len(times) // 2] if times else 0.0
+    lines = [
+        f"# VNN-COMP benchmark `{config['name']}`: conformance of per-cell linear controller "
+        "models", "",
+        "Each instance asks whether a cell's linear model of the TaxiNet controller, "
+        "phi ~= a.s + b + u with u in U (the model a continuous-time reachability analysis "
+        "relies on), is sound on a region of states and latent inputs: **sat** = some input "
+        "makes NN(x) - (a.s + b) leave U (the model, and the analysis built on it, is unsound "
+        "there); **unsat** = the model holds on the region.", "",
+        "## Network", "",
+        f"- `{config['network']}` (sha256 `{config['network_sha256']}`): {origin}",
+        f"- licence: {license_note} (see `LICENSE`)",
+        "- each instance ships its own plain chain network (`onnx/`): the controller's Gemm/Relu "
+        "layers with the input carried through them as x - lb (>= 0 on the box, so the ReLUs "
+        "pass it unchanged) and the cell's slope folded into the last layer: Y_0 = NN(x) - "
+        "w.(x - lb), Y_1 = -Y_0. One input tensor read by one node, SSA names, Gemm and Relu "
+        "only, opset 13, fixed shapes, float32.",
+        "- property: the input box and `(or (and (>= Y_0 c0)) (and (>= Y_1 c1)))` only: the "
+        "readers of alpha-beta-CROWN, nnenum, NeuralSAT and the organisers' scoring script take "
+        "it unmodified (`vnngen check --portable` checks those conventions). c0 and c1 are "
+        "computed in exact rationals and rounded down, including the float32 rounding of the "
+        "slope, so an instance is never easier than the model's exact query.", "",
+        "## Instances", "",
+        f"`python generate_properties.py SEED` (numpy and onnx only) draws {n} instances from "
+        "the seed: a cell and a perturbed region (a random sub-box of at least 30 % per side) "
+        "for each. It writes `1.0/` (VNN-LIB 1.0) and `2.0/` (the VNN-LIB 2.0 twin, same "
+        "networks), each with `onnx/`, `vnnlib/` and `instances.csv` (no header, "
+        f"{config['timeout_s']:g} s per instance, {n * config['timeout_s']:g} s in all <= 6 h). "
+        "The same seed gives byte-identical files.", "",
+        f"**Expected verdicts: {n_sat} sat, {n - n_sat} unsat** for every seed, by "
+        "construction: a sat instance's region contains a witness input at which the cell's "
+        "sampled U is broken (found by the built-in checker's falsifier and confirmed with "
+        "onnxruntime at calibration; `generate_properties.py` re-checks it against the drawn "
+        "thresholds); an unsat instance's region lies inside a region on which the checker "
+        "proved the sampled U at calibration (`benchmark.json`: `proven_box`, `proof`).", "",
+        "## The built-in checker on seed 0", "",
+        f"`{command}` (one CPU core, `checker.instance.run_instance`, the instance timeout): "
+        f"{len(solved)}/{len(rows)} solved within the timeout, median {median:.1f} s; "
+        "every verdict equals the expected one where the table says yes. The sat "
+        "counterexamples are in `1.0/counterexamples/` in the scoring script's format (every "
+        "X_i and Y_j, Y from onnxruntime on the submitted network).", "",
+        "| instance | expected | checker | seconds | agrees |", "|---|---|---|---|---|"]
+    for r in rows:
+        lines.append(f"| {os.path.basename(r['vnnlib'])} | {r['expected']} | {r['verdict']} | "
+                     f"{r['seconds']:.2f} | {'yes' if r['verdict'] == r['expected'] else 'no'} |")
+    lines += ["", "## Rebuild", "",
+              "`make benchmark-folder` (this folder, default network) reuses `benchmark.json`, "
+              "redraws seed 0 and reruns the checker; `--calibrate` recomputes the cells' "
+              "witnesses and proven boxes.", ""]
+    return "\n".join(lines)
+
+
+def _counterexample_text(x, y) -> str:
+    """The scoring script's counterexample file: every X_i then every Y_j."""
+    pairs = [f"(X_{i} {float(v)!r})" for i, v in enumerate(x)] + \
+            [f"(Y_{j} {float(v)!r})" for j, v in enumerate(y)]
+    return "(" + "\n ".join(pairs) + ")\n"
+
+
+def _sha256(path: str) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        h.update(fh.read())
+    return h.hexdigest()
+
+
+def run_generator(folder: str, seed: int) -> None:
+    """``python generate_properties.py SEED`` in the folder, as the organisers run it."""
+    proc = subprocess.run([sys.executable, "generate_properties.py", str(seed)], cwd=folder,
+                          capture_output=True, text=True, env={"PATH": os.environ.get("PATH", "")})
+    if proc.returncode != 0:
+        raise InputError("generate_properties.py failed: "
+                         + (proc.stderr.strip().splitlines() or ["?"])[-1], file=folder,
+                         fix="recalibrate with --calibrate")
+
+
+def table(folder: str, seed: int) -> list[dict]:
+    """Run the checker on every 1.0/ instance of ``seed``; write the sat counterexamples."""
+    from vnngen.network import read_onnx, run_onnx
+    with open(os.path.join(folder, "benchmark.json"), encoding="utf-8") as fh:
+        config = json.load(fh)
+    insts = generator.draw(config, seed)
+    base = os.path.join(folder, "1.0")
+    cex_dir = os.path.join(base, "counterexamples")
+    shutil.rmtree(cex_dir, ignore_errors=True)
+    os.makedirs(cex_dir)
+    rows = []
+    for inst, line in zip(insts, open(os.path.join(base, "instances.csv"), encoding="utf-8")):
+        onnx_rel, prop_rel, timeout = line.strip().split(",")
+        net, prop = os.path.join(base, onnx_rel), os.path.join(base, prop_rel)
+        verdict, secs, cex = _check_instance(net, prop, float(timeout))
+        if cex is not None:
+            y = run_onnx(read_onnx(net), np.asarray([cex[0]]))[0]
+            stem = f"{os.path.basename(onnx_rel)[:-5]}_{os.path.basename(prop_rel)[:-7]}"
+            with open(os.path.join(cex_dir, stem + ".counterexample"), "w",
+                      encoding="utf-8") as fh:
+                fh.write(_counterexample_text(cex[0], y))
+        rows.append({"vnnlib": prop_rel, "expected": inst["kind"], "verdict": verdict,
+                     "seconds": secs})
+        print(f"{prop_rel}: expected {inst['kind']}, checker {verdict} ({secs:.2f} s)",
+              flush=True)
+    return rows
+
+
+def build_submission(out: str, *, models: str | None = None, run: str | None = None,
+                     network: str | None = None, n_cells: int = 12, seed: int = 0,
+                     n_sat: int = 8, n_unsat: int = 16, timeout_s: float = 120.0,
+                     calibrate_cells: bool = False, probe_s: float = 20.0, proof_s: float = 60.0,
+                     name: str = "taxinet_default", origin: str = "", license_file: str = "",
+                     license_note: str = "", command: str = "", with_table: bool = True) -> dict:
+    """Write (or refresh) the submission folder; returns a summary."""
+    t0 = time.perf_counter()
+    os.makedirs(out, exist_ok=True)
+    cfg_path = os.path.join(out, "benchmark.json")
+    if calibrate_cells or not os.path.isfile(cfg_path):
+        system = resolve_system("taxinet", None, run)
+        mset = resolve_models(system, models, run)
+        net = resolve_network(network, mset)
+        cells = sample_cells(list(mset.models), n_cells, seed)
+        os.makedirs(os.path.join(out, "network"), exist_ok=True)
+        rel = f"network/{os.path.basename(net)}"
+        shutil.copyfile(net, os.path.join(out, rel))
+        c = system.contract
+        config = {"name": name, "network": rel, "network_sha256": _sha256(net),
+                  "latent_low": list(c.latent_low), "latent_high": list(c.latent_high),
+                  "state_scale": list(c.state_scale), "n_sat": n_sat, "n_unsat": n_unsat,
+                  "timeout_s": timeout_s, "models_source": mset.source,
+                  "calibration": {"probe_s": probe_s, "proof_s": proof_s,
+                                  "expansions": list(_EXPANSIONS)},
+                  "cells": calibrate(mset.select(cells), net, c, probe_s, proof_s)}
+        with open(cfg_path + ".tmp", "w", encoding="utf-8") as fh:
+            json.dump(config, fh, indent=1)
+        os.replace(cfg_path + ".tmp", cfg_path)
+    with open(cfg_path, encoding="utf-8") as fh:
+        config = json.load(fh)
+    write_generator(out)
+    with open(os.path.join(out, "LICENSE"), "w", encoding="utf-8") as fh:
+        if license_file:
+            with open(license_file, encoding="utf-8") as src:
+                fh.write(src.read())
+        else:
+            fh.write(_MIT)
+    run_generator(out, seed)
+    rows = table(out, seed) if with_table else []
+    with open(os.path.join(out, "README.md"), "w", encoding="utf-8") as fh:
+        fh.write(_readme(config, rows, origin or "the project's default TaxiNet controller "
+                         "(`reach/default_net`, trained by `make retrain-default-net`)",
+                         license_note or "MIT, the project's licence", command or
+                         "python -m vnngen.submission"))
+    from vnngen.check import check_benchmark
+    for v in generator.VERSIONS:
+        rep = check_benchmark(os.path.join(out, v), require_portable=True)
+        if not rep.ok:
+            raise InputError(f"the built {v}/ fails its check: {rep.problems[0]}", file=out,
+                             fix="report this; the generator wrote an invalid folder")
+    return {"out": out, "rows": rows, "seconds": time.perf_counter() - t0}
 
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point: ``python -m vnngen.submission --out DIR``."""
     argv = list(sys.argv[1:] if argv is None else argv)
     p = argparse.ArgumentParser(prog="python -m vnngen.submission",
-                                description=__doc__.split("\n\n")[0])
-    p.add_argument("--out", required=True, metavar="DIR", help="folder to (re)build")
+                                formatter_class=argparse.RawDescriptionHelpFormatter,
+                                description=__doc__.split("\n\n")[0], epilog=_EPILOG)
+    p.add_argument("--out", required=True, metavar="DIR", help="folder to write or refresh")
     src = p.add_mutually_exclusive_group()
-    src.add_argument("--run", metavar="RUN", help="sample from this reach run's cells "
-                     "(default: compute a fresh sample)")
-    src.add_argument("--models", metavar="FILE", help="sample from this cell models JSON")
-    p.add_argument("--work", default=WORK_RUN, metavar="RUN",
-                   help=f"run folder of the computed sample (default {WORK_RUN})")
-    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    src.add_argument("--run", metavar="RUN", help="calibrate from this reach run's cells")
+    src.add_argument("--models", metavar="FILE", help="calibrate from this cell models JSON")
     p.add_argument("--network", metavar="PATH", help="controller ONNX (default: the run's, "
                    "else the shipped default network)")
-    p.add_argument("--cells", type=int, default=96, help="how many cells to sample (default 96)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the sample and the selection")
-    p.add_argument("--timeout", type=float, default=300.0, help="per-instance timeout, s")
+    p.add_argument("--calibrate", action="store_true", help="recompute benchmark.json")
+    p.add_argument("--cells", type=int, default=12, help="cells to calibrate (default 12)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the cell sample and the draw")
+    p.add_argument("--sat", type=int, default=8, help="sat instances per seed (default 8)")
+    p.add_argument("--unsat", type=int, default=16, help="unsat instances per seed (default 16)")
+    p.add_argument("--timeout", type=float, default=120.0, help="per-instance timeout, s")
+    p.add_argument("--name", default="taxinet_default", help="benchmark name (file stems)")
+    p.add_argument("--origin", default="", help="README: where the network comes from")
+    p.add_argument("--license-file", default="", help="LICENSE to ship (default: MIT, ours)")
+    p.add_argument("--license-note", default="", help="README: the network's licence")
+    p.add_argument("--no-table", action="store_true", help="skip the checker table")
     a = p.parse_args(argv)
+    cmd = "python -m vnngen.submission " + " ".join(argv)
     try:
-        s = build_submission(a.out, run=a.run, models=a.models, network=a.network,
-                             n_cells=a.cells, seed=a.seed, timeout_s=a.timeout,
-                             work=a.work, progress=not a.no_progress,
-                             command="python -m vnngen.submission " +
-                                     " ".join(shlex.quote(x) for x in argv))
+        s = build_submission(a.out, models=a.models, run=a.run, network=a.network,
+                             n_cells=a.cells, seed=a.seed, n_sat=a.sat, n_unsat=a.unsat,
+                             timeout_s=a.timeout, calibrate_cells=a.calibrate, name=a.name,
+                             origin=a.origin, license_file=a.license_file,
+                             license_note=a.license_note, command=cmd,
+                             with_table=not a.no_table)
     except (InputError, ReachInputError, CheckerInputError) as exc:
         print(f"vnngen.submission: error: {exc.one_line()}", file=sys.stderr)
         return 2
-    print(f"{s.out_dir}: {s.n_instances} instances, {s.n_selected} in instances.csv "
-          f"({s.selected_timeout_s:g} s), {s.bytes_on_disk / 1e6:.1f} MB; checked")
+    rows = s["rows"]
+    ok = sum(r["verdict"] == r["expected"] for r in rows)
+    print(f"{s['out']}: {len(rows)} instances checked, {ok} as expected, "
+          f"{s['seconds']:.0f} s; 1.0/ and 2.0/ pass `vnngen check --portable`")
     return 0
+
+
+_EPILOG = """examples:
+  python -m vnngen.submission --out benchmarks/vnncomp_taxinet_default       # make benchmark-folder
+  python -m vnngen.submission --out build/vnncomp_taxinet_paper --calibrate \\
+      --models ../shared/taxinet/paper_cells.json --network ../shared/taxinet/AllInOne.onnx \\
+      --name taxinet_paper --license-file ../shared/taxinet/LICENSE --license-note MIT
+"""
 
 
 if __name__ == "__main__":

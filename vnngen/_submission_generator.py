@@ -1,0 +1,195 @@
+#!/usr/bin/env python3
+"""generate_properties.py SEED: draw this benchmark's instances from the seed (VNN-COMP rule).
+
+Standalone (Python >= 3.8, numpy and onnx only, the organisers' pins): ``python -m
+vnngen.submission`` writes this file into the benchmark folder with the code of
+``vnngen/_portable.py`` inlined above it, so the exporter and the folder share the code.
+
+What one seed draws (``benchmark.json`` beside this file holds the cells, calibrated by ``python
+-m vnngen.submission --calibrate``; ``network/`` the controller):
+
+- ``n_sat`` instances whose answer is **sat**: a cell whose sampled residual bound U is broken
+  at a known witness input (confirmed with onnxruntime when calibrated), and a random sub-box of
+  the cell's gamma x latent box that contains the witness;
+- ``n_unsat`` instances whose answer is **unsat**: a cell, its sampled U, and a random sub-box of
+  the region on which the calibration proved U (unsat on a region stays unsat on a sub-box).
+
+Each instance is a plain chain network ``onnx/NET_K_CELL.onnx`` and a property
+``vnnlib/prop_K_CELL.vnnlib`` (``vnngen._portable``: outputs Y_0 = NN(x) - w.(x - lb), Y_1 = -Y_0;
+property ``Y_0 >= c0 or Y_1 >= c1``), written twice: ``1.0/`` in VNN-LIB 1.0 and ``2.0/`` in
+VNN-LIB 2.0, each with its own ``onnx/``, ``vnnlib/`` and ``instances.csv`` (no header; timeouts
+sum to at most 6 hours). Files of an earlier seed are removed first. The same seed gives the same
+bytes; another seed other cells and regions. Every sat witness is re-checked here against the
+drawn instance's thresholds in float64 (numpy), so a drawn sat instance is sat by construction.
+"""
+from __future__ import annotations
+
+import json
+import os
+import sys
+
+import numpy as np
+import onnx
+
+from vnngen._portable import (affine_chain, format_number, portable_model,  # inline-skip
+                              portable_numbers, vnnlib_text)  # inline-skip
+
+BUDGET_S = 6 * 3600.0
+CONFIG = "benchmark.json"
+VERSIONS = ("1.0", "2.0")
+
+
+def _sub_box(rng, outer, inner=None, min_frac: float = 0.3) -> list:
+    """A random box inside ``outer`` (rows lo, hi) of at least ``min_frac`` of each width that
+    contains the point ``inner`` when given."""
+    out = []
+    for k, (lo, hi) in enumerate(outer):
+        lo, hi = float(lo), float(hi)
+        width = (hi - lo) * float(rng.uniform(min_frac, 1.0))
+        a, b = lo, hi - width
+        if inner is not None:
+            p = float(inner[k])
+            a, b = max(a, p - width), min(b, p)
+        start = float(rng.uniform(a, b)) if b > a else a
+        out.append([start, min(start + width, hi)])
+    return out
+
+
+def chain_forward64(layers, x) -> float:
+    """NN(x) in float64 arithmetic on the file's float32 weights (the controller's layers)."""
+    h = np.asarray(x, dtype=np.float64)
+    for la in layers:
+        if la[0] == "relu":
+            h = np.maximum(h, 0.0)
+        else:
+            h = la[1].astype(np.float64) @ h + la[2].astype(np.float64)
+    return float(h[0])
+
+
+def draw(config: dict, seed: int) -> list:
+    """The seed's instances: dicts with kind, cell, state box, latent box (deterministic)."""
+    rng = np.random.default_rng(int(seed))
+    cells = config["cells"]
+    sat = [c for c in cells if c.get("witness") is not None]
+    unsat = [c for c in cells if c.get("proven_box") is not None]
+    if (config["n_sat"] and not sat) or (config["n_unsat"] and not unsat):
+        raise ValueError("benchmark.json has no calibrated cells for the asked mix")
+    lat_full = list(zip(config["latent_low"], config["latent_high"]))
+    kinds = ["sat"] * int(config["n_sat"]) + ["unsat"] * int(config["n_unsat"])
+    order = rng.permutation(len(kinds))
+    out = []
+    for k, j in enumerate(order):
+        kind = kinds[int(j)]
+        pool = sat if kind == "sat" else unsat
+        c = pool[int(rng.integers(len(pool)))]
+        if kind == "sat":
+            wit = c["witness"]
+            lat = _sub_box(rng, lat_full, wit["latent"])
+            sta = _sub_box(rng, c["gamma"], wit["state"])
+        else:
+            lat = _sub_box(rng, lat_full)
+            sta = _sub_box(rng, c["proven_box"])
+        out.append({"k": k, "kind": kind, "cell": c, "latent_box": lat, "state_box": sta})
+    return out
+
+
+def build_instance(inst: dict, config: dict, layers) -> dict:
+    """Numbers, network and the sat re-check of one drawn instance."""
+    c = inst["cell"]
+    num = portable_numbers(c["slope"], c["intercept"], c["U"], inst["state_box"],
+                           inst["latent_box"], config["state_scale"])
+    if inst["kind"] == "sat":
+        wit = c["witness"]
+        scale = np.asarray(config["state_scale"], dtype=np.float64)
+        x = np.concatenate([np.asarray(wit["latent"], np.float64),
+                            np.asarray(wit["state"], np.float64) / scale])
+        x = x.astype(np.float32).astype(np.float64)
+        box = np.asarray(num["box"])
+        x = np.clip(x, box[:, 0], box[:, 1])
+        y0 = chain_forward64(layers, x) - float(np.dot(np.asarray(num["w32"]),
+                                                       x - np.asarray(num["lb32"])))
+        slack = max(y0 - num["c0"], -y0 - num["c1"])
+        if not slack > 1e-4:
+            raise ValueError(f"witness of {c['id']} does not break the drawn instance "
+                             f"(slack {slack:.3g}); recalibrate")
+        num["witness_x"] = x.tolist()
+    return num
+
+
+def _clear(folder: str) -> None:
+    """Remove the generated files of an earlier seed (only .onnx / .vnnlib / instances.csv)."""
+    for sub, ext in (("onnx", ".onnx"), ("vnnlib", ".vnnlib")):
+        d = os.path.join(folder, sub)
+        if os.path.isdir(d):
+            for name in os.listdir(d):
+                if name.endswith(ext):
+                    os.remove(os.path.join(d, name))
+        else:
+            os.makedirs(d)
+
+
+def _write(path: str, data: bytes) -> None:
+    tmp = path + ".tmp"
+    with open(tmp, "wb") as fh:
+        fh.write(data)
+    os.replace(tmp, path)
+
+
+def generate(folder: str, seed: int) -> list:
+    """Write 1.0/ and 2.0/ for ``seed``; returns the drawn instances with their file names."""
+    with open(os.path.join(folder, CONFIG), encoding="utf-8") as fh:
+        config = json.load(fh)
+    model = onnx.load(os.path.join(folder, config["network"]))
+    layers = affine_chain(model)
+    stem = config["name"]
+    timeout = float(config["timeout_s"])
+    insts = draw(config, seed)
+    if timeout * len(insts) > BUDGET_S:
+        raise ValueError(f"{len(insts)} x {timeout:g} s exceeds the 6 h budget")
+    for v in VERSIONS:
+        _clear(os.path.join(folder, v))
+    rows = []
+    for inst in insts:
+        c, k = inst["cell"], inst["k"]
+        num = build_instance(inst, config, layers)
+        net = portable_model(layers, num["lb32"], num["w32"],
+                             doc=f"{stem} instance {k}: Y_0 = NN(x) - w.(x - lb), Y_1 = -Y_0")
+        onnx_rel = f"onnx/{stem}_{k:03d}_{c['id']}.onnx"
+        prop_rel = f"vnnlib/prop_{k:03d}_{c['id']}.vnnlib"
+        notes = [f"{stem} instance {k} (seed {seed}): {c['id']}, expected {inst['kind']}",
+                 "state box " + ", ".join(f"[{format_number(a)}, {format_number(b)}]"
+                                          for a, b in inst["state_box"]),
+                 f"model: phi = a.s + b + u, a = {c['slope']}, b = {c['intercept']!r}, "
+                 f"u in {c['U']}",
+                 "sat = the model is unsound on the region: NN(x) - a.s - b leaves U; "
+                 "Y_0 = NN(x) - w.(x - lb), Y_1 = -Y_0 (see README.md)"]
+        data = net.SerializeToString()
+        for v in VERSIONS:
+            _write(os.path.join(folder, v, onnx_rel), data)
+            text = vnnlib_text(num["box"], num["c0"], num["c1"], notes, v)
+            _write(os.path.join(folder, v, prop_rel), text.encode("utf-8"))
+        rows.append((onnx_rel, prop_rel, timeout))
+        inst.update(onnx=onnx_rel, vnnlib=prop_rel, numbers=num)
+    body = "".join(f"{a},{b},{t:g}\n" for a, b, t in rows).encode("utf-8")
+    for v in VERSIONS:
+        _write(os.path.join(folder, v, "instances.csv"), body)
+    return insts
+
+
+def main(argv=None) -> int:
+    """Entry point: ``python generate_properties.py SEED``."""
+    args = sys.argv[1:] if argv is None else argv
+    if len(args) != 1 or not args[0].isdigit():
+        print("usage: python generate_properties.py SEED   (SEED: an integer >= 0)",
+              file=sys.stderr)
+        return 2
+    folder = os.path.dirname(os.path.abspath(__file__))
+    insts = generate(folder, int(args[0]))
+    n_sat = sum(1 for i in insts if i["kind"] == "sat")
+    print(f"{folder}: {len(insts)} instances ({n_sat} sat, {len(insts) - n_sat} unsat by "
+          f"construction) in 1.0/ and 2.0/")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
