@@ -253,7 +253,9 @@ def table(folder: str, seed: int) -> list[dict]:
     shutil.rmtree(cex_dir, ignore_errors=True)
     os.makedirs(cex_dir)
     rows = []
-    for inst, line in zip(insts, open(os.path.join(base, "instances.csv"), encoding="utf-8")):
+    with open(os.path.join(base, "instances.csv"), encoding="utf-8") as fh:
+        lines = fh.read().splitlines()
+    for inst, line in zip(insts, lines):
         onnx_rel, prop_rel, timeout = line.strip().split(",")
         net, prop = os.path.join(base, onnx_rel), os.path.join(base, prop_rel)
         verdict, secs, cex = _check_instance(net, prop, float(timeout))
@@ -270,17 +272,43 @@ def table(folder: str, seed: int) -> list[dict]:
     return rows
 
 
+def _adopt_config(config_file: str, network: str | None, out: str) -> None:
+    """Use a committed calibration: copy it and its network (sha256 checked) into ``out``."""
+    try:
+        with open(config_file, encoding="utf-8") as fh:
+            config = json.load(fh)
+    except (OSError, ValueError) as exc:
+        raise InputError(f"cannot read the calibration ({type(exc).__name__})", file=config_file,
+                         fix="pass the benchmark.json written by --calibrate") from None
+    if not isinstance(config, dict) or not {"network", "network_sha256", "cells"} <= set(config):
+        raise InputError("not a calibration (needs network, network_sha256, cells)",
+                         file=config_file, fix="pass the benchmark.json written by --calibrate")
+    net = network or os.path.join(os.path.dirname(config_file), config["network"])
+    if not os.path.isfile(net) or _sha256(net) != config["network_sha256"]:
+        raise InputError("the network is missing or is not the calibrated one (sha256)",
+                         file=net, fix="pass --network with the file the calibration names")
+    os.makedirs(os.path.join(out, "network"), exist_ok=True)
+    dst = os.path.join(out, config["network"])
+    if os.path.abspath(net) != os.path.abspath(dst):
+        shutil.copyfile(net, dst)
+    if os.path.abspath(config_file) != os.path.abspath(os.path.join(out, "benchmark.json")):
+        shutil.copyfile(config_file, os.path.join(out, "benchmark.json"))
+
+
 def build_submission(out: str, *, models: str | None = None, run: str | None = None,
                      network: str | None = None, n_cells: int = 12, seed: int = 0,
                      n_sat: int = 8, n_unsat: int = 16, timeout_s: float = 120.0,
                      calibrate_cells: bool = False, probe_s: float = 20.0, proof_s: float = 60.0,
                      name: str = "taxinet_default", origin: str = "", license_file: str = "",
-                     license_note: str = "", command: str = "", with_table: bool = True) -> dict:
+                     license_note: str = "", command: str = "", with_table: bool = True,
+                     config_file: str = "") -> dict:
     """Write (or refresh) the submission folder; returns a summary."""
     t0 = time.perf_counter()
     os.makedirs(out, exist_ok=True)
     cfg_path = os.path.join(out, "benchmark.json")
-    if calibrate_cells or not os.path.isfile(cfg_path):
+    if config_file and not calibrate_cells:
+        _adopt_config(config_file, network, out)
+    elif calibrate_cells or not os.path.isfile(cfg_path):
         system = resolve_system("taxinet", None, run)
         mset = resolve_models(system, models, run)
         net = resolve_network(network, mset)
@@ -293,6 +321,7 @@ def build_submission(out: str, *, models: str | None = None, run: str | None = N
                   "latent_low": list(c.latent_low), "latent_high": list(c.latent_high),
                   "state_scale": list(c.state_scale), "n_sat": n_sat, "n_unsat": n_unsat,
                   "timeout_s": timeout_s, "models_source": mset.source,
+                  "origin": origin, "license_note": license_note,
                   "calibration": {"probe_s": probe_s, "proof_s": proof_s,
                                   "expansions": list(_EXPANSIONS)},
                   "cells": calibrate(mset.select(cells), net, c, probe_s, proof_s)}
@@ -311,10 +340,11 @@ def build_submission(out: str, *, models: str | None = None, run: str | None = N
     run_generator(out, seed)
     rows = table(out, seed) if with_table else []
     with open(os.path.join(out, "README.md"), "w", encoding="utf-8") as fh:
-        fh.write(_readme(config, rows, origin or "the project's default TaxiNet controller "
-                         "(`reach/default_net`, trained by `make retrain-default-net`)",
-                         license_note or "MIT, the project's licence", command or
-                         "python -m vnngen.submission"))
+        fh.write(_readme(config, rows, origin or config.get("origin") or
+                         "the project's default TaxiNet controller (`reach/default_net`, "
+                         "trained by `make retrain-default-net`)",
+                         license_note or config.get("license_note") or
+                         "MIT, the project's licence", command or "python -m vnngen.submission"))
     from vnngen.check import check_benchmark
     for v in generator.VERSIONS:
         rep = check_benchmark(os.path.join(out, v), require_portable=True)
@@ -337,6 +367,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--network", metavar="PATH", help="controller ONNX (default: the run's, "
                    "else the shipped default network)")
     p.add_argument("--calibrate", action="store_true", help="recompute benchmark.json")
+    p.add_argument("--config", metavar="FILE", default="",
+                   help="reuse this committed calibration (benchmark.json) and --network")
     p.add_argument("--cells", type=int, default=12, help="cells to calibrate (default 12)")
     p.add_argument("--seed", type=int, default=0, help="seed of the cell sample and the draw")
     p.add_argument("--sat", type=int, default=8, help="sat instances per seed (default 8)")
@@ -355,7 +387,7 @@ def main(argv: list[str] | None = None) -> int:
                              timeout_s=a.timeout, calibrate_cells=a.calibrate, name=a.name,
                              origin=a.origin, license_file=a.license_file,
                              license_note=a.license_note, command=cmd,
-                             with_table=not a.no_table)
+                             with_table=not a.no_table, config_file=a.config)
     except (InputError, ReachInputError, CheckerInputError) as exc:
         print(f"vnngen.submission: error: {exc.one_line()}", file=sys.stderr)
         return 2
@@ -368,6 +400,10 @@ def main(argv: list[str] | None = None) -> int:
 
 _EPILOG = """examples:
   python -m vnngen.submission --out benchmarks/vnncomp_taxinet_default       # make benchmark-folder
+  python -m vnngen.submission --out build/vnncomp_taxinet_paper \\
+      --config benchmarks/vnncomp_taxinet_paper/benchmark.json \\
+      --network ../shared/taxinet/AllInOne.onnx --name taxinet_paper \\
+      --license-file ../shared/taxinet/LICENSE --license-note MIT       # make benchmark-folder-paper
   python -m vnngen.submission --out build/vnncomp_taxinet_paper --calibrate \\
       --models ../shared/taxinet/paper_cells.json --network ../shared/taxinet/AllInOne.onnx \\
       --name taxinet_paper --license-file ../shared/taxinet/LICENSE --license-note MIT

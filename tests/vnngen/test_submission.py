@@ -1,11 +1,16 @@
-"""``python -m vnngen.submission``: a small, checked, rebuildable benchmark folder."""
+"""``python -m vnngen.submission``: calibrated, seeded, checked submission folders."""
 from __future__ import annotations
 
+import json
+
+import numpy as np
 import pytest
 
-from tests.conftest import PAPER_ONNX, SHARED
+from tests.vnngen.test_reader_conventions import _scoring_check, assert_folder
+from tests.vnngen.conftest import synthetic_models
 from vnngen.check import check_benchmark
 from vnngen.errors import InputError
+from vnngen.network import read_onnx, run_onnx
 from vnngen.submission import main, sample_cells
 
 
@@ -19,40 +24,64 @@ def test_sample_cells_seeded():
         sample_cells([1], 0, 0)
 
 
-def test_submission_from_models(tmp_path, models_file, tiny_net, capsys):
+def _fit(net, cell: int, u_scale: float) -> dict:
+    """A least-squares model of the tiny net on one cell's gamma, U = u_scale x the range."""
+    [entry] = synthetic_models([cell])
+    gamma = np.array(entry["gamma"])
+    rng = np.random.default_rng(cell)
+    s = gamma[:, 0] + rng.random((300, 2)) * (gamma[:, 1] - gamma[:, 0])
+    x = np.concatenate([rng.uniform(-0.8, 0.8, (300, 2)), s / [6.36615, 17.247995]], axis=1)
+    y = run_onnx(read_onnx(str(net)), x)[:, 0]
+    a, *_ = np.linalg.lstsq(np.c_[s, np.ones(300)], y, rcond=None)
+    r = y - np.c_[s, np.ones(300)] @ a
+    mid, half = (r.max() + r.min()) / 2, (r.max() - r.min()) / 2
+    entry.update(slope=a[:2].tolist(), intercept=float(a[2] + mid),
+                 U=[-u_scale * half, u_scale * half])
+    return entry
+
+
+@pytest.fixture
+def two_cells(tmp_path, tiny_net):
+    """cell_5000 with a U that sampling breaks over gamma (sat), cell_5001 with one that holds."""
+    p = tmp_path / "two.json"
+    p.write_text(json.dumps([_fit(tiny_net, 5000, 0.5), _fit(tiny_net, 5001, 3.0)]))
+    return p
+
+
+def test_submission_tiny(tmp_path, tiny_net, two_cells, capsys):
     out = tmp_path / "sub"
-    assert main(["--out", str(out), "--models", str(models_file), "--network", str(tiny_net),
-                 "--cells", "5", "--timeout", "600"]) == 0
-    assert "5 instances" in capsys.readouterr().out
-    rep = check_benchmark(str(out))
-    assert rep.ok and rep.n_pool == 5 and rep.timeout_sum_s == 3000
-    first = (out / "instances.csv").read_bytes()
-    assert main(["--out", str(out), "--models", str(models_file), "--network", str(tiny_net),
-                 "--cells", "5", "--timeout", "600"]) == 0       # rebuilds in place
-    assert (out / "instances.csv").read_bytes() == first
+    argv = ["--out", str(out), "--models", str(two_cells), "--network", str(tiny_net),
+            "--cells", "2", "--sat", "2", "--unsat", "2", "--timeout", "30", "--calibrate",
+            "--name", "tiny"]
+    assert main(argv) == 0
+    printed = capsys.readouterr().out
+    assert "4 instances checked, 4 as expected" in printed
+    cfg = json.loads((out / "benchmark.json").read_text())
+    assert any(c["witness"] for c in cfg["cells"]) and any(c["proven_box"] for c in cfg["cells"])
+    for v in ("1.0", "2.0"):
+        rep = check_benchmark(str(out / v), require_portable=True)
+        assert rep.ok and rep.n_instances == 4 and rep.timeout_sum_s == 120
+    assert assert_folder(out / "1.0") == 4
+    readme = (out / "README.md").read_text()
+    assert "Expected verdicts: 2 sat, 2 unsat" in readme and readme.count("| yes |") == 4
+    cexs = sorted((out / "1.0" / "counterexamples").iterdir())
+    assert len(cexs) == 2
+    rows = [r.split(",") for r in (out / "1.0" / "instances.csv").read_text().splitlines()]
+    for cex in cexs:
+        onnx_rel, prop_rel, _ = next(r for r in rows if cex.name.startswith(
+            r[0].split("/")[1][:-5] + "_"))
+        assert _scoring_check(out / "1.0" / onnx_rel, out / "1.0" / prop_rel, cex.read_text())
+    # a rebuild from the calibration redraws the same files
+    first = (out / "1.0" / "instances.csv").read_bytes()
+    assert main(["--out", str(out), "--config", str(out / "benchmark.json"), "--no-table"]) == 0
+    assert (out / "1.0" / "instances.csv").read_bytes() == first
 
 
-@pytest.mark.shared
-def test_submission_paper_cells(tmp_path):
-    paper = SHARED / "taxinet" / "paper_cells.json"
-    if not paper.exists():
-        pytest.skip("../shared absent")
-    out = tmp_path / "sub"
-    assert main(["--out", str(out), "--models", str(paper), "--network", str(PAPER_ONNX)]) == 0
-    assert check_benchmark(str(out)).n_pool == 10
-
-
-def test_submission_computes_its_sample(tmp_path, tiny_net, capsys):
-    """No --run/--models: reach runs on the sampled cells, then the export (2 cells, tiny net)."""
-    out, work = tmp_path / "sub", tmp_path / "work"
-    assert main(["--out", str(out), "--network", str(tiny_net), "--cells", "2", "--work",
-                 str(work), "--no-progress"]) == 0
-    rep = check_benchmark(str(out))
-    assert rep.ok and rep.n_pool == 2
-    assert (work / "reach.sqlite").is_file()
-
-
-def test_submission_bad_run(tmp_path, capsys):
-    assert main(["--out", str(tmp_path / "s"), "--run", str(tmp_path / "none")]) == 2
+def test_submission_bad_input(tmp_path, capsys):
+    assert main(["--out", str(tmp_path / "s"), "--run", str(tmp_path / "none"),
+                 "--calibrate"]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "none" in err and "fix:" in err
+    bad = tmp_path / "b.json"
+    bad.write_text("{}")
+    assert main(["--out", str(tmp_path / "s2"), "--config", str(bad)]) == 2
