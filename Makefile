@@ -9,7 +9,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 RUN    ?= runs/default
 
-.PHONY: venv run test bench benchmark-folder retrain-default-net clean
+.PHONY: venv run test bench benchmark-folder benchmark-folder-paper retrain-default-net clean
 
 venv: $(STAMP)
 
@@ -31,9 +31,20 @@ test: venv
 bench: venv
 	OPENBLAS_NUM_THREADS=1 $(BIN)/python -m benchmarks.run_all --out BENCHMARKS.md
 
-# Rebuild the ready-to-submit VNN-COMP benchmark folder of the default network.
+# The VNN-COMP submission of the default network: redraw seed 0 into 1.0/ and 2.0/ from the
+# committed calibration, rerun the built-in checker and print its table (README.md); add
+# ARGS=--calibrate to recompute the calibration (tens of minutes of checker time).
 benchmark-folder: venv
-	$(BIN)/python -m vnngen.submission --out benchmarks/vnncomp_taxinet_default
+	OPENBLAS_NUM_THREADS=1 $(BIN)/python -m vnngen.submission \
+	    --out benchmarks/vnncomp_taxinet_default $(ARGS)
+
+# The same for the paper's network, built in build/ (the network is copied from ../shared,
+# never into the repo; the repo keeps only the calibration).
+PAPER_NET := ../shared/taxinet/AllInOne.onnx
+benchmark-folder-paper: venv
+	OPENBLAS_NUM_THREADS=1 $(BIN)/python -m vnngen.submission --out build/vnncomp_taxinet_paper \
+	    --config benchmarks/vnncomp_taxinet_paper/benchmark.json --network $(PAPER_NET) \
+	    --name taxinet_paper --license-file ../shared/taxinet/LICENSE $(ARGS)
 
 # Retrain the embedded default network (reach/default_net/taxinet_default.onnx), ~10 min.
 retrain-default-net: venv

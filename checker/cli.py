@@ -65,7 +65,7 @@ def _parser() -> argparse.ArgumentParser:
         'object {"result", "seconds", "counterexample": {"X": [...], "Y": [...]} | null} '
         "(seconds: reading + verifying).",
         epilog="examples:\n  checker verify net.onnx prop.vnnlib --timeout 60\n"
-        "  checker verify cell_1290 --bench benchmarks/vnncomp_taxinet_default --json\n"
+        "  checker verify cell_1290 --bench bench_all --json   (a `vnngen export` folder)\n"
         "  checker verify cell_10_10 --run runs/default")
     v.add_argument("target", nargs="+", metavar="MODEL.onnx PROP.vnnlib | CELL",
                    help="a network and a property (.gz accepted), or a cell id "

@@ -32,10 +32,15 @@ README.md. Each instance asks whether the cell's linear model phi ~= a.s + b + u
 sound: sat = NN(x) - (a.s + b) leaves U for some x in the domain.
 
 forms:
+  portable per cell a plain Gemm/Relu chain [NN(x) - w.(x - lb), its negation] and a property
+           of `Y_i >= c` terms only: what every VNN-COMP tool reads unmodified (the readers of
+           alpha-beta-CROWN, nnenum, NeuralSAT, the scoring script); use it for submissions
   skip     one network with outputs [NN(x), x]; per cell only a VNN-LIB file (default;
-           16384 cells cost one network)
+           16384 cells cost one network); for tools that read linear terms over Y
   percell  per cell a network [NN(x) - a.s, a.s - NN(x)] (the VNN-COMP 2024 linearizenn form)
-  io       the original network; the property mixes X and Y
+  io       the original network; the property mixes X and Y (for tools that read linear
+           terms over X and Y, as the built-in checker does)
+`vnngen check` says whether a folder is tool-portable; `vnngen check --portable` requires it.
 
 models: --models FILE.json (a list of cell models as `reach show RUN cell_K --json` prints them:
 id, box, gamma, slope, intercept, U; or ../shared/taxinet/paper_cells.json as it is), or
@@ -46,6 +51,8 @@ examples:
       --domain cell --network ../shared/taxinet/AllInOne.onnx --out bench_2024
   vnngen export --run runs/default --cells all --out bench_all --gzip
   vnngen check bench_all
+  vnngen export --run runs/default --cells 0-99 --form portable --out bench_tools
+  vnngen check --portable bench_tools
 """
 
 

@@ -45,14 +45,12 @@ onnxruntime; ``Settings.ONNX_WHITELIST``):
 from __future__ import annotations
 
 import gzip
-import os
 import re
-from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["PortabilityReport", "property_problems", "network_problems", "chain_outputs",
-           "reader_statements"]
+__all__ = ["property_problems", "network_problems", "chain_outputs", "reader_statements",
+           "read_property_text"]
 
 _NUM = r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?"
 _DECLARE = re.compile(r"^\(declare-const ([XY])_(\d+) Real\)$")
@@ -63,19 +61,6 @@ _CMP_ALL = re.compile(r"\((<=|>=) ([^()\s]+) ([^()\s]+)\)")
 _VAR = re.compile(r"^([XY])_(\d+)$")
 _MAX_OPSET = 13
 _GEMM_ATTRS = {"alpha": 1.0, "beta": 1.0, "transB": 1}
-
-
-@dataclass
-class PortabilityReport:
-    """Problems per file (empty = every reader above takes the folder as it is)."""
-
-    checked: int = 0
-    problems: list[str] = field(default_factory=list)
-
-    @property
-    def ok(self) -> bool:
-        """No reader convention broken."""
-        return not self.problems
 
 
 def reader_statements(text: str) -> list[str]:
@@ -301,9 +286,3 @@ def read_property_text(path: str) -> str:
             return fh.read()
     with open(path, encoding="utf-8") as fh:
         return fh.read()
-
-
-def folder_name_problem(rel: str) -> str | None:
-    """P5 on a listed file name."""
-    base = os.path.basename(rel)
-    return None if base.endswith(".vnnlib") else f"P5 {rel}: the name must end in .vnnlib"

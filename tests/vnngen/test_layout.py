@@ -35,7 +35,8 @@ def test_export_and_check(tmp_path, tiny_net, form, gz):
     out = tmp_path / "bench"
     s = export_benchmark(models, SYS, str(tiny_net), str(out),
                          ExportOptions(form=form, gzip=gz, timeout_s=60))
-    assert s.n_instances == 4 and s.n_networks == (4 if form is Form.PERCELL else 1)
+    per_cell = form in (Form.PERCELL, Form.PORTABLE)
+    assert s.n_instances == 4 and s.n_networks == (4 if per_cell else 1)
     names = sorted(os.listdir(out))
     assert names == ["README.md", "generate_properties.py", "instances.csv", "models.json",
                      "onnx", "pool.csv", "vnnlib"]
@@ -47,6 +48,8 @@ def test_export_and_check(tmp_path, tiny_net, form, gz):
     rep = check_benchmark(str(out))
     assert rep.ok, rep.problems
     assert rep.n_properties == 4 and rep.parser == "checker.io.vnnlib"
+    # the competition readers' conventions: the tool-portable forms pass, the others do not
+    assert (not rep.portability) == per_cell, rep.portability[:2]
     # models.json rebuilds the same cells
     again = load_models(str(out / "models.json"), SYS.grid)
     assert sorted(again.models) == [0, 77, 1290, 16383]

@@ -40,6 +40,14 @@ def test_never_easier_exact(form, domain):
                     for wu, wt, (lo, hi) in zip(q.weights, w_true, q.input_box))
         lb, ub = (F(v) for v in m.residual_bounds)
         b = F(m.intercept)
+        if form is Form.PORTABLE:          # thresholds on Y_0 = NN − w·(x − lb0)
+            lb0 = [F(v) for v in q.carry_offset]
+            assert all(a <= F(lo) for a, (lo, _) in zip(lb0, q.input_box))
+            k = sum(wt * a for wt, a in zip(w_true, lb0))
+            margin = sum(abs(F(wu) - wt) * (F(hi) - a)
+                         for wu, wt, a, (_, hi) in zip(q.weights, w_true, lb0, q.input_box))
+            assert F(q.c_upper) <= ub + b + k - margin and F(q.c_lower) >= lb + b + k + margin
+            continue
         assert F(q.c_upper) <= ub + b - delta
         assert F(q.c_lower) >= lb + b + delta
         assert q.c_upper - q.c_lower <= (ub - lb) + 1e-5       # and not loosened wildly
@@ -77,6 +85,9 @@ def test_spec_semantics_match_the_model():
         w = qs[Form.PERCELL].weights
         ys = {Form.IO: nn[:, None], Form.SKIP: np.concatenate([nn[:, None], x], axis=1),
               Form.PERCELL: np.stack([nn - x @ w, x @ w - nn], axis=1)}
+        pq = qs[Form.PORTABLE]              # Y_0 = NN − w·(x − lb), Y_1 = −Y_0
+        y0 = nn - (x - pq.carry_offset) @ pq.weights
+        ys[Form.PORTABLE] = np.stack([y0, -y0], axis=1)
         for f, q in qs.items():
             got = q.spec().queries[0].violated_at(x, ys[f])
             np.testing.assert_array_equal(got[clear], truth[clear])

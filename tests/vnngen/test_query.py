@@ -46,7 +46,8 @@ def test_export_from_run(run_dir, tmp_path, capsys):
 def test_query_for_cell(run_dir, tiny_net, form):
     b = query_for_cell("cell_0_5", run=str(run_dir), form=form)
     assert b.cell == "cell_5" and b.network_path == str(tiny_net)
-    assert b.spec.n_x == 4 and b.spec.n_y == {Form.SKIP: 5, Form.PERCELL: 2, Form.IO: 1}[form]
+    assert b.spec.n_x == 4 and b.spec.n_y == {Form.SKIP: 5, Form.PERCELL: 2, Form.IO: 1,
+                                              Form.PORTABLE: 2}[form]
     parsed = parse_vnnlib(b.vnnlib)
     np.testing.assert_array_equal(parsed.queries[0].input_box, b.spec.queries[0].input_box)
     if form is Form.IO:

@@ -397,7 +397,7 @@ def _scoring_check(onnx_path: Path, prop: Path, ce_text: str, tol: float = 1e-4)
 
 def test_sat_witness_as_a_scoring_counterexample(tmp_path):
     """A drawn sat instance's witness, with Y from onnxruntime, passes the scoring checks."""
-    from vnngen.submission import _counterexample_text
+    from vnngen.submission_text import counterexample_text as _counterexample_text
     folder = _small_copy(tmp_path, n_sat=2, n_unsat=0)
     _generate(folder, 3)
     sys.path.insert(0, str(folder))
