@@ -44,7 +44,7 @@ PAPER_NET := ../shared/taxinet/AllInOne.onnx
 benchmark-folder-paper: venv
 	OPENBLAS_NUM_THREADS=1 $(BIN)/python -m vnngen.submission --out build/vnncomp_taxinet_paper \
 	    --config benchmarks/vnncomp_taxinet_paper/benchmark.json --network $(PAPER_NET) \
-	    --name taxinet_paper --license-file ../shared/taxinet/LICENSE $(ARGS)
+	    --name taxinet_paper $(ARGS)
 
 # Retrain the embedded default network (reach/default_net/taxinet_default.onnx), ~10 min.
 retrain-default-net: venv

@@ -238,7 +238,7 @@ def build_submission(out: str, *, models: str | None = None, run: str | None = N
                   "latent_low": list(c.latent_low), "latent_high": list(c.latent_high),
                   "state_scale": list(c.state_scale), "n_sat": n_sat, "n_unsat": n_unsat,
                   "timeout_s": timeout_s, "models_source": mset.source,
-                  "origin": origin, "license_note": license_note,
+                  "origin": origin, "license_note": license_note, "license_file": license_file,
                   "calibration": {"probe_s": probe_s, "proof_s": proof_s,
                                   "expansions": list(_EXPANSIONS)},
                   "cells": calibrate(mset.select(cells), net, c, probe_s, proof_s)}
@@ -248,6 +248,7 @@ def build_submission(out: str, *, models: str | None = None, run: str | None = N
     with open(cfg_path, encoding="utf-8") as fh:
         config = json.load(fh)
     write_generator(out)
+    license_file = license_file or config.get("license_file") or ""
     with open(os.path.join(out, "LICENSE"), "w", encoding="utf-8") as fh:
         if license_file:
             with open(license_file, encoding="utf-8") as src:

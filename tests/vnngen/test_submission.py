@@ -85,3 +85,27 @@ def test_submission_bad_input(tmp_path, capsys):
     bad = tmp_path / "b.json"
     bad.write_text("{}")
     assert main(["--out", str(tmp_path / "s2"), "--config", str(bad)]) == 2
+
+
+@pytest.mark.shared
+def test_paper_folder_from_its_calibration(tmp_path, monkeypatch):
+    """make benchmark-folder-paper's path: committed calibration + ../shared network."""
+    from tests.conftest import PAPER_ONNX
+    from tests.vnngen.test_reader_conventions import REPO
+    cfg_file = REPO / "benchmarks" / "vnncomp_taxinet_paper" / "benchmark.json"
+    if not PAPER_ONNX.exists():
+        pytest.skip("../shared absent")
+    monkeypatch.chdir(REPO)                        # the calibration names ../shared/... paths
+    cfg = json.loads(cfg_file.read_text())
+    cfg.update(n_sat=2, n_unsat=2)                  # a small draw keeps the test fast
+    small = tmp_path / "cal.json"
+    small.write_text(json.dumps(cfg))
+    out = tmp_path / "paper"
+    assert main(["--out", str(out), "--config", str(small), "--network", str(PAPER_ONNX),
+                 "--name", "taxinet_paper", "--no-table"]) == 0
+    assert (out / "network" / "AllInOne.onnx").read_bytes() == PAPER_ONNX.read_bytes()
+    assert assert_folder(out / "1.0") == 4
+    assert "Ali A. Bigdeli" in (out / "LICENSE").read_text()      # the network's own licence
+    with pytest.raises(SystemExit):
+        main(["--out", str(out), "--config", str(small), "--network", str(tmp_path / "x.onnx"),
+              "--bogus"])
