@@ -221,10 +221,29 @@ def _check_portability(folder: str, rows, sizes, rep: CheckReport) -> None:
     rep.portability = list(dict.fromkeys(bad))
 
 
+def _check_twins(folder: str, twins: list[str], require_portable: bool) -> CheckReport:
+    """A submission folder's VNN-LIB 1.0 / 2.0 twins (DIR/1.0, DIR/2.0), checked one by one."""
+    rep = CheckReport(folder=folder)
+    for v in twins:
+        sub = check_benchmark(os.path.join(folder, v), require_portable)
+        rep.n_instances += sub.n_instances
+        rep.n_pool += sub.n_pool
+        rep.n_networks += sub.n_networks
+        rep.n_properties += sub.n_properties
+        rep.timeout_sum_s = max(rep.timeout_sum_s, sub.timeout_sum_s)   # each twin is one run
+        rep.parser = sub.parser
+        rep.problems += sub.problems
+        rep.portability += sub.portability
+    return rep
+
+
 def check_benchmark(folder: str, require_portable: bool = False) -> CheckReport:
     """Validate a benchmark folder; InputError only if it is not a folder at all."""
     if not os.path.isdir(folder):
         raise InputError("not a folder", file=folder, fix="pass the DIR of `vnngen export`")
+    twins = [v for v in ("1.0", "2.0") if os.path.isfile(os.path.join(folder, v, "instances.csv"))]
+    if twins and not os.path.isfile(os.path.join(folder, "instances.csv")):
+        return _check_twins(folder, twins, require_portable)
     rep = CheckReport(folder=folder)
     inst = os.path.join(folder, "instances.csv")
     if not os.path.isfile(inst):

@@ -156,8 +156,9 @@ def _check(args: argparse.Namespace) -> int:
                   f"convention(s), first: {rep.portability[0]}); `--form portable` writes "
                   "files every competition tool reads")
         elif not rep.portability:
-            print(f"{args.dir}: tool-portable: yes (the readers of alpha-beta-CROWN, nnenum, "
-                  "NeuralSAT and the scoring script take every file)")
+            print(f"{args.dir}: tool-portable: yes (the VNN-LIB 1.0 readers of "
+                  "alpha-beta-CROWN, nnenum, NeuralSAT and the scoring script take every "
+                  "property, nnenum's ONNX loaders every network)")
         print(f"{args.dir}: {'valid' if rep.ok else 'INVALID'}: {rep.n_instances} instances "
               f"({rep.timeout_sum_s:g} s), pool {rep.n_pool}, {rep.n_networks} network(s), "
               f"{rep.n_properties} properties parsed ({rep.parser}), "

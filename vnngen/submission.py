@@ -159,6 +159,21 @@ def run_generator(folder: str, seed: int) -> None:
                          fix="recalibrate with --calibrate")
 
 
+def _check_counterexample(prop: str, x, y, y_engine, tol: float = 1e-4) -> None:
+    """The scoring script's two tests on a counterexample: onnxruntime's Y (written to the file)
+    is within tol of the engine's, and (X, Y) violates the property within tol."""
+    from checker.io.vnnlib import read_vnnlib
+    spec = read_vnnlib(prop)
+    x, y = np.asarray(x, dtype=float), np.asarray(y, dtype=float)
+    ok = float(np.max(np.abs(y - np.asarray(y_engine, dtype=float)))) < tol and any(
+        np.all(x >= q.input_box[:, 0] - tol) and np.all(x <= q.input_box[:, 1] + tol)
+        and any(np.all(d.a_x @ x + d.a_y @ y <= d.b + tol) for d in q.disjuncts)
+        for q in spec.queries)
+    if not ok:
+        from checker.errors import SoundnessViolation
+        raise SoundnessViolation(f"{prop}: the checker's counterexample fails the scoring checks")
+
+
 def table(folder: str, seed: int) -> list[dict]:
     """Run the checker on every 1.0/ instance of ``seed``; write the sat counterexamples."""
     from vnngen.network import read_onnx, run_onnx
@@ -178,6 +193,7 @@ def table(folder: str, seed: int) -> list[dict]:
         verdict, secs, cex = _check_instance(net, prop, float(timeout))
         if cex is not None:
             y = run_onnx(read_onnx(net), np.asarray([cex[0]]))[0]
+            _check_counterexample(prop, cex[0], y, cex[1])
             stem = f"{os.path.basename(onnx_rel)[:-5]}_{os.path.basename(prop_rel)[:-7]}"
             with open(os.path.join(cex_dir, stem + ".counterexample"), "w",
                       encoding="utf-8") as fh:
@@ -309,10 +325,16 @@ def main(argv: list[str] | None = None) -> int:
     except (InputError, ReachInputError, CheckerInputError) as exc:
         print(f"vnngen.submission: error: {exc.one_line()}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print("vnngen.submission: interrupted", file=sys.stderr)
+        return 130
     rows = s["rows"]
     ok = sum(r["verdict"] == r["expected"] for r in rows)
-    print(f"{s['out']}: {len(rows)} instances checked, {ok} as expected, "
-          f"{s['seconds']:.0f} s; 1.0/ and 2.0/ pass `vnngen check --portable`")
+    solved = sum(r["verdict"] in ("sat", "unsat") for r in rows)
+    secs = sorted(r["seconds"] for r in rows)
+    median = f", median {secs[len(secs) // 2]:.1f} s" if secs else ""
+    print(f"{s['out']}: {len(rows)} instances checked, {ok} as expected, {solved} solved"
+          f"{median}, {s['seconds']:.0f} s; 1.0/ and 2.0/ pass `vnngen check --portable`")
     return 0
 
 

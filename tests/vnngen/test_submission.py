@@ -55,7 +55,7 @@ def test_submission_tiny(tmp_path, tiny_net, two_cells, capsys):
             "--name", "tiny"]
     assert main(argv) == 0
     printed = capsys.readouterr().out
-    assert "4 instances checked, 4 as expected" in printed
+    assert "4 instances checked, 4 as expected, 4 solved" in printed
     cfg = json.loads((out / "benchmark.json").read_text())
     assert any(c["witness"] for c in cfg["cells"]) and any(c["proven_box"] for c in cfg["cells"])
     for v in ("1.0", "2.0"):
@@ -109,3 +109,15 @@ def test_paper_folder_from_its_calibration(tmp_path, monkeypatch):
     with pytest.raises(SystemExit):
         main(["--out", str(out), "--config", str(small), "--network", str(tmp_path / "x.onnx"),
               "--bogus"])
+
+
+def test_check_reads_a_submission_folder_whole(tmp_path, tiny_net, two_cells):
+    out = tmp_path / "sub"
+    assert main(["--out", str(out), "--models", str(two_cells), "--network", str(tiny_net),
+                 "--cells", "2", "--sat", "1", "--unsat", "1", "--calibrate", "--no-table",
+                 "--name", "tiny"]) == 0
+    rep = check_benchmark(str(out), require_portable=True)
+    assert rep.ok and rep.n_instances == 4 and rep.n_networks == 4
+    (out / "2.0" / "instances.csv").write_text("onnx/none.onnx,vnnlib/none.vnnlib,60\n")
+    rep = check_benchmark(str(out))
+    assert not rep.ok and any("none.onnx" in p for p in rep.problems)
