@@ -23,6 +23,7 @@ source (read, not copied) and applied to the exported files. Sources:
 from __future__ import annotations
 
 import json
+import os
 import re
 import shutil
 import subprocess
@@ -419,3 +420,17 @@ def test_sat_witness_as_a_scoring_counterexample(tmp_path):
     finally:
         sys.path.remove(str(folder))
         sys.modules.pop("generate_properties", None)
+
+
+@pytest.mark.skipif(not os.environ.get("ORGANISER_PYTHON"),
+                    reason="set ORGANISER_PYTHON to a Python 3.8 with numpy 1.23.5, onnx 1.14.0")
+def test_generator_at_the_organisers_pins_gives_the_same_bytes(tmp_path):
+    """The organisers' pins (Python 3.8, numpy 1.23.5, onnx 1.14.0) draw the same files."""
+    folder = _small_copy(tmp_path)
+    ours = _generate(folder, 5)
+    proc = subprocess.run([os.environ["ORGANISER_PYTHON"], "-I", "generate_properties.py", "5"],
+                          cwd=folder, capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    theirs = {str(p.relative_to(folder)): p.read_bytes() for p in sorted(folder.rglob("*"))
+              if p.is_file() and p.parts[len(folder.parts)] in ("1.0", "2.0")}
+    assert theirs == ours
