@@ -1,8 +1,11 @@
 """Networks of the exported queries, built by editing the controller's ONNX graph.
 
-The network is never re-implemented: each form keeps the original graph (every node, weight and
-opset) and appends a few standard nodes with ``onnx.helper``, so any ONNX controller with the
-system's contract (one input [1, n], one scalar output) works.
+The ``skip`` form keeps the original graph (every node, weight and opset) and appends a few
+standard nodes with ``onnx.helper``, so any ONNX controller with the system's contract (one input
+[1, n], one scalar output) works. ``percell`` and ``portable`` rebuild a controller that is a
+Gemm/MatMul/Add/Relu chain as one plain chain with its weights copied bit for bit and a few rows
+of 0, 1, -1 and w added (``vnngen._portable``), the graph shape every competition tool loads;
+``percell`` falls back to the Concat edit for other graphs.
 
 Forms (glossary: w = the model's slope in network-input units, w_k = a_k · state_scale_k on the
 state inputs and 0 on the latents, so a·s = w·x for x = [z, s / scale]):
@@ -12,6 +15,9 @@ state inputs and 0 on the latents, so a·s = w·x for x = [z, s / scale]):
 - ``percell``: outputs [NN(x) − w·x, w·x − NN(x)], the VNN-COMP 2024 ``linearizenn`` form:
   Concat(NN(x), x @ W) @ [[1, −1], [−1, 1]] with W the (n, 1) column of w in the graph's float type.
 - ``io``: the original network unchanged; the property mixes X and Y.
+- ``portable``: per cell a plain Gemm/Relu chain with outputs [NN(x) − w·(x − lb), its negation]
+  (``vnngen._portable``): the form every VNN-COMP tool's readers take (``vnngen.portability``).
+  ``skip``, ``percell`` and ``io`` are for tools that read linear terms or skip connections.
 
 Why this is safe: every built network is checked with ``onnx.checker`` and compared with
 onnxruntime on the original file at random points of the input box (``verify_edit``); a mismatch
@@ -33,7 +39,7 @@ from onnx import TensorProto, helper, numpy_helper
 from vnngen.errors import InputError
 
 __all__ = ["Form", "GraphShape", "read_onnx", "inspect_graph", "skip_network",
-           "percell_network", "verify_edit", "run_onnx", "model_bytes"]
+           "percell_network", "portable_network", "verify_edit", "run_onnx", "model_bytes"]
 
 _FLOAT_TYPES = {TensorProto.FLOAT: np.float32, TensorProto.DOUBLE: np.float64}
 _PREFIX = "vnngen_"
@@ -45,6 +51,7 @@ class Form(Enum):
     SKIP = "skip"
     PERCELL = "percell"
     IO = "io"
+    PORTABLE = "portable"
 
 
 @dataclass(frozen=True)
@@ -162,11 +169,25 @@ def skip_network(model: onnx.ModelProto, shape: GraphShape, path: str) -> onnx.M
 
 def percell_network(model: onnx.ModelProto, shape: GraphShape, weights: np.ndarray,
                     path: str) -> onnx.ModelProto:
-    """The original graph with outputs [NN(x) - w·x, w·x - NN(x)] (the 2024 benchmark's form)."""
+    """A network with outputs [NN(x) - w·x, w·x - NN(x)] (the 2024 benchmark's form).
+
+    A controller that is a Gemm/MatMul/Add/Relu chain is rebuilt as one plain chain carrying
+    (relu(x), relu(-x)) past its layers (``vnngen._portable.split_model``: exact for every x, so
+    nnenum's loaders read it); any other graph gets the Concat edit below, which those loaders
+    refuse (``vnngen check`` says so).
+    """
     weights = np.asarray(weights, dtype=float).reshape(-1)
     if weights.shape != (shape.n_inputs,):
         raise InputError(f"slope has {weights.size} entries for {shape.n_inputs} inputs",
                          file=path, fix="the model's slope must match the network's states")
+    from vnngen import _portable
+    try:
+        layers = _portable.affine_chain(model)
+    except ValueError:
+        layers = None
+    if layers is not None and sum(la[0] == "affine" for la in layers) >= 2:
+        return _portable.split_model(layers, weights.astype(shape.dtype),
+                                     doc="vnngen percell form: outputs [NN(x) - w.x, w.x - NN(x)]")
     new, inner = _rename_output(model, shape)
     g = new.graph
     nn = _flat_output(g, shape, inner)
@@ -182,6 +203,21 @@ def percell_network(model: onnx.ModelProto, shape: GraphShape, weights: np.ndarr
                                    name=_PREFIX + "difference"))
     return _finish(new, shape, 2, "vnngen percell form: outputs [NN(x) - w.x, w.x - NN(x)]",
                    path)
+
+
+def portable_network(model: onnx.ModelProto, weights: np.ndarray, offset: np.ndarray,
+                     path: str) -> onnx.ModelProto:
+    """The plain chain [NN(x) - w·(x - lb), w·(x - lb) - NN(x)] (``vnngen._portable``)."""
+    from vnngen import _portable
+    try:
+        layers = _portable.affine_chain(model)
+        return _portable.portable_model(layers, offset, weights,
+                                        doc="vnngen portable form: outputs "
+                                            "[NN(x) - w.(x - lb), w.(x - lb) - NN(x)]")
+    except ValueError as exc:
+        raise InputError(f"cannot build the portable chain: {exc}", file=path, where="graph",
+                         fix="the portable form needs a Gemm/MatMul/Add/Relu chain in float32; "
+                             "use --form percell or skip for other graphs") from None
 
 
 def model_bytes(model: onnx.ModelProto) -> bytes:
@@ -207,7 +243,7 @@ def run_onnx(model: onnx.ModelProto | bytes, x: np.ndarray) -> np.ndarray:
 
 def verify_edit(original: onnx.ModelProto, built: onnx.ModelProto, form: Form,
                 box: np.ndarray, weights: np.ndarray | None, path: str, n_points: int = 16,
-                seed: int = 0) -> float:
+                seed: int = 0, offset: np.ndarray | None = None) -> float:
     """Max deviation of ``built`` from its definition via the original, at random box points.
 
     The reference is onnxruntime on the *original* model; the tolerance allows float32
@@ -224,6 +260,10 @@ def verify_edit(original: onnx.ModelProto, built: onnx.ModelProto, form: Form,
     elif form is Form.PERCELL:
         assert weights is not None
         lin = x @ np.asarray(weights, dtype=float).astype(np.float32).astype(float)
+        want = np.concatenate([nn[:, 0:1] - lin[:, None], lin[:, None] - nn[:, 0:1]], axis=1)
+    elif form is Form.PORTABLE:
+        assert weights is not None and offset is not None
+        lin = (x - np.asarray(offset, dtype=float)) @ np.asarray(weights, dtype=float)
         want = np.concatenate([nn[:, 0:1] - lin[:, None], lin[:, None] - nn[:, 0:1]], axis=1)
     else:
         want = nn
