@@ -40,8 +40,8 @@ from typing import Callable
 
 import numpy as np
 
-__all__ = ["Blocks", "KnownBounds", "make_blocks", "block_order", "block_bab", "latent_grid",
-           "replace_leaves", "top_per_owner"]
+__all__ = ["Blocks", "KnownBounds", "Leaves", "make_blocks", "block_order", "block_bab",
+           "latent_grid", "replace_leaves", "top_per_owner"]
 
 _REUSE_OF_GAP = 0.05    # see KnownBounds: a margin this small next to the gap is reused
 _GRID_MAX = 16          # cuts per latent dimension of a block's first grid (latent_grid)
@@ -119,6 +119,21 @@ class _KnownPool:
             self.free = np.concatenate([self.free, np.arange(cap, cap + grow)])
         out, self.free = self.free[:k], self.free[k:]
         return out
+
+
+@dataclass(frozen=True)
+class Leaves:
+    """A block tree's final leaves: they tile every block box (a split leaf is replaced by its
+    two halves, and a leaf leaves the tree unsplit). ``owner`` (L,) block, ``lo``/``hi``
+    (L, n_in) the leaf box, ``lin`` (L, 2, n_in + 1) its CROWN lines (row 0: a·x + c <= -φ,
+    row 1: a·x + c <= φ on the leaf, exact network), ``margin`` (L,) the float32 margin valid
+    on the leaf (already times the safety factor)."""
+
+    owner: np.ndarray
+    lo: np.ndarray
+    hi: np.ndarray
+    lin: np.ndarray
+    margin: np.ndarray
 
 
 @dataclass(frozen=True)
@@ -259,7 +274,7 @@ def _grid_side(budget: np.ndarray, n_latent: int) -> np.ndarray:
 def block_bab(bounder, evaluate: Evaluator, blocks: Blocks, best_hi: np.ndarray,
               best_lo: np.ndarray, tol: float, max_boxes_per_cell: int, stuck_splits: int,
               batch: int, split_dims, bisect, reuse_margin_below: float, n_latent: int = 0,
-              per_round: int = 16, stuck_ratio: float = 0.9):
+              per_round: int = 16, stuck_ratio: float = 0.9) -> tuple:
     """Both sides of every cell's control interval from one tree per block (module docstring).
 
     Each box is bounded once for both sides (one kernel call, two output rows: the
@@ -269,7 +284,9 @@ def block_bab(bounder, evaluate: Evaluator, blocks: Blocks, best_hi: np.ndarray,
     here). A block of S cells gets ``2 S max_boxes_per_cell`` boxes (what two one-sided
     trees of ``max_boxes_per_cell`` per cell would get). ``split_dims`` / ``bisect`` are
     control_bounds' branching rule and bisection. Returns (lo, hi, best_lo, best_hi,
-    converged, boxes bounded)."""
+    converged, boxes bounded, :class:`Leaves`): the last item is the tree's final tiling of
+    every block box, each leaf with its two CROWN lines and float32 margin (what
+    :mod:`reach.algorithms.cell_lines` turns into per-cell linear bounds)."""
     nb, n_cells = blocks.members.shape[0], best_hi.size
     best = np.concatenate([best_hi, -best_lo])          # sign·φ per (side, cell)
     settled = np.full(best.size, -np.inf)
@@ -281,7 +298,9 @@ def block_bab(bounder, evaluate: Evaluator, blocks: Blocks, best_hi: np.ndarray,
     kb, lin = _bound(bounder, lo, hi, KnownBounds.root(owner.size, bounder.n_relu,
                                                         reuse_margin_below), batch)
     slot = pool.put(kb)
-    ubc = _both_pairs(lin, kb.margin, lo, hi, owner, blocks)
+    mg = kb.margin
+    ubc = _both_pairs(lin, mg, lo, hi, owner, blocks)
+    done: list[tuple] = []      # leaves that left the tree: (owner, lo, hi, lin, margin)
     stuck = np.zeros(owner.size, dtype=int)
     used = np.bincount(owner, minlength=nb)
     total = owner.size
@@ -296,9 +315,12 @@ def block_bab(bounder, evaluate: Evaluator, blocks: Blocks, best_hi: np.ndarray,
         open_leaf = np.any(gap > tol, axis=1)
         _settle(settled, col[owner[~open_leaf]], ubc[~open_leaf], gap[~open_leaf])
         pool.release(slot[~open_leaf])
+        out = ~open_leaf
+        done.append((owner[out], lo[out], hi[out], lin[out], mg[out]))
         keep = open_leaf
-        owner, lo, hi, ubc, stuck, slot = (owner[keep], lo[keep], hi[keep], ubc[keep],
-                                           stuck[keep], slot[keep])
+        owner, lo, hi, ubc, stuck, slot, lin, mg = (owner[keep], lo[keep], hi[keep], ubc[keep],
+                                                    stuck[keep], slot[keep], lin[keep],
+                                                    mg[keep])
         gap = gap[keep]
         score = gap.max(axis=1) if gap.size else np.zeros(0)
         quota = np.minimum(2 * per_round * blocks.sizes, (budget - used) // 2)
@@ -330,13 +352,16 @@ def block_bab(bounder, evaluate: Evaluator, blocks: Blocks, best_hi: np.ndarray,
                                  reuse_margin_below), slot[pick]),
             pool.put(KnownBounds(c_kb.pre_l[k:], c_kb.pre_u[k:], c_kb.margin[k:],
                                  reuse_margin_below))])
-        owner, lo, hi, ubc, stuck, slot = replace_leaves(
-            pick, (owner, lo, hi, ubc, stuck, slot), (c_owner, c_lo, c_hi, c_ubc, c_stuck, c_slot))
+        owner, lo, hi, ubc, stuck, slot, lin, mg = replace_leaves(
+            pick, (owner, lo, hi, ubc, stuck, slot, lin, mg),
+            (c_owner, c_lo, c_hi, c_ubc, c_stuck, c_slot, c_lin, c_kb.margin))
     _settle(settled, col[owner], ubc, ubc - pair_best(owner))
+    done.append((owner, lo, hi, lin, mg))
     bound = np.maximum(best, settled)
     conv = bound <= best + tol
+    leaves = Leaves(*(np.concatenate([d[i] for d in done]) for i in range(5)))
     return (-bound[n_cells:], bound[:n_cells], -best[n_cells:], best[:n_cells],
-            conv[:n_cells] & conv[n_cells:], total)
+            conv[:n_cells] & conv[n_cells:], total, leaves)
 
 
 def _both_pairs(lin: np.ndarray, margin: np.ndarray, lo: np.ndarray, hi: np.ndarray,

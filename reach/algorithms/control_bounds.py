@@ -26,8 +26,10 @@ Two modes (:class:`ControlBoundsMode`):
   (:mod:`reach.algorithms.block_bab`, which holds its soundness argument): halves inherit
   their parent's pre-activation bounds and small float32 margins, each box is bounded for φ
   and -φ in one pass, and each cell of a block gets its own bound from the leaves' CROWN
-  lines. The loop below (``_bab_max``) is the per-cell, per-side form, kept for the numpy
-  engine and any bounder without ``both_known``.
+  lines. The same leaves also give each cell two sound lines in the state (``lines``,
+  :mod:`reach.algorithms.cell_lines`: φ between them over cell × latents), which keep how φ
+  moves with the state inside the cell. The loop below (``_bab_max``) is the per-cell,
+  per-side form, kept for the numpy engine and any bounder without ``both_known`` (no lines).
 * ``SAMPLED`` -- the paper's bounds: min/max of the network at sampled points (the 16 corners
   of the input box plus uniform random points). **Unsound**: the true range can be wider.
 
@@ -46,6 +48,7 @@ import numpy as np
 
 from reach.algorithms.block_bab import (KnownBounds, block_bab, make_blocks, replace_leaves,
                                        top_per_owner)
+from reach.algorithms.cell_lines import CellLines, cell_lines_from_leaves
 from reach.systems.closed_loop import ClosedLoopSystem
 
 __all__ = ["ControlBoundsMode", "ControlBoundsOptions", "ControlBounds", "Bounder",
@@ -118,6 +121,8 @@ class ControlBounds:
     converged: np.ndarray      # (N,) bool: both gaps <= tolerance (always True when sampled)
     sound: bool
     boxes: int                 # bounder calls' total boxes (0 when sampled)
+    # sound lines in the state per cell (block trees only; reach.algorithms.cell_lines)
+    lines: CellLines | None = None
 
     @property
     def width(self) -> np.ndarray:
@@ -378,12 +383,15 @@ def compute_control_bounds(system: ClosedLoopSystem, evaluate: Evaluator, cells:
     if hasattr(bounder, "both_known"):
         blocks = make_blocks(np.array([system.grid.index_of(int(k)) for k in cells]).reshape(
             cells.size, -1), boxes, options.block_side)
-        lo, hi, b_lo, b_hi, conv, n = block_bab(
+        lo, hi, b_lo, b_hi, conv, n, leaves = block_bab(
             bounder, evaluate, blocks, s_hi, s_lo, options.tolerance_deg,
             options.max_boxes_per_cell, options.stuck_splits, options.batch_boxes, _split_dims,
             _bisect, _MARGIN_REUSE * options.tolerance_deg, n_latent=system.contract.n_latent)
         m = options.float_margin_deg
-        return ControlBounds(cells, lo - m, hi + m, b_lo, b_hi, conv, sound=True, boxes=n)
+        lines = cell_lines_from_leaves(leaves, blocks, system.contract.n_latent,
+                                       system.contract.state_scale, cells, m)
+        return ControlBounds(cells, lo - m, hi + m, b_lo, b_hi, conv, sound=True, boxes=n,
+                             lines=lines)
     hi, b_hi, conv_hi, n1 = _bab_max(+1.0, bounder, evaluate, boxes, s_hi, options)
     neg_lo, neg_best, conv_lo, n2 = _bab_max(-1.0, bounder, evaluate, boxes, -s_lo, options)
     m = options.float_margin_deg

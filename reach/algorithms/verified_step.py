@@ -114,6 +114,9 @@ class VerifiedCell:
     reach: Any = field(default=None, repr=False)     # the new ReachResult (in memory only)
     cpu_seconds: float = 0.0                          # process CPU time of this cell
     gamma: list | None = None                         # the region U was proven on, if not γ
+    reason: str | None = None        # why it ends so (bounded_u.CellReason), where recorded
+    proof: str | None = None         # what proves U (bounded_u.ProofKind), where recorded
+    model: dict | None = None        # {"slope", "intercept"} of U when refit, else the stored
 
     def fields(self, digest: str) -> dict:
         """The cell-model fields this pass adds (``RunStore.update_cell``)."""
@@ -125,7 +128,11 @@ class VerifiedCell:
                                        for h in self.history),
                 "verified_seconds": self.seconds, "verified_cpu_seconds": self.cpu_seconds,
                 "verified_hash": digest,
-                **({} if self.gamma is None else {"verified_gamma": self.gamma})}
+                **({} if self.gamma is None else {"verified_gamma": self.gamma}),
+                **({} if self.reason is None else {"verified_reason": self.reason}),
+                **({} if self.proof is None else {"verified_proof": self.proof}),
+                **({} if self.model is None else {"verified_slope": self.model["slope"],
+                                                  "verified_intercept": self.model["intercept"]})}
 
 
 def query_pad(box: np.ndarray, w: np.ndarray, intercept: float, u: tuple[float, float]) -> float:
