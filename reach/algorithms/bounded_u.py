@@ -224,8 +224,13 @@ def residual_bounds_from_lines(system: ClosedLoopSystem, gamma: np.ndarray, slop
         hi_c[have] = np.minimum(hi_c[have], phi[:, 1] - lin_min - intercept)
         mag += float(np.max(np.abs(phi)) + np.sum(np.abs(a) * s_max))
     pad = 1e-9 + 1e-12 * mag
-    return (float(np.nextafter(float(lo_c.min()) - pad, -np.inf)),
-            float(np.nextafter(float(hi_c.max()) + pad, np.inf)))
+    lo, hi = (float(np.nextafter(float(lo_c.min()) - pad, -np.inf)),
+              float(np.nextafter(float(hi_c.max()) + pad, np.inf)))
+    if len(have) == len(cells):       # and inside the constant-bounds U, pads included
+        u_c = residual_bounds_from_cells(system, gamma, a, intercept, bounds)
+        if u_c is not None:
+            lo, hi = max(lo, u_c[0]), min(hi, u_c[1])
+    return lo, hi
 
 
 def refit_from_bounds(system: ClosedLoopSystem, gamma: np.ndarray, bounds: ControlBoundsMap,

@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from reach.algorithms.bounded_u import (BoundedUOptions, residual_bounds_from_cells,
-                                        verify_cell_from_bounds)
+                                        residual_bounds_from_lines, verify_cell_from_bounds)
 from reach.algorithms.control_bounds import (ControlBoundsOptions, compute_control_bounds,
                                              network_bounder)
 from reach.algorithms.network_eval import NetworkEvaluator
@@ -39,15 +39,29 @@ def _gamma_cells(system, models, grow: float = 1.0) -> list[int]:
 
 
 @pytest.fixture(scope="module")
-def cell_bounds(small_run):
-    """Sound control bounds of every cell the two γ, grown by half, touch (room for retries)."""
+def sound_bounds(small_run):
+    """Sound control bounds (and lines) of every cell the two γ, grown by half, touch (room
+    for retries)."""
     system, net, models = _setup(small_run)
     cells = _gamma_cells(system, models, grow=1.5)
     b = compute_control_bounds(system, NetworkEvaluator(net), np.array(cells),
                                ControlBoundsOptions(max_boxes_per_cell=200),
                                network_bounder(net))
-    assert b.sound
+    assert b.sound and b.lines is not None
+    return b
+
+
+@pytest.fixture(scope="module")
+def cell_bounds(sound_bounds):
+    """cell -> sound constant [φ_lo, φ_hi]."""
+    b = sound_bounds
     return {int(k): (float(lo), float(hi)) for k, lo, hi in zip(b.cells, b.lo, b.hi)}
+
+
+@pytest.fixture(scope="module")
+def cell_lines(sound_bounds):
+    """cell -> sound (lower, upper) lines."""
+    return sound_bounds.lines.as_map()
 
 
 def test_u_from_cell_bounds_contains_network_residual(small_run, cell_bounds):
@@ -77,14 +91,35 @@ def test_missing_bounds_or_gamma_off_grid_claims_nothing(small_run, cell_bounds)
     assert r.fields("h")["verified_leaves_grid"] is True
 
 
-def test_reach_with_bounded_u_contains_network_simulations(small_run, cell_bounds):
+def test_u_from_lines_contains_network_residual_and_is_inside_the_constant_u(
+        small_run, cell_bounds, cell_lines):
+    system, net, models = _setup(small_run)
+    rng = np.random.default_rng(0)
+    for m in models.values():
+        args = (system, np.asarray(m["gamma"]), np.asarray(m["slope"]), m["intercept"])
+        u = residual_bounds_from_lines(*args, cell_lines, cell_bounds)
+        u_c = residual_bounds_from_cells(*args, cell_bounds)
+        lo, hi = _residual_extremes(system, net, m, rng)
+        assert u[0] <= lo and hi <= u[1], (u, lo, hi)
+        assert u_c[0] <= u[0] and u[1] <= u_c[1]
+        u_only = residual_bounds_from_lines(*args, cell_lines)     # the lines alone
+        assert u_only[0] <= lo and hi <= u_only[1]
+
+
+@pytest.mark.parametrize("with_lines", [False, True])
+def test_reach_with_bounded_u_contains_network_simulations(small_run, cell_bounds, cell_lines,
+                                                           with_lines):
     system, net, models = _setup(small_run)
     rng = np.random.default_rng(2)
     c = system.contract
     for k, m in models.items():
         r = verify_cell_from_bounds(system, k, m, cell_bounds, ReachOptions(),
-                                    BoundedUOptions(gamma_retries=2))
+                                    BoundedUOptions(gamma_retries=2),
+                                    lines=cell_lines if with_lines else None)
         assert r.status is VerifiedStatus.VERIFIED, r
+        f = r.fields("h")
+        assert f["verified_proof"] == ("cell-lines" if with_lines else "cell-bounds")
+        assert f["verified_reason"] == ("leaves_grid" if r.leaves_grid else "certified")
         if r.reach is None:              # sampled U contained the proven one: stored step kept
             assert r.verified_U == m["U"] and r.successors == [
                 int(s.split("_")[1]) for s in m["successors"]]
@@ -338,3 +373,59 @@ def test_edge_cell_with_clipped_gamma_contains_network_simulations(small_run, tm
         x = _rk4(system.plant.f, x, lambda s: net.evaluate(c.network_input(s, z))[:, 0], dt)
         assert np.all((x >= ivals[i][:, 0] - 1e-9) & (x <= ivals[i][:, 1] + 1e-9)), i
     assert np.all((x >= final[:, 0] - 1e-9) & (x <= final[:, 1] + 1e-9))
+
+
+def test_refit_from_lines_recovers_a_linear_control():
+    from reach.algorithms.bounded_u import proven_u, refit_from_bounds
+    from reach.pipeline import build_system
+
+    system = build_system("taxinet", (16, 16))
+    grid = system.grid
+    lines = {k: ([0.3, -0.1, 1.9], [0.3, -0.1, 2.1]) for k in range(grid.n_cells)}
+    consts = {k: (-50.0, 50.0) for k in range(grid.n_cells)}
+    gamma = np.array([[-3.1, 2.7], [-10.2, 4.9]])
+    slope, b = refit_from_bounds(system, gamma, consts, lines)
+    assert np.allclose(slope, [0.3, -0.1]) and abs(b - 2.0) < 1e-9
+    u, proof = proven_u(system, gamma, slope, b, consts, lines)
+    assert proof.value == "cell-lines" and -0.1 - 1e-6 < u[0] <= -0.1 and 0.1 <= u[1] < 0.1 + 1e-6
+    # the constant bounds alone: the middle of each cell's interval (0 here)
+    slope0, b0 = refit_from_bounds(system, gamma, {k: (-1.0, 1.0) for k in consts})
+    assert np.allclose(slope0, 0.0) and abs(b0) < 1e-12
+
+
+def test_a_gamma_too_small_grows_with_a_refit_and_ends_certified(small_run, cell_bounds,
+                                                                 cell_lines):
+    """γ = the cell box bloated by a tenth: the reach set leaves it; the pass grows it towards
+    the escape, refits the model to the lines, proves U again and ends certified. The final
+    U (for the final model) must hold on dense samples of the final γ, and the network loop
+    must stay in the new reach sets."""
+    system, net, models = _setup(small_run)
+    k, m = next(iter(models.items()))
+    box = np.asarray(m["box"])
+    w = box[:, 1] - box[:, 0]
+    small = dict(m, gamma=np.stack([box[:, 0] - 0.1 * w, box[:, 1] + 0.1 * w], 1).tolist(),
+                 U=[0.0, 0.0])
+    r = verify_cell_from_bounds(system, k, small, cell_bounds, ReachOptions(),
+                                BoundedUOptions(gamma_retries=8), lines=cell_lines)
+    f = r.fields("h")
+    assert r.status is VerifiedStatus.VERIFIED and r.grew and r.rounds > 1, f
+    assert f["verified_reason"] == "certified" and f["verified_proof"] == "cell-lines"
+    gamma = np.asarray(r.gamma)
+    start = np.asarray(small["gamma"])
+    assert np.all(gamma[:, 0] <= start[:, 0]) and np.all(gamma[:, 1] >= start[:, 1])
+    assert np.any(gamma[:, 0] < start[:, 0]) or np.any(gamma[:, 1] > start[:, 1])
+    slope = np.asarray(f.get("verified_slope", m["slope"]))
+    icpt = float(f.get("verified_intercept", m["intercept"]))
+    rng = np.random.default_rng(3)
+    c = system.contract
+    s = gamma[:, 0] + rng.random((100_000, 2)) * (gamma[:, 1] - gamma[:, 0])
+    z = rng.uniform(-0.8, 0.8, (100_000, 2))
+    res = net.evaluate(c.network_input(s, z))[:, 0] - (s @ slope + icpt)
+    assert r.verified_U[0] <= res.min() and res.max() <= r.verified_U[1]
+    ivals = np.asarray(r.reach.interval_boxes)
+    x = box[:, 0] + rng.random((300, 2)) * w
+    dt = system.step_s / 100
+    for i in range(100):
+        zz = rng.uniform(-0.8, 0.8, size=(300, 2))
+        x = _rk4(system.plant.f, x, lambda q: net.evaluate(c.network_input(q, zz))[:, 0], dt)
+        assert np.all((x >= ivals[i][:, 0] - 1e-9) & (x <= ivals[i][:, 1] + 1e-9)), i
