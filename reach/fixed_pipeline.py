@@ -56,11 +56,13 @@ def _work(cells: list[int]) -> list[tuple[int, dict, dict]]:
     w = _W
     t0 = time.perf_counter()
     todo = [k for k in cells if k not in w["cached"]]
-    got = {}
+    got, lines = {}, {}
     if todo:
         b = compute_control_bounds(w["system"], w["ev"], np.array(todo), w["cb"], w["bounder"])
         got = {k: (float(b.lo[i]), float(b.hi[i]), float(b.sampled_lo[i]),
                    float(b.sampled_hi[i]), bool(b.converged[i])) for i, k in enumerate(todo)}
+        if b.lines is not None:        # sound lines in the state (cell_lines), when made
+            lines = {k: b.lines.cell_dict(i) for i, k in enumerate(todo)}
     t_cb = (time.perf_counter() - t0) / max(1, len(cells))
     out = []
     grid, sound = w["system"].grid, w["cb"].mode is ControlBoundsMode.SOUND
@@ -71,6 +73,8 @@ def _work(cells: list[int]) -> list[tuple[int, dict, dict]]:
         model = res.model(grid.index_of(k), sound)
         model["control_bounds_converged"] = conv
         model["control_bounds_sampled"] = [s_lo, s_hi]
+        if k in lines:
+            model["control_lines"] = lines[k]
         stats = {"seconds": t_cb + time.perf_counter() - t1, "message": res.message}
         out.append((k, model, stats))
     return out

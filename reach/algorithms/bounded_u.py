@@ -16,14 +16,27 @@ covers the float64 rounding of these few operations (each below 1e-15 relative; 
 the exact network (their own margin). Nothing is claimed when γ leaves the grid (no bounds
 there) or a cell lacks bounds.
 
+With the per-cell sound *lines* lower(s) <= φ(s, z) <= upper(s) on box(c) × latents
+(:mod:`reach.algorithms.cell_lines`, stored beside the constant bounds), the same hull is
+taken over the cells of min / max over box(c) ∩ γ of (lower − a·s − b) and (upper − a·s −
+b), linear in s, so corner logic gives them exactly; each cell's side is the tighter of the
+line's and the constant's (both valid, :func:`residual_bounds_from_lines`). This keeps how
+φ moves with s inside a cell, which the constants lose.
+
 Then, as in ``verified_step``: if this U lies inside the stored (sampled) U, the sampled U is
 itself proven and the stored reach step stands; otherwise the sound reach step is redone with
 the new U and region γ. When that reach set leaves γ, γ is grown towards the escape (as
 ``--gamma-growth escape``: hull of γ and the escaping sets, widened by the pipeline's initial
-bf), U is recomputed for the larger γ from the same bounds (the linear model a, b is kept: U is
-sound for any fixed a, b) and the step is redone, at most ``gamma_retries`` times; still leaving:
-``verified_unresolved`` (unsafe). Each accepted result is a sound reach step of a model whose U
-is proven over its region, so its successors are sound.
+bf), U is recomputed for the larger γ from the same bounds, for the stored model a, b and (with
+``refit``) for a model refit to the bounds on the larger γ (:func:`refit_from_bounds`, a
+weighted least-squares fit to the middle of the cells' bounds, no network call), keeping the
+narrower U: U is sound for *any* fixed a, b, so which one is used only decides how tight it is,
+and the refit model is recorded with the cell. The step is redone, at most ``gamma_retries``
+times; still leaving: ``verified_unresolved`` (unsafe). Each accepted result is a sound reach
+step of a model whose U is proven over its region, so its successors are sound. Every cell
+records why it ends so (:class:`CellReason`: certified, leaves_grid,
+left_gamma_with_proven_U, undecided, reach_failed, not_checked) and what proves its U
+(:class:`ProofKind`: cell-lines or cell-bounds).
 
 γ is clipped to the grid (``clip_to_grid``, default): the bounds exist only on grid cells, and
 a γ that crosses the grid's edge (the paper's γ often does at the p and θ ends) would otherwise

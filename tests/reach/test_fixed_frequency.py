@@ -12,6 +12,7 @@ from reach.algorithms.fixed_frequency import (FixedFrequencyOptions, fixed_frequ
 from reach.algorithms.reachability import ReachOptions
 from reach.fixed_pipeline import run_fixed
 from reach.pipeline import RunRequest
+from reach.algorithms.cell_lines import line_pair
 from reach.store import RunStore
 from reach.systems.taxinet import taxinet
 from tests.reach.baseline_helpers import write_random_mlp
@@ -106,8 +107,30 @@ def test_run_stores_control_bounds_and_resumes(tmp_path):
         assert lo <= m["control_bounds_sampled"][0] <= m["control_bounds_sampled"][1] <= hi
         assert m["slope"] == [0.0, 0.0] and m["U"][0] == pytest.approx(lo - m["intercept"])
         assert m["control_bounds_sound"] is True
+        assert "control_lines" not in m      # a DAG: the numpy engine's trees make no lines
     again = run_fixed(req, FixedFrequencyOptions(hz=10), cb, ReachOptions(), progress=False)
     assert again.computed == 0 and again.skipped == 12
+
+
+def test_a_chain_network_run_stores_the_sound_lines(tmp_path):
+    from tests.checker.nets import save_relu_net
+
+    net = save_relu_net(tmp_path / "chain.onnx", np.random.default_rng(2), 4, [16, 16], 1,
+                        False, batch=False)
+    out = str(tmp_path / "run")
+    run_fixed(RunRequest(str(net), out, cells=[9, 10, 17, 18], grid_shape=(8, 8)),
+              FixedFrequencyOptions(hz=10), ControlBoundsOptions(max_boxes_per_cell=40),
+              ReachOptions(), progress=False)
+    with RunStore.open(out) as st:
+        for k in (9, 10, 17, 18):
+            m = st.cell(k)
+            low, upp = line_pair(m["control_lines"])
+            box = np.asarray(m["box"])
+            # below / above every network value seen in the cell
+            assert (low[:-1, None] * box).min(axis=1).sum() + low[-1] <= \
+                m["control_bounds_sampled"][0]
+            assert (upp[:-1, None] * box).max(axis=1).sum() + upp[-1] >= \
+                m["control_bounds_sampled"][1]
 
 
 def test_control_bounds_are_reused_across_frequencies(tmp_path):
