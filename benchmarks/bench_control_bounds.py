@@ -4,7 +4,9 @@ Each configuration computes the sound control bounds of the same 32 AllInOne.onn
 random aligned 2 x 2 blocks, fixed seed) in a process of its own, one after the other, and
 reports seconds per cell (the bounds only, after the kernel is compiled), boxes bounded per
 cell, the mean and widest interval and the mean gap between the bound and the best network
-value found (how far a sound end may lie beyond the true extreme). Rows:
+value found (how far a sound end may lie beyond the true extreme), and the mean of the width
+minus the largest range that PGD (``benchmarks.pgd_range``, 64 restarts per side) and the
+sampled points find in the cell (an upper bound of how much wider than the truth). Rows:
 
 * ``per-cell trees, 2000, stuck 1, no inheritance``: what the sound bounds were before the
   block trees (``network_bounder(inherit=False)``, a tree per cell and side);
@@ -68,7 +70,14 @@ def one(index: int) -> dict:
     b = compute_control_bounds(system, ev, cells, opts, bd)
     sec = time.perf_counter() - t0
     gap = 0.5 * ((b.hi - b.sampled_hi) + (b.sampled_lo - b.lo))
+    # the largest range PGD (and the sampled points) find: no sound interval is narrower
+    from benchmarks.pgd_range import pgd_range
+    from reach.algorithms.control_bounds import _input_boxes
+
+    p_lo, p_hi = pgd_range(net, _input_boxes(system, cells))
+    seen = np.maximum(p_hi, b.sampled_hi) - np.minimum(p_lo, b.sampled_lo)
     return {"s_per_cell": sec / cells.size, "boxes_per_cell": b.boxes / cells.size,
+            "pgd_gap": float(np.mean(b.width - seen)),
             "mean_width": float(np.mean(b.width)), "max_width": float(np.max(b.width)),
             "mean_gap": float(np.mean(gap)), "converged": float(np.mean(b.converged))}
 
@@ -82,7 +91,8 @@ def run() -> str:
              "`OPENBLAS_NUM_THREADS=1`, one thread. Gap = bound minus the best network value "
              "found, mean of both ends.\n",
              "| configuration | s per cell | boxes per cell | mean width [deg] | widest [deg] | "
-             "mean gap [deg] | converged |", "|---|---|---|---|---|---|---|"]
+             "mean gap [deg] | width − PGD range [deg] | converged |",
+             "|---|---|---|---|---|---|---|---|"]
     base = None
     for i, (label, _, _) in enumerate(CONFIGS):
         out = subprocess.run([sys.executable, "-m", "benchmarks.bench_control_bounds",
@@ -92,7 +102,8 @@ def run() -> str:
         base = base or r["s_per_cell"]
         lines.append(f"| {label} | {r['s_per_cell']:.3f} ({base / r['s_per_cell']:.1f}x) | "
                      f"{r['boxes_per_cell']:.0f} | {r['mean_width']:.2f} | "
-                     f"{r['max_width']:.1f} | {r['mean_gap']:.2f} | {r['converged']:.0%} |")
+                     f"{r['max_width']:.1f} | {r['mean_gap']:.2f} | {r['pgd_gap']:.2f} | "
+                     f"{r['converged']:.0%} |")
     return "\n".join(lines) + "\n"
 
 

@@ -54,7 +54,8 @@ from reach.algorithms.block_bab import Blocks, Leaves
 __all__ = ["CellLines", "cell_lines_from_leaves", "line_pair", "lines_from_store"]
 
 _F32_INPUT = 2.0 ** -23      # > the relative rounding of a float32 network input (2^-24)
-_SEARCH_ROUNDS = 24          # compass-search rounds of the slope fit (tightness only)
+_SEARCH_ROUNDS = 8           # compass-search rounds of the slope fit (tightness only; on 32
+#                              AllInOne cells 8.6 ms per cell, 24 rounds: 23 ms and 0.3 % tighter)
 
 
 @dataclass(frozen=True)
