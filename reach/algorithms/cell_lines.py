@@ -51,7 +51,8 @@ import numpy as np
 
 from reach.algorithms.block_bab import Blocks, Leaves
 
-__all__ = ["CellLines", "cell_lines_from_leaves", "line_pair", "lines_from_store"]
+__all__ = ["CellLines", "cell_lines_from_leaves", "line_pair", "lines_from_store",
+           "tighter_lines"]
 
 _F32_INPUT = 2.0 ** -23      # > the relative rounding of a float32 network input (2^-24)
 _SEARCH_ROUNDS = 8           # compass-search rounds of the slope fit (tightness only; on 32
@@ -93,6 +94,23 @@ def lines_from_store(models: Sequence[Mapping], key: str = "control_lines"
     """cell -> (lower, upper) from stored cell models (``id`` = "cell_K") that carry ``key``."""
     return {int(m["id"].split("_")[1]): line_pair(m[key]) for m in models
             if m.get(key) is not None}
+
+
+def tighter_lines(maps: Sequence[Mapping[int, tuple[np.ndarray, np.ndarray]]],
+                  centres: Mapping[int, np.ndarray]) -> dict[int, tuple[np.ndarray, np.ndarray]]:
+    """Per cell, of the line pairs several bounds runs give (e.g. a refined run beside the
+    first), the one with the smaller upper − lower at the cell's centre (``centres``: cell ->
+    state point). Each pair is sound on its own, so choosing one is; the choice is tightness
+    only. Cells in any map are kept."""
+    out: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+    for lines in maps:
+        for k, (lo, hi) in lines.items():
+            c = np.asarray(centres[k], dtype=float)
+            gap = float(hi[:-1] @ c + hi[-1] - lo[:-1] @ c - lo[-1])
+            if k not in out or gap < float(out[k][1][:-1] @ c + out[k][1][-1] -
+                                           out[k][0][:-1] @ c - out[k][0][-1]):
+                out[k] = (np.asarray(lo, dtype=float), np.asarray(hi, dtype=float))
+    return out
 
 
 def _pieces(leaves: Leaves, blocks: Blocks, n_latent: int):

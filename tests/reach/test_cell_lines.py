@@ -93,6 +93,18 @@ def test_lines_records_round_trip_and_bad_records_are_refused(chain_net):
         line_pair({"lower": [0.0, 1.0, float("nan")], "upper": [0.0, 1.0, 2.0]})
 
 
+def test_of_two_runs_the_tighter_pair_is_kept_per_cell():
+    from reach.algorithms.cell_lines import tighter_lines
+
+    a = {1: (np.array([0.0, 0.0, -1.0]), np.array([0.0, 0.0, 1.0])),
+         2: (np.array([1.0, 0.0, -0.5]), np.array([1.0, 0.0, 0.5]))}
+    b = {1: (np.array([2.0, 0.0, -0.2]), np.array([2.0, 0.0, 0.2])),
+         2: (np.array([0.0, 0.0, -3.0]), np.array([0.0, 0.0, 3.0])),
+         3: (np.array([0.0, 0.0, 0.0]), np.array([0.0, 0.0, 1.0]))}
+    got = tighter_lines([a, b], {1: np.zeros(2), 2: np.ones(2), 3: np.zeros(2)})
+    assert got[1][1][-1] == 0.2 and got[2][1][-1] == 0.5 and 3 in got
+
+
 def _gamma_check(system, net, centre_index, seed, boxes=60, n=100_000):
     """A γ over about 3 x 3 cells around ``centre_index`` (not aligned to the grid), a model
     fit to samples on it, U from lines and from constants, and the sampled residuals."""
