@@ -82,10 +82,13 @@ def line_pair(record: Mapping) -> tuple[np.ndarray, np.ndarray]:
     """(lower, upper) arrays of a stored ``{"lower": [...], "upper": [...]}`` record."""
     lo = np.asarray(record["lower"], dtype=float)
     hi = np.asarray(record["upper"], dtype=float)
-    if lo.shape != hi.shape or lo.ndim != 1 or not (np.all(np.isfinite(lo)) and
-                                                    np.all(np.isfinite(hi))):
-        raise ValueError(f"a cell-lines record needs two finite lists of equal length, got "
-                         f"{record!r}")
+    # finite slopes; an offset may be infinite (a vacuous but valid line: the float32 margin
+    # of a leaf can overflow), never NaN, and never on the inner side
+    if lo.shape != hi.shape or lo.ndim != 1 or lo.size < 2 or not (
+            np.all(np.isfinite(lo[:-1])) and np.all(np.isfinite(hi[:-1])) and
+            lo[-1] < np.inf and hi[-1] > -np.inf):
+        raise ValueError(f"a cell-lines record needs two lists of equal length with finite "
+                         f"slopes and outward offsets, got {record!r}")
     return lo, hi
 
 

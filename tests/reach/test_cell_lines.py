@@ -89,8 +89,11 @@ def test_lines_records_round_trip_and_bad_records_are_refused(chain_net):
     for i, k in enumerate(b.cells):
         assert np.array_equal(got[int(k)][0], b.lines.lower[i])
         assert np.array_equal(got[int(k)][1], b.lines.upper[i])
-    with pytest.raises(ValueError, match="finite"):
-        line_pair({"lower": [0.0, 1.0, float("nan")], "upper": [0.0, 1.0, 2.0]})
+    for bad in ([0.0, 1.0, float("nan")], [0.0, float("inf"), 1.0], [0.0, 1.0, float("inf")]):
+        with pytest.raises(ValueError, match="finite"):
+            line_pair({"lower": bad, "upper": [0.0, 1.0, 2.0]})
+    lo, _ = line_pair({"lower": [0.0, 1.0, float("-inf")], "upper": [0.0, 1.0, 2.0]})
+    assert lo[-1] == -np.inf          # vacuous, still valid
 
 
 def test_of_two_runs_the_tighter_pair_is_kept_per_cell():
