@@ -38,12 +38,15 @@ def cell_certificate(model: dict, proofs: dict[str, str] | None = None) -> tuple
     if vs == "undecided":
         return "undecided", None
     if vs == "verified_unresolved":
-        return "left_gamma_with_proven_U", None
+        # the cell-bounds pass records why (a set past the grid's edge, or out of every γ)
+        why = model.get("verified_reason")
+        return ("leaves_grid" if why == "leaves_grid" else "left_gamma_with_proven_U"), None
     if model.get("verified_leaves_grid"):
         return "leaves_grid", None
     stage = (proofs or {}).get(str(model.get("verified_hash")))
-    method = str(model.get("verified_method") or "checker")
-    return "certified", stage or method
+    method = str(model.get("verified_proof") or model.get("verified_method") or "checker")
+    return "certified", f"{stage} ({method})" if stage and method != "checker" else \
+        stage or method
 
 
 def certified_summary(models: list[dict], graph, graph_options, initial: list[int],

@@ -91,10 +91,10 @@ def cells_to_refine(run_dir: str, bounds_runs: list[str],
     seen = seen_ranges(bounds_runs)
     unresolved = [m for m in models if m.get("verified_status") == "verified_unresolved"
                   and m.get("verified_method") == "cell-bounds"]
-    no_region = sum("verified_gamma" not in m for m in unresolved)
+    no_region = sum(m.get("verified_gamma") is None for m in unresolved)
     need: set[int] = set()
     for m in unresolved:
-        if "verified_gamma" in m:
+        if m.get("verified_gamma") is not None:
             need |= set(loose_cells(system, np.asarray(m["verified_gamma"]),
                                     np.asarray(m["slope"]), float(m["intercept"]), bounds, seen,
                                     margin))

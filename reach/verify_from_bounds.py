@@ -27,7 +27,8 @@ from reach.runner import Job, RunLock, chunked, drain, make_executor
 from reach.store import RunStore
 from reach.verify_pass import VerifyReport, select_cells, write_verified
 
-__all__ = ["METHOD", "load_sound_bounds", "merge_sound_bounds", "bounds_pass_hash",
+__all__ = ["METHOD", "load_sound_bounds", "merge_sound_bounds", "merge_sound_bounds_and_lines",
+           "bounds_pass_hash",
            "verify_run_from_bounds"]
 
 METHOD = "cell-bounds"
@@ -36,6 +37,14 @@ _CHUNK = 16     # cells per task: one cell takes well under a second
 
 def load_sound_bounds(bounds_run: str, meta: dict) -> tuple[dict[int, tuple[float, float]], str]:
     """(cell -> sound [φ_lo, φ_hi], the bounds run's options hash), checked against ``meta``."""
+    bounds, digest, _ = _load_bounds_and_lines(bounds_run, meta)
+    return bounds, digest
+
+
+def _load_bounds_and_lines(bounds_run: str, meta: dict) -> tuple[dict, str, dict]:
+    """:func:`load_sound_bounds` and the run's sound per-cell lines (``control_lines``)."""
+    from reach.algorithms.cell_lines import lines_from_store
+
     with RunStore.open(bounds_run) as st:
         other = st.meta()
         models = list(st.cells(other.get("options_hash")))
@@ -51,7 +60,7 @@ def load_sound_bounds(bounds_run: str, meta: dict) -> tuple[dict[int, tuple[floa
                              fix="give a bounds run of the same network and grid")
     bounds = {k: (float(m["control_bounds"][0]), float(m["control_bounds"][1]))
               for k, m in models_by_cell(models).items() if m.get("control_bounds") is not None}
-    return bounds, str(other.get("options_hash"))
+    return bounds, str(other.get("options_hash")), lines_from_store(models)
 
 
 def merge_sound_bounds(runs: list[str], meta: dict) -> tuple[dict[int, tuple[float, float]], str]:
@@ -61,12 +70,31 @@ def merge_sound_bounds(runs: list[str], meta: dict) -> tuple[dict[int, tuple[flo
     their intersection does too: a run refined with a larger budget on some cells tightens
     those cells and leaves the others as they are. An empty intersection can only come from an
     unsound bound and is an error, never silently used."""
+    merged, _, joint = _merge(runs, meta)
+    return merged, joint
+
+
+def merge_sound_bounds_and_lines(runs: list[str], meta: dict, system
+                                 ) -> tuple[dict[int, tuple[float, float]], dict, str]:
+    """:func:`merge_sound_bounds` and, per cell, the tighter of the runs' sound line pairs
+    (``reach.algorithms.cell_lines.tighter_lines``: each pair is sound on its own)."""
+    from reach.algorithms.cell_lines import tighter_lines
+
+    merged, line_maps, joint = _merge(runs, meta)
+    cells = {k for m in line_maps for k in m}
+    centres = {k: system.grid.box(k).mean(axis=1) for k in cells}
+    return merged, tighter_lines(line_maps, centres), joint
+
+
+def _merge(runs: list[str], meta: dict) -> tuple[dict, list[dict], str]:
     merged: dict[int, tuple[float, float]] = {}
-    hashes = []
+    hashes, line_maps = [], []
     for run in runs:
-        bounds, digest = load_sound_bounds(run, meta)
-        # with its cell count: a bounds run resumed to more cells makes the pass redo its cells
-        hashes.append(f"{digest}/{len(bounds)}")
+        bounds, digest, lines = _load_bounds_and_lines(run, meta)
+        line_maps.append(lines)
+        # with its cell count: a bounds run resumed to more cells makes the pass redo its cells;
+        # with its line count (runs made without lines keep their old hash)
+        hashes.append(f"{digest}/{len(bounds)}" + (f"/lines{len(lines)}" if lines else ""))
         for k, (lo, hi) in bounds.items():
             if k in merged:
                 lo, hi = max(lo, merged[k][0]), min(hi, merged[k][1])
@@ -75,7 +103,7 @@ def merge_sound_bounds(runs: list[str], meta: dict) -> tuple[dict[int, tuple[flo
                                      "--u-from-bounds runs (one of them is not sound)",
                                      file=run, fix="recompute that run's control bounds")
             merged[k] = (lo, hi)
-    return merged, "+".join(sorted(hashes)) if len(hashes) > 1 else hashes[0]
+    return merged, line_maps, "+".join(sorted(hashes)) if len(hashes) > 1 else hashes[0]
 
 
 def bounds_pass_hash(meta: dict, bounds_hash: str, options: BoundedUOptions) -> str:
@@ -92,6 +120,7 @@ class _Spec:
     system: str
     grid_shape: tuple[int, ...]
     bounds: dict
+    lines: dict                 # cell -> sound (lower, upper) lines in the state; may be empty
     options: BoundedUOptions
     reach_options: ReachOptions
     digest: str
@@ -108,7 +137,7 @@ def _work(context: tuple, items: Sequence[tuple[int, dict]]) -> list[CellRecord]
     out = []
     for k, model in items:
         r = verify_cell_from_bounds(system, k, model, spec.bounds, spec.reach_options,
-                                    spec.options)
+                                    spec.options, lines=spec.lines or None)
         out.append(CellRecord(r.k, {**r.fields(spec.digest), "verified_method": METHOD}))
     return out
 
@@ -134,13 +163,14 @@ def verify_run_from_bounds(run_dir: str, bounds_run: str | list[str], cells: lis
         if "options_hash" not in meta or meta.get("method") == "fixed-frequency":
             raise InputError("not an ∞ Hz run (or no metadata yet)", file=store.path,
                              fix="give a run made by `reach run` without --hz")
-        bounds, bounds_hash = merge_sound_bounds(
-            [bounds_run] if isinstance(bounds_run, str) else list(bounds_run), meta)
+        system = build_system(meta["system"], tuple(meta["grid"]))
+        bounds, lines, bounds_hash = merge_sound_bounds_and_lines(
+            [bounds_run] if isinstance(bounds_run, str) else list(bounds_run), meta, system)
         digest = bounds_pass_hash(meta, bounds_hash, options)
         models, wanted, todo = select_cells(store, meta, cells, digest)
         todo = [k for k in todo if models[k].get("verified_hash") not in keep_hashes]
         if todo:
-            spec = _Spec(meta["system"], tuple(meta["grid"]), bounds, options,
+            spec = _Spec(meta["system"], tuple(meta["grid"]), bounds, lines, options,
                          ReachOptions(**meta.get("reach_options", {})), digest)
             executor = make_executor(workers, scheduler)
             try:

@@ -120,7 +120,11 @@ class VerifiedCell:
     model: dict | None = None        # {"slope", "intercept"} of U when refit, else the stored
 
     def fields(self, digest: str) -> dict:
-        """The cell-model fields this pass adds (``RunStore.update_cell``)."""
+        """The cell-model fields this pass adds (``RunStore.update_cell``).
+
+        The optional fields are always written (None when this pass has none): the store merges
+        fields into the model, and a region, reason or refitted model left over from another
+        pass would otherwise be read as if it belonged to this pass's U."""
         return {"verified_U": self.verified_U, "verified_status": self.status.value,
                 "verified_successors": [f"cell_{s}" for s in self.successors],
                 "verified_leaves_grid": bool(self.leaves_grid),
@@ -129,11 +133,10 @@ class VerifiedCell:
                                        for h in self.history),
                 "verified_seconds": self.seconds, "verified_cpu_seconds": self.cpu_seconds,
                 "verified_hash": digest,
-                **({} if self.gamma is None else {"verified_gamma": self.gamma}),
-                **({} if self.reason is None else {"verified_reason": self.reason}),
-                **({} if self.proof is None else {"verified_proof": self.proof}),
-                **({} if self.model is None else {"verified_slope": self.model["slope"],
-                                                  "verified_intercept": self.model["intercept"]})}
+                "verified_gamma": self.gamma, "verified_reason": self.reason,
+                "verified_proof": self.proof,
+                "verified_slope": None if self.model is None else self.model["slope"],
+                "verified_intercept": None if self.model is None else self.model["intercept"]}
 
 
 def query_pad(box: np.ndarray, w: np.ndarray, intercept: float, u: tuple[float, float]) -> float:

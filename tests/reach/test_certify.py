@@ -97,7 +97,9 @@ def _residuals(system, net, m: dict, rng, n: int) -> np.ndarray:
     xc = np.where(corners == 1, full[:, 1], full[:, 0])
     s, z = np.concatenate([s, xc[:, 2:]]), np.concatenate([z, xc[:, :2]])
     phi = net.evaluate(c.network_input(s, z))[:, 0]
-    return phi - (s @ np.asarray(m["slope"]) + m["intercept"])
+    slope = m["slope"] if m.get("verified_slope") is None else m["verified_slope"]
+    b = m["intercept"] if m.get("verified_intercept") is None else m["verified_intercept"]
+    return phi - (s @ np.asarray(slope) + b)
 
 
 def test_proven_u_contains_dense_residuals_and_a_shrunk_u_is_caught(certified_run):
