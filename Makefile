@@ -29,7 +29,7 @@ test: venv
 
 # One BLAS thread: the verifier's many small matmuls run ~2-6x slower with BLAS threads on 2 cores.
 bench: venv
-	OPENBLAS_NUM_THREADS=1 $(BIN)/python -m benchmarks.run_all --out BENCHMARKS.md
+	OPENBLAS_NUM_THREADS=1 $(BIN)/python -m perf.run_all --out BENCHMARKS.md
 
 # The VNN-COMP submission of the default network: redraw seed 0 into 1.0/ and 2.0/ from the
 # committed calibration, rerun the built-in checker and print its table (README.md); add

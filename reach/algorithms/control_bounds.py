@@ -285,7 +285,7 @@ def _split_dims(evaluate: Evaluator, lo: np.ndarray, hi: np.ndarray, sign: float
     widest 41); the median of 32 random cells is 4.7 deg against 3.9, the price of the fallback
     on easy cells. Falling back only after two such splits in a row (``stuck_splits=2``) keeps
     most of the cure and most of the easy cells: on 64 cells at 2000 boxes per side (16 of the
-    widest of the full grid, 48 random; ``python -m benchmarks.run_all --only branching_rule``) the
+    widest of the full grid, 48 random; ``python -m perf.run_all --only branching_rule``) the
     median gap above the best value went 0.47 -> 0.18 deg (max) and 0.23 -> 0.09 (min), cells
     within tolerance 12 -> 21 and 18 -> 31 of 64 with the per-cell, per-side trees; with the
     compiled block path (a tree per cell there, inherited bounds, two output relaxations)

@@ -24,7 +24,7 @@ the remainder bound is one-sided where the curvature has one sign; the time-inte
 exact box hull of R₀ and the end set (the box of a convex hull is the hull of the boxes) plus the
 correction terms, so no convex-hull generators are created. Measured on TaxiNet cells, the final
 box is within a few percent of the box of 10,000 simulated end states
-(``benchmarks/bench_reach_tightness.py``), so a different validated method (Taylor models,
+(``perf/bench_reach_tightness.py``), so a different validated method (Taylor models,
 higher-order linearization) would gain little.
 
 Why sound:

@@ -358,6 +358,17 @@ def test_shipped_generator_is_reproducible_and_seeded(tmp_path):
     assert "(vnnlib-version <2.0>)" in text and "X[3]" in text
 
 
+def test_shipped_generator_is_what_the_builder_writes(tmp_path):
+    """The committed generate_properties.py is byte-identical to write_generator's output
+    (_portable inlined above _submission_generator): an edit to either source without
+    `make benchmark-folder` leaves the shipped folder drawing with stale code."""
+    from vnngen.submission import write_generator
+    built = Path(write_generator(str(tmp_path))).read_bytes()
+    shipped = (SHIPPED / "generate_properties.py").read_bytes()
+    assert built == shipped, ("benchmarks/vnncomp_taxinet_default/generate_properties.py differs "
+                              "from vnngen's generator; rerun `make benchmark-folder`")
+
+
 def test_generator_source_is_python38_numpy_onnx_only():
     import ast
     src = (SHIPPED / "generate_properties.py").read_text()

@@ -5,7 +5,7 @@ random aligned 2 x 2 blocks, fixed seed) in a process of its own, one after the 
 reports seconds per cell (the bounds only, after the kernel is compiled), boxes bounded per
 cell, the mean and widest interval and the mean gap between the bound and the best network
 value found (how far a sound end may lie beyond the true extreme), and the mean of the width
-minus the largest range that PGD (``benchmarks.pgd_range``, 64 restarts per side) and the
+minus the largest range that PGD (``perf.pgd_range``, 64 restarts per side) and the
 sampled points find in the cell (an upper bound of how much wider than the truth). Rows:
 
 * ``per-cell trees, 2000, stuck 1, no inheritance``: what the sound bounds were before the
@@ -71,7 +71,7 @@ def one(index: int) -> dict:
     sec = time.perf_counter() - t0
     gap = 0.5 * ((b.hi - b.sampled_hi) + (b.sampled_lo - b.lo))
     # the largest range PGD (and the sampled points) find: no sound interval is narrower
-    from benchmarks.pgd_range import pgd_range
+    from perf.pgd_range import pgd_range
     from reach.algorithms.control_bounds import _input_boxes
 
     p_lo, p_hi = pgd_range(net, _input_boxes(system, cells))
@@ -95,7 +95,7 @@ def run() -> str:
              "|---|---|---|---|---|---|---|---|"]
     base = None
     for i, (label, _, _) in enumerate(CONFIGS):
-        out = subprocess.run([sys.executable, "-m", "benchmarks.bench_control_bounds",
+        out = subprocess.run([sys.executable, "-m", "perf.bench_control_bounds",
                               "--one", str(i)], check=True, cwd=ROOT, capture_output=True,
                              text=True).stdout
         r = json.loads(out.strip().splitlines()[-1])

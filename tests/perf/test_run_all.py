@@ -1,7 +1,7 @@
-"""`benchmarks.run_all --only NAME` replaces that section and keeps the others."""
+"""`perf.run_all --only NAME` replaces that section and keeps the others."""
 from __future__ import annotations
 
-from benchmarks.run_all import merge_sections
+from perf.run_all import merge_sections
 
 
 def test_only_replaces_its_section_and_keeps_the_rest():

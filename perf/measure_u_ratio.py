@@ -10,7 +10,7 @@ the constant bounds and from the lines (with the constants), each over the store
 and the medians; plus the user CPU per bounded cell (the machine may be shared: CPU, not
 wall time).
 
-    python -m benchmarks.measure_u_ratio --cells 16 --out /tmp/u_ratio.json
+    python -m perf.measure_u_ratio --cells 16 --out /tmp/u_ratio.json
 """
 from __future__ import annotations
 

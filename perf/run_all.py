@@ -1,4 +1,4 @@
-"""`make bench`: run every benchmarks/bench_*.py and write their Markdown sections to one file.
+"""`make bench`: run every perf/bench_*.py and write their Markdown sections to one file.
 
 Each bench module exposes ``run() -> str`` and measures whole processes (wall time, peak RSS of
 the children) with its baseline in the same command, so ratios are comparable on one machine.
@@ -58,7 +58,7 @@ def main(argv: list[str] | None = None) -> int:
         t0 = time.perf_counter()
         print(f"[bench] {name} ...", flush=True)
         try:
-            text = importlib.import_module(f"benchmarks.bench_{name}").run()
+            text = importlib.import_module(f"perf.bench_{name}").run()
         except Exception:  # a bench failure is a finding: record it and go on
             failed.append(name)
             text = f"## {name}\n\nFAILED:\n\n```\n{traceback.format_exc()}```\n"
@@ -68,7 +68,7 @@ def main(argv: list[str] | None = None) -> int:
         body = merge_sections(out.read_text(), sections)
     else:
         body = (f"# Benchmarks\n\nWritten by `make bench` ({_machine()}). Regenerate with "
-                f"`make bench`; one section: `python -m benchmarks.run_all --only NAME` (merged "
+                f"`make bench`; one section: `python -m perf.run_all --only NAME` (merged "
                 f"into the file).\n\n" + "\n".join(sections))
     tmp = out.with_suffix(out.suffix + ".tmp")
     tmp.write_text(body)
