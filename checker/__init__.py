@@ -1,4 +1,4 @@
-"""checker: a complete verifier for VNN-COMP instances of ReLU networks (issue 3).
+"""checker: a complete verifier for VNN-COMP instances of ReLU networks.
 
 Library use::
 

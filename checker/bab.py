@@ -1,4 +1,4 @@
-"""Input-space branch and bound on batches of boxes (issue 3, engine point 3).
+"""Input-space branch and bound on batches of boxes.
 
 A query holds on a box when every disjunct has a row whose CROWN (or alpha-CROWN) lower bound of
 ``A_x x + A_y N(x) - b`` exceeds the float32 rounding bound of that row (see

@@ -1,8 +1,7 @@
 """Incomplete bounds on a ReLU DAG over batches of input boxes: interval and CROWN.
 
 Paper step: the conformance query asks for the range of NN(x) - (a.x + b) over a box; this
-module bounds any linear form ``A_x x + A_y N(x) + c`` from below over each box (issue 3,
-engine point 2).
+module bounds any linear form ``A_x x + A_y N(x) + c`` from below over each box.
 
 * ``interval`` (IBP): centre/radius propagation; sound because |W r| <= |W| r per row.
 * CROWN (Zhang et al. 2018): every unstable ReLU (l < 0 < u) is enclosed by the lines

@@ -1,6 +1,6 @@
 """Re-check a candidate counterexample with onnxruntime on the ORIGINAL file.
 
-A VIOLATED verdict rests only on this check (issue 3, engine 1 and 4): the candidate x is
+A VIOLATED verdict rests only on this check: the candidate x is
 rounded to the file's input precision (float32), moved inward by ulps if that rounding left the
 box, reshaped to ``network.input_shape`` (batch-1 files included) and evaluated by onnxruntime
 exactly as a VNN-COMP checker would; the pair (x, y) is returned only if the property's

@@ -1,4 +1,4 @@
-"""Falsifier: random and corner sampling plus PGD on the property margin (issue 3, engine 1).
+"""Falsifier: random and corner sampling plus PGD on the property margin.
 
 For a :class:`checker.spec.Query` the *margin* of a point is
 

@@ -1,4 +1,4 @@
-"""The float32 margin an 'unsat' must clear (issue 3, point 5).
+"""The float32 margin an 'unsat' must clear.
 
 Bounds are computed in float64 on the exact float64 values of the file's float32 weights;
 onnxruntime evaluates in float32. :func:`float32_error` bounds, per property row and box, how far

@@ -1,4 +1,4 @@
-"""Complete leaf solver: the ReLU DAG on a small box as a HiGHS MILP (issue 3, engine point 4).
+"""Complete leaf solver: the ReLU DAG on a small box as a HiGHS MILP.
 
 Encoding (Tjeng et al. 2019, tightened big-M): one continuous variable per input, per affine
 output and per unstable ReLU output, and one binary d per unstable ReLU with CROWN bounds

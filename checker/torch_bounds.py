@@ -18,8 +18,8 @@ Results come back as numpy :class:`checker.bounds.Bounds`, so branch and bound, 
 the MILP are unchanged. Chain networks (Gemm/Relu layers, node k reads node k-1) only; other
 DAGs are refused with a clear error.
 
-Not run on CUDA in this project so far (no GPU was lent to the session that wrote it): the
-tests run it with torch on the CPU and compare it with the numpy engine.
+The tests run it with torch on the CPU and compare it with the numpy engine; CUDA is not
+covered by the tests.
 """
 from __future__ import annotations
 

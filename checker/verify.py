@@ -9,7 +9,7 @@ each an input box and a disjunction of linear violation polytopes over (X, Y)):
 3. boxes still undecided after ``milp_depth`` splits go to a HiGHS MILP with big-M constants from
    the CROWN bounds of the leaf (:mod:`checker.milp`), the complete fallback.
 
-Soundness margin for an ``unsat`` answer (issue 3, point 5): bounds are float64 on the exact
+Soundness margin for an ``unsat`` answer: bounds are float64 on the exact
 float64 values of the float32 weights; onnxruntime evaluates in float32. A disjunct is refuted on
 a box only if a row's lower bound exceeds ``float_safety`` x the derived bound on the float32
 rounding of that row over the box (:func:`checker.float_margin.float32_error`:

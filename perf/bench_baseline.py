@@ -1,4 +1,4 @@
-"""`make bench` section: wall time of the fixed-frequency baseline per frequency (issue 5).
+"""`make bench` section: wall time of the fixed-frequency baseline per frequency.
 
 Target: each frequency on the full 128x128 grid in <= 15 min on 2 cores. A full-grid run of all
 four frequencies takes longer than a bench should, so by default each frequency runs on a SLICE
@@ -84,7 +84,7 @@ def _row(label: str, cells: int, wall: float, startup: float, run_dir: str, full
 
 def run() -> str:
     """Markdown section with the per-frequency wall times."""
-    head = "## baseline (fixed frequency, issue 5)\n\n"
+    head = "## baseline (fixed frequency)\n\n"
     if not NET.exists():
         return head + f"skipped: {NET} not present.\n"
     full = os.environ.get("BENCH_BASELINE_FULL") == "1"

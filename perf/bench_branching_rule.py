@@ -1,4 +1,4 @@
-"""`make bench` section: the branching rule of the sound control bounds (issue 5).
+"""`make bench` section: the branching rule of the sound control bounds.
 
 The sound control bounds bisect each box along the dimension of largest |gradient| x width,
 and fall back to the dimension widest relative to the cell after ``--cb-stuck-splits`` splits
@@ -66,7 +66,7 @@ def _describe(g: np.ndarray) -> str:
 
 def run() -> str:
     """Markdown section comparing the rules."""
-    head = "## branching rule of the sound control bounds (issue 5)\n"
+    head = "## branching rule of the sound control bounds\n"
     if not NET.exists():
         return head + f"skipped: {NET} not present.\n"
     lines = [head, f"`reach run --hz 1 --cb-stuck-splits N --cb-max-boxes 2000 --cb-block-side 1 "

@@ -10,7 +10,7 @@ Three ways, all sequential, all on the same machine in the same call:
 Wall time per instance is measured around the whole script, peak memory is the maximum resident
 set size of the child and its descendants (``os.wait4``). Every verdict is compared with
 ``expected_results.csv`` and every ``sat`` counterexample is re-run through onnxruntime here.
-Target (issue 3): <= 90 s in total through run_instance.sh on 2 cores.
+Target: <= 90 s in total through run_instance.sh on 2 cores.
 """
 from __future__ import annotations
 

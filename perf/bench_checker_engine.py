@@ -1,5 +1,5 @@
 """Verifier engine speed in one process: verify() on the 60 linearizenn instances and on the
-paper's conformance cells over gamma (issue 3).
+paper's conformance cells over gamma.
 
 Unlike ``bench_checker`` (whole processes through run_instance.sh), this calls
 ``checker.verify.verify`` directly on parsed specs, so the figures are the engine's own time:

@@ -1,4 +1,4 @@
-"""`make bench` section: the sound control bounds' algorithm, before and after (issue 5).
+"""`make bench` section: the sound control bounds' algorithm, before and after.
 
 Each configuration computes the sound control bounds of the same 32 AllInOne.onnx cells (8
 random aligned 2 x 2 blocks, fixed seed) in a process of its own, one after the other, and
@@ -83,7 +83,7 @@ def one(index: int) -> dict:
 
 
 def run() -> str:
-    head = "## control bounds: block trees against per-cell trees (issue 5)\n"
+    head = "## control bounds: block trees against per-cell trees\n"
     if not NET.exists():
         return head + f"skipped: {NET} not present.\n"
     lines = [head, "Sound control bounds of the same 32 AllInOne.onnx cells (8 random aligned "

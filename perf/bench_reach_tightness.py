@@ -1,4 +1,4 @@
-"""Tightness and speed of the one-step reach engine (``reach_step``), as in issue 2.
+"""Tightness and speed of the one-step reach engine (``reach_step``).
 
 Per cell: ratio = area(final box) / area(box of 10,000 simulated end states) of the abstract loop
 ẋ = f(x, a·x + b + u), u ∈ U (aim ≤ 1.5), and the time of one ``reach_step`` call (1 s, 100

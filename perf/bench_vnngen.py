@@ -1,6 +1,6 @@
 """`make bench` section of vnngen: export all 16384 TaxiNet cells in skip form, time and size.
 
-Targets (issue 4): ``vnngen export --cells all`` (skip form) <= 60 s and <= 100 MB on disk.
+Targets: ``vnngen export --cells all`` (skip form) <= 60 s and <= 100 MB on disk.
 Measured as a whole process (``python -m vnngen.cli export ...``, imports included), then
 ``vnngen check`` of the result (every property parsed by checker's VNN-LIB reader). Models: a
 full reach run's models when ``NNCS_BENCH_RUN`` names one, else a synthetic models JSON for all

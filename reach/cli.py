@@ -147,8 +147,8 @@ def _add_hz_flags(run_parser: argparse.ArgumentParser) -> None:
     g.add_argument("--cb-stuck-splits", dest="cb_stuck_splits", type=int, default=None,
                    help="sound mode: splits in a row that do not narrow a box's gap (by 10 %%) "
                    "before it is bisected along its widest dimension instead of the gradient's "
-                   "(default 2; 1 is what runs before 2026-12-13 used; 2 gives tighter bounds "
-                   "for the same budget on AllInOne.onnx, see `python -m perf.run_all "
+                   "(default 2; 1 bisects after a single such split; 2 gives tighter bounds"
+                   " for the same budget on AllInOne.onnx, see `python -m perf.run_all "
                    "--only branching_rule`)")
     g.add_argument("--cb-block-side", dest="cb_block_side", type=int, default=None,
                    help="sound mode, compiled engine: cells per state of the aligned blocks that "

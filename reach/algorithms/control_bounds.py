@@ -74,7 +74,7 @@ class ControlBoundsMode(Enum):
 
 @dataclass(frozen=True)
 class ControlBoundsOptions:
-    """Options of :func:`compute_control_bounds` (defaults: issue 5 / the paper)."""
+    """Options of :func:`compute_control_bounds` (defaults: the paper's)."""
 
     mode: ControlBoundsMode = ControlBoundsMode.SOUND
     tolerance_deg: float = 0.05        # stop when bound - best sampled value <= this

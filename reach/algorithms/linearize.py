@@ -13,7 +13,7 @@ Per cell, as in the paper's ``sim_cell.py``:
    grows (a plain ×1.1 of [0.5, 1] would give [0.55, 1.1], which drops [0.5, 0.55)).
 
 Soundness: U is a *sampled* bound, not a proof; the model φ ∈ a·s + b + U over γ × latents is
-what the verifier (issue 3, ``verified_U``) checks. The reach engine's result is sound for the
+what the verifier (``verified_U``) checks. The reach engine's result is sound for the
 abstract loop (linear model + any time-varying u in U) as long as every set stays in γ.
 
 Glossary: γ -> ``gamma``, bf -> ``bloat``, U -> ``residual_bounds``, a -> ``slope``,

@@ -8,7 +8,7 @@ uses ``torch_forward`` itself. Both give the same float32 numbers up to summatio
 against onnxruntime on the original file).
 
 Nothing here is a soundness step: simulations and regression samples only *choose* γ and the
-linear model; soundness of the model is the verifier's job (issue 3) and soundness of the reach
+linear model; soundness of the model is the verifier's job and soundness of the reach
 set given the model is the reach engine's.
 
 Every call counts rows in ``evaluations`` so that the benchmark can compare wall time with the

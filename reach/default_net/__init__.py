@@ -1,4 +1,4 @@
-"""The embedded default TaxiNet-like controller (issue 6), trained by the project itself.
+"""The embedded default TaxiNet-like controller, trained by the project itself.
 
 ``default_network_path()`` is the shipped ONNX file with the paper's contract: input
 [z1, z2, p/6.36615, θ/17.247995] (shape [1, 4], latents z ∈ [-0.8, 0.8]²), output φ [deg]

@@ -1,6 +1,6 @@
 """Closed-loop acceptance check of a TaxiNet controller: does it bring the aircraft back?
 
-Issue 6's bar for the embedded default network: from random starts p ∈ [-9, 9] m,
+The acceptance bar for the embedded default network: from random starts p ∈ [-9, 9] m,
 θ ∈ [-10, 10] deg, simulate the TaxiNet closed loop (``reach.systems.taxinet().plant.f``,
 v = L = 5) for 30 s with random latents, and count the runs whose final |p| is below 2 m; the
 network passes when that fraction is at least 95 %.
@@ -33,7 +33,7 @@ __all__ = ["ClosedLoopOptions", "ClosedLoopResult", "simulate", "network_control
 
 @dataclass(frozen=True)
 class ClosedLoopOptions:
-    """What the check simulates; defaults are issue 6's acceptance bar."""
+    """What the check simulates; defaults are the acceptance bar of the embedded network."""
 
     runs: int = 1000
     horizon_s: float = 30.0

@@ -1,6 +1,6 @@
 """A small procedural renderer: the taxiway seen from a wing camera, 8 × 16 grey pixels.
 
-This is the "world" the default TaxiNet-like network is trained on (issue 6): the image a
+This is the "world" the default TaxiNet-like network is trained on: the image a
 camera on the right wing sees at crosstrack error ``p`` [m] and heading error ``theta_deg`` [deg],
 under two nuisance factors, the latents of the network's contract:
 

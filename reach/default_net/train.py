@@ -1,6 +1,6 @@
 """Train the embedded default TaxiNet-like network and write it, with its provenance, as ONNX.
 
-``python -m reach.default_net.train`` (issue 6) does, with fixed seeds:
+``python -m reach.default_net.train`` does, with fixed seeds:
 
 1. renders ``n_train`` images with :func:`reach.default_net.renderer.render` at random states
    p ∈ [-11, 11] m, θ ∈ [-32, 32] deg (the analysis grid, slightly widened) and latents
@@ -15,7 +15,7 @@
 4. folds G's image layer into E's first layer and writes ONE ReLU MLP,
    4-256-256-256-256-16-8-8-2 then the gain (:mod:`reach.default_net.export`);
 5. measures the estimator's accuracy on fresh validation states, the spread of φ over the latents,
-   and the closed-loop figure of issue 6 on the *written file*
+   and the closed-loop figure on the *written file*
    (:mod:`reach.default_net.closed_loop_check`), and records all of it, with the command, seed and
    data size, in the file's ONNX ``metadata_props`` and in ``provenance.json`` beside it.
 

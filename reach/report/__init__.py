@@ -1,4 +1,4 @@
-"""Front ends of the comparison (issue 5): the paper's table, its figures and an HTML report.
+"""Front ends of the comparison: the paper's table, its figures and an HTML report.
 
 ``table`` (P1/P2/time per run beside the paper), ``plots`` (PNG figures), ``html`` (one
 self-contained page), ``bounds_check`` (sampling cross-check of stored control bounds) and

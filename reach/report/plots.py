@@ -1,4 +1,4 @@
-"""PNG figures of a run, as in the paper (issue 5): `reach plot RUN --out DIR`.
+"""PNG figures of a run, as in the paper: `reach plot RUN --out DIR`.
 
 * ``p1_map.png``: P1 -- safe cells white, the rest black, p [m] on the x axis, θ [deg] on y,
   lowest values bottom-left (the right way up).

@@ -1,4 +1,4 @@
-"""The paper's comparison table: one row per run, beside the paper's numbers (issue 5).
+"""The paper's comparison table: one row per run, beside the paper's numbers.
 
 A run is a folder made by ``reach run`` (∞ Hz, ``reach/pipeline.py``) or ``reach run --hz F``
 (fixed frequency, ``reach/fixed_pipeline.py``). An ∞ Hz run on which ``reach verify`` ran also

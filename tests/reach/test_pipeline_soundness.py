@@ -1,4 +1,4 @@
-"""End-to-end soundness of the pipeline's per-cell result (issue 2, "What must hold").
+"""End-to-end soundness of the pipeline's per-cell result.
 
 For random cells, the *abstract* loop ẋ = f(x, a·x + b + u) with u(t) ∈ U -- constant at either
 end, bang-bang with random switching times, and random time-varying values -- is simulated densely
