@@ -1,16 +1,16 @@
-"""``checker``: decide VNN-COMP instances (ONNX network + VNN-LIB property) from the shell.
+"""`checker`: decide VNN-COMP instances (ONNX network + VNN-LIB property) from the shell.
 
-Commands (``checker COMMAND --help`` explains each):
+Commands (`checker COMMAND --help` explains each):
 
     checker verify MODEL.onnx PROP.vnnlib [--timeout S] [--json] [--device cpu|cuda]
     checker verify cell_123 --bench DIR     the cell's instance in a vnngen benchmark folder
     checker verify cell_123 --run RUN       the cell's query built in memory from a reach run
     checker batch instances.csv [--json]    a whole benchmark in one process
 
-Verdict words: ``sat`` (a counterexample exists and onnxruntime on the original file confirmed
-it), ``unsat`` (proved), ``timeout``, ``unknown``. Exit status 0 for every verdict; 2 for bad
+Verdict words: sat (a counterexample exists and onnxruntime on the original file confirmed
+it), unsat (proved), timeout, unknown. Exit status 0 for every verdict; 2 for bad
 input (one line on stderr: file, place, fix; no traceback), 130 when interrupted. Only
-:class:`InputError` is caught: anything else is a bug and keeps its traceback.
+InputError is caught: anything else is a bug and keeps its traceback.
 
 Start-up is kept cheap (one process per instance in VNN-COMP): this module imports only the
 standard library and the options dataclass; the parser, the engine and onnx load on first use.
@@ -108,9 +108,6 @@ def main(argv: list[str] | None = None) -> int:
         print("checker: interrupted", file=sys.stderr)
         return 130
 
-
-if __name__ == "__main__":
-    sys.exit(main())
 
 
 # --------------------------------------------------------------------------------------------
@@ -256,3 +253,7 @@ def _cmd_batch(args: argparse.Namespace) -> int:
               f"; total {summary['total_s']:.2f} s, median {median:.2f} s, "
               f"wall {summary['wall_s']:.2f} s")
     return 2 if counts["error"] else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -32,7 +32,6 @@ from reach.options import PipelineOptions, option_help
 from reach.cli_verify import add_executor_flags, cmd_verify
 from reach.cli_verify import add_parser as add_verify_parser
 from reach.report.cli_commands import add_subcommands
-from reach.run_inputs import build_system
 
 __all__ = ["main", "parse_hz"]
 
@@ -40,7 +39,8 @@ _EPILOG_RUN = """\
 examples:
   reach run --network ../shared/taxinet/AllInOne.onnx --out runs/paper --workers 2
   reach run --network ../shared/taxinet/AllInOne.onnx --out runs/try --cells 8000-8063
-  reach run --out runs/paper            # resume: cells already stored are skipped
+  reach run --network ../shared/taxinet/AllInOne.onnx --out runs/paper   # resume: stored
+                                # cells are skipped
 
 cell SPEC: 'all', flat ids 'cell_<k>' with k = i*n_theta + j (i = p index, j = theta index,
 0 = lowest), 'cell_<i>_<j>', plain numbers, ranges 'A-B' (inclusive), comma lists.
@@ -198,7 +198,7 @@ def _run_fixed(args: argparse.Namespace, hz: float, reach_options: Any) -> int:
 
 
 def _parser() -> argparse.ArgumentParser:
-    from reach.algorithms.reachability import ReachOptions
+    from reach.algorithms.reach_options import ReachOptions
 
     ap = argparse.ArgumentParser(
         prog="reach", description="Continuous-time (∞ Hz) verification of a neural-network "
@@ -234,7 +234,7 @@ def _parser() -> argparse.ArgumentParser:
 
     m = sub.add_parser("summary", help="cells done, P1 safe %%, P2 result of a run",
                        description="P1: cells from which the loop provably never leaves the "
-                       "grid, as %% of all cells (the paper: 84 %%). P2: cells reachable from "
+                       "grid, as % of all cells (the paper: 84 %). P2: cells reachable from "
                        "the initial set per 1 s step, until a fixpoint or 30 steps.",
                        epilog="example: reach summary runs/paper --json")
     m.add_argument("run", metavar="RUN", help="run folder")
@@ -342,6 +342,7 @@ def _cmd_certify(args: argparse.Namespace) -> int:
 def _run_request(args: argparse.Namespace, chunk_cells: int | None = None) -> Any:
     """The RunRequest of `reach run`'s flags."""
     from reach.pipeline import RunRequest
+    from reach.run_inputs import build_system
     from reach.systems.grid import parse_cell_spec
 
     grid_shape = _parse_grid(args.grid)
@@ -355,7 +356,7 @@ def _run_request(args: argparse.Namespace, chunk_cells: int | None = None) -> An
 
 def _cmd_run(args: argparse.Namespace) -> int:
     from reach import pipeline
-    from reach.algorithms.reachability import ReachOptions
+    from reach.algorithms.reach_options import ReachOptions
 
     options = _build(PipelineOptions, args, "")
     reach_options = _build(ReachOptions, args, "reach_")
@@ -370,6 +371,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
 
 def _cmd_show(args: argparse.Namespace) -> int:
+    from reach.run_inputs import build_system
     from reach.store import RunStore
     from reach.systems.grid import parse_cell_id
 

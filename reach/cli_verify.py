@@ -9,15 +9,14 @@ from __future__ import annotations
 
 import argparse
 import json
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from checker.options import VerifyOptions
-from reach.algorithms.verified_step import VerifiedStatus, VerifyPassOptions
-from reach.cells import models_by_cell
 from reach.errors import InputError
-from reach.run_inputs import build_system
-from reach.store import RunStore
-from reach.verify_pass import VerifyReport, pass_hash, verify_run
+
+if TYPE_CHECKING:      # the engine loads when a pass runs, not for `reach --help`
+    from checker.options import VerifyOptions
+    from reach.algorithms.verified_step import VerifyPassOptions
+    from reach.verify_pass import VerifyReport
 
 __all__ = ["add_parser", "cmd_verify"]
 
@@ -92,6 +91,8 @@ def add_parser(sub: Any) -> None:
 
 def cmd_verify(args: argparse.Namespace) -> int:
     """Run the ``verify`` subcommand; 0 on success."""
+    from reach.verify_pass import verify_run
+
     if args.u_from_bounds:
         return _cmd_verify_from_bounds(args)
     if getattr(args, "checker_fallback", False):
@@ -106,6 +107,9 @@ def cmd_verify(args: argparse.Namespace) -> int:
 
 def _checker_options(args: argparse.Namespace) -> tuple[VerifyOptions, VerifyPassOptions]:
     """The checker pass's options from the command line."""
+    from checker.options import VerifyOptions
+    from reach.algorithms.verified_step import VerifyPassOptions
+
     try:
         vo = VerifyOptions(timeout_s=args.timeout)
     except Exception as exc:     # checker.errors.InputError
@@ -120,6 +124,8 @@ def _checker_options(args: argparse.Namespace) -> tuple[VerifyOptions, VerifyPas
 
 def _cells_arg(args: argparse.Namespace) -> list[int] | None:
     """--cells as flat ids (None = all stored cells)."""
+    from reach.run_inputs import build_system
+    from reach.store import RunStore
     from reach.systems.grid import parse_cell_spec
 
     if args.cells == "all":
@@ -134,6 +140,8 @@ def _cmd_verify_from_bounds(args: argparse.Namespace) -> int:
     """``reach verify RUN --u-from-bounds BOUNDS_RUN``."""
     from reach.algorithms.bounded_u import BoundedUOptions
     from reach.verify_from_bounds import verify_run_from_bounds
+    from reach.store import RunStore
+    from reach.verify_pass import pass_hash
 
     po = BoundedUOptions(gamma_retries=args.gamma_retries, skip_unsafe=not args.check_unsafe)
     cells = _cells_arg(args)
@@ -156,6 +164,11 @@ def _checker_fallback(args: argparse.Namespace, cells: list[int] | None, vo: Ver
                       pc: VerifyPassOptions, keep: frozenset[str]) -> VerifyReport:
     """The checker pass on the cells the cell bounds left unresolved or undecided (and on
     those it already did, ``keep``, which it then skips as done)."""
+    from reach.algorithms.verified_step import VerifiedStatus
+    from reach.cells import models_by_cell
+    from reach.store import RunStore
+    from reach.verify_pass import verify_run
+
     with RunStore.open(args.run) as store:
         meta = store.meta()
         models = models_by_cell(store.cells(meta["options_hash"]))

@@ -19,8 +19,6 @@ import sys
 import tempfile
 from typing import Any
 
-import numpy as np
-
 from reach.cells import cell_number
 from reach.errors import InputError
 from reach.store import RunStore
@@ -76,6 +74,8 @@ def cells_to_refine(run_dir: str, bounds_runs: list[str],
     Over the region each such cell's pass last tried (``verified_gamma``), the cells whose sound
     bounds (``bounds_runs`` intersected) lie more than ``margin`` deg beyond the values the
     network was seen to take there, plus cells without bounds."""
+    import numpy as np
+
     from reach.algorithms.bounded_u import loose_cells
     from reach.run_inputs import build_system
     from reach.verify_from_bounds import merge_sound_bounds

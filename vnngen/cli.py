@@ -13,13 +13,8 @@ import sys
 
 from checker.errors import InputError as CheckerInputError
 from reach.errors import InputError as ReachInputError
-from reach.systems.grid import parse_cell_spec
-from vnngen.check import check_benchmark
 from vnngen.errors import InputError
-from vnngen.layout import ExportOptions, export_benchmark
-from vnngen.models import Domain
-from vnngen.network import Form
-from vnngen.query import resolve_models, resolve_network, resolve_system
+from vnngen.forms import DEFAULT_TIMEOUT_S, Domain, Form
 
 __all__ = ["main", "build_parser"]
 
@@ -61,7 +56,10 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="vnngen", formatter_class=argparse.RawDescriptionHelpFormatter,
         description="Turn per-cell linear controller models into VNN-COMP benchmark folders.",
-        epilog="`vnngen export --help` explains the forms and the model sources.")
+        epilog="examples:\n"
+        "  vnngen export --run runs/default --cells all --out bench_all --gzip\n"
+        "  vnngen check bench_all\n\n"
+        "`vnngen export --help` explains the forms and the model sources.")
     sub = p.add_subparsers(dest="command", required=True)
     e = sub.add_parser("export", help="write a benchmark folder", description=_EXPORT_HELP,
                        formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -80,7 +78,7 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--system", default="taxinet", help="system name (default: taxinet)")
     e.add_argument("--grid", metavar="NxM", help="grid cells per state for --models "
                    "(default: the system's, 128x128 for taxinet)")
-    e.add_argument("--timeout", type=float, default=ExportOptions.timeout_s, metavar="S",
+    e.add_argument("--timeout", type=float, default=DEFAULT_TIMEOUT_S, metavar="S",
                    help="per-instance timeout in seconds (default: %(default)g)")
     e.add_argument("--seed", type=int, default=0,
                    help="seed of the instances.csv selection (default: 0)")
@@ -118,6 +116,10 @@ def _grid(text: str | None) -> tuple[int, ...] | None:
 
 def _export(args: argparse.Namespace, argv: list[str]) -> int:
     """``vnngen export``."""
+    from reach.systems.grid import parse_cell_spec
+    from vnngen.layout import ExportOptions, export_benchmark
+    from vnngen.query import resolve_models, resolve_network, resolve_system
+
     system = resolve_system(args.system, _grid(args.grid), args.run)
     mset = resolve_models(system, args.models, args.run, args.verified_u)
     cells = None if args.cells.strip() == "all" else parse_cell_spec(args.cells, system.grid)
@@ -145,6 +147,8 @@ def _export(args: argparse.Namespace, argv: list[str]) -> int:
 
 def _check(args: argparse.Namespace) -> int:
     """``vnngen check``."""
+    from vnngen.check import check_benchmark
+
     rep = check_benchmark(args.dir, require_portable=args.portable)
     if args.json:
         print(json.dumps(rep.__dict__ | {"ok": rep.ok, "portable": not rep.portability}))

@@ -35,6 +35,7 @@ import numpy as np
 from reach.systems.closed_loop import ClosedLoopSystem
 from vnngen import _generate_properties as genprops
 from vnngen.errors import InputError
+from vnngen.forms import DEFAULT_TIMEOUT_S
 from vnngen.models import CellModel, Domain
 from vnngen.network import (Form, inspect_graph, model_bytes, percell_network,
                             portable_network, read_onnx, skip_network, verify_edit)
@@ -49,7 +50,7 @@ class ExportOptions:
 
     form: Form = Form.SKIP
     domain: Domain = Domain.GAMMA
-    timeout_s: float = 120.0
+    timeout_s: float = DEFAULT_TIMEOUT_S
     gzip: bool = False
     seed: int = 0
     verify_points: int = 16        # random points per built network compared with onnxruntime

@@ -30,13 +30,13 @@ import math
 import os
 import re
 from dataclasses import dataclass, field
-from enum import Enum
 from typing import Any
 
 import numpy as np
 
 from reach.systems.grid import Grid, parse_cell_id
 from vnngen.errors import InputError
+from vnngen.forms import Domain
 
 __all__ = ["CellModel", "Domain", "ModelSet", "load_models", "models_from_run",
            "parse_model_entry", "REQUIRED_FIELDS"]
@@ -48,13 +48,6 @@ _PAPER_KEY = re.compile(r"^(\d+)_(\d+)$")
 # A box read from a file is compared with the grid's box to this tolerance (relative to the grid
 # width): files round-trip float64, so anything larger means another grid.
 _BOX_RTOL = 1e-9
-
-
-class Domain(Enum):
-    """Which state box the query quantifies over (latents always span their full range)."""
-
-    GAMMA = "gamma"   # γ × latents: the region the model must hold on (sound choice, default)
-    CELL = "cell"     # cell × latents: what the VNN-COMP 2024 benchmark used
 
 
 @dataclass(frozen=True)

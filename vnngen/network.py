@@ -30,28 +30,19 @@ from __future__ import annotations
 import gzip
 import os
 from dataclasses import dataclass
-from enum import Enum
 
 import numpy as np
 import onnx
 from onnx import TensorProto, helper, numpy_helper
 
 from vnngen.errors import InputError
+from vnngen.forms import Form
 
 __all__ = ["Form", "GraphShape", "read_onnx", "inspect_graph", "skip_network",
            "percell_network", "portable_network", "verify_edit", "run_onnx", "model_bytes"]
 
 _FLOAT_TYPES = {TensorProto.FLOAT: np.float32, TensorProto.DOUBLE: np.float64}
 _PREFIX = "vnngen_"
-
-
-class Form(Enum):
-    """How a cell's query is split between network and property."""
-
-    SKIP = "skip"
-    PERCELL = "percell"
-    IO = "io"
-    PORTABLE = "portable"
 
 
 @dataclass(frozen=True)
