@@ -33,10 +33,11 @@ from reach.cli_verify import add_executor_flags, cmd_verify
 from reach.cli_verify import add_parser as add_verify_parser
 from reach.report.cli_commands import add_subcommands
 
-__all__ = ["main", "parse_hz"]
+__all__ = ["default_run_dir", "main", "parse_hz"]
 
 _EPILOG_RUN = """\
 examples:
+  reach run --grid 32x32        # embedded network, all cores -> runs/taxinet_default-32x32
   reach run --network ../shared/taxinet/AllInOne.onnx --out runs/paper --workers 2
   reach run --network ../shared/taxinet/AllInOne.onnx --out runs/try --cells 8000-8063
   reach run --network ../shared/taxinet/AllInOne.onnx --out runs/paper   # resume: stored
@@ -62,6 +63,18 @@ def _default_network() -> str:
         return path
     raise InputError("no default network is installed", where="--network",
                      fix="pass --network ../shared/taxinet/AllInOne.onnx")
+
+
+def default_run_dir(network: str, grid_shape: tuple[int, ...], hz: float = math.inf) -> str:
+    """Where `reach run` writes without --out: runs/<network stem>-<grid>[-<F>hz].
+
+    One folder per network, grid and frequency, so a second run of another network or grid
+    gets its own folder instead of being refused by the first one's store."""
+    stem = os.path.basename(network)
+    for ext in (".gz", ".onnx"):
+        stem = stem[: -len(ext)] if stem.endswith(ext) else stem
+    name = f"{stem}-{'x'.join(str(n) for n in grid_shape)}"
+    return os.path.join("runs", name if math.isinf(hz) else f"{name}-{hz:g}hz")
 
 
 def _parse_grid(text: str) -> tuple[int, ...]:
@@ -211,7 +224,8 @@ def _parser() -> argparse.ArgumentParser:
                        "each one in RUN/reach.sqlite.", epilog=_EPILOG_RUN,
                        formatter_class=argparse.RawDescriptionHelpFormatter)
     r.add_argument("--network", help="controller ONNX (default: the embedded default network)")
-    r.add_argument("--out", default="runs/reach", help="run folder (default runs/reach)")
+    r.add_argument("--out", default=None, help="run folder (default runs/<network stem>-<grid>, "
+                   "e.g. runs/taxinet_default-128x128; with --hz F runs/<stem>-<grid>-<F>hz)")
     r.add_argument("--cells", default="all", help="cell SPEC (default all; see below)")
     r.add_argument("--grid", default="128x128", help="cells per state (default 128x128)")
     r.add_argument("--system", default="taxinet", help="registered system (default taxinet)")
@@ -361,6 +375,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
     options = _build(PipelineOptions, args, "")
     reach_options = _build(ReachOptions, args, "reach_")
     hz = parse_hz(getattr(args, "hz", "inf"))
+    if args.out is None:
+        args.out = default_run_dir(args.network or _default_network(), _parse_grid(args.grid), hz)
     if not math.isinf(hz):
         return _run_fixed(args, hz, reach_options)
     rep = pipeline.run(_run_request(args, args.chunk_cells), options, reach_options,
