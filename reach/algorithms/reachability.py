@@ -49,7 +49,7 @@ Glossary: residual_bounds = U, region = γ (``gamma_box`` in the pipeline), r = 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from fractions import Fraction
 
 import numpy as np
