@@ -33,7 +33,9 @@ def add_subcommands(sub: argparse._SubParsersAction) -> None:
 
     p = sub.add_parser("plot", help="PNG figures of a run (P1 map, P2 snapshots, a cell, models)",
                        description="Writes p1_map.png, p2_snapshots.png, cell_<k>.png and "
-                       "linear_models.png into DIR (p [m] on x, θ [deg] on y), and for a "
+                       "linear_models.png into DIR (p [m] on x, θ [deg] on y; at ∞ Hz "
+                       "cell_<k>.png shows the cell's reach sets over the 1 s step, a box per "
+                       "0.01 s and the final set, inside γ with simulations on top), and for a "
                        "fixed-frequency run with sound control bounds control_bounds.png "
                        "(interval width and its excess over the range seen, per cell).",
                        epilog="example: reach plot runs/paper --out figs/paper --cell cell_8256")
@@ -43,7 +45,9 @@ def add_subcommands(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--network", default=None, help="network, if not at the run's recorded path")
 
     r = sub.add_parser("report", help="one self-contained HTML page: table, figures, parameters",
-                       description="DIR/report.html with the table beside the paper, every "
+                       description="DIR/report.html: first the certified P1 map beside the "
+                       "sampled one (runs with verified fields), then the table beside the "
+                       "paper, every "
                        "figure of every run (embedded), the parameters of each run and the "
                        "causes of every gap > 5 points.",
                        epilog="example: reach report runs/hz1 runs/hz10 runs/paper --out report "

@@ -1,11 +1,13 @@
 """One self-contained HTML page for several runs: `reach report RUN... --out DIR`.
 
-The page holds the comparison table (``table.py``) beside the paper's numbers, every figure of
-every run (``plots.py``; the PNGs are embedded as base64 and also left in DIR), the parameters
-each run used (its stored metadata: network and sha256, grid, options), and a section on every
-gap of more than 5 points to the paper: causes detected from the runs themselves (incomplete
-run, other grid, sound instead of sampled control bounds, ...) and, with ``--notes FILE``, the
-author's own explanation (plain text, paragraphs separated by blank lines).
+The page opens with the certified P1 map beside the sampled one for every run that
+``reach verify`` or ``reach certify`` has proven cells of. It then holds the comparison table
+(``table.py``) beside the paper's numbers, every figure of every run (``plots.py``; the PNGs
+are embedded as base64 and also left in DIR), the parameters each run used (its stored
+metadata: network and sha256, grid, options), and a section on every gap of more than 5 points
+to the paper: causes detected from the runs themselves (incomplete run, other grid, sound
+instead of sampled control bounds, ...) and, with ``--notes FILE``, the author's own
+explanation (plain text, paragraphs separated by blank lines).
 
 Front end: reads stores, writes DIR/report.html atomically (temp file, ``os.replace``).
 """
@@ -18,7 +20,7 @@ import json
 import math
 import os
 
-from reach.report.plots import make_figures
+from reach.report.plots import make_figures, p1_certified_vs_sampled
 from reach.report.table import (GAP_POINTS, PAPER_P1, LoadedRun, RunRow, format_table,
                                 load_views, missing_paper_columns, run_row, sort_rows)
 
@@ -114,6 +116,18 @@ def _certified_headline(loaded: list) -> list[str]:
     return out
 
 
+def _p1_side_by_side(loaded: list[LoadedRun], out_dir: str) -> list[str]:
+    """For each run with verified fields: its certified P1 map beside the sampled one."""
+    views: dict[str, dict[bool, LoadedRun]] = {}
+    for run in loaded:
+        views.setdefault(run.path, {})[run.verified] = run
+    used: set[str] = set()
+    return [_img(p1_certified_vs_sampled(
+                v[True], v[False],
+                os.path.join(out_dir, f"p1_certified_vs_sampled_{_slug(path, used)}.png")))
+            for path, v in views.items() if True in v and False in v]
+
+
 def write_report(runs: list[str], out_dir: str, notes: str | None = None,
                  cell: int | None = None, network: str | None = None,
                  extra_sections: list[tuple[str, str]] | None = None) -> str:
@@ -132,6 +146,7 @@ def write_report(runs: list[str], out_dir: str, notes: str | None = None,
              f"deg over 30 s. Paper: ArjomandBigdeli, Mata, Bak, <i>Verification of Neural "
              f"Network Control Systems in Continuous Time</i>.</p>",
              *_certified_headline(loaded),
+             *_p1_side_by_side(loaded, out_dir),
              "<h2>The table</h2>", _md_table_to_html(format_table(rows_sorted)),
              "<p>Paper (P1 safe %): " + ", ".join(f"{lab} {v:.0f}" for _, lab, v in PAPER_P1)
              + ".</p>"]

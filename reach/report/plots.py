@@ -4,10 +4,15 @@
   lowest values bottom-left (the right way up).
 * ``p2_snapshots.png``: P2 -- the reachable cells every 5 s of the 30 s horizon (at f Hz, one
   snapshot every 5·f control periods), and the number of cells over time.
-* ``cell_<k>.png``: one cell -- its box, γ (∞ Hz; at fixed frequency the hull of the states of
-  the period), the successor cells, and sampled start and end points of the real closed loop
-  (network in the loop with random latents; at fixed frequency the control is read once and
-  held).
+* ``p1_certified_vs_sampled_<run>.png`` (``reach report``, runs with verified fields): P1 on the
+  verified graph beside P1 with the sampled U.
+* ``cell_<k>.png``: one cell. ∞ Hz: the reach sets over the 1 s step recomputed with
+  ``reach_step`` from the stored model (a box per 0.01 s time interval, coloured by time, and
+  the final zonotope), γ, the cell, and network-in-the-loop simulations from the cell drawn on
+  top, as in the paper's figures; the verified U where ``reach verify`` proved it, else the
+  sampled U (then the title says it is not a proof). Fixed frequency: the cell, the hull of the
+  period's states, the successor cells, and sampled start and end points (control read once
+  and held).
 * ``linear_models.png``: the network at cell centres (mean over random latents) next to the fitted
   models a·s + b at the same points (∞ Hz) or the held-control midpoints (fixed frequency), and
   the width of U / of the control interval.
@@ -35,7 +40,8 @@ from reach.cells import cell_number
 from reach.errors import InputError  # noqa: E402
 from reach.report.table import LoadedRun, load_run, p2_sets, run_row  # noqa: E402
 
-__all__ = ["make_figures", "p1_map", "p2_snapshots", "cell_figure", "linear_models_figure",
+__all__ = ["make_figures", "p1_map", "p1_certified_vs_sampled", "p2_snapshots", "cell_figure",
+           "cell_reach_sets", "linear_models_figure",
            "control_bounds_figure", "control_bound_excess", "default_cell"]
 
 _DPI = 110
@@ -88,6 +94,25 @@ def p1_map(run: LoadedRun, path: str) -> str:
     _axes_labels(ax, run)
     ax.set_title(f"P1: safe cells (white) = {p1.percent:.1f} % of {p1.total}\n{_title(run)}",
                  fontsize=10)
+    return _save(fig, path)
+
+
+def p1_certified_vs_sampled(verified: LoadedRun, sampled: LoadedRun, path: str) -> str:
+    """P1 on the verified graph (left) beside P1 with the sampled U (right), same axes."""
+    fig, axes = plt.subplots(1, 2, figsize=(12.0, 5.0), sharey=True)
+    for ax, run, name in ((axes[0], verified, "verified U (certified)"),
+                          (axes[1], sampled, "sampled U (unsound, for comparison)")):
+        p1 = safe_region(run.graph)
+        ax.imshow(_image(p1.safe_mask.astype(float), run), origin="lower", extent=_extent(run),
+                  cmap="gray", vmin=0, vmax=1, aspect="auto", interpolation="nearest")
+        _axes_labels(ax, run)
+        ax.set_title(f"P1 with {name}: {p1.percent:.1f} % safe ({p1.safe} of {p1.total})",
+                     fontsize=10)
+    axes[1].set_ylabel("")
+    g = "x".join(map(str, sampled.system.grid.shape))
+    fig.suptitle(f"safe cells (white): certified beside sampled  --  {sampled.path}, {g} grid",
+                 fontsize=11)
+    fig.tight_layout()
     return _save(fig, path)
 
 
@@ -171,47 +196,160 @@ def _simulate_cell(run: LoadedRun, ev, box: np.ndarray, n: int, seed: int):
     return x0, x
 
 
+def _trajectories(run: LoadedRun, ev, box: np.ndarray, n: int, seed: int, horizon_s: float,
+                  dt: float = 0.01) -> np.ndarray:
+    """Network-in-the-loop paths from ``box`` (n, T+1, d): RK4 with step ``dt``, fresh random
+    latents at every stage (as ``reach.algorithms.simulate`` and the paper's sim_cell.py)."""
+    from reach.algorithms.simulate import start_states
+
+    rng = np.random.default_rng(seed)
+    c, f = run.system.contract, run.system.plant.f
+    lo, hi = np.asarray(c.latent_low), np.asarray(c.latent_high)
+
+    def rhs(x: np.ndarray) -> np.ndarray:
+        z = rng.uniform(lo, hi, size=(len(x), len(lo)))
+        return f(x, ev(c.network_input(x, z)))
+
+    steps = max(1, int(round(horizon_s / dt)))
+    h = horizon_s / steps
+    x = start_states(box, n, rng)
+    path = [x]
+    for _ in range(steps):
+        k1 = rhs(x)
+        k2 = rhs(x + 0.5 * h * k1)
+        k3 = rhs(x + 0.5 * h * k2)
+        k4 = rhs(x + h * k3)
+        x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        path.append(x)
+    return np.stack(path, axis=1)
+
+
+def _zonotope_polygon(center: np.ndarray, generators: np.ndarray) -> np.ndarray:
+    """Vertices (m, 2), in order, of the zonotope projected on the first two states."""
+    c = np.asarray(center, dtype=float)[:2]
+    g = np.asarray(generators, dtype=float)[:2]
+    g = g[:, np.linalg.norm(g, axis=0) > 0]
+    if g.shape[1] == 0:
+        return c[None]
+    g = np.where((g[1] < 0) | ((g[1] == 0) & (g[0] < 0)), -g, g)     # upper half-plane
+    g = g[:, np.argsort(np.arctan2(g[1], g[0]))]
+    first = c - g.sum(axis=1) + 2 * np.cumsum(g, axis=1).T          # lower chain
+    return np.concatenate([(c - g.sum(axis=1))[None], first, (2 * c - first)[:-1]])
+
+
+def cell_reach_sets(run: LoadedRun, model: dict):
+    """The stored cell's one-step reach sets, recomputed: (result, U, γ, which U).
+
+    ``reach_step`` on the stored linear model over the run's step (1 s) with the run's reach
+    options and γ as region, the U being the verified one where ``reach verify`` proved it
+    (status verified), else the stored sampled U. The same call the pipeline makes, so the
+    boxes are the sound sets of the abstract loop ẋ = f(x, a·x + b + u), u(t) ∈ U."""
+    from reach.algorithms.reach_options import ReachOptions
+    from reach.algorithms.reachability import reach_step
+    from reach.systems.linear_controller import LinearControllerModel
+
+    verified = model.get("verified_status") == "verified" and model.get("verified_U")
+    u = model["verified_U"] if verified else model["U"]
+    gamma = np.asarray((model.get("verified_gamma") if verified else None) or model["gamma"],
+                       dtype=float)
+    opts = ReachOptions(**(run.meta.get("reach_options") or {}))
+    lin = LinearControllerModel(slope=np.asarray(model["slope"], dtype=float),
+                                intercept=float(model["intercept"]),
+                                residual_bounds=(float(u[0]), float(u[1])))
+    rr = reach_step(run.system.plant, lin, np.asarray(model["box"], dtype=float),
+                    run.system.step_s, opts, region=gamma)
+    return rr, u, gamma, "verified U" if verified else "sampled U (unsound)"
+
+
+def _rect(ax, b: np.ndarray, **kw) -> None:
+    ax.add_patch(Rectangle((b[0, 0], b[1, 0]), b[0, 1] - b[0, 0], b[1, 1] - b[1, 0], **kw))
+
+
 def cell_figure(run: LoadedRun, k: int, path: str, network: str | None = None,
                 n_sims: int = 300, seed: int = 0) -> str:
-    """One cell: box, γ, successor cells, sampled start and end points."""
+    """One cell: at ∞ Hz its sound reach sets over the step inside γ with simulations on top;
+    at fixed frequency its box, the period's hull, successors and sampled end points."""
     model = next((m for m in run.models if m["id"] == f"cell_{k}"), None)
     if model is None:
         raise InputError(f"cell_{k} is not in this run", file=run.path,
                          fix="pick a computed cell (see `reach summary RUN`)")
     ev = _network(run, network)
+    if math.isinf(run.hz):
+        return _cell_reach_figure(run, model, ev, path, min(n_sims, 60), seed)
     box = np.asarray(model["box"])
     start, end = _simulate_cell(run, ev, box, n_sims, seed)
     fig, ax = plt.subplots(figsize=(7.0, 5.6))
     grid = run.system.grid
     for s in model["successors"]:
-        b = grid.box(cell_number(s))
-        ax.add_patch(Rectangle((b[0, 0], b[1, 0]), b[0, 1] - b[0, 0], b[1, 1] - b[1, 0],
-                               fc="0.88", ec="0.6", lw=0.5))
+        _rect(ax, grid.box(cell_number(s)), fc="0.88", ec="0.6", lw=0.5)
     g = np.asarray(model["gamma"])
-    gname = "γ" if math.isinf(run.hz) else "hull of the period's reach sets"
-    ax.add_patch(Rectangle((g[0, 0], g[1, 0]), g[0, 1] - g[0, 0], g[1, 1] - g[1, 0],
-                           fill=False, ec="tab:blue", ls="--", lw=1.5, label=gname))
-    ax.add_patch(Rectangle((box[0, 0], box[1, 0]), box[0, 1] - box[0, 0], box[1, 1] - box[1, 0],
-                           fill=False, ec="black", lw=1.5, label="cell"))
+    _rect(ax, g, fill=False, ec="tab:blue", ls="--", lw=1.5,
+          label="hull of the period's reach sets")
+    _rect(ax, box, fill=False, ec="black", lw=1.5, label="cell")
     ax.plot(start[:, 0], start[:, 1], ".", color="tab:green", ms=3, label="start points")
     ax.plot(end[:, 0], end[:, 1], "x", color="tab:red", ms=3, label="end points")
     ax.plot([], [], "s", color="0.88", mec="0.6", label=f"successor cells "
             f"({len(model['successors'])})")
-    pts = np.concatenate([start, end, g.T, box.T])
+    _limits(ax, np.concatenate([start, end, g.T, box.T]))
+    _cell_axes(ax, run)
+    ax.set_title(f"cell_{k} {tuple(model['index'])}: {n_sims} simulations over one period "
+                 f"(1/{run.hz:g} s); φ held in [{model['control_bounds'][0]:.3g}, "
+                 f"{model['control_bounds'][1]:.3g}] deg\n{_title(run)}", fontsize=9)
+    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0))
+    return _save(fig, path)
+
+
+def _limits(ax, pts: np.ndarray) -> None:
     pad = 0.15 * (pts.max(axis=0) - pts.min(axis=0)) + 1e-9
     lo, hi = pts.min(axis=0) - pad, pts.max(axis=0) + pad
     ax.set_xlim(lo[0], hi[0])
     ax.set_ylim(lo[1], hi[1])
+
+
+def _cell_axes(ax, run: LoadedRun) -> None:
     s = run.system.states
     ax.set_xlabel(f"p (crosstrack error) [{s[0].unit}]")
     ax.set_ylabel(f"θ (heading error) [{s[1].unit}]")
-    step = "1 s" if math.isinf(run.hz) else f"one period (1/{run.hz:g} s)"
-    extra = (f"U = [{model['U'][0]:.3g}, {model['U'][1]:.3g}] deg" if math.isinf(run.hz) else
-             f"φ held in [{model['control_bounds'][0]:.3g}, {model['control_bounds'][1]:.3g}] "
-             f"deg")
-    ax.set_title(f"cell_{k} {tuple(model['index'])}: {n_sims} simulations over {step}; {extra}"
+
+
+def _cell_reach_figure(run: LoadedRun, model: dict, ev, path: str, n_sims: int,
+                       seed: int) -> str:
+    """∞ Hz cell: time-interval boxes coloured by time, the final set, γ, the cell, and
+    network-in-the-loop paths from the cell over the same step (the paper's cell figures)."""
+    rr, u, gamma, which = cell_reach_sets(run, model)
+    box = np.asarray(model["box"], dtype=float)
+    paths = _trajectories(run, ev, box, n_sims, seed, run.system.step_s)
+    fig, ax = plt.subplots(figsize=(7.6, 5.6))
+    boxes = np.asarray(rr.interval_boxes, dtype=float)
+    cmap = plt.get_cmap("viridis")
+    horizon = rr.step_s * max(1, rr.n_steps)
+    for i, b in enumerate(boxes):
+        _rect(ax, b, fc=cmap(i * rr.step_s / horizon), ec="none", alpha=0.35)
+    if rr.final_set is not None:
+        poly = _zonotope_polygon(rr.final_set.center, rr.final_set.generators)
+        ax.fill(poly[:, 0], poly[:, 1], fc="tab:orange", ec="darkorange", alpha=0.6, lw=1,
+                label=f"final set at t = {horizon:g} s")
+    _rect(ax, gamma, fill=False, ec="tab:blue", ls="--", lw=1.6, label="γ (model's region)")
+    _rect(ax, box, fill=False, ec="black", lw=1.5, label="cell")
+    for p in paths:
+        ax.plot(p[:, 0], p[:, 1], "-", color="0.15", lw=0.5, alpha=0.55)
+    ax.plot(paths[:, -1, 0], paths[:, -1, 1], ".", color="crimson", ms=3,
+            label=f"simulation end points ({len(paths)})")
+    ax.plot([], [], "-", color="0.15", lw=0.8, label="network-in-the-loop simulations")
+    ax.plot([], [], "s", color=cmap(0.5), alpha=0.5,
+            label=f"reach sets of [t, t + {rr.step_s:g} s]")
+    sm = plt.cm.ScalarMappable(cmap=cmap, norm=plt.Normalize(0.0, horizon))
+    fig.colorbar(sm, ax=ax, pad=0.02, fraction=0.04).set_label("time of the reach set [s]")
+    pts = [gamma.T, box.T, paths.reshape(-1, paths.shape[-1])[:, :2]]
+    _limits(ax, np.concatenate(pts))
+    _cell_axes(ax, run)
+    status = "" if rr.ok else f"; reach step {rr.status.value}: {rr.message}"
+    what = (f"sound reach sets with verified U = [{u[0]:.3g}, {u[1]:.3g}] deg"
+            if which == "verified U" else f"reach sets with sampled U = [{u[0]:.3g}, "
+            f"{u[1]:.3g}] deg (not a proof: U unverified)")
+    ax.set_title(f"{model['id']} {tuple(model['index'])} over {horizon:g} s: {what}{status}"
                  f"\n{_title(run)}", fontsize=9)
-    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0))
+    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.12, 1.0))
     return _save(fig, path)
 
 

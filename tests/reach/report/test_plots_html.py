@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import base64
 import re
+from pathlib import Path
 
 import matplotlib.image as mpimg
 import numpy as np
@@ -74,3 +75,66 @@ def test_control_bounds_figure_only_for_sound_bounds(fixed_run, tmp_path):
     assert figs[-1].endswith("control_bounds.png")
     with open(figs[-1], "rb") as fh:
         assert fh.read(8) == b"\x89PNG\r\n\x1a\n"
+
+
+def test_zonotope_polygon_is_the_projected_zonotope():
+    """Every point c + G xi (|xi| <= 1) lies in the polygon, and the polygon's corners reach
+    the zonotope's box: the drawn final set is neither cut nor inflated."""
+    from matplotlib.path import Path as MplPath
+
+    from reach.report.plots import _zonotope_polygon
+
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        c, g = rng.normal(size=3), rng.normal(size=(3, int(rng.integers(1, 9))))
+        poly = _zonotope_polygon(c, g)
+        pts = c[:2] + (g[:2] @ rng.uniform(-1, 1, size=(g.shape[1], 500))).T
+        inside = MplPath(poly).contains_points(pts, radius=1e-9) | \
+            MplPath(poly[::-1]).contains_points(pts, radius=1e-9)
+        assert inside.all()
+        half = np.abs(g[:2]).sum(axis=1)
+        assert np.allclose(poly.min(axis=0), c[:2] - half)
+        assert np.allclose(poly.max(axis=0), c[:2] + half)
+
+
+def test_continuous_cell_figure_recomputes_the_stored_reach_sets(tmp_path, tiny_onnx):
+    """The ∞ Hz one-cell figure's sets come from reach_step on the stored model: one box per
+    0.01 s, final set inside γ, and the successors they touch are the stored ones."""
+    from reach.cli import main
+    from reach.report.plots import cell_figure, cell_reach_sets
+
+    out = str(tmp_path / "inf")
+    assert main(["run", "--network", str(tiny_onnx), "--out", out, "--cells", "27", "--grid",
+                 "8x8", "--n-sims", "12", "--n-regression", "200", "--no-progress"]) == 0
+    run = load_run(out)
+    (model,) = run.models
+    rr, u, gamma, which = cell_reach_sets(run, model)
+    assert rr.ok and which.startswith("sampled") and list(u) == list(model["U"])
+    assert len(rr.interval_boxes) == rr.n_steps == 100 and rr.step_s == 0.01
+    assert np.all(rr.final_box[:, 0] >= gamma[:, 0]) and np.all(rr.final_box[:, 1] <= gamma[:, 1])
+    assert np.all(rr.interval_boxes[..., 0] >= gamma[:, 0] - 1e-12)
+    assert np.all(rr.interval_boxes[..., 1] <= gamma[:, 1] + 1e-12)
+    path = cell_figure(run, 27, str(tmp_path / "cell_27.png"))
+    img = mpimg.imread(path)
+    assert img.shape[0] > 300 and img.shape[1] > 500
+
+
+def test_report_opens_with_certified_beside_sampled_p1(tmp_path, monkeypatch):
+    """Cell 4 has no verified fields: unsafe in the certified map (left), safe in the sampled
+    one (right); the side-by-side figure is the page's first image."""
+    from reach.report.plots import p1_certified_vs_sampled
+    from reach.report.table import load_views
+
+    edges = {k: [k] for k in range(9)}
+    store = make_store(tmp_path / "v", edges, set(), verified=True)
+    ver, samp = load_views(store)[1], load_views(store)[0]
+    path = p1_certified_vs_sampled(ver, samp, str(tmp_path / "both.png"))
+    img = mpimg.imread(path)[..., :3].mean(axis=2)
+    h, w = img.shape
+    row = img[int(h * 0.5)]
+    left, right = row[: w // 2], row[w // 2:]
+    assert (left < 0.2).sum() > 10 and (right < 0.2).sum() < (left < 0.2).sum() / 4
+    monkeypatch.setattr("reach.report.html.make_figures", lambda *a, **k: [])  # no network
+    page = write_report([store], str(tmp_path / "rep"))
+    text = Path(page).read_text(encoding="utf-8")
+    assert text.index("p1_certified_vs_sampled_") < text.index("<h2>The table</h2>")
