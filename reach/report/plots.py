@@ -347,8 +347,9 @@ def _cell_reach_figure(run: LoadedRun, model: dict, ev, path: str, n_sims: int,
     what = (f"sound reach sets with verified U = [{u[0]:.3g}, {u[1]:.3g}] deg"
             if which == "verified U" else f"reach sets with sampled U = [{u[0]:.3g}, "
             f"{u[1]:.3g}] deg (not a proof: U unverified)")
+    grid = "x".join(map(str, run.system.grid.shape))
     ax.set_title(f"{model['id']} {tuple(model['index'])} over {horizon:g} s: {what}{status}"
-                 f"\n{_title(run)}", fontsize=9)
+                 f"\n∞ Hz run {run.path}, {grid} grid", fontsize=9)
     ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.12, 1.0))
     return _save(fig, path)
 
