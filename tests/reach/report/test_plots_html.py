@@ -117,6 +117,17 @@ def test_continuous_cell_figure_recomputes_the_stored_reach_sets(tmp_path, tiny_
     path = cell_figure(run, 27, str(tmp_path / "cell_27.png"))
     img = mpimg.imread(path)
     assert img.shape[0] > 300 and img.shape[1] > 500
+    # a proven cell is drawn with its verified U (wider here), and its sets contain the others
+    from reach.store import RunStore
+    wide = [2 * model["U"][0] - 0.01, 2 * model["U"][1] + 0.01]
+    with RunStore.open(out) as st:
+        digest = st.meta()["options_hash"]
+        st.put_cell(27, {**model, "verified_U": wide, "verified_status": "verified"}, digest,
+                    {"seconds": 1.0})
+    rv, uv, _, which_v = cell_reach_sets(load_run(out), load_run(out).models[0])
+    assert which_v == "verified U" and list(uv) == wide
+    assert np.all(rv.final_box[:, 0] <= rr.final_box[:, 0])
+    assert np.all(rv.final_box[:, 1] >= rr.final_box[:, 1])
 
 
 def test_report_opens_with_certified_beside_sampled_p1(tmp_path, monkeypatch):
