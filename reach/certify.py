@@ -33,6 +33,7 @@ import time
 from dataclasses import dataclass, field
 from typing import Callable
 
+from reach.cells import cell_number
 from reach.errors import InputError
 
 __all__ = ["CertifyRequest", "CertifyOptions", "StageReport", "certify", "run_defaults",
@@ -50,6 +51,7 @@ class CertifyOptions:
     gamma_retries: int = 8               # γ growths towards the escape with a proven U
     refine_margin_deg: float = 0.1       # bounds this far beyond the seen values are loose
     refine_max_boxes: int = 2000         # branch-and-bound budget per cell and side, stage 4
+    refine_max_cells: int | None = None  # refine at most this many cells, the loosest first
     max_boxes: int | None = None         # stage 2 budget (None: the bounds' default)
     checker_timeout_s: float = 20.0      # per side of U, stage 5
     checker: bool = True                 # run stage 5 at all
@@ -60,6 +62,9 @@ class CertifyOptions:
                   ("refine_margin_deg", self.refine_margin_deg >= 0, ">= 0"),
                   ("refine_max_boxes", isinstance(self.refine_max_boxes, int)
                    and self.refine_max_boxes >= 1, "an integer >= 1"),
+                  ("refine_max_cells", self.refine_max_cells is None or (
+                      isinstance(self.refine_max_cells, int) and self.refine_max_cells >= 0),
+                   "an integer >= 0"),
                   ("max_boxes", self.max_boxes is None or (isinstance(self.max_boxes, int)
                                                            and self.max_boxes >= 1),
                    "an integer >= 1"),
@@ -192,6 +197,8 @@ def _refine_stage(req: CertifyRequest, bounds: str, refined: str, reach_options,
     runs = [bounds] + ([refined] if os.path.exists(os.path.join(refined, "reach.sqlite"))
                        else [])
     need, _ = cells_to_refine(req.run_dir, runs, options.refine_margin_deg)
+    if options.refine_max_cells is not None and len(need) > options.refine_max_cells:
+        need = _loosest(req, runs, need, options.refine_max_cells)
     if not unresolved and not need:
         return [StageReport("refine", 0, 0, 0.0, {"unresolved": 0})]
     out = []
@@ -204,6 +211,34 @@ def _refine_stage(req: CertifyRequest, bounds: str, refined: str, reach_options,
                                                                 [bounds, refined])))
         out.append(_from_bounds_stage("refine-u", req, [bounds, refined], cells, options, keep))
     return out
+
+
+def _loosest(req: CertifyRequest, runs: list[str], cells: list[int], n: int) -> list[int]:
+    """The n cells whose sound bounds exceed the values seen there the most (ties: lower id).
+
+    A rerun makes the same choice from the same stores, plus the cells the refined run already
+    holds (they are done and cost nothing), so the refined run never loses a cell."""
+    from reach.cells import models_by_cell
+    from reach.refine_list import seen_ranges
+    from reach.store import RunStore
+    from reach.verify_from_bounds import merge_sound_bounds
+
+    with RunStore.open(req.run_dir) as store:
+        meta = store.meta()
+    bounds, _ = merge_sound_bounds(runs[:1], meta)
+    seen = seen_ranges(runs[:1])
+
+    def excess(k: int) -> float:
+        if k not in bounds or k not in seen:
+            return float("inf")
+        return (seen[k][0] - bounds[k][0]) + (bounds[k][1] - seen[k][1])
+
+    chosen = sorted(cells, key=lambda k: (-excess(k), k))[:n]
+    done = set()
+    if len(runs) > 1:
+        with RunStore.open(runs[1]) as st:
+            done = set(models_by_cell(st.cells(st.meta().get("options_hash"))))
+    return sorted(set(chosen) | (done & set(cells)))
 
 
 def _checker_stage(req: CertifyRequest, options: CertifyOptions) -> StageReport:
@@ -276,7 +311,7 @@ def _cells_proven_with(req: CertifyRequest, options: CertifyOptions,
         meta = store.meta()
         _, merged = merge_sound_bounds(runs, meta)
         digest = bounds_pass_hash(meta, merged, _bounded_u_options(options))
-        return [_cell_index(m) for m in store.cells(meta["options_hash"])
+        return [cell_number(m["id"]) for m in store.cells(meta["options_hash"])
                 if m.get("verified_hash") == digest]
 
 
@@ -286,13 +321,9 @@ def _cells_with(run_dir: str, method: str, statuses: tuple[str, ...] | None) -> 
 
     with RunStore.open(run_dir) as store:
         meta = store.meta()
-        return [_cell_index(m) for m in store.cells(meta["options_hash"])
+        return [cell_number(m["id"]) for m in store.cells(meta["options_hash"])
                 if m.get("verified_method") == method
                 and (statuses is None or m.get("verified_status") in statuses)]
-
-
-def _cell_index(model: dict) -> int:
-    return int(model["id"].split("_")[1])
 
 
 def run_defaults(run_dir: str) -> dict:

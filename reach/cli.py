@@ -296,6 +296,9 @@ def _add_certify_parser(sub: Any) -> None:
                    "(default: that of `reach run --hz 1`)")
     c.add_argument("--refine-max-boxes", type=int, default=d.refine_max_boxes,
                    help=f"the same for the refined cells (default {d.refine_max_boxes})")
+    c.add_argument("--refine-max-cells", type=int, default=None,
+                   help="refine at most this many cells, those whose bounds exceed the values "
+                   "seen the most (default: every cell that needs it)")
     c.add_argument("--refine-margin", type=float, default=d.refine_margin_deg,
                    help="deg by which a cell's bounds may exceed the values seen before it "
                    f"is refined (default {d.refine_margin_deg})")
@@ -320,6 +323,7 @@ def _cmd_certify(args: argparse.Namespace) -> int:
                          fix="e.g. --workers 2")
     options = CertifyOptions(gamma_retries=args.gamma_retries, max_boxes=args.max_boxes,
                              refine_max_boxes=args.refine_max_boxes,
+                             refine_max_cells=args.refine_max_cells,
                              refine_margin_deg=args.refine_margin,
                              checker_timeout_s=args.checker_timeout, checker=not args.no_checker)
     req = CertifyRequest(run_dir=args.run, network_path=network,

@@ -29,6 +29,7 @@ __all__ = ["main"]
 # ~2.4 s CPU a cell on the default network. This budget keeps the whole job within 10 minutes
 # on 2 cores; the bounds stay sound, only wider (BENCHMARKS.md, main job).
 MAIN_JOB_MAX_BOXES = 60
+MAIN_JOB_REFINE_CELLS = 64      # the loosest cells refined at the bounds' default budget
 
 
 def _step(title: str, fn: Callable[[list[str]], int], argv: list[str]) -> None:
@@ -93,7 +94,8 @@ def main(argv: list[str] | None = None) -> int:
     report = os.path.join(args.out, "report")
     _step("1/5 the certified analysis", reach_main,
           ["certify", args.out, "--grid", args.grid, "--workers", str(args.workers),
-           "--checker-timeout", str(args.timeout), *budget, *net])
+           "--checker-timeout", str(args.timeout), "--refine-max-boxes", "250",
+           "--refine-max-cells", str(MAIN_JOB_REFINE_CELLS), *budget, *net])
     _step("2/5 export the conformance queries", vnngen_main,
           ["export", "--run", args.out, "--cells", "all", "--out", bench, "--force"])
     sample, cells = _sample_instances(bench, args.check)
