@@ -262,7 +262,11 @@ def test_loose_cells_lists_the_cells_that_widen_u_and_those_without_bounds():
 
 
 def _root_bounds_and_copy(small_run, tmp_path):
-    """(system, a root-box-only bounds run over the γ cells, a copy of the run to verify)."""
+    """(system, a root-box-only bounds run over the γ cells, a copy of the run to verify).
+
+    The run keeps constant bounds only (its lines removed): with the lines, root boxes of this
+    nearly linear controller are tight enough to verify, and these tests need cells the bounds
+    leave unresolved."""
     system, _, models = _setup(small_run)
     cells = _gamma_cells(system, models, grow=1.5)
     with RunStore.open(small_run) as st:
@@ -270,6 +274,9 @@ def _root_bounds_and_copy(small_run, tmp_path):
     coarse = str(tmp_path / "coarse")
     assert main(["run", "--network", meta["network"], "--hz", "1", "--no-progress", "--cells",
                  ",".join(map(str, cells)), "--out", coarse, "--cb-max-boxes", "1"]) == 0
+    with RunStore.open(coarse) as st:
+        for k in cells:
+            st.update_cell(k, control_lines=None)
     vu = str(tmp_path / "vu")
     shutil.copytree(small_run, vu)
     return system, coarse, vu
@@ -414,8 +421,8 @@ def test_a_gamma_too_small_grows_with_a_refit_and_ends_certified(small_run, cell
     start = np.asarray(small["gamma"])
     assert np.all(gamma[:, 0] <= start[:, 0]) and np.all(gamma[:, 1] >= start[:, 1])
     assert np.any(gamma[:, 0] < start[:, 0]) or np.any(gamma[:, 1] > start[:, 1])
-    slope = np.asarray(f.get("verified_slope", m["slope"]))
-    icpt = float(f.get("verified_intercept", m["intercept"]))
+    slope = np.asarray(m["slope"] if f["verified_slope"] is None else f["verified_slope"])
+    icpt = float(m["intercept"] if f["verified_intercept"] is None else f["verified_intercept"])
     rng = np.random.default_rng(3)
     c = system.contract
     s = gamma[:, 0] + rng.random((100_000, 2)) * (gamma[:, 1] - gamma[:, 0])
