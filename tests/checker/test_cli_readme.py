@@ -1,4 +1,4 @@
-"""The README's checker examples run (those on ../shared; batch over all 60 only under slow)."""
+"""The checker doc's examples (docs/checker.md) run (those on ../shared; batch over all 60 only under slow)."""
 from __future__ import annotations
 
 import json
@@ -11,7 +11,7 @@ import pytest
 from checker.cli import main
 from tests.conftest import LINEARIZENN
 
-README = Path(__file__).resolve().parents[2] / "README.md"
+README = Path(__file__).resolve().parents[2] / "docs" / "checker.md"
 
 
 def _examples() -> list[str]:

@@ -1,4 +1,4 @@
-"""The README's vnngen examples run (those that need only ../shared), as written."""
+"""The vnngen doc's examples (docs/vnngen.md) run (those that need only ../shared), as written."""
 from __future__ import annotations
 
 import re
@@ -10,11 +10,12 @@ import pytest
 from tests.conftest import SHARED
 from vnngen.cli import main
 
-README = Path(__file__).resolve().parents[2] / "README.md"
+ROOT = Path(__file__).resolve().parents[2]
+README = ROOT / "docs" / "vnngen.md"
 
 
 def _commands() -> list[list[str]]:
-    """``vnngen ...`` lines of the README's vnngen section (continuations joined)."""
+    """``vnngen ...`` lines of the vnngen doc (continuations joined)."""
     text = README.read_text()
     block = text[text.index("<!-- SECTION vnngen -->"):text.index("<!-- END vnngen -->")]
     code = "\n".join(re.findall(r"```\n(.*?)```", block, flags=re.S))
@@ -33,7 +34,7 @@ def test_readme_lists_the_commands():
 def test_readme_paper_example_runs(tmp_path, monkeypatch, capsys):
     if not (SHARED / "taxinet" / "paper_cells.json").exists():
         pytest.skip("../shared absent")
-    monkeypatch.chdir(README.parent)          # ../shared paths are relative to the repo root
+    monkeypatch.chdir(ROOT)          # ../shared paths are relative to the repo root
     [cmd] = [c for c in _commands() if "paper_cells.json" in " ".join(c)]
     out = cmd.index("--out") + 1
     target = str(tmp_path / cmd[out])
