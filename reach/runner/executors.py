@@ -15,7 +15,13 @@ Neither touches the store; the caller (:func:`reach.runner.drain.drain`) is the 
   scattered to every worker once, one task per chunk. Dask reschedules the tasks of a lost worker
   elsewhere (a task that kills ``distributed.scheduler.allowed-failures`` workers fails the run).
   ``local:N`` starts a ``LocalCluster`` of N single-threaded, non-daemonic worker processes that
-  end with this process.
+  end with this process and see this process's environment (BLAS threads included).
+
+Results do not depend on the executor, the worker count or the order, with one caveat the
+environment owns: the sound control bounds (``--hz F``) come out of float64 BLAS products whose
+last bits depend on the BLAS thread count (both results are sound). Remote Dask workers run one
+BLAS thread (Dask's default); a local run with ``OPENBLAS_NUM_THREADS=1`` (as ``make bench``
+sets) stores the same bits.
 
 :func:`make_executor` picks one from the command-line values.
 """
@@ -146,8 +152,14 @@ class DaskExecutor:
         self._cluster = None
         if scheduler.startswith("local:"):
             n = _positive_int(scheduler[len("local:"):])
-            # non-daemonic workers: the checker pass forks MILP solver children
-            dask.config.set({"distributed.worker.daemon": False})
+            # non-daemonic workers: the checker pass forks MILP solver children. BLAS threads
+            # as this process's environment says, like the local pool's workers (Dask's
+            # default pins one): the sound control bounds' float64 products differ in the last
+            # bits with the BLAS thread count, and local:N must store what --workers N does
+            dask.config.set({"distributed.worker.daemon": False,
+                             "distributed.nanny.pre-spawn-environ": {
+                                 "OMP_NUM_THREADS": None, "MKL_NUM_THREADS": None,
+                                 "OPENBLAS_NUM_THREADS": None}})
             self._cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
                                          dashboard_address=":0", silence_logs=40)
             self._client = Client(self._cluster)
