@@ -25,11 +25,13 @@ from collections.abc import Callable
 
 __all__ = ["main"]
 
-# The 32 x 32 cells are 16 times the paper's: at the bounds' default budget their trees cost
-# ~2.4 s CPU a cell on the default network. This budget keeps the whole job within 10 minutes
-# on 2 cores; the bounds stay sound, only wider (BENCHMARKS.md, main job).
-MAIN_JOB_MAX_BOXES = 60
-MAIN_JOB_REFINE_CELLS = 64      # the loosest cells refined at the bounds' default budget
+# The 32 x 32 cells are 16 times the paper's: at the bounds' default budget (250 boxes) their
+# trees cost ~2.4 s CPU a cell on the default network. A smaller budget is faster but useless:
+# at 60 boxes the proven U was a median 12 times the sampled one and no cell stayed safe
+# (BENCHMARKS.md, main job), so the job keeps the default and refines only the loosest cells.
+MAIN_JOB_MAX_BOXES = 0          # 0: the bounds' own default budget
+MAIN_JOB_REFINE_CELLS = 32      # the loosest cells refined with MAIN_JOB_REFINE_BOXES
+MAIN_JOB_REFINE_BOXES = 1000
 
 
 def _step(title: str, fn: Callable[[list[str]], int], argv: list[str]) -> None:
@@ -80,8 +82,7 @@ def main(argv: list[str] | None = None) -> int:
                     help="checker timeout per query in seconds (default 20)")
     ap.add_argument("--max-boxes", type=int, default=MAIN_JOB_MAX_BOXES,
                     help="branch-and-bound budget per cell and side of the sound bounds "
-                    f"(default {MAIN_JOB_MAX_BOXES}: what fits the job in 10 minutes on 2 "
-                    "cores; 0 = the bounds' own default)")
+                    "(default 0 = the bounds' own default, 250; smaller is faster and looser)")
     args = ap.parse_args(argv)
 
     from checker.cli import main as checker_main
@@ -94,7 +95,8 @@ def main(argv: list[str] | None = None) -> int:
     report = os.path.join(args.out, "report")
     _step("1/5 the certified analysis", reach_main,
           ["certify", args.out, "--grid", args.grid, "--workers", str(args.workers),
-           "--checker-timeout", str(args.timeout), "--refine-max-boxes", "250",
+           "--checker-timeout", str(args.timeout),
+           "--refine-max-boxes", str(MAIN_JOB_REFINE_BOXES),
            "--refine-max-cells", str(MAIN_JOB_REFINE_CELLS), *budget, *net])
     _step("2/5 export the conformance queries", vnngen_main,
           ["export", "--run", args.out, "--cells", "all", "--out", bench, "--force"])
