@@ -15,7 +15,9 @@ from typing import Protocol
 
 import numpy as np
 
+from reach.errors import InputError
 from reach.systems.grid import Grid
+from reach.systems.time_property import TimeWindowProperty
 
 __all__ = ["StateVar", "NetworkContract", "Plant", "DifferentiablePlant", "BatchDifferentiablePlant",
            "ClosedLoopSystem"]
@@ -116,13 +118,39 @@ class BatchDifferentiablePlant(DifferentiablePlant, Protocol):
 
 @dataclass(frozen=True)
 class ClosedLoopSystem:
-    """A plant, its states and grid, and the contract of the network that closes the loop."""
+    """A plant, its states and grid, and the contract of the network that closes the loop.
+
+    What differs between systems beyond the plant is a field here, so the pipeline never names
+    one: ``step_s`` = one graph step [s] (TaxiNet: the paper's 1 s); ``initial_box`` = the P2
+    start box (TaxiNet: p ∈ [-9, 9], θ ∈ [-10, 10]); ``time_property`` = a time-window property
+    checked on the graph (None: only P1/P2); ``default_cells`` = the grid when none is given;
+    ``paper_p1_percent`` = a published P1 share to print beside ours (None: none).
+    A grid that does not contain the initial box is an InputError.
+    """
 
     name: str
     states: tuple[StateVar, ...]
     contract: NetworkContract
     plant: Plant
     step_s: float = 1.0
+    initial_box: tuple[tuple[float, float], ...] | None = None
+    time_property: TimeWindowProperty | None = None
+    default_cells: tuple[int, ...] | None = None
+    paper_p1_percent: float | None = None
+
+    def __post_init__(self) -> None:
+        boxes = [b for b in (self.initial_box, self.time_property and
+                             self.time_property.initial_box) if b is not None]
+        for box in boxes:
+            if len(box) != len(self.states):
+                raise ValueError(f"{self.name}: initial box {box} has {len(box)} states, the "
+                                 f"system {len(self.states)}")
+            for (lo, hi), s in zip(box, self.states):
+                if lo < s.low or hi > s.high:
+                    raise InputError(f"the {self.name} grid {s.name} ∈ [{s.low:g}, {s.high:g}] "
+                                     f"does not cover the initial set {s.name} ∈ [{lo:g}, "
+                                     f"{hi:g}]", where="grid range",
+                                     fix=f"widen the {s.name} range to contain [{lo:g}, {hi:g}]")
 
     @property
     def grid(self) -> Grid:

@@ -177,4 +177,7 @@ def taxinet(cells: tuple[int, int] = (128, 128), v: float = 5.0, wheelbase: floa
                                  state_scale=(P_SCALE, THETA_SCALE),
                                  output_name="phi", output_unit="deg"),
         plant=TaxiNetPlant(v=v, wheelbase=wheelbase),
+        initial_box=((-9.0, 9.0), (-10.0, 10.0)),
+        default_cells=(128, 128),
+        paper_p1_percent=84.0,
     )
