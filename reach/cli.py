@@ -16,7 +16,7 @@ import json
 import os
 import re
 import sys
-from dataclasses import fields
+from dataclasses import fields, replace
 from enum import Enum
 from typing import Any
 
@@ -31,7 +31,8 @@ examples:
   reach run --network ../shared/taxinet/AllInOne.onnx --out runs/try --cells 8000-8063
   reach run --out runs/paper            # resume: cells already stored are skipped
 
-cell SPEC: 'all', flat ids 'cell_<k>' with k = i*n_theta + j (i = p index, j = theta index,
+cell SPEC: 'all', 'reachable' (a system with a time-window property: only the cells its
+forward graph reaches, computed step by step), flat ids 'cell_<k>' with k = i*n_theta + j (i = p index, j = theta index,
 0 = lowest), 'cell_<i>_<j>', plain numbers, ranges 'A-B' (inclusive), comma lists.
 Results go to RUN/reach.sqlite one cell at a time, so a killed run resumes where it stopped;
 cells made with other options (or another network) are recomputed.
@@ -81,9 +82,11 @@ def _add_dataclass_flags(p: argparse.ArgumentParser, cls: type, prefix: str, ski
                            help=f"{helps[f.name]} (default {default})")
 
 
-def _build(cls: type, args: argparse.Namespace, prefix: str) -> Any:
-    """Options dataclass from the flags that were given; bad values -> InputError."""
-    values = {}
+def _build(cls: type, args: argparse.Namespace, prefix: str,
+           defaults: dict | None = None) -> Any:
+    """Options dataclass from the flags that were given (over ``defaults``); bad values ->
+    InputError."""
+    values = dict(defaults or {})
     for f in fields(cls):
         v = getattr(args, prefix + f.name, None)
         if v is not None:
@@ -111,7 +114,8 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--out", default="runs/reach", help="run folder (default runs/reach)")
     r.add_argument("--cells", default="all", help="cell SPEC (default all; see below)")
     r.add_argument("--workers", type=int, default=1, help="worker processes (default 1)")
-    r.add_argument("--grid", default="128x128", help="cells per state (default 128x128)")
+    r.add_argument("--grid", default=None,
+                   help="cells per state (default: the system's, 128x128 for taxinet)")
     r.add_argument("--system", default="taxinet", help="registered system (default taxinet)")
     r.add_argument("--chunk-cells", type=int, default=32,
                    help="cells per batched network/reach call (default 32; results do not "
@@ -150,23 +154,51 @@ def _cmd_run(args: argparse.Namespace) -> int:
     from reach.algorithms.reachability import ReachOptions
     from reach.systems.grid import parse_cell_spec
 
-    options = _build(PipelineOptions, args, "")
     reach_options = _build(ReachOptions, args, "reach_")
     from reach.report.cli_commands import run_fixed_if_requested  # --hz F (issue 5)
     rc = run_fixed_if_requested(args, reach_options)
     if rc is not None:
         return rc
-    grid_shape = _parse_grid(args.grid)
-    system = pipeline.build_system(args.system, grid_shape)
-    cells = parse_cell_spec(args.cells, system.grid)
+    system, grid_shape = system_and_grid(args.system, args.grid)
+    options = _build(PipelineOptions, args, "", system.pipeline_defaults())
+    from reach.reachable_run import REACHABLE, run_reachable
+    reachable = args.cells.strip() == REACHABLE
+    cells = None if reachable else parse_cell_spec(args.cells, system.grid)
     network = args.network or _default_network()
     req = pipeline.RunRequest(network_path=network, run_dir=args.out, cells=cells,
                               workers=args.workers, system=args.system, grid_shape=grid_shape,
                               chunk_cells=args.chunk_cells)
+    from reach.report import property as prop_report     # falsify before any proof
+    pipeline.load_controller(network, system)
+    falsified = prop_report.falsify_for_run(system, network, None)
+    if falsified is not None:
+        print(prop_report.format_falsification(system, falsified))
+    if reachable:
+        done, reached, sec = run_reachable(system, args.out, system.step_s, lambda todo: (
+            pipeline.run(replace(req, cells=todo), options, reach_options,
+                         progress=not args.no_progress)))
+        prop_report.record(args.out, falsified)
+        print(f"{done} cells computed, {reached} reached by the property's graph, "
+              f"{sec:.1f} s -> {args.out}")
+        return 0
     rep = pipeline.run(req, options, reach_options, progress=not args.no_progress)
+    prop_report.record(args.out, falsified)
     print(f"{rep.computed} cells computed, {rep.skipped} already stored, "
           f"{rep.seconds:.1f} s, {rep.evaluations} network evaluations -> {args.out}")
     return 0
+
+
+def system_and_grid(name: str, grid_text: str | None) -> tuple[Any, tuple[int, ...]]:
+    """The registered system on ``--grid`` (None: the system's default grid)."""
+    from reach import pipeline
+    from reach.systems import SYSTEMS
+
+    if grid_text is None:
+        if name not in SYSTEMS:
+            pipeline.build_system(name, ())          # the one-line unknown-system error
+        grid_text = "x".join(map(str, SYSTEMS[name]().default_cells or (128, 128)))
+    shape = _parse_grid(grid_text)
+    return pipeline.build_system(name, shape), shape
 
 
 def _cmd_show(args: argparse.Namespace) -> int:
@@ -216,8 +248,9 @@ def _cmd_summary(args: argparse.Namespace) -> int:
           f"({s['unresolved']} unresolved, {s['leaves_grid']} leave the grid"
           + (f", {s['cells_stale']} stale" if s["cells_stale"] else "") + ")")
     note = "" if p1["complete"] else "  (incomplete run: missing cells count as unsafe)"
-    print(f"P1: {p1['safe_cells']} safe cells = {p1['safe_percent']:.2f} % "
-          f"(paper: {p1['paper_safe_percent']:.0f} %){note}")
+    paper = "" if p1["paper_safe_percent"] is None else \
+        f" (paper: {p1['paper_safe_percent']:.0f} %)"
+    print(f"P1: {p1['safe_cells']} safe cells = {p1['safe_percent']:.2f} %{paper}{note}")
     conv = (f"converged at step {p2['converged_step']}" if p2["converged"]
             else f"not converged within {p2['steps']} steps")
     unsafe = (f"; reaches an unsafe cell at step {p2['first_unsafe_step']}"
@@ -227,6 +260,9 @@ def _cmd_summary(args: argparse.Namespace) -> int:
     if s.get("verified"):                          # P1/P2 on the verified-U graph
         from reach.verify_pass import format_verified
         print("\n".join(format_verified(s["verified"])))
+    if s.get("property"):                          # the system's time-window property
+        from reach.report.property import format_property
+        print("\n".join(format_property(s["property"])))
     return 0
 
 

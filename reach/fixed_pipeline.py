@@ -72,6 +72,8 @@ def _work(cells: list[int]) -> list[tuple[int, dict, dict]]:
         model["control_bounds_converged"] = conv
         model["control_bounds_sampled"] = [s_lo, s_hi]
         stats = {"seconds": t_cb + time.perf_counter() - t1, "message": res.message}
+        if w["system"].time_property is not None and res.time_boxes is not None:
+            stats["time_boxes"] = res.time_boxes        # for the time-window property
         out.append((k, model, stats))
     return out
 

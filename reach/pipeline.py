@@ -194,13 +194,16 @@ def _progress(total: int, enabled: bool) -> Any:
 
 def summarize(run_dir: str, graph_options: GraphOptions | None = None) -> dict:
     """Cells done, P1 and P2 of a run, read from its store (cells of the current hash only)."""
-    graph_options = graph_options or GraphOptions()
     with RunStore.open(run_dir) as store:
         meta = store.meta()
         if "options_hash" not in meta:
             raise InputError("the run has no metadata yet", file=store.path,
                              fix="run `reach run --out RUN` first")
         system = build_system(meta["system"], tuple(meta["grid"]))
+    if graph_options is None:                  # P2 from the system's own start box
+        graph_options = GraphOptions(**({} if system.initial_box is None else
+                                        {"p2_initial_box": system.initial_box}))
+    with RunStore.open(run_dir) as store:
         digest = meta["options_hash"]
         models = list(store.cells(digest))
         stats = list(store.all_stats(digest))
@@ -221,11 +224,20 @@ def summarize(run_dir: str, graph_options: GraphOptions | None = None) -> dict:
         "evaluations": sum(int(s.get("evaluations", 0)) for s in stats),
         "cell_seconds": sum(float(s.get("seconds", 0.0)) for s in stats),
         "p1": {"safe_cells": p1.safe, "safe_percent": p1.percent,
-               "paper_safe_percent": PAPER_P1_PERCENT,
+               "paper_safe_percent": system.paper_p1_percent,
                "complete": len(models) == grid.n_cells},
         "p2": {"initial_box": [list(b) for b in graph_options.p2_initial_box],
                "steps": graph_options.p2_steps, "cells_per_step": p2.cells_per_step,
                "converged": p2.converged, "converged_step": p2.converged_step,
                "reaches_unsafe": p2.reaches_unsafe, "first_unsafe_step": p2.first_unsafe_step},
         "verified": verified,
+        **_property(run_dir, system),
     }
+
+
+def _property(run_dir: str, system: ClosedLoopSystem) -> dict:
+    """{"property": ...} for a system with a time-window property, else nothing."""
+    if system.time_property is None:
+        return {}
+    from reach.report.property import property_summary
+    return {"property": property_summary(run_dir)}

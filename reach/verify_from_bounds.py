@@ -18,6 +18,7 @@ from typing import Any, Iterator
 
 from reach.algorithms.bounded_u import BoundedUOptions, verify_cell_from_bounds
 from reach.algorithms.reachability import ReachOptions
+from reach.algorithms.time_property import compact_time_boxes
 from reach.algorithms.verified_step import VerifiedStatus
 from reach.errors import InputError
 from reach.store import RunStore
@@ -96,8 +97,12 @@ def _init(meta: dict, bounds: dict, options: BoundedUOptions) -> None:
 def _work(item: tuple[int, dict]) -> Any:
     """One cell: its VerifiedCell."""
     k, model = item
-    return verify_cell_from_bounds(_W["system"], k, model, _W["bounds"], _W["reach_options"],
+    cell = verify_cell_from_bounds(_W["system"], k, model, _W["bounds"], _W["reach_options"],
                                    _W["options"])
+    rr = cell.reach
+    if _W["system"].time_property is not None and rr is not None and rr.ok:
+        cell.time_boxes = compact_time_boxes(rr.interval_boxes, rr.step_s, _W["system"].step_s)
+    return cell
 
 
 def verify_run_from_bounds(run_dir: str, bounds_run: str | list[str], cells: list[int] | None,

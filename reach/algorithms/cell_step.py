@@ -46,6 +46,7 @@ from reach.algorithms.linearize import LinearFit, gamma_box, linearize_batch
 from reach.algorithms.network_eval import NetworkEvaluator
 from reach.algorithms.reachability import ReachOptions, ReachStatus, reach_step_batch
 from reach.algorithms.simulate import simulate
+from reach.algorithms.time_property import compact_time_boxes
 from reach.options import GammaGrowth, PipelineOptions
 from reach.systems.closed_loop import ClosedLoopSystem
 from reach.systems.grid import Grid
@@ -80,6 +81,7 @@ class CellResult:
     reach: Any = field(default=None, repr=False)   # the last ReachResult (in memory only)
     sim_end: np.ndarray | None = field(default=None, repr=False)
     sim_cells: tuple[list[int], bool] = field(default=([], False), repr=False)
+    time_boxes: dict | None = field(default=None, repr=False)  # systems with a time property
 
     def model(self) -> dict:
         """The cell model JSON (team interface #1)."""
@@ -102,7 +104,8 @@ class CellResult:
                 "final_box": fb,
                 "reach_status": None if self.reach is None else self.reach.status.name,
                 # the network loop's own sampled successors (evidence for `reach gap`)
-                "sim_successors": sim_cells, "sim_leaves_grid": sim_leaves}
+                "sim_successors": sim_cells, "sim_leaves_grid": sim_leaves,
+                **({} if self.time_boxes is None else {"time_boxes": self.time_boxes})}
 
 
 def cell_rng(seed: int, k: int) -> np.random.Generator:
@@ -206,7 +209,9 @@ def process_cells(system: ClosedLoopSystem, network: NetworkEvaluator, cells: li
                     k=k, index=grid.index_of(k), box=boxes[i], fit=fit, bloat=bloat,
                     retries=attempt, status=CellStatus.OK if ok else CellStatus.UNRESOLVED,
                     successors=succ, leaves_grid=out_of_grid, evaluations=0, seconds=0.0,
-                    reach=res, sim_end=sim.end[i], sim_cells=grid.cells_of_points(sim.end[i]))
+                    reach=res, sim_end=sim.end[i], sim_cells=grid.cells_of_points(sim.end[i]),
+                    time_boxes=compact_time_boxes(res.interval_boxes, res.step_s, system.step_s)
+                    if ok and system.time_property is not None else None)
             else:
                 still.append(i)
                 if escape_rule:

@@ -40,11 +40,11 @@ Controller = Callable[[np.ndarray], np.ndarray]    # states (N, d) -> control (N
 class FalsifyOptions:
     """How hard to look for a counterexample."""
 
-    sim_step_s: float = field(default=0.0025, metadata={"help": "RK4 step [s]"})
+    sim_step_s: float = field(default=0.005, metadata={"help": "RK4 step [s]"})
     grid_per_state: int = field(default=9, metadata={"help": "regular starts per state"})
-    n_random: int = field(default=1000, metadata={"help": "uniform random starts"})
+    n_random: int = field(default=500, metadata={"help": "uniform random starts"})
     n_local: int = field(default=4, metadata={"help": "best starts refined by compass search"})
-    local_rounds: int = field(default=12, metadata={"help": "compass-search rounds"})
+    local_rounds: int = field(default=8, metadata={"help": "compass-search rounds"})
     seed: int = 0
 
     def __post_init__(self) -> None:

@@ -27,6 +27,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from reach.algorithms.reachability import ReachOptions, ReachStatus, reach_step
+from reach.algorithms.time_property import compact_time_boxes
 from reach.options import GraphOptions
 from reach.systems.closed_loop import ClosedLoopSystem
 from reach.systems.linear_controller import LinearControllerModel
@@ -91,6 +92,7 @@ class FixedCellResult:
     leaves_grid: bool
     status: str                     # "ok" or "unresolved" (engine failed: unsafe)
     message: str = ""
+    time_boxes: dict | None = None  # the period's sets per sub-interval (compact_time_boxes)
 
     def model(self, grid_index: tuple[int, ...], sound: bool) -> dict:
         """The cell model JSON (team interface #1) of this cell.
@@ -133,4 +135,5 @@ def fixed_frequency_cell(system: ClosedLoopSystem, k: int, control_bounds: tuple
     low, high = np.array(grid.low), np.array(grid.high)
     leaves_during = bool(np.any(hull[:, 0] < low) or np.any(hull[:, 1] > high))
     return FixedCellResult(k, box, hull, (lo, hi), succ, bool(leaves_final or leaves_during),
-                           "ok")
+                           "ok", time_boxes=compact_time_boxes(boxes, res.step_s,
+                                                               options.period_s))

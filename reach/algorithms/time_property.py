@@ -147,7 +147,7 @@ def check_time_property(prop: TimeWindowProperty, grid: Grid, step_s: float,
     elif out.margin < 0:
         a, b2 = out.worst_time_s or (math.nan, math.nan)
         out.holds = False
-        out.reason = (f"the sound sets leave [{prop.low:g}, {prop.high:g}] by {-out.margin:.4g} "
+        out.reason = (f"the sets leave [{prop.low:g}, {prop.high:g}] by {-out.margin:.4g} "
                       f"on t ∈ [{a:.4g}, {b2:.4g}] s (over-approximation of the cell graph: a "
                       "finer grid or a shorter step may prove it)")
     else:

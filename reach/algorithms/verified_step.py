@@ -114,6 +114,7 @@ class VerifiedCell:
     reach: Any = field(default=None, repr=False)     # the new ReachResult (in memory only)
     cpu_seconds: float = 0.0                          # process CPU time of this cell
     gamma: list | None = None                         # the region U was proven on, if not γ
+    time_boxes: dict | None = None                    # the new step's sets (time property)
 
     def fields(self, digest: str) -> dict:
         """The cell-model fields this pass adds (``RunStore.update_cell``)."""
@@ -125,7 +126,8 @@ class VerifiedCell:
                                        for h in self.history),
                 "verified_seconds": self.seconds, "verified_cpu_seconds": self.cpu_seconds,
                 "verified_hash": digest,
-                **({} if self.gamma is None else {"verified_gamma": self.gamma})}
+                **({} if self.gamma is None else {"verified_gamma": self.gamma}),
+                **({} if self.time_boxes is None else {"verified_time_boxes": self.time_boxes})}
 
 
 def query_pad(box: np.ndarray, w: np.ndarray, intercept: float, u: tuple[float, float]) -> float:

@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+from dataclasses import replace
 
 from reach.errors import InputError
 
@@ -93,7 +94,7 @@ def run_fixed_if_requested(args: argparse.Namespace, reach_options) -> int | Non
     from reach import pipeline
     from reach.algorithms.control_bounds import ControlBoundsMode, ControlBoundsOptions
     from reach.algorithms.fixed_frequency import FixedFrequencyOptions
-    from reach.cli import _default_network, _parse_grid
+    from reach.cli import _default_network, system_and_grid
     from reach.fixed_pipeline import run_fixed
     from reach.systems.grid import parse_cell_spec
 
@@ -108,15 +109,32 @@ def run_fixed_if_requested(args: argparse.Namespace, reach_options) -> int | Non
         ff = FixedFrequencyOptions(hz=hz)
     except ValueError as exc:
         raise InputError(str(exc), where="options", fix="see `reach run --help`") from None
-    grid_shape = _parse_grid(args.grid)
-    system = pipeline.build_system(args.system, grid_shape)
-    cells = parse_cell_spec(args.cells, system.grid)
+    system, grid_shape = system_and_grid(args.system, args.grid)
+    from reach.reachable_run import REACHABLE, run_reachable
+    reachable = args.cells.strip() == REACHABLE
+    cells = None if reachable else parse_cell_spec(args.cells, system.grid)
     req = pipeline.RunRequest(network_path=args.network or _default_network(),
                               run_dir=args.out, cells=cells, workers=args.workers,
                               system=args.system, grid_shape=grid_shape)
-    rep = run_fixed(req, ff, cb, reach_options, progress=not getattr(args, "no_progress", False),
-                    bounds_from=getattr(args, "control_bounds_from", None),
-                    engine=getattr(args, "cb_engine", "auto"))
+    from reach.report import property as prop_report     # falsify before any proof
+    pipeline.load_controller(req.network_path, system)
+    falsified = prop_report.falsify_for_run(system, req.network_path, ff.period_s)
+    if falsified is not None:
+        print(prop_report.format_falsification(system, falsified))
+    def once(todo: list[int] | None):
+        return run_fixed(replace(req, cells=todo), ff, cb, reach_options,
+                         progress=not getattr(args, "no_progress", False),
+                         bounds_from=getattr(args, "control_bounds_from", None),
+                         engine=getattr(args, "cb_engine", "auto"))
+
+    if reachable:
+        done, reached, sec = run_reachable(system, args.out, ff.period_s, once)
+        prop_report.record(args.out, falsified)
+        print(f"{hz:g} Hz: {done} cells computed, {reached} reached by the property's graph, "
+              f"{sec:.1f} s -> {args.out}")
+        return 0
+    rep = once(cells)
+    prop_report.record(args.out, falsified)
     label = "SAMPLED control bounds (unsound)" if cb.mode is ControlBoundsMode.SAMPLED else \
         "sound control bounds"
     print(f"{hz:g} Hz, {label}: {rep.computed} cells computed, {rep.skipped} already stored, "

@@ -152,6 +152,11 @@ class ClosedLoopSystem:
                                      f"{hi:g}]", where="grid range",
                                      fix=f"widen the {s.name} range to contain [{lo:g}, {hi:g}]")
 
+    def pipeline_defaults(self) -> dict:
+        """``PipelineOptions`` values that follow from the system: the simulations last one
+        graph step, integrated at ≤ 0.1 s and ≥ 5 steps (TaxiNet: 1 s at 0.1 s, the defaults)."""
+        return {"sim_time_s": self.step_s, "sim_step_s": min(0.1, self.step_s / 5)}
+
     @property
     def grid(self) -> Grid:
         """The cell grid over the states."""

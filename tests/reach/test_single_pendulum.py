@@ -1,0 +1,210 @@
+"""The ARCH-COMP single pendulum: plant derivatives, sound sets against dense simulations of its
+abstract loop, the time-window property check, the falsifier's counterexample replayed with
+onnxruntime, and the bad-input errors."""
+from __future__ import annotations
+
+import json
+from fractions import Fraction
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from reach.algorithms.abstract_sim import abstract_trajectories
+from reach.algorithms.falsify_property import FalsifyOptions, falsify, simulate_loop
+from reach.algorithms.reachability import ReachOptions, reach_step
+from reach.algorithms.time_property import (CellSets, check_time_property, compact_time_boxes,
+                                            time_boxes_of)
+from reach.cli import main
+from reach.errors import InputError
+from reach.systems import SYSTEMS, single_pendulum
+from reach.systems.linear_controller import LinearControllerModel
+from reach.systems.single_pendulum import SinglePendulumPlant, _sin_bounds
+
+SHARED = Path(__file__).resolve().parents[3] / "shared"
+ONNX = SHARED / "archcomp" / "single_pendulum.onnx"
+needs_onnx = pytest.mark.skipif(not ONNX.exists(), reason="../shared/archcomp not present")
+
+
+def _ort(path: Path):
+    """The ONNX controller run by onnxruntime (independent of reach's own evaluators)."""
+    import onnxruntime as ort
+
+    sess = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+    name = sess.get_inputs()[0].name
+    return lambda x: sess.run(None, {name: np.asarray(x, np.float32)})[0][:, 0].astype(float)
+
+
+def test_plant_matches_the_benchmark_and_its_derivatives():
+    p = SinglePendulumPlant()
+    rng = np.random.default_rng(0)
+    x, t = rng.uniform(-2, 2, (50, 2)), rng.uniform(-1, 1, 50)
+    f = p.f(x, t)
+    assert np.allclose(f[:, 0], x[:, 1])
+    assert np.allclose(f[:, 1], 2.0 * np.sin(x[:, 0]) + 8.0 * t)     # (g/L) sin θ + T/(m L²)
+    fb, fx, fphi = p.value_and_jacobian_batch(x, t)
+    assert np.allclose(fb, f)
+    eps = 1e-6
+    for i in range(3):
+        for j in range(5):
+            w = np.array([x[j, 0], x[j, 1], t[j]])
+            e = np.zeros(3)
+            e[i] = eps
+            num = (p.f((w + e)[None, :2], (w + e)[2:]) - p.f((w - e)[None, :2], (w - e)[2:]))
+            jac = np.concatenate([fx[j], fphi[j][:, None]], axis=1)[:, i]
+            assert np.allclose(num[0] / (2 * eps), jac, atol=1e-6)
+            v, jx, jp = p.value_and_jacobian(x[j], t[j])
+            assert np.allclose(v, f[j]) and np.allclose(jx, fx[j]) and np.allclose(jp, fphi[j])
+
+
+def test_hessian_bounds_contain_sampled_second_derivatives():
+    p = SinglePendulumPlant()
+    rng = np.random.default_rng(1)
+    lo = rng.uniform(-8, 8, 400)
+    hi = lo + rng.uniform(0, 3, 400) ** 2
+    # boxes with an extremum of sin inside them on purpose
+    lo[:4], hi[:4] = np.pi / 2 - 1e-3, np.pi / 2 + 1e-3
+    lo[4:8], hi[4:8] = -np.pi / 2 - 0.2, -np.pi / 2 + 1e-9
+    w_lo = np.stack([lo, np.zeros_like(lo), np.zeros_like(lo)], axis=1)
+    w_hi = np.stack([hi, np.ones_like(hi), np.ones_like(hi)], axis=1)
+    batch = p.hessian_bounds_batch(w_lo, w_hi)
+    for b in range(len(lo)):
+        (i, j, k, h_lo, h_hi), = p.hessian_bounds(w_lo[b], w_hi[b])
+        assert (i, j, k) == (1, 0, 0)
+        assert batch[b, 1, 0, 0, 0] <= h_lo + 1e-15 and h_hi - 1e-15 <= batch[b, 1, 0, 0, 1]
+        th = np.concatenate([[lo[b], hi[b]], rng.uniform(lo[b], hi[b], 200)])
+        d2 = -2.0 * np.sin(th)
+        assert h_lo <= d2.min() and d2.max() <= h_hi
+        assert np.count_nonzero(batch[b]) == 2          # only ∂²ω'/∂θ² is non-zero
+    s_lo, s_hi = _sin_bounds(np.pi / 2 - 1e-3, np.pi / 2 + 1e-3)
+    assert s_hi == 1.0 and s_lo < np.sin(np.pi / 2 - 1e-3)
+
+
+def test_sound_sets_contain_dense_abstract_simulations():
+    """Cells of the initial set: the engine's time-interval boxes (as stored, merged) contain
+    dense RK4 runs of ẋ = f(x, a·x + b + u), u switching inside U, at every instant."""
+    sys_ = single_pendulum()
+    grid = sys_.grid
+    cells, _ = grid.cells_touching(np.asarray(sys_.time_property.initial_box))
+    rng = np.random.default_rng(2)
+    for k in (cells[0], cells[len(cells) // 2], cells[-1]):
+        box = grid.box(k)
+        # a model in the network's range: slope and intercept near the fitted ones, wide U
+        model = LinearControllerModel(np.array([-1.2, -0.9]), 0.6, (-0.02, 0.015))
+        res = reach_step(sys_.plant, model, box, sys_.step_s, ReachOptions())
+        assert res.ok, res.message
+        stored = json.loads(json.dumps(compact_time_boxes(res.interval_boxes, res.step_s,
+                                                          sys_.step_s, max_groups=5)))
+        starts = np.concatenate([np.array([[a, b] for a in box[0] for b in box[1]]),
+                                 rng.uniform(box[:, 0], box[:, 1], (60, 2))])
+        n = 200                                               # 0.5 ms steps
+        lo, hi = model.residual_bounds
+        paths = [np.full((n, len(starts)), lo), np.full((n, len(starts)), hi),
+                 np.where(rng.random((n, len(starts))) < 0.5, lo, hi)]
+        for u in paths:
+            xs = abstract_trajectories(sys_.plant, model, starts, u, sys_.step_s, sys_.step_s / n)
+            t = np.arange(n + 1) * (sys_.step_s / n)
+            for t0, t1, gbox in time_boxes_of(stored):
+                sel = (t >= float(t0) - 1e-12) & (t <= float(t1) + 1e-12)
+                pts = xs[sel].reshape(-1, 2)
+                assert np.all(pts >= gbox[:, 0] - 1e-12) and np.all(pts <= gbox[:, 1] + 1e-12)
+            assert np.all(xs[-1] >= res.final_box[:, 0]) and np.all(xs[-1] <= res.final_box[:, 1])
+
+
+def _chain(theta_at_half: float):
+    """Start cells -> A -> B -> C -> D -> E -> E ...: every set has θ ∈ [0.6, 0.9] except
+    D's (graph step 4, t ∈ [0.4, 0.5]): θ up to 1.5 on [0.48, 0.49] (before the window) and
+    up to ``theta_at_half`` on its last sub-interval [0.49, 0.5], which holds t = 0.5."""
+    sys_ = single_pendulum()
+    start, _ = sys_.grid.cells_touching(np.asarray(sys_.time_property.initial_box))
+    a, b, c, d, e = range(5)                         # cells far from the start cells
+    plain = {"r": 0.01, "T": 0.1, "groups": [[j, j + 1, [[0.6, 0.9], [-0.5, 0.2]]]
+                                            for j in range(10)]}
+    late = json.loads(json.dumps(plain))
+    late["groups"][8][2] = [[0.6, 1.5], [-0.5, 0.2]]
+    late["groups"][9][2] = [[0.6, theta_at_half], [-0.5, 0.2]]
+    cells = {k: CellSets(True, [a], plain) for k in start}
+    cells.update({a: CellSets(True, [b], plain), b: CellSets(True, [c], plain),
+                  c: CellSets(True, [d], plain), d: CellSets(True, [e], late),
+                  e: CellSets(True, [e], plain)})
+    return sys_, cells, d
+
+
+def test_property_check_reads_every_sub_interval_meeting_the_window():
+    """Step 4's last box covers t = 0.5 (5·Δ with the float Δ = 0.1 lies a little past 0.5,
+    so only that box holds the instant 0.5): θ above 1 there stops the proof; the box before
+    the window does not count."""
+    assert Fraction(0.1) * 5 > Fraction(1, 2)
+    sys_, cells, d = _chain(1.02)
+    chk = check_time_property(sys_.time_property, sys_.grid, sys_.step_s, cells)
+    assert not chk.holds and chk.margin == pytest.approx(-0.02)
+    assert chk.worst_time_s == pytest.approx((0.49, 0.5))
+    sys_, cells, d = _chain(0.95)
+    chk = check_time_property(sys_.time_property, sys_.grid, sys_.step_s, cells)
+    assert chk.holds and chk.margin == pytest.approx(0.05)
+    assert chk.cells_per_step[1:] == [1] * 9
+    # a reached cell without sound sets blocks the proof
+    cells[d] = CellSets(False, [], None, "U not proven")
+    chk = check_time_property(sys_.time_property, sys_.grid, sys_.step_s, cells)
+    assert not chk.holds and "U not proven" in chk.reason and "step 4" in chk.reason
+
+
+@needs_onnx
+def test_counterexample_replays_with_onnxruntime_outside_the_property():
+    sys_ = single_pendulum()
+    prop = sys_.time_property
+    res = falsify(sys_.plant, _ort(ONNX), prop, None,
+                  FalsifyOptions(grid_per_state=3, n_random=20, n_local=2, local_rounds=3))
+    cex = res.counterexample
+    assert cex is not None and cex.margin < 0
+    box = np.asarray(prop.initial_box)
+    assert np.all(box[:, 0] <= cex.start) and np.all(np.asarray(cex.start) <= box[:, 1])
+    # independent replay: onnxruntime, RK4 at 0.1 ms
+    h = 1e-4
+    xs = simulate_loop(sys_.plant, _ort(ONNX), np.asarray(cex.start)[None], prop.t_end_s, h)
+    t = np.arange(xs.shape[0]) * h
+    win = (t >= prop.t_start_s) & (t <= prop.t_end_s)
+    th = xs[win, 0, 0]
+    assert th.max() > prop.high or th.min() < prop.low
+    assert th.max() == pytest.approx(cex.value, abs=1e-5)
+
+
+@needs_onnx
+def test_sampled_controller_finds_no_counterexample_and_holds_are_consistent():
+    """At 0.05 s sample-and-hold the same search stays inside (the competition's setting)."""
+    sys_ = single_pendulum()
+    res = falsify(sys_.plant, _ort(ONNX), sys_.time_property, 0.05,
+                  FalsifyOptions(grid_per_state=3, n_random=20, n_local=2, local_rounds=3))
+    assert res.counterexample is None and res.best_margin > 0
+
+
+def test_grid_not_covering_the_initial_set_is_an_input_error():
+    with pytest.raises(InputError) as ei:
+        single_pendulum(theta_range=(0.3, 1.1))
+    assert "does not cover the initial set" in ei.value.one_line()
+    assert "\n" not in ei.value.one_line()
+    assert "single_pendulum" in SYSTEMS
+
+
+def _one_line(capsys, needle: str) -> None:
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and err.startswith("reach: error:") and needle in err, err
+
+
+def test_bad_system_name_is_one_line(tmp_path, capsys):
+    assert main(["run", "--system", "pendulum", "--out", str(tmp_path / "r"),
+                 "--no-progress"]) == 2
+    _one_line(capsys, "unknown system 'pendulum'")
+
+
+@needs_onnx
+def test_network_outside_the_contract_is_one_line(tmp_path, capsys):
+    taxi = SHARED / "taxinet" / "AllInOne.onnx"
+    if not taxi.exists():
+        pytest.skip("AllInOne.onnx not present")
+    assert main(["run", "--system", "single_pendulum", "--network", str(taxi), "--out",
+                 str(tmp_path / "r"), "--no-progress"]) == 2
+    _one_line(capsys, "needs 2 inputs and 1 output")
+    assert main(["run", "--system", "taxinet", "--network", str(ONNX), "--out",
+                 str(tmp_path / "r2"), "--no-progress"]) == 2
+    _one_line(capsys, "needs 4 inputs and 1 output")
