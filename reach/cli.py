@@ -145,6 +145,8 @@ def _parser() -> argparse.ArgumentParser:
     add_verify_parser(sub)
     from reach.refine_list import add_parser as add_refine_parser   # what to refine next
     add_refine_parser(sub)
+    from reach.report.property_cli import add_parser as add_property_parser  # time property
+    add_property_parser(sub)
     add_subcommands(sub)          # table, plot, report, bounds-check (issue 5)
     return ap
 
@@ -277,6 +279,11 @@ def _cmd_refine_list(args: argparse.Namespace) -> int:
     return cmd_refine_list(args)
 
 
+def _cmd_property(args: argparse.Namespace) -> int:
+    from reach.report.property_cli import cmd_property
+    return cmd_property(args)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the `reach` console script."""
     args = _parser().parse_args(argv)
@@ -284,6 +291,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return {"run": _cmd_run, "show": _cmd_show, "summary": _cmd_summary,
                 "verify": _cmd_verify, "refine-list": _cmd_refine_list,
+                "property": _cmd_property,
                 **_BASELINE}[args.command](args)
     except InputError as exc:
         print(f"reach: error: {exc.one_line()}", file=sys.stderr)

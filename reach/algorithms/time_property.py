@@ -73,14 +73,17 @@ class PropertyCheck:
     holds: bool
     reason: str
     margin: float | None                     # min over the window of the property's margin
+                                             # (None when a reached cell blocked the proof)
     worst_time_s: tuple[float, float] | None  # the sub-interval where it is smallest
     cells_per_step: list[int] = field(default_factory=list)
     envelope: list[tuple[float, float, float, float]] = field(default_factory=list)
     blocked: list[dict] = field(default_factory=list)   # cells that stopped the proof
+    usable_margin: float | None = None       # the margin over the usable cells' sets only
 
     def to_dict(self) -> dict:
         """Plain JSON."""
         return {"holds": self.holds, "reason": self.reason, "margin": self.margin,
+                "margin_of_usable_cells": self.usable_margin,
                 "worst_time_s": None if self.worst_time_s is None else list(self.worst_time_s),
                 "cells_per_step": self.cells_per_step,
                 "envelope": [list(e) for e in self.envelope], "blocked": self.blocked[:20],
@@ -136,10 +139,11 @@ def check_time_property(prop: TimeWindowProperty, grid: Grid, step_s: float,
                     worst, out.worst_time_s = m, (float(a), float(b))
         current = sorted({s for c in current if c in cells for s in cells[c].successors})
     out.margin = None if math.isinf(worst) else float(worst)
+    out.usable_margin = out.margin
     sound = f" ({what_is_sound})" if what_is_sound else ""
     if out.blocked:
         b = out.blocked[0]
-        out.holds = False
+        out.holds, out.margin = False, None     # the envelope misses the blocked cells' sets
         out.reason = (f"{len(out.blocked)} reached cell(s) without sound sets{sound}; first "
                       f"{b['cell']} at step {b['step']}: {b['why']}")
     elif out.margin is None:

@@ -153,6 +153,8 @@ def property_summary(run_dir: str) -> dict | None:
     answer = "violated" if cex else ("proven" if check.holds else "unknown")
     reason = (f"counterexample from {cex['start']}" if cex else check.reason)
     return {"name": prop.name, "description": prop.description, **prop.to_dict(),
+            "state": system.states[prop.state_index].name,
+            "state_unit": system.states[prop.state_index].unit,
             "controller": fals["controller"], "answer": answer, "reason": reason,
             "counterexample": cex, "graph_step_s": step,
             "falsification": {k: v for k, v in fals.items() if k != "counterexample"},

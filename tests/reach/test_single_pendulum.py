@@ -208,3 +208,60 @@ def test_network_outside_the_contract_is_one_line(tmp_path, capsys):
     assert main(["run", "--system", "taxinet", "--network", str(ONNX), "--out",
                  str(tmp_path / "r2"), "--no-progress"]) == 2
     _one_line(capsys, "needs 4 inputs and 1 output")
+
+
+@needs_onnx
+@pytest.mark.slow
+def test_run_reachable_summary_property_end_to_end(tmp_path, capsys):
+    """`reach run --system single_pendulum --cells reachable` (∞ Hz and 20 Hz, coarse grid),
+    then `reach summary --json` carries the property; `reach property` prints both."""
+    inf, hz = str(tmp_path / "inf"), str(tmp_path / "hz20")
+    common = ["--system", "single_pendulum", "--network", str(ONNX), "--grid", "22x18",
+              "--cells", "reachable", "--no-progress"]
+    assert main(["run", *common, "--out", inf, "--n-sims", "24", "--n-regression", "400"]) == 0
+    out = capsys.readouterr().out
+    assert "VIOLATED" in out and "reached by the property's graph" in out
+    assert main(["summary", inf, "--json"]) == 0
+    p = json.loads(capsys.readouterr().out)["property"]
+    assert p["answer"] == "violated" and p["controller"] == "continuous"
+    start = p["counterexample"]["start"]
+    # the stored counterexample replays outside the property with onnxruntime
+    sys_ = single_pendulum()
+    xs = simulate_loop(sys_.plant, _ort(ONNX), np.asarray(start)[None], 1.0, 1e-3)
+    assert xs[500:, 0, 0].max() > 1.0
+    # no verified U yet: the sound graph cannot prove anything
+    assert not p["proof"]["holds"] and "U not proven" in p["proof"]["reason"]
+    assert p["sampled_graph"]["cells_per_step"][0] > 0
+    assert main(["run", *common, "--out", hz, "--hz", "20", "--cb-max-boxes", "20"]) == 0
+    assert "no counterexample" in capsys.readouterr().out
+    assert main(["summary", hz, "--json"]) == 0
+    q = json.loads(capsys.readouterr().out)["property"]
+    assert q["answer"] in ("proven", "unknown") and q["counterexample"] is None
+    assert q["graph_step_s"] == pytest.approx(0.05) and len(q["proof"]["cells_per_step"]) == 20
+    assert main(["property", inf, hz, "--plot", str(tmp_path / "p.png")]) == 0
+    out = capsys.readouterr().out
+    assert "violated" in out and "held every 0.05 s" in out and (tmp_path / "p.png").exists()
+    # the sound 20 Hz sets contain simulations of the sampled network loop, at every instant
+    env = np.asarray(q["proof"]["envelope"])                    # (t0, t1, lo, hi) rows
+    rng = np.random.default_rng(3)
+    box = np.asarray(sys_.time_property.initial_box)
+    starts = np.concatenate([[[1.175, 0.2], [1.0, 0.0]], rng.uniform(box[:, 0], box[:, 1],
+                                                                     (40, 2))])
+    h = 0.05 / 50
+    xs = simulate_loop(sys_.plant, _ort(ONNX), starts, 1.0, h, period_s=0.05)
+    t = np.arange(xs.shape[0]) * h
+    for t0, t1, lo, hi in env:
+        sel = (t >= t0 + 1e-9) & (t <= t1 - 1e-9)
+        assert np.all(xs[sel, :, 0] >= lo) and np.all(xs[sel, :, 0] <= hi)
+    # and a weaker window is proven from the same stored sets (the `proven` path)
+    from reach.algorithms.time_property import cell_sets_from_model
+    from reach.store import RunStore
+    from reach.systems.time_property import TimeWindowProperty
+    weak = TimeWindowProperty("weak", sys_.time_property.initial_box, 0, 0.0, 1.5, 0.2, 0.4)
+    with RunStore.open(hz) as st:
+        digest = st.meta()["options_hash"]
+        cells = {int(m["id"].split("_")[1]): cell_sets_from_model(m, s, "fixed-sound")
+                 for m, s in zip(st.cells(digest), st.all_stats(digest))}
+    coarse = single_pendulum((22, 18))
+    chk = check_time_property(weak, coarse.grid, 0.05, cells)
+    assert chk.holds and chk.margin > 0, chk.reason
