@@ -8,9 +8,10 @@ the fixed-frequency one, both resumable), read their successors from the store, 
 outside every S_k are never computed; the property check then finds every cell it needs
 (a cell without successors, e.g. unresolved, ends its branch there and blocks the proof).
 
-The successors followed are the stored (∞ Hz: sampled-U) ones. After ``reach verify`` a grown U
-may add verified successors outside these; the property check then names them ("not computed")
-and a ``reach run --cells LIST`` of those cells completes the graph.
+The successors followed are the stored ones and, once ``reach verify`` has run, the verified
+ones too (a grown U can reach further). So after a verify pass the same ``reach run --cells
+reachable`` computes the cells the verified graph added, and ``reach verify`` again checks just
+those; repeat until the run computes nothing (the property check names any cell still missing).
 
 Front end (touches the store, STYLE §1).
 """
@@ -32,11 +33,13 @@ REACHABLE = "reachable"
 
 
 def _successors(run_dir: str, cells: list[int]) -> dict[int, list[int]]:
-    """Stored successors of ``cells`` (current options hash)."""
+    """Stored successors of ``cells`` (current options hash), the verified ones included."""
     with RunStore.open(run_dir) as store:
         digest = store.meta().get("options_hash")
         want = set(cells)
-        return {int(m["id"].split("_")[1]): [int(s.split("_")[1]) for s in m["successors"]]
+        return {int(m["id"].split("_")[1]): sorted({int(s.split("_")[1]) for s in
+                                                    m["successors"] +
+                                                    (m.get("verified_successors") or [])})
                 for m in store.cells(digest) if int(m["id"].split("_")[1]) in want}
 
 

@@ -180,7 +180,8 @@ def verified_summary(run_dir: str, graph_options: GraphOptions | None = None) ->
                   if m.get("verified_status") is not None]
     if not models or "system" not in meta:
         return None
-    grid = build_system(meta["system"], tuple(meta["grid"])).grid
+    system = build_system(meta["system"], tuple(meta["grid"]))
+    grid = system.grid
     graph = verified_graph(grid.n_cells, models)
     p1 = safe_region(graph)
     p2 = forward_reach(graph, initial_cells(grid, graph_options), graph_options)
@@ -190,7 +191,8 @@ def verified_summary(run_dir: str, graph_options: GraphOptions | None = None) ->
     return {"cells_with_verified_fields": len(models), "status_counts": by,
             "sampled_U_broken": broken, "U_grew": grew,
             "p1": {"safe_cells": p1.safe, "safe_percent": p1.percent,
-                   "paper_safe_percent": 83.0, "complete": len(models) == grid.n_cells},
+                   "paper_safe_percent": system.paper_p1_verified_percent,
+                   "complete": len(models) == grid.n_cells},
             "p2": {"converged": p2.converged, "converged_step": p2.converged_step,
                    "reaches_unsafe": p2.reaches_unsafe,
                    "first_unsafe_step": p2.first_unsafe_step,
@@ -205,8 +207,9 @@ def format_verified(v: dict) -> list[str]:
             f"({c['verified']} verified, {c['verified_unresolved']} verified but leave gamma, "
             f"{c['undecided']} undecided, {c['not_checked']} already unsafe; "
             f"{v['sampled_U_broken']} sampled U broken by a counterexample, {v['U_grew']} U grew)",
-            f"P1 (verified U): {p1['safe_cells']} safe cells = {p1['safe_percent']:.2f} % "
-            f"(paper: {p1['paper_safe_percent']:.0f} %){note}",
+            f"P1 (verified U): {p1['safe_cells']} safe cells = {p1['safe_percent']:.2f} %"
+            + ("" if p1["paper_safe_percent"] is None else
+               f" (paper: {p1['paper_safe_percent']:.0f} %)") + note,
             "P2 (verified U): " + (f"converged at step {p2['converged_step']}" if p2["converged"]
                                    else "not converged") +
             (f"; reaches an unsafe cell at step {p2['first_unsafe_step']}"

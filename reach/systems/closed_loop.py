@@ -124,7 +124,8 @@ class ClosedLoopSystem:
     one: ``step_s`` = one graph step [s] (TaxiNet: the paper's 1 s); ``initial_box`` = the P2
     start box (TaxiNet: p ∈ [-9, 9], θ ∈ [-10, 10]); ``time_property`` = a time-window property
     checked on the graph (None: only P1/P2); ``default_cells`` = the grid when none is given;
-    ``paper_p1_percent`` = a published P1 share to print beside ours (None: none).
+    ``paper_p1_percent`` / ``paper_p1_verified_percent`` = published P1 shares (sampled and
+    verified U) to print beside ours (None: none).
     A grid that does not contain the initial box is an InputError.
     """
 
@@ -137,6 +138,7 @@ class ClosedLoopSystem:
     time_property: TimeWindowProperty | None = None
     default_cells: tuple[int, ...] | None = None
     paper_p1_percent: float | None = None
+    paper_p1_verified_percent: float | None = None
 
     def __post_init__(self) -> None:
         boxes = [b for b in (self.initial_box, self.time_property and

@@ -180,4 +180,5 @@ def taxinet(cells: tuple[int, int] = (128, 128), v: float = 5.0, wheelbase: floa
         initial_box=((-9.0, 9.0), (-10.0, 10.0)),
         default_cells=(128, 128),
         paper_p1_percent=84.0,
+        paper_p1_verified_percent=83.0,
     )
