@@ -172,7 +172,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
                               chunk_cells=args.chunk_cells)
     from reach.report import property as prop_report     # falsify before any proof
     pipeline.load_controller(network, system)
-    falsified = prop_report.falsify_for_run(system, network, None)
+    falsified = prop_report.falsify_for_run(system, network, None, run_dir=args.out)
     if falsified is not None:
         print(prop_report.format_falsification(system, falsified))
     if reachable:

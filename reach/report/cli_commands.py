@@ -118,7 +118,8 @@ def run_fixed_if_requested(args: argparse.Namespace, reach_options) -> int | Non
                               system=args.system, grid_shape=grid_shape)
     from reach.report import property as prop_report     # falsify before any proof
     pipeline.load_controller(req.network_path, system)
-    falsified = prop_report.falsify_for_run(system, req.network_path, ff.period_s)
+    falsified = prop_report.falsify_for_run(system, req.network_path, ff.period_s,
+                                                run_dir=args.out)
     if falsified is not None:
         print(prop_report.format_falsification(system, falsified))
     def once(todo: list[int] | None):

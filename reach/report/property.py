@@ -68,9 +68,11 @@ def _sim_step(period_s: float | None, t_end: float, base: float) -> float:
 
 
 def falsify_for_run(system: ClosedLoopSystem, network_path: str, period_s: float | None,
-                    options: FalsifyOptions | None = None) -> dict | None:
+                    options: FalsifyOptions | None = None,
+                    run_dir: str | None = None) -> dict | None:
     """Simulate the loop with the ONNX network to find a counterexample; JSON, None if no
-    property. ``period_s`` None = the continuous controller."""
+    property. ``period_s`` None = the continuous controller. With ``run_dir``, the result that
+    folder already stores for the same network, period and options is returned as it is."""
     prop = system.time_property
     if prop is None:
         return None
@@ -78,8 +80,35 @@ def falsify_for_run(system: ClosedLoopSystem, network_path: str, period_s: float
     h = _sim_step(period_s, prop.t_end_s, options.sim_step_s)
     if h != options.sim_step_s:
         options = FalsifyOptions(**{**options_to_dict(options), "sim_step_s": h})
+    sha = _sha256(network_path)
+    if run_dir is not None:                         # the same search stored by an earlier call
+        old = _stored(run_dir)
+        if old and old.get("period_s") == period_s and old.get("network_sha256") == sha and \
+                old.get("options") == options_to_dict(options):
+            return old
     res = falsify(system.plant, onnx_controller(network_path), prop, period_s, options)
-    return {**res.to_dict(), "period_s": period_s, "options": options_to_dict(options)}
+    return {**res.to_dict(), "period_s": period_s, "options": options_to_dict(options),
+            "network_sha256": sha}
+
+
+def _sha256(path: str) -> str:
+    """sha256 of a file (the falsification is reused only for the same network)."""
+    import hashlib
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def _stored(run_dir: str) -> dict | None:
+    """The falsification stored in a run folder, if any."""
+    import os
+    from reach.store import STORE_FILE
+    if not os.path.exists(os.path.join(run_dir, STORE_FILE)):
+        return None
+    with RunStore.open(run_dir) as store:
+        return store.meta().get(META_KEY)
 
 
 def record(run_dir: str, falsification: dict | None) -> None:
@@ -130,7 +159,8 @@ def property_summary(run_dir: str) -> dict | None:
     if mode == "inf-verified":
         step = system.step_s
     fals = meta.get(META_KEY)
-    if fals is None or fals.get("period_s") != period:
+    if fals is None or fals.get("period_s") != period or \
+            fals.get("network_sha256", meta.get("network_sha256")) != meta.get("network_sha256"):
         fals = falsify_for_run(system, meta["network"], period)
     by_cell = {int(m["id"].split("_")[1]): (m, s) for m, s in rows}
     grid = system.grid
