@@ -31,7 +31,7 @@ from reach.systems.grid import Grid
 from reach.systems.time_property import TimeWindowProperty
 
 __all__ = ["CellSets", "PropertyCheck", "compact_time_boxes", "check_time_property",
-           "time_boxes_of", "cell_sets_from_model"]
+           "time_boxes_of", "cell_sets_from_model", "envelope_excess"]
 
 
 def compact_time_boxes(interval_boxes: np.ndarray, step_r: float, horizon_s: float,
@@ -152,12 +152,24 @@ def check_time_property(prop: TimeWindowProperty, grid: Grid, step_s: float,
         a, b2 = out.worst_time_s or (math.nan, math.nan)
         out.holds = False
         out.reason = (f"the sets leave [{prop.low:g}, {prop.high:g}] by {-out.margin:.4g} "
-                      f"on t ∈ [{a:.4g}, {b2:.4g}] s (over-approximation of the cell graph: a "
-                      "finer grid or a shorter step may prove it)")
+                      f"on t ∈ [{a:.4g}, {b2:.4g}] s")
     else:
         out.reason = (f"every sound set in the window stays inside, margin {out.margin:.4g}"
                       f"{sound}")
     return out
+
+
+def envelope_excess(envelope: list[tuple[float, float, float, float]],
+                    trajectory: list[list[float]], state_index: int) -> float:
+    """How far the points (t, x...) of a trajectory lie outside the envelope rows (t0, t1, lo,
+    hi) covering their instant (0 when all are inside; instants no row covers are skipped)."""
+    worst = 0.0
+    for t, *x in trajectory:
+        v = x[state_index]
+        for t0, t1, lo, hi in envelope:
+            if t0 <= t <= t1:
+                worst = max(worst, lo - v, v - hi)
+    return worst
 
 
 def cell_sets_from_model(model: dict, stats: dict, mode: str) -> CellSets:

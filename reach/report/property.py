@@ -25,7 +25,8 @@ import math
 import numpy as np
 
 from reach.algorithms.falsify_property import FalsifyOptions, falsify
-from reach.algorithms.time_property import cell_sets_from_model, check_time_property
+from reach.algorithms.time_property import (cell_sets_from_model, check_time_property,
+                                            envelope_excess)
 from reach.errors import InputError, SoundnessViolation
 from reach.options import options_to_dict
 from reach.store import RunStore
@@ -180,13 +181,26 @@ def property_summary(run_dir: str) -> dict | None:
     if cex and check.holds:
         raise SoundnessViolation(f"{run_dir}: the property is proven from the sound sets, yet "
                                  f"the start {cex['start']} violates it in simulation")
+    inside = None
+    if cex and not check.blocked and mode != "fixed-sampled":
+        # the complete sound sets must contain the counterexample's run (1e-6: far above the
+        # RK4 error, far below any set width); outside is a soundness bug, never a result
+        excess = envelope_excess(check.envelope, cex["trajectory"], prop.state_index)
+        if excess > 1e-6:
+            raise SoundnessViolation(f"{run_dir}: the counterexample's trajectory leaves the "
+                                     f"sound sets by {excess:.3g}")
+        inside = True
     answer = "violated" if cex else ("proven" if check.holds else "unknown")
     reason = (f"counterexample from {cex['start']}" if cex else check.reason)
+    if answer == "unknown":
+        reason += (f"; no counterexample in {fals['simulations']} simulations (smallest "
+                   f"margin {fals['best_margin']:.4g} from {fals['best_start']})")
     return {"name": prop.name, "description": prop.description, **prop.to_dict(),
             "state": system.states[prop.state_index].name,
             "state_unit": system.states[prop.state_index].unit,
             "controller": fals["controller"], "answer": answer, "reason": reason,
-            "counterexample": cex, "graph_step_s": step,
+            "counterexample": cex, "counterexample_inside_sound_sets": inside,
+            "graph_step_s": step, "grid": list(meta["grid"]),
             "falsification": {k: v for k, v in fals.items() if k != "counterexample"},
             "proof": check.to_dict(), "sampled_graph": sampled}
 
@@ -199,7 +213,9 @@ def format_property(p: dict) -> list[str]:
     if cex:
         lines.append(f"    counterexample: start {cex['start']}, value {cex['value']:.6g} at "
                      f"t = {cex['time_s']:g} s (replayed at step/4: {cex['replay_value']:.6g})")
-    lines.append(f"    sound graph (step {p['graph_step_s']:g} s): {p['proof']['reason']}")
+    lines.append(f"    sound graph (step {p['graph_step_s']:g} s): {p['proof']['reason']}"
+                 + ("; they contain the counterexample's run"
+                    if p.get("counterexample_inside_sound_sets") else ""))
     if p.get("sampled_graph"):
         lines.append(f"    sampled-U graph (not sound): {p['sampled_graph']['reason']}")
     return lines

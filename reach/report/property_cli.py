@@ -62,7 +62,7 @@ def _line(r: dict) -> str:
     return (f"{r['run']:<28} {r['controller']:<20} {r['graph_step_s']:>6g} s  "
             f"{r['answer']:<9} {'-' if m is None else f'{m:+.4f}':>9}  "
             + (f"start {cex['start']} -> {cex['value']:.5g} at {cex['time_s']:g} s"
-               if cex else r["proof"]["reason"]))
+               if cex else r["reason"]))
 
 
 def property_figure(rows: list[dict], path: str) -> str:
@@ -99,7 +99,8 @@ def property_figure(rows: list[dict], path: str) -> str:
         ax.axhline(lo, color="k", lw=0.6)
         ax.set_xlabel("t [s]")
         ax.set_ylabel(f"{r['state']} [{r['state_unit']}]")
-        ax.set_title(f"{r['controller']}: {r['answer']}", fontsize=10)
+        ax.set_title(f"{r['controller']}, grid {'x'.join(map(str, r['grid']))}: "
+                     f"{r['answer']}", fontsize=10)
         ax.legend(fontsize=7, loc="lower left")
     os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
     tmp = path + ".tmp.png"
