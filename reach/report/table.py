@@ -101,8 +101,9 @@ def load_run(path: str, verified: bool = False) -> LoadedRun:
         stats = list(store.all_stats(digest))
     system = build_system(meta.get("system", "taxinet"), tuple(meta.get("grid", (128, 128))))
     hz = float(meta["hz"]) if meta.get("hz") not in (None, "inf") else math.inf
-    gopt = (graph_options_for(FixedFrequencyOptions(hz=hz)) if math.isfinite(hz)
-            else GraphOptions())
+    base = GraphOptions(**({} if system.initial_box is None else
+                           {"p2_initial_box": system.initial_box}))
+    gopt = graph_options_for(FixedFrequencyOptions(hz=hz), base) if math.isfinite(hz) else base
     if verified:
         from reach.verify_pass import verified_graph
 
@@ -134,6 +135,8 @@ def run_row(run: LoadedRun) -> RunRow:
                        run.graph_options)
     key = paper_key(run.hz, run.verified)
     paper = {k: v for k, _, v in PAPER_P1}.get(key) if key else None
+    if run.system.paper_p1_percent is None:     # the paper's numbers are TaxiNet's only
+        paper = None
     label = {k: lab for k, lab, _ in PAPER_P1}.get(key, f"{run.hz:g} Hz") if key else \
         f"{run.hz:g} Hz"
     mode = run.meta.get("control_bounds_mode")
