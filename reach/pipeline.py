@@ -200,15 +200,14 @@ def summarize(run_dir: str, graph_options: GraphOptions | None = None) -> dict:
             raise InputError("the run has no metadata yet", file=store.path,
                              fix="run `reach run --out RUN` first")
         system = build_system(meta["system"], tuple(meta["grid"]))
-    if graph_options is None:                  # P2 from the system's own start box
-        graph_options = GraphOptions(**({} if system.initial_box is None else
-                                        {"p2_initial_box": system.initial_box}))
-    with RunStore.open(run_dir) as store:
         digest = meta["options_hash"]
         models = list(store.cells(digest))
         stats = list(store.all_stats(digest))
         stale = store.n_cells() - len(models)
     grid = system.grid
+    if graph_options is None:                  # P2 from the system's own start box
+        graph_options = GraphOptions(**({} if system.initial_box is None else
+                                        {"p2_initial_box": system.initial_box}))
     from reach.verify_pass import verified_summary   # P1/P2 on the verified-U graph, if any
     verified = verified_summary(run_dir, graph_options)
     graph = CellGraph.from_models(grid, models)
