@@ -265,3 +265,9 @@ def test_run_reachable_summary_property_end_to_end(tmp_path, capsys):
     coarse = single_pendulum((22, 18))
     chk = check_time_property(weak, coarse.grid, 0.05, cells)
     assert chk.holds and chk.margin > 0, chk.reason
+
+
+def test_reachable_cells_need_a_time_property(tmp_path, tiny_onnx, capsys):
+    assert main(["run", "--network", str(tiny_onnx), "--out", str(tmp_path / "r"), "--grid",
+                 "8x8", "--cells", "reachable", "--no-progress"]) == 2
+    _one_line(capsys, "needs a system with a time-window property")
