@@ -188,8 +188,10 @@ def cell_sets_from_model(model: dict, stats: dict, mode: str) -> CellSets:
         if vs != "verified":
             return CellSets(False, [], None, f"U not proven ({vs or 'no verified fields'})")
         succ = [int(s.split("_")[1]) for s in model.get("verified_successors") or []]
-        if model.get("verified_grew"):
+        if model.get("verified_grew"):          # the verified step's own sets, this pass's
             boxes = model.get("verified_time_boxes")
+            if boxes is not None and boxes.get("verified_hash") != model.get("verified_hash"):
+                boxes = None
         if model.get("verified_leaves_grid"):
             return CellSets(False, succ, boxes, "its verified sets leave the grid")
     elif model.get("status") != "ok":

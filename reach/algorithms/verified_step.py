@@ -127,7 +127,10 @@ class VerifiedCell:
                 "verified_seconds": self.seconds, "verified_cpu_seconds": self.cpu_seconds,
                 "verified_hash": digest,
                 **({} if self.gamma is None else {"verified_gamma": self.gamma}),
-                **({} if self.time_boxes is None else {"verified_time_boxes": self.time_boxes})}
+                # tagged with this pass's hash: a later pass that leaves them out cannot make
+                # a reader take them for its own step
+                **({} if self.time_boxes is None else
+                   {"verified_time_boxes": {**self.time_boxes, "verified_hash": digest}})}
 
 
 def query_pad(box: np.ndarray, w: np.ndarray, intercept: float, u: tuple[float, float]) -> float:

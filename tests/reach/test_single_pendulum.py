@@ -271,3 +271,20 @@ def test_reachable_cells_need_a_time_property(tmp_path, tiny_onnx, capsys):
     assert main(["run", "--network", str(tiny_onnx), "--out", str(tmp_path / "r"), "--grid",
                  "8x8", "--cells", "reachable", "--no-progress"]) == 2
     _one_line(capsys, "needs a system with a time-window property")
+
+
+def test_verified_sets_of_another_pass_are_not_used():
+    from reach.algorithms.time_property import cell_sets_from_model
+    boxes = {"r": 0.01, "T": 0.1, "groups": [[0, 10, [[0.6, 0.9], [-0.5, 0.2]]]]}
+    model = {"status": "ok", "leaves_grid": False, "successors": ["cell_1"],
+             "verified_status": "verified", "verified_successors": ["cell_2"],
+             "verified_leaves_grid": False, "verified_grew": True, "verified_hash": "h1",
+             "verified_time_boxes": {**boxes, "verified_hash": "h1"}}
+    got = cell_sets_from_model(model, {"time_boxes": boxes}, "inf-verified")
+    assert got.usable and got.successors == [2]
+    model["verified_hash"] = "h2"                     # a later pass that stored no sets
+    assert not cell_sets_from_model(model, {"time_boxes": boxes}, "inf-verified").usable
+    model.update(verified_grew=False)                 # the stored step stands: its sets
+    assert cell_sets_from_model(model, {"time_boxes": boxes}, "inf-verified").usable
+    model.update(verified_status="undecided")
+    assert not cell_sets_from_model(model, {"time_boxes": boxes}, "inf-verified").usable
