@@ -142,6 +142,15 @@ class RunStore:
         """Stored cells' bookkeeping in id order (only those of ``options_hash`` when given)."""
         return self._column("stats", options_hash)
 
+    def cells_with_stats(self, options_hash: str | None = None) -> Iterator[tuple[dict, dict]]:
+        """(model, stats) pairs in id order, from one query (a writer cannot pair them wrong)."""
+        sql = "SELECT k, model, stats FROM cells"
+        args: tuple = ()
+        if options_hash is not None:
+            sql, args = sql + " WHERE options_hash=?", (options_hash,)
+        for k, model, stats in self._rows(sql + " ORDER BY k", args):
+            yield self._decode(model, f"cell_{k}"), self._decode(stats, f"cell_{k}")
+
     def done_cells(self, options_hash: str) -> set[int]:
         """Cells stored with this options hash (skipped on resume)."""
         return {r[0] for r in self._rows("SELECT k FROM cells WHERE options_hash=?",

@@ -153,7 +153,7 @@ def property_summary(run_dir: str) -> dict | None:
         if system.time_property is None:
             return None
         digest = meta.get("options_hash")
-        rows = list(zip(store.cells(digest), store.all_stats(digest)))   # both in id order
+        rows = list(store.cells_with_stats(digest))
     prop = system.time_property
     mode, step, sound_what = _mode(meta)
     period = step if mode.startswith("fixed") else None

@@ -261,7 +261,7 @@ def test_run_reachable_summary_property_end_to_end(tmp_path, capsys):
     with RunStore.open(hz) as st:
         digest = st.meta()["options_hash"]
         cells = {int(m["id"].split("_")[1]): cell_sets_from_model(m, s, "fixed-sound")
-                 for m, s in zip(st.cells(digest), st.all_stats(digest))}
+                 for m, s in st.cells_with_stats(digest)}
     coarse = single_pendulum((22, 18))
     chk = check_time_property(weak, coarse.grid, 0.05, cells)
     assert chk.holds and chk.margin > 0, chk.reason
@@ -288,3 +288,13 @@ def test_verified_sets_of_another_pass_are_not_used():
     assert cell_sets_from_model(model, {"time_boxes": boxes}, "inf-verified").usable
     model.update(verified_status="undecided")
     assert not cell_sets_from_model(model, {"time_boxes": boxes}, "inf-verified").usable
+
+
+def test_store_pairs_models_with_their_stats(tmp_path):
+    from reach.store import RunStore
+    with RunStore.open(str(tmp_path / "r"), create=True) as st:
+        for k in (3, 1, 2):
+            st.put_cell(k, {"id": f"cell_{k}"}, "h", {"k": k})
+        st.put_cell(9, {"id": "cell_9"}, "other", {"k": 9})
+        pairs = list(st.cells_with_stats("h"))
+    assert [(m["id"], s["k"]) for m, s in pairs] == [("cell_1", 1), ("cell_2", 2), ("cell_3", 3)]
