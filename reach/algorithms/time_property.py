@@ -25,6 +25,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from fractions import Fraction
+from typing import Callable
 import numpy as np
 
 from reach.systems.grid import Grid
@@ -90,30 +91,51 @@ class PropertyCheck:
                 "blocked_total": len(self.blocked)}
 
 
-def _step_envelope(prop: TimeWindowProperty, cells: dict[int, CellSets], current: list[int],
-                   base: Fraction) -> dict[tuple[Fraction, Fraction], list[float]]:
-    """Sub-interval (absolute, exact) -> [lo, hi] of the property's state over the usable cells."""
-    env: dict[tuple[Fraction, Fraction], list[float]] = {}
-    i = prop.state_index
+def _step_envelope(cells: dict[int, CellSets], current: list[int], base: Fraction
+                   ) -> dict[tuple[Fraction, Fraction], np.ndarray]:
+    """Sub-interval (absolute, exact) -> box hull (d, 2) of the usable cells' sets on it."""
+    env: dict[tuple[Fraction, Fraction], np.ndarray] = {}
     for c in current:
         cs = cells.get(c)
         if cs is None or not cs.usable or cs.time_boxes is None:
             continue
         for t0, t1, box in time_boxes_of(cs.time_boxes):
             key = (base + t0, base + t1)
-            lo, hi = float(box[i, 0]), float(box[i, 1])
             if key in env:
-                env[key] = [min(env[key][0], lo), max(env[key][1], hi)]
+                env[key] = np.stack([np.minimum(env[key][:, 0], box[:, 0]),
+                                     np.maximum(env[key][:, 1], box[:, 1])], axis=1)
             else:
-                env[key] = [lo, hi]
+                env[key] = box.copy()
     return env
 
 
+def _window_start_range(grid: Grid, i: int, nxt: list[int], eps: Fraction, rate: float
+                        ) -> tuple[float, float] | None:
+    """Range of state i on [t_s, b] (b − t_s = eps) from the cells at b, or None.
+
+    x(b) lies in a cell of S_{k+1} (the successors cover the final sets), and |x_i(t) − x_i(b)|
+    ≤ (b − t)·sup|ẋ_i| ≤ eps·rate for t ∈ [t_s, b]; eps and the pad are rounded up.
+    """
+    if not nxt or not math.isfinite(rate):
+        return None
+    boxes = np.stack([grid.box(c)[i] for c in nxt])
+    pad = math.nextafter(math.nextafter(float(eps), math.inf) * rate, math.inf)
+    lo = math.nextafter(float(boxes[:, 0].min()) - pad, -math.inf)
+    hi = math.nextafter(float(boxes[:, 1].max()) + pad, math.inf)
+    return lo, hi
+
+
 def check_time_property(prop: TimeWindowProperty, grid: Grid, step_s: float,
-                        cells: dict[int, CellSets], what_is_sound: str = "") -> PropertyCheck:
+                        cells: dict[int, CellSets], what_is_sound: str = "",
+                        rate_bound: Callable[[np.ndarray], float | None] | None = None
+                        ) -> PropertyCheck:
     """Forward over the graph for the window's steps; the module docstring says why it is sound.
 
     ``what_is_sound`` names in the reason what makes a cell usable (e.g. "verified U").
+    ``rate_bound(box)``: a sound bound of |ẋ_i| over a state box (i the property's state), or
+    None; with it, a sub-interval [a, b] that ends a step and straddles the window's start
+    (a < t_s < b, e.g. by float rounding of k·Δ) is checked on [t_s, b] only, from the cells
+    at b widened by (b − t_s)·bound (``_window_start_range``), intersected with its own range.
     """
     start, _ = grid.cells_touching(np.asarray(prop.initial_box, dtype=float))
     delta = Fraction(step_s)
@@ -130,14 +152,24 @@ def check_time_property(prop: TimeWindowProperty, grid: Grid, step_s: float,
                 out.blocked.append({"step": k, "cell": f"cell_{c}", "why": "not computed"})
             elif not cs.usable:
                 out.blocked.append({"step": k, "cell": f"cell_{c}", "why": cs.reason})
-        env = _step_envelope(prop, cells, current, delta * k)
-        for (a, b), (lo, hi) in sorted(env.items()):
+        env = _step_envelope(cells, current, delta * k)
+        nxt = sorted({s for c in current if c in cells for s in cells[c].successors})
+        i = prop.state_index
+        for (a, b), box in sorted(env.items()):
+            lo, hi = float(box[i, 0]), float(box[i, 1])
+            if rate_bound is not None and a < t_start < b == delta * (k + 1):
+                rate = rate_bound(box)
+                got = None if rate is None else _window_start_range(grid, i, nxt, b - t_start,
+                                                                     float(rate))
+                if got is not None:
+                    lo, hi = max(lo, got[0]), min(hi, got[1])
+                    a = t_start                         # this row now holds [t_s, b] only
             out.envelope.append((float(a), float(b), lo, hi))
             if a <= t_end and b >= t_start:            # the closed ranges meet
                 m = prop.margin(lo, hi)
                 if m < worst:
                     worst, out.worst_time_s = m, (float(a), float(b))
-        current = sorted({s for c in current if c in cells for s in cells[c].successors})
+        current = nxt
     out.margin = None if math.isinf(worst) else float(worst)
     out.usable_margin = out.margin
     sound = f" ({what_is_sound})" if what_is_sound else ""

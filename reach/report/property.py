@@ -166,9 +166,11 @@ def property_summary(run_dir: str) -> dict | None:
     by_cell = {int(m["id"].split("_")[1]): (m, s) for m, s in rows}
     grid = system.grid
     proof_mode = "inf-verified" if mode == "inf-verified" else "fixed-sound"
+    rate = getattr(system.plant, "state_rate_bound", None)
+    rate_bound = None if rate is None else (lambda box: rate(prop.state_index, box))
     check = check_time_property(
         prop, grid, step, {k: cell_sets_from_model(m, s, proof_mode)
-                           for k, (m, s) in by_cell.items()}, sound_what)
+                           for k, (m, s) in by_cell.items()}, sound_what, rate_bound)
     if mode == "fixed-sampled":
         check.holds = False
         check.reason = "sampled control bounds are not sound (" + check.reason + ")"
@@ -176,7 +178,7 @@ def property_summary(run_dir: str) -> dict | None:
     if mode == "inf-verified":
         sampled = check_time_property(prop, grid, step, {
             k: cell_sets_from_model(m, s, "inf-sampled") for k, (m, s) in by_cell.items()},
-            "sampled U: not sound").to_dict()
+            "sampled U: not sound", rate_bound).to_dict()
     cex = fals.get("counterexample")
     if cex and check.holds:
         raise SoundnessViolation(f"{run_dir}: the property is proven from the sound sets, yet "

@@ -109,6 +109,13 @@ class SinglePendulumPlant:
         """1/(m·L²): ω' per unit torque."""
         return 1.0 / (self.mass * self.length * self.length)
 
+    def state_rate_bound(self, i: int, box: np.ndarray) -> float | None:
+        """Sound bound of |ẋ_i| over a state box (2, 2): for θ' = ω it is max |ω| (exact, no
+        arithmetic); None for ω' (it depends on the torque)."""
+        if i != 0:
+            return None
+        return float(max(abs(box[1][0]), abs(box[1][1])))
+
     def f(self, x: np.ndarray, phi: np.ndarray) -> np.ndarray:
         """[θ', ω'] for x = [θ, ω] (N, 2) and torque T (N,)."""
         x = np.asarray(x, dtype=float)

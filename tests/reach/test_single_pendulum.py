@@ -118,8 +118,9 @@ def _chain(theta_at_half: float):
     sys_ = single_pendulum()
     start, _ = sys_.grid.cells_touching(np.asarray(sys_.time_property.initial_box))
     a, b, c, d, e = range(5)                         # cells far from the start cells
-    plain = {"r": 0.01, "T": 0.1, "groups": [[j, j + 1, [[0.6, 0.9], [-0.5, 0.2]]]
-                                            for j in range(10)]}
+    r = float(np.nextafter(0.01, 1.0))               # 10·r ≥ 0.1 exactly, as the engine's
+    plain = {"r": r, "T": 0.1, "groups": [[j, j + 1, [[0.6, 0.9], [-0.5, 0.2]]]
+                                         for j in range(10)]}
     late = json.loads(json.dumps(plain))
     late["groups"][8][2] = [[0.6, 1.5], [-0.5, 0.2]]
     late["groups"][9][2] = [[0.6, theta_at_half], [-0.5, 0.2]]
@@ -143,6 +144,17 @@ def test_property_check_reads_every_sub_interval_meeting_the_window():
     chk = check_time_property(sys_.time_property, sys_.grid, sys_.step_s, cells)
     assert chk.holds and chk.margin == pytest.approx(0.05)
     assert chk.cells_per_step[1:] == [1] * 9
+    # with a rate bound the straddling box counts only on [0.5, 0.5 + 3e-17]: the cells at
+    # 5·Δ (cell e, θ ∈ [0.3, 0.31]) widened by 3e-17 · rate; a huge rate gives the box back
+    sys_, cells, d = _chain(1.02)
+    chk = check_time_property(sys_.time_property, sys_.grid, sys_.step_s, cells,
+                              rate_bound=lambda box: 1.0)
+    assert chk.holds and chk.margin == pytest.approx(0.1)
+    row = [e for e in chk.envelope if e[1] == pytest.approx(0.5)][0]
+    assert row[0] == 0.5 and row[2] == pytest.approx(0.6) and row[3] == pytest.approx(0.31)
+    chk = check_time_property(sys_.time_property, sys_.grid, sys_.step_s, cells,
+                              rate_bound=lambda box: 1e18)
+    assert not chk.holds and chk.margin == pytest.approx(-0.02)
     # a reached cell without sound sets blocks the proof
     cells[d] = CellSets(False, [], None, "U not proven")
     chk = check_time_property(sys_.time_property, sys_.grid, sys_.step_s, cells)
