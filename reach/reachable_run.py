@@ -23,6 +23,7 @@ from typing import Callable
 
 import numpy as np
 
+from reach.cells import cell_numbers, models_by_cell
 from reach.errors import InputError
 from reach.store import RunStore
 from reach.systems.closed_loop import ClosedLoopSystem
@@ -37,10 +38,9 @@ def _successors(run_dir: str, cells: list[int]) -> dict[int, list[int]]:
     with RunStore.open(run_dir) as store:
         digest = store.meta().get("options_hash")
         want = set(cells)
-        return {int(m["id"].split("_")[1]): sorted({int(s.split("_")[1]) for s in
-                                                    m["successors"] +
-                                                    (m.get("verified_successors") or [])})
-                for m in store.cells(digest) if int(m["id"].split("_")[1]) in want}
+        return {k: sorted(set(cell_numbers(m["successors"] +
+                                           (m.get("verified_successors") or []))))
+                for k, m in models_by_cell(store.cells(digest)).items() if k in want}
 
 
 def run_reachable(system: ClosedLoopSystem, run_dir: str, step_s: float,

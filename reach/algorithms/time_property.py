@@ -25,14 +25,16 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from fractions import Fraction
-from typing import Callable
+from typing import Any, Callable
+
 import numpy as np
 
+from reach.cells import cell_numbers
 from reach.systems.grid import Grid
 from reach.systems.time_property import TimeWindowProperty
 
-__all__ = ["CellSets", "PropertyCheck", "compact_time_boxes", "check_time_property",
-           "time_boxes_of", "cell_sets_from_model", "envelope_excess"]
+__all__ = ["CellSets", "PropertyCheck", "compact_time_boxes", "step_time_boxes",
+           "check_time_property", "time_boxes_of", "cell_sets_from_model", "envelope_excess"]
 
 
 def compact_time_boxes(interval_boxes: np.ndarray, step_r: float, horizon_s: float,
@@ -48,6 +50,17 @@ def compact_time_boxes(interval_boxes: np.ndarray, step_r: float, horizon_s: flo
         out.append([s, min(s + per, k), np.stack([part[:, :, 0].min(axis=0),
                                                   part[:, :, 1].max(axis=0)], axis=1).tolist()])
     return {"r": float(step_r), "T": float(horizon_s), "groups": out}
+
+
+def step_time_boxes(time_property: TimeWindowProperty | None, reach_result: Any,
+                    step_s: float) -> dict | None:
+    """The compact time boxes of a verified pass's new reach step (``ReachResult``), for a
+    system with a time property and a step that succeeded; else None (the pass then stores
+    none, and a cell whose U grew has no sets the property check may use)."""
+    rr = reach_result
+    if time_property is None or rr is None or not rr.ok:
+        return None
+    return compact_time_boxes(rr.interval_boxes, rr.step_s, step_s)
 
 
 def time_boxes_of(stored: dict) -> list[tuple[Fraction, Fraction, np.ndarray]]:
@@ -213,13 +226,13 @@ def cell_sets_from_model(model: dict, stats: dict, mode: str) -> CellSets:
     U grew, else the stored step's (the sampled U contains the proven one). ``inf-sampled``:
     the sampled-U graph (never sound; reported beside, never proven from).
     """
-    succ = [int(s.split("_")[1]) for s in model.get("successors") or []]
+    succ = cell_numbers(model.get("successors") or [])
     boxes = stats.get("time_boxes")
     if mode == "inf-verified":
         vs = model.get("verified_status")
         if vs != "verified":
             return CellSets(False, [], None, f"U not proven ({vs or 'no verified fields'})")
-        succ = [int(s.split("_")[1]) for s in model.get("verified_successors") or []]
+        succ = cell_numbers(model.get("verified_successors") or [])
         if model.get("verified_grew"):          # the verified step's own sets, this pass's
             boxes = model.get("verified_time_boxes")
             if boxes is not None and boxes.get("verified_hash") != model.get("verified_hash"):

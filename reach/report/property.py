@@ -27,8 +27,10 @@ import numpy as np
 from reach.algorithms.falsify_property import FalsifyOptions, falsify
 from reach.algorithms.time_property import (cell_sets_from_model, check_time_property,
                                             envelope_excess)
+from reach.cells import cell_number
 from reach.errors import InputError, SoundnessViolation
 from reach.options import options_to_dict
+from reach.run_inputs import build_system, file_sha256
 from reach.store import RunStore
 from reach.systems.closed_loop import ClosedLoopSystem
 
@@ -81,7 +83,7 @@ def falsify_for_run(system: ClosedLoopSystem, network_path: str, period_s: float
     h = _sim_step(period_s, prop.t_end_s, options.sim_step_s)
     if h != options.sim_step_s:
         options = FalsifyOptions(**{**options_to_dict(options), "sim_step_s": h})
-    sha = _sha256(network_path)
+    sha = file_sha256(network_path)   # the falsification is reused only for the same network
     if run_dir is not None:                         # the same search stored by an earlier call
         old = _stored(run_dir)
         if old and old.get("period_s") == period_s and old.get("network_sha256") == sha and \
@@ -90,16 +92,6 @@ def falsify_for_run(system: ClosedLoopSystem, network_path: str, period_s: float
     res = falsify(system.plant, onnx_controller(network_path), prop, period_s, options)
     return {**res.to_dict(), "period_s": period_s, "options": options_to_dict(options),
             "network_sha256": sha}
-
-
-def _sha256(path: str) -> str:
-    """sha256 of a file (the falsification is reused only for the same network)."""
-    import hashlib
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for block in iter(lambda: fh.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
 
 
 def _stored(run_dir: str) -> dict | None:
@@ -145,8 +137,6 @@ def _mode(meta: dict) -> tuple[str, float, str]:
 
 def property_summary(run_dir: str) -> dict | None:
     """The ``property`` entry of ``reach summary RUN --json`` (None: the system has none)."""
-    from reach.pipeline import build_system
-
     with RunStore.open(run_dir) as store:
         meta = store.meta()
         system = build_system(meta["system"], tuple(meta["grid"]))
@@ -163,7 +153,7 @@ def property_summary(run_dir: str) -> dict | None:
     if fals is None or fals.get("period_s") != period or \
             fals.get("network_sha256", meta.get("network_sha256")) != meta.get("network_sha256"):
         fals = falsify_for_run(system, meta["network"], period)
-    by_cell = {int(m["id"].split("_")[1]): (m, s) for m, s in rows}
+    by_cell = {cell_number(m["id"]): (m, s) for m, s in rows}
     grid = system.grid
     proof_mode = "inf-verified" if mode == "inf-verified" else "fixed-sound"
     rate = getattr(system.plant, "state_rate_bound", None)

@@ -20,7 +20,7 @@ from reach.algorithms.fixed_frequency import FixedFrequencyOptions, graph_option
 from reach.algorithms.graph import CellGraph, forward_reach, initial_cells, safe_region
 from reach.errors import InputError
 from reach.options import GraphOptions
-from reach.pipeline import build_system
+from reach.run_inputs import build_system
 from reach.store import RunStore
 
 __all__ = ["PAPER_P1", "GAP_POINTS", "LoadedRun", "RunRow", "load_run", "load_views", "run_row",
@@ -105,7 +105,7 @@ def load_run(path: str, verified: bool = False) -> LoadedRun:
                            {"p2_initial_box": system.initial_box}))
     gopt = graph_options_for(FixedFrequencyOptions(hz=hz), base) if math.isfinite(hz) else base
     if verified:
-        from reach.verify_pass import verified_graph
+        from reach.summary import verified_graph
 
         graph = verified_graph(system.grid.n_cells, models)
         models = [m for m in models if m.get("verified_status") is not None]
@@ -154,6 +154,10 @@ def run_row(run: LoadedRun) -> RunRow:
         methods = {m.get("verified_method", "checker") for m in run.models}
         label += " [U: " + ", ".join("sound cell bounds" if x == "cell-bounds" else "checker"
                                      for x in sorted(methods)) + "]"
+        if run.meta.get("certify"):  # made by `reach certify`: the run's proven result
+            label = label.replace("verified U", "certified (verified U)")
+    elif math.isinf(run.hz):
+        label += " sampled U, unsound"
     period = 1.0 if math.isinf(run.hz) else 1.0 / run.hz
     if "wall_seconds" in run.meta:
         wall, kind = float(run.meta["wall_seconds"]), "wall"

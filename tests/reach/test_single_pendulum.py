@@ -15,6 +15,7 @@ from reach.algorithms.falsify_property import FalsifyOptions, falsify, simulate_
 from reach.algorithms.reachability import ReachOptions, reach_step
 from reach.algorithms.time_property import (CellSets, check_time_property, compact_time_boxes,
                                             time_boxes_of)
+from reach.cells import cell_number
 from reach.cli import main
 from reach.errors import InputError
 from reach.systems import SYSTEMS, single_pendulum
@@ -272,7 +273,7 @@ def test_run_reachable_summary_property_end_to_end(tmp_path, capsys):
     weak = TimeWindowProperty("weak", sys_.time_property.initial_box, 0, 0.0, 1.5, 0.2, 0.4)
     with RunStore.open(hz) as st:
         digest = st.meta()["options_hash"]
-        cells = {int(m["id"].split("_")[1]): cell_sets_from_model(m, s, "fixed-sound")
+        cells = {cell_number(m["id"]): cell_sets_from_model(m, s, "fixed-sound")
                  for m, s in st.cells_with_stats(digest)}
     coarse = single_pendulum((22, 18))
     chk = check_time_property(weak, coarse.grid, 0.05, cells)
@@ -310,3 +311,49 @@ def test_store_pairs_models_with_their_stats(tmp_path):
         st.put_cell(9, {"id": "cell_9"}, "other", {"k": 9})
         pairs = list(st.cells_with_stats("h"))
     assert [(m["id"], s["k"]) for m, s in pairs] == [("cell_1", 1), ("cell_2", 2), ("cell_3", 3)]
+
+
+def test_cell_bounds_pass_stores_the_new_steps_sets_tagged_and_sound():
+    """The cell-bounds pass's job (also `reach certify`'s stages 3-4) gives a cell whose U grew
+    the sets of its new step, tagged with the pass hash; they contain simulations of the loop
+    with any control in the proven U. Without a time property it stores none."""
+    from dataclasses import replace
+
+    from reach.algorithms.bounded_u import BoundedUOptions
+    from reach.verify_from_bounds import _Spec, _work
+
+    system = single_pendulum((22, 18))
+    grid = system.grid
+    k = grid.cells_touching(np.array([[0.95, 0.951], [0.05, 0.051]]))[0][0]
+    box = grid.box(k)
+    model = {"id": f"cell_{k}", "status": "ok", "leaves_grid": False, "successors": [],
+             "slope": [0.0, 0.0], "intercept": 0.0, "U": [0.0, 0.0], "box": box.tolist(),
+             "gamma": box.tolist()}      # sampled U [0, 0]: the proven U is wider, so U grows
+
+    def hold(c: int) -> tuple[float, float]:   # about the torque that holds the pendulum
+        t = -0.25 * np.sin(grid.box(c)[0].mean())
+        return (t - 0.005, t + 0.005)
+
+    spec = _Spec("single_pendulum", (22, 18), {c: hold(c) for c in range(grid.n_cells)}, {},
+                 BoundedUOptions(), ReachOptions(), "pass1")
+    m = _work((system, spec), [(k, model)])[0].model
+    assert m["verified_status"] == "verified" and m["verified_grew"]
+    tb = m["verified_time_boxes"]
+    assert tb["verified_hash"] == "pass1"
+    groups = time_boxes_of(tb)
+    assert groups[0][0] == 0 and groups[-1][1] == Fraction(system.step_s)
+    u_lo, u_hi = m["verified_U"]             # U of the (refitted) model the step was made with
+    slope = np.asarray(m["verified_slope"] if m["verified_slope"] is not None else
+                       model["slope"])
+    b = model["intercept"] if m["verified_intercept"] is None else m["verified_intercept"]
+    starts = np.array([[a, w] for a in box[0] for w in box[1]] + [box.mean(axis=1).tolist()])
+    h = 1e-3
+    for u in (u_lo, u_hi, 0.5 * (u_lo + u_hi)):
+        xs = simulate_loop(system.plant, lambda x, u=u: x @ slope + b + u, starts,
+                           system.step_s, h)
+        t = np.arange(xs.shape[0]) * h
+        for t0, t1, gbox in groups:
+            sel = (t >= float(t0)) & (t <= float(t1))
+            assert np.all(xs[sel] >= gbox[:, 0] - 1e-9) and np.all(xs[sel] <= gbox[:, 1] + 1e-9)
+    plain = _work((replace(system, time_property=None), spec), [(k, model)])[0].model
+    assert plain["verified_status"] == "verified" and plain["verified_time_boxes"] is None
