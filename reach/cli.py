@@ -33,15 +33,16 @@ from reach.options import PipelineOptions, option_help
 from reach.cli_verify import add_executor_flags, cmd_verify
 from reach.cli_verify import add_parser as add_verify_parser
 from reach.report.cli_commands import add_subcommands
-from reach.run_inputs import build_system, load_controller
 
-__all__ = ["main", "parse_hz"]
+__all__ = ["default_run_dir", "main", "parse_hz"]
 
 _EPILOG_RUN = """\
 examples:
+  reach run --grid 32x32        # embedded network, all cores -> runs/taxinet_default-32x32
   reach run --network ../shared/taxinet/AllInOne.onnx --out runs/paper --workers 2
   reach run --network ../shared/taxinet/AllInOne.onnx --out runs/try --cells 8000-8063
-  reach run --out runs/paper            # resume: cells already stored are skipped
+  reach run --network ../shared/taxinet/AllInOne.onnx --out runs/paper   # resume: stored
+                                # cells are skipped
 
 cell SPEC: 'all', 'reachable' (a system with a time-window property: only the cells its
 forward graph reaches, computed step by step; docs/single_pendulum.md), flat ids 'cell_<k>'
@@ -65,6 +66,18 @@ def _default_network() -> str:
         return path
     raise InputError("no default network is installed", where="--network",
                      fix="pass --network ../shared/taxinet/AllInOne.onnx")
+
+
+def default_run_dir(network: str, grid_shape: tuple[int, ...], hz: float = math.inf) -> str:
+    """Where `reach run` writes without --out: runs/<network stem>-<grid>[-<F>hz].
+
+    One folder per network, grid and frequency, so a second run of another network or grid
+    gets its own folder instead of being refused by the first one's store."""
+    stem = os.path.basename(network)
+    for ext in (".gz", ".onnx"):
+        stem = stem[: -len(ext)] if stem.endswith(ext) else stem
+    name = f"{stem}-{'x'.join(str(n) for n in grid_shape)}"
+    return os.path.join("runs", name if math.isinf(hz) else f"{name}-{hz:g}hz")
 
 
 def _parse_grid(text: str) -> tuple[int, ...]:
@@ -152,8 +165,8 @@ def _add_hz_flags(run_parser: argparse.ArgumentParser) -> None:
     g.add_argument("--cb-stuck-splits", dest="cb_stuck_splits", type=int, default=None,
                    help="sound mode: splits in a row that do not narrow a box's gap (by 10 %%) "
                    "before it is bisected along its widest dimension instead of the gradient's "
-                   "(default 2; 1 is what runs before 2026-12-13 used; 2 gives tighter bounds "
-                   "for the same budget on AllInOne.onnx, see `python -m benchmarks.run_all "
+                   "(default 2; 1 bisects after a single such split; 2 gives tighter bounds"
+                   " for the same budget on AllInOne.onnx, see `python -m perf.run_all "
                    "--only branching_rule`)")
     g.add_argument("--cb-block-side", dest="cb_block_side", type=int, default=None,
                    help="sound mode, compiled engine: cells per state of the aligned blocks that "
@@ -208,7 +221,7 @@ def _run_fixed(args: argparse.Namespace, hz: float, reach_options: Any) -> int:
 
 
 def _parser() -> argparse.ArgumentParser:
-    from reach.algorithms.reachability import ReachOptions
+    from reach.algorithms.reach_options import ReachOptions
 
     ap = argparse.ArgumentParser(
         prog="reach", description="Continuous-time (∞ Hz) verification of a neural-network "
@@ -221,7 +234,8 @@ def _parser() -> argparse.ArgumentParser:
                        "each one in RUN/reach.sqlite.", epilog=_EPILOG_RUN,
                        formatter_class=argparse.RawDescriptionHelpFormatter)
     r.add_argument("--network", help="controller ONNX (default: the embedded default network)")
-    r.add_argument("--out", default="runs/reach", help="run folder (default runs/reach)")
+    r.add_argument("--out", default=None, help="run folder (default runs/<network stem>-<grid>, "
+                   "e.g. runs/taxinet_default-128x128; with --hz F runs/<stem>-<grid>-<F>hz)")
     r.add_argument("--cells", default="all", help="cell SPEC (default all; see below)")
     r.add_argument("--grid", default=None,
                    help="cells per state (default: the system's, 128x128 for taxinet)")
@@ -245,7 +259,7 @@ def _parser() -> argparse.ArgumentParser:
 
     m = sub.add_parser("summary", help="cells done, P1 safe %%, P2 result of a run",
                        description="P1: cells from which the loop provably never leaves the "
-                       "grid, as %% of all cells (the paper: 84 %%). P2: cells reachable from "
+                       "grid, as % of all cells (the paper: 84 %). P2: cells reachable from "
                        "the initial set per 1 s step, until a fixpoint or 30 steps.",
                        epilog="example: reach summary runs/paper --json")
     m.add_argument("run", metavar="RUN", help="run folder")
@@ -330,7 +344,7 @@ def _cmd_certify(args: argparse.Namespace) -> int:
     system = args.system or known.get("system", "taxinet")
     grid_shape = _parse_grid(args.grid) if args.grid else tuple(known["grid"]) \
         if "grid" in known else system_and_grid(system, None)[1]
-    build_system(system, grid_shape)
+    system_and_grid(system, "x".join(map(str, grid_shape)))     # the one-line errors
     network = args.network or known.get("network") or _default_network()
     if args.workers is not None and args.workers < 1:
         raise InputError(f"--workers must be >= 1, got {args.workers}", where="--workers",
@@ -374,10 +388,13 @@ def _run_request(args: argparse.Namespace, system: Any, grid_shape: tuple[int, .
 
 def _cmd_run(args: argparse.Namespace) -> int:
     from reach import pipeline
-    from reach.algorithms.reachability import ReachOptions
+    from reach.algorithms.reach_options import ReachOptions
 
     reach_options = _build(ReachOptions, args, "reach_")
     hz = parse_hz(getattr(args, "hz", "inf"))
+    if args.out is None:
+        args.out = default_run_dir(args.network or _default_network(),
+                                   system_and_grid(args.system, args.grid)[1], hz)
     if not math.isinf(hz):
         return _run_fixed(args, hz, reach_options)
     system, grid_shape = system_and_grid(args.system, args.grid)
@@ -400,6 +417,7 @@ def _run_cells(args: argparse.Namespace, system: Any, req: Any, period_s: float 
     (:mod:`reach.reachable_run`), its line printed here and None returned; else the report."""
     from reach.reachable_run import REACHABLE, run_reachable
     from reach.report import property as prop_report     # falsify before any proof
+    from reach.run_inputs import load_controller
 
     falsified = None
     if system.time_property is not None:
@@ -422,6 +440,7 @@ def _run_cells(args: argparse.Namespace, system: Any, req: Any, period_s: float 
 
 def system_and_grid(name: str, grid_text: str | None) -> tuple[Any, tuple[int, ...]]:
     """The registered system on ``--grid`` (None: the system's default grid)."""
+    from reach.run_inputs import build_system
     from reach.systems import SYSTEMS
 
     if grid_text is None:
@@ -433,6 +452,7 @@ def system_and_grid(name: str, grid_text: str | None) -> tuple[Any, tuple[int, .
 
 
 def _cmd_show(args: argparse.Namespace) -> int:
+    from reach.run_inputs import build_system
     from reach.store import RunStore
     from reach.systems.grid import parse_cell_id
 
