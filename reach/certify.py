@@ -109,9 +109,13 @@ def certify(req: CertifyRequest, pipeline_options=None, reach_options=None,
     from reach import pipeline
     from reach.algorithms.reachability import ReachOptions
     from reach.options import GammaGrowth, PipelineOptions
+    from reach.run_inputs import build_system
 
     options = options or CertifyOptions()
-    pipeline_options = pipeline_options or PipelineOptions(gamma_growth=GammaGrowth.ESCAPE)
+    system = build_system(req.system, tuple(req.grid_shape))
+    # the simulations last one graph step of the system (TaxiNet: the defaults)
+    pipeline_options = pipeline_options or PipelineOptions(gamma_growth=GammaGrowth.ESCAPE,
+                                                           **system.pipeline_defaults())
     reach_options = reach_options or ReachOptions()
     _check_existing_run(req)
     reports: list[StageReport] = []

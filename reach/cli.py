@@ -5,6 +5,7 @@
     reach show    RUN cell_K [--json]
     reach summary RUN [--json]
     reach verify  RUN [--cells SPEC] [--timeout S] [--workers N | --scheduler ...] [--json]
+    reach property RUN [RUN ...] [--json] [--plot FILE.png]
     reach table|plot|report|gap|bounds-check|bounds-compare|refine-list ...
 
 The one front end of ``reach``: every subcommand's flags are parsed here or in the front-end
@@ -22,7 +23,7 @@ import math
 import os
 import re
 import sys
-from dataclasses import fields
+from dataclasses import fields, replace
 from enum import Enum
 from typing import Any
 
@@ -43,8 +44,10 @@ examples:
   reach run --network ../shared/taxinet/AllInOne.onnx --out runs/paper   # resume: stored
                                 # cells are skipped
 
-cell SPEC: 'all', flat ids 'cell_<k>' with k = i*n_theta + j (i = p index, j = theta index,
-0 = lowest), 'cell_<i>_<j>', plain numbers, ranges 'A-B' (inclusive), comma lists.
+cell SPEC: 'all', 'reachable' (a system with a time-window property: only the cells its
+forward graph reaches, computed step by step; docs/single_pendulum.md), flat ids 'cell_<k>'
+with k = i*n_theta + j (i = p index, j = theta index, 0 = lowest), 'cell_<i>_<j>', plain
+numbers, ranges 'A-B' (inclusive), comma lists.
 Results go to RUN/reach.sqlite one chunk of cells per transaction, so a killed run resumes
 where it stopped; cells made with other options (or another network) are recomputed. One run
 per folder at a time (a second is refused). --workers N: local processes (default all cores);
@@ -107,9 +110,11 @@ def _add_dataclass_flags(p: argparse.ArgumentParser, cls: type, prefix: str, ski
                            help=f"{helps[f.name]} (default {default})")
 
 
-def _build(cls: type, args: argparse.Namespace, prefix: str) -> Any:
-    """Options dataclass from the flags that were given; bad values -> InputError."""
-    values = {}
+def _build(cls: type, args: argparse.Namespace, prefix: str,
+           defaults: dict | None = None) -> Any:
+    """Options dataclass from the flags that were given (over ``defaults``); bad values ->
+    InputError."""
+    values = dict(defaults or {})
     for f in fields(cls):
         v = getattr(args, prefix + f.name, None)
         if v is not None:
@@ -199,10 +204,15 @@ def _run_fixed(args: argparse.Namespace, hz: float, reach_options: Any) -> int:
         ff = FixedFrequencyOptions(hz=hz)
     except ValueError as exc:
         raise InputError(str(exc), where="options", fix="see `reach run --help`") from None
-    rep = run_fixed(_run_request(args), ff, cb, reach_options,
-                    progress=not getattr(args, "no_progress", False),
-                    bounds_from=getattr(args, "control_bounds_from", None),
-                    engine=getattr(args, "cb_engine", "auto"))
+    system, grid_shape = system_and_grid(args.system, args.grid)
+    rep = _run_cells(args, system, _run_request(args, system, grid_shape), ff.period_s,
+                     lambda r: run_fixed(r, ff, cb, reach_options,
+                                         progress=not getattr(args, "no_progress", False),
+                                         bounds_from=getattr(args, "control_bounds_from", None),
+                                         engine=getattr(args, "cb_engine", "auto")),
+                     f"{hz:g} Hz: ")
+    if rep is None:
+        return 0
     label = "SAMPLED control bounds (unsound)" if cb.mode is ControlBoundsMode.SAMPLED else \
         "sound control bounds"
     print(f"{hz:g} Hz, {label}: {rep.computed} cells computed, {rep.skipped} already stored, "
@@ -227,7 +237,8 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--out", default=None, help="run folder (default runs/<network stem>-<grid>, "
                    "e.g. runs/taxinet_default-128x128; with --hz F runs/<stem>-<grid>-<F>hz)")
     r.add_argument("--cells", default="all", help="cell SPEC (default all; see below)")
-    r.add_argument("--grid", default="128x128", help="cells per state (default 128x128)")
+    r.add_argument("--grid", default=None,
+                   help="cells per state (default: the system's, 128x128 for taxinet)")
     r.add_argument("--system", default="taxinet", help="registered system (default taxinet)")
     r.add_argument("--chunk-cells", type=int, default=32,
                    help="cells per batched network/reach call (default 32; results do not "
@@ -257,6 +268,8 @@ def _parser() -> argparse.ArgumentParser:
     add_verify_parser(sub)        # verified-U passes
     from reach.refine_list import add_parser as add_refine_parser   # what to refine next
     add_refine_parser(sub)
+    from reach.report.property_cli import add_parser as add_property_parser  # time property
+    add_property_parser(sub)
     add_subcommands(sub)          # table, plot, report, gap, bounds-check, bounds-compare
     return ap
 
@@ -298,7 +311,7 @@ def _add_certify_parser(sub: Any) -> None:
     c.add_argument("--network", help="controller ONNX (default: the existing run's, else the "
                    "embedded default network)")
     c.add_argument("--grid", default=None,
-                   help="cells per state (default: the existing run's, else 128x128)")
+                   help="cells per state (default: the existing run's, else the system's)")
     c.add_argument("--system", default=None,
                    help="registered system (default: the existing run's, else taxinet)")
     add_executor_flags(c)
@@ -328,9 +341,10 @@ def _cmd_certify(args: argparse.Namespace) -> int:
     from reach.certify import CertifyOptions, CertifyRequest, certify, run_defaults
 
     known = run_defaults(args.run)
-    grid_shape = _parse_grid(args.grid) if args.grid else tuple(known.get("grid", (128, 128)))
     system = args.system or known.get("system", "taxinet")
-    pipeline.build_system(system, grid_shape)
+    grid_shape = _parse_grid(args.grid) if args.grid else tuple(known["grid"]) \
+        if "grid" in known else system_and_grid(system, None)[1]
+    system_and_grid(system, "x".join(map(str, grid_shape)))     # the one-line errors
     network = args.network or known.get("network") or _default_network()
     if args.workers is not None and args.workers < 1:
         raise InputError(f"--workers must be >= 1, got {args.workers}", where="--workers",
@@ -357,15 +371,15 @@ def _cmd_certify(args: argparse.Namespace) -> int:
     return 0
 
 
-def _run_request(args: argparse.Namespace, chunk_cells: int | None = None) -> Any:
-    """The RunRequest of `reach run`'s flags."""
+def _run_request(args: argparse.Namespace, system: Any, grid_shape: tuple[int, ...],
+                 chunk_cells: int | None = None) -> Any:
+    """The RunRequest of `reach run`'s flags (``--cells reachable``: no cells yet, the run
+    sets them frontier by frontier)."""
     from reach.pipeline import RunRequest
-    from reach.run_inputs import build_system
+    from reach.reachable_run import REACHABLE
     from reach.systems.grid import parse_cell_spec
 
-    grid_shape = _parse_grid(args.grid)
-    system = build_system(args.system, grid_shape)
-    cells = parse_cell_spec(args.cells, system.grid)
+    cells = [] if args.cells.strip() == REACHABLE else parse_cell_spec(args.cells, system.grid)
     extra = {} if chunk_cells is None else {"chunk_cells": chunk_cells}
     return RunRequest(network_path=args.network or _default_network(), run_dir=args.out,
                       cells=cells, workers=args.workers, system=args.system,
@@ -376,18 +390,65 @@ def _cmd_run(args: argparse.Namespace) -> int:
     from reach import pipeline
     from reach.algorithms.reach_options import ReachOptions
 
-    options = _build(PipelineOptions, args, "")
     reach_options = _build(ReachOptions, args, "reach_")
     hz = parse_hz(getattr(args, "hz", "inf"))
     if args.out is None:
-        args.out = default_run_dir(args.network or _default_network(), _parse_grid(args.grid), hz)
+        args.out = default_run_dir(args.network or _default_network(),
+                                   system_and_grid(args.system, args.grid)[1], hz)
     if not math.isinf(hz):
         return _run_fixed(args, hz, reach_options)
-    rep = pipeline.run(_run_request(args, args.chunk_cells), options, reach_options,
-                       progress=not args.no_progress)
+    system, grid_shape = system_and_grid(args.system, args.grid)
+    options = _build(PipelineOptions, args, "", system.pipeline_defaults())
+    req = _run_request(args, system, grid_shape, args.chunk_cells)
+    rep = _run_cells(args, system, req, None, lambda r: pipeline.run(
+        r, options, reach_options, progress=not args.no_progress), "")
+    if rep is None:
+        return 0
     print(f"{rep.computed} cells computed, {rep.skipped} already stored, "
           f"{rep.seconds:.1f} s, {rep.evaluations} network evaluations -> {args.out}")
     return 0
+
+
+def _run_cells(args: argparse.Namespace, system: Any, req: Any, period_s: float | None,
+               run_once: Any, label: str) -> Any:
+    """Run ``req`` with ``run_once`` (the ∞ Hz or the fixed-frequency driver), the system's
+    time-window property falsified first (``period_s`` None = the continuous controller) and
+    the result stored with the run. ``--cells reachable``: frontier by frontier
+    (:mod:`reach.reachable_run`), its line printed here and None returned; else the report."""
+    from reach.reachable_run import REACHABLE, run_reachable
+    from reach.report import property as prop_report     # falsify before any proof
+    from reach.run_inputs import load_controller
+
+    falsified = None
+    if system.time_property is not None:
+        load_controller(req.network_path, system)       # the one-line error before onnxruntime
+        falsified = prop_report.falsify_for_run(system, req.network_path, period_s,
+                                                run_dir=args.out)
+        print(prop_report.format_falsification(system, falsified))
+    if args.cells.strip() != REACHABLE:
+        rep = run_once(req)
+        prop_report.record(args.out, falsified)
+        return rep
+    step = system.step_s if period_s is None else period_s
+    done, reached, sec = run_reachable(system, args.out, step,
+                                       lambda todo: run_once(replace(req, cells=todo)))
+    prop_report.record(args.out, falsified)
+    print(f"{label}{done} cells computed, {reached} reached by the property's graph, "
+          f"{sec:.1f} s -> {args.out}")
+    return None
+
+
+def system_and_grid(name: str, grid_text: str | None) -> tuple[Any, tuple[int, ...]]:
+    """The registered system on ``--grid`` (None: the system's default grid)."""
+    from reach.run_inputs import build_system
+    from reach.systems import SYSTEMS
+
+    if grid_text is None:
+        if name not in SYSTEMS:
+            build_system(name, ())                    # the one-line unknown-system error
+        grid_text = "x".join(map(str, SYSTEMS[name]().default_cells or (128, 128)))
+    shape = _parse_grid(grid_text)
+    return build_system(name, shape), shape
 
 
 def _cmd_show(args: argparse.Namespace) -> int:
@@ -446,8 +507,9 @@ def _print_summary(s: dict) -> None:
         from reach.certified import format_certified
         print("\n".join(format_certified(s["certified"], p1["safe_percent"])))
     label = "P1 (sampled U, unsound)" if s.get("certified") else "P1"
-    print(f"{label}: {p1['safe_cells']} safe cells = {p1['safe_percent']:.2f} % "
-          f"(paper: {p1['paper_safe_percent']:.0f} %){note}")
+    paper = "" if p1["paper_safe_percent"] is None else \
+        f" (paper: {p1['paper_safe_percent']:.0f} %)"
+    print(f"{label}: {p1['safe_cells']} safe cells = {p1['safe_percent']:.2f} %{paper}{note}")
     conv = (f"converged at step {p2['converged_step']}" if p2["converged"]
             else f"not converged within {p2['steps']} steps")
     unsafe = (f"; reaches an unsafe cell at step {p2['first_unsafe_step']}"
@@ -458,11 +520,19 @@ def _print_summary(s: dict) -> None:
     if s.get("verified"):                          # P1/P2 on the verified-U graph
         from reach.summary import format_verified
         print("\n".join(format_verified(s["verified"])))
+    if s.get("property"):                          # the system's time-window property
+        from reach.report.property import format_property
+        print("\n".join(format_property(s["property"])))
 
 
 def _cmd_refine_list(args: argparse.Namespace) -> int:
     from reach.refine_list import cmd_refine_list
     return cmd_refine_list(args)
+
+
+def _cmd_property(args: argparse.Namespace) -> int:
+    from reach.report.property_cli import cmd_property
+    return cmd_property(args)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -472,6 +542,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return {"run": _cmd_run, "show": _cmd_show, "summary": _cmd_summary,
                 "certify": _cmd_certify, "verify": cmd_verify, "refine-list": _cmd_refine_list,
+                "property": _cmd_property,
                 **_BASELINE}[args.command](args)
     except InputError as exc:
         print(f"reach: error: {exc.one_line()}", file=sys.stderr)

@@ -91,6 +91,8 @@ def _work(w: dict[str, Any], cells: Sequence[int]) -> list[CellRecord]:
         if k in lines:
             model["control_lines"] = lines[k]
         stats = {"seconds": t_cb + time.perf_counter() - t1, "message": res.message}
+        if w["system"].time_property is not None and res.time_boxes is not None:
+            stats["time_boxes"] = res.time_boxes        # for the time-window property
         out.append(CellRecord(k, model, stats))
     return out
 

@@ -4,7 +4,8 @@ Read-only (it opens the store, never writes); ``reach summary``, ``reach table``
 report read runs through here. The verified graph (:func:`verified_graph`) uses only verified
 successors; a cell is unsafe in it unless its status is ``verified`` and it does not leave the
 grid. Cells without verified fields of the current hash count as unsafe, so a partial pass
-gives a sound (smaller) P1.
+gives a sound (smaller) P1. A system with a time-window property gets its ``property`` entry
+(:func:`reach.report.property.property_summary`: proven, violated or unknown).
 """
 from __future__ import annotations
 
@@ -17,16 +18,24 @@ from reach.errors import InputError
 from reach.options import GraphOptions
 from reach.run_inputs import build_system
 from reach.store import RunStore
+from reach.systems.closed_loop import ClosedLoopSystem
 
 __all__ = ["PAPER_P1_PERCENT", "run_summary", "verified_graph", "verified_summary",
            "format_verified"]
 
-PAPER_P1_PERCENT = 84.0   # the paper's ∞ Hz P1 safe share (its table)
+PAPER_P1_PERCENT = 84.0   # the paper's ∞ Hz P1 safe share (its table; TaxiNet's system field)
+
+
+def _graph_options(system: ClosedLoopSystem, given: GraphOptions | None) -> GraphOptions:
+    """The options given, else P2 from the system's own start box."""
+    if given is not None:
+        return given
+    return GraphOptions(**({} if system.initial_box is None else
+                           {"p2_initial_box": system.initial_box}))
 
 
 def run_summary(run_dir: str, graph_options: GraphOptions | None = None) -> dict[str, Any]:
     """Cells done, P1 and P2 of a run, read from its store (cells of the current hash only)."""
-    graph_options = graph_options or GraphOptions()
     with RunStore.open(run_dir) as store:
         meta = store.meta()
         if "options_hash" not in meta:
@@ -38,6 +47,7 @@ def run_summary(run_dir: str, graph_options: GraphOptions | None = None) -> dict
         stats = list(store.all_stats(digest))
         stale = store.n_cells() - len(models)
     grid = system.grid
+    graph_options = _graph_options(system, graph_options)
     verified = verified_summary(run_dir, graph_options)
     certified = None
     if verified is not None:
@@ -59,7 +69,7 @@ def run_summary(run_dir: str, graph_options: GraphOptions | None = None) -> dict
         "evaluations": sum(int(s.get("evaluations", 0)) for s in stats),
         "cell_seconds": sum(float(s.get("seconds", 0.0)) for s in stats),
         "p1": {"safe_cells": p1.safe, "safe_percent": p1.percent,
-               "paper_safe_percent": PAPER_P1_PERCENT,
+               "paper_safe_percent": system.paper_p1_percent,
                "complete": len(models) == grid.n_cells},
         "p2": {"initial_box": [list(b) for b in graph_options.p2_initial_box],
                "steps": graph_options.p2_steps, "cells_per_step": p2.cells_per_step,
@@ -67,7 +77,16 @@ def run_summary(run_dir: str, graph_options: GraphOptions | None = None) -> dict
                "reaches_unsafe": p2.reaches_unsafe, "first_unsafe_step": p2.first_unsafe_step},
         "verified": verified,
         "certified": certified,
+        **_property(run_dir, system),
     }
+
+
+def _property(run_dir: str, system: ClosedLoopSystem) -> dict[str, Any]:
+    """{"property": ...} for a system with a time-window property, else nothing."""
+    if system.time_property is None:
+        return {}
+    from reach.report.property import property_summary   # onnxruntime only when needed
+    return {"property": property_summary(run_dir)}
 
 
 def verified_graph(n_cells: int, models: list[dict], digest: str | None = None) -> CellGraph:
@@ -87,14 +106,15 @@ def verified_graph(n_cells: int, models: list[dict], digest: str | None = None) 
 
 def verified_summary(run_dir: str, graph_options: GraphOptions | None = None) -> dict | None:
     """P1/P2 on the verified graph, or None when no cell of the run has verified fields."""
-    graph_options = graph_options or GraphOptions()
     with RunStore.open(run_dir) as store:
         meta = store.meta()
         models = [m for m in store.cells(meta.get("options_hash"))
                   if m.get("verified_status") is not None]
     if not models or "system" not in meta:
         return None
-    grid = build_system(meta["system"], tuple(meta["grid"])).grid
+    system = build_system(meta["system"], tuple(meta["grid"]))
+    grid = system.grid
+    graph_options = _graph_options(system, graph_options)
     graph = verified_graph(grid.n_cells, models)
     p1 = safe_region(graph)
     p2 = forward_reach(graph, initial_cells(grid, graph_options), graph_options)
@@ -104,7 +124,8 @@ def verified_summary(run_dir: str, graph_options: GraphOptions | None = None) ->
     return {"cells_with_verified_fields": len(models), "status_counts": by,
             "sampled_U_broken": broken, "U_grew": grew,
             "p1": {"safe_cells": p1.safe, "safe_percent": p1.percent,
-                   "paper_safe_percent": 83.0, "complete": len(models) == grid.n_cells},
+                   "paper_safe_percent": system.paper_p1_verified_percent,
+                   "complete": len(models) == grid.n_cells},
             "p2": {"converged": p2.converged, "converged_step": p2.converged_step,
                    "reaches_unsafe": p2.reaches_unsafe,
                    "first_unsafe_step": p2.first_unsafe_step,
@@ -119,8 +140,9 @@ def format_verified(v: dict) -> list[str]:
             f"({c['verified']} verified, {c['verified_unresolved']} verified but leave gamma, "
             f"{c['undecided']} undecided, {c['not_checked']} already unsafe; "
             f"{v['sampled_U_broken']} sampled U broken by a counterexample, {v['U_grew']} U grew)",
-            f"P1 (verified U): {p1['safe_cells']} safe cells = {p1['safe_percent']:.2f} % "
-            f"(paper: {p1['paper_safe_percent']:.0f} %){note}",
+            f"P1 (verified U): {p1['safe_cells']} safe cells = {p1['safe_percent']:.2f} %"
+            + ("" if p1["paper_safe_percent"] is None else
+               f" (paper: {p1['paper_safe_percent']:.0f} %)") + note,
             "P2 (verified U): " + (f"converged at step {p2['converged_step']}" if p2["converged"]
                                    else "not converged") +
             (f"; reaches an unsafe cell at step {p2['first_unsafe_step']}"

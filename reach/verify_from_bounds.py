@@ -19,6 +19,7 @@ from dataclasses import dataclass
 
 from reach.algorithms.bounded_u import BoundedUOptions, verify_cell_from_bounds
 from reach.algorithms.reachability import ReachOptions
+from reach.algorithms.time_property import step_time_boxes
 from reach.algorithms.verified_step import VerifiedStatus
 from reach.cells import CellRecord, models_by_cell
 from reach.errors import InputError
@@ -132,12 +133,14 @@ def _setup(spec: _Spec, threads: int) -> tuple:
 
 
 def _work(context: tuple, items: Sequence[tuple[int, dict]]) -> list[CellRecord]:
-    """Cells (k, stored model): the verified fields of each from the sound cell bounds."""
+    """Cells (k, stored model): the verified fields of each from the sound cell bounds (and,
+    for a system with a time-window property, the re-reached step's sets per sub-interval)."""
     system, spec = context
     out = []
     for k, model in items:
         r = verify_cell_from_bounds(system, k, model, spec.bounds, spec.reach_options,
                                     spec.options, lines=spec.lines or None)
+        r.time_boxes = step_time_boxes(system.time_property, r.reach, system.step_s)
         out.append(CellRecord(r.k, {**r.fields(spec.digest), "verified_method": METHOD}))
     return out
 

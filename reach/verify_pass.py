@@ -22,6 +22,7 @@ from typing import Any
 
 from checker.options import VerifyOptions
 from reach.algorithms.reachability import ReachOptions
+from reach.algorithms.time_property import step_time_boxes
 from reach.algorithms.verified_step import VerifiedStatus, VerifyPassOptions, verify_cell
 from reach.cells import CellRecord, models_by_cell
 from reach.errors import InputError
@@ -74,12 +75,14 @@ def _setup(spec: _Spec, threads: int) -> tuple:
 
 
 def _work(context: tuple, items: Sequence[tuple[int, dict]]) -> list[CellRecord]:
-    """Cells (k, stored model): the verified fields of each."""
+    """Cells (k, stored model): the verified fields of each (and, for a system with a
+    time-window property, the sets of a new reach step per sub-interval)."""
     system, network, spec = context
     out = []
     for k, model in items:
         r = verify_cell(system, network, k, model, spec.verify_options, spec.reach_options,
                         spec.options)
+        r.time_boxes = step_time_boxes(system.time_property, r.reach, system.step_s)
         out.append(CellRecord(r.k, {**r.fields(spec.digest), "verified_method": "checker"}))
     return out
 

@@ -118,6 +118,7 @@ class VerifiedCell:
     reason: str | None = None        # why it ends so (bounded_u.CellReason), where recorded
     proof: str | None = None         # what proves U (bounded_u.ProofKind), where recorded
     model: dict | None = None        # {"slope", "intercept"} of U when refit, else the stored
+    time_boxes: dict | None = None   # the new step's sets (systems with a time property)
 
     def fields(self, digest: str) -> dict:
         """The cell-model fields this pass adds (``RunStore.update_cell``).
@@ -136,7 +137,11 @@ class VerifiedCell:
                 "verified_gamma": self.gamma, "verified_reason": self.reason,
                 "verified_proof": self.proof,
                 "verified_slope": None if self.model is None else self.model["slope"],
-                "verified_intercept": None if self.model is None else self.model["intercept"]}
+                "verified_intercept": None if self.model is None else self.model["intercept"],
+                # tagged with this pass's hash as well: a reader checks the tag before taking
+                # them for this pass's step
+                "verified_time_boxes": None if self.time_boxes is None else
+                {**self.time_boxes, "verified_hash": digest}}
 
 
 def query_pad(box: np.ndarray, w: np.ndarray, intercept: float, u: tuple[float, float]) -> float:
