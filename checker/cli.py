@@ -109,10 +109,6 @@ def main(argv: list[str] | None = None) -> int:
         return 130
 
 
-if __name__ == "__main__":
-    sys.exit(main())
-
-
 # --------------------------------------------------------------------------------------------
 
 
@@ -256,3 +252,7 @@ def _cmd_batch(args: argparse.Namespace) -> int:
               f"; total {summary['total_s']:.2f} s, median {median:.2f} s, "
               f"wall {summary['wall_s']:.2f} s")
     return 2 if counts["error"] else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

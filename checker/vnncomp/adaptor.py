@@ -57,17 +57,10 @@ def write_result(path: str, text: str) -> None:
 
 def prepare(onnx_path: str, vnnlib_path: str) -> None:
     """Parse the property and convert + cache the network (untimed in the competition)."""
-    from checker.io.network_cache import cache_key, load_cached, store
-    from checker.io.onnx_graph import load_network
+    from checker.io.network_cache import load_network_cached
     from checker.io.vnnlib import check_sizes, read_vnnlib
     spec = read_vnnlib(vnnlib_path)
-    if not os.path.isfile(onnx_path):
-        raise InputError("file not found", file=onnx_path, fix="check the path of the network")
-    key = cache_key(onnx_path)
-    net = load_cached(onnx_path, key)
-    if net is None:
-        net = load_network(onnx_path)
-        store(net, key)
+    net = load_network_cached(onnx_path)        # a rejected entry is rebuilt here
     check_sizes(spec, net.n_inputs, net.n_outputs, vnnlib_path, onnx_path)
 
 

@@ -8,7 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from checker.io.network_cache import cache_key, load_cached, load_network_cached, store
+from checker.io.network_cache import (CacheMismatch, cache_key, load_cached,
+                                      load_network_cached, store)
 from checker.io.onnx_graph import load_network
 from checker.vnncomp import format_result, write_result
 from tests.checker.frontend_nets import onnxruntime_y, write_net, write_prop
@@ -152,8 +153,10 @@ def test_damaged_cache_entry_is_rebuilt(tmp_path):
     load_network_cached(p)
     (entry,) = (tmp_path / "cache").iterdir()
     entry.write_bytes(b"garbage")
-    assert load_cached(p) is None
+    with pytest.raises(CacheMismatch, match="unreadable"):
+        load_cached(p)
     assert load_network_cached(p).n_inputs == 2
+    assert load_cached(p) is not None
 
 
 def test_hard_guard_writes_timeout_when_the_process_overstays(tmp_path, monkeypatch):
