@@ -9,6 +9,7 @@ Layout of DIR (the competition's):
     DIR/generate_properties.py  standalone (numpy, onnx): redraws instances.csv from a SEED
     DIR/models.json           the cell models used (interface #1), to rebuild with --models
     DIR/README.md             what the benchmark is and how it was made
+    DIR/.vnngen-export.json   the files this export wrote (what `--force` may replace)
 
 With ``gzip`` every onnx and vnnlib file is stored as ``NAME.gz`` (mtime 0: byte-reproducible)
 while the csv files keep the plain names, as the VNN-COMP benchmark repositories do (their setup
@@ -16,8 +17,9 @@ un-gzips); ``vnngen check`` and ``generate_properties.py`` accept either.
 
 Atomicity: everything is written into a temporary sibling folder and renamed onto DIR at the end;
 any error removes the temporary folder, so a failed export leaves no half-written DIR. An
-existing DIR is replaced only with ``force`` (old one moved aside, new one renamed in, old one
-removed).
+existing DIR is replaced only with ``force``, and only when it is an unchanged earlier export
+(:mod:`vnngen.export_marker`: its marker lists every file; old one moved aside, new one renamed
+in, old one removed).
 """
 from __future__ import annotations
 
@@ -35,6 +37,7 @@ import numpy as np
 from reach.systems.closed_loop import ClosedLoopSystem
 from vnngen import _generate_properties as genprops
 from vnngen.errors import InputError
+from vnngen.export_marker import check_replaceable, write_marker
 from vnngen.models import CellModel, Domain
 from vnngen.network import (Form, inspect_graph, model_bytes, percell_network, read_onnx,
                             skip_network, verify_edit)
@@ -196,6 +199,7 @@ def _place(tmp: str, out_dir: str, force: bool) -> None:
         if not force:
             raise InputError("output folder exists", file=out_dir,
                              fix="pass --force to replace it, or choose another --out")
+        check_replaceable(out_dir)
         old = tempfile.mkdtemp(prefix=f".{os.path.basename(out_dir)}.old-",
                                dir=os.path.dirname(out_dir))
         os.rename(out_dir, os.path.join(old, "d"))
@@ -224,6 +228,8 @@ def export_benchmark(models: list[CellModel], system: ClosedLoopSystem, network_
     if os.path.lexists(out_dir) and not force:      # fail before the work, not after it
         raise InputError("output folder exists", file=out_dir,
                          fix="pass --force to replace it, or choose another --out")
+    if os.path.lexists(out_dir):
+        check_replaceable(out_dir)                  # only an unchanged export is replaced
     prov = dict(provenance or {})
     prov.setdefault("network_sha256", _sha256(network_path))
     tmp = tempfile.mkdtemp(prefix=f".{os.path.basename(out_dir)}.tmp-", dir=parent)
@@ -248,6 +254,7 @@ def export_benchmark(models: list[CellModel], system: ClosedLoopSystem, network_
         total = sum(r[2] for r in chosen)
         with open(os.path.join(tmp, "README.md"), "w", encoding="utf-8") as fh:
             fh.write(_readme(system, network_path, opts, len(pool), len(chosen), total, prov))
+        write_marker(tmp)
         size = sum(os.path.getsize(os.path.join(d, f)) for d, _, fs in os.walk(tmp) for f in fs)
         _place(tmp, out_dir, force)
     except BaseException:

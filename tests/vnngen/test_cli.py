@@ -74,6 +74,10 @@ def test_other_bad_input(tmp_path, models_file, tiny_net, capsys):
     (tmp_path / "out").mkdir()
     assert _export(tmp_path, models_file, tiny_net) == 2
     _one_line_error(capsys, "output folder exists", "--force")
+    assert _export(tmp_path, models_file, tiny_net, "--force") == 2     # not an export
+    _one_line_error(capsys, "out", "has no .vnngen-export.json", "fix:")
+    (tmp_path / "out").rmdir()
+    assert _export(tmp_path, models_file, tiny_net) == 0
     assert _export(tmp_path, models_file, tiny_net, "--force") == 0
     assert main(["check", str(tmp_path / "nope")]) == 2
     _one_line_error(capsys, "not a folder")

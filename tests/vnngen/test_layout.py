@@ -37,8 +37,8 @@ def test_export_and_check(tmp_path, tiny_net, form, gz):
                          ExportOptions(form=form, gzip=gz, timeout_s=60))
     assert s.n_instances == 4 and s.n_networks == (4 if form is Form.PERCELL else 1)
     names = sorted(os.listdir(out))
-    assert names == ["README.md", "generate_properties.py", "instances.csv", "models.json",
-                     "onnx", "pool.csv", "vnnlib"]
+    assert names == [".vnngen-export.json", "README.md", "generate_properties.py",
+                     "instances.csv", "models.json", "onnx", "pool.csv", "vnnlib"]
     rows = [r.split(",") for r in (out / "instances.csv").read_text().splitlines()]
     assert len(rows) == 4 and all(len(r) == 3 and r[2] == "60" for r in rows)
     for net, prop, _ in rows:
@@ -123,8 +123,14 @@ def test_existing_folder_needs_force(tmp_path, tiny_net):
     with pytest.raises(InputError, match="output folder exists"):
         export_benchmark(models, SYS, str(tiny_net), str(out), ExportOptions())
     assert os.listdir(out) == ["keep.txt"]
+    with pytest.raises(InputError, match="has no .vnngen-export.json"):   # not ours: refused
+        export_benchmark(models, SYS, str(tiny_net), str(out), ExportOptions(), force=True)
+    assert os.listdir(out) == ["keep.txt"]
+    (out / "keep.txt").unlink()
+    out.rmdir()
+    export_benchmark(models, SYS, str(tiny_net), str(out), ExportOptions())
     export_benchmark(models, SYS, str(tiny_net), str(out), ExportOptions(), force=True)
-    assert "keep.txt" not in os.listdir(out) and (out / "instances.csv").exists()
+    assert (out / "instances.csv").exists()
     assert sorted(os.listdir(tmp_path)) == ["bench", "m.json", "tiny.onnx"]
 
 
