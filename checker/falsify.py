@@ -29,10 +29,13 @@ def stack_rows(query: Query):
 
 
 def _disjunct_max(rows: np.ndarray, owner: np.ndarray, n_disj: int) -> np.ndarray:
-    """(N, M) row values -> (N, n_disj) max over each disjunct's rows."""
+    """(N, M) row values -> (N, n_disj) max over each disjunct's rows.
+
+    A disjunct without rows holds everywhere (an empty conjunction): its max is -inf.
+    """
     out = np.full((rows.shape[0], n_disj), -np.inf)
     for k in range(n_disj):
-        out[:, k] = rows[:, owner == k].max(axis=1)
+        out[:, k] = rows[:, owner == k].max(axis=1, initial=-np.inf)
     return out
 
 
@@ -70,11 +73,16 @@ def margin_and_grad(net: Network, query: Query, x: np.ndarray):
     dmax = np.full((x.shape[0], nd), -np.inf)
     for k in range(nd):
         idx = np.nonzero(owner == k)[0]
+        if idx.size == 0:              # holds everywhere: margin -inf, no gradient to follow
+            best_row[:, k] = -1
+            continue
         j = rows[:, idx].argmax(axis=1)
         best_row[:, k] = idx[j]
         dmax[:, k] = rows[np.arange(len(x)), idx[j]]
     kd = dmax.argmin(axis=1)
     r = best_row[np.arange(len(x)), kd]
+    if np.any(r < 0):
+        return dmax[np.arange(len(x)), kd], np.zeros_like(x)
     grad = ax[r] + _vjp(net, vals, ay[r])
     return dmax[np.arange(len(x)), kd], grad
 

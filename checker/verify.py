@@ -19,6 +19,12 @@ on the TaxiNet networks ~2e-3 deg against ~7e-6 deg measured). The float64 round
 computation itself is ~1e-13 there, five orders below that margin. The MILP's dual bound must
 clear the same margin plus its own tolerance (:mod:`checker.milp`).
 
+A disjunct without rows (a property with no output constraint, or one whose case only bounds
+the inputs) is an empty conjunction: it holds at every point of the box, so every input of the
+box is a counterexample. Such a query is answered from the box's midpoint and corners, confirmed
+by onnxruntime like any other; if none of them survives the rounding to the file's precision
+(a box containing no float32 input) the answer is UNKNOWN, never HOLDS.
+
 Time: the whole call honours ``options.timeout_s`` (TIMEOUT otherwise); ``stats`` records the
 boxes bounded, the leaf MILPs and the time per phase.
 """
@@ -86,7 +92,15 @@ def verify(network: Network, spec: Spec, options: VerifyOptions | None = None) -
         stats["seconds_total"] = time.monotonic() - t0
         return VerifyResult(verdict, cex, time.monotonic() - t0, stats)
 
+    trivial = [q for q in spec.queries if any(len(d.b) == 0 for d in q.disjuncts)]
+    for q in trivial:
+        cex = confirm(network, q, _box_points(q.input_box))
+        if cex is not None:
+            stats["found_by"] = "no output constraint"
+            return done(Verdict.VIOLATED, cex)
     for q in spec.queries:
+        if any(q is t for t in trivial):
+            continue
         cands = falsify(network, q, rng, options.falsify_samples, options.pgd_steps,
                         options.pgd_restarts)
         m = margins(network, q, cands)
@@ -100,8 +114,10 @@ def verify(network: Network, spec: Spec, options: VerifyOptions | None = None) -
     stats["seconds_falsify"] = time.monotonic() - t0
 
     leaf = _leaf_solver(network, options, deadline)
-    undecided = False
+    undecided = bool(trivial)    # a whole box violates, but no float input of the file lies in it
     for q in spec.queries:
+        if any(q is t for t in trivial):
+            continue
         out = branch_and_bound(network, q, options, deadline, leaf=leaf(q))
         for k in ("boxes", "leaf_calls", "volume_closed"):
             stats[k] = stats.get(k, 0) + out.stats.get(k, 0)
@@ -113,6 +129,12 @@ def verify(network: Network, spec: Spec, options: VerifyOptions | None = None) -
             return done(Verdict.TIMEOUT)
         undecided |= out.status == "undecided"
     return done(Verdict.UNKNOWN if undecided else Verdict.HOLDS)
+
+
+def _box_points(box: np.ndarray) -> np.ndarray:
+    """Midpoint, low and high corner of a box: candidates where any point will do."""
+    box = np.asarray(box, dtype=np.float64)
+    return np.stack([0.5 * (box[:, 0] + box[:, 1]), box[:, 0], box[:, 1]])
 
 
 def _leaf_solver(network: Network, options: VerifyOptions, deadline: float):

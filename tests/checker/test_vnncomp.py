@@ -168,3 +168,33 @@ def test_hard_guard_writes_timeout_when_the_process_overstays(tmp_path, monkeypa
     proc = _sh("run_instance.sh", "v1", "t", "n.onnx", "p.vnnlib", res, 0.5, timeout=30)
     assert proc.returncode == 0 and res.read_text() == "timeout\n"
     assert sorted(os.listdir(tmp_path)) == ["hang.sh", "res.txt"]
+
+
+def test_a_crashing_checker_still_leaves_a_result_file(tmp_path, monkeypatch):
+    crash = tmp_path / "crash.sh"
+    crash.write_text("#!/bin/sh\necho 'Traceback (most recent call last):' >&2\nexit 1\n")
+    crash.chmod(0o755)
+    monkeypatch.setenv("CHECKER_PYTHON", str(crash))
+    res = tmp_path / "res.txt"
+    proc = _sh("run_instance.sh", "v1", "t", "n.onnx", "p.vnnlib", res, 10)
+    assert proc.returncode == 1 and res.read_text() == "error\n"
+    assert "without a result" in proc.stderr
+    assert sorted(os.listdir(tmp_path)) == ["crash.sh", "res.txt"]
+
+
+@pytest.mark.parametrize("outputs", [
+    "",                                                                    # no output constraint
+    "(assert (or (and (>= X_0 0) (<= X_0 1)) (and (>= X_0 -1) (<= X_0 0))))\n",  # over X only
+])
+def test_property_without_output_constraint_is_sat_with_a_confirmed_point(tmp_path, outputs):
+    """Its violation set is the whole box, so any input of the box is a counterexample."""
+    from tests.checker.frontend_nets import BOX, HEAD
+    net = write_net(tmp_path / "n.onnx")
+    prop = tmp_path / "p.vnnlib"
+    prop.write_text(HEAD + BOX + outputs)
+    res = tmp_path / "res.txt"
+    proc = _sh("run_instance.sh", "v1", "t", net, prop, res, 30)
+    assert proc.returncode == 0 and "Traceback" not in proc.stderr, proc.stderr
+    vals = _parse_sat(res.read_text())
+    x = np.array([vals["X_0"], vals["X_1"]])
+    assert np.all(np.abs(x) <= 1) and vals["Y_0"] == onnxruntime_y(net, x)[0]
