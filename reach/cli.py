@@ -51,11 +51,17 @@ def _default_network() -> str:
                      fix="pass --network ../shared/taxinet/AllInOne.onnx")
 
 
-def _parse_grid(text: str) -> tuple[int, ...]:
-    """'128x128' -> (128, 128)."""
-    if not re.fullmatch(r"\d+(x\d+)*", text.strip()) or any(int(v) < 1 for v in text.split("x")):
-        raise InputError(f"bad grid {text!r}", where="--grid", fix="write e.g. --grid 128x128")
-    return tuple(int(v) for v in text.strip().split("x"))
+def _parse_grid(text: str, system: str = "taxinet") -> tuple[int, ...]:
+    """'128x128' -> (128, 128); one size per state of ``system``, within memory (grid_check)."""
+    from reach.systems.grid_check import check_grid_shape
+    t = text.strip()
+    if not re.fullmatch(r"[0-9]{1,18}(x[0-9]{1,18})*", t, flags=re.ASCII) or \
+            any(int(v) < 1 for v in t.split("x")):
+        raise InputError(f"bad grid {text[:40]!r}", where="--grid",
+                         fix="write e.g. --grid 128x128")
+    shape = tuple(int(v) for v in t.split("x"))
+    check_grid_shape(system, shape)
+    return shape
 
 
 def _add_dataclass_flags(p: argparse.ArgumentParser, cls: type, prefix: str, skip: set[str],
@@ -156,7 +162,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     rc = run_fixed_if_requested(args, reach_options)
     if rc is not None:
         return rc
-    grid_shape = _parse_grid(args.grid)
+    grid_shape = _parse_grid(args.grid, args.system)
     system = pipeline.build_system(args.system, grid_shape)
     cells = parse_cell_spec(args.cells, system.grid)
     network = args.network or _default_network()
@@ -185,13 +191,16 @@ def _cmd_show(args: argparse.Namespace) -> int:
         return 0
     units = [f"{s.name} [{s.unit}]" for s in system.states]
     rng = lambda b: " x ".join(f"[{lo:.6g}, {hi:.6g}]" for lo, hi in b)  # noqa: E731
-    terms = " ".join(f"{a:+.6g}*{s.name}" for a, s in zip(model["slope"], system.states))
     out_unit = system.contract.output_unit
     print(f"{model['id']}  index {model['index']}  status {model['status']}")
     print(f"  box      {rng(model['box'])}   ({' x '.join(units)})")
-    print(f"  gamma    {rng(model['gamma'])}   (bloat {model['bloat']:.4g})")
-    print(f"  model    {system.contract.output_name} = {terms} {model['intercept']:+.6g} + u,"
-          f"  u in [{model['U'][0]:.6g}, {model['U'][1]:.6g}] {out_unit}")
+    if model["slope"] is None:                     # an unresolved cell without a model
+        print("  model    none")
+    else:
+        terms = " ".join(f"{a:+.6g}*{s.name}" for a, s in zip(model["slope"], system.states))
+        print(f"  gamma    {rng(model['gamma'])}   (bloat {model['bloat']:.4g})")
+        print(f"  model    {system.contract.output_name} = {terms} {model['intercept']:+.6g} + u,"
+              f"  u in [{model['U'][0]:.6g}, {model['U'][1]:.6g}] {out_unit}")
     print(f"  successors ({len(model['successors'])}): {' '.join(model['successors'])}")
     print(f"  leaves grid: {'yes' if model['leaves_grid'] else 'no'}")
     if model.get("verified_status"):               # fields of `reach verify`

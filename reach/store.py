@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import sqlite3
 from collections.abc import Iterator
 from typing import Any
@@ -43,22 +44,121 @@ CREATE TABLE IF NOT EXISTS cells (
 """
 
 
+_COLUMNS = {"meta": ["key", "value"], "cells": ["k", "options_hash", "model", "stats"]}
+
+
+def _is_int(v: Any, low: int = 0) -> bool:
+    return type(v) is int and v >= low
+
+
+def _is_num(v: Any) -> bool:
+    return type(v) in (int, float) and v == v and v not in (float("inf"), float("-inf"))
+
+
+def _is_pair(v: Any) -> bool:
+    return isinstance(v, list) and len(v) == 2 and all(map(_is_num, v)) and v[0] <= v[1]
+
+
+_META_CHECKS = {
+    "system": lambda v: isinstance(v, str),
+    "grid": lambda v: isinstance(v, list) and v != [] and all(_is_int(d, 1) for d in v),
+    "network": lambda v: isinstance(v, (str, dict)),        # a path (or {path, sha256})
+    "network_sha256": lambda v: isinstance(v, str),
+    "options": lambda v: isinstance(v, dict),
+    "reach_options": lambda v: isinstance(v, dict),
+    "options_hash": lambda v: isinstance(v, str),
+}
+_CELL_REF = re.compile(r"cell_[0-9]+", re.ASCII)
+
+
+def _short(v: Any) -> str:
+    """A value for a message: its JSON, cut to a short token (never a whole field)."""
+    text = json.dumps(v)
+    return text if len(text) <= 40 else text[:37] + "..."
+
+
+def _model_problem(k: int, m: Any, grid: tuple[int, ...] | None,
+                   bounds: list[tuple[float, float]] | None = None) -> str | None:
+    """What is wrong with a stored cell model (interface #1), or None.
+
+    With the grid and the system's state ranges, the index must be cell k's and the box the
+    grid's box of that index (to 1e-9 of each state's range: it is stored as computed).
+    """
+    if not isinstance(m, dict):
+        return "the model is not a JSON object"
+    missing = [key for key in _MODEL_KEYS if key not in m]
+    if missing:
+        return f"missing field(s) {', '.join(missing)}"
+    if m["id"] != f"cell_{k}":
+        return f"id {_short(m['id'])} in the row of cell_{k}"
+    n = len(grid) if grid else len(m["box"]) if isinstance(m["box"], list) else 0
+    checks = {
+        "index": isinstance(m["index"], list) and len(m["index"]) == n and
+        all(_is_int(i) for i in m["index"]),
+        "box": isinstance(m["box"], list) and len(m["box"]) == n and all(map(_is_pair, m["box"])),
+        "gamma": isinstance(m["gamma"], list) and len(m["gamma"]) == n and
+        all(map(_is_pair, m["gamma"])),
+        "slope": isinstance(m["slope"], list) and len(m["slope"]) == n and
+        all(map(_is_num, m["slope"])),
+        "intercept": _is_num(m["intercept"]), "U": _is_pair(m["U"]), "bloat": _is_num(m["bloat"]),
+        "successors": isinstance(m["successors"], list) and
+        all(isinstance(c, str) and _CELL_REF.fullmatch(c) for c in m["successors"]),
+        "leaves_grid": isinstance(m["leaves_grid"], bool), "status": isinstance(m["status"], str),
+        "verified_U": m.get("verified_U") is None or _is_pair(m["verified_U"]),
+        "control_bounds": m.get("control_bounds") is None or _is_pair(m["control_bounds"]),
+    }
+    if m["status"] != "ok":          # an unresolved cell may have no model (readers allow it)
+        for key in ("gamma", "slope", "intercept", "U"):
+            checks[key] = checks[key] or m[key] is None
+    bad = [key for key, ok in checks.items() if not ok]
+    if bad:
+        return f"field {bad[0]} has an unexpected value {_short(m.get(bad[0]))}"
+    if grid:
+        idx, rest = [], k
+        for d in reversed(grid):
+            idx.append(rest % d)
+            rest //= d
+        if m["index"] != idx[::-1]:
+            return f"index {m['index']} is not the grid index {idx[::-1]} of cell_{k}"
+        if bounds:
+            for (lo, hi), (a, b), i, d in zip(bounds, m["box"], idx[::-1], grid):
+                w = (hi - lo) / d
+                tol = 1e-9 * (hi - lo)
+                if abs(a - (lo + i * w)) > tol or abs(b - (lo + (i + 1) * w)) > tol:
+                    return f"box {_short(m['box'])} is not the grid's box of cell_{k}"
+    return None
+
+
+_MODEL_KEYS = ("id", "index", "box", "gamma", "slope", "intercept", "U", "bloat", "successors",
+               "leaves_grid", "status")
+
+
 class RunStore:
     """A run folder's cell results; open with :meth:`open`."""
 
     def __init__(self, path: str, conn: sqlite3.Connection) -> None:
         self.path, self._conn = path, conn
+        self._grid: tuple[int, ...] | None = None
+        self._bounds: list[tuple[float, float]] | None = None     # the system's state ranges
 
     # -- opening ---------------------------------------------------------------------------
     @classmethod
     def open(cls, run_dir: str, create: bool = False) -> "RunStore":
         """Open (or with ``create`` make) the store of ``run_dir``; InputError if unusable."""
         path = os.path.join(run_dir, STORE_FILE)
+        if os.path.exists(run_dir) and not os.path.isdir(run_dir):
+            raise InputError("is a file, not a run folder", file=run_dir,
+                             fix="give a folder (made by `reach run --out RUN`, or a new name)")
         if not os.path.exists(path):
             if not create:
                 raise InputError("no reach store here", file=path,
                                  fix="give a folder made by `reach run --out RUN`")
-            os.makedirs(run_dir, exist_ok=True)
+            try:
+                os.makedirs(run_dir, exist_ok=True)
+            except OSError as exc:
+                raise InputError(f"cannot create the run folder ({exc.strerror})", file=run_dir,
+                                 fix="check the path and its permissions, or choose another "
+                                 "--out") from None
         elif os.path.isdir(path):
             raise InputError("is a folder, not a store file", file=path, fix="remove it")
         try:
@@ -80,9 +180,15 @@ class RunStore:
                              fix="delete the run folder and run `reach run` again") from None
         if fmt != FORMAT:
             conn.close()
-            raise InputError(f"not a reach store (format {fmt!r}, expected {FORMAT!r})",
-                             file=path, fix="use another --out folder for this run")
-        return cls(path, conn)
+            raise InputError(f"not a reach store (format {str(fmt)[:40]!r}, expected "
+                             f"{FORMAT!r})", file=path, fix="use another --out folder for this run")
+        store = cls(path, conn)
+        try:
+            store._validate()
+        except BaseException:
+            conn.close()
+            raise
+        return store
 
     def close(self) -> None:
         """Close the connection."""
@@ -93,6 +199,59 @@ class RunStore:
 
     def __exit__(self, *exc: Any) -> None:
         self.close()
+
+    # -- validation (an edited store is refused, never half-used) ---------------------------
+    def _edited(self, where: str, what: str) -> InputError:
+        return InputError(f"edited or damaged store: {what}", file=self.path, where=where,
+                          fix="restore the file, or delete the run folder and run `reach run` "
+                          "again")
+
+    def _validate(self) -> None:
+        """Schema, metadata types and cell keys; InputError naming the first bad place."""
+        for table, cols in _COLUMNS.items():
+            have = [r[1] for r in self._rows(f"PRAGMA table_info({table})")]
+            if have != cols:
+                raise self._edited(f"table {table}", f"columns {have}, expected {cols}")
+        meta = self.meta()
+        for key, check in _META_CHECKS.items():
+            if key in meta and not check(meta[key]):
+                raise self._edited(f"meta {key}", f"unexpected value {_short(meta[key])}")
+        bad = self._rows("SELECT k FROM cells WHERE typeof(options_hash) != 'text' OR "
+                         "typeof(model) != 'text' OR typeof(stats) != 'text' LIMIT 1")
+        if bad:
+            raise self._edited(f"cell_{bad[0][0]}", "a column is not text")
+        self._grid = tuple(meta["grid"]) if "grid" in meta else None
+        if "system" in meta:
+            from reach.systems import SYSTEMS       # lazily: opening stays cheap for readers
+            if meta["system"] not in SYSTEMS:
+                raise self._edited("meta system", f"unknown system {_short(meta['system'])}")
+            states = SYSTEMS[meta["system"]]().states
+            self._bounds = [(s.low, s.high) for s in states]
+            if self._grid is not None and len(self._grid) != len(states):
+                raise self._edited("meta grid", f"{len(self._grid)} size(s) for the "
+                                   f"{len(states)} states of {meta['system']}")
+        if self._grid is not None:
+            lo, hi = self._rows("SELECT MIN(k), MAX(k) FROM cells")[0]
+            n = 1
+            for d in self._grid:
+                n *= d
+            if lo is not None and (lo < 0 or hi >= n):
+                raise self._edited(f"cell_{lo if lo < 0 else hi}",
+                                   f"cell id outside the grid (0..{n - 1})")
+
+    def _model(self, k: int, text: str) -> dict:
+        """Decode and check one cell model (interface #1 keys and types)."""
+        model = self._decode(text, f"cell_{k}")
+        problem = _model_problem(k, model, self._grid, self._bounds)
+        if problem:
+            raise self._edited(f"cell_{k}", problem)
+        return model
+
+    def _stats(self, k: int, text: str) -> dict:
+        stats = self._decode(text, f"cell_{k}")
+        if not isinstance(stats, dict):
+            raise self._edited(f"cell_{k}", "its bookkeeping is not a JSON object")
+        return stats
 
     # -- reading ---------------------------------------------------------------------------
     def _rows(self, sql: str, args: tuple = ()) -> list[tuple]:
@@ -119,20 +278,21 @@ class RunStore:
         if not rows:
             raise InputError(f"cell_{k} has not been computed in this run", file=self.path,
                              fix=f"run `reach run --out RUN --cells cell_{k}` first")
-        return self._decode(rows[0][0], f"cell_{k}")
+        return self._model(k, rows[0][0])
 
     def cell_stats(self, k: int) -> dict:
         """Bookkeeping of cell k (evaluations, seconds, retries, ...)."""
         rows = self._rows("SELECT stats FROM cells WHERE k=?", (k,))
-        return self._decode(rows[0][0], f"cell_{k}") if rows else {}
+        return self._stats(k, rows[0][0]) if rows else {}
 
     def _column(self, column: str, options_hash: str | None) -> Iterator[dict]:
         sql = f"SELECT k, {column} FROM cells"
         args: tuple = ()
         if options_hash is not None:
             sql, args = sql + " WHERE options_hash=?", (options_hash,)
+        check = self._model if column == "model" else self._stats
         for k, text in self._rows(sql + " ORDER BY k", args):
-            yield self._decode(text, f"cell_{k}")
+            yield check(k, text)
 
     def cells(self, options_hash: str | None = None) -> Iterator[dict]:
         """Stored cell models in id order (only those of ``options_hash`` when given)."""
@@ -177,7 +337,7 @@ class RunStore:
             if not rows:
                 raise InputError(f"cell_{k} has not been computed in this run", file=self.path,
                                  fix=f"run `reach run --out RUN --cells cell_{k}` first")
-            model = self._decode(rows[0][0], f"cell_{k}")
+            model = self._model(k, rows[0][0])
             model.update(fields)
             self._conn.execute("UPDATE cells SET model=? WHERE k=?", (json.dumps(model), k))
         return model

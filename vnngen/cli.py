@@ -8,6 +8,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import shlex
 import sys
 
@@ -93,22 +94,22 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def _grid(text: str | None) -> tuple[int, ...] | None:
-    """``128x128`` -> (128, 128)."""
+def _grid(text: str | None, system: str) -> tuple[int, ...] | None:
+    """``128x128`` -> (128, 128): one size per state of the system, within memory."""
     if text is None:
         return None
-    try:
-        shape = tuple(int(v) for v in text.lower().split("x"))
-    except ValueError:
-        shape = ()
-    if not shape or any(v < 1 for v in shape):
-        raise InputError(f"bad grid {text!r}", where="--grid", fix="write e.g. 128x128")
+    from reach.systems.grid_check import check_grid_shape
+    t = text.strip().lower()
+    if not re.fullmatch(r"[0-9]{1,18}(x[0-9]{1,18})*", t, flags=re.ASCII):
+        raise InputError(f"bad grid {text[:40]!r}", where="--grid", fix="write e.g. 128x128")
+    shape = tuple(int(v) for v in t.split("x"))
+    check_grid_shape(system, shape)
     return shape
 
 
 def _export(args: argparse.Namespace, argv: list[str]) -> int:
     """``vnngen export``."""
-    system = resolve_system(args.system, _grid(args.grid), args.run)
+    system = resolve_system(args.system, _grid(args.grid, args.system), args.run)
     mset = resolve_models(system, args.models, args.run, args.verified_u)
     cells = None if args.cells.strip() == "all" else parse_cell_spec(args.cells, system.grid)
     models = mset.select(cells)

@@ -108,7 +108,7 @@ def run_fixed_if_requested(args: argparse.Namespace, reach_options) -> int | Non
         ff = FixedFrequencyOptions(hz=hz)
     except ValueError as exc:
         raise InputError(str(exc), where="options", fix="see `reach run --help`") from None
-    grid_shape = _parse_grid(args.grid)
+    grid_shape = _parse_grid(args.grid, args.system)
     system = pipeline.build_system(args.system, grid_shape)
     cells = parse_cell_spec(args.cells, system.grid)
     req = pipeline.RunRequest(network_path=args.network or _default_network(),

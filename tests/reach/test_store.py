@@ -7,10 +7,15 @@ import pytest
 
 from reach.errors import InputError
 from reach.store import STORE_FILE, RunStore
+from reach.systems import taxinet
+
+
+_GRID = taxinet((2, 2)).grid
 
 
 def _model(k: int) -> dict:
-    return {"id": f"cell_{k}", "index": [0, k], "box": [[0, 1], [0, 1]],
+    """A cell model of the 2x2 TaxiNet grid (index and box are the grid's: the store checks)."""
+    return {"id": f"cell_{k}", "index": list(_GRID.index_of(k)), "box": _GRID.box(k).tolist(),
             "gamma": [[-1, 2], [-1, 2]], "slope": [1.0, 2.0], "intercept": 0.5,
             "U": [-0.1, 0.2], "bloat": 0.2, "successors": [f"cell_{k}"], "leaves_grid": False,
             "status": "ok", "verified_U": None, "control_bounds": None}
