@@ -104,6 +104,13 @@ def main(argv: list[str] | None = None) -> int:
     except InputError as exc:
         print(f"checker: error: {exc.one_line()}", file=sys.stderr)
         return 2
+    except BrokenPipeError:                # the reader (`| head`) closed stdout: not an error
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
+    except OSError as exc:                 # disk full, permissions: the system's words, one line
+        from checker.errors import os_error_input
+        print(f"checker: error: {os_error_input(exc).one_line()}", file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
         print("checker: interrupted", file=sys.stderr)
         return 130

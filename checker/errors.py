@@ -9,11 +9,17 @@ vnngen.errors re-export it).
     └── SoundnessViolation    a broken internal invariant (an "unsat" contradicted by a sample).
                               Never caught: it must stop the run with its traceback.
 
+An operating-system failure while reading or writing (disk full, permission denied, a path that
+is a file) is not a bug of ours either: :func:`os_error_input` turns it into the same one line
+(file, what the system said, a fix), which every CLI prints with exit status 2 after its output
+was left as it was (temp file then os.replace everywhere).
+
 A timeout or an undecided query is a verdict (Verdict.TIMEOUT / UNKNOWN), not an exception.
 """
 from __future__ import annotations
 
-__all__ = ["NncsError", "InputError", "SolverError", "SoundnessViolation"]
+__all__ = ["NncsError", "InputError", "SolverError", "SoundnessViolation",
+           "os_error_input"]
 
 
 class NncsError(Exception):
@@ -41,3 +47,24 @@ class SolverError(NncsError):
 
 class SoundnessViolation(AssertionError):
     """An internal soundness invariant is broken. Never caught."""
+
+
+_OS_FIXES = {
+    28: "free disk space (or write elsewhere) and run the command again",      # ENOSPC
+    122: "free space within your disk quota and run the command again",        # EDQUOT
+    13: "check the permissions of the path, or write elsewhere",               # EACCES
+    1: "check the permissions of the path, or write elsewhere",                # EPERM
+    30: "the file system is read-only: write elsewhere",                       # EROFS
+    20: "a part of the path is a file, not a folder: choose another path",     # ENOTDIR
+    21: "the path is a folder where a file is needed: choose another path",    # EISDIR
+    17: "the path already exists: remove it or choose another",                # EEXIST
+    2: "check the path",                                                       # ENOENT
+}
+
+
+def os_error_input(exc: OSError, file: str | None = None) -> InputError:
+    """The one-line InputError for an OSError (its file, the system's words, a fix)."""
+    name = file or exc.filename
+    what = exc.strerror or str(exc)[:80] or type(exc).__name__
+    return InputError(what, file=None if name is None else str(name),
+                      fix=_OS_FIXES.get(exc.errno or 0, "check the path and the disk"))

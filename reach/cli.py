@@ -33,8 +33,9 @@ examples:
 
 cell SPEC: 'all', flat ids 'cell_<k>' with k = i*n_theta + j (i = p index, j = theta index,
 0 = lowest), 'cell_<i>_<j>', plain numbers, ranges 'A-B' (inclusive), comma lists.
-Results go to RUN/reach.sqlite one cell at a time, so a killed run resumes where it stopped;
-cells made with other options (or another network) are recomputed.
+Results go to RUN/reach.sqlite one cell at a time, so a killed run resumes where it stopped.
+A rerun with other options (or another network) is refused, naming what differs; add
+--recompute to compute the cells with the new options (the others are then stale).
 """
 
 
@@ -123,6 +124,10 @@ def _parser() -> argparse.ArgumentParser:
                    help="cells per batched network/reach call (default 32; results do not "
                    "depend on it)")
     r.add_argument("--no-progress", action="store_true", help="no progress bar")
+    r.add_argument("--recompute", action="store_true",
+                   help="the run folder holds cells made with other options (or another "
+                   "network): compute the requested cells with these, leaving the others stale "
+                   "(without it such a rerun is refused and the differing options are named)")
     _add_dataclass_flags(r, PipelineOptions, "", set(), "linearization options (paper defaults)")
     _add_dataclass_flags(r, ReachOptions, "reach_", set(), "reach engine options (paper defaults)")
     from reach.report.cli_commands import add_run_flags, add_subcommands  # baseline (issue 5)
@@ -168,7 +173,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     network = args.network or _default_network()
     req = pipeline.RunRequest(network_path=network, run_dir=args.out, cells=cells,
                               workers=args.workers, system=args.system, grid_shape=grid_shape,
-                              chunk_cells=args.chunk_cells)
+                              chunk_cells=args.chunk_cells, recompute=args.recompute)
     rep = pipeline.run(req, options, reach_options, progress=not args.no_progress)
     print(f"{rep.computed} cells computed, {rep.skipped} already stored, "
           f"{rep.seconds:.1f} s, {rep.evaluations} network evaluations -> {args.out}")
@@ -266,6 +271,10 @@ def main(argv: list[str] | None = None) -> int:
         # printing a second traceback when it flushes stdout at exit
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 0
+    except OSError as exc:                 # disk full, permissions: the system's words, one line
+        from checker.errors import os_error_input
+        print(f"reach: error: {os_error_input(exc).one_line()}", file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
         print("reach: interrupted (stored cells are kept; run again to resume)", file=sys.stderr)
         return 130

@@ -27,6 +27,7 @@ from reach.algorithms.reachability import ReachOptions
 from reach.errors import InputError
 from reach.options import options_hash, options_to_dict
 from reach.pipeline import RunReport, RunRequest, _sha256, build_system, load_controller
+from reach.rerun_check import check_rerun
 from reach.store import RunStore
 from reach.worker_exit import exit_with_parent
 
@@ -129,8 +130,9 @@ def run_fixed(req: RunRequest, ff: FixedFrequencyOptions, cb: ControlBoundsOptio
             if key in old and old[key] != meta[key]:
                 raise InputError(f"this run folder holds {key} {old[key]}, not {meta[key]}",
                                  file=store.path, fix="use another --out folder")
-        store.set_meta(meta)
         done = store.done_cells(digest)
+        check_rerun(old, meta, store.n_cells() - len(done), req.recompute, store.path)
+        store.set_meta(meta)
         todo = [k for k in cells if k not in done]
         threads = max(1, (os.cpu_count() or 1) // req.workers)
         cached = cached_bounds(bounds_from, meta, cb) if bounds_from else {}

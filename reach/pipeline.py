@@ -24,6 +24,7 @@ from reach.algorithms.graph import CellGraph, forward_reach, initial_cells, safe
 from reach.algorithms.reachability import ReachOptions
 from reach.errors import InputError
 from reach.options import GraphOptions, PipelineOptions, options_hash, options_to_dict
+from reach.rerun_check import check_rerun
 from reach.store import RunStore
 from reach.systems import SYSTEMS
 from reach.systems.closed_loop import ClosedLoopSystem
@@ -46,6 +47,7 @@ class RunRequest:
     grid_shape: tuple[int, ...] = (128, 128)
     chunk_cells: int = 32                   # cells per batched network / reach call (no effect
                                             # on results: each cell has its own random stream)
+    recompute: bool = False                 # allowed to leave cells of other options stale
 
 
 @dataclass(frozen=True)
@@ -151,8 +153,9 @@ def run(req: RunRequest, options: PipelineOptions, reach_options: ReachOptions,
     t0 = time.perf_counter()
     with RunStore.open(req.run_dir, create=True) as store:
         _check_meta(store, meta)
-        store.set_meta(meta)
         done = store.done_cells(digest)
+        check_rerun(store.meta(), meta, store.n_cells() - len(done), req.recompute, store.path)
+        store.set_meta(meta)
         todo = [k for k in cells if k not in done]
         evaluations = 0
         bar = _progress(len(todo), progress)

@@ -343,17 +343,45 @@ class RunStore:
         return model
 
     def _tx(self) -> "_Transaction":
-        return _Transaction(self._conn)
+        return _Transaction(self._conn, self.path)
 
 
 class _Transaction:
-    """BEGIN IMMEDIATE ... COMMIT, ROLLBACK on any exception."""
+    """BEGIN IMMEDIATE ... COMMIT, ROLLBACK on any exception.
 
-    def __init__(self, conn: sqlite3.Connection) -> None:
-        self.conn = conn
+    A write SQLite refuses (disk full, read-only file, a lock held too long) becomes one
+    InputError; the transaction is rolled back, so the store keeps exactly the cells committed
+    before it and a later run resumes from them.
+    """
+
+    def __init__(self, conn: sqlite3.Connection, path: str = "") -> None:
+        self.conn, self.path = conn, path
 
     def __enter__(self) -> None:
-        self.conn.execute("BEGIN IMMEDIATE")
+        try:
+            self.conn.execute("BEGIN IMMEDIATE")
+        except sqlite3.OperationalError as exc:
+            raise self._error(exc) from None
 
-    def __exit__(self, exc_type: Any, *_: Any) -> None:
-        self.conn.execute("ROLLBACK" if exc_type else "COMMIT")
+    def __exit__(self, exc_type: Any, exc: Any, _tb: Any) -> bool:
+        if exc_type is None:
+            try:
+                self.conn.execute("COMMIT")
+                return False
+            except sqlite3.OperationalError as err:
+                exc_type, exc = type(err), err
+        if self.conn.in_transaction:
+            try:
+                self.conn.execute("ROLLBACK")
+            except sqlite3.OperationalError:
+                pass                      # SQLite may have rolled back by itself (SQLITE_FULL)
+        if isinstance(exc, sqlite3.OperationalError):
+            raise self._error(exc) from None
+        return False
+
+    def _error(self, exc: sqlite3.OperationalError) -> InputError:
+        text = str(exc)
+        fix = ("free disk space, then run the same command again: the cells stored so far are "
+               "kept" if "full" in text else "check that no other process holds the store and "
+               "that the file is writable, then run again")
+        return InputError(f"cannot write the store ({text})", file=self.path, fix=fix)

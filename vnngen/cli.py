@@ -163,9 +163,13 @@ def main(argv: list[str] | None = None) -> int:
         # printing a second traceback when it flushes stdout at exit
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 0
-    except KeyboardInterrupt:
-        print("vnngen: interrupted", file=sys.stderr)
+    except OSError as exc:                 # disk full, permissions: the export left nothing
+        from checker.errors import os_error_input
+        print(f"vnngen: error: {os_error_input(exc).one_line()}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:              # 130 as reach and checker (128 + SIGINT)
+        print("vnngen: interrupted (nothing was written)", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

@@ -114,7 +114,10 @@ def main(argv: list[str] | None = None) -> int:
                                  fix="pass the per-instance timeout in seconds")
             run(args.onnx, args.vnnlib, args.results, args.timeout, args.started, args.device)
         return 0
-    except InputError as exc:
+    except (InputError, OSError) as exc:
+        if isinstance(exc, OSError):
+            from checker.errors import os_error_input
+            exc = os_error_input(exc)
         print(f"checker: error: {exc.one_line()}", file=sys.stderr)
         if args.command == "run":
             try:

@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 
 from reach.errors import InputError
 
@@ -113,7 +114,8 @@ def run_fixed_if_requested(args: argparse.Namespace, reach_options) -> int | Non
     cells = parse_cell_spec(args.cells, system.grid)
     req = pipeline.RunRequest(network_path=args.network or _default_network(),
                               run_dir=args.out, cells=cells, workers=args.workers,
-                              system=args.system, grid_shape=grid_shape)
+                              system=args.system, grid_shape=grid_shape,
+                              recompute=getattr(args, "recompute", False))
     rep = run_fixed(req, ff, cb, reach_options, progress=not getattr(args, "no_progress", False),
                     bounds_from=getattr(args, "control_bounds_from", None),
                     engine=getattr(args, "cb_engine", "auto"))
@@ -246,11 +248,47 @@ def cmd_table(args: argparse.Namespace) -> int:
     return 0
 
 
+def write_folder(out_dir: str, build) -> list[str]:
+    """Run ``build(tmp)`` in a new temp folder beside ``out_dir``, then move its files into
+    ``out_dir``; returns build's paths as they are in ``out_dir``.
+
+    Why: a failure half-way (disk full, a bad run among several) must leave ``out_dir`` as it
+    was: no empty folder, no half-written figure. A new ``out_dir`` is renamed in whole; into an
+    existing one each file is ``os.replace``d (each atomic; other files there are kept).
+    """
+    import shutil
+    import tempfile
+
+    out_dir = os.path.abspath(out_dir)
+    if os.path.exists(out_dir) and not os.path.isdir(out_dir):
+        raise InputError("is a file, not a folder", file=out_dir, where="--out",
+                         fix="give a folder for the output (it is created if missing)")
+    parent = os.path.dirname(out_dir)
+    if not os.path.isdir(parent):
+        raise InputError("the parent folder does not exist", file=parent, where="--out",
+                         fix="create it first, or choose another --out")
+    tmp = tempfile.mkdtemp(prefix=f".{os.path.basename(out_dir)}.tmp-", dir=parent)
+    try:
+        paths = build(tmp)
+        if not os.path.exists(out_dir):
+            os.rename(tmp, out_dir)
+        else:
+            for root, _, files in os.walk(tmp):
+                dest = os.path.join(out_dir, os.path.relpath(root, tmp))
+                os.makedirs(dest, exist_ok=True)
+                for f in files:
+                    os.replace(os.path.join(root, f), os.path.join(dest, f))
+        return [os.path.join(out_dir, os.path.relpath(os.path.abspath(p), tmp)) for p in paths]
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
 def cmd_plot(args: argparse.Namespace) -> int:
     """`reach plot`."""
     from reach.report.plots import make_figures
 
-    for path in make_figures(args.run, args.out, _cell_arg(args.run, args.cell), args.network):
+    cell = _cell_arg(args.run, args.cell)
+    for path in write_folder(args.out, lambda d: make_figures(args.run, d, cell, args.network)):
         print(path)
     return 0
 
@@ -276,7 +314,17 @@ def cmd_report(args: argparse.Namespace) -> int:
                          f"{res['mean_width_deg']:.3f} deg")
         extra.append(("Cross-check of the control bounds (network at random points)",
                       "\n".join(lines) or "no run with control bounds"))
-    print(write_report(args.runs, args.out, args.notes, cell, args.network, extra))
+    if args.notes:
+        try:
+            with open(args.notes, encoding="utf-8") as fh:
+                fh.read()
+        except (OSError, UnicodeDecodeError) as exc:
+            raise InputError(f"cannot read the notes ({type(exc).__name__})", file=args.notes,
+                             where="--notes", fix="give a UTF-8 text file, or leave --notes "
+                             "out") from None
+    (path,) = write_folder(args.out, lambda d: [write_report(args.runs, d, args.notes, cell,
+                                                             args.network, extra)])
+    print(path)
     return 0
 
 

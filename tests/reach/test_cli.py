@@ -38,9 +38,13 @@ def test_run_show_summary_resume(tmp_path, tiny_onnx, capsys):
     assert main(["run", "--network", str(tiny_onnx), "--out", run, "--cells", "28-30,cell_3_3",
                  *FAST]) == 0
     assert "0 cells computed, 4 already stored" in capsys.readouterr().out
-    # other options -> recomputed
+    # other options -> refused, naming what differs; --recompute -> recomputed
     assert main(["run", "--network", str(tiny_onnx), "--out", run, "--cells", "27", *FAST,
-                 "--seed", "5"]) == 0
+                 "--seed", "5"]) == 2
+    err = _one_line_error(capsys, "--seed 0 -> 5")
+    assert "4 stored cell(s) stale" in err and "--recompute" in err
+    assert main(["run", "--network", str(tiny_onnx), "--out", run, "--cells", "27", *FAST,
+                 "--seed", "5", "--recompute"]) == 0
     assert "1 cells computed" in capsys.readouterr().out
     assert main(["summary", run]) == 0
     out = capsys.readouterr().out
