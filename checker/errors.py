@@ -19,7 +19,7 @@ A timeout or an undecided query is a verdict (Verdict.TIMEOUT / UNKNOWN), not an
 from __future__ import annotations
 
 __all__ = ["NncsError", "InputError", "SolverError", "SoundnessViolation",
-           "os_error_input"]
+           "os_error_input", "token"]
 
 
 class NncsError(Exception):
@@ -68,3 +68,13 @@ def os_error_input(exc: OSError, file: str | None = None) -> InputError:
     what = exc.strerror or str(exc)[:80] or type(exc).__name__
     return InputError(what, file=None if name is None else str(name),
                       fix=_OS_FIXES.get(exc.errno or 0, "check the path and the disk"))
+
+
+def token(text: object, limit: int = 24) -> str:
+    """A piece of a user's file for a message: repr'd and cut to ``limit`` characters.
+
+    Why: a message must say where and what, never copy a file's content to the terminal (a
+    path in instances.csv may point at any file; a binary file is one long "token").
+    """
+    t = str(text)
+    return repr(t if len(t) <= limit else t[:limit] + "...")

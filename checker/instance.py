@@ -11,11 +11,12 @@ from __future__ import annotations
 
 import csv
 import os
+import re
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from checker.errors import InputError
+from checker.errors import InputError, token
 
 __all__ = ["Instance", "Outcome", "read_instances", "resolve_file", "run_instance"]
 
@@ -48,12 +49,21 @@ class Outcome:
 
 
 def resolve_file(folder: str, rel: str, what: str, where: str | None = None) -> str:
-    """folder/rel, or folder/rel.gz when only the gzipped file exists (as benchmarks ship)."""
+    """folder/rel, or folder/rel.gz when only the gzipped file exists (as benchmarks ship).
+
+    A path that leaves the folder (absolute, or climbing out with ``..``) is refused: a
+    benchmark is its folder, and a listed path must not make the checker read any other file.
+    """
+    norm = os.path.normpath(rel)
+    if os.path.isabs(rel) or norm == ".." or norm.startswith(".." + os.sep):
+        raise InputError(f"{what} path {token(rel, 40)} leaves the benchmark folder",
+                         file=where or folder, fix="list files inside the csv's folder, with "
+                         "paths relative to it (as VNN-COMP does)")
     path = os.path.join(folder, rel)
     for cand in (path, path + ".gz"):
         if os.path.isfile(cand):
             return cand
-    raise InputError(f"{what} {rel!r} not found (nor {rel}.gz)", file=where or path,
+    raise InputError(f"{what} {token(rel, 60)} not found (nor .gz)", file=where or path,
                      fix="paths in instances.csv are relative to the csv's folder")
 
 
@@ -62,23 +72,31 @@ def read_instances(csv_path: str) -> list[Instance]:
     if not os.path.isfile(csv_path):
         raise InputError("file not found", file=csv_path, fix="give the benchmark's instances.csv")
     folder = os.path.dirname(os.path.abspath(csv_path))
+    try:
+        with open(csv_path, newline="", encoding="utf-8") as fh:
+            rows = list(csv.reader(fh))
+    except (UnicodeDecodeError, csv.Error) as exc:
+        raise InputError(f"not a text CSV file ({type(exc).__name__})", file=csv_path,
+                         fix="give the benchmark's instances.csv (UTF-8 text, "
+                         "'onnx,vnnlib,timeout' per line)") from None
     out = []
-    with open(csv_path, newline="", encoding="utf-8") as fh:
-        for n, row in enumerate(csv.reader(fh), start=1):
-            row = [c.strip() for c in row]
-            if not any(row) or row[0].startswith("#"):
-                continue
-            try:
-                timeout = float(row[2]) if len(row) == 3 else float("nan")
-            except ValueError:
-                timeout = float("nan")
-            if len(row) != 3 or not timeout > 0:
-                raise InputError(f"expected 'onnx,vnnlib,timeout' with a timeout > 0, got "
-                                 f"{','.join(row)!r}", file=csv_path, where=str(n),
-                                 fix="one instance per line, no header, as VNN-COMP writes them")
-            where = f"{csv_path}:{n}"
-            out.append(Instance(resolve_file(folder, row[0], "network", where),
-                                resolve_file(folder, row[1], "property", where), timeout, n))
+    for n, row in enumerate(rows, start=1):
+        row = [c.strip() for c in row]
+        if not any(row) or row[0].startswith("#"):
+            continue
+        ascii_number = len(row) == 3 and re.fullmatch(r"[0-9.eE+-]+", row[2])  # float() takes '９'
+        try:
+            timeout = float(row[2]) if ascii_number else float("nan")
+        except ValueError:
+            timeout = float("nan")
+        if len(row) != 3 or not timeout > 0:
+            raise InputError(f"expected 'onnx,vnnlib,timeout' with a timeout > 0, got "
+                             f"{len(row)} field(s) starting {token(row[0] if row else '')}",
+                             file=csv_path, where=str(n),
+                             fix="one instance per line, no header, as VNN-COMP writes them")
+        where = f"{csv_path}:{n}"
+        out.append(Instance(resolve_file(folder, row[0], "network", where),
+                            resolve_file(folder, row[1], "property", where), timeout, n))
     if not out:
         raise InputError("no instances listed", file=csv_path, fix="add onnx,vnnlib,timeout rows")
     return out

@@ -14,12 +14,12 @@ import re
 
 import numpy as np
 
-from checker.errors import InputError
+from checker.errors import InputError, token
 from checker.io._sexpr import SAtom, SList, Source
 
 __all__ = ["Declarations", "unsupported", "xname"]
 
-_V1_NAME = re.compile(r"([XY])_(\d+)\Z")
+_V1_NAME = re.compile(r"([XY])_([0-9]+)\Z")
 _UNSUPPORTED = {
     "!=": "'!=' is not a convex constraint and is not supported",
     "not": "'not' is not part of VNN-LIB; negate the comparison instead",
@@ -34,7 +34,7 @@ _UNSUPPORTED = {
 def unsupported(src: Source, node: SAtom | SList, what: str) -> InputError:
     """The 'unsupported' error for a form this reader does not handle."""
     head = node.text if isinstance(node, SAtom) else (node.head or "(...)")
-    msg = _UNSUPPORTED.get(head, f"{head!r} is not supported as {what}")
+    msg = _UNSUPPORTED.get(head, f"{token(head)} is not supported as {what}")
     return src.error(node.pos, msg, "supported: VNN-LIB 1.0 (declare-const, assert, and, or, "
                      "<= >= < > =, + - *) and 2.0 with one network, one input and one output")
 
@@ -67,10 +67,10 @@ class Declarations:
             name, typ = f.items[1], f.items[2]
             m = _V1_NAME.match(name.text)
             if not m:
-                raise self.src.error(name.pos, f"variable {name.text!r} is neither X_i nor Y_i",
+                raise self.src.error(name.pos, f"variable {token(name.text)} is neither X_i nor Y_i",
                                      "VNN-LIB 1.0 names inputs X_0, X_1, ... and outputs Y_0, ...")
             if typ.text != "Real":
-                raise self.src.error(typ.pos, f"type {typ.text!r} is not supported",
+                raise self.src.error(typ.pos, f"type {token(typ.text)} is not supported",
                                      "declare every variable as Real")
             if int(m.group(2)) in seen[m.group(1)]:
                 raise self.src.error(name.pos, f"{name.text} is declared twice",
@@ -130,12 +130,12 @@ class Declarations:
         if len(items) == 4 and isinstance(items[3], SAtom) and items[3].text == "initialized":
             raise unsupported(self.src, items[3], "an input option")
         m = (len(items) == 3 and isinstance(items[1], SAtom) and isinstance(items[2], SAtom)
-             and re.fullmatch(r"(\w+)\[([\d,]*)\]", items[2].text))
-        if not m or not re.fullmatch(r"[A-Za-z]\w*", items[1].text):
+             and re.fullmatch(r"(\w+)\[([0-9,]*)\]", items[2].text, re.ASCII))
+        if not m or not re.fullmatch(r"[A-Za-z]\w*", items[1].text, re.ASCII):
             raise self.src.error(form.pos, "malformed tensor declaration",
                                  "write (declare-input X Real [3]) or (declare-output Y Real [])")
         if m.group(1) not in ("Real", "float32", "float64", "float16"):
-            raise self.src.error(items[2].pos, f"element type {m.group(1)!r} is not supported",
+            raise self.src.error(items[2].pos, f"element type {token(m.group(1))} is not supported",
                                  "use Real")
         shape = tuple(int(d) for d in m.group(2).split(",")) if m.group(2) else ()
         return items[1].text, math.prod(shape), shape
@@ -155,10 +155,10 @@ class Declarations:
             if idx is not None and len(idx) == len(shape) and all(
                     0 <= i < d for i, d in zip(idx, shape)):
                 return start + (int(np.ravel_multi_index(idx, shape)) if shape else 0)
-            raise self.src.error(atom.pos, f"{text}: not an element of {base}, whose shape is "
+            raise self.src.error(atom.pos, f"{token(text)}: not an element of {base}, whose shape is "
                                  f"{list(shape)}", f"write {base}" + ("" if not shape else
                                  "[" + ",".join("0" for _ in shape) + "] .. within the shape"))
-        raise self.src.error(atom.pos, f"{text!r} is not a declared variable or a number",
+        raise self.src.error(atom.pos, f"{token(text)} is not a declared variable or a number",
                              f"declare it first (inputs {self.x_name}, outputs {self.y_name})")
 
 

@@ -18,7 +18,7 @@ import re
 from collections.abc import Callable, Sequence
 from typing import TypeVar
 
-from checker.errors import InputError
+from checker.errors import InputError, token
 
 __all__ = ["SAtom", "SList", "Source", "read_sexprs", "fold"]
 
@@ -106,13 +106,13 @@ def read_sexprs(src: Source) -> list[SList]:
             stack[-1].append(SAtom(m.group(), pos))
         else:
             what = {'"': "an unterminated string", "[": "an unterminated '['",
-                    "]": "an unmatched ']'"}.get(m.group(), f"unexpected character {m.group()!r}")
+                    "]": "an unmatched ']'"}.get(m.group(), f"unexpected character {token(m.group())}")
             raise src.error(pos, what, "VNN-LIB is made of (...) forms, names and numbers")
     if opened:
         raise src.error(opened[-1], "'(' is never closed", "add the missing ')'")
     for item in stack[0]:
         if isinstance(item, SAtom):
-            raise src.error(item.pos, f"stray token {item.text!r} outside any (...) form",
+            raise src.error(item.pos, f"stray token {token(item.text)} outside any (...) form",
                             "every top-level statement is a form like (assert ...)")
     return stack[0]  # type: ignore[return-value]
 

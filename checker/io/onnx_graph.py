@@ -23,7 +23,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from checker.errors import InputError
+from checker.errors import InputError, token
 
 if TYPE_CHECKING:                # onnx is imported where a file is converted: `import onnx`
     import onnx                  # costs ~0.9 s, and a cached Network (checker.vnncomp.cache)
@@ -190,7 +190,7 @@ class _Builder:
         self._evaluators: dict[tuple, ReferenceEvaluator] = {}
 
     def error(self, node: onnx.NodeProto, msg: str, fix: str) -> InputError:
-        where = f"node {node.name or node.output[0]!r} ({node.op_type})"
+        where = f"node {token(node.name or node.output[0], 40)} ({node.op_type[:40]})"
         return InputError(msg, file=self.path, where=where, fix=fix)
 
     def run_node(self, node: onnx.NodeProto, inputs: list[np.ndarray]) -> list[np.ndarray]:
@@ -203,7 +203,7 @@ class _Builder:
         try:
             return [np.asarray(o) for o in self._evaluators[key].run(None, feed)]
         except Exception as exc:
-            raise self.error(node, f"cannot evaluate this node ({type(exc).__name__}: {exc})",
+            raise self.error(node, f"cannot evaluate this node ({type(exc).__name__}: {str(exc)[:120]})",
                              "check its attributes and input shapes") from None
 
     def _make_evaluator(self, node: onnx.NodeProto, names: list[str]) -> ReferenceEvaluator:
@@ -324,7 +324,7 @@ class _Builder:
             elif name in self.consts:
                 ins.append(self.consts[name])
             else:
-                raise self.error(node, f"input {name!r} is not produced by any node",
+                raise self.error(node, f"input {token(name, 40)} is not produced by any node",
                                  "the graph must be topologically sorted and complete")
         if all(not isinstance(v, _Expr) for v in ins) and op in AFFINE_OPS | _CONST_ONLY_OPS | {
                 "Relu"}:
@@ -342,7 +342,7 @@ class _Builder:
             self.exprs[node.output[0]] = _Expr(e.shape, {rid: np.eye(e.size)}, np.zeros(e.size))
             return
         if op not in AFFINE_OPS:
-            raise self.error(node, f"unsupported operator {op}",
+            raise self.error(node, f"unsupported operator {op[:40]}",
                              "supported: Relu and " + ", ".join(sorted(AFFINE_OPS)))
         self.apply_affine(node, ins)
 

@@ -31,7 +31,8 @@ on the safe side for ``unsat`` (a proof over a superset of the violation set is 
 
 Constants are read as the nearest float64; folding ``(* 2 (* 3 X_0))`` or sums of constants costs
 at most a few float64 ulps, orders below the float32-inference margin the verifier applies to
-every ``unsat``. Input constraints must give every query a bounded, non-empty box, and the
+every ``unsat``. Input constraints must give every query a bounded, non-empty box within the
+float32 range (network inputs are float32), numbers are ASCII (``０.43`` is refused), and the
 variable counts are checked against the network (:func:`check_sizes`); all errors are
 :class:`InputError` with file, line:column and a fix.
 """
@@ -44,7 +45,7 @@ import re
 
 import numpy as np
 
-from checker.errors import InputError
+from checker.errors import InputError, token
 from checker.io._declarations import Declarations, unsupported, xname
 from checker.io._sexpr import SAtom, SList, Source, fold, read_sexprs
 from checker.spec import Disjunct, Query, Spec
@@ -53,7 +54,7 @@ __all__ = ["read_vnnlib", "parse_vnnlib", "check_sizes", "MAX_DISJUNCTS"]
 
 MAX_DISJUNCTS = 100_000          # DNF expansion limit: past it the file is rejected, not truncated
 
-_NUMBER = re.compile(r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?\Z")
+_NUMBER = re.compile(r"[+-]?(?:[0-9]+\.?[0-9]*|\.[0-9]+)(?:[eE][+-]?[0-9]+)?\Z")   # ASCII only
 _COMPARISONS = {"<=", ">=", "<", ">", "=", "=="}
 _ARITH = {"+", "-", "*"}
 _IO_HINT = ("a comparison takes exactly two terms, e.g. (<= Y_0 0.5); the linearizenn *_io.vnnlib "
@@ -130,14 +131,14 @@ def _linear(src: Source, vars_: Declarations, node: SAtom | SList) -> _Lin:
             return ()
         if n.head not in _ARITH:
             if n.head in _COMPARISONS or n.head in ("and", "or"):
-                raise src.error(n.pos, f"'{n.head}' where a number or variable is expected",
+                raise src.error(n.pos, f"{token(n.head)} where a number or variable is expected",
                                 "a comparison compares two arithmetic terms")
             if n.head is None or _NUMBER.match(n.head) or n.head in vars_.names:
                 raise src.error(n.pos, "a parenthesised term must start with an operator",
                                 "write (+ a b), (- a b) or (* c X_0); " + _IO_HINT)
             raise unsupported(src, n, "an arithmetic operator")
         if len(n.items) < 2:
-            raise src.error(n.pos, f"'{n.head}' needs at least one argument",
+            raise src.error(n.pos, f"{token(n.head)} needs at least one argument",
                             f"write ({n.head} a b)")
         return n.items[1:]
 
@@ -146,7 +147,7 @@ def _linear(src: Source, vars_: Declarations, node: SAtom | SList) -> _Lin:
             if _NUMBER.match(n.text):
                 v = float(n.text)
                 if not math.isfinite(v):
-                    raise src.error(n.pos, f"number {n.text} is outside the float64 range",
+                    raise src.error(n.pos, f"number {token(n.text)} is outside the float64 range",
                                     "use a finite constant")
                 return {}, v
             return {vars_.index(n): 1.0}, 0.0
@@ -193,7 +194,7 @@ def _formula(src: Source, vars_: Declarations, node: SAtom | SList) -> list[tupl
 
     def children(n: SAtom | SList) -> tuple[SAtom | SList, ...]:
         if isinstance(n, SAtom):
-            raise src.error(n.pos, f"{n.text!r} where a formula is expected",
+            raise src.error(n.pos, f"{token(n.text)} where a formula is expected",
                             "assert a comparison such as (<= Y_0 0.5), or an and/or of them")
         if n.head in ("and", "or"):
             if len(n.items) < 2:
@@ -323,6 +324,7 @@ def _normalise(src: Source, vars_: Declarations, common: list[_Con],
             continue
         lo, hi = np.array(conj.lo), np.array(conj.hi)
         _check_bounded(src, vars_, lo, hi)
+        _check_float32(src, vars_, conj)
         bad = np.flatnonzero(lo > hi)
         if bad.size:
             i = int(bad[0])
@@ -341,6 +343,24 @@ def _normalise(src: Source, vars_: Declarations, common: list[_Con],
                         "of constants is false)", "check the input bounds and the constants")
     queries = tuple(Query(box, tuple(ds)) for box, ds in groups.values())
     return Spec(n_x, vars_.n_y, queries)
+
+
+_F32_MAX = float(np.finfo(np.float32).max)
+
+
+def _check_float32(src: Source, vars_: Declarations, conj: _Conjunction) -> None:
+    """InputError for an input bound beyond the float32 range.
+
+    Why refused rather than clipped: networks read float32 inputs, so no input can take such a
+    value, and the bound arithmetic on ~1e308 overflows to inf (a timeout after many warnings,
+    not an answer). Clipping would silently change the property.
+    """
+    for arr, at, word in ((conj.lo, conj.lo_at, "lower"), (conj.hi, conj.hi_at, "upper")):
+        for i, v in enumerate(arr):
+            if abs(v) > _F32_MAX:
+                raise src.error(at[i], f"the {word} bound {v:.6g} of {xname(vars_, i)} is beyond "
+                                "the float32 range (|x| <= 3.4e38), which network inputs have",
+                                "bound every input within -3.4e38 .. 3.4e38")
 
 
 def _check_bounded(src: Source, vars_: Declarations, lo: np.ndarray, hi: np.ndarray) -> None:

@@ -1,0 +1,124 @@
+"""`checker` on bad input: one line on stderr (file, place, fix), exit 2, no file's content.
+
+Binary csv files, instances.csv paths leaving the benchmark folder, input bounds beyond
+float32, non-ASCII digits, and messages that never copy more than a short token of a file.
+"""
+from __future__ import annotations
+
+import pytest
+
+from checker.cli import main
+from tests.checker.frontend_nets import BOX, HEAD, write_net, write_prop
+
+
+@pytest.fixture(autouse=True)
+def _private_cache(tmp_path, monkeypatch):
+    monkeypatch.setenv("CHECKER_CACHE_DIR", str(tmp_path / "cache"))
+
+
+def _one_line(capsys, *needles) -> str:
+    out, err = capsys.readouterr()
+    err = err.strip()
+    assert err.count("\n") == 0 and err.startswith("checker: error:"), err
+    assert "Traceback" not in err and "(fix: " in err
+    for n in needles:
+        assert n in err, err
+    return err
+
+
+def test_batch_on_a_binary_csv(tmp_path, capsys):
+    bad = tmp_path / "instances.csv"
+    bad.write_bytes(bytes(range(256)) * 8)
+    assert main(["batch", str(bad)]) == 2
+    _one_line(capsys, "instances.csv", "not a text CSV file")
+    nul = tmp_path / "nul.csv"
+    nul.write_bytes(b"onnx/a.onnx,\x00p.vnnlib,60\n")
+    assert main(["batch", str(nul)]) == 2
+    _one_line(capsys, "nul.csv")
+
+
+SECRET = "TOPSECRET-do-not-print-" * 40
+
+
+@pytest.mark.parametrize("where", ["../outside/secret.vnnlib", "ABS",
+                                   "sub/../../outside/secret.vnnlib"])
+def test_instances_path_leaving_the_folder_is_refused(tmp_path, capsys, where):
+    bench, outside = tmp_path / "bench", tmp_path / "outside"
+    bench.mkdir()
+    outside.mkdir()
+    (outside / "secret.vnnlib").write_text(SECRET)
+    net = write_net(bench / "n.onnx")
+    rel = str(outside / "secret.vnnlib") if where == "ABS" else where
+    (bench / "instances.csv").write_text(f"n.onnx,{rel},60\n")
+    assert main(["batch", str(bench / "instances.csv")]) == 2
+    err = _one_line(capsys, "instances.csv:1", "leaves the benchmark folder")
+    assert "TOPSECRET" not in err
+    assert net
+
+
+def test_messages_quote_only_a_short_token(tmp_path, capsys):
+    net = write_net(tmp_path / "n.onnx")
+    for text in (SECRET, "(assert " + SECRET + ")", HEAD + "(assert (<= " + SECRET + " 1))"):
+        p = tmp_path / "p.vnnlib"
+        p.write_text(text)
+        assert main(["verify", net, str(p)]) == 2
+        err = _one_line(capsys, "p.vnnlib:")
+        assert "TOPSECRET-do-not-print-TOPSECRET" not in err and len(err) < 400, err
+
+
+def test_csv_row_is_not_echoed(tmp_path, capsys):
+    (tmp_path / "instances.csv").write_text(SECRET + "," + SECRET + "\n")
+    assert main(["batch", str(tmp_path / "instances.csv")]) == 2
+    err = _one_line(capsys, "instances.csv:1", "2 field(s)")
+    assert SECRET[:60] not in err
+
+
+@pytest.mark.parametrize("bound", ["3.5e38", "1e308", "-3.5e38", "-1e300"])
+def test_input_bound_beyond_float32_is_a_clear_error(tmp_path, capsys, bound):
+    net = write_net(tmp_path / "n.onnx")
+    side = ">=" if bound.startswith("-") else "<="
+    box = BOX.replace(f"(assert ({side} X_1 {'-1' if side == '>=' else '1'}))",
+                      f"(assert ({side} X_1 {bound}))")
+    assert box != BOX
+    p = tmp_path / "p.vnnlib"
+    p.write_text(HEAD + box + "(assert (>= Y_0 1.5))\n")
+    assert main(["verify", net, str(p), "--timeout", "20"]) == 2
+    _one_line(capsys, "p.vnnlib:4:", "X_1", "beyond the float32 range", "3.4e38")
+
+
+def test_largest_float32_bound_is_accepted(tmp_path, capsys):
+    net = write_net(tmp_path / "n.onnx")
+    p = tmp_path / "p.vnnlib"
+    p.write_text(HEAD + BOX.replace("(<= X_1 1)", "(<= X_1 3.4028234663852886e38)")
+                 + "(assert (>= Y_0 1.5))\n")
+    assert main(["verify", net, str(p), "--timeout", "20"]) == 0
+    assert capsys.readouterr().out.strip() == "sat"
+
+
+@pytest.mark.parametrize("text, needle", [
+    (HEAD + BOX + "(assert (>= Y_0 \uff10.43))\n", "is not a declared variable or a number"),
+    (HEAD + BOX.replace("(<= X_0 1)", "(<= X_0 \uff11)") + "(assert (>= Y_0 1))\n",
+     "is not a declared variable or a number"),
+    (HEAD.replace("X_1", "X_\uff11") + BOX + "(assert (>= Y_0 1))\n", "is neither X_i nor Y_i"),
+])
+def test_fullwidth_digits_are_refused(tmp_path, capsys, text, needle):
+    net = write_net(tmp_path / "n.onnx")
+    p = tmp_path / "p.vnnlib"
+    p.write_text(text)
+    assert main(["verify", net, str(p)]) == 2
+    _one_line(capsys, "p.vnnlib:", needle)
+
+
+def test_fullwidth_timeout_in_csv_is_refused(tmp_path, capsys):
+    write_net(tmp_path / "n.onnx")
+    write_prop(tmp_path / "p.vnnlib", "sat")
+    (tmp_path / "instances.csv").write_text("n.onnx,p.vnnlib,\uff19\uff10\n")
+    assert main(["batch", str(tmp_path / "instances.csv")]) == 2
+    _one_line(capsys, "instances.csv:1", "timeout > 0")
+
+
+def test_property_path_is_a_folder(tmp_path, capsys):
+    net = write_net(tmp_path / "n.onnx")
+    (tmp_path / "d.vnnlib").mkdir()
+    assert main(["verify", net, str(tmp_path / "d.vnnlib")]) == 2
+    _one_line(capsys, "d.vnnlib")
