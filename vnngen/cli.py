@@ -107,12 +107,33 @@ def _grid(text: str | None, system: str) -> tuple[int, ...] | None:
     return shape
 
 
+def _check_run_network(network: str, mset) -> None:
+    """--network with --run must be the run's network (same bytes): the models were fitted to
+    that network, so a query built on another one asks about a controller nobody analysed."""
+    import hashlib
+    want = mset.network_sha256 or ""
+    if len(want) != 64 or not os.path.isfile(network):
+        return                            # nothing recorded to compare / a missing file: later
+    h = hashlib.sha256()
+    with open(network, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    if h.hexdigest() != want:
+        raise InputError(f"--network is not the run's network (sha256 {h.hexdigest()[:12]}..., "
+                         f"the run's {want[:12]}..., made with {mset.network_path or '?'})",
+                         file=network, where="--network",
+                         fix="leave --network out to use the run's network, or export models "
+                         "made with this network (--models FILE, or a run of it)")
+
+
 def _export(args: argparse.Namespace, argv: list[str]) -> int:
     """``vnngen export``."""
     system = resolve_system(args.system, _grid(args.grid, args.system), args.run)
     mset = resolve_models(system, args.models, args.run, args.verified_u)
     cells = None if args.cells.strip() == "all" else parse_cell_spec(args.cells, system.grid)
     models = mset.select(cells)
+    if args.run and args.network:
+        _check_run_network(args.network, mset)
     network = resolve_network(args.network, mset)
     opts = ExportOptions(form=Form(args.form), domain=Domain(args.domain),
                          timeout_s=args.timeout, gzip=args.gzip, seed=args.seed)
