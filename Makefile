@@ -2,6 +2,7 @@
 #   make venv   .venv from the project's own pinned files (idempotent)
 #   make run    the main job on the embedded default network
 #   make test   the test suite (CI runs this through .ci/run)
+#   make fuzz   the property-based fuzz tests at 25x their CI size, fresh randomness
 #   make bench  speed and memory figures into BENCHMARKS.md
 PYTHON ?= python3
 VENV   := .venv
@@ -9,7 +10,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 RUN    ?= runs/default
 
-.PHONY: venv run test bench benchmark-folder retrain-default-net clean
+.PHONY: venv run test fuzz bench benchmark-folder retrain-default-net clean
 
 venv: $(STAMP)
 
@@ -26,6 +27,10 @@ run: venv
 
 test: venv
 	$(BIN)/python -m pytest -q
+
+fuzz: venv
+	HYPOTHESIS_PROFILE=fuzz $(BIN)/python -m pytest -q --hypothesis-show-statistics \
+	    tests/checker/io/test_fuzz_vnnlib.py tests/checker/io/test_fuzz_onnx.py
 
 # One BLAS thread: the verifier's many small matmuls run ~2-6x slower with BLAS threads on 2 cores.
 bench: venv

@@ -10,14 +10,17 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import pytest
 from hypothesis import HealthCheck, settings
+from hypothesis.database import DirectoryBasedExampleDatabase
 
 # Property-based fuzzing (tests/checker/io/test_fuzz_*.py): the default profile is derandomized
 # and sized for CI (a few thousand cases, ~30 s in all); HYPOTHESIS_PROFILE=fuzz runs 25x more
 # with fresh randomness (`make fuzz`).
 settings.register_profile("default", deadline=None, derandomize=True, print_blob=True,
+                          database=None,
                           suppress_health_check=[HealthCheck.too_slow,
                                                  HealthCheck.filter_too_much])
-settings.register_profile("fuzz", parent=settings.get_profile("default"), derandomize=False)
+settings.register_profile("fuzz", parent=settings.get_profile("default"), derandomize=False,
+                          database=DirectoryBasedExampleDatabase(".hypothesis/examples"))
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "default"))
 FUZZ_SCALE = 25 if os.environ.get("HYPOTHESIS_PROFILE") == "fuzz" else 1
 
