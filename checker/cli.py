@@ -24,6 +24,7 @@ import sys
 import time
 from dataclasses import MISSING, fields
 
+from checker.cli_args import OneLineParser
 from checker.errors import InputError
 from checker.options import VerifyOptions
 
@@ -54,7 +55,7 @@ def _add_engine_flags(p: argparse.ArgumentParser, timeout_help: str) -> None:
 
 def _parser() -> argparse.ArgumentParser:
     """The argparse tree: verify and batch, engine flags generated from VerifyOptions."""
-    top = argparse.ArgumentParser(
+    top = OneLineParser(
         prog="checker", description=__doc__.split("\n\nStart-up")[0],
         epilog="Example: checker verify net.onnx prop.vnnlib --timeout 60 --json",
         formatter_class=argparse.RawDescriptionHelpFormatter)

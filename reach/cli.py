@@ -20,6 +20,7 @@ from dataclasses import fields
 from enum import Enum
 from typing import Any
 
+from checker.cli_args import OneLineParser
 from reach.errors import InputError
 from reach.options import PipelineOptions, option_help
 
@@ -104,7 +105,7 @@ def _build(cls: type, args: argparse.Namespace, prefix: str) -> Any:
 def _parser() -> argparse.ArgumentParser:
     from reach.algorithms.reachability import ReachOptions
 
-    ap = argparse.ArgumentParser(
+    ap = OneLineParser(
         prog="reach", description="Continuous-time (∞ Hz) verification of a neural-network "
         "control loop: per grid cell a local linear model of the network, sound one-step "
         "reachability, the cell graph and its properties P1 (safe cells) and P2 (forward reach).")

@@ -12,6 +12,7 @@ import re
 import shlex
 import sys
 
+from checker.cli_args import OneLineParser
 from checker.errors import InputError as CheckerInputError
 from reach.errors import InputError as ReachInputError
 from reach.systems.grid import parse_cell_spec
@@ -52,7 +53,7 @@ examples:
 
 def build_parser() -> argparse.ArgumentParser:
     """The argparse tree of ``vnngen``."""
-    p = argparse.ArgumentParser(
+    p = OneLineParser(
         prog="vnngen", formatter_class=argparse.RawDescriptionHelpFormatter,
         description="Turn per-cell linear controller models into VNN-COMP benchmark folders.",
         epilog="`vnngen export --help` explains the forms and the model sources.")
@@ -128,6 +129,9 @@ def _check_run_network(network: str, mset) -> None:
 
 def _export(args: argparse.Namespace, argv: list[str]) -> int:
     """``vnngen export``."""
+    for flag in ("models", "run", "network", "out"):
+        if getattr(args, flag) == "":
+            raise InputError("empty path", where=f"--{flag}", fix=f"give --{flag} a path")
     system = resolve_system(args.system, _grid(args.grid, args.system), args.run)
     mset = resolve_models(system, args.models, args.run, args.verified_u)
     cells = None if args.cells.strip() == "all" else parse_cell_spec(args.cells, system.grid)

@@ -22,6 +22,7 @@ import sys
 import tempfile
 import time
 
+from checker.cli_args import OneLineParser
 from checker.errors import InputError
 
 __all__ = ["format_result", "write_result", "prepare", "run", "main"]
@@ -83,7 +84,7 @@ def run(onnx_path: str, vnnlib_path: str, results: str, timeout_s: float,
 
 def _parser() -> argparse.ArgumentParser:
     """prepare / run sub-commands."""
-    p = argparse.ArgumentParser(prog="python -m checker.vnncomp",
+    p = OneLineParser(prog="python -m checker.vnncomp",
                                 description="VNN-COMP adaptor (called by the .sh scripts).")
     sub = p.add_subparsers(dest="command", required=True)
     a = sub.add_parser("prepare", help="parse the property, convert and cache the network")
