@@ -190,7 +190,8 @@ class _Builder:
         self._evaluators: dict[tuple, ReferenceEvaluator] = {}
 
     def error(self, node: onnx.NodeProto, msg: str, fix: str) -> InputError:
-        where = f"node {token(node.name or node.output[0], 40)} ({node.op_type[:40]})"
+        name = node.name or (node.output[0] if node.output else "?")
+        where = f"node {token(name, 40)} ({node.op_type[:40]})"
         return InputError(msg, file=self.path, where=where, fix=fix)
 
     def run_node(self, node: onnx.NodeProto, inputs: list[np.ndarray]) -> list[np.ndarray]:
@@ -282,7 +283,12 @@ class _Builder:
         from onnx import numpy_helper
         g = self.model.graph
         for init in g.initializer:
-            self.consts[init.name] = _as_f64(numpy_helper.to_array(init))
+            try:
+                self.consts[init.name] = _as_f64(numpy_helper.to_array(init))
+            except Exception as exc:   # a damaged tensor: onnx raises TypeError, ValueError, ...
+                raise InputError(f"initializer {token(init.name, 40)} cannot be read "
+                                 f"({type(exc).__name__})", file=self.path,
+                                 fix="re-export the network; the file is damaged") from None
         inputs = [i for i in g.input if i.name not in self.consts]
         if len(inputs) != 1 or len(g.output) != 1:
             raise InputError(f"{len(inputs)} inputs and {len(g.output)} outputs; need one each",
@@ -293,7 +299,15 @@ class _Builder:
         self.nodes[0] = None
         self.exprs[inputs[0].name] = _Expr(shape, {0: np.eye(n_in)}, np.zeros(n_in))
         for node in g.node:
-            self.convert_node(node)
+            try:
+                self.convert_node(node)
+            except InputError:
+                raise
+            except (ValueError, TypeError, IndexError, KeyError, AttributeError) as exc:
+                # shapes or attributes that do not fit together in a damaged or odd file
+                raise self.error(node, f"cannot convert this node ({type(exc).__name__}: "
+                                 f"{str(exc)[:80]})", "check its inputs' shapes and its "
+                                 "attributes, or re-export the network") from None
         out_name = g.output[0].name
         if out_name not in self.exprs:
             raise InputError("the output does not depend on the input", file=self.path,
