@@ -230,6 +230,12 @@ class RunStore:
             if self._grid is not None and len(self._grid) != len(states):
                 raise self._edited("meta grid", f"{len(self._grid)} size(s) for the "
                                    f"{len(states)} states of {meta['system']}")
+            if self._grid is not None:        # a grid no reader could hold in memory
+                from reach.systems.grid_check import check_grid_shape
+                try:
+                    check_grid_shape(meta["system"], self._grid)
+                except InputError as exc:
+                    raise self._edited("meta grid", exc.message) from None
         if self._grid is not None:
             lo, hi = self._rows("SELECT MIN(k), MAX(k) FROM cells")[0]
             n = 1

@@ -64,6 +64,8 @@ EDITS = {
     "grid one size": ("UPDATE meta SET value='[3]' WHERE key='grid'", "meta grid"),
     "grid a string": ("UPDATE meta SET value='\"abc\"' WHERE key='grid'", "meta grid"),
     "grid zero": ("UPDATE meta SET value='[0, 3]' WHERE key='grid'", "meta grid"),
+    "grid beyond memory": ("UPDATE meta SET value='[10000, 10000]' WHERE key='grid'",
+                           "of memory to summarise"),
     "system a number": ("UPDATE meta SET value='5' WHERE key='system'", "meta system"),
     "system unknown": ("UPDATE meta SET value='\"cartpole\"' WHERE key='system'", "unknown system"),
     "model a list": ("UPDATE cells SET model='[]' WHERE k=0", "not a JSON object"),
