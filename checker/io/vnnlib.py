@@ -231,6 +231,12 @@ def _comparison(src: Source, vars_: Declarations, n: SList) -> tuple[_Con, ...]:
                         f"{'' if k == 1 else 's'}, it needs 2", _IO_HINT)
     (ca, ka), (cb, kb) = (_linear(src, vars_, a) for a in n.items[1:])
     diff = _sum([(ca, ka), (cb, kb)], [1.0, -1.0])            # a - b
+    if not (math.isfinite(diff[1]) and all(math.isfinite(v) for v in diff[0].values())):
+        # folding constants overflowed (1e200 * 1e200) or cancelled infinities (nan): the
+        # comparison is no longer the one written, so it is refused, never guessed at
+        raise src.error(n.pos, "the constants of this comparison overflow float64 when folded "
+                        "(|value| > 1.8e308)", "scale the comparison so that every product "
+                        "and sum of constants stays finite")
     neg = _sum([diff], [-1.0])                                # b - a
     strict = n.head in ("<", ">")
     if n.head in ("<=", "<"):

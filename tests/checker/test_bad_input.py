@@ -122,3 +122,15 @@ def test_property_path_is_a_folder(tmp_path, capsys):
     (tmp_path / "d.vnnlib").mkdir()
     assert main(["verify", net, str(tmp_path / "d.vnnlib")]) == 2
     _one_line(capsys, "d.vnnlib")
+
+
+@pytest.mark.parametrize("term", ["(* 1e200 1e200 X_0)", "(+ 1e308 1e308)",
+                                  "(- (* 1e200 1e200 X_0) (* 1e200 1e200 X_0))"])
+def test_constants_overflowing_when_folded_are_refused(tmp_path, capsys, term):
+    """1e200 * 1e200 is not a float64: an inf (or inf - inf = nan) row would be a different
+    property (nan comparisons are false), so it is refused, not decided."""
+    net = write_net(tmp_path / "n.onnx")
+    p = tmp_path / "p.vnnlib"
+    p.write_text(HEAD + BOX + f"(assert (<= {term} Y_0))\n")
+    assert main(["verify", net, str(p)]) == 2
+    _one_line(capsys, "p.vnnlib:5:", "overflow float64")

@@ -183,6 +183,8 @@ def _check_spec(spec) -> None:
         for d in q.disjuncts:
             m = len(d.b)
             assert d.a_x.shape == (m, spec.n_x) and d.a_y.shape == (m, spec.n_y)
+            assert np.all(np.isfinite(d.a_x)) and np.all(np.isfinite(d.a_y))
+            assert np.all(np.isfinite(d.b))
 
 
 def _parse_or_error(text: str):
