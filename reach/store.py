@@ -14,7 +14,14 @@ Contract (what every reader may rely on):
   resume (same options hash; a cell made with other options is recomputed);
   ``update_cell(k, verified_U=..., control_bounds=...)`` sets fields later steps add.
 
-Stdlib only (``sqlite3``, ``json``) so that ``vnngen`` can read models without numpy or torch.
+An edited store is refused, never half-used: ``open`` checks the schema (tables and columns),
+the types of the known metadata, that every cell id is on the grid and the grid fits in memory;
+reading a cell checks its interface-#1 fields and types, that its index is its id's and its box
+the grid's box (:func:`_model_problem`). Each is an :class:`InputError` naming the place. A write
+SQLite refuses (disk full) is an InputError too, after the rollback.
+
+Stdlib only at import (``sqlite3``, ``json``), so that ``vnngen`` can read models without torch;
+``open`` imports ``reach.systems`` (numpy) for the state ranges the boxes are checked against.
 Writes happen from one process (the pipeline's parent); readers may open it concurrently (WAL).
 """
 from __future__ import annotations
