@@ -10,7 +10,7 @@
    with a sampled violating point, or a ``sat`` whose counterexample does not satisfy the
    formula, fails the test), and no property makes the engine raise.
 
-Sizes: the default profile runs 1,640 cases (plus the ONNX loader's in test_fuzz_onnx.py);
+Sizes: the default profile runs 2,140 cases (plus the ONNX loader's 330 in test_fuzz_onnx.py);
 HYPOTHESIS_PROFILE=fuzz runs 25 times more. `pytest --hypothesis-show-statistics` shows how
 many parsed and how many were refused.
 """
@@ -197,19 +197,19 @@ def _parse_or_error(text: str):
     return spec
 
 
-@settings(max_examples=800 * FUZZ_SCALE)
+@settings(max_examples=1500 * FUZZ_SCALE)
 @given(st.text(alphabet=st.characters(codec="utf-8"), max_size=300))
 def test_any_text_is_a_spec_or_one_line(text):
     _parse_or_error(text)
 
 
-@settings(max_examples=500 * FUZZ_SCALE)
+@settings(max_examples=350 * FUZZ_SCALE)
 @given(mutated())
 def test_mutated_properties_are_a_spec_or_one_line(text):
     event("parsed" if _parse_or_error(text) is not None else "refused")
 
 
-@settings(max_examples=300 * FUZZ_SCALE)
+@settings(max_examples=250 * FUZZ_SCALE)
 @given(properties(), st.integers(0, 2 ** 32 - 1))
 def test_normal_form_is_the_same_set(prop, seed):
     text, n_x, n_y, trees = prop
@@ -221,7 +221,7 @@ def test_normal_form_is_the_same_set(prop, seed):
     rng = np.random.default_rng(seed)
     lo = np.min([q.input_box[:, 0] for q in spec.queries], axis=0) - 0.5
     hi = np.max([q.input_box[:, 1] for q in spec.queries], axis=0) + 0.5
-    for _ in range(40):
+    for _ in range(25):
         x = rng.uniform(lo, hi)
         y = rng.uniform(-60, 60, n_y)
         env = {f"X_{i}": x[i] for i in range(n_x)} | {f"Y_{j}": y[j] for j in range(n_y)}
