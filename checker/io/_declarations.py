@@ -67,7 +67,8 @@ class Declarations:
             name, typ = f.items[1], f.items[2]
             m = _V1_NAME.match(name.text)
             if not m:
-                raise self.src.error(name.pos, f"variable {token(name.text)} is neither X_i nor Y_i",
+                raise self.src.error(name.pos,
+                                     f"variable {token(name.text)} is neither X_i nor Y_i",
                                      "VNN-LIB 1.0 names inputs X_0, X_1, ... and outputs Y_0, ...")
             if typ.text != "Real":
                 raise self.src.error(typ.pos, f"type {token(typ.text)} is not supported",
@@ -148,14 +149,17 @@ class Declarations:
         base, _, rest = text.partition("[")
         if base in self.tensors:
             start, shape = self.tensors[base]
-            try:
+            try:                         # ASCII digits only: int() would read '１' as 1
                 idx = tuple(int(d) for d in rest.rstrip("]").split(",")) if rest else ()
+                if rest and not re.fullmatch(r"[0-9,]*\]", rest):
+                    idx = None
             except ValueError:
                 idx = None
             if idx is not None and len(idx) == len(shape) and all(
                     0 <= i < d for i, d in zip(idx, shape)):
                 return start + (int(np.ravel_multi_index(idx, shape)) if shape else 0)
-            raise self.src.error(atom.pos, f"{token(text)}: not an element of {base}, whose shape is "
+            raise self.src.error(atom.pos, f"{token(text)}: not an element of {base}, whose "
+                                 "shape is "
                                  f"{list(shape)}", f"write {base}" + ("" if not shape else
                                  "[" + ",".join("0" for _ in shape) + "] .. within the shape"))
         raise self.src.error(atom.pos, f"{token(text)} is not a declared variable or a number",

@@ -106,7 +106,8 @@ def read_sexprs(src: Source) -> list[SList]:
             stack[-1].append(SAtom(m.group(), pos))
         else:
             what = {'"': "an unterminated string", "[": "an unterminated '['",
-                    "]": "an unmatched ']'"}.get(m.group(), f"unexpected character {token(m.group())}")
+                    "]": "an unmatched ']'"}.get(m.group(),
+                                                 f"unexpected character {token(m.group())}")
             raise src.error(pos, what, "VNN-LIB is made of (...) forms, names and numbers")
     if opened:
         raise src.error(opened[-1], "'(' is never closed", "add the missing ')'")

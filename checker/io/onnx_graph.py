@@ -204,7 +204,8 @@ class _Builder:
         try:
             return [np.asarray(o) for o in self._evaluators[key].run(None, feed)]
         except Exception as exc:
-            raise self.error(node, f"cannot evaluate this node ({type(exc).__name__}: {str(exc)[:120]})",
+            raise self.error(node, f"cannot evaluate this node ({type(exc).__name__}: "
+                             f"{str(exc)[:120]})",
                              "check its attributes and input shapes") from None
 
     def _make_evaluator(self, node: onnx.NodeProto, names: list[str]) -> ReferenceEvaluator:

@@ -134,3 +134,14 @@ def test_constants_overflowing_when_folded_are_refused(tmp_path, capsys, term):
     p.write_text(HEAD + BOX + f"(assert (<= {term} Y_0))\n")
     assert main(["verify", net, str(p)]) == 2
     _one_line(capsys, "p.vnnlib:5:", "overflow float64")
+
+
+def test_fullwidth_tensor_index_is_refused():
+    from checker.errors import InputError
+    from checker.io.vnnlib import parse_vnnlib
+    text = ("(vnnlib-version <2.0>)\n(declare-network N (declare-input X Real [2]) "
+            "(declare-output Y Real [1]))\n(assert (>= X[0] 0))(assert (<= X[0] 1))"
+            "(assert (>= X[1] 0))(assert (<= X[1] 1))(assert (>= Y[0] 1))")
+    assert len(parse_vnnlib(text).queries) == 1
+    with pytest.raises(InputError, match="not an element of X"):
+        parse_vnnlib(text.replace("(<= X[1] 1)", "(<= X[\uff11] 1)"))
