@@ -17,7 +17,14 @@ from reach.errors import InputError
 
 __all__ = ["check_rerun", "differences"]
 
-_FLAG = {"network_sha256": "--network (file content)", "network": "--network"}
+_FLAG = {"network_sha256": "--network (file content)", "network": "--network",
+         "control_bounds_mode": "--control-bounds", "fixed_frequency.hz": "--hz",
+         "control_bounds.mode": "--control-bounds",
+         "control_bounds.samples_per_cell": "--cb-samples",
+         "control_bounds.tolerance_deg": "--cb-tolerance",
+         "control_bounds.max_boxes_per_cell": "--cb-max-boxes",
+         "control_bounds.stuck_splits": "--cb-stuck-splits",
+         "control_bounds.block_side": "--cb-block-side"}
 
 
 def _flat(meta: dict) -> dict[str, Any]:

@@ -175,3 +175,14 @@ def test_rerun_with_another_network_names_it(tmp_path, tiny_onnx, capsys):
     same_file_moved.write_bytes(tiny_onnx.read_bytes())
     assert main(base + ["--network", str(same_file_moved)]) == 0      # same content: resume
     assert "0 cells computed, 1 already stored" in capsys.readouterr().out
+
+
+def test_fixed_frequency_rerun_with_other_bound_options_is_refused(tmp_path, tiny_onnx, capsys):
+    run = str(tmp_path / "hz")
+    base = ["run", "--network", str(tiny_onnx), "--out", run, "--grid", "4x4", "--cells", "0",
+            "--hz", "10", "--control-bounds", "sampled", "--no-progress"]
+    assert main(base) == 0
+    capsys.readouterr()
+    assert main(base + ["--cb-samples", "64"]) == 2
+    _one_line(capsys, "--cb-samples 256 -> 64", "1 stored cell(s) stale", "--recompute")
+    assert main(base + ["--cb-samples", "64", "--recompute"]) == 0
