@@ -270,8 +270,8 @@ def _check_behaviour(net, key: str) -> None:
     bad = np.abs(ref - mine) > _probe_tolerance(net, x32)
     if bad.any():
         i, j = np.argwhere(bad)[0]
-        raise CacheMismatch(f"output {j} at probe {i} is {mine[i, j]!r}, onnxruntime on the file "
-                            f"gives {ref[i, j]!r}")
+        raise CacheMismatch(f"output {j} at probe {i} is {float(mine[i, j])!r}, onnxruntime on "
+                            f"the file gives {float(ref[i, j])!r}")
 
 
 def load_cached(onnx_path: str, key: str | None = None, *, probe: bool = True):
