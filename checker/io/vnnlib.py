@@ -295,7 +295,7 @@ class _Conjunction:
                     self.feasible = False
             elif len(nz) == 1 and next(iter(nz)) < n_x:
                 (i, a), = nz.items()
-                bound = -const / a          # correctly rounded; exact when |a| = 1
+                bound = -const / a + 0.0    # correctly rounded; exact when |a| = 1; no -0.0
                 if a > 0:                   # a x + k <= 0  <=>  x <= -k/a
                     bound = bound if a == 1.0 else math.nextafter(bound, math.inf)
                     if bound < self.hi[i]:

@@ -145,3 +145,16 @@ def test_fullwidth_tensor_index_is_refused():
     assert len(parse_vnnlib(text).queries) == 1
     with pytest.raises(InputError, match="not an element of X"):
         parse_vnnlib(text.replace("(<= X[1] 1)", "(<= X[\uff11] 1)"))
+
+
+def test_box_bounds_are_never_negative_zero():
+    """(<= X_0 0) with (>= X_0 0) gave the box [0.0, -0.0]: equal values, but numpy's uniform
+    refuses it (high - low < 0); found by the fuzz tests."""
+    import numpy as np
+
+    from checker.io.vnnlib import parse_vnnlib
+    spec = parse_vnnlib("(declare-const X_0 Real)(declare-const Y_0 Real)"
+                        "(assert (<= X_0 0))(assert (<= 0 X_0))(assert (>= Y_0 -0.0))")
+    box = spec.queries[0].input_box
+    assert not np.any(np.signbit(box))
+    np.random.default_rng(0).uniform(box[:, 0], box[:, 1])
