@@ -1,18 +1,24 @@
 """`reach`: the continuous-time (∞ Hz) closed-loop analysis from the command line.
 
-    reach run     [--network PATH] [--out RUN] [--cells SPEC] [--workers N] [--grid 128x128]
+    reach run     [--network PATH] [--out RUN] [--cells SPEC] [--grid 128x128] [--hz F]
+                  [--workers N | --scheduler ADDRESS|local:N]
     reach show    RUN cell_K [--json]
     reach summary RUN [--json]
-    reach verify  RUN [--cells SPEC] [--timeout S] [--workers N] [--json]
+    reach verify  RUN [--cells SPEC] [--timeout S] [--workers N | --scheduler ...] [--json]
+    reach table|plot|report|gap|bounds-check|bounds-compare|refine-list ...
 
-Front end only: parse, build options, call ``reach.pipeline``, print. A user error
-(:class:`InputError`) is one line on stderr and exit status 2; anything else is a bug and keeps
-its traceback.
+The one front end of ``reach``: every subcommand's flags are parsed here or in the front-end
+modules it registers (``reach.cli_verify``, ``reach.report.cli_commands``,
+``reach.refine_list``); drivers and report modules never parse flags. :func:`main` is the one
+error boundary: a user error (:class:`InputError`) is one line on stderr and exit status 2, a
+failed engine (:class:`SolverError`, e.g. workers that keep dying) one line and exit 1, Ctrl-C
+exit 130 with the stored cells kept; anything else is a bug and keeps its traceback.
 """
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import re
 import sys
@@ -21,10 +27,15 @@ from enum import Enum
 from typing import Any
 
 from checker.cli_args import OneLineParser
-from reach.errors import InputError
+from reach.errors import InputError, SolverError
 from reach.options import PipelineOptions, option_help
 
-__all__ = ["main"]
+from reach.cli_verify import add_executor_flags, cmd_verify
+from reach.cli_verify import add_parser as add_verify_parser
+from reach.report.cli_commands import add_subcommands
+from reach.run_inputs import build_system
+
+__all__ = ["main", "parse_hz"]
 
 _EPILOG_RUN = """\
 examples:
@@ -34,9 +45,12 @@ examples:
 
 cell SPEC: 'all', flat ids 'cell_<k>' with k = i*n_theta + j (i = p index, j = theta index,
 0 = lowest), 'cell_<i>_<j>', plain numbers, ranges 'A-B' (inclusive), comma lists.
-Results go to RUN/reach.sqlite one cell at a time, so a killed run resumes where it stopped.
-A rerun with other options (or another network) is refused, naming what differs; add
---recompute to compute the cells with the new options (the others are then stale).
+Results go to RUN/reach.sqlite one chunk of cells per transaction, so a killed run resumes
+where it stopped. A rerun with other options (or another network) is refused, naming what
+differs; add --recompute to compute the cells with the new options (the others are then stale).
+One run per folder at a time (a second is refused). --workers N: local processes (default all
+cores); --scheduler tcp://HOST:8786 or local:N: a Dask cluster instead (README: running on a
+cluster).
 """
 
 
@@ -102,6 +116,96 @@ def _build(cls: type, args: argparse.Namespace, prefix: str) -> Any:
         raise InputError(str(exc), where="options", fix="see `reach run --help`") from None
 
 
+def parse_hz(text: str) -> float:
+    """'10' -> 10.0, 'inf' / '∞' -> math.inf; InputError for anything not > 0."""
+    t = str(text).strip().lower()
+    if t in ("inf", "infinity", "∞"):
+        return math.inf
+    try:
+        v = float(t)
+    except ValueError:
+        v = float("nan")
+    if not (v > 0):
+        raise InputError(f"bad frequency {text!r}", where="--hz",
+                         fix="give a number > 0 (e.g. --hz 10) or --hz inf")
+    return v
+
+
+def _add_hz_flags(run_parser: argparse.ArgumentParser) -> None:
+    """--hz and the control-bound flags of `reach run`."""
+    g = run_parser.add_argument_group(
+        "fixed-frequency baseline (--hz F): the network is read every 1/F s and its output "
+        "held; per cell the held value lies in the cell's control interval")
+    g.add_argument("--hz", default="inf",
+                   help="control frequency F > 0 in Hz, or 'inf' (default) for the "
+                   "continuous-time method")
+    g.add_argument("--control-bounds", dest="control_bounds", choices=["sound", "sampled"],
+                   default="sound",
+                   help="control interval per cell: 'sound' = checker bounds refined by input "
+                   "branch and bound (default), 'sampled' = the paper's min/max of samples "
+                   "(UNSOUND, for comparison)")
+    g.add_argument("--cb-tolerance", dest="cb_tolerance", type=float, default=None,
+                   help="sound mode: stop refining when bound - best sample <= this [deg] "
+                   "(default 0.05)")
+    g.add_argument("--cb-samples", dest="cb_samples", type=int, default=None,
+                   help="random samples per cell, plus the 16 corners (default 256)")
+    g.add_argument("--cb-max-boxes", dest="cb_max_boxes", type=int, default=None,
+                   help="sound mode: branch-and-bound budget per cell and direction (a block "
+                   "of n cells shares 2n x this for both directions); the bound stays sound, "
+                   "only wider (default 250)")
+    g.add_argument("--cb-stuck-splits", dest="cb_stuck_splits", type=int, default=None,
+                   help="sound mode: splits in a row that do not narrow a box's gap (by 10 %%) "
+                   "before it is bisected along its widest dimension instead of the gradient's "
+                   "(default 2; 1 is what runs before 2026-12-13 used; 2 gives tighter bounds "
+                   "for the same budget on AllInOne.onnx, see `python -m benchmarks.run_all "
+                   "--only branching_rule`)")
+    g.add_argument("--cb-block-side", dest="cb_block_side", type=int, default=None,
+                   help="sound mode, compiled engine: cells per state of the aligned blocks that "
+                   "share one branch-and-bound tree, each cell still getting its own bound from "
+                   "the leaves' linear CROWN bounds (default 2 = 2x2 blocks; 1 = a tree per cell)")
+    g.add_argument("--cb-float-safety", dest="cb_float_safety", type=float, default=None,
+                   help="sound mode: factor (>= 1) on the derived float32 rounding bound that "
+                   "each bound is pushed out by (default 4; part of the run's options)")
+    g.add_argument("--cb-engine", dest="cb_engine", choices=("auto", "numpy"), default="auto",
+                   help="sound mode: bound engine; 'auto' = compiled CROWN (numba) on plain "
+                   "Gemm/Relu chains, numpy otherwise; 'numpy' = always numpy, a tree per cell "
+                   "and no bounds handed from box to half (slower, a little looser: the "
+                   "reference the compiled kernel is tested against). Not part of the run's "
+                   "options: both are sound")
+    g.add_argument("--control-bounds-from", dest="control_bounds_from", default=None,
+                   metavar="RUN", help="reuse the control bounds stored by another --hz run of "
+                   "the same network, grid and control-bound options (they do not depend on F)")
+
+
+def _run_fixed(args: argparse.Namespace, hz: float, reach_options: Any) -> int:
+    """`reach run --hz F` (finite F)."""
+    from reach.algorithms.control_bounds import ControlBoundsMode, ControlBoundsOptions
+    from reach.algorithms.fixed_frequency import FixedFrequencyOptions
+    from reach.fixed_pipeline import run_fixed
+
+    cbv: dict[str, Any] = {"mode": ControlBoundsMode(args.control_bounds)}
+    for flag, name in (("cb_tolerance", "tolerance_deg"), ("cb_samples", "samples_per_cell"),
+                       ("cb_max_boxes", "max_boxes_per_cell"),
+                       ("cb_stuck_splits", "stuck_splits"), ("cb_block_side", "block_side"),
+                       ("cb_float_safety", "float_safety")):
+        if getattr(args, flag, None) is not None:
+            cbv[name] = getattr(args, flag)
+    try:
+        cb = ControlBoundsOptions(**cbv)
+        ff = FixedFrequencyOptions(hz=hz)
+    except ValueError as exc:
+        raise InputError(str(exc), where="options", fix="see `reach run --help`") from None
+    rep = run_fixed(_run_request(args), ff, cb, reach_options,
+                    progress=not getattr(args, "no_progress", False),
+                    bounds_from=getattr(args, "control_bounds_from", None),
+                    engine=getattr(args, "cb_engine", "auto"))
+    label = "SAMPLED control bounds (unsound)" if cb.mode is ControlBoundsMode.SAMPLED else \
+        "sound control bounds"
+    print(f"{hz:g} Hz, {label}: {rep.computed} cells computed, {rep.skipped} already stored, "
+          f"{rep.seconds:.1f} s -> {args.out}")
+    return 0
+
+
 def _parser() -> argparse.ArgumentParser:
     from reach.algorithms.reachability import ReachOptions
 
@@ -118,7 +222,6 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--network", help="controller ONNX (default: the embedded default network)")
     r.add_argument("--out", default="runs/reach", help="run folder (default runs/reach)")
     r.add_argument("--cells", default="all", help="cell SPEC (default all; see below)")
-    r.add_argument("--workers", type=int, default=1, help="worker processes (default 1)")
     r.add_argument("--grid", default="128x128", help="cells per state (default 128x128)")
     r.add_argument("--system", default="taxinet", help="registered system (default taxinet)")
     r.add_argument("--chunk-cells", type=int, default=32,
@@ -129,10 +232,10 @@ def _parser() -> argparse.ArgumentParser:
                    help="the run folder holds cells made with other options (or another "
                    "network): compute the requested cells with these, leaving the others stale "
                    "(without it such a rerun is refused and the differing options are named)")
+    add_executor_flags(r)
     _add_dataclass_flags(r, PipelineOptions, "", set(), "linearization options (paper defaults)")
     _add_dataclass_flags(r, ReachOptions, "reach_", set(), "reach engine options (paper defaults)")
-    from reach.report.cli_commands import add_run_flags, add_subcommands  # baseline (issue 5)
-    add_run_flags(r)
+    _add_hz_flags(r)
 
     s = sub.add_parser("show", help="print one cell's model and successors",
                        description="Print a stored cell: box, gamma, slope [deg/m, deg/deg], "
@@ -149,47 +252,156 @@ def _parser() -> argparse.ArgumentParser:
                        epilog="example: reach summary runs/paper --json")
     m.add_argument("run", metavar="RUN", help="run folder")
     m.add_argument("--json", action="store_true", help="print JSON")
-    from reach.verify_pass import add_parser as add_verify_parser   # verified-U pass
-    add_verify_parser(sub)
+    _add_certify_parser(sub)
+    add_verify_parser(sub)        # verified-U passes
     from reach.refine_list import add_parser as add_refine_parser   # what to refine next
     add_refine_parser(sub)
-    add_subcommands(sub)          # table, plot, report, bounds-check (issue 5)
+    add_subcommands(sub)          # table, plot, report, gap, bounds-check, bounds-compare
     return ap
+
+
+_EPILOG_CERTIFY = """\
+examples:
+  reach certify runs/cert --grid 32x32 --workers 2          # the embedded default network
+  reach certify runs/paper-cert --network ../shared/taxinet/AllInOne.onnx --workers 2
+  reach certify runs/cert                                     # resume: finished work is kept
+  reach summary runs/cert                                     # certified P1/P2 first
+
+Stages (each resumable; a rerun redoes nothing): 1 the continuous-time analysis (sampled U,
+gamma grows with the escape rule), 2 sound control bounds per cell (RUN/bounds-1hz, also a
+complete 1 Hz baseline run), 3 U proven from the bounds over gamma, gamma grown towards the
+escape when the proven U's set leaves it, 4 the bounds that keep cells unresolved refined with a
+larger budget (RUN/bounds-refined) and those cells proven again, 5 the checker's re-bloat
+(onnxruntime-confirmed counterexamples, U grown until it holds) on the cells still unresolved.
+
+A cell is certified when U is proven over gamma x latents and the sound reach step with it stays
+in gamma; every other cell is unsafe, with its reason: unresolved, leaves_grid,
+left_gamma_with_proven_U, undecided, no_proof. An existing RUN must be a `reach run` folder
+of the same network and grid; one made with other options (certify grows gamma with the escape
+rule) is refused, naming them, unless --recompute is given.
+"""
+
+
+def _add_certify_parser(sub: Any) -> None:
+    """Register ``certify``."""
+    from reach.certify import CertifyOptions
+
+    d = CertifyOptions()
+    c = sub.add_parser("certify", help="the certified analysis in one command (every cell "
+                       "proven or unsafe with its reason)",
+                       description="Chain the continuous-time analysis, sound cell bounds, U "
+                       "proven from them, refinement and the checker's re-bloat, so that every "
+                       "cell counted safe has a proven U and a sound reach step.",
+                       epilog=_EPILOG_CERTIFY, formatter_class=argparse.RawDescriptionHelpFormatter)
+    c.add_argument("run", metavar="RUN", help="run folder (made if missing; an existing `reach "
+                   "run` folder is continued)")
+    c.add_argument("--network", help="controller ONNX (default: the existing run's, else the "
+                   "embedded default network)")
+    c.add_argument("--grid", default=None,
+                   help="cells per state (default: the existing run's, else 128x128)")
+    c.add_argument("--system", default=None,
+                   help="registered system (default: the existing run's, else taxinet)")
+    add_executor_flags(c)
+    c.add_argument("--gamma-retries", type=int, default=d.gamma_retries,
+                   help=f"gamma growths towards the escape with a proven U (default "
+                   f"{d.gamma_retries})")
+    c.add_argument("--max-boxes", type=int, default=None,
+                   help="branch-and-bound budget per cell and side of the first bounds run "
+                   "(default: that of `reach run --hz 1`)")
+    c.add_argument("--refine-max-boxes", type=int, default=d.refine_max_boxes,
+                   help=f"the same for the refined cells (default {d.refine_max_boxes})")
+    c.add_argument("--refine-max-cells", type=int, default=None,
+                   help="refine at most this many cells, those whose bounds exceed the values "
+                   "seen the most (default: every cell that needs it)")
+    c.add_argument("--refine-margin", type=float, default=d.refine_margin_deg,
+                   help="deg by which a cell's bounds may exceed the values seen before it "
+                   f"is refined (default {d.refine_margin_deg})")
+    c.add_argument("--checker-timeout", type=float, default=d.checker_timeout_s,
+                   help=f"checker seconds per side of U (default {d.checker_timeout_s:g})")
+    c.add_argument("--no-checker", action="store_true", help="skip the checker stage")
+    c.add_argument("--recompute", action="store_true",
+                   help="RUN (or its bounds folders) holds cells made with other options, e.g. "
+                   "an earlier `reach run` without the escape rule: compute the cells with "
+                   "certify's options, leaving the others stale (without it this is refused "
+                   "and the differing options are named)")
+    c.add_argument("--no-progress", action="store_true", help="no progress bars")
+    c.add_argument("--json", action="store_true", help="print the stages and the summary as JSON")
+
+
+def _cmd_certify(args: argparse.Namespace) -> int:
+    from reach import pipeline
+    from reach.certify import CertifyOptions, CertifyRequest, certify, run_defaults
+
+    known = run_defaults(args.run)
+    system = args.system or known.get("system", "taxinet")
+    grid_shape = _parse_grid(args.grid, system) if args.grid else \
+        tuple(known.get("grid", (128, 128)))
+    pipeline.build_system(system, grid_shape)
+    network = args.network or known.get("network") or _default_network()
+    if args.workers is not None and args.workers < 1:
+        raise InputError(f"--workers must be >= 1, got {args.workers}", where="--workers",
+                         fix="e.g. --workers 2")
+    options = CertifyOptions(gamma_retries=args.gamma_retries, max_boxes=args.max_boxes,
+                             refine_max_boxes=args.refine_max_boxes,
+                             refine_max_cells=args.refine_max_cells,
+                             refine_margin_deg=args.refine_margin,
+                             checker_timeout_s=args.checker_timeout, checker=not args.no_checker)
+    req = CertifyRequest(run_dir=args.run, network_path=network,
+                         system=system, grid_shape=grid_shape, workers=args.workers,
+                         scheduler=args.scheduler, progress=not args.no_progress,
+                         recompute=args.recompute)
+    echo = (lambda s: None) if args.json else (lambda s: print(f"== {s}", flush=True))
+    stages = certify(req, options=options, echo=echo)
+    s = pipeline.summarize(args.run)
+    if args.json:
+        print(json.dumps({"stages": [vars(st) for st in stages], "summary": s}, indent=1))
+        return 0
+    for st in stages:
+        detail = ", ".join(f"{n} {k}" for k, n in st.detail.items() if n)
+        print(f"-- {st.name}: {st.computed} computed, {st.skipped} kept, {st.seconds:.0f} s"
+              + (f" ({detail})" if detail else ""))
+    _print_summary(s)
+    return 0
+
+
+def _run_request(args: argparse.Namespace, chunk_cells: int | None = None) -> Any:
+    """The RunRequest of `reach run`'s flags."""
+    from reach.pipeline import RunRequest
+    from reach.systems.grid import parse_cell_spec
+
+    grid_shape = _parse_grid(args.grid, args.system)
+    system = build_system(args.system, grid_shape)
+    cells = parse_cell_spec(args.cells, system.grid)
+    extra = {} if chunk_cells is None else {"chunk_cells": chunk_cells}
+    return RunRequest(network_path=args.network or _default_network(), run_dir=args.out,
+                      cells=cells, workers=args.workers, system=args.system,
+                      grid_shape=grid_shape, scheduler=args.scheduler,
+                      recompute=args.recompute, **extra)
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
     from reach import pipeline
     from reach.algorithms.reachability import ReachOptions
-    from reach.systems.grid import parse_cell_spec
 
     options = _build(PipelineOptions, args, "")
     reach_options = _build(ReachOptions, args, "reach_")
-    from reach.report.cli_commands import run_fixed_if_requested  # --hz F (issue 5)
-    rc = run_fixed_if_requested(args, reach_options)
-    if rc is not None:
-        return rc
-    grid_shape = _parse_grid(args.grid, args.system)
-    system = pipeline.build_system(args.system, grid_shape)
-    cells = parse_cell_spec(args.cells, system.grid)
-    network = args.network or _default_network()
-    req = pipeline.RunRequest(network_path=network, run_dir=args.out, cells=cells,
-                              workers=args.workers, system=args.system, grid_shape=grid_shape,
-                              chunk_cells=args.chunk_cells, recompute=args.recompute)
-    rep = pipeline.run(req, options, reach_options, progress=not args.no_progress)
+    hz = parse_hz(getattr(args, "hz", "inf"))
+    if not math.isinf(hz):
+        return _run_fixed(args, hz, reach_options)
+    rep = pipeline.run(_run_request(args, args.chunk_cells), options, reach_options,
+                       progress=not args.no_progress)
     print(f"{rep.computed} cells computed, {rep.skipped} already stored, "
           f"{rep.seconds:.1f} s, {rep.evaluations} network evaluations -> {args.out}")
     return 0
 
 
 def _cmd_show(args: argparse.Namespace) -> int:
-    from reach import pipeline
     from reach.store import RunStore
     from reach.systems.grid import parse_cell_id
 
     with RunStore.open(args.run) as store:
         meta = store.meta()
-        system = pipeline.build_system(meta.get("system", "taxinet"),
-                                       tuple(meta.get("grid", (128, 128))))
+        system = build_system(meta.get("system", "taxinet"), tuple(meta.get("grid", (128, 128))))
         k = parse_cell_id(args.cell, system.grid)
         model = store.cell(k)
     if args.json:
@@ -225,30 +437,34 @@ def _cmd_summary(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(s, indent=1))
         return 0
+    _print_summary(s)
+    return 0
+
+
+def _print_summary(s: dict) -> None:
+    """``reach summary``'s text: the certified figures first when the run has proofs."""
     p1, p2 = s["p1"], s["p2"]
     print(f"run {s['run']}: {s['system']} on {'x'.join(map(str, s['grid']))}, "
           f"{s['cells_done']}/{s['cells_total']} cells done "
           f"({s['unresolved']} unresolved, {s['leaves_grid']} leave the grid"
           + (f", {s['cells_stale']} stale" if s["cells_stale"] else "") + ")")
     note = "" if p1["complete"] else "  (incomplete run: missing cells count as unsafe)"
-    print(f"P1: {p1['safe_cells']} safe cells = {p1['safe_percent']:.2f} % "
+    if s.get("certified"):
+        from reach.certified import format_certified
+        print("\n".join(format_certified(s["certified"], p1["safe_percent"])))
+    label = "P1 (sampled U, unsound)" if s.get("certified") else "P1"
+    print(f"{label}: {p1['safe_cells']} safe cells = {p1['safe_percent']:.2f} % "
           f"(paper: {p1['paper_safe_percent']:.0f} %){note}")
     conv = (f"converged at step {p2['converged_step']}" if p2["converged"]
             else f"not converged within {p2['steps']} steps")
     unsafe = (f"; reaches an unsafe cell at step {p2['first_unsafe_step']}"
               if p2["reaches_unsafe"] else "; never reaches an unsafe cell")
-    print(f"P2: from {p2['initial_box']}: {conv}{unsafe}{note}")
+    print(f"{'P2 (sampled U, unsound)' if s.get('certified') else 'P2'}: from "
+          f"{p2['initial_box']}: {conv}{unsafe}{note}")
     print(f"    cells per step: {p2['cells_per_step']}")
     if s.get("verified"):                          # P1/P2 on the verified-U graph
-        from reach.verify_pass import format_verified
+        from reach.summary import format_verified
         print("\n".join(format_verified(s["verified"])))
-    return 0
-
-
-def _cmd_verify(args: argparse.Namespace) -> int:
-    from reach.verify_pass import cmd_verify
-
-    return cmd_verify(args)
 
 
 def _cmd_refine_list(args: argparse.Namespace) -> int:
@@ -262,11 +478,14 @@ def main(argv: list[str] | None = None) -> int:
     from reach.report.cli_commands import COMMANDS as _BASELINE  # table, plot, report, ...
     try:
         return {"run": _cmd_run, "show": _cmd_show, "summary": _cmd_summary,
-                "verify": _cmd_verify, "refine-list": _cmd_refine_list,
+                "certify": _cmd_certify, "verify": cmd_verify, "refine-list": _cmd_refine_list,
                 **_BASELINE}[args.command](args)
     except InputError as exc:
         print(f"reach: error: {exc.one_line()}", file=sys.stderr)
         return 2
+    except SolverError as exc:
+        print(f"reach: error: {exc}", file=sys.stderr)
+        return 1
     except BrokenPipeError:
         # the reader (e.g. `| head`) closed stdout: not an error of ours; keep Python from
         # printing a second traceback when it flushes stdout at exit

@@ -15,7 +15,12 @@ from typing import Any
 
 from reach.errors import InputError
 
-__all__ = ["check_rerun", "differences"]
+__all__ = ["OtherOptions", "check_rerun", "differences"]
+
+class OtherOptions(InputError):
+    """The refusal of :func:`check_rerun` (a front end that chains drivers, such as ``reach
+    certify``, catches it to give its own fix)."""
+
 
 _FLAG = {"network_sha256": "--network (file content)", "network": "--network",
          "control_bounds_mode": "--control-bounds", "fixed_frequency.hz": "--hz",
@@ -24,7 +29,8 @@ _FLAG = {"network_sha256": "--network (file content)", "network": "--network",
          "control_bounds.tolerance_deg": "--cb-tolerance",
          "control_bounds.max_boxes_per_cell": "--cb-max-boxes",
          "control_bounds.stuck_splits": "--cb-stuck-splits",
-         "control_bounds.block_side": "--cb-block-side"}
+         "control_bounds.block_side": "--cb-block-side",
+         "control_bounds.float_safety": "--cb-float-safety"}
 
 
 def _flat(meta: dict) -> dict[str, Any]:
@@ -80,7 +86,7 @@ def check_rerun(old: dict, new: dict, stored_other: int, recompute: bool, path: 
         return
     diff = differences(old, new) or ["options that do not show in the metadata"]
     more = f" and {len(diff) - 3} more" if len(diff) > 3 else ""
-    raise InputError(f"this run was made with other options ({'; '.join(diff[:3])}{more}); "
-                     f"running on would leave its {stored_other} stored cell(s) stale",
-                     file=path, fix="repeat the run's options to resume it, pass --recompute to "
-                     "recompute with the new ones, or choose another --out")
+    raise OtherOptions(f"this run was made with other options ({'; '.join(diff[:3])}{more}); "
+                       f"running on would leave its {stored_other} stored cell(s) stale",
+                       file=path, fix="repeat the run's options to resume it, pass --recompute "
+                       "to recompute with the new ones, or choose another --out")

@@ -41,6 +41,7 @@ from checker.conformance import ConformanceQuery, RebloatResult, rebloat
 from checker.io.onnx_graph import Network
 from checker.options import VerifyOptions
 from reach.algorithms.reachability import ReachOptions, ReachStatus, reach_step
+from reach.cells import cell_number
 from reach.errors import InputError
 from reach.systems.closed_loop import ClosedLoopSystem
 from reach.systems.linear_controller import LinearControllerModel
@@ -114,9 +115,16 @@ class VerifiedCell:
     reach: Any = field(default=None, repr=False)     # the new ReachResult (in memory only)
     cpu_seconds: float = 0.0                          # process CPU time of this cell
     gamma: list | None = None                         # the region U was proven on, if not γ
+    reason: str | None = None        # why it ends so (bounded_u.CellReason), where recorded
+    proof: str | None = None         # what proves U (bounded_u.ProofKind), where recorded
+    model: dict | None = None        # {"slope", "intercept"} of U when refit, else the stored
 
     def fields(self, digest: str) -> dict:
-        """The cell-model fields this pass adds (``RunStore.update_cell``)."""
+        """The cell-model fields this pass adds (``RunStore.update_cell``).
+
+        The optional fields are always written (None when this pass has none): the store merges
+        fields into the model, and a region, reason or refitted model left over from another
+        pass would otherwise be read as if it belonged to this pass's U."""
         return {"verified_U": self.verified_U, "verified_status": self.status.value,
                 "verified_successors": [f"cell_{s}" for s in self.successors],
                 "verified_leaves_grid": bool(self.leaves_grid),
@@ -125,7 +133,10 @@ class VerifiedCell:
                                        for h in self.history),
                 "verified_seconds": self.seconds, "verified_cpu_seconds": self.cpu_seconds,
                 "verified_hash": digest,
-                **({} if self.gamma is None else {"verified_gamma": self.gamma})}
+                "verified_gamma": self.gamma, "verified_reason": self.reason,
+                "verified_proof": self.proof,
+                "verified_slope": None if self.model is None else self.model["slope"],
+                "verified_intercept": None if self.model is None else self.model["intercept"]}
 
 
 def query_pad(box: np.ndarray, w: np.ndarray, intercept: float, u: tuple[float, float]) -> float:
@@ -207,7 +218,7 @@ def _verify_cell(system: ClosedLoopSystem, network: Network, k: int, model: dict
     """verify_cell without the CPU-time bookkeeping."""
     options = options or VerifyPassOptions()
     t0 = time.monotonic()
-    succ0 = [int(s.split("_")[1]) for s in model["successors"]]
+    succ0 = [cell_number(s) for s in model["successors"]]
     if options.skip_unsafe and (model["status"] != "ok" or model["leaves_grid"]):
         return VerifiedCell(k, VerifiedStatus.NOT_CHECKED, None, [], True, 0, False, 0.0)
     q, pad = cell_query(system, model)
