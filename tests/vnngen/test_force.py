@@ -37,6 +37,19 @@ def test_force_replaces_an_earlier_export(tmp_path, models_file, tiny_net, capsy
     assert "seed 3" in (out / "README.md").read_text()
 
 
+@pytest.mark.parametrize("form", ["skip", "percell", "io", "portable"])
+def test_force_twice_on_the_same_folder_in_every_form(tmp_path, models_file, tiny_net, form,
+                                                      capsys):
+    # every file a form writes (the portable chains too) is in the marker, so --force keeps
+    # working on its own output
+    out = tmp_path / "bench"
+    for extra in ([], ["--force"], ["--force", "--seed", "3"]):
+        assert _export(tmp_path, models_file, tiny_net, out, "--form", form, *extra) == 0, \
+            capsys.readouterr().err
+        marker = json.loads((out / MARKER).read_text())
+        assert marker["files"] == [p for p in _tree(out) if p != MARKER]
+
+
 @pytest.mark.parametrize("where", ["top", "onnx", "vnnlib"])
 def test_force_refuses_an_export_with_a_file_added(tmp_path, models_file, tiny_net, capsys,
                                                    where):
