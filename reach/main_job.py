@@ -16,7 +16,6 @@ exit status; a killed job resumes (every stage keeps its finished cells, exports
 """
 from __future__ import annotations
 
-import argparse
 import csv
 import os
 import sys
@@ -64,7 +63,9 @@ def _sample_instances(bench_dir: str, n: int) -> tuple[str, list[str]]:
 
 def main(argv: list[str] | None = None) -> int:
     """Parse the job's few knobs and run the five steps."""
-    ap = argparse.ArgumentParser(
+    from checker.cli_args import OneLineParser      # usage errors in one line, as every CLI
+
+    ap = OneLineParser(
         prog="python -m reach.main_job",
         description=__doc__.split("\n\n")[0],
         epilog="The full paper-sized grid: python -m reach.main_job --grid 128x128 "
