@@ -89,12 +89,19 @@ def test_lock_refuses_a_second_writer_and_frees_on_exit(tmp_path):
         pass
 
 
+def _model(k: int) -> dict:
+    """A complete cell model (the store refuses a partial one when it is read)."""
+    return {"id": f"cell_{k}", "index": [0, k], "box": [[0.0, 1.0], [k, k + 1.0]],
+            "gamma": [[-0.5, 1.5], [k - 0.5, k + 1.5]], "slope": [0.0, -1.0], "intercept": 0.0,
+            "U": [-0.1, 0.1], "bloat": 0.5, "successors": [], "leaves_grid": False,
+            "status": "ok"}
+
+
 def test_a_chunk_is_one_transaction(tmp_path):
     with RunStore.open(str(tmp_path), create=True) as st:
-        st.put_records([CellRecord(1, {"id": "cell_1"}), CellRecord(2, {"id": "cell_2"})], "h")
+        st.put_records([CellRecord(1, _model(1)), CellRecord(2, _model(2))], "h")
         with pytest.raises(TypeError):      # the second record cannot be stored: neither is
-            st.put_records([CellRecord(3, {"id": "cell_3"}), CellRecord(4, {"x": object()})],
-                           "h")
+            st.put_records([CellRecord(3, _model(3)), CellRecord(4, {"x": object()})], "h")
         assert st.done_cells("h") == {1, 2}
         with pytest.raises(InputError, match="cell_9"):
             st.update_records([CellRecord(1, {"verified_U": [0, 1]}), CellRecord(9, {})])
