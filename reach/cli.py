@@ -33,15 +33,16 @@ from reach.options import PipelineOptions, option_help
 from reach.cli_verify import add_executor_flags, cmd_verify
 from reach.cli_verify import add_parser as add_verify_parser
 from reach.report.cli_commands import add_subcommands
-from reach.run_inputs import build_system
 
-__all__ = ["main", "parse_hz"]
+__all__ = ["default_run_dir", "main", "parse_hz"]
 
 _EPILOG_RUN = """\
 examples:
+  reach run --grid 32x32        # embedded network, all cores -> runs/taxinet_default-32x32
   reach run --network ../shared/taxinet/AllInOne.onnx --out runs/paper --workers 2
   reach run --network ../shared/taxinet/AllInOne.onnx --out runs/try --cells 8000-8063
-  reach run --out runs/paper            # resume: cells already stored are skipped
+  reach run --network ../shared/taxinet/AllInOne.onnx --out runs/paper   # resume: stored
+                                # cells are skipped
 
 cell SPEC: 'all', flat ids 'cell_<k>' with k = i*n_theta + j (i = p index, j = theta index,
 0 = lowest), 'cell_<i>_<j>', plain numbers, ranges 'A-B' (inclusive), comma lists.
@@ -65,6 +66,18 @@ def _default_network() -> str:
         return path
     raise InputError("no default network is installed", where="--network",
                      fix="pass --network ../shared/taxinet/AllInOne.onnx")
+
+
+def default_run_dir(network: str, grid_shape: tuple[int, ...], hz: float = math.inf) -> str:
+    """Where `reach run` writes without --out: runs/<network stem>-<grid>[-<F>hz].
+
+    One folder per network, grid and frequency, so a second run of another network or grid
+    gets its own folder instead of being refused by the first one's store."""
+    stem = os.path.basename(network)
+    for ext in (".gz", ".onnx"):
+        stem = stem[: -len(ext)] if stem.endswith(ext) else stem
+    name = f"{stem}-{'x'.join(str(n) for n in grid_shape)}"
+    return os.path.join("runs", name if math.isinf(hz) else f"{name}-{hz:g}hz")
 
 
 def _parse_grid(text: str, system: str = "taxinet") -> tuple[int, ...]:
@@ -156,8 +169,8 @@ def _add_hz_flags(run_parser: argparse.ArgumentParser) -> None:
     g.add_argument("--cb-stuck-splits", dest="cb_stuck_splits", type=int, default=None,
                    help="sound mode: splits in a row that do not narrow a box's gap (by 10 %%) "
                    "before it is bisected along its widest dimension instead of the gradient's "
-                   "(default 2; 1 is what runs before 2026-12-13 used; 2 gives tighter bounds "
-                   "for the same budget on AllInOne.onnx, see `python -m benchmarks.run_all "
+                   "(default 2; 1 bisects after a single such split; 2 gives tighter bounds"
+                   " for the same budget on AllInOne.onnx, see `python -m perf.run_all "
                    "--only branching_rule`)")
     g.add_argument("--cb-block-side", dest="cb_block_side", type=int, default=None,
                    help="sound mode, compiled engine: cells per state of the aligned blocks that "
@@ -207,7 +220,7 @@ def _run_fixed(args: argparse.Namespace, hz: float, reach_options: Any) -> int:
 
 
 def _parser() -> argparse.ArgumentParser:
-    from reach.algorithms.reachability import ReachOptions
+    from reach.algorithms.reach_options import ReachOptions
 
     ap = OneLineParser(
         prog="reach", description="Continuous-time (∞ Hz) verification of a neural-network "
@@ -220,7 +233,8 @@ def _parser() -> argparse.ArgumentParser:
                        "each one in RUN/reach.sqlite.", epilog=_EPILOG_RUN,
                        formatter_class=argparse.RawDescriptionHelpFormatter)
     r.add_argument("--network", help="controller ONNX (default: the embedded default network)")
-    r.add_argument("--out", default="runs/reach", help="run folder (default runs/reach)")
+    r.add_argument("--out", default=None, help="run folder (default runs/<network stem>-<grid>, "
+                   "e.g. runs/taxinet_default-128x128; with --hz F runs/<stem>-<grid>-<F>hz)")
     r.add_argument("--cells", default="all", help="cell SPEC (default all; see below)")
     r.add_argument("--grid", default="128x128", help="cells per state (default 128x128)")
     r.add_argument("--system", default="taxinet", help="registered system (default taxinet)")
@@ -247,7 +261,7 @@ def _parser() -> argparse.ArgumentParser:
 
     m = sub.add_parser("summary", help="cells done, P1 safe %%, P2 result of a run",
                        description="P1: cells from which the loop provably never leaves the "
-                       "grid, as %% of all cells (the paper: 84 %%). P2: cells reachable from "
+                       "grid, as % of all cells (the paper: 84 %). P2: cells reachable from "
                        "the initial set per 1 s step, until a fixpoint or 30 steps.",
                        epilog="example: reach summary runs/paper --json")
     m.add_argument("run", metavar="RUN", help="run folder")
@@ -367,6 +381,7 @@ def _cmd_certify(args: argparse.Namespace) -> int:
 def _run_request(args: argparse.Namespace, chunk_cells: int | None = None) -> Any:
     """The RunRequest of `reach run`'s flags."""
     from reach.pipeline import RunRequest
+    from reach.run_inputs import build_system
     from reach.systems.grid import parse_cell_spec
 
     grid_shape = _parse_grid(args.grid, args.system)
@@ -381,11 +396,14 @@ def _run_request(args: argparse.Namespace, chunk_cells: int | None = None) -> An
 
 def _cmd_run(args: argparse.Namespace) -> int:
     from reach import pipeline
-    from reach.algorithms.reachability import ReachOptions
+    from reach.algorithms.reach_options import ReachOptions
 
     options = _build(PipelineOptions, args, "")
     reach_options = _build(ReachOptions, args, "reach_")
     hz = parse_hz(getattr(args, "hz", "inf"))
+    if args.out is None:
+        args.out = default_run_dir(args.network or _default_network(),
+                                   _parse_grid(args.grid, args.system), hz)
     if not math.isinf(hz):
         return _run_fixed(args, hz, reach_options)
     rep = pipeline.run(_run_request(args, args.chunk_cells), options, reach_options,
@@ -396,6 +414,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
 
 def _cmd_show(args: argparse.Namespace) -> int:
+    from reach.run_inputs import build_system
     from reach.store import RunStore
     from reach.systems.grid import parse_cell_id
 
