@@ -24,6 +24,7 @@ import sys
 import time
 from dataclasses import MISSING, fields
 
+from checker.cli_args import OneLineParser
 from checker.errors import InputError
 from checker.options import VerifyOptions
 
@@ -54,7 +55,7 @@ def _add_engine_flags(p: argparse.ArgumentParser, timeout_help: str) -> None:
 
 def _parser() -> argparse.ArgumentParser:
     """The argparse tree: verify and batch, engine flags generated from VerifyOptions."""
-    top = argparse.ArgumentParser(
+    top = OneLineParser(
         prog="checker", description=__doc__.split("\n\nStart-up")[0],
         epilog="Example: checker verify net.onnx prop.vnnlib --timeout 60 --json",
         formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -103,6 +104,13 @@ def main(argv: list[str] | None = None) -> int:
         return args.func(args)
     except InputError as exc:
         print(f"checker: error: {exc.one_line()}", file=sys.stderr)
+        return 2
+    except BrokenPipeError:                # the reader (`| head`) closed stdout: not an error
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
+    except OSError as exc:                 # disk full, permissions: the system's words, one line
+        from checker.errors import os_error_input
+        print(f"checker: error: {os_error_input(exc).one_line()}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("checker: interrupted", file=sys.stderr)

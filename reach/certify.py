@@ -30,6 +30,8 @@ from __future__ import annotations
 
 import os
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import Callable
 
@@ -86,6 +88,8 @@ class CertifyRequest:
     workers: int | None = 1                 # local processes (None = all cores)
     scheduler: str | None = None            # or a Dask scheduler address / local:N
     progress: bool = True
+    recompute: bool = False                 # the folders may hold cells of other options:
+                                            # recompute them with certify's (the rest go stale)
 
 
 @dataclass
@@ -122,11 +126,11 @@ def certify(req: CertifyRequest, pipeline_options=None, reach_options=None,
 
     echo("1/5 the ∞ Hz analysis (sampled U)")
     t0 = time.perf_counter()
-    rep = pipeline.run(pipeline.RunRequest(
-        network_path=req.network_path, run_dir=req.run_dir, workers=req.workers,
-        system=req.system, grid_shape=tuple(req.grid_shape), scheduler=req.scheduler),
-        pipeline_options, reach_options,
-        progress=req.progress)
+    with _own_options():
+        rep = pipeline.run(pipeline.RunRequest(
+            network_path=req.network_path, run_dir=req.run_dir, workers=req.workers,
+            system=req.system, grid_shape=tuple(req.grid_shape), scheduler=req.scheduler,
+            recompute=req.recompute), pipeline_options, reach_options, progress=req.progress)
     reports.append(StageReport("analysis", rep.computed, rep.skipped,
                                time.perf_counter() - t0))
 
@@ -162,11 +166,12 @@ def _bounds_stage(name: str, req: CertifyRequest, run_dir: str, cells: list[int]
     cb = ControlBoundsOptions() if max_boxes is None else \
         ControlBoundsOptions(max_boxes_per_cell=max_boxes)
     t0 = time.perf_counter()
-    rep = run_fixed(pipeline.RunRequest(
-        network_path=req.network_path, run_dir=run_dir, cells=cells, workers=req.workers,
-        system=req.system, grid_shape=tuple(req.grid_shape), scheduler=req.scheduler),
-        FixedFrequencyOptions(hz=1.0), cb,
-        reach_options, progress=req.progress)
+    with _own_options():
+        rep = run_fixed(pipeline.RunRequest(
+            network_path=req.network_path, run_dir=run_dir, cells=cells, workers=req.workers,
+            system=req.system, grid_shape=tuple(req.grid_shape), scheduler=req.scheduler,
+            recompute=req.recompute), FixedFrequencyOptions(hz=1.0), cb, reach_options,
+            progress=req.progress)
     return StageReport(name, rep.computed, rep.skipped, time.perf_counter() - t0)
 
 
@@ -258,6 +263,24 @@ def _checker_stage(req: CertifyRequest, options: CertifyOptions) -> StageReport:
 
 
 # -- helpers ----------------------------------------------------------------------------------
+@contextmanager
+def _own_options() -> Iterator[None]:
+    """A stage's folder holds cells of other options (an earlier `reach run` with other flags,
+    or certify with another --max-boxes): the driver's refusal, with certify's fix.
+
+    Why: certify passes the same options on every call (the ∞ Hz stage grows γ with the escape
+    rule), so a resume never trips this; a folder made otherwise would silently go stale."""
+    from reach.rerun_check import OtherOptions
+
+    try:
+        yield
+    except OtherOptions as exc:
+        raise InputError(exc.message, file=exc.file, where=exc.where,
+                         fix="pass `reach certify --recompute` to recompute these cells with "
+                         "certify's options (the others become stale), give another RUN folder, "
+                         "or repeat the options of the earlier certify") from None
+
+
 def _checker_options(options: CertifyOptions):
     from checker.options import VerifyOptions
     from reach.algorithms.verified_step import VerifyPassOptions

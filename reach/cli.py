@@ -27,6 +27,7 @@ from dataclasses import fields, replace
 from enum import Enum
 from typing import Any
 
+from checker.cli_args import OneLineParser
 from reach.errors import InputError, SolverError
 from reach.options import PipelineOptions, option_help
 
@@ -49,9 +50,11 @@ forward graph reaches, computed step by step; docs/single_pendulum.md), flat ids
 with k = i*n_theta + j (i = p index, j = theta index, 0 = lowest), 'cell_<i>_<j>', plain
 numbers, ranges 'A-B' (inclusive), comma lists.
 Results go to RUN/reach.sqlite one chunk of cells per transaction, so a killed run resumes
-where it stopped; cells made with other options (or another network) are recomputed. One run
-per folder at a time (a second is refused). --workers N: local processes (default all cores);
---scheduler tcp://HOST:8786 or local:N: a Dask cluster instead (README: running on a cluster).
+where it stopped. A rerun with other options (or another network) is refused, naming what
+differs; add --recompute to compute the cells with the new options (the others are then stale).
+One run per folder at a time (a second is refused). --workers N: local processes (default all
+cores); --scheduler tcp://HOST:8786 or local:N: a Dask cluster instead (README: running on a
+cluster).
 """
 
 
@@ -80,11 +83,17 @@ def default_run_dir(network: str, grid_shape: tuple[int, ...], hz: float = math.
     return os.path.join("runs", name if math.isinf(hz) else f"{name}-{hz:g}hz")
 
 
-def _parse_grid(text: str) -> tuple[int, ...]:
-    """'128x128' -> (128, 128)."""
-    if not re.fullmatch(r"\d+(x\d+)*", text.strip()) or any(int(v) < 1 for v in text.split("x")):
-        raise InputError(f"bad grid {text!r}", where="--grid", fix="write e.g. --grid 128x128")
-    return tuple(int(v) for v in text.strip().split("x"))
+def _parse_grid(text: str, system: str = "taxinet") -> tuple[int, ...]:
+    """'128x128' -> (128, 128); one size per state of ``system``, within memory (grid_check)."""
+    from reach.systems.grid_check import check_grid_shape
+    t = text.strip()
+    if not re.fullmatch(r"[0-9]{1,18}(x[0-9]{1,18})*", t, flags=re.ASCII) or \
+            any(int(v) < 1 for v in t.split("x")):
+        raise InputError(f"bad grid {text[:40]!r}", where="--grid",
+                         fix="write e.g. --grid 128x128")
+    shape = tuple(int(v) for v in t.split("x"))
+    check_grid_shape(system, shape)
+    return shape
 
 
 def _add_dataclass_flags(p: argparse.ArgumentParser, cls: type, prefix: str, skip: set[str],
@@ -223,7 +232,7 @@ def _run_fixed(args: argparse.Namespace, hz: float, reach_options: Any) -> int:
 def _parser() -> argparse.ArgumentParser:
     from reach.algorithms.reach_options import ReachOptions
 
-    ap = argparse.ArgumentParser(
+    ap = OneLineParser(
         prog="reach", description="Continuous-time (∞ Hz) verification of a neural-network "
         "control loop: per grid cell a local linear model of the network, sound one-step "
         "reachability, the cell graph and its properties P1 (safe cells) and P2 (forward reach).")
@@ -244,6 +253,10 @@ def _parser() -> argparse.ArgumentParser:
                    help="cells per batched network/reach call (default 32; results do not "
                    "depend on it)")
     r.add_argument("--no-progress", action="store_true", help="no progress bar")
+    r.add_argument("--recompute", action="store_true",
+                   help="the run folder holds cells made with other options (or another "
+                   "network): compute the requested cells with these, leaving the others stale "
+                   "(without it such a rerun is refused and the differing options are named)")
     add_executor_flags(r)
     _add_dataclass_flags(r, PipelineOptions, "", set(), "linearization options (paper defaults)")
     _add_dataclass_flags(r, ReachOptions, "reach_", set(), "reach engine options (paper defaults)")
@@ -291,7 +304,8 @@ larger budget (RUN/bounds-refined) and those cells proven again, 5 the checker's
 A cell is certified when U is proven over gamma x latents and the sound reach step with it stays
 in gamma; every other cell is unsafe, with its reason: unresolved, leaves_grid,
 left_gamma_with_proven_U, undecided, no_proof. An existing RUN must be a `reach run` folder
-of the same network and grid.
+of the same network and grid; one made with other options (certify grows gamma with the escape
+rule) is refused, naming them, unless --recompute is given.
 """
 
 
@@ -332,6 +346,11 @@ def _add_certify_parser(sub: Any) -> None:
     c.add_argument("--checker-timeout", type=float, default=d.checker_timeout_s,
                    help=f"checker seconds per side of U (default {d.checker_timeout_s:g})")
     c.add_argument("--no-checker", action="store_true", help="skip the checker stage")
+    c.add_argument("--recompute", action="store_true",
+                   help="RUN (or its bounds folders) holds cells made with other options, e.g. "
+                   "an earlier `reach run` without the escape rule: compute the cells with "
+                   "certify's options, leaving the others stale (without it this is refused "
+                   "and the differing options are named)")
     c.add_argument("--no-progress", action="store_true", help="no progress bars")
     c.add_argument("--json", action="store_true", help="print the stages and the summary as JSON")
 
@@ -342,7 +361,7 @@ def _cmd_certify(args: argparse.Namespace) -> int:
 
     known = run_defaults(args.run)
     system = args.system or known.get("system", "taxinet")
-    grid_shape = _parse_grid(args.grid) if args.grid else tuple(known["grid"]) \
+    grid_shape = _parse_grid(args.grid, system) if args.grid else tuple(known["grid"]) \
         if "grid" in known else system_and_grid(system, None)[1]
     system_and_grid(system, "x".join(map(str, grid_shape)))     # the one-line errors
     network = args.network or known.get("network") or _default_network()
@@ -356,7 +375,8 @@ def _cmd_certify(args: argparse.Namespace) -> int:
                              checker_timeout_s=args.checker_timeout, checker=not args.no_checker)
     req = CertifyRequest(run_dir=args.run, network_path=network,
                          system=system, grid_shape=grid_shape, workers=args.workers,
-                         scheduler=args.scheduler, progress=not args.no_progress)
+                         scheduler=args.scheduler, progress=not args.no_progress,
+                         recompute=args.recompute)
     echo = (lambda s: None) if args.json else (lambda s: print(f"== {s}", flush=True))
     stages = certify(req, options=options, echo=echo)
     s = pipeline.summarize(args.run)
@@ -383,7 +403,8 @@ def _run_request(args: argparse.Namespace, system: Any, grid_shape: tuple[int, .
     extra = {} if chunk_cells is None else {"chunk_cells": chunk_cells}
     return RunRequest(network_path=args.network or _default_network(), run_dir=args.out,
                       cells=cells, workers=args.workers, system=args.system,
-                      grid_shape=grid_shape, scheduler=args.scheduler, **extra)
+                      grid_shape=grid_shape, scheduler=args.scheduler,
+                      recompute=args.recompute, **extra)
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
@@ -443,11 +464,11 @@ def system_and_grid(name: str, grid_text: str | None) -> tuple[Any, tuple[int, .
     from reach.run_inputs import build_system
     from reach.systems import SYSTEMS
 
+    if name not in SYSTEMS:
+        build_system(name, ())                        # the one-line unknown-system error
     if grid_text is None:
-        if name not in SYSTEMS:
-            build_system(name, ())                    # the one-line unknown-system error
         grid_text = "x".join(map(str, SYSTEMS[name]().default_cells or (128, 128)))
-    shape = _parse_grid(grid_text)
+    shape = _parse_grid(grid_text, name)
     return build_system(name, shape), shape
 
 
@@ -466,13 +487,16 @@ def _cmd_show(args: argparse.Namespace) -> int:
         return 0
     units = [f"{s.name} [{s.unit}]" for s in system.states]
     rng = lambda b: " x ".join(f"[{lo:.6g}, {hi:.6g}]" for lo, hi in b)  # noqa: E731
-    terms = " ".join(f"{a:+.6g}*{s.name}" for a, s in zip(model["slope"], system.states))
     out_unit = system.contract.output_unit
     print(f"{model['id']}  index {model['index']}  status {model['status']}")
     print(f"  box      {rng(model['box'])}   ({' x '.join(units)})")
-    print(f"  gamma    {rng(model['gamma'])}   (bloat {model['bloat']:.4g})")
-    print(f"  model    {system.contract.output_name} = {terms} {model['intercept']:+.6g} + u,"
-          f"  u in [{model['U'][0]:.6g}, {model['U'][1]:.6g}] {out_unit}")
+    if model["slope"] is None:                     # an unresolved cell without a model
+        print("  model    none")
+    else:
+        terms = " ".join(f"{a:+.6g}*{s.name}" for a, s in zip(model["slope"], system.states))
+        print(f"  gamma    {rng(model['gamma'])}   (bloat {model['bloat']:.4g})")
+        print(f"  model    {system.contract.output_name} = {terms} {model['intercept']:+.6g} + u,"
+              f"  u in [{model['U'][0]:.6g}, {model['U'][1]:.6g}] {out_unit}")
     print(f"  successors ({len(model['successors'])}): {' '.join(model['successors'])}")
     print(f"  leaves grid: {'yes' if model['leaves_grid'] else 'no'}")
     if model.get("verified_status"):               # fields of `reach verify`
@@ -555,6 +579,10 @@ def main(argv: list[str] | None = None) -> int:
         # printing a second traceback when it flushes stdout at exit
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 0
+    except OSError as exc:                 # disk full, permissions: the system's words, one line
+        from checker.errors import os_error_input
+        print(f"reach: error: {os_error_input(exc).one_line()}", file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
         print("reach: interrupted (stored cells are kept; run again to resume)", file=sys.stderr)
         return 130

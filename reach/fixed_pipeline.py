@@ -30,6 +30,7 @@ from reach.cells import CellRecord, models_by_cell
 from reach.errors import InputError
 from reach.options import options_hash, options_to_dict
 from reach.pipeline import RunReport, RunRequest, check_meta
+from reach.rerun_check import check_rerun
 from reach.run_inputs import build_system, load_controller
 from reach.runner import Job, NetworkFile, RunLock, chunked, drain, make_executor
 from reach.store import RunStore
@@ -147,8 +148,9 @@ def run_fixed(req: RunRequest, ff: FixedFrequencyOptions, cb: ControlBoundsOptio
     t0 = time.perf_counter()
     with RunStore.open(req.run_dir, create=True) as store, RunLock(req.run_dir):
         check_meta(store, meta, ("system", "grid", "hz"))
-        store.set_meta(meta)
         done = store.done_cells(digest)
+        check_rerun(store.meta(), meta, store.n_cells() - len(done), req.recompute, store.path)
+        store.set_meta(meta)
         todo = [k for k in cells if k not in done]
         cached = cached_bounds(bounds_from, meta, cb) if bounds_from else {}
         # the cells of a block (ControlBoundsOptions.block_side) share one BaB tree only

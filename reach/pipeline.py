@@ -22,6 +22,7 @@ from reach.algorithms.reachability import ReachOptions
 from reach.cells import CellRecord
 from reach.errors import InputError
 from reach.options import GraphOptions, PipelineOptions, options_hash, options_to_dict
+from reach.rerun_check import check_rerun
 from reach.run_inputs import build_system, load_controller
 from reach.runner import Job, NetworkFile, RunLock, chunked, drain, make_executor
 from reach.store import RunStore
@@ -46,6 +47,7 @@ class RunRequest:
     chunk_cells: int = 32                   # cells per batched network / reach call (no effect
                                             # on results: each cell has its own random stream)
     scheduler: str | None = None
+    recompute: bool = False                 # allowed to leave cells of other options stale
 
 
 @dataclass(frozen=True)
@@ -122,8 +124,9 @@ def run(req: RunRequest, options: PipelineOptions, reach_options: ReachOptions,
     evaluations = 0
     with RunStore.open(req.run_dir, create=True) as store, RunLock(req.run_dir):
         check_meta(store, meta)
-        store.set_meta(meta)
         done = store.done_cells(digest)
+        check_rerun(store.meta(), meta, store.n_cells() - len(done), req.recompute, store.path)
+        store.set_meta(meta)
         todo = [k for k in cells if k not in done]
 
         def write(records: list[CellRecord]) -> None:

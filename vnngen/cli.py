@@ -8,9 +8,11 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import shlex
 import sys
 
+from checker.cli_args import OneLineParser
 from checker.errors import InputError as CheckerInputError
 from reach.errors import InputError as ReachInputError
 from vnngen.errors import InputError
@@ -53,7 +55,7 @@ examples:
 
 def build_parser() -> argparse.ArgumentParser:
     """The argparse tree of ``vnngen``."""
-    p = argparse.ArgumentParser(
+    p = OneLineParser(
         prog="vnngen", formatter_class=argparse.RawDescriptionHelpFormatter,
         description="Turn per-cell linear controller models into VNN-COMP benchmark folders.",
         epilog="examples:\n"
@@ -101,17 +103,36 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def _grid(text: str | None) -> tuple[int, ...] | None:
-    """``128x128`` -> (128, 128)."""
+def _grid(text: str | None, system: str) -> tuple[int, ...] | None:
+    """``128x128`` -> (128, 128): one size per state of the system, within memory."""
     if text is None:
         return None
-    try:
-        shape = tuple(int(v) for v in text.lower().split("x"))
-    except ValueError:
-        shape = ()
-    if not shape or any(v < 1 for v in shape):
-        raise InputError(f"bad grid {text!r}", where="--grid", fix="write e.g. 128x128")
+    from reach.systems.grid_check import check_grid_shape
+    t = text.strip().lower()
+    if not re.fullmatch(r"[0-9]{1,18}(x[0-9]{1,18})*", t, flags=re.ASCII):
+        raise InputError(f"bad grid {text[:40]!r}", where="--grid", fix="write e.g. 128x128")
+    shape = tuple(int(v) for v in t.split("x"))
+    check_grid_shape(system, shape)
     return shape
+
+
+def _check_run_network(network: str, mset) -> None:
+    """--network with --run must be the run's network (same bytes): the models were fitted to
+    that network, so a query built on another one asks about a controller nobody analysed."""
+    import hashlib
+    want = mset.network_sha256 or ""
+    if len(want) != 64 or not os.path.isfile(network):
+        return                            # nothing recorded to compare / a missing file: later
+    h = hashlib.sha256()
+    with open(network, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    if h.hexdigest() != want:
+        raise InputError(f"--network is not the run's network (sha256 {h.hexdigest()[:12]}..., "
+                         f"the run's {want[:12]}..., made with {mset.network_path or '?'})",
+                         file=network, where="--network",
+                         fix="leave --network out to use the run's network, or export models "
+                         "made with this network (--models FILE, or a run of it)")
 
 
 def _export(args: argparse.Namespace, argv: list[str]) -> int:
@@ -120,10 +141,15 @@ def _export(args: argparse.Namespace, argv: list[str]) -> int:
     from vnngen.layout import ExportOptions, export_benchmark
     from vnngen.query import resolve_models, resolve_network, resolve_system
 
-    system = resolve_system(args.system, _grid(args.grid), args.run)
+    for flag in ("models", "run", "network", "out"):
+        if getattr(args, flag) == "":
+            raise InputError("empty path", where=f"--{flag}", fix=f"give --{flag} a path")
+    system = resolve_system(args.system, _grid(args.grid, args.system), args.run)
     mset = resolve_models(system, args.models, args.run, args.verified_u)
     cells = None if args.cells.strip() == "all" else parse_cell_spec(args.cells, system.grid)
     models = mset.select(cells)
+    if args.run and args.network:
+        _check_run_network(args.network, mset)
     network = resolve_network(args.network, mset)
     opts = ExportOptions(form=Form(args.form), domain=Domain(args.domain),
                          timeout_s=args.timeout, gzip=args.gzip, seed=args.seed)
@@ -184,9 +210,13 @@ def main(argv: list[str] | None = None) -> int:
         # printing a second traceback when it flushes stdout at exit
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 0
-    except KeyboardInterrupt:
-        print("vnngen: interrupted", file=sys.stderr)
+    except OSError as exc:                 # disk full, permissions: the export left nothing
+        from checker.errors import os_error_input
+        print(f"vnngen: error: {os_error_input(exc).one_line()}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:              # 130 as reach and checker (128 + SIGINT)
+        print("vnngen: interrupted (nothing was written)", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

@@ -33,7 +33,9 @@ import time
 
 import numpy as np
 
+from checker.cli_args import OneLineParser
 from checker.errors import InputError as CheckerInputError
+from checker.errors import os_error_input
 from reach.errors import InputError as ReachInputError
 from vnngen import _portable
 from vnngen import _submission_generator as generator
@@ -237,7 +239,9 @@ def build_submission(out: str, *, models: str | None = None, run: str | None = N
                      config_file: str = "") -> dict:
     """Write (or refresh) the submission folder; returns a summary."""
     t0 = time.perf_counter()
-    os.makedirs(out, exist_ok=True)
+    if os.path.exists(out) and not os.path.isdir(out):
+        raise InputError("is a file, not a folder", file=out, where="--out",
+                         fix="give a folder to write or refresh (it is made if missing)")
     cfg_path = os.path.join(out, "benchmark.json")
     if config_file and not calibrate_cells:
         _adopt_config(config_file, network, out)
@@ -291,7 +295,7 @@ def build_submission(out: str, *, models: str | None = None, run: str | None = N
 def main(argv: list[str] | None = None) -> int:
     """Entry point: ``python -m vnngen.submission --out DIR``."""
     argv = list(sys.argv[1:] if argv is None else argv)
-    p = argparse.ArgumentParser(prog="python -m vnngen.submission",
+    p = OneLineParser(prog="python -m vnngen.submission",
                                 formatter_class=argparse.RawDescriptionHelpFormatter,
                                 description=__doc__.split("\n\n")[0], epilog=_EPILOG)
     p.add_argument("--out", required=True, metavar="DIR", help="folder to write or refresh")
@@ -324,6 +328,9 @@ def main(argv: list[str] | None = None) -> int:
                              with_table=not a.no_table, config_file=a.config)
     except (InputError, ReachInputError, CheckerInputError) as exc:
         print(f"vnngen.submission: error: {exc.one_line()}", file=sys.stderr)
+        return 2
+    except OSError as exc:                 # disk full, permissions: the system's words, one line
+        print(f"vnngen.submission: error: {os_error_input(exc).one_line()}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("vnngen.submission: interrupted", file=sys.stderr)

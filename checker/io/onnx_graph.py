@@ -23,7 +23,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from checker.errors import InputError
+from checker.errors import InputError, token
 
 if TYPE_CHECKING:                # onnx is imported where a file is converted: `import onnx`
     import onnx                  # costs ~0.9 s, and a cached Network (checker.vnncomp.cache)
@@ -190,7 +190,8 @@ class _Builder:
         self._evaluators: dict[tuple, ReferenceEvaluator] = {}
 
     def error(self, node: onnx.NodeProto, msg: str, fix: str) -> InputError:
-        where = f"node {node.name or node.output[0]!r} ({node.op_type})"
+        name = node.name or (node.output[0] if node.output else "?")
+        where = f"node {token(name, 40)} ({node.op_type[:40]})"
         return InputError(msg, file=self.path, where=where, fix=fix)
 
     def run_node(self, node: onnx.NodeProto, inputs: list[np.ndarray]) -> list[np.ndarray]:
@@ -203,7 +204,8 @@ class _Builder:
         try:
             return [np.asarray(o) for o in self._evaluators[key].run(None, feed)]
         except Exception as exc:
-            raise self.error(node, f"cannot evaluate this node ({type(exc).__name__}: {exc})",
+            raise self.error(node, f"cannot evaluate this node ({type(exc).__name__}: "
+                             f"{str(exc)[:120]})",
                              "check its attributes and input shapes") from None
 
     def _make_evaluator(self, node: onnx.NodeProto, names: list[str]) -> ReferenceEvaluator:
@@ -282,7 +284,12 @@ class _Builder:
         from onnx import numpy_helper
         g = self.model.graph
         for init in g.initializer:
-            self.consts[init.name] = _as_f64(numpy_helper.to_array(init))
+            try:
+                self.consts[init.name] = _as_f64(numpy_helper.to_array(init))
+            except Exception as exc:   # a damaged tensor: onnx raises TypeError, ValueError, ...
+                raise InputError(f"initializer {token(init.name, 40)} cannot be read "
+                                 f"({type(exc).__name__})", file=self.path,
+                                 fix="re-export the network; the file is damaged") from None
         inputs = [i for i in g.input if i.name not in self.consts]
         if len(inputs) != 1 or len(g.output) != 1:
             raise InputError(f"{len(inputs)} inputs and {len(g.output)} outputs; need one each",
@@ -293,7 +300,15 @@ class _Builder:
         self.nodes[0] = None
         self.exprs[inputs[0].name] = _Expr(shape, {0: np.eye(n_in)}, np.zeros(n_in))
         for node in g.node:
-            self.convert_node(node)
+            try:
+                self.convert_node(node)
+            except InputError:
+                raise
+            except (ValueError, TypeError, IndexError, KeyError, AttributeError) as exc:
+                # shapes or attributes that do not fit together in a damaged or odd file
+                raise self.error(node, f"cannot convert this node ({type(exc).__name__}: "
+                                 f"{str(exc)[:80]})", "check its inputs' shapes and its "
+                                 "attributes, or re-export the network") from None
         out_name = g.output[0].name
         if out_name not in self.exprs:
             raise InputError("the output does not depend on the input", file=self.path,
@@ -324,7 +339,7 @@ class _Builder:
             elif name in self.consts:
                 ins.append(self.consts[name])
             else:
-                raise self.error(node, f"input {name!r} is not produced by any node",
+                raise self.error(node, f"input {token(name, 40)} is not produced by any node",
                                  "the graph must be topologically sorted and complete")
         if all(not isinstance(v, _Expr) for v in ins) and op in AFFINE_OPS | _CONST_ONLY_OPS | {
                 "Relu"}:
@@ -342,7 +357,7 @@ class _Builder:
             self.exprs[node.output[0]] = _Expr(e.shape, {rid: np.eye(e.size)}, np.zeros(e.size))
             return
         if op not in AFFINE_OPS:
-            raise self.error(node, f"unsupported operator {op}",
+            raise self.error(node, f"unsupported operator {op[:40]}",
                              "supported: Relu and " + ", ".join(sorted(AFFINE_OPS)))
         self.apply_affine(node, ins)
 

@@ -22,6 +22,7 @@ import sys
 import tempfile
 import time
 
+from checker.cli_args import OneLineParser
 from checker.errors import InputError
 
 __all__ = ["format_result", "write_result", "prepare", "run", "main"]
@@ -57,17 +58,10 @@ def write_result(path: str, text: str) -> None:
 
 def prepare(onnx_path: str, vnnlib_path: str) -> None:
     """Parse the property and convert + cache the network (untimed in the competition)."""
-    from checker.io.network_cache import cache_key, load_cached, store
-    from checker.io.onnx_graph import load_network
+    from checker.io.network_cache import load_network_cached
     from checker.io.vnnlib import check_sizes, read_vnnlib
     spec = read_vnnlib(vnnlib_path)
-    if not os.path.isfile(onnx_path):
-        raise InputError("file not found", file=onnx_path, fix="check the path of the network")
-    key = cache_key(onnx_path)
-    net = load_cached(onnx_path, key)
-    if net is None:
-        net = load_network(onnx_path)
-        store(net, key)
+    net = load_network_cached(onnx_path)        # a rejected entry is rebuilt here
     check_sizes(spec, net.n_inputs, net.n_outputs, vnnlib_path, onnx_path)
 
 
@@ -90,7 +84,7 @@ def run(onnx_path: str, vnnlib_path: str, results: str, timeout_s: float,
 
 def _parser() -> argparse.ArgumentParser:
     """prepare / run sub-commands."""
-    p = argparse.ArgumentParser(prog="python -m checker.vnncomp",
+    p = OneLineParser(prog="python -m checker.vnncomp",
                                 description="VNN-COMP adaptor (called by the .sh scripts).")
     sub = p.add_subparsers(dest="command", required=True)
     a = sub.add_parser("prepare", help="parse the property, convert and cache the network")
@@ -121,7 +115,10 @@ def main(argv: list[str] | None = None) -> int:
                                  fix="pass the per-instance timeout in seconds")
             run(args.onnx, args.vnnlib, args.results, args.timeout, args.started, args.device)
         return 0
-    except InputError as exc:
+    except (InputError, OSError) as exc:
+        if isinstance(exc, OSError):
+            from checker.errors import os_error_input
+            exc = os_error_input(exc)
         print(f"checker: error: {exc.one_line()}", file=sys.stderr)
         if args.command == "run":
             try:
