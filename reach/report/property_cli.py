@@ -16,7 +16,6 @@ import os
 from typing import Any
 
 from reach.errors import InputError
-from reach.report.property import property_summary
 
 __all__ = ["add_parser", "cmd_property", "property_rows", "property_figure"]
 
@@ -45,6 +44,8 @@ def add_parser(sub: Any) -> None:
 
 def property_rows(runs: list[str]) -> list[dict]:
     """``property_summary`` of each run (InputError for a run without a property)."""
+    from reach.report.property import property_summary   # heavy: only when it runs
+
     rows = []
     for run in runs:
         p = property_summary(run)
