@@ -24,6 +24,16 @@ cell without such fields counts as unsafe, and the certified graph (:mod:`reach.
 only verified successors. Stages 3-5 each keep the cells a later stage decided (their pass hashes
 are passed on as ``keep_hashes``), so a rerun redoes nothing and undoes nothing.
 
+A system with a time-window property (``ClosedLoopSystem.time_property``) is **falsified
+first**: the loop is simulated with the ONNX network in it for the continuous controller (stored
+with RUN) and for the bounds run's sampled one (stored with that run, whose reach sets are then
+a fixed-frequency analysis at ``ClosedLoopSystem.certify_bounds_hz``). A continuous-time
+property already violated by a replayed counterexample gets no proof effort (said in the
+output); the cells are certified all the same. ``cells="reachable"`` certifies only the cells the
+property's graph reaches (:mod:`reach.reachable_run`): stage 1 frontier by frontier, stages 2-5
+on the cells stored, and again while the verified successors reach cells not computed yet (the
+verified graph closed, up to ``max_rounds``) -- for a violated property one round only.
+
 Front-end-side module: it calls the drivers and touches the stores; the per-cell work is theirs.
 """
 from __future__ import annotations
@@ -39,11 +49,17 @@ from reach.cells import cell_number
 from reach.errors import InputError
 
 __all__ = ["CertifyRequest", "CertifyOptions", "StageReport", "certify", "run_defaults",
-           "BOUNDS_DIR",
-           "REFINED_DIR"]
+           "BOUNDS_DIR", "REFINED_DIR", "bounds_dir_name", "CELLS_ALL", "CELLS_REACHABLE"]
 
 BOUNDS_DIR = "bounds-1hz"          # the stage-2 bounds run, inside RUN
 REFINED_DIR = "bounds-refined"     # the stage-4 refined bounds run, inside RUN
+CELLS_ALL, CELLS_REACHABLE = "all", "reachable"
+
+
+def bounds_dir_name(system) -> str:
+    """The stage-2 folder inside RUN: ``bounds-<F>hz`` at the system's ``certify_bounds_hz``
+    (TaxiNet: ``BOUNDS_DIR``)."""
+    return f"bounds-{system.certify_bounds_hz:g}hz"
 
 
 @dataclass(frozen=True)
@@ -90,6 +106,8 @@ class CertifyRequest:
     progress: bool = True
     recompute: bool = False                 # the folders may hold cells of other options:
                                             # recompute them with certify's (the rest go stale)
+    cells: str = CELLS_ALL                  # or CELLS_REACHABLE (a system with a time property)
+    max_rounds: int = 10                    # CELLS_REACHABLE: rounds closing the verified graph
 
 
 @dataclass
@@ -110,54 +128,154 @@ def certify(req: CertifyRequest, pipeline_options=None, reach_options=None,
             options: CertifyOptions | None = None,
             echo: Echo = lambda s: None) -> list[StageReport]:
     """Run (or resume) every stage of the certified analysis into ``req.run_dir``."""
-    from reach import pipeline
     from reach.algorithms.reachability import ReachOptions
     from reach.options import GammaGrowth, PipelineOptions
-    from reach.run_inputs import build_system
+    from reach.run_inputs import build_system, load_controller
 
     options = options or CertifyOptions()
     system = build_system(req.system, tuple(req.grid_shape))
+    load_controller(req.network_path, system)          # a network outside the contract: now
+    _check_cells_mode(req, system)
     # the simulations last one graph step of the system (TaxiNet: the defaults)
     pipeline_options = pipeline_options or PipelineOptions(gamma_growth=GammaGrowth.ESCAPE,
                                                            **system.pipeline_defaults())
     reach_options = reach_options or ReachOptions()
     _check_existing_run(req)
+    bounds = os.path.join(req.run_dir, bounds_dir_name(system))
+    falsified = _falsify_first(req, system, bounds, echo)
+    violated = bool(falsified[0] and falsified[0].get("counterexample"))
+    if violated:
+        echo("the property is violated by a simulated counterexample: no proof is spent on "
+             "it; the cells are certified all the same"
+             + (" (one round of its reachable cells)" if req.cells == CELLS_REACHABLE else ""))
+    rounds = req.max_rounds if req.cells == CELLS_REACHABLE and not violated else 1
     reports: list[StageReport] = []
+    for r in range(rounds):
+        tag = f"round {r + 1}: " if req.cells == CELLS_REACHABLE else ""
+        echo(f"{tag}1/5 the ∞ Hz analysis (sampled U)")
+        first = _analysis_stage(req, system, pipeline_options, reach_options)
+        _record_falsification(req.run_dir, bounds, falsified)
+        if r and first.computed == 0:
+            break                       # the verified successors reach no new cell: closed
+        reports.append(first)
+        _later_stages(req, system, bounds, reach_options, options, echo, tag, reports)
+    _record_falsification(req.run_dir, bounds, falsified)
+    _record_proofs(req, options, bounds, os.path.join(req.run_dir, REFINED_DIR))
+    return reports
 
-    echo("1/5 the ∞ Hz analysis (sampled U)")
-    t0 = time.perf_counter()
-    with _own_options():
-        rep = pipeline.run(pipeline.RunRequest(
-            network_path=req.network_path, run_dir=req.run_dir, workers=req.workers,
-            system=req.system, grid_shape=tuple(req.grid_shape), scheduler=req.scheduler,
-            recompute=req.recompute), pipeline_options, reach_options, progress=req.progress)
-    reports.append(StageReport("analysis", rep.computed, rep.skipped,
-                               time.perf_counter() - t0))
 
-    bounds = os.path.join(req.run_dir, BOUNDS_DIR)
-    echo("2/5 sound control bounds per cell (a 1 Hz baseline run)")
-    reports.append(_bounds_stage("bounds", req, bounds, None, reach_options, options.max_boxes))
+def _later_stages(req: CertifyRequest, system, bounds: str, reach_options,
+                  options: CertifyOptions, echo: Echo, tag: str,
+                  reports: list[StageReport]) -> None:
+    """Stages 2-5 on the cells RUN holds (``CELLS_ALL``: every cell of the grid)."""
+    cells = None if req.cells == CELLS_ALL else _stored_cells(req.run_dir)
+    hz = system.certify_bounds_hz
+    echo(f"{tag}2/5 sound control bounds per cell (a {hz:g} Hz baseline run)")
+    reports.append(_bounds_stage("bounds", req, bounds, cells, reach_options, options.max_boxes,
+                                 hz))
 
     refined = os.path.join(req.run_dir, REFINED_DIR)
     have_refined = os.path.exists(os.path.join(refined, "reach.sqlite"))
     keep = _later_hashes(req, options, [bounds, refined] if have_refined else None)
-    echo("3/5 U proven from the bounds")
+    echo(f"{tag}3/5 U proven from the bounds")
     reports.append(_from_bounds_stage("u-from-bounds", req, [bounds], None, options, keep))
 
-    echo("4/5 refine the bounds that keep cells unresolved, prove those cells again")
-    reports.extend(_refine_stage(req, bounds, refined, reach_options, options))
+    echo(f"{tag}4/5 refine the bounds that keep cells unresolved, prove those cells again")
+    reports.extend(_refine_stage(req, bounds, refined, reach_options, options,
+                                 system.certify_bounds_hz))
 
     if options.checker:
-        echo("5/5 checker re-bloat on the cells still unresolved")
+        echo(f"{tag}5/5 checker re-bloat on the cells still unresolved")
         reports.append(_checker_stage(req, options))
-    _record_proofs(req, options, bounds, refined)
-    return reports
+
+
+def _analysis_stage(req: CertifyRequest, system, pipeline_options,
+                    reach_options) -> StageReport:
+    """Stage 1: the ∞ Hz pipeline on every cell, or frontier by frontier on the property's
+    reachable cells (following the stored and the verified successors)."""
+    from dataclasses import replace
+
+    from reach import pipeline
+    from reach.reachable_run import run_reachable
+
+    t0 = time.perf_counter()
+    base = pipeline.RunRequest(
+        network_path=req.network_path, run_dir=req.run_dir, workers=req.workers,
+        system=req.system, grid_shape=tuple(req.grid_shape), scheduler=req.scheduler,
+        recompute=req.recompute)
+
+    def run_once(cells: list[int] | None):
+        with _own_options():
+            return pipeline.run(replace(base, cells=cells), pipeline_options, reach_options,
+                                progress=req.progress)
+
+    if req.cells == CELLS_ALL:
+        rep = run_once(None)
+        return StageReport("analysis", rep.computed, rep.skipped, time.perf_counter() - t0)
+    computed, reached, _ = run_reachable(system, req.run_dir, system.step_s, run_once)
+    return StageReport("analysis", computed, reached - computed, time.perf_counter() - t0,
+                       {"reached": reached})
+
+
+def _check_cells_mode(req: CertifyRequest, system) -> None:
+    """``cells`` is all or reachable; reachable needs a time property; max_rounds >= 1."""
+    if req.cells not in (CELLS_ALL, CELLS_REACHABLE):
+        raise InputError(f"unknown cell set {req.cells!r}", where="--cells",
+                         fix=f"give {CELLS_ALL} or {CELLS_REACHABLE}")
+    if req.cells == CELLS_REACHABLE and system.time_property is None:
+        raise InputError(f"--cells {CELLS_REACHABLE} needs a system with a time-window "
+                         f"property; {system.name} has none", where="--cells",
+                         fix=f"e.g. --cells {CELLS_ALL}")
+    if not (isinstance(req.max_rounds, int) and req.max_rounds >= 1):
+        raise InputError(f"max_rounds must be an integer >= 1, got {req.max_rounds!r}",
+                         where="--max-rounds", fix="e.g. --max-rounds 10")
+
+
+def _falsify_first(req: CertifyRequest, system, bounds: str,
+                   echo: Echo) -> tuple[dict | None, dict | None]:
+    """The property falsified with the ONNX network in the loop before any proof: (continuous
+    controller, the bounds run's sampled one); (None, None) for a system without one."""
+    from reach.report import property as prop_report
+
+    if system.time_property is None:
+        return None, None
+    out = []
+    for run_dir, period in ((req.run_dir, None), (bounds, 1.0 / system.certify_bounds_hz)):
+        try:
+            f = prop_report.falsify_for_run(system, req.network_path, period, run_dir=run_dir)
+        except InputError:          # the period does not divide the horizon: no such check
+            f = None
+        if f is not None:
+            echo(prop_report.format_falsification(system, f))
+        out.append(f)
+    return out[0], out[1]
+
+
+def _record_falsification(run_dir: str, bounds: str,
+                          falsified: tuple[dict | None, dict | None]) -> None:
+    """Each falsification into the metadata of its run (once the run's store exists)."""
+    from reach.report import property as prop_report
+    from reach.store import STORE_FILE
+
+    for folder, f in zip((run_dir, bounds), falsified):
+        if f is not None and os.path.exists(os.path.join(folder, STORE_FILE)):
+            prop_report.record(folder, f)
+
+
+def _stored_cells(run_dir: str) -> list[int]:
+    """The cells RUN holds with its current options."""
+    from reach.cells import models_by_cell
+    from reach.store import RunStore
+
+    with RunStore.open(run_dir) as store:
+        return sorted(models_by_cell(store.cells(store.meta().get("options_hash"))))
 
 
 # -- stages -----------------------------------------------------------------------------------
 def _bounds_stage(name: str, req: CertifyRequest, run_dir: str, cells: list[int] | None,
-                  reach_options, max_boxes: int | None) -> StageReport:
-    """Sound 1 Hz control bounds of ``cells`` (None: all) into ``run_dir``."""
+                  reach_options, max_boxes: int | None, hz: float = 1.0) -> StageReport:
+    """Sound control bounds of ``cells`` (None: all) into ``run_dir``: a run at ``hz`` (the
+    bounds do not depend on it; its reach sets are the baseline's at that frequency)."""
     from reach import pipeline
     from reach.algorithms.control_bounds import ControlBoundsOptions
     from reach.algorithms.fixed_frequency import FixedFrequencyOptions
@@ -170,7 +288,7 @@ def _bounds_stage(name: str, req: CertifyRequest, run_dir: str, cells: list[int]
         rep = run_fixed(pipeline.RunRequest(
             network_path=req.network_path, run_dir=run_dir, cells=cells, workers=req.workers,
             system=req.system, grid_shape=tuple(req.grid_shape), scheduler=req.scheduler,
-            recompute=req.recompute), FixedFrequencyOptions(hz=1.0), cb, reach_options,
+            recompute=req.recompute), FixedFrequencyOptions(hz=hz), cb, reach_options,
             progress=req.progress)
     return StageReport(name, rep.computed, rep.skipped, time.perf_counter() - t0)
 
@@ -194,7 +312,7 @@ def _from_bounds_stage(name: str, req: CertifyRequest, bounds_runs: list[str],
 
 
 def _refine_stage(req: CertifyRequest, bounds: str, refined: str, reach_options,
-                  options: CertifyOptions) -> list[StageReport]:
+                  options: CertifyOptions, hz: float = 1.0) -> list[StageReport]:
     """Refine the loose bounds of the unresolved cells' regions and prove those cells again.
 
     The refined cells are chosen from the stage-3 result (the cells whose own bounds lie more
@@ -213,7 +331,7 @@ def _refine_stage(req: CertifyRequest, bounds: str, refined: str, reach_options,
     out = []
     if need:
         out.append(_bounds_stage("refine-bounds", req, refined, need, reach_options,
-                                 options.refine_max_boxes))
+                                 options.refine_max_boxes, hz))
     if os.path.exists(os.path.join(refined, "reach.sqlite")):
         keep = _later_hashes(req, options, None)
         cells = sorted(set(unresolved) | set(_cells_proven_with(req, options,
@@ -324,7 +442,8 @@ def _record_proofs(req: CertifyRequest, options: CertifyOptions, bounds: str,
             proofs[bounds_pass_hash(meta, merged, bo)] = "refined cell bounds"
         if options.checker:
             proofs[pass_hash(meta, *_checker_options(options))] = "checker"
-        store.set_meta({"certify": {"proofs": proofs, "bounds_run": BOUNDS_DIR,
+        store.set_meta({"certify": {"proofs": proofs, "bounds_run": os.path.basename(bounds),
+                                    "cells": req.cells,
                                     "refined_run": REFINED_DIR}})
 
 
@@ -354,7 +473,8 @@ def _cells_with(run_dir: str, method: str, statuses: tuple[str, ...] | None) -> 
 
 
 def run_defaults(run_dir: str) -> dict:
-    """The network, system and grid an existing ∞ Hz run folder was made with ({} if none)."""
+    """The network, system, grid (and certify's cell set) an existing ∞ Hz run folder was made
+    with ({} if none)."""
     from reach.store import STORE_FILE, RunStore
 
     if not os.path.isfile(os.path.join(run_dir, STORE_FILE)):
@@ -362,6 +482,8 @@ def run_defaults(run_dir: str) -> dict:
     with RunStore.open(run_dir) as store:
         meta = store.meta()
     out = {k: meta[k] for k in ("system", "grid") if k in meta}
+    if (meta.get("certify") or {}).get("cells"):
+        out["cells"] = meta["certify"]["cells"]
     if meta.get("network") and os.path.isfile(meta["network"]):
         out["network"] = meta["network"]
     return out

@@ -293,10 +293,13 @@ examples:
   reach certify runs/paper-cert --network ../shared/taxinet/AllInOne.onnx --workers 2
   reach certify runs/cert                                     # resume: finished work is kept
   reach summary runs/cert                                     # certified P1/P2 first
+  reach certify runs/sp --system single_pendulum --network ../shared/archcomp/single_pendulum.onnx
+      --grid 22x18 --cells reachable          # (one line) the property's cells; bounds at 20 Hz
 
 Stages (each resumable; a rerun redoes nothing): 1 the continuous-time analysis (sampled U,
 gamma grows with the escape rule), 2 sound control bounds per cell (RUN/bounds-1hz, also a
-complete 1 Hz baseline run), 3 U proven from the bounds over gamma, gamma grown towards the
+complete 1 Hz baseline run; at the system's certify_bounds_hz: the pendulum's RUN/bounds-20hz,
+its 0.05 s held controller), 3 U proven from the bounds over gamma, gamma grown towards the
 escape when the proven U's set leaves it, 4 the bounds that keep cells unresolved refined with a
 larger budget (RUN/bounds-refined) and those cells proven again, 5 the checker's re-bloat
 (onnxruntime-confirmed counterexamples, U grown until it holds) on the cells still unresolved.
@@ -306,6 +309,11 @@ in gamma; every other cell is unsafe, with its reason: unresolved, leaves_grid,
 left_gamma_with_proven_U, undecided, no_proof. An existing RUN must be a `reach run` folder
 of the same network and grid; one made with other options (certify grows gamma with the escape
 rule) is refused, naming them, unless --recompute is given.
+
+A system with a time-window property (the pendulum's) is falsified first, with the ONNX network
+in the loop, continuous and held; a continuous-time property already violated gets no proof
+effort (said so), the cells are certified all the same. `reach summary RUN --json` then carries
+"property" (answer, counterexample or proof details).
 """
 
 
@@ -341,8 +349,9 @@ def _add_certify_parser(sub: Any) -> None:
                    help="refine at most this many cells, those whose bounds exceed the values "
                    "seen the most (default: every cell that needs it)")
     c.add_argument("--refine-margin", type=float, default=d.refine_margin_deg,
-                   help="deg by which a cell's bounds may exceed the values seen before it "
-                   f"is refined (default {d.refine_margin_deg})")
+                   help="how far (in the network output's unit: TaxiNet deg, the pendulum "
+                   "N·m) a cell's bounds may exceed the values seen before it is refined "
+                   f"(default {d.refine_margin_deg})")
     c.add_argument("--checker-timeout", type=float, default=d.checker_timeout_s,
                    help=f"checker seconds per side of U (default {d.checker_timeout_s:g})")
     c.add_argument("--no-checker", action="store_true", help="skip the checker stage")
@@ -351,6 +360,13 @@ def _add_certify_parser(sub: Any) -> None:
                    "an earlier `reach run` without the escape rule: compute the cells with "
                    "certify's options, leaving the others stale (without it this is refused "
                    "and the differing options are named)")
+    c.add_argument("--cells", default=None, choices=("all", "reachable"),
+                   help="all: every cell of the grid (default: the existing run's, else all); "
+                   "reachable: only the cells the "
+                   "system's time-window property reaches, stages repeated while the verified "
+                   "successors reach new cells (one round if the property is already violated)")
+    c.add_argument("--max-rounds", type=int, default=10,
+                   help="--cells reachable: at most this many rounds (default 10)")
     c.add_argument("--no-progress", action="store_true", help="no progress bars")
     c.add_argument("--json", action="store_true", help="print the stages and the summary as JSON")
 
@@ -376,19 +392,40 @@ def _cmd_certify(args: argparse.Namespace) -> int:
     req = CertifyRequest(run_dir=args.run, network_path=network,
                          system=system, grid_shape=grid_shape, workers=args.workers,
                          scheduler=args.scheduler, progress=not args.no_progress,
-                         recompute=args.recompute)
+                         recompute=args.recompute, cells=args.cells or known.get("cells", "all"),
+                         max_rounds=args.max_rounds)
     echo = (lambda s: None) if args.json else (lambda s: print(f"== {s}", flush=True))
     stages = certify(req, options=options, echo=echo)
     s = pipeline.summarize(args.run)
+    held = _bounds_run_property(args.run, system) if req.cells == "all" else None
     if args.json:
-        print(json.dumps({"stages": [vars(st) for st in stages], "summary": s}, indent=1))
+        print(json.dumps({"stages": [vars(st) for st in stages], "summary": s,
+                          **({"bounds_run_property": held} if held else {})}, indent=1))
         return 0
     for st in stages:
         detail = ", ".join(f"{n} {k}" for k, n in st.detail.items() if n)
         print(f"-- {st.name}: {st.computed} computed, {st.skipped} kept, {st.seconds:.0f} s"
               + (f" ({detail})" if detail else ""))
     _print_summary(s)
+    if held:
+        from reach.report.property import format_property
+        print("the bounds run (" + os.path.basename(held["run"]) + "), controller held:")
+        print("\n".join("  " + line for line in format_property(held)))
     return 0
+
+
+def _bounds_run_property(run: str, system_name: str) -> dict | None:
+    """The property's answer on certify's bounds run (a sampled controller), if it has one."""
+    from reach.certify import bounds_dir_name
+    from reach.run_inputs import build_system
+    from reach.systems import SYSTEMS
+
+    system = build_system(system_name, SYSTEMS[system_name]().default_cells or (128, 128))
+    folder = os.path.join(run, bounds_dir_name(system))
+    if system.time_property is None or not os.path.exists(os.path.join(folder, "reach.sqlite")):
+        return None
+    from reach.report.property import property_summary
+    return {"run": folder, **property_summary(folder)}
 
 
 def _run_request(args: argparse.Namespace, system: Any, grid_shape: tuple[int, ...],

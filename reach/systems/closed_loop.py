@@ -125,7 +125,9 @@ class ClosedLoopSystem:
     start box (TaxiNet: p ∈ [-9, 9], θ ∈ [-10, 10]); ``time_property`` = a time-window property
     checked on the graph (None: only P1/P2); ``default_cells`` = the grid when none is given;
     ``paper_p1_percent`` / ``paper_p1_verified_percent`` = published P1 shares (sampled and
-    verified U) to print beside ours (None: none).
+    verified U) to print beside ours (None: none); ``certify_bounds_hz`` = the frequency of
+    ``reach certify``'s sound-bounds run (the bounds do not depend on it; the run's reach sets
+    make it a baseline at that frequency: TaxiNet the paper's 1 Hz).
     A grid that does not contain the initial box is an InputError.
     """
 
@@ -139,6 +141,7 @@ class ClosedLoopSystem:
     default_cells: tuple[int, ...] | None = None
     paper_p1_percent: float | None = None
     paper_p1_verified_percent: float | None = None
+    certify_bounds_hz: float = 1.0
 
     def __post_init__(self) -> None:
         boxes = [b for b in (self.initial_box, self.time_property and

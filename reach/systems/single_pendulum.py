@@ -192,4 +192,5 @@ def single_pendulum(cells: tuple[int, ...] = (110, 90),
         initial_box=ARCH_PROPERTY.initial_box,
         time_property=ARCH_PROPERTY,
         default_cells=(110, 90),
+        certify_bounds_hz=20.0,     # the competition's 0.05 s: certify's bounds run is that run
     )
