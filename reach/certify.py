@@ -153,7 +153,8 @@ def certify(req: CertifyRequest, pipeline_options=None, reach_options=None,
     for r in range(rounds):
         tag = f"round {r + 1}: " if req.cells == CELLS_REACHABLE else ""
         echo(f"{tag}1/5 the ∞ Hz analysis (sampled U)")
-        first = _analysis_stage(req, system, pipeline_options, reach_options)
+        first = _analysis_stage(req, system, pipeline_options, reach_options,
+                                follow_verified=rounds > 1)
         _record_falsification(req.run_dir, bounds, falsified)
         if r and first.computed == 0:
             break                       # the verified successors reach no new cell: closed
@@ -189,10 +190,11 @@ def _later_stages(req: CertifyRequest, system, bounds: str, reach_options,
         reports.append(_checker_stage(req, options))
 
 
-def _analysis_stage(req: CertifyRequest, system, pipeline_options,
-                    reach_options) -> StageReport:
+def _analysis_stage(req: CertifyRequest, system, pipeline_options, reach_options,
+                    follow_verified: bool = True) -> StageReport:
     """Stage 1: the ∞ Hz pipeline on every cell, or frontier by frontier on the property's
-    reachable cells (following the stored and the verified successors)."""
+    reachable cells (following the stored successors and, with ``follow_verified``, the
+    verified ones: off for the single round of a violated property, so a rerun stays put)."""
     from dataclasses import replace
 
     from reach import pipeline
@@ -212,7 +214,8 @@ def _analysis_stage(req: CertifyRequest, system, pipeline_options,
     if req.cells == CELLS_ALL:
         rep = run_once(None)
         return StageReport("analysis", rep.computed, rep.skipped, time.perf_counter() - t0)
-    computed, reached, _ = run_reachable(system, req.run_dir, system.step_s, run_once)
+    computed, reached, _ = run_reachable(system, req.run_dir, system.step_s, run_once,
+                                         follow_verified)
     return StageReport("analysis", computed, reached - computed, time.perf_counter() - t0,
                        {"reached": reached})
 

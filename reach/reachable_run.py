@@ -33,19 +33,25 @@ __all__ = ["REACHABLE", "run_reachable"]
 REACHABLE = "reachable"
 
 
-def _successors(run_dir: str, cells: list[int]) -> dict[int, list[int]]:
-    """Stored successors of ``cells`` (current options hash), the verified ones included."""
+def _successors(run_dir: str, cells: list[int],
+                follow_verified: bool = True) -> dict[int, list[int]]:
+    """Stored successors of ``cells`` (current options hash), the verified ones included
+    unless ``follow_verified`` is False."""
     with RunStore.open(run_dir) as store:
         digest = store.meta().get("options_hash")
         want = set(cells)
-        return {k: sorted(set(cell_numbers(m["successors"] +
-                                           (m.get("verified_successors") or []))))
+        return {k: sorted(set(cell_numbers(m["successors"] + (
+            (m.get("verified_successors") or []) if follow_verified else []))))
                 for k, m in models_by_cell(store.cells(digest)).items() if k in want}
 
 
 def run_reachable(system: ClosedLoopSystem, run_dir: str, step_s: float,
-                  run_once: Callable[[list[int]], object]) -> tuple[int, int, float]:
-    """Compute the property's reachable cells frontier by frontier; (computed, reached, s)."""
+                  run_once: Callable[[list[int]], object],
+                  follow_verified: bool = True) -> tuple[int, int, float]:
+    """Compute the property's reachable cells frontier by frontier; (computed, reached, s).
+
+    ``follow_verified`` False: the analysis' own successors only (the cells one round of
+    ``reach certify`` needs, so that a rerun of it computes nothing new)."""
     prop = system.time_property
     if prop is None:
         raise InputError(f"--cells {REACHABLE} needs a system with a time-window property; "
@@ -60,6 +66,6 @@ def run_reachable(system: ClosedLoopSystem, run_dir: str, step_s: float,
             rep = run_once(todo)
             computed += int(getattr(rep, "computed", 0))
         seen |= set(frontier)
-        succ = _successors(run_dir, sorted(frontier))
+        succ = _successors(run_dir, sorted(frontier), follow_verified)
         frontier = sorted({s for k in frontier for s in succ.get(k, [])})
     return computed, len(seen), time.perf_counter() - t0

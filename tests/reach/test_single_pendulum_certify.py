@@ -1,0 +1,197 @@
+"""`reach certify` on the single pendulum (no latents): falsification first, the certified
+cells, the property in `reach summary --json`, a rerun that redoes nothing; the bad-input
+errors of certify; the pendulum's conformance queries through `vnngen export` and `checker`
+(verified U: unsat, agreeing with the cell-bounds proof; a planted too-narrow U: sat with an
+onnxruntime-confirmed counterexample)."""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from reach.cli import main
+from reach.store import RunStore
+
+SHARED = Path(__file__).resolve().parents[3] / "shared"
+ONNX = SHARED / "archcomp" / "single_pendulum.onnx"
+needs_onnx = pytest.mark.skipif(not ONNX.exists(), reason="../shared/archcomp not present")
+GRID = "11x9"
+
+
+def _ort(path: Path):
+    """The ONNX controller run by onnxruntime (independent of reach's own evaluators)."""
+    import onnxruntime as ort
+
+    sess = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+    name = sess.get_inputs()[0].name
+    return lambda x: sess.run(None, {name: np.asarray(x, np.float32)})[0][:, 0].astype(float)
+
+
+def _certify(run: Path) -> tuple[list, str]:
+    """`reach certify RUN --system single_pendulum --grid 11x9 --cells reachable` through the
+    library call the CLI makes, with fewer simulations per cell (speed only; the options are
+    stored, so a rerun with the same ones resumes)."""
+    from reach.algorithms.reachability import ReachOptions
+    from reach.certify import CertifyRequest, certify
+    from reach.options import GammaGrowth, PipelineOptions
+    from reach.systems import single_pendulum
+
+    out: list[str] = []
+    po = PipelineOptions(gamma_growth=GammaGrowth.ESCAPE, n_sims=24, n_regression=400,
+                         **single_pendulum().pipeline_defaults())
+    req = CertifyRequest(run_dir=str(run), network_path=str(ONNX), system="single_pendulum",
+                         grid_shape=(11, 9), progress=False, cells="reachable")
+    stages = certify(req, po, ReachOptions(), echo=out.append)
+    return stages, "\n".join(out)
+
+
+@pytest.fixture(scope="module")
+def certified(tmp_path_factory):
+    """One certify of the pendulum's reachable cells on a coarse grid, and what it echoed."""
+    if not ONNX.exists():
+        pytest.skip("../shared/archcomp not present")
+    run = tmp_path_factory.mktemp("sp") / "cert"
+    stages, out = _certify(run)
+    assert stages[0].name == "analysis" and stages[0].computed > 0
+    return run, out
+
+
+@needs_onnx
+@pytest.mark.slow
+def test_certify_falsifies_first_then_certifies_the_reachable_cells(certified, capsys):
+    run, out = certified
+    lines = out.splitlines()
+    first_stage = next(i for i, s in enumerate(lines) if "1/5" in s)
+    assert lines[first_stage].startswith("round 1: ")
+    violated = next(i for i, s in enumerate(lines) if "continuous controller): VIOLATED" in s)
+    assert violated < first_stage                                   # falsified before proofs
+    assert any("no proof is spent on it" in s for s in lines[:first_stage])
+    assert "held every 0.05 s controller): no counterexample" in out
+    assert "round 2" not in out                     # violated: one round of reachable cells
+
+    assert main(["summary", str(run), "--json"]) == 0
+    s = json.loads(capsys.readouterr().out)
+    p = s["property"]
+    assert p["answer"] == "violated" and p["controller"] == "continuous"
+    assert not p["proof"]["holds"]
+    # the counterexample replays with onnxruntime outside θ ∈ [0, 1] in the window
+    from reach.algorithms.falsify_property import simulate_loop
+    from reach.systems import single_pendulum
+    xs = simulate_loop(single_pendulum().plant, _ort(ONNX),
+                       np.asarray(p["counterexample"]["start"])[None], 1.0, 1e-3)
+    assert xs[500:, 0, 0].max() > 1.0
+    # cells certified, the others with a reason; only the property's cells were computed
+    c = s["certified"]
+    assert c["certified_cells"] > 0 and not c["p1"]["complete"]
+    assert c["certified_cells"] + sum(c["not_certified"].values()) == 11 * 9
+    assert 0 < s["cells_done"] < 11 * 9
+    # the bounds run is the 20 Hz run of those cells, its falsification stored with it
+    with RunStore.open(str(run / "bounds-20hz")) as st:
+        meta = st.meta()
+    assert meta["hz"] == 20.0 and meta["property_falsification"]["period_s"] == 0.05
+    with RunStore.open(str(run)) as st:
+        meta = st.meta()
+    assert meta["property_falsification"]["period_s"] is None
+    assert meta["certify"]["cells"] == "reachable" and meta["certify"]["bounds_run"] == \
+        "bounds-20hz"
+
+
+@needs_onnx
+@pytest.mark.slow
+def test_certify_rerun_redoes_nothing(certified, capsys):
+    run, _ = certified
+    stages, out = _certify(run)
+    assert "VIOLATED" in out and "no proof is spent" in out
+    assert stages and all(st.computed == 0 for st in stages), stages
+    # the CLI resumes with the run's cell set (reachable), refusing nothing but other options
+    assert main(["certify", str(run), "--no-progress", "--json"]) == 2
+    assert "--recompute" in capsys.readouterr().err
+
+
+@needs_onnx
+@pytest.mark.slow
+def test_pendulum_queries_through_vnngen_and_checker(certified, tmp_path, capsys):
+    """Certified cells exported with their verified U: the checker proves them (unsat), as the
+    cell-bounds pass did; the same cells with U shrunk to a point: sat, and the
+    counterexample is outside that U under onnxruntime."""
+    from vnngen.cli import main as vnngen_main
+    from checker.cli import main as checker_main
+
+    run, _ = certified
+    with RunStore.open(str(run)) as st:
+        models = list(st.cells(st.meta()["options_hash"]))
+    cert = [m for m in models if m.get("verified_status") == "verified"
+            and m.get("verified_method") == "cell-bounds"][:2]
+    assert len(cert) == 2
+    ids = ",".join(m["id"] for m in cert)
+    bench = tmp_path / "bench"
+    assert vnngen_main(["export", "--run", str(run), "--cells", ids, "--out", str(bench),
+                        "--verified-u", "--form", "portable", "--no-progress"]) == 0
+    capsys.readouterr()
+    for m in cert:
+        assert checker_main(["verify", m["id"], "--bench", str(bench), "--json",
+                             "--timeout", "60"]) == 0
+        assert json.loads(capsys.readouterr().out.strip().splitlines()[-1])["result"] == "unsat"
+
+    # planted: U shrunk to its midpoint (a model no network of this kind meets on a box)
+    shrunk = []
+    for m in cert:
+        u = m.get("verified_U") or m["U"]
+        mid = 0.5 * (u[0] + u[1])
+        shrunk.append({**m, "U": [mid, mid], "verified_U": None})
+    path = tmp_path / "shrunk.json"
+    path.write_text(json.dumps(shrunk))
+    bad = tmp_path / "bad"
+    assert vnngen_main(["export", "--models", str(path), "--system", "single_pendulum",
+                        "--grid", GRID, "--network", str(ONNX), "--cells", "all",
+                        "--out", str(bad), "--form", "io", "--no-progress"]) == 0
+    capsys.readouterr()
+    ort = _ort(ONNX)
+    for m in shrunk:
+        assert checker_main(["verify", m["id"], "--bench", str(bad), "--json",
+                             "--timeout", "60"]) == 0
+        r = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+        assert r["result"] == "sat", r
+        x = np.asarray(r["counterexample"]["X"], dtype=float)
+        box = np.asarray(m["gamma"], dtype=float)
+        assert np.all(x >= box[:, 0] - 1e-9) and np.all(x <= box[:, 1] + 1e-9)
+        resid = ort(x[None])[0] - (np.dot(m["slope"], x) + m["intercept"])
+        assert abs(resid - m["U"][0]) > 0
+
+
+def _one_line(capsys, *needles: str) -> None:
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and err.startswith("reach: error:"), err
+    assert all(n in err for n in needles), err
+
+
+def test_certify_bad_system_is_one_line(tmp_path, capsys):
+    assert main(["certify", str(tmp_path / "r"), "--system", "pendulum", "--no-progress"]) == 2
+    _one_line(capsys, "unknown system 'pendulum'")
+    assert not (tmp_path / "r").exists()
+
+
+@needs_onnx
+def test_certify_network_outside_the_contract_is_one_line(tmp_path, capsys):
+    from tests.reach.conftest import write_controller
+
+    two_out = write_controller(tmp_path / "two.onnx", n_inputs=2, n_outputs=2)
+    nets = [(two_out, "2 inputs and 2 outputs")]
+    taxi = SHARED / "taxinet" / "AllInOne.onnx"
+    if taxi.exists():
+        nets.append((taxi, "4 inputs and 1 outputs"))
+    for net, needle in nets:
+        run = tmp_path / net.stem
+        assert main(["certify", str(run), "--system", "single_pendulum", "--network",
+                     str(net), "--grid", GRID, "--no-progress"]) == 2
+        _one_line(capsys, needle, "needs 2 inputs and 1 output")
+        assert not run.exists()                          # nothing written before the error
+
+
+def test_certify_reachable_needs_a_time_property(tmp_path, tiny_onnx, capsys):
+    assert main(["certify", str(tmp_path / "r"), "--network", str(tiny_onnx), "--grid", "8x8",
+                 "--cells", "reachable", "--no-progress"]) == 2
+    _one_line(capsys, "needs a system with a time-window property")
+    assert not (tmp_path / "r").exists()
