@@ -50,8 +50,8 @@ def add_parser(sub: Any) -> None:
         "refine-list", help="cells whose control bounds keep verified-U cells unresolved",
         description="After `reach verify RUN --u-from-bounds B`: the cells, over the regions "
         "of RUN's verified_unresolved cells, whose sound bounds (from the B runs, intersected) "
-        "lie more than --margin deg beyond the network values seen there, plus cells without "
-        "bounds. Refine them with a larger budget and verify again with both bounds runs.",
+        "lie more than --margin (output unit) beyond the network values seen there, plus cells "
+        "without bounds. Refine them with a larger budget and verify again with both bounds runs.",
         epilog="example:\n  reach refine-list runs/vu --u-from-bounds runs/hz1 --out cells.txt\n"
                "  reach run --hz 1 --cb-max-boxes 8000 --cells \"$(cat cells.txt)\" "
                "--out runs/hz1_refined\n"
@@ -61,7 +61,8 @@ def add_parser(sub: Any) -> None:
     p.add_argument("--u-from-bounds", dest="u_from_bounds", action="append", required=True,
                    metavar="BOUNDS_RUN", help="the bounds run(s) the verify pass used")
     p.add_argument("--margin", type=float, default=0.1,
-                   help="deg beyond the seen hull that makes a cell loose (default 0.1)")
+                   help="how far beyond the seen hull (network output unit: TaxiNet deg) makes a "
+                   "cell loose (default 0.1)")
     p.add_argument("--out", default=None, metavar="FILE",
                    help="write the comma list here (default: stdout)")
     p.add_argument("--json", action="store_true", help="print counts and the list as JSON")
