@@ -25,8 +25,11 @@ $(STAMP): requirements.lock requirements-test.lock pyproject.toml
 run: venv
 	$(BIN)/python -m reach.main_job --out $(RUN)
 
+# Two test processes (pytest-xdist), one per CI core; each test module stays on one process so its
+# module fixtures are built once. TEST_WORKERS=0 runs everything in this process.
+TEST_WORKERS ?= 2
 test: venv
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadscope
 
 fuzz: venv
 	HYPOTHESIS_PROFILE=fuzz $(BIN)/python -m pytest -q --hypothesis-show-statistics \
