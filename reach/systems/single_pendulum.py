@@ -21,6 +21,10 @@ steps keep the cell-graph sets tighter than 0.05 s would; the 20 Hz run uses the
 0.05 s as its step. Over 0.1 s a cell of 0.01 rad moves less than 0.06 rad (|ω| < 0.6), so γ
 stays a few cells wide.
 
+``reach certify``'s sound-bounds run is at 20 Hz (``certify_bounds_hz``): the bounds hold for any
+frequency, so the run that feeds U's proof is also the competition's 0.05 s held-controller
+analysis of the same cells (and each cell's reach integrates 0.05 s, not TaxiNet's 1 s).
+
 Derivatives for the reach engine, in w = (θ, ω, T):
     ∂f/∂x = [[0, 1], [2 cos θ, 0]],  ∂f/∂T = [0, 8];  the only second derivative ∂²ω'/∂θ² = −2 sin θ.
 Why the Hessian bound is sound: sin is bounded by its end values unless a maximum π/2 + 2kπ
