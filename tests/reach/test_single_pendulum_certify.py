@@ -91,6 +91,10 @@ def test_certify_falsifies_first_then_certifies_the_reachable_cells(certified, c
     with RunStore.open(str(run / "bounds-20hz")) as st:
         meta = st.meta()
     assert meta["hz"] == 20.0 and meta["property_falsification"]["period_s"] == 0.05
+    from reach.cli import _bounds_run_property
+    held = _bounds_run_property(str(run), "single_pendulum")   # `certify --json`'s entry
+    assert held["controller"] == "held every 0.05 s" and held["counterexample"] is None
+    assert held["answer"] in ("proven", "unknown") and held["graph_step_s"] == pytest.approx(0.05)
     with RunStore.open(str(run)) as st:
         meta = st.meta()
     assert meta["property_falsification"]["period_s"] is None
