@@ -199,3 +199,44 @@ def test_certify_reachable_needs_a_time_property(tmp_path, tiny_onnx, capsys):
                  "--cells", "reachable", "--no-progress"]) == 2
     _one_line(capsys, "needs a system with a time-window property")
     assert not (tmp_path / "r").exists()
+
+
+@needs_onnx
+@pytest.mark.slow
+def test_blind_falsifier_rounds_close_the_verified_graph_and_prove_nothing(certified,
+                                                                          monkeypatch, capsys):
+    """Planted: a falsifier that finds nothing. Certify then spends proofs: rounds until the
+    verified graph is closed (every successor of a reached cell computed), and the property,
+    violated in truth, must still not come out proven from the sound sets. (Last in the file:
+    it leaves the blind falsification stored in the run.)"""
+    import reach.report.property as prop_report
+    from reach.cells import cell_numbers, models_by_cell
+
+    def blind(system, network_path, period_s, options=None, run_dir=None):
+        return {"counterexample": None, "best_start": [1.0, 0.0], "best_margin": 0.0,
+                "simulations": 0, "controller": "continuous" if period_s is None else
+                f"held every {period_s:g} s", "period_s": period_s}
+
+    monkeypatch.setattr(prop_report, "falsify_for_run", blind)
+    run, _ = certified
+    stages, out = _certify(run)
+    assert "no proof is spent" not in out and "round 1" in out
+    assert stages[0].computed > 0                     # the verified successors reach new cells
+    last_round = max(int(s.split(":")[0].split()[1]) for s in out.splitlines()
+                     if s.startswith("round "))
+    assert last_round < 10                            # closed before --max-rounds
+    with RunStore.open(str(run)) as st:
+        models = models_by_cell(st.cells(st.meta()["options_hash"]))
+    # closed: S_0 = the cells of the initial box, S_{k+1} = every stored or verified successor
+    # of S_k; the steps meeting [0, 1 s] (k < 10 at 0.1 s) are all computed
+    from reach.systems import single_pendulum
+    system = single_pendulum((11, 9))
+    frontier = set(system.grid.cells_touching(
+        np.asarray(system.time_property.initial_box))[0])
+    for _ in range(10):
+        assert frontier <= set(models), sorted(frontier - set(models))[:5]
+        frontier = {s for k in frontier for s in cell_numbers(
+            models[k]["successors"] + (models[k].get("verified_successors") or []))}
+    assert main(["summary", str(run), "--json"]) == 0
+    p = json.loads(capsys.readouterr().out)["property"]
+    assert p["answer"] != "proven" and not p["proof"]["holds"]
