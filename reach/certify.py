@@ -55,6 +55,8 @@ class CertifyOptions:
     refine_max_boxes: int = 2000         # branch-and-bound budget per cell and side, stage 4
     refine_max_cells: int | None = None  # refine at most this many cells, the loosest first
     max_boxes: int | None = None         # stage 2 budget (None: the bounds' default)
+    block_side: int | None = None        # cells per state sharing a bounds tree, stages 2
+                                         # and 4 (None: the bounds' default)
     checker_timeout_s: float = 20.0      # per side of U, stage 5
     checker: bool = True                 # run stage 5 at all
 
@@ -69,6 +71,9 @@ class CertifyOptions:
                    "an integer >= 0"),
                   ("max_boxes", self.max_boxes is None or (isinstance(self.max_boxes, int)
                                                            and self.max_boxes >= 1),
+                   "an integer >= 1"),
+                  ("block_side", self.block_side is None or (isinstance(self.block_side, int)
+                                                             and self.block_side >= 1),
                    "an integer >= 1"),
                   ("checker_timeout_s", self.checker_timeout_s > 0, "> 0"))
         for name, ok, rule in checks:
@@ -136,7 +141,8 @@ def certify(req: CertifyRequest, pipeline_options=None, reach_options=None,
 
     bounds = os.path.join(req.run_dir, BOUNDS_DIR)
     echo("2/5 sound control bounds per cell (a 1 Hz baseline run)")
-    reports.append(_bounds_stage("bounds", req, bounds, None, reach_options, options.max_boxes))
+    reports.append(_bounds_stage("bounds", req, bounds, None, reach_options, options.max_boxes,
+                                 options.block_side))
 
     refined = os.path.join(req.run_dir, REFINED_DIR)
     have_refined = os.path.exists(os.path.join(refined, "reach.sqlite"))
@@ -156,15 +162,18 @@ def certify(req: CertifyRequest, pipeline_options=None, reach_options=None,
 
 # -- stages -----------------------------------------------------------------------------------
 def _bounds_stage(name: str, req: CertifyRequest, run_dir: str, cells: list[int] | None,
-                  reach_options, max_boxes: int | None) -> StageReport:
-    """Sound 1 Hz control bounds of ``cells`` (None: all) into ``run_dir``."""
+                  reach_options, max_boxes: int | None,
+                  block_side: int | None = None) -> StageReport:
+    """Sound 1 Hz control bounds of ``cells`` (None: all) into ``run_dir``; ``max_boxes`` and
+    ``block_side`` (None: the bounds' defaults) are options of that run (its options hash)."""
     from reach import pipeline
     from reach.algorithms.control_bounds import ControlBoundsOptions
     from reach.algorithms.fixed_frequency import FixedFrequencyOptions
     from reach.fixed_pipeline import run_fixed
 
-    cb = ControlBoundsOptions() if max_boxes is None else \
-        ControlBoundsOptions(max_boxes_per_cell=max_boxes)
+    knobs = {k: v for k, v in (("max_boxes_per_cell", max_boxes), ("block_side", block_side))
+             if v is not None}
+    cb = ControlBoundsOptions(**knobs)
     t0 = time.perf_counter()
     with _own_options():
         rep = run_fixed(pipeline.RunRequest(
@@ -213,7 +222,7 @@ def _refine_stage(req: CertifyRequest, bounds: str, refined: str, reach_options,
     out = []
     if need:
         out.append(_bounds_stage("refine-bounds", req, refined, need, reach_options,
-                                 options.refine_max_boxes))
+                                 options.refine_max_boxes, options.block_side))
     if os.path.exists(os.path.join(refined, "reach.sqlite")):
         keep = _later_hashes(req, options, None)
         cells = sorted(set(unresolved) | set(_cells_proven_with(req, options,

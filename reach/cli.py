@@ -335,6 +335,10 @@ def _add_certify_parser(sub: Any) -> None:
     c.add_argument("--max-boxes", type=int, default=None,
                    help="branch-and-bound budget per cell and side of the first bounds run "
                    "(default: that of `reach run --hz 1`)")
+    c.add_argument("--block-side", type=int, default=None,
+                   help="cells per state of the blocks that share one bounds tree, both bounds "
+                   "runs (default: that of `reach run --hz 1`, 2; 1 = a tree per cell, tighter "
+                   "on large cells such as the 32 x 32 grid's)")
     c.add_argument("--refine-max-boxes", type=int, default=d.refine_max_boxes,
                    help=f"the same for the refined cells (default {d.refine_max_boxes})")
     c.add_argument("--refine-max-cells", type=int, default=None,
@@ -369,6 +373,7 @@ def _cmd_certify(args: argparse.Namespace) -> int:
         raise InputError(f"--workers must be >= 1, got {args.workers}", where="--workers",
                          fix="e.g. --workers 2")
     options = CertifyOptions(gamma_retries=args.gamma_retries, max_boxes=args.max_boxes,
+                             block_side=args.block_side,
                              refine_max_boxes=args.refine_max_boxes,
                              refine_max_cells=args.refine_max_cells,
                              refine_margin_deg=args.refine_margin,

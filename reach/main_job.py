@@ -24,11 +24,17 @@ from collections.abc import Callable
 
 __all__ = ["main"]
 
-# The 32 x 32 cells are 16 times the paper's: at the bounds' default budget (250 boxes) their
-# trees cost ~2.4 s CPU a cell on the default network. A smaller budget is faster but useless:
-# at 60 boxes the proven U was a median 12 times the sampled one and no cell stayed safe
-# (BENCHMARKS.md, main job), so the job keeps the default and refines only the loosest cells.
+# The 32 x 32 cells are 16 times the paper's. On them a bounds tree per 2 x 2 block (the bounds'
+# default, which pays on the paper's 128 x 128 cells) starts from boxes two cells wide in the
+# states, where CROWN is far looser on the default network: on the 16 cells around the grid's
+# centre at 250 boxes per cell and side, the same CPU gave a mean bound width of 10.2 deg with
+# 2 x 2 blocks and 3.6 deg with a tree per cell (sampled range 1.6), and the U proven over the
+# centre cell's γ 12.5 against 4.2 deg (sampled 0.72; BENCHMARKS.md, main job). So the job runs
+# a tree per cell. The budget stays the bounds' default (250): at 60 boxes the U proven there
+# was still 8.2 deg with a tree per cell, and with 2 x 2 blocks at 60 boxes no cell of the
+# whole grid stayed safe in the certified graph.
 MAIN_JOB_MAX_BOXES = 0          # 0: the bounds' own default budget
+MAIN_JOB_BLOCK_SIDE = 1         # a bounds tree per cell (module comment above)
 MAIN_JOB_REFINE_CELLS = 32      # the loosest cells refined with MAIN_JOB_REFINE_BOXES
 MAIN_JOB_REFINE_BOXES = 1000
 
@@ -98,7 +104,8 @@ def main(argv: list[str] | None = None) -> int:
           ["certify", args.out, "--grid", args.grid, "--workers", str(args.workers),
            "--checker-timeout", str(args.timeout),
            "--refine-max-boxes", str(MAIN_JOB_REFINE_BOXES),
-           "--refine-max-cells", str(MAIN_JOB_REFINE_CELLS), *budget, *net])
+           "--refine-max-cells", str(MAIN_JOB_REFINE_CELLS),
+           "--block-side", str(MAIN_JOB_BLOCK_SIDE), *budget, *net])
     _step("2/5 export the conformance queries", vnngen_main,
           ["export", "--run", args.out, "--cells", "all", "--out", bench, "--force"])
     sample, cells = _sample_instances(bench, args.check)

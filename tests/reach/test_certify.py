@@ -168,3 +168,21 @@ def test_cli_summary_leads_with_certified_and_refuses_another_network(certified_
     assert "another network" in err and "Traceback" not in err and err.count("\n") == 1
     assert main(["certify", run_dir, "--grid", "4x4", "--no-progress"]) == 2
     assert "grid 8x8" in capsys.readouterr().err
+
+
+def test_block_side_reaches_the_bounds_run_and_another_one_is_refused(certified_run):
+    """--block-side is an option of the bounds run: resuming with another one names it."""
+    import dataclasses
+
+    from reach.errors import InputError
+
+    run_dir, _ = certified_run
+    with pytest.raises(InputError, match="block") as err:
+        CertifyOptions(block_side=0)
+    assert "--block-side" in str(err.value)
+    req = CertifyRequest(run_dir=run_dir, network_path=str(Path(run_dir).parent / "tiny.onnx"),
+                         grid_shape=GRID, progress=False)
+    with pytest.raises(InputError, match="cb-block-side") as err:
+        certify(req, FAST, ReachOptions(), dataclasses.replace(OPTIONS, block_side=1))
+    assert "--recompute" in str(err.value)
+    assert len(_models(run_dir)) == GRID[0] * GRID[1]      # nothing half-written
