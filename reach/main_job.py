@@ -26,11 +26,11 @@ __all__ = ["main"]
 
 # The 32 x 32 cells are 16 times the paper's. On them a bounds tree per 2 x 2 block (the bounds'
 # default, which pays on the paper's 128 x 128 cells) starts from boxes two cells wide in the
-# states, where CROWN is far looser on the default network: on the 16 cells around the grid's
-# centre at 250 boxes per cell and side, the same CPU gave a mean bound width of 10.2 deg with
-# 2 x 2 blocks and 3.6 deg with a tree per cell (sampled range 1.6), and the U proven over the
-# centre cell's γ 12.5 against 4.2 deg (sampled 0.72; BENCHMARKS.md, main job). So the job runs
-# a tree per cell. The budget stays the bounds' default (250): at 60 boxes the U proven there
+# states, where CROWN is far looser on the default network: around the grid's centre at 250
+# boxes per cell and side, for no more CPU, a tree per cell gave a mean bound width of 3.6 deg
+# against 10.2 with 2 x 2 blocks (sampled range 1.6-1.7), and the U proven over the centre
+# cell's γ 4.3 against 12.5 deg (sampled 0.72; BENCHMARKS.md, main job). So the job runs a
+# tree per cell. The budget stays the bounds' default (250): at 60 boxes the U proven there
 # was still 8.2 deg with a tree per cell, and with 2 x 2 blocks at 60 boxes no cell of the
 # whole grid stayed safe in the certified graph.
 MAIN_JOB_MAX_BOXES = 0          # 0: the bounds' own default budget
