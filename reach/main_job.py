@@ -31,7 +31,7 @@ __all__ = ["main"]
 # against 10.2 with 2 x 2 blocks (sampled range 1.6-1.7), and the U proven over the centre
 # cell's γ 4.3 against 12.5 deg (sampled 0.72; BENCHMARKS.md, main job). So the job runs a
 # tree per cell. The budget stays the bounds' default (250): at 60 boxes the U proven there
-# was still 8.2 deg with a tree per cell, and with 2 x 2 blocks at 60 boxes no cell of the
+# was still 8.3 deg with a tree per cell, and with 2 x 2 blocks at 60 boxes no cell of the
 # whole grid stayed safe in the certified graph.
 MAIN_JOB_MAX_BOXES = 0          # 0: the bounds' own default budget
 MAIN_JOB_BLOCK_SIDE = 1         # a bounds tree per cell (module comment above)
