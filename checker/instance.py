@@ -18,7 +18,8 @@ from dataclasses import dataclass
 
 from checker.errors import InputError, token
 
-__all__ = ["Instance", "Outcome", "read_instances", "resolve_file", "run_instance"]
+__all__ = ["Instance", "Outcome", "outside_reason", "read_instances", "resolve_file",
+           "run_instance"]
 
 
 @dataclass(frozen=True)
@@ -48,20 +49,45 @@ class Outcome:
         return {"result": self.result, "seconds": round(self.seconds, 4), "counterexample": cex}
 
 
-def resolve_file(folder: str, rel: str, what: str, where: str | None = None) -> str:
-    """folder/rel, or folder/rel.gz when only the gzipped file exists (as benchmarks ship).
+def outside_reason(folder: str, rel: str, path: str | None = None) -> str | None:
+    """Why the listed path ``rel`` (found as ``path``, if given) is not inside ``folder``; None
+    when it is.
 
-    A path that leaves the folder (absolute, or climbing out with ``..``) is refused: a
-    benchmark is its folder, and a listed path must not make the checker read any other file.
+    Lexically: an absolute path, or ``..`` climbing out. Physically: the real path of the file
+    (every link on the way resolved, a linked folder included) must lie under the real path of
+    the folder, so a link inside a benchmark cannot make a reader open any other file.
     """
     norm = os.path.normpath(rel)
     if os.path.isabs(rel) or norm == ".." or norm.startswith(".." + os.sep):
-        raise InputError(f"{what} path {token(rel, 40)} leaves the benchmark folder",
-                         file=where or folder, fix="list files inside the csv's folder, with "
-                         "paths relative to it (as VNN-COMP does)")
+        return f"path {token(rel, 40)} leaves the benchmark folder"
+    if path is not None:
+        root, real = os.path.realpath(folder), os.path.realpath(path)
+        if os.path.commonpath([root, real]) != root:
+            return (f"path {token(rel, 40)} is a link that leaves the benchmark folder "
+                    f"(it resolves to {token(real, 60)})")
+    return None
+
+
+_INSIDE_FIX = ("list files inside the csv's folder, with paths relative to it (as VNN-COMP "
+               "does); copy a linked file or folder into it instead of linking outside")
+
+
+def resolve_file(folder: str, rel: str, what: str, where: str | None = None) -> str:
+    """folder/rel, or folder/rel.gz when only the gzipped file exists (as benchmarks ship).
+
+    A path that leaves the folder (absolute, climbing out with ``..``, or a link, or a path
+    through a linked folder, whose real path is outside) is refused: a benchmark is its folder,
+    and a listed path must not make the checker read any other file.
+    """
+    reason = outside_reason(folder, rel)
+    if reason:
+        raise InputError(f"{what} {reason}", file=where or folder, fix=_INSIDE_FIX)
     path = os.path.join(folder, rel)
     for cand in (path, path + ".gz"):
         if os.path.isfile(cand):
+            reason = outside_reason(folder, rel, cand)
+            if reason:
+                raise InputError(f"{what} {reason}", file=where or folder, fix=_INSIDE_FIX)
             return cand
     raise InputError(f"{what} {token(rel, 60)} not found (nor .gz)", file=where or path,
                      fix="paths in instances.csv are relative to the csv's folder")

@@ -25,6 +25,8 @@ import os
 import re
 from dataclasses import dataclass, field
 
+from checker.errors import token
+from checker.instance import outside_reason
 from vnngen._generate_properties import BUDGET_S
 from vnngen.errors import InputError
 
@@ -72,24 +74,53 @@ def _find(folder: str, rel: str) -> str | None:
 
 
 def _read_csv(path: str, rep: CheckReport) -> list[tuple[str, str, float]]:
-    """Rows of an instances-style csv; problems go to the report."""
+    """Rows of an instances-style csv; problems go to the report.
+
+    A row whose network or property path leaves the folder (absolute, ``..`` out of it, or a
+    link whose real path is outside) is reported and dropped, so no check ever reads the file
+    it points at.
+    """
+    folder = os.path.dirname(os.path.abspath(path))
     rows = []
-    with open(path, newline="", encoding="utf-8") as fh:
-        for n, row in enumerate(csv.reader(fh), start=1):
-            where = f"{path}:{n}"
-            if len(row) != 3:
-                rep.problems.append(f"{where}: expected onnx,vnnlib,timeout, got {row}")
-                continue
-            try:
-                t = float(row[2])
-            except ValueError:
-                rep.problems.append(f"{where}: timeout {row[2]!r} is not a number "
-                                    "(no header line allowed)")
-                continue
-            if not t > 0:
-                rep.problems.append(f"{where}: timeout must be > 0, got {t:g}")
-            rows.append((row[0].strip(), row[1].strip(), t))
+    try:
+        with open(path, newline="", encoding="utf-8") as fh:
+            table = list(csv.reader(fh))
+    except (UnicodeDecodeError, csv.Error) as exc:
+        rep.problems.append(f"{path}: not a text CSV file ({type(exc).__name__}): write it as "
+                            "UTF-8 text, 'onnx,vnnlib,timeout' per line")
+        return rows
+    for n, row in enumerate(table, start=1):
+        where = f"{path}:{n}"
+        if len(row) != 3:
+            rep.problems.append(f"{where}: expected onnx,vnnlib,timeout, got {len(row)} "
+                                f"field(s) starting {token(row[0] if row else '')}")
+            continue
+        try:
+            t = float(row[2])
+        except ValueError:
+            rep.problems.append(f"{where}: timeout {token(row[2])} is not a number "
+                                "(no header line allowed)")
+            continue
+        if not t > 0:
+            rep.problems.append(f"{where}: timeout must be > 0, got {t:g}")
+        net, prop = row[0].strip(), row[1].strip()
+        bad = [f"{what} {reason}" for what, rel in (("network", net), ("property", prop))
+               for reason in [_outside(folder, rel)] if reason]
+        if bad:
+            rep.problems += [f"{where}: {b} (fix: list files inside the folder, or copy a "
+                             "linked file into it)" for b in bad]
+            continue
+        rows.append((net, prop, t))
     return rows
+
+
+def _outside(folder: str, rel: str) -> str | None:
+    """Why folder/rel (or its .gz) is outside folder, None when inside or missing."""
+    reason = outside_reason(folder, rel)
+    if reason:
+        return reason
+    found = _find(folder, rel)
+    return outside_reason(folder, rel, found) if found else None
 
 
 def _structural_counts(text: str, path: str) -> tuple[int, int]:

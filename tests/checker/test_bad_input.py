@@ -56,6 +56,46 @@ def test_instances_path_leaving_the_folder_is_refused(tmp_path, capsys, where):
     assert net
 
 
+@pytest.mark.parametrize("link", ["file", "folder", "gz", "through_dotdot"])
+def test_instances_link_leaving_the_folder_is_refused(tmp_path, capsys, link):
+    """A link inside the benchmark whose real path is outside it is not followed."""
+    bench, outside = tmp_path / "bench", tmp_path / "outside"
+    bench.mkdir()
+    outside.mkdir()
+    (outside / "secret.vnnlib").write_text(SECRET)
+    write_net(bench / "n.onnx")
+    if link == "file":
+        (bench / "p.vnnlib").symlink_to(outside / "secret.vnnlib")
+        rel = "p.vnnlib"
+    elif link == "folder":
+        (bench / "vnnlib").symlink_to(outside, target_is_directory=True)
+        rel = "vnnlib/secret.vnnlib"
+    elif link == "gz":                      # only the .gz exists, and it is the link
+        (bench / "p.vnnlib.gz").symlink_to(outside / "secret.vnnlib")
+        rel = "p.vnnlib"
+    else:                                   # lexically inside, physically outside
+        (outside / "deeper").mkdir()
+        (bench / "sub").symlink_to(outside / "deeper", target_is_directory=True)
+        rel = "sub/../secret.vnnlib"
+    (bench / "instances.csv").write_text(f"n.onnx,{rel},60\n")
+    assert main(["batch", str(bench / "instances.csv")]) == 2
+    err = _one_line(capsys, "instances.csv:1", "property", "link that leaves the benchmark",
+                    "copy a linked file")
+    assert "TOPSECRET" not in err
+
+
+def test_links_inside_the_folder_are_followed(tmp_path, capsys):
+    bench = tmp_path / "bench"
+    (bench / "nets").mkdir(parents=True)
+    write_net(bench / "nets" / "n.onnx")
+    (bench / "alias").symlink_to(bench / "nets", target_is_directory=True)
+    write_prop(bench / "p.vnnlib", "joint_unsat")
+    (bench / "q.vnnlib").symlink_to(bench / "p.vnnlib")
+    (bench / "instances.csv").write_text("alias/n.onnx,q.vnnlib,60\n")
+    assert main(["batch", str(bench / "instances.csv")]) == 0, capsys.readouterr().err
+    assert "unsat" in capsys.readouterr().out
+
+
 def test_messages_quote_only_a_short_token(tmp_path, capsys):
     net = write_net(tmp_path / "n.onnx")
     for text in (SECRET, "(assert " + SECRET + ")", HEAD + "(assert (<= " + SECRET + " 1))"):

@@ -92,6 +92,37 @@ def test_check_invalid_folder_exit_1(tmp_path, capsys):
     assert "instances.csv: missing" in capsys.readouterr().out
 
 
+@pytest.mark.parametrize("kind", ["file_link", "folder_link", "dotdot", "absolute"])
+def test_check_refuses_paths_leaving_the_folder(tmp_path, capsys, kind):
+    """A listed path outside the folder (a link included) is a problem and is never read."""
+    from tests.checker.frontend_nets import write_net, write_prop
+    bench, outside = tmp_path / "bench", tmp_path / "outside"
+    bench.mkdir()
+    outside.mkdir()
+    write_prop(outside / "p.vnnlib", "sat")
+    write_net(bench / "n.onnx")
+    rel = {"file_link": "p.vnnlib", "folder_link": "props/p.vnnlib",
+           "dotdot": "../outside/p.vnnlib", "absolute": str(outside / "p.vnnlib")}[kind]
+    if kind == "file_link":
+        (bench / "p.vnnlib").symlink_to(outside / "p.vnnlib")
+    elif kind == "folder_link":
+        (bench / "props").symlink_to(outside, target_is_directory=True)
+    (bench / "instances.csv").write_text(f"n.onnx,{rel},60\n")
+    assert main(["check", str(bench)]) == 1
+    out = capsys.readouterr().out
+    line = next(ln for ln in out.splitlines() if "leaves the benchmark folder" in ln)
+    assert line.startswith(f"{bench / 'instances.csv'}:1: property ") and "(fix: " in line
+    assert "0 properties parsed" in out
+
+
+def test_check_reports_a_binary_csv(tmp_path, capsys):
+    (tmp_path / "d").mkdir()
+    (tmp_path / "d" / "instances.csv").write_bytes(bytes(range(256)) * 8)
+    assert main(["check", str(tmp_path / "d")]) == 1
+    out, err = capsys.readouterr()
+    assert "instances.csv: not a text CSV file" in out and err == ""
+
+
 def test_help_teaches(capsys):
     with pytest.raises(SystemExit) as e:
         main(["export", "--help"])
