@@ -16,11 +16,14 @@ Contract (what every reader may rely on):
 * ``put_records(records, options_hash)`` / ``update_records(records)``: a chunk of
   :class:`reach.cells.CellRecord` in one transaction (the run layer's writer): all or none.
 
-An edited store is refused, never half-used: ``open`` checks the schema (tables and columns),
-the types of the known metadata, that every cell id is on the grid and the grid fits in memory;
-reading a cell checks its interface-#1 fields and types, that its index is its id's and its box
-the grid's box (:func:`_model_problem`). Each is an :class:`InputError` naming the place. A write
-SQLite refuses (disk full) is an InputError too, after the rollback.
+An edited store is refused, never half-used: ``open`` checks the schema (tables, columns, their
+types and keys), the types of the known metadata, that every cell id is on the grid and the
+grid fits in memory, and, in one SQL pass over the table, every cell's bookkeeping (the types
+and signs of the keys readers use, :func:`_stats_problem`) and its model's JSON and id; reading
+a cell checks its interface-#1 fields and types, that its index is its id's and its box the
+grid's box (:func:`_model_problem`), and the rest of its bookkeeping. Each is an
+:class:`InputError` naming the file and the place (table, meta key or cell). A write SQLite
+refuses (disk full) is an InputError too, after the rollback.
 
 Stdlib only at import (``sqlite3``, ``json``), so that ``vnngen`` can read models without torch;
 ``open`` imports ``reach.systems`` (numpy) for the state ranges the boxes are checked against.
@@ -57,7 +60,11 @@ CREATE TABLE IF NOT EXISTS cells (
 """
 
 
-_COLUMNS = {"meta": ["key", "value"], "cells": ["k", "options_hash", "model", "stats"]}
+# (name, declared type, primary key) of every column: a table rebuilt without its key could
+# hold two rows for one cell (readers would count it twice)
+_COLUMNS = {"meta": [("key", "TEXT", 1), ("value", "TEXT", 0)],
+            "cells": [("k", "INTEGER", 1), ("options_hash", "TEXT", 0), ("model", "TEXT", 0),
+                      ("stats", "TEXT", 0)]}
 
 
 def _is_int(v: Any, low: int = 0) -> bool:
@@ -146,12 +153,115 @@ _MODEL_KEYS = ("id", "index", "box", "gamma", "slope", "intercept", "U", "bloat"
                "leaves_grid", "status")
 
 
+def _is_count(v: Any) -> bool:
+    return type(v) is int and v >= 0
+
+
+_NUM = (int, float)
+
+
+def _boxes_problem(v: Any, n: int | None) -> bool:
+    """True when v is not a list of n [lo, hi] number pairs (NaN or infinite ends allowed)."""
+    if type(v) is not list or (n is not None and len(v) != n):
+        return True
+    for p in v:
+        if type(p) is not list or len(p) != 2 or type(p[0]) not in _NUM or \
+                type(p[1]) not in _NUM or p[0] > p[1]:
+            return True
+    return False
+
+
+def _time_boxes_problem(v: Any, n: int | None) -> bool:
+    """True when v is neither None nor a ``compact_time_boxes`` JSON of n-dimensional boxes."""
+    if v is None:
+        return False
+    if type(v) is not dict or not all(_is_num(v.get(t)) and v[t] > 0 for t in ("r", "T")):
+        return True
+    groups = v.get("groups")
+    if type(groups) is not list:
+        return True
+    for g in groups:
+        if type(g) is not list or len(g) != 3 or not _is_count(g[0]) or \
+                not _is_count(g[1]) or _boxes_problem(g[2], n):
+            return True
+    return False
+
+
+def _stats_problem(s: Any, grid: tuple[int, ...] | None, n_cells: int | None) -> str | None:
+    """What is wrong with a stored cell's bookkeeping, or None.
+
+    Only the keys a reader uses are checked (every key is optional; writers add others):
+    ``evaluations`` and ``retries`` counts, ``seconds`` >= 0 (summed by ``reach summary`` and
+    ``reach table``), ``final_box`` and the compact ``time_boxes`` (boxes of the grid's
+    dimension, read by ``reach gap`` and the time-window property), ``sim_successors`` (cell
+    numbers on the grid) and ``sim_leaves_grid`` (``reach gap``'s sampled graph).
+    """
+    if type(s) is not dict:
+        return "its bookkeeping is not a JSON object"
+    n = len(grid) if grid else None
+    bad = None
+    for key in ("evaluations", "retries"):
+        if key in s and not _is_count(s[key]):
+            bad = key
+    if "seconds" in s and not (type(s["seconds"]) in _NUM and s["seconds"] >= 0):
+        bad = "seconds"
+    if "sim_leaves_grid" in s and type(s["sim_leaves_grid"]) is not bool:
+        bad = "sim_leaves_grid"
+    if "sim_successors" in s:
+        v = s["sim_successors"]
+        if type(v) is not list or not all(type(c) is int and 0 <= c and
+                                          (n_cells is None or c < n_cells) for c in v):
+            bad = "sim_successors"
+    if s.get("final_box") is not None and _boxes_problem(s["final_box"], n):
+        bad = "final_box"
+    if "time_boxes" in s and _time_boxes_problem(s["time_boxes"], n):
+        bad = "time_boxes"
+    if bad:
+        return f"bookkeeping field {bad} has an unexpected value {_short(s[bad])}"
+    return None
+
+
+def _type_is(path: str, *types: str) -> str:
+    """SQL: the stats key at ``path`` is absent or of one of the JSON ``types``."""
+    return (f"coalesce(json_type(stats, '{path}'), '{types[0]}') IN "
+            f"({', '.join(map(repr, types))})")
+
+
+# The rows to look at closely when the store is opened: the cheap, C-speed form of
+# _stats_problem on each row's top level (types, signs, the final box's dimension) and of the
+# model's first check (JSON, its id), one pass over the table. A row it selects is decoded and
+# checked in Python, which may still accept it (Python's JSON writes NaN, SQLite's reader
+# refuses it). What it cannot see cheaply (each pair of a box, each successor, each group of
+# the time boxes; the model's fields) is checked where it is read (_stats, _model).
+_SUSPECT_ROWS = f"""
+SELECT k, model, stats FROM cells WHERE k > :after AND (
+ NOT CASE WHEN json_valid(model) THEN json_extract(model, '$.id') IS ('cell_' || k) ELSE 0 END
+ OR NOT CASE WHEN json_valid(stats) THEN (
+  json_type(stats) = 'object'
+  AND {_type_is('$.evaluations', 'integer')}
+  AND coalesce(json_extract(stats, '$.evaluations'), 0) >= 0
+  AND {_type_is('$.retries', 'integer')} AND coalesce(json_extract(stats, '$.retries'), 0) >= 0
+  AND {_type_is('$.seconds', 'real', 'integer')}
+  AND coalesce(json_extract(stats, '$.seconds'), 0) >= 0
+  AND {_type_is('$.sim_leaves_grid', 'true', 'false')}
+  AND {_type_is('$.sim_successors', 'array')}
+  AND {_type_is('$.final_box', 'null', 'array')}
+  AND (:n IS NULL OR json_type(stats, '$.final_box') IS NOT 'array' OR
+       json_array_length(stats, '$.final_box') = :n)
+  AND {_type_is('$.time_boxes', 'null', 'object')}
+  AND (json_type(stats, '$.time_boxes') IS NOT 'object' OR
+       json_type(stats, '$.time_boxes.groups') IS 'array')
+) ELSE 0 END) ORDER BY k LIMIT 64
+"""
+
+
 class RunStore:
     """A run folder's cell results; open with :meth:`open`."""
 
     def __init__(self, path: str, conn: sqlite3.Connection) -> None:
         self.path, self._conn = path, conn
         self._grid: tuple[int, ...] | None = None
+        self._n_cells: int | None = None                          # the grid's, once known
         self._bounds: list[tuple[float, float]] | None = None     # the system's state ranges
 
     # -- opening ---------------------------------------------------------------------------
@@ -225,9 +335,12 @@ class RunStore:
     def _validate(self) -> None:
         """Schema, metadata types and cell keys; InputError naming the first bad place."""
         for table, cols in _COLUMNS.items():
-            have = [r[1] for r in self._rows(f"PRAGMA table_info({table})")]
+            have = [(r[1], r[2].upper(), r[5]) for r in self._rows(f"PRAGMA table_info({table})")]
             if have != cols:
-                raise self._edited(f"table {table}", f"columns {have}, expected {cols}")
+                names, want = [c[0] for c in have], [c[0] for c in cols]
+                what = f"columns {names}, expected {want}" if names != want else \
+                    f"its columns' types or primary key changed (expected {cols})"
+                raise self._edited(f"table {table}", what)
         meta = self.meta()
         for key, check in _META_CHECKS.items():
             if key in meta and not check(meta[key]):
@@ -257,9 +370,36 @@ class RunStore:
             n = 1
             for d in self._grid:
                 n *= d
+            self._n_cells = n
             if lo is not None and (lo < 0 or hi >= n):
                 raise self._edited(f"cell_{lo if lo < 0 else hi}",
                                    f"cell id outside the grid (0..{n - 1})")
+        self._validate_rows()
+
+    def _validate_rows(self) -> None:
+        """Every cell's bookkeeping (and its model's JSON and id) checked once at open: one SQL
+        pass, then Python on the rows it selects.
+
+        Why here and not only where a row is read: a reader that sums a field (``reach
+        summary``'s seconds) or walks it (``reach gap``'s sampled successors) should not be the
+        one that finds the edit, half-way; the store is refused before any command uses it.
+        The full model check (fields, index, box) stays on read, where the model is decoded.
+        """
+        n = len(self._grid) if self._grid else None
+        after = -1
+        while True:
+            suspects = self._rows(_SUSPECT_ROWS, {"after": after, "n": n})
+            for k, model, stats in suspects:
+                m = self._decode(model, f"cell_{k}")
+                if not isinstance(m, dict):
+                    raise self._edited(f"cell_{k}", "the model is not a JSON object")
+                if m.get("id") != f"cell_{k}":
+                    raise self._edited(f"cell_{k}", f"id {_short(m.get('id'))} in the row of "
+                                       f"cell_{k}")
+                self._stats(k, stats)
+            if len(suspects) < 64:
+                return
+            after = suspects[-1][0]
 
     def _model(self, k: int, text: str) -> dict:
         """Decode and check one cell model (interface #1 keys and types)."""
@@ -271,12 +411,13 @@ class RunStore:
 
     def _stats(self, k: int, text: str) -> dict:
         stats = self._decode(text, f"cell_{k}")
-        if not isinstance(stats, dict):
-            raise self._edited(f"cell_{k}", "its bookkeeping is not a JSON object")
+        problem = _stats_problem(stats, self._grid, self._n_cells)
+        if problem:
+            raise self._edited(f"cell_{k}", problem)
         return stats
 
     # -- reading ---------------------------------------------------------------------------
-    def _rows(self, sql: str, args: tuple = ()) -> list[tuple]:
+    def _rows(self, sql: str, args: tuple | dict = ()) -> list[tuple]:
         try:
             return self._conn.execute(sql, args).fetchall()
         except sqlite3.DatabaseError as exc:
@@ -287,8 +428,7 @@ class RunStore:
         try:
             return json.loads(text)
         except json.JSONDecodeError:
-            raise InputError("corrupt JSON in the store", file=self.path, where=where,
-                             fix="delete the run folder and run `reach run` again") from None
+            raise self._edited(where, "corrupt JSON") from None
 
     def meta(self) -> dict:
         """Run metadata (see module docstring)."""
@@ -331,7 +471,7 @@ class RunStore:
         if options_hash is not None:
             sql, args = sql + " WHERE options_hash=?", (options_hash,)
         for k, model, stats in self._rows(sql + " ORDER BY k", args):
-            yield self._decode(model, f"cell_{k}"), self._decode(stats, f"cell_{k}")
+            yield self._model(k, model), self._stats(k, stats)
 
     def done_cells(self, options_hash: str) -> set[int]:
         """Cells stored with this options hash (skipped on resume)."""

@@ -17,6 +17,7 @@ engine gets what is left minus a small reserve for writing the result and exitin
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import sys
 import tempfile
@@ -110,8 +111,9 @@ def main(argv: list[str] | None = None) -> int:
         if args.command == "prepare":
             prepare(args.onnx, args.vnnlib)
         else:
-            if not args.timeout > 0:
-                raise InputError(f"TIMEOUT must be > 0, got {args.timeout}", where="TIMEOUT",
+            if not (math.isfinite(args.timeout) and args.timeout > 0):
+                raise InputError(f"TIMEOUT must be a finite number of seconds > 0, got "
+                                 f"{args.timeout}", where="TIMEOUT",
                                  fix="pass the per-instance timeout in seconds")
             run(args.onnx, args.vnnlib, args.results, args.timeout, args.started, args.device)
         return 0

@@ -4,6 +4,10 @@
 # counterexample ((X_0 v) ... (Y_0 v) ...). The engine gets TIMEOUT minus the time already
 # spent; a hard `timeout` guard kills a run that overstays and then writes `timeout`; a checker
 # that dies without writing RESULTS (a crash) leaves `error` there, so a result file always exists.
+# A run that cannot start (interface version other than v1; TIMEOUT not a finite number of
+# seconds > 0) prints one line, writes `error` when RESULTS's folder is writable and exits 2:
+# the organisers' harness scores a non-zero exit as `error` whatever the file holds, and a
+# reader of the file alone sees the same word instead of an earlier run's result.
 set -u
 STARTED=$(date +%s.%N)
 . "$(dirname "${BASH_SOURCE[0]}")/_common.sh"
@@ -11,26 +15,42 @@ if [ "$#" -ne 6 ]; then
     echo "usage: run_instance.sh v1 CATEGORY ONNX VNNLIB RESULTS TIMEOUT" >&2
     exit 2
 fi
-check_version "$1"
 ONNX=$3 VNNLIB=$4 RESULTS=$5 TIMEOUT=$6
-GUARD=$(awk -v t="$TIMEOUT" 'BEGIN { if (t ~ /^[0-9.eE+]+$/ && t + 0 > 0) print t + 5; else exit 1 }') || {
-    echo "run_instance.sh: TIMEOUT must be a number of seconds, got '$TIMEOUT'" >&2; exit 2; }
-rm -f "$RESULTS"
+
+# write_word WORD: RESULTS := WORD, atomically (temp file then rename), if RESULTS can be written
+write_word() {
+    local dir
+    dir=$(dirname -- "$RESULTS")
+    [ -n "$RESULTS" ] && [ ! -d "$RESULTS" ] && [ -d "$dir" ] && [ -w "$dir" ] || return 1
+    local tmp="$RESULTS.tmp.$$"
+    { echo "$1" > "$tmp" && mv -f -- "$tmp" "$RESULTS"; } 2>/dev/null || { rm -f -- "$tmp"; return 1; }
+}
+
+# cannot_start MESSAGE: one line on stderr, `error` in RESULTS, exit 2
+cannot_start() {
+    echo "run_instance.sh: $1" >&2
+    write_word error
+    exit 2
+}
+
+[ "$1" = "v1" ] || cannot_start "expected interface version v1, got '${1:0:24}' (fix: call it as run_instance.sh v1 ...)"
+# ASCII decimal only (no sign, no nan/inf, no hex); finite and > 0
+GUARD=$(awk -v t="$TIMEOUT" 'BEGIN {
+    if (t ~ /^([0-9]+\.?[0-9]*|\.[0-9]+)([eE][+-]?[0-9]+)?$/ && t + 0 > 0 && t + 0 < 1e300)
+        print t + 5; else exit 1 }') ||
+    cannot_start "TIMEOUT must be a finite number of seconds > 0, got '${TIMEOUT:0:24}' (fix: pass the instance's timeout from instances.csv, e.g. 60)"
+rm -f -- "$RESULTS"
 timeout -k 2 "$GUARD" "$PY" -m checker.vnncomp run "$ONNX" "$VNNLIB" "$RESULTS" "$TIMEOUT" \
     --started "$STARTED" --device "${CHECKER_DEVICE:-cpu}"
 rc=$?
 if [ "$rc" -eq 124 ] || [ "$rc" -eq 137 ]; then
-    if [ ! -s "$RESULTS" ]; then
-        TMP="$RESULTS.tmp.$$"
-        echo timeout > "$TMP" && mv -f "$TMP" "$RESULTS"
-    fi
+    [ -s "$RESULTS" ] || write_word timeout
     exit 0
 fi
 if [ ! -s "$RESULTS" ]; then
     # the adaptor writes every verdict and `error` for bad input; no file here means it died
     # (a crash, a signal): the competition still gets a result, and the status says why
-    TMP="$RESULTS.tmp.$$"
-    echo error > "$TMP" && mv -f "$TMP" "$RESULTS"
+    write_word error
     echo "run_instance.sh: the checker exited with status $rc without a result; wrote error" >&2
     [ "$rc" -eq 0 ] && rc=1
 fi

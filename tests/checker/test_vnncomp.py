@@ -36,6 +36,37 @@ def _parse_sat(text):
     return {k: float(v) for k, v in pairs}
 
 
+# The organisers' harness and scoring, restated (read from the vnncomp benchmarks repositories'
+# ``run_single_instance.sh`` and the results repositories' ``SCORING/settings.py`` and
+# ``process_results.py``, not copied): the harness writes ``no_result_in_file`` into the result
+# file, runs ``run_instance.sh v1 CATEGORY ONNX VNNLIB RESULTS TIMEOUT`` under a hard kill, and
+# records ``run_instance_timeout`` for exit 124, ``error_exit_code_N`` for any other non-zero
+# exit, else the file's first line with its whitespace removed (``no_result_in_file`` when
+# empty). Scoring lower-cases that word and maps it by prefix (unsat -> holds, sat -> violated,
+# no_result_in_file -> unknown, run_instance_timeout -> timeout, error_exit_code_ -> error) and
+# stops on any word outside holds, violated, timeout, error, unknown.
+_SUBSTITUTIONS = [("unsat", "holds"), ("sat", "violated"), ("no_result_in_file", "unknown"),
+                  ("run_instance_timeout", "timeout"), ("error_exit_code_", "error")]
+
+
+def _scored(returncode: int, result_file) -> str:
+    """The word the harness records and scoring keeps for one run of run_instance.sh."""
+    if returncode == 124:
+        word = "run_instance_timeout"
+    elif returncode != 0:
+        word = f"error_exit_code_{returncode}"
+    else:
+        lines = Path(result_file).read_text().splitlines()
+        word = ("".join(lines[0].split()) if lines else "") or "no_result_in_file"
+    word = word.lower()
+    for prefix, to in _SUBSTITUTIONS:
+        if word.startswith(prefix):
+            word = to
+            break
+    assert word in ("holds", "violated", "timeout", "error", "unknown"), word
+    return word
+
+
 def test_format_result():
     assert format_result("unsat", None) == "unsat\n"
     assert format_result("timeout", None) == "timeout\n"
@@ -63,6 +94,7 @@ def test_run_instance_sat_writes_every_input_and_output(tmp_path, gz):
     proc = _sh("run_instance.sh", "v1", "test", net, prop, res, 60)
     assert proc.returncode == 0, proc.stderr
     vals = _parse_sat(res.read_text())
+    assert _scored(proc.returncode, res) == "violated"
     assert sorted(vals) == ["X_0", "X_1", "Y_0"]
     x = np.array([vals["X_0"], vals["X_1"]])
     assert np.all(np.abs(x) <= 1) and vals["Y_0"] == onnxruntime_y(net, x)[0]
@@ -76,6 +108,7 @@ def test_run_instance_unsat_and_stale_result_replaced(tmp_path):
     res.write_text("sat\n")
     proc = _sh("run_instance.sh", "v1", "test", net, prop, res, 60)
     assert proc.returncode == 0 and res.read_text() == "unsat\n", proc.stderr
+    assert _scored(proc.returncode, res) == "holds"
 
 
 @pytest.mark.parametrize("net_kind, prop, message", [
@@ -90,6 +123,7 @@ def test_run_instance_bad_input_writes_error(tmp_path, net_kind, prop, message):
     res = tmp_path / "res.txt"
     proc = _sh("run_instance.sh", "v1", "test", net, p, res, 30)
     assert proc.returncode == 2 and res.read_text() == "error\n"
+    assert _scored(proc.returncode, res) == "error"
     assert proc.stderr.count("\n") == 1 and message in proc.stderr
     assert "Traceback" not in proc.stderr
     prep = _sh("prepare_instance.sh", "v1", "test", net, p)
@@ -97,8 +131,6 @@ def test_run_instance_bad_input_writes_error(tmp_path, net_kind, prop, message):
 
 
 @pytest.mark.parametrize("script, args, message", [
-    ("run_instance.sh", ["v2", "c", "a", "b", "r", "1"], "expected interface version v1"),
-    ("run_instance.sh", ["v1", "c", "a", "b", "r", "soon"], "TIMEOUT must be a number"),
     ("run_instance.sh", ["v1", "c", "a"], "usage: run_instance.sh"),
     ("prepare_instance.sh", ["v0", "c", "a", "b"], "expected interface version v1"),
     ("install_tool.sh", ["v2"], "expected interface version v1"),
@@ -107,6 +139,39 @@ def test_run_instance_bad_input_writes_error(tmp_path, net_kind, prop, message):
 def test_script_argument_errors(script, args, message):
     proc = _sh(script, *args)
     assert proc.returncode == 2 and message in proc.stderr
+
+
+@pytest.mark.parametrize("version, timeout, message", [
+    ("v2", "60", "expected interface version v1, got 'v2'"),
+    ("", "60", "expected interface version v1, got ''"),
+    ("v1", "soon", "TIMEOUT must be a finite number of seconds > 0, got 'soon'"),
+    ("v1", "-1", "got '-1'"), ("v1", "0", "got '0'"), ("v1", "nan", "got 'nan'"),
+    ("v1", "NaN", "got 'NaN'"), ("v1", "inf", "got 'inf'"), ("v1", "1e400", "got '1e400'"),
+    ("v1", "0x10", "got '0x10'"), ("v1", "\uff16\uff10", "TIMEOUT must be"),
+    ("v1", "", "got ''"), ("v1", "1e", "got '1e'"), ("v1", "x" * 400, "got 'xxxxxxxxxxxx"),
+])
+def test_a_run_that_cannot_start_leaves_error_and_exits_2(tmp_path, version, timeout, message):
+    """One line on stderr, exit 2, and `error` in the result file instead of what was there."""
+    net, prop = write_net(tmp_path / "n.onnx"), write_prop(tmp_path / "p.vnnlib", "sat")
+    res = tmp_path / "out.txt"
+    res.write_text("no_result_in_file\n")            # as the harness leaves it before the run
+    proc = _sh("run_instance.sh", version, "test", net, prop, res, timeout)
+    assert proc.returncode == 2 and _scored(proc.returncode, res) == "error"
+    assert res.read_text() == "error\n"
+    err = proc.stderr.strip()
+    assert len(err.splitlines()) == 1 and message in err and "(fix: " in err, err
+    assert len(err) < 300
+    assert sorted(os.listdir(tmp_path)) == ["n.onnx", "out.txt", "p.vnnlib"]   # no temp file
+
+
+def test_a_run_that_cannot_start_without_a_writable_result_path(tmp_path):
+    """RESULTS a folder, or in a missing folder: still one line and exit 2, nothing written."""
+    net, prop = write_net(tmp_path / "n.onnx"), write_prop(tmp_path / "p.vnnlib", "sat")
+    (tmp_path / "dir").mkdir()
+    for res in (tmp_path / "dir", tmp_path / "none" / "r.txt"):
+        proc = _sh("run_instance.sh", "v2", "t", net, prop, res, 60)
+        assert proc.returncode == 2 and len(proc.stderr.strip().splitlines()) == 1
+    assert os.listdir(tmp_path / "dir") == [] and not (tmp_path / "none").exists()
 
 
 def test_scripts_are_valid_bash():
@@ -167,6 +232,7 @@ def test_hard_guard_writes_timeout_when_the_process_overstays(tmp_path, monkeypa
     res = tmp_path / "res.txt"
     proc = _sh("run_instance.sh", "v1", "t", "n.onnx", "p.vnnlib", res, 0.5, timeout=30)
     assert proc.returncode == 0 and res.read_text() == "timeout\n"
+    assert _scored(proc.returncode, res) == "timeout"
     assert sorted(os.listdir(tmp_path)) == ["hang.sh", "res.txt"]
 
 
@@ -178,6 +244,7 @@ def test_a_crashing_checker_still_leaves_a_result_file(tmp_path, monkeypatch):
     res = tmp_path / "res.txt"
     proc = _sh("run_instance.sh", "v1", "t", "n.onnx", "p.vnnlib", res, 10)
     assert proc.returncode == 1 and res.read_text() == "error\n"
+    assert _scored(proc.returncode, res) == "error"
     assert "without a result" in proc.stderr
     assert sorted(os.listdir(tmp_path)) == ["crash.sh", "res.txt"]
 

@@ -87,9 +87,41 @@ EDITS = {
                            "json('[5]')) WHERE k=0", "field successors"),
     "column dropped": ("ALTER TABLE cells DROP COLUMN stats", "table cells"),
     "model a blob": ("UPDATE cells SET model=x'00ff' WHERE k=0", "not text"),
+    "stats corrupt JSON": ("UPDATE cells SET stats='{broken' WHERE k=1",
+                           "cell_1: edited or damaged store: corrupt JSON"),
+    "seconds a string": ("UPDATE cells SET stats=json_set(stats, '$.seconds', 'abc') WHERE k=1",
+                         "cell_1: edited or damaged store: bookkeeping field seconds"),
+    "seconds negative": ("UPDATE cells SET stats=json_set(stats, '$.seconds', -3) WHERE k=2",
+                         "cell_2: edited or damaged store: bookkeeping field seconds"),
+    "evaluations a float": ("UPDATE cells SET stats=json_set(stats, '$.evaluations', 1.5) "
+                            "WHERE k=0", "bookkeeping field evaluations"),
+    "sim successor off the grid": ("UPDATE cells SET stats=json_set(stats, '$.sim_successors', "
+                                   "json('[1, 99999]')) WHERE k=0", "field sim_successors"),
+    "sim_leaves_grid a number": ("UPDATE cells SET stats=json_set(stats, '$.sim_leaves_grid', 1)"
+                                 " WHERE k=0", "field sim_leaves_grid"),
+    "final_box one state": ("UPDATE cells SET stats=json_set(stats, '$.final_box', "
+                            "json('[[0, 1]]')) WHERE k=3", "cell_3: edited or damaged store: "
+                            "bookkeeping field final_box"),
+    "final_box reversed": ("UPDATE cells SET stats=json_set(stats, '$.final_box', "
+                           "json('[[0, 1], [2, 1]]')) WHERE k=3", "field final_box"),
+    "time_boxes broken": ("UPDATE cells SET stats=json_set(stats, '$.time_boxes', "
+                          "json('{\"r\": 0.1, \"T\": 1, \"groups\": [[0, 1]]}')) WHERE k=0",
+                          "field time_boxes"),
+    "key dropped": ("CREATE TABLE c2 (k INTEGER, options_hash TEXT NOT NULL, model TEXT NOT NULL,"
+                    " stats TEXT NOT NULL); INSERT INTO c2 SELECT * FROM cells; "
+                    "INSERT INTO c2 SELECT * FROM cells WHERE k=0; DROP TABLE cells; "
+                    "ALTER TABLE c2 RENAME TO cells", "table cells"),
     "slope NaN-ish": ("UPDATE cells SET model=json_set(model, '$.slope', json('[1e999, 0]')) "
                       "WHERE k=0", "field slope"),
 }
+
+
+# bookkeeping edits below the top level of a field (one pair of a box, one successor, one group
+# of the time boxes): found where the bookkeeping is read (`reach summary`, `reach table`, ...),
+# not by the one cheap SQL pass at open
+DEEP = {"final_box reversed", "sim successor off the grid", "time_boxes broken"}
+AT_OPEN = sorted(k for k in EDITS if k.startswith(("stats", "seconds", "evaluations", "sim",
+                                                   "final", "time", "key")) and k not in DEEP)
 
 
 @pytest.fixture
@@ -101,17 +133,43 @@ def small_store(tmp_path):
 def test_edited_store_is_one_line_everywhere(small_store, capsys, name):
     sql, needle = EDITS[name]
     conn = sqlite3.connect(os.path.join(small_store, "reach.sqlite"))
-    conn.execute(sql)
+    conn.executescript(sql)
     conn.commit()
     conn.close()
     readers = [["summary", small_store], ["show", small_store, "cell_0"],
                ["show", small_store, "cell_0", "--json"], ["table", small_store]]
-    if name == "stats a list":             # bookkeeping is checked where it is read
-        readers = readers[:1]
+    if name in DEEP:
+        readers = [readers[0], readers[3]]
     for argv in readers:
         assert main(argv) == 2, argv
         err = _one_line(capsys, "reach.sqlite", needle)
         assert "edited or damaged store" in err
+
+
+@pytest.mark.parametrize("name", AT_OPEN)
+def test_edited_bookkeeping_is_refused_at_open(small_store, name):
+    """Once, when the store is opened: no command reads half of it first."""
+    conn = sqlite3.connect(os.path.join(small_store, "reach.sqlite"))
+    conn.executescript(EDITS[name][0])
+    conn.close()
+    with pytest.raises(store_mod.InputError, match="edited or damaged store|corrupt JSON"):
+        RunStore.open(small_store)
+
+
+def test_open_looks_past_rows_only_sqlite_doubts(tmp_path):
+    """NaN (which Python's JSON writes and SQLite's reader refuses) in a field no reader checks
+    is accepted; an edit behind more than one page of such rows is still found at open."""
+    run = make_store(tmp_path / "run", {k: [k] for k in range(200)}, unsafe=set(), grid=(20, 20))
+    conn = sqlite3.connect(os.path.join(run, "reach.sqlite"))
+    conn.execute("UPDATE cells SET stats='{\"seconds\": 1.0, \"raw_residuals\": [NaN, 1.0]}'")
+    conn.commit()
+    RunStore.open(run).close()
+    conn.execute("UPDATE cells SET stats='{\"seconds\": NaN}' WHERE k=150")
+    conn.commit()
+    conn.close()
+    with pytest.raises(store_mod.InputError, match="cell_150: edited or damaged store: "
+                       "bookkeeping field seconds"):
+        RunStore.open(run)
 
 
 def test_unedited_store_reads(small_store, capsys):

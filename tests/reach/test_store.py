@@ -72,8 +72,9 @@ def test_corrupt_row_is_input_error(tmp_path):
     conn.execute("UPDATE cells SET model='{broken' WHERE k=0")
     conn.commit()
     conn.close()
-    with RunStore.open(str(tmp_path)) as st, pytest.raises(InputError, match="corrupt JSON"):
-        st.cell(0)
+    with pytest.raises(InputError, match="cell_0: edited or damaged store: corrupt JSON"):
+        # at open, before any read
+        RunStore.open(str(tmp_path))
 
 
 def test_unknown_cell(tmp_path):
