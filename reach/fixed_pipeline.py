@@ -33,6 +33,7 @@ from reach.pipeline import RunReport, RunRequest, check_meta
 from reach.rerun_check import check_rerun
 from reach.run_inputs import build_system, load_controller
 from reach.runner import Job, NetworkFile, RunLock, chunked, drain, make_executor
+from reach.runner.executors import check_scheduler
 from reach.store import RunStore
 
 __all__ = ["run_fixed", "cached_bounds", "load_controller"]
@@ -132,6 +133,7 @@ def run_fixed(req: RunRequest, ff: FixedFrequencyOptions, cb: ControlBoundsOptio
     if req.workers is not None and req.workers < 1:
         raise InputError(f"--workers must be >= 1, got {req.workers}", where="--workers",
                          fix="e.g. --workers 2")
+    check_scheduler(req.scheduler)                # before the run folder is made
     system = build_system(req.system, req.grid_shape)
     load_controller(req.network_path, system)
     cells = list(range(system.grid.n_cells)) if req.cells is None else list(req.cells)
@@ -145,6 +147,7 @@ def run_fixed(req: RunRequest, ff: FixedFrequencyOptions, cb: ControlBoundsOptio
             "options": {"fixed_frequency": options_to_dict(ff),
                         "control_bounds": options_to_dict(cb)},
             "reach_options": options_to_dict(ro), "options_hash": digest}
+    cached = cached_bounds(bounds_from, meta, cb) if bounds_from else {}   # before writing
     t0 = time.perf_counter()
     with RunStore.open(req.run_dir, create=True) as store, RunLock(req.run_dir):
         check_meta(store, meta, ("system", "grid", "hz"))
@@ -152,7 +155,6 @@ def run_fixed(req: RunRequest, ff: FixedFrequencyOptions, cb: ControlBoundsOptio
         check_rerun(store.meta(), meta, store.n_cells() - len(done), req.recompute, store.path)
         store.set_meta(meta)
         todo = [k for k in cells if k not in done]
-        cached = cached_bounds(bounds_from, meta, cb) if bounds_from else {}
         # the cells of a block (ControlBoundsOptions.block_side) share one BaB tree only
         # within a chunk: order them block by block (chunks hold whole blocks: 64 = 16 x 4)
         todo = block_order(todo, system.grid, cb.block_side)

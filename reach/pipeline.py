@@ -25,6 +25,7 @@ from reach.options import GraphOptions, PipelineOptions, options_hash, options_t
 from reach.rerun_check import check_rerun
 from reach.run_inputs import build_system, load_controller
 from reach.runner import Job, NetworkFile, RunLock, chunked, drain, make_executor
+from reach.runner.executors import check_scheduler
 from reach.store import RunStore
 from reach.summary import PAPER_P1_PERCENT, run_summary
 
@@ -107,6 +108,7 @@ def run(req: RunRequest, options: PipelineOptions, reach_options: ReachOptions,
     if req.workers is not None and req.workers < 1:
         raise InputError(f"--workers must be >= 1, got {req.workers}", where="--workers",
                          fix="e.g. --workers 2")
+    check_scheduler(req.scheduler)                # before the run folder is made
     if req.chunk_cells < 1:
         raise InputError(f"--chunk-cells must be >= 1, got {req.chunk_cells}",
                          where="--chunk-cells", fix="e.g. --chunk-cells 32")

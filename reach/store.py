@@ -302,6 +302,12 @@ class RunStore:
                 row = conn.execute("SELECT value FROM meta WHERE key='format'").fetchone()
                 fmt = json.loads(row[0]) if row else None
         except (sqlite3.DatabaseError, json.JSONDecodeError) as exc:
+            if "unable to open" in str(exc) or isinstance(exc, sqlite3.OperationalError) and \
+                    "readonly" in str(exc):     # permissions, not damage: never say delete it
+                raise InputError(f"cannot open the store ({exc})", file=path,
+                                 fix="check that the file and its folder are readable and "
+                                 "writable by you (SQLite keeps its -wal and -shm files "
+                                 "beside it)") from None
             raise InputError(f"corrupt or not a reach store ({exc})", file=path,
                              fix="delete the run folder and run `reach run` again") from None
         if fmt != FORMAT:

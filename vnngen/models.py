@@ -34,6 +34,7 @@ from typing import Any
 
 import numpy as np
 
+from checker.errors import os_error_input
 from reach.systems.grid import Grid, parse_cell_id
 from vnngen.errors import InputError
 from vnngen.forms import Domain
@@ -234,6 +235,8 @@ def load_models(path: str, grid: Grid, use_verified: bool = False) -> ModelSet:
         with open(path, encoding="utf-8") as fh:
             data = json.load(fh)
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        if isinstance(exc, OSError) and exc.errno:      # permission denied, a folder
+            raise os_error_input(exc, path) from None
         raise InputError(f"not a readable JSON file ({exc})", file=path,
                          fix="write the models as JSON") from None
     if isinstance(data, dict) and "id" in data:
@@ -317,7 +320,9 @@ def run_system_spec(run_dir: str) -> tuple[str | None, tuple[int, ...] | None]:
     except ImportError:
         raise InputError("this build has no reach store (reach/store.py)", file=run_dir,
                          fix="use --models FILE.json instead") from None
-    except Exception as exc:   # the store's InputError (reach.errors) or sqlite trouble
+    except InputError:         # the store's own (one hierarchy): its place and fix
+        raise
+    except Exception as exc:   # sqlite trouble
         raise InputError(getattr(exc, "message", str(exc)), file=run_dir,
                          fix="point --run at a folder written by `reach run`") from None
     grid = meta.get("grid")

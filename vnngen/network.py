@@ -35,6 +35,7 @@ import numpy as np
 import onnx
 from onnx import TensorProto, helper, numpy_helper
 
+from checker.errors import os_error_input
 from vnngen.errors import InputError
 from vnngen.forms import Form
 
@@ -67,6 +68,8 @@ def read_onnx(path: str) -> onnx.ModelProto:
                 return onnx.load_from_string(fh.read())
         return onnx.load(path)
     except Exception as exc:   # onnx raises DecodeError and friends
+        if isinstance(exc, OSError) and exc.errno:      # permission denied, a folder
+            raise os_error_input(exc, path) from None
         raise InputError(f"not an ONNX model ({type(exc).__name__})", file=path,
                          fix="pass an .onnx file") from None
 

@@ -30,8 +30,9 @@ otherwise (:func:`load_network_cached`):
    probes miss would pass), which is why 1 and 2 guard against accidental damage and 3 against
    a different network; the entry's name already ties it to the file's bytes.
 
-The probe costs ``import onnxruntime`` (~0.3 s, which a ``sat`` needs anyway for its
-confirmation; the session is reused for it) and milliseconds per point.
+The probe costs ``import onnxruntime`` (+0.08 s CPU for a load alone in a fresh process, which
+a run needs anyway: the session is reused, and ``run_instance.sh`` per instance takes the same
+time with and without the probe, BENCHMARKS.md) and milliseconds per point.
 """
 from __future__ import annotations
 

@@ -23,7 +23,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from checker.errors import InputError, token
+from checker.errors import InputError, os_error_input, token
 
 if TYPE_CHECKING:                # onnx is imported where a file is converted: `import onnx`
     import onnx                  # costs ~0.9 s, and a cached Network (checker.vnncomp.cache)
@@ -154,6 +154,8 @@ def _read_model(path: str) -> onnx.ModelProto:
                 return onnx.load_model_from_string(fh.read())
         return onnx.load(path)
     except Exception as exc:  # protobuf raises several unrelated types on garbage
+        if isinstance(exc, OSError) and exc.errno:      # permission denied, a folder
+            raise os_error_input(exc, path) from None
         raise InputError(f"not a readable ONNX model ({type(exc).__name__})", file=path,
                          fix="give an .onnx (or .onnx.gz) file exported by onnx/torch") from None
 

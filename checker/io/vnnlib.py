@@ -45,7 +45,7 @@ import re
 
 import numpy as np
 
-from checker.errors import InputError, token
+from checker.errors import InputError, os_error_input, token
 from checker.io._declarations import Declarations, unsupported, xname
 from checker.io._sexpr import SAtom, SList, Source, fold, read_sexprs
 from checker.spec import Disjunct, Query, Spec
@@ -79,6 +79,8 @@ def read_vnnlib(path: str) -> Spec:
             with open(path, encoding="utf-8") as fh:
                 text = fh.read()
     except (OSError, UnicodeDecodeError, EOFError) as exc:
+        if isinstance(exc, OSError) and exc.errno:      # permission denied, a folder
+            raise os_error_input(exc, path) from None
         raise InputError(f"cannot read the file ({type(exc).__name__}: {exc})", file=path,
                          fix="give a UTF-8 text .vnnlib file (or a gzip of one)") from None
     return parse_vnnlib(text, path)

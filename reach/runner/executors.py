@@ -39,7 +39,8 @@ from reach.errors import InputError, SolverError
 from reach.runner.job import Job, run_chunk
 from reach.worker_exit import exit_with_parent
 
-__all__ = ["Executor", "LocalPoolExecutor", "DaskExecutor", "make_executor", "MAX_POOL_RESTARTS"]
+__all__ = ["Executor", "LocalPoolExecutor", "DaskExecutor", "check_scheduler", "make_executor",
+           "MAX_POOL_RESTARTS"]
 
 MAX_POOL_RESTARTS = 3
 
@@ -215,11 +216,21 @@ def _positive_int(text: str) -> int:
     return int(text)
 
 
+def check_scheduler(scheduler: str | None) -> None:
+    """InputError for a ``--scheduler`` that is not an address or ``local:N`` (checked before a
+    run writes anything; reaching the address is the executor's job)."""
+    if not scheduler:
+        return
+    if scheduler.startswith("local:"):
+        _positive_int(scheduler[len("local:"):])
+    elif not ("://" in scheduler or ":" in scheduler):
+        raise InputError(f"bad --scheduler {scheduler[:40]!r}", where="--scheduler",
+                         fix="give a scheduler address (tcp://HOST:8786) or local:N")
+
+
 def make_executor(workers: int | None = None, scheduler: str | None = None) -> Executor:
     """The executor of ``--workers N`` (local pool; None = all cores) or ``--scheduler S``."""
     if not scheduler:
         return LocalPoolExecutor(workers)
-    if not (scheduler.startswith("local:") or "://" in scheduler or ":" in scheduler):
-        raise InputError(f"bad --scheduler {scheduler!r}", where="--scheduler",
-                         fix="give a scheduler address (tcp://HOST:8786) or local:N")
+    check_scheduler(scheduler)
     return DaskExecutor(scheduler)
