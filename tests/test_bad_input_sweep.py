@@ -2,12 +2,17 @@
 
 Each command is given what a user may mistype: a binary file, a text file, an empty folder or
 a missing path where a run, a benchmark, a network or a property is expected, and an unknown
-flag. None may print a traceback or more than one line.
+flag. None may print a traceback or more than one line. Then some 35 further bad inputs (cell
+ids off the grid, a folder given as a file, NaN / inf literals, empty files, a .gz that is not
+gzip, --workers 0, --scheduler garbage, a --control-bounds-from run of other options, ...),
+files the OS refuses to read (mode 000), and a real SIGINT in the middle of `vnngen export`
+and `checker batch` (exit 130, no partial file).
 """
 from __future__ import annotations
 
 import contextlib
 import io
+import os
 
 import pytest
 
@@ -178,3 +183,225 @@ def test_certify_usage_errors_are_one_line(argv, capsys):
     err = capsys.readouterr().err
     assert rc == 2 and len(err.strip().splitlines()) == 1, err
     assert "error:" in err and "--help" in err
+
+
+# -- further bad input, one command each: one line, exit 2, nothing written -------------------
+_HEAD = "(declare-const X_0 Real)\n(declare-const X_1 Real)\n(declare-const Y_0 Real)\n"
+_BOX = "(assert (>= X_0 -1))\n(assert (<= X_0 1))\n(assert (>= X_1 -1))\n(assert (<= X_1 1))\n"
+
+
+@pytest.fixture
+def kit(tmp_path):
+    """A network and property pair, a tiny controller, a 3x3 run and a run of another system."""
+    from tests.checker.frontend_nets import write_net, write_prop
+    from tests.reach.report.conftest import make_store
+    from tests.reach.test_verify_pass import _controller
+
+    d = tmp_path / "kit"
+    d.mkdir()
+    files = {"net": write_net(d / "n.onnx"), "prop": write_prop(d / "p.vnnlib", "sat"),
+             "ctl": str(_controller(d / "ctl.onnx")),
+             "run": make_store(d / "run", {0: [1], 1: [1]}, unsafe=set()),
+             "out": str(tmp_path / "out"), "dir": str(d)}
+    texts = {"nan": _HEAD + _BOX.replace("(<= X_0 1)", "(<= X_0 nan)") + "(assert (>= Y_0 1))\n",
+             "NaN_y": _HEAD + _BOX + "(assert (>= Y_0 NaN))\n",
+             "inf": _HEAD + _BOX.replace("(<= X_0 1)", "(<= X_0 inf)") + "(assert (>= Y_0 1))\n",
+             "huge_index": _HEAD + _BOX + "(assert (>= Y_99999999999999999999 1))\n",
+             "empty": ""}
+    for name, text in texts.items():
+        (d / f"{name}.vnnlib").write_text(text)
+        files[name] = str(d / f"{name}.vnnlib")
+    (d / "empty.onnx").write_bytes(b"")
+    (d / "fake.vnnlib.gz").write_text("not gzip")
+    (d / "fake.onnx.gz").write_text("not gzip")
+    (d / "emptystore").mkdir()
+    (d / "emptystore" / "reach.sqlite").write_bytes(b"")
+    (d / "nums.json").write_text("[1, 2, 3]")
+    from tests.vnngen.conftest import synthetic_models
+    (d / "models.json").write_text(__import__("json").dumps(synthetic_models([0, 1])))
+    (d / "empty.json").write_text("")
+    return files
+
+
+def _further(k: dict) -> list[tuple]:
+    d, run, out, ctl = k["dir"], k["run"], k["out"], k["ctl"]
+    run_args = ["run", "--network", ctl, "--out", out, "--grid", "4x4", "--no-progress"]
+    return [
+        (checker, ["verify", "cell_99999", "--run", run], "outside the grid"),
+        (checker, ["verify", "cell_abc", "--run", run], "unknown cell id"),
+        (reach, ["show", run, "cell_99999"], "outside the grid"),
+        (reach, ["show", run, "cell_-1"], "unknown cell id"),
+        (reach, ["show", run, "cell_5"], "has not been computed"),
+        (vnngen, ["export", "--run", run, "--out", out, "--cells", "cell_99999"], "outside"),
+        (checker, ["verify", d, d], "Is a directory"),
+        (checker, ["batch", d], "file not found"),
+        (checker, ["verify", k["net"], k["nan"]], "'nan' is not a declared variable or a number"),
+        (checker, ["verify", k["net"], k["NaN_y"]], "'NaN' is not"),
+        (checker, ["verify", k["net"], k["inf"]], "'inf' is not"),
+        (checker, ["verify", k["net"], k["huge_index"]], "is not a declared variable"),
+        (checker, ["verify", k["net"], k["empty"]], "no input variables declared"),
+        (checker, ["verify", f"{d}/empty.onnx", k["prop"]], "empty.onnx"),
+        (checker, ["verify", k["net"], f"{d}/fake.vnnlib.gz"], "BadGzipFile"),
+        (checker, ["verify", f"{d}/fake.onnx.gz", k["prop"]], "BadGzipFile"),
+        (checker, ["verify", k["net"], k["prop"], "--timeout", "nan"], "--timeout"),
+        (checker, ["verify", k["net"], k["prop"], "--timeout", "-1"], "--timeout"),
+        (checker, ["verify", k["net"], k["prop"], "--device", "gpu"], "--device"),
+        (reach, [*run_args, "--workers", "0"], "--workers"),
+        (reach, [*run_args, "--workers", "-3"], "--workers"),
+        (reach, [*run_args, "--scheduler", "garbage"], "--scheduler"),
+        (reach, [*run_args, "--scheduler", "local:zero"], "--scheduler"),
+        (reach, [*run_args, "--hz", "nan"], "--hz"),
+        (reach, [*run_args, "--n-sims", "0"], "n_sims"),
+        (reach, [*run_args, "--sim-time-s", "nan"], "sim_time_s"),
+        (reach, [*run_args, "--chunk-cells", "0"], "--chunk-cells"),
+        (reach, [*run_args, "--cells", "5-2"], "empty range"),
+        (reach, [*run_args, "--hz", "10", "--control-bounds-from", run], "control-bound"),
+        (reach, ["run", "--network", f"{d}/empty.onnx", "--out", out, "--grid", "4x4"],
+         "empty.onnx"),
+        (reach, ["summary", f"{d}/emptystore"], "not a reach store"),
+        (reach, ["verify", run, "--timeout", "nan"], "--timeout"),
+        (vnngen, ["export", "--models", f"{d}/nums.json", "--network", ctl, "--out", out],
+         "must be a JSON object"),
+        (vnngen, ["export", "--models", f"{d}/empty.json", "--network", ctl, "--out", out],
+         "not a readable JSON file"),
+        (vnngen, ["export", "--models", f"{d}/models.json", "--network", ctl, "--out", out,
+                  "--seed", "-1"], "--seed"),
+    ]
+
+
+def test_further_bad_input_is_one_line_and_writes_nothing(kit):
+    for fn, argv, needle in _further(kit):
+        rc, err = _call(fn, argv)
+        lines = [ln for ln in err.splitlines() if ln.strip()]
+        assert rc == 2 and len(lines) == 1 and "Traceback" not in err, (argv, rc, err)
+        assert needle in lines[0] and "(fix: " in lines[0], (argv, lines[0])
+        assert not os.path.exists(kit["out"]), argv        # no run folder, no export left
+
+
+# -- files the OS refuses to read (chmod 000): the OS's words, not "malformed" ----------------
+_UNREADABLE = r'''
+import contextlib, io, json, sys
+from checker.cli import main as checker
+from reach.cli import main as reach
+from vnngen.cli import main as vnngen
+d = sys.argv[1]
+cases = [(checker, ["verify", d + "/unread.onnx", d + "/p.vnnlib"]),
+         (checker, ["verify", d + "/n.onnx", d + "/unread.vnnlib"]),
+         (checker, ["batch", d + "/unread.csv"]),
+         (reach, ["run", "--network", d + "/unread.onnx", "--out", d + "/out", "--grid", "4x4"]),
+         (reach, ["summary", d + "/runu"]),
+         (vnngen, ["export", "--models", d + "/unread.json", "--network", d + "/n.onnx",
+                   "--out", d + "/out"]),
+         (vnngen, ["export", "--run", d + "/runu", "--out", d + "/out"])]
+res = []
+for fn, argv in cases:
+    err = io.StringIO()
+    with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
+        rc = fn(argv)
+    res.append([argv[0], rc, err.getvalue()])
+print(json.dumps(res))
+'''
+
+
+def test_unreadable_files_are_the_os_words_in_one_line(tmp_path):
+    import json
+    import shutil
+    import subprocess
+    import sys
+
+    from reach.store import RunStore
+    from tests.checker.frontend_nets import write_net, write_prop
+
+    d = tmp_path
+    write_net(d / "n.onnx")
+    write_prop(d / "p.vnnlib", "sat")
+    shutil.copy(d / "n.onnx", d / "unread.onnx")
+    shutil.copy(d / "p.vnnlib", d / "unread.vnnlib")
+    (d / "unread.csv").write_text("n.onnx,p.vnnlib,60\n")
+    (d / "unread.json").write_text("[]")
+    RunStore.open(str(d / "runu"), create=True).close()
+    for name in ("unread.onnx", "unread.vnnlib", "unread.csv", "unread.json",
+                 "runu/reach.sqlite"):
+        os.chmod(d / name, 0)
+    cmd = [sys.executable, "-c", _UNREADABLE, str(d)]
+    if os.geteuid() == 0:          # root reads anything: drop the capabilities that allow it
+        setpriv = shutil.which("setpriv")
+        if setpriv is None:
+            pytest.skip("running as root without setpriv: mode 000 does not stop root")
+        caps = "-dac_override,-dac_read_search"
+        cmd = [setpriv, "--bounding-set", caps, "--inh-caps", caps, *cmd]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=120,
+                          env={**os.environ, "CHECKER_CACHE_DIR": str(d / "cache")})
+    assert proc.returncode == 0, proc.stderr
+    for command, rc, err in json.loads(proc.stdout):
+        lines = err.strip().splitlines()
+        assert rc == 2 and len(lines) == 1 and "Traceback" not in err, (command, err)
+        assert "ermission denied" in lines[0] or "cannot open the store" in lines[0], lines[0]
+        assert "delete" not in lines[0] and "(fix: " in lines[0], lines[0]
+    assert not (d / "out").exists()
+
+
+# -- Ctrl-C (a real SIGINT) in the middle of a command: exit 130, no partial file -------------
+def _interrupt_when(cmd: list[str], ready, env: dict | None = None):
+    """Run cmd, send SIGINT once ``ready()`` holds, return the finished process's (rc, err)."""
+    import signal
+    import subprocess
+    import time
+
+    p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                         env={**os.environ, **(env or {})})
+    deadline = time.monotonic() + 90
+    while not ready() and p.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.02)
+    p.send_signal(signal.SIGINT)
+    _, err = p.communicate(timeout=60)
+    return p.returncode, err
+
+
+def test_sigint_during_vnngen_export_leaves_nothing(tmp_path):
+    import json
+    import sys
+
+    from tests.vnngen.conftest import make_mlp, synthetic_models
+
+    net = make_mlp(tmp_path / "tiny.onnx")
+    models = tmp_path / "models.json"
+    models.write_text(json.dumps(synthetic_models(range(0, 16384, 16))))   # 1024 cells
+    out = tmp_path / "b"
+
+    def writing() -> bool:             # the temporary folder beside --out holds a property
+        return any(p.name.startswith(".b.tmp-") and any((p / "vnnlib").glob("*"))
+                   for p in tmp_path.iterdir() if p.is_dir())
+
+    rc, err = _interrupt_when([sys.executable, "-m", "vnngen.cli", "export", "--models",
+                               str(models), "--network", str(net), "--out", str(out),
+                               "--no-progress"], writing)
+    assert rc == 130 and err.strip().splitlines() == ["vnngen: interrupted (nothing was "
+                                                      "written)"], err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["models.json", "tiny.onnx"]
+
+
+def test_sigint_during_checker_batch_leaves_no_partial_cache_entry(tmp_path):
+    import sys
+
+    from tests.checker.frontend_nets import write_prop
+    from tests.vnngen.conftest import make_mlp
+
+    bench, cache = tmp_path / "bench", tmp_path / "cache"
+    bench.mkdir()
+    rows = []
+    for i in range(40):                # distinct networks: each is converted and cached
+        make_mlp(bench / f"n{i}.onnx", sizes=(2, 16, 1), seed=i)
+        rows.append(f"n{i}.onnx,p.vnnlib,60")
+    write_prop(bench / "p.vnnlib", "sat")
+    (bench / "instances.csv").write_text("\n".join(rows) + "\n")
+
+    def first_entry() -> bool:
+        return cache.is_dir() and any(cache.glob("*.npz"))
+
+    rc, err = _interrupt_when([sys.executable, "-m", "checker.cli", "batch",
+                               str(bench / "instances.csv")], first_entry,
+                              {"CHECKER_CACHE_DIR": str(cache)})
+    assert rc == 130 and err.strip().splitlines()[-1] == "checker: interrupted", err
+    assert "Traceback" not in err
+    assert not [p for p in cache.iterdir() if not p.name.endswith(".npz")]   # no temp file
