@@ -365,9 +365,8 @@ def _cmd_certify(args: argparse.Namespace) -> int:
         if "grid" in known else system_and_grid(system, None)[1]
     system_and_grid(system, "x".join(map(str, grid_shape)))     # the one-line errors
     network = args.network or known.get("network") or _default_network()
-    if args.workers is not None and args.workers < 1:
-        raise InputError(f"--workers must be >= 1, got {args.workers}", where="--workers",
-                         fix="e.g. --workers 2")
+    from reach.runner import check_workers
+    check_workers(args.workers)
     options = CertifyOptions(gamma_retries=args.gamma_retries, max_boxes=args.max_boxes,
                              refine_max_boxes=args.refine_max_boxes,
                              refine_max_cells=args.refine_max_cells,

@@ -32,7 +32,7 @@ from reach.options import options_hash, options_to_dict
 from reach.pipeline import RunReport, RunRequest, check_meta
 from reach.rerun_check import check_rerun
 from reach.run_inputs import build_system, load_controller
-from reach.runner import Job, NetworkFile, RunLock, chunked, drain, make_executor
+from reach.runner import Job, NetworkFile, RunLock, chunked, make_executor, run_job
 from reach.store import RunStore
 
 __all__ = ["run_fixed", "cached_bounds", "load_controller"]
@@ -161,11 +161,10 @@ def run_fixed(req: RunRequest, ff: FixedFrequencyOptions, cb: ControlBoundsOptio
                                            ro, cached, engine), _setup, _work)
             executor = make_executor(req.workers, req.scheduler)
             try:
-                drain(executor, job, chunked(todo, chunk_cells),
-                      lambda records: store.put_records(records, digest),
-                      desc=f"reach {ff.hz:g} Hz", progress=progress)
-            finally:
-                executor.close()
+                run_job(job, chunked(todo, chunk_cells),
+                        lambda records: store.put_records(records, digest), executor=executor,
+                        desc=f"reach {ff.hz:g} Hz", progress=progress)
+            finally:       # the wall time of an interrupted run counts too
                 prev = float(store.meta().get("wall_seconds", 0.0))
                 store.set_meta({"wall_seconds": prev + time.perf_counter() - t0,
                                 "workers": executor.workers})

@@ -24,7 +24,7 @@ from reach.errors import InputError
 from reach.options import GraphOptions, PipelineOptions, options_hash, options_to_dict
 from reach.rerun_check import check_rerun
 from reach.run_inputs import build_system, load_controller
-from reach.runner import Job, NetworkFile, RunLock, chunked, drain, make_executor
+from reach.runner import Job, NetworkFile, RunLock, chunked, run_job
 from reach.store import RunStore
 from reach.summary import PAPER_P1_PERCENT, run_summary
 
@@ -137,12 +137,8 @@ def run(req: RunRequest, options: PipelineOptions, reach_options: ReachOptions,
         if todo:
             job = Job("reach", _Spec(req.system, tuple(req.grid_shape), network, options,
                                      reach_options), _setup, _work)
-            executor = make_executor(req.workers, req.scheduler)
-            try:
-                drain(executor, job, chunked(todo, req.chunk_cells), write, desc="reach",
-                      progress=progress)
-            finally:
-                executor.close()
+            run_job(job, chunked(todo, req.chunk_cells), write, workers=req.workers,
+                    scheduler=req.scheduler, desc="reach", progress=progress)
     return RunReport(computed=len(todo), skipped=len(cells) - len(todo),
                      seconds=time.perf_counter() - t0, evaluations=evaluations)
 

@@ -24,7 +24,7 @@ from reach.algorithms.verified_step import VerifiedStatus
 from reach.cells import CellRecord, models_by_cell
 from reach.errors import InputError
 from reach.run_inputs import build_system
-from reach.runner import Job, RunLock, chunked, drain, make_executor
+from reach.runner import Job, RunLock, check_workers, chunked, run_job
 from reach.store import RunStore
 from reach.verify_pass import VerifyReport, select_cells, write_verified
 
@@ -155,9 +155,7 @@ def verify_run_from_bounds(run_dir: str, bounds_run: str | list[str], cells: lis
     Cells whose verified fields carry a hash in ``keep_hashes`` (another pass's, e.g. the
     checker fallback's) are left as they are and counted as done."""
     options = options or BoundedUOptions()
-    if workers is not None and workers < 1:
-        raise InputError(f"--workers must be >= 1, got {workers}", where="--workers",
-                         fix="e.g. --workers 2")
+    check_workers(workers)
     t0 = time.perf_counter()
     counts: dict[str, int] = {s.value: 0 for s in VerifiedStatus}
     tally = {"grew": 0, "broken": 0}
@@ -175,13 +173,10 @@ def verify_run_from_bounds(run_dir: str, bounds_run: str | list[str], cells: lis
         if todo:
             spec = _Spec(meta["system"], tuple(meta["grid"]), bounds, lines, options,
                          ReachOptions(**meta.get("reach_options", {})), digest)
-            executor = make_executor(workers, scheduler)
-            try:
-                drain(executor, Job("verify-cell-bounds", spec, _setup, _work),
-                      chunked([(k, models[k]) for k in todo], _CHUNK),
-                      lambda recs: write_verified(store, recs, counts, tally),
-                      desc="verify (cell bounds)", progress=progress)
-            finally:
-                executor.close()
+            run_job(Job("verify-cell-bounds", spec, _setup, _work),
+                    chunked([(k, models[k]) for k in todo], _CHUNK),
+                    lambda recs: write_verified(store, recs, counts, tally),
+                    workers=workers, scheduler=scheduler, desc="verify (cell bounds)",
+                    progress=progress)
     return VerifyReport(len(todo), len(wanted) - len(todo), time.perf_counter() - t0, counts,
                         tally["grew"], 0)

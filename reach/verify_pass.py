@@ -27,7 +27,7 @@ from reach.algorithms.verified_step import VerifiedStatus, VerifyPassOptions, ve
 from reach.cells import CellRecord, models_by_cell
 from reach.errors import InputError
 from reach.run_inputs import build_system, load_controller
-from reach.runner import Executor, Job, NetworkFile, RunLock, drain, make_executor
+from reach.runner import Executor, Job, NetworkFile, RunLock, check_workers, make_executor, run_job
 from reach.store import RunStore
 from reach.summary import format_verified, verified_graph, verified_summary
 
@@ -112,9 +112,7 @@ def verify_run(run_dir: str, cells: list[int] | None, verify_options: VerifyOpti
                progress: bool = True, scheduler: str | None = None) -> VerifyReport:
     """Verify (or resume verifying) U of the requested stored cells of a run."""
     options = options or VerifyPassOptions()
-    if workers is not None and workers < 1:
-        raise InputError(f"--workers must be >= 1, got {workers}", where="--workers",
-                         fix="e.g. --workers 2")
+    check_workers(workers)
     t0 = time.perf_counter()
     counts: dict[str, int] = {s.value: 0 for s in VerifiedStatus}
     tally = {"grew": 0, "broken": 0}
@@ -129,15 +127,11 @@ def verify_run(run_dir: str, cells: list[int] | None, verify_options: VerifyOpti
             spec = _Spec(meta["system"], tuple(meta["grid"]), NetworkFile.read(meta["network"]),
                          verify_options, options, ReachOptions(**meta.get("reach_options", {})),
                          digest)
-            executor = _checker_executor(workers, scheduler)
-            try:
-                # one cell per task: a cell takes seconds to minutes of verifier time
-                drain(executor, Job("verify", spec, _setup, _work),
-                      [[(k, models[k])] for k in todo],
-                      lambda recs: write_verified(store, recs, counts, tally), desc="verify",
-                      progress=progress)
-            finally:
-                executor.close()
+            # one cell per task: a cell takes seconds to minutes of verifier time
+            run_job(Job("verify", spec, _setup, _work), [[(k, models[k])] for k in todo],
+                    lambda recs: write_verified(store, recs, counts, tally),
+                    executor=_checker_executor(workers, scheduler), desc="verify",
+                    progress=progress)
     return VerifyReport(len(todo), len(wanted) - len(todo), time.perf_counter() - t0, counts,
                         tally["grew"], tally["broken"])
 

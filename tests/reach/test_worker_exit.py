@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from reach.worker_exit import exit_with_parent
+from checker.runner.worker_exit import exit_with_parent
 
 ROOT = Path(__file__).resolve().parents[2]
 

@@ -2,12 +2,12 @@
 
 Both satisfy :class:`Executor`: ``run(job, chunks)`` yields each chunk's records as that chunk
 finishes (any order), ``close()`` ends the workers it started, ``workers`` is how many there are.
-Neither touches the store; the caller (:func:`reach.runner.drain.drain`) is the one writer.
+Neither touches the store; the caller (:func:`checker.runner.drain.drain`) is the one writer.
 
 * :class:`LocalPoolExecutor` (default, ``--workers N``): ``N`` spawned processes of this machine,
   each loading the job's context once (``initializer``), torch threads = cores // N. Non-daemonic
   (``concurrent.futures.ProcessPoolExecutor``), because the checker forks MILP children. Workers
-  end with the client (:func:`reach.worker_exit.exit_with_parent`). A worker that dies (killed,
+  end with the client (:func:`checker.runner.worker_exit.exit_with_parent`). A worker that dies (killed,
   out of memory) breaks the pool: the chunks not yet returned run again on a fresh pool; after
   :data:`MAX_POOL_RESTARTS` breaks the run stops (what is stored stays; a rerun resumes).
   ``N == 1`` runs the chunks in this process, without a pool.
@@ -34,12 +34,12 @@ from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wai
 from concurrent.futures.process import BrokenProcessPool
 from typing import Any, Protocol
 
-from reach.cells import CellRecord
-from reach.errors import InputError, SolverError
-from reach.runner.job import Job, run_chunk
-from reach.worker_exit import exit_with_parent
+from checker.errors import InputError, SolverError
+from checker.runner.job import Job, run_chunk
+from checker.runner.worker_exit import exit_with_parent
 
-__all__ = ["Executor", "LocalPoolExecutor", "DaskExecutor", "make_executor", "MAX_POOL_RESTARTS"]
+__all__ = ["Executor", "LocalPoolExecutor", "DaskExecutor", "make_executor", "check_workers",
+           "MAX_POOL_RESTARTS"]
 
 MAX_POOL_RESTARTS = 3
 
@@ -50,7 +50,7 @@ class Executor(Protocol):
     workers: int
     description: str
 
-    def run(self, job: Job, chunks: Sequence[Sequence[Any]]) -> Iterator[list[CellRecord]]:
+    def run(self, job: Job, chunks: Sequence[Sequence[Any]]) -> Iterator[list[Any]]:
         """Each chunk's records, in the order chunks finish."""
         ...
 
@@ -69,7 +69,7 @@ def _pool_init(job: Job, threads: int) -> None:
     _POOL_JOB.update(job=job, threads=threads)
 
 
-def _pool_chunk(chunk: Sequence[Any]) -> list[CellRecord]:
+def _pool_chunk(chunk: Sequence[Any]) -> list[Any]:
     return run_chunk(_POOL_JOB["job"], chunk, _POOL_JOB["threads"])
 
 
@@ -78,15 +78,13 @@ class LocalPoolExecutor:
 
     def __init__(self, workers: int | None = None) -> None:
         workers = os.cpu_count() or 1 if workers is None else workers
-        if workers < 1:
-            raise InputError(f"--workers must be >= 1, got {workers}", where="--workers",
-                             fix="e.g. --workers 2")
+        check_workers(workers)
         self.workers = workers
         self.threads = max(1, (os.cpu_count() or 1) // workers)
         self.description = f"local pool of {workers} process{'es' if workers > 1 else ''}"
         self._pool: ProcessPoolExecutor | None = None
 
-    def run(self, job: Job, chunks: Sequence[Sequence[Any]]) -> Iterator[list[CellRecord]]:
+    def run(self, job: Job, chunks: Sequence[Sequence[Any]]) -> Iterator[list[Any]]:
         """Each chunk's records as it finishes (see the class docstring)."""
         if self.workers == 1:
             for chunk in chunks:
@@ -180,7 +178,7 @@ class DaskExecutor:
         """The ``distributed.Client`` (for tests and diagnostics)."""
         return self._client
 
-    def run(self, job: Job, chunks: Sequence[Sequence[Any]]) -> Iterator[list[CellRecord]]:
+    def run(self, job: Job, chunks: Sequence[Sequence[Any]]) -> Iterator[list[Any]]:
         """Each chunk's records as it finishes; the scheduler retries a lost worker's tasks."""
         from distributed import KilledWorker, as_completed
 
@@ -213,6 +211,13 @@ def _positive_int(text: str) -> int:
         raise InputError(f"bad --scheduler local:{text}", where="--scheduler",
                          fix="give local:N with N >= 1 workers, e.g. local:2")
     return int(text)
+
+
+def check_workers(workers: int | None) -> None:
+    """The one-line error of ``--workers N`` with N < 1 (None = all cores is fine)."""
+    if workers is not None and workers < 1:
+        raise InputError(f"--workers must be >= 1, got {workers}", where="--workers",
+                         fix="e.g. --workers 2")
 
 
 def make_executor(workers: int | None = None, scheduler: str | None = None) -> Executor:

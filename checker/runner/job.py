@@ -4,9 +4,11 @@ A :class:`Job` is picklable and self-contained, so it can travel to a process of
 or to a Dask worker on another one: ``spec`` holds the inputs (system name, grid, options, the
 network file's bytes as a :class:`NetworkFile`), ``setup(spec, threads)`` turns them into the
 heavy per-process context once (loaded network, evaluator, bounder), and
-``work(context, chunk)`` is a pure function of that context and a chunk of cells returning one
-:class:`~reach.cells.CellRecord` per cell. Each cell's random stream is (seed, cell id), so a
-record does not depend on which process ran it, next to which cells, or in what order.
+``work(context, chunk)`` is a pure function of that context and a chunk of items (grid cells
+of a reach run, rows of an instances.csv) returning one record per item (``reach`` returns a
+:class:`reach.cells.CellRecord`, ``checker batch`` a result dict). A record must not depend on
+which process ran it, next to which items, or in what order: reach draws each cell's random
+stream from (seed, cell id) for that.
 
 :func:`run_chunk` is what executors call: it builds the context on first use in a process and
 keeps it for the next chunks of the same job (keyed by the job's token, the sha256 of its
@@ -22,8 +24,6 @@ import tempfile
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
-
-from reach.cells import CellRecord
 
 __all__ = ["Job", "NetworkFile", "run_chunk"]
 
@@ -72,7 +72,7 @@ class Job:
     name: str
     spec: Any
     setup: Callable[[Any, int], Any]
-    work: Callable[[Any, Sequence[Any]], list[CellRecord]]
+    work: Callable[[Any, Sequence[Any]], list[Any]]
     token: str = field(default="", compare=False)
 
     def __post_init__(self) -> None:
@@ -84,7 +84,7 @@ class Job:
 _CONTEXT: dict[str, Any] = {}    # per process: {job token: context}, at most one entry
 
 
-def run_chunk(job: Job, chunk: Sequence[Any], threads: int = 1) -> list[CellRecord]:
+def run_chunk(job: Job, chunk: Sequence[Any], threads: int = 1) -> list[Any]:
     """Run one chunk of ``job`` in this process (context built on first use, then reused)."""
     if job.token not in _CONTEXT:
         _CONTEXT.clear()
