@@ -16,6 +16,7 @@ import json
 import os
 import re
 
+from checker.cell_ids import cell_name
 from checker.errors import InputError
 from checker.instance import read_instances
 
@@ -26,10 +27,11 @@ _MULTI = re.compile(r"cell_(\d+(?:_\d+)+)\Z")
 
 
 def _flat_id(folder: str, cell: str) -> str:
-    """`cell_<k>` for a cell argument, using DIR/models.json for `cell_<i>_<j>`."""
+    """`cell_<k>` for a cell argument, using DIR/models.json for `cell_<i>_<j>` (a grid index:
+    the grid itself lives in reach, which the checker does not import)."""
     m = _FLAT.match(cell.strip())
     if m:
-        return f"cell_{int(m.group(1))}"
+        return cell_name(int(m.group(1)))
     m = _MULTI.match(cell.strip())
     if not m:
         raise InputError(f"unknown cell id {cell!r}", where="verify",

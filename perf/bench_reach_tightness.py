@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from reach.algorithms.reachability import ReachOptions, ReachStatus, reach_step, reach_step_batch
+from reach.cells import cell_name
 from reach.systems.linear_controller import LinearControllerModel
 from reach.systems.taxinet import TaxiNetPlant, taxinet
 
@@ -97,7 +98,7 @@ def _cases(rng: np.random.Generator) -> list[tuple[str, str, LinearControllerMod
             k = grid.flat_of((c["p_index"], c["theta_index"]))
             m = LinearControllerModel(np.array(c["slope_deg_per_m_and_deg_per_deg"]),
                                       c["intercept_deg"], tuple(c["U_deg"]))
-            cases.append(("paper", f"cell_{k} ({key})", m, grid.box(k)))
+            cases.append(("paper", f"{cell_name(k)} ({key})", m, grid.box(k)))
     for k in rng.choice(grid.n_cells, 50, replace=False):
         box = grid.box(int(k))
         slope = np.array([rng.uniform(-3, 3), rng.uniform(-1, 1)])
@@ -105,7 +106,7 @@ def _cases(rng: np.random.Generator) -> list[tuple[str, str, LinearControllerMod
         lo = -width * rng.uniform(0.2, 0.8)
         m = LinearControllerModel(slope, rng.uniform(-25, 25) - float(slope @ box.mean(axis=1)),
                                   (lo, lo + width))
-        cases.append(("random", f"cell_{int(k)}", m, box))
+        cases.append(("random", cell_name(k), m, box))
     return cases
 
 

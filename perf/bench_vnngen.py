@@ -41,6 +41,7 @@ def _synthetic_models(path: Path) -> None:
     """Write interface-#1 models for every cell of the 128x128 grid (random numbers)."""
     import numpy as np
 
+    from reach.cells import cell_name
     from reach.systems import taxinet
     grid = taxinet().grid
     rng = np.random.default_rng(0)
@@ -48,7 +49,7 @@ def _synthetic_models(path: Path) -> None:
     for k in range(grid.n_cells):
         box = grid.box(k)
         w = box[:, 1] - box[:, 0]
-        rows.append({"id": f"cell_{k}", "index": list(grid.index_of(k)), "box": box.tolist(),
+        rows.append({"id": cell_name(k), "index": list(grid.index_of(k)), "box": box.tolist(),
                      "gamma": np.stack([box[:, 0] - 0.2 * w, box[:, 1] + 0.2 * w], 1).tolist(),
                      "slope": rng.normal(0, 1, 2).tolist(), "intercept": float(rng.normal(0, 5)),
                      "U": [-float(rng.uniform(0.5, 2)), float(rng.uniform(0.5, 2))]})

@@ -19,7 +19,7 @@ from enum import Enum
 from typing import Any
 
 __all__ = ["SimMethod", "GammaGrowth", "PipelineOptions", "GraphOptions", "options_hash",
-           "options_to_dict", "option_help"]
+           "options_to_dict", "option_help", "pass_hash_of"]
 
 
 class SimMethod(Enum):
@@ -153,6 +153,14 @@ def options_hash(*parts: Any) -> str:
             for p in parts]
     text = json.dumps(norm, sort_keys=True, separators=(",", ":"))
     return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def pass_hash_of(parts: list) -> str:
+    """sha256 (first 16 hex) of ``json.dumps(parts, sort_keys=True)``: the hash a later pass
+    (``reach verify``, with or without ``--u-from-bounds``) stores in each cell's fields. Its
+    JSON spelling (default separators) is that of the hashes already stored, so existing runs
+    keep counting their verified cells as done."""
+    return hashlib.sha256(json.dumps(parts, sort_keys=True).encode()).hexdigest()[:16]
 
 
 def option_help(cls: type) -> dict[str, str]:

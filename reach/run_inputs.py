@@ -1,12 +1,12 @@
 """The inputs every driver loads the same way: the registered system, the controller network.
 
-One home for them, so no driver reaches into another for its helpers.
+One home for them, so no driver reaches into another for its helpers (``file_sha256`` is
+:mod:`checker.io.digest`'s, the project's one file digest).
 """
 from __future__ import annotations
 
-import hashlib
-
 from checker.errors import InputError as CheckerInputError
+from checker.io.digest import file_sha256   # re-exported: the drivers' inputs in one place
 from checker.io.onnx_graph import Network, load_network
 from reach.errors import InputError
 from reach.systems import SYSTEMS
@@ -37,10 +37,3 @@ def load_controller(path: str, system: ClosedLoopSystem) -> Network:
     return net
 
 
-def file_sha256(path: str) -> str:
-    """sha256 hex digest of a file's bytes."""
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for block in iter(lambda: fh.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()

@@ -36,6 +36,7 @@ import sqlite3
 from collections.abc import Iterable, Iterator
 from typing import TYPE_CHECKING, Any
 
+from reach.cells import cell_name
 from reach.errors import InputError
 
 if TYPE_CHECKING:
@@ -102,8 +103,8 @@ def _model_problem(k: int, m: Any, grid: tuple[int, ...] | None,
     missing = [key for key in _MODEL_KEYS if key not in m]
     if missing:
         return f"missing field(s) {', '.join(missing)}"
-    if m["id"] != f"cell_{k}":
-        return f"id {_short(m['id'])} in the row of cell_{k}"
+    if m["id"] != cell_name(k):
+        return f"id {_short(m['id'])} in the row of {cell_name(k)}"
     n = len(grid) if grid else len(m["box"]) if isinstance(m["box"], list) else 0
     checks = {
         "index": isinstance(m["index"], list) and len(m["index"]) == n and
@@ -132,13 +133,13 @@ def _model_problem(k: int, m: Any, grid: tuple[int, ...] | None,
             idx.append(rest % d)
             rest //= d
         if m["index"] != idx[::-1]:
-            return f"index {m['index']} is not the grid index {idx[::-1]} of cell_{k}"
+            return f"index {m['index']} is not the grid index {idx[::-1]} of {cell_name(k)}"
         if bounds:
             for (lo, hi), (a, b), i, d in zip(bounds, m["box"], idx[::-1], grid):
                 w = (hi - lo) / d
                 tol = 1e-9 * (hi - lo)
                 if abs(a - (lo + i * w)) > tol or abs(b - (lo + (i + 1) * w)) > tol:
-                    return f"box {_short(m['box'])} is not the grid's box of cell_{k}"
+                    return f"box {_short(m['box'])} is not the grid's box of {cell_name(k)}"
     return None
 
 
@@ -235,7 +236,7 @@ class RunStore:
         bad = self._rows("SELECT k FROM cells WHERE typeof(options_hash) != 'text' OR "
                          "typeof(model) != 'text' OR typeof(stats) != 'text' LIMIT 1")
         if bad:
-            raise self._edited(f"cell_{bad[0][0]}", "a column is not text")
+            raise self._edited(cell_name(bad[0][0]), "a column is not text")
         self._grid = tuple(meta["grid"]) if "grid" in meta else None
         if "system" in meta:
             from reach.systems import SYSTEMS       # lazily: opening stays cheap for readers
@@ -258,21 +259,21 @@ class RunStore:
             for d in self._grid:
                 n *= d
             if lo is not None and (lo < 0 or hi >= n):
-                raise self._edited(f"cell_{lo if lo < 0 else hi}",
+                raise self._edited(cell_name(lo if lo < 0 else hi),
                                    f"cell id outside the grid (0..{n - 1})")
 
     def _model(self, k: int, text: str) -> dict:
         """Decode and check one cell model (interface #1 keys and types)."""
-        model = self._decode(text, f"cell_{k}")
+        model = self._decode(text, cell_name(k))
         problem = _model_problem(k, model, self._grid, self._bounds)
         if problem:
-            raise self._edited(f"cell_{k}", problem)
+            raise self._edited(cell_name(k), problem)
         return model
 
     def _stats(self, k: int, text: str) -> dict:
-        stats = self._decode(text, f"cell_{k}")
+        stats = self._decode(text, cell_name(k))
         if not isinstance(stats, dict):
-            raise self._edited(f"cell_{k}", "its bookkeeping is not a JSON object")
+            raise self._edited(cell_name(k), "its bookkeeping is not a JSON object")
         return stats
 
     # -- reading ---------------------------------------------------------------------------
@@ -298,8 +299,8 @@ class RunStore:
         """Cell model of cell k; InputError if it was not computed."""
         rows = self._rows("SELECT model FROM cells WHERE k=?", (k,))
         if not rows:
-            raise InputError(f"cell_{k} has not been computed in this run", file=self.path,
-                             fix=f"run `reach run --out RUN --cells cell_{k}` first")
+            raise InputError(f"{cell_name(k)} has not been computed in this run", file=self.path,
+                             fix=f"run `reach run --out RUN --cells {cell_name(k)}` first")
         return self._model(k, rows[0][0])
 
     def cell_stats(self, k: int) -> dict:
@@ -331,7 +332,7 @@ class RunStore:
         if options_hash is not None:
             sql, args = sql + " WHERE options_hash=?", (options_hash,)
         for k, model, stats in self._rows(sql + " ORDER BY k", args):
-            yield self._decode(model, f"cell_{k}"), self._decode(stats, f"cell_{k}")
+            yield self._decode(model, cell_name(k)), self._decode(stats, cell_name(k))
 
     def done_cells(self, options_hash: str) -> set[int]:
         """Cells stored with this options hash (skipped on resume)."""
@@ -384,8 +385,8 @@ class RunStore:
         """update_cell inside an open transaction."""
         rows = self._conn.execute("SELECT model FROM cells WHERE k=?", (k,)).fetchall()
         if not rows:
-            raise InputError(f"cell_{k} has not been computed in this run", file=self.path,
-                             fix=f"run `reach run --out RUN --cells cell_{k}` first")
+            raise InputError(f"{cell_name(k)} has not been computed in this run", file=self.path,
+                             fix=f"run `reach run --out RUN --cells {cell_name(k)}` first")
         model = self._model(k, rows[0][0])
         model.update(fields)
         self._conn.execute("UPDATE cells SET model=? WHERE k=?", (json.dumps(model), k))

@@ -11,8 +11,6 @@ chunks of 16, each finished chunk stored in one transaction.
 """
 from __future__ import annotations
 
-import hashlib
-import json
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -21,8 +19,9 @@ from reach.algorithms.bounded_u import BoundedUOptions, verify_cell_from_bounds
 from reach.algorithms.reachability import ReachOptions
 from reach.algorithms.time_property import step_time_boxes
 from reach.algorithms.verified_step import VerifiedStatus
-from reach.cells import CellRecord, models_by_cell
+from reach.cells import CellRecord, cell_name, models_by_cell
 from reach.errors import InputError
+from reach.options import pass_hash_of
 from reach.run_inputs import build_system
 from reach.runner import Job, RunLock, check_workers, chunked, run_job
 from reach.store import RunStore
@@ -100,8 +99,9 @@ def _merge(runs: list[str], meta: dict) -> tuple[dict, list[dict], str]:
             if k in merged:
                 lo, hi = max(lo, merged[k][0]), min(hi, merged[k][1])
                 if lo > hi:
-                    raise InputError(f"the sound bounds of cell_{k} do not overlap across the "
-                                     "--u-from-bounds runs (one of them is not sound)",
+                    raise InputError(f"the sound bounds of {cell_name(k)} do not overlap "
+                                     "across the --u-from-bounds runs (one of them is not "
+                                     "sound)",
                                      file=run, fix="recompute that run's control bounds")
             merged[k] = (lo, hi)
     return merged, line_maps, "+".join(sorted(hashes)) if len(hashes) > 1 else hashes[0]
@@ -109,9 +109,8 @@ def _merge(runs: list[str], meta: dict) -> tuple[dict, list[dict], str]:
 
 def bounds_pass_hash(meta: dict, bounds_hash: str, options: BoundedUOptions) -> str:
     """Hash of everything this pass's fields depend on."""
-    blob = json.dumps([METHOD, meta.get("options_hash"), meta.get("network_sha256"), bounds_hash,
-                       options.to_dict()], sort_keys=True)
-    return hashlib.sha256(blob.encode()).hexdigest()[:16]
+    return pass_hash_of([METHOD, meta.get("options_hash"), meta.get("network_sha256"),
+                         bounds_hash, options.to_dict()])
 
 
 @dataclass(frozen=True)

@@ -12,8 +12,6 @@ verifier options + pass options) is skipped. The verified graph and summary are 
 """
 from __future__ import annotations
 
-import hashlib
-import json
 import os
 import time
 from collections.abc import Sequence
@@ -24,10 +22,12 @@ from checker.options import VerifyOptions
 from reach.algorithms.reachability import ReachOptions
 from reach.algorithms.time_property import step_time_boxes
 from reach.algorithms.verified_step import VerifiedStatus, VerifyPassOptions, verify_cell
-from reach.cells import CellRecord, models_by_cell
+from reach.cells import CellRecord, cell_name, models_by_cell
 from reach.errors import InputError
+from reach.options import pass_hash_of
 from reach.run_inputs import build_system, load_controller
-from reach.runner import Executor, Job, NetworkFile, RunLock, check_workers, make_executor, run_job
+from reach.runner import (Executor, Job, NetworkFile, RunLock, check_workers, make_executor,
+                          run_job)
 from reach.store import RunStore
 from reach.summary import format_verified, verified_graph, verified_summary
 
@@ -50,9 +50,8 @@ class VerifyReport:
 def pass_hash(meta: dict, verify_options: VerifyOptions, options: VerifyPassOptions) -> str:
     """Hash of everything a cell's verified fields depend on."""
     vo = {k: getattr(verify_options, k) for k in VerifyOptions.help_texts()}
-    blob = json.dumps([meta.get("options_hash"), meta.get("network_sha256"), vo,
-                       options.to_dict()], sort_keys=True)
-    return hashlib.sha256(blob.encode()).hexdigest()[:16]
+    return pass_hash_of([meta.get("options_hash"), meta.get("network_sha256"), vo,
+                         options.to_dict()])
 
 
 @dataclass(frozen=True)
@@ -146,7 +145,7 @@ def select_cells(store: RunStore, meta: dict, cells: list[int] | None,
     wanted = sorted(models) if cells is None else list(cells)
     missing = [k for k in wanted if k not in models]
     if missing:
-        raise InputError(f"cell_{missing[0]} (and {len(missing) - 1} more) not computed "
+        raise InputError(f"{cell_name(missing[0])} (and {len(missing) - 1} more) not computed "
                          "with the run's current options", file=store.path,
                          fix="run `reach run --out RUN --cells ...` for them first")
     return models, wanted, [k for k in wanted if models[k].get("verified_hash") != digest]

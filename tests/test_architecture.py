@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import ast
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -27,7 +28,7 @@ def test_store_is_stdlib_only():
         assert heavy not in mods, f"reach.store pulled in {heavy}"
 
 
-@pytest.mark.parametrize("pkg", ["checker", "checker.verify", "checker.cli"])
+@pytest.mark.parametrize("pkg", ["checker", "checker.verify", "checker.cli", "checker.runner"])
 def test_checker_does_not_import_reach(pkg):
     assert not any(m == "reach" or m.startswith("reach.") for m in _modules_after(f"import {pkg}"))
 
@@ -84,11 +85,45 @@ def _reach_graph() -> dict[str, set[str]]:
 
 
 def test_algorithms_import_neither_store_drivers_nor_argparse():
+    # checker.runner is the generic run layer reach.runner builds on: a driver's, too
     for path in sorted((_ROOT / "reach" / "algorithms").rglob("*.py")):
         for name in _imports(path):
             bad = name in ("argparse", "sqlite3", "reach.store") or \
-                any(name == d or name.startswith(d + ".") for d in _DRIVERS)
+                any(name == d or name.startswith(d + ".") for d in (*_DRIVERS, "checker.runner"))
             assert not bad, f"{path.relative_to(_ROOT)} imports {name}"
+
+
+def test_no_checker_module_imports_reach():
+    # static, function-level imports included: the run layer moved into checker (so that
+    # `checker batch` can fan out) must not reach back for reach's records, lock or errors
+    for path in sorted((_ROOT / "checker").rglob("*.py")):
+        bad = [n for n in _imports(path) if n == "reach" or n.startswith("reach.")]
+        assert not bad, f"{path.relative_to(_ROOT)} imports {bad}"
+
+
+def test_the_run_layer_is_generic():
+    # checker.runner knows no grid, store, network format or flag parser
+    for path in sorted((_ROOT / "checker" / "runner").rglob("*.py")):
+        for name in _imports(path):
+            assert name.split(".")[0] in {"checker", "concurrent", "multiprocessing", "os",
+                                          "ctypes", "signal", "sys", "time", "hashlib", "pickle",
+                                          "tempfile", "collections", "dataclasses", "typing",
+                                          "__future__", "dask", "distributed", "tqdm"}, \
+                f"{path.relative_to(_ROOT)} imports {name}"
+            assert not name.startswith(("checker.io", "checker.verify", "checker.cli")), name
+
+
+_AD_HOC_ID = re.compile(r"""f["']cell_\{|\.split\(["']_["']\)\[1\]""")
+
+
+def test_cell_ids_are_spelled_and_parsed_only_by_the_codec():
+    for pkg in ("reach", "vnngen", "checker"):
+        for path in sorted((_ROOT / pkg).rglob("*.py")):
+            if path == _ROOT / "checker" / "cell_ids.py":
+                continue
+            for n, line in enumerate(path.read_text().splitlines(), 1):
+                assert not _AD_HOC_ID.search(line), \
+                    f"{path.relative_to(_ROOT)}:{n}: use checker.cell_ids / reach.cells: {line}"
 
 
 def test_no_import_cycles_in_reach():

@@ -119,16 +119,13 @@ def _grid(text: str | None, system: str) -> tuple[int, ...] | None:
 def _check_run_network(network: str, mset) -> None:
     """--network with --run must be the run's network (same bytes): the models were fitted to
     that network, so a query built on another one asks about a controller nobody analysed."""
-    import hashlib
+    from checker.io.digest import file_sha256
     want = mset.network_sha256 or ""
     if len(want) != 64 or not os.path.isfile(network):
         return                            # nothing recorded to compare / a missing file: later
-    h = hashlib.sha256()
-    with open(network, "rb") as fh:
-        for block in iter(lambda: fh.read(1 << 20), b""):
-            h.update(block)
-    if h.hexdigest() != want:
-        raise InputError(f"--network is not the run's network (sha256 {h.hexdigest()[:12]}..., "
+    got = file_sha256(network)
+    if got != want:
+        raise InputError(f"--network is not the run's network (sha256 {got[:12]}..., "
                          f"the run's {want[:12]}..., made with {mset.network_path or '?'})",
                          file=network, where="--network",
                          fix="leave --network out to use the run's network, or export models "

@@ -24,7 +24,6 @@ in, old one removed).
 from __future__ import annotations
 
 import gzip
-import hashlib
 import json
 import os
 import shutil
@@ -34,6 +33,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from checker.io.digest import file_sha256
 from reach.systems.closed_loop import ClosedLoopSystem
 from vnngen import _generate_properties as genprops
 from vnngen.errors import InputError
@@ -108,13 +108,6 @@ def _write(path: str, data: bytes, compress: bool) -> str:
     return path
 
 
-def _sha256(path: str) -> str:
-    """Hex digest of a file."""
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for chunk in iter(lambda: fh.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
 
 
 def _readme(system: ClosedLoopSystem, network_path: str, opts: ExportOptions, n: int,
@@ -240,7 +233,7 @@ def export_benchmark(models: list[CellModel], system: ClosedLoopSystem, network_
     if os.path.lexists(out_dir):
         check_replaceable(out_dir)                  # only an unchanged export is replaced
     prov = dict(provenance or {})
-    prov.setdefault("network_sha256", _sha256(network_path))
+    prov.setdefault("network_sha256", file_sha256(network_path))
     tmp = tempfile.mkdtemp(prefix=f".{os.path.basename(out_dir)}.tmp-", dir=parent)
     try:
         os.makedirs(os.path.join(tmp, "onnx"))

@@ -34,6 +34,7 @@ from typing import Any
 
 import numpy as np
 
+from reach.cells import cell_name
 from reach.systems.grid import Grid, parse_cell_id
 from vnngen.errors import InputError
 from vnngen.forms import Domain
@@ -65,7 +66,7 @@ class CellModel:
     @property
     def id(self) -> str:
         """Canonical id ``cell_<k>``."""
-        return f"cell_{self.cell}"
+        return cell_name(self.cell)
 
     def state_box(self, domain: Domain) -> np.ndarray:
         """The state box of the query for ``domain``."""
@@ -89,7 +90,7 @@ class ModelSet:
             return [self.models[k] for k in sorted(self.models)]
         missing = [k for k in cells if k not in self.models]
         if missing:
-            shown = ", ".join(f"cell_{k}" for k in missing[:5])
+            shown = ", ".join(cell_name(k) for k in missing[:5])
             more = f" and {len(missing) - 5} more" if len(missing) > 5 else ""
             raise InputError(f"no model for {shown}{more}", file=self.source or None,
                              where="--cells",
@@ -133,7 +134,7 @@ def _build(grid: Grid, cell: int, box: np.ndarray, gamma: np.ndarray, slope: np.
     tol = _BOX_RTOL * grid.widths[:, None]
     if np.any(np.abs(box - grid_box) > tol):
         raise InputError(f"box {box.tolist()} is not the grid's box {grid_box.tolist()} of "
-                         f"cell_{cell}", file=source, where=where,
+                         f"{cell_name(cell)}", file=source, where=where,
                          fix="export with the grid the models were made on")
     if np.any(gamma[:, 0] > box[:, 0] + tol[:, 0]) or np.any(gamma[:, 1] < box[:, 1] - tol[:, 0]):
         raise InputError(f"gamma {gamma.tolist()} does not contain the cell box "
@@ -156,7 +157,8 @@ def _cell_of(text: Any, grid: Grid, where: str, source: str) -> int:
     except Exception as exc:   # reach.errors.InputError: re-raise as ours, naming the file
         msg = getattr(exc, "message", str(exc))
         raise InputError(msg, file=source, where=where,
-                         fix=f"the grid has cells cell_0 .. cell_{grid.n_cells - 1}") from None
+                         fix=f"the grid has cells {cell_name(0)} .. "
+                         f"{cell_name(grid.n_cells - 1)}") from None
 
 
 def parse_model_entry(entry: Any, grid: Grid, where: str, source: str,
@@ -245,7 +247,7 @@ def load_models(path: str, grid: Grid, use_verified: bool = False) -> ModelSet:
             got = parse_model_entry(entry, grid, f"[{n}]", path, use_verified)
             k = got if isinstance(got, int) else got.cell
             if k in models or k in without:
-                raise InputError(f"cell_{k} appears twice", file=path, where=f"[{n}]",
+                raise InputError(f"{cell_name(k)} appears twice", file=path, where=f"[{n}]",
                                  fix="keep one model per cell")
             if isinstance(got, int):
                 without.append(got)
@@ -255,7 +257,7 @@ def load_models(path: str, grid: Grid, use_verified: bool = False) -> ModelSet:
         for key, entry in data.items():
             model = _paper_entry(key, entry, grid, path, use_verified)
             if model.cell in models:
-                raise InputError(f"cell_{model.cell} appears twice", file=path, where=key,
+                raise InputError(f"{cell_name(model.cell)} appears twice", file=path, where=key,
                                  fix="keep one model per cell")
             models[model.cell] = model
     else:

@@ -13,7 +13,9 @@ from dataclasses import dataclass
 
 import onnx
 
+from checker.io.digest import file_sha256
 from checker.spec import Spec
+from reach.cells import cell_name
 from reach.systems import SYSTEMS
 from reach.systems.closed_loop import ClosedLoopSystem
 from vnngen.errors import InputError
@@ -84,7 +86,7 @@ def resolve_network(network: str | None, model_set: ModelSet | None = None) -> s
             raise InputError("the run's network file is gone", file=path,
                              fix="pass --network PATH")
         want = model_set.network_sha256
-        if want and len(want) == 64 and _sha256(path) != want:
+        if want and len(want) == 64 and file_sha256(path) != want:
             raise InputError("the run's network file changed since the run (sha256 differs)",
                              file=path, fix="pass --network PATH to export for another file")
         return path
@@ -99,14 +101,6 @@ def resolve_network(network: str | None, model_set: ModelSet | None = None) -> s
                      where="--network", fix="pass --network PATH.onnx")
 
 
-def _sha256(path: str) -> str:
-    """Hex SHA-256 of a file."""
-    import hashlib
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for chunk in iter(lambda: fh.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
 
 
 def _cell_index(cell: str | int, system: ClosedLoopSystem) -> int:
@@ -116,7 +110,7 @@ def _cell_index(cell: str | int, system: ClosedLoopSystem) -> int:
         return parse_cell_id(str(cell), system.grid)
     except Exception as exc:   # reach.errors.InputError
         raise InputError(getattr(exc, "message", str(exc)), where="cell",
-                         fix=f"cell_0 .. cell_{system.grid.n_cells - 1}") from None
+                         fix=f"cell_0 .. {cell_name(system.grid.n_cells - 1)}") from None
 
 
 def query_for_cell(cell: str | int, *, run: str | None = None, models: str | None = None,

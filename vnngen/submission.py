@@ -22,7 +22,6 @@ reruns the checker for the README's table of verdicts and times.
 from __future__ import annotations
 
 import argparse
-import hashlib
 import inspect
 import json
 import os
@@ -36,6 +35,7 @@ import numpy as np
 from checker.cli_args import OneLineParser
 from checker.errors import InputError as CheckerInputError
 from checker.errors import os_error_input
+from checker.io.digest import file_sha256
 from reach.errors import InputError as ReachInputError
 from vnngen import _portable
 from vnngen import _submission_generator as generator
@@ -144,11 +144,6 @@ def calibrate(models: list[CellModel], network: str, contract, probe_s: float,
     return cells
 
 
-def _sha256(path: str) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        h.update(fh.read())
-    return h.hexdigest()
 
 
 def run_generator(folder: str, seed: int) -> None:
@@ -219,7 +214,7 @@ def _adopt_config(config_file: str, network: str | None, out: str) -> None:
         raise InputError("not a calibration (needs network, network_sha256, cells)",
                          file=config_file, fix="pass the benchmark.json written by --calibrate")
     net = network or os.path.join(os.path.dirname(config_file), config["network"])
-    if not os.path.isfile(net) or _sha256(net) != config["network_sha256"]:
+    if not os.path.isfile(net) or file_sha256(net) != config["network_sha256"]:
         raise InputError("the network is missing or is not the calibrated one (sha256)",
                          file=net, fix="pass --network with the file the calibration names")
     os.makedirs(os.path.join(out, "network"), exist_ok=True)
@@ -254,7 +249,7 @@ def build_submission(out: str, *, models: str | None = None, run: str | None = N
         rel = f"network/{os.path.basename(net)}"
         shutil.copyfile(net, os.path.join(out, rel))
         c = system.contract
-        config = {"name": name, "network": rel, "network_sha256": _sha256(net),
+        config = {"name": name, "network": rel, "network_sha256": file_sha256(net),
                   "latent_low": list(c.latent_low), "latent_high": list(c.latent_high),
                   "state_scale": list(c.state_scale), "n_sat": n_sat, "n_unsat": n_unsat,
                   "timeout_s": timeout_s, "models_source": mset.source,

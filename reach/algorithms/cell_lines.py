@@ -50,6 +50,7 @@ from typing import Mapping, Sequence
 import numpy as np
 
 from reach.algorithms.block_bab import Blocks, Leaves
+from reach.cells import cell_number
 
 __all__ = ["CellLines", "cell_lines_from_leaves", "line_pair", "lines_from_store",
            "tighter_lines"]
@@ -95,7 +96,7 @@ def line_pair(record: Mapping) -> tuple[np.ndarray, np.ndarray]:
 def lines_from_store(models: Sequence[Mapping], key: str = "control_lines"
                      ) -> dict[int, tuple[np.ndarray, np.ndarray]]:
     """cell -> (lower, upper) from stored cell models (``id`` = "cell_K") that carry ``key``."""
-    return {int(m["id"].split("_")[1]): line_pair(m[key]) for m in models
+    return {cell_number(m["id"]): line_pair(m[key]) for m in models
             if m.get(key) is not None}
 
 

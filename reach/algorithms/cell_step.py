@@ -47,6 +47,7 @@ from reach.algorithms.network_eval import NetworkEvaluator
 from reach.algorithms.reachability import ReachOptions, ReachStatus, reach_step_batch
 from reach.algorithms.simulate import simulate
 from reach.algorithms.time_property import compact_time_boxes
+from reach.cells import cell_name
 from reach.options import GammaGrowth, PipelineOptions
 from reach.systems.closed_loop import ClosedLoopSystem
 from reach.systems.grid import Grid
@@ -86,11 +87,11 @@ class CellResult:
     def model(self) -> dict:
         """The cell model JSON (team interface #1)."""
         return {
-            "id": f"cell_{self.k}", "index": list(self.index),
+            "id": cell_name(self.k), "index": list(self.index),
             "box": np.asarray(self.box).tolist(), "gamma": np.asarray(self.fit.gamma).tolist(),
             "slope": [float(v) for v in self.fit.slope], "intercept": float(self.fit.intercept),
             "U": [float(v) for v in self.fit.residual_bounds], "bloat": float(self.bloat),
-            "successors": [f"cell_{s}" for s in self.successors],
+            "successors": [cell_name(s) for s in self.successors],
             "leaves_grid": bool(self.leaves_grid), "status": self.status.value,
             "verified_U": None, "control_bounds": None,
         }

@@ -28,6 +28,7 @@ import numpy as np
 
 from reach.algorithms.reachability import ReachOptions, ReachStatus, reach_step
 from reach.algorithms.time_property import compact_time_boxes
+from reach.cells import cell_name
 from reach.options import GraphOptions
 from reach.systems.closed_loop import ClosedLoopSystem
 from reach.systems.linear_controller import LinearControllerModel
@@ -103,10 +104,10 @@ class FixedCellResult:
         lo, hi = self.control_bounds
         mid = 0.5 * (lo + hi)
         hull = self.period_hull if self.period_hull is not None else self.box
-        return {"id": f"cell_{self.k}", "index": list(grid_index), "box": self.box.tolist(),
+        return {"id": cell_name(self.k), "index": list(grid_index), "box": self.box.tolist(),
                 "gamma": hull.tolist(), "slope": [0.0] * self.box.shape[0], "intercept": mid,
                 "U": [lo - mid, hi - mid], "bloat": 0.0,
-                "successors": [f"cell_{m}" for m in self.successors],
+                "successors": [cell_name(m) for m in self.successors],
                 "leaves_grid": self.leaves_grid, "status": self.status, "verified_U": None,
                 "control_bounds": [lo, hi], "control_bounds_sound": sound}
 
@@ -120,7 +121,7 @@ def fixed_frequency_cell(system: ClosedLoopSystem, k: int, control_bounds: tuple
     lo, hi = (float(v) for v in control_bounds)
     if not (np.isfinite(lo) and np.isfinite(hi) and lo <= hi):
         raise ValueError(f"fixed_frequency_cell: bad control bounds {control_bounds!r} "
-                         f"for cell_{k}")
+                         f"for {cell_name(k)}")
     model = LinearControllerModel.held(system.n_states, lo, hi)
     res = reach_step(system.plant, model, box, options.period_s,
                      _engine_options(reach_options, options.period_s))

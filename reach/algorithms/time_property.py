@@ -29,7 +29,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from reach.cells import cell_numbers
+from reach.cells import cell_name, cell_numbers
 from reach.systems.grid import Grid
 from reach.systems.time_property import TimeWindowProperty
 
@@ -162,9 +162,9 @@ def check_time_property(prop: TimeWindowProperty, grid: Grid, step_s: float,
         for c in current:
             cs = cells.get(c)
             if cs is None:
-                out.blocked.append({"step": k, "cell": f"cell_{c}", "why": "not computed"})
+                out.blocked.append({"step": k, "cell": cell_name(c), "why": "not computed"})
             elif not cs.usable:
-                out.blocked.append({"step": k, "cell": f"cell_{c}", "why": cs.reason})
+                out.blocked.append({"step": k, "cell": cell_name(c), "why": cs.reason})
         env = _step_envelope(cells, current, delta * k)
         nxt = sorted({s for c in current if c in cells for s in cells[c].successors})
         i = prop.state_index

@@ -41,7 +41,7 @@ from checker.conformance import ConformanceQuery, RebloatResult, rebloat
 from checker.io.onnx_graph import Network
 from checker.options import VerifyOptions
 from reach.algorithms.reachability import ReachOptions, ReachStatus, reach_step
-from reach.cells import cell_number
+from reach.cells import cell_name, cell_number
 from reach.errors import InputError
 from reach.systems.closed_loop import ClosedLoopSystem
 from reach.systems.linear_controller import LinearControllerModel
@@ -127,7 +127,7 @@ class VerifiedCell:
         fields into the model, and a region, reason or refitted model left over from another
         pass would otherwise be read as if it belonged to this pass's U."""
         return {"verified_U": self.verified_U, "verified_status": self.status.value,
-                "verified_successors": [f"cell_{s}" for s in self.successors],
+                "verified_successors": [cell_name(s) for s in self.successors],
                 "verified_leaves_grid": bool(self.leaves_grid),
                 "verified_rounds": self.rounds, "verified_grew": self.grew,
                 "verified_broken": any("sat" in (h.get("lower"), h.get("upper"))

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from reach.cells import cell_number
+from reach.cells import cell_name, cell_number
 from reach.errors import InputError
 from reach.store import RunStore
 
@@ -62,6 +62,6 @@ def compare_bounds(run_a: str, run_b: str) -> dict:
 
     return {"cells": len(common), "a": side(run_a, meta_a, a, wa), "b": side(run_b, meta_b, b, wb),
             "a_tighter": int(np.sum(wa < wb - 1e-9)), "b_tighter": int(np.sum(wb < wa - 1e-9)),
-            "disjoint": len(disjoint), "disjoint_cells": [f"cell_{k}" for k in disjoint[:20]],
+            "disjoint": len(disjoint), "disjoint_cells": [cell_name(k) for k in disjoint[:20]],
             "both_sound": meta_a.get("control_bounds_mode") == "sound"
             and meta_b.get("control_bounds_mode") == "sound"}

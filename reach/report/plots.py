@@ -36,7 +36,7 @@ import numpy as np  # noqa: E402
 from matplotlib.patches import Rectangle  # noqa: E402
 
 from reach.algorithms.graph import safe_region  # noqa: E402
-from reach.cells import cell_number
+from reach.cells import cell_name, cell_number
 from reach.errors import InputError  # noqa: E402
 from reach.report.table import LoadedRun, load_run, p2_sets, run_row  # noqa: E402
 
@@ -269,9 +269,9 @@ def cell_figure(run: LoadedRun, k: int, path: str, network: str | None = None,
                 n_sims: int = 300, seed: int = 0) -> str:
     """One cell: at ∞ Hz its sound reach sets over the step inside γ with simulations on top;
     at fixed frequency its box, the period's hull, successors and sampled end points."""
-    model = next((m for m in run.models if m["id"] == f"cell_{k}"), None)
+    model = next((m for m in run.models if m["id"] == cell_name(k)), None)
     if model is None:
-        raise InputError(f"cell_{k} is not in this run", file=run.path,
+        raise InputError(f"{cell_name(k)} is not in this run", file=run.path,
                          fix="pick a computed cell (see `reach summary RUN`)")
     ev = _network(run, network)
     if math.isinf(run.hz):
@@ -292,7 +292,7 @@ def cell_figure(run: LoadedRun, k: int, path: str, network: str | None = None,
             f"({len(model['successors'])})")
     _limits(ax, np.concatenate([start, end, g.T, box.T]))
     _cell_axes(ax, run)
-    ax.set_title(f"cell_{k} {tuple(model['index'])}: {n_sims} simulations over one period "
+    ax.set_title(f"{cell_name(k)} {tuple(model['index'])}: {n_sims} simulations over one period "
                  f"(1/{run.hz:g} s); φ held in [{model['control_bounds'][0]:.3g}, "
                  f"{model['control_bounds'][1]:.3g}] deg\n{_title(run)}", fontsize=9)
     ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0))
@@ -455,7 +455,7 @@ def make_figures(run_dir: str | LoadedRun, out_dir: str, cell: int | None = None
     k = default_cell(run) if cell is None else cell
     figs = [p1_map(run, os.path.join(out_dir, "p1_map.png")),
             p2_snapshots(run, os.path.join(out_dir, "p2_snapshots.png")),
-            cell_figure(run, k, os.path.join(out_dir, f"cell_{k}.png"), network),
+            cell_figure(run, k, os.path.join(out_dir, f"{cell_name(k)}.png"), network),
             linear_models_figure(run, os.path.join(out_dir, "linear_models.png"), network)]
     bounds = control_bounds_figure(run, os.path.join(out_dir, "control_bounds.png"))
     return figs + ([bounds] if bounds else [])
