@@ -5,7 +5,8 @@ Commands (`checker COMMAND --help` explains each):
     checker verify MODEL.onnx PROP.vnnlib [--timeout S] [--json] [--device cpu|cuda]
     checker verify cell_123 --bench DIR     the cell's instance in a vnngen benchmark folder
     checker verify cell_123 --run RUN       the cell's query built in memory from a reach run
-    checker batch instances.csv [--json]    a whole benchmark in one process
+    checker batch instances.csv [--json] [--workers N | --scheduler ADDRESS|local:N]
+                               [--results FILE.jsonl]    a whole benchmark, resumable
 
 Verdict words: sat (a counterexample exists and onnxruntime on the original file confirmed
 it), unsat (proved), timeout, unknown. Exit status 0 for every verdict; 2 for bad
@@ -24,7 +25,7 @@ import sys
 import time
 from dataclasses import MISSING, fields
 
-from checker.cli_args import OneLineParser
+from checker.cli_args import OneLineParser, add_executor_flags
 from checker.errors import InputError
 from checker.options import VerifyOptions
 
@@ -81,14 +82,25 @@ def _parser() -> argparse.ArgumentParser:
                       f"--bench, else {VerifyOptions().timeout_s:g})")
     v.set_defaults(func=_cmd_verify)
     b = sub.add_parser(
-        "batch", help="decide every instance of an instances.csv in one process",
+        "batch", help="decide every instance of an instances.csv (local pool or Dask)",
         formatter_class=argparse.RawDescriptionHelpFormatter,
         description="Decide every row 'onnx,vnnlib,timeout' of a VNN-COMP instances.csv (paths "
-        "relative to the csv's folder) in one process: one line per instance, then a summary. "
-        "With --json: one JSON object per instance, then {\"summary\": {...}}. A row with bad "
-        "input prints 'error' and the run goes on; the exit status is then 2.",
-        epilog="example:\n  checker batch ../shared/vnncomp2024/linearizenn/instances.csv")
+        "relative to the csv's folder): one line per instance in the csv's order, then a "
+        "summary. With --json: one JSON object per instance, then {\"summary\": {...}}. A row "
+        "with bad input prints 'error' and the run goes on; the exit status is then 2. By "
+        "default in this process; --workers N or --scheduler spread the rows over processes or "
+        "a Dask cluster (the verdicts do not depend on it; the instances then share the cores, "
+        "so the timeouts buy less work each). --results FILE keeps every finished row; a rerun "
+        "with the same files and options takes those from it (a killed batch resumes).",
+        epilog="examples:\n  checker batch ../shared/vnncomp2024/linearizenn/instances.csv\n"
+        "  checker batch bench/instances.csv --workers 2 --results bench-results.jsonl\n"
+        "  checker batch bench/instances.csv --scheduler tcp://head:8786 --json")
     b.add_argument("csv", metavar="instances.csv")
+    add_executor_flags(b, workers_default="1, this process", unit="instances",
+                       store="the results file")
+    b.add_argument("--results", metavar="FILE.jsonl", help="keep each finished instance in "
+                   "FILE (JSON lines, rewritten atomically after each); a rerun with the same "
+                   "files and options decides only the instances not in it")
     _add_engine_flags(b, "per-instance budget in seconds (default: the csv's timeout column)")
     b.set_defaults(func=_cmd_batch)
     return top
@@ -207,59 +219,75 @@ def _cmd_verify(args: argparse.Namespace) -> int:
 
 
 def _cmd_batch(args: argparse.Namespace) -> int:
-    """`checker batch`: every row of an instances.csv, one line each, then a summary."""
-    from checker.instance import read_instances, run_instance
+    """`checker batch`: every row of an instances.csv, one line each in csv order, a summary."""
+    from checker.batch import BatchItem, ResultsFile, row_key, run_batch
+    from checker.instance import read_instances
+    from checker.runner import check_workers
     t_wall = time.perf_counter()
     rows = read_instances(args.csv)
     _options(args, rows[0].timeout_s)          # bad flags fail once, before any instance
+    check_workers(args.workers)
     folder = os.path.dirname(os.path.abspath(args.csv))
-    nets: dict[str, object] = {}
-    load_one = _loader(args)
-
-    def load(path: str):
-        if path not in nets:
-            nets[path] = load_one(path)
-        return nets[path]
-
-    bar = None
-    if not args.json and sys.stderr.isatty():
-        from tqdm import tqdm
-        bar = tqdm(total=len(rows), unit="inst", file=sys.stderr, leave=False)
-    emit = bar.write if bar is not None else print
+    names = {k: tuple(os.path.relpath(p, folder) for p in (inst.onnx, inst.vnnlib))
+             for k, inst in enumerate(rows, start=1)}
+    items = [BatchItem(k, inst.line, inst.onnx, inst.vnnlib, _options(args, inst.timeout_s))
+             for k, inst in enumerate(rows, start=1)]
+    results, stored, keys = None, {}, {}
+    if args.results:
+        digests: dict[str, str] = {}
+        keys = {it.index: row_key(names[it.index], rows[it.index - 1], it.options, digests)
+                for it in items}
+        results = ResultsFile(args.results)
+        stored = results.load(keys)
+    progress = not args.json and sys.stderr.isatty()
     counts = {k: 0 for k in ("sat", "unsat", "timeout", "unknown", "error")}
     seconds: list[float] = []
-    for k, inst in enumerate(rows, start=1):
-        names = [os.path.relpath(p, folder) for p in (inst.onnx, inst.vnnlib)]
-        t0 = time.perf_counter()
-        try:
-            out = run_instance(inst.onnx, inst.vnnlib, _options(args, inst.timeout_s), load=load)
-            result, cex = out.result, out.as_json()["counterexample"]
-        except InputError as exc:
-            print(f"checker: error: {args.csv}:{inst.line}: {exc.one_line()}", file=sys.stderr)
-            result, cex = "error", None
-        dt = time.perf_counter() - t0
-        counts[result] += 1
-        seconds.append(dt)
+    width = len(str(len(rows)))
+
+    def emit(rec: dict) -> None:
+        k = rec["index"]
+        if rec.get("error"):
+            print(f"checker: error: {args.csv}:{rows[k - 1].line}: {rec['error']}",
+                  file=sys.stderr)
+        counts[rec["result"]] += 1
+        seconds.append(float(rec["seconds"]))
         if args.json:
-            emit(json.dumps({"index": k, "onnx": names[0], "vnnlib": names[1], "result": result,
-                             "seconds": round(dt, 4), "counterexample": cex}))
+            line = json.dumps({"index": k, "onnx": names[k][0], "vnnlib": names[k][1],
+                               "result": rec["result"], "seconds": rec["seconds"],
+                               "counterexample": rec["counterexample"]})
         else:
-            emit(f"[{k:{len(str(len(rows)))}d}/{len(rows)}] {result:<8s} {dt:8.2f} s  "
-                 f"{names[0]}  {names[1]}")
-        if bar is not None:
-            bar.update(1)
-    if bar is not None:
-        bar.close()
+            line = (f"[{k:{width}d}/{len(rows)}] {rec['result']:<8s} {rec['seconds']:8.2f} s  "
+                    f"{names[k][0]}  {names[k][1]}")
+        if progress:
+            from tqdm import tqdm
+            tqdm.write(line)
+        else:
+            print(line, flush=True)
+
+    try:
+        run_batch(items, emit, stored=stored, results=results,
+                  extra=lambda r: {"onnx": names[r["index"]][0], "vnnlib": names[r["index"]][1],
+                                   "key": keys[r["index"]]} if keys else {},
+                  workers=args.workers or 1, scheduler=args.scheduler, progress=progress,
+                  no_cache=args.no_cache)
+    except KeyboardInterrupt:
+        kept = f"; the finished ones are kept in {args.results}, run again to resume" \
+            if args.results else ""
+        print(f"checker: interrupted after {len(seconds)} of {len(rows)} instances{kept}",
+              file=sys.stderr)
+        return 130
     srt = sorted(seconds)
     median = (srt[(len(srt) - 1) // 2] + srt[len(srt) // 2]) / 2
     summary = {"instances": len(rows), **counts, "total_s": round(sum(seconds), 3),
-               "median_s": round(median, 4), "wall_s": round(time.perf_counter() - t_wall, 3)}
+               "median_s": round(median, 4), "wall_s": round(time.perf_counter() - t_wall, 3),
+               "from_results_file": len(stored)}
     if args.json:
         print(json.dumps({"summary": summary}))
     else:
         print(f"{len(rows)} instances: " + ", ".join(f"{counts[k]} {k}" for k in counts) +
               f"; total {summary['total_s']:.2f} s, median {median:.2f} s, "
-              f"wall {summary['wall_s']:.2f} s")
+              f"wall {summary['wall_s']:.2f} s"
+              + (f"; {len(stored)} taken from {args.results}" if stored else ""))
     return 2 if counts["error"] else 0
 
 

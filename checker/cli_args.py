@@ -1,15 +1,18 @@
-"""argparse with one-line usage errors, shared by the ``checker``, ``reach`` and ``vnngen`` CLIs.
+"""argparse pieces shared by the ``checker``, ``reach`` and ``vnngen`` CLIs.
 
-Why: argparse prints the whole usage block before its error, so a mistyped flag is several
-lines on stderr; the project's promise is one line (what, and a fix) with exit status 2.
-``--help`` is unchanged.
+:class:`OneLineParser`: argparse prints the whole usage block before its error, so a mistyped
+flag is several lines on stderr; the project's promise is one line (what, and a fix) with exit
+status 2. ``--help`` is unchanged.
+
+:func:`add_executor_flags`: ``--workers N`` and ``--scheduler ADDRESS|local:N``, the same two
+flags on every command that fans out on the run layer (:mod:`checker.runner`).
 """
 from __future__ import annotations
 
 import argparse
 from typing import NoReturn
 
-__all__ = ["OneLineParser"]
+__all__ = ["OneLineParser", "add_executor_flags"]
 
 
 class OneLineParser(argparse.ArgumentParser):
@@ -23,3 +26,14 @@ class OneLineParser(argparse.ArgumentParser):
         kwargs.setdefault("parser_class", OneLineParser)
         return super().add_subparsers(**kwargs)
 
+
+
+def add_executor_flags(p: argparse.ArgumentParser, workers_default: str = "all cores",
+                       unit: str = "cells", store: str = "the store") -> None:
+    """--workers and --scheduler: where the work runs (see checker.runner)."""
+    p.add_argument("--workers", type=int, default=None,
+                   help=f"local worker processes (default: {workers_default})")
+    p.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                   help=f"run the {unit} on a Dask cluster instead: a scheduler address "
+                   "(tcp://HOST:8786) or local:N for a LocalCluster of N workers; "
+                   f"{store} stays here, this process writes it (README: running on a cluster)")

@@ -27,11 +27,11 @@ from dataclasses import fields, replace
 from enum import Enum
 from typing import Any
 
-from checker.cli_args import OneLineParser
+from checker.cli_args import OneLineParser, add_executor_flags
 from reach.errors import InputError, SolverError
 from reach.options import PipelineOptions, option_help
 
-from reach.cli_verify import add_executor_flags, cmd_verify
+from reach.cli_verify import cmd_verify
 from reach.cli_verify import add_parser as add_verify_parser
 from reach.report.cli_commands import add_subcommands
 

@@ -11,6 +11,7 @@ import argparse
 import json
 from typing import TYPE_CHECKING, Any
 
+from checker.cli_args import add_executor_flags
 from reach.errors import InputError
 
 if TYPE_CHECKING:      # the engine loads when a pass runs, not for `reach --help`
@@ -39,16 +40,6 @@ leaves gamma, gamma grows towards the escape (--gamma-retries) with U recomputed
 --checker-fallback then gives the cells still unresolved to the checker pass. `reach
 refine-list` names the cells whose bounds to refine first.
 """
-
-
-def add_executor_flags(p: argparse.ArgumentParser) -> None:
-    """--workers and --scheduler: where the cells run (see reach.runner)."""
-    p.add_argument("--workers", type=int, default=None,
-                   help="local worker processes (default: all cores)")
-    p.add_argument("--scheduler", default=None, metavar="ADDRESS",
-                   help="run the cells on a Dask cluster instead: a scheduler address "
-                   "(tcp://HOST:8786) or local:N for a LocalCluster of N workers; the store "
-                   "stays here, this process writes it (README: running on a cluster)")
 
 
 def add_parser(sub: Any) -> None:
