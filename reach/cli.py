@@ -149,6 +149,31 @@ def parse_hz(text: str) -> float:
     return v
 
 
+# the ControlBoundsOptions flags of `reach run --hz F`: (dest, option field, type, help); one
+# table for the parser and for the options built from it
+_CB_FLAGS: tuple[tuple[str, str, type, str], ...] = (
+    ("cb_tolerance", "tolerance_deg", float,
+     "sound mode: stop refining when bound - best sample <= this [deg] (default 0.05)"),
+    ("cb_samples", "samples_per_cell", int,
+     "random samples per cell, plus the 16 corners (default 256)"),
+    ("cb_max_boxes", "max_boxes_per_cell", int,
+     "sound mode: branch-and-bound budget per cell and direction (a block of n cells shares "
+     "2n x this for both directions); the bound stays sound, only wider (default 250)"),
+    ("cb_stuck_splits", "stuck_splits", int,
+     "sound mode: splits in a row that do not narrow a box's gap (by 10 %%) before it is "
+     "bisected along its widest dimension instead of the gradient's (default 2; 1 bisects "
+     "after a single such split; 2 gives tighter bounds for the same budget on AllInOne.onnx, "
+     "see `python -m perf.run_all --only branching_rule`)"),
+    ("cb_block_side", "block_side", int,
+     "sound mode, compiled engine: cells per state of the aligned blocks that share one "
+     "branch-and-bound tree, each cell still getting its own bound from the leaves' linear "
+     "CROWN bounds (default 2 = 2x2 blocks; 1 = a tree per cell)"),
+    ("cb_float_safety", "float_safety", float,
+     "sound mode: factor (>= 1) on the derived float32 rounding bound that each bound is "
+     "pushed out by (default 4; part of the run's options)"),
+)
+
+
 def _add_hz_flags(run_parser: argparse.ArgumentParser) -> None:
     """--hz and the control-bound flags of `reach run`."""
     g = run_parser.add_argument_group(
@@ -162,28 +187,9 @@ def _add_hz_flags(run_parser: argparse.ArgumentParser) -> None:
                    help="control interval per cell: 'sound' = checker bounds refined by input "
                    "branch and bound (default), 'sampled' = the paper's min/max of samples "
                    "(UNSOUND, for comparison)")
-    g.add_argument("--cb-tolerance", dest="cb_tolerance", type=float, default=None,
-                   help="sound mode: stop refining when bound - best sample <= this [deg] "
-                   "(default 0.05)")
-    g.add_argument("--cb-samples", dest="cb_samples", type=int, default=None,
-                   help="random samples per cell, plus the 16 corners (default 256)")
-    g.add_argument("--cb-max-boxes", dest="cb_max_boxes", type=int, default=None,
-                   help="sound mode: branch-and-bound budget per cell and direction (a block "
-                   "of n cells shares 2n x this for both directions); the bound stays sound, "
-                   "only wider (default 250)")
-    g.add_argument("--cb-stuck-splits", dest="cb_stuck_splits", type=int, default=None,
-                   help="sound mode: splits in a row that do not narrow a box's gap (by 10 %%) "
-                   "before it is bisected along its widest dimension instead of the gradient's "
-                   "(default 2; 1 bisects after a single such split; 2 gives tighter bounds"
-                   " for the same budget on AllInOne.onnx, see `python -m perf.run_all "
-                   "--only branching_rule`)")
-    g.add_argument("--cb-block-side", dest="cb_block_side", type=int, default=None,
-                   help="sound mode, compiled engine: cells per state of the aligned blocks that "
-                   "share one branch-and-bound tree, each cell still getting its own bound from "
-                   "the leaves' linear CROWN bounds (default 2 = 2x2 blocks; 1 = a tree per cell)")
-    g.add_argument("--cb-float-safety", dest="cb_float_safety", type=float, default=None,
-                   help="sound mode: factor (>= 1) on the derived float32 rounding bound that "
-                   "each bound is pushed out by (default 4; part of the run's options)")
+    for dest, _field, kind, text in _CB_FLAGS:
+        g.add_argument("--" + dest.replace("_", "-"), dest=dest, type=kind, default=None,
+                       help=text)
     g.add_argument("--cb-engine", dest="cb_engine", choices=("auto", "numpy"), default="auto",
                    help="sound mode: bound engine; 'auto' = compiled CROWN (numba) on plain "
                    "Gemm/Relu chains, numpy otherwise; 'numpy' = always numpy, a tree per cell "
@@ -202,12 +208,8 @@ def _run_fixed(args: argparse.Namespace, hz: float, reach_options: Any) -> int:
     from reach.fixed_pipeline import run_fixed
 
     cbv: dict[str, Any] = {"mode": ControlBoundsMode(args.control_bounds)}
-    for flag, name in (("cb_tolerance", "tolerance_deg"), ("cb_samples", "samples_per_cell"),
-                       ("cb_max_boxes", "max_boxes_per_cell"),
-                       ("cb_stuck_splits", "stuck_splits"), ("cb_block_side", "block_side"),
-                       ("cb_float_safety", "float_safety")):
-        if getattr(args, flag, None) is not None:
-            cbv[name] = getattr(args, flag)
+    cbv.update({name: getattr(args, dest) for dest, name, _kind, _text in _CB_FLAGS
+                if getattr(args, dest, None) is not None})
     try:
         cb = ControlBoundsOptions(**cbv)
         ff = FixedFrequencyOptions(hz=hz)

@@ -11,21 +11,19 @@ chunks of 16, each finished chunk stored in one transaction.
 """
 from __future__ import annotations
 
-import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 
 from reach.algorithms.bounded_u import BoundedUOptions, verify_cell_from_bounds
 from reach.algorithms.reachability import ReachOptions
 from reach.algorithms.time_property import step_time_boxes
-from reach.algorithms.verified_step import VerifiedStatus
 from reach.cells import CellRecord, cell_name, models_by_cell
 from reach.errors import InputError
 from reach.options import pass_hash_of
 from reach.run_inputs import build_system
 from reach.runner import Job, RunLock, check_workers, chunked, run_job
 from reach.store import RunStore
-from reach.verify_pass import VerifyReport, select_cells, write_verified
+from reach.verify_pass import VerifiedTally, VerifyReport, select_cells
 
 __all__ = ["METHOD", "load_sound_bounds", "merge_sound_bounds", "merge_sound_bounds_and_lines",
            "bounds_pass_hash",
@@ -155,10 +153,8 @@ def verify_run_from_bounds(run_dir: str, bounds_run: str | list[str], cells: lis
     checker fallback's) are left as they are and counted as done."""
     options = options or BoundedUOptions()
     check_workers(workers)
-    t0 = time.perf_counter()
-    counts: dict[str, int] = {s.value: 0 for s in VerifiedStatus}
-    tally = {"grew": 0, "broken": 0}
     with RunStore.open(run_dir) as store, RunLock(run_dir):
+        tally = VerifiedTally(store)
         meta = store.meta()
         if "options_hash" not in meta or meta.get("method") == "fixed-frequency":
             raise InputError("not an ∞ Hz run (or no metadata yet)", file=store.path,
@@ -174,8 +170,7 @@ def verify_run_from_bounds(run_dir: str, bounds_run: str | list[str], cells: lis
                          ReachOptions(**meta.get("reach_options", {})), digest)
             run_job(Job("verify-cell-bounds", spec, _setup, _work),
                     chunked([(k, models[k]) for k in todo], _CHUNK),
-                    lambda recs: write_verified(store, recs, counts, tally),
+                    tally.write,
                     workers=workers, scheduler=scheduler, desc="verify (cell bounds)",
                     progress=progress)
-    return VerifyReport(len(todo), len(wanted) - len(todo), time.perf_counter() - t0, counts,
-                        tally["grew"], 0)
+    return tally.report(len(todo), len(wanted))

@@ -12,12 +12,12 @@ verifier options + pass options) is skipped. The verified graph and summary are 
 """
 from __future__ import annotations
 
-import os
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
+from checker.batch import checker_executor
 from checker.options import VerifyOptions
 from reach.algorithms.reachability import ReachOptions
 from reach.algorithms.time_property import step_time_boxes
@@ -26,13 +26,12 @@ from reach.cells import CellRecord, cell_name, models_by_cell
 from reach.errors import InputError
 from reach.options import pass_hash_of
 from reach.run_inputs import build_system, load_controller
-from reach.runner import (Executor, Job, NetworkFile, RunLock, check_workers, make_executor,
-                          run_job)
+from reach.runner import Job, NetworkFile, RunLock, check_workers, run_job
 from reach.store import RunStore
 from reach.summary import format_verified, verified_graph, verified_summary
 
 __all__ = ["VerifyReport", "pass_hash", "select_cells", "verify_run", "verified_graph",
-           "verified_summary", "format_verified", "write_verified"]
+           "verified_summary", "format_verified", "VerifiedTally"]
 
 
 @dataclass(frozen=True)
@@ -86,24 +85,28 @@ def _work(context: tuple, items: Sequence[tuple[int, dict]]) -> list[CellRecord]
     return out
 
 
-def _checker_executor(workers: int | None, scheduler: str | None) -> Executor:
-    """The checker pass's executor; worker processes get one BLAS thread each (set before they
-    start, they inherit it): the verifier's many small products run slower with more."""
-    ex = make_executor(workers, scheduler)
-    if ex.workers > 1 or scheduler:
-        os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-        os.environ.setdefault("OMP_NUM_THREADS", "1")
-    return ex
+class VerifiedTally:
+    """The single writer of a verify pass's fields (one transaction per finished chunk), and
+    the counts of what came back; both passes (checker, cell bounds) report through it."""
 
+    def __init__(self, store: RunStore) -> None:
+        self.store = store
+        self.counts: dict[str, int] = {s.value: 0 for s in VerifiedStatus}
+        self.grew = self.broken = 0
+        self.t0 = time.perf_counter()
 
-def write_verified(store: RunStore, records: list[CellRecord], counts: dict[str, int],
-                   tally: dict[str, int]) -> None:
-    """One transaction for a finished chunk's verified fields; counts what came back."""
-    store.update_records(records)
-    for r in records:
-        counts[r.model["verified_status"]] += 1
-        tally["grew"] += int(bool(r.model.get("verified_grew")))
-        tally["broken"] += int(bool(r.model.get("verified_broken")))
+    def write(self, records: list[CellRecord]) -> None:
+        """Store a finished chunk's verified fields; count them."""
+        self.store.update_records(records)
+        for r in records:
+            self.counts[r.model["verified_status"]] += 1
+            self.grew += int(bool(r.model.get("verified_grew")))
+            self.broken += int(bool(r.model.get("verified_broken")))
+
+    def report(self, computed: int, wanted: int) -> VerifyReport:
+        """The pass's report: ``computed`` of ``wanted`` cells done here, the rest kept."""
+        return VerifyReport(computed, wanted - computed, time.perf_counter() - self.t0,
+                            self.counts, self.grew, self.broken)
 
 
 def verify_run(run_dir: str, cells: list[int] | None, verify_options: VerifyOptions,
@@ -112,10 +115,8 @@ def verify_run(run_dir: str, cells: list[int] | None, verify_options: VerifyOpti
     """Verify (or resume verifying) U of the requested stored cells of a run."""
     options = options or VerifyPassOptions()
     check_workers(workers)
-    t0 = time.perf_counter()
-    counts: dict[str, int] = {s.value: 0 for s in VerifiedStatus}
-    tally = {"grew": 0, "broken": 0}
     with RunStore.open(run_dir) as store, RunLock(run_dir):
+        tally = VerifiedTally(store)
         meta = store.meta()
         if "options_hash" not in meta:
             raise InputError("the run has no metadata yet", file=store.path,
@@ -128,11 +129,10 @@ def verify_run(run_dir: str, cells: list[int] | None, verify_options: VerifyOpti
                          digest)
             # one cell per task: a cell takes seconds to minutes of verifier time
             run_job(Job("verify", spec, _setup, _work), [[(k, models[k])] for k in todo],
-                    lambda recs: write_verified(store, recs, counts, tally),
-                    executor=_checker_executor(workers, scheduler), desc="verify",
+                    tally.write,
+                    executor=checker_executor(workers, scheduler), desc="verify",
                     progress=progress)
-    return VerifyReport(len(todo), len(wanted) - len(todo), time.perf_counter() - t0, counts,
-                        tally["grew"], tally["broken"])
+    return tally.report(len(todo), len(wanted))
 
 
 def select_cells(store: RunStore, meta: dict, cells: list[int] | None,
