@@ -18,6 +18,11 @@ cell's *witness*; (b) it tries to prove the sampled U over the cell box widened 
 t = 0.25, then t = 0 (the cell itself); the first unsat region is the cell's *proven box*.
 Without --calibrate an existing benchmark.json is reused, so a rebuild only redraws seed 0 and
 reruns the checker for the README's table of verdicts and times.
+
+Both checker steps fan out on the run layer (``--workers N`` or ``--scheduler ADDRESS|local:N``;
+default this process): the calibration one cell per task (:mod:`vnngen.calibration`), the table
+one instance per task (``checker batch``'s job, :mod:`checker.batch`), each in the cells' or the
+csv's order whatever finished first.
 """
 from __future__ import annotations
 
@@ -32,22 +37,19 @@ import time
 
 import numpy as np
 
-from checker.cli_args import OneLineParser
+from checker.cli_args import OneLineParser, add_executor_flags
 from checker.errors import InputError as CheckerInputError
 from checker.errors import os_error_input
 from checker.io.digest import file_sha256
 from reach.errors import InputError as ReachInputError
 from vnngen import _portable
 from vnngen import _submission_generator as generator
+from vnngen.calibration import EXPANSIONS, calibrate
 from vnngen.errors import InputError
-from vnngen.models import CellModel
 from vnngen.query import resolve_models, resolve_network, resolve_system
 from vnngen.submission_text import MIT_LICENSE, counterexample_text, readme
 
 __all__ = ["sample_cells", "write_generator", "calibrate", "build_submission", "main"]
-
-_EXPANSIONS = (0.25, 0.0)
-
 
 def sample_cells(available: list[int], n: int, seed: int) -> list[int]:
     """``n`` of the ``available`` cells (all if fewer), drawn with ``seed``, sorted."""
@@ -88,64 +90,6 @@ def _doc_end(lines: list[str]) -> int:
     return quotes[1] + 1 if len(quotes) > 1 and quotes[0] <= 1 else 0
 
 
-def _check_instance(network: str, prop: str, timeout_s: float):
-    """The built-in checker on one instance file pair: (verdict, seconds, counterexample)."""
-    from checker.instance import run_instance
-    from checker.options import VerifyOptions
-    out = run_instance(network, prop, VerifyOptions(timeout_s=timeout_s))
-    return out.result, out.seconds, out.counterexample
-
-
-def _probe(layers, model: CellModel, state_box, contract, tmp: str, timeout_s: float):
-    """Write one portable instance over ``state_box`` x latents and run the checker on it."""
-    import onnx
-    lat = list(zip(contract.latent_low, contract.latent_high))
-    num = _portable.portable_numbers(model.slope, model.intercept, model.residual_bounds,
-                                     state_box, lat, contract.state_scale)
-    net = _portable.portable_model(layers, num["lb32"], num["w32"])
-    onnx.save(net, os.path.join(tmp, "probe.onnx"))
-    with open(os.path.join(tmp, "probe.vnnlib"), "w", encoding="utf-8") as fh:
-        fh.write(_portable.vnnlib_text(num["box"], num["c0"], num["c1"]))
-    return _check_instance(os.path.join(tmp, "probe.onnx"), os.path.join(tmp, "probe.vnnlib"),
-                           timeout_s)
-
-
-def calibrate(models: list[CellModel], network: str, contract, probe_s: float,
-              proof_s: float, log=print) -> list[dict]:
-    """Witness and proven box of each cell (see the module docstring)."""
-    import tempfile
-
-    import onnx
-    layers = _portable.affine_chain(onnx.load(network))
-    n_z = contract.n_latent
-    cells = []
-    with tempfile.TemporaryDirectory() as tmp:
-        for m in models:
-            entry = {"id": m.id, "index": list(m.index), "box": m.box.tolist(),
-                     "gamma": m.gamma_box.tolist(), "slope": [float(v) for v in m.slope],
-                     "intercept": float(m.intercept), "U": [float(v) for v in m.residual_bounds],
-                     "witness": None, "proven_box": None}
-            verdict, secs, cex = _probe(layers, m, m.gamma_box, contract, tmp, probe_s)
-            entry["gamma_check"] = {"verdict": verdict, "seconds": round(secs, 2)}
-            if verdict == "sat" and cex is not None:
-                x = np.asarray(cex[0], dtype=float)
-                entry["witness"] = {"latent": x[:n_z].tolist(),
-                                    "state": (x[n_z:] * np.asarray(contract.state_scale)).tolist()}
-            for t in _EXPANSIONS:
-                box = m.box + t * (m.gamma_box - m.box)
-                verdict, secs, _ = _probe(layers, m, box, contract, tmp, proof_s)
-                if verdict == "unsat":
-                    entry["proven_box"] = box.tolist()
-                    entry["proof"] = {"expansion": t, "seconds": round(secs, 2)}
-                    break
-            log(f"calibrate {m.id}: gamma {entry['gamma_check']['verdict']}, proven "
-                f"{entry.get('proof', {}).get('expansion', 'no')}")
-            cells.append(entry)
-    return cells
-
-
-
-
 def run_generator(folder: str, seed: int) -> None:
     """``python generate_properties.py SEED`` in the folder, as the organisers run it."""
     proc = subprocess.run([sys.executable, "generate_properties.py", str(seed)], cwd=folder,
@@ -171,8 +115,16 @@ def _check_counterexample(prop: str, x, y, y_engine, tol: float = 1e-4) -> None:
         raise SoundnessViolation(f"{prop}: the checker's counterexample fails the scoring checks")
 
 
-def table(folder: str, seed: int) -> list[dict]:
-    """Run the checker on every 1.0/ instance of ``seed``; write the sat counterexamples."""
+def table(folder: str, seed: int, *, workers: int | None = 1,
+          scheduler: str | None = None) -> list[dict]:
+    """Run the checker on every 1.0/ instance of ``seed``; write the sat counterexamples.
+
+    The instances run on the run layer (``checker batch``'s job: a local pool or Dask), and
+    come back in the csv's order; each counterexample is checked here as the scoring script
+    does before it is written."""
+    from checker.batch import BatchItem, run_batch
+    from checker.instance import read_instances
+    from checker.options import VerifyOptions
     from vnngen.network import read_onnx, run_onnx
     with open(os.path.join(folder, "benchmark.json"), encoding="utf-8") as fh:
         config = json.load(fh)
@@ -181,24 +133,32 @@ def table(folder: str, seed: int) -> list[dict]:
     cex_dir = os.path.join(base, "counterexamples")
     shutil.rmtree(cex_dir, ignore_errors=True)
     os.makedirs(cex_dir)
+    listed = read_instances(os.path.join(base, "instances.csv"))
+    items = [BatchItem(k, r.line, r.onnx, r.vnnlib, VerifyOptions(timeout_s=r.timeout_s))
+             for k, r in enumerate(listed, start=1)]
     rows = []
-    with open(os.path.join(base, "instances.csv"), encoding="utf-8") as fh:
-        lines = fh.read().splitlines()
-    for inst, line in zip(insts, lines):
-        onnx_rel, prop_rel, timeout = line.strip().split(",")
-        net, prop = os.path.join(base, onnx_rel), os.path.join(base, prop_rel)
-        verdict, secs, cex = _check_instance(net, prop, float(timeout))
+
+    def emit(rec: dict) -> None:
+        inst, listed_row = insts[rec["index"] - 1], listed[rec["index"] - 1]
+        if rec["result"] == "error":
+            raise InputError(rec["error"], file=os.path.join(base, "instances.csv"),
+                             where=str(listed_row.line), fix="recalibrate with --calibrate")
+        onnx_rel, prop_rel = (os.path.relpath(p, base) for p in (listed_row.onnx,
+                                                                 listed_row.vnnlib))
+        cex = rec["counterexample"]
         if cex is not None:
-            y = run_onnx(read_onnx(net), np.asarray([cex[0]]))[0]
-            _check_counterexample(prop, cex[0], y, cex[1])
+            y = run_onnx(read_onnx(listed_row.onnx), np.asarray([cex["X"]]))[0]
+            _check_counterexample(listed_row.vnnlib, cex["X"], y, cex["Y"])
             stem = f"{os.path.basename(onnx_rel)[:-5]}_{os.path.basename(prop_rel)[:-7]}"
             with open(os.path.join(cex_dir, stem + ".counterexample"), "w",
                       encoding="utf-8") as fh:
-                fh.write(counterexample_text(cex[0], y))
-        rows.append({"vnnlib": prop_rel, "expected": inst["kind"], "verdict": verdict,
-                     "seconds": secs})
-        print(f"{prop_rel}: expected {inst['kind']}, checker {verdict} ({secs:.2f} s)",
-              flush=True)
+                fh.write(counterexample_text(cex["X"], y))
+        rows.append({"vnnlib": prop_rel, "expected": inst["kind"], "verdict": rec["result"],
+                     "seconds": rec["seconds"]})
+        print(f"{prop_rel}: expected {inst['kind']}, checker {rec['result']} "
+              f"({rec['seconds']:.2f} s)", flush=True)
+
+    run_batch(items, emit, workers=workers, scheduler=scheduler, no_cache=True)
     return rows
 
 
@@ -231,7 +191,8 @@ def build_submission(out: str, *, models: str | None = None, run: str | None = N
                      calibrate_cells: bool = False, probe_s: float = 20.0, proof_s: float = 60.0,
                      name: str = "taxinet_default", origin: str = "", license_file: str = "",
                      license_note: str = "", command: str = "", with_table: bool = True,
-                     config_file: str = "") -> dict:
+                     config_file: str = "", workers: int | None = 1,
+                     scheduler: str | None = None) -> dict:
     """Write (or refresh) the submission folder; returns a summary."""
     t0 = time.perf_counter()
     if os.path.exists(out) and not os.path.isdir(out):
@@ -255,8 +216,9 @@ def build_submission(out: str, *, models: str | None = None, run: str | None = N
                   "timeout_s": timeout_s, "models_source": mset.source,
                   "origin": origin, "license_note": license_note, "license_file": license_file,
                   "calibration": {"probe_s": probe_s, "proof_s": proof_s,
-                                  "expansions": list(_EXPANSIONS)},
-                  "cells": calibrate(mset.select(cells), net, c, probe_s, proof_s)}
+                                  "expansions": list(EXPANSIONS)},
+                  "cells": calibrate(mset.select(cells), net, c, probe_s, proof_s,
+                                     workers=workers, scheduler=scheduler)}
         with open(cfg_path + ".tmp", "w", encoding="utf-8") as fh:
             json.dump(config, fh, indent=1)
         os.replace(cfg_path + ".tmp", cfg_path)
@@ -271,7 +233,7 @@ def build_submission(out: str, *, models: str | None = None, run: str | None = N
         else:
             fh.write(MIT_LICENSE)
     run_generator(out, seed)
-    rows = table(out, seed) if with_table else []
+    rows = table(out, seed, workers=workers, scheduler=scheduler) if with_table else []
     with open(os.path.join(out, "README.md"), "w", encoding="utf-8") as fh:
         fh.write(readme(config, rows, origin or config.get("origin") or
                          "the project's default TaxiNet controller (`reach/default_net`, "
@@ -312,15 +274,20 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--license-file", default="", help="LICENSE to ship (default: MIT, ours)")
     p.add_argument("--license-note", default="", help="README: the network's licence")
     p.add_argument("--no-table", action="store_true", help="skip the checker table")
+    add_executor_flags(p, workers_default="1, this process", unit="calibration probes and "
+                       "the checker table", store="the folder")
     a = p.parse_args(argv)
     cmd = "python -m vnngen.submission " + " ".join(argv)
     try:
+        from checker.runner import check_workers
+        check_workers(a.workers)
         s = build_submission(a.out, models=a.models, run=a.run, network=a.network,
                              n_cells=a.cells, seed=a.seed, n_sat=a.sat, n_unsat=a.unsat,
                              timeout_s=a.timeout, calibrate_cells=a.calibrate, name=a.name,
                              origin=a.origin, license_file=a.license_file,
                              license_note=a.license_note, command=cmd,
-                             with_table=not a.no_table, config_file=a.config)
+                             with_table=not a.no_table, config_file=a.config,
+                             workers=a.workers or 1, scheduler=a.scheduler)
     except (InputError, ReachInputError, CheckerInputError) as exc:
         print(f"vnngen.submission: error: {exc.one_line()}", file=sys.stderr)
         return 2

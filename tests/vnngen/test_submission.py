@@ -121,3 +121,26 @@ def test_check_reads_a_submission_folder_whole(tmp_path, tiny_net, two_cells):
     (out / "2.0" / "instances.csv").write_text("onnx/none.onnx,vnnlib/none.vnnlib,60\n")
     rep = check_benchmark(str(out))
     assert not rep.ok and any("none.onnx" in p for p in rep.problems)
+
+
+def test_calibration_in_a_pool_equals_the_one_in_process(tmp_path, tiny_net, two_cells):
+    # (the Dask executor is the same run layer: tests/checker/test_batch.py, tests/reach)
+    from reach.systems import taxinet
+    from vnngen.calibration import calibrate
+    from vnngen.models import load_models
+
+    system = taxinet()
+    models = load_models(str(two_cells), system.grid).select([5000, 5001])
+
+    def entries(**where) -> list[dict]:
+        got = calibrate(models, str(tiny_net), system.contract, 20.0, 20.0, log=lambda s: None,
+                        **where)
+        for e in got:                      # everything but the seconds
+            for key in ("gamma_check", "proof"):
+                e.get(key, {}).pop("seconds", None)
+        return got
+
+    local = entries(workers=1)
+    assert [e["id"] for e in local] == ["cell_5000", "cell_5001"]
+    assert local[0]["witness"] is not None and local[1]["proven_box"] is not None
+    assert entries(workers=2) == local
