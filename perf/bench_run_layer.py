@@ -6,10 +6,16 @@
    worker processes), each as a whole ``reach run`` subprocess, back to back. Target: wall
    ratio Dask / pool <= 1.15. Both stores are compared cell by cell (model and bookkeeping
    without timings): they must be identical.
-2. The single writer: the client stores one chunk (32 cells) per SQLite transaction. Chunks of
-   the run's own records are written into a fresh store as fast as possible (``put_records``,
-   what the drain loop does per finished chunk); chunks per second, against the rate at which
-   100 nodes of 16 cores would return chunks at the measured CPU seconds per cell.
+2. The single writer: the client stores one chunk (32 cells) per SQLite transaction. Synthetic
+   chunks (the run's own records replayed as new rows of a growing store) are fed through the
+   run layer's drain loop (:func:`checker.runner.drain`, with an executor that hands them over
+   at once, so only the client's side is timed) into ``RunStore.put_records``: chunks per
+   second the drain and the writer take, against the rate at which 100 nodes of 16 cores would
+   return chunks at the measured CPU seconds per cell.
+
+``RUN_LAYER_BENCH_CELLS`` (default 2048) sets the slice; ``RUN_LAYER_BENCH_HZ=1`` runs the
+cheaper 1 Hz baseline with sampled control bounds on it instead of the ∞ Hz method (for a
+machine too busy for the ∞ Hz slice; the section says which ran).
 """
 from __future__ import annotations
 
@@ -61,10 +67,29 @@ def _rows(run_dir: str) -> list[tuple]:
     return out
 
 
-def _writer_chunks_per_s(run_dir: str, seconds: float = 5.0) -> tuple[float, float, int]:
-    """Chunks of 32 of this run's records into a fresh store (one transaction per chunk): per
-    second of wall time and per CPU-second of the writer (neighbours on a shared machine slow
-    the first, hardly the second); bytes of model JSON per cell."""
+class _Replay:
+    """An executor whose chunks are already finished: the drain loop's side alone is timed."""
+
+    workers = 1
+    description = "replay of finished chunks"
+
+    def __init__(self, chunks: list) -> None:
+        self._chunks = chunks
+
+    def run(self, job, chunks):
+        """Each prepared chunk's records at once."""
+        yield from self._chunks
+
+    def close(self) -> None:
+        """Nothing to stop."""
+
+
+def _writer_chunks_per_s(run_dir: str, n_chunks: int = 600) -> tuple[float, float, int]:
+    """``n_chunks`` synthetic chunks of 32 records through the drain loop into a fresh store
+    (one transaction per chunk): per second of wall time and per CPU-second of the client
+    (neighbours on a shared machine slow the first, hardly the second); bytes of model JSON per
+    cell."""
+    from checker.runner import drain
     from reach.cells import CellRecord
     from reach.store import RunStore
 
@@ -73,15 +98,16 @@ def _writer_chunks_per_s(run_dir: str, seconds: float = 5.0) -> tuple[float, flo
             for k, m, s in con.execute("SELECT k, model, stats FROM cells ORDER BY k")]
     con.close()
     size = sum(len(json.dumps(r.model)) for r in recs) / len(recs)
+    # chunk n: the run's records in turn, as new rows (a growing store, like a run)
+    chunks = [[CellRecord(n * CHUNK + j, recs[(n * CHUNK + j) % len(recs)].model,
+                          recs[(n * CHUNK + j) % len(recs)].stats) for j in range(CHUNK)]
+              for n in range(n_chunks)]
     with tempfile.TemporaryDirectory() as tmp, RunStore.open(tmp, create=True) as st:
-        n, t0, c0 = 0, time.perf_counter(), time.process_time()
-        while time.perf_counter() - t0 < seconds:
-            # chunk n: the run's records in turn, as new rows (a growing store, like a run)
-            chunk = [recs[(n * CHUNK + j) % len(recs)] for j in range(CHUNK)]
-            st.put_records([CellRecord(n * CHUNK + j, r.model, r.stats)
-                            for j, r in enumerate(chunk)], "h")
-            n += 1
-        return (n / (time.perf_counter() - t0), n / (time.process_time() - c0), int(size))
+        c0 = time.process_time()
+        rep = drain(_Replay(chunks), None, chunks, lambda r: st.put_records(r, "h"),
+                    progress=False)
+        cpu = time.process_time() - c0
+    return rep.chunks / rep.seconds, rep.chunks / cpu, int(size)
 
 
 def run() -> str:
@@ -90,10 +116,14 @@ def run() -> str:
     if not PAPER_ONNX.exists():
         return head + "skipped: ../shared/taxinet/AllInOne.onnx not present\n"
     spec, n = _cells_spec(int(os.environ.get("RUN_LAYER_BENCH_CELLS", "2048")))
+    hz = os.environ.get("RUN_LAYER_BENCH_HZ", "")
+    method = ["--hz", hz, "--control-bounds", "sampled"] if hz else []
+    what = f"`--hz {hz} --control-bounds sampled` (the cheap baseline)" if hz else \
+        "the ∞ Hz method, paper options"
     with tempfile.TemporaryDirectory() as tmp:
         pool_dir, dask_dir = os.path.join(tmp, "pool"), os.path.join(tmp, "dask")
-        pool = _reach_run(pool_dir, spec, ["--workers", "2"])
-        dask = _reach_run(dask_dir, spec, ["--scheduler", "local:2"])
+        pool = _reach_run(pool_dir, spec, [*method, "--workers", "2"])
+        dask = _reach_run(dask_dir, spec, [*method, "--scheduler", "local:2"])
         a, b = _rows(pool_dir), _rows(dask_dir)
         identical = a == b and len(a) == n
         writer_wall, writer, model_bytes = _writer_chunks_per_s(pool_dir)
@@ -111,18 +141,19 @@ def run() -> str:
         f"{'met' if ratio <= 1.15 else 'NOT met'}) |",
         f"| stores cell by cell | | {'identical' if identical else 'DIFFERENT'} ({n} cells) |",
     ]
-    scale = (f"Single writer (`RunStore.put_records`, one transaction per chunk of {CHUNK} "
+    scale = (f"Single writer (600 synthetic chunks through the drain loop into "
+             f"`RunStore.put_records`, one transaction per chunk of {CHUNK} "
              f"cells, {model_bytes} bytes of model JSON per cell, WAL, synchronous=NORMAL): "
              f"{writer_wall:.0f} chunks per second of wall time on this busy machine, "
-             f"{writer:.0f} chunks per CPU-second of the writer ({writer * CHUNK:.0f} cells), "
+             f"{writer:.0f} chunks per CPU-second of the client ({writer * CHUNK:.0f} cells), "
              "which is what an otherwise idle client takes. 100 nodes x 16 cores at the measured "
              f"{cpu_per_cell * 1000:.0f} CPU-ms per cell return {needed:.0f} chunks/s, "
              f"{100 * needed / writer:.0f} % of what the writer takes; it would saturate "
              f"at about {writer / needed * 100:.0f} such nodes (more cores per chunk: raise "
              "--chunk-cells).")
     return (head + f"`reach run --network ../shared/taxinet/AllInOne.onnx --cells SLICE` "
-            f"(paper options) on {n} cells spread evenly over the grid, as whole subprocesses, "
-            "back to back on a shared 2-core machine.\n\n" + "\n".join(table) + "\n\n" + scale
+            f"({what}) on {n} cells spread evenly over the grid, as whole subprocesses, "
+            "back to back in one command on a shared 2-core machine.\n\n" + "\n".join(table) + "\n\n" + scale
             + f"\n\nCLI said: pool: `{pool['stdout']}`; Dask: `{dask['stdout']}`\n")
 
 
