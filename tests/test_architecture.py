@@ -1,4 +1,10 @@
-"""Imports point one way (STYLE.md §1): sets pull no heavy deps, checker never imports reach."""
+"""Imports point one way (STYLE.md §1): sets pull no heavy deps, checker never imports reach.
+
+The generic run layer lives in ``checker/runner/`` (checker is the lowest layer, so both
+``checker batch`` and reach's drivers build on it; ``reach/runner/`` adds the cell records and
+the run-folder lock): the tests below keep it free of reach, of grids, stores and flag parsing,
+and out of the algorithms.
+"""
 from __future__ import annotations
 
 import ast
