@@ -52,7 +52,8 @@ def _reach_run(out: str, spec: str, executor: list[str]) -> dict:
         raise RuntimeError(f"reach run failed ({proc.returncode}): {proc.stderr.strip()[-2000:]}")
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     cpu = after.ru_utime + after.ru_stime - before.ru_utime - before.ru_stime
-    return {"wall": wall, "cpu": cpu, "load": load, "stdout": proc.stdout.strip()}
+    return {"wall": wall, "cpu": cpu, "load": load, "load_end": os.getloadavg()[0],
+            "stdout": proc.stdout.strip()}
 
 
 def _rows(run_dir: str) -> list[tuple]:
@@ -134,7 +135,8 @@ def run() -> str:
     table = [
         "| figure | `--workers 2` (local pool) | `--scheduler local:2` (Dask) |",
         "|---|---|---|",
-        f"| load average at start | {pool['load']:.1f} | {dask['load']:.1f} |",
+        f"| load average (1 min) at start / end | {pool['load']:.1f} / {pool['load_end']:.1f} "
+        f"| {dask['load']:.1f} / {dask['load_end']:.1f} |",
         f"| wall time | {pool['wall']:.1f} s | {dask['wall']:.1f} s |",
         f"| CPU time, client and workers | {pool['cpu']:.1f} s | {dask['cpu']:.1f} s |",
         f"| wall ratio Dask / pool | | {ratio:.3f} (target <= 1.15: "
