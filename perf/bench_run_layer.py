@@ -155,8 +155,8 @@ def run() -> str:
              "--chunk-cells).")
     return (head + f"`reach run --network ../shared/taxinet/AllInOne.onnx --cells SLICE` "
             f"({what}) on {n} cells spread evenly over the grid, as whole subprocesses, "
-            "back to back in one command on a shared 2-core machine.\n\n" + "\n".join(table) + "\n\n" + scale
-            + f"\n\nCLI said: pool: `{pool['stdout']}`; Dask: `{dask['stdout']}`\n")
+            "back to back in one command on a shared 2-core machine.\n\n" + "\n".join(table)
+            + "\n\n" + scale            + f"\n\nCLI said: pool: `{pool['stdout']}`; Dask: `{dask['stdout']}`\n")
 
 
 if __name__ == "__main__":
