@@ -9,8 +9,8 @@ Neither touches the store; the caller (:func:`checker.runner.drain.drain`) is th
   (``concurrent.futures.ProcessPoolExecutor``), because the checker forks MILP children.
   Workers end with the client (:func:`checker.runner.worker_exit.exit_with_parent`). A worker
   that dies (killed, out of memory) breaks the pool: the chunks not yet returned run again on a
-  fresh pool; after
-  :data:`MAX_POOL_RESTARTS` breaks the run stops (what is stored stays; a rerun resumes).
+  fresh pool; after :data:`MAX_POOL_RESTARTS` breaks the run stops (what is stored stays; a
+  rerun resumes).
   ``N == 1`` runs the chunks in this process, without a pool.
 * :class:`DaskExecutor` (``--scheduler tcp://HOST:8786`` or ``--scheduler local:N``): the job is
   scattered to every worker once, one task per chunk. Dask reschedules the tasks of a lost worker
