@@ -29,9 +29,10 @@ API::
 from __future__ import annotations
 
 from checker.runner.drain import DrainReport, chunked, drain, run_job
-from checker.runner.executors import (DaskExecutor, Executor, LocalPoolExecutor, check_workers,
-                                      make_executor)
+from checker.runner.executors import (DaskExecutor, Executor, LocalPoolExecutor, check_scheduler,
+                                      check_workers, make_executor)
 from checker.runner.job import Job, NetworkFile, run_chunk
 
 __all__ = ["DaskExecutor", "DrainReport", "Executor", "Job", "LocalPoolExecutor", "NetworkFile",
-           "check_workers", "chunked", "drain", "make_executor", "run_chunk", "run_job"]
+           "check_scheduler", "check_workers", "chunked", "drain", "make_executor", "run_chunk",
+           "run_job"]

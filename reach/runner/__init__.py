@@ -32,11 +32,11 @@ the options hash, front ends own argparse.
 from __future__ import annotations
 
 from checker.runner import (DaskExecutor, DrainReport, Executor, Job, LocalPoolExecutor,
-                            NetworkFile, check_workers, chunked, drain, make_executor, run_chunk,
-                            run_job)
+                            NetworkFile, check_scheduler, check_workers, chunked, drain,
+                            make_executor, run_chunk, run_job)
 from reach.cells import CellRecord
 from reach.runner.lock import RunLock
 
 __all__ = ["CellRecord", "DaskExecutor", "DrainReport", "Executor", "Job", "LocalPoolExecutor",
-           "NetworkFile", "RunLock", "check_workers", "chunked", "drain", "make_executor",
-           "run_chunk", "run_job"]
+           "NetworkFile", "RunLock", "check_scheduler", "check_workers", "chunked", "drain",
+           "make_executor", "run_chunk", "run_job"]
