@@ -402,6 +402,7 @@ def test_sigint_during_checker_batch_leaves_no_partial_cache_entry(tmp_path):
     rc, err = _interrupt_when([sys.executable, "-m", "checker.cli", "batch",
                                str(bench / "instances.csv")], first_entry,
                               {"CHECKER_CACHE_DIR": str(cache)})
-    assert rc == 130 and err.strip().splitlines()[-1] == "checker: interrupted", err
+    # the batch's one Ctrl-C line says how far it got (and, with --results, where that is kept)
+    assert rc == 130 and err.strip().splitlines()[-1].startswith("checker: interrupted after "), err
     assert "Traceback" not in err
     assert not [p for p in cache.iterdir() if not p.name.endswith(".npz")]   # no temp file
