@@ -32,8 +32,8 @@ from reach.options import options_hash, options_to_dict
 from reach.pipeline import RunReport, RunRequest, check_meta
 from reach.rerun_check import check_rerun
 from reach.run_inputs import build_system, load_controller
-from reach.runner import Job, NetworkFile, RunLock, chunked, drain, make_executor
-from reach.runner.executors import check_scheduler
+from reach.runner import (Job, NetworkFile, RunLock, check_scheduler, check_workers, chunked,
+                          make_executor, run_job)
 from reach.store import RunStore
 
 __all__ = ["run_fixed", "cached_bounds", "load_controller"]
@@ -130,9 +130,7 @@ def run_fixed(req: RunRequest, ff: FixedFrequencyOptions, cb: ControlBoundsOptio
     not depend on the frequency); cells it lacks are computed. ``engine``: the sound bounder's
     engine (``control_bounds.BOUNDER_ENGINES``; speed only, the bounds are the same).
     """
-    if req.workers is not None and req.workers < 1:
-        raise InputError(f"--workers must be >= 1, got {req.workers}", where="--workers",
-                         fix="e.g. --workers 2")
+    check_workers(req.workers)
     check_scheduler(req.scheduler)                # before the run folder is made
     system = build_system(req.system, req.grid_shape)
     load_controller(req.network_path, system)
@@ -163,11 +161,10 @@ def run_fixed(req: RunRequest, ff: FixedFrequencyOptions, cb: ControlBoundsOptio
                                            ro, cached, engine), _setup, _work)
             executor = make_executor(req.workers, req.scheduler)
             try:
-                drain(executor, job, chunked(todo, chunk_cells),
-                      lambda records: store.put_records(records, digest),
-                      desc=f"reach {ff.hz:g} Hz", progress=progress)
-            finally:
-                executor.close()
+                run_job(job, chunked(todo, chunk_cells),
+                        lambda records: store.put_records(records, digest), executor=executor,
+                        desc=f"reach {ff.hz:g} Hz", progress=progress)
+            finally:       # the wall time of an interrupted run counts too
                 prev = float(store.meta().get("wall_seconds", 0.0))
                 store.set_meta({"wall_seconds": prev + time.perf_counter() - t0,
                                 "workers": executor.workers})

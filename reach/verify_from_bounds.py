@@ -11,22 +11,19 @@ chunks of 16, each finished chunk stored in one transaction.
 """
 from __future__ import annotations
 
-import hashlib
-import json
-import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 
 from reach.algorithms.bounded_u import BoundedUOptions, verify_cell_from_bounds
 from reach.algorithms.reachability import ReachOptions
 from reach.algorithms.time_property import step_time_boxes
-from reach.algorithms.verified_step import VerifiedStatus
-from reach.cells import CellRecord, models_by_cell
+from reach.cells import CellRecord, cell_name, models_by_cell
 from reach.errors import InputError
+from reach.options import pass_hash_of
 from reach.run_inputs import build_system
-from reach.runner import Job, RunLock, chunked, drain, make_executor
+from reach.runner import Job, RunLock, check_workers, chunked, run_job
 from reach.store import RunStore
-from reach.verify_pass import VerifyReport, select_cells, write_verified
+from reach.verify_pass import VerifiedTally, VerifyReport, select_cells
 
 __all__ = ["METHOD", "load_sound_bounds", "merge_sound_bounds", "merge_sound_bounds_and_lines",
            "bounds_pass_hash",
@@ -100,8 +97,9 @@ def _merge(runs: list[str], meta: dict) -> tuple[dict, list[dict], str]:
             if k in merged:
                 lo, hi = max(lo, merged[k][0]), min(hi, merged[k][1])
                 if lo > hi:
-                    raise InputError(f"the sound bounds of cell_{k} do not overlap across the "
-                                     "--u-from-bounds runs (one of them is not sound)",
+                    raise InputError(f"the sound bounds of {cell_name(k)} do not overlap "
+                                     "across the --u-from-bounds runs (one of them is not "
+                                     "sound)",
                                      file=run, fix="recompute that run's control bounds")
             merged[k] = (lo, hi)
     return merged, line_maps, "+".join(sorted(hashes)) if len(hashes) > 1 else hashes[0]
@@ -109,9 +107,8 @@ def _merge(runs: list[str], meta: dict) -> tuple[dict, list[dict], str]:
 
 def bounds_pass_hash(meta: dict, bounds_hash: str, options: BoundedUOptions) -> str:
     """Hash of everything this pass's fields depend on."""
-    blob = json.dumps([METHOD, meta.get("options_hash"), meta.get("network_sha256"), bounds_hash,
-                       options.to_dict()], sort_keys=True)
-    return hashlib.sha256(blob.encode()).hexdigest()[:16]
+    return pass_hash_of([METHOD, meta.get("options_hash"), meta.get("network_sha256"),
+                         bounds_hash, options.to_dict()])
 
 
 @dataclass(frozen=True)
@@ -155,13 +152,9 @@ def verify_run_from_bounds(run_dir: str, bounds_run: str | list[str], cells: lis
     Cells whose verified fields carry a hash in ``keep_hashes`` (another pass's, e.g. the
     checker fallback's) are left as they are and counted as done."""
     options = options or BoundedUOptions()
-    if workers is not None and workers < 1:
-        raise InputError(f"--workers must be >= 1, got {workers}", where="--workers",
-                         fix="e.g. --workers 2")
-    t0 = time.perf_counter()
-    counts: dict[str, int] = {s.value: 0 for s in VerifiedStatus}
-    tally = {"grew": 0, "broken": 0}
+    check_workers(workers)
     with RunStore.open(run_dir) as store, RunLock(run_dir):
+        tally = VerifiedTally(store)
         meta = store.meta()
         if "options_hash" not in meta or meta.get("method") == "fixed-frequency":
             raise InputError("not an ∞ Hz run (or no metadata yet)", file=store.path,
@@ -175,13 +168,9 @@ def verify_run_from_bounds(run_dir: str, bounds_run: str | list[str], cells: lis
         if todo:
             spec = _Spec(meta["system"], tuple(meta["grid"]), bounds, lines, options,
                          ReachOptions(**meta.get("reach_options", {})), digest)
-            executor = make_executor(workers, scheduler)
-            try:
-                drain(executor, Job("verify-cell-bounds", spec, _setup, _work),
-                      chunked([(k, models[k]) for k in todo], _CHUNK),
-                      lambda recs: write_verified(store, recs, counts, tally),
-                      desc="verify (cell bounds)", progress=progress)
-            finally:
-                executor.close()
-    return VerifyReport(len(todo), len(wanted) - len(todo), time.perf_counter() - t0, counts,
-                        tally["grew"], 0)
+            run_job(Job("verify-cell-bounds", spec, _setup, _work),
+                    chunked([(k, models[k]) for k in todo], _CHUNK),
+                    tally.write,
+                    workers=workers, scheduler=scheduler, desc="verify (cell bounds)",
+                    progress=progress)
+    return tally.report(len(todo), len(wanted))
