@@ -303,16 +303,6 @@ def test_verified_sets_of_another_pass_are_not_used():
     assert not cell_sets_from_model(model, {"time_boxes": boxes}, "inf-verified").usable
 
 
-def test_store_pairs_models_with_their_stats(tmp_path):
-    from reach.store import RunStore
-    with RunStore.open(str(tmp_path / "r"), create=True) as st:
-        for k in (3, 1, 2):
-            st.put_cell(k, {"id": f"cell_{k}"}, "h", {"k": k})
-        st.put_cell(9, {"id": "cell_9"}, "other", {"k": 9})
-        pairs = list(st.cells_with_stats("h"))
-    assert [(m["id"], s["k"]) for m, s in pairs] == [("cell_1", 1), ("cell_2", 2), ("cell_3", 3)]
-
-
 def test_cell_bounds_pass_stores_the_new_steps_sets_tagged_and_sound():
     """The cell-bounds pass's job (also `reach certify`'s stages 3-4) gives a cell whose U grew
     the sets of its new step, tagged with the pass hash; they contain simulations of the loop

@@ -91,3 +91,12 @@ def test_update_cell_keeps_hash_and_stats(tmp_path):
         assert st.done_cells("h") == {2} and st.cell_stats(2) == {"evaluations": 3}
         with pytest.raises(InputError, match="cell_7 has not been computed"):
             st.update_cell(7, verified_U=[0, 1])
+
+
+def test_cells_with_stats_pairs_models_with_their_stats_in_cell_order(tmp_path):
+    with RunStore.open(str(tmp_path / "r"), create=True) as st:
+        for k in (3, 1, 2):
+            st.put_cell(k, _model(k), "h", {"k": k})
+        st.put_cell(0, _model(0), "other", {"k": 0})
+        pairs = list(st.cells_with_stats("h"))
+    assert [(m["id"], s["k"]) for m, s in pairs] == [("cell_1", 1), ("cell_2", 2), ("cell_3", 3)]
