@@ -60,6 +60,7 @@ def test_readme_batch_examples(line, capsys, tmp_path, monkeypatch):
     if not LINEARIZENN.exists():
         pytest.skip("linearizenn not present")
     monkeypatch.setenv("CHECKER_CACHE_DIR", str(tmp_path))
+    monkeypatch.chdir(tmp_path)            # a relative --results file lands here, not in the repo
     assert main(shlex.split(line)[1:]) == 0
     out = capsys.readouterr().out.splitlines()
     last = json.loads(out[-1])["summary"] if "--json" in line else out[-1]
