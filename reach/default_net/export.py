@@ -1,12 +1,13 @@
 """Compose the generator and the estimator into one ReLU MLP and write it as ONNX.
 
-The exported chain has the paper's shape (``../shared/taxinet/README.md``): Gemm+Relu
-4-256-256-256-256-16-8-8, Gemm 8->2 (p̂, θ̂ in m and deg), MatMul with [[-0.74], [-0.44]]
-(φ = -0.74·p̂ - 0.44·θ̂ in degrees). The generator's last layer (256 -> 128 image pixels, no ReLU)
-and the estimator's first layer (128 -> 16, before its first ReLU) are one affine map, so they are
-folded into one 256 -> 16 Gemm: W = W_e1·W_g5, b = W_e1·b_g5 + b_e1 (computed in float64, then
-stored as float32; the ONNX file is the network, so the float32 weights *are* the controller
-that every analysis reads, and nothing downstream relies on the unrounded values).
+The exported chain (``../shared/taxinet/README.md`` has the paper's, with width 256): Gemm+Relu
+4-w-...-w-16-8-8 (the generator's hidden layers of width w, see ``TrainOptions``), Gemm 8->2
+(p̂, θ̂ in m and deg), MatMul with [[-0.74], [-0.44]] (φ = -0.74·p̂ - 0.44·θ̂ in degrees). The
+generator's last layer (w -> 128 image pixels, no ReLU) and the estimator's first layer
+(128 -> 16, before its first ReLU) are one affine map, so they are folded into one w -> 16 Gemm:
+W = W_e1·W_g, b = W_e1·b_g + b_e1 (computed in float64, then stored as float32; the ONNX file is
+the network, so the float32 weights *are* the controller that every analysis reads, and nothing
+downstream relies on the unrounded values).
 
 Writes go to a temporary file in the target folder and then ``os.replace``, so a killed run never
 leaves half a file.

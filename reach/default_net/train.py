@@ -57,6 +57,10 @@ class TrainOptions:
     """Everything that determines the trained network (defaults = the shipped file)."""
 
     seed: int = field(default=0, metadata={"help": "seed of numpy and torch"})
+    gen_width: int = field(default=256, metadata={"help": "hidden width of the generator "
+                                                          "(every verifier step scales with "
+                                                          "its square)"})
+    gen_depth: int = field(default=4, metadata={"help": "hidden ReLU layers of the generator"})
     n_train: int = field(default=100000, metadata={"help": "rendered training images"})
     n_val: int = field(default=4000, metadata={"help": "fresh validation states for the "
                                                        "accuracy figures"})
@@ -77,8 +81,8 @@ class TrainOptions:
 
     def __post_init__(self) -> None:
         """Validate ranges with one uniform message per option."""
-        positive = ("n_train", "n_val", "gen_steps", "est_steps", "batch", "threads",
-                    "closed_loop_runs")
+        positive = ("gen_width", "gen_depth", "n_train", "n_val", "gen_steps", "est_steps",
+                    "batch", "threads", "closed_loop_runs")
         for name in positive:
             if int(getattr(self, name)) < 1:
                 raise ValueError(f"TrainOptions.{name} must be >= 1, got {getattr(self, name)!r}")
@@ -197,6 +201,14 @@ def _residual_widths(layers, rng: np.random.Generator, boxes: int = 40, n: int =
             "max": float(np.max(widths))}
 
 
+def _architecture(layers: list[tuple[np.ndarray, np.ndarray]]) -> str:
+    """The composed chain's real sizes, e.g. ``Gemm+Relu 4-64-64-64-64-16-8-8, Gemm 8->2, ...``."""
+    sizes = [layers[0][0].shape[1]] + [w.shape[0] for w, _ in layers[:-1]]
+    last_in, last_out = layers[-1][0].shape[1], layers[-1][0].shape[0]
+    return (f"Gemm+Relu {'-'.join(map(str, sizes))}, Gemm {last_in}->{last_out}, "
+            "MatMul [[-0.74],[-0.44]]")
+
+
 def train(opt: TrainOptions, out_dir: Path, command: str) -> dict:
     """Train, export ``out_dir/taxinet_default.onnx`` + ``provenance.json``; return provenance.
 
@@ -228,7 +240,7 @@ def _train(opt: TrainOptions, out_dir: Path, command: str) -> dict:
     x_in = torch.as_tensor(_net_input(s, z))
     y = torch.as_tensor((s / _SCALE).astype(np.float32))
 
-    g_net = _mlp([4, 256, 256, 256, 256, ROWS * COLS])
+    g_net = _mlp([4, *[opt.gen_width] * opt.gen_depth, ROWS * COLS])
     print("training the generator G(z, p, theta) -> image ...", flush=True)
     g_loss = _fit(g_net, lambda i: ((g_net(x_in[i]) - x_img[i]) ** 2).mean(),
                   opt.n_train, opt.gen_steps, opt, gen, "G")
@@ -263,7 +275,7 @@ def _train(opt: TrainOptions, out_dir: Path, command: str) -> dict:
         "train_seconds": round(train_s, 1),
         "final_loss": {"generator_mse": g_loss, "estimator": e_loss_final},
         "accuracy": metrics,
-        "architecture": "Gemm+Relu 4-256-256-256-256-16-8-8, Gemm 8->2, MatMul [[-0.74],[-0.44]]",
+        "architecture": _architecture(layers),
         "contract": "input [z1, z2, p/6.36615, theta/17.247995] shape [1,4], z in [-0.8,0.8]; "
                     "output phi [deg] shape [1,1]",
     }

@@ -15,30 +15,37 @@ from reach.default_net.closed_loop_check import (ClosedLoopOptions, main, networ
                                                  simulate)
 
 
+def _generator_size() -> tuple[int, int]:
+    """The generator's hidden width and depth the shipped file was trained with."""
+    opts = json.loads(Path(provenance_path()).read_text())["options"]
+    return int(opts["gen_width"]), int(opts["gen_depth"])
+
+
 @pytest.fixture(scope="module")
 def net():
     return load_network(default_network_path())
 
 
-def test_file_is_small_float32_and_shaped_like_the_paper() -> None:
+def test_file_is_small_float32_and_shaped_as_its_provenance_says() -> None:
+    w, depth = _generator_size()
     path = Path(default_network_path())
     assert path.is_file() and path.stat().st_size <= 2 * 1024 * 1024
     model = onnx.load(str(path))
     onnx.checker.check_model(model)
     ops = [n.op_type for n in model.graph.node]
-    assert ops == ["Gemm", "Relu"] * 7 + ["Gemm", "MatMul"]
+    assert ops == ["Gemm", "Relu"] * (depth + 3) + ["Gemm", "MatMul"]
     dims = [tuple(t.dims) for t in model.graph.initializer if t.name.endswith(".weight")]
-    assert dims == [(256, 4), (256, 256), (256, 256), (256, 256), (16, 256), (8, 16), (8, 8),
-                    (2, 8)]
+    assert dims == [(w, 4)] + [(w, w)] * (depth - 1) + [(16, w), (8, 16), (8, 8), (2, 8)]
     assert all(t.data_type == onnx.TensorProto.FLOAT for t in model.graph.initializer)
     gain = [t for t in model.graph.initializer if t.name == "gain"][0]
     np.testing.assert_allclose(onnx.numpy_helper.to_array(gain), [[-0.74], [-0.44]], rtol=1e-6)
 
 
 def test_contract(net) -> None:
+    w, depth = _generator_size()
     assert net.n_inputs == 4 and net.n_outputs == 1
-    assert len(net.relu_nodes()) == 7
-    assert [net.nodes[i].size for i in net.relu_nodes()] == [256, 256, 256, 256, 16, 8, 8]
+    assert len(net.relu_nodes()) == depth + 3
+    assert [net.nodes[i].size for i in net.relu_nodes()] == [w] * depth + [16, 8, 8]
     assert all(isinstance(net.nodes[i], Relu) for i in net.relu_nodes())
 
 

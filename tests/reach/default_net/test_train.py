@@ -34,16 +34,21 @@ def test_compose_folds_the_image_layer_exactly() -> None:
 
 def test_retrain_smoke(tmp_path) -> None:
     argv = ["--out", str(tmp_path), "--n-train", "600", "--n-val", "50", "--gen-steps", "30",
-            "--est-steps", "30", "--batch", "64", "--closed-loop-runs", "5", "--threads", "1"]
+            "--est-steps", "30", "--batch", "64", "--closed-loop-runs", "5", "--threads", "1",
+            "--gen-width", "12", "--gen-depth", "2"]
     assert main(argv) == 0
     path = tmp_path / NETWORK_FILE
     net = load_network(str(path))
     assert net.n_inputs == 4 and net.n_outputs == 1
+    # The generator's width and depth shape the chain; the provenance names the real sizes.
+    assert [net.nodes[i].size for i in net.relu_nodes()] == [12, 12, 16, 8, 8]
     meta = {p.key: p.value for p in onnx.load(str(path)).metadata_props}
     assert json.loads(meta["data_size"]) == 600
     assert "--n-train 600" in meta["training_command"]
     prov = json.loads((tmp_path / PROVENANCE_FILE).read_text())
     assert prov["closed_loop"]["runs"] == 5
+    assert prov["architecture"].startswith("Gemm+Relu 4-12-12-16-8-8, Gemm 8->2")
+    assert prov["options"]["gen_width"] == 12 and prov["options"]["gen_depth"] == 2
     x = np.array([[0.1, -0.2, 0.3, -0.4]], np.float32)
     sess = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
     ref = sess.run(None, {sess.get_inputs()[0].name: x})[0]
@@ -54,6 +59,8 @@ def test_retrain_smoke(tmp_path) -> None:
 def test_bad_option_exit_2(capsys) -> None:
     assert main(["--gen-steps", "0"]) == 2
     assert "TrainOptions.gen_steps" in capsys.readouterr().err
+    assert main(["--gen-width", "0"]) == 2
+    assert "TrainOptions.gen_width" in capsys.readouterr().err
 
 
 def test_options_validated() -> None:
