@@ -26,13 +26,15 @@ __all__ = ["main"]
 
 # The 32 x 32 cells are 16 times the paper's. On them a bounds tree per 2 x 2 block (the bounds'
 # default, which pays on the paper's 128 x 128 cells) starts from boxes two cells wide in the
-# states, where CROWN is far looser on the default network: around the grid's centre at 250
-# boxes per cell and side, for no more CPU, a tree per cell gave a mean bound width of 3.6 deg
-# against 10.2 with 2 x 2 blocks (sampled range 1.6-1.7), and the U proven over the centre
-# cell's γ 4.3 against 12.5 deg (sampled 0.72; BENCHMARKS.md, main job). So the job runs a
-# tree per cell. The budget stays the bounds' default (250): at 60 boxes the U proven there
-# was still 8.3 deg with a tree per cell, and with 2 x 2 blocks at 60 boxes no cell of the
-# whole grid stayed safe in the certified graph.
+# states, where CROWN is far looser (on the earlier 256-wide default network, around the grid's
+# centre at 250 boxes per cell and side: mean bound width 10.2 deg with 2 x 2 blocks against 3.6
+# with a tree per cell, sampled range 1.7). So the job runs a tree per cell at the bounds'
+# default budget (250). On the default network (generator width 64, docs/default-network.md)
+# that budget gives bounds within ~0.2-0.3 deg of the sampled range and a proven U 1.7-3 times
+# the sampled one, enough for a certified P1 within a point of the sampled P1 with nothing left
+# for the refine and checker stages (BENCHMARKS.md, "main job"). The paper's sampling (300
+# simulations, 10,000 regression samples a cell) is kept: the ∞ Hz analysis of the whole grid
+# is ~30 s of CPU on this network, so fewer samples would buy nothing worth a moved P1.
 MAIN_JOB_MAX_BOXES = 0          # 0: the bounds' own default budget
 MAIN_JOB_BLOCK_SIDE = 1         # a bounds tree per cell (module comment above)
 MAIN_JOB_REFINE_CELLS = 32      # the loosest cells refined with MAIN_JOB_REFINE_BOXES

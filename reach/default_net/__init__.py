@@ -2,7 +2,7 @@
 
 ``default_network_path()`` is the shipped ONNX file with the paper's contract: input
 [z1, z2, p/6.36615, θ/17.247995] (shape [1, 4], latents z ∈ [-0.8, 0.8]²), output φ [deg]
-(shape [1, 1]), a ReLU MLP 4-256-256-256-256-16-8-8-2 followed by the gain [[-0.74], [-0.44]].
+(shape [1, 1]), a ReLU MLP 4-64-64-64-64-16-8-8-2 followed by the gain [[-0.74], [-0.44]].
 How it is made: ``reach/default_net/train.py`` (``python -m reach.default_net.train``); its
 provenance is in the file's ONNX metadata and in ``provenance.json`` beside it.
 

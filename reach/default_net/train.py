@@ -5,15 +5,16 @@
 1. renders ``n_train`` images with :func:`reach.default_net.renderer.render` at random states
    p ∈ [-11, 11] m, θ ∈ [-32, 32] deg (the analysis grid, slightly widened) and latents
    z ∈ [-0.85, 0.85]² (the contract's box, slightly widened);
-2. trains a generator G: [z1, z2, p/6.36615, θ/17.247995] -> image (4-256-256-256-256-128, ReLU,
-   linear image layer, per-pixel standardised images) by mean-squared error on the renderer: a
-   regression stand-in for the cGAN of Katz et al.;
+2. trains a generator G: [z1, z2, p/6.36615, θ/17.247995] -> image (4-64-64-64-64-128 by default,
+   ``gen_width`` x ``gen_depth`` hidden ReLU layers, linear image layer, per-pixel standardised
+   images) by mean-squared error on the renderer: a regression stand-in for the cGAN of Katz et
+   al.;
 3. trains an image-based state estimator E: image -> (p̂, θ̂) (128-16-8-8-2, ReLU, the size of
    TinyTaxiNet) on rendered images with pixel noise *and* on G's images of the same states, so it
    is accurate on what it will see inside the composed network; the loss also weighs the error of
    φ = -0.74·p̂ - 0.44·θ̂, the quantity the controller outputs;
 4. folds G's image layer into E's first layer and writes ONE ReLU MLP,
-   4-256-256-256-256-16-8-8-2 then the gain (:mod:`reach.default_net.export`);
+   4-64-64-64-64-16-8-8-2 then the gain (:mod:`reach.default_net.export`);
 5. measures the estimator's accuracy on fresh validation states, the spread of φ over the latents,
    and the closed-loop figure on the *written file*
    (:mod:`reach.default_net.closed_loop_check`), and records all of it, with the command, seed and
@@ -21,7 +22,10 @@
 
 Weight decay (AdamW) keeps the weights, and so the network's Lipschitz constant, small: the
 analysis fits a linear model of φ per cell and bounds its residual, so a smooth φ gives tight
-bounds. Training is CPU-only and sized for a few minutes on 2 cores.
+bounds. The generator is narrower than the paper's (width 64, not 256): every forward pass and
+every CROWN box of the verifier costs roughly the square of the width, and fewer unstable
+neurons make CROWN tighter (docs/default-network.md has the measured trade). Training is
+CPU-only and sized for a few minutes on 2 cores.
 """
 from __future__ import annotations
 
@@ -57,7 +61,7 @@ class TrainOptions:
     """Everything that determines the trained network (defaults = the shipped file)."""
 
     seed: int = field(default=0, metadata={"help": "seed of numpy and torch"})
-    gen_width: int = field(default=256, metadata={"help": "hidden width of the generator "
+    gen_width: int = field(default=64, metadata={"help": "hidden width of the generator "
                                                           "(every verifier step scales with "
                                                           "its square)"})
     gen_depth: int = field(default=4, metadata={"help": "hidden ReLU layers of the generator"})
