@@ -112,11 +112,12 @@ def test_proven_u_contains_dense_residuals_and_a_shrunk_u_is_caught(certified_ru
         lo, hi = m["verified_U"]
         assert lo <= res.min() and res.max() <= hi, (m["id"], m["verified_U"], res.min(),
                                                      res.max())
-        # planted bug: the proven U moved inwards to 1 % of its width inside the residuals seen
+        # planted bug: the proven U shrunk by 1 % of its width at each end. The samples must break
+        # it on many cells, or this check could not see a U that is slightly too narrow (a
+        # shrink inside the residuals seen would be caught by construction, so it is not used).
         w = hi - lo
-        bad = (res.min() + 0.01 * w, res.max() - 0.01 * w)
-        caught += bool(res.min() < bad[0] or res.max() > bad[1])
-    assert caught == len(cells)
+        caught += bool(res.min() < lo + 0.01 * w or res.max() > hi - 0.01 * w)
+    assert caught >= len(cells) // 4, (caught, len(cells))
 
 
 def test_network_loop_with_adversarial_latents_ends_in_certified_successors(certified_run):
