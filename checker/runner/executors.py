@@ -138,6 +138,21 @@ class LocalPoolExecutor:
 
 
 # -- Dask ------------------------------------------------------------------------------------
+# Dask's housekeeping, made rare. Its defaults suit interactive clusters: a statistical profiler
+# that walks the task thread's stack every 10 ms, an event-loop tick every 20 ms, a memory monitor
+# every 100 ms. On a run whose tasks are seconds-long chunks of CPU-bound cells and
+# whose cores are all busy, that housekeeping competes with the cells for the cores and the GIL
+# (measured in BENCHMARKS.md, section "run layer"). None of it changes a result: tasks are pure and
+# run exactly as before. A remote cluster's workers keep their own configuration (start them with
+# the same settings: docs/running.md).
+QUIET_DASK_CONFIG: dict[str, Any] = {
+    "distributed.worker.profile.enabled": False,
+    "distributed.admin.tick.interval": "1s",
+    "distributed.admin.system-monitor.interval": "5s",
+    "distributed.worker.memory.monitor-interval": "1s",
+}
+
+
 class DaskExecutor:
     """One task per chunk on a Dask cluster: ``tcp://HOST:PORT`` or ``local:N``."""
 
@@ -158,7 +173,8 @@ class DaskExecutor:
             dask.config.set({"distributed.worker.daemon": False,
                              "distributed.nanny.pre-spawn-environ": {
                                  "OMP_NUM_THREADS": None, "MKL_NUM_THREADS": None,
-                                 "OPENBLAS_NUM_THREADS": None}})
+                                 "OPENBLAS_NUM_THREADS": None},
+                             **QUIET_DASK_CONFIG})
             self._cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
                                          dashboard_address=":0", silence_logs=40)
             self._client = Client(self._cluster)
