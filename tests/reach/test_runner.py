@@ -139,6 +139,22 @@ def test_dask_gives_the_records_of_the_local_pool(dask_executor):
     assert sorted((r.k, r.model) for r in a) == sorted((r.k, r.model) for r in b)
 
 
+def _worker_config(keys: tuple[str, ...]) -> list:
+    import dask
+    return [dask.config.get(k) for k in keys]
+
+
+def test_local_dask_workers_run_with_the_quiet_housekeeping(dask_executor):
+    from checker.runner.executors import QUIET_DASK_CONFIG
+
+    keys = tuple(QUIET_DASK_CONFIG)
+    seen = dask_executor.client.run(_worker_config, keys)
+    assert len(seen) == 2
+    for values in seen.values():
+        assert values == [QUIET_DASK_CONFIG[k] for k in keys]
+    assert QUIET_DASK_CONFIG["distributed.worker.profile.enabled"] is False
+
+
 def test_a_killed_dask_worker_costs_only_its_chunks(dask_executor):
     job = Job("toy", {"seconds": 0.3}, setup_slow, work_slow)
     killed = []
