@@ -36,11 +36,15 @@ def test_workers_give_identical_cells(tmp_path, tiny_onnx):
 
 
 @pytest.mark.slow
-def test_killed_run_resumes(tmp_path, tiny_onnx):
+@pytest.mark.parametrize("executor,side", [([], 12), (["--scheduler", "local:2"], 8)],
+                         ids=["pool", "dask"])
+def test_killed_run_resumes(tmp_path, tiny_onnx, executor, side):
+    """kill -9 of the client mid-run, then the same command: nothing lost, nothing redone."""
     out = tmp_path / "run"
     argv = [sys.executable, "-m", "reach.cli", "run", "--network", str(tiny_onnx), "--out",
-            str(out), "--grid", "12x12", "--n-sims", "12", "--n-regression", "200",
-            "--chunk-cells", "2", "--no-progress"]
+            str(out), "--grid", f"{side}x{side}", "--n-sims", "12", "--n-regression", "200",
+            "--chunk-cells", "2", "--no-progress", *executor]
+    n_cells = side * side
     proc = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     db = out / "reach.sqlite"
     n = 0
@@ -59,9 +63,9 @@ def test_killed_run_resumes(tmp_path, tiny_onnx):
     proc.wait()
     with RunStore.open(str(out)) as st:
         kept = st.n_cells()
-        assert 6 <= kept < 144
+        assert 6 <= kept < n_cells
         assert all(m["status"] in ("ok", "unresolved") for m in st.cells())
     done = subprocess.run(argv, capture_output=True, text=True, timeout=600)
     assert done.returncode == 0, done.stderr
-    assert f"{144 - kept} cells computed, {kept} already stored" in done.stdout
-    assert summarize(str(out))["cells_done"] == 144
+    assert f"{n_cells - kept} cells computed, {kept} already stored" in done.stdout
+    assert summarize(str(out))["cells_done"] == n_cells
