@@ -119,6 +119,25 @@ def test_the_run_layer_is_generic():
             assert not name.startswith(("checker.io", "checker.verify", "checker.cli")), name
 
 
+_PAD_NAMES = {"REL", "TINY", "U2", "_REL", "_TINY", "_U2"}
+
+
+def test_rounding_pads_are_defined_only_in_their_home():
+    # reach.sets.rounding holds the float64 pads of every sound step (its docstring says why
+    # they suffice); a second definition could drift from it unnoticed
+    home = _ROOT / "reach" / "sets" / "rounding.py"
+    for pkg in ("reach", "vnngen", "checker"):
+        for path in sorted((_ROOT / pkg).rglob("*.py")):
+            if path == home:
+                continue
+            for node in ast.parse(path.read_text()).body:
+                targets = node.targets if isinstance(node, ast.Assign) else \
+                    [node.target] if isinstance(node, ast.AnnAssign) else []
+                names = {t.id for t in targets if isinstance(t, ast.Name)}
+                assert not names & _PAD_NAMES, \
+                    f"{path.relative_to(_ROOT)}:{node.lineno}: import it from reach.sets.rounding"
+
+
 _AD_HOC_ID = re.compile(r"""f["']cell_\{|\.split\(["']_["']\)\[1\]""")
 
 

@@ -41,12 +41,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from reach.sets.rounding import REL as _REL
 from reach.systems.closed_loop import ClosedLoopSystem, NetworkContract, StateVar
 from reach.systems.time_property import TimeWindowProperty
 
 __all__ = ["SinglePendulumPlant", "single_pendulum", "ARCH_PROPERTY", "GRID_THETA", "GRID_OMEGA"]
 
-_REL = 1e-12
 GRID_THETA = (0.3, 1.4)     # rad
 GRID_OMEGA = (-1.2, 0.6)    # rad/s
 
