@@ -281,7 +281,7 @@ def _parser() -> argparse.ArgumentParser:
     m.add_argument("--json", action="store_true", help="print JSON")
     _add_certify_parser(sub)
     add_verify_parser(sub)        # verified-U passes
-    from reach.refine_list import add_parser as add_refine_parser   # what to refine next
+    from reach.cli_refine import add_parser as add_refine_parser   # what to refine next
     add_refine_parser(sub)
     from reach.report.property_cli import add_parser as add_property_parser  # time property
     add_property_parser(sub)
@@ -593,7 +593,7 @@ def _print_summary(s: dict) -> None:
 
 
 def _cmd_refine_list(args: argparse.Namespace) -> int:
-    from reach.refine_list import cmd_refine_list
+    from reach.cli_refine import cmd_refine_list
     return cmd_refine_list(args)
 
 

@@ -48,7 +48,7 @@ def test_checker_cpu_path_does_not_import_torch():
 _ROOT = Path(__file__).resolve().parents[1]
 _DRIVERS = ("reach.pipeline", "reach.fixed_pipeline", "reach.verify_pass",
             "reach.verify_from_bounds", "reach.runner", "reach.cli", "reach.cli_verify",
-            "reach.main_job", "reach.refine_list", "reach.summary")
+            "reach.main_job", "reach.refine_list", "reach.cli_refine", "reach.summary")
 
 
 def _module_name(path: Path) -> str:
@@ -97,6 +97,19 @@ def test_algorithms_import_neither_store_drivers_nor_argparse():
             bad = name in ("argparse", "sqlite3", "reach.store") or \
                 any(name == d or name.startswith(d + ".") for d in (*_DRIVERS, "checker.runner"))
             assert not bad, f"{path.relative_to(_ROOT)} imports {name}"
+
+
+_FRONT_ENDS = ("cli", "cli_verify", "cli_refine", "main_job", "cli_commands", "property_cli",
+               "train", "closed_loop_check")
+
+
+def test_only_front_ends_parse_flags():
+    # drivers and queries take typed requests and options; argparse stays in the front ends
+    for path in sorted((_ROOT / "reach").rglob("*.py")):
+        if path.stem in _FRONT_ENDS:
+            continue
+        assert "argparse" not in _imports(path), \
+            f"{path.relative_to(_ROOT)} imports argparse: move its flags to a front end"
 
 
 def test_no_checker_module_imports_reach():
