@@ -48,7 +48,7 @@ def test_checker_cpu_path_does_not_import_torch():
 _ROOT = Path(__file__).resolve().parents[1]
 _DRIVERS = ("reach.pipeline", "reach.fixed_pipeline", "reach.verify_pass",
             "reach.verify_from_bounds", "reach.runner", "reach.cli", "reach.cli_verify",
-            "reach.main_job", "reach.refine_list", "reach.summary")
+            "reach.main_job", "reach.refine_list", "reach.cli_refine", "reach.summary")
 
 
 def _module_name(path: Path) -> str:
@@ -99,6 +99,19 @@ def test_algorithms_import_neither_store_drivers_nor_argparse():
             assert not bad, f"{path.relative_to(_ROOT)} imports {name}"
 
 
+_FRONT_ENDS = ("cli", "cli_verify", "cli_refine", "main_job", "cli_commands", "property_cli",
+               "train", "closed_loop_check")
+
+
+def test_only_front_ends_parse_flags():
+    # drivers and queries take typed requests and options; argparse stays in the front ends
+    for path in sorted((_ROOT / "reach").rglob("*.py")):
+        if path.stem in _FRONT_ENDS:
+            continue
+        assert "argparse" not in _imports(path), \
+            f"{path.relative_to(_ROOT)} imports argparse: move its flags to a front end"
+
+
 def test_no_checker_module_imports_reach():
     # static, function-level imports included: the run layer moved into checker (so that
     # `checker batch` can fan out) must not reach back for reach's records, lock or errors
@@ -117,6 +130,25 @@ def test_the_run_layer_is_generic():
                                           "__future__", "dask", "distributed", "tqdm"}, \
                 f"{path.relative_to(_ROOT)} imports {name}"
             assert not name.startswith(("checker.io", "checker.verify", "checker.cli")), name
+
+
+_PAD_NAMES = {"REL", "TINY", "U2", "_REL", "_TINY", "_U2"}
+
+
+def test_rounding_pads_are_defined_only_in_their_home():
+    # reach.sets.rounding holds the float64 pads of every sound step (its docstring says why
+    # they suffice); a second definition could drift from it unnoticed
+    home = _ROOT / "reach" / "sets" / "rounding.py"
+    for pkg in ("reach", "vnngen", "checker"):
+        for path in sorted((_ROOT / pkg).rglob("*.py")):
+            if path == home:
+                continue
+            for node in ast.parse(path.read_text()).body:
+                targets = node.targets if isinstance(node, ast.Assign) else \
+                    [node.target] if isinstance(node, ast.AnnAssign) else []
+                names = {t.id for t in targets if isinstance(t, ast.Name)}
+                assert not names & _PAD_NAMES, \
+                    f"{path.relative_to(_ROOT)}:{node.lineno}: import it from reach.sets.rounding"
 
 
 _AD_HOC_ID = re.compile(r"""f["']cell_\{|\.split\(["']_["']\)\[1\]""")
