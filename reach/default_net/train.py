@@ -304,7 +304,7 @@ def main(argv: list[str] | None = None) -> int:
         prog="python -m reach.default_net.train",
         description="Retrain the embedded default TaxiNet-like network (renderer -> generator + "
                     "state estimator -> one ReLU MLP in ONNX) and write it with its provenance. "
-                    "Defaults reproduce the shipped file (about 6-10 minutes on 2 shared cores).")
+                    "Defaults reproduce the shipped file (about 4-6 minutes on 2 shared cores).")
     ap.add_argument("--out", type=Path, default=Path(__file__).resolve().parent,
                     help="folder for taxinet_default.onnx and provenance.json "
                          "(default: the package folder, i.e. replace the shipped network)")
