@@ -353,8 +353,10 @@ def _interrupt_when(cmd: list[str], ready, env: dict | None = None):
     deadline = time.monotonic() + 90
     while not ready() and p.poll() is None and time.monotonic() < deadline:
         time.sleep(0.02)
+    finished_first = p.poll() is not None
     p.send_signal(signal.SIGINT)
     _, err = p.communicate(timeout=60)
+    assert not finished_first, f"{cmd[2]} finished before it could be interrupted: give it more work"
     return p.returncode, err
 
 
@@ -366,7 +368,8 @@ def test_sigint_during_vnngen_export_leaves_nothing(tmp_path):
 
     net = make_mlp(tmp_path / "tiny.onnx")
     models = tmp_path / "models.json"
-    models.write_text(json.dumps(synthetic_models(range(0, 16384, 16))))   # 1024 cells
+    # 4096 cells: ~3 s of writing, so a poller starved by a busy machine still sees it
+    models.write_text(json.dumps(synthetic_models(range(0, 16384, 4))))
     out = tmp_path / "b"
 
     def writing() -> bool:             # the temporary folder beside --out holds a property
@@ -393,7 +396,8 @@ def test_sigint_during_checker_batch_leaves_no_partial_cache_entry(tmp_path):
     for i in range(40):                # distinct networks: each is converted and cached
         make_mlp(bench / f"n{i}.onnx", sizes=(2, 16, 1), seed=i)
         rows.append(f"n{i}.onnx,p.vnnlib,60")
-    write_prop(bench / "p.vnnlib", "sat")
+    rows += ["n0.onnx,p.vnnlib,60"] * 2000   # seconds of quick rows after the conversions:
+    write_prop(bench / "p.vnnlib", "sat")    # the interrupt lands while the batch still runs
     (bench / "instances.csv").write_text("\n".join(rows) + "\n")
 
     def first_entry() -> bool:
