@@ -348,8 +348,16 @@ def _interrupt_when(cmd: list[str], ready, env: dict | None = None):
     import subprocess
     import time
 
+    def as_under_a_terminal() -> None:
+        # SIGINT ignored or blocked in this process (a background job of a non-interactive
+        # shell ignores it; test processes may block it) is inherited through exec, and the
+        # child would then finish with 0 whatever its code does: give it the default action
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+        signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+    parent = (signal.getsignal(signal.SIGINT), signal.pthread_sigmask(signal.SIG_BLOCK, []))
     p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                         env={**os.environ, **(env or {})})
+                         env={**os.environ, **(env or {})}, preexec_fn=as_under_a_terminal)
     deadline = time.monotonic() + 90
     while not ready() and p.poll() is None and time.monotonic() < deadline:
         time.sleep(0.02)
@@ -357,6 +365,7 @@ def _interrupt_when(cmd: list[str], ready, env: dict | None = None):
     p.send_signal(signal.SIGINT)
     _, err = p.communicate(timeout=60)
     assert not finished_first, f"{cmd[2]} finished before it could be interrupted: give it more work"
+    assert p.returncode != 0, f"{cmd[2]} ignored SIGINT (this process: handler, mask {parent})"
     return p.returncode, err
 
 
