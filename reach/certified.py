@@ -61,12 +61,16 @@ def certified_summary(models: list[dict], graph, graph_options, initial: list[in
     status = Counter(c[0] for c in certs)
     status["no_proof"] += n_cells - len(models)        # cells the analysis has not computed
     by_proof = Counter(c[1] for c in certs if c[0] == "certified")
+    # the cells ``reach certify``'s tightening stage gave the checker's re-bloat
+    records = [m["tighten"] for m in models if isinstance(m.get("tighten"), dict)]
     p1 = safe_region(graph)
     p2 = forward_reach(graph, initial, graph_options)
     return {
         "certified_cells": status["certified"],
         "not_certified": {r: status[r] for r in REASONS},
         "proofs": dict(sorted(by_proof.items())),
+        "tightened": {"tried": len(records),
+                      "use_checker_proof": sum(r.get("used") == "checker" for r in records)},
         "p1": {"safe_cells": p1.safe, "safe_percent": p1.percent,
                "complete": status["no_proof"] == 0},
         "p2": {"converged": p2.converged, "converged_step": p2.converged_step,
@@ -85,8 +89,11 @@ def format_certified(c: dict, sampled_p1_percent: float) -> list[str]:
     unsafe = (f"; reaches an unsafe cell at step {p2['first_unsafe_step']}"
               if p2["reaches_unsafe"] else "; never reaches an unsafe cell")
     note = "" if p1["complete"] else "  (cells without a proof count as unsafe)"
+    t = c.get("tightened") or {}
+    tightened = (f"; tightened: {t['tried']} cells given the checker's re-bloat, "
+                 f"{t['use_checker_proof']} use its proof" if t.get("tried") else "")
     return [f"P1 certified: {p1['safe_cells']} safe cells = {p1['safe_percent']:.2f} %"
             f"   (sampled U, unsound: {sampled_p1_percent:.2f} %){note}",
             f"P2 certified: {conv}{unsafe}",
             f"certified cells: {c['certified_cells']}" + (f" ({proofs})" if proofs else "")
-            + (f"; not certified: {why}" if why else "")]
+            + (f"; not certified: {why}" if why else "") + tightened]

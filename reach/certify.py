@@ -17,9 +17,14 @@ its store already holds with the same options:
                   cells are proven again from the per-cell intersection of both bounds runs.
 5. ``checker``    the cells still unresolved or undecided go to the checker's re-bloat (every
                   counterexample confirmed by onnxruntime, U grown until both sides hold).
+6. ``tighten``    the cells that cost the certified P1 (safe in the sampled P1, unsafe in the
+                  certified one, where the loss starts: :mod:`reach.algorithms.p1_gap`) get the
+                  checker's re-bloat too, in rounds, at most ``tighten_max_cells`` in all; a
+                  cell keeps both proofs and uses the better one (:mod:`reach.tighten`).
 
 Why the end result is sound: every stage after the first only writes a cell's ``verified_*``
-fields from a proof (interval arithmetic over sound bounds, or an ``unsat`` of the checker), a
+fields from a proof (interval arithmetic over sound bounds, or an ``unsat`` of the checker; stage
+6 picks between two such proofs of one cell, each sound on its own), a
 cell without such fields counts as unsafe, and the certified graph (:mod:`reach.certified`) uses
 only verified successors. Stages 3-5 each keep the cells a later stage decided (their pass hashes
 are passed on as ``keep_hashes``), so a rerun redoes nothing and undoes nothing.
@@ -75,6 +80,7 @@ class CertifyOptions:
                                          # and 4 (None: the bounds' default)
     checker_timeout_s: float = 20.0      # per side of U, stage 5
     checker: bool = True                 # run stage 5 at all
+    tighten_max_cells: int = 40          # stage 6: cells tried by the checker in all (0: off)
 
     def __post_init__(self) -> None:
         checks = (("gamma_retries", isinstance(self.gamma_retries, int)
@@ -91,7 +97,9 @@ class CertifyOptions:
                   ("block_side", self.block_side is None or (isinstance(self.block_side, int)
                                                              and self.block_side >= 1),
                    "an integer >= 1"),
-                  ("checker_timeout_s", self.checker_timeout_s > 0, "> 0"))
+                  ("checker_timeout_s", self.checker_timeout_s > 0, "> 0"),
+                  ("tighten_max_cells", isinstance(self.tighten_max_cells, int)
+                   and self.tighten_max_cells >= 0, "an integer >= 0"))
         for name, ok, rule in checks:
             if not ok:
                 raise InputError(f"{name} must be {rule}, got {getattr(self, name)!r}",
@@ -157,7 +165,7 @@ def certify(req: CertifyRequest, pipeline_options=None, reach_options=None,
     reports: list[StageReport] = []
     for r in range(rounds):
         tag = f"round {r + 1}: " if req.cells == CELLS_REACHABLE else ""
-        echo(f"{tag}1/5 the ∞ Hz analysis (sampled U)")
+        echo(f"{tag}1/6 the ∞ Hz analysis (sampled U)")
         first = _analysis_stage(req, system, pipeline_options, reach_options,
                                 follow_verified=rounds > 1)
         _record_falsification(req.run_dir, bounds, falsified)
@@ -176,23 +184,27 @@ def _later_stages(req: CertifyRequest, system, bounds: str, reach_options,
     """Stages 2-5 on the cells RUN holds (``CELLS_ALL``: every cell of the grid)."""
     cells = None if req.cells == CELLS_ALL else _stored_cells(req.run_dir)
     hz = system.certify_bounds_hz
-    echo(f"{tag}2/5 sound control bounds per cell (a {hz:g} Hz baseline run)")
+    echo(f"{tag}2/6 sound control bounds per cell (a {hz:g} Hz baseline run)")
     reports.append(_bounds_stage("bounds", req, bounds, cells, reach_options, options.max_boxes,
                                  options.block_side, hz))
 
     refined = os.path.join(req.run_dir, REFINED_DIR)
     have_refined = os.path.exists(os.path.join(refined, "reach.sqlite"))
     keep = _later_hashes(req, options, [bounds, refined] if have_refined else None)
-    echo(f"{tag}3/5 U proven from the bounds")
+    echo(f"{tag}3/6 U proven from the bounds")
     reports.append(_from_bounds_stage("u-from-bounds", req, [bounds], None, options, keep))
 
-    echo(f"{tag}4/5 refine the bounds that keep cells unresolved, prove those cells again")
+    echo(f"{tag}4/6 refine the bounds that keep cells unresolved, prove those cells again")
     reports.extend(_refine_stage(req, bounds, refined, reach_options, options,
                                  system.certify_bounds_hz))
 
     if options.checker:
-        echo(f"{tag}5/5 checker re-bloat on the cells still unresolved")
+        echo(f"{tag}5/6 checker re-bloat on the cells still unresolved")
         reports.append(_checker_stage(req, options))
+    if options.tighten_max_cells:
+        echo(f"{tag}6/6 tighten the cells that cost P1 (the checker's re-bloat, at most "
+             f"{options.tighten_max_cells} cells)")
+        reports.append(_tighten_stage(req, options, echo))
 
 
 def _analysis_stage(req: CertifyRequest, system, pipeline_options, reach_options,
@@ -380,6 +392,26 @@ def _loosest(req: CertifyRequest, runs: list[str], cells: list[int], n: int) -> 
     return sorted(set(chosen) | (done & set(cells)))
 
 
+def _tighten_stage(req: CertifyRequest, options: CertifyOptions, echo: Echo) -> StageReport:
+    """Stage 6: the checker's re-bloat on the root cells of the P1 gap (:mod:`reach.tighten`)."""
+    from reach.tighten import tighten_run
+
+    vo, po = _checker_options(options)
+    rep = tighten_run(req.run_dir, options.tighten_max_cells, vo, po, req.workers,
+                      progress=req.progress, scheduler=req.scheduler)
+    echo(f"   certified P1 {rep.p1_before_percent:.2f} % -> {rep.p1_after_percent:.2f} % "
+         f"(sampled {rep.sampled_p1_percent:.2f} %): {rep.tried} cells tried now "
+         f"({rep.proven} proven, {rep.switched} switched to the checker's proof), "
+         f"{rep.earlier} tried before, {rep.roots_left} roots left")
+    detail = {"tried": rep.tried, "proven": rep.proven, "switched": rep.switched,
+              "rounds": rep.rounds, "roots_left": rep.roots_left,
+              "p1_before_percent": round(rep.p1_before_percent, 4),
+              "p1_after_percent": round(rep.p1_after_percent, 4),
+              "sampled_p1_percent": round(rep.sampled_p1_percent, 4),
+              "per_round": rep.per_round}
+    return StageReport("tighten", rep.tried, rep.earlier, rep.seconds, detail)
+
+
 def _checker_stage(req: CertifyRequest, options: CertifyOptions) -> StageReport:
     """The checker's re-bloat on the cells the bounds left unresolved or undecided."""
     from reach.verify_pass import verify_run
@@ -428,7 +460,7 @@ def _later_hashes(req: CertifyRequest, options: CertifyOptions,
     with RunStore.open(req.run_dir) as store:
         meta = store.meta()
     hashes = set()
-    if options.checker:
+    if options.checker or options.tighten_max_cells:
         vo, po = _checker_options(options)
         hashes.add(pass_hash(meta, vo, po))
     if refined_runs:
@@ -452,7 +484,7 @@ def _record_proofs(req: CertifyRequest, options: CertifyOptions, bounds: str,
         if os.path.exists(os.path.join(refined, "reach.sqlite")):
             merged = merge_sound_bounds([bounds, refined], meta)[1]
             proofs[bounds_pass_hash(meta, merged, bo)] = "refined cell bounds"
-        if options.checker:
+        if options.checker or options.tighten_max_cells:
             proofs[pass_hash(meta, *_checker_options(options))] = "checker"
         store.set_meta({"certify": {"proofs": proofs, "bounds_run": os.path.basename(bounds),
                                     "cells": req.cells,

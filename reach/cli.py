@@ -304,7 +304,10 @@ complete 1 Hz baseline run; at the system's certify_bounds_hz: the pendulum's RU
 its 0.05 s held controller), 3 U proven from the bounds over gamma, gamma grown towards the
 escape when the proven U's set leaves it, 4 the bounds that keep cells unresolved refined with a
 larger budget (RUN/bounds-refined) and those cells proven again, 5 the checker's re-bloat
-(onnxruntime-confirmed counterexamples, U grown until it holds) on the cells still unresolved.
+(onnxruntime-confirmed counterexamples, U grown until it holds) on the cells still unresolved,
+6 the same re-bloat on the cells that cost the certified P1 (safe with the sampled U, unsafe
+certified, where the loss starts), most cells unlocked first, in rounds, at most
+--tighten-max-cells in all: such a cell keeps both proofs and uses the better one.
 
 A cell is certified when U is proven over gamma x latents and the sound reach step with it stays
 in gamma; every other cell is unsafe, with its reason: unresolved, leaves_grid,
@@ -361,6 +364,10 @@ def _add_certify_parser(sub: Any) -> None:
     c.add_argument("--checker-timeout", type=float, default=d.checker_timeout_s,
                    help=f"checker seconds per side of U (default {d.checker_timeout_s:g})")
     c.add_argument("--no-checker", action="store_true", help="skip the checker stage")
+    c.add_argument("--tighten-max-cells", type=int, default=d.tighten_max_cells,
+                   help="stage 6: at most this many cells that cost the certified P1 get the "
+                   "checker's re-bloat, in all (counting earlier calls; default "
+                   f"{d.tighten_max_cells}, 0 = off)")
     c.add_argument("--recompute", action="store_true",
                    help="RUN (or its bounds folders) holds cells made with other options, e.g. "
                    "an earlier `reach run` without the escape rule: compute the cells with "
@@ -394,7 +401,8 @@ def _cmd_certify(args: argparse.Namespace) -> int:
                              refine_max_boxes=args.refine_max_boxes,
                              refine_max_cells=args.refine_max_cells,
                              refine_margin_deg=args.refine_margin,
-                             checker_timeout_s=args.checker_timeout, checker=not args.no_checker)
+                             checker_timeout_s=args.checker_timeout, checker=not args.no_checker,
+                             tighten_max_cells=args.tighten_max_cells)
     req = CertifyRequest(run_dir=args.run, network_path=network,
                          system=system, grid_shape=grid_shape, workers=args.workers,
                          scheduler=args.scheduler, progress=not args.no_progress,
@@ -409,7 +417,8 @@ def _cmd_certify(args: argparse.Namespace) -> int:
                           **({"bounds_run_property": held} if held else {})}, indent=1))
         return 0
     for st in stages:
-        detail = ", ".join(f"{n} {k}" for k, n in st.detail.items() if n)
+        detail = ", ".join(f"{n} {k}" for k, n in st.detail.items()
+                           if n and not isinstance(n, (list, dict)))
         print(f"-- {st.name}: {st.computed} computed, {st.skipped} kept, {st.seconds:.0f} s"
               + (f" ({detail})" if detail else ""))
     _print_summary(s)

@@ -13,7 +13,7 @@ verifier options + pass options) is skipped. The verified graph and summary are 
 from __future__ import annotations
 
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -30,7 +30,8 @@ from reach.runner import Job, NetworkFile, RunLock, check_workers, run_job
 from reach.store import RunStore
 from reach.summary import format_verified, verified_graph, verified_summary
 
-__all__ = ["VerifyReport", "pass_hash", "select_cells", "verify_run", "verified_graph",
+__all__ = ["VerifyReport", "pass_hash", "run_checker_cells", "select_cells", "verify_run",
+           "verified_graph",
            "verified_summary", "format_verified", "VerifiedTally"]
 
 
@@ -123,16 +124,28 @@ def verify_run(run_dir: str, cells: list[int] | None, verify_options: VerifyOpti
                              fix="run `reach run --out RUN` first")
         digest = pass_hash(meta, verify_options, options)
         models, wanted, todo = select_cells(store, meta, cells, digest)
-        if todo:
-            spec = _Spec(meta["system"], tuple(meta["grid"]), NetworkFile.read(meta["network"]),
-                         verify_options, options, ReachOptions(**meta.get("reach_options", {})),
-                         digest)
-            # one cell per task: a cell takes seconds to minutes of verifier time
-            run_job(Job("verify", spec, _setup, _work), [[(k, models[k])] for k in todo],
-                    tally.write,
-                    executor=checker_executor(workers, scheduler), desc="verify",
-                    progress=progress)
+        run_checker_cells(meta, [(k, models[k]) for k in todo], verify_options, options,
+                          tally.write, workers, progress, scheduler)
     return tally.report(len(todo), len(wanted))
+
+
+def run_checker_cells(meta: dict, items: list[tuple[int, dict]], verify_options: VerifyOptions,
+                      options: VerifyPassOptions, write: Callable[[list[CellRecord]], None],
+                      workers: int | None = 1, progress: bool = True,
+                      scheduler: str | None = None) -> None:
+    """The checker's re-bloat of the stored models ``items`` (cell, model) of the run with
+    metadata ``meta``; each finished cell's record (this pass's fields, ``verified_hash`` =
+    :func:`pass_hash`) is handed to ``write``, the caller's single writer (it holds the run's
+    lock). :func:`verify_run` stores them as they are; ``reach certify``'s tightening stage
+    keeps them beside the cell's other proof and picks one."""
+    if not items:
+        return
+    digest = pass_hash(meta, verify_options, options)
+    spec = _Spec(meta["system"], tuple(meta["grid"]), NetworkFile.read(meta["network"]),
+                 verify_options, options, ReachOptions(**meta.get("reach_options", {})), digest)
+    # one cell per task: a cell takes seconds to minutes of verifier time
+    run_job(Job("verify", spec, _setup, _work), [[item] for item in items], write,
+            executor=checker_executor(workers, scheduler), desc="verify", progress=progress)
 
 
 def select_cells(store: RunStore, meta: dict, cells: list[int] | None,

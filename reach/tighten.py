@@ -1,0 +1,201 @@
+"""Gap-directed tightening: the checker's re-bloat on the cells that cost the certified P1.
+
+A driver (it touches the store; the graph work is :mod:`reach.algorithms.p1_gap`, the per-cell
+proof :func:`reach.algorithms.verified_step.verify_cell`). ``reach certify`` proves most cells'
+U from sound cell bounds; a few *root* cells get a proven U wider than the sampled one, their
+successors then include an unsafe cell and their whole backward cone is lost. The checker's
+re-bloat proves U directly over γ × latents, as tight as the re-bloated sampled U, but costs
+seconds per cell: so it runs only on the roots, those unlocking the most cells first, in rounds
+(each round's graph gives new roots) until no root is left, the budget is spent or a round
+changes nothing.
+
+Each tried cell keeps both proofs: the checker's fields go into its ``tighten`` record; when the
+checker's proof is better (:func:`reach.algorithms.p1_gap.better_proof`: usable, then fewer
+successors unsafe in the certified P1, then fewer successors) they become the cell's
+``verified_*`` fields (``verified_method = "checker"``) and the proof they replace moves into
+the record (``replaced``). Why this is sound: the checker's fields are written only from its
+proof (every counterexample confirmed by onnxruntime, U grown until both sides hold, the reach
+step redone with that U inside γ), the cell-bounds proof was sound already, and each is a sound
+over-approximation of the true loop from the cell on its own, so the certified graph may use
+either; a cell whose chosen proof is not ``verified`` inside the grid stays unsafe.
+
+Resumable and idempotent: a cell's record is written with its proof, one transaction per
+finished cell; a cell with a record of this pass's hash (or already the checker's proof, e.g.
+from stage 5) is never tried again, and the budget counts every cell that has a record, so a
+rerun redoes nothing. A kept checker proof is compared again whenever the graph changed
+(no checker time): the choice follows the current graph.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+from checker.options import VerifyOptions
+from reach.algorithms.graph import CellGraph, safe_region
+from reach.algorithms.p1_gap import better_proof, p1_gap
+from reach.algorithms.verified_step import VerifyPassOptions
+from reach.cells import CellRecord, cell_numbers, models_by_cell
+from reach.errors import InputError
+from reach.run_inputs import build_system
+from reach.runner import RunLock, check_workers
+from reach.store import RunStore
+from reach.summary import verified_graph
+from reach.verify_pass import pass_hash, run_checker_cells
+
+__all__ = ["TIGHTEN_FIELD", "TightenReport", "tighten_run", "verified_fields"]
+
+TIGHTEN_FIELD = "tighten"      # the per-cell record: {"hash", "used", "checker" | "replaced"}
+USED_CHECKER, USED_KEPT = "checker", "kept"
+
+
+@dataclass
+class TightenReport:
+    """What one ``tighten_run`` call did (``tried``: checker runs made now; ``earlier``: cells
+    tried by an earlier call, which count against the budget)."""
+
+    tried: int = 0
+    proven: int = 0            # of those tried now: the checker's proof is usable
+    switched: int = 0          # cells now using the checker's proof (this call)
+    earlier: int = 0
+    rounds: int = 0
+    roots_left: int = 0        # roots not tried when the call ended (budget spent)
+    sampled_p1_percent: float = 0.0
+    p1_before_percent: float = 0.0
+    p1_after_percent: float = 0.0
+    seconds: float = 0.0
+    per_round: list[dict] = field(default_factory=list)
+
+
+def verified_fields(model: dict) -> dict:
+    """The cell's current proof: its ``verified_*`` fields."""
+    return {k: v for k, v in model.items() if k.startswith("verified_")}
+
+
+def tighten_run(run_dir: str, max_cells: int, verify_options: VerifyOptions,
+                options: VerifyPassOptions | None = None, workers: int | None = 1,
+                progress: bool = True, scheduler: str | None = None) -> TightenReport:
+    """Tighten (or resume tightening) the root cells of a run, at most ``max_cells`` cells
+    tried in all (earlier calls included)."""
+    options = options or VerifyPassOptions()
+    check_workers(workers)
+    if not (isinstance(max_cells, int) and max_cells >= 0):
+        raise InputError(f"tighten_max_cells must be an integer >= 0, got {max_cells!r}",
+                         where="--tighten-max-cells", fix="e.g. --tighten-max-cells 40")
+    t0 = time.perf_counter()
+    rep = TightenReport()
+    with RunStore.open(run_dir) as store, RunLock(run_dir):
+        meta = store.meta()
+        if "options_hash" not in meta:
+            raise InputError("the run has no metadata yet", file=store.path,
+                             fix="run `reach certify RUN` first")
+        n_cells = build_system(meta["system"], tuple(meta["grid"])).grid.n_cells
+        digest = pass_hash(meta, verify_options, options)
+        first = True
+        while True:
+            models = _rechoose(store, meta, n_cells, digest, rep)
+            sampled, certified = _graphs(n_cells, models)
+            gap = p1_gap(sampled, certified)
+            tried = {k for k, m in models.items() if _record(m, digest) is not None}
+            if first:
+                rep.earlier, first = len(tried), False
+                rep.sampled_p1_percent = 100.0 * gap.sampled_safe / n_cells
+                rep.p1_before_percent = 100.0 * gap.certified_safe / n_cells
+            rep.p1_after_percent = 100.0 * gap.certified_safe / n_cells
+            roots = [k for k in gap.roots if k not in tried
+                     and models[k].get("verified_hash") != digest]
+            budget = max_cells - len(tried)
+            rep.roots_left = len(roots)
+            if not roots or budget <= 0:
+                break
+            batch = roots[:budget]
+            before = (rep.switched, rep.proven)
+            safe_mask = safe_region(certified).safe_mask
+            writer = _Writer(store, models, digest, safe_mask, rep)
+            run_checker_cells(meta, [(k, models[k]) for k in batch], verify_options, options,
+                              writer.write, workers, progress, scheduler)
+            rep.rounds += 1
+            rep.tried += len(batch)
+            rep.per_round.append({"roots": len(roots), "tried": len(batch),
+                                  "proven": rep.proven - before[1],
+                                  "switched": rep.switched - before[0],
+                                  "p1_percent": rep.p1_after_percent})
+            if rep.switched == before[0]:
+                # nothing switched: the graph is unchanged, so its roots are the ones just
+                # tried (or cut by the budget, which is spent then)
+                rep.roots_left = len(roots) - len(batch)
+                break
+    rep.seconds = time.perf_counter() - t0
+    return rep
+
+
+def _record(model: dict, digest: str) -> dict | None:
+    """The cell's tightening record of this pass, if any."""
+    rec = model.get(TIGHTEN_FIELD)
+    return rec if isinstance(rec, dict) and rec.get("hash") == digest else None
+
+
+def _graphs(n_cells: int, models: dict[int, dict]) -> tuple[CellGraph, CellGraph]:
+    """(sampled graph, certified graph) of the stored models (``reach.summary``'s)."""
+    sampled = _sampled_graph(n_cells, models)
+    proven = [m for m in models.values() if m.get("verified_status") is not None]
+    return sampled, verified_graph(n_cells, proven)
+
+
+def _sampled_graph(n_cells: int, models: dict[int, dict]) -> CellGraph:
+    """The sampled graph (``CellGraph.from_models`` without a grid object)."""
+    unsafe = set(range(n_cells)) - {k for k, m in models.items()
+                                    if m["status"] == "ok" and not m["leaves_grid"]}
+    return CellGraph(n_cells, {k: cell_numbers(m["successors"]) for k, m in models.items()},
+                     frozenset(unsafe))
+
+
+def _rechoose(store: RunStore, meta: dict, n_cells: int, digest: str,
+              rep: TightenReport) -> dict[int, dict]:
+    """Switch every tried cell whose kept checker proof is now better (the graph changed since
+    it was compared), until none is; the stored models after that."""
+    while True:
+        models = models_by_cell(store.cells(meta["options_hash"]))
+        kept = {k: rec["checker"] for k, m in models.items()
+                if (rec := _record(m, digest)) is not None and rec.get("used") == USED_KEPT}
+        if not kept:
+            return models
+        _, certified = _graphs(n_cells, models)
+        safe_mask = safe_region(certified).safe_mask
+        switch = [k for k, proof in sorted(kept.items())
+                  if better_proof(verified_fields(models[k]), proof, safe_mask)]
+        if not switch:
+            return models
+        rep.switched += len(switch)
+        store.update_records([CellRecord(k, _switched(models[k], kept[k], digest))
+                              for k in switch])
+
+
+def _switched(model: dict, checker_fields: dict, digest: str) -> dict:
+    """The fields that make the checker's proof the cell's own and keep the one it replaces."""
+    return {**checker_fields, TIGHTEN_FIELD: {"hash": digest, "used": USED_CHECKER,
+                                               "replaced": verified_fields(model)}}
+
+
+class _Writer:
+    """The single writer of a round: each finished cell's checker proof, kept or used."""
+
+    def __init__(self, store: RunStore, models: dict[int, dict], digest: str, safe_mask,
+                 rep: TightenReport) -> None:
+        self.store, self.models, self.digest = store, models, digest
+        self.safe_mask, self.rep = safe_mask, rep
+
+    def write(self, records: list[CellRecord]) -> None:
+        """Store each record beside the cell's proof, or instead of it when better."""
+        out = []
+        for r in records:
+            proof = {k: v for k, v in r.model.items() if k.startswith("verified_")}
+            model = self.models[r.k]
+            self.rep.proven += proof.get("verified_status") == "verified"
+            if better_proof(verified_fields(model), proof, self.safe_mask):
+                self.rep.switched += 1
+                out.append(CellRecord(r.k, _switched(model, proof, self.digest)))
+            else:
+                out.append(CellRecord(r.k, {TIGHTEN_FIELD: {"hash": self.digest,
+                                                            "used": USED_KEPT,
+                                                            "checker": proof}}))
+        self.store.update_records(out)
