@@ -187,3 +187,77 @@ def test_block_side_reaches_the_bounds_run_and_another_one_is_refused(certified_
         certify(req, FAST, ReachOptions(), dataclasses.replace(OPTIONS, block_side=1))
     assert "--recompute" in str(err.value)
     assert len(_models(run_dir)) == GRID[0] * GRID[1]      # nothing half-written
+
+
+# -- stage 6: the checker's re-bloat on the cells that cost P1 --------------------------------
+def _u_holds(system, net, m: dict, rng) -> bool:
+    """Whether dense samples of γ × latents (and the corners) stay inside the cell's chosen U."""
+    res = _residuals(system, net, m, rng, 20_000)
+    lo, hi = m["verified_U"]
+    return bool(lo <= res.min() and res.max() <= hi)
+
+
+def test_tightened_cells_use_the_checkers_proven_u_and_the_budget_holds(certified_run, tmp_path,
+                                                                         monkeypatch):
+    """The 8 x 8 run's P1 is 0 in both graphs (no gap), so the roots are planted: the certified
+    cells whose *sampled* U dense samples break, the first one's bounds proof made undecided.
+    Each tried cell must then hold the checker's
+    proof (recomputed here independently), use it only in place of a worse one, keep the other
+    proof, pass the dense residual check with the U it uses; taking the sampled U without a
+    proof must fail that check. A second call computes nothing; the budget counts every call."""
+    import shutil
+
+    from checker.options import VerifyOptions
+    from reach import tighten
+    from reach.algorithms.p1_gap import P1Gap
+    from reach.algorithms.verified_step import VerifyPassOptions, verify_cell
+
+    run = str(tmp_path / "run")
+    shutil.copytree(certified_run[0], run)
+    system, net, cells = _certified(run)
+    rng = np.random.default_rng(2)
+    broken = [k for k, m in sorted(cells.items())
+              if not _u_holds(system, net, {**m, "verified_U": m["U"], "verified_gamma": None,
+                                            "verified_slope": None, "verified_intercept": None},
+                              rng)]
+    assert len(broken) >= 3, broken
+    roots = broken[:3]
+    # the first one as a bounds proof that failed (``undecided``): its checker proof must replace it
+    with RunStore.open(run) as st:
+        st.update_cell(roots[0], verified_status="undecided", verified_U=None,
+                       verified_successors=[], verified_leaves_grid=True)
+    monkeypatch.setattr(tighten, "p1_gap", lambda s, c: P1Gap(frozenset(roots), list(roots), 0, 0))
+    vo, po = VerifyOptions(timeout_s=10.0), VerifyPassOptions()
+    before = _models(run)
+    rep = tighten.tighten_run(run, 2, vo, po, progress=False)
+    assert (rep.tried, rep.earlier, rep.roots_left) == (2, 0, 1), rep
+    after = _models(run)
+    assert after[roots[2]] == before[roots[2]]                 # past the budget: untouched
+    with RunStore.open(run) as st:
+        reach_options = ReachOptions(**st.meta().get("reach_options", {}))
+    used = []
+    for k in roots[:2]:
+        rec = after[k]["tighten"]
+        own = tighten.verified_fields(after[k])
+        checker = own if rec["used"] == "checker" else rec["checker"]
+        alone = verify_cell(system, net, k, before[k], vo, reach_options, po)
+        assert checker["verified_U"] == alone.verified_U and checker["verified_grew"]
+        assert checker["verified_method"] == "checker"
+        assert sorted(checker["verified_successors"]) == sorted(
+            {**alone.fields("x")}["verified_successors"])
+        if rec["used"] == "checker":
+            assert rec["replaced"] == tighten.verified_fields(before[k])
+            used.append(k)
+        else:
+            assert own == tighten.verified_fields(before[k])
+        assert _u_holds(system, net, after[k], rng), k
+        # planted bug: the cell's sampled U taken as if proven
+        assert not _u_holds(system, net, {**after[k], "verified_U": after[k]["U"]}, rng), k
+    assert used[:1] == roots[:1], used
+    s = summarize(run)["certified"]
+    assert s["tightened"] == {"tried": 2, "use_checker_proof": len(used)}
+    assert s["proofs"].get("checker", 0) >= len(used)
+    again = tighten.tighten_run(run, 2, vo, po, progress=False)
+    assert (again.tried, again.earlier) == (0, 2) and _models(run) == after
+    more = tighten.tighten_run(run, 5, vo, po, progress=False)
+    assert (more.tried, more.earlier, more.roots_left) == (1, 2, 0)
