@@ -118,7 +118,7 @@ def tighten_run(run_dir: str, max_cells: int, verify_options: VerifyOptions,
             rep.per_round.append({"roots": len(roots), "tried": len(batch),
                                   "proven": rep.proven - before[1],
                                   "switched": rep.switched - before[0],
-                                  "p1_percent": rep.p1_after_percent})
+                                  "p1_percent_at_start": rep.p1_after_percent})
             if rep.switched == before[0]:
                 # nothing switched: the graph is unchanged, so its roots are the ones just
                 # tried (or cut by the budget, which is spent then)
