@@ -363,7 +363,8 @@ def _add_certify_parser(sub: Any) -> None:
                    f"(default {d.refine_margin_deg})")
     c.add_argument("--checker-timeout", type=float, default=d.checker_timeout_s,
                    help=f"checker seconds per side of U (default {d.checker_timeout_s:g})")
-    c.add_argument("--no-checker", action="store_true", help="skip the checker stage")
+    c.add_argument("--no-checker", action="store_true",
+                   help="skip the checker stages (5, and 6 whatever --tighten-max-cells says)")
     c.add_argument("--tighten-max-cells", type=int, default=d.tighten_max_cells,
                    help="stage 6: at most this many cells that cost the certified P1 get the "
                    "checker's re-bloat, in all (counting earlier calls; default "
@@ -402,7 +403,7 @@ def _cmd_certify(args: argparse.Namespace) -> int:
                              refine_max_cells=args.refine_max_cells,
                              refine_margin_deg=args.refine_margin,
                              checker_timeout_s=args.checker_timeout, checker=not args.no_checker,
-                             tighten_max_cells=args.tighten_max_cells)
+                             tighten_max_cells=0 if args.no_checker else args.tighten_max_cells)
     req = CertifyRequest(run_dir=args.run, network_path=network,
                          system=system, grid_shape=grid_shape, workers=args.workers,
                          scheduler=args.scheduler, progress=not args.no_progress,
