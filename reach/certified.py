@@ -13,6 +13,9 @@ cell is unsafe, with the first reason that applies:
 
 The certified graph is the verified graph (``reach.summary.verified_graph``): it uses only
 verified successors and counts every cell that is not certified as unsafe, so its P1 is sound.
+A cell ``reach certify``'s tightening stage gave two usable proofs holds their combination: the
+intersection of the two proofs' successors (``reach.algorithms.p1_gap.intersect_proofs``, method
+e.g. ``cell-lines+checker``), so every reader of ``verified_successors`` uses it.
 """
 from __future__ import annotations
 
@@ -70,7 +73,8 @@ def certified_summary(models: list[dict], graph, graph_options, initial: list[in
         "not_certified": {r: status[r] for r in REASONS},
         "proofs": dict(sorted(by_proof.items())),
         "tightened": {"tried": len(records),
-                      "use_checker_proof": sum(r.get("used") == "checker" for r in records)},
+                      "use_checker_proof": sum(r.get("used") == "checker" for r in records),
+                      "use_both_proofs": sum(r.get("used") == "both" for r in records)},
         "p1": {"safe_cells": p1.safe, "safe_percent": p1.percent,
                "complete": status["no_proof"] == 0},
         "p2": {"converged": p2.converged, "converged_step": p2.converged_step,
@@ -91,7 +95,8 @@ def format_certified(c: dict, sampled_p1_percent: float) -> list[str]:
     note = "" if p1["complete"] else "  (cells without a proof count as unsafe)"
     t = c.get("tightened") or {}
     tightened = (f"; tightened: {t['tried']} cells given the checker's re-bloat, "
-                 f"{t['use_checker_proof']} use its proof" if t.get("tried") else "")
+                 f"{t['use_checker_proof']} use its proof, {t.get('use_both_proofs', 0)} the "
+                 f"intersection of both" if t.get("tried") else "")
     return [f"P1 certified: {p1['safe_cells']} safe cells = {p1['safe_percent']:.2f} %"
             f"   (sampled U, unsound: {sampled_p1_percent:.2f} %){note}",
             f"P2 certified: {conv}{unsafe}",

@@ -20,11 +20,13 @@ its store already holds with the same options:
 6. ``tighten``    the cells that cost the certified P1 (safe in the sampled P1, unsafe in the
                   certified one, where the loss starts: :mod:`reach.algorithms.p1_gap`) get the
                   checker's re-bloat too, in rounds, at most ``tighten_max_cells`` in all; a
-                  cell keeps both proofs and uses the better one (:mod:`reach.tighten`).
+                  cell keeps both proofs and uses the intersection of their successors when
+                  both are usable, else the better one (:mod:`reach.tighten`).
 
 Why the end result is sound: every stage after the first only writes a cell's ``verified_*``
 fields from a proof (interval arithmetic over sound bounds, or an ``unsat`` of the checker; stage
-6 picks between two such proofs of one cell, each sound on its own), a
+6 picks between two such proofs of one cell, each sound on its own, or uses both at once: the
+intersection of their successors), a
 cell without such fields counts as unsafe, and the certified graph (:mod:`reach.certified`) uses
 only verified successors. Stages 3-5 each keep the cells a later stage decided (their pass hashes
 are passed on as ``keep_hashes``), so a rerun redoes nothing and undoes nothing.
@@ -401,9 +403,11 @@ def _tighten_stage(req: CertifyRequest, options: CertifyOptions, echo: Echo) -> 
                       progress=req.progress, scheduler=req.scheduler)
     echo(f"   certified P1 {rep.p1_before_percent:.2f} % -> {rep.p1_after_percent:.2f} % "
          f"(sampled {rep.sampled_p1_percent:.2f} %): {rep.tried} cells tried now "
-         f"({rep.proven} proven, {rep.switched} switched to the checker's proof), "
+         f"({rep.proven} proven, {rep.switched} switched to the checker's proof, "
+         f"{rep.combined} use both proofs' intersection), "
          f"{rep.earlier} tried before, {rep.roots_left} roots left")
     detail = {"tried": rep.tried, "proven": rep.proven, "switched": rep.switched,
+              "combined": rep.combined,
               "rounds": rep.rounds, "roots_left": rep.roots_left,
               "p1_before_percent": round(rep.p1_before_percent, 4),
               "p1_after_percent": round(rep.p1_after_percent, 4),

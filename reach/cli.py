@@ -307,7 +307,8 @@ larger budget (RUN/bounds-refined) and those cells proven again, 5 the checker's
 (onnxruntime-confirmed counterexamples, U grown until it holds) on the cells still unresolved,
 6 the same re-bloat on the cells that cost the certified P1 (safe with the sampled U, unsafe
 certified, where the loss starts), most cells unlocked first, in rounds, at most
---tighten-max-cells in all: such a cell keeps both proofs and uses the better one.
+--tighten-max-cells in all: such a cell keeps both proofs and, when both are usable, uses the
+intersection of their successors (method e.g. cell-lines+checker), else the better one.
 
 A cell is certified when U is proven over gamma x latents and the sound reach step with it stays
 in gamma; every other cell is unsafe, with its reason: unresolved, leaves_grid,

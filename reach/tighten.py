@@ -9,21 +9,29 @@ seconds per cell: so it runs only on the roots, those unlocking the most cells f
 (each round's graph gives new roots) until no root is left, the budget is spent or a round
 changes nothing.
 
-Each tried cell keeps both proofs: the checker's fields go into its ``tighten`` record; when the
+Each tried cell keeps both proofs in its ``tighten`` record. When both are usable (verified,
+inside the grid) the cell's ``verified_*`` fields become their combination
+(:func:`reach.algorithms.p1_gap.intersect_proofs`: the better proof's fields with the
+*intersection* of the two successor lists, ``verified_method`` e.g. ``"cell-lines+checker"``;
+record ``used = "both"`` with ``cell`` and ``checker``, the two sources). Otherwise, when the
 checker's proof is better (:func:`reach.algorithms.p1_gap.better_proof`: usable, then fewer
-successors unsafe in the certified P1, then fewer successors) they become the cell's
-``verified_*`` fields (``verified_method = "checker"``) and the proof they replace moves into
-the record (``replaced``). Why this is sound: the checker's fields are written only from its
-proof (every counterexample confirmed by onnxruntime, U grown until both sides hold, the reach
-step redone with that U inside γ), the cell-bounds proof was sound already, and each is a sound
+successors unsafe in the certified P1, then fewer successors) its fields become the cell's
+(``verified_method = "checker"``, ``used = "checker"``) and the proof they replace moves into the
+record (``replaced``); else the cell keeps its proof (``used = "kept"``, the checker's in
+``checker``). Why this is sound: the checker's fields are written only from its proof (every
+counterexample confirmed by onnxruntime, U grown until both sides hold, the reach step redone
+with that U inside γ), the cell-bounds proof was sound already, each is a sound
 over-approximation of the true loop from the cell on its own, so the certified graph may use
-either; a cell whose chosen proof is not ``verified`` inside the grid stays unsafe.
+either, and both at once hold the true successors in the intersection (``intersect_proofs``'s
+docstring); a cell whose chosen proof is not ``verified`` inside the grid stays unsafe.
 
 Resumable and idempotent: a cell's record is written with its proof, one transaction per
 finished cell; a cell with a record of this pass's hash (or already the checker's proof, e.g.
 from stage 5) is never tried again, and the budget counts every cell that has a record, so a
-rerun redoes nothing. A kept checker proof is compared again whenever the graph changed
-(no checker time): the choice follows the current graph.
+rerun redoes nothing. Kept records are compared again on every call (no checker time): a
+record of an older folder whose two proofs are both usable (written before proofs were
+combined) is combined then, once; a choice between one usable proof and none follows the
+current graph.
 """
 from __future__ import annotations
 
@@ -32,7 +40,7 @@ from dataclasses import dataclass, field
 
 from checker.options import VerifyOptions
 from reach.algorithms.graph import CellGraph, safe_region
-from reach.algorithms.p1_gap import better_proof, p1_gap
+from reach.algorithms.p1_gap import better_proof, intersect_proofs, p1_gap
 from reach.algorithms.verified_step import VerifyPassOptions
 from reach.cells import CellRecord, cell_numbers, models_by_cell
 from reach.errors import InputError
@@ -44,8 +52,10 @@ from reach.verify_pass import pass_hash, run_checker_cells
 
 __all__ = ["TIGHTEN_FIELD", "TightenReport", "tighten_run", "verified_fields"]
 
-TIGHTEN_FIELD = "tighten"      # the per-cell record: {"hash", "used", "checker" | "replaced"}
-USED_CHECKER, USED_KEPT = "checker", "kept"
+# the per-cell record: {"hash", "used", and "checker" (kept), "replaced" (checker) or
+# "cell" and "checker" (both)}
+TIGHTEN_FIELD = "tighten"
+USED_CHECKER, USED_KEPT, USED_BOTH = "checker", "kept", "both"
 
 
 @dataclass
@@ -55,7 +65,8 @@ class TightenReport:
 
     tried: int = 0
     proven: int = 0            # of those tried now: the checker's proof is usable
-    switched: int = 0          # cells now using the checker's proof (this call)
+    switched: int = 0          # cells now using the checker's proof alone (this call)
+    combined: int = 0          # cells now using both proofs' intersection (this call)
     earlier: int = 0
     rounds: int = 0
     roots_left: int = 0        # roots not tried when the call ended (budget spent)
@@ -108,7 +119,7 @@ def tighten_run(run_dir: str, max_cells: int, verify_options: VerifyOptions,
             if not roots or budget <= 0:
                 break
             batch = roots[:budget]
-            before = (rep.switched, rep.proven)
+            before = (rep.switched + rep.combined, rep.proven)
             safe_mask = safe_region(certified).safe_mask
             writer = _Writer(store, models, digest, safe_mask, rep)
             run_checker_cells(meta, [(k, models[k]) for k in batch], verify_options, options,
@@ -117,9 +128,9 @@ def tighten_run(run_dir: str, max_cells: int, verify_options: VerifyOptions,
             rep.tried += len(batch)
             rep.per_round.append({"roots": len(roots), "tried": len(batch),
                                   "proven": rep.proven - before[1],
-                                  "switched": rep.switched - before[0],
+                                  "switched": rep.switched + rep.combined - before[0],
                                   "p1_percent_at_start": rep.p1_after_percent})
-            if rep.switched == before[0]:
+            if rep.switched + rep.combined == before[0]:
                 # nothing switched: the graph is unchanged, so its roots are the ones just
                 # tried (or cut by the budget, which is spent then)
                 rep.roots_left = len(roots) - len(batch)
@@ -151,29 +162,47 @@ def _sampled_graph(n_cells: int, models: dict[int, dict]) -> CellGraph:
 
 def _rechoose(store: RunStore, meta: dict, n_cells: int, digest: str,
               rep: TightenReport) -> dict[int, dict]:
-    """Switch every tried cell whose kept checker proof is now better (the graph changed since
-    it was compared), until none is; the stored models after that."""
+    """Combine or switch every tried cell whose two proofs now call for it (:func:`_choose`;
+    the graph changed since they were compared, or the record is of an older folder), until
+    none does; the stored models after that."""
     while True:
         models = models_by_cell(store.cells(meta["options_hash"]))
-        kept = {k: rec["checker"] for k, m in models.items()
-                if (rec := _record(m, digest)) is not None and rec.get("used") == USED_KEPT}
-        if not kept:
+        tried = {k: rec for k, m in models.items()
+                 if (rec := _record(m, digest)) is not None and rec.get("used") != USED_BOTH}
+        if not tried:
             return models
         _, certified = _graphs(n_cells, models)
         safe_mask = safe_region(certified).safe_mask
-        switch = [k for k, proof in sorted(kept.items())
-                  if better_proof(verified_fields(models[k]), proof, safe_mask)]
-        if not switch:
+        out = []
+        for k, rec in sorted(tried.items()):
+            own = verified_fields(models[k])
+            cell, checker = (own, rec.get("checker")) if rec.get("used") == USED_KEPT else \
+                (rec.get("replaced"), own)
+            fields = _choose(cell or {}, checker or {}, digest, safe_mask)
+            # never back to "kept": a cell once switched holds the checker's proof until both
+            # are usable (the two unusable ones cost the same: the cell is unsafe either way)
+            if fields[TIGHTEN_FIELD]["used"] not in (rec.get("used"), USED_KEPT):
+                rep.combined += fields[TIGHTEN_FIELD]["used"] == USED_BOTH
+                rep.switched += fields[TIGHTEN_FIELD]["used"] == USED_CHECKER
+                out.append(CellRecord(k, fields))
+        if not out:
             return models
-        rep.switched += len(switch)
-        store.update_records([CellRecord(k, _switched(models[k], kept[k], digest))
-                              for k in switch])
+        store.update_records(out)
 
 
-def _switched(model: dict, checker_fields: dict, digest: str) -> dict:
-    """The fields that make the checker's proof the cell's own and keep the one it replaces."""
-    return {**checker_fields, TIGHTEN_FIELD: {"hash": digest, "used": USED_CHECKER,
-                                               "replaced": verified_fields(model)}}
+def _choose(cell: dict, checker: dict, digest: str, safe_mask) -> dict:
+    """The fields a tried cell stores, from its own proof ``cell`` and the checker's: their
+    intersection when both are usable, else the better one (the other kept in the record)."""
+    both = intersect_proofs(cell, checker, safe_mask)
+    if both is not None:
+        return {**both, TIGHTEN_FIELD: {"hash": digest, "used": USED_BOTH, "cell": cell,
+                                        "checker": checker}}
+    if better_proof(cell, checker, safe_mask):
+        # the cell's own fields the checker's proof lacks read as absent
+        return {**{k: None for k in cell}, **checker,
+                TIGHTEN_FIELD: {"hash": digest, "used": USED_CHECKER, "replaced": cell}}
+    # ``cell`` is the cell's current proof here (a kept record is written only by ``_Writer``)
+    return {**cell, TIGHTEN_FIELD: {"hash": digest, "used": USED_KEPT, "checker": checker}}
 
 
 class _Writer:
@@ -185,17 +214,16 @@ class _Writer:
         self.safe_mask, self.rep = safe_mask, rep
 
     def write(self, records: list[CellRecord]) -> None:
-        """Store each record beside the cell's proof, or instead of it when better."""
+        """Store each record beside the cell's proof, instead of it when better, or the two
+        combined when both are usable."""
         out = []
         for r in records:
             proof = {k: v for k, v in r.model.items() if k.startswith("verified_")}
-            model = self.models[r.k]
             self.rep.proven += proof.get("verified_status") == "verified"
-            if better_proof(verified_fields(model), proof, self.safe_mask):
-                self.rep.switched += 1
-                out.append(CellRecord(r.k, _switched(model, proof, self.digest)))
-            else:
-                out.append(CellRecord(r.k, {TIGHTEN_FIELD: {"hash": self.digest,
-                                                            "used": USED_KEPT,
-                                                            "checker": proof}}))
+            fields = _choose(verified_fields(self.models[r.k]), proof, self.digest,
+                             self.safe_mask)
+            used = fields[TIGHTEN_FIELD]["used"]
+            self.rep.switched += used == USED_CHECKER
+            self.rep.combined += used == USED_BOTH
+            out.append(CellRecord(r.k, fields))
         self.store.update_records(out)

@@ -19,7 +19,8 @@ by id.
 Nothing here decides soundness: the roots only say where proof effort goes. A cell holding two
 proofs (each a proven U over its region, a sound reach step with it inside that region, sound
 successors) may use either, both over-approximate the true loop from the cell; :func:`better_proof`
-picks the one that costs P1 less.
+picks the one that costs P1 less, and when both are usable :func:`intersect_proofs` uses the
+intersection of their successors, which is sound as well (its docstring).
 """
 from __future__ import annotations
 
@@ -31,7 +32,8 @@ import numpy as np
 from reach.algorithms.graph import CellGraph, safe_region
 from reach.cells import cell_numbers
 
-__all__ = ["P1Gap", "p1_gap", "proof_is_usable", "better_proof"]
+__all__ = ["P1Gap", "p1_gap", "proof_is_usable", "better_proof", "intersect_proofs",
+           "proof_name"]
 
 
 @dataclass(frozen=True)
@@ -100,3 +102,39 @@ def better_proof(current: dict, other: dict, safe_mask: np.ndarray) -> bool:
 
     Either choice is sound (module docstring): this only picks the one that costs P1 less."""
     return _rank(other, safe_mask) > _rank(current, safe_mask)
+
+
+def proof_name(fields: dict) -> str:
+    """The name a proof's fields give it (``cell-lines``, ``cell-bounds``, ``checker``, ...)."""
+    return str(fields.get("verified_proof") or fields.get("verified_method") or "checker")
+
+
+def intersect_proofs(current: dict, other: dict, safe_mask: np.ndarray) -> dict | None:
+    """One cell's two usable proofs (verified fields of each) made one: the fields of the proof
+    :func:`better_proof` picks, with ``verified_successors`` the cells both proofs' successors
+    share and the method named ``"<current>+<other>"``; None unless both proofs are usable.
+
+    Why this is sound: proof i shows that while the state is in its region γ_i the residual is
+    in its proven U_i, and its sound reach step with u(t) ∈ U_i stays inside γ_i for the whole
+    step; the true loop from the cell therefore never leaves γ_i, so it obeys U_i throughout and
+    ends in proof i's final set F_i, inside the cells of its successors S_i. Both hold at once
+    for the same trajectory, so it ends in F_1 ∩ F_2. The successors S_i are the cells F_i's
+    box meets (``Grid.cells_touching``: every point of the box inside the grid lies in a listed
+    cell), so an end state x lies in a cell — the one whose index is floor((x − low) / w), which
+    both lists hold since x is in both boxes — of S_1 ∩ S_2. The two proofs need not share
+    γ, a, b or U: each argument stands alone. The kept U, γ and sets are one proof's own (every
+    check that reads them checks one sound proof); only the successors, the graph's edges, are
+    narrowed. Both proofs are inside the grid (usable), so the intersection is as well. An
+    unusable proof narrows nothing here (conservative: the usable one alone is used then, by
+    :func:`better_proof`).
+    """
+    if not (proof_is_usable(current) and proof_is_usable(other)):
+        return None
+    base, second = (other, current) if better_proof(current, other, safe_mask) else \
+        (current, other)
+    shared = set(cell_numbers(second.get("verified_successors") or []))
+    succ = [s for s in (base.get("verified_successors") or []) if cell_numbers([s])[0] in shared]
+    method = f"{proof_name(current)}+{proof_name(other)}"
+    # the other proof's own fields that the base lacks read as absent, not as the base's
+    return {**{k: None for k in second}, **base, "verified_successors": succ,
+            "verified_method": method, "verified_proof": method}

@@ -126,11 +126,21 @@ def test_network_loop_with_adversarial_latents_ends_in_certified_successors(cert
     proven region and ends in one of the cell's verified successors."""
     run_dir, _ = certified_run
     system, net, cells = _certified(run_dir)
+    rng = np.random.default_rng(1)
+    for k in sorted(cells)[:6]:
+        m = cells[k]
+        x = _adversarial_loop(system, net, k, [m.get("verified_gamma") or m["gamma"]], rng)
+        assert _ends_in(system, x, m["verified_successors"]), m["id"]
+
+
+def _adversarial_loop(system, net, k: int, regions: list, rng, n: int = 64,
+                      steps: int = 100) -> np.ndarray:
+    """End states of the ONNX loop over one step from ``n`` random starts in cell ``k``, the
+    latents at the corner pushing φ hardest up (half the runs) or down at every step; asserts
+    that every state stays inside every region given (each proof's γ)."""
     c = system.contract
     corners = np.array([[a, b] for a in c.latent_low[:1] + c.latent_high[:1]
                         for b in c.latent_low[1:] + c.latent_high[1:]])
-    rng = np.random.default_rng(1)
-    n, steps = 64, 100
     sign = np.where(np.arange(n) % 2 == 0, 1.0, -1.0)
 
     def control(s: np.ndarray) -> np.ndarray:
@@ -138,19 +148,21 @@ def test_network_loop_with_adversarial_latents_ends_in_certified_successors(cert
                          for z in corners], axis=1)
         return np.where(sign > 0, vals.max(axis=1), vals.min(axis=1))
 
-    for k in sorted(cells)[:6]:
-        m = cells[k]
-        box = system.grid.box(k)
-        region = np.asarray(m.get("verified_gamma") or m["gamma"])
-        x = box[:, 0] + rng.random((n, 2)) * (box[:, 1] - box[:, 0])
-        dt = system.step_s / steps
-        for _ in range(steps):
-            x = _rk4(system.plant.f, x, control, dt)
-            assert np.all((x >= region[:, 0] - 1e-9) & (x <= region[:, 1] + 1e-9)), m["id"]
-        succ = [int(s.split("_")[1]) for s in m["verified_successors"]]
-        for p in x:
-            assert any(np.all((p >= system.grid.box(q)[:, 0] - 1e-9) &
-                              (p <= system.grid.box(q)[:, 1] + 1e-9)) for q in succ), m["id"]
+    box = system.grid.box(k)
+    x = box[:, 0] + rng.random((n, 2)) * (box[:, 1] - box[:, 0])
+    dt = system.step_s / steps
+    for _ in range(steps):
+        x = _rk4(system.plant.f, x, control, dt)
+        for region in map(np.asarray, regions):
+            assert np.all((x >= region[:, 0] - 1e-9) & (x <= region[:, 1] + 1e-9)), k
+    return x
+
+
+def _ends_in(system, x: np.ndarray, successors: list[str]) -> bool:
+    """Whether every end state lies in (the closed box of) one of the successor cells."""
+    succ = [int(s.split("_")[1]) for s in successors]
+    return all(any(np.all((p >= system.grid.box(q)[:, 0] - 1e-9) &
+                          (p <= system.grid.box(q)[:, 1] + 1e-9)) for q in succ) for p in x)
 
 
 def test_cli_summary_leads_with_certified_and_refuses_another_network(certified_run, tmp_path,
@@ -235,7 +247,7 @@ def test_tightened_cells_use_the_checkers_proven_u_and_the_budget_holds(certifie
     assert after[roots[2]] == before[roots[2]]                 # past the budget: untouched
     with RunStore.open(run) as st:
         reach_options = ReachOptions(**st.meta().get("reach_options", {}))
-    used = []
+    used, both = [], []
     for k in roots[:2]:
         rec = after[k]["tighten"]
         own = tighten.verified_fields(after[k])
@@ -248,14 +260,33 @@ def test_tightened_cells_use_the_checkers_proven_u_and_the_budget_holds(certifie
         if rec["used"] == "checker":
             assert rec["replaced"] == tighten.verified_fields(before[k])
             used.append(k)
+        elif rec["used"] == "both":
+            cell = rec["cell"]
+            assert cell == tighten.verified_fields(before[k])
+            assert own["verified_method"] == f"{cell['verified_proof']}+checker"
+            shared = set(cell["verified_successors"]) & set(checker["verified_successors"])
+            assert sorted(own["verified_successors"]) == sorted(shared)
+            # the ONNX loop obeys both proofs at once: inside both regions, ending in the
+            # intersection; dropping a cell it ends in from the intersection is caught
+            x = _adversarial_loop(system, net, k, [cell["verified_gamma"] or before[k]["gamma"],
+                                                   checker["verified_gamma"] or before[k]["gamma"]],
+                                  rng)
+            assert _ends_in(system, x, own["verified_successors"]), k
+            hit = [s for s in own["verified_successors"] if _ends_in(system, x[:1], [s])][0]
+            assert not _ends_in(system, x, [s for s in own["verified_successors"] if s != hit])
+            both.append(k)
         else:
             assert own == tighten.verified_fields(before[k])
         assert _u_holds(system, net, after[k], rng), k
         # planted bug: the cell's sampled U taken as if proven
         assert not _u_holds(system, net, {**after[k], "verified_U": after[k]["U"]}, rng), k
     assert used[:1] == roots[:1], used
+    assert both == roots[1:2], both          # the second root's two proofs are both usable
     s = summarize(run)["certified"]
-    assert s["tightened"] == {"tried": 2, "use_checker_proof": len(used)}
+    assert s["tightened"] == {"tried": 2, "use_checker_proof": len(used),
+                              "use_both_proofs": len(both)}
+    assert sum(n for p, n in s["proofs"].items()
+               if p.endswith("(cell-lines+checker)")) == len(both), s["proofs"]
     assert s["proofs"].get("checker", 0) >= len(used)
     again = tighten.tighten_run(run, 2, vo, po, progress=False)
     assert (again.tried, again.earlier) == (0, 2) and _models(run) == after

@@ -8,7 +8,7 @@ from __future__ import annotations
 import numpy as np
 
 from reach.algorithms.graph import CellGraph, safe_region
-from reach.algorithms.p1_gap import better_proof, p1_gap, proof_is_usable
+from reach.algorithms.p1_gap import better_proof, intersect_proofs, p1_gap, proof_is_usable
 from reach.cells import cell_name
 
 N = 8
@@ -59,3 +59,28 @@ def test_better_proof_prefers_usable_then_fewer_unsafe_then_fewer_successors():
     assert not better_proof(_proof("verified", [1, 2]), _proof("verified", [2, 3]), safe)
     assert not better_proof(_proof("verified", [1]), _proof("verified", [1], leaves=True),
                             np.ones(N, dtype=bool))
+
+
+def test_two_usable_proofs_give_exactly_the_intersection_of_their_successors():
+    """Random successor lists: the combination holds exactly the cells both list (a union with
+    the other list, or a dropped shared cell, fails), keeps the better proof's own fields and
+    names both methods; an unusable proof combines with nothing."""
+    rng = np.random.default_rng(0)
+    safe = safe_region(SAMPLED).safe_mask
+    for _ in range(200):
+        a, b = (sorted(rng.choice(N, size=rng.integers(1, N), replace=False).tolist())
+                for _ in range(2))
+        pa = {**_proof("verified", a), "verified_U": [-1.0, 1.0], "verified_proof": "cell-lines",
+              "verified_gamma": [[0.0, 1.0]]}
+        pb = {**_proof("verified", b), "verified_U": [-0.5, 0.5], "verified_method": "checker"}
+        both = intersect_proofs(pa, pb, safe)
+        got = [int(s.split("_")[1]) for s in both["verified_successors"]]
+        assert sorted(got) == sorted(set(a) & set(b)), (a, b, got)
+        assert set(got) <= set(a) and set(got) <= set(b)
+        assert both["verified_method"] == both["verified_proof"] == "cell-lines+checker"
+        base = pb if better_proof(pa, pb, safe) else pa
+        assert both["verified_U"] == base["verified_U"]
+        # the other proof's region is not taken for the base's
+        assert both["verified_gamma"] == base.get("verified_gamma")
+        assert intersect_proofs(pa, _proof("verified", b, leaves=True), safe) is None
+        assert intersect_proofs(_proof("undecided", []), pb, safe) is None
