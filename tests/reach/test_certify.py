@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 
 from reach.algorithms.reachability import ReachOptions
+from reach.cells import CellRecord
 from reach.certified import REASONS, cell_certificate
 from reach.certify import BOUNDS_DIR, CertifyOptions, CertifyRequest, certify
 from reach.cli import main
@@ -290,5 +291,13 @@ def test_tightened_cells_use_the_checkers_proven_u_and_the_budget_holds(certifie
     assert s["proofs"].get("checker", 0) >= len(used)
     again = tighten.tighten_run(run, 2, vo, po, progress=False)
     assert (again.tried, again.earlier) == (0, 2) and _models(run) == after
+    # a folder written before proofs were combined (the cell's own proof kept, the checker's in
+    # the record) gets the combination on the next call, without checker time
+    rec = after[both[0]]["tighten"]
+    with RunStore.open(run) as st:
+        st.update_records([CellRecord(both[0], {**rec["cell"], "tighten": {
+            "hash": rec["hash"], "used": "kept", "checker": rec["checker"]}})])
+    old = tighten.tighten_run(run, 2, vo, po, progress=False)
+    assert (old.tried, old.combined) == (0, 1) and _models(run) == after
     more = tighten.tighten_run(run, 5, vo, po, progress=False)
     assert (more.tried, more.earlier, more.roots_left) == (1, 2, 0)
