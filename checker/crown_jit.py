@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from checker.alpha_jit import alpha_output_pass
 from checker.crown_chain import is_chain
 from checker.io.onnx_graph import Affine, Network
 
@@ -51,6 +52,7 @@ _F32_U = 2.0 ** -24
 # widening before the float32 store of known bounds: round-to-nearest moves a normal number by
 # at most 2^-24 of itself, so first moving it outward by 2^-22 of itself keeps it outward
 _OUT_REL = 2.0 ** -22
+ALPHA_LR = 0.1      # Adam step on the lower slopes (in [0, 1]) of alpha_steps
 
 
 def available(net: Network) -> bool:
@@ -101,13 +103,15 @@ def bound_rows(kernel: ChainKernel, lo: np.ndarray, hi: np.ndarray, a_y: np.ndar
     lower, err, _, _, _ = _bound_boxes(
         kernel.weights, kernel.abs_weights, kernel.weights_t, kernel.abs_weights_t,
         kernel.biases, lo, hi, a_y, a_x, np.full((n, kernel.n_relu), -np.inf, np.float32),
-        np.full((n, kernel.n_relu), np.inf, np.float32), np.ones(n, dtype=np.bool_), False)
+        np.full((n, kernel.n_relu), np.inf, np.float32), np.ones(n, dtype=np.bool_), False,
+        np.zeros(n, dtype=np.int64), 0.0, True)
     return lower, err
 
 
 def bound_rows_known(kernel: ChainKernel, lo: np.ndarray, hi: np.ndarray, a_y: np.ndarray,
                      known_l: np.ndarray, known_u: np.ndarray, need_err: np.ndarray,
-                     two_slopes: bool = True
+                     two_slopes: bool = True, alpha_steps: int | np.ndarray = 0,
+                     alpha_lr: float = ALPHA_LR, crown_rows: bool = True
                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """:func:`bound_rows` (a_x = 0) given known pre-activation bounds; also returns this box's.
 
@@ -116,7 +120,12 @@ def bound_rows_known(kernel: ChainKernel, lo: np.ndarray, hi: np.ndarray, a_y: n
     none). The bounds returned are float32 too, each moved outward by 2^-22 of itself before
     the store, which round-to-nearest (at most 2^-24 of a normal number) cannot undo.
     ``two_slopes``: each output row is the better of CROWN's adaptive lower slopes and lower
-    slope 0 at every unstable ReLU (both valid relaxations; see :func:`_one_box`). Sound
+    slope 0 at every unstable ReLU (both valid relaxations; see :func:`_one_box`), then
+    raised by ``alpha_steps`` (one number, or one per box) alpha-CROWN steps of step size
+    ``alpha_lr`` with the pre-activation bounds fixed (:mod:`checker.alpha_jit`: every lower
+    slope in [0, 1] is a valid relaxation, so the best bound met is valid). Without
+    ``crown_rows`` no CROWN pass refines the pre-activation bounds (IBP within the known
+    ones: valid, and all there is to do when the known bounds are the box's own). Sound
     because intersecting valid bounds gives valid bounds; it pays because a neuron stable
     in the parent is stable in the child with no CROWN backward pass (on AllInOne.onnx cell
     boxes 8 bisections deep, 2.3x fewer backward rows). Returns (lower (B, m), float32 error
@@ -140,9 +149,13 @@ def bound_rows_known(kernel: ChainKernel, lo: np.ndarray, hi: np.ndarray, a_y: n
     if a_y.shape[1] != kernel.n_outputs:
         raise ValueError("a_y must be (m, n_outputs)")
     a_x = np.zeros((a_y.shape[0], kernel.n_inputs))
+    steps = np.ascontiguousarray(np.broadcast_to(np.asarray(alpha_steps, dtype=np.int64), (n,)))
+    if np.any(steps < 0) or not (np.isfinite(alpha_lr) and alpha_lr > 0):
+        raise ValueError("alpha_steps must be >= 0 and alpha_lr a finite number > 0")
     return _bound_boxes(kernel.weights, kernel.abs_weights, kernel.weights_t,
                         kernel.abs_weights_t, kernel.biases, lo, hi, a_y, a_x, known_l,
-                        known_u, need_err, bool(two_slopes))
+                        known_u, need_err, bool(two_slopes), steps, float(alpha_lr),
+                        bool(crown_rows))
 
 
 # -- compiled part (module level, so numba caches the machine code in __pycache__) -----------
@@ -272,7 +285,8 @@ def _row_sum2(mid, mat, rad, abs_mat, cols):
 
 @njit
 def _one_box(weights, abs_weights, weights_t, abs_weights_t, biases, lo, hi, a_y, a_x,
-             known_l, known_u, need_err, pre_out_l, pre_out_u, lin_out, two_slopes):
+             known_l, known_u, need_err, pre_out_l, pre_out_u, lin_out, two_slopes,
+             alpha_steps, alpha_lr, crown_rows):
     """(row lower bounds (m,), float32 error (m,)) of one box: see the module docstring.
 
     ``known_l`` / ``known_u`` (flat over the ReLU layers, -inf / +inf where nothing is known)
@@ -282,7 +296,11 @@ def _one_box(weights, abs_weights, weights_t, abs_weights_t, biases, lo, hi, a_y
     ``need_err`` False the float32 error is not computed (returned as 0). ``lin_out`` (m,
     n_in + 1) gets each row's linear lower bound over the box: coefficients, then constant.
     With ``two_slopes`` the output rows are also bounded with lower slope 0 at every unstable
-    ReLU (another valid relaxation) and each row keeps the better of the two bounds."""
+    ReLU (another valid relaxation) and each row keeps the better of the two bounds; with
+    ``alpha_steps`` > 0 the better one is then raised further by that many alpha-CROWN
+    steps on the output pass (:mod:`checker.alpha_jit`, intermediate bounds fixed). Without
+    ``crown_rows`` the pre-activation bounds are IBP intersected with the known ones only (no
+    CROWN pass per unstable neuron: for re-bounding a box whose own bounds are known)."""
     n_aff = len(weights)
     off = 0
     c, r = 0.5 * (lo + hi), 0.5 * (hi - lo)
@@ -300,7 +318,7 @@ def _one_box(weights, abs_weights, weights_t, abs_weights_t, biases, lo, hi, a_y
         for i in range(n_k):
             l[i] = max(l[i], known_l[off + i])
             u[i] = min(u[i], known_u[off + i])
-        if k > 0:
+        if k > 0 and crown_rows:
             un = np.nonzero((l < 0.0) & (u > 0.0))[0]
             if un.size:
                 idx = alive[k - 1]
@@ -352,8 +370,10 @@ def _one_box(weights, abs_weights, weights_t, abs_weights_t, biases, lo, hi, a_y
             a[q, s] = wy[q, idx[s]]
     const = a_y @ b
     const_z = const.copy()
+    const_top = const.copy()
     a0, const = _back(a, const, n_aff - 2, gathered, biases, alive, rlo, rup, rt, c, r)
     lower = _conc_min(a0 + a_x, const, c, r)
+    use_zero = np.zeros(m, dtype=np.bool_)
     if two_slopes:
         # on AllInOne.onnx BaB leaves the zero slopes alone give a 24 % smaller median gap
         # than CROWN's adaptive ones, the better of both 27 %; each is a valid lower bound
@@ -365,10 +385,16 @@ def _one_box(weights, abs_weights, weights_t, abs_weights_t, biases, lo, hi, a_y
                 lower[q] = lower_z[q]
                 a0[q, :] = a0z[q, :]
                 const[q] = const_z[q]
+                use_zero[q] = True
+    a0 = a0 + a_x
+    if alpha_steps > 0:
+        alpha_output_pass(a, const_top, n_aff - 2, gathered, biases, alive, pre_l, rlo, rlo0,
+                          use_zero, rup, rt, c, r, a_x, alpha_steps, alpha_lr, lower, a0,
+                          const)
     n_in = lo.size
     for q in range(m):
         for t in range(n_in):
-            lin_out[q, t] = a0[q, t] + a_x[q, t]
+            lin_out[q, t] = a0[q, t]
         lin_out[q, n_in] = const[q]
     if not need_err:
         return lower, np.zeros(m)
@@ -434,8 +460,9 @@ def _one_box(weights, abs_weights, weights_t, abs_weights_t, biases, lo, hi, a_y
 
 @njit
 def _boxes(weights, abs_weights, weights_t, abs_weights_t, biases, lo, hi, a_y, a_x,
-           known_l, known_u, need_err, two_slopes):
-    """:func:`_one_box` for every box (B, n); known_* (B, n_relu), need_err (B,)."""
+           known_l, known_u, need_err, two_slopes, alpha_steps, alpha_lr, crown_rows):
+    """:func:`_one_box` for every box (B, n); known_* (B, n_relu), need_err and
+    alpha_steps (B,)."""
     n = lo.shape[0]
     m = a_y.shape[0]
     lower, err = np.empty((n, m)), np.empty((n, m))
@@ -445,7 +472,8 @@ def _boxes(weights, abs_weights, weights_t, abs_weights_t, biases, lo, hi, a_y, 
     for i in range(n):
         low, e = _one_box(weights, abs_weights, weights_t, abs_weights_t, biases, lo[i],
                          hi[i], a_y, a_x, known_l[i], known_u[i], need_err[i], pre_l[i],
-                         pre_u[i], lin[i], two_slopes)
+                         pre_u[i], lin[i], two_slopes, alpha_steps[i], alpha_lr,
+                         crown_rows)
         lower[i, :] = low
         err[i, :] = e
     return lower, err, pre_l, pre_u, lin

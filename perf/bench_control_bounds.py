@@ -19,6 +19,7 @@ Needs ../shared/taxinet/AllInOne.onnx (skipped with a note otherwise).
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -59,16 +60,17 @@ def one(index: int) -> dict:
     from reach.pipeline import build_system
 
     torch.set_num_threads(1)
-    _, kwargs, inherit = CONFIGS[index]
+    _, kwargs, inherit = CONFIGS[index] if index >= 0 else ("", json.loads(
+        os.environ["CB_BENCH_OPTIONS"]), True)
     system = build_system("taxinet", (128, 128))
     net = load_controller(str(NET), system)
     ev, bd = NetworkEvaluator(net), network_bounder(net, inherit=inherit)
     opts = ControlBoundsOptions(**kwargs)
     cells = np.array(_cells(system))
     compute_control_bounds(system, ev, cells[:1], opts, bd)       # compile, warm
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     b = compute_control_bounds(system, ev, cells, opts, bd)
-    sec = time.perf_counter() - t0
+    sec, cpu = time.perf_counter() - t0, time.process_time() - c0
     gap = 0.5 * ((b.hi - b.sampled_hi) + (b.sampled_lo - b.lo))
     # the largest range PGD (and the sampled points) find: no sound interval is narrower
     from perf.pgd_range import pgd_range
@@ -76,7 +78,7 @@ def one(index: int) -> dict:
 
     p_lo, p_hi = pgd_range(net, _input_boxes(system, cells))
     seen = np.maximum(p_hi, b.sampled_hi) - np.minimum(p_lo, b.sampled_lo)
-    return {"s_per_cell": sec / cells.size, "boxes_per_cell": b.boxes / cells.size,
+    return {"s_per_cell": sec / cells.size, "cpu_s_per_cell": cpu / cells.size, "boxes_per_cell": b.boxes / cells.size,
             "pgd_gap": float(np.mean(b.width - seen)),
             "mean_width": float(np.mean(b.width)), "max_width": float(np.max(b.width)),
             "mean_gap": float(np.mean(gap)), "converged": float(np.mean(b.converged))}

@@ -30,6 +30,8 @@ _FLAG = {"network_sha256": "--network (file content)", "network": "--network",
          "control_bounds.max_boxes_per_cell": "--cb-max-boxes",
          "control_bounds.stuck_splits": "--cb-stuck-splits",
          "control_bounds.block_side": "--cb-block-side",
+         "control_bounds.alpha_leaves": "--cb-alpha-leaves",
+         "control_bounds.alpha_steps": "--cb-alpha-steps",
          "control_bounds.float_safety": "--cb-float-safety"}
 
 

@@ -274,7 +274,8 @@ def _grid_side(budget: np.ndarray, n_latent: int) -> np.ndarray:
 def block_bab(bounder, evaluate: Evaluator, blocks: Blocks, best_hi: np.ndarray,
               best_lo: np.ndarray, tol: float, max_boxes_per_cell: int, stuck_splits: int,
               batch: int, split_dims, bisect, reuse_margin_below: float, n_latent: int = 0,
-              per_round: int = 16, stuck_ratio: float = 0.9) -> tuple:
+              per_round: int = 16, stuck_ratio: float = 0.9, alpha_leaves: int = 0,
+              alpha_steps: int = 0, line_split: bool = False) -> tuple:
     """Both sides of every cell's control interval from one tree per block (module docstring).
 
     Each box is bounded once for both sides (one kernel call, two output rows: the
@@ -328,8 +329,12 @@ def block_bab(bounder, evaluate: Evaluator, blocks: Blocks, best_hi: np.ndarray,
         if not pick.size:
             break
         p_owner, p_lo, p_hi = owner[pick], lo[pick], hi[pick]
-        _, dim = split_dims(evaluate, p_lo, p_hi, 1.0, root_width[p_owner],
-                            stuck[pick] >= stuck_splits)
+        if line_split:
+            dim = _line_split_dims(lin[pick], p_lo, p_hi, root_width[p_owner],
+                                   stuck[pick] >= stuck_splits)
+        else:
+            _, dim = split_dims(evaluate, p_lo, p_hi, 1.0, root_width[p_owner],
+                                stuck[pick] >= stuck_splits)
         _raise_best(best, n_cells, evaluate, p_lo, p_hi, p_owner, blocks)
         c_lo, c_hi = bisect(p_lo, p_hi, dim)
         c_owner = np.concatenate([p_owner, p_owner])
@@ -355,6 +360,10 @@ def block_bab(bounder, evaluate: Evaluator, blocks: Blocks, best_hi: np.ndarray,
         owner, lo, hi, ubc, stuck, slot, lin, mg = replace_leaves(
             pick, (owner, lo, hi, ubc, stuck, slot, lin, mg),
             (c_owner, c_lo, c_hi, c_ubc, c_stuck, c_slot, c_lin, c_kb.margin))
+    if alpha_leaves > 0 and alpha_steps > 0 and owner.size:
+        ubc, lin = _alpha_refine(bounder, blocks, owner, lo, hi, ubc, lin, mg, pool.get(slot),
+                                 pair_best, alpha_leaves * 2 * blocks.sizes, alpha_steps,
+                                 2 * per_round * blocks.sizes, batch)
     _settle(settled, col[owner], ubc, ubc - pair_best(owner))
     done.append((owner, lo, hi, lin, mg))
     bound = np.maximum(best, settled)
@@ -362,6 +371,70 @@ def block_bab(bounder, evaluate: Evaluator, blocks: Blocks, best_hi: np.ndarray,
     leaves = Leaves(*(np.concatenate([d[i] for d in done]) for i in range(5)))
     return (-bound[n_cells:], bound[:n_cells], -best[n_cells:], best[:n_cells],
             conv[:n_cells] & conv[n_cells:], total, leaves)
+
+
+def _line_split_dims(lin: np.ndarray, lo: np.ndarray, hi: np.ndarray, root_width: np.ndarray,
+                     stuck: np.ndarray) -> np.ndarray:
+    """control_bounds' branching rule with the leaf's own CROWN lines for the gradient.
+
+    The slopes of a leaf's two lines (below -φ and below φ) are a linear fit of how φ moves
+    across the leaf, so their mean |slope| x width ranks the dimensions as the midpoint
+    gradient does, without the 1 + n_in network evaluations per split; a ``stuck`` leaf
+    takes the dimension widest relative to its block's box among those the lines move
+    along. Only the choice of dimension: soundness does not depend on it."""
+    slope = 0.5 * (np.abs(lin[:, 0, :-1]) + np.abs(lin[:, 1, :-1]))
+    w = hi - lo
+    dim = np.argmax(slope * w + 1e-12 * w, axis=1)
+    rel = np.where(root_width > 0, w / np.where(root_width > 0, root_width, 1.0), 0.0)
+    moving = slope > 0
+    rel_moving = np.where(moving.any(axis=1, keepdims=True), np.where(moving, rel, -1.0), rel)
+    return np.where(stuck, np.argmax(rel_moving, axis=1), dim)
+
+
+def _alpha_refine(bounder, blocks: Blocks, owner, lo, hi, ubc, lin, mg, known: KnownBounds,
+                  pair_best, quota_total: np.ndarray, steps: int, per_round: np.ndarray,
+                  batch: int) -> tuple[np.ndarray, np.ndarray]:
+    """The open leaves' pair bounds and lines after alpha-CROWN on the worst of them.
+
+    Best-first like the tree: each round every block re-bounds its not yet refined leaves of
+    largest gap (``per_round`` per block, ``quota_total`` in all) with ``bounder.refine``
+    (the leaf's own pre-activation bounds fixed, the lower slopes optimised), so the leaves
+    that decide a cell's bound go first. Sound: each refined line is a valid lower bound on
+    the leaf (checker.alpha_jit), the leaf's float32 margin is valid on it whatever the line,
+    and a pair keeps the smaller of its old and new bound (both valid); a row's line is
+    replaced only where the new one's minimum over the leaf is higher."""
+    ubc, lin = ubc.copy(), lin.copy()
+    done = np.zeros(owner.size, dtype=bool)
+    left = quota_total.astype(int).copy()
+    while True:
+        gap = (ubc - pair_best(owner)).max(axis=1)
+        score = np.where(done | ~(gap > 0), -np.inf, gap)
+        quota = np.minimum(per_round, left)
+        pick = top_per_owner(owner, score, np.maximum(quota, 0))
+        pick = pick[np.isfinite(score[pick])]
+        if not pick.size:
+            return ubc, lin
+        new = np.concatenate([bounder.refine(lo[pick[s:s + batch]], hi[pick[s:s + batch]],
+                                             _take(known, pick[s:s + batch]), steps)
+                              for s in range(0, pick.size, batch)])
+        ubc[pick] = np.minimum(ubc[pick], _both_pairs(new, mg[pick], lo[pick], hi[pick],
+                                                      owner[pick], blocks))
+        better = _line_min(new, lo[pick], hi[pick]) > _line_min(lin[pick], lo[pick], hi[pick])
+        lin[pick] = np.where(better[:, :, None], new, lin[pick])
+        done[pick] = True
+        np.subtract.at(left, owner[pick], 1)
+
+
+def _take(known: KnownBounds, rows: np.ndarray) -> KnownBounds:
+    """The rows ``rows`` of ``known``."""
+    return KnownBounds(known.pre_l[rows], known.pre_u[rows], known.margin[rows],
+                       known.reuse_margin_below)
+
+
+def _line_min(lin: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """(L, 2) minimum of each leaf's two lines over the leaf box."""
+    a, c = lin[..., :-1], lin[..., -1]
+    return c + np.sum(np.minimum(a * lo[:, None, :], a * hi[:, None, :]), axis=2)
 
 
 def _both_pairs(lin: np.ndarray, margin: np.ndarray, lo: np.ndarray, hi: np.ndarray,

@@ -99,6 +99,16 @@ class ControlBoundsOptions:
     # verifier's VerifyOptions.float_safety, 4, which runs before it was an option used): an
     # option of the run, so another value can never reuse stored bounds
     float_safety: float = field(default=FLOAT_SAFETY, metadata={"omit_if": FLOAT_SAFETY})
+    # after the block tree's budget is spent, this many of its open leaves per cell and side
+    # (the worst first) get ``alpha_steps`` alpha-CROWN steps on their output pass
+    # (reach.algorithms.block_bab._alpha_refine; compiled bounder only). 0: none, what older
+    # runs did.
+    alpha_leaves: int = field(default=0, metadata={"omit_if": 0})
+    alpha_steps: int = field(default=0, metadata={"omit_if": 0})
+    # block trees: rank split dimensions by the leaf's CROWN line slopes instead of a
+    # finite-difference gradient at its midpoint (no network evaluations; block_bab.
+    # _line_split_dims). False: the gradient, what older runs did.
+    line_split: bool = field(default=False, metadata={"omit_if": False})
 
     def __post_init__(self) -> None:
         if not isinstance(self.mode, ControlBoundsMode):
@@ -119,6 +129,14 @@ class ControlBoundsOptions:
             v = getattr(self, name)
             if not (isinstance(v, int) and v >= 1):
                 raise ValueError(f"ControlBoundsOptions.{name} must be an integer >= 1, "
+                                 f"got {v!r}")
+        if not isinstance(self.line_split, bool):
+            raise ValueError(f"ControlBoundsOptions.line_split must be True or False, "
+                             f"got {self.line_split!r}")
+        for name in ("alpha_leaves", "alpha_steps"):
+            v = getattr(self, name)
+            if not (isinstance(v, int) and v >= 0):
+                raise ValueError(f"ControlBoundsOptions.{name} must be an integer >= 0, "
                                  f"got {v!r}")
 
 
@@ -194,10 +212,20 @@ def network_bounder(network, engine: str = "auto", inherit: bool = True,
                 kernel, lo, hi, np.array([[-1.0], [1.0]]), known.pre_l, known.pre_u, need)
             margin = np.where(need, safety * err.max(axis=1), known.margin)
             return KnownBounds(pre_l, pre_u, margin, known.reuse_margin_below), lin
+
+        def refine_jit(lo: np.ndarray, hi: np.ndarray, known: KnownBounds,
+                       steps: int) -> np.ndarray:
+            # the two lines of boxes whose own pre-activation bounds are known, raised by
+            # alpha-CROWN steps (checker.alpha_jit); the box's float32 margin is unchanged
+            _, _, _, _, lin = crown_jit.bound_rows_known(
+                kernel, lo, hi, np.array([[-1.0], [1.0]]), known.pre_l, known.pre_u,
+                np.zeros(lo.shape[0], dtype=bool), alpha_steps=steps, crown_rows=False)
+            return lin
         bound_jit.upper = upper_jit        # type: ignore[attr-defined]
         if inherit:
             bound_jit.both_known = both_known_jit      # type: ignore[attr-defined]
             bound_jit.n_relu = kernel.n_relu           # type: ignore[attr-defined]
+            bound_jit.refine = refine_jit              # type: ignore[attr-defined]
         return bound_jit
     return numpy_bounder(network, float_safety)
 
@@ -398,7 +426,9 @@ def compute_control_bounds(system: ClosedLoopSystem, evaluate: Evaluator, cells:
         lo, hi, b_lo, b_hi, conv, n, leaves = block_bab(
             bounder, evaluate, blocks, s_hi, s_lo, options.tolerance_deg,
             options.max_boxes_per_cell, options.stuck_splits, options.batch_boxes, _split_dims,
-            _bisect, _MARGIN_REUSE * options.tolerance_deg, n_latent=system.contract.n_latent)
+            _bisect, _MARGIN_REUSE * options.tolerance_deg, n_latent=system.contract.n_latent,
+            alpha_leaves=options.alpha_leaves if hasattr(bounder, "refine") else 0,
+            alpha_steps=options.alpha_steps, line_split=options.line_split)
         m = options.float_margin_deg
         lines = cell_lines_from_leaves(leaves, blocks, system.contract.n_latent,
                                        system.contract.state_scale, cells, m)

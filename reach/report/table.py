@@ -147,7 +147,9 @@ def run_row(run: LoadedRun) -> RunRow:
                f"{cbo.get('max_boxes_per_cell')} boxes"
                + (f", stuck {cbo['stuck_splits']}" if "stuck_splits" in cbo else "")
                + (f", blocks {cbo['block_side']}x{cbo['block_side']}" if "block_side" in cbo
-                  else "") + ")")
+                  else "")
+               + (f", alpha {cbo['alpha_leaves']}x{cbo.get('alpha_steps', 0)}"
+                  if "alpha_leaves" in cbo else "") + ")")
     if math.isinf(run.hz):          # the γ rule decides much of the ∞ Hz result: say which
         label += f" (γ {run.meta.get('options', {}).get('gamma_growth', 'uniform')})"
     if run.verified:                # and how U was made sound

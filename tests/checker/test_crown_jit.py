@@ -200,3 +200,33 @@ def test_known_bounds_are_used_and_the_error_can_be_skipped(tmp_path):
     assert np.any(np.abs(lb_f - lb) > 1e-6)
     with pytest.raises(ValueError, match="known bounds"):
         crown_jit.bound_rows_known(k, lo, hi, a_y, pl[:2], pu, np.ones(8, bool))
+
+
+def test_alpha_steps_raise_the_bound_and_stay_below_the_network(tmp_path):
+    """alpha-CROWN on the output pass (checker.alpha_jit): never below the two-slope bound,
+    above it on some boxes, and bound and line still below every sampled value; re-bounding
+    with the box's own pre-activation bounds and no CROWN rows gives the same bound."""
+    net, spec = random_case(tmp_path, 951, n_in=3, widths=(16, 16, 12), n_out=1, skip=False)
+    k = crown_jit.ChainKernel(net)
+    rng = np.random.default_rng(3)
+    lo, hi = _subboxes(np.asarray(spec.queries[0].input_box), rng, 200)
+    kl, ku = _root_known(k, 200)
+    a_y = np.array([[-1.0], [1.0]])
+    need = np.ones(200, bool)
+    two, _, pl, pu, _ = crown_jit.bound_rows_known(k, lo, hi, a_y, kl, ku, need)
+    alpha, _, _, _, lin = crown_jit.bound_rows_known(k, lo, hi, a_y, kl, ku, need,
+                                                     alpha_steps=20, alpha_lr=0.2)
+    assert np.all(alpha >= two) and np.any(alpha > two + 1e-6)
+    x = lo[:, None, :] + rng.random((200, 400, 3)) * (hi - lo)[:, None, :]
+    x[:, :8] = lo[:, None, :] + (hi - lo)[:, None, :] * rng.integers(0, 2, (200, 8, 3))
+    y = net.evaluate(x.reshape(-1, 3)).reshape(200, 400)
+    for q, rows in enumerate((-y, y)):
+        assert np.all(rows.min(axis=1) >= alpha[:, q] - 1e-9)
+        line = np.einsum("bpn,bn->bp", x, lin[:, q, :3]) + lin[:, q, 3:]
+        assert np.all(rows >= line - 1e-9)
+    again, _, _, _, _ = crown_jit.bound_rows_known(k, lo, hi, a_y, pl, pu, ~need,
+                                                   alpha_steps=20, alpha_lr=0.2,
+                                                   crown_rows=False)
+    np.testing.assert_allclose(again, alpha, rtol=1e-5, atol=1e-5)
+    with pytest.raises(ValueError, match="alpha_steps"):
+        crown_jit.bound_rows_known(k, lo, hi, a_y, kl, ku, need, alpha_steps=-1)

@@ -111,3 +111,26 @@ def test_latent_grid_tiles_each_root_exactly():
     assert _grid_side(np.array([2000, 500, 8]), 2).tolist() == [16, 8, 1]
     assert _grid_side(np.array([2000]), 0).tolist() == [1]
     assert latent_grid(roots, 0, np.array([5, 5, 5]))[2].tolist() == [0, 1, 2]
+
+
+def test_alpha_refined_leaves_stay_sound_and_never_widen(chain_net):
+    """alpha-CROWN on the worst open leaves after the budget (``alpha_leaves``): 0 of 10^5
+    points outside, each end no looser than without it and tighter in some cells, and each
+    cell's lines still below / above φ at every point."""
+    from tests.reach.test_cell_lines import _line_slack
+
+    system = taxinet((6, 6))
+    cells = np.array(block_order(list(range(system.grid.n_cells)), system.grid, 2))
+    ev = NetworkEvaluator(chain_net)
+    plain_opts = ControlBoundsOptions(max_boxes_per_cell=30)
+    plain = compute_control_bounds(system, ev, cells, plain_opts, network_bounder(chain_net))
+    opts = ControlBoundsOptions(max_boxes_per_cell=30, alpha_leaves=40, alpha_steps=10)
+    cb = compute_control_bounds(system, ev, cells, opts, network_bounder(chain_net))
+    res = cross_check(system, ev, cb, n_points=100_000, seed=4)
+    assert res.violations == 0 and res.worst_excess_deg <= 0
+    assert np.all(cb.hi <= plain.hi + 1e-9) and np.all(cb.lo >= plain.lo - 1e-9)
+    assert np.any(cb.width < plain.width - 1e-3)
+    lo_slack, hi_slack, _ = _line_slack(system, chain_net, cb, seed=2)
+    assert lo_slack.min() >= 0.0 and hi_slack.min() >= 0.0
+    with pytest.raises(ValueError, match="alpha_steps"):
+        ControlBoundsOptions(alpha_steps=-1)
