@@ -52,7 +52,9 @@ _F32_U = 2.0 ** -24
 # widening before the float32 store of known bounds: round-to-nearest moves a normal number by
 # at most 2^-24 of itself, so first moving it outward by 2^-22 of itself keeps it outward
 _OUT_REL = 2.0 ** -22
-ALPHA_LR = 0.1      # Adam step on the lower slopes (in [0, 1]) of alpha_steps
+# Adam step on the lower slopes (in [0, 1]) of alpha_steps; on 32 AllInOne cells 10 steps at
+# 0.3 came within 0.004 deg mean width of 20 at 0.1 (BENCHMARKS.md "control bounds")
+ALPHA_LR = 0.3
 
 
 def available(net: Network) -> bool:

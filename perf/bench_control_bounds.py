@@ -8,11 +8,14 @@ value found (how far a sound end may lie beyond the true extreme), and the mean 
 minus the largest range that PGD (``perf.pgd_range``, 64 restarts per side) and the
 sampled points find in the cell (an upper bound of how much wider than the truth). Rows:
 
-* ``per-cell trees, 2000, stuck 1, no inheritance``: what the sound bounds were before the
-  block trees (``network_bounder(inherit=False)``, a tree per cell and side);
 * block trees (``--cb-block-side 2``, both sides per tree, a 16 x 16 latent grid first, halves
-  inheriting their parent's bounds, two output relaxations) at 400, 250 (the default) and 200
-  boxes per cell and side.
+  inheriting their parent's bounds, two output relaxations) as they were before the line
+  split rule and the alpha-CROWN pass, at 250 and 400 boxes per cell and side;
+* the same with split dimensions ranked by the leaves' CROWN line slopes (``line_split``);
+* and with alpha-CROWN on the 50 worst open leaves per cell and side after the budget, 10
+  steps (``alpha_leaves`` / ``alpha_steps``; the default) and 20 steps.
+
+The PGD search runs once (the first configuration) and is shared through a temporary file.
 
 Needs ../shared/taxinet/AllInOne.onnx (skipped with a note otherwise).
 """
@@ -22,17 +25,20 @@ import json
 import os
 import subprocess
 import sys
+import tempfile
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 NET = ROOT.parent / "shared" / "taxinet" / "AllInOne.onnx"
-CONFIGS = (("per-cell trees, 2000 boxes, stuck 1, no inheritance (before)",
-            dict(block_side=1, stuck_splits=1, max_boxes_per_cell=2000), False),
-           ("2x2 block trees, 16x16 latent grid first, 400 boxes", dict(max_boxes_per_cell=400),
-            True),
-           ("**2x2 block trees, 16x16 latent grid first, 250 boxes (default)**", dict(), True),
-           ("2x2 block trees, 16x16 latent grid first, 200 boxes", dict(max_boxes_per_cell=200),
-            True))
+_OLD = dict(line_split=False, alpha_leaves=0, alpha_steps=0)    # the options before both
+CONFIGS = (("2x2 block trees, 250 boxes, gradient split, no alpha (before)", _OLD, True),
+           ("2x2 block trees, 400 boxes, gradient split, no alpha",
+            dict(_OLD, max_boxes_per_cell=400), True),
+           ("2x2 block trees, 250 boxes, line split, no alpha",
+            dict(alpha_leaves=0, alpha_steps=0), True),
+           ("**2x2 block trees, 250 boxes, line split, alpha 50 x 10 (default)**", dict(), True),
+           ("2x2 block trees, 250 boxes, line split, alpha 50 x 20",
+            dict(alpha_steps=20), True))
 
 
 def _cells(system) -> list[int]:
@@ -76,33 +82,47 @@ def one(index: int) -> dict:
     from perf.pgd_range import pgd_range
     from reach.algorithms.control_bounds import _input_boxes
 
-    p_lo, p_hi = pgd_range(net, _input_boxes(system, cells))
+    cache = os.environ.get("CB_BENCH_PGD")     # run() shares one PGD search between processes
+    if cache and os.path.exists(cache):
+        with np.load(cache) as f:
+            p_lo, p_hi = f["lo"], f["hi"]
+    else:
+        p_lo, p_hi = pgd_range(net, _input_boxes(system, cells))
+        if cache:
+            np.savez(cache, lo=p_lo, hi=p_hi)
     seen = np.maximum(p_hi, b.sampled_hi) - np.minimum(p_lo, b.sampled_lo)
-    return {"s_per_cell": sec / cells.size, "cpu_s_per_cell": cpu / cells.size, "boxes_per_cell": b.boxes / cells.size,
+    return {"s_per_cell": sec / cells.size, "cpu_s_per_cell": cpu / cells.size,
+            "boxes_per_cell": b.boxes / cells.size,
             "pgd_gap": float(np.mean(b.width - seen)),
             "mean_width": float(np.mean(b.width)), "max_width": float(np.max(b.width)),
             "mean_gap": float(np.mean(gap)), "converged": float(np.mean(b.converged))}
 
 
 def run() -> str:
-    head = "## control bounds: block trees against per-cell trees\n"
+    head = "## control bounds: block trees, split rule and alpha-CROWN\n"
     if not NET.exists():
         return head + f"skipped: {NET} not present.\n"
     lines = [head, "Sound control bounds of the same 32 AllInOne.onnx cells (8 random aligned "
              "2x2 blocks), each configuration in its own process, one after the other, "
-             "`OPENBLAS_NUM_THREADS=1`, one thread. Gap = bound minus the best network value "
-             "found, mean of both ends.\n",
-             "| configuration | s per cell | boxes per cell | mean width [deg] | widest [deg] | "
+             "`OPENBLAS_NUM_THREADS=1`, one thread; CPU seconds of the bounds alone (the "
+             "process's user + system time around `compute_control_bounds`, after the kernel "
+             "is compiled). Gap = bound minus the best network value found, mean of both ends; "
+             "width − PGD range = mean of the width minus the largest range PGD (64 restarts "
+             "per side) and the samples find in the cell.\n",
+             "| configuration | CPU s per cell | boxes per cell | mean width [deg] | widest [deg] | "
              "mean gap [deg] | width − PGD range [deg] | converged |",
              "|---|---|---|---|---|---|---|---|"]
     base = None
+    tmp = tempfile.mkdtemp()
+    env = dict(os.environ, CB_BENCH_PGD=os.path.join(tmp, "pgd.npz"))
     for i, (label, _, _) in enumerate(CONFIGS):
         out = subprocess.run([sys.executable, "-m", "perf.bench_control_bounds",
                               "--one", str(i)], check=True, cwd=ROOT, capture_output=True,
-                             text=True).stdout
+                             text=True, env=env).stdout
         r = json.loads(out.strip().splitlines()[-1])
-        base = base or r["s_per_cell"]
-        lines.append(f"| {label} | {r['s_per_cell']:.3f} ({base / r['s_per_cell']:.1f}x) | "
+        base = base or r["cpu_s_per_cell"]
+        cpu = r["cpu_s_per_cell"]
+        lines.append(f"| {label} | {cpu:.3f} ({base / cpu:.1f}x) | "
                      f"{r['boxes_per_cell']:.0f} | {r['mean_width']:.2f} | "
                      f"{r['max_width']:.1f} | {r['mean_gap']:.2f} | {r['pgd_gap']:.2f} | "
                      f"{r['converged']:.0%} |")

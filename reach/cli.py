@@ -171,9 +171,10 @@ _CB_FLAGS: tuple[tuple[str, str, type, str], ...] = (
     ("cb_alpha_leaves", "alpha_leaves", int,
      "sound mode, compiled engine: once a block tree's budget is spent, its open leaves of "
      "largest gap, up to this many per cell and side, get their output bound re-optimised by "
-     "alpha-CROWN (the lower ReLU slopes; every slope in [0, 1] is valid) (default ALPHA_LEAVES; 0 = none)"),
+     "alpha-CROWN (the lower ReLU slopes; every slope in [0, 1] is valid; default 50, "
+     "0 = none)"),
     ("cb_alpha_steps", "alpha_steps", int,
-     "sound mode: Adam steps of that alpha-CROWN pass per leaf (default ALPHA_STEPS; 0 = none)"),
+     "sound mode: Adam steps of that alpha-CROWN pass per leaf (default 10; 0 = none)"),
     ("cb_float_safety", "float_safety", float,
      "sound mode: factor (>= 1) on the derived float32 rounding bound that each bound is "
      "pushed out by (default 4; part of the run's options)"),

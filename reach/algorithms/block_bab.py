@@ -399,10 +399,12 @@ def _alpha_refine(bounder, blocks: Blocks, owner, lo, hi, ubc, lin, mg, known: K
     Best-first like the tree: each round every block re-bounds its not yet refined leaves of
     largest gap (``per_round`` per block, ``quota_total`` in all) with ``bounder.refine``
     (the leaf's own pre-activation bounds fixed, the lower slopes optimised), so the leaves
-    that decide a cell's bound go first. Sound: each refined line is a valid lower bound on
-    the leaf (checker.alpha_jit), the leaf's float32 margin is valid on it whatever the line,
-    and a pair keeps the smaller of its old and new bound (both valid); a row's line is
-    replaced only where the new one's minimum over the leaf is higher."""
+    that decide a cell's bound go first; of a leaf only the sides whose gap is at least half
+    its largest (one output row each: the cost of a step is per row). Sound: each refined
+    line is a valid lower bound on the leaf (checker.alpha_jit), the leaf's float32 margin
+    is valid on it whatever the line, and a pair keeps the smaller of its old and new bound
+    (both valid); a row's line is replaced only where the new one's minimum over the leaf is
+    higher."""
     ubc, lin = ubc.copy(), lin.copy()
     done = np.zeros(owner.size, dtype=bool)
     left = quota_total.astype(int).copy()
@@ -414,13 +416,20 @@ def _alpha_refine(bounder, blocks: Blocks, owner, lo, hi, ubc, lin, mg, known: K
         pick = pick[np.isfinite(score[pick])]
         if not pick.size:
             return ubc, lin
-        new = np.concatenate([bounder.refine(lo[pick[s:s + batch]], hi[pick[s:s + batch]],
-                                             _take(known, pick[s:s + batch]), steps)
-                              for s in range(0, pick.size, batch)])
-        ubc[pick] = np.minimum(ubc[pick], _both_pairs(new, mg[pick], lo[pick], hi[pick],
-                                                      owner[pick], blocks))
+        n_s = ubc.shape[1] // 2
+        side_gap = np.stack([(ubc[pick] - pair_best(owner[pick]))[:, q * n_s:(q + 1) * n_s]
+                             .max(axis=1) for q in (0, 1)], axis=1)              # (P, 2)
+        new = lin[pick].copy()
+        for q in (0, 1):
+            rows = np.flatnonzero(side_gap[:, q] >= 0.5 * score[pick])
+            for s in range(0, rows.size, batch):
+                r = rows[s:s + batch]
+                new[r, q] = bounder.refine(lo[pick[r]], hi[pick[r]], _take(known, pick[r]),
+                                           steps, q)[:, 0]
         better = _line_min(new, lo[pick], hi[pick]) > _line_min(lin[pick], lo[pick], hi[pick])
         lin[pick] = np.where(better[:, :, None], new, lin[pick])
+        ubc[pick] = np.minimum(ubc[pick], _both_pairs(lin[pick], mg[pick], lo[pick], hi[pick],
+                                                      owner[pick], blocks))
         done[pick] = True
         np.subtract.at(left, owner[pick], 1)
 

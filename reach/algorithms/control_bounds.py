@@ -26,7 +26,11 @@ Two modes (:class:`ControlBoundsMode`):
   (:mod:`reach.algorithms.block_bab`, which holds its soundness argument): halves inherit
   their parent's pre-activation bounds and small float32 margins, each box is bounded for φ
   and -φ in one pass, and each cell of a block gets its own bound from the leaves' CROWN
-  lines. The same leaves also give each cell two sound lines in the state (``lines``,
+  lines; split dimensions are ranked by those lines' slopes (``line_split``), and after the
+  budget the worst open leaves get alpha-CROWN on their output pass (``alpha_leaves`` x
+  ``alpha_steps``: every lower ReLU slope in [0, 1] is a valid relaxation, so the best bound
+  met is sound; :mod:`checker.alpha_jit`). The same leaves also give each cell two sound
+  lines in the state (``lines``,
   :mod:`reach.algorithms.cell_lines`: φ between them over cell × latents), which keep how φ
   moves with the state inside the cell. The loop below (``_bab_max``) is the per-cell,
   per-side form, kept for the numpy engine and any bounder without ``both_known`` (no lines).
@@ -102,13 +106,16 @@ class ControlBoundsOptions:
     # after the block tree's budget is spent, this many of its open leaves per cell and side
     # (the worst first) get ``alpha_steps`` alpha-CROWN steps on their output pass
     # (reach.algorithms.block_bab._alpha_refine; compiled bounder only). 0: none, what older
-    # runs did.
-    alpha_leaves: int = field(default=0, metadata={"omit_if": 0})
-    alpha_steps: int = field(default=0, metadata={"omit_if": 0})
+    # runs did. On 32 AllInOne cells 50 x 10 took the mean width 2.12 -> 1.97 deg (width
+    # minus PGD range 0.49 -> 0.35); 100 leaves or 20 steps gain < 0.01 deg more, 5 steps
+    # lose 0.016 (BENCHMARKS.md "control bounds")
+    alpha_leaves: int = field(default=50, metadata={"omit_if": 0})
+    alpha_steps: int = field(default=10, metadata={"omit_if": 0})
     # block trees: rank split dimensions by the leaf's CROWN line slopes instead of a
     # finite-difference gradient at its midpoint (no network evaluations; block_bab.
-    # _line_split_dims). False: the gradient, what older runs did.
-    line_split: bool = field(default=False, metadata={"omit_if": False})
+    # _line_split_dims; on 32 AllInOne cells mean width 2.19 -> 2.12 deg with less CPU).
+    # False: the gradient, what older runs did.
+    line_split: bool = field(default=True, metadata={"omit_if": False})
 
     def __post_init__(self) -> None:
         if not isinstance(self.mode, ControlBoundsMode):
@@ -213,12 +220,13 @@ def network_bounder(network, engine: str = "auto", inherit: bool = True,
             margin = np.where(need, safety * err.max(axis=1), known.margin)
             return KnownBounds(pre_l, pre_u, margin, known.reuse_margin_below), lin
 
-        def refine_jit(lo: np.ndarray, hi: np.ndarray, known: KnownBounds,
-                       steps: int) -> np.ndarray:
-            # the two lines of boxes whose own pre-activation bounds are known, raised by
-            # alpha-CROWN steps (checker.alpha_jit); the box's float32 margin is unchanged
+        def refine_jit(lo: np.ndarray, hi: np.ndarray, known: KnownBounds, steps: int,
+                       side: int) -> np.ndarray:
+            # line ``side`` (0: below -φ, 1: below φ; lin (B, 1, n_in + 1)) of boxes whose own
+            # pre-activation bounds are known, raised by alpha-CROWN steps (checker.alpha_jit);
+            # the box's float32 margin is unchanged
             _, _, _, _, lin = crown_jit.bound_rows_known(
-                kernel, lo, hi, np.array([[-1.0], [1.0]]), known.pre_l, known.pre_u,
+                kernel, lo, hi, np.array([[2.0 * side - 1.0]]), known.pre_l, known.pre_u,
                 np.zeros(lo.shape[0], dtype=bool), alpha_steps=steps, crown_rows=False)
             return lin
         bound_jit.upper = upper_jit        # type: ignore[attr-defined]

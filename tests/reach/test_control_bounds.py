@@ -251,16 +251,19 @@ def test_stuck_splits_two_is_sound_on_a_random_network(rand_net):
 
 
 def test_options_added_later_stay_out_of_the_hash_at_their_old_values():
-    """Runs stored before stuck_splits / block_side existed (both then 1) keep their options
-    hash (resume, --control-bounds-from): at 1 the fields are left out, whatever the default."""
+    """Runs stored before stuck_splits / block_side (both then 1), alpha_leaves / alpha_steps
+    (0) and line_split (False) existed keep their options hash (resume, --control-bounds-from):
+    at those values the fields are left out, whatever the default."""
     from reach.options import options_hash, options_to_dict
 
     old = options_to_dict(ControlBoundsOptions(max_boxes_per_cell=2000, stuck_splits=1,
-                                               block_side=1))
+                                               block_side=1, alpha_leaves=0, alpha_steps=0,
+                                               line_split=False))
     assert set(old) == {"mode", "tolerance_deg", "samples_per_cell", "max_boxes_per_cell",
                         "batch_boxes", "float_margin_deg", "seed"}
     new = options_to_dict(ControlBoundsOptions())
-    assert new["stuck_splits"] == 2 and new["block_side"] == 2
+    assert new["stuck_splits"] == 2 and new["block_side"] == 2 and new["line_split"] is True
+    assert new["alpha_leaves"] == 50 and new["alpha_steps"] == 10
     assert options_hash(ControlBoundsOptions()) != options_hash(ControlBoundsOptions(
         stuck_splits=1))
     with pytest.raises(ValueError, match="stuck_splits"):
