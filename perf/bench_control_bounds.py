@@ -113,6 +113,7 @@ def run() -> str:
              "mean gap [deg] | width − PGD range [deg] | converged |",
              "|---|---|---|---|---|---|---|---|"]
     base = None
+    load0 = os.getloadavg()[0]
     tmp = tempfile.mkdtemp()
     env = dict(os.environ, CB_BENCH_PGD=os.path.join(tmp, "pgd.npz"))
     for i, (label, _, _) in enumerate(CONFIGS):
@@ -126,6 +127,9 @@ def run() -> str:
                      f"{r['boxes_per_cell']:.0f} | {r['mean_width']:.2f} | "
                      f"{r['max_width']:.1f} | {r['mean_gap']:.2f} | {r['pgd_gap']:.2f} | "
                      f"{r['converged']:.0%} |")
+    lines.insert(2, "Command: `OPENBLAS_NUM_THREADS=1 python -m perf.run_all --only "
+                 f"control_bounds`; load average (1 min) {load0:.1f} at the start, "
+                 f"{os.getloadavg()[0]:.1f} at the end.\n")
     return "\n".join(lines) + "\n"
 
 
