@@ -18,6 +18,9 @@ tested to 1e-9 relative in ``tests/checker/test_crown_jit.py``):
   every lower layer with the CROWN relaxation of that layer (chord above; lower slope 1 if
   u >= -l else 0), intersected with IBP;
 * lower bounds of the rows ``a_x x + a_y N(x) + c_row`` by one more backward pass from the output;
+* optionally (``alpha_steps``) alpha-CROWN on that output pass: the lower slopes of the
+  unstable ReLUs as free parameters in [0, 1], raised by projected Adam steps with every
+  pre-activation bound fixed (the section "alpha-CROWN" below holds its soundness argument);
 * the forward-error bound of float32 inference for the rows ``a_y`` (Higham Thm 3.5 with the
   live-term count, interval Jacobian back from the output): the same formula and thresholds as
   :func:`checker.float_margin.float32_error`, whose docstring holds the soundness argument.
@@ -35,7 +38,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from checker.alpha_jit import alpha_output_pass
 from checker.crown_chain import is_chain
 from checker.io.onnx_graph import Affine, Network
 
@@ -124,7 +126,7 @@ def bound_rows_known(kernel: ChainKernel, lo: np.ndarray, hi: np.ndarray, a_y: n
     ``two_slopes``: each output row is the better of CROWN's adaptive lower slopes and lower
     slope 0 at every unstable ReLU (both valid relaxations; see :func:`_one_box`), then
     raised by ``alpha_steps`` (one number, or one per box) alpha-CROWN steps of step size
-    ``alpha_lr`` with the pre-activation bounds fixed (:mod:`checker.alpha_jit`: every lower
+    ``alpha_lr`` with the pre-activation bounds fixed (the alpha-CROWN part below: every lower
     slope in [0, 1] is a valid relaxation, so the best bound met is valid). Without
     ``crown_rows`` no CROWN pass refines the pre-activation bounds (IBP within the known
     ones: valid, and all there is to do when the known bounds are the box's own). Sound
@@ -164,10 +166,11 @@ def bound_rows_known(kernel: ChainKernel, lo: np.ndarray, hi: np.ndarray, a_y: n
 if _nb is not None:
     njit = _nb.njit(cache=True, nogil=True)
     vec, ivec = _types.float64[::1], _types.intp[::1]
+    _mat = _types.float64[:, ::1]
 else:                                    # pragma: no cover
     def njit(f):
         return f
-    vec = ivec = None
+    vec = ivec = _mat = None
 
 
 @njit
@@ -285,6 +288,158 @@ def _row_sum2(mid, mat, rad, abs_mat, cols):
     return mw - ra, mw + ra
 
 
+# -- alpha-CROWN on the output pass (Xu et al. 2021) ----------------------------------------
+# Kept in this module so that numba's cache of _one_box, which calls it, is rebuilt whenever
+# it changes (numba keys a cached function on its own file only).
+#
+# _one_box bounds each output row with CROWN's lower slopes at the unstable
+# ReLUs (adaptive, and all-zero; the better of the two). Here, with every pre-activation bound
+# of the box fixed, the lower slope of each unstable neuron becomes a free parameter
+# alpha in [0, 1], one per (row, neuron), and a few projected Adam steps move them up the exact
+# (sub)gradient of the row's lower bound; the best bound met is kept, with its line.
+#
+# Why it is sound: for a neuron with l < 0 < u and any alpha in [0, 1], alpha z <= relu(z) for
+# every z in [l, u] (z >= 0: alpha z <= z; z < 0: alpha z <= 0), so each alpha vector is a
+# valid lower relaxation and the backward pass through it gives a valid linear lower bound
+# ``a x + c <= row(x)`` on the box, exactly as CROWN's own slopes do (which are two such alpha
+# vectors: the start of the search). The search only decides *which* valid bound is returned;
+# its float64 rounding is the same kind the caller's float32 margin already covers.
+#
+# Gradient (reverse mode through the backward pass, a forward sweep over the layers): with
+# ``A_j`` the rows' coefficients on the outputs of ReLU layer j and ``P_j`` those on its
+# inputs, the bound is ``const + sum_t a0_t c_t - |a0_t| r_t``; ``dB/da0 = c - sign(a0) r``,
+# ``dB/dP_j = b_j + W_j dB/dA_{j-1}`` (dB/dA_{-1} = dB/da0), ``dB/dA_j = dB/dP_j * slope +
+# [A_j < 0] t_j`` (t: upper intercept) and ``dB/dalpha_j = dB/dP_j * A_j`` where ``A_j >= 0``
+# at an unstable neuron (0 elsewhere).
+#
+# Glossary: alive[j] = neurons of ReLU j with u > 0 (positions s index them); gathered[j] =
+# affine j restricted to alive[j] rows and alive[j - 1] columns (all inputs for j = 0).
+
+_BETA1, _BETA2, _EPS = 0.9, 0.999, 1e-12
+
+
+@njit
+def _alpha_back(a, const, top, gathered, biases, alive, slopes, rup, rt, coef):
+    """Backward pass of rows ``a`` (on ReLU ``top``'s live outputs) with per-row lower slopes
+    ``slopes[j]`` (m, |alive_j|); records each layer's coefficients in ``coef[j]``."""
+    rows = a.shape[0]
+    j = top
+    while True:
+        idx = alive[j]
+        up_s, up_t, al = rup[j], rt[j], slopes[j]
+        cols = idx.size
+        coef[j] = a.copy()
+        nxt = np.empty((rows, cols))
+        for q in range(rows):
+            for s in range(cols):
+                v = a[q, s]
+                if v >= 0.0:
+                    nxt[q, s] = v * al[q, s]
+                else:
+                    nxt[q, s] = v * up_s[idx[s]]
+                    const[q] += v * up_t[idx[s]]
+        b = biases[j]
+        for q in range(rows):
+            acc = 0.0
+            for s in range(cols):
+                acc += nxt[q, s] * b[idx[s]]
+            const[q] += acc
+        a = nxt @ gathered[j]
+        if j == 0:
+            break
+        j -= 1
+    return a, const
+
+
+@njit
+def _alpha_grads(a0, top, gathered, biases, alive, slopes, rup, rt, coef, unstable, c, r, out):
+    """d bound / d slopes[j] into ``out[j]`` (0 where the slope is not free); see module."""
+    rows, n_in = a0.shape
+    g = np.empty((rows, n_in))
+    for q in range(rows):
+        for t in range(n_in):
+            sg = 1.0 if a0[q, t] > 0.0 else (-1.0 if a0[q, t] < 0.0 else 0.0)
+            g[q, t] = c[t] - sg * r[t]
+    for j in range(top + 1):
+        idx = alive[j]
+        gp = g @ gathered[j].T                      # (rows, |alive_j|): dB/dP_j less bias
+        b, up_s, up_t, al, A, un = biases[j], rup[j], rt[j], slopes[j], coef[j], unstable[j]
+        gn = np.empty((rows, idx.size))
+        o = out[j]
+        for q in range(rows):
+            for s in range(idx.size):
+                d = gp[q, s] + b[idx[s]]
+                v = A[q, s]
+                if v >= 0.0:
+                    o[q, s] = d * v if un[s] else 0.0
+                    gn[q, s] = d * al[q, s]
+                else:
+                    o[q, s] = 0.0
+                    gn[q, s] = d * up_s[idx[s]] + up_t[idx[s]]
+        g = gn
+
+
+@njit
+def _alpha_output_pass(a_top, const_top, top, gathered, biases, alive, pre_l, rlo, rlo0,
+                      use_zero, rup, rt, c, r, a_x, steps, lr, lower, a0_best, const_best):
+    """Raise ``lower`` (m,) by ``steps`` Adam steps on the rows' lower slopes (module).
+
+    Starts, per row q, from CROWN's adaptive slopes ``rlo`` or the zero slopes ``rlo0``
+    (``use_zero[q]``: the one that gave ``lower[q]``); wherever a step's bound beats
+    ``lower[q]``, ``lower[q]``, ``a0_best[q]`` (input coefficients, ``a_x`` included) and
+    ``const_best[q]`` are replaced by it. Returns the number of rows improved."""
+    rows = a_top.shape[0]
+    for j in range(top + 1):
+        if alive[j].size == 0:
+            return 0                   # nothing passes below a dead layer: nothing to tune
+    slopes, mom, vel, grad, coef = (List.empty_list(_mat), List.empty_list(_mat),
+                                    List.empty_list(_mat), List.empty_list(_mat),
+                                    List.empty_list(_mat))
+    unstable = List()
+    for j in range(top + 1):
+        idx = alive[j]
+        s_j = np.empty((rows, idx.size))
+        un = np.empty(idx.size, dtype=np.bool_)
+        for s in range(idx.size):
+            un[s] = pre_l[j][idx[s]] < 0.0
+            for q in range(rows):
+                s_j[q, s] = rlo0[j][idx[s]] if use_zero[q] else rlo[j][idx[s]]
+        slopes.append(s_j)
+        unstable.append(un)
+        mom.append(np.zeros((rows, idx.size)))
+        vel.append(np.zeros((rows, idx.size)))
+        grad.append(np.zeros((rows, idx.size)))
+        coef.append(np.zeros((rows, idx.size)))
+    improved = np.zeros(rows, dtype=np.bool_)
+    for t in range(steps + 1):
+        a0, const = _alpha_back(a_top.copy(), const_top.copy(), top, gathered, biases, alive,
+                                 slopes, rup, rt, coef)
+        a0 = a0 + a_x
+        low = _conc_min(a0, const, c, r)
+        for q in range(rows):
+            if low[q] > lower[q]:
+                lower[q] = low[q]
+                a0_best[q, :] = a0[q, :]
+                const_best[q] = const[q]
+                improved[q] = True
+        if t == steps:
+            break
+        _alpha_grads(a0, top, gathered, biases, alive, slopes, rup, rt, coef, unstable, c, r, grad)
+        k = t + 1
+        c1, c2 = 1.0 - _BETA1 ** k, 1.0 - _BETA2 ** k
+        for j in range(top + 1):
+            g, mo, ve, sl, un = grad[j], mom[j], vel[j], slopes[j], unstable[j]
+            for q in range(rows):
+                for s in range(sl.shape[1]):
+                    if not un[s]:
+                        continue
+                    mo[q, s] = _BETA1 * mo[q, s] + (1.0 - _BETA1) * g[q, s]
+                    ve[q, s] = _BETA2 * ve[q, s] + (1.0 - _BETA2) * g[q, s] * g[q, s]
+                    step = lr * (mo[q, s] / c1) / (np.sqrt(ve[q, s] / c2) + _EPS)
+                    sl[q, s] = min(1.0, max(0.0, sl[q, s] + step))
+    return int(np.sum(improved))
+
+
 @njit
 def _one_box(weights, abs_weights, weights_t, abs_weights_t, biases, lo, hi, a_y, a_x,
              known_l, known_u, need_err, pre_out_l, pre_out_u, lin_out, two_slopes,
@@ -300,7 +455,7 @@ def _one_box(weights, abs_weights, weights_t, abs_weights_t, biases, lo, hi, a_y
     With ``two_slopes`` the output rows are also bounded with lower slope 0 at every unstable
     ReLU (another valid relaxation) and each row keeps the better of the two bounds; with
     ``alpha_steps`` > 0 the better one is then raised further by that many alpha-CROWN
-    steps on the output pass (:mod:`checker.alpha_jit`, intermediate bounds fixed). Without
+    steps on the output pass (the alpha-CROWN part below, intermediate bounds fixed). Without
     ``crown_rows`` the pre-activation bounds are IBP intersected with the known ones only (no
     CROWN pass per unstable neuron: for re-bounding a box whose own bounds are known)."""
     n_aff = len(weights)
@@ -390,7 +545,7 @@ def _one_box(weights, abs_weights, weights_t, abs_weights_t, biases, lo, hi, a_y
                 use_zero[q] = True
     a0 = a0 + a_x
     if alpha_steps > 0:
-        alpha_output_pass(a, const_top, n_aff - 2, gathered, biases, alive, pre_l, rlo, rlo0,
+        _alpha_output_pass(a, const_top, n_aff - 2, gathered, biases, alive, pre_l, rlo, rlo0,
                           use_zero, rup, rt, c, r, a_x, alpha_steps, alpha_lr, lower, a0,
                           const)
     n_in = lo.size

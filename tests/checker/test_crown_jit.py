@@ -203,7 +203,7 @@ def test_known_bounds_are_used_and_the_error_can_be_skipped(tmp_path):
 
 
 def test_alpha_steps_raise_the_bound_and_stay_below_the_network(tmp_path):
-    """alpha-CROWN on the output pass (checker.alpha_jit): never below the two-slope bound,
+    """alpha-CROWN on the output pass (checker.crown_jit, alpha part): never below the two-slope bound,
     above it on some boxes, and bound and line still below every sampled value; re-bounding
     with the box's own pre-activation bounds and no CROWN rows gives the same bound."""
     net, spec = random_case(tmp_path, 951, n_in=3, widths=(16, 16, 12), n_out=1, skip=False)
@@ -230,3 +230,29 @@ def test_alpha_steps_raise_the_bound_and_stay_below_the_network(tmp_path):
     np.testing.assert_allclose(again, alpha, rtol=1e-5, atol=1e-5)
     with pytest.raises(ValueError, match="alpha_steps"):
         crown_jit.bound_rows_known(k, lo, hi, a_y, kl, ku, need, alpha_steps=-1)
+
+
+@pytest.mark.parametrize("out_w, x_min", [(-2.0, 1.0), (2.0, -1.0)])
+def test_alpha_never_leaves_zero_one_where_that_would_beat_the_minimum(tmp_path, out_w, x_min):
+    """y = relu(x) + out_w (x + 5) on [-1, 1]: a CROWN slope (1 or 0) is exact, and the gradient
+    pushes the free slope out of [0, 1] (above 1 for out_w = -2, below 0 for +2), where the
+    'bound' would pass the true minimum at x_min. The alpha bound must stay at or below it."""
+    from tests.checker.nets import save_relu_net
+
+    path = save_relu_net(tmp_path / "one.onnx", np.random.default_rng(0), 1, [2], 1,
+                         batch=False)
+    net = load_network(str(path))
+    first, last = [n for n in net.nodes if hasattr(n, "bias")]
+    first.weights[0][:] = [[1.0], [1.0]]          # h = (relu(x + 5), relu(x)): x + 5 stable
+    first.bias[:] = [5.0, 0.0]
+    last.weights[0][:] = [[out_w, 1.0]]
+    last.bias[:] = [0.0]
+    k = crown_jit.ChainKernel(net)
+    lo, hi = np.array([[-1.0]]), np.array([[1.0]])
+    kl, ku = _root_known(k, 1)
+    true_min = float(net.evaluate(np.array([[x_min]]))[0, 0])
+    lb, _, _, _, _ = crown_jit.bound_rows_known(k, lo, hi, np.array([[1.0]]), kl, ku,
+                                                np.ones(1, bool), alpha_steps=30,
+                                                alpha_lr=0.3)
+    assert lb[0, 0] <= true_min + 1e-9
+    assert lb[0, 0] >= true_min - 1e-6        # and CROWN's best slope (1, or 0) is exact here

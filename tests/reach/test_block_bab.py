@@ -122,7 +122,7 @@ def test_alpha_refined_leaves_stay_sound_and_never_widen(chain_net):
     system = taxinet((6, 6))
     cells = np.array(block_order(list(range(system.grid.n_cells)), system.grid, 2))
     ev = NetworkEvaluator(chain_net)
-    plain_opts = ControlBoundsOptions(max_boxes_per_cell=30)
+    plain_opts = ControlBoundsOptions(max_boxes_per_cell=30, alpha_leaves=0)
     plain = compute_control_bounds(system, ev, cells, plain_opts, network_bounder(chain_net))
     opts = ControlBoundsOptions(max_boxes_per_cell=30, alpha_leaves=40, alpha_steps=10)
     cb = compute_control_bounds(system, ev, cells, opts, network_bounder(chain_net))
