@@ -148,6 +148,7 @@ def run_row(run: LoadedRun) -> RunRow:
                + (f", stuck {cbo['stuck_splits']}" if "stuck_splits" in cbo else "")
                + (f", blocks {cbo['block_side']}x{cbo['block_side']}" if "block_side" in cbo
                   else "")
+               + (", line split" if cbo.get("line_split") else "")
                + (f", alpha {cbo['alpha_leaves']}x{cbo.get('alpha_steps', 0)}"
                   if "alpha_leaves" in cbo else "") + ")")
     if math.isinf(run.hz):          # the γ rule decides much of the ∞ Hz result: say which
