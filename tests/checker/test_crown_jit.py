@@ -200,3 +200,59 @@ def test_known_bounds_are_used_and_the_error_can_be_skipped(tmp_path):
     assert np.any(np.abs(lb_f - lb) > 1e-6)
     with pytest.raises(ValueError, match="known bounds"):
         crown_jit.bound_rows_known(k, lo, hi, a_y, pl[:2], pu, np.ones(8, bool))
+
+
+def test_alpha_steps_raise_the_bound_and_stay_below_the_network(tmp_path):
+    """alpha-CROWN on the output pass (checker.crown_jit, alpha part): never below the two-slope bound,
+    above it on some boxes, and bound and line still below every sampled value; re-bounding
+    with the box's own pre-activation bounds and no CROWN rows gives the same bound."""
+    net, spec = random_case(tmp_path, 951, n_in=3, widths=(16, 16, 12), n_out=1, skip=False)
+    k = crown_jit.ChainKernel(net)
+    rng = np.random.default_rng(3)
+    lo, hi = _subboxes(np.asarray(spec.queries[0].input_box), rng, 200)
+    kl, ku = _root_known(k, 200)
+    a_y = np.array([[-1.0], [1.0]])
+    need = np.ones(200, bool)
+    two, _, pl, pu, _ = crown_jit.bound_rows_known(k, lo, hi, a_y, kl, ku, need)
+    alpha, _, _, _, lin = crown_jit.bound_rows_known(k, lo, hi, a_y, kl, ku, need,
+                                                     alpha_steps=20, alpha_lr=0.2)
+    assert np.all(alpha >= two) and np.any(alpha > two + 1e-6)
+    x = lo[:, None, :] + rng.random((200, 400, 3)) * (hi - lo)[:, None, :]
+    x[:, :8] = lo[:, None, :] + (hi - lo)[:, None, :] * rng.integers(0, 2, (200, 8, 3))
+    y = net.evaluate(x.reshape(-1, 3)).reshape(200, 400)
+    for q, rows in enumerate((-y, y)):
+        assert np.all(rows.min(axis=1) >= alpha[:, q] - 1e-9)
+        line = np.einsum("bpn,bn->bp", x, lin[:, q, :3]) + lin[:, q, 3:]
+        assert np.all(rows >= line - 1e-9)
+    again, _, _, _, _ = crown_jit.bound_rows_known(k, lo, hi, a_y, pl, pu, ~need,
+                                                   alpha_steps=20, alpha_lr=0.2,
+                                                   crown_rows=False)
+    np.testing.assert_allclose(again, alpha, rtol=1e-5, atol=1e-5)
+    with pytest.raises(ValueError, match="alpha_steps"):
+        crown_jit.bound_rows_known(k, lo, hi, a_y, kl, ku, need, alpha_steps=-1)
+
+
+@pytest.mark.parametrize("out_w, x_min", [(-2.0, 1.0), (2.0, -1.0)])
+def test_alpha_never_leaves_zero_one_where_that_would_beat_the_minimum(tmp_path, out_w, x_min):
+    """y = relu(x) + out_w (x + 5) on [-1, 1]: a CROWN slope (1 or 0) is exact, and the gradient
+    pushes the free slope out of [0, 1] (above 1 for out_w = -2, below 0 for +2), where the
+    'bound' would pass the true minimum at x_min. The alpha bound must stay at or below it."""
+    from tests.checker.nets import save_relu_net
+
+    path = save_relu_net(tmp_path / "one.onnx", np.random.default_rng(0), 1, [2], 1,
+                         batch=False)
+    net = load_network(str(path))
+    first, last = [n for n in net.nodes if hasattr(n, "bias")]
+    first.weights[0][:] = [[1.0], [1.0]]          # h = (relu(x + 5), relu(x)): x + 5 stable
+    first.bias[:] = [5.0, 0.0]
+    last.weights[0][:] = [[out_w, 1.0]]
+    last.bias[:] = [0.0]
+    k = crown_jit.ChainKernel(net)
+    lo, hi = np.array([[-1.0]]), np.array([[1.0]])
+    kl, ku = _root_known(k, 1)
+    true_min = float(net.evaluate(np.array([[x_min]]))[0, 0])
+    lb, _, _, _, _ = crown_jit.bound_rows_known(k, lo, hi, np.array([[1.0]]), kl, ku,
+                                                np.ones(1, bool), alpha_steps=30,
+                                                alpha_lr=0.3)
+    assert lb[0, 0] <= true_min + 1e-9
+    assert lb[0, 0] >= true_min - 1e-6        # and CROWN's best slope (1, or 0) is exact here
