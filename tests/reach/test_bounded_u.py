@@ -264,16 +264,17 @@ def test_loose_cells_lists_the_cells_that_widen_u_and_those_without_bounds():
 def _root_bounds_and_copy(small_run, tmp_path):
     """(system, a root-box-only bounds run over the γ cells, a copy of the run to verify).
 
-    The run keeps constant bounds only (its lines removed): with the lines, root boxes of this
-    nearly linear controller are tight enough to verify, and these tests need cells the bounds
-    leave unresolved."""
+    The run keeps constant bounds only (its lines removed) and skips the alpha pass on its root
+    boxes: with either, root boxes of this nearly linear controller are tight enough to verify,
+    and these tests need cells the bounds leave unresolved."""
     system, _, models = _setup(small_run)
     cells = _gamma_cells(system, models, grow=1.5)
     with RunStore.open(small_run) as st:
         meta = st.meta()
     coarse = str(tmp_path / "coarse")
     assert main(["run", "--network", meta["network"], "--hz", "1", "--no-progress", "--cells",
-                 ",".join(map(str, cells)), "--out", coarse, "--cb-max-boxes", "1"]) == 0
+                 ",".join(map(str, cells)), "--out", coarse, "--cb-max-boxes", "1",
+                 "--cb-alpha-leaves", "0"]) == 0
     with RunStore.open(coarse) as st:
         for k in cells:
             st.update_cell(k, control_lines=None)
