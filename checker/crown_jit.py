@@ -191,6 +191,16 @@ def _relax(l, u):
 
 
 @njit
+def _add_bias(const, nxt, b, idx):
+    """const += nxt @ b[idx]: the bias of the live neurons a backward pass goes through."""
+    for q in range(nxt.shape[0]):
+        acc = 0.0
+        for s in range(idx.size):
+            acc += nxt[q, s] * b[idx[s]]
+        const[q] += acc
+
+
+@njit
 def _back(a, const, j, gathered, biases, alive, rlo, rup, rt, c, r):
     """Lower bounds of rows a (on the live outputs of ReLU j) + const, down to the input.
 
@@ -212,11 +222,7 @@ def _back(a, const, j, gathered, biases, alive, rlo, rup, rt, c, r):
                     nxt[q, s] = v * up_s[col]
                     const[q] += v * up_t[col]
         b = biases[j]
-        for q in range(rows):
-            acc = 0.0
-            for s in range(cols):
-                acc += nxt[q, s] * b[idx[s]]
-            const[q] += acc
+        _add_bias(const, nxt, b, idx)
         if cols == 0:                   # every neuron of ReLU j dead: nothing passes
             width = gathered[j].shape[1]
             a = np.zeros((rows, width))
@@ -339,11 +345,7 @@ def _alpha_back(a, const, top, gathered, biases, alive, slopes, rup, rt, coef):
                     nxt[q, s] = v * up_s[idx[s]]
                     const[q] += v * up_t[idx[s]]
         b = biases[j]
-        for q in range(rows):
-            acc = 0.0
-            for s in range(cols):
-                acc += nxt[q, s] * b[idx[s]]
-            const[q] += acc
+        _add_bias(const, nxt, b, idx)
         a = nxt @ gathered[j]
         if j == 0:
             break
