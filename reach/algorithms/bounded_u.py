@@ -58,6 +58,7 @@ import numpy as np
 
 from reach.algorithms.cell_step import boxes_leave_grid, grow_towards, reach_boxes
 from reach.algorithms.reachability import ReachOptions, ReachStatus, reach_step
+from reach.algorithms.successors import successor_cells
 from reach.algorithms.verified_step import VerifiedCell, VerifiedStatus
 from reach.cells import cell_number
 from reach.errors import InputError
@@ -345,7 +346,8 @@ def verify_cell_from_bounds(system: ClosedLoopSystem, k: int, model: dict,
         lin = LinearControllerModel(slope=slope, intercept=b, residual_bounds=tuple(u))
         rr = reach_step(system.plant, lin, box, system.step_s, reach_options, region=gamma)
         if rr.status is ReachStatus.OK:
-            succ, final_leaves = system.grid.cells_touching(np.asarray(rr.final_box))
+            succ, final_leaves = successor_cells(system.grid, rr.final_set, rr.final_box,
+                                                  reach_options.successors_from_set)
             leaves = bool(boxes_leave_grid(system.grid, reach_boxes(rr, gamma.shape[0])) or
                           final_leaves)
             return done(VerifiedStatus.VERIFIED, list(u), list(succ), leaves, attempt + 1,

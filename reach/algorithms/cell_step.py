@@ -11,7 +11,8 @@ Paper loop (``runall_parallel.py``), per cell:
    ``max_bloat_retries`` times; a cell that never fits is ``unresolved`` (and unsafe).
    With ``gamma_growth=escape`` γ instead grows only towards the states that left it
    (``grow_towards``), the bloat staying at its initial value;
-5. successors = the cells the final set's box touches (closed boxes, shared faces count).
+5. successors = the cells the final set meets (closed boxes, shared faces count;
+   ``successors``: the cells its box meets less those it provably misses).
 
 Why the result is sound for the abstract loop: while every set stays in γ the linear model is
 the one the verifier checks over γ × latents, so trajectories of the network loop whose control
@@ -46,6 +47,7 @@ from reach.algorithms.linearize import LinearFit, gamma_box, linearize_batch
 from reach.algorithms.network_eval import NetworkEvaluator
 from reach.algorithms.reachability import ReachOptions, ReachStatus, reach_step_batch
 from reach.algorithms.simulate import simulate
+from reach.algorithms.successors import successor_cells
 from reach.algorithms.time_property import compact_time_boxes
 from reach.cells import cell_name
 from reach.options import GammaGrowth, PipelineOptions
@@ -204,7 +206,8 @@ def process_cells(system: ClosedLoopSystem, network: NetworkEvaluator, cells: li
             if ok or out_of_grid or last:
                 succ: list[int] = []
                 if ok:
-                    succ, final_leaves = grid.cells_touching(np.asarray(res.final_box))
+                    succ, final_leaves = successor_cells(grid, res.final_set, res.final_box,
+                                                          reach_options.successors_from_set)
                     out_of_grid = out_of_grid or final_leaves
                 done[i] = CellResult(
                     k=k, index=grid.index_of(k), box=boxes[i], fit=fit, bloat=bloat,

@@ -7,7 +7,8 @@ Within one period the held value is one number in the cell's control interval [�
 1. reach the plant ẋ = f(x, φ) over [0, T] from the cell box with φ = mid + u, u(t) in
    [φ_min - mid, φ_max - mid] (``LinearControllerModel.held``: slope 0). The engine allows u to
    vary in time, so it covers every constant φ in the interval (a superset: sound);
-2. successors = the cells the final box touches (closed boxes, shared faces count);
+2. successors = the cells the final set meets (closed boxes, shared faces count;
+   ``successors``);
 3. the cell is unsafe when the final box *or any time-interval box* leaves the grid (the plant
    may leave the runway during the period), or when the engine cannot finish (EXPLODED).
 
@@ -27,6 +28,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from reach.algorithms.reachability import ReachOptions, ReachStatus, reach_step
+from reach.algorithms.successors import successor_cells
 from reach.algorithms.time_property import compact_time_boxes
 from reach.cells import cell_name
 from reach.options import GraphOptions
@@ -132,7 +134,8 @@ def fixed_frequency_cell(system: ClosedLoopSystem, k: int, control_bounds: tuple
     boxes = np.asarray(res.interval_boxes)
     hull = np.stack([np.minimum(boxes[:, :, 0].min(axis=0), res.final_box[:, 0]),
                      np.maximum(boxes[:, :, 1].max(axis=0), res.final_box[:, 1])], axis=1)
-    succ, leaves_final = grid.cells_touching(res.final_box)
+    succ, leaves_final = successor_cells(grid, res.final_set, res.final_box,
+                                         reach_options.successors_from_set)
     low, high = np.array(grid.low), np.array(grid.high)
     leaves_during = bool(np.any(hull[:, 0] < low) or np.any(hull[:, 1] > high))
     return FixedCellResult(k, box, hull, (lo, hi), succ, bool(leaves_final or leaves_during),

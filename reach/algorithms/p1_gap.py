@@ -118,10 +118,10 @@ def intersect_proofs(current: dict, other: dict, safe_mask: np.ndarray) -> dict 
     in its proven U_i, and its sound reach step with u(t) ∈ U_i stays inside γ_i for the whole
     step; the true loop from the cell therefore never leaves γ_i, so it obeys U_i throughout and
     ends in proof i's final set F_i, inside the cells of its successors S_i. Both hold at once
-    for the same trajectory, so it ends in F_1 ∩ F_2. The successors S_i are the cells F_i's
-    box meets (``Grid.cells_touching``: every point of the box inside the grid lies in a listed
-    cell), so an end state x lies in a cell — the one whose index is floor((x − low) / w), which
-    both lists hold since x is in both boxes — of S_1 ∩ S_2. The two proofs need not share
+    for the same trajectory, so it ends in F_1 ∩ F_2. The successors S_i list every cell F_i
+    meets (``reach.algorithms.successors``: the cells its box meets, less those a separating
+    direction proves it misses), so an end state x lies in a cell — the one whose index is
+    floor((x − low) / w), which meets both F_i at x, so both lists hold it — of S_1 ∩ S_2. The two proofs need not share
     γ, a, b or U: each argument stands alone. The kept U, γ and sets are one proof's own (every
     check that reads them checks one sound proof); only the successors, the graph's edges, are
     narrowed. Both proofs are inside the grid (usable), so the intersection is as well. An

@@ -30,6 +30,10 @@ class ReachOptions:
         default=0.1, metadata={"help": "relative margin of a new error guess over the bound"})
     max_radius: float = field(
         default=1e4, metadata={"help": "a set half-width beyond this is EXPLODED"})
+    successors_from_set: bool = field(default=True, metadata={
+        "omit_if": False,
+        "help": "successors = the cells the final zonotope meets (exact in 2-D); false: the "
+                "cells its box meets"})
 
     def __post_init__(self) -> None:
         _check("step_s", isinstance(self.step_s, (int, float)) and 0 < self.step_s <= 10,

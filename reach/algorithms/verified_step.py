@@ -41,6 +41,7 @@ from checker.conformance import ConformanceQuery, RebloatResult, rebloat
 from checker.io.onnx_graph import Network
 from checker.options import VerifyOptions
 from reach.algorithms.reachability import ReachOptions, ReachStatus, reach_step
+from reach.algorithms.successors import successor_cells
 from reach.cells import cell_name, cell_number
 from reach.errors import InputError
 from reach.systems.closed_loop import ClosedLoopSystem
@@ -254,6 +255,7 @@ def _verify_cell(system: ClosedLoopSystem, network: Network, k: int, model: dict
         return VerifiedCell(k, VerifiedStatus.VERIFIED_UNRESOLVED, u, [], True, rounds,
                             rounds > 1,
                             time.monotonic() - t0, res.history, rr)
-    succ, final_leaves = system.grid.cells_touching(np.asarray(rr.final_box))
+    succ, final_leaves = successor_cells(system.grid, rr.final_set, rr.final_box,
+                                          reach_options.successors_from_set)
     return VerifiedCell(k, VerifiedStatus.VERIFIED, u, list(succ), out or bool(final_leaves),
                         rounds, rounds > 1, time.monotonic() - t0, res.history, rr)

@@ -141,6 +141,41 @@ class Zonotope:
             raise ValueError(f"Zonotope.reduce: order must be >= 1, got {order}")
         return Zonotope(self.center, girard_reduce(self.generators, order * self.dim))
 
+    def meets_boxes(self, boxes: np.ndarray) -> np.ndarray:
+        """Per closed box (N, n, 2): False only where the box provably misses Z.
+
+        Z and a box are disjoint when some direction d separates them: max of d·z over Z below
+        min of d·x over the box, or the other way round. Any d gives a valid proof, so the
+        directions only decide how many misses are found: the axes (the box test) and, in 2-D,
+        the normals of Z's generators. Two convex polygons that do not meet are separated by a
+        normal of an edge of one of them (the separating-axis theorem), and Z's edges are
+        parallel to its generators, the box's to the axes: in 2-D the test is exact. In other
+        dimensions only the axes are used (the box test, conservative).
+
+        Rounding: both supports are computed in float64 with at most n + m + 2 operations per
+        direction, each of relative error 2^-53; a box is called missed only when the gap
+        exceeds 1e-12 of the magnitudes involved (far above that error, ~1e-14 for m <= 4000)
+        plus 1e-300, so a box that meets Z is never called missed.
+        """
+        b = np.asarray(boxes, dtype=float)
+        if b.ndim != 3 or b.shape[1:] != (self.dim, 2):
+            raise ValueError(f"Zonotope.meets_boxes: boxes must be (N, {self.dim}, 2), "
+                             f"got {b.shape}")
+        g = self.generators[:, np.any(self.generators != 0, axis=0)]
+        dirs = [np.eye(self.dim)]
+        if self.dim == 2 and g.shape[1]:
+            dirs.append(np.stack([-g[1], g[0]], axis=1))
+        d = np.concatenate(dirs)                                   # (D, n)
+        z_mid = d @ self.center                                    # (D,)
+        z_rad = np.abs(d @ g).sum(axis=1) if g.shape[1] else np.zeros(len(d))
+        z_mag = np.abs(d) @ np.abs(self.center) + z_rad
+        b_mid = 0.5 * (b[:, :, 0] + b[:, :, 1]) @ d.T              # (N, D)
+        b_half = 0.5 * (b[:, :, 1] - b[:, :, 0]) @ np.abs(d).T
+        b_mag = (0.5 * (np.abs(b[:, :, 0]) + np.abs(b[:, :, 1]))) @ np.abs(d).T + b_half
+        slack = 1e-12 * (z_mag[None, :] + b_mag) + 1e-300
+        gap = np.abs(b_mid - z_mid[None, :]) - (z_rad[None, :] + b_half)
+        return ~np.any(gap > slack, axis=1)
+
     def contained_in_box(self, box: np.ndarray) -> bool:
         """True if the (outward) interval hull lies in the closed box (n, 2)."""
         b = self.box()
