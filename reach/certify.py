@@ -9,7 +9,12 @@ its store already holds with the same options:
                   reach step and successors. γ grows with the ``escape`` rule by default.
 2. ``bounds``     sound per-cell control bounds over cell × latents (``reach run --hz 1
                   --control-bounds sound``) into ``RUN/bounds-1hz``: a complete 1 Hz baseline
-                  run as a by-product (its row goes into the report).
+                  run as a by-product (its row goes into the report). Then the *loosest*
+                  cells (bounds more than ``loose_margin_deg`` beyond the values seen there,
+                  both sides summed; at most ``loose_max_cells``, loosest first) get bounds
+                  with the refine budget into ``RUN/bounds-loose``, before any U is proven:
+                  U over γ is a hull over γ's cells, so one loose cell widens the U of every
+                  γ that holds it. Stages 3 and 4 use the per-cell intersection of both runs.
 3. ``u-from-bounds``  each cell's U proven from those bounds (``reach verify --u-from-bounds``),
                   γ growing towards the escape when the proven U's set leaves it.
 4. ``refine``     the cells whose loose bounds keep cells unresolved (what ``reach refine-list``
@@ -56,10 +61,11 @@ from reach.cells import cell_number
 from reach.errors import InputError
 
 __all__ = ["CertifyRequest", "CertifyOptions", "StageReport", "certify", "run_defaults",
-           "BOUNDS_DIR", "REFINED_DIR", "bounds_dir_name", "CELLS_ALL", "CELLS_REACHABLE"]
+           "BOUNDS_DIR", "REFINED_DIR", "LOOSE_DIR", "bounds_dir_name", "CELLS_ALL", "CELLS_REACHABLE"]
 
 BOUNDS_DIR = "bounds-1hz"          # the stage-2 bounds run, inside RUN
 REFINED_DIR = "bounds-refined"     # the stage-4 refined bounds run, inside RUN
+LOOSE_DIR = "bounds-loose"         # stage 2's refined loosest cells, inside RUN
 CELLS_ALL, CELLS_REACHABLE = "all", "reachable"
 
 
@@ -83,6 +89,10 @@ class CertifyOptions:
     checker_timeout_s: float = 20.0      # per side of U, stage 5
     checker: bool = True                 # run stage 5 at all
     tighten_max_cells: int = 40          # stage 6: cells tried by the checker in all (0: off)
+    loose_margin_deg: float = 0.5        # stage 2: bounds this far beyond the seen values
+                                         # (both sides summed) are loose
+    loose_max_cells: int = 2000          # stage 2: refine at most this many loose cells,
+                                         # the loosest first, before U (0: off)
 
     def __post_init__(self) -> None:
         checks = (("gamma_retries", isinstance(self.gamma_retries, int)
@@ -101,7 +111,10 @@ class CertifyOptions:
                    "an integer >= 1"),
                   ("checker_timeout_s", self.checker_timeout_s > 0, "> 0"),
                   ("tighten_max_cells", isinstance(self.tighten_max_cells, int)
-                   and self.tighten_max_cells >= 0, "an integer >= 0"))
+                   and self.tighten_max_cells >= 0, "an integer >= 0"),
+                  ("loose_margin_deg", self.loose_margin_deg >= 0, ">= 0"),
+                  ("loose_max_cells", isinstance(self.loose_max_cells, int)
+                   and self.loose_max_cells >= 0, "an integer >= 0"))
         for name, ok, rule in checks:
             if not ok:
                 raise InputError(f"{name} must be {rule}, got {getattr(self, name)!r}",
@@ -176,7 +189,8 @@ def certify(req: CertifyRequest, pipeline_options=None, reach_options=None,
         reports.append(first)
         _later_stages(req, system, bounds, reach_options, options, echo, tag, reports)
     _record_falsification(req.run_dir, bounds, falsified)
-    _record_proofs(req, options, bounds, os.path.join(req.run_dir, REFINED_DIR))
+    _record_proofs(req, options, bounds, os.path.join(req.run_dir, LOOSE_DIR),
+                   os.path.join(req.run_dir, REFINED_DIR))
     return reports
 
 
@@ -186,18 +200,21 @@ def _later_stages(req: CertifyRequest, system, bounds: str, reach_options,
     """Stages 2-5 on the cells RUN holds (``CELLS_ALL``: every cell of the grid)."""
     cells = None if req.cells == CELLS_ALL else _stored_cells(req.run_dir)
     hz = system.certify_bounds_hz
-    echo(f"{tag}2/6 sound control bounds per cell (a {hz:g} Hz baseline run)")
+    echo(f"{tag}2/6 sound control bounds per cell (a {hz:g} Hz baseline run), the loosest "
+         "cells refined")
     reports.append(_bounds_stage("bounds", req, bounds, cells, reach_options, options.max_boxes,
                                  options.block_side, hz))
+    loose = os.path.join(req.run_dir, LOOSE_DIR)
+    reports.append(_loose_stage(req, bounds, loose, cells, reach_options, options, hz))
+    base = [bounds] + ([loose] if _has_store(loose) else [])
 
     refined = os.path.join(req.run_dir, REFINED_DIR)
-    have_refined = os.path.exists(os.path.join(refined, "reach.sqlite"))
-    keep = _later_hashes(req, options, [bounds, refined] if have_refined else None)
+    keep = _later_hashes(req, options, base + [refined] if _has_store(refined) else None)
     echo(f"{tag}3/6 U proven from the bounds")
-    reports.append(_from_bounds_stage("u-from-bounds", req, [bounds], None, options, keep))
+    reports.append(_from_bounds_stage("u-from-bounds", req, base, None, options, keep))
 
     echo(f"{tag}4/6 refine the bounds that keep cells unresolved, prove those cells again")
-    reports.extend(_refine_stage(req, bounds, refined, reach_options, options,
+    reports.extend(_refine_stage(req, base, refined, reach_options, options,
                                  system.certify_bounds_hz))
 
     if options.checker:
@@ -337,61 +354,93 @@ def _from_bounds_stage(name: str, req: CertifyRequest, bounds_runs: list[str],
     return StageReport(name, rep.computed, rep.skipped, rep.seconds, dict(rep.counts))
 
 
-def _refine_stage(req: CertifyRequest, bounds: str, refined: str, reach_options,
+def _loose_stage(req: CertifyRequest, bounds: str, loose: str, cells: list[int] | None,
+                 reach_options, options: CertifyOptions, hz: float = 1.0) -> StageReport:
+    """Stage 2's second half: the loosest cells of the first bounds run (their bounds more
+    than ``loose_margin_deg`` beyond the values seen there, both sides summed) get bounds with
+    the refine budget into ``loose``, at most ``loose_max_cells``, the loosest first.
+
+    Chosen from the first bounds run alone, which a rerun does not change, so a rerun makes
+    the same choice (plus the cells the loose run already holds): nothing is redone or lost.
+    Only tightness depends on the choice: every bounds run is sound on its own."""
+    if not options.loose_max_cells:
+        return StageReport("loose-bounds", 0, 0, 0.0, {"loose_cells": 0})
+    excess = _excess(req, [bounds])
+    wanted = set(excess) if cells is None else set(cells) & set(excess)
+    need = [k for k in wanted if excess[k] > options.loose_margin_deg]
+    if not need:
+        return StageReport("loose-bounds", 0, 0, 0.0, {"loose_cells": 0})
+    need = _loosest(excess, need, options.loose_max_cells, loose)
+    rep = _bounds_stage("loose-bounds", req, loose, need, reach_options,
+                        options.refine_max_boxes, options.block_side, hz)
+    rep.detail = {"loose_cells": len(need), "margin_deg": options.loose_margin_deg}
+    return rep
+
+
+def _refine_stage(req: CertifyRequest, base: list[str], refined: str, reach_options,
                   options: CertifyOptions, hz: float = 1.0) -> list[StageReport]:
     """Refine the loose bounds of the unresolved cells' regions and prove those cells again.
 
-    The refined cells are chosen from the stage-3 result (the cells whose own bounds lie more
-    than the margin beyond the network values seen there); on a rerun the choice is remade from
-    the same stored results, so the refined run only gains cells it lacks."""
+    ``base``: the bounds runs stage 3 proved U from. The refined cells are chosen from the
+    stage-3 result (the cells whose own bounds lie more than the margin beyond the network
+    values seen there); on a rerun the choice is remade from the same stored results, so the
+    refined run only gains cells it lacks."""
     from reach.refine_list import cells_to_refine
 
     unresolved = _cells_with(req.run_dir, "cell-bounds", ("verified_unresolved", "undecided"))
-    runs = [bounds] + ([refined] if os.path.exists(os.path.join(refined, "reach.sqlite"))
-                       else [])
+    runs = base + ([refined] if _has_store(refined) else [])
     need, _ = cells_to_refine(req.run_dir, runs, options.refine_margin_deg)
     if options.refine_max_cells is not None and len(need) > options.refine_max_cells:
-        need = _loosest(req, runs, need, options.refine_max_cells)
+        need = _loosest(_excess(req, base), need, options.refine_max_cells, refined)
     if not unresolved and not need:
         return [StageReport("refine", 0, 0, 0.0, {"unresolved": 0})]
     out = []
     if need:
         out.append(_bounds_stage("refine-bounds", req, refined, need, reach_options,
                                  options.refine_max_boxes, options.block_side, hz))
-    if os.path.exists(os.path.join(refined, "reach.sqlite")):
+    if _has_store(refined):
         keep = _later_hashes(req, options, None)
         cells = sorted(set(unresolved) | set(_cells_proven_with(req, options,
-                                                                [bounds, refined])))
-        out.append(_from_bounds_stage("refine-u", req, [bounds, refined], cells, options, keep))
+                                                                base + [refined])))
+        out.append(_from_bounds_stage("refine-u", req, base + [refined], cells, options, keep))
     return out
 
 
-def _loosest(req: CertifyRequest, runs: list[str], cells: list[int], n: int) -> list[int]:
-    """The n cells whose sound bounds exceed the values seen there the most (ties: lower id).
-
-    A rerun makes the same choice from the same stores, plus the cells the refined run already
-    holds (they are done and cost nothing), so the refined run never loses a cell."""
-    from reach.cells import models_by_cell
+def _excess(req: CertifyRequest, runs: list[str]) -> dict[int, float]:
+    """Per cell of ``runs`` (intersected), how far its sound bounds exceed the values seen
+    there, both sides summed (inf without seen values)."""
     from reach.refine_list import seen_ranges
     from reach.store import RunStore
     from reach.verify_from_bounds import merge_sound_bounds
 
     with RunStore.open(req.run_dir) as store:
         meta = store.meta()
-    bounds, _ = merge_sound_bounds(runs[:1], meta)
-    seen = seen_ranges(runs[:1])
+    bounds, _ = merge_sound_bounds(runs, meta)
+    seen = seen_ranges(runs)
+    return {k: (seen[k][0] - lo) + (hi - seen[k][1]) if k in seen else float("inf")
+            for k, (lo, hi) in bounds.items()}
 
-    def excess(k: int) -> float:
-        if k not in bounds or k not in seen:
-            return float("inf")
-        return (seen[k][0] - bounds[k][0]) + (bounds[k][1] - seen[k][1])
 
-    chosen = sorted(cells, key=lambda k: (-excess(k), k))[:n]
+def _loosest(excess: dict[int, float], cells: list[int], n: int, into: str) -> list[int]:
+    """The n cells of ``cells`` whose bounds exceed the values seen there the most (ties:
+    lower id; cells without bounds first).
+
+    A rerun makes the same choice from the same stores, plus the cells the run ``into``
+    already holds (they are done and cost nothing), so that run never loses a cell."""
+    from reach.cells import models_by_cell
+    from reach.store import RunStore
+
+    chosen = sorted(cells, key=lambda k: (-excess.get(k, float("inf")), k))[:n]
     done = set()
-    if len(runs) > 1:
-        with RunStore.open(runs[1]) as st:
+    if _has_store(into):
+        with RunStore.open(into) as st:
             done = set(models_by_cell(st.cells(st.meta().get("options_hash"))))
     return sorted(set(chosen) | (done & set(cells)))
+
+
+def _has_store(run_dir: str) -> bool:
+    """Whether a bounds run folder holds a store yet."""
+    return os.path.exists(os.path.join(run_dir, "reach.sqlite"))
 
 
 def _tighten_stage(req: CertifyRequest, options: CertifyOptions, echo: Echo) -> StageReport:
@@ -473,7 +522,7 @@ def _later_hashes(req: CertifyRequest, options: CertifyOptions,
     return frozenset(hashes)
 
 
-def _record_proofs(req: CertifyRequest, options: CertifyOptions, bounds: str,
+def _record_proofs(req: CertifyRequest, options: CertifyOptions, bounds: str, loose: str,
                    refined: str) -> None:
     """Keep in the run's metadata which pass hash is which proof (``reach.certified`` reads it)."""
     from reach.store import RunStore
@@ -485,14 +534,19 @@ def _record_proofs(req: CertifyRequest, options: CertifyOptions, bounds: str,
         bo = _bounded_u_options(options)
         proofs = {bounds_pass_hash(meta, merge_sound_bounds([bounds], meta)[1], bo):
                   "cell bounds"}
-        if os.path.exists(os.path.join(refined, "reach.sqlite")):
-            merged = merge_sound_bounds([bounds, refined], meta)[1]
+        base = [bounds]
+        if _has_store(loose):
+            base.append(loose)
+            merged = merge_sound_bounds(base, meta)[1]
+            proofs[bounds_pass_hash(meta, merged, bo)] = "cell bounds, loosest refined"
+        if _has_store(refined):
+            merged = merge_sound_bounds(base + [refined], meta)[1]
             proofs[bounds_pass_hash(meta, merged, bo)] = "refined cell bounds"
         if options.checker or options.tighten_max_cells:
             proofs[pass_hash(meta, *_checker_options(options))] = "checker"
         store.set_meta({"certify": {"proofs": proofs, "bounds_run": os.path.basename(bounds),
                                     "cells": req.cells,
-                                    "refined_run": REFINED_DIR}})
+                                    "loose_run": LOOSE_DIR, "refined_run": REFINED_DIR}})
 
 
 def _cells_proven_with(req: CertifyRequest, options: CertifyOptions,

@@ -308,7 +308,8 @@ examples:
 Stages (each resumable; a rerun redoes nothing): 1 the continuous-time analysis (sampled U,
 gamma grows with the escape rule), 2 sound control bounds per cell (RUN/bounds-1hz, also a
 complete 1 Hz baseline run; at the system's certify_bounds_hz: the pendulum's RUN/bounds-20hz,
-its 0.05 s held controller), 3 U proven from the bounds over gamma, gamma grown towards the
+its 0.05 s held controller), then the loosest cells' bounds (more than --loose-margin beyond the
+values seen there) refined with --refine-max-boxes (RUN/bounds-loose), 3 U proven from the bounds over gamma, gamma grown towards the
 escape when the proven U's set leaves it, 4 the bounds that keep cells unresolved refined with a
 larger budget (RUN/bounds-refined) and those cells proven again, 5 the checker's re-bloat
 (onnxruntime-confirmed counterexamples, U grown until it holds) on the cells still unresolved,
@@ -369,6 +370,13 @@ def _add_certify_parser(sub: Any) -> None:
                    help="how far (in the network output's unit: TaxiNet deg, the pendulum "
                    "N·m) a cell's bounds may exceed the values seen before it is refined "
                    f"(default {d.refine_margin_deg})")
+    c.add_argument("--loose-margin", type=float, default=d.loose_margin_deg,
+                   help="stage 2: a cell whose bounds exceed the values seen there by more than "
+                   "this (both sides summed, the output's unit) is loose and gets the refine "
+                   f"budget before any U is proven (default {d.loose_margin_deg})")
+    c.add_argument("--loose-max-cells", type=int, default=d.loose_max_cells,
+                   help="stage 2: refine at most this many loose cells, the loosest first "
+                   f"(default {d.loose_max_cells}, 0 = off)")
     c.add_argument("--checker-timeout", type=float, default=d.checker_timeout_s,
                    help=f"checker seconds per side of U (default {d.checker_timeout_s:g})")
     c.add_argument("--no-checker", action="store_true",
@@ -410,6 +418,8 @@ def _cmd_certify(args: argparse.Namespace) -> int:
                              refine_max_boxes=args.refine_max_boxes,
                              refine_max_cells=args.refine_max_cells,
                              refine_margin_deg=args.refine_margin,
+                             loose_margin_deg=args.loose_margin,
+                             loose_max_cells=args.loose_max_cells,
                              checker_timeout_s=args.checker_timeout, checker=not args.no_checker,
                              tighten_max_cells=0 if args.no_checker else args.tighten_max_cells)
     req = CertifyRequest(run_dir=args.run, network_path=network,

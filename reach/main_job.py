@@ -39,6 +39,7 @@ MAIN_JOB_MAX_BOXES = 0          # 0: the bounds' own default budget
 MAIN_JOB_BLOCK_SIDE = 1         # a bounds tree per cell (module comment above)
 MAIN_JOB_REFINE_CELLS = 32      # the loosest cells refined with MAIN_JOB_REFINE_BOXES
 MAIN_JOB_REFINE_BOXES = 1000
+MAIN_JOB_LOOSE_CELLS = 32       # the loosest cells refined before U is proven (stage 2)
 
 
 def _step(title: str, fn: Callable[[list[str]], int], argv: list[str]) -> None:
@@ -107,6 +108,7 @@ def main(argv: list[str] | None = None) -> int:
            "--checker-timeout", str(args.timeout),
            "--refine-max-boxes", str(MAIN_JOB_REFINE_BOXES),
            "--refine-max-cells", str(MAIN_JOB_REFINE_CELLS),
+           "--loose-max-cells", str(MAIN_JOB_LOOSE_CELLS),
            "--block-side", str(MAIN_JOB_BLOCK_SIDE), *budget, *net])
     _step("2/5 export the conformance queries", vnngen_main,
           ["export", "--run", args.out, "--cells", "all", "--out", bench, "--force"])

@@ -18,7 +18,8 @@ import pytest
 from reach.algorithms.reachability import ReachOptions
 from reach.cells import CellRecord
 from reach.certified import REASONS, cell_certificate
-from reach.certify import BOUNDS_DIR, CertifyOptions, CertifyRequest, certify
+from reach.certify import (BOUNDS_DIR, LOOSE_DIR, CertifyOptions, CertifyRequest, _excess,
+                           _loosest, certify)
 from reach.cli import main
 from reach.options import GammaGrowth, PipelineOptions
 from reach.pipeline import summarize
@@ -28,7 +29,9 @@ from tests.reach.test_verify_pass import _controller, _rk4
 
 GRID = (8, 8)
 FAST = PipelineOptions(n_sims=40, n_regression=2000, gamma_growth=GammaGrowth.ESCAPE)
-OPTIONS = CertifyOptions(checker_timeout_s=10.0, refine_max_boxes=400)
+# the tiny network's bounds are tight: a small loose margin and cap exercise stage 2's refinement
+OPTIONS = CertifyOptions(checker_timeout_s=10.0, refine_max_boxes=400, loose_margin_deg=0.02,
+                         loose_max_cells=6)
 
 
 @pytest.fixture(scope="module")
@@ -49,7 +52,8 @@ def _models(run_dir: str) -> dict[int, dict]:
 
 def test_every_cell_is_certified_or_has_a_reason(certified_run):
     run_dir, stages = certified_run
-    assert [s.name for s in stages][:3] == ["analysis", "bounds", "u-from-bounds"]
+    assert [s.name for s in stages][:4] == ["analysis", "bounds", "loose-bounds",
+                                            "u-from-bounds"]
     models = _models(run_dir)
     assert len(models) == GRID[0] * GRID[1]
     certs = [cell_certificate(m) for m in models.values()]
@@ -63,6 +67,43 @@ def test_every_cell_is_certified_or_has_a_reason(certified_run):
     # the bounds stage is a complete 1 Hz baseline run beside it
     with RunStore.open(str(Path(run_dir) / BOUNDS_DIR)) as st:
         assert st.meta()["hz"] == 1.0 and st.n_cells() == len(models)
+
+
+def test_the_loosest_cells_are_refined_before_u_and_prove_it(certified_run):
+    # stage 2's second half: the cells whose first bounds exceed the values seen there by more
+    # than the margin, loosest first, get the refine budget; U is then proven from both runs
+    run_dir, stages = certified_run
+    loose = next(s for s in stages if s.name == "loose-bounds")
+    req = CertifyRequest(run_dir=run_dir, network_path="", grid_shape=GRID)
+    excess = _excess(req, [str(Path(run_dir) / BOUNDS_DIR)])
+    over = [k for k, e in excess.items() if e > OPTIONS.loose_margin_deg]
+    assert len(over) > OPTIONS.loose_max_cells, "too few loose cells: the cap is not exercised"
+    want = sorted(sorted(over, key=lambda k: (-excess[k], k))[:OPTIONS.loose_max_cells])
+    assert loose.computed == len(want) == loose.detail["loose_cells"]
+    with RunStore.open(str(Path(run_dir) / LOOSE_DIR)) as st:
+        held = {int(m["id"].split("_")[1]): m for m in st.cells(st.meta()["options_hash"])}
+        assert st.meta()["options"]["control_bounds"]["max_boxes_per_cell"] == \
+            OPTIONS.refine_max_boxes
+    assert sorted(held) == want
+    # tighter where it was loose: the refined bounds lie inside the first ones' on most cells
+    first = _models(str(Path(run_dir) / BOUNDS_DIR))
+    narrower = sum(np.diff(held[k]["control_bounds"])[0] < np.diff(first[k]["control_bounds"])[0]
+                   for k in want)
+    assert narrower >= len(want) // 2
+    # the cap takes the loosest first, ties by id, and keeps what the run already holds
+    top = _loosest(excess, over, 2, str(Path(run_dir) / "nothing-here"))
+    assert top == sorted(sorted(over, key=lambda k: (-excess[k], k))[:2])
+    assert _loosest(excess, over, 1, str(Path(run_dir) / LOOSE_DIR)) == want
+    proofs = _meta(run_dir)["certify"]["proofs"]
+    assert "cell bounds, loosest refined" in proofs.values()
+    used = {m.get("verified_hash") for m in _models(run_dir).values()
+            if m.get("verified_method") == "cell-bounds"}
+    assert any(proofs.get(h) == "cell bounds, loosest refined" for h in used)
+
+
+def _meta(run_dir: str) -> dict:
+    with RunStore.open(run_dir) as st:
+        return st.meta()
 
 
 def test_rerun_computes_nothing_and_changes_nothing(certified_run):
