@@ -14,7 +14,8 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-from reach.algorithms.bounded_u import BoundedUOptions, verify_cell_from_bounds
+from reach.algorithms.bounded_u import BoundedUOptions
+from reach.algorithms.bounded_u_step import verify_cells_from_bounds
 from reach.algorithms.reachability import ReachOptions
 from reach.algorithms.time_property import step_time_boxes
 from reach.cells import CellRecord, cell_name, models_by_cell
@@ -30,7 +31,7 @@ __all__ = ["METHOD", "load_sound_bounds", "merge_sound_bounds", "merge_sound_bou
            "verify_run_from_bounds"]
 
 METHOD = "cell-bounds"
-_CHUNK = 16     # cells per task: one cell takes well under a second
+_CHUNK = 64     # cells per task, reached together: a task takes a few seconds
 
 
 def load_sound_bounds(bounds_run: str, meta: dict) -> tuple[dict[int, tuple[float, float]], str]:
@@ -134,9 +135,8 @@ def _work(context: tuple, items: Sequence[tuple[int, dict]]) -> list[CellRecord]
     for a system with a time-window property, the re-reached step's sets per sub-interval)."""
     system, spec = context
     out = []
-    for k, model in items:
-        r = verify_cell_from_bounds(system, k, model, spec.bounds, spec.reach_options,
-                                    spec.options, lines=spec.lines or None)
+    for r in verify_cells_from_bounds(system, list(items), spec.bounds, spec.reach_options,
+                                      spec.options, lines=spec.lines or None):
         r.time_boxes = step_time_boxes(system.time_property, r.reach, system.step_s)
         out.append(CellRecord(r.k, {**r.fields(spec.digest), "verified_method": METHOD}))
     return out

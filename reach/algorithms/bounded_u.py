@@ -23,20 +23,8 @@ b), linear in s, so corner logic gives them exactly; each cell's side is the tig
 line's and the constant's (both valid, :func:`residual_bounds_from_lines`). This keeps how
 φ moves with s inside a cell, which the constants lose.
 
-Then, as in ``verified_step``: if this U lies inside the stored (sampled) U, the sampled U is
-itself proven and the stored reach step stands; otherwise the sound reach step is redone with
-the new U and region γ. When that reach set leaves γ, γ is grown towards the escape (as
-``--gamma-growth escape``: hull of γ and the escaping sets, widened by the pipeline's initial
-bf), U is recomputed for the larger γ from the same bounds, for the stored model a, b and (with
-``refit``) for a model refit to the bounds on the larger γ (:func:`refit_from_bounds`, a
-weighted least-squares fit to the middle of the cells' bounds, no network call), keeping the
-narrower U: U is sound for *any* fixed a, b, so which one is used only decides how tight it is,
-and the refit model is recorded with the cell. The step is redone, at most ``gamma_retries``
-times; still leaving: ``verified_unresolved`` (unsafe). Each accepted result is a sound reach
-step of a model whose U is proven over its region, so its successors are sound. Every cell
-records why it ends so (:class:`CellReason`: certified, leaves_grid,
-left_gamma_with_proven_U, undecided, reach_failed, not_checked) and what proves its U
-(:class:`ProofKind`: cell-lines or cell-bounds).
+The reach step that uses this U (the sampled U kept when it contains the proven one, γ grown
+towards the escape when the set leaves it) is :mod:`reach.algorithms.bounded_u_step`.
 
 γ is clipped to the grid (``clip_to_grid``, default): the bounds exist only on grid cells, and
 a γ that crosses the grid's edge (the paper's γ often does at the p and θ ends) would otherwise
@@ -49,25 +37,18 @@ again.
 """
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass, field, fields
 from enum import Enum
 from typing import Mapping, Sequence
 
 import numpy as np
 
-from reach.algorithms.cell_step import boxes_leave_grid, grow_towards, reach_boxes
-from reach.algorithms.reachability import ReachOptions, ReachStatus, reach_step
-from reach.algorithms.successors import successor_cells
-from reach.algorithms.verified_step import VerifiedCell, VerifiedStatus
-from reach.cells import cell_number
 from reach.errors import InputError
 from reach.systems.closed_loop import ClosedLoopSystem
-from reach.systems.linear_controller import LinearControllerModel
 
 __all__ = ["BoundedUOptions", "CellReason", "ProofKind", "residual_bounds_from_cells",
-           "residual_bounds_from_lines", "proven_u", "refit_from_bounds",
-           "verify_cell_from_bounds", "clip_to_grid", "loose_cells"]
+           "residual_bounds_from_lines", "proven_u", "refit_from_bounds", "clip_to_grid",
+           "loose_cells"]
 
 ControlBoundsMap = Mapping[int, tuple[float, float]]
 # cell -> (lower, upper) lines (α..., β) in state units (reach.algorithms.cell_lines)
@@ -132,7 +113,7 @@ def clip_to_grid(grid, gamma: np.ndarray) -> np.ndarray:
 def _linear_range(grid, gamma: np.ndarray, cells: list[int], a: np.ndarray
                   ) -> tuple[np.ndarray, np.ndarray]:
     """(min, max) of a·s over box(c) ∩ γ for each cell c, (C,) each."""
-    boxes = np.stack([grid.box(k) for k in cells])                       # (C, d, 2)
+    boxes = grid.boxes(cells)                                            # (C, d, 2)
     part = np.stack([np.maximum(boxes[:, :, 0], gamma[:, 0]),
                      np.minimum(boxes[:, :, 1], gamma[:, 1])], axis=2)  # box(c) ∩ γ
     ends = part * a[None, :, None]                                       # a_i · (lo_i, hi_i)
@@ -218,7 +199,7 @@ def residual_bounds_from_lines(system: ClosedLoopSystem, gamma: np.ndarray, slop
     if leaves or not cells or any(k not in lines for k in cells):
         return None
     a = np.asarray(slope, dtype=float)
-    boxes = np.stack([grid.box(k) for k in cells])                          # (C, d, 2)
+    boxes = grid.boxes(cells)                                               # (C, d, 2)
     part = np.stack([np.maximum(boxes[:, :, 0], gamma[:, 0]),
                      np.minimum(boxes[:, :, 1], gamma[:, 1])], axis=2)     # box(c) ∩ γ
     low = np.stack([np.asarray(lines[k][0], dtype=float) for k in cells])  # (C, d + 1)
@@ -264,7 +245,7 @@ def refit_from_bounds(system: ClosedLoopSystem, gamma: np.ndarray, bounds: Contr
     d = gamma.shape[0]
     if len(cells) < d + 1:
         return None
-    boxes = np.stack([grid.box(k) for k in cells])
+    boxes = grid.boxes(cells)
     part = np.stack([np.maximum(boxes[:, :, 0], gamma[:, 0]),
                      np.minimum(boxes[:, :, 1], gamma[:, 1])], axis=2)
     centre = 0.5 * (part[:, :, 0] + part[:, :, 1])
@@ -295,101 +276,3 @@ def proven_u(system: ClosedLoopSystem, gamma: np.ndarray, slope: np.ndarray, int
             return u, ProofKind.LINES
     u = residual_bounds_from_cells(system, gamma, slope, intercept, bounds)
     return u, (None if u is None else ProofKind.CONSTANT)
-
-
-def verify_cell_from_bounds(system: ClosedLoopSystem, k: int, model: dict,
-                            bounds: ControlBoundsMap, reach_options: ReachOptions,
-                            options: BoundedUOptions | None = None,
-                            lines: ControlLinesMap | None = None) -> VerifiedCell:
-    """The verified-U outcome of cell k from the per-cell sound control bounds (and, when
-    given, the per-cell sound lines: a tighter U, :func:`residual_bounds_from_lines`).
-
-    Records why the cell ends as it does (``reason``, a :class:`CellReason` value) and what
-    proves its U (``proof``, a :class:`ProofKind` value); after a refit (``model``) the
-    slope and intercept U is proven for."""
-    options = options or BoundedUOptions()
-    t0, c0 = time.monotonic(), time.process_time()
-
-    def done(status, u, succ, leaves, rounds, grew, reason, proof=None, rr=None, region=None,
-             refit=None) -> VerifiedCell:
-        out = VerifiedCell(k, status, u, succ, leaves, rounds, grew, time.monotonic() - t0,
-                           [], rr)
-        out.cpu_seconds = time.process_time() - c0
-        out.reason = reason.value
-        out.proof = None if proof is None else proof.value
-        out.model = refit
-        if region is not None:         # the (clipped, grown) γ: `reach refine-list` reads it
-            out.gamma = np.asarray(region, dtype=float).tolist()
-        return out
-
-    if options.skip_unsafe and (model["status"] != "ok" or model["leaves_grid"]):
-        return done(VerifiedStatus.NOT_CHECKED, None, [], True, 0, False, CellReason.NOT_CHECKED)
-    slope = np.asarray(model["slope"], dtype=float)
-    b = float(model["intercept"])
-    gamma = np.asarray(model["gamma"], dtype=float)
-    if options.clip_to_grid:
-        gamma = clip_to_grid(system.grid, gamma)
-    u, proof = proven_u(system, gamma, slope, b, bounds, lines)
-    if u is None:
-        return done(VerifiedStatus.UNDECIDED, None, [], True, 1, False, CellReason.UNDECIDED)
-    u_s = [float(v) for v in model["U"]]
-    if model["status"] == "ok" and u_s[0] <= u[0] and u[1] <= u_s[1]:
-        # the sampled U contains a proven U: it is proven itself and the stored step stands
-        succ = [cell_number(s) for s in model["successors"]]
-        leaves = bool(model["leaves_grid"])
-        return done(VerifiedStatus.VERIFIED, u_s, succ, leaves, 1, False,
-                    CellReason.LEAVES_GRID if leaves else CellReason.CERTIFIED, proof)
-    box = np.asarray(model["box"], dtype=float)
-    rr, attempt, refit = None, 0, None
-    reason = CellReason.LEFT_GAMMA
-    for attempt in range(options.gamma_retries + 1):
-        lin = LinearControllerModel(slope=slope, intercept=b, residual_bounds=tuple(u))
-        rr = reach_step(system.plant, lin, box, system.step_s, reach_options, region=gamma)
-        if rr.status is ReachStatus.OK:
-            succ, final_leaves = successor_cells(system.grid, rr.final_set, rr.final_box,
-                                                  reach_options.successors_from_set)
-            leaves = bool(boxes_leave_grid(system.grid, reach_boxes(rr, gamma.shape[0])) or
-                          final_leaves)
-            return done(VerifiedStatus.VERIFIED, list(u), list(succ), leaves, attempt + 1,
-                        True, CellReason.LEAVES_GRID if leaves else CellReason.CERTIFIED,
-                        proof, rr, gamma, refit)
-        if attempt == options.gamma_retries:
-            break
-        escaped = reach_boxes(rr, gamma.shape[0])
-        if not escaped.shape[0]:          # failed before any set: nothing to grow towards
-            reason = CellReason.REACH_FAILED
-            break
-        if options.clip_to_grid and boxes_leave_grid(system.grid, escaped):
-            reason = CellReason.LEAVES_GRID   # the sets reach past the grid's edge: unsafe
-            break
-        grown = grow_towards(gamma, np.stack([escaped[:, :, 0].min(axis=0),
-                                              escaped[:, :, 1].max(axis=0)], axis=1),
-                             options.bloat)
-        if options.clip_to_grid:
-            grown = clip_to_grid(system.grid, grown)
-        best = _narrowest(system, grown, [(slope, b)] + (
-            [refit_from_bounds(system, grown, bounds, lines)] if options.refit else []),
-            bounds, lines)
-        if best is None:                  # γ grew past the grid (unclipped) or lacks bounds
-            reason = CellReason.UNDECIDED
-            break
-        u, proof, (new_slope, new_b) = best
-        if new_b != b or np.any(new_slope != slope):
-            refit = {"slope": [float(v) for v in new_slope], "intercept": float(new_b)}
-        gamma, slope, b = grown, np.asarray(new_slope, dtype=float), float(new_b)
-    return done(VerifiedStatus.VERIFIED_UNRESOLVED, list(u), [], True, attempt + 1, True,
-                reason, proof, rr, gamma, refit)
-
-
-def _narrowest(system, gamma, models, bounds, lines):
-    """(U, proof, (slope, intercept)) of the candidate model with the narrowest proven U on
-    γ (any fixed model is sound; the narrowest leaves the reach step the most room), or None
-    when no candidate has one."""
-    best = None
-    for m in models:
-        if m is None:
-            continue
-        u, proof = proven_u(system, gamma, m[0], m[1], bounds, lines)
-        if u is not None and (best is None or u[1] - u[0] < best[0][1] - best[0][0]):
-            best = (u, proof, m)
-    return best

@@ -166,7 +166,7 @@ def process_cells(system: ClosedLoopSystem, network: NetworkEvaluator, cells: li
     """Run the per-cell loop for ``cells`` together (batched network calls); one result each."""
     t0 = time.perf_counter()
     grid = system.grid
-    boxes = np.stack([grid.box(k) for k in cells])
+    boxes = grid.boxes(cells)
     rngs = [cell_rng(options.seed, k) for k in cells]
     sim = simulate(system, network, boxes, options, rngs)
     evals = {k: sim.network_calls * options.n_sims for k in cells}

@@ -62,6 +62,18 @@ class Grid:
         lo = np.array(self.low) + idx * self.widths
         return np.stack([lo, lo + self.widths], axis=1)
 
+    def boxes(self, cells) -> np.ndarray:
+        """Boxes of many cells at once, (N, n_states, 2): ``box`` of each, the same floats."""
+        ks = np.asarray(cells, dtype=np.int64).reshape(-1)
+        if ks.size and (ks.min() < 0 or ks.max() >= self.n_cells):
+            bad = int(ks[(ks < 0) | (ks >= self.n_cells)][0])
+            raise InputError(f"cell {bad} is outside the grid (0..{self.n_cells - 1})",
+                             fix="use an id in range, e.g. cell_0")
+        idx = np.stack(np.unravel_index(ks, self.shape), axis=1)
+        w = self.widths
+        lo = np.array(self.low) + idx * w
+        return np.stack([lo, lo + w], axis=2)
+
     def cells_touching(self, box: np.ndarray) -> tuple[list[int], bool]:
         """Flat ids of the cells a closed box meets, and whether the box leaves the grid.
 

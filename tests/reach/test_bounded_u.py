@@ -16,7 +16,8 @@ import numpy as np
 import pytest
 
 from reach.algorithms.bounded_u import (BoundedUOptions, residual_bounds_from_cells,
-                                        residual_bounds_from_lines, verify_cell_from_bounds)
+                                        residual_bounds_from_lines)
+from reach.algorithms.bounded_u_step import verify_cell_from_bounds, verify_cells_from_bounds
 from reach.algorithms.control_bounds import (ControlBoundsOptions, compute_control_bounds,
                                              network_bounder)
 from reach.algorithms.network_eval import NetworkEvaluator
@@ -104,6 +105,26 @@ def test_u_from_lines_contains_network_residual_and_is_inside_the_constant_u(
         assert u_c[0] <= u[0] and u[1] <= u_c[1]
         u_only = residual_bounds_from_lines(*args, cell_lines)     # the lines alone
         assert u_only[0] <= lo and hi <= u_only[1]
+
+
+def test_cells_reached_together_end_as_each_one_alone(small_run, cell_bounds, cell_lines):
+    # the task's cells share one batched reach step per round; which cells share it must not
+    # change any outcome beyond float rounding of the sets
+    system, _, models = _setup(small_run)
+    items = list(models.items())
+    opts = BoundedUOptions(gamma_retries=2)
+    together = verify_cells_from_bounds(system, items, cell_bounds, ReachOptions(), opts,
+                                        lines=cell_lines)
+    assert [r.k for r in together] == [k for k, _ in items]
+    for r, (k, m) in zip(together, items):
+        alone = verify_cell_from_bounds(system, k, m, cell_bounds, ReachOptions(), opts,
+                                        lines=cell_lines)
+        assert (r.status, r.reason, r.proof, r.rounds, r.successors, r.leaves_grid) == \
+            (alone.status, alone.reason, alone.proof, alone.rounds, alone.successors,
+             alone.leaves_grid)
+        assert r.verified_U == alone.verified_U and r.gamma == alone.gamma
+        if r.reach is not None:
+            assert np.allclose(r.reach.final_box, alone.reach.final_box, rtol=0, atol=1e-9)
 
 
 @pytest.mark.parametrize("with_lines", [False, True])
