@@ -153,9 +153,11 @@ class Zonotope:
         dimensions only the axes are used (the box test, conservative).
 
         Rounding: both supports are computed in float64 with at most n + m + 2 operations per
-        direction, each of relative error 2^-53; a box is called missed only when the gap
-        exceeds 1e-12 of the magnitudes involved (far above that error, ~1e-14 for m <= 4000)
-        plus 1e-300, so a box that meets Z is never called missed.
+        direction, each of relative error 2^-53, so their errors are below (n + m + 2)·2^-53
+        (< 5e-13 for m <= 4000) times the magnitudes |d|·(|c| + Σ|g|) and |d|·(|lo| + |hi|);
+        a box is called missed only when the gap exceeds 1e-12 of those magnitudes plus
+        1e-300, so a box that meets Z is never called missed. The same slack covers the float
+        rounding of the cell boxes themselves (a few ulps of |lo|, |hi|).
         """
         b = np.asarray(boxes, dtype=float)
         if b.ndim != 3 or b.shape[1:] != (self.dim, 2):
@@ -168,7 +170,8 @@ class Zonotope:
         d = np.concatenate(dirs)                                   # (D, n)
         z_mid = d @ self.center                                    # (D,)
         z_rad = np.abs(d @ g).sum(axis=1) if g.shape[1] else np.zeros(len(d))
-        z_mag = np.abs(d) @ np.abs(self.center) + z_rad
+        # magnitudes without cancellation: they bound every rounding error of the sums
+        z_mag = np.abs(d) @ (np.abs(self.center) + np.abs(g).sum(axis=1))
         b_mid = 0.5 * (b[:, :, 0] + b[:, :, 1]) @ d.T              # (N, D)
         b_half = 0.5 * (b[:, :, 1] - b[:, :, 0]) @ np.abs(d).T
         b_mag = (0.5 * (np.abs(b[:, :, 0]) + np.abs(b[:, :, 1]))) @ np.abs(d).T + b_half

@@ -109,3 +109,22 @@ def test_bad_boxes_shape_is_an_error():
     z = Zonotope(np.zeros(2), np.eye(2))
     with pytest.raises(ValueError, match="meets_boxes"):
         z.meets_boxes(np.zeros((3, 3, 2)))
+
+
+def test_boxes_touching_a_vertex_meet_even_with_cancellation():
+    # near the origin, with nearly parallel generators (the sums cancel): a box overlapping a
+    # vertex of Z by 1e-12 of its magnitude, from any side, must meet Z
+    rng = np.random.default_rng(4)
+    for _ in range(300):
+        m = int(rng.integers(2, 40))
+        base = rng.normal(0, 1, 2)
+        g = base[:, None] * rng.uniform(0.1, 1, m) + rng.normal(0, 1e-9, (2, m))
+        z = Zonotope(rng.normal(0, 1e-6, 2), g)
+        beta = rng.choice([-1.0, 1.0], m)
+        v = z.center + g @ beta
+        pad = 1e-12 * (1 + np.abs(v))
+        corner = rng.choice([0, 1], 2)
+        w = rng.uniform(0.01, 1, 2)
+        lo = np.where(corner == 0, v - pad, v - w)
+        hi = np.where(corner == 0, v + w, v + pad)
+        assert z.meets_boxes(np.stack([lo, hi], axis=1)[None])[0]
