@@ -61,7 +61,8 @@ from reach.cells import cell_number
 from reach.errors import InputError
 
 __all__ = ["CertifyRequest", "CertifyOptions", "StageReport", "certify", "run_defaults",
-           "BOUNDS_DIR", "REFINED_DIR", "LOOSE_DIR", "bounds_dir_name", "CELLS_ALL", "CELLS_REACHABLE"]
+           "BOUNDS_DIR", "REFINED_DIR", "LOOSE_DIR", "bounds_dir_name", "CELLS_ALL",
+           "CELLS_REACHABLE"]
 
 BOUNDS_DIR = "bounds-1hz"          # the stage-2 bounds run, inside RUN
 REFINED_DIR = "bounds-refined"     # the stage-4 refined bounds run, inside RUN
