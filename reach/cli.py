@@ -310,8 +310,9 @@ gamma grows with the escape rule), 2 sound control bounds per cell (RUN/bounds-1
 complete 1 Hz baseline run; at the system's certify_bounds_hz: the pendulum's RUN/bounds-20hz,
 its 0.05 s held controller), then the loosest cells' bounds (more than --loose-margin beyond the
 values seen there) refined with --refine-max-boxes (RUN/bounds-loose), 3 U proven from the
-bounds over gamma, gamma grown towards the escape when the proven U's set leaves it, 4 the bounds that keep cells unresolved refined with a
-larger budget (RUN/bounds-refined) and those cells proven again, 5 the checker's re-bloat
+bounds over gamma, gamma grown towards the escape when the proven U's set leaves it, 4 the
+bounds that keep cells unresolved refined with a larger budget (RUN/bounds-refined) and those
+cells proven again, 5 the checker's re-bloat
 (onnxruntime-confirmed counterexamples, U grown until it holds) on the cells still unresolved,
 6 the same re-bloat on the cells that cost the certified P1 (safe with the sampled U, unsafe
 certified, where the loss starts), most cells unlocked first, in rounds, at most
