@@ -76,6 +76,11 @@ def bounds_dir_name(system) -> str:
     return f"bounds-{system.certify_bounds_hz:g}hz"
 
 
+# the flags whose names differ from their option's (the rest: --name-with-dashes)
+_FLAGS = {"refine_margin_deg": "--refine-margin", "loose_margin_deg": "--loose-margin",
+          "checker_timeout_s": "--checker-timeout"}
+
+
 @dataclass(frozen=True)
 class CertifyOptions:
     """The certify chain's own knobs (each stage's method options keep their defaults)."""
@@ -119,7 +124,8 @@ class CertifyOptions:
         for name, ok, rule in checks:
             if not ok:
                 raise InputError(f"{name} must be {rule}, got {getattr(self, name)!r}",
-                                 where="--" + name.replace("_", "-"), fix=f"give {rule}")
+                                 where=_FLAGS.get(name, "--" + name.replace("_", "-")),
+                                 fix=f"give {rule}")
 
 
 @dataclass(frozen=True)

@@ -111,12 +111,21 @@ def _add_dataclass_flags(p: argparse.ArgumentParser, cls: type, prefix: str, ski
                            choices=[m.value for m in type(default)],
                            help=f"{helps[f.name]} (default {default.value})")
         elif isinstance(default, bool):
-            g.add_argument(flag, dest=prefix + f.name, default=None,
-                           type=lambda s: s.lower() in ("1", "true", "yes"),
+            g.add_argument(flag, dest=prefix + f.name, default=None, type=_parse_bool,
                            help=f"{helps[f.name]} (default {default})")
         elif isinstance(default, (int, float, str)):
             g.add_argument(flag, dest=prefix + f.name, default=None, type=type(default),
                            help=f"{helps[f.name]} (default {default})")
+
+
+def _parse_bool(text: str) -> bool:
+    """true/false, yes/no, 1/0 (any case); anything else is a usage error, never a silent no."""
+    t = text.strip().lower()
+    if t in ("1", "true", "yes"):
+        return True
+    if t in ("0", "false", "no"):
+        return False
+    raise argparse.ArgumentTypeError(f"expected true or false, got {text!r}")
 
 
 def _build(cls: type, args: argparse.Namespace, prefix: str,
