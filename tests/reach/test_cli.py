@@ -146,3 +146,9 @@ def test_bad_option_value(tmp_path, tiny_onnx, capsys):
     assert main(["run", "--network", str(tiny_onnx), "--out", str(tmp_path / "r"), *FAST,
                  "--workers", "0"]) == 2
     _one_line_error(capsys, "--workers")
+    # a yes/no flag takes true/false (yes/no, 1/0); a typo is an error, not a silent "false"
+    with pytest.raises(SystemExit) as exc:
+        main(["run", "--network", str(tiny_onnx), "--out", str(tmp_path / "r"), *FAST,
+              "--reach-successors-from-set", "ture"])
+    assert exc.value.code == 2 and "expected true or false" in capsys.readouterr().err
+    assert not (tmp_path / "r").exists()
