@@ -34,8 +34,5 @@ def successor_cells(grid: Grid, final_set: Zonotope | None, final_box: np.ndarra
     cells, leaves = grid.cells_touching(np.asarray(final_box, dtype=float))
     if not from_set or final_set is None or len(cells) <= 1:
         return cells, leaves
-    idx = np.array(np.unravel_index(np.asarray(cells), grid.shape)).T      # (N, n)
-    lo = np.asarray(grid.low) + idx * grid.widths
-    boxes = np.stack([lo, lo + grid.widths], axis=2)                       # (N, n, 2)
-    meets = final_set.meets_boxes(boxes)
+    meets = final_set.meets_boxes(grid.boxes(cells))
     return [k for k, m in zip(cells, meets) if m], leaves
