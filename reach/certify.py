@@ -22,16 +22,21 @@ its store already holds with the same options:
                   cells are proven again from the per-cell intersection of both bounds runs.
 5. ``checker``    the cells still unresolved or undecided go to the checker's re-bloat (every
                   counterexample confirmed by onnxruntime, U grown until both sides hold).
-6. ``tighten``    the cells that cost the certified P1 (safe in the sampled P1, unsafe in the
+6. ``sharpen``    the cells that cost the certified P1 (safe in the sampled P1, unsafe in the
+                  certified one, where the loss starts: :mod:`reach.algorithms.p1_gap`) get
+                  more proofs from the same bounds (the cell's box in parts, the minimax model,
+                  regions shrunk to the reach sets) and keep the successors all of them
+                  share, in rounds, at most ``sharpen_max_cells`` in all (:mod:`reach.sharpen`).
+7. ``tighten``    the cells that still cost the certified P1 (safe in the sampled P1, unsafe in the
                   certified one, where the loss starts: :mod:`reach.algorithms.p1_gap`) get the
                   checker's re-bloat too, in rounds, at most ``tighten_max_cells`` in all; a
                   cell keeps both proofs and uses the intersection of their successors when
                   both are usable, else the better one (:mod:`reach.tighten`).
 
 Why the end result is sound: every stage after the first only writes a cell's ``verified_*``
-fields from a proof (interval arithmetic over sound bounds, or an ``unsat`` of the checker; stage
-6 picks between two such proofs of one cell, each sound on its own, or uses both at once: the
-intersection of their successors), a
+fields from a proof (interval arithmetic over sound bounds, or an ``unsat`` of the checker;
+stages 6 and 7 add proofs of one cell, each sound on its own, and use the intersection of their
+successors, or stage 7 picks the better of two), a
 cell without such fields counts as unsafe, and the certified graph (:mod:`reach.certified`) uses
 only verified successors. Stages 3-5 each keep the cells a later stage decided (their pass hashes
 are passed on as ``keep_hashes``), so a rerun redoes nothing and undoes nothing.
@@ -78,7 +83,7 @@ def bounds_dir_name(system) -> str:
 
 # the flags whose names differ from their option's (the rest: --name-with-dashes)
 _FLAGS = {"refine_margin_deg": "--refine-margin", "loose_margin_deg": "--loose-margin",
-          "checker_timeout_s": "--checker-timeout"}
+          "checker_timeout_s": "--checker-timeout"}          # the rest: --name-with-dashes
 
 
 @dataclass(frozen=True)
@@ -94,7 +99,10 @@ class CertifyOptions:
                                          # and 4 (None: the bounds' default)
     checker_timeout_s: float = 20.0      # per side of U, stage 5
     checker: bool = True                 # run stage 5 at all
-    tighten_max_cells: int = 40          # stage 6: cells tried by the checker in all (0: off)
+    sharpen_max_cells: int = 2000        # stage 6: cells sharpened from the bounds in all
+                                         # (0: off)
+    sharpen_split: int = 2               # stage 6: parts per state of a sharpened cell
+    tighten_max_cells: int = 40          # stage 7: cells tried by the checker in all (0: off)
     loose_margin_deg: float = 0.5        # stage 2: bounds this far beyond the seen values
                                          # (both sides summed) are loose
     loose_max_cells: int = 2000          # stage 2: refine at most this many loose cells,
@@ -116,6 +124,10 @@ class CertifyOptions:
                                                              and self.block_side >= 1),
                    "an integer >= 1"),
                   ("checker_timeout_s", self.checker_timeout_s > 0, "> 0"),
+                  ("sharpen_max_cells", isinstance(self.sharpen_max_cells, int)
+                   and self.sharpen_max_cells >= 0, "an integer >= 0"),
+                  ("sharpen_split", isinstance(self.sharpen_split, int)
+                   and 1 <= self.sharpen_split <= 8, "an integer in [1, 8]"),
                   ("tighten_max_cells", isinstance(self.tighten_max_cells, int)
                    and self.tighten_max_cells >= 0, "an integer >= 0"),
                   ("loose_margin_deg", self.loose_margin_deg >= 0, ">= 0"),
@@ -187,7 +199,7 @@ def certify(req: CertifyRequest, pipeline_options=None, reach_options=None,
     reports: list[StageReport] = []
     for r in range(rounds):
         tag = f"round {r + 1}: " if req.cells == CELLS_REACHABLE else ""
-        echo(f"{tag}1/6 the ∞ Hz analysis (sampled U)")
+        echo(f"{tag}1/7 the ∞ Hz analysis (sampled U)")
         first = _analysis_stage(req, system, pipeline_options, reach_options,
                                 follow_verified=rounds > 1)
         _record_falsification(req.run_dir, bounds, falsified)
@@ -207,7 +219,7 @@ def _later_stages(req: CertifyRequest, system, bounds: str, reach_options,
     """Stages 2-5 on the cells RUN holds (``CELLS_ALL``: every cell of the grid)."""
     cells = None if req.cells == CELLS_ALL else _stored_cells(req.run_dir)
     hz = system.certify_bounds_hz
-    echo(f"{tag}2/6 sound control bounds per cell (a {hz:g} Hz baseline run), the loosest "
+    echo(f"{tag}2/7 sound control bounds per cell (a {hz:g} Hz baseline run), the loosest "
          "cells refined")
     reports.append(_bounds_stage("bounds", req, bounds, cells, reach_options, options.max_boxes,
                                  options.block_side, hz))
@@ -217,18 +229,23 @@ def _later_stages(req: CertifyRequest, system, bounds: str, reach_options,
 
     refined = os.path.join(req.run_dir, REFINED_DIR)
     keep = _later_hashes(req, options, base + [refined] if _has_store(refined) else None)
-    echo(f"{tag}3/6 U proven from the bounds")
+    echo(f"{tag}3/7 U proven from the bounds")
     reports.append(_from_bounds_stage("u-from-bounds", req, base, None, options, keep))
 
-    echo(f"{tag}4/6 refine the bounds that keep cells unresolved, prove those cells again")
+    echo(f"{tag}4/7 refine the bounds that keep cells unresolved, prove those cells again")
     reports.extend(_refine_stage(req, base, refined, reach_options, options,
                                  system.certify_bounds_hz))
 
     if options.checker:
-        echo(f"{tag}5/6 checker re-bloat on the cells still unresolved")
+        echo(f"{tag}5/7 checker re-bloat on the cells still unresolved")
         reports.append(_checker_stage(req, options))
+    if options.sharpen_max_cells:
+        echo(f"{tag}6/7 sharpen the cells that cost P1 from the same bounds (parts of the "
+             "cell, the minimax model, regions shrunk to the reach sets)")
+        reports.append(_sharpen_stage(req, options, base + ([refined] if _has_store(refined)
+                                                            else []), echo))
     if options.tighten_max_cells:
-        echo(f"{tag}6/6 tighten the cells that cost P1 (the checker's re-bloat, at most "
+        echo(f"{tag}7/7 tighten the cells that cost P1 (the checker's re-bloat, at most "
              f"{options.tighten_max_cells} cells)")
         reports.append(_tighten_stage(req, options, echo))
 
@@ -450,8 +467,31 @@ def _has_store(run_dir: str) -> bool:
     return os.path.exists(os.path.join(run_dir, "reach.sqlite"))
 
 
+def _sharpen_stage(req: CertifyRequest, options: CertifyOptions, bounds_runs: list[str],
+                   echo: Echo) -> StageReport:
+    """Stage 6: more proofs from the bounds for the root cells of the P1 gap
+    (:mod:`reach.sharpen`)."""
+    from reach.algorithms.sharpen_step import SharpenOptions
+    from reach.sharpen import sharpen_run
+
+    rep = sharpen_run(req.run_dir, bounds_runs, options.sharpen_max_cells,
+                      SharpenOptions(split=options.sharpen_split), req.workers,
+                      progress=req.progress, scheduler=req.scheduler)
+    echo(f"   certified P1 {rep.p1_before_percent:.2f} % -> {rep.p1_after_percent:.2f} % "
+         f"(sampled {rep.sampled_p1_percent:.2f} %): {rep.tried} cells tried now "
+         f"({rep.sharpened} with fewer successors, {rep.no_proof} without a sharpened proof), "
+         f"{rep.earlier} tried before, {rep.roots_left} roots left")
+    detail = {"tried": rep.tried, "sharpened": rep.sharpened, "no_proof": rep.no_proof,
+              "rounds": rep.rounds, "roots_left": rep.roots_left,
+              "p1_before_percent": round(rep.p1_before_percent, 4),
+              "p1_after_percent": round(rep.p1_after_percent, 4),
+              "sampled_p1_percent": round(rep.sampled_p1_percent, 4),
+              "per_round": rep.per_round}
+    return StageReport("sharpen", rep.tried, rep.earlier, rep.seconds, detail)
+
+
 def _tighten_stage(req: CertifyRequest, options: CertifyOptions, echo: Echo) -> StageReport:
-    """Stage 6: the checker's re-bloat on the root cells of the P1 gap (:mod:`reach.tighten`)."""
+    """Stage 7: the checker's re-bloat on the root cells of the P1 gap (:mod:`reach.tighten`)."""
     from reach.tighten import tighten_run
 
     vo, po = _checker_options(options)

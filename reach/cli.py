@@ -323,10 +323,13 @@ bounds over gamma, gamma grown towards the escape when the proven U's set leaves
 bounds that keep cells unresolved refined with a larger budget (RUN/bounds-refined) and those
 cells proven again, 5 the checker's re-bloat
 (onnxruntime-confirmed counterexamples, U grown until it holds) on the cells still unresolved,
-6 the same re-bloat on the cells that cost the certified P1 (safe with the sampled U, unsafe
-certified, where the loss starts), most cells unlocked first, in rounds, at most
---tighten-max-cells in all: such a cell keeps both proofs and, when both are usable, uses the
-intersection of their successors (method e.g. cell-lines+checker), else the better one.
+6 the cells that cost the certified P1 (safe with the sampled U, unsafe certified, where the
+loss starts) get more proofs from the same bounds: the cell in --sharpen-split parts per state,
+the minimax model, regions shrunk to the reach sets; they keep the successors all proofs share
+(proof e.g. cell-lines+sharpened), in rounds, at most --sharpen-max-cells in all, 7 the
+checker's re-bloat on the cells that still cost P1, most cells unlocked first, in rounds, at
+most --tighten-max-cells in all: such a cell keeps both proofs and, when both are usable, uses
+the intersection of their successors (method e.g. cell-lines+checker), else the better one.
 
 A cell is certified when U is proven over gamma x latents and the sound reach step with it stays
 in gamma; every other cell is unsafe, with its reason: unresolved, leaves_grid,
@@ -390,9 +393,16 @@ def _add_certify_parser(sub: Any) -> None:
     c.add_argument("--checker-timeout", type=float, default=d.checker_timeout_s,
                    help=f"checker seconds per side of U (default {d.checker_timeout_s:g})")
     c.add_argument("--no-checker", action="store_true",
-                   help="skip the checker stages (5, and 6 whatever --tighten-max-cells says)")
+                   help="skip the checker stages (5, and 7 whatever --tighten-max-cells says)")
+    c.add_argument("--sharpen-max-cells", type=int, default=d.sharpen_max_cells,
+                   help="stage 6: at most this many cells that cost the certified P1 get more "
+                   "proofs from the bounds, in all (counting earlier calls; default "
+                   f"{d.sharpen_max_cells}, 0 = off)")
+    c.add_argument("--sharpen-split", type=int, default=d.sharpen_split,
+                   help="stage 6: parts per state a sharpened cell is split into, each reached "
+                   f"on its own (default {d.sharpen_split}; 1 = the whole cell)")
     c.add_argument("--tighten-max-cells", type=int, default=d.tighten_max_cells,
-                   help="stage 6: at most this many cells that cost the certified P1 get the "
+                   help="stage 7: at most this many cells that cost the certified P1 get the "
                    "checker's re-bloat, in all (counting earlier calls; default "
                    f"{d.tighten_max_cells}, 0 = off)")
     c.add_argument("--recompute", action="store_true",
@@ -431,6 +441,8 @@ def _cmd_certify(args: argparse.Namespace) -> int:
                              loose_margin_deg=args.loose_margin,
                              loose_max_cells=args.loose_max_cells,
                              checker_timeout_s=args.checker_timeout, checker=not args.no_checker,
+                             sharpen_max_cells=args.sharpen_max_cells,
+                             sharpen_split=args.sharpen_split,
                              tighten_max_cells=0 if args.no_checker else args.tighten_max_cells)
     req = CertifyRequest(run_dir=args.run, network_path=network,
                          system=system, grid_shape=grid_shape, workers=args.workers,

@@ -20,7 +20,8 @@ from reach.run_inputs import build_system
 from reach.store import RunStore
 from reach.systems.closed_loop import ClosedLoopSystem
 
-__all__ = ["PAPER_P1_PERCENT", "run_summary", "verified_graph", "verified_summary",
+__all__ = ["PAPER_P1_PERCENT", "run_summary", "verified_graph", "sampled_and_certified_graphs",
+           "verified_summary",
            "format_verified"]
 
 PAPER_P1_PERCENT = 84.0   # the paper's ∞ Hz P1 safe share (its table; TaxiNet's system field)
@@ -102,6 +103,19 @@ def verified_graph(n_cells: int, models: list[dict], digest: str | None = None) 
                 not m.get("verified_leaves_grid", True):
             unsafe.discard(k)
     return CellGraph(n_cells, succ, frozenset(unsafe))
+
+
+def sampled_and_certified_graphs(n_cells: int, models: dict[int, dict]
+                                 ) -> tuple[CellGraph, CellGraph]:
+    """(sampled graph, certified graph) of a run's stored models by cell: the sampled one on
+    each model's sampled successors (unsafe unless ``ok`` and inside the grid), the certified
+    one :func:`verified_graph` of the models with verified fields."""
+    unsafe = set(range(n_cells)) - {k for k, m in models.items()
+                                    if m["status"] == "ok" and not m["leaves_grid"]}
+    sampled = CellGraph(n_cells, {k: cell_numbers(m["successors"]) for k, m in models.items()},
+                        frozenset(unsafe))
+    proven = [m for m in models.values() if m.get("verified_status") is not None]
+    return sampled, verified_graph(n_cells, proven)
 
 
 def verified_summary(run_dir: str, graph_options: GraphOptions | None = None) -> dict | None:

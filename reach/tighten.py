@@ -39,15 +39,15 @@ import time
 from dataclasses import dataclass, field
 
 from checker.options import VerifyOptions
-from reach.algorithms.graph import CellGraph, safe_region
+from reach.algorithms.graph import safe_region
 from reach.algorithms.p1_gap import better_proof, intersect_proofs, p1_gap
 from reach.algorithms.verified_step import VerifyPassOptions
-from reach.cells import CellRecord, cell_numbers, models_by_cell
+from reach.cells import CellRecord, models_by_cell
 from reach.errors import InputError
 from reach.run_inputs import build_system
 from reach.runner import RunLock, check_workers
 from reach.store import RunStore
-from reach.summary import verified_graph
+from reach.summary import sampled_and_certified_graphs
 from reach.verify_pass import pass_hash, run_checker_cells
 
 __all__ = ["TIGHTEN_FIELD", "TightenReport", "tighten_run", "verified_fields"]
@@ -104,7 +104,7 @@ def tighten_run(run_dir: str, max_cells: int, verify_options: VerifyOptions,
         first = True
         while True:
             models = _rechoose(store, meta, n_cells, digest, rep)
-            sampled, certified = _graphs(n_cells, models)
+            sampled, certified = sampled_and_certified_graphs(n_cells, models)
             gap = p1_gap(sampled, certified)
             tried = {k for k, m in models.items() if _record(m, digest) is not None}
             if first:
@@ -145,21 +145,6 @@ def _record(model: dict, digest: str) -> dict | None:
     return rec if isinstance(rec, dict) and rec.get("hash") == digest else None
 
 
-def _graphs(n_cells: int, models: dict[int, dict]) -> tuple[CellGraph, CellGraph]:
-    """(sampled graph, certified graph) of the stored models (``reach.summary``'s)."""
-    sampled = _sampled_graph(n_cells, models)
-    proven = [m for m in models.values() if m.get("verified_status") is not None]
-    return sampled, verified_graph(n_cells, proven)
-
-
-def _sampled_graph(n_cells: int, models: dict[int, dict]) -> CellGraph:
-    """The sampled graph (``CellGraph.from_models`` without a grid object)."""
-    unsafe = set(range(n_cells)) - {k for k, m in models.items()
-                                    if m["status"] == "ok" and not m["leaves_grid"]}
-    return CellGraph(n_cells, {k: cell_numbers(m["successors"]) for k, m in models.items()},
-                     frozenset(unsafe))
-
-
 def _rechoose(store: RunStore, meta: dict, n_cells: int, digest: str,
               rep: TightenReport) -> dict[int, dict]:
     """Combine or switch every tried cell whose two proofs now call for it (:func:`_choose`;
@@ -171,7 +156,7 @@ def _rechoose(store: RunStore, meta: dict, n_cells: int, digest: str,
                  if (rec := _record(m, digest)) is not None and rec.get("used") != USED_BOTH}
         if not tried:
             return models
-        _, certified = _graphs(n_cells, models)
+        _, certified = sampled_and_certified_graphs(n_cells, models)
         safe_mask = safe_region(certified).safe_mask
         out = []
         for k, rec in sorted(tried.items()):

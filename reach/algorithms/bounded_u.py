@@ -37,6 +37,7 @@ again.
 """
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass, field, fields
 from enum import Enum
 from typing import Mapping, Sequence
@@ -47,8 +48,8 @@ from reach.errors import InputError
 from reach.systems.closed_loop import ClosedLoopSystem
 
 __all__ = ["BoundedUOptions", "CellReason", "ProofKind", "residual_bounds_from_cells",
-           "residual_bounds_from_lines", "proven_u", "refit_from_bounds", "clip_to_grid",
-           "loose_cells"]
+           "residual_bounds_from_lines", "proven_u", "refit_from_bounds", "minimax_fit_from_bounds",
+           "clip_to_grid", "loose_cells"]
 
 ControlBoundsMap = Mapping[int, tuple[float, float]]
 # cell -> (lower, upper) lines (α..., β) in state units (reach.algorithms.cell_lines)
@@ -263,6 +264,66 @@ def refit_from_bounds(system: ClosedLoopSystem, gamma: np.ndarray, bounds: Contr
     if not np.all(np.isfinite(coef)):
         return None
     return coef[:-1], float(coef[-1])
+
+
+def minimax_fit_from_bounds(system: ClosedLoopSystem, gamma: np.ndarray,
+                            bounds: ControlBoundsMap, lines: ControlLinesMap | None = None
+                            ) -> tuple[np.ndarray, float] | None:
+    """The linear model a·s + b for γ whose U from the stored bounds is narrowest (no network
+    call): a minimax (Chebyshev) fit to the bounds, where least squares fits their middles.
+
+    U over γ is the hull over γ's cells c of [min over part(c) of (lower_c − a·s), max over
+    part(c) of (upper_c − a·s)] − b, part(c) = box(c) ∩ γ, lower_c / upper_c the cell's lines
+    (constant bounds: lines of slope 0). Both ends are linear in s on the box part(c), so
+    their extremes lie at its corners, and U's width is the optimum of the linear program
+
+        min t_hi − t_lo  s.t.  upper_c(v) − a·v <= t_hi,  lower_c(v) − a·v >= t_lo
+                               for every cell c of γ and corner v of part(c),
+
+    in (a, t_lo, t_hi) (HiGHS); b = (t_lo + t_hi) / 2 centres U on 0. Only *chooses* the model:
+    U is then proven for it like for any a, b (:func:`proven_u`), so neither the solver's
+    tolerance nor the choice of b touches soundness. None without bounds on some cell of γ
+    or when the solver fails."""
+    from scipy.optimize import linprog
+
+    grid = system.grid
+    gamma = np.asarray(gamma, dtype=float)
+    cells, leaves = grid.cells_touching(gamma)
+    if leaves or not cells:
+        return None
+    d = gamma.shape[0]
+    flat = np.zeros(d + 1)
+    low, upp = [], []
+    for k in cells:
+        if lines is not None and k in lines:
+            low.append(np.asarray(lines[k][0], dtype=float))
+            upp.append(np.asarray(lines[k][1], dtype=float))
+        elif k in bounds:
+            low.append(flat + np.r_[np.zeros(d), bounds[k][0]])
+            upp.append(flat + np.r_[np.zeros(d), bounds[k][1]])
+        else:
+            return None
+    low_a, upp_a = np.stack(low), np.stack(upp)                          # (C, d + 1)
+    boxes = grid.boxes(cells)
+    part = np.stack([np.maximum(boxes[:, :, 0], gamma[:, 0]),
+                     np.minimum(boxes[:, :, 1], gamma[:, 1])], axis=2)    # (C, d, 2)
+    pick = np.array(list(itertools.product((0, 1), repeat=d)))           # (2^d, d)
+    corners = part[:, np.arange(d)[None, :], pick]                       # (C, 2^d, d)
+    v = corners.reshape(-1, d)
+    upper_v = np.einsum("cvd,cd->cv", corners, upp_a[:, :-1]).ravel() + \
+        np.repeat(upp_a[:, -1], pick.shape[0])
+    lower_v = np.einsum("cvd,cd->cv", corners, low_a[:, :-1]).ravel() + \
+        np.repeat(low_a[:, -1], pick.shape[0])
+    n = v.shape[0]
+    # variables (a_1..a_d, t_lo, t_hi); rows: −a·v − t_hi <= −upper(v),  a·v + t_lo <= lower(v)
+    a_ub = np.block([[-v, np.zeros((n, 1)), -np.ones((n, 1))],
+                     [v, np.ones((n, 1)), np.zeros((n, 1))]])
+    b_ub = np.concatenate([-upper_v, lower_v])
+    cost = np.r_[np.zeros(d), -1.0, 1.0]
+    res = linprog(cost, A_ub=a_ub, b_ub=b_ub, bounds=[(None, None)] * (d + 2), method="highs")
+    if res.status != 0 or not np.all(np.isfinite(res.x)):
+        return None
+    return np.asarray(res.x[:d], dtype=float), float(0.5 * (res.x[d] + res.x[d + 1]))
 
 
 def proven_u(system: ClosedLoopSystem, gamma: np.ndarray, slope: np.ndarray, intercept: float,

@@ -342,3 +342,78 @@ def test_tightened_cells_use_the_checkers_proven_u_and_the_budget_holds(certifie
     assert (old.tried, old.combined) == (0, 1) and _models(run) == after
     more = tighten.tighten_run(run, 5, vo, po, progress=False)
     assert (more.tried, more.earlier, more.roots_left) == (1, 2, 0)
+
+
+# -- stage 6: more proofs from the bounds for the cells that cost P1 --------------------------
+def test_sharpened_cells_keep_sound_fewer_successors_and_the_budget_holds(certified_run,
+                                                                          tmp_path, monkeypatch):
+    """The 8 x 8 run has no P1 gap, so the roots are planted (three certified cells). Each tried
+    cell gets a record; its successors only shrink, the network loop with adversarial latents
+    from it still ends in them (and leaving out the cell most runs end in is caught), its U,
+    region and status are its own proof's; a second call computes nothing, the budget counts
+    every call, and the summary names the sharpened proofs."""
+    import shutil
+
+    from reach import sharpen
+    from reach.algorithms.p1_gap import P1Gap
+    from reach.algorithms.sharpen_step import SharpenOptions
+
+    run = str(tmp_path / "run")
+    shutil.copytree(certified_run[0], run)
+    system, net, cells = _certified(run)
+    bounds_runs = [str(Path(run) / d) for d in (BOUNDS_DIR, LOOSE_DIR)
+                   if (Path(run) / d).is_dir()]
+    # first a cell whose parts do cut a successor (the tiny network's bounds are tight: few do),
+    # then the two others with the most successors
+    order = sorted(cells, key=lambda k: (-len(cells[k]["verified_successors"]), k))
+    from reach.verify_from_bounds import merge_sound_bounds_and_lines
+    bounds, lines, _ = merge_sound_bounds_and_lines(bounds_runs, _meta(run), system)
+    cut = next(k for k in order if _sharpen_cuts(system, bounds, lines, cells[k]))
+    roots = [cut] + [k for k in order if k != cut][:2]
+    monkeypatch.setattr(sharpen, "p1_gap", lambda s, c: P1Gap(frozenset(roots), list(roots), 0, 0))
+    before = _models(run)
+    rep = sharpen.sharpen_run(run, bounds_runs, 2, SharpenOptions(split=2), progress=False)
+    assert (rep.tried, rep.earlier, rep.roots_left, rep.rounds) == (2, 0, 1, 1), rep
+    after = _models(run)
+    assert after[roots[2]] == before[roots[2]]                 # past the budget: untouched
+    rng = np.random.default_rng(5)
+    shrunk = 0
+    for k in roots[:2]:
+        rec = after[k]["sharpen"]
+        own, new = set(before[k]["verified_successors"]), set(after[k]["verified_successors"])
+        assert new <= own and rec["before"] == len(own) and rec["after"] == len(new)
+        assert rec["parts"] == 4 and rec["proofs"] >= 4
+        for f in ("verified_U", "verified_gamma", "verified_status", "verified_hash"):
+            assert after[k][f] == before[k][f]
+        shrunk += new < own
+        assert after[k].get("verified_proof", "").endswith("+sharpened") == (new < own)
+        x = _adversarial_loop(system, net, k, [after[k]["verified_gamma"] or after[k]["gamma"]],
+                              rng)
+        assert _ends_in(system, x, sorted(new)), k
+        if len(new) > 1:                   # planted bug: the cell most runs end in, left out
+            hits = {s: sum(_ends_in(system, x[i:i + 1], [s]) for i in range(len(x)))
+                    for s in new}
+            top = max(hits, key=hits.get)
+            assert not _ends_in(system, x, sorted(new - {top})), k
+    assert rep.sharpened == shrunk and shrunk >= 1      # the first root's parts cut
+    again = sharpen.sharpen_run(run, bounds_runs, 2, SharpenOptions(split=2), progress=False)
+    assert (again.tried, again.earlier) == (0, 2) and _models(run) == after
+    more = sharpen.sharpen_run(run, bounds_runs, 5, SharpenOptions(split=2), progress=False)
+    assert (more.tried, more.earlier, more.roots_left) == (1, 2, 0)
+    s = summarize(run)["certified"]
+    assert sum(n for p, n in s["proofs"].items() if "+sharpened" in p) == \
+        sum("+sharpened" in str(m.get("verified_proof")) for m in _models(run).values())
+
+
+def _sharpen_cuts(system, bounds: dict, lines: dict, m: dict) -> bool:
+    """Whether the cell's own model on 2 parts per state, each region shrunk once, leaves it
+    fewer successors (a cheap probe for a cell the full sharpening can cut)."""
+    from reach.algorithms.sharpen_step import SharpenOptions, sharpen_cell
+
+    refit = m.get("verified_slope") is not None
+    r = sharpen_cell(system, np.asarray(m["box"]), m.get("verified_gamma") or m["gamma"],
+                     m["verified_slope"] if refit else m["slope"],
+                     m["verified_intercept"] if refit else m["intercept"], bounds, lines,
+                     ReachOptions(), SharpenOptions(split=2, shrinks=1, minimax=False))
+    own = {int(s.split("_")[1]) for s in m["verified_successors"]}
+    return r is not None and len(own & set(r.successors)) < len(own)
