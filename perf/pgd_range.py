@@ -24,8 +24,10 @@ def _forward(network, x: torch.Tensor) -> torch.Tensor:
 
 
 def pgd_range(network, boxes: np.ndarray, restarts: int = 64, steps: int = 60,
-              seed: int = 0, chunk: int = 8192) -> tuple[np.ndarray, np.ndarray]:
-    """(min, max) of the network that PGD finds on each input box (N, n_in, 2)."""
+              seed: int = 0, chunk: int = 8192, linear: np.ndarray | None = None
+              ) -> tuple[np.ndarray, np.ndarray]:
+    """(min, max) of the network that PGD finds on each input box (N, n_in, 2); with
+    ``linear`` (N, n_in), of the network minus ``linear[i] · x`` on box i (a residual)."""
     rng = np.random.default_rng(seed)
     boxes = np.asarray(boxes, dtype=float)
     n, d = boxes.shape[:2]
@@ -43,10 +45,15 @@ def pgd_range(network, boxes: np.ndarray, restarts: int = 64, steps: int = 60,
             b_hi = torch.tensor(hi[own[sl]], dtype=torch.float32)
             width = b_hi - b_lo
             x = torch.tensor(x0[sl], dtype=torch.float32)
+            lin = None if linear is None else torch.tensor(
+                np.asarray(linear, dtype=float)[own[sl]], dtype=torch.float32)
             got = np.full(x.shape[0], -np.inf)
             for t in range(steps + 1):
                 x.requires_grad_(True)
-                y = sign * _forward(network, x)
+                y = _forward(network, x)
+                if lin is not None:
+                    y = y - (x * lin).sum(dim=1)
+                y = sign * y
                 got = np.maximum(got, y.detach().double().numpy())
                 if t == steps:
                     break

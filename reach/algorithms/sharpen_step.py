@@ -16,7 +16,7 @@ the same bounds and lines (no network call), each on its own footing:
 * **shrunk regions**: after a step that stays in its region, the region is shrunk to the hull
   of that step's sets widened by ``margin`` of their width per side (inside the old region), the
   minimax model fitted there and U proven there again (a smaller region: a narrower U), at most
-  ``shrinks`` times per part.
+  ``shrinks`` shrunk regions per part, made from the accepted proofs in the order they come.
 
 Why the result is sound. Every candidate is a model (a, b), a region R inside the grid with
 U_R proven over R × latents from the sound bounds (:func:`reach.algorithms.bounded_u.proven_u`,
@@ -160,17 +160,18 @@ def sharpen_cell(system: ClosedLoopSystem, box: np.ndarray, gamma: np.ndarray, s
     parts = split_box(box, options.split)
     kept: list[set[int] | None] = [None] * len(parts)
     proofs = 0
-    # (part index, candidate, shrinks left); one batch of reach steps per round
-    pending = [(i, c, options.shrinks) for i in range(len(parts)) for c in first]
+    spawned = [0] * len(parts)          # shrunk regions made per part (at most options.shrinks)
+    # (part index, candidate); one batch of reach steps per round
+    pending = [(i, c) for i in range(len(parts)) for c in first]
     while pending:
         steps = reach_step_batch(
             system.plant, [LinearControllerModel(slope=c.slope, intercept=c.intercept,
                                                  residual_bounds=tuple(c.u))
-                           for _, c, _ in pending],
-            [parts[i] for i, _, _ in pending], system.step_s, reach_options,
-            [c.region for _, c, _ in pending])
-        nxt, shrunk_parts = [], set()
-        for (i, c, left), rr in zip(pending, steps):
+                           for _, c in pending],
+            [parts[i] for i, _ in pending], system.step_s, reach_options,
+            [c.region for _, c in pending])
+        nxt = []
+        for (i, c), rr in zip(pending, steps):
             if rr.status is not ReachStatus.OK:
                 continue
             d = c.region.shape[0]
@@ -180,15 +181,15 @@ def sharpen_cell(system: ClosedLoopSystem, box: np.ndarray, gamma: np.ndarray, s
                 continue
             proofs += 1
             kept[i] = set(succ) if kept[i] is None else kept[i] & set(succ)
-            if left and i not in shrunk_parts:   # one shrink per part and round
+            if spawned[i] < options.shrinks:     # every accepted proof may spawn a shrink
                 smaller = _shrunk(system, rr, c.region, options.margin)
                 if np.any(smaller[:, 0] > c.region[:, 0]) or \
                         np.any(smaller[:, 1] < c.region[:, 1]):
                     cand = _minimax(system, smaller, bounds, lines, options) or \
                         _candidate(system, smaller, c.slope, c.intercept, bounds, lines)
                     if cand is not None:
-                        shrunk_parts.add(i)
-                        nxt.append((i, cand, left - 1))
+                        spawned[i] += 1
+                        nxt.append((i, cand))
         pending = nxt
     if any(s is None for s in kept):
         return None
