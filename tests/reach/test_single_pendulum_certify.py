@@ -63,7 +63,7 @@ def certified(tmp_path_factory):
 def test_certify_falsifies_first_then_certifies_the_reachable_cells(certified, capsys):
     run, out = certified
     lines = out.splitlines()
-    first_stage = next(i for i, s in enumerate(lines) if "1/6" in s)
+    first_stage = next(i for i, s in enumerate(lines) if "1/7" in s)
     assert lines[first_stage].startswith("round 1: ")
     violated = next(i for i, s in enumerate(lines) if "continuous controller): VIOLATED" in s)
     assert violated < first_stage                                   # falsified before proofs
