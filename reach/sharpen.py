@@ -31,16 +31,15 @@ import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
-from reach.algorithms.p1_gap import p1_gap, proof_is_usable
+from reach.algorithms.p1_gap import proof_is_usable
 from reach.algorithms.reachability import ReachOptions
 from reach.algorithms.sharpen_step import SharpenOptions, sharpen_cells
-from reach.cells import CellRecord, cell_name, cell_numbers, models_by_cell
-from reach.errors import InputError
+from reach.cells import CellRecord, cell_name, cell_numbers
+from reach.gap_pass import certified_run_meta, check_budget, stored_gap
 from reach.options import pass_hash_of
 from reach.run_inputs import build_system
 from reach.runner import Job, RunLock, check_workers, chunked, run_job
 from reach.store import RunStore
-from reach.summary import sampled_and_certified_graphs
 from reach.verify_from_bounds import merge_sound_bounds_and_lines
 
 __all__ = ["SHARPEN_FIELD", "SharpenReport", "sharpen_pass_hash", "sharpen_run"]
@@ -159,16 +158,11 @@ def sharpen_run(run_dir: str, bounds_runs: list[str], max_cells: int,
     (earlier calls included)."""
     options = options or SharpenOptions()
     check_workers(workers)
-    if not (isinstance(max_cells, int) and max_cells >= 0):
-        raise InputError(f"sharpen_max_cells must be an integer >= 0, got {max_cells!r}",
-                         where="--sharpen-max-cells", fix="e.g. --sharpen-max-cells 2000")
+    check_budget(max_cells, "sharpen_max_cells", "--sharpen-max-cells", 2000)
     t0 = time.perf_counter()
     rep = SharpenReport()
     with RunStore.open(run_dir) as store, RunLock(run_dir):
-        meta = store.meta()
-        if "options_hash" not in meta:
-            raise InputError("the run has no metadata yet", file=store.path,
-                             fix="run `reach certify RUN` first")
+        meta = certified_run_meta(store)
         system = build_system(meta["system"], tuple(meta["grid"]))
         n_cells = system.grid.n_cells
         bounds, lines, bounds_hash = merge_sound_bounds_and_lines(list(bounds_runs), meta,
@@ -178,9 +172,7 @@ def sharpen_run(run_dir: str, bounds_runs: list[str], max_cells: int,
                      ReachOptions(**meta.get("reach_options", {})))
         first = True
         while True:
-            models = models_by_cell(store.cells(meta["options_hash"]))
-            sampled, certified = sampled_and_certified_graphs(n_cells, models)
-            gap = p1_gap(sampled, certified)
+            models, gap = stored_gap(store, meta, n_cells)
             tried = {k for k, m in models.items() if _record(m, digest) is not None}
             if first:
                 rep.earlier, first = len(tried), False

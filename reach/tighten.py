@@ -43,7 +43,7 @@ from reach.algorithms.graph import safe_region
 from reach.algorithms.p1_gap import better_proof, intersect_proofs, p1_gap
 from reach.algorithms.verified_step import VerifyPassOptions
 from reach.cells import CellRecord, models_by_cell
-from reach.errors import InputError
+from reach.gap_pass import certified_run_meta, check_budget
 from reach.run_inputs import build_system
 from reach.runner import RunLock, check_workers
 from reach.store import RunStore
@@ -89,16 +89,11 @@ def tighten_run(run_dir: str, max_cells: int, verify_options: VerifyOptions,
     tried in all (earlier calls included)."""
     options = options or VerifyPassOptions()
     check_workers(workers)
-    if not (isinstance(max_cells, int) and max_cells >= 0):
-        raise InputError(f"tighten_max_cells must be an integer >= 0, got {max_cells!r}",
-                         where="--tighten-max-cells", fix="e.g. --tighten-max-cells 40")
+    check_budget(max_cells, "tighten_max_cells", "--tighten-max-cells", 40)
     t0 = time.perf_counter()
     rep = TightenReport()
     with RunStore.open(run_dir) as store, RunLock(run_dir):
-        meta = store.meta()
-        if "options_hash" not in meta:
-            raise InputError("the run has no metadata yet", file=store.path,
-                             fix="run `reach certify RUN` first")
+        meta = certified_run_meta(store)
         n_cells = build_system(meta["system"], tuple(meta["grid"])).grid.n_cells
         digest = pass_hash(meta, verify_options, options)
         first = True

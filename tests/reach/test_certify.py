@@ -354,7 +354,7 @@ def test_sharpened_cells_keep_sound_fewer_successors_and_the_budget_holds(certif
     every call, and the summary names the sharpened proofs."""
     import shutil
 
-    from reach import sharpen
+    from reach import gap_pass, sharpen
     from reach.algorithms.p1_gap import P1Gap
     from reach.algorithms.sharpen_step import SharpenOptions
 
@@ -370,7 +370,7 @@ def test_sharpened_cells_keep_sound_fewer_successors_and_the_budget_holds(certif
     bounds, lines, _ = merge_sound_bounds_and_lines(bounds_runs, _meta(run), system)
     cut = next(k for k in order if _sharpen_cuts(system, bounds, lines, cells[k]))
     roots = [cut] + [k for k in order if k != cut][:2]
-    monkeypatch.setattr(sharpen, "p1_gap", lambda s, c: P1Gap(frozenset(roots), list(roots), 0, 0))
+    monkeypatch.setattr(gap_pass, "p1_gap", lambda s, c: P1Gap(frozenset(roots), list(roots), 0, 0))
     before = _models(run)
     rep = sharpen.sharpen_run(run, bounds_runs, 2, SharpenOptions(split=2), progress=False)
     assert (rep.tried, rep.earlier, rep.roots_left, rep.rounds) == (2, 0, 1, 1), rep
