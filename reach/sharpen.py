@@ -137,6 +137,11 @@ class _Writer:
                 self.rep.no_proof += 1
             else:
                 keep = sorted(set(own) & set(res["successors"]))
+                if not keep:
+                    # both lists hold the end cells of every true trajectory, and there is one
+                    raise AssertionError(f"{cell_name(r.k)}: the sharpened successors share no "
+                                         "cell with the cell's own proof, so one of the proofs "
+                                         "is unsound; nothing of this task was written")
                 rec["after"] = len(keep)
                 if len(keep) < len(own):
                     proof = str(model.get("verified_proof") or model.get("verified_method")

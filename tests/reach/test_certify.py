@@ -403,6 +403,14 @@ def test_sharpened_cells_keep_sound_fewer_successors_and_the_budget_holds(certif
     s = summarize(run)["certified"]
     assert sum(n for p, n in s["proofs"].items() if "+sharpened" in p) == \
         sum("+sharpened" in str(m.get("verified_proof")) for m in _models(run).values())
+    # planted bug: sharpened successors disjoint from the cell's own (one proof must be wrong)
+    from reach.algorithms.sharpen_step import SharpenedCell
+    monkeypatch.setattr(sharpen, "sharpen_cells", lambda system, items, *a: [
+        (k, SharpenedCell([system.grid.n_cells - 1 - k], 1, 1)) for k, _ in items])
+    kept = _models(run)
+    with pytest.raises(AssertionError, match="share no cell"):
+        sharpen.sharpen_run(run, bounds_runs, 9, SharpenOptions(split=1), progress=False)
+    assert _models(run) == kept                                  # nothing of it written
 
 
 def _sharpen_cuts(system, bounds: dict, lines: dict, m: dict) -> bool:
