@@ -9,6 +9,7 @@ range the network is seen to take, so ``width - seen range`` is an upper bound o
 looseness; a negative value would be an unsoundness and is counted (``narrower_than_seen``).
 
     python -m perf.bounds_vs_pgd runs/cert/bounds-1hz --cells 512
+    python -m perf.bounds_vs_pgd runs/cert/bounds-1hz --also runs/cert/bounds-loose  # certify's
 """
 from __future__ import annotations
 
@@ -18,8 +19,10 @@ import json
 import numpy as np
 
 
-def measure(bounds_run: str, n_cells: int, seed: int = 0) -> dict:
-    """The figures for ``n_cells`` random cells of ``bounds_run`` (all if fewer are stored)."""
+def measure(bounds_run: str, n_cells: int, seed: int = 0, also: list[str] | None = None) -> dict:
+    """The figures for ``n_cells`` random cells of ``bounds_run`` (all if fewer are stored);
+    with ``also`` (more bounds runs of the same network and grid), of the per-cell intersection
+    of all of them, as ``reach certify`` uses them (each is sound on its own)."""
     import torch
 
     from perf.pgd_range import pgd_range
@@ -40,6 +43,13 @@ def measure(bounds_run: str, n_cells: int, seed: int = 0) -> dict:
     pick = np.sort(rng.choice(ks, min(n_cells, ks.size), replace=False))
     lo = np.array([models[int(k)]["control_bounds"][0] for k in pick])
     hi = np.array([models[int(k)]["control_bounds"][1] for k in pick])
+    for other in also or []:
+        with RunStore.open(other) as st:
+            more = models_by_cell(list(st.cells(st.meta().get("options_hash"))))
+        for i, k in enumerate(pick):
+            cb = more.get(int(k), {}).get("control_bounds")
+            if cb is not None:
+                lo[i], hi[i] = max(lo[i], cb[0]), min(hi[i], cb[1])
     p_lo, p_hi = pgd_range(net, _input_boxes(system, pick))
     sampled = np.array([models[int(k)].get("control_bounds_sampled", [np.inf, -np.inf])
                         for k in pick], dtype=float)
@@ -47,7 +57,8 @@ def measure(bounds_run: str, n_cells: int, seed: int = 0) -> dict:
     seen = np.maximum(p_hi, s_hi) - np.minimum(p_lo, s_lo)
     width = hi - lo
     gap = width - seen
-    return {"bounds_run": bounds_run, "cells": int(pick.size), "seed": seed,
+    return {"bounds_run": bounds_run, "also": list(also or []), "cells": int(pick.size),
+            "seed": seed,
             "mean_width": float(width.mean()), "mean_seen_range": float(seen.mean()),
             "mean_gap": float(gap.mean()), "median_gap": float(np.median(gap)),
             "p90_gap": float(np.percentile(gap, 90)), "max_gap": float(gap.max()),
@@ -61,8 +72,10 @@ def main() -> None:
     ap.add_argument("bounds_run", help="a sound-bounds run folder")
     ap.add_argument("--cells", type=int, default=512, help="random cells to measure (512)")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--also", action="append", default=[], metavar="BOUNDS_RUN",
+                    help="another bounds run: measure the per-cell intersection (repeatable)")
     a = ap.parse_args()
-    print(json.dumps(measure(a.bounds_run, a.cells, a.seed)))
+    print(json.dumps(measure(a.bounds_run, a.cells, a.seed, a.also)))
 
 
 if __name__ == "__main__":
