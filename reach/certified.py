@@ -15,7 +15,9 @@ The certified graph is the verified graph (``reach.summary.verified_graph``): it
 verified successors and counts every cell that is not certified as unsafe, so its P1 is sound.
 A cell ``reach certify``'s tightening stage gave two usable proofs holds their combination: the
 intersection of the two proofs' successors (``reach.algorithms.p1_gap.intersect_proofs``, method
-e.g. ``cell-lines+checker``), so every reader of ``verified_successors`` uses it.
+e.g. ``cell-lines+checker``), so every reader of ``verified_successors`` uses it. Likewise a cell
+the sharpen stage gave more proofs from the bounds holds the successors they all share
+(:mod:`reach.sharpen`, proof e.g. ``cell-lines+sharpened``).
 """
 from __future__ import annotations
 
