@@ -110,6 +110,11 @@ def main(argv: list[str] | None = None) -> int:
            "--refine-max-cells", str(MAIN_JOB_REFINE_CELLS),
            "--loose-max-cells", str(MAIN_JOB_LOOSE_CELLS),
            "--block-side", str(MAIN_JOB_BLOCK_SIDE), *budget, *net])
+    # the checker's sample is ours, not the export's: a resumed or repeated job drops it first
+    # (the export refuses to delete files it did not write) and step 3 draws it again
+    stale = os.path.join(bench, "sample.csv")
+    if os.path.isfile(stale):
+        os.remove(stale)
     _step("2/5 export the conformance queries", vnngen_main,
           ["export", "--run", args.out, "--cells", "all", "--out", bench, "--force"])
     sample, cells = _sample_instances(bench, args.check)

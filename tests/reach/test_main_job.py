@@ -26,3 +26,12 @@ def test_main_job_end_to_end(tmp_path, capsys):
     assert all(m.get("verified_status") for m in models)    # certify reached every cell
     assert "P1 certified:" in out
     json.dumps(models)   # the store round-trips to JSON
+    # a second run of the job (make run twice, or a resume after step 3) computes nothing new
+    # and ends the same way
+    sample = (run / "benchmark" / "sample.csv").read_text()
+    assert main(["--out", str(run), "--grid", "2x2", "--workers", "1", "--check", "1",
+                 "--timeout", "5"]) == 0
+    again = capsys.readouterr().out
+    assert "-- 5/5" in again and "0 computed" in again
+    assert (run / "benchmark" / "sample.csv").read_text() == sample
+    assert list(RunStore.open(str(run)).cells()) == models
