@@ -68,6 +68,8 @@ def certified_summary(models: list[dict], graph, graph_options, initial: list[in
     by_proof = Counter(c[1] for c in certs if c[0] == "certified")
     # the cells ``reach certify``'s tightening stage gave the checker's re-bloat
     records = [m["tighten"] for m in models if isinstance(m.get("tighten"), dict)]
+    # and the cells its sharpen stage gave more proofs from the bounds
+    sharp = [m["sharpen"] for m in models if isinstance(m.get("sharpen"), dict)]
     p1 = safe_region(graph)
     p2 = forward_reach(graph, initial, graph_options)
     return {
@@ -77,6 +79,9 @@ def certified_summary(models: list[dict], graph, graph_options, initial: list[in
         "tightened": {"tried": len(records),
                       "use_checker_proof": sum(r.get("used") == "checker" for r in records),
                       "use_both_proofs": sum(r.get("used") == "both" for r in records)},
+        "sharpened": {"tried": len(sharp),
+                      "fewer_successors": sum(r.get("after", 0) < r.get("before", 0)
+                                              for r in sharp)},
         "p1": {"safe_cells": p1.safe, "safe_percent": p1.percent,
                "complete": status["no_proof"] == 0},
         "p2": {"converged": p2.converged, "converged_step": p2.converged_step,
@@ -99,8 +104,11 @@ def format_certified(c: dict, sampled_p1_percent: float) -> list[str]:
     tightened = (f"; tightened: {t['tried']} cells given the checker's re-bloat, "
                  f"{t['use_checker_proof']} use its proof, {t.get('use_both_proofs', 0)} the "
                  f"intersection of both" if t.get("tried") else "")
+    sh = c.get("sharpened") or {}
+    sharpened = (f"; sharpened: {sh['tried']} cells given more proofs from the bounds, "
+                 f"{sh['fewer_successors']} with fewer successors" if sh.get("tried") else "")
     return [f"P1 certified: {p1['safe_cells']} safe cells = {p1['safe_percent']:.2f} %"
             f"   (sampled U, unsound: {sampled_p1_percent:.2f} %){note}",
             f"P2 certified: {conv}{unsafe}",
             f"certified cells: {c['certified_cells']}" + (f" ({proofs})" if proofs else "")
-            + (f"; not certified: {why}" if why else "") + tightened]
+            + (f"; not certified: {why}" if why else "") + sharpened + tightened]

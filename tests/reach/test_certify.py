@@ -403,6 +403,7 @@ def test_sharpened_cells_keep_sound_fewer_successors_and_the_budget_holds(certif
     s = summarize(run)["certified"]
     assert sum(n for p, n in s["proofs"].items() if "+sharpened" in p) == \
         sum("+sharpened" in str(m.get("verified_proof")) for m in _models(run).values())
+    assert s["sharpened"] == {"tried": 3, "fewer_successors": rep.sharpened + more.sharpened}
     # planted bug: sharpened successors disjoint from the cell's own (one proof must be wrong)
     from reach.algorithms.sharpen_step import SharpenedCell
     monkeypatch.setattr(sharpen, "sharpen_cells", lambda system, items, *a: [
