@@ -6,6 +6,12 @@ median, mean, 10th and 90th percentile, beside the counts of ``verified_status``
 method. Reads the store only (safe beside a running certify).
 
     python -m perf.certified_u_ratio runs/paper-cert
+    python -m perf.certified_u_ratio runs/paper-cert --minimax-sample 300
+
+With ``--minimax-sample N`` it also takes N random cells proven by the cell lines and proves U
+on each one's own region for the minimax model instead (``minimax_fit_from_bounds``, from the
+folder's bounds runs, their per-cell intersection): the same ratio for that model, beside the
+stored one of the same cells (what stage 3 would prove with it; its reach step is not redone).
 """
 from __future__ import annotations
 
@@ -39,10 +45,53 @@ def measure(run_dir: str) -> dict:
     return out
 
 
+def minimax_ratio(run_dir: str, n: int, seed: int = 0) -> dict:
+    """Median / p90 of width(U) / width(sampled U) on ``n`` random cell-lines cells, for the
+    stored model and for the minimax model on the same region."""
+    import os
+
+    from reach.algorithms.bounded_u import minimax_fit_from_bounds, proven_u
+    from reach.cells import models_by_cell
+    from reach.certify import BOUNDS_DIR, LOOSE_DIR, REFINED_DIR
+    from reach.run_inputs import build_system
+    from reach.store import RunStore
+    from reach.verify_from_bounds import merge_sound_bounds_and_lines
+
+    with RunStore.open(run_dir) as st:
+        meta = st.meta()
+        models = models_by_cell(list(st.cells(meta.get("options_hash"))))
+    system = build_system(meta["system"], tuple(meta["grid"]))
+    runs = [os.path.join(run_dir, d) for d in (BOUNDS_DIR, LOOSE_DIR, REFINED_DIR)
+            if os.path.isdir(os.path.join(run_dir, d))]
+    bounds, lines, _ = merge_sound_bounds_and_lines(runs, meta, system)
+    ks = sorted(k for k, m in models.items() if m.get("verified_status") == "verified"
+                and str(m.get("verified_proof")).startswith("cell-lines")
+                and m.get("verified_gamma") and m["U"][1] > m["U"][0])
+    pick = np.random.default_rng(seed).choice(ks, min(n, len(ks)), replace=False)
+    own, mm = [], []
+    for k in pick:
+        m = models[int(k)]
+        gamma = np.asarray(m["verified_gamma"], dtype=float)
+        width = m["U"][1] - m["U"][0]
+        fit = minimax_fit_from_bounds(system, gamma, bounds, lines)
+        u, _ = proven_u(system, gamma, fit[0], fit[1], bounds, lines)
+        own.append((m["verified_U"][1] - m["verified_U"][0]) / width)
+        mm.append((u[1] - u[0]) / width)
+    return {"cells": int(pick.size), "stored_median": float(np.median(own)),
+            "stored_p90": float(np.percentile(own, 90)),
+            "minimax_median": float(np.median(mm)), "minimax_p90": float(np.percentile(mm, 90))}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("run", help="a reach certify (or reach verify) folder")
-    print(json.dumps(measure(ap.parse_args().run)))
+    ap.add_argument("--minimax-sample", type=int, default=0, metavar="N",
+                    help="also the ratio for the minimax model on N random cell-lines cells")
+    a = ap.parse_args()
+    out = measure(a.run)
+    if a.minimax_sample:
+        out["minimax"] = minimax_ratio(a.run, a.minimax_sample)
+    print(json.dumps(out))
 
 
 if __name__ == "__main__":
