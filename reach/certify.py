@@ -83,7 +83,7 @@ def bounds_dir_name(system) -> str:
 
 # the flags whose names differ from their option's (the rest: --name-with-dashes)
 _FLAGS = {"refine_margin_deg": "--refine-margin", "loose_margin_deg": "--loose-margin",
-          "checker_timeout_s": "--checker-timeout"}          # the rest: --name-with-dashes
+          "checker_timeout_s": "--checker-timeout"}
 
 
 @dataclass(frozen=True)
@@ -216,7 +216,7 @@ def certify(req: CertifyRequest, pipeline_options=None, reach_options=None,
 def _later_stages(req: CertifyRequest, system, bounds: str, reach_options,
                   options: CertifyOptions, echo: Echo, tag: str,
                   reports: list[StageReport]) -> None:
-    """Stages 2-5 on the cells RUN holds (``CELLS_ALL``: every cell of the grid)."""
+    """Stages 2-7 on the cells RUN holds (``CELLS_ALL``: every cell of the grid)."""
     cells = None if req.cells == CELLS_ALL else _stored_cells(req.run_dir)
     hz = system.certify_bounds_hz
     echo(f"{tag}2/7 sound control bounds per cell (a {hz:g} Hz baseline run), the loosest "
