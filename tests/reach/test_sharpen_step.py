@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from reach.algorithms.bounded_u import (minimax_fit_from_bounds, refit_from_bounds,
+from reach.algorithms.bounded_u import (minimax_fit_from_bounds, proven_u, refit_from_bounds,
                                         residual_bounds_from_lines)
 from reach.algorithms.reachability import ReachOptions
 from reach.algorithms.sharpen_step import SharpenOptions, sharpen_cell, split_box
@@ -41,20 +41,30 @@ def test_split_box_covers_the_box_with_shared_faces():
     assert len(split_box(box, 1)) == 1 and np.array_equal(split_box(box, 1)[0], box)
 
 
+@pytest.mark.parametrize("with_lines", [True, False])
 def test_minimax_model_has_the_narrowest_u_and_it_holds_on_the_network(small_run, cell_bounds,
-                                                                       cell_lines):
+                                                                       cell_lines, with_lines):
+    """With the lines the LP's U is the lines-only U; with the constant bounds alone it is the
+    constant-bounds U (``proven_u`` without lines)."""
     system, net, models = _setup(small_run)
     rng = np.random.default_rng(0)
+    lines = cell_lines if with_lines else None
+
+    def u_of(gamma, slope, icpt):
+        if with_lines:
+            return residual_bounds_from_lines(system, gamma, np.asarray(slope), icpt, lines)
+        return proven_u(system, gamma, np.asarray(slope), icpt, cell_bounds, None)[0]
+
     for m in models.values():
         gamma = np.asarray(m["gamma"])
-        a, b = minimax_fit_from_bounds(system, gamma, cell_bounds, cell_lines)
-        best = residual_bounds_from_lines(system, gamma, a, b, cell_lines)
+        a, b = minimax_fit_from_bounds(system, gamma, cell_bounds, lines)
+        best = u_of(gamma, a, b)
         assert abs(best[0] + best[1]) < 1e-6 * max(1.0, _width(best))    # centred on 0
-        ls = refit_from_bounds(system, gamma, cell_bounds, cell_lines)
+        ls = refit_from_bounds(system, gamma, cell_bounds, lines)
         rivals = [(np.asarray(m["slope"]), m["intercept"]), ls]
         rivals += [(a + rng.normal(scale=0.05, size=a.shape), b) for _ in range(40)]
         for slope, icpt in rivals:
-            u = residual_bounds_from_lines(system, gamma, np.asarray(slope), icpt, cell_lines)
+            u = u_of(gamma, slope, icpt)
             assert _width(best) <= _width(u) + 1e-9, (slope, u, best)
         lo, hi = _residual_extremes(system, net, {**m, "slope": list(a), "intercept": b}, rng)
         assert best[0] <= lo and hi <= best[1]
