@@ -24,7 +24,7 @@ import numpy as np
 from reach.algorithms.block_bab import block_order
 from reach.algorithms.control_bounds import (ControlBoundsMode, ControlBoundsOptions,
                                              compute_control_bounds, network_bounder)
-from reach.algorithms.fixed_frequency import FixedFrequencyOptions, fixed_frequency_cell
+from reach.algorithms.fixed_frequency import FixedFrequencyOptions, fixed_frequency_cells
 from reach.algorithms.reachability import ReachOptions
 from reach.cells import CellRecord, models_by_cell
 from reach.errors import InputError
@@ -83,16 +83,20 @@ def _work(w: dict[str, Any], cells: Sequence[int]) -> list[CellRecord]:
     t_cb = (time.perf_counter() - t0) / max(1, len(cells))
     out = []
     grid, sound = w["system"].grid, w["cb"].mode is ControlBoundsMode.SOUND
-    for k in cells:
-        t1 = time.perf_counter()
-        lo, hi, s_lo, s_hi, conv = w["cached"].get(k) or got[k]
-        res = fixed_frequency_cell(w["system"], k, (lo, hi), w["ff"], w["ro"])
+    got.update({k: w["cached"][k] for k in cells if k in w["cached"]})
+    t1 = time.perf_counter()
+    # the chunk's periods reached together (speed only: the same sets as one by one)
+    results = fixed_frequency_cells(w["system"], [(k, got[k][:2]) for k in cells], w["ff"],
+                                    w["ro"])
+    t_reach = (time.perf_counter() - t1) / max(1, len(cells))
+    for k, res in zip(cells, results):
+        _, _, s_lo, s_hi, conv = got[k]
         model = res.model(grid.index_of(k), sound)
         model["control_bounds_converged"] = conv
         model["control_bounds_sampled"] = [s_lo, s_hi]
         if k in lines:
             model["control_lines"] = lines[k]
-        stats = {"seconds": t_cb + time.perf_counter() - t1, "message": res.message}
+        stats = {"seconds": t_cb + t_reach, "message": res.message}
         if w["system"].time_property is not None and res.time_boxes is not None:
             stats["time_boxes"] = res.time_boxes        # for the time-window property
         out.append(CellRecord(k, model, stats))

@@ -24,10 +24,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
+from typing import Sequence
 
 import numpy as np
 
-from reach.algorithms.reachability import ReachOptions, ReachStatus, reach_step
+from reach.algorithms.reachability import (ReachOptions, ReachStatus, reach_step,
+                                           reach_step_batch)
 from reach.algorithms.successors import successor_cells
 from reach.algorithms.time_property import compact_time_boxes
 from reach.cells import cell_name
@@ -36,7 +38,7 @@ from reach.systems.closed_loop import ClosedLoopSystem
 from reach.systems.linear_controller import LinearControllerModel
 
 __all__ = ["FixedFrequencyOptions", "FixedCellResult", "fixed_frequency_cell",
-           "graph_options_for", "P2_SECONDS"]
+           "fixed_frequency_cells", "graph_options_for", "P2_SECONDS"]
 
 P2_SECONDS = 30.0   # the paper's P2 horizon (30 steps of 1 s at ∞ Hz)
 
@@ -114,19 +116,52 @@ class FixedCellResult:
                 "control_bounds": [lo, hi], "control_bounds_sound": sound}
 
 
-def fixed_frequency_cell(system: ClosedLoopSystem, k: int, control_bounds: tuple[float, float],
-                         options: FixedFrequencyOptions,
-                         reach_options: ReachOptions) -> FixedCellResult:
-    """Reach one control period from cell k with φ held in ``control_bounds``; successors."""
-    grid = system.grid
-    box = grid.box(k)
+def _held(k: int, control_bounds: tuple[float, float]) -> tuple[float, float]:
     lo, hi = (float(v) for v in control_bounds)
     if not (np.isfinite(lo) and np.isfinite(hi) and lo <= hi):
         raise ValueError(f"fixed_frequency_cell: bad control bounds {control_bounds!r} "
                          f"for {cell_name(k)}")
+    return lo, hi
+
+
+def fixed_frequency_cell(system: ClosedLoopSystem, k: int, control_bounds: tuple[float, float],
+                         options: FixedFrequencyOptions,
+                         reach_options: ReachOptions) -> FixedCellResult:
+    """Reach one control period from cell k with φ held in ``control_bounds``; successors."""
+    box = system.grid.box(k)
+    lo, hi = _held(k, control_bounds)
     model = LinearControllerModel.held(system.n_states, lo, hi)
     res = reach_step(system.plant, model, box, options.period_s,
                      _engine_options(reach_options, options.period_s))
+    return _cell_result(system, k, box, (lo, hi), res, options, reach_options)
+
+
+def fixed_frequency_cells(system: ClosedLoopSystem,
+                          items: Sequence[tuple[int, tuple[float, float]]],
+                          options: FixedFrequencyOptions,
+                          reach_options: ReachOptions) -> list[FixedCellResult]:
+    """:func:`fixed_frequency_cell` of each (k, control bounds), the cells reached together
+    (``reach_step_batch``: the same method and soundness argument as ``reach_step``, one numpy
+    call per time step for all cells; the sets agree with the one-cell engine to float rounding,
+    ~1e-13, each enclosure with its own rounding margins). Batching is speed only: which cells
+    share a batch changes no cell's soundness."""
+    if not items:
+        return []
+    held = [_held(k, cb) for k, cb in items]
+    boxes = system.grid.boxes([k for k, _ in items])
+    models = [LinearControllerModel.held(system.n_states, lo, hi) for lo, hi in held]
+    results = reach_step_batch(system.plant, models, list(boxes), options.period_s,
+                               _engine_options(reach_options, options.period_s))
+    return [_cell_result(system, k, np.asarray(box, dtype=float), cb, res, options, reach_options)
+            for (k, _), box, cb, res in zip(items, boxes, held, results)]
+
+
+def _cell_result(system: ClosedLoopSystem, k: int, box: np.ndarray, held: tuple[float, float],
+                 res, options: FixedFrequencyOptions,
+                 reach_options: ReachOptions) -> FixedCellResult:
+    """The cell's result from its period's reach step (module docstring, steps 2-3)."""
+    grid = system.grid
+    lo, hi = held
     if res.status is not ReachStatus.OK or res.final_box is None:
         # nothing sound is known about this cell's period: unsafe (no successors needed)
         return FixedCellResult(k, box, None, (lo, hi), [], True, "unresolved",

@@ -8,7 +8,7 @@ import pytest
 
 from reach.algorithms.control_bounds import ControlBoundsMode, ControlBoundsOptions
 from reach.algorithms.fixed_frequency import (FixedFrequencyOptions, fixed_frequency_cell,
-                                              graph_options_for)
+                                              fixed_frequency_cells, graph_options_for)
 from reach.algorithms.reachability import ReachOptions
 from reach.fixed_pipeline import run_fixed
 from reach.pipeline import RunRequest
@@ -152,3 +152,35 @@ def test_control_bounds_are_reused_across_frequencies(tmp_path):
         run_fixed(RunRequest(str(net), str(tmp_path / "c"), cells=cells, grid_shape=(8, 8)),
                   FixedFrequencyOptions(hz=2), ControlBoundsOptions(max_boxes_per_cell=60),
                   ReachOptions(), progress=False, bounds_from=a)
+
+
+@pytest.mark.parametrize("hz", [1.0, 100.0])
+def test_cells_reached_together_end_as_each_one_alone(hz):
+    """The run's chunks reach their periods together (speed only): every cell's status,
+    successors and grid exit are the one-cell engine's, its sets equal to float rounding, and
+    held-control trajectories stay in the batched hull (a cell that leaves the grid, and one
+    whose engine fails, included)."""
+    system = taxinet((32, 32))
+    rng = np.random.default_rng(7)
+    opts = FixedFrequencyOptions(hz=hz)
+    ks = [int(k) for k in rng.choice(system.grid.n_cells, 10, replace=False)] + [0, 1023]
+    items = [(k, (float(lo), float(lo + w))) for k, lo, w in
+             zip(ks, rng.uniform(-8, 4, len(ks)), rng.uniform(0.0, 4.0, len(ks)))]
+    items[-1] = (items[-1][0], (-85.0, 85.0))            # tan blows up: at 1 Hz the engine stops
+    together = fixed_frequency_cells(system, items, opts, ReachOptions())
+    assert [r.k for r in together] == ks
+    for r, (k, cb) in zip(together, items):
+        alone = fixed_frequency_cell(system, k, cb, opts, ReachOptions())
+        assert (r.status, r.successors, r.leaves_grid) == \
+            (alone.status, alone.successors, alone.leaves_grid), k
+        if r.period_hull is None:
+            assert alone.period_hull is None
+            continue
+        assert np.allclose(r.period_hull, alone.period_hull, rtol=0, atol=1e-9)
+        path = _held_trajectories(system, system.grid.box(k), *cb, opts.period_s, 200, rng)
+        assert np.all(path >= r.period_hull[:, 0] - 1e-9)
+        assert np.all(path <= r.period_hull[:, 1] + 1e-9)
+    assert any(r.leaves_grid for r in together)
+    if hz == 1.0:                                        # a second of |φ| up to 85 deg
+        assert together[-1].status == "unresolved" and "EXPLODED" in together[-1].message
+    assert fixed_frequency_cells(system, [], opts, ReachOptions()) == []
