@@ -229,8 +229,10 @@ def test_run_reachable_summary_property_end_to_end(tmp_path, capsys):
     """`reach run --system single_pendulum --cells reachable` (∞ Hz and 20 Hz, coarse grid),
     then `reach summary --json` carries the property; `reach property` prints both."""
     inf, hz = str(tmp_path / "inf"), str(tmp_path / "hz20")
+    # one process: the reachable runs go frontier by frontier, and a pool per frontier would
+    # start its workers (imports, kernel compiles) again each time
     common = ["--system", "single_pendulum", "--network", str(ONNX), "--grid", "22x18",
-              "--cells", "reachable", "--no-progress"]
+              "--cells", "reachable", "--no-progress", "--workers", "1"]
     assert main(["run", *common, "--out", inf, "--n-sims", "24", "--n-regression", "400"]) == 0
     out = capsys.readouterr().out
     assert "VIOLATED" in out and "reached by the property's graph" in out
