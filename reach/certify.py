@@ -477,17 +477,10 @@ def _sharpen_stage(req: CertifyRequest, options: CertifyOptions, bounds_runs: li
     rep = sharpen_run(req.run_dir, bounds_runs, options.sharpen_max_cells,
                       SharpenOptions(split=options.sharpen_split), req.workers,
                       progress=req.progress, scheduler=req.scheduler)
-    echo(f"   certified P1 {rep.p1_before_percent:.2f} % -> {rep.p1_after_percent:.2f} % "
-         f"(sampled {rep.sampled_p1_percent:.2f} %): {rep.tried} cells tried now "
-         f"({rep.sharpened} with fewer successors, {rep.no_proof} without a sharpened proof), "
-         f"{rep.earlier} tried before, {rep.roots_left} roots left")
-    detail = {"tried": rep.tried, "sharpened": rep.sharpened, "no_proof": rep.no_proof,
-              "rounds": rep.rounds, "roots_left": rep.roots_left,
-              "p1_before_percent": round(rep.p1_before_percent, 4),
-              "p1_after_percent": round(rep.p1_after_percent, 4),
-              "sampled_p1_percent": round(rep.sampled_p1_percent, 4),
-              "per_round": rep.per_round}
-    return StageReport("sharpen", rep.tried, rep.earlier, rep.seconds, detail)
+    return _gap_stage_report("sharpen", rep, {"sharpened": rep.sharpened,
+                                              "no_proof": rep.no_proof},
+                             f"{rep.sharpened} with fewer successors, {rep.no_proof} without a "
+                             "sharpened proof", echo)
 
 
 def _tighten_stage(req: CertifyRequest, options: CertifyOptions, echo: Echo) -> StageReport:
@@ -497,19 +490,24 @@ def _tighten_stage(req: CertifyRequest, options: CertifyOptions, echo: Echo) -> 
     vo, po = _checker_options(options)
     rep = tighten_run(req.run_dir, options.tighten_max_cells, vo, po, req.workers,
                       progress=req.progress, scheduler=req.scheduler)
+    return _gap_stage_report("tighten", rep, {"proven": rep.proven, "switched": rep.switched,
+                                              "combined": rep.combined},
+                             f"{rep.proven} proven, {rep.switched} switched to the checker's "
+                             f"proof, {rep.combined} use both proofs' intersection", echo)
+
+
+def _gap_stage_report(name: str, rep, own: dict, what: str, echo: Echo) -> StageReport:
+    """The line and the report of a stage on the P1 gap's roots (sharpen, tighten): ``rep``
+    has their shared fields, ``own`` and ``what`` the stage's own counts."""
     echo(f"   certified P1 {rep.p1_before_percent:.2f} % -> {rep.p1_after_percent:.2f} % "
-         f"(sampled {rep.sampled_p1_percent:.2f} %): {rep.tried} cells tried now "
-         f"({rep.proven} proven, {rep.switched} switched to the checker's proof, "
-         f"{rep.combined} use both proofs' intersection), "
+         f"(sampled {rep.sampled_p1_percent:.2f} %): {rep.tried} cells tried now ({what}), "
          f"{rep.earlier} tried before, {rep.roots_left} roots left")
-    detail = {"tried": rep.tried, "proven": rep.proven, "switched": rep.switched,
-              "combined": rep.combined,
-              "rounds": rep.rounds, "roots_left": rep.roots_left,
+    detail = {"tried": rep.tried, **own, "rounds": rep.rounds, "roots_left": rep.roots_left,
               "p1_before_percent": round(rep.p1_before_percent, 4),
               "p1_after_percent": round(rep.p1_after_percent, 4),
               "sampled_p1_percent": round(rep.sampled_p1_percent, 4),
               "per_round": rep.per_round}
-    return StageReport("tighten", rep.tried, rep.earlier, rep.seconds, detail)
+    return StageReport(name, rep.tried, rep.earlier, rep.seconds, detail)
 
 
 def _checker_stage(req: CertifyRequest, options: CertifyOptions) -> StageReport:
