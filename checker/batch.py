@@ -196,7 +196,8 @@ def run_batch(items: list[BatchItem], emit: Callable[[dict], None], *,
 
     flush()
     if todo:
-        run_job(Job("batch", _Spec(no_cache=no_cache), _setup, _work),
-                chunked(todo, 1), write, executor=checker_executor(workers, scheduler),
-                desc="batch", progress=progress, unit="inst")
+        with checker_executor(workers, scheduler) as executor:
+            run_job(Job("batch", _Spec(no_cache=no_cache), _setup, _work),
+                    chunked(todo, 1), write, executor=executor, desc="batch",
+                    progress=progress, unit="inst")
     return len(todo)

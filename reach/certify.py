@@ -259,6 +259,7 @@ def _analysis_stage(req: CertifyRequest, system, pipeline_options, reach_options
 
     from reach import pipeline
     from reach.reachable_run import run_reachable
+    from reach.runner import make_executor
 
     t0 = time.perf_counter()
     base = pipeline.RunRequest(
@@ -266,16 +267,18 @@ def _analysis_stage(req: CertifyRequest, system, pipeline_options, reach_options
         system=req.system, grid_shape=tuple(req.grid_shape), scheduler=req.scheduler,
         recompute=req.recompute)
 
-    def run_once(cells: list[int] | None):
+    def run_once(cells: list[int] | None, executor=None):
         with _own_options():
             return pipeline.run(replace(base, cells=cells), pipeline_options, reach_options,
-                                progress=req.progress)
+                                progress=req.progress, executor=executor)
 
     if req.cells == CELLS_ALL:
         rep = run_once(None)
         return StageReport("analysis", rep.computed, rep.skipped, time.perf_counter() - t0)
-    computed, reached, _ = run_reachable(system, req.run_dir, system.step_s, run_once,
-                                         follow_verified)
+    with make_executor(req.workers, req.scheduler) as executor:     # one pool, every round
+        computed, reached, _ = run_reachable(system, req.run_dir, system.step_s,
+                                             lambda cells: run_once(cells, executor),
+                                             follow_verified)
     return StageReport("analysis", computed, reached - computed, time.perf_counter() - t0,
                        {"reached": reached})
 

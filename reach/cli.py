@@ -233,10 +233,12 @@ def _run_fixed(args: argparse.Namespace, hz: float, reach_options: Any) -> int:
         raise InputError(str(exc), where="options", fix="see `reach run --help`") from None
     system, grid_shape = system_and_grid(args.system, args.grid)
     rep = _run_cells(args, system, _run_request(args, system, grid_shape), ff.period_s,
-                     lambda r: run_fixed(r, ff, cb, reach_options,
-                                         progress=not getattr(args, "no_progress", False),
-                                         bounds_from=getattr(args, "control_bounds_from", None),
-                                         engine=getattr(args, "cb_engine", "auto")),
+                     lambda r, ex: run_fixed(r, ff, cb, reach_options,
+                                             progress=not getattr(args, "no_progress", False),
+                                             bounds_from=getattr(args, "control_bounds_from",
+                                                                 None),
+                                             engine=getattr(args, "cb_engine", "auto"),
+                                             executor=ex),
                      f"{hz:g} Hz: ")
     if rep is None:
         return 0
@@ -514,8 +516,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
     system, grid_shape = system_and_grid(args.system, args.grid)
     options = _build(PipelineOptions, args, "", system.pipeline_defaults())
     req = _run_request(args, system, grid_shape, args.chunk_cells)
-    rep = _run_cells(args, system, req, None, lambda r: pipeline.run(
-        r, options, reach_options, progress=not args.no_progress), "")
+    rep = _run_cells(args, system, req, None, lambda r, ex: pipeline.run(
+        r, options, reach_options, progress=not args.no_progress, executor=ex), "")
     if rep is None:
         return 0
     print(f"{rep.computed} cells computed, {rep.skipped} already stored, "
@@ -525,11 +527,13 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
 def _run_cells(args: argparse.Namespace, system: Any, req: Any, period_s: float | None,
                run_once: Any, label: str) -> Any:
-    """Run ``req`` with ``run_once`` (the ∞ Hz or the fixed-frequency driver), the system's
-    time-window property falsified first (``period_s`` None = the continuous controller) and
-    the result stored with the run. ``--cells reachable``: frontier by frontier
-    (:mod:`reach.reachable_run`), its line printed here and None returned; else the report."""
+    """Run ``req`` with ``run_once(req, executor)`` (the ∞ Hz or the fixed-frequency driver;
+    executor None: the driver's own), the system's time-window property falsified first
+    (``period_s`` None = the continuous controller) and the result stored with the run.
+    ``--cells reachable``: frontier by frontier (:mod:`reach.reachable_run`) on one executor
+    for all rounds, its line printed here and None returned; else the report."""
     from reach.reachable_run import REACHABLE, run_reachable
+    from reach.runner import make_executor
     from reach.report import property as prop_report     # falsify before any proof
     from reach.run_inputs import load_controller
 
@@ -540,12 +544,13 @@ def _run_cells(args: argparse.Namespace, system: Any, req: Any, period_s: float 
                                                 run_dir=args.out)
         print(prop_report.format_falsification(system, falsified))
     if args.cells.strip() != REACHABLE:
-        rep = run_once(req)
+        rep = run_once(req, None)
         prop_report.record(args.out, falsified)
         return rep
     step = system.step_s if period_s is None else period_s
-    done, reached, sec = run_reachable(system, args.out, step,
-                                       lambda todo: run_once(replace(req, cells=todo)))
+    with make_executor(req.workers, req.scheduler) as executor:
+        done, reached, sec = run_reachable(
+            system, args.out, step, lambda todo: run_once(replace(req, cells=todo), executor))
     prop_report.record(args.out, falsified)
     print(f"{label}{done} cells computed, {reached} reached by the property's graph, "
           f"{sec:.1f} s -> {args.out}")

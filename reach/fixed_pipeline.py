@@ -32,8 +32,8 @@ from reach.options import options_hash, options_to_dict
 from reach.pipeline import RunReport, RunRequest, check_meta
 from reach.rerun_check import check_rerun
 from reach.run_inputs import build_system, load_controller
-from reach.runner import (Job, NetworkFile, RunLock, check_scheduler, check_workers, chunked,
-                          make_executor, run_job)
+from reach.runner import (Executor, Job, NetworkFile, RunLock, check_scheduler, check_workers,
+                          chunked, make_executor, run_job)
 from reach.store import RunStore
 
 __all__ = ["run_fixed", "cached_bounds", "load_controller"]
@@ -127,12 +127,15 @@ def cached_bounds(run_dir: str, meta: dict, cb: ControlBoundsOptions) -> dict:
 
 def run_fixed(req: RunRequest, ff: FixedFrequencyOptions, cb: ControlBoundsOptions,
               ro: ReachOptions, chunk_cells: int = 64, progress: bool = True,
-              bounds_from: str | None = None, engine: str = "auto") -> RunReport:
+              bounds_from: str | None = None, engine: str = "auto",
+              executor: Executor | None = None) -> RunReport:
     """Compute (or resume) a fixed-frequency run into ``req.run_dir``.
 
     ``bounds_from``: a fixed-frequency run whose stored control bounds are reused (the bounds do
     not depend on the frequency); cells it lacks are computed. ``engine``: the sound bounder's
     engine (``control_bounds.BOUNDER_ENGINES``; speed only, the bounds are the same).
+    ``executor``: run the cells there and leave it open (several runs share its workers); by
+    default the one of ``req.workers`` / ``req.scheduler``, closed at the end.
     """
     check_workers(req.workers)
     check_scheduler(req.scheduler)                # before the run folder is made
@@ -163,14 +166,17 @@ def run_fixed(req: RunRequest, ff: FixedFrequencyOptions, cb: ControlBoundsOptio
         if todo:
             job = Job("reach-fixed", _Spec(req.system, tuple(req.grid_shape), network, ff, cb,
                                            ro, cached, engine), _setup, _work)
-            executor = make_executor(req.workers, req.scheduler)
+            own = executor is None
+            runner = make_executor(req.workers, req.scheduler) if own else executor
             try:
                 run_job(job, chunked(todo, chunk_cells),
-                        lambda records: store.put_records(records, digest), executor=executor,
+                        lambda records: store.put_records(records, digest), executor=runner,
                         desc=f"reach {ff.hz:g} Hz", progress=progress)
             finally:       # the wall time of an interrupted run counts too
+                if own:
+                    runner.close()
                 prev = float(store.meta().get("wall_seconds", 0.0))
                 store.set_meta({"wall_seconds": prev + time.perf_counter() - t0,
-                                "workers": executor.workers})
+                                "workers": runner.workers})
     return RunReport(computed=len(todo), skipped=len(cells) - len(todo),
                      seconds=time.perf_counter() - t0, evaluations=0)

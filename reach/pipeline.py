@@ -24,8 +24,8 @@ from reach.errors import InputError
 from reach.options import GraphOptions, PipelineOptions, options_hash, options_to_dict
 from reach.rerun_check import check_rerun
 from reach.run_inputs import build_system, load_controller
-from reach.runner import (Job, NetworkFile, RunLock, check_scheduler, check_workers, chunked,
-                          run_job)
+from reach.runner import (Executor, Job, NetworkFile, RunLock, check_scheduler, check_workers,
+                          chunked, run_job)
 from reach.store import RunStore
 from reach.summary import PAPER_P1_PERCENT, run_summary
 
@@ -103,8 +103,11 @@ def check_meta(store: RunStore, meta: dict, keys: tuple[str, ...] = ("system", "
 
 
 def run(req: RunRequest, options: PipelineOptions, reach_options: ReachOptions,
-        progress: bool = True) -> RunReport:
-    """Compute (or resume) the cells of ``req`` into its store; returns what was done."""
+        progress: bool = True, executor: Executor | None = None) -> RunReport:
+    """Compute (or resume) the cells of ``req`` into its store; returns what was done.
+
+    ``executor``: run the cells there and leave it open (several runs share its workers); by
+    default the one of ``req.workers`` / ``req.scheduler``, closed at the end."""
     check_workers(req.workers)
     check_scheduler(req.scheduler)                # before the run folder is made
     if req.chunk_cells < 1:
@@ -138,7 +141,8 @@ def run(req: RunRequest, options: PipelineOptions, reach_options: ReachOptions,
             job = Job("reach", _Spec(req.system, tuple(req.grid_shape), network, options,
                                      reach_options), _setup, _work)
             run_job(job, chunked(todo, req.chunk_cells), write, workers=req.workers,
-                    scheduler=req.scheduler, desc="reach", progress=progress)
+                    scheduler=req.scheduler, executor=executor, desc="reach",
+                    progress=progress)
     return RunReport(computed=len(todo), skipped=len(cells) - len(todo),
                      seconds=time.perf_counter() - t0, evaluations=evaluations)
 

@@ -144,8 +144,9 @@ def run_checker_cells(meta: dict, items: list[tuple[int, dict]], verify_options:
     spec = _Spec(meta["system"], tuple(meta["grid"]), NetworkFile.read(meta["network"]),
                  verify_options, options, ReachOptions(**meta.get("reach_options", {})), digest)
     # one cell per task: a cell takes seconds to minutes of verifier time
-    run_job(Job("verify", spec, _setup, _work), [[item] for item in items], write,
-            executor=checker_executor(workers, scheduler), desc="verify", progress=progress)
+    with checker_executor(workers, scheduler) as executor:
+        run_job(Job("verify", spec, _setup, _work), [[item] for item in items], write,
+                executor=executor, desc="verify", progress=progress)
 
 
 def select_cells(store: RunStore, meta: dict, cells: list[int] | None,

@@ -8,7 +8,8 @@ progress bar, and on any exit, Ctrl-C included, stops the executor's work at onc
 written stays, and a rerun resumes from it.
 
 :func:`run_job` is the whole fan-out of one command: the executor of ``--workers`` /
-``--scheduler`` made, drained, and closed on every path.
+``--scheduler`` made, drained, and closed on every path. An executor passed in is the caller's
+(kept open, so that several jobs share its workers; the caller closes it).
 """
 from __future__ import annotations
 
@@ -69,10 +70,10 @@ def run_job(job: Job, chunks: Sequence[Sequence[Any]], write: Callable[[list[Any
             workers: int | None = None, scheduler: str | None = None,
             executor: Executor | None = None, desc: str = "reach", progress: bool = True,
             unit: str = "cell") -> DrainReport:
-    """:func:`drain` on ``executor`` (default: the one of ``workers`` / ``scheduler``, see
-    :func:`~checker.runner.executors.make_executor`), which is closed on every exit."""
-    executor = executor if executor is not None else make_executor(workers, scheduler)
-    try:
+    """:func:`drain` on ``executor``; without one, on the executor of ``workers`` /
+    ``scheduler`` (:func:`~checker.runner.executors.make_executor`), made here and closed on
+    every exit. A given executor stays open (its owner closes it)."""
+    if executor is not None:
         return drain(executor, job, chunks, write, desc=desc, progress=progress, unit=unit)
-    finally:
-        executor.close()
+    with make_executor(workers, scheduler) as own:
+        return drain(own, job, chunks, write, desc=desc, progress=progress, unit=unit)

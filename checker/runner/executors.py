@@ -3,6 +3,8 @@
 Both satisfy :class:`Executor`: ``run(job, chunks)`` yields each chunk's records as that chunk
 finishes (any order), ``close()`` ends the workers it started, ``workers`` is how many there are.
 Neither touches the store; the caller (:func:`checker.runner.drain.drain`) is the one writer.
+An executor may run several jobs one after the other (``reach run --cells reachable`` runs one
+job per frontier round); its workers stay up until ``close()`` (also a context manager).
 
 * :class:`LocalPoolExecutor` (default, ``--workers N``): ``N`` spawned processes of this machine,
   each loading the job's context once (``initializer``), torch threads = cores // N. Non-daemonic
@@ -11,7 +13,10 @@ Neither touches the store; the caller (:func:`checker.runner.drain.drain`) is th
   that dies (killed, out of memory) breaks the pool: the chunks not yet returned run again on a
   fresh pool; after :data:`MAX_POOL_RESTARTS` breaks the run stops (what is stored stays; a
   rerun resumes).
-  ``N == 1`` runs the chunks in this process, without a pool.
+  ``N == 1`` runs the chunks in this process, without a pool. The pool outlives a ``run()``:
+  the next run of a job with the same token (same spec) reuses its workers and their loaded
+  context (starting a spawned worker costs its imports and kernel compiles, seconds each); a
+  job with another token gets a fresh pool.
 * :class:`DaskExecutor` (``--scheduler tcp://HOST:8786`` or ``--scheduler local:N``): the job is
   scattered to every worker once, one task per chunk. Dask reschedules the tasks of a lost worker
   elsewhere (a task that kills ``distributed.scheduler.allowed-failures`` workers fails the run).
@@ -60,6 +65,16 @@ class Executor(Protocol):
         ...
 
 
+class _ClosingContext:
+    """``with executor: ...`` closes it on every exit."""
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
 # -- local process pool -----------------------------------------------------------------------
 _POOL_JOB: dict[str, Any] = {}   # per pool worker: the job and its torch thread count
 
@@ -74,7 +89,7 @@ def _pool_chunk(chunk: Sequence[Any]) -> list[Any]:
     return run_chunk(_POOL_JOB["job"], chunk, _POOL_JOB["threads"])
 
 
-class LocalPoolExecutor:
+class LocalPoolExecutor(_ClosingContext):
     """``workers`` processes of this machine (1: this process); see module docstring."""
 
     def __init__(self, workers: int | None = None) -> None:
@@ -84,6 +99,7 @@ class LocalPoolExecutor:
         self.threads = max(1, (os.cpu_count() or 1) // workers)
         self.description = f"local pool of {workers} process{'es' if workers > 1 else ''}"
         self._pool: ProcessPoolExecutor | None = None
+        self._pool_token = ""          # the token of the job the pool's workers were given
 
     def run(self, job: Job, chunks: Sequence[Sequence[Any]]) -> Iterator[list[Any]]:
         """Each chunk's records as it finishes (see the class docstring)."""
@@ -114,17 +130,21 @@ class LocalPoolExecutor:
             finally:
                 if left and self._pool is not None:   # interrupted, or a chunk raised
                     self.close()
-        self.close()
 
     def _start(self, job: Job) -> ProcessPoolExecutor:
+        """The pool for ``job``: the running one when it was started for the same token."""
+        if self._pool is not None and self._pool_token == job.token:
+            return self._pool
+        self.close()
         self._pool = ProcessPoolExecutor(self.workers, mp_context=mp.get_context("spawn"),
                                          initializer=_pool_init, initargs=(job, self.threads))
+        self._pool_token = job.token
         return self._pool
 
     def close(self) -> None:
         """Stop the pool now: queued chunks are cancelled, running ones are terminated (their
         cells were not stored and run again on resume)."""
-        pool, self._pool = self._pool, None
+        pool, self._pool, self._pool_token = self._pool, None, ""
         if pool is None:
             return
         procs = list(getattr(pool, "_processes", None) or {})   # no public handle on them
@@ -153,7 +173,7 @@ QUIET_DASK_CONFIG: dict[str, Any] = {
 }
 
 
-class DaskExecutor:
+class DaskExecutor(_ClosingContext):
     """One task per chunk on a Dask cluster: ``tcp://HOST:PORT`` or ``local:N``."""
 
     def __init__(self, scheduler: str) -> None:

@@ -56,6 +56,39 @@ def test_inline_and_pool_give_the_same_records():
     assert len({r.stats["pid"] for r in b}) == 2      # both processes worked
 
 
+def test_the_pool_serves_runs_of_the_same_job_until_closed():
+    """Frontier rounds run one job after another: the same job reuses the pool's workers (no
+    new imports), another job gets fresh ones, close() ends them, run_job leaves a given
+    executor open and closes its own."""
+    from reach.runner import run_job
+
+    job = Job("toy", {"seconds": 0.0}, setup_slow, work_slow)
+    ex = LocalPoolExecutor(2)
+    try:
+        first = {r.stats["pid"] for recs in ex.run(job, chunked(CELLS, 4)) for r in recs}
+        again = Job("toy", {"seconds": 0.0}, setup_slow, work_slow)   # equal spec: same token
+        second = {r.stats["pid"] for recs in ex.run(again, chunked(CELLS, 4)) for r in recs}
+        assert second <= first and ex._pool is not None
+        other = Job("toy", {"seconds": 0.001}, setup_slow, work_slow)
+        third = {r.stats["pid"] for recs in ex.run(other, chunked(CELLS, 4)) for r in recs}
+        assert not third & first                       # a new spec: workers started again
+        got: list[CellRecord] = []
+        run_job(job, chunked(CELLS, 4), got.extend, executor=ex, progress=False)
+        assert sorted(r.k for r in got) == CELLS and ex._pool is not None   # left open
+        pids = {r.stats["pid"] for r in got}
+    finally:
+        ex.close()
+    assert ex._pool is None
+    time.sleep(0.5)
+    for pid in pids:                                   # close() ended the workers
+        with pytest.raises(ProcessLookupError):
+            os.kill(pid, 0)
+    with make_executor(2) as own:                      # the context manager closes too
+        list(own.run(job, chunked(CELLS, 20)))
+        assert own._pool is not None
+    assert own._pool is None
+
+
 def test_a_killed_pool_worker_costs_only_unfinished_chunks():
     job = Job("toy", {"seconds": 0.3}, setup_slow, work_slow)
     got = _drain_all(LocalPoolExecutor(2), job, chunked(CELLS, 2),

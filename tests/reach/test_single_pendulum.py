@@ -229,8 +229,8 @@ def test_run_reachable_summary_property_end_to_end(tmp_path, capsys):
     """`reach run --system single_pendulum --cells reachable` (∞ Hz and 20 Hz, coarse grid),
     then `reach summary --json` carries the property; `reach property` prints both."""
     inf, hz = str(tmp_path / "inf"), str(tmp_path / "hz20")
-    # one process: the reachable runs go frontier by frontier, and a pool per frontier would
-    # start its workers (imports, kernel compiles) again each time
+    # one process: a coarse grid's frontier rounds are small, and worker processes would only
+    # add their start (imports, kernel compiles); the pool kept across rounds: test_runner.py
     common = ["--system", "single_pendulum", "--network", str(ONNX), "--grid", "22x18",
               "--cells", "reachable", "--no-progress", "--workers", "1"]
     assert main(["run", *common, "--out", inf, "--n-sims", "24", "--n-regression", "400"]) == 0
@@ -280,6 +280,31 @@ def test_run_reachable_summary_property_end_to_end(tmp_path, capsys):
     coarse = single_pendulum((22, 18))
     chk = check_time_property(weak, coarse.grid, 0.05, cells)
     assert chk.holds and chk.margin > 0, chk.reason
+
+
+@needs_onnx
+def test_a_reachable_run_starts_its_workers_once(tmp_path, capsys, monkeypatch):
+    """`--cells reachable --workers 2` goes round by round on one pool of workers (each start
+    of a spawned pool costs seconds of imports and kernel compiles)."""
+    import checker.runner.executors as executors
+    import reach.reachable_run as reachable_run
+
+    started, rounds = [], []
+
+    class CountingPool(executors.ProcessPoolExecutor):
+        def __init__(self, *args, **kwargs):
+            started.append(1)
+            super().__init__(*args, **kwargs)
+
+    monkeypatch.setattr(executors, "ProcessPoolExecutor", CountingPool)
+    real = reachable_run._successors
+    monkeypatch.setattr(reachable_run, "_successors",
+                        lambda *a, **k: rounds.append(1) or real(*a, **k))
+    assert main(["run", "--system", "single_pendulum", "--network", str(ONNX), "--grid", "11x9",
+                 "--cells", "reachable", "--no-progress", "--n-sims", "8", "--n-regression",
+                 "200", "--out", str(tmp_path / "run"), "--workers", "2"]) == 0
+    assert "reached by the property's graph" in capsys.readouterr().out
+    assert len(rounds) >= 3 and len(started) == 1
 
 
 def test_reachable_cells_need_a_time_property(tmp_path, tiny_onnx, capsys):
