@@ -19,6 +19,18 @@ def work_slow(context: dict, cells: Sequence[int]) -> list[CellRecord]:
     return [CellRecord(k, {"square": k * k}, {"pid": os.getpid()}) for k in cells]
 
 
+def work_meeting(context: dict, cells: Sequence[int]) -> list[CellRecord]:
+    """:func:`work_slow` after this worker has signed in under ``context["folder"]`` and seen
+    ``context["workers"]`` workers there (at most 60 s): every worker of the pool takes a chunk,
+    however late the machine lets one start."""
+    folder = context["folder"]
+    open(os.path.join(folder, str(os.getpid())), "w").close()
+    deadline = time.monotonic() + 60.0
+    while len(os.listdir(folder)) < context["workers"] and time.monotonic() < deadline:
+        time.sleep(0.01)
+    return work_slow(context, cells)
+
+
 def work_failing(context: dict, cells: Sequence[int]) -> list[CellRecord]:
     """Raises on cell 13, as a bug in a worker would."""
     if 13 in cells:

@@ -15,7 +15,7 @@ from reach.errors import InputError
 from reach.runner import (DaskExecutor, Job, LocalPoolExecutor, RunLock, chunked, drain,
                           make_executor)
 from reach.store import RunStore
-from tests.reach.runner_jobs import setup_slow, work_failing, work_slow
+from tests.reach.runner_jobs import setup_slow, work_failing, work_meeting, work_slow
 
 CELLS = list(range(40))
 
@@ -47,10 +47,12 @@ def test_cell_id_codec_round_trips_and_rejects_other_forms():
             cell_number(bad)
 
 
-def test_inline_and_pool_give_the_same_records():
-    job = Job("toy", {"seconds": 0.05}, setup_slow, work_slow)
-    a = _drain_all(LocalPoolExecutor(1), job, chunked(CELLS, 7))
-    b = _drain_all(LocalPoolExecutor(2), job, chunked(CELLS, 3))
+def test_inline_and_pool_give_the_same_records(tmp_path):
+    a = _drain_all(LocalPoolExecutor(1), Job("toy", {"seconds": 0.0}, setup_slow, work_slow),
+                   chunked(CELLS, 7))
+    meeting = Job("toy", {"seconds": 0.0, "folder": str(tmp_path), "workers": 2}, setup_slow,
+                  work_meeting)
+    b = _drain_all(LocalPoolExecutor(2), meeting, chunked(CELLS, 3))
     assert sorted((r.k, r.model["square"]) for r in a) == \
         sorted((r.k, r.model["square"]) for r in b) == [(k, k * k) for k in CELLS]
     assert len({r.stats["pid"] for r in b}) == 2      # both processes worked
