@@ -21,7 +21,8 @@ its store already holds with the same options:
                   picks) get bounds with a larger budget (``RUN/bounds-refined``); the unresolved
                   cells are proven again from the per-cell intersection of both bounds runs.
 5. ``checker``    the cells still unresolved or undecided go to the checker's re-bloat (every
-                  counterexample confirmed by onnxruntime, U grown until both sides hold).
+                  counterexample confirmed by onnxruntime, U grown until both sides hold);
+                  for P1 only those safe on the sampled graph (the others cannot become safe).
 6. ``sharpen``    the cells that cost the certified P1 (safe in the sampled P1, unsafe in the
                   certified one, where the loss starts: :mod:`reach.algorithms.p1_gap`) get
                   more proofs from the same bounds (the cell's box in parts, the minimax model,
@@ -62,7 +63,9 @@ from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import Callable
 
-from reach.cells import cell_number
+import numpy as np
+
+from reach.cells import cell_number, models_by_cell
 from reach.errors import InputError
 
 __all__ = ["CertifyRequest", "CertifyOptions", "StageReport", "certify", "run_defaults",
@@ -99,6 +102,8 @@ class CertifyOptions:
                                          # and 4 (None: the bounds' default)
     checker_timeout_s: float = 20.0      # per side of U, stage 5
     checker: bool = True                 # run stage 5 at all
+    checker_all_cells: bool = False      # stage 5 also on cells unsafe on the sampled graph
+                                         # (no proof makes them P1-safe; _checker_stage)
     sharpen_max_cells: int = 2000        # stage 6: cells sharpened from the bounds in all
                                          # (0: off)
     sharpen_split: int = 2               # stage 6: parts per state of a sharpened cell
@@ -132,7 +137,9 @@ class CertifyOptions:
                    and self.tighten_max_cells >= 0, "an integer >= 0"),
                   ("loose_margin_deg", self.loose_margin_deg >= 0, ">= 0"),
                   ("loose_max_cells", isinstance(self.loose_max_cells, int)
-                   and self.loose_max_cells >= 0, "an integer >= 0"))
+                   and self.loose_max_cells >= 0, "an integer >= 0"),
+                  ("checker_all_cells", isinstance(self.checker_all_cells, bool),
+                   "True or False"))
         for name, ok, rule in checks:
             if not ok:
                 raise InputError(f"{name} must be {rule}, got {getattr(self, name)!r}",
@@ -238,7 +245,7 @@ def _later_stages(req: CertifyRequest, system, bounds: str, reach_options,
 
     if options.checker:
         echo(f"{tag}5/7 checker re-bloat on the cells still unresolved")
-        reports.append(_checker_stage(req, options))
+        reports.append(_checker_stage(req, system, options, echo))
     if options.sharpen_max_cells:
         echo(f"{tag}6/7 sharpen the cells that cost P1 from the same bounds (parts of the "
              "cell, the minimax model, regions shrunk to the reach sets)")
@@ -513,16 +520,48 @@ def _gap_stage_report(name: str, rep, own: dict, what: str, echo: Echo) -> Stage
     return StageReport(name, rep.tried, rep.earlier, rep.seconds, detail)
 
 
-def _checker_stage(req: CertifyRequest, options: CertifyOptions) -> StageReport:
-    """The checker's re-bloat on the cells the bounds left unresolved or undecided."""
+def _checker_stage(req: CertifyRequest, system, options: CertifyOptions,
+                   echo: Echo) -> StageReport:
+    """The checker's re-bloat on the cells the bounds left unresolved or undecided.
+
+    On a grid certified for P1 (every cell, no time-window property) only the cells that are
+    safe on the sampled graph are tried, unless ``checker_all_cells``: a cell that leaves the
+    grid or reaches such a cell through its *sampled* successors stays P1-unsafe with the
+    checker's proof as well, whose U is re-bloated from the sampled one (it contains it, so
+    its step reaches at least where the sampled one does). Leaving a cell out is sound either
+    way (it keeps its unresolved status and counts as unsafe); it only saves the checker's
+    minutes (paper grid: 47 of 51 cells, which moved neither P1 nor P2; BENCHMARKS.md).
+    Cells tried by an earlier call are passed on so that they count as skipped."""
     from reach.verify_pass import verify_run
 
     vo, po = _checker_options(options)
     cells = _cells_with(req.run_dir, "cell-bounds", ("verified_unresolved", "undecided"))
+    left_out = 0
+    if req.cells == CELLS_ALL and system.time_property is None \
+            and not options.checker_all_cells and cells:
+        safe = _sampled_safe_mask(req.run_dir, system.grid.n_cells)
+        kept = [k for k in cells if safe[k]]
+        left_out = len(cells) - len(kept)
+        cells = kept
+        echo(f"   {left_out} unresolved cells left out (unsafe on the sampled graph, so no "
+             "proof makes them P1-safe; --checker-all-cells tries them too)")
     cells += _cells_with(req.run_dir, "checker", None)     # done on an earlier call: skipped
     rep = verify_run(req.run_dir, sorted(set(cells)), vo, po, req.workers,
                      progress=req.progress, scheduler=req.scheduler)
-    return StageReport("checker", rep.computed, rep.skipped, rep.seconds, dict(rep.counts))
+    return StageReport("checker", rep.computed, rep.skipped, rep.seconds,
+                       {**rep.counts, "left_out_sampled_unsafe": left_out})
+
+
+def _sampled_safe_mask(run_dir: str, n_cells: int) -> np.ndarray:
+    """P1 on the run's sampled graph: True where the cell is safe with the sampled U."""
+    from reach.algorithms.graph import safe_region
+    from reach.store import RunStore
+    from reach.summary import sampled_and_certified_graphs
+
+    with RunStore.open(run_dir) as store:
+        models = models_by_cell(store.cells(store.meta()["options_hash"]))
+    sampled, _ = sampled_and_certified_graphs(n_cells, models)
+    return safe_region(sampled).safe_mask
 
 
 # -- helpers ----------------------------------------------------------------------------------

@@ -396,6 +396,10 @@ def _add_certify_parser(sub: Any) -> None:
                    help=f"checker seconds per side of U (default {d.checker_timeout_s:g})")
     c.add_argument("--no-checker", action="store_true",
                    help="skip the checker stages (5, and 7 whatever --tighten-max-cells says)")
+    c.add_argument("--checker-all-cells", action="store_true",
+                   help="stage 5: also the unresolved cells that are unsafe on the sampled "
+                   "graph (by default left out: no proof makes them P1-safe; systems with a "
+                   "time-window property always get every cell)")
     c.add_argument("--sharpen-max-cells", type=int, default=d.sharpen_max_cells,
                    help="stage 6: at most this many cells that cost the certified P1 get more "
                    "proofs from the bounds, in all (counting earlier calls; default "
@@ -443,6 +447,7 @@ def _cmd_certify(args: argparse.Namespace) -> int:
                              loose_margin_deg=args.loose_margin,
                              loose_max_cells=args.loose_max_cells,
                              checker_timeout_s=args.checker_timeout, checker=not args.no_checker,
+                             checker_all_cells=args.checker_all_cells,
                              sharpen_max_cells=args.sharpen_max_cells,
                              sharpen_split=args.sharpen_split,
                              tighten_max_cells=0 if args.no_checker else args.tighten_max_cells)

@@ -10,6 +10,7 @@ cell's certified successors.
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -426,3 +427,50 @@ def _sharpen_cuts(system, bounds: dict, lines: dict, m: dict) -> bool:
                      ReachOptions(), SharpenOptions(split=2, shrinks=1, minimax=False))
     own = {int(s.split("_")[1]) for s in m["verified_successors"]}
     return r is not None and len(own & set(r.successors)) < len(own)
+
+
+# -- stage 5: the checker on the unresolved cells that can count for P1 ------------------------
+def test_checker_stage_tries_only_cells_safe_on_the_sampled_graph(certified_run, tmp_path,
+                                                                  monkeypatch):
+    """Stage 5 passes the checker the unresolved cells that are safe on the sampled graph (a
+    cell unsafe there stays P1-unsafe with any re-bloated U), all of them with
+    ``checker_all_cells``, and the mask is the sampled graph's P1."""
+    import shutil
+
+    from reach import certify as certify_mod
+    from reach import verify_pass
+
+    run = str(tmp_path / "run")
+    shutil.copytree(certified_run[0], run)
+    safe = certify_mod._sampled_safe_mask(run, GRID[0] * GRID[1])
+    assert safe.sum() == summarize(run)["p1"]["safe_cells"]
+    planted = [3, 10, 20]
+    with RunStore.open(run) as st:
+        for k in planted:
+            st.update_cell(k, verified_status="verified_unresolved", verified_method="cell-bounds")
+    unresolved = sorted(k for k, m in _models(run).items()
+                        if m.get("verified_method") == "cell-bounds"
+                        and m["verified_status"] in ("verified_unresolved", "undecided"))
+    assert set(planted) <= set(unresolved)
+    mask = np.zeros(GRID[0] * GRID[1], dtype=bool)
+    mask[10] = True                               # cell 10 safe on the sampled graph, others not
+    monkeypatch.setattr(certify_mod, "_sampled_safe_mask", lambda run_dir, n: mask)
+    asked = []
+
+    def fake_verify_run(run_dir, cells, *args, **kwargs):
+        asked.append(list(cells))
+        return verify_pass.VerifyReport(len(cells), 0, 0.0, {}, 0, 0)
+
+    monkeypatch.setattr(verify_pass, "verify_run", fake_verify_run)
+    req = CertifyRequest(run_dir=run, network_path="unused", grid_shape=GRID, progress=False)
+    system = build_system("taxinet", GRID)
+    lines: list[str] = []
+    rep = certify_mod._checker_stage(req, system, OPTIONS, lines.append)
+    checked_before = [k for k, m in _models(run).items() if m.get("verified_method") == "checker"]
+    assert asked[-1] == sorted({10, *checked_before})
+    assert rep.detail["left_out_sampled_unsafe"] == len(unresolved) - 1
+    assert "left out" in lines[0]
+    rep = certify_mod._checker_stage(req, system, replace(OPTIONS, checker_all_cells=True),
+                                     lines.append)
+    assert asked[-1] == sorted(set(unresolved) | set(checked_before))
+    assert rep.detail["left_out_sampled_unsafe"] == 0
