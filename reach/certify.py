@@ -61,12 +61,13 @@ import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
-from typing import Callable
-
-import numpy as np
+from typing import TYPE_CHECKING, Callable
 
 from reach.cells import cell_number, models_by_cell
 from reach.errors import InputError
+
+if TYPE_CHECKING:                       # `reach --help` imports this module: no numpy there
+    import numpy as np
 
 __all__ = ["CertifyRequest", "CertifyOptions", "StageReport", "certify", "run_defaults",
            "BOUNDS_DIR", "REFINED_DIR", "LOOSE_DIR", "bounds_dir_name", "CELLS_ALL",
