@@ -538,10 +538,12 @@ def _run_cells(args: argparse.Namespace, system: Any, req: Any, period_s: float 
     ``--cells reachable``: frontier by frontier (:mod:`reach.reachable_run`) on one executor
     for all rounds, its line printed here and None returned; else the report."""
     from reach.reachable_run import REACHABLE, run_reachable
-    from reach.runner import make_executor
     from reach.report import property as prop_report     # falsify before any proof
     from reach.run_inputs import load_controller
+    from reach.runner import check_scheduler, check_workers, make_executor
 
+    check_workers(req.workers)                  # the one-line errors before any simulation
+    check_scheduler(req.scheduler)
     falsified = None
     if system.time_property is not None:
         load_controller(req.network_path, system)       # the one-line error before onnxruntime

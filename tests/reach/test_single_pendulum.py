@@ -307,6 +307,19 @@ def test_a_reachable_run_starts_its_workers_once(tmp_path, capsys, monkeypatch):
     assert len(rounds) >= 3 and len(started) == 1
 
 
+@needs_onnx
+@pytest.mark.parametrize("flag", [["--workers", "0"], ["--scheduler", "bogus"]])
+def test_a_reachable_run_checks_its_executor_flags_before_simulating(tmp_path, capsys, flag):
+    """A bad --workers / --scheduler is the one-line error before the property is falsified
+    (seconds of simulation) and before the run folder exists."""
+    out = tmp_path / "run"
+    assert main(["run", "--system", "single_pendulum", "--network", str(ONNX), "--grid", "11x9",
+                 "--cells", "reachable", "--no-progress", "--out", str(out), *flag]) == 2
+    got = capsys.readouterr()
+    assert "property" not in got.out and flag[0] in got.err and "fix:" in got.err
+    assert len(got.err.strip().splitlines()) == 1 and not out.exists()
+
+
 def test_reachable_cells_need_a_time_property(tmp_path, tiny_onnx, capsys):
     assert main(["run", "--network", str(tiny_onnx), "--out", str(tmp_path / "r"), "--grid",
                  "8x8", "--cells", "reachable", "--no-progress"]) == 2
