@@ -118,7 +118,7 @@ def calibrate(models: list[CellModel], network: str, contract, probe_s: float,
                 f"{e.get('proof', {}).get('expansion', 'no')}")
 
     spec = _Spec(NetworkFile.read(network), contract, probe_s, proof_s)
-    run_job(Job("calibrate", spec, _setup, _work), [[(i, m)] for i, m in enumerate(models)],
-            write, executor=checker_executor(workers, scheduler), desc="calibrate",
-            progress=False)
+    with checker_executor(workers, scheduler) as executor:    # run_job leaves it open
+        run_job(Job("calibrate", spec, _setup, _work), [[(i, m)] for i, m in enumerate(models)],
+                write, executor=executor, desc="calibrate", progress=False)
     return [entries[i] for i in range(len(models))]
