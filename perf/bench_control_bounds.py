@@ -10,10 +10,11 @@ sampled points find in the cell (an upper bound of how much wider than the truth
 
 * block trees (``--cb-block-side 2``, both sides per tree, a 16 x 16 latent grid first, halves
   inheriting their parent's bounds, two output relaxations) as they were before the line
-  split rule and the alpha-CROWN pass, at 250 and 400 boxes per cell and side;
+  split rule and the alpha-CROWN pass, at 250 boxes per cell and side;
 * the same with split dimensions ranked by the leaves' CROWN line slopes (``line_split``);
 * and with alpha-CROWN on the 50 worst open leaves per cell and side after the budget, 10
-  steps (``alpha_leaves`` / ``alpha_steps``; the default) and 20 steps.
+  steps (``alpha_leaves`` / ``alpha_steps``), at 250 boxes (``reach certify``'s first pass),
+  400 and 500 (the default).
 
 The PGD search runs once (the first configuration) and is shared through a temporary file.
 
@@ -30,15 +31,15 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 NET = ROOT.parent / "shared" / "taxinet" / "AllInOne.onnx"
-_OLD = dict(line_split=False, alpha_leaves=0, alpha_steps=0)    # the options before both
+_OLD = dict(line_split=False, alpha_leaves=0, alpha_steps=0, max_boxes_per_cell=250)
 CONFIGS = (("2x2 block trees, 250 boxes, gradient split, no alpha (before)", _OLD, True),
-           ("2x2 block trees, 400 boxes, gradient split, no alpha",
-            dict(_OLD, max_boxes_per_cell=400), True),
            ("2x2 block trees, 250 boxes, line split, no alpha",
-            dict(alpha_leaves=0, alpha_steps=0), True),
-           ("**2x2 block trees, 250 boxes, line split, alpha 50 x 10 (default)**", dict(), True),
-           ("2x2 block trees, 250 boxes, line split, alpha 50 x 20",
-            dict(alpha_steps=20), True))
+            dict(alpha_leaves=0, alpha_steps=0, max_boxes_per_cell=250), True),
+           ("2x2 block trees, 250 boxes, line split, alpha 50 x 10 (certify's first pass)",
+            dict(max_boxes_per_cell=250), True),
+           ("2x2 block trees, 400 boxes, line split, alpha 50 x 10",
+            dict(max_boxes_per_cell=400), True),
+           ("**2x2 block trees, 500 boxes, line split, alpha 50 x 10 (default)**", dict(), True))
 
 
 def _cells(system) -> list[int]:

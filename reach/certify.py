@@ -98,7 +98,12 @@ class CertifyOptions:
     refine_margin_deg: float = 0.1       # bounds this far beyond the seen values are loose
     refine_max_boxes: int = 2000         # branch-and-bound budget per cell and side, stage 4
     refine_max_cells: int | None = None  # refine at most this many cells, the loosest first
-    max_boxes: int | None = None         # stage 2 budget (None: the bounds' default)
+    # stage 2's budget per cell and side for every cell (None: the bounds' default, 500).
+    # 250: the loosest cells (loose_margin_deg) get refine_max_boxes next, so a larger first
+    # budget mostly re-buys what that pass buys anyway; on the paper grid 500 would cost ~20
+    # more minutes in stage 2a and still leave ~1700 loose cells (BENCHMARKS.md, "control
+    # bounds: the budget")
+    max_boxes: int | None = 250
     block_side: int | None = None        # cells per state sharing a bounds tree, stages 2
                                          # and 4 (None: the bounds' default)
     checker_timeout_s: float = 20.0      # per side of U, stage 5

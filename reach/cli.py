@@ -167,7 +167,7 @@ _CB_FLAGS: tuple[tuple[str, str, type, str], ...] = (
      "random samples per cell, plus the 16 corners (default 256)"),
     ("cb_max_boxes", "max_boxes_per_cell", int,
      "sound mode: branch-and-bound budget per cell and direction (a block of n cells shares "
-     "2n x this for both directions); the bound stays sound, only wider (default 250)"),
+     "2n x this for both directions); the bound stays sound, only wider (default 500)"),
     ("cb_stuck_splits", "stuck_splits", int,
      "sound mode: splits in a row that do not narrow a box's gap (by 10 %%) before it is "
      "bisected along its widest dimension instead of the gradient's (default 2; 1 bisects "
@@ -369,9 +369,9 @@ def _add_certify_parser(sub: Any) -> None:
     c.add_argument("--gamma-retries", type=int, default=d.gamma_retries,
                    help=f"gamma growths towards the escape with a proven U (default "
                    f"{d.gamma_retries})")
-    c.add_argument("--max-boxes", type=int, default=None,
+    c.add_argument("--max-boxes", type=int, default=d.max_boxes,
                    help="branch-and-bound budget per cell and side of the first bounds run "
-                   "(default: that of `reach run --hz 1`)")
+                   f"(default {d.max_boxes}; the loosest cells then get --refine-max-boxes)")
     c.add_argument("--block-side", type=int, default=None,
                    help="cells per state of the blocks that share one bounds tree, both bounds "
                    "runs (default: that of `reach run --hz 1`, 2; 1 = a tree per cell, tighter "

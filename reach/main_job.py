@@ -28,14 +28,14 @@ __all__ = ["main"]
 # default, which pays on the paper's 128 x 128 cells) starts from boxes two cells wide in the
 # states, where CROWN is far looser (on the earlier 256-wide default network, around the grid's
 # centre at 250 boxes per cell and side: mean bound width 10.2 deg with 2 x 2 blocks against 3.6
-# with a tree per cell, sampled range 1.7). So the job runs a tree per cell at the bounds'
-# default budget (250). On the default network (generator width 64, docs/default-network.md)
+# with a tree per cell, sampled range 1.7). So the job runs a tree per cell at certify's
+# first-pass budget (250). On the default network (generator width 64, docs/default-network.md)
 # that budget gives bounds within ~0.2-0.3 deg of the sampled range and a proven U 1.7-3 times
 # the sampled one, enough for a certified P1 within a point of the sampled P1 with nothing left
 # for the refine and checker stages (BENCHMARKS.md, "main job"). The paper's sampling (300
 # simulations, 10,000 regression samples a cell) is kept: the ∞ Hz analysis of the whole grid
 # is ~30 s of CPU on this network, so fewer samples would buy nothing worth a moved P1.
-MAIN_JOB_MAX_BOXES = 0          # 0: the bounds' own default budget
+MAIN_JOB_MAX_BOXES = 0          # 0: certify's own first-pass budget (250)
 MAIN_JOB_BLOCK_SIDE = 1         # a bounds tree per cell (module comment above)
 MAIN_JOB_REFINE_CELLS = 32      # the loosest cells refined with MAIN_JOB_REFINE_BOXES
 MAIN_JOB_REFINE_BOXES = 1000
@@ -92,7 +92,7 @@ def main(argv: list[str] | None = None) -> int:
                     help="checker timeout per query in seconds (default 20)")
     ap.add_argument("--max-boxes", type=int, default=MAIN_JOB_MAX_BOXES,
                     help="branch-and-bound budget per cell and side of the sound bounds "
-                    "(default 0 = the bounds' own default, 250; smaller is faster and looser)")
+                    "(default 0 = that of reach certify, 250; smaller is faster and looser)")
     args = ap.parse_args(argv)
 
     from checker.cli import main as checker_main

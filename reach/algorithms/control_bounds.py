@@ -84,11 +84,13 @@ class ControlBoundsOptions:
     tolerance_deg: float = 0.05        # stop when bound - best sampled value <= this
     samples_per_cell: int = 256        # random points per cell (plus the 16 corners)
     # BaB budget per cell and direction (the bound stays sound); a block of n cells shares
-    # 2 n x this for both directions, its first 16 x 16 latent grid included. 250 with 2 x 2
-    # blocks is tighter than the per-cell, per-side trees of 2000 were (mean width 2.19
-    # against 2.71 deg, widest 5.4 against 11.8) in a twelfth of the time on 32 AllInOne
-    # cells; BENCHMARKS.md "control bounds"
-    max_boxes_per_cell: int = 250
+    # 2 n x this for both directions, its first 16 x 16 latent grid included. On 128 random
+    # AllInOne cells (whole 2 x 2 blocks, as a full-grid run forms them) the mean width minus
+    # the largest range PGD finds is 0.19 deg at 500 against 0.42 at 250, for 1.7 x the CPU
+    # (deeper boxes have fewer unstable neurons and inherit their parent's bounds, so they
+    # cost less); BENCHMARKS.md "control bounds: the budget". reach certify keeps 250 for its
+    # first pass (CertifyOptions.max_boxes): its loosest-cells pass spends the rest there.
+    max_boxes_per_cell: int = 500
     batch_boxes: int = 4096            # boxes per bounder call
     float_margin_deg: float = 0.0      # extra outward margin on top of the bounder's own
     seed: int = 0

@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from reach.algorithms.control_bounds import ControlBoundsOptions
 from reach.algorithms.reachability import ReachOptions
 from reach.cells import CellRecord
 from reach.certified import REASONS, cell_certificate
@@ -85,6 +86,11 @@ def test_the_loosest_cells_are_refined_before_u_and_prove_it(certified_run):
         held = {int(m["id"].split("_")[1]): m for m in st.cells(st.meta()["options_hash"])}
         assert st.meta()["options"]["control_bounds"]["max_boxes_per_cell"] == \
             OPTIONS.refine_max_boxes
+    # the first pass runs at certify's own budget, not at the (larger) bounds default: the
+    # loose pass above is where certify spends more
+    with RunStore.open(str(Path(run_dir) / BOUNDS_DIR)) as st:
+        assert st.meta()["options"]["control_bounds"]["max_boxes_per_cell"] == \
+            OPTIONS.max_boxes == 250 < ControlBoundsOptions().max_boxes_per_cell
     assert sorted(held) == want
     # tighter where it was loose: the refined bounds lie inside the first ones' on most cells
     first = _models(str(Path(run_dir) / BOUNDS_DIR))

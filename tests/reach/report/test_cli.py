@@ -23,7 +23,7 @@ def test_run_hz_then_table_show_and_bounds_check(tmp_path, capsys):
     assert main(["table", out, "--json"]) == 0
     row = json.loads(capsys.readouterr().out)[0]
     assert row["hz"] == 2 and row["paper_p1_percent"] == 89 and row["p2_steps"] == 60
-    assert row["control_bounds"] == ("sound (tol 0.05 deg, 250 boxes, stuck 2, blocks 2x2, "
+    assert row["control_bounds"] == ("sound (tol 0.05 deg, 500 boxes, stuck 2, blocks 2x2, "
                                       "line split, alpha 50x10)")
     assert main(["bounds-check", out, "--points", "100000", "--json"]) == 0
     chk = json.loads(capsys.readouterr().out)
