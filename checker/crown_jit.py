@@ -75,7 +75,6 @@ class ChainKernel:
         affines = [n for n in net.nodes[1:] if isinstance(n, Affine)]
         self.weights = List([np.ascontiguousarray(a.weights[0], dtype=np.float64)
                              for a in affines])
-        self.abs_weights = List([np.abs(w) for w in self.weights])
         # transposes: column j of W as a contiguous row, for sums over the live inputs only
         self.weights_t = List([np.ascontiguousarray(w.T) for w in self.weights])
         self.abs_weights_t = List([np.ascontiguousarray(np.abs(w).T) for w in self.weights])
@@ -105,7 +104,7 @@ def bound_rows(kernel: ChainKernel, lo: np.ndarray, hi: np.ndarray, a_y: np.ndar
         raise ValueError("a_y must be (m, n_outputs) and a_x (m, n_inputs)")
     n = lo.shape[0]
     lower, err, _, _, _ = _bound_boxes(
-        kernel.weights, kernel.abs_weights, kernel.weights_t, kernel.abs_weights_t,
+        kernel.weights, kernel.weights_t, kernel.abs_weights_t,
         kernel.biases, lo, hi, a_y, a_x, np.full((n, kernel.n_relu), -np.inf, np.float32),
         np.full((n, kernel.n_relu), np.inf, np.float32), np.ones(n, dtype=np.bool_), False,
         np.zeros(n, dtype=np.int64), 0.0, True)
@@ -156,7 +155,7 @@ def bound_rows_known(kernel: ChainKernel, lo: np.ndarray, hi: np.ndarray, a_y: n
     steps = np.ascontiguousarray(np.broadcast_to(np.asarray(alpha_steps, dtype=np.int64), (n,)))
     if np.any(steps < 0) or not (np.isfinite(alpha_lr) and alpha_lr > 0):
         raise ValueError("alpha_steps must be >= 0 and alpha_lr a finite number > 0")
-    return _bound_boxes(kernel.weights, kernel.abs_weights, kernel.weights_t,
+    return _bound_boxes(kernel.weights, kernel.weights_t,
                         kernel.abs_weights_t, kernel.biases, lo, hi, a_y, a_x, known_l,
                         known_u, need_err, bool(two_slopes), steps, float(alpha_lr),
                         bool(crown_rows))
@@ -171,23 +170,6 @@ else:                                    # pragma: no cover
     def njit(f):
         return f
     vec = ivec = _mat = None
-
-
-@njit
-def _relax(l, u):
-    """CROWN relaxation per neuron: lower slope, upper slope, upper intercept."""
-    n = l.size
-    lo_s, up_s, up_t = np.zeros(n), np.zeros(n), np.zeros(n)
-    for i in range(n):
-        if l[i] >= 0.0:
-            lo_s[i] = 1.0
-            up_s[i] = 1.0
-        elif u[i] > 0.0:
-            d = u[i] - l[i]
-            up_s[i] = u[i] / d
-            up_t[i] = -l[i] * u[i] / d
-            lo_s[i] = 1.0 if u[i] >= -l[i] else 0.0
-    return lo_s, up_s, up_t
 
 
 @njit
@@ -261,36 +243,56 @@ def _conc_min(a, const, c, r):
 
 
 @njit
-def _col_sum2(base_a, mat_a, v_a, mat_b, v_b):
-    """(base_a + sum_j mat_a[j] v_a[j], sum_j mat_b[j] v_b[j]) in one pass over j."""
+def _ibp_live(base, mat_t, v_c, v_r, cols):
+    """(base + sum_s mat_t[cols[s]] v_c[s], sum_s |mat_t[cols[s]]| v_r[s]): IBP of an affine
+    layer from its live inputs only (v_c, v_r indexed like cols)."""
+    n = base.size
+    out_a, out_b = base.copy(), np.zeros(n)
+    for s in range(cols.size):
+        va, vb = v_c[s], v_r[s]
+        row = mat_t[cols[s]]
+        for i in range(n):
+            wv = row[i]
+            out_a[i] += wv * va
+            out_b[i] += abs(wv) * vb
+    return out_a, out_b
+
+
+@njit
+def _abs_sum2(base_a, abs_mat_t, v_a, v_b):
+    """(base_a + sum_j abs_mat_t[j] v_a[j], sum_j abs_mat_t[j] v_b[j]) in one pass over j,
+    each row read once for both sums."""
     out_a, out_b = base_a.copy(), np.zeros(base_a.size)
     n = out_a.size
     for j in range(v_a.size):
         va, vb = v_a[j], v_b[j]
         if va != 0.0 or vb != 0.0:
-            ra, rb = mat_a[j], mat_b[j]
+            ra = abs_mat_t[j]
             for i in range(n):
-                out_a[i] += ra[i] * va
-                out_b[i] += rb[i] * vb
+                x = ra[i]
+                out_a[i] += x * va
+                out_b[i] += x * vb
     return out_a, out_b
 
 
 @njit
-def _row_sum2(mid, mat, rad, abs_mat, cols):
+def _row_sum2(mid, mat, rad, cols):
     """(mid @ mat - rad @ |mat|, mid @ mat + rad @ |mat|) on columns ``cols`` only (0 else).
 
-    Rows whose mid and rad are both 0 are skipped (they add exact zeros)."""
+    Rows whose mid and rad are both 0 are skipped (they add exact zeros); |mat| is taken on
+    the fly, so one matrix is read (these loops are bound by memory, not arithmetic)."""
     m, n = mid.shape[0], mat.shape[1]
     mw, ra = np.zeros((m, n)), np.zeros((m, n))
     for t in range(mid.shape[1]):
-        row, arow = mat[t], abs_mat[t]
+        row = mat[t]
         for q in range(m):
             v, w = mid[q, t], rad[q, t]
             if v != 0.0 or w != 0.0:
                 for s in range(cols.size):
                     i = cols[s]
-                    mw[q, i] += row[i] * v
-                    ra[q, i] += arow[i] * w
+                    x = row[i]
+                    mw[q, i] += x * v
+                    ra[q, i] += abs(x) * w
     return mw - ra, mw + ra
 
 
@@ -443,7 +445,7 @@ def _alpha_output_pass(a_top, const_top, top, gathered, biases, alive, pre_l, rl
 
 
 @njit
-def _one_box(weights, abs_weights, weights_t, abs_weights_t, biases, lo, hi, a_y, a_x,
+def _one_box(weights, weights_t, abs_weights_t, biases, lo, hi, a_y, a_x,
              known_l, known_u, need_err, pre_out_l, pre_out_u, lin_out, two_slopes,
              alpha_steps, alpha_lr, crown_rows):
     """(row lower bounds (m,), float32 error (m,)) of one box: see the module docstring.
@@ -467,21 +469,31 @@ def _one_box(weights, abs_weights, weights_t, abs_weights_t, biases, lo, hi, a_y
     rup, rt, alive = List.empty_list(vec), List.empty_list(vec), List.empty_list(ivec)
     rlo0 = List.empty_list(vec)          # lower slope 0 at unstable neurons (two_slopes)
     gathered = List.empty_list(_types.float64[:, ::1])
-    # IBP input of the first affine: the box itself
+    # IBP input of the first affine: the box itself (every input column)
     pc, pr = c, r
+    cols_in = np.arange(lo.size)
     for k in range(n_aff - 1):
         w, b = weights[k], biases[k]
-        ctr, rad = _col_sum2(b, weights_t[k], pc, abs_weights_t[k], pr)
-        l, u = ctr - rad, ctr + rad
-        n_k = l.size
+        ctr, rad = _ibp_live(b, weights_t[k], pc, pr, cols_in)
+        n_k = ctr.size
+        l, u = np.empty(n_k), np.empty(n_k)
         for i in range(n_k):
-            l[i] = max(l[i], known_l[off + i])
-            u[i] = min(u[i], known_u[off + i])
+            l[i] = max(ctr[i] - rad[i], known_l[off + i])
+            u[i] = min(ctr[i] + rad[i], known_u[off + i])
         if k > 0 and crown_rows:
-            un = np.nonzero((l < 0.0) & (u > 0.0))[0]
-            if un.size:
+            n_un = 0
+            for i in range(n_k):
+                if l[i] < 0.0 and u[i] > 0.0:
+                    n_un += 1
+            if n_un:
+                un = np.empty(n_un, dtype=np.intp)
+                q = 0
+                for i in range(n_k):
+                    if l[i] < 0.0 and u[i] > 0.0:
+                        un[q] = i
+                        q += 1
                 idx = alive[k - 1]
-                m = un.size
+                m = n_un
                 a = np.empty((2 * m, idx.size))
                 const = np.empty(2 * m)
                 for q in range(m):
@@ -498,26 +510,52 @@ def _one_box(weights, abs_weights, weights_t, abs_weights_t, biases, lo, hi, a_y
                     i = un[q]
                     l[i] = max(l[i], bnd[q])
                     u[i] = min(u[i], -bnd[m + q])
-        u = np.maximum(u, l)
-        for i in range(n_k):            # to float32 rounded outward (see bound_rows_known),
-            # and never outside the known float32 bounds (valid too): no drift with depth
-            pre_out_l[off + i] = max(np.float32(l[i] - abs(l[i]) * _OUT_REL), known_l[off + i])
-            pre_out_u[off + i] = min(np.float32(u[i] + abs(u[i]) * _OUT_REL), known_u[off + i])
+        ls, us, ts, l0 = np.zeros(n_k), np.zeros(n_k), np.zeros(n_k), np.zeros(n_k)
+        n_alive = 0
+        for i in range(n_k):
+            li = l[i]
+            ui = max(u[i], li)
+            u[i] = ui
+            # to float32 rounded outward (see bound_rows_known), and never outside the
+            # known float32 bounds (valid too): no drift with depth
+            pre_out_l[off + i] = max(np.float32(li - abs(li) * _OUT_REL), known_l[off + i])
+            pre_out_u[off + i] = min(np.float32(ui + abs(ui) * _OUT_REL), known_u[off + i])
+            # CROWN relaxation: lower slope, upper slope, upper intercept
+            if li >= 0.0:
+                ls[i] = 1.0
+                us[i] = 1.0
+                l0[i] = 1.0
+            elif ui > 0.0:
+                d = ui - li
+                us[i] = ui / d
+                ts[i] = -li * ui / d
+                ls[i] = 1.0 if ui >= -li else 0.0
+            if ui > 0.0:
+                n_alive += 1
+        live = np.empty(n_alive, dtype=np.intp)
+        pc, pr = np.empty(n_alive), np.empty(n_alive)
+        q = 0
+        for i in range(n_k):
+            if us[i] > 0.0:
+                live[q] = i
+                hi_i = u[i]
+                lo_i = max(l[i], 0.0)
+                pc[q] = 0.5 * (lo_i + hi_i)
+                pr[q] = 0.5 * (hi_i - lo_i)
+                q += 1
+        cols_in = live
         off += n_k
-        ls, us, ts = _relax(l, u)
         pre_l.append(l)
         pre_u.append(u)
-        alive.append(np.nonzero(us > 0.0)[0])
+        alive.append(live)
         if k == 0:
-            gathered.append(_gather(w, alive[0], np.arange(w.shape[1])))
+            gathered.append(_gather(w, live, np.arange(w.shape[1])))
         else:
-            gathered.append(_gather(w, alive[k], alive[k - 1]))
+            gathered.append(_gather(w, live, alive[k - 1]))
         rlo.append(ls)
-        rlo0.append(np.where(l >= 0.0, 1.0, 0.0))
+        rlo0.append(l0)
         rup.append(us)
         rt.append(ts)
-        post_l, post_u = np.maximum(l, 0.0), np.maximum(u, 0.0)
-        pc, pr = 0.5 * (post_l + post_u), 0.5 * (post_u - post_l)
     # rows on the output
     w, b = weights[n_aff - 1], biases[n_aff - 1]
     m = a_y.shape[0]
@@ -567,7 +605,7 @@ def _one_box(weights, abs_weights, weights_t, abs_weights_t, biases, lo, hi, a_y
         awt, b = abs_weights_t[k], biases[k]
         fan_in = 1.0 + n_live
         gamma = fan_in * _F32_U / (1.0 - fan_in * _F32_U)
-        dot, fwd = _col_sum2(np.abs(b), awt, mag + err, awt, err)
+        dot, fwd = _abs_sum2(np.abs(b), awt, mag + err, err)
         delta = gamma * dot
         deltas.append(delta)
         if k == n_aff - 1:
@@ -592,12 +630,11 @@ def _one_box(weights, abs_weights, weights_t, abs_weights_t, biases, lo, hi, a_y
             total[q] += acc
         mid, rad = 0.5 * (jl + jh), 0.5 * (jh - jl)
         if k == 0:
-            jl, jh = _row_sum2(mid, weights[k], rad, abs_weights[k],
-                              np.arange(weights[k].shape[1]))
+            jl, jh = _row_sum2(mid, weights[k], rad, np.arange(weights[k].shape[1]))
             break
         l, u, th = pre_l[k - 1], pre_u[k - 1], threshs[k - 1]
         # a dead parent neuron gets Jacobian 0 below, so only the others are computed
-        jl, jh = _row_sum2(mid, weights[k], rad, abs_weights[k], np.nonzero(~(u < -th))[0])
+        jl, jh = _row_sum2(mid, weights[k], rad, np.nonzero(~(u < -th))[0])
         for t in range(l.size):
             if l[t] > th[t]:
                 continue
@@ -618,7 +655,7 @@ def _one_box(weights, abs_weights, weights_t, abs_weights_t, biases, lo, hi, a_y
 
 
 @njit
-def _boxes(weights, abs_weights, weights_t, abs_weights_t, biases, lo, hi, a_y, a_x,
+def _boxes(weights, weights_t, abs_weights_t, biases, lo, hi, a_y, a_x,
            known_l, known_u, need_err, two_slopes, alpha_steps, alpha_lr, crown_rows):
     """:func:`_one_box` for every box (B, n); known_* (B, n_relu), need_err and
     alpha_steps (B,)."""
@@ -629,7 +666,7 @@ def _boxes(weights, abs_weights, weights_t, abs_weights_t, biases, lo, hi, a_y, 
     pre_u = np.empty(known_u.shape, dtype=np.float32)
     lin = np.empty((n, m, lo.shape[1] + 1))
     for i in range(n):
-        low, e = _one_box(weights, abs_weights, weights_t, abs_weights_t, biases, lo[i],
+        low, e = _one_box(weights, weights_t, abs_weights_t, biases, lo[i],
                          hi[i], a_y, a_x, known_l[i], known_u[i], need_err[i], pre_l[i],
                          pre_u[i], lin[i], two_slopes, alpha_steps[i], alpha_lr,
                          crown_rows)
