@@ -618,16 +618,24 @@ def _one_box(weights, weights_t, abs_weights_t, biases, lo, hi, a_y, a_x,
         mag = np.maximum(u, 0.0)
         err = np.where(dead, 0.0, e)
         n_live = int(np.sum(~dead))
-    # interval Jacobian of the rows, from the output back to the input
-    total = np.zeros(m)
-    jl, jh = a_y.copy(), a_y.copy()
+    # interval Jacobian of the rows, from the output back to the input; a row that is the
+    # exact negation of an earlier one has the negated, swapped Jacobian interval (negation is
+    # exact in floating point and round-to-nearest is symmetric), so the same total
+    src = _mirror_rows(a_y)
+    own = np.nonzero(src == np.arange(m))[0]
+    n_own = own.size
+    total_own = np.zeros(n_own)
+    jl, jh = np.empty((n_own, a_y.shape[1])), np.empty((n_own, a_y.shape[1]))
+    for q in range(n_own):
+        jl[q, :] = a_y[own[q]]
+        jh[q, :] = a_y[own[q]]
     for k in range(n_aff - 1, -1, -1):
         dk = deltas[k + 1]
-        for q in range(m):
+        for q in range(n_own):
             acc = 0.0
             for t in range(dk.size):
                 acc += max(abs(jl[q, t]), abs(jh[q, t])) * dk[t]
-            total[q] += acc
+            total_own[q] += acc
         mid, rad = 0.5 * (jl + jh), 0.5 * (jh - jl)
         if k == 0:
             jl, jh = _row_sum2(mid, weights[k], rad, np.arange(weights[k].shape[1]))
@@ -642,16 +650,41 @@ def _one_box(weights, weights_t, abs_weights_t, biases, lo, hi, a_y, a_x,
                 jl[:, t] = 0.0
                 jh[:, t] = 0.0
             else:
-                for q in range(m):
+                for q in range(n_own):
                     jl[q, t] = min(jl[q, t], 0.0)
                     jh[q, t] = max(jh[q, t], 0.0)
     d0 = deltas[0]
-    for q in range(m):
+    for q in range(n_own):
         acc = 0.0
         for t in range(d0.size):
             acc += max(abs(jl[q, t]), abs(jh[q, t])) * d0[t]
-        total[q] += acc
+        total_own[q] += acc
+    total = np.empty(m)
+    pos = np.empty(m, dtype=np.intp)
+    for q in range(n_own):
+        pos[own[q]] = q
+    for q in range(m):
+        total[q] = total_own[pos[src[q]]]
     return lower, total
+
+
+@njit
+def _mirror_rows(a_y):
+    """src[q]: the first row p <= q with a_y[q] == a_y[p] or a_y[q] == -a_y[p] exactly."""
+    m = a_y.shape[0]
+    src = np.arange(m)
+    for q in range(m):
+        for p in range(q):
+            if src[p] != p:
+                continue
+            same, neg = True, True
+            for t in range(a_y.shape[1]):
+                same = same and a_y[q, t] == a_y[p, t]
+                neg = neg and a_y[q, t] == -a_y[p, t]
+            if same or neg:
+                src[q] = p
+                break
+    return src
 
 
 @njit
