@@ -105,7 +105,8 @@ class _KnownPool:
         return slots
 
     def release(self, slots: np.ndarray) -> None:
-        self.free = np.concatenate([self.free, slots])
+        # released slots first: their pages are already touched, fresh ones page-fault
+        self.free = np.concatenate([slots, self.free])
 
     def _alloc(self, k: int) -> np.ndarray:
         if self.free.size < k:

@@ -146,9 +146,14 @@ def _offsets(alpha: np.ndarray, cell: np.ndarray, starts: np.ndarray, lo: np.nda
     """β(α) per cell (min over its pieces of min over the piece of (g − α)·x + h) and the
     magnitude of the terms (for the rounding pad); alpha (N, n_s)."""
     d = g - alpha[cell]
-    v = h + np.minimum(d * lo, d * hi).sum(axis=1)
     mag = np.abs(h) + (np.abs(d) * np.maximum(np.abs(lo), np.abs(hi))).sum(axis=1)
-    return np.minimum.reduceat(v, starts), np.maximum.reduceat(mag, starts)
+    return _beta(d, starts, lo, hi, h), np.maximum.reduceat(mag, starts)
+
+
+def _beta(d: np.ndarray, starts: np.ndarray, lo: np.ndarray, hi: np.ndarray,
+          h: np.ndarray) -> np.ndarray:
+    """β of :func:`_offsets` alone, from d = g − α per piece (what the slope search needs)."""
+    return np.minimum.reduceat(h + np.minimum(d * lo, d * hi).sum(axis=1), starts)
 
 
 def _directions(n: int) -> np.ndarray:
@@ -168,7 +173,7 @@ def _fit_side(cell, starts, lo, hi, g, h, centre, n_cells):
     mean_g = np.add.reduceat(g * vol[:, None], starts) / np.maximum(w, 1e-300)[:, None]
     best, best_obj = None, None
     for cand in (mean_g, np.zeros_like(mean_g)):
-        obj = np.sum(cand * centre, axis=1) + _offsets(cand, cell, starts, lo, hi, g, h)[0]
+        obj = np.sum(cand * centre, axis=1) + _beta(g - cand[cell], starts, lo, hi, h)
         if best is None:
             best, best_obj = cand.copy(), obj
         else:
@@ -182,7 +187,7 @@ def _fit_side(cell, starts, lo, hi, g, h, centre, n_cells):
         moved = np.zeros(n_cells, dtype=bool)
         for u in dirs:
             cand = best + step * u
-            obj = np.sum(cand * centre, axis=1) + _offsets(cand, cell, starts, lo, hi, g, h)[0]
+            obj = np.sum(cand * centre, axis=1) + _beta(g - cand[cell], starts, lo, hi, h)
             take = obj > best_obj
             best[take], best_obj[take] = cand[take], obj[take]
             moved |= take

@@ -48,6 +48,20 @@ def test_equals_numpy_engine_and_encloses_samples(tmp_path, seed):
     assert np.all(vals.min(axis=1) >= lb - 1e-9)
 
 
+def test_mirrored_rows_share_the_error_and_still_equal_the_numpy_engine(tmp_path):
+    # the kernel gives a row that is the exact negation (or a copy) of an earlier one that
+    # row's float32 error; the numpy engine computes every row on its own
+    net, spec = random_case(tmp_path, 731, n_in=3, widths=(12, 10, 8), n_out=2, skip=False)
+    rng = np.random.default_rng(31)
+    lo, hi = _subboxes(np.asarray(spec.queries[0].input_box), rng, 40)
+    r0, r1 = rng.normal(size=2), rng.normal(size=2)
+    a_y = np.stack([r0, -r0, r1, r0, -r1, 0.5 * r0])
+    lb, err = _assert_same(net, lo, hi, rng.normal(size=(6, 3)), a_y)
+    assert np.array_equal(err[:, 1], err[:, 0]) and np.array_equal(err[:, 4], err[:, 2])
+    assert not np.allclose(err[:, 5], err[:, 0])       # a scaled row is not a mirror
+    assert crown_jit._mirror_rows(a_y).tolist() == [0, 0, 2, 0, 2, 5]
+
+
 def test_dead_layer_and_point_boxes(tmp_path):
     """Boxes where a whole layer is dead (nothing passes back) and zero-width boxes."""
     net, spec = random_case(tmp_path, 77, n_in=2, widths=(6, 6), n_out=1, skip=False)
