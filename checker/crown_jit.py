@@ -7,7 +7,10 @@ multiply-adds; the numpy engine (:mod:`checker.bounds`, :mod:`checker.crown_chai
 the *same* computation box by box in compiled loops restricted to the live neurons: measured on
 AllInOne.onnx cell boxes, 0.25 against 0.65 ms per box at latent width 0.025 and 2.3 against
 7 ms on the whole latent box (the whole-process ratio is in ``make bench``, section
-``baseline``).
+``baseline``). Each layer is one pass (IBP from the live inputs, the known bounds, the outward
+float32 store, the relaxation and the live list, without temporaries) and every loop over a
+weight matrix reads it once (|W| taken on the fly): these loops are bound by memory, not by
+arithmetic (BENCHMARKS.md, "control bounds: the kernel").
 
 What is computed, per box (identical to ``crown_pre(net, lo, hi)`` followed by
 ``linear_lower`` and :func:`checker.float_margin.float32_error`, up to float64 summation order,

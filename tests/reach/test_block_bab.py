@@ -134,3 +134,21 @@ def test_alpha_refined_leaves_stay_sound_and_never_widen(chain_net):
     assert lo_slack.min() >= 0.0 and hi_slack.min() >= 0.0
     with pytest.raises(ValueError, match="alpha_steps"):
         ControlBoundsOptions(alpha_steps=-1)
+
+
+def test_the_known_bounds_pool_reuses_released_slots_before_fresh_ones():
+    # released rows were written, so their pages are already touched; fresh ones page-fault
+    from reach.algorithms.block_bab import KnownBounds, _KnownPool
+
+    pool = _KnownPool(n_relu=3, reuse_margin_below=0.0, capacity=10)
+    kb = KnownBounds(np.zeros((4, 3), np.float32), np.ones((4, 3), np.float32), np.arange(4.0),
+                     0.0)
+    first = pool.put(kb)
+    pool.release(first[1:3])
+    again = pool.put(KnownBounds(kb.pre_l[:2], kb.pre_u[:2], np.array([7.0, 8.0]), 0.0))
+    assert sorted(again.tolist()) == sorted(first[1:3].tolist())
+    assert pool.get(again).margin.tolist() == [7.0, 8.0]
+    assert pool.get(first[[0, 3]]).margin.tolist() == [0.0, 3.0]
+    grown = pool.put(KnownBounds(np.zeros((9, 3), np.float32), np.ones((9, 3), np.float32),
+                                 np.full(9, 5.0), 0.0))        # more than is free: the pool grows
+    assert len(set(grown.tolist()) | set(first.tolist())) == 9 + 4
