@@ -533,7 +533,7 @@ def _one_box(weights, weights_t, abs_weights_t, biases, lo, hi, a_y, a_x,
                 us[i] = ui / d
                 ts[i] = -li * ui / d
                 ls[i] = 1.0 if ui >= -li else 0.0
-            if ui > 0.0:
+            if us[i] > 0.0:             # live: passes something on (l = u = 0 included)
                 n_alive += 1
         live = np.empty(n_alive, dtype=np.intp)
         pc, pr = np.empty(n_alive), np.empty(n_alive)

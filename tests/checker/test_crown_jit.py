@@ -77,6 +77,24 @@ def test_dead_layer_and_point_boxes(tmp_path):
     assert np.allclose(lb[:, 0], out_bias) and np.allclose(lb[:, 1], -out_bias)
 
 
+def test_neurons_fixed_at_zero_count_as_live(tmp_path):
+    """A neuron whose pre-activation is exactly 0 on the box (l = u = 0) has slope 1 and is
+    live in CROWN's relaxation; the kernel's live list must hold it (it sizes that list)."""
+    net, spec = random_case(tmp_path, 79, n_in=3, widths=(10, 8, 6), n_out=1, skip=False)
+    affines = [n for n in net.nodes if hasattr(n, "bias")]
+    for a, rows in zip(affines[:3], ([0, 3, 7], [1, 2], [0, 5])):
+        a.weights[0][rows] = 0.0
+        a.bias[rows] = 0.0
+    box = np.asarray(spec.queries[0].input_box)
+    lo, hi = _subboxes(box, np.random.default_rng(5), 40)
+    _assert_same(net, lo, hi, np.zeros((2, 3)), np.array([[1.0], [-1.0]]))
+    kernel = crown_jit.ChainKernel(net)
+    _, _, pre_l, pre_u, _ = crown_jit.bound_rows_known(
+        kernel, lo, hi, np.array([[1.0]]), *_root_known(kernel, lo.shape[0]),
+        np.ones(lo.shape[0], bool))
+    assert np.all(pre_l[:, [0, 3, 7]] <= 0) and np.all(pre_u[:, [0, 3, 7]] >= 0)
+
+
 def test_skip_connections_are_not_available(tmp_path):
     net, _ = random_case(tmp_path, 5, n_in=2, widths=(6, 6), skip=True)
     assert not crown_jit.available(net)
