@@ -484,19 +484,10 @@ def _one_box(weights, weights_t, abs_weights_t, biases, lo, hi, a_y, a_x,
             l[i] = max(ctr[i] - rad[i], known_l[off + i])
             u[i] = min(ctr[i] + rad[i], known_u[off + i])
         if k > 0 and crown_rows:
-            n_un = 0
-            for i in range(n_k):
-                if l[i] < 0.0 and u[i] > 0.0:
-                    n_un += 1
-            if n_un:
-                un = np.empty(n_un, dtype=np.intp)
-                q = 0
-                for i in range(n_k):
-                    if l[i] < 0.0 and u[i] > 0.0:
-                        un[q] = i
-                        q += 1
+            un = np.nonzero((l < 0.0) & (u > 0.0))[0]
+            if un.size:
                 idx = alive[k - 1]
-                m = n_un
+                m = un.size
                 a = np.empty((2 * m, idx.size))
                 const = np.empty(2 * m)
                 for q in range(m):
