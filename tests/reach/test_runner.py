@@ -58,20 +58,28 @@ def test_inline_and_pool_give_the_same_records(tmp_path):
     assert len({r.stats["pid"] for r in b}) == 2      # both processes worked
 
 
-def test_the_pool_serves_runs_of_the_same_job_until_closed():
+def test_the_pool_serves_runs_of_the_same_job_until_closed(tmp_path):
     """Frontier rounds run one job after another: the same job reuses the pool's workers (no
     new imports), another job gets fresh ones, close() ends them, run_job leaves a given
     executor open and closes its own."""
     from reach.runner import run_job
 
-    job = Job("toy", {"seconds": 0.0}, setup_slow, work_slow)
+    def meeting(seconds: float, folder: str) -> Job:
+        # every worker of the first run signs in and takes a chunk, however late the loaded
+        # machine starts it: otherwise the first run may see one pid and the second two
+        (tmp_path / folder).mkdir(exist_ok=True)
+        spec = {"seconds": seconds, "folder": str(tmp_path / folder), "workers": 2}
+        return Job("toy", spec, setup_slow, work_meeting)
+
+    job = meeting(0.0, "a")
     ex = LocalPoolExecutor(2)
     try:
         first = {r.stats["pid"] for recs in ex.run(job, chunked(CELLS, 4)) for r in recs}
-        again = Job("toy", {"seconds": 0.0}, setup_slow, work_slow)   # equal spec: same token
+        assert len(first) == 2
+        again = meeting(0.0, "a")                                      # equal spec: same token
         second = {r.stats["pid"] for recs in ex.run(again, chunked(CELLS, 4)) for r in recs}
         assert second <= first and ex._pool is not None
-        other = Job("toy", {"seconds": 0.001}, setup_slow, work_slow)
+        other = meeting(0.001, "b")
         third = {r.stats["pid"] for recs in ex.run(other, chunked(CELLS, 4)) for r in recs}
         assert not third & first                       # a new spec: workers started again
         got: list[CellRecord] = []
