@@ -262,41 +262,160 @@ def _ibp_live(base, mat_t, v_c, v_r, cols):
 
 
 @njit
-def _abs_sum2(base_a, abs_mat_t, v_a, v_b):
-    """(base_a + sum_j abs_mat_t[j] v_a[j], sum_j abs_mat_t[j] v_b[j]) in one pass over j,
-    each row read once for both sums."""
-    out_a, out_b = base_a.copy(), np.zeros(base_a.size)
-    n = out_a.size
-    for j in range(v_a.size):
-        va, vb = v_a[j], v_b[j]
-        if va != 0.0 or vb != 0.0:
-            ra = abs_mat_t[j]
-            for i in range(n):
-                x = ra[i]
-                out_a[i] += x * va
-                out_b[i] += x * vb
-    return out_a, out_b
+def _float32_error(weights, abs_weights_t, biases, lo, hi, pre_l, pre_u, a_y):
+    """Float32 forward-error bound (m,) of the rows a_y N on the box: the chain form of
+    :func:`checker.float_margin.float32_error` (whose docstring holds the soundness argument),
+    with the same arithmetic in the same order, in preallocated buffers.
 
-
-@njit
-def _row_sum2(mid, mat, rad, cols):
-    """(mid @ mat - rad @ |mat|, mid @ mat + rad @ |mat|) on columns ``cols`` only (0 else).
-
-    Rows whose mid and rad are both 0 are skipped (they add exact zeros); |mat| is taken on
-    the fly, so one matrix is read (these loops are bound by memory, not arithmetic)."""
-    m, n = mid.shape[0], mat.shape[1]
-    mw, ra = np.zeros((m, n)), np.zeros((m, n))
-    for t in range(mid.shape[1]):
-        row = mat[t]
-        for q in range(m):
-            v, w = mid[q, t], rad[q, t]
-            if v != 0.0 or w != 0.0:
-                for s in range(cols.size):
-                    i = cols[s]
-                    x = row[i]
-                    mw[q, i] += x * v
-                    ra[q, i] += abs(x) * w
-    return mw - ra, mw + ra
+    Forward: per affine layer k the Higham bound gamma_(1 + live inputs) |W_k| (|x| + e) + |b|
+    and the propagated error |W_k| e; a neuron is dead (error 0, not counted live) where
+    u < -threshold. Backward: the interval Jacobian of each row from the output to the input,
+    through the ReLUs as [min(J, 0), max(J, 0)] where the neuron may switch; the error is the
+    sum over layers of max|J| times that layer's new error. A row that is the exact negation
+    or copy of an earlier one has the same total (:func:`_mirror_rows`)."""
+    n_aff = len(weights)
+    n_in = lo.size
+    width = n_in
+    for k in range(n_aff):
+        width = max(width, weights[k].shape[0])
+    # deltas: the error each layer adds (layer 0: the rounding of the input), flat
+    d_off = np.empty(n_aff + 2, dtype=np.intp)
+    d_off[0] = 0
+    d_off[1] = n_in
+    for k in range(n_aff):
+        d_off[k + 2] = d_off[k + 1] + weights[k].shape[0]
+    deltas = np.empty(d_off[n_aff + 1])
+    t_off = np.empty(n_aff, dtype=np.intp)
+    t_off[0] = 0
+    for k in range(n_aff - 1):
+        t_off[k + 1] = t_off[k] + weights[k].shape[0]
+    threshs = np.empty(max(t_off[n_aff - 1], 1))
+    v_a, v_b = np.empty(width), np.empty(width)          # |x| + e and e of the layer input
+    dot, fwd = np.empty(width), np.empty(width)
+    n_live = n_in
+    for t in range(n_in):
+        mag = max(abs(lo[t]), abs(hi[t]))
+        e = _F32_U * mag
+        deltas[t] = e
+        v_a[t] = mag + e
+        v_b[t] = e
+    n_prev = n_in
+    for k in range(n_aff):
+        awt, b = abs_weights_t[k], biases[k]
+        n_k = b.size
+        fan_in = 1.0 + n_live
+        gamma = fan_in * _F32_U / (1.0 - fan_in * _F32_U)
+        for i in range(n_k):
+            dot[i] = abs(b[i])
+            fwd[i] = 0.0
+        for j in range(n_prev):
+            va, vb = v_a[j], v_b[j]
+            if va != 0.0 or vb != 0.0:
+                for i in range(n_k):
+                    x = awt[j, i]
+                    dot[i] += x * va
+                    fwd[i] += x * vb
+        base = d_off[k + 1]
+        for i in range(n_k):
+            deltas[base + i] = gamma * dot[i]
+        if k == n_aff - 1:
+            break
+        l, u = pre_l[k], pre_u[k]
+        n_live = 0
+        for i in range(n_k):
+            e = fwd[i] + deltas[base + i]
+            th = max(1e-3 * (abs(l[i]) + abs(u[i])) + 1e-9, e)
+            threshs[t_off[k] + i] = th
+            if u[i] < -th:
+                v_a[i] = 0.0
+                v_b[i] = 0.0
+            else:
+                mag = max(u[i], 0.0)
+                v_a[i] = mag + e
+                v_b[i] = e
+                n_live += 1
+        n_prev = n_k
+    src = _mirror_rows(a_y)
+    m = a_y.shape[0]
+    own = np.nonzero(src == np.arange(m))[0]
+    n_own = own.size
+    total_own = np.zeros(n_own)
+    jl, jh = np.zeros((n_own, width)), np.zeros((n_own, width))
+    mw, ra = np.zeros((n_own, width)), np.zeros((n_own, width))
+    cols = np.empty(width, dtype=np.intp)
+    n_cur = a_y.shape[1]
+    for q in range(n_own):
+        for t in range(n_cur):
+            jl[q, t] = a_y[own[q], t]
+            jh[q, t] = a_y[own[q], t]
+    for k in range(n_aff - 1, -1, -1):
+        base = d_off[k + 1]
+        for q in range(n_own):
+            acc = 0.0
+            for t in range(n_cur):
+                acc += max(abs(jl[q, t]), abs(jh[q, t])) * deltas[base + t]
+            total_own[q] += acc
+        mat = weights[k]
+        n_next = mat.shape[1]
+        # the columns computed: every input for k = 0, else the parent neurons not dead
+        n_cols = 0
+        if k == 0:
+            for i in range(n_next):
+                cols[n_cols] = i
+                n_cols += 1
+        else:
+            u, th_off = pre_u[k - 1], t_off[k - 1]
+            for i in range(n_next):
+                if not (u[i] < -threshs[th_off + i]):
+                    cols[n_cols] = i
+                    n_cols += 1
+        for q in range(n_own):
+            for i in range(n_next):
+                mw[q, i] = 0.0
+                ra[q, i] = 0.0
+        # (mid @ |W|-rows, rad @ |W|) with mid, rad of [jl, jh]; zero rows add exact zeros
+        for t in range(n_cur):
+            for q in range(n_own):
+                v = 0.5 * (jl[q, t] + jh[q, t])
+                w = 0.5 * (jh[q, t] - jl[q, t])
+                if v != 0.0 or w != 0.0:
+                    for s in range(n_cols):
+                        i = cols[s]
+                        x = mat[t, i]
+                        mw[q, i] += x * v
+                        ra[q, i] += abs(x) * w
+        for q in range(n_own):
+            for i in range(n_next):
+                jl[q, i] = mw[q, i] - ra[q, i]
+                jh[q, i] = mw[q, i] + ra[q, i]
+        n_cur = n_next
+        if k == 0:
+            break
+        l, u, th_off = pre_l[k - 1], pre_u[k - 1], t_off[k - 1]
+        for t in range(n_cur):
+            th = threshs[th_off + t]
+            if l[t] > th:
+                continue
+            if u[t] < -th:
+                for q in range(n_own):
+                    jl[q, t] = 0.0
+                    jh[q, t] = 0.0
+            else:
+                for q in range(n_own):
+                    jl[q, t] = min(jl[q, t], 0.0)
+                    jh[q, t] = max(jh[q, t], 0.0)
+    for q in range(n_own):
+        acc = 0.0
+        for t in range(n_in):
+            acc += max(abs(jl[q, t]), abs(jh[q, t])) * deltas[t]
+        total_own[q] += acc
+    total = np.empty(m)
+    pos = np.empty(m, dtype=np.intp)
+    for q in range(n_own):
+        pos[own[q]] = q
+    for q in range(m):
+        total[q] = total_own[pos[src[q]]]
+    return total
 
 
 # -- alpha-CROWN on the output pass (Xu et al. 2021) ----------------------------------------
@@ -589,77 +708,7 @@ def _one_box(weights, weights_t, abs_weights_t, biases, lo, hi, a_y, a_x,
         lin_out[q, n_in] = const[q]
     if not need_err:
         return lower, np.zeros(m)
-    # float32 forward error (checker.float_margin.float32_error, chain form)
-    mag = np.maximum(np.abs(lo), np.abs(hi))
-    err = _F32_U * mag
-    n_live = lo.size
-    deltas, threshs = List.empty_list(vec), List.empty_list(vec)
-    deltas.append(err.copy())
-    for k in range(n_aff):
-        awt, b = abs_weights_t[k], biases[k]
-        fan_in = 1.0 + n_live
-        gamma = fan_in * _F32_U / (1.0 - fan_in * _F32_U)
-        dot, fwd = _abs_sum2(np.abs(b), awt, mag + err, err)
-        delta = gamma * dot
-        deltas.append(delta)
-        if k == n_aff - 1:
-            break
-        l, u = pre_l[k], pre_u[k]
-        e = fwd + delta
-        th = np.maximum(1e-3 * (np.abs(l) + np.abs(u)) + 1e-9, e)
-        threshs.append(th)
-        dead = u < -th
-        mag = np.maximum(u, 0.0)
-        err = np.where(dead, 0.0, e)
-        n_live = int(np.sum(~dead))
-    # interval Jacobian of the rows, from the output back to the input; a row that is the
-    # exact negation of an earlier one has the negated, swapped Jacobian interval (negation is
-    # exact in floating point and round-to-nearest is symmetric), so the same total
-    src = _mirror_rows(a_y)
-    own = np.nonzero(src == np.arange(m))[0]
-    n_own = own.size
-    total_own = np.zeros(n_own)
-    jl, jh = np.empty((n_own, a_y.shape[1])), np.empty((n_own, a_y.shape[1]))
-    for q in range(n_own):
-        jl[q, :] = a_y[own[q]]
-        jh[q, :] = a_y[own[q]]
-    for k in range(n_aff - 1, -1, -1):
-        dk = deltas[k + 1]
-        for q in range(n_own):
-            acc = 0.0
-            for t in range(dk.size):
-                acc += max(abs(jl[q, t]), abs(jh[q, t])) * dk[t]
-            total_own[q] += acc
-        mid, rad = 0.5 * (jl + jh), 0.5 * (jh - jl)
-        if k == 0:
-            jl, jh = _row_sum2(mid, weights[k], rad, np.arange(weights[k].shape[1]))
-            break
-        l, u, th = pre_l[k - 1], pre_u[k - 1], threshs[k - 1]
-        # a dead parent neuron gets Jacobian 0 below, so only the others are computed
-        jl, jh = _row_sum2(mid, weights[k], rad, np.nonzero(~(u < -th))[0])
-        for t in range(l.size):
-            if l[t] > th[t]:
-                continue
-            if u[t] < -th[t]:
-                jl[:, t] = 0.0
-                jh[:, t] = 0.0
-            else:
-                for q in range(n_own):
-                    jl[q, t] = min(jl[q, t], 0.0)
-                    jh[q, t] = max(jh[q, t], 0.0)
-    d0 = deltas[0]
-    for q in range(n_own):
-        acc = 0.0
-        for t in range(d0.size):
-            acc += max(abs(jl[q, t]), abs(jh[q, t])) * d0[t]
-        total_own[q] += acc
-    total = np.empty(m)
-    pos = np.empty(m, dtype=np.intp)
-    for q in range(n_own):
-        pos[own[q]] = q
-    for q in range(m):
-        total[q] = total_own[pos[src[q]]]
-    return lower, total
+    return lower, _float32_error(weights, abs_weights_t, biases, lo, hi, pre_l, pre_u, a_y)
 
 
 @njit
