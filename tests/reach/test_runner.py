@@ -101,11 +101,18 @@ def test_the_pool_serves_runs_of_the_same_job_until_closed(tmp_path):
 
 def test_a_killed_pool_worker_costs_only_unfinished_chunks():
     job = Job("toy", {"seconds": 0.3}, setup_slow, work_slow)
-    got = _drain_all(LocalPoolExecutor(2), job, chunked(CELLS, 2),
-                     on_first=lambda recs: os.kill(recs[0].stats["pid"], signal.SIGKILL))
+    ex = LocalPoolExecutor(2)
+    at_kill: set[int] = set()
+
+    def kill_first(records: list[CellRecord]) -> None:
+        at_kill.update(ex._pool._processes or {})      # the pool's workers when one is killed
+        os.kill(records[0].stats["pid"], signal.SIGKILL)
+    got = _drain_all(ex, job, chunked(CELLS, 2), on_first=kill_first)
     pids = {r.stats["pid"] for r in got}
     assert sorted(r.k for r in got) == CELLS            # every cell once, none twice
-    assert len(pids) >= 3                               # a fresh pool took over
+    # a fresh pool took over: workers that did not exist at the kill did the rest (counting
+    # pids instead raced a late-starting worker on a loaded machine)
+    assert at_kill and pids - at_kill
 
 
 def test_a_failing_chunk_stops_the_run_with_its_error():
