@@ -109,15 +109,18 @@ def bound_rows(kernel: ChainKernel, lo: np.ndarray, hi: np.ndarray, a_y: np.ndar
     lower, err, _, _, _ = _bound_boxes(
         kernel.weights, kernel.weights_t, kernel.abs_weights_t,
         kernel.biases, lo, hi, a_y, a_x, np.full((n, kernel.n_relu), -np.inf, np.float32),
-        np.full((n, kernel.n_relu), np.inf, np.float32), np.ones(n, dtype=np.bool_), False,
-        np.zeros(n, dtype=np.int64), 0.0, True)
+        np.full((n, kernel.n_relu), np.inf, np.float32), np.arange(n),
+        np.empty((n, kernel.n_relu), np.float32), np.empty((n, kernel.n_relu), np.float32),
+        np.arange(n), np.ones(n, dtype=np.bool_), False, np.zeros(n, dtype=np.int64), 0.0, True)
     return lower, err
 
 
 def bound_rows_known(kernel: ChainKernel, lo: np.ndarray, hi: np.ndarray, a_y: np.ndarray,
                      known_l: np.ndarray, known_u: np.ndarray, need_err: np.ndarray,
                      two_slopes: bool = True, alpha_steps: int | np.ndarray = 0,
-                     alpha_lr: float = ALPHA_LR, crown_rows: bool = True
+                     alpha_lr: float = ALPHA_LR, crown_rows: bool = True,
+                     known_rows: np.ndarray | None = None,
+                     out: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """:func:`bound_rows` (a_x = 0) given known pre-activation bounds; also returns this box's.
 
@@ -139,7 +142,15 @@ def bound_rows_known(kernel: ChainKernel, lo: np.ndarray, hi: np.ndarray, a_y: n
     n_in + 1)): the caller that skips the error must use one valid on a containing box (the
     parent's is). ``lin[i, q]`` = (a, c) with a_y[q] N(x) >= a x + c on box i (exact network;
     its minimum over the box is ``lower``), so it also bounds the rows on any part of the box
-    (the float64 rounding of that concretization is covered by the float32 margin, as here)."""
+    (the float64 rounding of that concretization is covered by the float32 margin, as here).
+
+    Row-indexed form (a branch-and-bound store keeps one row per open box, so neither side needs
+    a copy): with ``known_rows`` (B,), box i reads row ``known_rows[i]`` of ``known_l`` /
+    ``known_u`` (any number of rows); with ``out = (out_l, out_u, out_rows)``, box i writes its
+    bounds into row ``out_rows[i]`` of ``out_l`` / ``out_u`` (float32, C-contiguous, n_relu
+    wide), and those arrays are what is returned as pre_l, pre_u. A row written may not be one
+    read (boxes run in order, so a later box would read an earlier box's bounds, which are
+    not valid for it): that is refused."""
     lo = np.ascontiguousarray(lo, dtype=np.float64)
     hi = np.ascontiguousarray(hi, dtype=np.float64)
     a_y = np.ascontiguousarray(np.atleast_2d(a_y), dtype=np.float64)
@@ -150,8 +161,33 @@ def bound_rows_known(kernel: ChainKernel, lo: np.ndarray, hi: np.ndarray, a_y: n
     need_err = np.ascontiguousarray(need_err, dtype=np.bool_)
     if lo.shape != hi.shape or lo.ndim != 2 or lo.shape[1] != kernel.n_inputs:
         raise ValueError(f"boxes must be (B, {kernel.n_inputs}), got {lo.shape} / {hi.shape}")
-    if known_l.shape != shape or known_u.shape != shape or need_err.shape != (n,):
-        raise ValueError(f"known bounds must be {shape} and need_err ({n},)")
+    rows_in = np.arange(n) if known_rows is None else np.ascontiguousarray(known_rows,
+                                                                            dtype=np.intp)
+    n_known = known_l.shape[0] if known_rows is not None else n
+    if (known_l.shape != (n_known, kernel.n_relu) or known_u.shape != known_l.shape
+            or rows_in.shape != (n,) or need_err.shape != (n,)):
+        raise ValueError(f"known bounds must be {shape} (or indexed by known_rows (B,)) and "
+                         f"need_err ({n},)")
+    if n and (rows_in.min() < 0 or rows_in.max() >= n_known):
+        raise ValueError("known_rows must index rows of known_l / known_u")
+    if out is None:
+        out_l, out_u = np.empty(shape, np.float32), np.empty(shape, np.float32)
+        rows_out = np.arange(n)
+    else:
+        out_l, out_u, rows_out = out
+        rows_out = np.ascontiguousarray(rows_out, dtype=np.intp)
+        for arr in (out_l, out_u):
+            if (arr.dtype != np.float32 or not arr.flags.c_contiguous or arr.ndim != 2
+                    or arr.shape[1] != kernel.n_relu):
+                raise ValueError(f"out arrays must be C-contiguous float32 (N, {kernel.n_relu})")
+        if rows_out.shape != (n,) or (n and (rows_out.min() < 0
+                                             or rows_out.max() >= out_l.shape[0]
+                                             or out_u.shape != out_l.shape)):
+            raise ValueError("out_rows must index rows of out_l / out_u, one per box")
+        shares = np.shares_memory(out_l, known_l) or np.shares_memory(out_u, known_u) or \
+            np.shares_memory(out_l, known_u) or np.shares_memory(out_u, known_l)
+        if shares and np.intersect1d(rows_out, rows_in).size:
+            raise ValueError("a box may not write a row of known bounds that a box reads")
     if a_y.shape[1] != kernel.n_outputs:
         raise ValueError("a_y must be (m, n_outputs)")
     a_x = np.zeros((a_y.shape[0], kernel.n_inputs))
@@ -160,8 +196,8 @@ def bound_rows_known(kernel: ChainKernel, lo: np.ndarray, hi: np.ndarray, a_y: n
         raise ValueError("alpha_steps must be >= 0 and alpha_lr a finite number > 0")
     return _bound_boxes(kernel.weights, kernel.weights_t,
                         kernel.abs_weights_t, kernel.biases, lo, hi, a_y, a_x, known_l,
-                        known_u, need_err, bool(two_slopes), steps, float(alpha_lr),
-                        bool(crown_rows))
+                        known_u, rows_in, out_l, out_u, rows_out, need_err, bool(two_slopes),
+                        steps, float(alpha_lr), bool(crown_rows))
 
 
 # -- compiled part (module level, so numba caches the machine code in __pycache__) -----------
@@ -732,20 +768,19 @@ def _mirror_rows(a_y):
 
 @njit
 def _boxes(weights, weights_t, abs_weights_t, biases, lo, hi, a_y, a_x,
-           known_l, known_u, need_err, two_slopes, alpha_steps, alpha_lr, crown_rows):
-    """:func:`_one_box` for every box (B, n); known_* (B, n_relu), need_err and
-    alpha_steps (B,)."""
+           known_l, known_u, known_rows, pre_l, pre_u, out_rows, need_err, two_slopes,
+           alpha_steps, alpha_lr, crown_rows):
+    """:func:`_one_box` for every box (B, n): box i reads row known_rows[i] of known_* and
+    writes row out_rows[i] of pre_*; need_err and alpha_steps (B,)."""
     n = lo.shape[0]
     m = a_y.shape[0]
     lower, err = np.empty((n, m)), np.empty((n, m))
-    pre_l = np.empty(known_l.shape, dtype=np.float32)
-    pre_u = np.empty(known_u.shape, dtype=np.float32)
     lin = np.empty((n, m, lo.shape[1] + 1))
     for i in range(n):
         low, e = _one_box(weights, weights_t, abs_weights_t, biases, lo[i],
-                         hi[i], a_y, a_x, known_l[i], known_u[i], need_err[i], pre_l[i],
-                         pre_u[i], lin[i], two_slopes, alpha_steps[i], alpha_lr,
-                         crown_rows)
+                         hi[i], a_y, a_x, known_l[known_rows[i]], known_u[known_rows[i]],
+                         need_err[i], pre_l[out_rows[i]], pre_u[out_rows[i]], lin[i],
+                         two_slopes, alpha_steps[i], alpha_lr, crown_rows)
         lower[i, :] = low
         err[i, :] = e
     return lower, err, pre_l, pre_u, lin

@@ -85,10 +85,13 @@ class _KnownPool:
     bounder rounds them outward) halves the memory."""
 
     def __init__(self, n_relu: int, reuse_margin_below: float, capacity: int = 0) -> None:
-        self.pre_l = np.empty((capacity, n_relu), dtype=np.float32)
-        self.pre_u = np.empty((capacity, n_relu), dtype=np.float32)
-        self.margin = np.empty(capacity)
+        self.pre_l = np.empty((capacity + 1, n_relu), dtype=np.float32)
+        self.pre_u = np.empty((capacity + 1, n_relu), dtype=np.float32)
+        self.margin = np.empty(capacity + 1)
         self.reuse = reuse_margin_below
+        # the last row knows nothing (-inf / +inf, no margin): what a root box reads
+        self.unknown = capacity
+        self.pre_l[capacity], self.pre_u[capacity], self.margin[capacity] = -np.inf, np.inf, np.nan
         self.free = np.arange(capacity)
 
     def get(self, slots: np.ndarray) -> KnownBounds:
@@ -98,7 +101,7 @@ class _KnownPool:
     def put(self, kb: KnownBounds, slots: np.ndarray | None = None) -> np.ndarray:
         """Store kb's rows (in ``slots`` if given, else in fresh ones); returns the slots."""
         if slots is None:
-            slots = self._alloc(kb.pre_l.shape[0])
+            slots = self.alloc(kb.pre_l.shape[0])
         self.pre_l[slots] = kb.pre_l       # float32, rounded outward by the bounder
         self.pre_u[slots] = kb.pre_u
         self.margin[slots] = kb.margin
@@ -108,7 +111,9 @@ class _KnownPool:
         # released slots first: their pages are already touched, fresh ones page-fault
         self.free = np.concatenate([slots, self.free])
 
-    def _alloc(self, k: int) -> np.ndarray:
+    def alloc(self, k: int) -> np.ndarray:
+        """``k`` free slots (released ones first), growing the pool if needed; their rows
+        are to be written (:func:`_bound_into` writes them in place)."""
         if self.free.size < k:
             cap = self.margin.size
             grow = max(k - self.free.size, cap)
@@ -297,10 +302,9 @@ def block_bab(bounder, evaluate: Evaluator, blocks: Blocks, best_hi: np.ndarray,
     pool = _KnownPool(bounder.n_relu, reuse_margin_below, capacity=int(budget.sum()) + 2 * nb)
     root_width = blocks.roots[:, :, 1] - blocks.roots[:, :, 0]
     lo, hi, owner = latent_grid(blocks.roots, n_latent, _grid_side(budget, n_latent))
-    kb, lin = _bound(bounder, lo, hi, KnownBounds.root(owner.size, bounder.n_relu,
-                                                        reuse_margin_below), batch)
-    slot = pool.put(kb)
-    mg = kb.margin
+    slot = pool.alloc(owner.size)
+    mg, lin = _bound_into(bounder, lo, hi, pool, np.full(owner.size, pool.unknown),
+                          reuse_margin_below, slot, batch)
     ubc = _both_pairs(lin, mg, lo, hi, owner, blocks)
     done: list[tuple] = []      # leaves that left the tree: (owner, lo, hi, lin, margin)
     stuck = np.zeros(owner.size, dtype=int)
@@ -339,28 +343,26 @@ def block_bab(bounder, evaluate: Evaluator, blocks: Blocks, best_hi: np.ndarray,
         _raise_best(best, n_cells, evaluate, p_lo, p_hi, p_owner, blocks)
         c_lo, c_hi = bisect(p_lo, p_hi, dim)
         c_owner = np.concatenate([p_owner, p_owner])
-        parent = pool.get(np.tile(slot[pick], 2))
-        # a half reuses its parent's float32 margin when it is small next to the parent's
-        # gap (<= 10 %, or below the fixed floor): then it is not what decides the bound
-        parent = KnownBounds(parent.pre_l, parent.pre_u, parent.margin, np.maximum(
-            reuse_margin_below, _REUSE_OF_GAP * np.tile(score[pick], 2)))
-        c_kb, c_lin = _bound(bounder, c_lo, c_hi, parent, batch)
-        c_ubc = np.minimum(_both_pairs(c_lin, c_kb.margin, c_lo, c_hi, c_owner, blocks),
+        # each half reads its parent's row and writes a fresh one (the parents' rows are
+        # freed after both halves are bounded); a half reuses its parent's float32 margin
+        # when it is small next to the parent's gap (<= 5 %, or below the fixed floor): then
+        # it is not what decides the bound
+        c_slot = pool.alloc(2 * pick.size)
+        c_margin, c_lin = _bound_into(bounder, c_lo, c_hi, pool, np.tile(slot[pick], 2),
+                                      np.maximum(reuse_margin_below,
+                                                 _REUSE_OF_GAP * np.tile(score[pick], 2)),
+                                      c_slot, batch)
+        pool.release(slot[pick])
+        c_ubc = np.minimum(_both_pairs(c_lin, c_margin, c_lo, c_hi, c_owner, blocks),
                            np.tile(ubc[pick], (2, 1)))
         no_help = (c_ubc - pair_best(c_owner)).max(axis=1) > stuck_ratio * np.tile(score[pick],
                                                                                    2)
         c_stuck = np.where(no_help, np.tile(stuck[pick], 2) + 1, 0)
         np.add.at(used, c_owner, 1)
         total += c_owner.size
-        k = pick.size      # lower halves take their parent's slot, upper halves fresh ones
-        c_slot = np.concatenate([
-            pool.put(KnownBounds(c_kb.pre_l[:k], c_kb.pre_u[:k], c_kb.margin[:k],
-                                 reuse_margin_below), slot[pick]),
-            pool.put(KnownBounds(c_kb.pre_l[k:], c_kb.pre_u[k:], c_kb.margin[k:],
-                                 reuse_margin_below))])
         owner, lo, hi, ubc, stuck, slot, lin, mg = replace_leaves(
             pick, (owner, lo, hi, ubc, stuck, slot, lin, mg),
-            (c_owner, c_lo, c_hi, c_ubc, c_stuck, c_slot, c_lin, c_kb.margin))
+            (c_owner, c_lo, c_hi, c_ubc, c_stuck, c_slot, c_lin, c_margin))
     if alpha_leaves > 0 and alpha_steps > 0 and owner.size:
         ubc, lin = _alpha_refine(bounder, blocks, owner, lo, hi, ubc, lin, mg, pool.get(slot),
                                  pair_best, alpha_leaves * 2 * blocks.sizes, alpha_steps,
@@ -475,18 +477,24 @@ def _raise_best(best: np.ndarray, n_cells: int, evaluate: Evaluator, lo: np.ndar
         np.maximum.at(best, n_cells + members[ov], -y)
 
 
-def _bound(bounder, lo: np.ndarray, hi: np.ndarray, known, batch: int):
-    """``bounder.both_known`` in batches: (KnownBounds, lin (B, 2, n_in + 1))."""
-    parts, lins = [], []
-    reuse = known.reuse_margin_below
+def _bound_into(bounder, lo: np.ndarray, hi: np.ndarray, pool: _KnownPool,
+                known_slots: np.ndarray, reuse: float | np.ndarray, out_slots: np.ndarray,
+                batch: int) -> tuple[np.ndarray, np.ndarray]:
+    """``bounder.both_rows`` in batches on the pool's rows: box i reads slot
+    ``known_slots[i]`` (its parent's, or the pool's unknown row) and writes its own
+    pre-activation bounds into ``out_slots[i]`` and its margin into the pool; returns
+    (margin (B,), lin (B, 2, n_in + 1)). The caller gives fresh ``out_slots``, so no row
+    written is one read."""
+    margins, lins = [], []
     for s in range(0, lo.shape[0], batch):
         sl = slice(s, s + batch)
-        kb, lin = bounder.both_known(lo[sl], hi[sl], KnownBounds(
-            known.pre_l[sl], known.pre_u[sl], known.margin[sl],
-            reuse[sl] if np.ndim(reuse) else reuse))
-        parts.append(kb)
+        k_sl = known_slots[sl]
+        mg, lin = bounder.both_rows(lo[sl], hi[sl], pool.pre_l, pool.pre_u, k_sl,
+                                    pool.margin[k_sl], reuse[sl] if np.ndim(reuse) else reuse,
+                                    out_slots[sl])
+        pool.margin[out_slots[sl]] = mg
+        margins.append(mg)
         lins.append(lin)
-    kb = parts[0] if len(parts) == 1 else KnownBounds(
-        np.concatenate([p.pre_l for p in parts]), np.concatenate([p.pre_u for p in parts]),
-        np.concatenate([p.margin for p in parts]), reuse)
-    return kb, np.concatenate(lins)
+    if not margins:
+        return np.zeros(0), np.zeros((0, 2, lo.shape[1] + 1))
+    return np.concatenate(margins), np.concatenate(lins)

@@ -222,6 +222,19 @@ def network_bounder(network, engine: str = "auto", inherit: bool = True,
             margin = np.where(need, safety * err.max(axis=1), known.margin)
             return KnownBounds(pre_l, pre_u, margin, known.reuse_margin_below), lin
 
+        def both_rows_jit(lo: np.ndarray, hi: np.ndarray, store_l: np.ndarray,
+                          store_u: np.ndarray, known_rows: np.ndarray, known_margin: np.ndarray,
+                          reuse_below: float | np.ndarray, out_rows: np.ndarray
+                          ) -> tuple[np.ndarray, np.ndarray]:
+            # both_known_jit on a store of known bounds (one row per box, in place): box i
+            # reads row known_rows[i] and writes its own bounds into row out_rows[i] (never a
+            # row read); returns (margin, lin)
+            need = ~(known_margin <= reuse_below)
+            _, err, _, _, lin = crown_jit.bound_rows_known(
+                kernel, lo, hi, np.array([[-1.0], [1.0]]), store_l, store_u, need,
+                known_rows=known_rows, out=(store_l, store_u, out_rows))
+            return np.where(need, safety * err.max(axis=1), known_margin), lin
+
         def refine_jit(lo: np.ndarray, hi: np.ndarray, known: KnownBounds, steps: int,
                        side: int) -> np.ndarray:
             # line ``side`` (0: below -φ, 1: below φ; lin (B, 1, n_in + 1)) of boxes whose own
@@ -234,6 +247,7 @@ def network_bounder(network, engine: str = "auto", inherit: bool = True,
         bound_jit.upper = upper_jit        # type: ignore[attr-defined]
         if inherit:
             bound_jit.both_known = both_known_jit      # type: ignore[attr-defined]
+            bound_jit.both_rows = both_rows_jit        # type: ignore[attr-defined]
             bound_jit.n_relu = kernel.n_relu           # type: ignore[attr-defined]
             bound_jit.refine = refine_jit              # type: ignore[attr-defined]
         return bound_jit

@@ -288,3 +288,36 @@ def test_alpha_never_leaves_zero_one_where_that_would_beat_the_minimum(tmp_path,
                                                 alpha_lr=0.3)
     assert lb[0, 0] <= true_min + 1e-9
     assert lb[0, 0] >= true_min - 1e-6        # and CROWN's best slope (1, or 0) is exact here
+
+
+def test_row_indexed_known_and_out_give_the_copied_form_and_refuse_a_row_read(tmp_path):
+    # block_bab keeps one row of known bounds per open box and lets each half read its
+    # parent's row and write a fresh one: the same numbers as passing copies
+    net, spec = random_case(tmp_path, 951, n_in=3, widths=(12, 10, 8), n_out=1, skip=False)
+    k = crown_jit.ChainKernel(net)
+    rng = np.random.default_rng(51)
+    lo, hi = _subboxes(np.asarray(spec.queries[0].input_box), rng, 12)
+    a_y = np.array([[-1.0], [1.0]])
+    kl, ku = _root_known(k, 12)
+    _, _, pl, pu, _ = crown_jit.bound_rows_known(k, lo, hi, a_y, kl, ku, np.ones(12, bool))
+    mid = 0.5 * (lo + hi)
+    c_lo = np.vstack([lo, np.where(np.arange(3) == 1, mid, lo)])
+    c_hi = np.vstack([np.where(np.arange(3) == 1, mid, hi), hi])
+    parent = np.tile(np.arange(12), 2)
+    need = rng.random(24) < 0.5
+    copied = crown_jit.bound_rows_known(k, c_lo, c_hi, a_y, pl[parent], pu[parent], need)
+    store_l = np.vstack([pl, np.zeros((30, k.n_relu), np.float32)])
+    store_u = np.vstack([pu, np.zeros((30, k.n_relu), np.float32)])
+    fresh = 12 + rng.permutation(30)[:24]
+    rows = crown_jit.bound_rows_known(k, c_lo, c_hi, a_y, store_l, store_u, need,
+                                      known_rows=parent, out=(store_l, store_u, fresh))
+    for a, b in zip(copied[:2] + copied[4:], rows[:2] + rows[4:]):
+        assert np.array_equal(a, b)
+    assert rows[2] is store_l and np.array_equal(store_l[fresh], copied[2])
+    assert np.array_equal(store_u[fresh], copied[3]) and np.array_equal(store_l[:12], pl)
+    with pytest.raises(ValueError, match="may not write a row"):
+        crown_jit.bound_rows_known(k, c_lo, c_hi, a_y, store_l, store_u, need,
+                                   known_rows=parent, out=(store_l, store_u, parent))
+    with pytest.raises(ValueError, match="known_rows"):
+        crown_jit.bound_rows_known(k, c_lo, c_hi, a_y, store_l, store_u, need,
+                                   known_rows=parent + 100)
