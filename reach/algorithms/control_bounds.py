@@ -33,7 +33,7 @@ Two modes (:class:`ControlBoundsMode`):
   lines in the state (``lines``,
   :mod:`reach.algorithms.cell_lines`: φ between them over cell × latents), which keep how φ
   moves with the state inside the cell. The loop below (``_bab_max``) is the per-cell,
-  per-side form, kept for the numpy engine and any bounder without ``both_known`` (no lines).
+  per-side form, kept for the numpy engine and any bounder without ``both_rows`` (no lines).
 * ``SAMPLED`` -- the paper's bounds: min/max of the network at sampled points (the 16 corners
   of the input box plus uniform random points). **Unsound**: the true range can be wider.
 
@@ -185,9 +185,11 @@ def network_bounder(network, engine: str = "auto", inherit: bool = True,
     three quantities box by box (tested equal to the numpy engine to 1e-9 relative) about
     2-3 times faster; other DAGs (and ``engine="numpy"``) the numpy engine. Per box both
     engines give the same bounds. With ``inherit`` (compiled path only) the bounder also carries
-    ``both_known``: both sides of a box in one pass, given its parent's :class:`KnownBounds`
-    (soundness argued there), with each box's two CROWN lines; compute_control_bounds then
-    runs :func:`reach.algorithms.block_bab.block_bab` (one tree per block of cells, both sides)
+    ``both_rows`` (and ``both_known``, the same on copies): both sides of a box in one pass,
+    given its parent's :class:`KnownBounds` (soundness argued there) as a row of a store that
+    the box's own bounds are written into, with each box's two CROWN lines;
+    compute_control_bounds then runs :func:`reach.algorithms.block_bab.block_bab` (one tree
+    per block of cells, both sides)
     instead of the per-cell, per-side trees below, which the numpy engine and ``inherit=False``
     keep (the engine-equality test compares those). Neither choice is in a run's options
     hash: both are sound; the block path is faster and tighter (BENCHMARKS.md).
@@ -211,29 +213,32 @@ def network_bounder(network, engine: str = "auto", inherit: bool = True,
             lb, err = crown_jit.bound_rows(kernel, lo, hi, np.array([[-sign]]))
             return -(lb[:, 0] - safety * err[:, 0])
 
-        def both_known_jit(lo: np.ndarray, hi: np.ndarray, known: KnownBounds
-                           ) -> tuple[KnownBounds, np.ndarray]:
-            # both sides in one pass (rows -φ and +φ share the intermediate bounds): the
-            # KnownBounds of each box (margin: the larger row's) and its two lines, row 0
-            # a x + c <= -φ (bounds max φ), row 1 a x + c <= φ (bounds max -φ)
-            need = ~(known.margin <= known.reuse_margin_below)
-            _, err, pre_l, pre_u, lin = crown_jit.bound_rows_known(
-                kernel, lo, hi, np.array([[-1.0], [1.0]]), known.pre_l, known.pre_u, need)
-            margin = np.where(need, safety * err.max(axis=1), known.margin)
-            return KnownBounds(pre_l, pre_u, margin, known.reuse_margin_below), lin
-
         def both_rows_jit(lo: np.ndarray, hi: np.ndarray, store_l: np.ndarray,
                           store_u: np.ndarray, known_rows: np.ndarray, known_margin: np.ndarray,
                           reuse_below: float | np.ndarray, out_rows: np.ndarray
                           ) -> tuple[np.ndarray, np.ndarray]:
-            # both_known_jit on a store of known bounds (one row per box, in place): box i
-            # reads row known_rows[i] and writes its own bounds into row out_rows[i] (never a
-            # row read); returns (margin, lin)
+            # both sides in one pass (rows -φ and +φ share the intermediate bounds), on a store
+            # of known bounds in place: box i reads row known_rows[i] and writes its own bounds
+            # into row out_rows[i] (never a row read); returns each box's margin (the larger
+            # row's) and its two lines, row 0 a x + c <= -φ (bounds max φ), row 1 a x + c <= φ
+            # (bounds max -φ)
             need = ~(known_margin <= reuse_below)
             _, err, _, _, lin = crown_jit.bound_rows_known(
                 kernel, lo, hi, np.array([[-1.0], [1.0]]), store_l, store_u, need,
                 known_rows=known_rows, out=(store_l, store_u, out_rows))
             return np.where(need, safety * err.max(axis=1), known_margin), lin
+
+        def both_known_jit(lo: np.ndarray, hi: np.ndarray, known: KnownBounds
+                           ) -> tuple[KnownBounds, np.ndarray]:
+            # both_rows_jit on copies: the boxes' KnownBounds and lines
+            n = lo.shape[0]
+            store_l = np.concatenate([known.pre_l, np.empty_like(known.pre_l)]).astype(
+                np.float32, copy=False)
+            store_u = np.concatenate([known.pre_u, np.empty_like(known.pre_u)]).astype(
+                np.float32, copy=False)
+            margin, lin = both_rows_jit(lo, hi, store_l, store_u, np.arange(n), known.margin,
+                                        known.reuse_margin_below, n + np.arange(n))
+            return KnownBounds(store_l[n:], store_u[n:], margin, known.reuse_margin_below), lin
 
         def refine_jit(lo: np.ndarray, hi: np.ndarray, known: KnownBounds, steps: int,
                        side: int) -> np.ndarray:
@@ -379,7 +384,7 @@ def _bab_max(sign: float, bounder: Bounder, evaluate: Evaluator, boxes: np.ndarr
     the cell minus dropped parts. Splitting the worst leaves first spends the budget where the
     maximum's bound is decided (breadth-first split every leaf, most of them far from it).
     Returns (bound, best, converged, boxes bounded); ``best`` is raised by the network values
-    at the midpoints of split leaves. (Bounders with ``both_known`` take
+    at the midpoints of split leaves. (Bounders with ``both_rows`` take
     :func:`reach.algorithms.block_bab.block_bab` instead: the same per cell, on block trees.)
     """
     n = boxes.shape[0]
@@ -444,7 +449,7 @@ def compute_control_bounds(system: ClosedLoopSystem, evaluate: Evaluator, cells:
     if bounder is None:
         raise ValueError("compute_control_bounds: SOUND mode needs a bounder "
                          "(e.g. network_bounder(network))")
-    if hasattr(bounder, "both_known"):
+    if hasattr(bounder, "both_rows"):
         blocks = make_blocks(np.array([system.grid.index_of(int(k)) for k in cells]).reshape(
             cells.size, -1), boxes, options.block_side)
         lo, hi, b_lo, b_hi, conv, n, leaves = block_bab(
