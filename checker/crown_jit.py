@@ -184,8 +184,8 @@ def bound_rows_known(kernel: ChainKernel, lo: np.ndarray, hi: np.ndarray, a_y: n
                                              or rows_out.max() >= out_l.shape[0]
                                              or out_u.shape != out_l.shape)):
             raise ValueError("out_rows must index rows of out_l / out_u, one per box")
-        shares = np.shares_memory(out_l, known_l) or np.shares_memory(out_u, known_u) or \
-            np.shares_memory(out_l, known_u) or np.shares_memory(out_u, known_l)
+        # a bounds check of the buffers is enough: a store in place passes the same arrays
+        shares = any(np.may_share_memory(o, k) for o in (out_l, out_u) for k in (known_l, known_u))
         if shares and np.intersect1d(rows_out, rows_in).size:
             raise ValueError("a box may not write a row of known bounds that a box reads")
     if a_y.shape[1] != kernel.n_outputs:
