@@ -70,7 +70,9 @@ def available(net: Network) -> bool:
 
 
 class ChainKernel:
-    """The chain's weights as numba typed lists (built once per network)."""
+    """The chain's weights as numba typed lists and as zero-padded stacks (built once per
+    network): ``padded`` = (W (n_aff, out, in), W transposed, biases (n_aff, out), layer
+    sizes (n_in first)), which the per-box pass indexes without a list lookup."""
 
     def __init__(self, net: Network) -> None:
         if not available(net):
@@ -78,14 +80,19 @@ class ChainKernel:
         affines = [n for n in net.nodes[1:] if isinstance(n, Affine)]
         self.weights = List([np.ascontiguousarray(a.weights[0], dtype=np.float64)
                              for a in affines])
-        # transposes: column j of W as a contiguous row, for sums over the live inputs only
-        self.weights_t = List([np.ascontiguousarray(w.T) for w in self.weights])
         self.abs_weights_t = List([np.ascontiguousarray(np.abs(w).T) for w in self.weights])
         self.biases = List([np.ascontiguousarray(a.bias, dtype=np.float64) for a in affines])
         self.n_inputs = net.n_inputs
         self.n_outputs = int(affines[-1].bias.shape[0])
         # pre-activation bounds of all ReLU layers side by side (the layout of bound_rows_known)
         self.n_relu = int(sum(a.bias.shape[0] for a in affines[:-1]))
+        dims = np.array([self.n_inputs] + [b.size for b in self.biases], dtype=np.intp)
+        w3 = np.zeros((len(affines), dims[1:].max(), dims[:-1].max()))
+        b2 = np.zeros((len(affines), dims[1:].max()))
+        for k, (w, b) in enumerate(zip(self.weights, self.biases)):
+            w3[k, :w.shape[0], :w.shape[1]] = w
+            b2[k, :b.size] = b
+        self.padded = (w3, np.ascontiguousarray(w3.transpose(0, 2, 1)), b2, dims)
 
 
 def bound_rows(kernel: ChainKernel, lo: np.ndarray, hi: np.ndarray, a_y: np.ndarray,
@@ -107,8 +114,8 @@ def bound_rows(kernel: ChainKernel, lo: np.ndarray, hi: np.ndarray, a_y: np.ndar
         raise ValueError("a_y must be (m, n_outputs) and a_x (m, n_inputs)")
     n = lo.shape[0]
     lower, err, _, _, _ = _bound_boxes(
-        kernel.weights, kernel.weights_t, kernel.abs_weights_t,
-        kernel.biases, lo, hi, a_y, a_x, np.full((n, kernel.n_relu), -np.inf, np.float32),
+        *kernel.padded, kernel.weights, kernel.abs_weights_t, kernel.biases, lo, hi, a_y, a_x,
+        np.full((n, kernel.n_relu), -np.inf, np.float32),
         np.full((n, kernel.n_relu), np.inf, np.float32), np.arange(n),
         np.empty((n, kernel.n_relu), np.float32), np.empty((n, kernel.n_relu), np.float32),
         np.arange(n), np.ones(n, dtype=np.bool_), False, np.zeros(n, dtype=np.int64), 0.0, True)
@@ -194,10 +201,9 @@ def bound_rows_known(kernel: ChainKernel, lo: np.ndarray, hi: np.ndarray, a_y: n
     steps = np.ascontiguousarray(np.broadcast_to(np.asarray(alpha_steps, dtype=np.int64), (n,)))
     if np.any(steps < 0) or not (np.isfinite(alpha_lr) and alpha_lr > 0):
         raise ValueError("alpha_steps must be >= 0 and alpha_lr a finite number > 0")
-    return _bound_boxes(kernel.weights, kernel.weights_t,
-                        kernel.abs_weights_t, kernel.biases, lo, hi, a_y, a_x, known_l,
-                        known_u, rows_in, out_l, out_u, rows_out, need_err, bool(two_slopes),
-                        steps, float(alpha_lr), bool(crown_rows))
+    return _bound_boxes(*kernel.padded, kernel.weights, kernel.abs_weights_t, kernel.biases,
+                        lo, hi, a_y, a_x, known_l, known_u, rows_in, out_l, out_u, rows_out,
+                        need_err, bool(two_slopes), steps, float(alpha_lr), bool(crown_rows))
 
 
 # -- compiled part (module level, so numba caches the machine code in __pycache__) -----------
@@ -222,54 +228,6 @@ def _add_bias(const, nxt, b, idx):
 
 
 @njit
-def _back(a, const, j, gathered, biases, alive, rlo, rup, rt, c, r):
-    """Lower bounds of rows a (on the live outputs of ReLU j) + const, down to the input.
-
-    ``gathered[j]``: affine j restricted to the live neurons of ReLU j (rows) and of ReLU
-    j - 1 (columns; every input column for j = 0), built once per box (:func:`_gather`)."""
-    rows = a.shape[0]
-    while True:
-        idx = alive[j]
-        lo_s, up_s, up_t = rlo[j], rup[j], rt[j]
-        cols = idx.size
-        nxt = np.empty((rows, cols))
-        for q in range(rows):
-            for s in range(cols):
-                v = a[q, s]
-                col = idx[s]
-                if v >= 0.0:
-                    nxt[q, s] = v * lo_s[col]
-                else:
-                    nxt[q, s] = v * up_s[col]
-                    const[q] += v * up_t[col]
-        b = biases[j]
-        _add_bias(const, nxt, b, idx)
-        if cols == 0:                   # every neuron of ReLU j dead: nothing passes
-            width = gathered[j].shape[1]
-            a = np.zeros((rows, width))
-            if j == 0:
-                break
-            j -= 1
-            continue
-        a = nxt @ gathered[j]
-        if j == 0:
-            break
-        j -= 1
-    return a, const
-
-
-@njit
-def _gather(w, idx, idx2):
-    """w[idx][:, idx2], contiguous (the operand of every backward pass through this layer)."""
-    wg = np.empty((idx.size, idx2.size))
-    for s in range(idx.size):
-        ws = w[idx[s]]
-        for t in range(idx2.size):
-            wg[s, t] = ws[idx2[t]]
-    return wg
-
-
-@njit
 def _conc_min(a, const, c, r):
     """min over the box of a x + const."""
     out = const.copy()
@@ -279,22 +237,6 @@ def _conc_min(a, const, c, r):
             acc += a[q, t] * c[t] - abs(a[q, t]) * r[t]
         out[q] += acc
     return out
-
-
-@njit
-def _ibp_live(base, mat_t, v_c, v_r, cols):
-    """(base + sum_s mat_t[cols[s]] v_c[s], sum_s |mat_t[cols[s]]| v_r[s]): IBP of an affine
-    layer from its live inputs only (v_c, v_r indexed like cols)."""
-    n = base.size
-    out_a, out_b = base.copy(), np.zeros(n)
-    for s in range(cols.size):
-        va, vb = v_c[s], v_r[s]
-        row = mat_t[cols[s]]
-        for i in range(n):
-            wv = row[i]
-            out_a[i] += wv * va
-            out_b[i] += abs(wv) * vb
-    return out_a, out_b
 
 
 @njit
@@ -603,151 +545,6 @@ def _alpha_output_pass(a_top, const_top, top, gathered, biases, alive, pre_l, rl
 
 
 @njit
-def _one_box(weights, weights_t, abs_weights_t, biases, lo, hi, a_y, a_x,
-             known_l, known_u, need_err, pre_out_l, pre_out_u, lin_out, two_slopes,
-             alpha_steps, alpha_lr, crown_rows):
-    """(row lower bounds (m,), float32 error (m,)) of one box: see the module docstring.
-
-    ``known_l`` / ``known_u`` (flat over the ReLU layers, -inf / +inf where nothing is known)
-    are valid pre-activation bounds on a box containing this one; they are intersected with
-    IBP before CROWN, so a neuron they make stable needs no backward pass. The final
-    pre-activation bounds are written to ``pre_out_l`` / ``pre_out_u`` (same layout). With
-    ``need_err`` False the float32 error is not computed (returned as 0). ``lin_out`` (m,
-    n_in + 1) gets each row's linear lower bound over the box: coefficients, then constant.
-    With ``two_slopes`` the output rows are also bounded with lower slope 0 at every unstable
-    ReLU (another valid relaxation) and each row keeps the better of the two bounds; with
-    ``alpha_steps`` > 0 the better one is then raised further by that many alpha-CROWN
-    steps on the output pass (the alpha-CROWN part below, intermediate bounds fixed). Without
-    ``crown_rows`` the pre-activation bounds are IBP intersected with the known ones only (no
-    CROWN pass per unstable neuron: for re-bounding a box whose own bounds are known)."""
-    n_aff = len(weights)
-    off = 0
-    c, r = 0.5 * (lo + hi), 0.5 * (hi - lo)
-    pre_l, pre_u, rlo = List.empty_list(vec), List.empty_list(vec), List.empty_list(vec)
-    rup, rt, alive = List.empty_list(vec), List.empty_list(vec), List.empty_list(ivec)
-    rlo0 = List.empty_list(vec)          # lower slope 0 at unstable neurons (two_slopes)
-    gathered = List.empty_list(_types.float64[:, ::1])
-    # IBP input of the first affine: the box itself (every input column)
-    pc, pr = c, r
-    cols_in = np.arange(lo.size)
-    for k in range(n_aff - 1):
-        w, b = weights[k], biases[k]
-        ctr, rad = _ibp_live(b, weights_t[k], pc, pr, cols_in)
-        n_k = ctr.size
-        l, u = np.empty(n_k), np.empty(n_k)
-        for i in range(n_k):
-            l[i] = max(ctr[i] - rad[i], known_l[off + i])
-            u[i] = min(ctr[i] + rad[i], known_u[off + i])
-        if k > 0 and crown_rows:
-            un = np.nonzero((l < 0.0) & (u > 0.0))[0]
-            if un.size:
-                idx = alive[k - 1]
-                m = un.size
-                a = np.empty((2 * m, idx.size))
-                const = np.empty(2 * m)
-                for q in range(m):
-                    wq = w[un[q]]
-                    for s in range(idx.size):
-                        a[q, s] = wq[idx[s]]
-                        a[m + q, s] = -wq[idx[s]]
-                    const[q] = b[un[q]]
-                    const[m + q] = -b[un[q]]
-                a0, const = _back(a, const, k - 1, gathered, biases, alive, rlo, rup, rt,
-                                 c, r)
-                bnd = _conc_min(a0, const, c, r)
-                for q in range(m):
-                    i = un[q]
-                    l[i] = max(l[i], bnd[q])
-                    u[i] = min(u[i], -bnd[m + q])
-        ls, us, ts, l0 = np.zeros(n_k), np.zeros(n_k), np.zeros(n_k), np.zeros(n_k)
-        n_alive = 0
-        for i in range(n_k):
-            li = l[i]
-            ui = max(u[i], li)
-            u[i] = ui
-            # to float32 rounded outward (see bound_rows_known), and never outside the
-            # known float32 bounds (valid too): no drift with depth
-            pre_out_l[off + i] = max(np.float32(li - abs(li) * _OUT_REL), known_l[off + i])
-            pre_out_u[off + i] = min(np.float32(ui + abs(ui) * _OUT_REL), known_u[off + i])
-            # CROWN relaxation: lower slope, upper slope, upper intercept
-            if li >= 0.0:
-                ls[i] = 1.0
-                us[i] = 1.0
-                l0[i] = 1.0
-            elif ui > 0.0:
-                d = ui - li
-                us[i] = ui / d
-                ts[i] = -li * ui / d
-                ls[i] = 1.0 if ui >= -li else 0.0
-            if us[i] > 0.0:             # live: passes something on (l = u = 0 included)
-                n_alive += 1
-        live = np.empty(n_alive, dtype=np.intp)
-        pc, pr = np.empty(n_alive), np.empty(n_alive)
-        q = 0
-        for i in range(n_k):
-            if us[i] > 0.0:
-                live[q] = i
-                hi_i = u[i]
-                lo_i = max(l[i], 0.0)
-                pc[q] = 0.5 * (lo_i + hi_i)
-                pr[q] = 0.5 * (hi_i - lo_i)
-                q += 1
-        cols_in = live
-        off += n_k
-        pre_l.append(l)
-        pre_u.append(u)
-        alive.append(live)
-        if k == 0:
-            gathered.append(_gather(w, live, np.arange(w.shape[1])))
-        else:
-            gathered.append(_gather(w, live, alive[k - 1]))
-        rlo.append(ls)
-        rlo0.append(l0)
-        rup.append(us)
-        rt.append(ts)
-    # rows on the output
-    w, b = weights[n_aff - 1], biases[n_aff - 1]
-    m = a_y.shape[0]
-    idx = alive[n_aff - 2]
-    wy = a_y @ w
-    a = np.empty((m, idx.size))
-    for q in range(m):
-        for s in range(idx.size):
-            a[q, s] = wy[q, idx[s]]
-    const = a_y @ b
-    const_z = const.copy()
-    const_top = const.copy()
-    a0, const = _back(a, const, n_aff - 2, gathered, biases, alive, rlo, rup, rt, c, r)
-    lower = _conc_min(a0 + a_x, const, c, r)
-    use_zero = np.zeros(m, dtype=np.bool_)
-    if two_slopes:
-        # on AllInOne.onnx BaB leaves the zero slopes alone give a 24 % smaller median gap
-        # than CROWN's adaptive ones, the better of both 27 %; each is a valid lower bound
-        a0z, const_z = _back(a, const_z, n_aff - 2, gathered, biases, alive, rlo0, rup, rt,
-                             c, r)
-        lower_z = _conc_min(a0z + a_x, const_z, c, r)
-        for q in range(m):
-            if lower_z[q] > lower[q]:
-                lower[q] = lower_z[q]
-                a0[q, :] = a0z[q, :]
-                const[q] = const_z[q]
-                use_zero[q] = True
-    a0 = a0 + a_x
-    if alpha_steps > 0:
-        _alpha_output_pass(a, const_top, n_aff - 2, gathered, biases, alive, pre_l, rlo, rlo0,
-                          use_zero, rup, rt, c, r, a_x, alpha_steps, alpha_lr, lower, a0,
-                          const)
-    n_in = lo.size
-    for q in range(m):
-        for t in range(n_in):
-            lin_out[q, t] = a0[q, t]
-        lin_out[q, n_in] = const[q]
-    if not need_err:
-        return lower, np.zeros(m)
-    return lower, _float32_error(weights, abs_weights_t, biases, lo, hi, pre_l, pre_u, a_y)
-
-
-@njit
 def _mirror_rows(a_y):
     """src[q]: the first row p <= q with a_y[q] == a_y[p] or a_y[q] == -a_y[p] exactly."""
     m = a_y.shape[0]
@@ -766,8 +563,285 @@ def _mirror_rows(a_y):
     return src
 
 
+# -- the per-box pass, in buffers allocated once per call ------------------------------------
+# Why buffers: a box's arithmetic is small (a few dozen live neurons per layer), so what a box
+# costs is mostly per-operation overhead; with per-layer arrays and typed lists each box made
+# ~200 allocations and as many reference-count updates. Here every per-layer quantity is a row
+# of a 2-D buffer (``pre_l[k, i]``, ``alive[k, s]``), each gathered matrix a slice of one flat
+# buffer, and the backward passes alternate between two preallocated buffers with
+# ``np.dot(a, b, out)``, the same BLAS call that ``a @ b`` makes into a fresh array; every loop
+# keeps the arithmetic and its order, so the numbers are those of per-layer arrays.
+#
+# Glossary (per box): n_k = dims[k + 1] neurons in ReLU layer k; ``alive[k, :n_alive[k]]`` its
+# neurons with upper slope > 0 (positions s index them); gathered k = affine k restricted to
+# those rows and to the live neurons of ReLU k - 1 (all inputs for k = 0), stored row-major at
+# ``gbuf[goff[k]:]``; ``rlo`` / ``rlo0`` / ``rup`` / ``rt``: CROWN's adaptive lower slope, the
+# zero lower slope, the upper slope and the upper intercept of each neuron.
+
+
+def _workspace(dims, m_out):
+    """The buffers of :func:`_one_box` for a chain with layer sizes ``dims`` (n_in first)
+    and ``m_out`` output rows (see the glossary above)."""
+    n_in = dims[0]
+    n_relu_layers = dims.size - 2
+    width = max(dims.max(), 1)
+    goff = np.zeros(n_relu_layers + 1, dtype=np.intp)
+    for k in range(n_relu_layers):
+        goff[k + 1] = goff[k] + dims[k + 1] * (n_in if k == 0 else dims[k])
+    rows = max(2 * width, m_out)
+    layer = (n_relu_layers, width)
+    return (np.empty(layer), np.empty(layer), np.empty(layer), np.empty(layer),
+            np.empty(layer), np.empty(layer), np.empty(layer, dtype=np.intp),
+            np.zeros(n_relu_layers, dtype=np.intp), np.empty(max(goff[-1], 1)), goff,
+            np.empty(rows * width), np.empty(rows * width), np.empty(rows * width),
+            np.empty(rows * width), np.empty(rows), np.empty(rows), np.empty(rows),
+            np.empty(rows), np.empty(n_in), np.empty(n_in), np.empty(width), np.empty(width),
+            np.empty(width), np.empty(width), np.empty(width, dtype=np.intp),
+            np.empty(m_out * n_in), np.empty(m_out, dtype=np.bool_))
+
+
+if _nb is not None:
+    _workspace = njit(_workspace)
+
+
 @njit
-def _boxes(weights, weights_t, abs_weights_t, biases, lo, hi, a_y, a_x,
+def _back(src, buf_a, buf_b, nxt, rows, j, const, slopes, ws_layers, b2, n_in):
+    """Lower bounds of ``rows`` rows (flat in ``src``, on the live outputs of ReLU j) +
+    ``const`` (updated in place), down to the input: returns the buffer holding the (rows,
+    n_in) coefficients (``buf_a`` or ``buf_b``; ``src`` is only read). ``slopes``: the
+    lower slopes to use (``rlo`` or ``rlo0``)."""
+    alive, n_alive, rup, rt, gbuf, goff = ws_layers
+    dst, flip = buf_a, False
+    while True:
+        cols = n_alive[j]
+        for q in range(rows):
+            for s in range(cols):
+                v = src[q * cols + s]
+                col = alive[j, s]
+                if v >= 0.0:
+                    nxt[q * cols + s] = v * slopes[j, col]
+                else:
+                    nxt[q * cols + s] = v * rup[j, col]
+                    const[q] += v * rt[j, col]
+        for q in range(rows):           # the bias of the live neurons passed through
+            acc = 0.0
+            for s in range(cols):
+                acc += nxt[q * cols + s] * b2[j, alive[j, s]]
+            const[q] += acc
+        width = n_in if j == 0 else n_alive[j - 1]
+        if cols == 0:                   # every neuron of ReLU j dead: nothing passes
+            for e in range(rows * width):
+                dst[e] = 0.0
+        else:
+            g = goff[j]
+            np.dot(nxt[:rows * cols].reshape((rows, cols)),
+                   gbuf[g:g + cols * width].reshape((cols, width)),
+                   dst[:rows * width].reshape((rows, width)))
+        if j == 0:
+            return dst
+        src = dst
+        flip = not flip
+        dst = buf_b if flip else buf_a
+        j -= 1
+
+
+@njit
+def _line_min(coef, const, add, rows, cv, rv, n_in, out):
+    """out[q] = min over the box of (coef[q] + add[q]) x + const[q] (``add``: rows of a_x)."""
+    for q in range(rows):
+        acc = 0.0
+        for t in range(n_in):
+            v = coef[q * n_in + t] + add[q, t]
+            acc += v * cv[t] - abs(v) * rv[t]
+        out[q] = const[q] + acc
+
+
+@njit
+def _layer_lists(ws, dims):
+    """The per-layer arrays of the box as typed lists (what the alpha-CROWN part reads)."""
+    pre_l, _, rlo, rlo0, rup, rt, alive, n_alive, gbuf, goff = ws[:10]
+    n_in = dims[0]
+    pl, lo_s, lo0_s, up_s, up_t = (List.empty_list(vec), List.empty_list(vec),
+                                   List.empty_list(vec), List.empty_list(vec),
+                                   List.empty_list(vec))
+    live, gathered = List.empty_list(ivec), List.empty_list(_types.float64[:, ::1])
+    for k in range(dims.size - 2):
+        n_k = dims[k + 1]
+        pl.append(pre_l[k, :n_k].copy())
+        lo_s.append(rlo[k, :n_k].copy())
+        lo0_s.append(rlo0[k, :n_k].copy())
+        up_s.append(rup[k, :n_k].copy())
+        up_t.append(rt[k, :n_k].copy())
+        live.append(alive[k, :n_alive[k]].copy())
+        width = n_in if k == 0 else n_alive[k - 1]
+        g = goff[k]
+        gathered.append(gbuf[g:g + n_alive[k] * width].reshape((n_alive[k], width)).copy())
+    return pl, lo_s, lo0_s, up_s, up_t, live, gathered
+
+
+@njit
+def _one_box(w3, wt3, b2, dims, weights, abs_weights_t, biases, lo, hi, a_y, a_x, wy, cy,
+             known_l, known_u, need_err, pre_out_l, pre_out_u, lin_out, low_out, err_out,
+             two_slopes, alpha_steps, alpha_lr, crown_rows, ws):
+    """Row lower bounds into ``low_out`` (m,) and the float32 error into ``err_out`` (m,) of
+    one box: see the module docstring.
+
+    ``known_l`` / ``known_u`` (flat over the ReLU layers, -inf / +inf where nothing is known)
+    are valid pre-activation bounds on a box containing this one; they are intersected with
+    IBP before CROWN, so a neuron they make stable needs no backward pass. The final
+    pre-activation bounds are written to ``pre_out_l`` / ``pre_out_u`` (same layout). With
+    ``need_err`` False the float32 error is not computed (0). ``lin_out`` (m, n_in + 1) gets
+    each row's linear lower bound over the box: coefficients, then constant. With
+    ``two_slopes`` the output rows are also bounded with lower slope 0 at every unstable
+    ReLU (another valid relaxation) and each row keeps the better of the two bounds; with
+    ``alpha_steps`` > 0 the better one is then raised further by that many alpha-CROWN
+    steps on the output pass (the alpha-CROWN part above, intermediate bounds fixed). Without
+    ``crown_rows`` the pre-activation bounds are IBP intersected with the known ones only (no
+    CROWN pass per unstable neuron: for re-bounding a box whose own bounds are known).
+    ``wy`` / ``cy``: a_y times the last affine's weights / bias (the same for every box);
+    ``ws``: :func:`_workspace`."""
+    (pre_l, pre_u, rlo, rlo0, rup, rt, alive, n_alive, gbuf, goff, src, buf_a, buf_b, nxt,
+     cst, cst_z, cst_top, bnd, cv, rv, ctr, rad, pc, pr, unstable, a0, use_zero) = ws
+    layers = (alive, n_alive, rup, rt, gbuf, goff)
+    n_aff = dims.size - 1
+    n_in = lo.size
+    for t in range(n_in):
+        cv[t] = 0.5 * (lo[t] + hi[t])
+        rv[t] = 0.5 * (hi[t] - lo[t])
+    off = 0
+    for k in range(n_aff - 1):
+        n_k = dims[k + 1]
+        # IBP of affine k from the live inputs only (every input for k = 0)
+        for i in range(n_k):
+            ctr[i] = b2[k, i]
+            rad[i] = 0.0
+        n_src = n_in if k == 0 else n_alive[k - 1]
+        for s in range(n_src):
+            if k == 0:
+                col, va, vb = s, cv[s], rv[s]
+            else:
+                col, va, vb = alive[k - 1, s], pc[s], pr[s]
+            for i in range(n_k):
+                wv = wt3[k, col, i]
+                ctr[i] += wv * va
+                rad[i] += abs(wv) * vb
+        for i in range(n_k):
+            pre_l[k, i] = max(ctr[i] - rad[i], known_l[off + i])
+            pre_u[k, i] = min(ctr[i] + rad[i], known_u[off + i])
+        if k > 0 and crown_rows:
+            m = 0
+            for i in range(n_k):
+                if pre_l[k, i] < 0.0 and pre_u[k, i] > 0.0:
+                    unstable[m] = i
+                    m += 1
+            if m:
+                cols = n_alive[k - 1]
+                for q in range(m):
+                    i = unstable[q]
+                    for s in range(cols):
+                        wv = w3[k, i, alive[k - 1, s]]
+                        src[q * cols + s] = wv
+                        src[(m + q) * cols + s] = -wv
+                    cst[q] = b2[k, i]
+                    cst[m + q] = -b2[k, i]
+                res = _back(src, buf_a, buf_b, nxt, 2 * m, k - 1, cst, rlo, layers, b2, n_in)
+                for q in range(2 * m):
+                    acc = 0.0
+                    for t in range(n_in):
+                        v = res[q * n_in + t]
+                        acc += v * cv[t] - abs(v) * rv[t]
+                    bnd[q] = cst[q] + acc
+                for q in range(m):
+                    i = unstable[q]
+                    pre_l[k, i] = max(pre_l[k, i], bnd[q])
+                    pre_u[k, i] = min(pre_u[k, i], -bnd[m + q])
+        n_live = 0
+        for i in range(n_k):
+            li = pre_l[k, i]
+            ui = max(pre_u[k, i], li)
+            pre_u[k, i] = ui
+            # to float32 rounded outward (see bound_rows_known), and never outside the
+            # known float32 bounds (valid too): no drift with depth
+            pre_out_l[off + i] = max(np.float32(li - abs(li) * _OUT_REL), known_l[off + i])
+            pre_out_u[off + i] = min(np.float32(ui + abs(ui) * _OUT_REL), known_u[off + i])
+            # CROWN relaxation: lower slope, upper slope, upper intercept
+            ls, us, ts, l0 = 0.0, 0.0, 0.0, 0.0
+            if li >= 0.0:
+                ls, us, l0 = 1.0, 1.0, 1.0
+            elif ui > 0.0:
+                d = ui - li
+                us = ui / d
+                ts = -li * ui / d
+                ls = 1.0 if ui >= -li else 0.0
+            rlo[k, i], rlo0[k, i], rup[k, i], rt[k, i] = ls, l0, us, ts
+            if us > 0.0:                # live: passes something on (l = u = 0 included)
+                alive[k, n_live] = i
+                lo_i = max(li, 0.0)
+                pc[n_live] = 0.5 * (lo_i + ui)
+                pr[n_live] = 0.5 * (ui - lo_i)
+                n_live += 1
+        n_alive[k] = n_live
+        # affine k on the live rows and the live (all, for k = 0) columns
+        g = goff[k]
+        width = n_in if k == 0 else n_alive[k - 1]
+        for s in range(n_live):
+            row = alive[k, s]
+            for t in range(width):
+                gbuf[g + s * width + t] = w3[k, row, t if k == 0 else alive[k - 1, t]]
+        off += n_k
+    # rows on the output
+    top = n_aff - 2
+    m = a_y.shape[0]
+    cols = n_alive[top]
+    for q in range(m):
+        for s in range(cols):
+            src[q * cols + s] = wy[q, alive[top, s]]
+        cst[q] = cy[q]
+        cst_z[q] = cy[q]
+        cst_top[q] = cy[q]
+    res = _back(src, buf_a, buf_b, nxt, m, top, cst, rlo, layers, b2, n_in)
+    for e in range(m * n_in):
+        a0[e] = res[e]
+    _line_min(a0, cst, a_x, m, cv, rv, n_in, low_out)
+    for q in range(m):
+        use_zero[q] = False
+    if two_slopes:
+        # on AllInOne.onnx BaB leaves the zero slopes alone give a 24 % smaller median gap
+        # than CROWN's adaptive ones, the better of both 27 %; each is a valid lower bound
+        res = _back(src, buf_a, buf_b, nxt, m, top, cst_z, rlo0, layers, b2, n_in)
+        _line_min(res, cst_z, a_x, m, cv, rv, n_in, bnd)
+        for q in range(m):
+            if bnd[q] > low_out[q]:
+                low_out[q] = bnd[q]
+                for t in range(n_in):
+                    a0[q * n_in + t] = res[q * n_in + t]
+                cst[q] = cst_z[q]
+                use_zero[q] = True
+    for q in range(m):
+        for t in range(n_in):
+            a0[q * n_in + t] = a0[q * n_in + t] + a_x[q, t]
+    if alpha_steps > 0:
+        pl, lo_s, lo0_s, up_s, up_t, live, gathered = _layer_lists(ws, dims)
+        a_top = np.empty((m, cols))
+        for q in range(m):
+            for s in range(cols):
+                a_top[q, s] = src[q * cols + s]
+        _alpha_output_pass(a_top, cst_top[:m].copy(), top, gathered, biases, live, pl, lo_s,
+                          lo0_s, use_zero[:m].copy(), up_s, up_t, cv, rv, a_x, alpha_steps,
+                          alpha_lr, low_out, a0[:m * n_in].reshape((m, n_in)), cst[:m])
+    for q in range(m):
+        for t in range(n_in):
+            lin_out[q, t] = a0[q * n_in + t]
+        lin_out[q, n_in] = cst[q]
+    if not need_err:
+        for q in range(m):
+            err_out[q] = 0.0
+        return
+    err_out[:] = _float32_error(weights, abs_weights_t, biases, lo, hi, pre_l, pre_u, a_y)
+
+
+@njit
+def _boxes(w3, wt3, b2, dims, weights, abs_weights_t, biases, lo, hi, a_y, a_x,
            known_l, known_u, known_rows, pre_l, pre_u, out_rows, need_err, two_slopes,
            alpha_steps, alpha_lr, crown_rows):
     """:func:`_one_box` for every box (B, n): box i reads row known_rows[i] of known_* and
@@ -776,13 +850,14 @@ def _boxes(weights, weights_t, abs_weights_t, biases, lo, hi, a_y, a_x,
     m = a_y.shape[0]
     lower, err = np.empty((n, m)), np.empty((n, m))
     lin = np.empty((n, m, lo.shape[1] + 1))
+    last = len(weights) - 1
+    wy, cy = a_y @ weights[last], a_y @ biases[last]
+    ws = _workspace(dims, m)
     for i in range(n):
-        low, e = _one_box(weights, weights_t, abs_weights_t, biases, lo[i],
-                         hi[i], a_y, a_x, known_l[known_rows[i]], known_u[known_rows[i]],
-                         need_err[i], pre_l[out_rows[i]], pre_u[out_rows[i]], lin[i],
-                         two_slopes, alpha_steps[i], alpha_lr, crown_rows)
-        lower[i, :] = low
-        err[i, :] = e
+        _one_box(w3, wt3, b2, dims, weights, abs_weights_t, biases, lo[i], hi[i], a_y, a_x,
+                 wy, cy, known_l[known_rows[i]], known_u[known_rows[i]], need_err[i],
+                 pre_l[out_rows[i]], pre_u[out_rows[i]], lin[i], lower[i], err[i],
+                 two_slopes, alpha_steps[i], alpha_lr, crown_rows, ws)
     return lower, err, pre_l, pre_u, lin
 
 
