@@ -725,9 +725,10 @@ def _one_box(w3, wt3, b2, dims, weights, abs_weights_t, biases, lo, hi, a_y, a_x
                 wv = wt3[k, col, i]
                 ctr[i] += wv * va
                 rad[i] += abs(wv) * vb
+        kl, ku = known_l[off:off + n_k], known_u[off:off + n_k]
         for i in range(n_k):
-            pre_l[k, i] = max(ctr[i] - rad[i], known_l[off + i])
-            pre_u[k, i] = min(ctr[i] + rad[i], known_u[off + i])
+            pre_l[k, i] = max(ctr[i] - rad[i], kl[i])
+            pre_u[k, i] = min(ctr[i] + rad[i], ku[i])
         if k > 0 and crown_rows:
             m = 0
             for i in range(n_k):
@@ -755,31 +756,39 @@ def _one_box(w3, wt3, b2, dims, weights, abs_weights_t, biases, lo, hi, a_y, a_x
                     i = unstable[q]
                     pre_l[k, i] = max(pre_l[k, i], bnd[q])
                     pre_u[k, i] = min(pre_u[k, i], -bnd[m + q])
-        n_live = 0
+        # this layer's slices of the flat known / output bounds (plain range indices: no
+        # negative-index wrap in the loops below)
+        kl, ku = known_l[off:off + n_k], known_u[off:off + n_k]
+        po_l, po_u = pre_out_l[off:off + n_k], pre_out_u[off:off + n_k]
         for i in range(n_k):
             li = pre_l[k, i]
             ui = max(pre_u[k, i], li)
             pre_u[k, i] = ui
             # to float32 rounded outward (see bound_rows_known), and never outside the
             # known float32 bounds (valid too): no drift with depth
-            pre_out_l[off + i] = max(np.float32(li - abs(li) * _OUT_REL), known_l[off + i])
-            pre_out_u[off + i] = min(np.float32(ui + abs(ui) * _OUT_REL), known_u[off + i])
-            # CROWN relaxation: lower slope, upper slope, upper intercept
-            ls, us, ts, l0 = 0.0, 0.0, 0.0, 0.0
+            po_l[i] = max(np.float32(li - abs(li) * _OUT_REL), kl[i])
+            po_u[i] = min(np.float32(ui + abs(ui) * _OUT_REL), ku[i])
+        # CROWN relaxation of the live neurons (u > 0, or l >= 0: l = u = 0 included):
+        # lower slope, upper slope, upper intercept; a dead neuron's are never read
+        n_live = 0
+        for i in range(n_k):
+            li, ui = pre_l[k, i], pre_u[k, i]
             if li >= 0.0:
-                ls, us, l0 = 1.0, 1.0, 1.0
+                rlo[k, i], rlo0[k, i], rup[k, i], rt[k, i] = 1.0, 1.0, 1.0, 0.0
             elif ui > 0.0:
                 d = ui - li
                 us = ui / d
-                ts = -li * ui / d
-                ls = 1.0 if ui >= -li else 0.0
-            rlo[k, i], rlo0[k, i], rup[k, i], rt[k, i] = ls, l0, us, ts
-            if us > 0.0:                # live: passes something on (l = u = 0 included)
-                alive[k, n_live] = i
-                lo_i = max(li, 0.0)
-                pc[n_live] = 0.5 * (lo_i + ui)
-                pr[n_live] = 0.5 * (ui - lo_i)
-                n_live += 1
+                if not us > 0.0:        # underflow: passes nothing on
+                    continue
+                rup[k, i], rt[k, i] = us, -li * ui / d
+                rlo[k, i], rlo0[k, i] = (1.0 if ui >= -li else 0.0), 0.0
+            else:
+                continue
+            alive[k, n_live] = i
+            lo_i = max(li, 0.0)
+            pc[n_live] = 0.5 * (lo_i + ui)
+            pr[n_live] = 0.5 * (ui - lo_i)
+            n_live += 1
         n_alive[k] = n_live
         # affine k on the live rows and the live (all, for k = 0) columns
         g = goff[k]
