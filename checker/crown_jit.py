@@ -51,6 +51,25 @@ try:
 except ImportError:                      # available() is then False and nothing below is called
     _nb = None
 
+if _nb is not None:
+    from llvmlite import ir as _ir
+    from numba.core import cgutils as _cgutils
+    from numba.extending import get_cython_function_address, intrinsic
+
+    @intrinsic
+    def _call_at(typingctx, address, args):
+        """Call the C function at ``address`` (uint64) with ``args`` (13 uint64: the pointer
+        arguments of a Fortran dgemm). An address passed in, not a ctypes global, so that
+        numba can cache the functions that call it."""
+        sig = _types.void(address, args)
+
+        def codegen(context, builder, signature, llargs):
+            fnty = _ir.FunctionType(_ir.VoidType(), [_ir.IntType(64)] * 13)
+            fn = builder.inttoptr(llargs[0], fnty.as_pointer())
+            builder.call(fn, _cgutils.unpack_tuple(builder, llargs[1], 13))
+            return context.get_dummy_value()
+        return sig, codegen
+
 __all__ = ["available", "ChainKernel", "bound_rows", "bound_rows_known"]
 
 _F32_U = 2.0 ** -24
@@ -80,7 +99,6 @@ class ChainKernel:
         affines = [n for n in net.nodes[1:] if isinstance(n, Affine)]
         self.weights = List([np.ascontiguousarray(a.weights[0], dtype=np.float64)
                              for a in affines])
-        self.abs_weights_t = List([np.ascontiguousarray(np.abs(w).T) for w in self.weights])
         self.biases = List([np.ascontiguousarray(a.bias, dtype=np.float64) for a in affines])
         self.n_inputs = net.n_inputs
         self.n_outputs = int(affines[-1].bias.shape[0])
@@ -93,6 +111,9 @@ class ChainKernel:
             w3[k, :w.shape[0], :w.shape[1]] = w
             b2[k, :b.size] = b
         self.padded = (w3, np.ascontiguousarray(w3.transpose(0, 2, 1)), b2, dims)
+        # scipy's BLAS dgemm, which numba's np.dot calls too (checker.crown_jit._gemm)
+        self.dgemm = np.uint64(get_cython_function_address("scipy.linalg.cython_blas",
+                                                           "dgemm"))
 
 
 def bound_rows(kernel: ChainKernel, lo: np.ndarray, hi: np.ndarray, a_y: np.ndarray,
@@ -114,7 +135,7 @@ def bound_rows(kernel: ChainKernel, lo: np.ndarray, hi: np.ndarray, a_y: np.ndar
         raise ValueError("a_y must be (m, n_outputs) and a_x (m, n_inputs)")
     n = lo.shape[0]
     lower, err, _, _, _ = _bound_boxes(
-        *kernel.padded, kernel.weights, kernel.abs_weights_t, kernel.biases, lo, hi, a_y, a_x,
+        *kernel.padded, kernel.dgemm, kernel.weights, kernel.biases, lo, hi, a_y, a_x,
         np.full((n, kernel.n_relu), -np.inf, np.float32),
         np.full((n, kernel.n_relu), np.inf, np.float32), np.arange(n),
         np.empty((n, kernel.n_relu), np.float32), np.empty((n, kernel.n_relu), np.float32),
@@ -201,8 +222,8 @@ def bound_rows_known(kernel: ChainKernel, lo: np.ndarray, hi: np.ndarray, a_y: n
     steps = np.ascontiguousarray(np.broadcast_to(np.asarray(alpha_steps, dtype=np.int64), (n,)))
     if np.any(steps < 0) or not (np.isfinite(alpha_lr) and alpha_lr > 0):
         raise ValueError("alpha_steps must be >= 0 and alpha_lr a finite number > 0")
-    return _bound_boxes(*kernel.padded, kernel.weights, kernel.abs_weights_t, kernel.biases,
-                        lo, hi, a_y, a_x, known_l, known_u, rows_in, out_l, out_u, rows_out,
+    return _bound_boxes(*kernel.padded, kernel.dgemm, kernel.weights, kernel.biases, lo, hi,
+                        a_y, a_x, known_l, known_u, rows_in, out_l, out_u, rows_out,
                         need_err, bool(two_slopes), steps, float(alpha_lr), bool(crown_rows))
 
 
@@ -239,58 +260,65 @@ def _conc_min(a, const, c, r):
     return out
 
 
+def _f32_workspace(dims, m):
+    """The buffers of :func:`_float32_error` for layer sizes ``dims`` and ``m`` rows."""
+    n_aff = dims.size - 1
+    width = max(dims.max(), 1)
+    d_off = np.zeros(n_aff + 2, dtype=np.intp)       # deltas of layer k at d_off[k + 1]
+    d_off[1] = dims[0]
+    for k in range(n_aff):
+        d_off[k + 2] = d_off[k + 1] + dims[k + 1]
+    t_off = np.zeros(n_aff, dtype=np.intp)           # thresholds of ReLU k at t_off[k]
+    for k in range(n_aff - 1):
+        t_off[k + 1] = t_off[k] + dims[k + 1]
+    return (d_off, t_off, np.empty(d_off[n_aff + 1]), np.empty(max(t_off[n_aff - 1], 1)),
+            np.empty(width), np.empty(width), np.empty(width), np.empty(width),
+            np.empty((m, width)), np.empty((m, width)), np.empty((m, width)),
+            np.empty((m, width)), np.empty(width, dtype=np.intp), np.empty(m))
+
+
+if _nb is not None:
+    _f32_workspace = njit(_f32_workspace)
+
+
 @njit
-def _float32_error(weights, abs_weights_t, biases, lo, hi, pre_l, pre_u, a_y):
-    """Float32 forward-error bound (m,) of the rows a_y N on the box: the chain form of
-    :func:`checker.float_margin.float32_error` (whose docstring holds the soundness argument),
-    with the same arithmetic in the same order, in preallocated buffers.
+def _float32_error(w3, wt3, b2, dims, lo, hi, pre_l, pre_u, a_y, src, own, fws, total):
+    """Float32 forward-error bound of the rows a_y N on the box into ``total`` (m,): the chain
+    form of :func:`checker.float_margin.float32_error` (whose docstring holds the soundness
+    argument), with the same arithmetic in the same order, in the buffers of
+    :func:`_f32_workspace`. ``w3`` / ``wt3`` / ``b2`` / ``dims``: ``ChainKernel.padded``
+    (|W| is taken on the fly: abs is exact); ``pre_l`` / ``pre_u`` (ReLU layer, neuron).
 
     Forward: per affine layer k the Higham bound gamma_(1 + live inputs) |W_k| (|x| + e) + |b|
     and the propagated error |W_k| e; a neuron is dead (error 0, not counted live) where
     u < -threshold. Backward: the interval Jacobian of each row from the output to the input,
     through the ReLUs as [min(J, 0), max(J, 0)] where the neuron may switch; the error is the
     sum over layers of max|J| times that layer's new error. A row that is the exact negation
-    or copy of an earlier one has the same total (:func:`_mirror_rows`)."""
-    n_aff = len(weights)
+    or copy of an earlier one has the same total: ``src`` (:func:`_mirror_rows`) names the
+    row whose total it takes, ``own`` the rows computed."""
+    d_off, t_off, deltas, threshs, v_a, v_b, dot, fwd, jl, jh, mw, ra, cols, total_own = fws
+    n_aff = dims.size - 1
     n_in = lo.size
-    width = n_in
-    for k in range(n_aff):
-        width = max(width, weights[k].shape[0])
-    # deltas: the error each layer adds (layer 0: the rounding of the input), flat
-    d_off = np.empty(n_aff + 2, dtype=np.intp)
-    d_off[0] = 0
-    d_off[1] = n_in
-    for k in range(n_aff):
-        d_off[k + 2] = d_off[k + 1] + weights[k].shape[0]
-    deltas = np.empty(d_off[n_aff + 1])
-    t_off = np.empty(n_aff, dtype=np.intp)
-    t_off[0] = 0
-    for k in range(n_aff - 1):
-        t_off[k + 1] = t_off[k] + weights[k].shape[0]
-    threshs = np.empty(max(t_off[n_aff - 1], 1))
-    v_a, v_b = np.empty(width), np.empty(width)          # |x| + e and e of the layer input
-    dot, fwd = np.empty(width), np.empty(width)
-    n_live = n_in
     for t in range(n_in):
         mag = max(abs(lo[t]), abs(hi[t]))
         e = _F32_U * mag
         deltas[t] = e
-        v_a[t] = mag + e
+        v_a[t] = mag + e            # |x| + e and e of the layer input
         v_b[t] = e
+    n_live = n_in
     n_prev = n_in
     for k in range(n_aff):
-        awt, b = abs_weights_t[k], biases[k]
-        n_k = b.size
+        n_k = dims[k + 1]
         fan_in = 1.0 + n_live
         gamma = fan_in * _F32_U / (1.0 - fan_in * _F32_U)
         for i in range(n_k):
-            dot[i] = abs(b[i])
+            dot[i] = abs(b2[k, i])
             fwd[i] = 0.0
         for j in range(n_prev):
             va, vb = v_a[j], v_b[j]
             if va != 0.0 or vb != 0.0:
                 for i in range(n_k):
-                    x = awt[j, i]
+                    x = abs(wt3[k, j, i])
                     dot[i] += x * va
                     fwd[i] += x * vb
         base = d_off[k + 1]
@@ -298,31 +326,25 @@ def _float32_error(weights, abs_weights_t, biases, lo, hi, pre_l, pre_u, a_y):
             deltas[base + i] = gamma * dot[i]
         if k == n_aff - 1:
             break
-        l, u = pre_l[k], pre_u[k]
         n_live = 0
         for i in range(n_k):
             e = fwd[i] + deltas[base + i]
-            th = max(1e-3 * (abs(l[i]) + abs(u[i])) + 1e-9, e)
+            th = max(1e-3 * (abs(pre_l[k, i]) + abs(pre_u[k, i])) + 1e-9, e)
             threshs[t_off[k] + i] = th
-            if u[i] < -th:
+            if pre_u[k, i] < -th:
                 v_a[i] = 0.0
                 v_b[i] = 0.0
             else:
-                mag = max(u[i], 0.0)
+                mag = max(pre_u[k, i], 0.0)
                 v_a[i] = mag + e
                 v_b[i] = e
                 n_live += 1
         n_prev = n_k
-    src = _mirror_rows(a_y)
     m = a_y.shape[0]
-    own = np.nonzero(src == np.arange(m))[0]
     n_own = own.size
-    total_own = np.zeros(n_own)
-    jl, jh = np.zeros((n_own, width)), np.zeros((n_own, width))
-    mw, ra = np.zeros((n_own, width)), np.zeros((n_own, width))
-    cols = np.empty(width, dtype=np.intp)
     n_cur = a_y.shape[1]
     for q in range(n_own):
+        total_own[q] = 0.0
         for t in range(n_cur):
             jl[q, t] = a_y[own[q], t]
             jh[q, t] = a_y[own[q], t]
@@ -333,8 +355,7 @@ def _float32_error(weights, abs_weights_t, biases, lo, hi, pre_l, pre_u, a_y):
             for t in range(n_cur):
                 acc += max(abs(jl[q, t]), abs(jh[q, t])) * deltas[base + t]
             total_own[q] += acc
-        mat = weights[k]
-        n_next = mat.shape[1]
+        n_next = dims[k]
         # the columns computed: every input for k = 0, else the parent neurons not dead
         n_cols = 0
         if k == 0:
@@ -342,9 +363,9 @@ def _float32_error(weights, abs_weights_t, biases, lo, hi, pre_l, pre_u, a_y):
                 cols[n_cols] = i
                 n_cols += 1
         else:
-            u, th_off = pre_u[k - 1], t_off[k - 1]
+            th_off = t_off[k - 1]
             for i in range(n_next):
-                if not (u[i] < -threshs[th_off + i]):
+                if not (pre_u[k - 1, i] < -threshs[th_off + i]):
                     cols[n_cols] = i
                     n_cols += 1
         for q in range(n_own):
@@ -359,7 +380,7 @@ def _float32_error(weights, abs_weights_t, biases, lo, hi, pre_l, pre_u, a_y):
                 if v != 0.0 or w != 0.0:
                     for s in range(n_cols):
                         i = cols[s]
-                        x = mat[t, i]
+                        x = w3[k, t, i]
                         mw[q, i] += x * v
                         ra[q, i] += abs(x) * w
         for q in range(n_own):
@@ -369,12 +390,12 @@ def _float32_error(weights, abs_weights_t, biases, lo, hi, pre_l, pre_u, a_y):
         n_cur = n_next
         if k == 0:
             break
-        l, u, th_off = pre_l[k - 1], pre_u[k - 1], t_off[k - 1]
+        th_off = t_off[k - 1]
         for t in range(n_cur):
             th = threshs[th_off + t]
-            if l[t] > th:
+            if pre_l[k - 1, t] > th:
                 continue
-            if u[t] < -th:
+            if pre_u[k - 1, t] < -th:
                 for q in range(n_own):
                     jl[q, t] = 0.0
                     jh[q, t] = 0.0
@@ -387,13 +408,10 @@ def _float32_error(weights, abs_weights_t, biases, lo, hi, pre_l, pre_u, a_y):
         for t in range(n_in):
             acc += max(abs(jl[q, t]), abs(jh[q, t])) * deltas[t]
         total_own[q] += acc
-    total = np.empty(m)
-    pos = np.empty(m, dtype=np.intp)
-    for q in range(n_own):
-        pos[own[q]] = q
     for q in range(m):
-        total[q] = total_own[pos[src[q]]]
-    return total
+        for p in range(n_own):
+            if own[p] == src[q]:
+                total[q] = total_own[p]
 
 
 # -- alpha-CROWN on the output pass (Xu et al. 2021) ----------------------------------------
@@ -579,9 +597,10 @@ def _mirror_rows(a_y):
 # zero lower slope, the upper slope and the upper intercept of each neuron.
 
 
-def _workspace(dims, m_out):
+def _workspace(dims, m_out, dgemm):
     """The buffers of :func:`_one_box` for a chain with layer sizes ``dims`` (n_in first)
-    and ``m_out`` output rows (see the glossary above)."""
+    and ``m_out`` output rows (see the glossary above); ``dgemm``: the BLAS dgemm's address
+    (:func:`_gemm`)."""
     n_in = dims[0]
     n_relu_layers = dims.size - 2
     width = max(dims.max(), 1)
@@ -597,11 +616,30 @@ def _workspace(dims, m_out):
             np.empty(rows * width), np.empty(rows), np.empty(rows), np.empty(rows),
             np.empty(rows), np.empty(n_in), np.empty(n_in), np.empty(width), np.empty(width),
             np.empty(width), np.empty(width), np.empty(width, dtype=np.intp),
-            np.empty(m_out * n_in), np.empty(m_out, dtype=np.bool_))
+            np.empty(m_out * n_in), np.empty(m_out, dtype=np.bool_),
+            (dgemm, np.zeros(6, dtype=np.int32), np.array([1.0, 0.0]),
+             np.array([ord("n")], dtype=np.uint8)))
 
 
 if _nb is not None:
     _workspace = njit(_workspace)
+
+
+@njit
+def _gemm(x, y, out, m, k, n, blas):
+    """out (m, n) = x (m, k) @ y (k, n), C-contiguous float64 at the addresses x, y, out:
+    the very call numba's ``np.dot(x, y, out)`` makes for m, n > 1, to scipy's BLAS dgemm (C
+    order read as Fortran order, so out^T = y^T x^T: dgemm('n', 'n', n, m, k, 1, y, n, x, k,
+    0, out, n)), so the numbers are np.dot's; without the array views np.dot needs, which
+    on these small products cost as much as the product. ``blas`` = (dgemm's address, int32
+    (6,), [1.0, 0.0], b'n'): the function and its Fortran arguments' storage."""
+    address, ints, ab, trans = blas
+    ints[0], ints[1], ints[2], ints[3], ints[4], ints[5] = n, m, k, n, k, n
+    pi, pab, pt = np.uint64(ints.ctypes.data), np.uint64(ab.ctypes.data), np.uint64(
+        trans.ctypes.data)
+    _call_at(address, (pt, pt, pi, pi + np.uint64(4), pi + np.uint64(8), pab, np.uint64(y),
+                       pi + np.uint64(12), np.uint64(x), pi + np.uint64(16), pab + np.uint64(8),
+                       np.uint64(out), pi + np.uint64(20)))
 
 
 @njit
@@ -610,7 +648,7 @@ def _back(src, buf_a, buf_b, nxt, rows, j, const, slopes, ws_layers, b2, n_in):
     ``const`` (updated in place), down to the input: returns the buffer holding the (rows,
     n_in) coefficients (``buf_a`` or ``buf_b``; ``src`` is only read). ``slopes``: the
     lower slopes to use (``rlo`` or ``rlo0``)."""
-    alive, n_alive, rup, rt, gbuf, goff = ws_layers
+    alive, n_alive, rup, rt, gbuf, goff, blas = ws_layers
     dst, flip = buf_a, False
     while True:
         cols = n_alive[j]
@@ -632,7 +670,10 @@ def _back(src, buf_a, buf_b, nxt, rows, j, const, slopes, ws_layers, b2, n_in):
         if cols == 0:                   # every neuron of ReLU j dead: nothing passes
             for e in range(rows * width):
                 dst[e] = 0.0
-        else:
+        elif rows > 1 and width > 1:
+            _gemm(nxt.ctypes.data, gbuf.ctypes.data + 8 * goff[j], dst.ctypes.data, rows,
+                  cols, width, blas)
+        else:                           # np.dot's vector cases (gemv / dot)
             g = goff[j]
             np.dot(nxt[:rows * cols].reshape((rows, cols)),
                    gbuf[g:g + cols * width].reshape((cols, width)),
@@ -680,9 +721,9 @@ def _layer_lists(ws, dims):
 
 
 @njit
-def _one_box(w3, wt3, b2, dims, weights, abs_weights_t, biases, lo, hi, a_y, a_x, wy, cy,
-             known_l, known_u, need_err, pre_out_l, pre_out_u, lin_out, low_out, err_out,
-             two_slopes, alpha_steps, alpha_lr, crown_rows, ws):
+def _one_box(w3, wt3, b2, dims, biases, lo, hi, a_y, a_x, wy, cy, known_l, known_u, need_err,
+             pre_out_l, pre_out_u, lin_out, low_out, err_out, two_slopes, alpha_steps, alpha_lr,
+             crown_rows, ws, mirror, fws):
     """Row lower bounds into ``low_out`` (m,) and the float32 error into ``err_out`` (m,) of
     one box: see the module docstring.
 
@@ -699,10 +740,11 @@ def _one_box(w3, wt3, b2, dims, weights, abs_weights_t, biases, lo, hi, a_y, a_x
     ``crown_rows`` the pre-activation bounds are IBP intersected with the known ones only (no
     CROWN pass per unstable neuron: for re-bounding a box whose own bounds are known).
     ``wy`` / ``cy``: a_y times the last affine's weights / bias (the same for every box);
-    ``ws``: :func:`_workspace`."""
+    ``ws``: :func:`_workspace`; ``mirror`` = (src, own) of :func:`_mirror_rows` on a_y and
+    ``fws`` :func:`_f32_workspace`, for the float32 error."""
     (pre_l, pre_u, rlo, rlo0, rup, rt, alive, n_alive, gbuf, goff, src, buf_a, buf_b, nxt,
-     cst, cst_z, cst_top, bnd, cv, rv, ctr, rad, pc, pr, unstable, a0, use_zero) = ws
-    layers = (alive, n_alive, rup, rt, gbuf, goff)
+     cst, cst_z, cst_top, bnd, cv, rv, ctr, rad, pc, pr, unstable, a0, use_zero, blas) = ws
+    layers = (alive, n_alive, rup, rt, gbuf, goff, blas)
     n_aff = dims.size - 1
     n_in = lo.size
     for t in range(n_in):
@@ -846,11 +888,12 @@ def _one_box(w3, wt3, b2, dims, weights, abs_weights_t, biases, lo, hi, a_y, a_x
         for q in range(m):
             err_out[q] = 0.0
         return
-    err_out[:] = _float32_error(weights, abs_weights_t, biases, lo, hi, pre_l, pre_u, a_y)
+    _float32_error(w3, wt3, b2, dims, lo, hi, pre_l, pre_u, a_y, mirror[0], mirror[1], fws,
+                   err_out)
 
 
 @njit
-def _boxes(w3, wt3, b2, dims, weights, abs_weights_t, biases, lo, hi, a_y, a_x,
+def _boxes(w3, wt3, b2, dims, dgemm, weights, biases, lo, hi, a_y, a_x,
            known_l, known_u, known_rows, pre_l, pre_u, out_rows, need_err, two_slopes,
            alpha_steps, alpha_lr, crown_rows):
     """:func:`_one_box` for every box (B, n): box i reads row known_rows[i] of known_* and
@@ -861,12 +904,15 @@ def _boxes(w3, wt3, b2, dims, weights, abs_weights_t, biases, lo, hi, a_y, a_x,
     lin = np.empty((n, m, lo.shape[1] + 1))
     last = len(weights) - 1
     wy, cy = a_y @ weights[last], a_y @ biases[last]
-    ws = _workspace(dims, m)
+    ws = _workspace(dims, m, dgemm)
+    src = _mirror_rows(a_y)
+    own = np.nonzero(src == np.arange(m))[0]
+    fws = _f32_workspace(dims, own.size)
     for i in range(n):
-        _one_box(w3, wt3, b2, dims, weights, abs_weights_t, biases, lo[i], hi[i], a_y, a_x,
-                 wy, cy, known_l[known_rows[i]], known_u[known_rows[i]], need_err[i],
+        _one_box(w3, wt3, b2, dims, biases, lo[i], hi[i], a_y, a_x, wy, cy,
+                 known_l[known_rows[i]], known_u[known_rows[i]], need_err[i],
                  pre_l[out_rows[i]], pre_u[out_rows[i]], lin[i], lower[i], err[i],
-                 two_slopes, alpha_steps[i], alpha_lr, crown_rows, ws)
+                 two_slopes, alpha_steps[i], alpha_lr, crown_rows, ws, (src, own), fws)
     return lower, err, pre_l, pre_u, lin
 
 
