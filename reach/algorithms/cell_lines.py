@@ -156,6 +156,45 @@ def _beta(d: np.ndarray, starts: np.ndarray, lo: np.ndarray, hi: np.ndarray,
     return np.minimum.reduceat(h + np.minimum(d * lo, d * hi).sum(axis=1), starts)
 
 
+def _beta_at(alpha: np.ndarray, cell: np.ndarray, starts: np.ndarray, lo: np.ndarray,
+             hi: np.ndarray, g: np.ndarray, h: np.ndarray) -> np.ndarray:
+    """:func:`_beta` of d = g − alpha[cell], compiled where numba is there: the slope search
+    calls it ~30 times per side on every piece, and in numpy each call makes six arrays of
+    the pieces' size. The same numbers (below 8 state dimensions, where numpy sums a row
+    term by term; see :func:`_beta_loops`)."""
+    if _beta_loops is None or g.shape[1] >= 8:
+        return _beta(g - alpha[cell], starts, lo, hi, h)
+    return _beta_loops(alpha, cell, starts, lo, hi, g, h)
+
+
+try:
+    import numba as _nb
+except ImportError:                          # numpy only (_beta_at falls back)
+    _beta_loops = None
+else:
+    @_nb.njit(cache=True, nogil=True)
+    def _beta_loops(alpha, cell, starts, lo, hi, g, h):
+        """_beta in loops, operation for operation: d = g − α[cell]; np.minimum(x, y) is x
+        where x < y (or x is NaN), else y; a row's sum starts from 0 and adds the terms in
+        order (numpy's for fewer than 8 terms); np.minimum.reduceat starts from a segment's
+        first value."""
+        n_seg, n_pieces, n_s = starts.size, g.shape[0], g.shape[1]
+        out = np.empty(n_seg)
+        for c in range(n_seg):
+            end = starts[c + 1] if c + 1 < n_seg else n_pieces
+            best = 0.0
+            for p in range(starts[c], end):
+                acc = 0.0
+                for j in range(n_s):
+                    d = g[p, j] - alpha[cell[p], j]
+                    x, y = d * lo[p, j], d * hi[p, j]
+                    acc += x if (x < y or x != x) else y
+                v = h[p] + acc
+                best = v if p == starts[c] or not (best < v or best != best) else best
+            out[c] = best
+        return out
+
+
 def _directions(n: int) -> np.ndarray:
     """Compass directions: ± each axis, and ± each diagonal for up to 3 dimensions."""
     axes = np.concatenate([np.eye(n), -np.eye(n)])
@@ -173,7 +212,7 @@ def _fit_side(cell, starts, lo, hi, g, h, centre, n_cells):
     mean_g = np.add.reduceat(g * vol[:, None], starts) / np.maximum(w, 1e-300)[:, None]
     best, best_obj = None, None
     for cand in (mean_g, np.zeros_like(mean_g)):
-        obj = np.sum(cand * centre, axis=1) + _beta(g - cand[cell], starts, lo, hi, h)
+        obj = np.sum(cand * centre, axis=1) + _beta_at(cand, cell, starts, lo, hi, g, h)
         if best is None:
             best, best_obj = cand.copy(), obj
         else:
@@ -187,7 +226,7 @@ def _fit_side(cell, starts, lo, hi, g, h, centre, n_cells):
         moved = np.zeros(n_cells, dtype=bool)
         for u in dirs:
             cand = best + step * u
-            obj = np.sum(cand * centre, axis=1) + _beta(g - cand[cell], starts, lo, hi, h)
+            obj = np.sum(cand * centre, axis=1) + _beta_at(cand, cell, starts, lo, hi, g, h)
             take = obj > best_obj
             best[take], best_obj[take] = cand[take], obj[take]
             moved |= take
