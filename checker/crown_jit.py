@@ -7,10 +7,11 @@ multiply-adds; the numpy engine (:mod:`checker.bounds`, :mod:`checker.crown_chai
 the *same* computation box by box in compiled loops restricted to the live neurons: measured on
 AllInOne.onnx cell boxes, 0.25 against 0.65 ms per box at latent width 0.025 and 2.3 against
 7 ms on the whole latent box (the whole-process ratio is in ``make bench``, section
-``baseline``). Each layer is one pass (IBP from the live inputs, the known bounds, the outward
-float32 store, the relaxation and the live list, without temporaries) and every loop over a
-weight matrix reads it once (|W| taken on the fly): these loops are bound by memory, not by
-arithmetic (BENCHMARKS.md, "control bounds: the kernel").
+``baseline``). Each layer is a few passes over its neurons (IBP from the live inputs, the known
+bounds, the outward float32 store, the relaxation of the live neurons) in buffers allocated
+once per call, every loop over a weight matrix reads it once (|W| taken on the fly), and the
+backward passes' products call BLAS directly (the section "the per-box pass" below; BENCHMARKS.md,
+"control bounds: the kernel" and "the per-box pass in buffers").
 
 What is computed, per box (identical to ``crown_pre(net, lo, hi)`` followed by
 ``linear_lower`` and :func:`checker.float_margin.float32_error`, up to float64 summation order,
@@ -32,7 +33,8 @@ Soundness is the numpy engine's: every step is a valid linear relaxation in floa
 exact float64 values of the float32 weights; the float64 rounding of these loops (relative ~1e-16
 of the magnitudes involved) is covered by the float32 margin, which the caller multiplies by
 ``VerifyOptions.float_safety`` (4). Dead neurons (u <= 0) have zero slopes and pass nothing back,
-so restricting every product to live neurons drops only exact zeros.
+so restricting every product to live neurons drops only exact zeros (their slopes are not
+even stored).
 
 Chain networks only (node k reads node k-1, Affine and Relu alternating, the last node Affine);
 :func:`available` says whether a network can take this path.

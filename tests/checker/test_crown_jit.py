@@ -321,3 +321,21 @@ def test_row_indexed_known_and_out_give_the_copied_form_and_refuse_a_row_read(tm
     with pytest.raises(ValueError, match="known_rows"):
         crown_jit.bound_rows_known(k, c_lo, c_hi, a_y, store_l, store_u, need,
                                    known_rows=parent + 100)
+
+
+def test_the_direct_dgemm_call_gives_np_dots_numbers_bit_for_bit():
+    """crown_jit._gemm calls scipy's dgemm on raw addresses (no array views); it must give
+    exactly what np.dot gives (the call numba makes), or the kernel's bounds would move."""
+    if crown_jit._nb is None:
+        pytest.skip("numba not installed")
+    dgemm = crown_jit.get_cython_function_address("scipy.linalg.cython_blas", "dgemm")
+    blas = (np.uint64(dgemm), np.zeros(6, dtype=np.int32), np.array([1.0, 0.0]),
+            np.array([ord("n")], dtype=np.uint8))
+    rng = np.random.default_rng(3)
+    for m, k, n in [(2, 1, 2), (2, 3, 2), (7, 1, 300), (300, 17, 4), (64, 256, 13)] + [
+            tuple(int(v) for v in rng.integers(2, 90, 3)) for _ in range(60)]:
+        x, y = rng.standard_normal((m, k)), rng.standard_normal((k, n))
+        y[rng.random((k, n)) < 0.2] = 0.0
+        out = np.full((m, n), np.nan)
+        crown_jit._gemm(x.ctypes.data, y.ctypes.data, out.ctypes.data, m, k, n, blas)
+        assert np.array_equal(out, np.dot(x, y)), (m, k, n)

@@ -191,3 +191,28 @@ def test_a_u_shrunk_by_one_percent_is_caught_on_a_state_linear_controller(tmp_pa
     mid, half = 0.5 * (u[0] + u[1]), 0.5 * (u[1] - u[0])
     assert outside(mid - 0.99 * half, mid + 0.99 * half) > 0
     assert u[1] - u[0] < 1.01 * (res.max() - res.min())
+
+
+def test_compiled_beta_gives_numpys_numbers_bit_for_bit():
+    """The slope search's β in compiled loops (cell_lines._beta_at) against the numpy form,
+    on random pieces with zero slopes, thin and unsorted-looking segments."""
+    from reach.algorithms import cell_lines as cl
+
+    if cl._beta_loops is None:
+        pytest.skip("numba not installed")
+    rng = np.random.default_rng(0)
+    for t in range(200):
+        n_pieces, n_s = int(rng.integers(1, 300)), int(rng.integers(1, 5))
+        n_seg = int(rng.integers(1, min(n_pieces, 25) + 1))
+        cuts = np.sort(rng.choice(np.arange(1, n_pieces), size=n_seg - 1, replace=False)) \
+            if n_seg > 1 else np.zeros(0, dtype=int)
+        starts = np.r_[0, cuts].astype(int)
+        cell = np.repeat(np.arange(starts.size), np.diff(np.r_[starts, n_pieces]))
+        g = rng.standard_normal((n_pieces, n_s))
+        g[rng.random(g.shape) < 0.3 * (t % 2)] = 0.0
+        alpha = rng.standard_normal((starts.size, n_s))
+        lo = rng.standard_normal((n_pieces, n_s + 2))[:, 2:]         # a strided view too
+        hi = lo + rng.random((n_pieces, n_s))
+        h = rng.standard_normal(n_pieces)
+        assert np.array_equal(cl._beta_at(alpha, cell, starts, lo, hi, g, h),
+                              cl._beta(g - alpha[cell], starts, lo, hi, h))
