@@ -620,7 +620,7 @@ def _workspace(dims, m_out, dgemm):
             np.empty(width), np.empty(width), np.empty(width, dtype=np.intp),
             np.empty(m_out * n_in), np.empty(m_out, dtype=np.bool_),
             (dgemm, np.zeros(6, dtype=np.int32), np.array([1.0, 0.0]),
-             np.array([ord("n")], dtype=np.uint8)))
+             np.array([ord("n")], dtype=np.uint8)), np.empty(rows), np.empty(rows * width))
 
 
 if _nb is not None:
@@ -650,24 +650,36 @@ def _back(src, buf_a, buf_b, nxt, rows, j, const, slopes, ws_layers, b2, n_in):
     ``const`` (updated in place), down to the input: returns the buffer holding the (rows,
     n_in) coefficients (``buf_a`` or ``buf_b``; ``src`` is only read). ``slopes``: the
     lower slopes to use (``rlo`` or ``rlo0``)."""
-    alive, n_alive, rup, rt, gbuf, goff, blas = ws_layers
+    alive, n_alive, rup, rt, gbuf, goff, blas, bias, col_major = ws_layers
     dst, flip = buf_a, False
     while True:
         cols = n_alive[j]
+        # the relaxation and the bias of the live neurons passed through, on a column-major
+        # copy, so that the loops run over the rows contiguously (and vectorize): each row's
+        # sums still add their terms in the order of s, so the numbers are those of the loops
+        # row by row (a row's upper-intercept sum gains exact zeros where v >= 0, which can
+        # only turn a -0.0 into +0.0)
         for q in range(rows):
             for s in range(cols):
-                v = src[q * cols + s]
-                col = alive[j, s]
-                if v >= 0.0:
-                    nxt[q * cols + s] = v * slopes[j, col]
-                else:
-                    nxt[q * cols + s] = v * rup[j, col]
-                    const[q] += v * rt[j, col]
-        for q in range(rows):           # the bias of the live neurons passed through
-            acc = 0.0
+                col_major[s * rows + q] = src[q * cols + s]
+        for q in range(rows):
+            bias[q] = 0.0
+        for s in range(cols):
+            col = alive[j, s]
+            lo_s, up_s, up_t, b = slopes[j, col], rup[j, col], rt[j, col], b2[j, col]
+            base = s * rows
+            for q in range(rows):
+                v = col_major[base + q]
+                neg = v < 0.0
+                w = v * (up_s if neg else lo_s)
+                col_major[base + q] = w
+                const[q] += v * up_t if neg else 0.0
+                bias[q] += w * b
+        for q in range(rows):
             for s in range(cols):
-                acc += nxt[q * cols + s] * b2[j, alive[j, s]]
-            const[q] += acc
+                nxt[q * cols + s] = col_major[s * rows + q]
+        for q in range(rows):
+            const[q] += bias[q]
         width = n_in if j == 0 else n_alive[j - 1]
         if cols == 0:                   # every neuron of ReLU j dead: nothing passes
             for e in range(rows * width):
@@ -745,8 +757,9 @@ def _one_box(w3, wt3, b2, dims, biases, lo, hi, a_y, a_x, wy, cy, known_l, known
     ``ws``: :func:`_workspace`; ``mirror`` = (src, own) of :func:`_mirror_rows` on a_y and
     ``fws`` :func:`_f32_workspace`, for the float32 error."""
     (pre_l, pre_u, rlo, rlo0, rup, rt, alive, n_alive, gbuf, goff, src, buf_a, buf_b, nxt,
-     cst, cst_z, cst_top, bnd, cv, rv, ctr, rad, pc, pr, unstable, a0, use_zero, blas) = ws
-    layers = (alive, n_alive, rup, rt, gbuf, goff, blas)
+     cst, cst_z, cst_top, bnd, cv, rv, ctr, rad, pc, pr, unstable, a0, use_zero, blas, row_sum,
+     col_major) = ws
+    layers = (alive, n_alive, rup, rt, gbuf, goff, blas, row_sum, col_major)
     n_aff = dims.size - 1
     n_in = lo.size
     for t in range(n_in):
