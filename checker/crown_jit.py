@@ -41,6 +41,8 @@ Chain networks only (node k reads node k-1, Affine and Relu alternating, the las
 """
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 from checker.crown_chain import is_chain
@@ -113,9 +115,13 @@ class ChainKernel:
             w3[k, :w.shape[0], :w.shape[1]] = w
             b2[k, :b.size] = b
         self.padded = (w3, np.ascontiguousarray(w3.transpose(0, 2, 1)), b2, dims)
-        # scipy's BLAS dgemm, which numba's np.dot calls too (checker.crown_jit._gemm)
-        self.dgemm = np.uint64(get_cython_function_address("scipy.linalg.cython_blas",
-                                                           "dgemm"))
+
+
+@functools.lru_cache(maxsize=1)
+def _dgemm_address() -> np.uint64:
+    """Where scipy's BLAS dgemm (the one numba's np.dot calls, see :func:`_gemm`) is in this
+    process: looked up here, per process, never stored with a kernel that could travel."""
+    return np.uint64(get_cython_function_address("scipy.linalg.cython_blas", "dgemm"))
 
 
 def bound_rows(kernel: ChainKernel, lo: np.ndarray, hi: np.ndarray, a_y: np.ndarray,
@@ -137,7 +143,7 @@ def bound_rows(kernel: ChainKernel, lo: np.ndarray, hi: np.ndarray, a_y: np.ndar
         raise ValueError("a_y must be (m, n_outputs) and a_x (m, n_inputs)")
     n = lo.shape[0]
     lower, err, _, _, _ = _bound_boxes(
-        *kernel.padded, kernel.dgemm, kernel.weights, kernel.biases, lo, hi, a_y, a_x,
+        *kernel.padded, _dgemm_address(), kernel.weights, kernel.biases, lo, hi, a_y, a_x,
         np.full((n, kernel.n_relu), -np.inf, np.float32),
         np.full((n, kernel.n_relu), np.inf, np.float32), np.arange(n),
         np.empty((n, kernel.n_relu), np.float32), np.empty((n, kernel.n_relu), np.float32),
@@ -224,8 +230,8 @@ def bound_rows_known(kernel: ChainKernel, lo: np.ndarray, hi: np.ndarray, a_y: n
     steps = np.ascontiguousarray(np.broadcast_to(np.asarray(alpha_steps, dtype=np.int64), (n,)))
     if np.any(steps < 0) or not (np.isfinite(alpha_lr) and alpha_lr > 0):
         raise ValueError("alpha_steps must be >= 0 and alpha_lr a finite number > 0")
-    return _bound_boxes(*kernel.padded, kernel.dgemm, kernel.weights, kernel.biases, lo, hi,
-                        a_y, a_x, known_l, known_u, rows_in, out_l, out_u, rows_out,
+    return _bound_boxes(*kernel.padded, _dgemm_address(), kernel.weights, kernel.biases, lo,
+                        hi, a_y, a_x, known_l, known_u, rows_in, out_l, out_u, rows_out,
                         need_err, bool(two_slopes), steps, float(alpha_lr), bool(crown_rows))
 
 

@@ -328,8 +328,7 @@ def test_the_direct_dgemm_call_gives_np_dots_numbers_bit_for_bit():
     exactly what np.dot gives (the call numba makes), or the kernel's bounds would move."""
     if crown_jit._nb is None:
         pytest.skip("numba not installed")
-    dgemm = crown_jit.get_cython_function_address("scipy.linalg.cython_blas", "dgemm")
-    blas = (np.uint64(dgemm), np.zeros(6, dtype=np.int32), np.array([1.0, 0.0]),
+    blas = (crown_jit._dgemm_address(), np.zeros(6, dtype=np.int32), np.array([1.0, 0.0]),
             np.array([ord("n")], dtype=np.uint8))
     rng = np.random.default_rng(3)
     for m, k, n in [(2, 1, 2), (2, 3, 2), (7, 1, 300), (300, 17, 4), (64, 256, 13)] + [
