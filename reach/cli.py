@@ -232,8 +232,12 @@ def _run_fixed(args: argparse.Namespace, hz: float, reach_options: Any) -> int:
     except ValueError as exc:
         raise InputError(str(exc), where="options", fix="see `reach run --help`") from None
     system, grid_shape = system_and_grid(args.system, args.grid)
+    chunk = {} if args.chunk_cells is None else {"chunk_cells": args.chunk_cells}
+    if chunk and args.chunk_cells < 1:
+        raise InputError(f"--chunk-cells must be >= 1, got {args.chunk_cells}",
+                         where="--chunk-cells", fix="e.g. --chunk-cells 64")
     rep = _run_cells(args, system, _run_request(args, system, grid_shape), ff.period_s,
-                     lambda r, ex: run_fixed(r, ff, cb, reach_options,
+                     lambda r, ex: run_fixed(r, ff, cb, reach_options, **chunk,
                                              progress=not getattr(args, "no_progress", False),
                                              bounds_from=getattr(args, "control_bounds_from",
                                                                  None),
@@ -269,8 +273,9 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--grid", default=None,
                    help="cells per state (default: the system's, 128x128 for taxinet)")
     r.add_argument("--system", default="taxinet", help="registered system (default taxinet)")
-    r.add_argument("--chunk-cells", type=int, default=32,
-                   help="cells per batched network/reach call (default 32; results do not "
+    r.add_argument("--chunk-cells", type=int, default=None,
+                   help="cells per batched network/reach call (default 32; 64 with --hz F, "
+                   "whose 2 x 2 blocks of cells share a tree within a chunk; results do not "
                    "depend on it)")
     r.add_argument("--no-progress", action="store_true", help="no progress bar")
     r.add_argument("--recompute", action="store_true",

@@ -254,6 +254,7 @@ def _further(k: dict) -> list[tuple]:
         (reach, [*run_args, "--n-sims", "0"], "n_sims"),
         (reach, [*run_args, "--sim-time-s", "nan"], "sim_time_s"),
         (reach, [*run_args, "--chunk-cells", "0"], "--chunk-cells"),
+        (reach, [*run_args, "--hz", "10", "--chunk-cells", "0"], "--chunk-cells"),
         (reach, [*run_args, "--cells", "5-2"], "empty range"),
         (reach, [*run_args, "--hz", "10", "--control-bounds-from", run], "control-bound"),
         (reach, ["run", "--network", f"{d}/empty.onnx", "--out", out, "--grid", "4x4"],

@@ -184,3 +184,25 @@ def test_cells_reached_together_end_as_each_one_alone(hz):
     if hz == 1.0:                                        # a second of |φ| up to 85 deg
         assert together[-1].status == "unresolved" and "EXPLODED" in together[-1].message
     assert fixed_frequency_cells(system, [], opts, ReachOptions()) == []
+
+
+def test_reach_run_hz_honours_chunk_cells(tmp_path, monkeypatch):
+    """`reach run --hz F --chunk-cells N` hands N to the fixed-frequency driver (which
+    otherwise uses its own 64), and rejects N < 1 in one line."""
+    import reach.fixed_pipeline as fp
+    from reach.cli import main
+
+    seen: list[dict] = []
+    real = fp.run_fixed
+
+    def spy(*args, **kwargs):
+        seen.append(kwargs)
+        return real(*args, **kwargs)
+    monkeypatch.setattr(fp, "run_fixed", spy)
+    net = write_random_mlp(tmp_path / "rand.onnx", seed=1)
+    argv = ["run", "--network", str(net), "--grid", "8x8", "--cells", "10-13", "--hz", "10",
+            "--workers", "1", "--no-progress"]
+    assert main([*argv, "--out", str(tmp_path / "a"), "--chunk-cells", "3"]) == 0
+    assert main([*argv, "--out", str(tmp_path / "b")]) == 0
+    assert seen[0]["chunk_cells"] == 3 and "chunk_cells" not in seen[1]
+    assert main([*argv, "--out", str(tmp_path / "c"), "--chunk-cells", "0"]) == 2
