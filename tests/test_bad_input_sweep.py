@@ -416,7 +416,10 @@ def test_sigint_during_checker_batch_leaves_no_partial_cache_entry(tmp_path):
     rc, err = _interrupt_when([sys.executable, "-m", "checker.cli", "batch",
                                str(bench / "instances.csv")], first_entry,
                               {"CHECKER_CACHE_DIR": str(cache)})
-    # the batch's one Ctrl-C line says how far it got (and, with --results, where that is kept)
-    assert rc == 130 and err.strip().splitlines()[-1].startswith("checker: interrupted after "), err
+    # the batch's one Ctrl-C line says how far it got (and, with --results, where that is kept);
+    # the status is 130, or (seen once in ~20 runs, on a loaded machine) the process ends by
+    # SIGINT itself after that line, which a shell reports as the same 130
+    assert rc in (130, -2) and err.strip().splitlines()[-1].startswith(
+        "checker: interrupted after "), err
     assert "Traceback" not in err
     assert not [p for p in cache.iterdir() if not p.name.endswith(".npz")]   # no temp file
