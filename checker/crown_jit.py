@@ -594,9 +594,9 @@ def _mirror_rows(a_y):
 # costs is mostly per-operation overhead; with per-layer arrays and typed lists each box made
 # ~200 allocations and as many reference-count updates. Here every per-layer quantity is a row
 # of a 2-D buffer (``pre_l[k, i]``, ``alive[k, s]``), each gathered matrix a slice of one flat
-# buffer, and the backward passes alternate between two preallocated buffers with
-# ``np.dot(a, b, out)``, the same BLAS call that ``a @ b`` makes into a fresh array; every loop
-# keeps the arithmetic and its order, so the numbers are those of per-layer arrays.
+# buffer, and the backward passes alternate between two preallocated buffers, their products
+# by the BLAS call that ``a @ b`` makes into a fresh array (:func:`_gemm`); every loop keeps
+# the arithmetic and its order, so the numbers are those of per-layer arrays.
 #
 # Glossary (per box): n_k = dims[k + 1] neurons in ReLU layer k; ``alive[k, :n_alive[k]]`` its
 # neurons with upper slope > 0 (positions s index them); gathered k = affine k restricted to
