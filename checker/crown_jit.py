@@ -719,7 +719,8 @@ def _line_min(coef, const, add, rows, cv, rv, n_in, out):
 
 @njit
 def _layer_lists(ws, dims):
-    """The per-layer arrays of the box as typed lists (what the alpha-CROWN part reads)."""
+    """The per-layer arrays of the box as typed lists (what the alpha-CROWN part reads; the
+    slopes of dead neurons are left unset, and that part reads live neurons only)."""
     pre_l, _, rlo, rlo0, rup, rt, alive, n_alive, gbuf, goff = ws[:10]
     n_in = dims[0]
     pl, lo_s, lo0_s, up_s, up_t = (List.empty_list(vec), List.empty_list(vec),
@@ -819,9 +820,8 @@ def _one_box(w3, wt3, b2, dims, biases, lo, hi, a_y, a_x, wy, cy, known_l, known
                     i = unstable[q]
                     pre_l[k, i] = max(pre_l[k, i], bnd[q])
                     pre_u[k, i] = min(pre_u[k, i], -bnd[m + q])
-        # this layer's slices of the flat known / output bounds (plain range indices: no
-        # negative-index wrap in the loops below)
-        kl, ku = known_l[off:off + n_k], known_u[off:off + n_k]
+        # this layer's slices of the flat output bounds, like kl / ku above (plain range
+        # indices: no negative-index wrap in the loops below)
         po_l, po_u = pre_out_l[off:off + n_k], pre_out_u[off:off + n_k]
         for i in range(n_k):
             li = pre_l[k, i]
