@@ -189,9 +189,8 @@ def network_bounder(network, engine: str = "auto", inherit: bool = True,
     given its parent's :class:`KnownBounds` (soundness argued there) as a row of a store that
     the box's own bounds are written into, with each box's two CROWN lines;
     compute_control_bounds then runs :func:`reach.algorithms.block_bab.block_bab` (one tree
-    per block of cells, both sides)
-    instead of the per-cell, per-side trees below, which the numpy engine and ``inherit=False``
-    keep (the engine-equality test compares those). Neither choice is in a run's options
+    per block of cells, both sides) instead of the per-cell, per-side trees below, which the
+    numpy engine and ``inherit=False`` keep (the engine-equality test compares those). Neither choice is in a run's options
     hash: both are sound; the block path is faster and tighter (BENCHMARKS.md).
     """
     from checker import crown_jit
