@@ -23,7 +23,7 @@ $(STAMP): requirements.lock requirements-test.lock pyproject.toml
 	touch $(STAMP)
 
 run: venv
-	$(BIN)/python -m reach.main_job --out $(RUN)
+	$(BIN)/python -m nncs.main_job --out $(RUN)
 
 # Two test processes (pytest-xdist), one per CI core; each test module stays on one process so its
 # module fixtures are built once. TEST_WORKERS=0 runs everything in this process.

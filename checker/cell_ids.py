@@ -4,7 +4,7 @@ A reach run stores each cell model with ``"id": "cell_<k>"`` and names its succe
 way; vnngen names a cell's property ``vnnlib/cell_<k>.vnnlib``; ``checker verify cell_<k>``
 finds it again. :func:`cell_name` and :func:`cell_number` are the only places that spell or
 parse that form. They live here, in the lowest layer (checker imports nothing from reach or
-vnngen), so ``reach.cells``, vnngen and the checker's front end share one codec instead of three
+vnngen), so ``reach.base.cells``, vnngen and the checker's front end share one codec instead of three
 that could drift. Grid-aware parsing of user input (``cell_<i>_<j>``, ranges) stays with the
 grid (``reach.systems.grid``). Stdlib only.
 """

@@ -98,7 +98,7 @@ def run_query(run: str, cell: str):
 def _foreign_input_errors() -> tuple[type[Exception], ...]:
     """The InputError classes of vnngen and reach (same shape as ours, other packages)."""
     out = []
-    for mod in ("vnngen.errors", "reach.errors"):
+    for mod in ("checker.errors", "checker.errors"):
         try:
             out.append(__import__(mod, fromlist=["InputError"]).InputError)
         except ImportError:

@@ -1,5 +1,5 @@
-"""Errors of the verifier, and the one error hierarchy of the whole project (reach.errors and
-vnngen.errors re-export it).
+"""Errors of the verifier, and the one error hierarchy of the whole project (checker.errors and
+checker.errors re-export it).
 
     NncsError                 base of everything this package raises on purpose
     ├── InputError            a user can cause it: unsupported ONNX operator, malformed VNN-LIB,

@@ -37,14 +37,14 @@ FREQS = (1, 2, 10, 100)
 def _reach(args: list[str]) -> float:
     """Wall time of one `reach` process (its own interpreter)."""
     t0 = time.perf_counter()
-    subprocess.run([sys.executable, "-m", "reach.cli", *args, "--no-progress"], check=True,
+    subprocess.run([sys.executable, "-m", "reach.cli.main", *args, "--no-progress"], check=True,
                    cwd=ROOT, stdout=subprocess.DEVNULL)
     return time.perf_counter() - t0
 
 
 def _cell_seconds(run_dir: str) -> float:
     """Sum of the per-cell seconds a run recorded (control bounds share + one period)."""
-    from reach.store import RunStore
+    from reach.store.run_store import RunStore
 
     with RunStore.open(run_dir) as st:
         return float(sum(float(s.get("seconds", 0.0)) for s in st.all_stats()))

@@ -2,7 +2,7 @@
 
 The sound control bounds bisect each box along the dimension of largest |gradient| x width,
 and fall back to the dimension widest relative to the cell after ``--cb-stuck-splits`` splits
-in a row that did not narrow the box's gap (see ``reach.algorithms.control_bounds._split_dims``).
+in a row that did not narrow the box's gap (see ``reach.engine.bounds.control_bounds._split_dims``).
 This section runs ``reach run --hz 1`` at 2000 boxes per cell and side, a tree per cell (the
 defaults before 2x2 blocks; ``--cb-max-boxes 2000 --cb-block-side 1``,
 tolerance 0.05 deg) once per rule on the same 64 cells, each a whole process with 2 workers,
@@ -39,7 +39,7 @@ def _run(out: str, rule: int) -> float:
     """Wall time of one `reach run --hz 1 --cb-stuck-splits rule` process."""
     cells = ",".join(str(k) for k in HARD + RANDOM)
     t0 = time.perf_counter()
-    subprocess.run([sys.executable, "-m", "reach.cli", "run", "--network", str(NET), "--hz", "1",
+    subprocess.run([sys.executable, "-m", "reach.cli.main", "run", "--network", str(NET), "--hz", "1",
                     "--cb-stuck-splits", str(rule), "--cb-max-boxes", "2000",
                     "--cb-block-side", "1", "--cells", cells, "--workers", "2",
                     "--out", out, "--no-progress"], check=True, cwd=ROOT,
@@ -49,7 +49,7 @@ def _run(out: str, rule: int) -> float:
 
 def _gaps(run_dir: str) -> tuple[np.ndarray, np.ndarray]:
     """(gap above the best value of the max side, same of the min side) per stored cell."""
-    from reach.store import RunStore
+    from reach.store.run_store import RunStore
 
     with RunStore.open(run_dir) as st:
         models = list(st.cells(st.meta()["options_hash"]))

@@ -60,11 +60,11 @@ def one(index: int) -> dict:
     import numpy as np
     import torch
 
-    from reach.algorithms.control_bounds import (ControlBoundsOptions, compute_control_bounds,
+    from reach.engine.bounds.control_bounds import (ControlBoundsOptions, compute_control_bounds,
                                                  network_bounder)
-    from reach.algorithms.network_eval import NetworkEvaluator
-    from reach.fixed_pipeline import load_controller
-    from reach.pipeline import build_system
+    from reach.engine.abstraction.network_eval import NetworkEvaluator
+    from reach.passes.fixed import load_controller
+    from reach.passes.analysis import build_system
 
     torch.set_num_threads(1)
     _, kwargs, inherit = CONFIGS[index] if index >= 0 else ("", json.loads(
@@ -81,7 +81,7 @@ def one(index: int) -> dict:
     gap = 0.5 * ((b.hi - b.sampled_hi) + (b.sampled_lo - b.lo))
     # the largest range PGD (and the sampled points) find: no sound interval is narrower
     from perf.pgd_range import pgd_range
-    from reach.algorithms.control_bounds import _input_boxes
+    from reach.engine.bounds.control_bounds import _input_boxes
 
     cache = os.environ.get("CB_BENCH_PGD")     # run() shares one PGD search between processes
     if cache and os.path.exists(cache):

@@ -78,11 +78,11 @@ def _cells_spec(n_cells: str) -> tuple[str, int]:
 
 def _measure(spec: str, n: int, workers: int, rule: str) -> dict:
     """One `reach run` subprocess over ``spec`` with γ rule ``rule``: its whole-tree figures."""
-    from reach.pipeline import summarize
+    from reach.passes.analysis import summarize
 
     with tempfile.TemporaryDirectory() as tmp:
         out = os.path.join(tmp, "run")
-        cmd = [sys.executable, "-m", "reach.cli", "run", "--network", str(PAPER_ONNX), "--out",
+        cmd = [sys.executable, "-m", "reach.cli.main", "run", "--network", str(PAPER_ONNX), "--out",
                out, "--cells", spec, "--workers", str(workers), "--gamma-growth", rule,
                "--no-progress"]
         before = resource.getrusage(resource.RUSAGE_CHILDREN)
@@ -138,7 +138,7 @@ def _rows(m: dict, n: int, workers: int, cores: int, macs: int, rate: float) -> 
 def run() -> str:
     """The Markdown section of BENCHMARKS.md: one column per γ rule (REACH_BENCH_RULES)."""
     from checker.io.onnx_graph import load_network
-    from reach.algorithms.network_eval import macs_per_evaluation
+    from reach.engine.abstraction.network_eval import macs_per_evaluation
 
     if not PAPER_ONNX.exists():
         return "## reach pipeline (∞ Hz)\n\nskipped: ../shared/taxinet/AllInOne.onnx not present\n"

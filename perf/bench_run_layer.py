@@ -41,7 +41,7 @@ def _cells_spec(n: int) -> tuple[str, int]:
 
 
 def _reach_run(out: str, spec: str, executor: list[str]) -> dict:
-    cmd = [sys.executable, "-m", "reach.cli", "run", "--network", str(PAPER_ONNX), "--out", out,
+    cmd = [sys.executable, "-m", "reach.cli.main", "run", "--network", str(PAPER_ONNX), "--out", out,
            "--cells", spec, "--no-progress", *executor]
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     load = os.getloadavg()[0]
@@ -91,8 +91,8 @@ def _writer_chunks_per_s(run_dir: str, n_chunks: int = 600) -> tuple[float, floa
     (neighbours on a shared machine slow the first, hardly the second); bytes of model JSON per
     cell."""
     from checker.runner import drain
-    from reach.cells import CellRecord
-    from reach.store import RunStore
+    from reach.base.cells import CellRecord
+    from reach.store.run_store import RunStore
 
     con = sqlite3.connect(os.path.join(run_dir, "reach.sqlite"))
     recs = [CellRecord(k, json.loads(m), json.loads(s))

@@ -21,13 +21,13 @@ _CELLS = "8000,8128,8256,8257,8384,8512,4000,12000"
 def run() -> str:
     """Markdown section with the measured figures."""
     from checker.options import VerifyOptions
-    from reach.algorithms.reachability import ReachOptions
+    from reach.engine.reach_step.reachability import ReachOptions
     from reach.default_net import default_network_path
-    from reach.options import PipelineOptions
-    from reach.pipeline import RunRequest, build_system, run as reach_run
-    from reach.store import RunStore
+    from reach.base.options import PipelineOptions
+    from reach.passes.analysis import RunRequest, build_system, run as reach_run
+    from reach.store.run_store import RunStore
     from reach.systems.grid import parse_cell_spec
-    from reach.verify_pass import verify_run
+    from reach.passes.verify import verify_run
 
     net = os.environ.get("BENCH_VERIFY_NETWORK") or default_network_path()
     timeout = float(os.environ.get("BENCH_VERIFY_TIMEOUT", "60"))

@@ -41,7 +41,7 @@ def _synthetic_models(path: Path) -> None:
     """Write interface-#1 models for every cell of the 128x128 grid (random numbers)."""
     import numpy as np
 
-    from reach.cells import cell_name
+    from reach.base.cells import cell_name
     from reach.systems import taxinet
     grid = taxinet().grid
     rng = np.random.default_rng(0)

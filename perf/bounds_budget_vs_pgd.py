@@ -25,7 +25,7 @@ NETWORK = "../shared/taxinet/AllInOne.onnx"
 
 def drawn_cells_and_blocks(system, n_cells: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
     """(the drawn cells, sorted; every cell of their 2 x 2 blocks, in block order)."""
-    from reach.algorithms.block_bab import block_order
+    from reach.engine.bounds.block_bab import block_order
 
     grid = system.grid
     pick = np.sort(np.random.default_rng(seed).choice(np.arange(grid.n_cells), n_cells,
@@ -43,10 +43,10 @@ def measure(budgets: list[int], network: str = NETWORK, n_cells: int = 128) -> l
     import torch
 
     from perf.pgd_range import pgd_range
-    from reach.algorithms.control_bounds import (ControlBoundsOptions, _input_boxes,
+    from reach.engine.bounds.control_bounds import (ControlBoundsOptions, _input_boxes,
                                                  compute_control_bounds, network_bounder)
-    from reach.algorithms.network_eval import NetworkEvaluator
-    from reach.run_inputs import build_system, load_controller
+    from reach.engine.abstraction.network_eval import NetworkEvaluator
+    from reach.systems.inputs import build_system, load_controller
 
     torch.set_num_threads(1)
     system = build_system("taxinet", (128, 128))

@@ -26,10 +26,10 @@ def measure(bounds_run: str, n_cells: int, seed: int = 0, also: list[str] | None
     import torch
 
     from perf.pgd_range import pgd_range
-    from reach.algorithms.control_bounds import _input_boxes
-    from reach.cells import models_by_cell
-    from reach.run_inputs import build_system, load_controller
-    from reach.store import RunStore
+    from reach.engine.bounds.control_bounds import _input_boxes
+    from reach.base.cells import models_by_cell
+    from reach.systems.inputs import build_system, load_controller
+    from reach.store.run_store import RunStore
 
     torch.set_num_threads(1)
     with RunStore.open(bounds_run) as st:

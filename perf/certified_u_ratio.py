@@ -24,8 +24,8 @@ import numpy as np
 
 def measure(run_dir: str) -> dict:
     """The ratio figures and the (method, status) counts of ``run_dir``."""
-    from reach.cells import models_by_cell
-    from reach.store import RunStore
+    from reach.base.cells import models_by_cell
+    from reach.store.run_store import RunStore
 
     with RunStore.open(run_dir) as st:
         models = models_by_cell(list(st.cells(st.meta().get("options_hash"))))
@@ -50,12 +50,12 @@ def minimax_ratio(run_dir: str, n: int, seed: int = 0) -> dict:
     stored model and for the minimax model on the same region."""
     import os
 
-    from reach.algorithms.bounded_u import minimax_fit_from_bounds, proven_u
-    from reach.cells import models_by_cell
-    from reach.certify import BOUNDS_DIR, LOOSE_DIR, REFINED_DIR
-    from reach.run_inputs import build_system
-    from reach.store import RunStore
-    from reach.verify_from_bounds import merge_sound_bounds_and_lines
+    from reach.engine.proofs.bounded_u import minimax_fit_from_bounds, proven_u
+    from reach.base.cells import models_by_cell
+    from reach.certify.workflow import BOUNDS_DIR, LOOSE_DIR, REFINED_DIR
+    from reach.systems.inputs import build_system
+    from reach.store.run_store import RunStore
+    from reach.passes.from_bounds import merge_sound_bounds_and_lines
 
     with RunStore.open(run_dir) as st:
         meta = st.meta()

@@ -26,11 +26,11 @@ def main(argv: list[str]) -> int:
     from checker import crown_jit
     from perf.bench_control_bounds import NET, _cells
     from perf.pgd_range import pgd_range
-    from reach.algorithms.control_bounds import (ControlBoundsOptions, _input_boxes,
+    from reach.engine.bounds.control_bounds import (ControlBoundsOptions, _input_boxes,
                                                  compute_control_bounds, network_bounder)
-    from reach.algorithms.network_eval import NetworkEvaluator
-    from reach.fixed_pipeline import load_controller
-    from reach.pipeline import build_system
+    from reach.engine.abstraction.network_eval import NetworkEvaluator
+    from reach.passes.fixed import load_controller
+    from reach.passes.analysis import build_system
 
     if not argv or argv[0] in ("-h", "--help"):
         print(__doc__)

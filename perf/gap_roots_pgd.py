@@ -1,7 +1,7 @@
 """Whose U is off at the roots of the P1 gap: the sampled one or the proven one (manual).
 
 Not part of ``make bench``: it reads a certified run (``reach certify``), takes the first
-``--roots`` certified roots of its P1 gap (:mod:`reach.algorithms.p1_gap`, most cells unlocked
+``--roots`` certified roots of its P1 gap (:mod:`reach.graph.p1_gap`, most cells unlocked
 first) and runs projected gradient ascent / descent (:func:`perf.pgd_range.pgd_range`, 64
 restarts per side) on the residual φ − a·s − b over region × latents, twice per root: for the
 sampled model over the sampled γ (against the sampled U) and for the proven model over the
@@ -35,12 +35,12 @@ def measure(run_dir: str, n_roots: int) -> dict:
     """The figures for the first ``n_roots`` certified roots of the run's P1 gap."""
     import torch
 
-    from reach.algorithms.p1_gap import p1_gap, proof_is_usable
-    from reach.algorithms.bounded_u import clip_to_grid
-    from reach.cells import models_by_cell
-    from reach.run_inputs import build_system, load_controller
-    from reach.store import RunStore
-    from reach.summary import sampled_and_certified_graphs
+    from reach.graph.p1_gap import p1_gap, proof_is_usable
+    from reach.engine.proofs.bounded_u import clip_to_grid
+    from reach.base.cells import models_by_cell
+    from reach.systems.inputs import build_system, load_controller
+    from reach.store.run_store import RunStore
+    from reach.results.summary import sampled_and_certified_graphs
 
     torch.set_num_threads(1)
     with RunStore.open(run_dir) as st:

@@ -66,16 +66,16 @@ def main() -> None:
     args = ap.parse_args()
     import torch
 
-    from reach.algorithms.block_bab import block_bab, block_order, make_blocks
-    from reach.algorithms.bounded_u import (clip_to_grid, residual_bounds_from_cells,
+    from reach.engine.bounds.block_bab import block_bab, block_order, make_blocks
+    from reach.engine.proofs.bounded_u import (clip_to_grid, residual_bounds_from_cells,
                                             residual_bounds_from_lines)
-    from reach.algorithms.cell_lines import cell_lines_from_leaves
-    from reach.algorithms.control_bounds import (_MARGIN_REUSE, ControlBoundsOptions,
+    from reach.engine.bounds.cell_lines import cell_lines_from_leaves
+    from reach.engine.bounds.control_bounds import (_MARGIN_REUSE, ControlBoundsOptions,
                                                  _bisect, _input_boxes, _split_dims,
                                                  network_bounder, sampled_bounds)
-    from reach.algorithms.network_eval import NetworkEvaluator
-    from reach.run_inputs import build_system, load_controller
-    from reach.store import RunStore
+    from reach.engine.abstraction.network_eval import NetworkEvaluator
+    from reach.systems.inputs import build_system, load_controller
+    from reach.store.run_store import RunStore
 
     torch.set_num_threads(1)
     with RunStore.open(args.run) as st:

@@ -37,9 +37,9 @@ def _blocks_of(grid, cells) -> list[int]:
 
 def _ratios(system, models: list[dict], rec: dict) -> list[tuple]:
     """(id, cells, sampled U width, constant/sampled, lines/sampled) per complete γ."""
-    from reach.algorithms.bounded_u import (clip_to_grid, residual_bounds_from_cells,
+    from reach.engine.proofs.bounded_u import (clip_to_grid, residual_bounds_from_cells,
                                             residual_bounds_from_lines)
-    from reach.algorithms.cell_lines import line_pair
+    from reach.engine.bounds.cell_lines import line_pair
 
     consts = {k: tuple(v["cb"]) for k, v in rec.items()}
     lines = {k: line_pair(v["lines"]) for k, v in rec.items()}
@@ -65,14 +65,14 @@ def main() -> None:
     args = ap.parse_args()
     import torch
 
-    from reach.algorithms.block_bab import block_order
-    from reach.algorithms.cell_step import process_cells
-    from reach.algorithms.control_bounds import (ControlBoundsOptions, compute_control_bounds,
+    from reach.engine.bounds.block_bab import block_order
+    from reach.engine.cell_step import process_cells
+    from reach.engine.bounds.control_bounds import (ControlBoundsOptions, compute_control_bounds,
                                                  network_bounder)
-    from reach.algorithms.network_eval import NetworkEvaluator
-    from reach.algorithms.reachability import ReachOptions
-    from reach.options import PipelineOptions
-    from reach.pipeline import build_system, load_controller
+    from reach.engine.abstraction.network_eval import NetworkEvaluator
+    from reach.engine.reach_step.reachability import ReachOptions
+    from reach.base.options import PipelineOptions
+    from reach.passes.analysis import build_system, load_controller
 
     torch.set_num_threads(1)
     system = build_system("taxinet", (128, 128))

@@ -3,7 +3,7 @@
 Not part of ``make bench``: it reads a ∞ Hz run folder, draws ``--cells`` of its safe cells
 at random (fixed seed), redoes each one's sound reach step (the stored γ, a, b and sampled U;
 with ``--verified`` the proven ones instead), and counts the cells the final set's box meets
-against the cells the zonotope itself meets (``reach.algorithms.successors``). Every end state
+against the cells the zonotope itself meets (``reach.engine.reach_step.successors``). Every end state
 of a dense simulation lies in a cell the set meets (``tests/reach/sets``), so the difference is
 what the box test loses.
 
@@ -19,11 +19,11 @@ import numpy as np
 
 def measure(run_dir: str, n_cells: int, verified: bool, seed: int = 0) -> dict:
     """Box and set successor counts of ``n_cells`` random safe cells of ``run_dir``."""
-    from reach.algorithms.reachability import ReachOptions, reach_step_batch
-    from reach.algorithms.successors import successor_cells
-    from reach.cells import models_by_cell
-    from reach.run_inputs import build_system
-    from reach.store import RunStore
+    from reach.engine.reach_step.reachability import ReachOptions, reach_step_batch
+    from reach.engine.reach_step.successors import successor_cells
+    from reach.base.cells import models_by_cell
+    from reach.systems.inputs import build_system
+    from reach.store.run_store import RunStore
     from reach.systems.linear_controller import LinearControllerModel
 
     with RunStore.open(run_dir) as st:

@@ -8,6 +8,7 @@ and out of the algorithms.
 from __future__ import annotations
 
 import ast
+import os
 import re
 import subprocess
 import sys
@@ -29,9 +30,9 @@ def test_sets_are_pure_numpy():
 
 
 def test_store_is_stdlib_only():
-    mods = _modules_after("import reach.store")
+    mods = _modules_after("import reach.store.run_store")
     for heavy in ("torch", "onnx", "onnxruntime", "numpy"):
-        assert heavy not in mods, f"reach.store pulled in {heavy}"
+        assert heavy not in mods, f"reach.store.run_store pulled in {heavy}"
 
 
 @pytest.mark.parametrize("pkg", ["checker", "checker.verify", "checker.cli", "checker.runner"])
@@ -44,11 +45,9 @@ def test_checker_cpu_path_does_not_import_torch():
     assert "torch" not in _modules_after("import checker.cli")
 
 
-# -- the layering of reach/ (static: every import statement, function-level ones included) --
+# -- the import graph of reach/ (static: every import statement, function-level ones included
+# unless ``module_level_only``); import-linter checks the layers, this measures their depth --
 _ROOT = Path(__file__).resolve().parents[1]
-_DRIVERS = ("reach.pipeline", "reach.fixed_pipeline", "reach.verify_pass",
-            "reach.verify_from_bounds", "reach.runner", "reach.cli", "reach.cli_verify",
-            "reach.main_job", "reach.refine_list", "reach.cli_refine", "reach.summary")
 
 
 def _module_name(path: Path) -> str:
@@ -56,8 +55,9 @@ def _module_name(path: Path) -> str:
     return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
 
 
-def _runtime_nodes(tree: ast.AST):
-    """Every node, less the bodies of ``if TYPE_CHECKING:`` (imports for annotations only)."""
+def _runtime_nodes(tree: ast.AST, module_level_only: bool = False):
+    """Every node, less the bodies of ``if TYPE_CHECKING:`` (imports for annotations only)
+    and, with ``module_level_only``, less function bodies (imports run only when called)."""
     todo = [tree]
     while todo:
         node = todo.pop()
@@ -65,15 +65,18 @@ def _runtime_nodes(tree: ast.AST):
         for child in ast.iter_child_nodes(node):
             if isinstance(child, ast.If) and "TYPE_CHECKING" in ast.unparse(child.test):
                 todo.extend(child.orelse)
+            elif module_level_only and isinstance(child, (ast.FunctionDef,
+                                                           ast.AsyncFunctionDef, ast.Lambda)):
+                continue
             else:
                 todo.append(child)
 
 
-def _imports(path: Path) -> set[str]:
+def _imports(path: Path, module_level_only: bool = False) -> set[str]:
     """Absolute names of every module ``path`` imports (``from a import b``: a.b if that is a
     module of the tree, else a)."""
     out = set()
-    for node in _runtime_nodes(ast.parse(path.read_text())):
+    for node in _runtime_nodes(ast.parse(path.read_text()), module_level_only):
         if isinstance(node, ast.Import):
             out.update(a.name for a in node.names)
         elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
@@ -85,39 +88,74 @@ def _imports(path: Path) -> set[str]:
     return out
 
 
-def _reach_graph() -> dict[str, set[str]]:
-    mods = {_module_name(p): p for p in (_ROOT / "reach").rglob("*.py")}
-    return {m: {i for i in _imports(p) if i in mods and i != m} for m, p in mods.items()}
+def import_graph(package: str = "reach", module_level_only: bool = False
+                 ) -> dict[str, set[str]]:
+    """module -> the modules of ``package`` it imports (a package's import is its
+    ``__init__``'s; the parent packages Python imports on the way are not counted)."""
+    mods = {_module_name(p): p for p in (_ROOT / package).rglob("*.py")}
+    return {m: {i for i in _imports(p, module_level_only) if i in mods and i != m}
+            for m, p in mods.items()}
 
 
-def test_algorithms_import_neither_store_drivers_nor_argparse():
-    # checker.runner is the generic run layer reach.runner builds on: a driver's, too
-    for path in sorted((_ROOT / "reach" / "algorithms").rglob("*.py")):
-        for name in _imports(path):
-            bad = name in ("argparse", "sqlite3", "reach.store") or \
-                any(name == d or name.startswith(d + ".") for d in (*_DRIVERS, "checker.runner"))
-            assert not bad, f"{path.relative_to(_ROOT)} imports {name}"
+def deepest_chain(graph: dict[str, set[str]]) -> tuple[str, ...]:
+    """The longest import chain a -> b -> ... of ``graph`` (the graph must be acyclic)."""
+    memo: dict[str, tuple[str, ...]] = {}
+
+    def longest(m: str) -> tuple[str, ...]:
+        if m not in memo:
+            memo[m] = (m,) + max((longest(n) for n in sorted(graph[m])), key=len, default=())
+        return memo[m]
+    return max((longest(m) for m in sorted(graph)), key=len, default=())
 
 
-_FRONT_ENDS = ("cli", "cli_verify", "cli_refine", "main_job", "cli_commands", "property_cli",
-               "train", "closed_loop_check")
+MAX_CHAIN = 6
 
 
-def test_only_front_ends_parse_flags():
-    # drivers and queries take typed requests and options; argparse stays in the front ends
-    for path in sorted((_ROOT / "reach").rglob("*.py")):
-        if path.stem in _FRONT_ENDS:
-            continue
-        assert "argparse" not in _imports(path), \
-            f"{path.relative_to(_ROOT)} imports argparse: move its flags to a front end"
+def test_import_chains_in_reach_are_short():
+    # the floors a reader climbs from the command to the ground: at most MAX_CHAIN modules on
+    # any chain of module-level imports (what `import` runs; function-level imports load on call)
+    chain = deepest_chain(import_graph("reach", module_level_only=True))
+    assert len(chain) <= MAX_CHAIN, f"{len(chain)} modules: {' -> '.join(chain)}"
 
 
-def test_no_checker_module_imports_reach():
-    # static, function-level imports included: the run layer moved into checker (so that
-    # `checker batch` can fan out) must not reach back for reach's records, lock or errors
-    for path in sorted((_ROOT / "checker").rglob("*.py")):
-        bad = [n for n in _imports(path) if n == "reach" or n.startswith("reach.")]
-        assert not bad, f"{path.relative_to(_ROOT)} imports {bad}"
+def test_the_chain_measure_can_fail(tmp_path, monkeypatch):
+    # planted: four modules importing each other in a line give a chain of four
+    pkg = tmp_path / "pkg"
+    pkg.mkdir()
+    (pkg / "__init__.py").write_text("")
+    for name, nxt in (("a", "b"), ("b", "c"), ("c", "d"), ("d", None)):
+        (pkg / f"{name}.py").write_text(f"from pkg import {nxt}\n" if nxt else "")
+    (pkg / "e.py").write_text("def f():\n    from pkg import a\n")
+    monkeypatch.setattr(sys.modules[__name__], "_ROOT", tmp_path)
+    assert deepest_chain(import_graph("pkg", module_level_only=True)) == \
+        ("pkg.a", "pkg.b", "pkg.c", "pkg.d")
+    assert len(deepest_chain(import_graph("pkg"))) == 5       # e -> a -> b -> c -> d
+
+
+def test_import_linter_contracts_hold():
+    # the layers of reach/, independent passes, an engine free of store and CLI, no cycles,
+    # checker free of reach and vnngen: [tool.importlinter] in pyproject.toml
+    lint = Path(sys.executable).with_name("lint-imports")
+    out = subprocess.run([str(lint), "--config", str(_ROOT / "pyproject.toml"), "--no-cache"],
+                         capture_output=True, text=True, cwd=_ROOT)
+    assert out.returncode == 0, out.stdout[-4000:] + out.stderr[-2000:]
+
+
+def test_the_contracts_can_fail(tmp_path):
+    # planted: a lower layer importing a higher one breaks a layers contract
+    pkg = tmp_path / "planted"
+    pkg.mkdir()
+    (pkg / "__init__.py").write_text("")
+    (pkg / "low.py").write_text("import planted.high\n")
+    (pkg / "high.py").write_text("")
+    cfg = tmp_path / "contracts.toml"
+    cfg.write_text('[tool.importlinter]\nroot_packages = ["planted"]\n\n'
+                   '[[tool.importlinter.contracts]]\nname = "planted"\ntype = "layers"\n'
+                   'layers = ["planted.high", "planted.low"]\n')
+    lint = Path(sys.executable).with_name("lint-imports")
+    out = subprocess.run([str(lint), "--config", str(cfg), "--no-cache"], capture_output=True,
+                         text=True, cwd=tmp_path, env={**os.environ, "PYTHONPATH": str(tmp_path)})
+    assert out.returncode != 0 and "planted.low -> planted.high" in out.stdout, out.stdout
 
 
 def test_the_run_layer_is_generic():
@@ -161,44 +199,11 @@ def test_cell_ids_are_spelled_and_parsed_only_by_the_codec():
                 continue
             for n, line in enumerate(path.read_text().splitlines(), 1):
                 assert not _AD_HOC_ID.search(line), \
-                    f"{path.relative_to(_ROOT)}:{n}: use checker.cell_ids / reach.cells: {line}"
+                    f"{path.relative_to(_ROOT)}:{n}: use checker.cell_ids / reach.base.cells: {line}"
 
 
-def test_no_import_cycles_in_reach():
-    graph = _reach_graph()
-    index: dict[str, int] = {}
-    low: dict[str, int] = {}
-    stack: list[str] = []
-    cycles = []
-
-    def strongconnect(v: str) -> None:      # Tarjan's strongly connected components
-        index[v] = low[v] = len(index)
-        stack.append(v)
-        for w in graph[v]:
-            if w not in index:
-                strongconnect(w)
-                low[v] = min(low[v], low[w])
-            elif w in stack:
-                low[v] = min(low[v], index[w])
-        if low[v] == index[v]:
-            comp = []
-            while True:
-                w = stack.pop()
-                comp.append(w)
-                if w == v:
-                    break
-            if len(comp) > 1:
-                cycles.append(sorted(comp))
-
-    for v in sorted(graph):
-        if v not in index:
-            strongconnect(v)
-    assert not cycles, f"import cycles in reach/: {cycles}"
-
-
-def test_the_cycle_check_can_fail(tmp_path):
-    # planted: two modules importing each other form one strongly connected component
-    a, b = tmp_path / "a.py", tmp_path / "b.py"
-    a.write_text("import b\n")
-    b.write_text("def f():\n    import a\n")
-    assert _imports(a) == {"b"} and _imports(b) == {"a"}
+if __name__ == "__main__":     # python tests/test_architecture.py: the deepest chains now
+    for level in (True, False):
+        chain = deepest_chain(import_graph("reach", module_level_only=level))
+        print(f"{'module-level' if level else 'all imports '}: {len(chain)} modules: "
+              + " -> ".join(chain))

@@ -17,7 +17,7 @@ import os
 import pytest
 
 from checker.cli import main as checker
-from reach.cli import main as reach
+from reach.cli.main import main as reach
 from vnngen.cli import main as vnngen
 from vnngen.submission import main as submission
 
@@ -97,8 +97,8 @@ def _one_line_refusal(argv: list[str]) -> str:
 
 def _store_of(run_dir, network: str, grid: list[int]) -> None:
     """A run folder as `reach run` leaves it (metadata only: nothing has to be computed)."""
-    from reach.run_inputs import file_sha256
-    from reach.store import RunStore
+    from reach.systems.inputs import file_sha256
+    from reach.store.run_store import RunStore
 
     with RunStore.open(str(run_dir), create=True) as st:
         st.set_meta({"system": "taxinet", "grid": grid, "network": network,
@@ -155,7 +155,7 @@ def test_certify_names_recompute_for_a_run_of_other_options(tmp_path):
 
 
 def test_certify_passes_recompute_to_its_drivers(tmp_path, monkeypatch):
-    from reach import pipeline
+    from reach.passes import analysis as pipeline
     from tests.reach.test_verify_pass import _controller
 
     seen = []
@@ -283,7 +283,7 @@ def test_further_bad_input_is_one_line_and_writes_nothing(kit):
 _UNREADABLE = r'''
 import contextlib, io, json, sys
 from checker.cli import main as checker
-from reach.cli import main as reach
+from reach.cli.main import main as reach
 from vnngen.cli import main as vnngen
 d = sys.argv[1]
 cases = [(checker, ["verify", d + "/unread.onnx", d + "/p.vnnlib"]),
@@ -310,7 +310,7 @@ def test_unreadable_files_are_the_os_words_in_one_line(tmp_path):
     import subprocess
     import sys
 
-    from reach.store import RunStore
+    from reach.store.run_store import RunStore
     from tests.checker.frontend_nets import write_net, write_prop
 
     d = tmp_path

@@ -22,7 +22,7 @@ _HEAVY = ("numpy", "onnx", "onnxruntime", "torch", "scipy")
 
 def _parsers() -> dict[str, argparse.ArgumentParser]:
     from checker.cli import _parser as checker_parser
-    from reach.cli import _parser as reach_parser
+    from reach.cli.main import _parser as reach_parser
     from vnngen.cli import build_parser as vnngen_parser
     return {"reach": reach_parser(), "vnngen": vnngen_parser(), "checker": checker_parser()}
 
@@ -45,7 +45,7 @@ def _all_commands() -> list[tuple[str, ...]]:
 
 def _main(prog: str):
     if prog == "reach":
-        from reach.cli import main
+        from reach.cli.main import main
     elif prog == "vnngen":
         from vnngen.cli import main
     else:
@@ -86,7 +86,7 @@ def test_epilog_teaches_with_an_example(path):
 
 def test_cli_modules_import_no_heavy_package():
     """Importing the cli modules loads neither the array nor the ONNX stack."""
-    code = ("import sys; import vnngen.cli, reach.cli, checker.cli; "
+    code = ("import sys; import vnngen.cli, reach.cli.main, checker.cli; "
             f"print(' '.join(m for m in {_HEAVY!r} if m in sys.modules))")
     assert _run(code) == [], "imported by the cli modules"
 

@@ -38,7 +38,7 @@ def test_tour_names_every_step():
 @pytest.mark.slow
 def test_tour_runs_as_written(tmp_path, monkeypatch, capsys):
     from checker.cli import main as checker_main
-    from reach.cli import main as reach_main
+    from reach.cli.main import main as reach_main
     from vnngen.cli import main as vnngen_main
 
     mains = {"reach": reach_main, "vnngen": vnngen_main, "checker": checker_main}

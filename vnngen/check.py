@@ -28,7 +28,7 @@ from dataclasses import dataclass, field
 from checker.errors import token
 from checker.instance import outside_reason
 from vnngen._generate_properties import BUDGET_S
-from vnngen.errors import InputError
+from checker.errors import InputError
 
 __all__ = ["CheckReport", "check_benchmark"]
 

@@ -14,8 +14,8 @@ import sys
 
 from checker.cli_args import OneLineParser
 from checker.errors import InputError as CheckerInputError
-from reach.errors import InputError as ReachInputError
-from vnngen.errors import InputError
+from checker.errors import InputError as ReachInputError
+from checker.errors import InputError
 from vnngen.forms import DEFAULT_TIMEOUT_S, Domain, Form
 
 __all__ = ["main", "build_parser"]

@@ -11,7 +11,7 @@ from __future__ import annotations
 import json
 import os
 
-from vnngen.errors import InputError
+from checker.errors import InputError
 
 __all__ = ["MARKER", "FORMAT", "write_marker", "check_replaceable"]
 

@@ -36,7 +36,7 @@ import numpy as np
 from checker.io.digest import file_sha256
 from reach.systems.closed_loop import ClosedLoopSystem
 from vnngen import _generate_properties as genprops
-from vnngen.errors import InputError
+from checker.errors import InputError
 from vnngen.export_marker import check_replaceable, write_marker
 from vnngen.forms import DEFAULT_TIMEOUT_S
 from vnngen.models import CellModel, Domain

@@ -13,7 +13,7 @@ Sources (all give the same :class:`CellModel`):
 - the paper's ``paper_cells.json`` as it is (keys ``i_j``, ``slope_deg_per_m_and_deg_per_deg``,
   ``intercept_deg``, ``U_deg``, ``gamma_p_m``, ``gamma_theta_deg``; the cell box comes from the
   grid, since that file does not carry it);
-- a reach run folder, through ``reach.store.RunStore`` (the store's read API only).
+- a reach run folder, through ``reach.store.run_store.RunStore`` (the store's read API only).
 
 Glossary: box = the cell, gamma_box = γ (the region the model is fitted and valid on),
 residual_bounds = U = [U_lb, U_ub] in the output's unit.
@@ -35,9 +35,9 @@ from typing import Any
 import numpy as np
 
 from checker.errors import os_error_input
-from reach.cells import cell_name
+from reach.base.cells import cell_name
 from reach.systems.grid import Grid, parse_cell_id
-from vnngen.errors import InputError
+from checker.errors import InputError
 from vnngen.forms import Domain
 
 __all__ = ["CellModel", "Domain", "ModelSet", "load_models", "models_from_run",
@@ -155,7 +155,7 @@ def _cell_of(text: Any, grid: Grid, where: str, source: str) -> int:
                          where=where, fix="write \"id\": \"cell_<k>\"")
     try:
         return parse_cell_id(text, grid)
-    except Exception as exc:   # reach.errors.InputError: re-raise as ours, naming the file
+    except Exception as exc:   # checker.errors.InputError: re-raise as ours, naming the file
         msg = getattr(exc, "message", str(exc))
         raise InputError(msg, file=source, where=where,
                          fix=f"the grid has cells {cell_name(0)} .. "
@@ -212,7 +212,7 @@ def _paper_entry(key: str, entry: Any, grid: Grid, source: str,
     index = (int(m.group(1)), int(m.group(2)))
     try:
         cell = grid.flat_of(index)
-    except Exception as exc:   # reach.errors.InputError
+    except Exception as exc:   # checker.errors.InputError
         raise InputError(getattr(exc, "message", str(exc)), file=source, where=key,
                          fix=f"i < {grid.shape[0]}, j < {grid.shape[1]}") from None
     for name, val in (("p_index", index[0]), ("theta_index", index[1])):
@@ -273,13 +273,13 @@ def load_models(path: str, grid: Grid, use_verified: bool = False) -> ModelSet:
 
 
 def models_from_run(run_dir: str, grid: Grid, use_verified: bool = False) -> ModelSet:
-    """Models of a reach run, read only through ``reach.store.RunStore``'s read API."""
+    """Models of a reach run, read only through ``reach.store.run_store.RunStore``'s read API."""
     if not os.path.isdir(run_dir):
         raise InputError("run folder not found", file=run_dir, fix="pass --run RUN of `reach run`")
     try:
-        from reach.store import RunStore
+        from reach.store.run_store import RunStore
     except ImportError:
-        raise InputError("this build has no reach store (reach/store.py)", file=run_dir,
+        raise InputError("this build has no reach store (reach/store/run_store.py)", file=run_dir,
                          fix="use --models FILE.json instead") from None
     try:
         with RunStore.open(run_dir) as store:
@@ -287,7 +287,7 @@ def models_from_run(run_dir: str, grid: Grid, use_verified: bool = False) -> Mod
             rows = list(store.cells())
     except InputError:
         raise
-    except Exception as exc:   # the store's own InputError (reach.errors) or sqlite trouble
+    except Exception as exc:   # the store's own InputError (checker.errors) or sqlite trouble
         raise InputError(getattr(exc, "message", str(exc)), file=run_dir,
                          fix="point --run at a folder written by `reach run`") from None
     shape = meta.get("grid", {}).get("shape") if isinstance(meta.get("grid"), dict) \
@@ -316,11 +316,11 @@ def models_from_run(run_dir: str, grid: Grid, use_verified: bool = False) -> Mod
 def run_system_spec(run_dir: str) -> tuple[str | None, tuple[int, ...] | None]:
     """(system name, grid shape) recorded in a reach run's meta, None where absent."""
     try:
-        from reach.store import RunStore
+        from reach.store.run_store import RunStore
         with RunStore.open(run_dir) as store:
             meta = store.meta()
     except ImportError:
-        raise InputError("this build has no reach store (reach/store.py)", file=run_dir,
+        raise InputError("this build has no reach store (reach/store/run_store.py)", file=run_dir,
                          fix="use --models FILE.json instead") from None
     except InputError:         # the store's own (one hierarchy): its place and fix
         raise

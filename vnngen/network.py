@@ -36,7 +36,7 @@ import onnx
 from onnx import TensorProto, helper, numpy_helper
 
 from checker.errors import os_error_input
-from vnngen.errors import InputError
+from checker.errors import InputError
 from vnngen.forms import Form
 
 __all__ = ["Form", "GraphShape", "read_onnx", "inspect_graph", "skip_network",

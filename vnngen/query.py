@@ -15,10 +15,10 @@ import onnx
 
 from checker.io.digest import file_sha256
 from checker.spec import Spec
-from reach.cells import cell_name
+from reach.base.cells import cell_name
 from reach.systems import SYSTEMS
 from reach.systems.closed_loop import ClosedLoopSystem
-from vnngen.errors import InputError
+from checker.errors import InputError
 from vnngen.models import (CellModel, Domain, ModelSet, load_models, models_from_run,
                            run_system_spec)
 from vnngen.network import (Form, inspect_graph, model_bytes, percell_network,
@@ -108,7 +108,7 @@ def _cell_index(cell: str | int, system: ClosedLoopSystem) -> int:
     from reach.systems.grid import parse_cell_id
     try:
         return parse_cell_id(str(cell), system.grid)
-    except Exception as exc:   # reach.errors.InputError
+    except Exception as exc:   # checker.errors.InputError
         raise InputError(getattr(exc, "message", str(exc)), where="cell",
                          fix=f"cell_0 .. {cell_name(system.grid.n_cells - 1)}") from None
 

@@ -41,11 +41,11 @@ from checker.cli_args import OneLineParser, add_executor_flags
 from checker.errors import InputError as CheckerInputError
 from checker.errors import os_error_input
 from checker.io.digest import file_sha256
-from reach.errors import InputError as ReachInputError
+from checker.errors import InputError as ReachInputError
 from vnngen import _portable
 from vnngen import _submission_generator as generator
 from vnngen.calibration import EXPANSIONS, calibrate
-from vnngen.errors import InputError
+from checker.errors import InputError
 from vnngen.query import resolve_models, resolve_network, resolve_system
 from vnngen.submission_text import MIT_LICENSE, counterexample_text, readme
 

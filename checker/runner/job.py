@@ -6,7 +6,7 @@ network file's bytes as a :class:`NetworkFile`), ``setup(spec, threads)`` turns 
 heavy per-process context once (loaded network, evaluator, bounder), and
 ``work(context, chunk)`` is a pure function of that context and a chunk of items (grid cells
 of a reach run, rows of an instances.csv) returning one record per item (``reach`` returns a
-:class:`reach.cells.CellRecord`, ``checker batch`` a result dict). A record must not depend on
+:class:`reach.base.cells.CellRecord`, ``checker batch`` a result dict). A record must not depend on
 which process ran it, next to which items, or in what order: reach draws each cell's random
 stream from (seed, cell id) for that.
 

@@ -25,7 +25,7 @@ from typing import Callable
 import numpy as np
 
 from checker.errors import InputError as CheckerInputError
-from reach.errors import InputError
+from checker.errors import InputError
 from reach.systems.taxinet import taxinet
 
 __all__ = ["ClosedLoopOptions", "ClosedLoopResult", "simulate", "network_controller", "main"]

@@ -9,9 +9,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from reach.algorithms.control_bounds import ControlBounds, cross_check
-from reach.cells import cell_number
-from reach.errors import InputError
+from reach.engine.bounds.control_bounds import ControlBounds, cross_check
+from reach.base.cells import cell_number
+from checker.errors import InputError
 from reach.report.table import load_run
 
 __all__ = ["check_run"]

@@ -11,9 +11,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from reach.cells import cell_name, cell_number
-from reach.errors import InputError
-from reach.store import RunStore
+from reach.base.cells import cell_name, cell_number
+from checker.errors import InputError
+from reach.store.run_store import RunStore
 
 __all__ = ["compare_bounds"]
 

@@ -22,10 +22,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from reach.algorithms.graph import CellGraph, safe_region
-from reach.cells import cell_number
-from reach.errors import InputError
-from reach.store import RunStore
+from reach.graph.cell_graph import CellGraph, safe_region
+from reach.base.cells import cell_number
+from checker.errors import InputError
+from reach.store.run_store import RunStore
 from reach.systems.grid import Grid
 
 __all__ = ["GapRow", "gap_breakdown", "format_gap"]
@@ -81,7 +81,7 @@ def gap_breakdown(run_dir: str, sampled_from: str | None = None) -> dict:
     ``sampled_from``: another run with the same simulations whose stored sampled successors
     stand in for this run's (for runs made before they were stored).
     """
-    from reach.run_inputs import build_system
+    from reach.systems.inputs import build_system
 
     with RunStore.open(run_dir) as store:
         meta = store.meta()

@@ -94,7 +94,7 @@ def _slug(path: str, used: set[str]) -> str:
 
 def _certified_headline(loaded: list) -> list[str]:
     """The certified P1/P2 of each ∞ Hz run with proofs, before anything else."""
-    from reach.pipeline import summarize
+    from reach.passes.analysis import summarize
 
     out = []
     for run in loaded:

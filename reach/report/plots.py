@@ -35,9 +35,9 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.patches import Rectangle  # noqa: E402
 
-from reach.algorithms.graph import safe_region  # noqa: E402
-from reach.cells import cell_name, cell_number
-from reach.errors import InputError  # noqa: E402
+from reach.graph.cell_graph import safe_region  # noqa: E402
+from reach.base.cells import cell_name, cell_number
+from checker.errors import InputError  # noqa: E402
 from reach.report.table import LoadedRun, load_run, p2_sets, run_row  # noqa: E402
 
 __all__ = ["make_figures", "p1_map", "p1_certified_vs_sampled", "p2_snapshots", "cell_figure",
@@ -161,8 +161,8 @@ def default_cell(run: LoadedRun) -> int:
 
 def _network(run: LoadedRun, network: str | None):
     """The run's network evaluator (its recorded path, or ``network``)."""
-    from reach.algorithms.network_eval import NetworkEvaluator
-    from reach.run_inputs import load_controller
+    from reach.engine.abstraction.network_eval import NetworkEvaluator
+    from reach.systems.inputs import load_controller
 
     path = network or run.meta.get("network", "")
     if not path or not os.path.exists(path):
@@ -173,8 +173,8 @@ def _network(run: LoadedRun, network: str | None):
 
 def _simulate_cell(run: LoadedRun, ev, box: np.ndarray, n: int, seed: int):
     """Start and end points from ``box``: ∞ Hz network in the loop; f Hz read once and held."""
-    from reach.algorithms.simulate import simulate, start_states
-    from reach.options import PipelineOptions
+    from reach.engine.abstraction.simulate import simulate, start_states
+    from reach.base.options import PipelineOptions
 
     rng = np.random.default_rng(seed)
     if math.isinf(run.hz):
@@ -199,8 +199,8 @@ def _simulate_cell(run: LoadedRun, ev, box: np.ndarray, n: int, seed: int):
 def _trajectories(run: LoadedRun, ev, box: np.ndarray, n: int, seed: int, horizon_s: float,
                   dt: float = 0.01) -> np.ndarray:
     """Network-in-the-loop paths from ``box`` (n, T+1, d): RK4 with step ``dt``, fresh random
-    latents at every stage (as ``reach.algorithms.simulate`` and the paper's sim_cell.py)."""
-    from reach.algorithms.simulate import start_states
+    latents at every stage (as ``reach.engine.abstraction.simulate`` and the paper's sim_cell.py)."""
+    from reach.engine.abstraction.simulate import start_states
 
     rng = np.random.default_rng(seed)
     c, f = run.system.contract, run.system.plant.f
@@ -244,8 +244,8 @@ def cell_reach_sets(run: LoadedRun, model: dict):
     options and γ as region, the U being the verified one where ``reach verify`` proved it
     (status verified), else the stored sampled U. The same call the pipeline makes, so the
     boxes are the sound sets of the abstract loop ẋ = f(x, a·x + b + u), u(t) ∈ U."""
-    from reach.algorithms.reach_options import ReachOptions
-    from reach.algorithms.reachability import reach_step
+    from reach.base.reach_options import ReachOptions
+    from reach.engine.reach_step.reachability import reach_step
     from reach.systems.linear_controller import LinearControllerModel
 
     verified = model.get("verified_status") == "verified" and model.get("verified_U")

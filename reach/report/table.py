@@ -1,9 +1,9 @@
 """The paper's comparison table: one row per run, beside the paper's numbers.
 
-A run is a folder made by ``reach run`` (∞ Hz, ``reach/pipeline.py``) or ``reach run --hz F``
-(fixed frequency, ``reach/fixed_pipeline.py``). An ∞ Hz run on which ``reach verify`` ran also
+A run is a folder made by ``reach run`` (∞ Hz, ``reach/passes/analysis.py``) or ``reach run --hz F``
+(fixed frequency, ``reach/passes/fixed.py``). An ∞ Hz run on which ``reach verify`` ran also
 gives the "∞ with verified U" column: its graph uses the verified successors only
-(``reach.verify_pass.verified_graph``; cells without verified fields count as unsafe). Everything is read from the run's store and recomputed from the stored cell
+(``reach.passes.verify.verified_graph``; cells without verified fields count as unsafe). Everything is read from the run's store and recomputed from the stored cell
 graph: P1 (safe %) by the backward closure, P2 by forward reach over 30 s of physical time
 (``round(30·f)`` graph steps at f Hz, 30 steps of 1 s at ∞ Hz).
 
@@ -16,12 +16,12 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from reach.algorithms.fixed_frequency import FixedFrequencyOptions, graph_options_for
-from reach.algorithms.graph import CellGraph, forward_reach, initial_cells, safe_region
-from reach.errors import InputError
-from reach.options import GraphOptions
-from reach.run_inputs import build_system
-from reach.store import RunStore
+from reach.engine.reach_step.fixed_frequency import FixedFrequencyOptions, graph_options_for
+from reach.graph.cell_graph import CellGraph, forward_reach, initial_cells, safe_region
+from checker.errors import InputError
+from reach.base.options import GraphOptions
+from reach.systems.inputs import build_system
+from reach.store.run_store import RunStore
 
 __all__ = ["PAPER_P1", "GAP_POINTS", "LoadedRun", "RunRow", "load_run", "load_views", "run_row",
            "has_verified", "format_table",
@@ -105,7 +105,7 @@ def load_run(path: str, verified: bool = False) -> LoadedRun:
                            {"p2_initial_box": system.initial_box}))
     gopt = graph_options_for(FixedFrequencyOptions(hz=hz), base) if math.isfinite(hz) else base
     if verified:
-        from reach.summary import verified_graph
+        from reach.results.summary import verified_graph
 
         graph = verified_graph(system.grid.n_cells, models)
         models = [m for m in models if m.get("verified_status") is not None]

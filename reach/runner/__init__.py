@@ -24,7 +24,7 @@ API (what a driver, or a new command such as a certification pass, writes)::
 * **Drain**: the client is the one writer of the SQLite store, one transaction per finished
   chunk; one progress bar; one Ctrl-C path (the executor is stopped, stored chunks stay, a
   rerun resumes).
-* **Lock** (:mod:`reach.runner.lock`): one run per folder at a time.
+* **Lock** (:mod:`reach.store.lock`): one run per folder at a time.
 
 The run layer never opens the store itself and never parses flags: drivers own the store and
 the options hash, front ends own argparse.
@@ -34,8 +34,8 @@ from __future__ import annotations
 from checker.runner import (DaskExecutor, DrainReport, Executor, Job, LocalPoolExecutor,
                             NetworkFile, check_scheduler, check_workers, chunked, drain,
                             make_executor, run_chunk, run_job)
-from reach.cells import CellRecord
-from reach.runner.lock import RunLock
+from reach.base.cells import CellRecord
+from reach.store.lock import RunLock
 
 __all__ = ["CellRecord", "DaskExecutor", "DrainReport", "Executor", "Job", "LocalPoolExecutor",
            "NetworkFile", "RunLock", "check_scheduler", "check_workers", "chunked", "drain",

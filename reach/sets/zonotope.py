@@ -13,7 +13,7 @@ Why sound:
   absolute sums are rounded up the same way as in ``box``.
 - ``linear_map`` and ``minkowski_sum`` are exact in real arithmetic; their float rounding is NOT
   covered here. Callers that need enclosures (the reach engine) add a rounding box themselves
-  (see ``reach.algorithms.reachability``); :func:`rounding_box_of_map` gives one.
+  (see ``reach.engine.reach_step.reachability``); :func:`rounding_box_of_map` gives one.
 """
 from __future__ import annotations
 

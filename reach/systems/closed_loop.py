@@ -15,7 +15,7 @@ from typing import Protocol
 
 import numpy as np
 
-from reach.errors import InputError
+from checker.errors import InputError
 from reach.systems.grid import Grid
 from reach.systems.time_property import TimeWindowProperty
 

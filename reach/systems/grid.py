@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from reach.errors import InputError
+from checker.errors import InputError
 
 __all__ = ["Grid", "parse_cell_id", "parse_cell_spec"]
 

@@ -15,7 +15,7 @@ from __future__ import annotations
 import math
 import os
 
-from reach.errors import InputError
+from checker.errors import InputError
 
 __all__ = ["BYTES_PER_CELL", "check_grid_shape", "physical_memory"]
 

@@ -182,7 +182,7 @@ def single_pendulum(cells: tuple[int, ...] = (110, 90),
                     omega_range: tuple[float, float] = GRID_OMEGA) -> ClosedLoopSystem:
     """The ARCH-COMP single pendulum on a ``cells`` grid (default 110 × 90: 0.01 × 0.02 cells)."""
     if len(cells) != 2:
-        from reach.errors import InputError
+        from checker.errors import InputError
         raise InputError(f"the single pendulum has 2 states, the grid gives {len(cells)}",
                          where="--grid", fix="write e.g. --grid 110x90")
     return ClosedLoopSystem(

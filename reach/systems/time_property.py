@@ -1,8 +1,8 @@
 """A time-window property of a closed loop: from an initial box, one state stays in [low, high]
 for every t in [t_start_s, t_end_s] (the ARCH-COMP AINNCS form "x_i ∈ [a, b] for t0 ≤ t ≤ t1").
 
-Data only (the check is ``reach.algorithms.time_property``, the falsifier
-``reach.algorithms.falsify_property``).
+Data only (the check is ``reach.graph.time_property``, the falsifier
+``reach.graph.falsify``).
 """
 from __future__ import annotations
 

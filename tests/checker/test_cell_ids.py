@@ -6,13 +6,13 @@ import json
 import pytest
 
 import checker.cell_ids as codec
-import reach.cells
+import reach.base.cells
 from checker.cells import _flat_id
 
 
 def test_reach_uses_the_checkers_codec():
     for name in ("cell_name", "cell_number", "cell_numbers"):
-        assert getattr(reach.cells, name) is getattr(codec, name), name
+        assert getattr(reach.base.cells, name) is getattr(codec, name), name
 
 
 @pytest.mark.parametrize("k", [0, 7, 8256, 16383])

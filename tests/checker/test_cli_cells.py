@@ -10,7 +10,7 @@ import json
 import pytest
 
 from checker.cli import main
-from reach.store import RunStore
+from reach.store.run_store import RunStore
 from tests.vnngen.conftest import make_mlp, synthetic_models
 from vnngen.cli import main as vnngen_main
 

@@ -5,7 +5,7 @@ import os
 import time
 from collections.abc import Sequence
 
-from reach.cells import CellRecord
+from reach.base.cells import CellRecord
 
 
 def setup_slow(spec: dict, threads: int) -> dict:

@@ -10,9 +10,9 @@ import sqlite3
 
 import pytest
 
-import reach.store as store_mod
-from reach.cli import main
-from reach.store import RunStore
+import reach.store.run_store as store_mod
+from reach.cli.main import main
+from reach.store.run_store import RunStore
 from tests.reach.report.conftest import make_store
 
 FAST = ["--n-sims", "12", "--n-regression", "200", "--no-progress"]

@@ -5,10 +5,10 @@ import numpy as np
 import pytest
 
 from checker.io.onnx_graph import load_network
-from reach.algorithms.block_bab import block_order, make_blocks
-from reach.algorithms.control_bounds import (ControlBoundsOptions, compute_control_bounds,
+from reach.engine.bounds.block_bab import block_order, make_blocks
+from reach.engine.bounds.control_bounds import (ControlBoundsOptions, compute_control_bounds,
                                              cross_check, network_bounder)
-from reach.algorithms.network_eval import NetworkEvaluator
+from reach.engine.abstraction.network_eval import NetworkEvaluator
 from reach.systems.taxinet import taxinet
 
 
@@ -70,7 +70,7 @@ def test_block_bounds_are_sound_and_per_cell(chain_net, side):
 
 
 def test_block_side_stays_out_of_the_options_at_one():
-    from reach.options import options_to_dict
+    from reach.base.options import options_to_dict
 
     assert "block_side" not in options_to_dict(ControlBoundsOptions(block_side=1))
     assert options_to_dict(ControlBoundsOptions(block_side=2))["block_side"] == 2
@@ -82,7 +82,7 @@ def test_latent_grid_tiles_each_root_exactly():
     """The first grid cuts only the latent dimensions, p^n_latent boxes per root that share
     their edges exactly and end at the root's own bounds (so they cover it: the coverage
     argument of block_bab starts from here)."""
-    from reach.algorithms.block_bab import _grid_side, latent_grid
+    from reach.engine.bounds.block_bab import _grid_side, latent_grid
 
     rng = np.random.default_rng(0)
     lo = rng.uniform(-1, 0, (3, 4))
@@ -138,7 +138,7 @@ def test_alpha_refined_leaves_stay_sound_and_never_widen(chain_net):
 
 def test_the_known_bounds_pool_reuses_released_slots_before_fresh_ones():
     # released rows were written, so their pages are already touched; fresh ones page-fault
-    from reach.algorithms.block_bab import KnownBounds, _KnownPool
+    from reach.engine.bounds.block_bab import KnownBounds, _KnownPool
 
     pool = _KnownPool(n_relu=3, reuse_margin_below=0.0, capacity=10)
     kb = KnownBounds(np.zeros((4, 3), np.float32), np.ones((4, 3), np.float32), np.arange(4.0),

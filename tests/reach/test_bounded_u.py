@@ -15,16 +15,16 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from reach.algorithms.bounded_u import (BoundedUOptions, residual_bounds_from_cells,
+from reach.engine.proofs.bounded_u import (BoundedUOptions, residual_bounds_from_cells,
                                         residual_bounds_from_lines)
-from reach.algorithms.bounded_u_step import verify_cell_from_bounds, verify_cells_from_bounds
-from reach.algorithms.control_bounds import (ControlBoundsOptions, compute_control_bounds,
+from reach.engine.proofs.bounded_u_step import verify_cell_from_bounds, verify_cells_from_bounds
+from reach.engine.bounds.control_bounds import (ControlBoundsOptions, compute_control_bounds,
                                              network_bounder)
-from reach.algorithms.network_eval import NetworkEvaluator
-from reach.algorithms.reachability import ReachOptions
-from reach.algorithms.verified_step import VerifiedStatus
-from reach.cli import main
-from reach.store import RunStore
+from reach.engine.abstraction.network_eval import NetworkEvaluator
+from reach.engine.reach_step.reachability import ReachOptions
+from reach.engine.proofs.verified_step import VerifiedStatus
+from reach.cli.main import main
+from reach.store.run_store import RunStore
 from tests.reach.test_verify_pass import (CELLS, _residual_extremes, _rk4, _setup,  # noqa: F401
                                           small_run)
 
@@ -186,8 +186,8 @@ def test_cli_refuses_sampled_bounds_then_verifies_and_resumes(small_run, tmp_pat
 def test_several_bounds_runs_are_intersected_and_a_disjoint_pair_refused(small_run, tmp_path,
                                                                         capsys):
     """--u-from-bounds twice: per-cell intersection (sound when each is); disjoint = error."""
-    from reach.errors import InputError
-    from reach.verify_from_bounds import load_sound_bounds, merge_sound_bounds
+    from checker.errors import InputError
+    from reach.passes.from_bounds import load_sound_bounds, merge_sound_bounds
 
     system, net, models = _setup(small_run)
     cells = _gamma_cells(system, models, grow=1.5)
@@ -233,7 +233,7 @@ def test_gamma_across_the_grid_edge_is_clipped_not_undecided():
     below the start. Steering up (b = +5) they reach past θ = 30: unsafe (leaves the grid), found
     without using the growth budget. Unclipped, the same γ is undecided (no bounds off the grid).
     """
-    from reach.pipeline import build_system
+    from reach.passes.analysis import build_system
 
     system = build_system("taxinet", (128, 128))
     grid = system.grid
@@ -263,8 +263,8 @@ def test_gamma_across_the_grid_edge_is_clipped_not_undecided():
 
 
 def test_loose_cells_lists_the_cells_that_widen_u_and_those_without_bounds():
-    from reach.algorithms.bounded_u import loose_cells
-    from reach.pipeline import build_system
+    from reach.engine.proofs.bounded_u import loose_cells
+    from reach.passes.analysis import build_system
 
     system = build_system("taxinet", (128, 128))
     grid = system.grid
@@ -359,9 +359,9 @@ def test_edge_cell_with_clipped_gamma_contains_network_simulations(small_run, tm
     clipped to the grid and U from the sound bounds of the cells of γ ∩ grid, dense simulations
     of the network loop (fresh latents per step) stay inside every computed set, and every set
     lies in γ ∩ grid."""
-    from reach.algorithms.bounded_u import clip_to_grid
-    from reach.options import PipelineOptions
-    from reach.pipeline import RunRequest, run
+    from reach.engine.proofs.bounded_u import clip_to_grid
+    from reach.base.options import PipelineOptions
+    from reach.passes.analysis import RunRequest, run
 
     system, net, _ = _setup(small_run)
     with RunStore.open(small_run) as st:
@@ -405,8 +405,8 @@ def test_edge_cell_with_clipped_gamma_contains_network_simulations(small_run, tm
 
 
 def test_refit_from_lines_recovers_a_linear_control():
-    from reach.algorithms.bounded_u import proven_u, refit_from_bounds
-    from reach.pipeline import build_system
+    from reach.engine.proofs.bounded_u import proven_u, refit_from_bounds
+    from reach.passes.analysis import build_system
 
     system = build_system("taxinet", (16, 16))
     grid = system.grid

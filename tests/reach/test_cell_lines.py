@@ -14,12 +14,12 @@ import numpy as np
 import pytest
 
 from checker.io.onnx_graph import load_network
-from reach.algorithms.bounded_u import (residual_bounds_from_cells, residual_bounds_from_lines)
-from reach.algorithms.block_bab import block_order
-from reach.algorithms.cell_lines import line_pair, lines_from_store
-from reach.algorithms.control_bounds import (ControlBoundsOptions, compute_control_bounds,
+from reach.engine.proofs.bounded_u import (residual_bounds_from_cells, residual_bounds_from_lines)
+from reach.engine.bounds.block_bab import block_order
+from reach.engine.bounds.cell_lines import line_pair, lines_from_store
+from reach.engine.bounds.control_bounds import (ControlBoundsOptions, compute_control_bounds,
                                              network_bounder)
-from reach.algorithms.network_eval import NetworkEvaluator
+from reach.engine.abstraction.network_eval import NetworkEvaluator
 from reach.systems.taxinet import taxinet
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -97,7 +97,7 @@ def test_lines_records_round_trip_and_bad_records_are_refused(chain_net):
 
 
 def test_of_two_runs_the_tighter_pair_is_kept_per_cell():
-    from reach.algorithms.cell_lines import tighter_lines
+    from reach.engine.bounds.cell_lines import tighter_lines
 
     a = {1: (np.array([0.0, 0.0, -1.0]), np.array([0.0, 0.0, 1.0])),
          2: (np.array([1.0, 0.0, -0.5]), np.array([1.0, 0.0, 0.5]))}
@@ -196,7 +196,7 @@ def test_a_u_shrunk_by_one_percent_is_caught_on_a_state_linear_controller(tmp_pa
 def test_compiled_beta_gives_numpys_numbers_bit_for_bit():
     """The slope search's β in compiled loops (cell_lines._beta_at) against the numpy form,
     on random pieces with zero slopes, thin and unsorted-looking segments."""
-    from reach.algorithms import cell_lines as cl
+    from reach.engine.bounds import cell_lines as cl
 
     if cl._beta_loops is None:
         pytest.skip("numba not installed")

@@ -16,17 +16,17 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from reach.algorithms.control_bounds import ControlBoundsOptions
-from reach.algorithms.reachability import ReachOptions
-from reach.cells import CellRecord
-from reach.certified import REASONS, cell_certificate
-from reach.certify import (BOUNDS_DIR, LOOSE_DIR, CertifyOptions, CertifyRequest, _excess,
+from reach.engine.bounds.control_bounds import ControlBoundsOptions
+from reach.engine.reach_step.reachability import ReachOptions
+from reach.base.cells import CellRecord
+from reach.results.certified import REASONS, cell_certificate
+from reach.certify.workflow import (BOUNDS_DIR, LOOSE_DIR, CertifyOptions, CertifyRequest, _excess,
                            _loosest, certify)
-from reach.cli import main
-from reach.options import GammaGrowth, PipelineOptions
-from reach.pipeline import summarize
-from reach.run_inputs import build_system, load_controller
-from reach.store import RunStore
+from reach.cli.main import main
+from reach.base.options import GammaGrowth, PipelineOptions
+from reach.passes.analysis import summarize
+from reach.systems.inputs import build_system, load_controller
+from reach.store.run_store import RunStore
 from tests.reach.test_verify_pass import _controller, _rk4
 
 GRID = (8, 8)
@@ -236,7 +236,7 @@ def test_block_side_reaches_the_bounds_run_and_another_one_is_refused(certified_
     """--block-side is an option of the bounds run: resuming with another one names it."""
     import dataclasses
 
-    from reach.errors import InputError
+    from checker.errors import InputError
 
     run_dir, _ = certified_run
     with pytest.raises(InputError, match="block") as err:
@@ -269,9 +269,9 @@ def test_tightened_cells_use_the_checkers_proven_u_and_the_budget_holds(certifie
     import shutil
 
     from checker.options import VerifyOptions
-    from reach import tighten
-    from reach.algorithms.p1_gap import P1Gap
-    from reach.algorithms.verified_step import VerifyPassOptions, verify_cell
+    from reach.passes import tighten
+    from reach.graph.p1_gap import P1Gap
+    from reach.engine.proofs.verified_step import VerifyPassOptions, verify_cell
 
     run = str(tmp_path / "run")
     shutil.copytree(certified_run[0], run)
@@ -361,9 +361,9 @@ def test_sharpened_cells_keep_sound_fewer_successors_and_the_budget_holds(certif
     every call, and the summary names the sharpened proofs."""
     import shutil
 
-    from reach import gap_pass, sharpen
-    from reach.algorithms.p1_gap import P1Gap
-    from reach.algorithms.sharpen_step import SharpenOptions
+    from reach.passes import gap_roots as gap_pass, sharpen
+    from reach.graph.p1_gap import P1Gap
+    from reach.engine.proofs.sharpen_step import SharpenOptions
 
     run = str(tmp_path / "run")
     shutil.copytree(certified_run[0], run)
@@ -373,7 +373,7 @@ def test_sharpened_cells_keep_sound_fewer_successors_and_the_budget_holds(certif
     # first a cell whose parts do cut a successor (the tiny network's bounds are tight: few do),
     # then the two others with the most successors
     order = sorted(cells, key=lambda k: (-len(cells[k]["verified_successors"]), k))
-    from reach.verify_from_bounds import merge_sound_bounds_and_lines
+    from reach.passes.from_bounds import merge_sound_bounds_and_lines
     bounds, lines, _ = merge_sound_bounds_and_lines(bounds_runs, _meta(run), system)
     cut = next(k for k in order if _sharpen_cuts(system, bounds, lines, cells[k]))
     roots = [cut] + [k for k in order if k != cut][:2]
@@ -412,7 +412,7 @@ def test_sharpened_cells_keep_sound_fewer_successors_and_the_budget_holds(certif
         sum("+sharpened" in str(m.get("verified_proof")) for m in _models(run).values())
     assert s["sharpened"] == {"tried": 3, "fewer_successors": rep.sharpened + more.sharpened}
     # planted bug: sharpened successors disjoint from the cell's own (one proof must be wrong)
-    from reach.algorithms.sharpen_step import SharpenedCell
+    from reach.engine.proofs.sharpen_step import SharpenedCell
     monkeypatch.setattr(sharpen, "sharpen_cells", lambda system, items, *a: [
         (k, SharpenedCell([system.grid.n_cells - 1 - k], 1, 1)) for k, _ in items])
     kept = _models(run)
@@ -424,7 +424,7 @@ def test_sharpened_cells_keep_sound_fewer_successors_and_the_budget_holds(certif
 def _sharpen_cuts(system, bounds: dict, lines: dict, m: dict) -> bool:
     """Whether the cell's own model on 2 parts per state, each region shrunk once, leaves it
     fewer successors (a cheap probe for a cell the full sharpening can cut)."""
-    from reach.algorithms.sharpen_step import SharpenOptions, sharpen_cell
+    from reach.engine.proofs.sharpen_step import SharpenOptions, sharpen_cell
 
     refit = m.get("verified_slope") is not None
     r = sharpen_cell(system, np.asarray(m["box"]), m.get("verified_gamma") or m["gamma"],
@@ -443,8 +443,8 @@ def test_checker_stage_tries_only_cells_safe_on_the_sampled_graph(certified_run,
     ``checker_all_cells``, and the mask is the sampled graph's P1."""
     import shutil
 
-    from reach import certify as certify_mod
-    from reach import verify_pass
+    from reach.certify.workflow import workflow as certify_mod
+    from reach.passes import verify as verify_pass
 
     run = str(tmp_path / "run")
     shutil.copytree(certified_run[0], run)

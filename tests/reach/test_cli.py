@@ -6,7 +6,7 @@ import sqlite3
 
 import pytest
 
-from reach.cli import main
+from reach.cli.main import main
 from tests.reach.conftest import write_controller
 
 FAST = ["--grid", "8x8", "--n-sims", "12", "--n-regression", "200", "--no-progress"]

@@ -5,10 +5,10 @@ import numpy as np
 import pytest
 
 from checker.io.onnx_graph import load_network
-from reach.algorithms.control_bounds import (ControlBoundsMode, ControlBoundsOptions,
+from reach.engine.bounds.control_bounds import (ControlBoundsMode, ControlBoundsOptions,
                                              compute_control_bounds, cross_check,
                                              network_bounder, sampled_bounds)
-from reach.algorithms.network_eval import NetworkEvaluator
+from reach.engine.abstraction.network_eval import NetworkEvaluator
 from reach.systems.taxinet import taxinet
 from tests.reach.baseline_helpers import write_random_mlp
 
@@ -122,7 +122,7 @@ def test_best_first_spends_the_budget_at_the_maximum():
     f(x) = -|x - 0.3| on [-1, 1] (other inputs unused): bisecting breadth-first, 200 boxes reach
     depth 7 everywhere (gap 2/128 at the top); worst-first they reach depth ~100 at x = 0.3.
     """
-    from reach.algorithms.control_bounds import _bab_max
+    from reach.engine.bounds.control_bounds import _bab_max
 
     def f(x):
         return -np.abs(x[:, 0] - 0.3)
@@ -191,7 +191,7 @@ def test_stuck_leaves_split_the_dimension_the_gap_comes_from():
     The gradient rule alone would bisect x0 for ever and never close the gap (it stays >= the
     width of x1); a leaf whose split did not help splits its relatively widest dimension.
     """
-    from reach.algorithms.control_bounds import _bab_max
+    from reach.engine.bounds.control_bounds import _bab_max
 
     def f(x):
         return x[:, 0] + 1e-9 * x[:, 1]          # x1 moves f (barely): a fallback candidate
@@ -216,7 +216,7 @@ def test_fallback_after_two_stuck_splits_still_closes_the_gap_and_never_is_live(
     with a count no leaf reaches, the fallback never fires and the gap stays near 1 (the
     looseness of x1) -- so the option reaches the branching.
     """
-    from reach.algorithms.control_bounds import _bab_max
+    from reach.engine.bounds.control_bounds import _bab_max
 
     def f(x):
         return x[:, 0] + 1e-9 * x[:, 1]
@@ -254,7 +254,7 @@ def test_options_added_later_stay_out_of_the_hash_at_their_old_values():
     """Runs stored before stuck_splits / block_side (both then 1), alpha_leaves / alpha_steps
     (0) and line_split (False) existed keep their options hash (resume, --control-bounds-from):
     at those values the fields are left out, whatever the default."""
-    from reach.options import options_hash, options_to_dict
+    from reach.base.options import options_hash, options_to_dict
 
     old = options_to_dict(ControlBoundsOptions(max_boxes_per_cell=2000, stuck_splits=1,
                                                block_side=1, alpha_leaves=0, alpha_steps=0,
@@ -304,7 +304,7 @@ def test_inherited_bounds_are_sound_and_no_wider(chain_net):
 def test_a_small_parent_margin_is_reused(chain_net):
     """both_known: a parent margin at or below reuse_margin_below is taken as the half's own
     (sound: valid on the parent box, so on the half); above it the half computes its own."""
-    from reach.algorithms.control_bounds import KnownBounds
+    from reach.engine.bounds.control_bounds import KnownBounds
 
     bd = network_bounder(chain_net)
     system = taxinet((6, 6))

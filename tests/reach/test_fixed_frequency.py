@@ -6,14 +6,14 @@ import math
 import numpy as np
 import pytest
 
-from reach.algorithms.control_bounds import ControlBoundsMode, ControlBoundsOptions
-from reach.algorithms.fixed_frequency import (FixedFrequencyOptions, fixed_frequency_cell,
+from reach.engine.bounds.control_bounds import ControlBoundsMode, ControlBoundsOptions
+from reach.engine.reach_step.fixed_frequency import (FixedFrequencyOptions, fixed_frequency_cell,
                                               fixed_frequency_cells, graph_options_for)
-from reach.algorithms.reachability import ReachOptions
-from reach.fixed_pipeline import run_fixed
-from reach.pipeline import RunRequest
-from reach.algorithms.cell_lines import line_pair
-from reach.store import RunStore
+from reach.engine.reach_step.reachability import ReachOptions
+from reach.passes.fixed import run_fixed
+from reach.passes.analysis import RunRequest
+from reach.engine.bounds.cell_lines import line_pair
+from reach.store.run_store import RunStore
 from reach.systems.taxinet import taxinet
 from tests.reach.baseline_helpers import write_random_mlp
 
@@ -134,7 +134,7 @@ def test_a_chain_network_run_stores_the_sound_lines(tmp_path):
 
 
 def test_control_bounds_are_reused_across_frequencies(tmp_path):
-    from reach.errors import InputError
+    from checker.errors import InputError
 
     net = write_random_mlp(tmp_path / "rand.onnx", seed=1)
     cells = list(range(20, 26))
@@ -189,8 +189,8 @@ def test_cells_reached_together_end_as_each_one_alone(hz):
 def test_reach_run_hz_honours_chunk_cells(tmp_path, monkeypatch):
     """`reach run --hz F --chunk-cells N` hands N to the fixed-frequency driver (which
     otherwise uses its own 64), and rejects N < 1 in one line."""
-    import reach.fixed_pipeline as fp
-    from reach.cli import main
+    import reach.passes.fixed as fp
+    from reach.cli.main import main
 
     seen: list[dict] = []
     real = fp.run_fixed

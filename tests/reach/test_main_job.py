@@ -5,7 +5,7 @@ import json
 
 import pytest
 
-from reach.main_job import main
+from nncs.main_job import main
 
 
 @pytest.mark.slow
@@ -20,7 +20,7 @@ def test_main_job_end_to_end(tmp_path, capsys):
     assert (run / "benchmark" / "instances.csv").exists()
     assert (run / "benchmark" / "sample.csv").read_text().count("\n") == 1
     assert (run / "report" / "report.html").stat().st_size > 10_000
-    from reach.store import RunStore
+    from reach.store.run_store import RunStore
     models = list(RunStore.open(str(run)).cells())
     assert len(models) == 4
     assert all(m.get("verified_status") for m in models)    # certify reached every cell

@@ -6,7 +6,7 @@ import importlib
 import pytest
 
 import reach
-from reach.options import GraphOptions, PipelineOptions, SimMethod, options_hash
+from reach.base.options import GraphOptions, PipelineOptions, SimMethod, options_hash
 
 
 def test_paper_defaults():
@@ -46,10 +46,10 @@ def test_hash_changes_with_any_option_and_is_stable():
 def test_all_exports_exist():
     for name in reach.__all__:
         importlib.import_module(f"reach.{name}")
-    for mod in ("reach.options", "reach.store", "reach.pipeline", "reach.cli",
-                "reach.algorithms.simulate", "reach.algorithms.linearize",
-                "reach.algorithms.cell_step", "reach.algorithms.graph",
-                "reach.algorithms.network_eval"):
+    for mod in ("reach.base.options", "reach.store.run_store", "reach.passes.analysis", "reach.cli.main",
+                "reach.engine.abstraction.simulate", "reach.engine.abstraction.linearize",
+                "reach.engine.cell_step", "reach.graph.cell_graph",
+                "reach.engine.abstraction.network_eval"):
         m = importlib.import_module(mod)
         for name in m.__all__:
             assert hasattr(m, name), f"{mod}.{name}"

@@ -10,10 +10,10 @@ import time
 
 import pytest
 
-from reach.algorithms.reachability import ReachOptions
-from reach.options import PipelineOptions
-from reach.pipeline import RunRequest, run, summarize
-from reach.store import RunStore
+from reach.engine.reach_step.reachability import ReachOptions
+from reach.base.options import PipelineOptions
+from reach.passes.analysis import RunRequest, run, summarize
+from reach.store.run_store import RunStore
 
 FAST = PipelineOptions(n_sims=12, n_regression=200)
 
@@ -41,7 +41,7 @@ def test_workers_give_identical_cells(tmp_path, tiny_onnx):
 def test_killed_run_resumes(tmp_path, tiny_onnx, executor, side):
     """kill -9 of the client mid-run, then the same command: nothing lost, nothing redone."""
     out = tmp_path / "run"
-    argv = [sys.executable, "-m", "reach.cli", "run", "--network", str(tiny_onnx), "--out",
+    argv = [sys.executable, "-m", "reach.cli.main", "run", "--network", str(tiny_onnx), "--out",
             str(out), "--grid", f"{side}x{side}", "--n-sims", "12", "--n-regression", "200",
             "--chunk-cells", "2", "--no-progress", *executor]
     n_cells = side * side

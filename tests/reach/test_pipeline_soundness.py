@@ -12,10 +12,10 @@ import numpy as np
 import pytest
 
 from checker.io.onnx_graph import load_network
-from reach.algorithms.cell_step import CellStatus, process_cells
-from reach.algorithms.network_eval import NetworkEvaluator
-from reach.algorithms.reachability import ReachOptions
-from reach.options import PipelineOptions
+from reach.engine.cell_step import CellStatus, process_cells
+from reach.engine.abstraction.network_eval import NetworkEvaluator
+from reach.engine.reach_step.reachability import ReachOptions
+from reach.base.options import PipelineOptions
 from reach.systems import taxinet
 
 TOL = 1e-9
@@ -134,7 +134,7 @@ def test_escape_growth_cells_are_sound(paper_onnx):
     cell_18_95 (p ≈ -7.1 m, θ ≈ 14.8°) never fits under the paper's uniform rule (its U grows
     with γ faster than γ does); under ``escape`` it fits after one retry.
     """
-    from reach.options import GammaGrowth
+    from reach.base.options import GammaGrowth
 
     system = taxinet()
     net = NetworkEvaluator(load_network(str(paper_onnx)))
@@ -149,7 +149,7 @@ def test_escape_growth_cells_are_sound(paper_onnx):
 
 
 def test_grow_towards_contains_gamma_and_the_escape():
-    from reach.algorithms.cell_step import grow_towards
+    from reach.engine.cell_step import grow_towards
 
     gamma = np.array([[0.0, 1.0], [0.0, 1.0]])
     escaped = np.array([[0.2, 0.8], [-1.0, 1.0]])      # left γ below in the second state only

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import math
 
-from reach.cli import default_run_dir, main
+from reach.cli.main import default_run_dir, main
 
 FAST = ["--grid", "8x8", "--n-sims", "12", "--n-regression", "200", "--no-progress"]
 

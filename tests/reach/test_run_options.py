@@ -6,9 +6,9 @@ import pytest
 
 from checker.io.onnx_graph import load_network
 from checker.options import VerifyOptions
-from reach.algorithms.control_bounds import (FLOAT_SAFETY, ControlBoundsOptions,
+from reach.engine.bounds.control_bounds import (FLOAT_SAFETY, ControlBoundsOptions,
                                              network_bounder)
-from reach.options import options_hash, options_to_dict
+from reach.base.options import options_hash, options_to_dict
 from tests.reach.baseline_helpers import write_random_mlp
 
 

@@ -10,11 +10,11 @@ import time
 
 import pytest
 
-from reach.cells import CellRecord, cell_name, cell_number, cell_numbers
-from reach.errors import InputError
+from reach.base.cells import CellRecord, cell_name, cell_number, cell_numbers
+from checker.errors import InputError
 from reach.runner import (DaskExecutor, Job, LocalPoolExecutor, RunLock, chunked, drain,
                           make_executor)
-from reach.store import RunStore
+from reach.store.run_store import RunStore
 from tests.reach.runner_jobs import setup_slow, work_failing, work_meeting, work_slow
 
 CELLS = list(range(40))
@@ -251,9 +251,9 @@ def _cells_without_timing(run_dir: str) -> list:
 
 @pytest.mark.slow
 def test_a_dask_run_stores_the_cells_of_a_local_run(tmp_path, tiny_onnx):
-    from reach.algorithms.reachability import ReachOptions
-    from reach.options import PipelineOptions
-    from reach.pipeline import RunRequest, run
+    from reach.engine.reach_step.reachability import ReachOptions
+    from reach.base.options import PipelineOptions
+    from reach.passes.analysis import RunRequest, run
 
     fast, cells = PipelineOptions(n_sims=12, n_regression=200), list(range(20, 32))
     a, b = str(tmp_path / "local"), str(tmp_path / "dask")
@@ -268,7 +268,7 @@ def test_a_dask_run_stores_the_cells_of_a_local_run(tmp_path, tiny_onnx):
 
 
 def test_a_second_run_on_a_folder_in_use_is_refused(tmp_path, tiny_onnx, capsys):
-    from reach.cli import main
+    from reach.cli.main import main
 
     out = tmp_path / "run"
     argv = ["run", "--network", str(tiny_onnx), "--out", str(out), "--grid", "4x4", "--cells",

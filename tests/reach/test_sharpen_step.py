@@ -1,4 +1,4 @@
-"""More proofs of a cell's step from the same bounds (``reach.algorithms.sharpen_step``) and the
+"""More proofs of a cell's step from the same bounds (``reach.engine.proofs.sharpen_step``) and the
 minimax model (``bounded_u.minimax_fit_from_bounds``).
 
 The tiny ReLU controller of ``test_verify_pass`` on two cells of the 128 x 128 grid (the sound
@@ -13,11 +13,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from reach.algorithms.bounded_u import (minimax_fit_from_bounds, proven_u, refit_from_bounds,
+from reach.engine.proofs.bounded_u import (minimax_fit_from_bounds, proven_u, refit_from_bounds,
                                         residual_bounds_from_lines)
-from reach.algorithms.reachability import ReachOptions
-from reach.algorithms.sharpen_step import SharpenOptions, sharpen_cell, split_box
-from reach.errors import InputError
+from reach.engine.reach_step.reachability import ReachOptions
+from reach.engine.proofs.sharpen_step import SharpenOptions, sharpen_cell, split_box
+from checker.errors import InputError
 from tests.reach.test_bounded_u import cell_bounds, cell_lines, sound_bounds  # noqa: F401
 from tests.reach.test_verify_pass import _residual_extremes, _rk4, _setup, small_run  # noqa: F401
 

@@ -10,14 +10,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from reach.algorithms.abstract_sim import abstract_trajectories
-from reach.algorithms.falsify_property import FalsifyOptions, falsify, simulate_loop
-from reach.algorithms.reachability import ReachOptions, reach_step
-from reach.algorithms.time_property import (CellSets, check_time_property, compact_time_boxes,
+from reach.engine.abstraction.abstract_sim import abstract_trajectories
+from reach.graph.falsify import FalsifyOptions, falsify, simulate_loop
+from reach.engine.reach_step.reachability import ReachOptions, reach_step
+from reach.graph.time_property import (CellSets, check_time_property, compact_time_boxes,
                                             time_boxes_of)
-from reach.cells import cell_number
-from reach.cli import main
-from reach.errors import InputError
+from reach.base.cells import cell_number
+from reach.cli.main import main
+from checker.errors import InputError
 from reach.systems import SYSTEMS, single_pendulum
 from reach.systems.linear_controller import LinearControllerModel
 from reach.systems.single_pendulum import SinglePendulumPlant, _sin_bounds
@@ -269,8 +269,8 @@ def test_run_reachable_summary_property_end_to_end(tmp_path, capsys):
         sel = (t >= t0 + 1e-9) & (t <= t1 - 1e-9)
         assert np.all(xs[sel, :, 0] >= lo) and np.all(xs[sel, :, 0] <= hi)
     # and a weaker window is proven from the same stored sets (the `proven` path)
-    from reach.algorithms.time_property import cell_sets_from_model
-    from reach.store import RunStore
+    from reach.graph.time_property import cell_sets_from_model
+    from reach.store.run_store import RunStore
     from reach.systems.time_property import TimeWindowProperty
     weak = TimeWindowProperty("weak", sys_.time_property.initial_box, 0, 0.0, 1.5, 0.2, 0.4)
     with RunStore.open(hz) as st:
@@ -287,7 +287,7 @@ def test_a_reachable_run_starts_its_workers_once(tmp_path, capsys, monkeypatch):
     """`--cells reachable --workers 2` goes round by round on one pool of workers (each start
     of a spawned pool costs seconds of imports and kernel compiles)."""
     import checker.runner.executors as executors
-    import reach.reachable_run as reachable_run
+    import reach.passes.reachable as reachable_run
 
     started, rounds = [], []
 
@@ -327,7 +327,7 @@ def test_reachable_cells_need_a_time_property(tmp_path, tiny_onnx, capsys):
 
 
 def test_verified_sets_of_another_pass_are_not_used():
-    from reach.algorithms.time_property import cell_sets_from_model
+    from reach.graph.time_property import cell_sets_from_model
     boxes = {"r": 0.01, "T": 0.1, "groups": [[0, 10, [[0.6, 0.9], [-0.5, 0.2]]]]}
     model = {"status": "ok", "leaves_grid": False, "successors": ["cell_1"],
              "verified_status": "verified", "verified_successors": ["cell_2"],
@@ -349,8 +349,8 @@ def test_cell_bounds_pass_stores_the_new_steps_sets_tagged_and_sound():
     with any control in the proven U. Without a time property it stores none."""
     from dataclasses import replace
 
-    from reach.algorithms.bounded_u import BoundedUOptions
-    from reach.verify_from_bounds import _Spec, _work
+    from reach.engine.proofs.bounded_u import BoundedUOptions
+    from reach.passes.from_bounds import _Spec, _work
 
     system = single_pendulum((22, 18))
     grid = system.grid

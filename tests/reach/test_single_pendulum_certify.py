@@ -11,8 +11,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from reach.cli import main
-from reach.store import RunStore
+from reach.cli.main import main
+from reach.store.run_store import RunStore
 
 SHARED = Path(__file__).resolve().parents[3] / "shared"
 ONNX = SHARED / "archcomp" / "single_pendulum.onnx"
@@ -33,9 +33,9 @@ def _certify(run: Path) -> tuple[list, str]:
     """`reach certify RUN --system single_pendulum --grid 11x9 --cells reachable` through the
     library call the CLI makes, with fewer simulations per cell (speed only; the options are
     stored, so a rerun with the same ones resumes)."""
-    from reach.algorithms.reachability import ReachOptions
-    from reach.certify import CertifyRequest, certify
-    from reach.options import GammaGrowth, PipelineOptions
+    from reach.engine.reach_step.reachability import ReachOptions
+    from reach.certify.workflow import CertifyRequest, certify
+    from reach.base.options import GammaGrowth, PipelineOptions
     from reach.systems import single_pendulum
 
     out: list[str] = []
@@ -77,7 +77,7 @@ def test_certify_falsifies_first_then_certifies_the_reachable_cells(certified, c
     assert p["answer"] == "violated" and p["controller"] == "continuous"
     assert not p["proof"]["holds"]
     # the counterexample replays with onnxruntime outside θ ∈ [0, 1] in the window
-    from reach.algorithms.falsify_property import simulate_loop
+    from reach.graph.falsify import simulate_loop
     from reach.systems import single_pendulum
     xs = simulate_loop(single_pendulum().plant, _ort(ONNX),
                        np.asarray(p["counterexample"]["start"])[None], 1.0, 1e-3)
@@ -91,7 +91,7 @@ def test_certify_falsifies_first_then_certifies_the_reachable_cells(certified, c
     with RunStore.open(str(run / "bounds-20hz")) as st:
         meta = st.meta()
     assert meta["hz"] == 20.0 and meta["property_falsification"]["period_s"] == 0.05
-    from reach.cli import _bounds_run_property
+    from reach.cli.main import _bounds_run_property
     held = _bounds_run_property(str(run), "single_pendulum")   # `certify --json`'s entry
     assert held["controller"] == "held every 0.05 s" and held["counterexample"] is None
     assert held["answer"] in ("proven", "unknown") and held["graph_step_s"] == pytest.approx(0.05)
@@ -209,8 +209,8 @@ def test_blind_falsifier_rounds_close_the_verified_graph_and_prove_nothing(certi
     verified graph is closed (every successor of a reached cell computed), and the property,
     violated in truth, must still not come out proven from the sound sets. (Last in the file:
     it leaves the blind falsification stored in the run.)"""
-    import reach.report.property as prop_report
-    from reach.cells import cell_numbers, models_by_cell
+    import reach.results.property as prop_report
+    from reach.base.cells import cell_numbers, models_by_cell
 
     def blind(system, network_path, period_s, options=None, run_dir=None):
         return {"counterexample": None, "best_start": [1.0, 0.0], "best_margin": 0.0,

@@ -5,8 +5,8 @@ import sqlite3
 
 import pytest
 
-from reach.errors import InputError
-from reach.store import STORE_FILE, RunStore
+from checker.errors import InputError
+from reach.store.run_store import STORE_FILE, RunStore
 from reach.systems import taxinet
 
 

@@ -18,14 +18,14 @@ from onnx import TensorProto, helper, numpy_helper
 from checker.falsify import falsify
 from checker.conformance import side_spec
 from checker.options import VerifyOptions
-from reach.algorithms.reachability import ReachOptions
-from reach.algorithms.verified_step import (VerifiedStatus, VerifyPassOptions, cell_query,
+from reach.engine.reach_step.reachability import ReachOptions
+from reach.engine.proofs.verified_step import (VerifiedStatus, VerifyPassOptions, cell_query,
                                             verify_cell)
-from reach.cli import main
-from reach.options import PipelineOptions
-from reach.pipeline import RunRequest, build_system, load_controller, run
-from reach.store import RunStore
-from reach.verify_pass import verified_graph, verified_summary, verify_run
+from reach.cli.main import main
+from reach.base.options import PipelineOptions
+from reach.passes.analysis import RunRequest, build_system, load_controller, run
+from reach.store.run_store import RunStore
+from reach.passes.verify import verified_graph, verified_summary, verify_run
 
 CELLS = [8256, 8257]     # near p = 0, theta = 0 on 128 x 128
 VO = VerifyOptions(timeout_s=60.0)
@@ -224,5 +224,5 @@ def test_verified_graph_uses_only_verified_successors() -> None:
     g = verified_graph(4, models)
     assert g.successors == {0: [2], 1: [1], 2: []}
     assert g.unsafe == frozenset({2, 3})
-    from reach.algorithms.graph import safe_region
+    from reach.graph.cell_graph import safe_region
     assert safe_region(g).safe_mask.tolist() == [False, True, False, False]

@@ -40,7 +40,7 @@ def test_main_process_is_left_alone():
 def test_sigkill_of_the_run_ends_its_workers(tmp_path):
     # sound 1 Hz bounds: a chunk of 64 cells takes the workers well over the 3 s allowed
     # below, so only the parent-death signal (not the end of a chunk) can stop them in time
-    proc = subprocess.Popen([sys.executable, "-m", "reach.cli", "run", "--hz", "1",
+    proc = subprocess.Popen([sys.executable, "-m", "reach.cli.main", "run", "--hz", "1",
                              "--cells", "0-2047", "--workers", "2", "--out",
                              str(tmp_path / "run"), "--no-progress"],
                             cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)

@@ -8,7 +8,7 @@ import os
 import pytest
 
 import vnngen.layout as layout
-from reach.store import RunStore
+from reach.store.run_store import RunStore
 from tests.vnngen.conftest import make_mlp, synthetic_models
 from vnngen.cli import main
 

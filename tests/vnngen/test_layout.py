@@ -14,7 +14,7 @@ import vnngen.layout as layout
 from reach.systems import taxinet
 from tests.vnngen.conftest import synthetic_models
 from vnngen.check import check_benchmark
-from vnngen.errors import InputError
+from checker.errors import InputError
 from vnngen.layout import ExportOptions, export_benchmark
 from vnngen.models import Domain, load_models
 from vnngen.network import Form

@@ -9,7 +9,7 @@ import pytest
 from reach.systems import taxinet
 from tests.conftest import SHARED
 from tests.vnngen.conftest import synthetic_models
-from vnngen.errors import InputError
+from checker.errors import InputError
 from vnngen.layout import model_json
 from vnngen.models import Domain, load_models
 

@@ -8,7 +8,7 @@ from onnx import TensorProto
 
 from checker.io.onnx_graph import load_network
 from tests.vnngen.conftest import make_mlp
-from vnngen.errors import InputError
+from checker.errors import InputError
 from vnngen.network import (Form, inspect_graph, percell_network, read_onnx, run_onnx,
                             skip_network, verify_edit)
 

@@ -10,10 +10,10 @@ import pytest
 
 import vnngen
 from checker.io.vnnlib import parse_vnnlib
-from reach.store import RunStore
+from reach.store.run_store import RunStore
 from tests.vnngen.conftest import synthetic_models
 from vnngen.cli import main
-from vnngen.errors import InputError
+from checker.errors import InputError
 from vnngen.network import Form
 from vnngen.query import query_for_cell
 

@@ -9,7 +9,7 @@ import pytest
 from tests.vnngen.test_reader_conventions import _scoring_check, assert_folder
 from tests.vnngen.conftest import synthetic_models
 from vnngen.check import check_benchmark
-from vnngen.errors import InputError
+from checker.errors import InputError
 from vnngen.network import read_onnx, run_onnx
 from vnngen.submission import main, sample_cells
 

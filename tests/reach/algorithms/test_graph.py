@@ -1,8 +1,8 @@
 """Cell graph: P1 backward closure and P2 forward iteration on small hand-made graphs."""
 from __future__ import annotations
 
-from reach.algorithms.graph import CellGraph, forward_reach, initial_cells, safe_region
-from reach.options import GraphOptions
+from reach.graph.cell_graph import CellGraph, forward_reach, initial_cells, safe_region
+from reach.base.options import GraphOptions
 from reach.systems.grid import Grid
 
 

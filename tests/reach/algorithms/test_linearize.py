@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from reach.algorithms.linearize import fit_linear, gamma_box, linearize_batch, residual_bounds
+from reach.engine.abstraction.linearize import fit_linear, gamma_box, linearize_batch, residual_bounds
 from reach.systems import taxinet
 
 

@@ -8,7 +8,7 @@ import pytest
 from onnx import TensorProto, helper, numpy_helper
 
 from checker.io.onnx_graph import load_network
-from reach.algorithms.network_eval import NetworkEvaluator, macs_per_evaluation
+from reach.engine.abstraction.network_eval import NetworkEvaluator, macs_per_evaluation
 
 
 def _ort_rows(path: str, x: np.ndarray) -> np.ndarray:

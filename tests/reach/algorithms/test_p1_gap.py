@@ -7,9 +7,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from reach.algorithms.graph import CellGraph, safe_region
-from reach.algorithms.p1_gap import better_proof, intersect_proofs, p1_gap, proof_is_usable
-from reach.cells import cell_name
+from reach.graph.cell_graph import CellGraph, safe_region
+from reach.graph.p1_gap import better_proof, intersect_proofs, p1_gap, proof_is_usable
+from reach.base.cells import cell_name
 
 N = 8
 SAMPLED = CellGraph(N, {0: [1], 1: [2], 2: [2], 3: [2], 4: [4], 5: [6], 7: [7]},

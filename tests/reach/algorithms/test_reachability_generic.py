@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 
-from reach.algorithms.reachability import ReachOptions, ReachStatus, reach_step
+from reach.engine.reach_step.reachability import ReachOptions, ReachStatus, reach_step
 from reach.systems.linear_controller import LinearControllerModel
 
 

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 from scipy.linalg import expm
 
-from reach.algorithms.abstraction_error import lagrange_remainder
-from reach.algorithms.taylor_enclosure import TaylorCoefficients, taylor_enclosure
+from reach.engine.reach_step.abstraction_error import lagrange_remainder
+from reach.engine.reach_step.taylor_enclosure import TaylorCoefficients, taylor_enclosure
 from reach.systems.taxinet import TaxiNetPlant
 
 

@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from reach.algorithms.reachability import ReachOptions, ReachResult, ReachStatus, reach_step
+from reach.engine.reach_step.reachability import ReachOptions, ReachResult, ReachStatus, reach_step
 from reach.systems.linear_controller import LinearControllerModel
 from reach.systems.taxinet import TaxiNetPlant, taxinet
 

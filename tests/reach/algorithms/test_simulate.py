@@ -4,8 +4,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from reach.algorithms.simulate import simulate, start_states
-from reach.options import PipelineOptions, SimMethod
+from reach.engine.abstraction.simulate import simulate, start_states
+from reach.base.options import PipelineOptions, SimMethod
 from reach.systems import taxinet
 
 

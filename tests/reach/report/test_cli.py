@@ -5,7 +5,7 @@ import json
 
 import pytest
 
-from reach.cli import main
+from reach.cli.main import main
 from tests.reach.baseline_helpers import write_random_mlp
 from tests.reach.report.conftest import make_store
 
@@ -62,7 +62,7 @@ def test_bounds_compare_ranks_budgets_and_flags_a_disjoint_cell(tmp_path, capsys
     """Root-box bounds (1 box) against a real budget on the same cells: the budgeted run is
     tighter everywhere it differs and converges more; an unsound (shifted) interval is found
     as disjoint and makes the command exit 1."""
-    from reach.store import RunStore
+    from reach.store.run_store import RunStore
 
     net = write_random_mlp(tmp_path / "rand.onnx", seed=4)
     runs = {}

@@ -6,10 +6,10 @@ import sqlite3
 
 import pytest
 
-from reach.algorithms.reachability import ReachOptions
-from reach.cli import main
-from reach.options import PipelineOptions
-from reach.pipeline import RunRequest, run
+from reach.engine.reach_step.reachability import ReachOptions
+from reach.cli.main import main
+from reach.base.options import PipelineOptions
+from reach.passes.analysis import RunRequest, run
 from reach.report.gap import gap_breakdown
 
 FAST = PipelineOptions(n_sims=12, n_regression=200)
@@ -56,8 +56,8 @@ def test_cli_json_and_incomplete_run(small_run, tmp_path, tiny_onnx, capsys):
 
 
 def test_sampled_successors_from_a_run_with_the_same_simulations(small_run, tmp_path, tiny_onnx):
-    from reach.errors import InputError
-    from reach.options import GammaGrowth
+    from checker.errors import InputError
+    from reach.base.options import GammaGrowth
 
     other = str(tmp_path / "escape")
     run(RunRequest(str(tiny_onnx), other, None, workers=1, grid_shape=(6, 6), chunk_cells=5),

@@ -8,7 +8,7 @@ import os
 import matplotlib.figure
 import pytest
 
-from reach.cli import main
+from reach.cli.main import main
 
 
 def _one_line(capsys, *needles):

@@ -51,11 +51,11 @@ def test_all_figures_and_report(fixed_run, tmp_path):
 
 def test_control_bounds_figure_only_for_sound_bounds(fixed_run, tmp_path):
     """A sampled run gets no bounds figure; a sound one gets it, from the stored numbers."""
-    from reach.algorithms.control_bounds import ControlBoundsOptions
-    from reach.algorithms.fixed_frequency import FixedFrequencyOptions
-    from reach.algorithms.reachability import ReachOptions
-    from reach.fixed_pipeline import run_fixed
-    from reach.pipeline import RunRequest
+    from reach.engine.bounds.control_bounds import ControlBoundsOptions
+    from reach.engine.reach_step.fixed_frequency import FixedFrequencyOptions
+    from reach.engine.reach_step.reachability import ReachOptions
+    from reach.passes.fixed import run_fixed
+    from reach.passes.analysis import RunRequest
     from reach.report.plots import control_bound_excess, control_bounds_figure
     from tests.reach.baseline_helpers import write_random_mlp
 
@@ -100,7 +100,7 @@ def test_zonotope_polygon_is_the_projected_zonotope():
 def test_continuous_cell_figure_recomputes_the_stored_reach_sets(tmp_path, tiny_onnx):
     """The ∞ Hz one-cell figure's sets come from reach_step on the stored model: one box per
     0.01 s, final set inside γ, and the successors they touch are the stored ones."""
-    from reach.cli import main
+    from reach.cli.main import main
     from reach.report.plots import cell_figure, cell_reach_sets
 
     out = str(tmp_path / "inf")
@@ -118,7 +118,7 @@ def test_continuous_cell_figure_recomputes_the_stored_reach_sets(tmp_path, tiny_
     img = mpimg.imread(path)
     assert img.shape[0] > 300 and img.shape[1] > 500
     # a proven cell is drawn with its verified U (wider here), and its sets contain the others
-    from reach.store import RunStore
+    from reach.store.run_store import RunStore
     wide = [2 * model["U"][0] - 0.01, 2 * model["U"][1] + 0.01]
     with RunStore.open(out) as st:
         digest = st.meta()["options_hash"]

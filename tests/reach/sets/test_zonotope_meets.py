@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy.optimize import linprog
 
-from reach.algorithms.successors import successor_cells
+from reach.engine.reach_step.successors import successor_cells
 from reach.sets.zonotope import Zonotope
 from reach.systems.grid import Grid
 

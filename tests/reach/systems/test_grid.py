@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from reach.errors import InputError
+from checker.errors import InputError
 from reach.systems import parse_cell_id, parse_cell_spec, taxinet
 
 

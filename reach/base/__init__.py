@@ -1,0 +1,11 @@
+"""The ground floor of ``reach``: cell ids and records, the option dataclasses.
+
+    cells          the ``cell_<k>`` codec and :class:`CellRecord` (stdlib only)
+    options        the ∞ Hz pipeline's options and the cell-graph options (paper defaults)
+    reach_options  the reach engine's options (time step, Taylor terms, zonotope order)
+
+Nothing here imports another ``reach`` package, so every layer may use it.
+"""
+from __future__ import annotations
+
+__all__ = ["cells", "options", "reach_options"]

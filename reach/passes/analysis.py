@@ -1,0 +1,152 @@
+"""The ∞ Hz run: every requested cell through ``cell_step``, results into the run store.
+
+A driver (STYLE §1: drivers and front ends touch the store). It loads and checks the network,
+opens/creates ``RUN/reach.sqlite`` and takes the folder's lock, skips the cells already stored
+with the same options hash (so a killed run resumes where it stopped), and hands chunks of cells
+to the run layer (:mod:`reach.runner`): a local process pool or a Dask cluster, each worker
+loading the network once and evaluating it batched across the cells of a chunk. This process
+is the one writer: one transaction per finished chunk.
+
+The options hash covers everything that determines a cell's result: the system and grid, the
+network file's sha256, :class:`PipelineOptions` and the reach engine's options.
+"""
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+from reach.engine.reach_step.reachability import ReachOptions
+from reach.base.cells import CellRecord
+from checker.errors import InputError
+from reach.base.options import GraphOptions, PipelineOptions, options_hash, options_to_dict
+from reach.store.rerun_check import check_rerun
+from reach.systems.inputs import build_system, load_controller
+from reach.runner import (Executor, Job, NetworkFile, RunLock, check_scheduler, check_workers,
+                          chunked, run_job)
+from reach.store.run_store import RunStore
+from reach.results.summary import PAPER_P1_PERCENT, run_summary
+
+__all__ = ["RunRequest", "RunReport", "build_system", "load_controller", "run", "summarize",
+           "PAPER_P1_PERCENT"]
+
+@dataclass(frozen=True)
+class RunRequest:
+    """The question: which network, system, grid and cells, where to store, where to run.
+
+    ``workers``: local processes (None = all cores); ``scheduler``: a Dask scheduler address
+    or ``local:N`` instead (see :func:`reach.runner.make_executor`)."""
+
+    network_path: str
+    run_dir: str
+    cells: list[int] | None = None          # None = all cells
+    workers: int | None = 1
+    system: str = "taxinet"
+    grid_shape: tuple[int, ...] = (128, 128)
+    chunk_cells: int = 32                   # cells per batched network / reach call (no effect
+                                            # on results: each cell has its own random stream)
+    scheduler: str | None = None
+    recompute: bool = False                 # allowed to leave cells of other options stale
+
+
+@dataclass(frozen=True)
+class RunReport:
+    """What one ``run`` call did."""
+
+    computed: int
+    skipped: int
+    seconds: float
+    evaluations: int
+
+
+@dataclass(frozen=True)
+class _Spec:
+    """What a worker needs for the cells of an ∞ Hz run (travels with the job)."""
+
+    system: str
+    grid_shape: tuple[int, ...]
+    network: NetworkFile
+    options: PipelineOptions
+    reach_options: ReachOptions
+
+
+def _setup(spec: _Spec, threads: int) -> tuple:
+    """Per worker process: the system and the network evaluator."""
+    import torch
+
+    from reach.engine.abstraction.network_eval import NetworkEvaluator
+
+    torch.set_num_threads(threads)
+    system = build_system(spec.system, spec.grid_shape)
+    net = NetworkEvaluator(load_controller(spec.network.local_path(), system))
+    return system, net, spec.options, spec.reach_options
+
+
+def _work(context: tuple, cells: Sequence[int]) -> list[CellRecord]:
+    """One chunk: its cells' models and bookkeeping."""
+    from reach.engine.cell_step import process_cells
+
+    system, network, options, reach_options = context
+    results = process_cells(system, network, list(cells), options, reach_options)
+    return [CellRecord(r.k, r.model(), r.stats()) for r in results]
+
+
+def check_meta(store: RunStore, meta: dict, keys: tuple[str, ...] = ("system", "grid")) -> None:
+    """A store made for another system or grid (or frequency) cannot be reused."""
+    old = store.meta()
+    for key in keys:
+        if key in old and old[key] != meta[key]:
+            raise InputError(f"this run folder holds {key} {old[key]}, not {meta[key]}",
+                             file=store.path, fix="use another --out folder")
+
+
+def run(req: RunRequest, options: PipelineOptions, reach_options: ReachOptions,
+        progress: bool = True, executor: Executor | None = None) -> RunReport:
+    """Compute (or resume) the cells of ``req`` into its store; returns what was done.
+
+    ``executor``: run the cells there and leave it open (several runs share its workers); by
+    default the one of ``req.workers`` / ``req.scheduler``, closed at the end."""
+    check_workers(req.workers)
+    check_scheduler(req.scheduler)                # before the run folder is made
+    if req.chunk_cells < 1:
+        raise InputError(f"--chunk-cells must be >= 1, got {req.chunk_cells}",
+                         where="--chunk-cells", fix="e.g. --chunk-cells 32")
+    system = build_system(req.system, req.grid_shape)
+    load_controller(req.network_path, system)             # fail fast, in the client
+    cells = list(range(system.grid.n_cells)) if req.cells is None else list(req.cells)
+    network = NetworkFile.read(req.network_path)
+    digest = options_hash(req.system, list(req.grid_shape), network.sha256, options,
+                          reach_options)
+    meta = {"system": req.system, "grid": list(req.grid_shape),
+            "network": os.path.abspath(req.network_path), "network_sha256": network.sha256,
+            "options": options_to_dict(options), "reach_options": options_to_dict(reach_options),
+            "options_hash": digest}
+    t0 = time.perf_counter()
+    evaluations = 0
+    with RunStore.open(req.run_dir, create=True) as store, RunLock(req.run_dir):
+        check_meta(store, meta)
+        done = store.done_cells(digest)
+        check_rerun(store.meta(), meta, store.n_cells() - len(done), req.recompute, store.path)
+        store.set_meta(meta)
+        todo = [k for k in cells if k not in done]
+
+        def write(records: list[CellRecord]) -> None:
+            nonlocal evaluations
+            store.put_records(records, digest)
+            evaluations += sum(int(r.stats.get("evaluations", 0)) for r in records)
+
+        if todo:
+            job = Job("reach", _Spec(req.system, tuple(req.grid_shape), network, options,
+                                     reach_options), _setup, _work)
+            run_job(job, chunked(todo, req.chunk_cells), write, workers=req.workers,
+                    scheduler=req.scheduler, executor=executor, desc="reach",
+                    progress=progress)
+    return RunReport(computed=len(todo), skipped=len(cells) - len(todo),
+                     seconds=time.perf_counter() - t0, evaluations=evaluations)
+
+
+def summarize(run_dir: str, graph_options: GraphOptions | None = None) -> dict[str, Any]:
+    """Cells done, P1 and P2 of a run, read from its store (see :mod:`reach.results.summary`)."""
+    return run_summary(run_dir, graph_options)

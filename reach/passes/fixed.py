@@ -1,0 +1,182 @@
+"""A fixed-frequency run (`reach run --hz F`): control bounds, one period per cell, the store.
+
+The baseline's counterpart of ``reach/passes/analysis.py`` (which stays the ∞ Hz run). Per chunk of
+cells: the control interval [φ_min, φ_max] of each cell over cell × latents
+(``algorithms/control_bounds``, SOUND by default, SAMPLED = the paper's, unsound), then the held
+control over one period 1/F (``algorithms/fixed_frequency``); the chunks run on the run layer
+(:mod:`reach.runner`: local pool or Dask) and each finished chunk goes to ``RUN/reach.sqlite``
+in one transaction (team interface #1, ``control_bounds`` filled), so a killed run resumes. The
+run's metadata records ``hz``, the control-bound mode and the options, and ``wall_seconds``
+accumulated over the calls that computed cells.
+
+Only the drivers and the front ends touch the store (STYLE §1).
+"""
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from reach.engine.bounds.block_bab import block_order
+from reach.engine.bounds.control_bounds import (ControlBoundsMode, ControlBoundsOptions,
+                                             compute_control_bounds, network_bounder)
+from reach.engine.reach_step.fixed_frequency import FixedFrequencyOptions, fixed_frequency_cells
+from reach.engine.reach_step.reachability import ReachOptions
+from reach.base.cells import CellRecord, models_by_cell
+from checker.errors import InputError
+from reach.base.options import options_hash, options_to_dict
+from reach.passes.analysis import RunReport, RunRequest, check_meta
+from reach.store.rerun_check import check_rerun
+from reach.systems.inputs import build_system, load_controller
+from reach.runner import (Executor, Job, NetworkFile, RunLock, check_scheduler, check_workers,
+                          chunked, make_executor, run_job)
+from reach.store.run_store import RunStore
+
+__all__ = ["run_fixed", "cached_bounds", "load_controller"]
+
+
+@dataclass(frozen=True)
+class _Spec:
+    """What a worker needs for the cells of a fixed-frequency run (travels with the job)."""
+
+    system: str
+    grid_shape: tuple[int, ...]
+    network: NetworkFile
+    ff: FixedFrequencyOptions
+    cb: ControlBoundsOptions
+    ro: ReachOptions
+    cached: dict
+    engine: str
+
+
+def _setup(spec: _Spec, threads: int) -> dict[str, Any]:
+    """Per worker process: system, network evaluator, bounder."""
+    import torch
+
+    from reach.engine.abstraction.network_eval import NetworkEvaluator
+
+    torch.set_num_threads(threads)
+    system = build_system(spec.system, spec.grid_shape)
+    net = load_controller(spec.network.local_path(), system)
+    sound = spec.cb.mode is ControlBoundsMode.SOUND
+    return {"system": system, "ev": NetworkEvaluator(net), "ff": spec.ff, "cb": spec.cb,
+            "ro": spec.ro, "cached": spec.cached,
+            "bounder": network_bounder(net, spec.engine, float_safety=spec.cb.float_safety)
+            if sound else None}
+
+
+def _work(w: dict[str, Any], cells: Sequence[int]) -> list[CellRecord]:
+    """One chunk: control bounds (batched), then one period per cell."""
+    t0 = time.perf_counter()
+    todo = [k for k in cells if k not in w["cached"]]
+    got, lines = {}, {}
+    if todo:
+        b = compute_control_bounds(w["system"], w["ev"], np.array(todo), w["cb"], w["bounder"])
+        got = {k: (float(b.lo[i]), float(b.hi[i]), float(b.sampled_lo[i]),
+                   float(b.sampled_hi[i]), bool(b.converged[i])) for i, k in enumerate(todo)}
+        if b.lines is not None:        # sound lines in the state (cell_lines), when made
+            lines = {k: b.lines.cell_dict(i) for i, k in enumerate(todo)}
+    t_cb = (time.perf_counter() - t0) / max(1, len(cells))
+    out = []
+    grid, sound = w["system"].grid, w["cb"].mode is ControlBoundsMode.SOUND
+    got.update({k: w["cached"][k] for k in cells if k in w["cached"]})
+    t1 = time.perf_counter()
+    # the chunk's periods reached together (speed only: the same sets as one by one)
+    results = fixed_frequency_cells(w["system"], [(k, got[k][:2]) for k in cells], w["ff"],
+                                    w["ro"])
+    t_reach = (time.perf_counter() - t1) / max(1, len(cells))
+    for k, res in zip(cells, results):
+        _, _, s_lo, s_hi, conv = got[k]
+        model = res.model(grid.index_of(k), sound)
+        model["control_bounds_converged"] = conv
+        model["control_bounds_sampled"] = [s_lo, s_hi]
+        if k in lines:
+            model["control_lines"] = lines[k]
+        stats = {"seconds": t_cb + t_reach, "message": res.message}
+        if w["system"].time_property is not None and res.time_boxes is not None:
+            stats["time_boxes"] = res.time_boxes        # for the time-window property
+        out.append(CellRecord(k, model, stats))
+    return out
+
+
+def cached_bounds(run_dir: str, meta: dict, cb: ControlBoundsOptions) -> dict:
+    """Control bounds stored by another fixed-frequency run of the same network, grid, options.
+
+    Bounds depend only on the network, the cell and the control-bound options (not on the
+    frequency), so they are reused as they are; anything else is an InputError.
+    """
+    with RunStore.open(run_dir) as st:
+        other = st.meta()
+        models = list(st.cells(other.get("options_hash")))
+    for key in ("system", "grid", "network_sha256"):
+        if other.get(key) != meta[key]:
+            raise InputError(f"--control-bounds-from run has {key} {other.get(key)}, this run "
+                             f"{meta[key]}", file=run_dir, fix="give a run of the same network "
+                             "and grid")
+    if other.get("options", {}).get("control_bounds") != options_to_dict(cb):
+        raise InputError("--control-bounds-from run used other control-bound options",
+                         file=run_dir, fix="use the same --control-bounds/--cb-* flags")
+    return {k: (*m["control_bounds"], *m["control_bounds_sampled"],
+                bool(m["control_bounds_converged"]))
+            for k, m in models_by_cell(models).items() if m.get("control_bounds") is not None}
+
+
+def run_fixed(req: RunRequest, ff: FixedFrequencyOptions, cb: ControlBoundsOptions,
+              ro: ReachOptions, chunk_cells: int = 64, progress: bool = True,
+              bounds_from: str | None = None, engine: str = "auto",
+              executor: Executor | None = None) -> RunReport:
+    """Compute (or resume) a fixed-frequency run into ``req.run_dir``.
+
+    ``bounds_from``: a fixed-frequency run whose stored control bounds are reused (the bounds do
+    not depend on the frequency); cells it lacks are computed. ``engine``: the sound bounder's
+    engine (``control_bounds.BOUNDER_ENGINES``; speed only, the bounds are the same).
+    ``executor``: run the cells there and leave it open (several runs share its workers); by
+    default the one of ``req.workers`` / ``req.scheduler``, closed at the end.
+    """
+    check_workers(req.workers)
+    check_scheduler(req.scheduler)                # before the run folder is made
+    system = build_system(req.system, req.grid_shape)
+    load_controller(req.network_path, system)
+    cells = list(range(system.grid.n_cells)) if req.cells is None else list(req.cells)
+    network = NetworkFile.read(req.network_path)
+    sha = network.sha256
+    digest = options_hash("fixed-frequency", req.system, list(req.grid_shape), sha, ff, cb, ro)
+    meta = {"system": req.system, "grid": list(req.grid_shape),
+            "network": os.path.abspath(req.network_path), "network_sha256": sha,
+            "method": "fixed-frequency", "hz": float(ff.hz),
+            "control_bounds_mode": cb.mode.value,
+            "options": {"fixed_frequency": options_to_dict(ff),
+                        "control_bounds": options_to_dict(cb)},
+            "reach_options": options_to_dict(ro), "options_hash": digest}
+    cached = cached_bounds(bounds_from, meta, cb) if bounds_from else {}   # before writing
+    t0 = time.perf_counter()
+    with RunStore.open(req.run_dir, create=True) as store, RunLock(req.run_dir):
+        check_meta(store, meta, ("system", "grid", "hz"))
+        done = store.done_cells(digest)
+        check_rerun(store.meta(), meta, store.n_cells() - len(done), req.recompute, store.path)
+        store.set_meta(meta)
+        todo = [k for k in cells if k not in done]
+        # the cells of a block (ControlBoundsOptions.block_side) share one BaB tree only
+        # within a chunk: order them block by block (chunks hold whole blocks: 64 = 16 x 4)
+        todo = block_order(todo, system.grid, cb.block_side)
+        if todo:
+            job = Job("reach-fixed", _Spec(req.system, tuple(req.grid_shape), network, ff, cb,
+                                           ro, cached, engine), _setup, _work)
+            own = executor is None
+            runner = make_executor(req.workers, req.scheduler) if own else executor
+            try:
+                run_job(job, chunked(todo, chunk_cells),
+                        lambda records: store.put_records(records, digest), executor=runner,
+                        desc=f"reach {ff.hz:g} Hz", progress=progress)
+            finally:       # the wall time of an interrupted run counts too
+                if own:
+                    runner.close()
+                prev = float(store.meta().get("wall_seconds", 0.0))
+                store.set_meta({"wall_seconds": prev + time.perf_counter() - t0,
+                                "workers": runner.workers})
+    return RunReport(computed=len(todo), skipped=len(cells) - len(todo),
+                     seconds=time.perf_counter() - t0, evaluations=0)

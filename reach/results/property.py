@@ -1,0 +1,213 @@
+"""The time-window property of a run as a first-class result: proven, violated or unknown.
+
+Front-end side (reads the store, opens the ONNX file with onnxruntime). For a run of a system
+with a ``time_property``:
+
+1. **falsify first** (``falsify_for_run``, called by ``reach run`` before any cell is computed):
+   simulate the loop with the ONNX network in it (onnxruntime) from corners, a grid, random and
+   locally searched starts (``algorithms.falsify_property``); the result goes into the run's
+   metadata (``property_falsification``), a counterexample with its start, instant, value,
+   replay at a quarter step and trajectory;
+2. **prove** (``property_summary``): forward over the run's cell graph with the sound sets of
+   every sub-interval checked against the window (``algorithms.time_property``). Sound sets
+   are those of a fixed-frequency run with SOUND control bounds, or of an ∞ Hz run's cells with
+   ``verified_status = verified`` (``reach verify --u-from-bounds``); the sampled-U graph of an
+   ∞ Hz run is reported beside (``sampled_graph``) and never proves anything.
+
+Answer: ``violated`` when a replayed counterexample exists; ``proven`` when the sound check
+holds; ``unknown`` otherwise, with the reason. A proof next to a counterexample would be a
+soundness bug and raises :class:`SoundnessViolation`.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from reach.graph.falsify import FalsifyOptions, falsify
+from reach.graph.time_property import (cell_sets_from_model, check_time_property,
+                                            envelope_excess)
+from reach.base.cells import cell_number
+from checker.errors import InputError, SoundnessViolation
+from reach.base.options import options_to_dict
+from reach.systems.inputs import build_system, file_sha256
+from reach.store.run_store import RunStore
+from reach.systems.closed_loop import ClosedLoopSystem
+
+__all__ = ["onnx_controller", "falsify_for_run", "property_summary", "format_property"]
+
+META_KEY = "property_falsification"
+
+
+def onnx_controller(path: str):
+    """states (N, d) -> output (N,) of the ONNX network at ``path``, run by onnxruntime."""
+    import onnxruntime as ort
+
+    try:
+        sess = ort.InferenceSession(path, providers=["CPUExecutionProvider"])
+    except Exception as exc:                      # onnxruntime raises its own types
+        raise InputError(f"onnxruntime cannot load it ({str(exc).splitlines()[0]})", file=path,
+                         fix="give a valid ONNX controller") from None
+    name = sess.get_inputs()[0].name
+
+    def controller(x: np.ndarray) -> np.ndarray:
+        y = sess.run(None, {name: np.asarray(x, dtype=np.float32)})[0]
+        return np.asarray(y, dtype=float).reshape(len(x), -1)[:, 0]
+
+    return controller
+
+
+def _sim_step(period_s: float | None, t_end: float, base: float) -> float:
+    """The falsifier's RK4 step: ≤ ``base`` and dividing the period and the horizon."""
+    if period_s is None:
+        return base
+    m = math.ceil(period_s / base - 1e-9)
+    h = period_s / m
+    if abs(round(t_end / h) * h - t_end) > 1e-9:
+        raise InputError(f"the control period {period_s:g} s does not divide the property's "
+                         f"horizon {t_end:g} s", where="--hz",
+                         fix="pick F with F·horizon a whole number (e.g. --hz 20)")
+    return h
+
+
+def falsify_for_run(system: ClosedLoopSystem, network_path: str, period_s: float | None,
+                    options: FalsifyOptions | None = None,
+                    run_dir: str | None = None) -> dict | None:
+    """Simulate the loop with the ONNX network to find a counterexample; JSON, None if no
+    property. ``period_s`` None = the continuous controller. With ``run_dir``, the result that
+    folder already stores for the same network, period and options is returned as it is."""
+    prop = system.time_property
+    if prop is None:
+        return None
+    options = options or FalsifyOptions()
+    h = _sim_step(period_s, prop.t_end_s, options.sim_step_s)
+    if h != options.sim_step_s:
+        options = FalsifyOptions(**{**options_to_dict(options), "sim_step_s": h})
+    sha = file_sha256(network_path)   # the falsification is reused only for the same network
+    if run_dir is not None:                         # the same search stored by an earlier call
+        old = _stored(run_dir)
+        if old and old.get("period_s") == period_s and old.get("network_sha256") == sha and \
+                old.get("options") == options_to_dict(options):
+            return old
+    res = falsify(system.plant, onnx_controller(network_path), prop, period_s, options)
+    return {**res.to_dict(), "period_s": period_s, "options": options_to_dict(options),
+            "network_sha256": sha}
+
+
+def _stored(run_dir: str) -> dict | None:
+    """The falsification stored in a run folder, if any."""
+    import os
+    from reach.store.run_store import STORE_FILE
+    if not os.path.exists(os.path.join(run_dir, STORE_FILE)):
+        return None
+    with RunStore.open(run_dir) as store:
+        return store.meta().get(META_KEY)
+
+
+def record(run_dir: str, falsification: dict | None) -> None:
+    """Store the falsifier's result in the run's metadata."""
+    if falsification is not None:
+        with RunStore.open(run_dir) as store:
+            store.set_meta({META_KEY: falsification})
+
+
+def format_falsification(system: ClosedLoopSystem, f: dict) -> str:
+    """One line for ``reach run``."""
+    prop = system.time_property
+    s = system.states[prop.state_index]
+    cex = f["counterexample"]
+    if cex:
+        return (f"property {prop.name} ({f['controller']} controller): VIOLATED from start "
+                f"{cex['start']}: {s.name}({cex['time_s']:g} s) = {cex['value']:.6g} outside "
+                f"[{prop.low:g}, {prop.high:g}] (replayed at step/4: {cex['replay_value']:.6g})")
+    return (f"property {prop.name} ({f['controller']} controller): no counterexample in "
+            f"{f['simulations']} simulations (smallest margin {f['best_margin']:.4g} from "
+            f"{f['best_start']}); proof from the cell graph")
+
+
+def _mode(meta: dict) -> tuple[str, float, str]:
+    """(mode of the sound check, graph step [s], what makes a cell sound) of a run."""
+    if meta.get("method") == "fixed-frequency":
+        hz = float(meta["hz"])
+        if meta.get("control_bounds_mode") != "sound":
+            return "fixed-sampled", 1.0 / hz, "sampled control bounds are not sound"
+        return "fixed-sound", 1.0 / hz, "sound control bounds"
+    return "inf-verified", float("nan"), "verified U"
+
+
+def property_summary(run_dir: str) -> dict | None:
+    """The ``property`` entry of ``reach summary RUN --json`` (None: the system has none)."""
+    with RunStore.open(run_dir) as store:
+        meta = store.meta()
+        system = build_system(meta["system"], tuple(meta["grid"]))
+        if system.time_property is None:
+            return None
+        digest = meta.get("options_hash")
+        rows = list(store.cells_with_stats(digest))
+    prop = system.time_property
+    mode, step, sound_what = _mode(meta)
+    period = step if mode.startswith("fixed") else None
+    if mode == "inf-verified":
+        step = system.step_s
+    fals = meta.get(META_KEY)
+    if fals is None or fals.get("period_s") != period or \
+            fals.get("network_sha256", meta.get("network_sha256")) != meta.get("network_sha256"):
+        fals = falsify_for_run(system, meta["network"], period)
+    by_cell = {cell_number(m["id"]): (m, s) for m, s in rows}
+    grid = system.grid
+    proof_mode = "inf-verified" if mode == "inf-verified" else "fixed-sound"
+    rate = getattr(system.plant, "state_rate_bound", None)
+    rate_bound = None if rate is None else (lambda box: rate(prop.state_index, box))
+    check = check_time_property(
+        prop, grid, step, {k: cell_sets_from_model(m, s, proof_mode)
+                           for k, (m, s) in by_cell.items()}, sound_what, rate_bound)
+    if mode == "fixed-sampled":
+        check.holds = False
+        check.reason = "sampled control bounds are not sound (" + check.reason + ")"
+    sampled = None
+    if mode == "inf-verified":
+        sampled = check_time_property(prop, grid, step, {
+            k: cell_sets_from_model(m, s, "inf-sampled") for k, (m, s) in by_cell.items()},
+            "sampled U: not sound", rate_bound).to_dict()
+    cex = fals.get("counterexample")
+    if cex and check.holds:
+        raise SoundnessViolation(f"{run_dir}: the property is proven from the sound sets, yet "
+                                 f"the start {cex['start']} violates it in simulation")
+    inside = None
+    if cex and not check.blocked and mode != "fixed-sampled":
+        # the complete sound sets must contain the counterexample's run (1e-6: far above the
+        # RK4 error, far below any set width); outside is a soundness bug, never a result
+        excess = envelope_excess(check.envelope, cex["trajectory"], prop.state_index)
+        if excess > 1e-6:
+            raise SoundnessViolation(f"{run_dir}: the counterexample's trajectory leaves the "
+                                     f"sound sets by {excess:.3g}")
+        inside = True
+    answer = "violated" if cex else ("proven" if check.holds else "unknown")
+    reason = (f"counterexample from {cex['start']}" if cex else check.reason)
+    if answer == "unknown":
+        reason += (f"; no counterexample in {fals['simulations']} simulations (smallest "
+                   f"margin {fals['best_margin']:.4g} from {fals['best_start']})")
+    return {"name": prop.name, "description": prop.description, **prop.to_dict(),
+            "state": system.states[prop.state_index].name,
+            "state_unit": system.states[prop.state_index].unit,
+            "controller": fals["controller"], "answer": answer, "reason": reason,
+            "counterexample": cex, "counterexample_inside_sound_sets": inside,
+            "graph_step_s": step, "grid": list(meta["grid"]),
+            "falsification": {k: v for k, v in fals.items() if k != "counterexample"},
+            "proof": check.to_dict(), "sampled_graph": sampled}
+
+
+def format_property(p: dict) -> list[str]:
+    """Human lines of :func:`property_summary` for ``reach summary``."""
+    lines = [f"property {p['name']} ({p['controller']} controller): {p['answer'].upper()}",
+             f"    {p['description']}"]
+    cex = p["counterexample"]
+    if cex:
+        lines.append(f"    counterexample: start {cex['start']}, value {cex['value']:.6g} at "
+                     f"t = {cex['time_s']:g} s (replayed at step/4: {cex['replay_value']:.6g})")
+    lines.append(f"    sound graph (step {p['graph_step_s']:g} s): {p['proof']['reason']}"
+                 + ("; they contain the counterexample's run"
+                    if p.get("counterexample_inside_sound_sets") else ""))
+    if p.get("sampled_graph"):
+        lines.append(f"    sampled-U graph (not sound): {p['sampled_graph']['reason']}")
+    return lines

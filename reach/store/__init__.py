@@ -1,0 +1,11 @@
+"""The results hub of a run folder (stdlib only, so ``vnngen`` reads cell models cheaply).
+
+    run_store     :class:`RunStore`: ``RUN/reach.sqlite``, one row per cell, its contract
+    lock          one writer per run folder
+    rerun_check   a rerun with other options refused, naming what differs
+"""
+from __future__ import annotations
+
+from reach.store.run_store import FORMAT, STORE_FILE, RunStore
+
+__all__ = ["FORMAT", "STORE_FILE", "RunStore", "lock", "rerun_check", "run_store"]
