@@ -64,7 +64,7 @@ def one(index: int) -> dict:
                                                  network_bounder)
     from reach.engine.abstraction.network_eval import NetworkEvaluator
     from reach.passes.fixed import load_controller
-    from reach.passes.analysis import build_system
+    from reach.systems.registry import build_system
 
     torch.set_num_threads(1)
     _, kwargs, inherit = CONFIGS[index] if index >= 0 else ("", json.loads(

@@ -78,7 +78,7 @@ def _cells_spec(n_cells: str) -> tuple[str, int]:
 
 def _measure(spec: str, n: int, workers: int, rule: str) -> dict:
     """One `reach run` subprocess over ``spec`` with γ rule ``rule``: its whole-tree figures."""
-    from reach.passes.analysis import summarize
+    from reach.results.summary import run_summary as summarize
 
     with tempfile.TemporaryDirectory() as tmp:
         out = os.path.join(tmp, "run")

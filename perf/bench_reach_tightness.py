@@ -17,7 +17,8 @@ from pathlib import Path
 
 import numpy as np
 
-from reach.engine.reach_step.reachability import ReachOptions, ReachStatus, reach_step, reach_step_batch
+from reach.engine.reach_step.reachability import ReachOptions, reach_step, reach_step_batch
+from reach.base.verdicts import ReachStatus
 from reach.base.cells import cell_name
 from reach.systems.linear_controller import LinearControllerModel
 from reach.systems.taxinet import TaxiNetPlant, taxinet

@@ -24,7 +24,9 @@ def run() -> str:
     from reach.engine.reach_step.reachability import ReachOptions
     from reach.default_net import default_network_path
     from reach.base.options import PipelineOptions
-    from reach.passes.analysis import RunRequest, build_system, run as reach_run
+    from reach.passes.scaffold import RunRequest
+    from reach.systems.registry import build_system
+    from reach.passes.analysis import run as reach_run
     from reach.store.run_store import RunStore
     from reach.systems.grid import parse_cell_spec
     from reach.passes.verify import verify_run

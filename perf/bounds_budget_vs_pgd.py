@@ -46,7 +46,8 @@ def measure(budgets: list[int], network: str = NETWORK, n_cells: int = 128) -> l
     from reach.engine.bounds.control_bounds import (ControlBoundsOptions, _input_boxes,
                                                  compute_control_bounds, network_bounder)
     from reach.engine.abstraction.network_eval import NetworkEvaluator
-    from reach.systems.inputs import build_system, load_controller
+    from reach.systems.registry import build_system
+    from reach.systems.inputs import load_controller
 
     torch.set_num_threads(1)
     system = build_system("taxinet", (128, 128))

@@ -28,7 +28,8 @@ def measure(bounds_run: str, n_cells: int, seed: int = 0, also: list[str] | None
     from perf.pgd_range import pgd_range
     from reach.engine.bounds.control_bounds import _input_boxes
     from reach.base.cells import models_by_cell
-    from reach.systems.inputs import build_system, load_controller
+    from reach.systems.registry import build_system
+    from reach.systems.inputs import load_controller
     from reach.store.run_store import RunStore
 
     torch.set_num_threads(1)

@@ -53,9 +53,9 @@ def minimax_ratio(run_dir: str, n: int, seed: int = 0) -> dict:
     from reach.engine.proofs.bounded_u import minimax_fit_from_bounds, proven_u
     from reach.base.cells import models_by_cell
     from reach.certify.workflow import BOUNDS_DIR, LOOSE_DIR, REFINED_DIR
-    from reach.systems.inputs import build_system
+    from reach.systems.registry import build_system
     from reach.store.run_store import RunStore
-    from reach.passes.from_bounds import merge_sound_bounds_and_lines
+    from reach.store.bounds import merge_sound_bounds_and_lines
 
     with RunStore.open(run_dir) as st:
         meta = st.meta()

@@ -30,7 +30,7 @@ def main(argv: list[str]) -> int:
                                                  compute_control_bounds, network_bounder)
     from reach.engine.abstraction.network_eval import NetworkEvaluator
     from reach.passes.fixed import load_controller
-    from reach.passes.analysis import build_system
+    from reach.systems.registry import build_system
 
     if not argv or argv[0] in ("-h", "--help"):
         print(__doc__)

@@ -38,9 +38,10 @@ def measure(run_dir: str, n_roots: int) -> dict:
     from reach.graph.p1_gap import p1_gap, proof_is_usable
     from reach.engine.proofs.bounded_u import clip_to_grid
     from reach.base.cells import models_by_cell
-    from reach.systems.inputs import build_system, load_controller
+    from reach.systems.registry import build_system
+    from reach.systems.inputs import load_controller
     from reach.store.run_store import RunStore
-    from reach.results.summary import sampled_and_certified_graphs
+    from reach.graph.stored_graphs import sampled_and_certified_graphs
 
     torch.set_num_threads(1)
     with RunStore.open(run_dir) as st:

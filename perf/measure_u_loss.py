@@ -74,7 +74,8 @@ def main() -> None:
                                                  _bisect, _input_boxes, _split_dims,
                                                  network_bounder, sampled_bounds)
     from reach.engine.abstraction.network_eval import NetworkEvaluator
-    from reach.systems.inputs import build_system, load_controller
+    from reach.systems.registry import build_system
+    from reach.systems.inputs import load_controller
     from reach.store.run_store import RunStore
 
     torch.set_num_threads(1)

@@ -72,7 +72,8 @@ def main() -> None:
     from reach.engine.abstraction.network_eval import NetworkEvaluator
     from reach.engine.reach_step.reachability import ReachOptions
     from reach.base.options import PipelineOptions
-    from reach.passes.analysis import build_system, load_controller
+    from reach.systems.registry import build_system
+    from reach.systems.inputs import load_controller
 
     torch.set_num_threads(1)
     system = build_system("taxinet", (128, 128))

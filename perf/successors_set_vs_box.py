@@ -22,7 +22,7 @@ def measure(run_dir: str, n_cells: int, verified: bool, seed: int = 0) -> dict:
     from reach.engine.reach_step.reachability import ReachOptions, reach_step_batch
     from reach.engine.reach_step.successors import successor_cells
     from reach.base.cells import models_by_cell
-    from reach.systems.inputs import build_system
+    from reach.systems.registry import build_system
     from reach.store.run_store import RunStore
     from reach.systems.linear_controller import LinearControllerModel
 

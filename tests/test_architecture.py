@@ -1,9 +1,14 @@
-"""Imports point one way (STYLE.md §1): sets pull no heavy deps, checker never imports reach.
+"""Imports point one way (STYLE.md §1): the layers of reach/, and what import-linter cannot say.
+
+The directions themselves are import-linter contracts in ``pyproject.toml`` (layers of reach/,
+independent passes, a pure engine, flags parsed only in front ends, checker free of reach, no
+cycles), run here by :func:`test_import_linter_contracts_hold`. By hand: what a package pulls in
+at import time (sets pure numpy, the store stdlib only, the checker's CPU path free of torch),
+the depth of the import chains (``python tests/test_architecture.py`` prints the deepest), the
+run layer's allow-list of imports, and where the rounding pads and cell ids may be spelled.
 
 The generic run layer lives in ``checker/runner/`` (checker is the lowest layer, so both
-``checker batch`` and reach's drivers build on it; ``reach/runner/`` adds the cell records and
-the run-folder lock): the tests below keep it free of reach, of grids, stores and flag parsing,
-and out of the algorithms.
+``checker batch`` and reach's passes build on it; ``reach/runner/`` adds the cell records).
 """
 from __future__ import annotations
 
@@ -108,7 +113,10 @@ def deepest_chain(graph: dict[str, set[str]]) -> tuple[str, ...]:
     return max((longest(m) for m in sorted(graph)), key=len, default=())
 
 
-MAX_CHAIN = 6
+# 11 before reach/ was split into layers; what is left is the engine's own composition, e.g.
+# passes.verify -> passes.checker_cells -> engine.proofs.verified_step -> engine.reach_step.
+# reachability -> conservative_linearization -> taylor_enclosure -> sets.rounding
+MAX_CHAIN = 7
 
 
 def test_import_chains_in_reach_are_short():

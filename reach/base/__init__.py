@@ -3,9 +3,10 @@
     cells          the ``cell_<k>`` codec and :class:`CellRecord` (stdlib only)
     options        the ∞ Hz pipeline's options and the cell-graph options (paper defaults)
     reach_options  the reach engine's options (time step, Taylor terms, zonotope order)
+    verdicts       the closed outcome enums of a reach step and of a proof of U
 
 Nothing here imports another ``reach`` package, so every layer may use it.
 """
 from __future__ import annotations
 
-__all__ = ["cells", "options", "reach_options"]
+__all__ = ["cells", "options", "reach_options", "verdicts"]

@@ -14,11 +14,13 @@ from __future__ import annotations
 
 import hashlib
 import json
-from dataclasses import asdict, dataclass, field, fields
+import math
+from dataclasses import asdict, dataclass, field, fields, replace
 from enum import Enum
 from typing import Any
 
-__all__ = ["SimMethod", "GammaGrowth", "PipelineOptions", "GraphOptions", "options_hash",
+__all__ = ["SimMethod", "GammaGrowth", "PipelineOptions", "GraphOptions", "FixedFrequencyOptions",
+           "graph_options_for", "P2_SECONDS", "options_hash",
            "options_to_dict", "option_help", "pass_hash_of"]
 
 
@@ -130,6 +132,46 @@ def _jsonable(value: Any) -> Any:
     if isinstance(value, (list, tuple)):
         return [_jsonable(v) for v in value]
     return value
+
+
+# -- the fixed-frequency baseline's method (reach_step.fixed_frequency runs it)
+P2_SECONDS = 30.0   # the paper's P2 horizon (30 steps of 1 s at ∞ Hz)
+
+
+@dataclass(frozen=True)
+class FixedFrequencyOptions:
+    """Method of the fixed-frequency baseline."""
+
+    hz: float = field(default=1.0, metadata={"help": "control frequency f [Hz] (period 1/f)"})
+    p2_seconds: float = field(default=P2_SECONDS, metadata={
+        "help": "P2 horizon [s]; the graph runs round(p2_seconds * f) periods"})
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.hz, (int, float)) and 0 < self.hz < math.inf):
+            raise ValueError(f"FixedFrequencyOptions.hz must be a finite number > 0, "
+                             f"got {self.hz!r}")
+        if not (isinstance(self.p2_seconds, (int, float)) and 0 < self.p2_seconds < math.inf):
+            raise ValueError(f"FixedFrequencyOptions.p2_seconds must be a finite number > 0, "
+                             f"got {self.p2_seconds!r}")
+        if round(self.p2_seconds * self.hz) < 1:
+            raise ValueError(f"FixedFrequencyOptions: p2_seconds * hz must be >= 0.5 (one "
+                             f"period at least), got {self.p2_seconds * self.hz!r}")
+
+    @property
+    def period_s(self) -> float:
+        """T = 1/f [s]."""
+        return 1.0 / float(self.hz)
+
+    @property
+    def p2_steps(self) -> int:
+        """Graph steps of P2: round(p2_seconds · f)."""
+        return int(round(self.p2_seconds * self.hz))
+
+
+def graph_options_for(options: FixedFrequencyOptions,
+                      base: GraphOptions | None = None) -> GraphOptions:
+    """The ∞ Hz graph options with P2's horizon in control periods."""
+    return replace(base or GraphOptions(), p2_steps=options.p2_steps)
 
 
 def options_to_dict(opts: Any) -> dict:

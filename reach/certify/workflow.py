@@ -190,7 +190,8 @@ def certify(req: CertifyRequest, pipeline_options=None, reach_options=None,
     """Run (or resume) every stage of the certified analysis into ``req.run_dir``."""
     from reach.engine.reach_step.reachability import ReachOptions
     from reach.base.options import GammaGrowth, PipelineOptions
-    from reach.systems.inputs import build_system, load_controller
+    from reach.systems.registry import build_system
+    from reach.systems.inputs import load_controller
 
     options = options or CertifyOptions()
     system = build_system(req.system, tuple(req.grid_shape))
@@ -270,19 +271,20 @@ def _analysis_stage(req: CertifyRequest, system, pipeline_options, reach_options
     verified ones: off for the single round of a violated property, so a rerun stays put)."""
     from dataclasses import replace
 
-    from reach.passes import analysis as pipeline
+    from reach.passes import analysis
+    from reach.passes.scaffold import RunRequest
     from reach.passes.reachable import run_reachable
     from reach.runner import make_executor
 
     t0 = time.perf_counter()
-    base = pipeline.RunRequest(
+    base = RunRequest(
         network_path=req.network_path, run_dir=req.run_dir, workers=req.workers,
         system=req.system, grid_shape=tuple(req.grid_shape), scheduler=req.scheduler,
         recompute=req.recompute)
 
     def run_once(cells: list[int] | None, executor=None):
         with _own_options():
-            return pipeline.run(replace(base, cells=cells), pipeline_options, reach_options,
+            return analysis.run(replace(base, cells=cells), pipeline_options, reach_options,
                                 progress=req.progress, executor=executor)
 
     if req.cells == CELLS_ALL:
@@ -358,9 +360,9 @@ def _bounds_stage(name: str, req: CertifyRequest, run_dir: str, cells: list[int]
     bounds do not depend on it; its reach sets are the baseline's at that frequency);
     ``max_boxes`` and ``block_side`` (None: the bounds' defaults) are options of that run (its
     options hash)."""
-    from reach.passes import analysis as pipeline
+    from reach.passes.scaffold import RunRequest
     from reach.engine.bounds.control_bounds import ControlBoundsOptions
-    from reach.engine.reach_step.fixed_frequency import FixedFrequencyOptions
+    from reach.base.options import FixedFrequencyOptions
     from reach.passes.fixed import run_fixed
 
     knobs = {k: v for k, v in (("max_boxes_per_cell", max_boxes), ("block_side", block_side))
@@ -368,7 +370,7 @@ def _bounds_stage(name: str, req: CertifyRequest, run_dir: str, cells: list[int]
     cb = ControlBoundsOptions(**knobs)
     t0 = time.perf_counter()
     with _own_options():
-        rep = run_fixed(pipeline.RunRequest(
+        rep = run_fixed(RunRequest(
             network_path=req.network_path, run_dir=run_dir, cells=cells, workers=req.workers,
             system=req.system, grid_shape=tuple(req.grid_shape), scheduler=req.scheduler,
             recompute=req.recompute), FixedFrequencyOptions(hz=hz), cb, reach_options,
@@ -451,7 +453,7 @@ def _excess(req: CertifyRequest, runs: list[str]) -> dict[int, float]:
     there, both sides summed (inf without seen values)."""
     from reach.passes.refine import seen_ranges
     from reach.store.run_store import RunStore
-    from reach.passes.from_bounds import merge_sound_bounds
+    from reach.store.bounds import merge_sound_bounds
 
     with RunStore.open(req.run_dir) as store:
         meta = store.meta()
@@ -562,7 +564,7 @@ def _sampled_safe_mask(run_dir: str, n_cells: int) -> np.ndarray:
     """P1 on the run's sampled graph: True where the cell is safe with the sampled U."""
     from reach.graph.cell_graph import safe_region
     from reach.store.run_store import RunStore
-    from reach.results.summary import sampled_and_certified_graphs
+    from reach.graph.stored_graphs import sampled_and_certified_graphs
 
     with RunStore.open(run_dir) as store:
         models = models_by_cell(store.cells(store.meta()["options_hash"]))
@@ -600,8 +602,9 @@ def _later_hashes(req: CertifyRequest, options: CertifyOptions,
                   refined_runs: list[str] | None) -> frozenset[str]:
     """Pass hashes of the stages after stage 3 (their cells are kept by an earlier stage)."""
     from reach.store.run_store import RunStore
-    from reach.passes.from_bounds import bounds_pass_hash, merge_sound_bounds
-    from reach.passes.verify import pass_hash
+    from reach.passes.from_bounds import bounds_pass_hash
+    from reach.store.bounds import merge_sound_bounds
+    from reach.passes.checker_cells import pass_hash
 
     with RunStore.open(req.run_dir) as store:
         meta = store.meta()
@@ -619,8 +622,9 @@ def _record_proofs(req: CertifyRequest, options: CertifyOptions, bounds: str, lo
                    refined: str) -> None:
     """Keep in the run's metadata which pass hash is which proof (``reach.results.certified`` reads it)."""
     from reach.store.run_store import RunStore
-    from reach.passes.from_bounds import bounds_pass_hash, merge_sound_bounds
-    from reach.passes.verify import pass_hash
+    from reach.passes.from_bounds import bounds_pass_hash
+    from reach.store.bounds import merge_sound_bounds
+    from reach.passes.checker_cells import pass_hash
 
     with RunStore.open(req.run_dir) as store:
         meta = store.meta()
@@ -646,7 +650,8 @@ def _cells_proven_with(req: CertifyRequest, options: CertifyOptions,
                        runs: list[str]) -> list[int]:
     """Cells already carrying the refine pass's fields (so a rerun counts them as done)."""
     from reach.store.run_store import RunStore
-    from reach.passes.from_bounds import bounds_pass_hash, merge_sound_bounds
+    from reach.passes.from_bounds import bounds_pass_hash
+    from reach.store.bounds import merge_sound_bounds
 
     with RunStore.open(req.run_dir) as store:
         meta = store.meta()

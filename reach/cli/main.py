@@ -220,7 +220,7 @@ def _add_hz_flags(run_parser: argparse.ArgumentParser) -> None:
 def _run_fixed(args: argparse.Namespace, hz: float, reach_options: Any) -> int:
     """`reach run --hz F` (finite F)."""
     from reach.engine.bounds.control_bounds import ControlBoundsMode, ControlBoundsOptions
-    from reach.engine.reach_step.fixed_frequency import FixedFrequencyOptions
+    from reach.base.options import FixedFrequencyOptions
     from reach.passes.fixed import run_fixed
 
     cbv: dict[str, Any] = {"mode": ControlBoundsMode(args.control_bounds)}
@@ -433,8 +433,8 @@ def _add_certify_parser(sub: Any) -> None:
 
 
 def _cmd_certify(args: argparse.Namespace) -> int:
-    from reach.passes import analysis as pipeline
     from reach.certify.workflow import CertifyOptions, CertifyRequest, certify, run_defaults
+    from reach.results.summary import run_summary
 
     known = run_defaults(args.run)
     system = args.system or known.get("system", "taxinet")
@@ -463,7 +463,7 @@ def _cmd_certify(args: argparse.Namespace) -> int:
                          max_rounds=args.max_rounds)
     echo = (lambda s: None) if args.json else (lambda s: print(f"== {s}", flush=True))
     stages = certify(req, options=options, echo=echo)
-    s = pipeline.summarize(args.run)
+    s = run_summary(args.run)
     held = _bounds_run_property(args.run, system) if req.cells == "all" else None
     if args.json:
         print(json.dumps({"stages": [vars(st) for st in stages], "summary": s,
@@ -485,7 +485,7 @@ def _cmd_certify(args: argparse.Namespace) -> int:
 def _bounds_run_property(run: str, system_name: str) -> dict | None:
     """The property's answer on certify's bounds run (a sampled controller), if it has one."""
     from reach.certify.workflow import bounds_dir_name
-    from reach.systems.inputs import build_system
+    from reach.systems.registry import build_system
     from reach.systems import SYSTEMS
 
     system = build_system(system_name, SYSTEMS[system_name]().default_cells or (128, 128))
@@ -500,7 +500,7 @@ def _run_request(args: argparse.Namespace, system: Any, grid_shape: tuple[int, .
                  chunk_cells: int | None = None) -> Any:
     """The RunRequest of `reach run`'s flags (``--cells reachable``: no cells yet, the run
     sets them frontier by frontier)."""
-    from reach.passes.analysis import RunRequest
+    from reach.passes.scaffold import RunRequest
     from reach.passes.reachable import REACHABLE
     from reach.systems.grid import parse_cell_spec
 
@@ -513,8 +513,8 @@ def _run_request(args: argparse.Namespace, system: Any, grid_shape: tuple[int, .
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
-    from reach.passes import analysis as pipeline
     from reach.base.reach_options import ReachOptions
+    from reach.passes import analysis
 
     reach_options = _build(ReachOptions, args, "reach_")
     hz = parse_hz(getattr(args, "hz", "inf"))
@@ -526,7 +526,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     system, grid_shape = system_and_grid(args.system, args.grid)
     options = _build(PipelineOptions, args, "", system.pipeline_defaults())
     req = _run_request(args, system, grid_shape, args.chunk_cells)
-    rep = _run_cells(args, system, req, None, lambda r, ex: pipeline.run(
+    rep = _run_cells(args, system, req, None, lambda r, ex: analysis.run(
         r, options, reach_options, progress=not args.no_progress, executor=ex), "")
     if rep is None:
         return 0
@@ -571,7 +571,7 @@ def _run_cells(args: argparse.Namespace, system: Any, req: Any, period_s: float 
 
 def system_and_grid(name: str, grid_text: str | None) -> tuple[Any, tuple[int, ...]]:
     """The registered system on ``--grid`` (None: the system's default grid)."""
-    from reach.systems.inputs import build_system
+    from reach.systems.registry import build_system
     from reach.systems import SYSTEMS
 
     if name not in SYSTEMS:
@@ -583,7 +583,7 @@ def system_and_grid(name: str, grid_text: str | None) -> tuple[Any, tuple[int, .
 
 
 def _cmd_show(args: argparse.Namespace) -> int:
-    from reach.systems.inputs import build_system
+    from reach.systems.registry import build_system
     from reach.store.run_store import RunStore
     from reach.systems.grid import parse_cell_id
 
@@ -619,9 +619,9 @@ def _cmd_show(args: argparse.Namespace) -> int:
 
 
 def _cmd_summary(args: argparse.Namespace) -> int:
-    from reach.passes import analysis as pipeline
+    from reach.results.summary import run_summary
 
-    s = pipeline.summarize(args.run)
+    s = run_summary(args.run)
     if args.json:
         print(json.dumps(s, indent=1))
         return 0

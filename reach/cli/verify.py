@@ -17,7 +17,7 @@ from checker.errors import InputError
 if TYPE_CHECKING:      # the engine loads when a pass runs, not for `reach --help`
     from checker.options import VerifyOptions
     from reach.engine.proofs.verified_step import VerifyPassOptions
-    from reach.passes.verify import VerifyReport
+    from reach.passes.scaffold import VerifyReport
 
 __all__ = ["add_parser", "cmd_verify"]
 
@@ -115,7 +115,7 @@ def _checker_options(args: argparse.Namespace) -> tuple[VerifyOptions, VerifyPas
 
 def _cells_arg(args: argparse.Namespace) -> list[int] | None:
     """--cells as flat ids (None = all stored cells)."""
-    from reach.systems.inputs import build_system
+    from reach.systems.registry import build_system
     from reach.store.run_store import RunStore
     from reach.systems.grid import parse_cell_spec
 
@@ -132,7 +132,7 @@ def _cmd_verify_from_bounds(args: argparse.Namespace) -> int:
     from reach.engine.proofs.bounded_u import BoundedUOptions
     from reach.passes.from_bounds import verify_run_from_bounds
     from reach.store.run_store import RunStore
-    from reach.passes.verify import pass_hash
+    from reach.passes.checker_cells import pass_hash
 
     po = BoundedUOptions(gamma_retries=args.gamma_retries, skip_unsafe=not args.check_unsafe)
     cells = _cells_arg(args)
@@ -155,7 +155,7 @@ def _checker_fallback(args: argparse.Namespace, cells: list[int] | None, vo: Ver
                       pc: VerifyPassOptions, keep: frozenset[str]) -> VerifyReport:
     """The checker pass on the cells the cell bounds left unresolved or undecided (and on
     those it already did, ``keep``, which it then skips as done)."""
-    from reach.engine.proofs.verified_step import VerifiedStatus
+    from reach.base.verdicts import VerifiedStatus
     from reach.base.cells import models_by_cell
     from reach.store.run_store import RunStore
     from reach.passes.verify import verify_run

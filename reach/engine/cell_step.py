@@ -45,7 +45,8 @@ import numpy as np
 from reach.engine.abstraction.abstract_sim import escapes
 from reach.engine.abstraction.linearize import LinearFit, gamma_box, linearize_batch
 from reach.engine.abstraction.network_eval import NetworkEvaluator
-from reach.engine.reach_step.reachability import ReachOptions, ReachStatus, reach_step_batch
+from reach.engine.reach_step.reachability import ReachOptions, reach_step_batch
+from reach.base.verdicts import ReachStatus
 from reach.engine.abstraction.simulate import simulate
 from reach.engine.reach_step.successors import successor_cells
 from reach.graph.time_property import compact_time_boxes

@@ -9,9 +9,12 @@
     tighten       the checker's re-bloat on the cells that cost P1
     refine        which cells' bounds to tighten next (a query)
 
-``gap_roots`` is what the passes on the P1 gap's roots share.
+What they share is in modules they import, never in another pass: ``scaffold`` (run requests
+and reports, the metadata check, the verified tally), ``checker_cells`` (the checker's
+re-bloat of stored cells), ``gap_roots`` (the budget and the gap of the passes on its roots).
+An import-linter contract (``pyproject.toml``) keeps the passes independent.
 """
 from __future__ import annotations
 
-__all__ = ["analysis", "fixed", "from_bounds", "gap_roots", "reachable", "refine", "sharpen",
-           "tighten", "verify"]
+__all__ = ["analysis", "checker_cells", "fixed", "from_bounds", "gap_roots", "reachable", "refine",
+           "scaffold", "sharpen", "tighten", "verify"]

@@ -16,50 +16,20 @@ import os
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
 
 from reach.engine.reach_step.reachability import ReachOptions
 from reach.base.cells import CellRecord
 from checker.errors import InputError
-from reach.base.options import GraphOptions, PipelineOptions, options_hash, options_to_dict
+from reach.base.options import PipelineOptions, options_hash, options_to_dict
 from reach.store.rerun_check import check_rerun
-from reach.systems.inputs import build_system, load_controller
+from reach.systems.registry import build_system
+from reach.systems.inputs import load_controller
 from reach.runner import (Executor, Job, NetworkFile, RunLock, check_scheduler, check_workers,
                           chunked, run_job)
 from reach.store.run_store import RunStore
-from reach.results.summary import PAPER_P1_PERCENT, run_summary
+from reach.passes.scaffold import RunReport, RunRequest, check_meta
 
-__all__ = ["RunRequest", "RunReport", "build_system", "load_controller", "run", "summarize",
-           "PAPER_P1_PERCENT"]
-
-@dataclass(frozen=True)
-class RunRequest:
-    """The question: which network, system, grid and cells, where to store, where to run.
-
-    ``workers``: local processes (None = all cores); ``scheduler``: a Dask scheduler address
-    or ``local:N`` instead (see :func:`reach.runner.make_executor`)."""
-
-    network_path: str
-    run_dir: str
-    cells: list[int] | None = None          # None = all cells
-    workers: int | None = 1
-    system: str = "taxinet"
-    grid_shape: tuple[int, ...] = (128, 128)
-    chunk_cells: int = 32                   # cells per batched network / reach call (no effect
-                                            # on results: each cell has its own random stream)
-    scheduler: str | None = None
-    recompute: bool = False                 # allowed to leave cells of other options stale
-
-
-@dataclass(frozen=True)
-class RunReport:
-    """What one ``run`` call did."""
-
-    computed: int
-    skipped: int
-    seconds: float
-    evaluations: int
-
+__all__ = ["run"]
 
 @dataclass(frozen=True)
 class _Spec:
@@ -91,15 +61,6 @@ def _work(context: tuple, cells: Sequence[int]) -> list[CellRecord]:
     system, network, options, reach_options = context
     results = process_cells(system, network, list(cells), options, reach_options)
     return [CellRecord(r.k, r.model(), r.stats()) for r in results]
-
-
-def check_meta(store: RunStore, meta: dict, keys: tuple[str, ...] = ("system", "grid")) -> None:
-    """A store made for another system or grid (or frequency) cannot be reused."""
-    old = store.meta()
-    for key in keys:
-        if key in old and old[key] != meta[key]:
-            raise InputError(f"this run folder holds {key} {old[key]}, not {meta[key]}",
-                             file=store.path, fix="use another --out folder")
 
 
 def run(req: RunRequest, options: PipelineOptions, reach_options: ReachOptions,
@@ -145,8 +106,3 @@ def run(req: RunRequest, options: PipelineOptions, reach_options: ReachOptions,
                     progress=progress)
     return RunReport(computed=len(todo), skipped=len(cells) - len(todo),
                      seconds=time.perf_counter() - t0, evaluations=evaluations)
-
-
-def summarize(run_dir: str, graph_options: GraphOptions | None = None) -> dict[str, Any]:
-    """Cells done, P1 and P2 of a run, read from its store (see :mod:`reach.results.summary`)."""
-    return run_summary(run_dir, graph_options)

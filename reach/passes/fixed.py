@@ -24,14 +24,16 @@ import numpy as np
 from reach.engine.bounds.block_bab import block_order
 from reach.engine.bounds.control_bounds import (ControlBoundsMode, ControlBoundsOptions,
                                              compute_control_bounds, network_bounder)
-from reach.engine.reach_step.fixed_frequency import FixedFrequencyOptions, fixed_frequency_cells
+from reach.base.options import FixedFrequencyOptions
+from reach.engine.reach_step.fixed_frequency import fixed_frequency_cells
 from reach.engine.reach_step.reachability import ReachOptions
 from reach.base.cells import CellRecord, models_by_cell
 from checker.errors import InputError
 from reach.base.options import options_hash, options_to_dict
-from reach.passes.analysis import RunReport, RunRequest, check_meta
+from reach.passes.scaffold import RunReport, RunRequest, check_meta
 from reach.store.rerun_check import check_rerun
-from reach.systems.inputs import build_system, load_controller
+from reach.systems.registry import build_system
+from reach.systems.inputs import load_controller
 from reach.runner import (Executor, Job, NetworkFile, RunLock, check_scheduler, check_workers,
                           chunked, make_executor, run_job)
 from reach.store.run_store import RunStore

@@ -18,92 +18,19 @@ from reach.engine.proofs.bounded_u import BoundedUOptions
 from reach.engine.proofs.bounded_u_step import verify_cells_from_bounds
 from reach.engine.reach_step.reachability import ReachOptions
 from reach.graph.time_property import step_time_boxes
-from reach.base.cells import CellRecord, cell_name, models_by_cell
+from reach.base.cells import CellRecord
 from checker.errors import InputError
 from reach.base.options import pass_hash_of
-from reach.systems.inputs import build_system
+from reach.systems.registry import build_system
 from reach.runner import Job, RunLock, check_workers, chunked, run_job
 from reach.store.run_store import RunStore
-from reach.passes.verify import VerifiedTally, VerifyReport, select_cells
+from reach.passes.scaffold import VerifiedTally, VerifyReport, select_cells
+from reach.store.bounds import merge_sound_bounds_and_lines
 
-__all__ = ["METHOD", "load_sound_bounds", "merge_sound_bounds", "merge_sound_bounds_and_lines",
-           "bounds_pass_hash",
-           "verify_run_from_bounds"]
+__all__ = ["METHOD", "bounds_pass_hash", "verify_run_from_bounds"]
 
 METHOD = "cell-bounds"
 _CHUNK = 64     # cells per task, reached together: a task takes a few seconds
-
-
-def load_sound_bounds(bounds_run: str, meta: dict) -> tuple[dict[int, tuple[float, float]], str]:
-    """(cell -> sound [φ_lo, φ_hi], the bounds run's options hash), checked against ``meta``."""
-    bounds, digest, _ = _load_bounds_and_lines(bounds_run, meta)
-    return bounds, digest
-
-
-def _load_bounds_and_lines(bounds_run: str, meta: dict) -> tuple[dict, str, dict]:
-    """:func:`load_sound_bounds` and the run's sound per-cell lines (``control_lines``)."""
-    from reach.engine.bounds.cell_lines import lines_from_store
-
-    with RunStore.open(bounds_run) as st:
-        other = st.meta()
-        models = list(st.cells(other.get("options_hash")))
-    if other.get("control_bounds_mode") != "sound":
-        raise InputError("--u-from-bounds needs SOUND control bounds; this run has "
-                         f"{other.get('control_bounds_mode') or 'none'} (sampled bounds are "
-                         "not sound)", file=bounds_run,
-                         fix="give a run made by `reach run --hz F --control-bounds sound`")
-    for key in ("system", "grid", "network_sha256"):
-        if other.get(key) != meta.get(key):
-            raise InputError(f"--u-from-bounds run has {key} {other.get(key)}, this run "
-                             f"{meta.get(key)}", file=bounds_run,
-                             fix="give a bounds run of the same network and grid")
-    bounds = {k: (float(m["control_bounds"][0]), float(m["control_bounds"][1]))
-              for k, m in models_by_cell(models).items() if m.get("control_bounds") is not None}
-    return bounds, str(other.get("options_hash")), lines_from_store(models)
-
-
-def merge_sound_bounds(runs: list[str], meta: dict) -> tuple[dict[int, tuple[float, float]], str]:
-    """Per-cell intersection of the sound bounds of several bounds runs, and a joint hash.
-
-    Each run's interval contains every network value of the cell (over cell × latents), so
-    their intersection does too: a run refined with a larger budget on some cells tightens
-    those cells and leaves the others as they are. An empty intersection can only come from an
-    unsound bound and is an error, never silently used."""
-    merged, _, joint = _merge(runs, meta)
-    return merged, joint
-
-
-def merge_sound_bounds_and_lines(runs: list[str], meta: dict, system
-                                 ) -> tuple[dict[int, tuple[float, float]], dict, str]:
-    """:func:`merge_sound_bounds` and, per cell, the tighter of the runs' sound line pairs
-    (``reach.engine.bounds.cell_lines.tighter_lines``: each pair is sound on its own)."""
-    from reach.engine.bounds.cell_lines import tighter_lines
-
-    merged, line_maps, joint = _merge(runs, meta)
-    cells = {k for m in line_maps for k in m}
-    centres = {k: system.grid.box(k).mean(axis=1) for k in cells}
-    return merged, tighter_lines(line_maps, centres), joint
-
-
-def _merge(runs: list[str], meta: dict) -> tuple[dict, list[dict], str]:
-    merged: dict[int, tuple[float, float]] = {}
-    hashes, line_maps = [], []
-    for run in runs:
-        bounds, digest, lines = _load_bounds_and_lines(run, meta)
-        line_maps.append(lines)
-        # with its cell count: a bounds run resumed to more cells makes the pass redo its cells;
-        # with its line count (runs made without lines keep their old hash)
-        hashes.append(f"{digest}/{len(bounds)}" + (f"/lines{len(lines)}" if lines else ""))
-        for k, (lo, hi) in bounds.items():
-            if k in merged:
-                lo, hi = max(lo, merged[k][0]), min(hi, merged[k][1])
-                if lo > hi:
-                    raise InputError(f"the sound bounds of {cell_name(k)} do not overlap "
-                                     "across the --u-from-bounds runs (one of them is not "
-                                     "sound)",
-                                     file=run, fix="recompute that run's control bounds")
-            merged[k] = (lo, hi)
-    return merged, line_maps, "+".join(sorted(hashes)) if len(hashes) > 1 else hashes[0]
 
 
 def bounds_pass_hash(meta: dict, bounds_hash: str, options: BoundedUOptions) -> str:

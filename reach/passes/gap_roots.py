@@ -8,7 +8,7 @@ from reach.graph.p1_gap import P1Gap, p1_gap
 from reach.base.cells import models_by_cell
 from checker.errors import InputError
 from reach.store.run_store import RunStore
-from reach.results.summary import sampled_and_certified_graphs
+from reach.graph.stored_graphs import sampled_and_certified_graphs
 
 __all__ = ["check_budget", "certified_run_meta", "stored_gap"]
 

@@ -47,8 +47,8 @@ def cells_to_refine(run_dir: str, bounds_runs: list[str],
     import numpy as np
 
     from reach.engine.proofs.bounded_u import loose_cells
-    from reach.systems.inputs import build_system
-    from reach.passes.from_bounds import merge_sound_bounds
+    from reach.systems.registry import build_system
+    from reach.store.bounds import merge_sound_bounds
 
     if not (np.isfinite(margin) and margin >= 0):
         raise InputError(f"--margin must be a number >= 0, got {margin}", where="--margin",

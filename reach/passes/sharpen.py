@@ -37,10 +37,10 @@ from reach.engine.proofs.sharpen_step import SharpenOptions, sharpen_cells
 from reach.base.cells import CellRecord, cell_name, cell_numbers
 from reach.passes.gap_roots import certified_run_meta, check_budget, stored_gap
 from reach.base.options import pass_hash_of
-from reach.systems.inputs import build_system
+from reach.systems.registry import build_system
 from reach.runner import Job, RunLock, check_workers, chunked, run_job
 from reach.store.run_store import RunStore
-from reach.passes.from_bounds import merge_sound_bounds_and_lines
+from reach.store.bounds import merge_sound_bounds_and_lines
 
 __all__ = ["SHARPEN_FIELD", "SharpenReport", "sharpen_pass_hash", "sharpen_run"]
 

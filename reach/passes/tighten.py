@@ -44,11 +44,11 @@ from reach.graph.p1_gap import better_proof, intersect_proofs, p1_gap
 from reach.engine.proofs.verified_step import VerifyPassOptions
 from reach.base.cells import CellRecord, models_by_cell
 from reach.passes.gap_roots import certified_run_meta, check_budget
-from reach.systems.inputs import build_system
+from reach.systems.registry import build_system
 from reach.runner import RunLock, check_workers
 from reach.store.run_store import RunStore
-from reach.results.summary import sampled_and_certified_graphs
-from reach.passes.verify import pass_hash, run_checker_cells
+from reach.graph.stored_graphs import sampled_and_certified_graphs
+from reach.passes.checker_cells import pass_hash, run_checker_cells
 
 __all__ = ["TIGHTEN_FIELD", "TightenReport", "tighten_run", "verified_fields"]
 

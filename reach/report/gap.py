@@ -81,7 +81,7 @@ def gap_breakdown(run_dir: str, sampled_from: str | None = None) -> dict:
     ``sampled_from``: another run with the same simulations whose stored sampled successors
     stand in for this run's (for runs made before they were stored).
     """
-    from reach.systems.inputs import build_system
+    from reach.systems.registry import build_system
 
     with RunStore.open(run_dir) as store:
         meta = store.meta()

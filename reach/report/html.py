@@ -94,13 +94,13 @@ def _slug(path: str, used: set[str]) -> str:
 
 def _certified_headline(loaded: list) -> list[str]:
     """The certified P1/P2 of each ∞ Hz run with proofs, before anything else."""
-    from reach.passes.analysis import summarize
+    from reach.results.summary import run_summary
 
     out = []
     for run in loaded:
         if not run.verified:
             continue
-        s = summarize(run.path)
+        s = run_summary(run.path)
         c = s.get("certified")
         if not c:
             continue

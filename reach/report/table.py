@@ -16,11 +16,11 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from reach.engine.reach_step.fixed_frequency import FixedFrequencyOptions, graph_options_for
+from reach.base.options import FixedFrequencyOptions, graph_options_for
 from reach.graph.cell_graph import CellGraph, forward_reach, initial_cells, safe_region
 from checker.errors import InputError
 from reach.base.options import GraphOptions
-from reach.systems.inputs import build_system
+from reach.systems.registry import build_system
 from reach.store.run_store import RunStore
 
 __all__ = ["PAPER_P1", "GAP_POINTS", "LoadedRun", "RunRow", "load_run", "load_views", "run_row",
@@ -105,7 +105,7 @@ def load_run(path: str, verified: bool = False) -> LoadedRun:
                            {"p2_initial_box": system.initial_box}))
     gopt = graph_options_for(FixedFrequencyOptions(hz=hz), base) if math.isfinite(hz) else base
     if verified:
-        from reach.results.summary import verified_graph
+        from reach.graph.stored_graphs import verified_graph
 
         graph = verified_graph(system.grid.n_cells, models)
         models = [m for m in models if m.get("verified_status") is not None]

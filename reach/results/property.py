@@ -30,7 +30,8 @@ from reach.graph.time_property import (cell_sets_from_model, check_time_property
 from reach.base.cells import cell_number
 from checker.errors import InputError, SoundnessViolation
 from reach.base.options import options_to_dict
-from reach.systems.inputs import build_system, file_sha256
+from reach.systems.registry import build_system
+from reach.systems.inputs import file_sha256
 from reach.store.run_store import RunStore
 from reach.systems.closed_loop import ClosedLoopSystem
 

@@ -12,17 +12,15 @@ from __future__ import annotations
 from typing import Any
 
 from reach.graph.cell_graph import CellGraph, forward_reach, initial_cells, safe_region
-from reach.engine.proofs.verified_step import VerifiedStatus
-from reach.base.cells import cell_number, cell_numbers
+from reach.graph.stored_graphs import verified_graph
+from reach.base.verdicts import VerifiedStatus
 from checker.errors import InputError
 from reach.base.options import GraphOptions
-from reach.systems.inputs import build_system
+from reach.systems.registry import build_system
 from reach.store.run_store import RunStore
 from reach.systems.closed_loop import ClosedLoopSystem
 
-__all__ = ["PAPER_P1_PERCENT", "run_summary", "verified_graph", "sampled_and_certified_graphs",
-           "verified_summary",
-           "format_verified"]
+__all__ = ["PAPER_P1_PERCENT", "run_summary", "verified_summary", "format_verified"]
 
 PAPER_P1_PERCENT = 84.0   # the paper's ∞ Hz P1 safe share (its table; TaxiNet's system field)
 
@@ -88,34 +86,6 @@ def _property(run_dir: str, system: ClosedLoopSystem) -> dict[str, Any]:
         return {}
     from reach.results.property import property_summary   # onnxruntime only when needed
     return {"property": property_summary(run_dir)}
-
-
-def verified_graph(n_cells: int, models: list[dict], digest: str | None = None) -> CellGraph:
-    """Graph on verified successors only; unsafe unless ``verified`` and inside the grid."""
-    succ: dict[int, list[int]] = {}
-    unsafe = set(range(n_cells))
-    for m in models:
-        if m.get("verified_status") is None or (digest and m.get("verified_hash") != digest):
-            continue
-        k = cell_number(m["id"])
-        succ[k] = cell_numbers(m.get("verified_successors") or [])
-        if m["verified_status"] == VerifiedStatus.VERIFIED.value and \
-                not m.get("verified_leaves_grid", True):
-            unsafe.discard(k)
-    return CellGraph(n_cells, succ, frozenset(unsafe))
-
-
-def sampled_and_certified_graphs(n_cells: int, models: dict[int, dict]
-                                 ) -> tuple[CellGraph, CellGraph]:
-    """(sampled graph, certified graph) of a run's stored models by cell: the sampled one on
-    each model's sampled successors (unsafe unless ``ok`` and inside the grid), the certified
-    one :func:`verified_graph` of the models with verified fields."""
-    unsafe = set(range(n_cells)) - {k for k, m in models.items()
-                                    if m["status"] == "ok" and not m["leaves_grid"]}
-    sampled = CellGraph(n_cells, {k: cell_numbers(m["successors"]) for k, m in models.items()},
-                        frozenset(unsafe))
-    proven = [m for m in models.values() if m.get("verified_status") is not None]
-    return sampled, verified_graph(n_cells, proven)
 
 
 def verified_summary(run_dir: str, graph_options: GraphOptions | None = None) -> dict | None:

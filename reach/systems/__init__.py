@@ -3,6 +3,7 @@ from __future__ import annotations
 
 from reach.systems.closed_loop import ClosedLoopSystem, NetworkContract, Plant, StateVar
 from reach.systems.grid import Grid, parse_cell_id, parse_cell_spec
+from reach.systems.registry import SYSTEMS
 from reach.systems.single_pendulum import SinglePendulumPlant, single_pendulum
 from reach.systems.taxinet import TaxiNetPlant, taxinet
 from reach.systems.time_property import TimeWindowProperty
@@ -10,6 +11,3 @@ from reach.systems.time_property import TimeWindowProperty
 __all__ = ["ClosedLoopSystem", "NetworkContract", "Plant", "StateVar", "Grid", "parse_cell_id",
            "parse_cell_spec", "TaxiNetPlant", "taxinet", "SinglePendulumPlant", "single_pendulum",
            "TimeWindowProperty", "SYSTEMS"]
-
-# name -> factory(cells) ; a new system adds one line here and nothing in the pipeline.
-SYSTEMS = {"taxinet": taxinet, "single_pendulum": single_pendulum}

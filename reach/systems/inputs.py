@@ -1,34 +1,22 @@
-"""The inputs every driver loads the same way: the registered system, the controller network.
+"""The input every driver loads the same way: the controller network, checked against its system.
 
-One home for them, so no driver reaches into another for its helpers (``file_sha256`` is
-:mod:`checker.io.digest`'s, the project's one file digest).
+One home for it, so no driver reaches into another for its helpers (``file_sha256`` is
+:mod:`checker.io.digest`'s, the project's one file digest). A malformed or unsupported file is
+the reader's one-line :class:`InputError`; a network of the wrong shape for the system is ours.
 """
 from __future__ import annotations
 
-from checker.errors import InputError as CheckerInputError
 from checker.io.digest import file_sha256   # re-exported: the drivers' inputs in one place
-from checker.io.onnx_graph import Network, load_network
 from checker.errors import InputError
-from reach.systems import SYSTEMS
+from checker.io.onnx_graph import Network, load_network
 from reach.systems.closed_loop import ClosedLoopSystem
 
-__all__ = ["build_system", "load_controller", "file_sha256"]
-
-
-def build_system(name: str, grid_shape: tuple[int, ...]) -> ClosedLoopSystem:
-    """The registered system ``name`` on a grid of ``grid_shape`` cells."""
-    if name not in SYSTEMS:
-        raise InputError(f"unknown system {name!r}", where="--system",
-                         fix="one of " + ", ".join(sorted(SYSTEMS)))
-    return SYSTEMS[name](tuple(grid_shape))
+__all__ = ["load_controller", "file_sha256"]
 
 
 def load_controller(path: str, system: ClosedLoopSystem) -> Network:
     """Load the ONNX network and check it fits the system's contract (inputs, one output)."""
-    try:
-        net = load_network(path)
-    except CheckerInputError as exc:
-        raise InputError(exc.message, file=exc.file, where=exc.where, fix=exc.fix) from None
+    net = load_network(path)
     need = system.contract.n_inputs
     if net.n_inputs != need or net.n_outputs != 1:
         raise InputError(f"network has {net.n_inputs} inputs and {net.n_outputs} outputs; "

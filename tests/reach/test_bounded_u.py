@@ -22,7 +22,7 @@ from reach.engine.bounds.control_bounds import (ControlBoundsOptions, compute_co
                                              network_bounder)
 from reach.engine.abstraction.network_eval import NetworkEvaluator
 from reach.engine.reach_step.reachability import ReachOptions
-from reach.engine.proofs.verified_step import VerifiedStatus
+from reach.base.verdicts import VerifiedStatus
 from reach.cli.main import main
 from reach.store.run_store import RunStore
 from tests.reach.test_verify_pass import (CELLS, _residual_extremes, _rk4, _setup,  # noqa: F401
@@ -187,7 +187,7 @@ def test_several_bounds_runs_are_intersected_and_a_disjoint_pair_refused(small_r
                                                                         capsys):
     """--u-from-bounds twice: per-cell intersection (sound when each is); disjoint = error."""
     from checker.errors import InputError
-    from reach.passes.from_bounds import load_sound_bounds, merge_sound_bounds
+    from reach.store.bounds import load_sound_bounds, merge_sound_bounds
 
     system, net, models = _setup(small_run)
     cells = _gamma_cells(system, models, grow=1.5)
@@ -233,7 +233,7 @@ def test_gamma_across_the_grid_edge_is_clipped_not_undecided():
     below the start. Steering up (b = +5) they reach past θ = 30: unsafe (leaves the grid), found
     without using the growth budget. Unclipped, the same γ is undecided (no bounds off the grid).
     """
-    from reach.passes.analysis import build_system
+    from reach.systems.registry import build_system
 
     system = build_system("taxinet", (128, 128))
     grid = system.grid
@@ -264,7 +264,7 @@ def test_gamma_across_the_grid_edge_is_clipped_not_undecided():
 
 def test_loose_cells_lists_the_cells_that_widen_u_and_those_without_bounds():
     from reach.engine.proofs.bounded_u import loose_cells
-    from reach.passes.analysis import build_system
+    from reach.systems.registry import build_system
 
     system = build_system("taxinet", (128, 128))
     grid = system.grid
@@ -361,7 +361,8 @@ def test_edge_cell_with_clipped_gamma_contains_network_simulations(small_run, tm
     lies in γ ∩ grid."""
     from reach.engine.proofs.bounded_u import clip_to_grid
     from reach.base.options import PipelineOptions
-    from reach.passes.analysis import RunRequest, run
+    from reach.passes.scaffold import RunRequest
+    from reach.passes.analysis import run
 
     system, net, _ = _setup(small_run)
     with RunStore.open(small_run) as st:
@@ -406,7 +407,7 @@ def test_edge_cell_with_clipped_gamma_contains_network_simulations(small_run, tm
 
 def test_refit_from_lines_recovers_a_linear_control():
     from reach.engine.proofs.bounded_u import proven_u, refit_from_bounds
-    from reach.passes.analysis import build_system
+    from reach.systems.registry import build_system
 
     system = build_system("taxinet", (16, 16))
     grid = system.grid

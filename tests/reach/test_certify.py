@@ -24,8 +24,9 @@ from reach.certify.workflow import (BOUNDS_DIR, LOOSE_DIR, CertifyOptions, Certi
                            _loosest, certify)
 from reach.cli.main import main
 from reach.base.options import GammaGrowth, PipelineOptions
-from reach.passes.analysis import summarize
-from reach.systems.inputs import build_system, load_controller
+from reach.results.summary import run_summary as summarize
+from reach.systems.registry import build_system
+from reach.systems.inputs import load_controller
 from reach.store.run_store import RunStore
 from tests.reach.test_verify_pass import _controller, _rk4
 
@@ -373,7 +374,7 @@ def test_sharpened_cells_keep_sound_fewer_successors_and_the_budget_holds(certif
     # first a cell whose parts do cut a successor (the tiny network's bounds are tight: few do),
     # then the two others with the most successors
     order = sorted(cells, key=lambda k: (-len(cells[k]["verified_successors"]), k))
-    from reach.passes.from_bounds import merge_sound_bounds_and_lines
+    from reach.store.bounds import merge_sound_bounds_and_lines
     bounds, lines, _ = merge_sound_bounds_and_lines(bounds_runs, _meta(run), system)
     cut = next(k for k in order if _sharpen_cuts(system, bounds, lines, cells[k]))
     roots = [cut] + [k for k in order if k != cut][:2]

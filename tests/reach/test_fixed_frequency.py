@@ -7,11 +7,11 @@ import numpy as np
 import pytest
 
 from reach.engine.bounds.control_bounds import ControlBoundsMode, ControlBoundsOptions
-from reach.engine.reach_step.fixed_frequency import (FixedFrequencyOptions, fixed_frequency_cell,
-                                              fixed_frequency_cells, graph_options_for)
+from reach.base.options import FixedFrequencyOptions, graph_options_for
+from reach.engine.reach_step.fixed_frequency import fixed_frequency_cell, fixed_frequency_cells
 from reach.engine.reach_step.reachability import ReachOptions
 from reach.passes.fixed import run_fixed
-from reach.passes.analysis import RunRequest
+from reach.passes.scaffold import RunRequest
 from reach.engine.bounds.cell_lines import line_pair
 from reach.store.run_store import RunStore
 from reach.systems.taxinet import taxinet

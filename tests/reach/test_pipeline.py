@@ -12,7 +12,9 @@ import pytest
 
 from reach.engine.reach_step.reachability import ReachOptions
 from reach.base.options import PipelineOptions
-from reach.passes.analysis import RunRequest, run, summarize
+from reach.passes.scaffold import RunRequest
+from reach.passes.analysis import run
+from reach.results.summary import run_summary as summarize
 from reach.store.run_store import RunStore
 
 FAST = PipelineOptions(n_sims=12, n_regression=200)

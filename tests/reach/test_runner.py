@@ -253,7 +253,8 @@ def _cells_without_timing(run_dir: str) -> list:
 def test_a_dask_run_stores_the_cells_of_a_local_run(tmp_path, tiny_onnx):
     from reach.engine.reach_step.reachability import ReachOptions
     from reach.base.options import PipelineOptions
-    from reach.passes.analysis import RunRequest, run
+    from reach.passes.scaffold import RunRequest
+    from reach.passes.analysis import run
 
     fast, cells = PipelineOptions(n_sims=12, n_regression=200), list(range(20, 32))
     a, b = str(tmp_path / "local"), str(tmp_path / "dask")

@@ -19,13 +19,18 @@ from checker.falsify import falsify
 from checker.conformance import side_spec
 from checker.options import VerifyOptions
 from reach.engine.reach_step.reachability import ReachOptions
-from reach.engine.proofs.verified_step import (VerifiedStatus, VerifyPassOptions, cell_query,
-                                            verify_cell)
+from reach.base.verdicts import VerifiedStatus
+from reach.engine.proofs.verified_step import VerifyPassOptions, cell_query, verify_cell
 from reach.cli.main import main
 from reach.base.options import PipelineOptions
-from reach.passes.analysis import RunRequest, build_system, load_controller, run
+from reach.passes.scaffold import RunRequest
+from reach.systems.registry import build_system
+from reach.systems.inputs import load_controller
+from reach.passes.analysis import run
 from reach.store.run_store import RunStore
-from reach.passes.verify import verified_graph, verified_summary, verify_run
+from reach.graph.stored_graphs import verified_graph
+from reach.results.summary import verified_summary
+from reach.passes.verify import verify_run
 
 CELLS = [8256, 8257]     # near p = 0, theta = 0 on 128 x 128
 VO = VerifyOptions(timeout_s=60.0)

@@ -32,9 +32,11 @@ from reach.engine.proofs.bounded_u import (BoundedUOptions, CellReason, ControlB
                                         ControlLinesMap, ProofKind, clip_to_grid, proven_u,
                                         refit_from_bounds)
 from reach.engine.cell_step import boxes_leave_grid, grow_towards, reach_boxes
-from reach.engine.reach_step.reachability import ReachOptions, ReachStatus, reach_step_batch
+from reach.engine.reach_step.reachability import ReachOptions, reach_step_batch
+from reach.base.verdicts import ReachStatus
 from reach.engine.reach_step.successors import successor_cells
-from reach.engine.proofs.verified_step import VerifiedCell, VerifiedStatus
+from reach.engine.proofs.verified_step import VerifiedCell
+from reach.base.verdicts import VerifiedStatus
 from reach.base.cells import cell_number
 from reach.systems.closed_loop import ClosedLoopSystem
 from reach.systems.linear_controller import LinearControllerModel

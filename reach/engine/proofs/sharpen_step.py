@@ -44,7 +44,8 @@ import numpy as np
 from reach.engine.proofs.bounded_u import (ControlBoundsMap, ControlLinesMap, clip_to_grid,
                                         minimax_fit_from_bounds, proven_u)
 from reach.engine.cell_step import boxes_leave_grid, reach_boxes
-from reach.engine.reach_step.reachability import ReachOptions, ReachStatus, reach_step_batch
+from reach.engine.reach_step.reachability import ReachOptions, reach_step_batch
+from reach.base.verdicts import ReachStatus
 from reach.engine.reach_step.successors import successor_cells
 from checker.errors import InputError
 from reach.systems.closed_loop import ClosedLoopSystem

@@ -32,7 +32,6 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field, fields
-from enum import Enum
 from typing import Any
 
 import numpy as np
@@ -40,24 +39,16 @@ import numpy as np
 from checker.conformance import ConformanceQuery, RebloatResult, rebloat
 from checker.io.onnx_graph import Network
 from checker.options import VerifyOptions
-from reach.engine.reach_step.reachability import ReachOptions, ReachStatus, reach_step
+from reach.base.verdicts import ReachStatus, VerifiedStatus
+from reach.engine.reach_step.reachability import ReachOptions, reach_step
 from reach.engine.reach_step.successors import successor_cells
 from reach.base.cells import cell_name, cell_number
 from checker.errors import InputError
 from reach.systems.closed_loop import ClosedLoopSystem
 from reach.systems.linear_controller import LinearControllerModel
 
-__all__ = ["VerifiedStatus", "VerifyPassOptions", "VerifiedCell", "cell_query", "verify_cell",
+__all__ = ["VerifyPassOptions", "VerifiedCell", "cell_query", "verify_cell",
            "query_pad"]
-
-
-class VerifiedStatus(str, Enum):
-    """Per-cell outcome of the verified pass (the value is what the store holds)."""
-
-    VERIFIED = "verified"                    # U verified, reach inside γ: usable edges
-    VERIFIED_UNRESOLVED = "verified_unresolved"   # U verified but the reach left γ: unsafe
-    UNDECIDED = "undecided"                  # a side TIMEOUT/UNKNOWN: nothing claimed, unsafe
-    NOT_CHECKED = "not_checked"              # already unsafe in the sampled graph: unsafe
 
 
 @dataclass(frozen=True)

@@ -16,12 +16,12 @@ abstraction-error box [L̄]; fin = box terms of the end set; ti = box terms of t
 from __future__ import annotations
 
 import math
-from enum import Enum
 from fractions import Fraction
 from typing import TYPE_CHECKING
 
 import numpy as np
 
+from reach.base.verdicts import ReachStatus
 from reach.engine.reach_step.abstraction_error import lagrange_remainder
 from reach.engine.reach_step.taylor_enclosure import TaylorCoefficients, taylor_enclosure
 from reach.sets.rounding import REL as _REL, TINY as _TINY, U2 as _U2
@@ -30,17 +30,9 @@ from reach.systems.closed_loop import DifferentiablePlant
 from reach.systems.linear_controller import LinearControllerModel
 
 if TYPE_CHECKING:
-    from reach.engine.reach_step.reachability import ReachOptions
+    from reach.base.reach_options import ReachOptions
 
-__all__ = ["ReachStatus", "LinearizationRun"]
-
-
-class ReachStatus(Enum):
-    """How a one-step computation ended."""
-
-    OK = "ok"
-    LEFT_REGION = "left_region"
-    EXPLODED = "exploded"
+__all__ = ["LinearizationRun"]
 
 
 def _mv(m: list[list[float]], v: list[float]) -> list[float]:

@@ -17,13 +17,13 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from reach.engine.reach_step.conservative_linearization import ReachStatus
+from reach.base.verdicts import ReachStatus
 from reach.engine.reach_step.taylor_enclosure import TaylorCoefficients
 from reach.sets.rounding import REL as _REL, TINY as _TINY, U2 as _U2
 from reach.systems.closed_loop import BatchDifferentiablePlant
 
 if TYPE_CHECKING:
-    from reach.engine.reach_step.reachability import ReachOptions
+    from reach.base.reach_options import ReachOptions
 
 __all__ = ["BatchRun"]
 

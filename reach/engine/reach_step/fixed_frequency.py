@@ -22,61 +22,21 @@ Glossary: hz = f, period_s = T, control interval = [φ_min, φ_max] = ``control_
 """
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from typing import Sequence
 
 import numpy as np
 
-from reach.engine.reach_step.reachability import (ReachOptions, ReachStatus, reach_step,
-                                           reach_step_batch)
+from reach.engine.reach_step.reachability import ReachOptions, reach_step, reach_step_batch
+from reach.base.verdicts import ReachStatus
 from reach.engine.reach_step.successors import successor_cells
 from reach.graph.time_property import compact_time_boxes
 from reach.base.cells import cell_name
-from reach.base.options import GraphOptions
+from reach.base.options import FixedFrequencyOptions
 from reach.systems.closed_loop import ClosedLoopSystem
 from reach.systems.linear_controller import LinearControllerModel
 
-__all__ = ["FixedFrequencyOptions", "FixedCellResult", "fixed_frequency_cell",
-           "fixed_frequency_cells", "graph_options_for", "P2_SECONDS"]
-
-P2_SECONDS = 30.0   # the paper's P2 horizon (30 steps of 1 s at ∞ Hz)
-
-
-@dataclass(frozen=True)
-class FixedFrequencyOptions:
-    """Method of the fixed-frequency baseline."""
-
-    hz: float = field(default=1.0, metadata={"help": "control frequency f [Hz] (period 1/f)"})
-    p2_seconds: float = field(default=P2_SECONDS, metadata={
-        "help": "P2 horizon [s]; the graph runs round(p2_seconds * f) periods"})
-
-    def __post_init__(self) -> None:
-        if not (isinstance(self.hz, (int, float)) and 0 < self.hz < math.inf):
-            raise ValueError(f"FixedFrequencyOptions.hz must be a finite number > 0, "
-                             f"got {self.hz!r}")
-        if not (isinstance(self.p2_seconds, (int, float)) and 0 < self.p2_seconds < math.inf):
-            raise ValueError(f"FixedFrequencyOptions.p2_seconds must be a finite number > 0, "
-                             f"got {self.p2_seconds!r}")
-        if round(self.p2_seconds * self.hz) < 1:
-            raise ValueError(f"FixedFrequencyOptions: p2_seconds * hz must be >= 0.5 (one "
-                             f"period at least), got {self.p2_seconds * self.hz!r}")
-
-    @property
-    def period_s(self) -> float:
-        """T = 1/f [s]."""
-        return 1.0 / float(self.hz)
-
-    @property
-    def p2_steps(self) -> int:
-        """Graph steps of P2: round(p2_seconds · f)."""
-        return int(round(self.p2_seconds * self.hz))
-
-
-def graph_options_for(options: FixedFrequencyOptions,
-                      base: GraphOptions | None = None) -> GraphOptions:
-    """The ∞ Hz graph options with P2's horizon in control periods."""
-    return replace(base or GraphOptions(), p2_steps=options.p2_steps)
+__all__ = ["FixedCellResult", "fixed_frequency_cell", "fixed_frequency_cells"]
 
 
 def _engine_options(reach_options: ReachOptions, period_s: float) -> ReachOptions:

@@ -54,7 +54,8 @@ from fractions import Fraction
 
 import numpy as np
 
-from reach.engine.reach_step.conservative_linearization import LinearizationRun, ReachStatus
+from reach.engine.reach_step.conservative_linearization import LinearizationRun
+from reach.base.verdicts import ReachStatus
 from reach.engine.reach_step.conservative_linearization_batch import BatchRun
 from reach.base.reach_options import ReachOptions
 from reach.sets.zonotope import Zonotope

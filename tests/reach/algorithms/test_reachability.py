@@ -7,7 +7,8 @@ from fractions import Fraction
 import numpy as np
 import pytest
 
-from reach.engine.reach_step.reachability import ReachOptions, ReachStatus, reach_step
+from reach.engine.reach_step.reachability import ReachOptions, reach_step
+from reach.base.verdicts import ReachStatus
 from reach.sets.zonotope import Zonotope
 from reach.systems.linear_controller import LinearControllerModel
 from reach.systems.taxinet import TaxiNetPlant

@@ -4,7 +4,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from reach.engine.reach_step.reachability import ReachOptions, ReachStatus, reach_step, reach_step_batch
+from reach.engine.reach_step.reachability import ReachOptions, reach_step, reach_step_batch
+from reach.base.verdicts import ReachStatus
 from reach.systems.linear_controller import LinearControllerModel
 from tests.reach.algorithms.test_reachability_soundness import (
     GRID, PLANT, check_trajectories, random_model, start_points, u_signals)

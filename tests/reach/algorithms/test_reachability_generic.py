@@ -6,7 +6,8 @@ import math
 
 import numpy as np
 
-from reach.engine.reach_step.reachability import ReachOptions, ReachStatus, reach_step
+from reach.engine.reach_step.reachability import ReachOptions, reach_step
+from reach.base.verdicts import ReachStatus
 from reach.systems.linear_controller import LinearControllerModel
 
 

@@ -11,7 +11,8 @@ import json
 import numpy as np
 import pytest
 
-from reach.engine.reach_step.reachability import ReachOptions, ReachStatus, reach_step
+from reach.engine.reach_step.reachability import ReachOptions, reach_step
+from reach.base.verdicts import ReachStatus
 from reach.systems.linear_controller import LinearControllerModel
 from reach.systems.taxinet import TaxiNetPlant, taxinet
 from tests.conftest import SHARED

@@ -12,7 +12,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from reach.engine.reach_step.reachability import ReachOptions, ReachResult, ReachStatus, reach_step
+from reach.engine.reach_step.reachability import ReachOptions, ReachResult, reach_step
+from reach.base.verdicts import ReachStatus
 from reach.systems.linear_controller import LinearControllerModel
 from reach.systems.taxinet import TaxiNetPlant, taxinet
 

@@ -6,10 +6,10 @@ from pathlib import Path
 import pytest
 
 from reach.engine.bounds.control_bounds import ControlBoundsMode, ControlBoundsOptions
-from reach.engine.reach_step.fixed_frequency import FixedFrequencyOptions
+from reach.base.options import FixedFrequencyOptions
 from reach.engine.reach_step.reachability import ReachOptions
 from reach.passes.fixed import run_fixed
-from reach.passes.analysis import RunRequest
+from reach.passes.scaffold import RunRequest
 from reach.store.run_store import RunStore
 from reach.systems.taxinet import taxinet
 from tests.reach.baseline_helpers import write_random_mlp

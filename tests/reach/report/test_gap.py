@@ -9,7 +9,8 @@ import pytest
 from reach.engine.reach_step.reachability import ReachOptions
 from reach.cli.main import main
 from reach.base.options import PipelineOptions
-from reach.passes.analysis import RunRequest, run
+from reach.passes.scaffold import RunRequest
+from reach.passes.analysis import run
 from reach.report.gap import gap_breakdown
 
 FAST = PipelineOptions(n_sims=12, n_regression=200)
