@@ -87,20 +87,5 @@ def run_query(run: str, cell: str):
     except ImportError as exc:
         raise InputError(f"vnngen's in-memory query API is unavailable ({exc})", where="--run",
                          fix="export the benchmark with vnngen and use --bench DIR") from None
-    foreign = _foreign_input_errors()
-    try:
-        bundle = query_for_cell(cell, run=run)
-    except foreign as exc:
-        raise InputError(exc.message, file=exc.file, where=exc.where, fix=exc.fix) from None
+    bundle = query_for_cell(cell, run=run)       # its errors are ours: one InputError class
     return bundle.spec, bundle.network_path, f"{run}:{bundle.cell}"
-
-
-def _foreign_input_errors() -> tuple[type[Exception], ...]:
-    """The InputError classes of vnngen and reach (same shape as ours, other packages)."""
-    out = []
-    for mod in ("checker.errors", "checker.errors"):
-        try:
-            out.append(__import__(mod, fromlist=["InputError"]).InputError)
-        except ImportError:
-            pass
-    return tuple(out)

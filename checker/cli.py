@@ -10,8 +10,9 @@ Commands (`checker COMMAND --help` explains each):
 
 Verdict words: sat (a counterexample exists and onnxruntime on the original file confirmed
 it), unsat (proved), timeout, unknown. Exit status 0 for every verdict; 2 for bad
-input (one line on stderr: file, place, fix; no traceback), 130 when interrupted. Only
-InputError is caught: anything else is a bug and keeps its traceback.
+input (one line on stderr: file, place, fix; no traceback), 130 when interrupted: the one
+boundary of every program (checker.cli_boundary.run_cli). Anything else is a bug and
+keeps its traceback.
 
 Start-up is kept cheap (one process per instance in VNN-COMP): this module imports only the
 standard library and the options dataclass; the parser, the engine and onnx load on first use.
@@ -26,6 +27,7 @@ import time
 from dataclasses import MISSING, fields
 
 from checker.cli_args import OneLineParser, add_executor_flags
+from checker.cli_boundary import run_cli
 from checker.errors import InputError
 from checker.options import VerifyOptions
 
@@ -112,21 +114,7 @@ def main(argv: list[str] | None = None) -> int:
         args = _parser().parse_args(argv)
     except SystemExit as exc:              # argparse: --help (0) or a usage error (2)
         return int(exc.code or 0)
-    try:
-        return args.func(args)
-    except InputError as exc:
-        print(f"checker: error: {exc.one_line()}", file=sys.stderr)
-        return 2
-    except BrokenPipeError:                # the reader (`| head`) closed stdout: not an error
-        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
-        return 0
-    except OSError as exc:                 # disk full, permissions: the system's words, one line
-        from checker.errors import os_error_input
-        print(f"checker: error: {os_error_input(exc).one_line()}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("checker: interrupted", file=sys.stderr)
-        return 130
+    return run_cli("checker", lambda: args.func(args))
 
 
 

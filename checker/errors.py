@@ -1,5 +1,5 @@
-"""Errors of the verifier, and the one error hierarchy of the whole project (checker.errors and
-checker.errors re-export it).
+"""Errors of the verifier, and the one error hierarchy of the whole project (reach and vnngen
+import it from here: checker is the lowest package, so every CLI catches one class).
 
     NncsError                 base of everything this package raises on purpose
     ├── InputError            a user can cause it: unsupported ONNX operator, malformed VNN-LIB,

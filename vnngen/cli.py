@@ -13,14 +13,12 @@ import shlex
 import sys
 
 from checker.cli_args import OneLineParser
-from checker.errors import InputError as CheckerInputError
-from checker.errors import InputError as ReachInputError
+from checker.cli_boundary import run_cli
 from checker.errors import InputError
 from vnngen.forms import DEFAULT_TIMEOUT_S, Domain, Form
 
 __all__ = ["main", "build_parser"]
 
-_INPUT_ERRORS = (InputError, ReachInputError, CheckerInputError)
 
 _EXPORT_HELP = """\
 Write DIR/ in the VNN-COMP layout: onnx/, vnnlib/, pool.csv (every instance),
@@ -197,23 +195,8 @@ def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``vnngen`` console script."""
     argv = list(sys.argv[1:] if argv is None else argv)
     args = build_parser().parse_args(argv)
-    try:
-        return _export(args, argv) if args.command == "export" else _check(args)
-    except _INPUT_ERRORS as exc:
-        print(f"vnngen: error: {exc.one_line()}", file=sys.stderr)
-        return 2
-    except BrokenPipeError:
-        # the reader (e.g. `| head`) closed stdout: not an error of ours; keep Python from
-        # printing a second traceback when it flushes stdout at exit
-        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
-        return 0
-    except OSError as exc:                 # disk full, permissions: the export left nothing
-        from checker.errors import os_error_input
-        print(f"vnngen: error: {os_error_input(exc).one_line()}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:              # 130 as reach and checker (128 + SIGINT)
-        print("vnngen: interrupted (nothing was written)", file=sys.stderr)
-        return 130
+    return run_cli("vnngen", lambda: _export(args, argv) if args.command == "export"
+                   else _check(args), "interrupted (nothing was written)")
 
 
 if __name__ == "__main__":

@@ -38,10 +38,8 @@ import time
 import numpy as np
 
 from checker.cli_args import OneLineParser, add_executor_flags
-from checker.errors import InputError as CheckerInputError
-from checker.errors import os_error_input
+from checker.cli_boundary import run_cli
 from checker.io.digest import file_sha256
-from checker.errors import InputError as ReachInputError
 from vnngen import _portable
 from vnngen import _submission_generator as generator
 from vnngen.calibration import EXPANSIONS, calibrate
@@ -278,25 +276,20 @@ def main(argv: list[str] | None = None) -> int:
                        "the checker table", store="the folder")
     a = p.parse_args(argv)
     cmd = "python -m vnngen.submission " + " ".join(argv)
-    try:
-        from checker.runner import check_workers
-        check_workers(a.workers)
-        s = build_submission(a.out, models=a.models, run=a.run, network=a.network,
-                             n_cells=a.cells, seed=a.seed, n_sat=a.sat, n_unsat=a.unsat,
-                             timeout_s=a.timeout, calibrate_cells=a.calibrate, name=a.name,
-                             origin=a.origin, license_file=a.license_file,
-                             license_note=a.license_note, command=cmd,
-                             with_table=not a.no_table, config_file=a.config,
-                             workers=a.workers or 1, scheduler=a.scheduler)
-    except (InputError, ReachInputError, CheckerInputError) as exc:
-        print(f"vnngen.submission: error: {exc.one_line()}", file=sys.stderr)
-        return 2
-    except OSError as exc:                 # disk full, permissions: the system's words, one line
-        print(f"vnngen.submission: error: {os_error_input(exc).one_line()}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("vnngen.submission: interrupted", file=sys.stderr)
-        return 130
+    return run_cli("vnngen.submission", lambda: _build_and_report(a, cmd))
+
+
+def _build_and_report(a: argparse.Namespace, cmd: str) -> int:
+    """Build the folder the flags ``a`` ask for and print its checker table's line."""
+    from checker.runner import check_workers
+    check_workers(a.workers)
+    s = build_submission(a.out, models=a.models, run=a.run, network=a.network,
+                         n_cells=a.cells, seed=a.seed, n_sat=a.sat, n_unsat=a.unsat,
+                         timeout_s=a.timeout, calibrate_cells=a.calibrate, name=a.name,
+                         origin=a.origin, license_file=a.license_file,
+                         license_note=a.license_note, command=cmd,
+                         with_table=not a.no_table, config_file=a.config,
+                         workers=a.workers or 1, scheduler=a.scheduler)
     rows = s["rows"]
     ok = sum(r["verdict"] == r["expected"] for r in rows)
     solved = sum(r["verdict"] in ("sat", "unsat") for r in rows)

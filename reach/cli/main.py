@@ -9,11 +9,12 @@
     reach table|plot|report|gap|bounds-check|bounds-compare|refine-list ...
 
 The one front end of ``reach``: every subcommand's flags are parsed here or in the front-end
-modules it registers (``reach.cli.verify``, ``reach.cli.report``,
-``reach.passes.refine``); drivers and report modules never parse flags. :func:`main` is the one
-error boundary: a user error (:class:`InputError`) is one line on stderr and exit status 2, a
-failed engine (:class:`SolverError`, e.g. workers that keep dying) one line and exit 1, Ctrl-C
-exit 130 with the stored cells kept; anything else is a bug and keeps its traceback.
+modules it registers (``reach.cli.verify``, ``reach.cli.report``, ``reach.cli.refine``,
+``reach.cli.property``); passes and report modules never parse flags. :func:`main` runs every
+subcommand inside the project's one error boundary (:func:`checker.cli_boundary.run_cli`): a
+user error (:class:`InputError`) is one line on stderr and exit status 2, a failed engine
+(:class:`SolverError`, e.g. workers that keep dying) one line and exit 1, Ctrl-C exit 130 with
+the stored cells kept; anything else is a bug and keeps its traceback.
 """
 from __future__ import annotations
 
@@ -28,7 +29,8 @@ from enum import Enum
 from typing import Any
 
 from checker.cli_args import OneLineParser, add_executor_flags
-from checker.errors import InputError, SolverError
+from checker.cli_boundary import run_cli
+from checker.errors import InputError
 from reach.base.options import PipelineOptions, option_help
 
 from reach.cli.verify import cmd_verify
@@ -673,29 +675,11 @@ def main(argv: list[str] | None = None) -> int:
     """Entry point of the `reach` console script."""
     args = _parser().parse_args(argv)
     from reach.cli.report import COMMANDS as _BASELINE  # table, plot, report, ...
-    try:
-        return {"run": _cmd_run, "show": _cmd_show, "summary": _cmd_summary,
-                "certify": _cmd_certify, "verify": cmd_verify, "refine-list": _cmd_refine_list,
-                "property": _cmd_property,
-                **_BASELINE}[args.command](args)
-    except InputError as exc:
-        print(f"reach: error: {exc.one_line()}", file=sys.stderr)
-        return 2
-    except SolverError as exc:
-        print(f"reach: error: {exc}", file=sys.stderr)
-        return 1
-    except BrokenPipeError:
-        # the reader (e.g. `| head`) closed stdout: not an error of ours; keep Python from
-        # printing a second traceback when it flushes stdout at exit
-        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
-        return 0
-    except OSError as exc:                 # disk full, permissions: the system's words, one line
-        from checker.errors import os_error_input
-        print(f"reach: error: {os_error_input(exc).one_line()}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("reach: interrupted (stored cells are kept; run again to resume)", file=sys.stderr)
-        return 130
+    command = {"run": _cmd_run, "show": _cmd_show, "summary": _cmd_summary,
+               "certify": _cmd_certify, "verify": cmd_verify, "refine-list": _cmd_refine_list,
+               "property": _cmd_property, **_BASELINE}[args.command]
+    return run_cli("reach", lambda: command(args),
+                   "interrupted (stored cells are kept; run again to resume)")
 
 
 if __name__ == "__main__":

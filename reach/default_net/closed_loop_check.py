@@ -24,7 +24,6 @@ from typing import Callable
 
 import numpy as np
 
-from checker.errors import InputError as CheckerInputError
 from checker.errors import InputError
 from reach.systems.taxinet import taxinet
 
@@ -157,7 +156,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         options = ClosedLoopOptions(runs=args.runs, seed=args.seed)
         result = simulate(network_controller(path), options)
-    except (InputError, CheckerInputError) as exc:
+    except InputError as exc:
         print(exc.one_line(), file=sys.stderr)
         return 2
     except ValueError as exc:
