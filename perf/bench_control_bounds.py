@@ -81,14 +81,14 @@ def one(index: int) -> dict:
     gap = 0.5 * ((b.hi - b.sampled_hi) + (b.sampled_lo - b.lo))
     # the largest range PGD (and the sampled points) find: no sound interval is narrower
     from perf.pgd_range import pgd_range
-    from reach.engine.bounds.control_bounds import _input_boxes
+    from reach.engine.bounds.control_bounds import input_boxes
 
     cache = os.environ.get("CB_BENCH_PGD")     # run() shares one PGD search between processes
     if cache and os.path.exists(cache):
         with np.load(cache) as f:
             p_lo, p_hi = f["lo"], f["hi"]
     else:
-        p_lo, p_hi = pgd_range(net, _input_boxes(system, cells))
+        p_lo, p_hi = pgd_range(net, input_boxes(system, cells))
         if cache:
             np.savez(cache, lo=p_lo, hi=p_hi)
     seen = np.maximum(p_hi, b.sampled_hi) - np.minimum(p_lo, b.sampled_lo)

@@ -43,7 +43,7 @@ def measure(budgets: list[int], network: str = NETWORK, n_cells: int = 128) -> l
     import torch
 
     from perf.pgd_range import pgd_range
-    from reach.engine.bounds.control_bounds import (ControlBoundsOptions, _input_boxes,
+    from reach.engine.bounds.control_bounds import (ControlBoundsOptions, input_boxes,
                                                  compute_control_bounds, network_bounder)
     from reach.engine.abstraction.network_eval import NetworkEvaluator
     from reach.systems.registry import build_system
@@ -56,7 +56,7 @@ def measure(budgets: list[int], network: str = NETWORK, n_cells: int = 128) -> l
     pick, cells = drawn_cells_and_blocks(system, n_cells)
     position = {int(k): n for n, k in enumerate(cells)}
     at = np.array([position[int(k)] for k in pick])
-    p_lo, p_hi = pgd_range(net, _input_boxes(system, pick))
+    p_lo, p_hi = pgd_range(net, input_boxes(system, pick))
     compute_control_bounds(system, ev, cells[:4], ControlBoundsOptions(), bd)   # compile
     out = []
     for budget in budgets:

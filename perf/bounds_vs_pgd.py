@@ -26,7 +26,7 @@ def measure(bounds_run: str, n_cells: int, seed: int = 0, also: list[str] | None
     import torch
 
     from perf.pgd_range import pgd_range
-    from reach.engine.bounds.control_bounds import _input_boxes
+    from reach.engine.bounds.control_bounds import input_boxes
     from reach.base.cells import models_by_cell
     from reach.systems.registry import build_system
     from reach.systems.inputs import load_controller
@@ -51,7 +51,7 @@ def measure(bounds_run: str, n_cells: int, seed: int = 0, also: list[str] | None
             cb = more.get(int(k), {}).get("control_bounds")
             if cb is not None:
                 lo[i], hi[i] = max(lo[i], cb[0]), min(hi[i], cb[1])
-    p_lo, p_hi = pgd_range(net, _input_boxes(system, pick))
+    p_lo, p_hi = pgd_range(net, input_boxes(system, pick))
     sampled = np.array([models[int(k)].get("control_bounds_sampled", [np.inf, -np.inf])
                         for k in pick], dtype=float)
     s_lo, s_hi = sampled[:, 0], sampled[:, 1]

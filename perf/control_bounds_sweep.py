@@ -26,7 +26,7 @@ def main(argv: list[str]) -> int:
     from checker import crown_jit
     from perf.bench_control_bounds import NET, _cells
     from perf.pgd_range import pgd_range
-    from reach.engine.bounds.control_bounds import (ControlBoundsOptions, _input_boxes,
+    from reach.engine.bounds.control_bounds import (ControlBoundsOptions, input_boxes,
                                                  compute_control_bounds, network_bounder)
     from reach.engine.abstraction.network_eval import NetworkEvaluator
     from reach.passes.fixed import load_controller
@@ -47,7 +47,7 @@ def main(argv: list[str]) -> int:
         return plain_refine(lo, hi, known, steps, side)
     bd.refine = counting_refine
     cells = np.array(_cells(system))
-    p_lo, p_hi = pgd_range(net, _input_boxes(system, cells))
+    p_lo, p_hi = pgd_range(net, input_boxes(system, cells))
     defaults = list(crown_jit.bound_rows_known.__defaults__)
     compute_control_bounds(system, ev, cells[:4], ControlBoundsOptions(), bd)   # compile
     for spec in argv:

@@ -66,13 +66,13 @@ def main() -> None:
     args = ap.parse_args()
     import torch
 
-    from reach.engine.bounds.block_bab import block_bab, block_order, make_blocks
+    from reach.engine.bounds.block_bab import block_order, make_blocks
     from reach.engine.proofs.bounded_u import (clip_to_grid, residual_bounds_from_cells,
                                             residual_bounds_from_lines)
     from reach.engine.bounds.cell_lines import cell_lines_from_leaves
-    from reach.engine.bounds.control_bounds import (_MARGIN_REUSE, ControlBoundsOptions,
-                                                 _bisect, _input_boxes, _split_dims,
-                                                 network_bounder, sampled_bounds)
+    from reach.engine.bounds.control_bounds import (ControlBoundsOptions, input_boxes,
+                                                    network_bounder, sampled_bounds,
+                                                    tree_bounds)
     from reach.engine.abstraction.network_eval import NetworkEvaluator
     from reach.systems.registry import build_system
     from reach.systems.inputs import load_controller
@@ -94,15 +94,13 @@ def main() -> None:
         todo = np.array(block_order(_blocks_of(grid, touching, args.block_side), grid,
                                     args.block_side))
         t0 = time.process_time()
-        boxes = _input_boxes(system, todo)
+        boxes = input_boxes(system, todo)
         s_lo, s_hi = sampled_bounds(ev, boxes, opts.samples_per_cell,
                                     np.random.default_rng(opts.seed))
         blocks = make_blocks(np.array([grid.index_of(int(q)) for q in todo]), boxes,
                              opts.block_side)
-        lo, hi, b_lo, b_hi, _, n, leaves = block_bab(
-            bd, ev, blocks, s_hi, s_lo, opts.tolerance_deg, opts.max_boxes_per_cell,
-            opts.stuck_splits, opts.batch_boxes, _split_dims, _bisect,
-            _MARGIN_REUSE * opts.tolerance_deg, n_latent=c.n_latent)
+        lo, hi, b_lo, b_hi, _, n, leaves = tree_bounds(bd, ev, blocks, s_hi, s_lo, opts,
+                                                       c.n_latent)
         lines = cell_lines_from_leaves(leaves, blocks, c.n_latent, c.state_scale, todo)
         cpu = time.process_time() - t0
         consts = {int(q): (float(lo[i]), float(hi[i])) for i, q in enumerate(todo)}

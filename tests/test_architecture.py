@@ -178,6 +178,35 @@ def test_the_run_layer_is_generic():
             assert not name.startswith(("checker.io", "checker.verify", "checker.cli")), name
 
 
+def _public_names(module: str) -> set[str]:
+    """``__all__`` of ``module`` (a module or package of this tree)."""
+    path = _ROOT / Path(*module.split("."))
+    path = path / "__init__.py" if path.is_dir() else path.with_suffix(".py")
+    for node in ast.parse(path.read_text()).body:
+        if isinstance(node, ast.Assign) and any(getattr(t, "id", "") == "__all__"
+                                                for t in node.targets):
+            return set(ast.literal_eval(node.value))
+    return set()
+
+
+def test_perf_uses_only_public_names_of_reach():
+    # a measurement script must not depend on an internal that a refactor may rename: what it
+    # imports from reach is in that module's __all__ (a module of the tree is always fine)
+    bad = []
+    for path in sorted((_ROOT / "perf").glob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.ImportFrom) and (node.module or "").startswith("reach."):
+                names = _public_names(node.module)
+                for a in node.names:
+                    sub = f"{node.module}.{a.name}"
+                    if (_ROOT / Path(*sub.split("."))).with_suffix(".py").exists() or \
+                            (_ROOT / Path(*sub.split("."))).is_dir():
+                        continue
+                    if a.name not in names:
+                        bad.append(f"{path.name}:{node.lineno}: {sub}")
+    assert not bad, "perf/ imports reach internals: " + ", ".join(bad)
+
+
 _PAD_NAMES = {"REL", "TINY", "U2", "_REL", "_TINY", "_U2"}
 
 

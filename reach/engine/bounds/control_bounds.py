@@ -56,9 +56,8 @@ from reach.engine.bounds.cell_lines import CellLines, cell_lines_from_leaves
 from reach.systems.closed_loop import ClosedLoopSystem
 
 __all__ = ["ControlBoundsMode", "ControlBoundsOptions", "ControlBounds", "Bounder",
-           "compute_control_bounds", "sampled_bounds", "cross_check", "network_bounder",
-           "numpy_bounder", "BOUNDER_ENGINES",
-           "CrossCheck"]
+           "compute_control_bounds", "input_boxes", "sampled_bounds", "tree_bounds",
+           "cross_check", "network_bounder", "numpy_bounder", "BOUNDER_ENGINES", "CrossCheck"]
 
 Bounder = Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]
 Evaluator = Callable[[np.ndarray], np.ndarray]
@@ -274,7 +273,7 @@ def numpy_bounder(network, float_safety: float = FLOAT_SAFETY) -> Bounder:
     return bound
 
 
-def _input_boxes(system: ClosedLoopSystem, cells: np.ndarray) -> np.ndarray:
+def input_boxes(system: ClosedLoopSystem, cells: np.ndarray) -> np.ndarray:
     """Network-input boxes (N, n_in, 2) of the cells × full latent box."""
     grid = system.grid
     return np.stack([system.contract.input_box(grid.box(int(k))) for k in cells])
@@ -433,6 +432,20 @@ def _value_and_grad(evaluate: Evaluator, x: np.ndarray) -> tuple[np.ndarray, np.
     return y[0], ((y[1:] - y[0]) / h).T
 
 
+def tree_bounds(bounder, evaluate: Evaluator, blocks, best_hi: np.ndarray, best_lo: np.ndarray,
+                options: ControlBoundsOptions, n_latent: int, alpha_leaves: int = 0,
+                alpha_steps: int = 0, line_split: bool = False) -> tuple:
+    """:func:`reach.engine.bounds.block_bab.block_bab` with ``options``' budget and this
+    module's split rule, bisection and margin reuse: (lo, hi, best lo, best hi, converged,
+    boxes, leaves) per cell of ``blocks``. The alpha-CROWN leaves and the line split are off
+    unless asked for (:func:`compute_control_bounds` asks for what ``options`` say)."""
+    return block_bab(bounder, evaluate, blocks, best_hi, best_lo, options.tolerance_deg,
+                     options.max_boxes_per_cell, options.stuck_splits, options.batch_boxes,
+                     _split_dims, _bisect, _MARGIN_REUSE * options.tolerance_deg,
+                     n_latent=n_latent, alpha_leaves=alpha_leaves, alpha_steps=alpha_steps,
+                     line_split=line_split)
+
+
 def compute_control_bounds(system: ClosedLoopSystem, evaluate: Evaluator, cells: np.ndarray,
                            options: ControlBoundsOptions,
                            bounder: Bounder | None = None) -> ControlBounds:
@@ -440,7 +453,7 @@ def compute_control_bounds(system: ClosedLoopSystem, evaluate: Evaluator, cells:
     cells = np.asarray(cells, dtype=int).reshape(-1)
     rng = np.random.default_rng(options.seed)
     n_in = system.contract.n_inputs
-    boxes = _input_boxes(system, cells) if cells.size else np.zeros((0, n_in, 2))
+    boxes = input_boxes(system, cells) if cells.size else np.zeros((0, n_in, 2))
     s_lo, s_hi = sampled_bounds(evaluate, boxes, options.samples_per_cell, rng)
     if options.mode is ControlBoundsMode.SAMPLED:
         return ControlBounds(cells, s_lo, s_hi, s_lo, s_hi, np.ones(cells.size, dtype=bool),
@@ -451,10 +464,8 @@ def compute_control_bounds(system: ClosedLoopSystem, evaluate: Evaluator, cells:
     if hasattr(bounder, "both_rows"):
         blocks = make_blocks(np.array([system.grid.index_of(int(k)) for k in cells]).reshape(
             cells.size, -1), boxes, options.block_side)
-        lo, hi, b_lo, b_hi, conv, n, leaves = block_bab(
-            bounder, evaluate, blocks, s_hi, s_lo, options.tolerance_deg,
-            options.max_boxes_per_cell, options.stuck_splits, options.batch_boxes, _split_dims,
-            _bisect, _MARGIN_REUSE * options.tolerance_deg, n_latent=system.contract.n_latent,
+        lo, hi, b_lo, b_hi, conv, n, leaves = tree_bounds(
+            bounder, evaluate, blocks, s_hi, s_lo, options, system.contract.n_latent,
             alpha_leaves=options.alpha_leaves if hasattr(bounder, "refine") else 0,
             alpha_steps=options.alpha_steps, line_split=options.line_split)
         m = options.float_margin_deg
