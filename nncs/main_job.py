@@ -32,7 +32,7 @@ __all__ = ["main"]
 # first-pass budget (250). On the default network (generator width 64, docs/default-network.md)
 # that budget gives bounds within ~0.2-0.3 deg of the sampled range and a proven U 1.7-3 times
 # the sampled one, enough for a certified P1 within a point of the sampled P1 with nothing left
-# for the refine and checker stages (BENCHMARKS.md, "main job"). The paper's sampling (300
+# for the refine and checker stages (docs/benchmarks-history.md, "main job"). The paper's sampling (300
 # simulations, 10,000 regression samples a cell) is kept: the ∞ Hz analysis of the whole grid
 # is ~30 s of CPU on this network, so fewer samples would buy nothing worth a moved P1.
 MAIN_JOB_MAX_BOXES = 0          # 0: certify's own first-pass budget (250)

@@ -116,6 +116,14 @@ def _cells(options) -> list[str]:
     return out
 
 
+def _slowest_and_wrong(rows: list[str], n: int = 5) -> list[str]:
+    """The table rows of the ``n`` slowest instances and of every wrong one, in their order
+    (the totals above the table cover all of them)."""
+    wall = lambda row: float(row.split("|")[4])          # noqa: E731
+    slow = set(sorted(rows, key=wall, reverse=True)[:n])
+    return [r for r in rows if r in slow or r.split("|")[3].strip() != "yes"]
+
+
 def run() -> str:
     """Markdown section with both tables."""
     from checker.options import VerifyOptions
@@ -132,9 +140,10 @@ def run() -> str:
         "(network loading and VNN-LIB parsing not included; process start-up is measured by "
         "`bench_checker`).",
         "",
-        "| instance | verdict | right | wall s | CPU s | boxes | leaf MILPs |",
+        "| instance (the 5 slowest, and any wrong) | verdict | right | wall s | CPU s | boxes | "
+        "leaf MILPs |",
         "|---|---|---|---|---|---|---|",
-        *rows,
+        *_slowest_and_wrong(rows),
     ]
     side_s = float(os.environ.get("CHECKER_BENCH_SIDE_TIMEOUT", "60"))
     if (SHARED / "taxinet" / "paper_cells.json").exists():

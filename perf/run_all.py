@@ -3,6 +3,8 @@
 Each bench module exposes ``run() -> str`` and measures whole processes (wall time, peak RSS of
 the children) with its baseline in the same command, so ratios are comparable on one machine.
 A failing bench is reported in the file, not hidden, and makes the command exit non-zero.
+The file holds today's figures only; measurements made by hand, with their dates, go to
+``docs/benchmarks-history.md``, which this command never touches.
 """
 from __future__ import annotations
 
@@ -17,6 +19,7 @@ import traceback
 from pathlib import Path
 
 BENCH_DIR = Path(__file__).resolve().parent
+HISTORY = "docs/benchmarks-history.md"    # the dated notes; never written by this command
 
 
 def _machine() -> str:
@@ -67,9 +70,10 @@ def main(argv: list[str] | None = None) -> int:
     if args.only and out.exists():      # one section re-measured: keep the others
         body = merge_sections(out.read_text(), sections)
     else:
-        body = (f"# Benchmarks\n\nWritten by `make bench` ({_machine()}). Regenerate with "
-                f"`make bench`; one section: `python -m perf.run_all --only NAME` (merged "
-                f"into the file).\n\n" + "\n".join(sections))
+        body = (f"# Benchmarks: today's figures\n\nWritten by `make bench` ({_machine()}); one "
+                f"section: `python -m perf.run_all --only NAME` (merged into the file). Dated "
+                f"measurements made outside `make bench`: [{HISTORY}]({HISTORY}).\n\n"
+                + "\n".join(sections))
     tmp = out.with_suffix(out.suffix + ".tmp")
     tmp.write_text(body)
     os.replace(tmp, out)

@@ -101,8 +101,8 @@ class CertifyOptions:
     # stage 2's budget per cell and side for every cell (None: the bounds' default, 500).
     # 250: the loosest cells (loose_margin_deg) get refine_max_boxes next, so a larger first
     # budget mostly re-buys what that pass buys anyway; on the paper grid 500 would cost ~20
-    # more minutes in stage 2a and still leave ~1700 loose cells (BENCHMARKS.md, "control
-    # bounds: the budget")
+    # more minutes in stage 2a and still leave ~1700 loose cells (docs/benchmarks-history.md,
+    # "control bounds: the budget")
     max_boxes: int | None = 250
     block_side: int | None = None        # cells per state sharing a bounds tree, stages 2
                                          # and 4 (None: the bounds' default)

@@ -87,8 +87,9 @@ class ControlBoundsOptions:
     # AllInOne cells (whole 2 x 2 blocks, as a full-grid run forms them) the mean width minus
     # the largest range PGD finds is 0.19 deg at 500 against 0.42 at 250, for 1.7 x the CPU
     # (deeper boxes have fewer unstable neurons and inherit their parent's bounds, so they
-    # cost less); BENCHMARKS.md "control bounds: the budget". reach certify keeps 250 for its
-    # first pass (CertifyOptions.max_boxes): its loosest-cells pass spends the rest there.
+    # cost less); docs/benchmarks-history.md "control bounds: the budget". reach certify
+    # keeps 250 for its first pass (CertifyOptions.max_boxes): its loosest-cells pass spends
+    # the rest there.
     max_boxes_per_cell: int = 500
     batch_boxes: int = 4096            # boxes per bounder call
     float_margin_deg: float = 0.0      # extra outward margin on top of the bounder's own
