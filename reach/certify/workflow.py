@@ -601,10 +601,9 @@ def _checker_options(options: CertifyOptions):
 def _later_hashes(req: CertifyRequest, options: CertifyOptions,
                   refined_runs: list[str] | None) -> frozenset[str]:
     """Pass hashes of the stages after stage 3 (their cells are kept by an earlier stage)."""
-    from reach.store.run_store import RunStore
-    from reach.passes.from_bounds import bounds_pass_hash
-    from reach.store.bounds import merge_sound_bounds
     from reach.passes.checker_cells import pass_hash
+    from reach.passes.from_bounds import pass_hash_for
+    from reach.store.run_store import RunStore
 
     with RunStore.open(req.run_dir) as store:
         meta = store.meta()
@@ -613,32 +612,27 @@ def _later_hashes(req: CertifyRequest, options: CertifyOptions,
         vo, po = _checker_options(options)
         hashes.add(pass_hash(meta, vo, po))
     if refined_runs:
-        _, merged = merge_sound_bounds(refined_runs, meta)
-        hashes.add(bounds_pass_hash(meta, merged, _bounded_u_options(options)))
+        hashes.add(pass_hash_for(meta, refined_runs, _bounded_u_options(options)))
     return frozenset(hashes)
 
 
 def _record_proofs(req: CertifyRequest, options: CertifyOptions, bounds: str, loose: str,
                    refined: str) -> None:
     """Keep in the run's metadata which pass hash is which proof (``reach.results.certified`` reads it)."""
-    from reach.store.run_store import RunStore
-    from reach.passes.from_bounds import bounds_pass_hash
-    from reach.store.bounds import merge_sound_bounds
     from reach.passes.checker_cells import pass_hash
+    from reach.passes.from_bounds import pass_hash_for
+    from reach.store.run_store import RunStore
 
     with RunStore.open(req.run_dir) as store:
         meta = store.meta()
         bo = _bounded_u_options(options)
-        proofs = {bounds_pass_hash(meta, merge_sound_bounds([bounds], meta)[1], bo):
-                  "cell bounds"}
+        proofs = {pass_hash_for(meta, [bounds], bo): "cell bounds"}
         base = [bounds]
         if _has_store(loose):
             base.append(loose)
-            merged = merge_sound_bounds(base, meta)[1]
-            proofs[bounds_pass_hash(meta, merged, bo)] = "cell bounds, loosest refined"
+            proofs[pass_hash_for(meta, base, bo)] = "cell bounds, loosest refined"
         if _has_store(refined):
-            merged = merge_sound_bounds(base + [refined], meta)[1]
-            proofs[bounds_pass_hash(meta, merged, bo)] = "refined cell bounds"
+            proofs[pass_hash_for(meta, base + [refined], bo)] = "refined cell bounds"
         if options.checker or options.tighten_max_cells:
             proofs[pass_hash(meta, *_checker_options(options))] = "checker"
         store.set_meta({"certify": {"proofs": proofs, "bounds_run": os.path.basename(bounds),
@@ -649,14 +643,12 @@ def _record_proofs(req: CertifyRequest, options: CertifyOptions, bounds: str, lo
 def _cells_proven_with(req: CertifyRequest, options: CertifyOptions,
                        runs: list[str]) -> list[int]:
     """Cells already carrying the refine pass's fields (so a rerun counts them as done)."""
+    from reach.passes.from_bounds import pass_hash_for
     from reach.store.run_store import RunStore
-    from reach.passes.from_bounds import bounds_pass_hash
-    from reach.store.bounds import merge_sound_bounds
 
     with RunStore.open(req.run_dir) as store:
         meta = store.meta()
-        _, merged = merge_sound_bounds(runs, meta)
-        digest = bounds_pass_hash(meta, merged, _bounded_u_options(options))
+        digest = pass_hash_for(meta, runs, _bounded_u_options(options))
         return [cell_number(m["id"]) for m in store.cells(meta["options_hash"])
                 if m.get("verified_hash") == digest]
 

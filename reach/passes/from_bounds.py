@@ -25,9 +25,9 @@ from reach.systems.registry import build_system
 from reach.runner import Job, RunLock, check_workers, chunked, run_job
 from reach.store.run_store import RunStore
 from reach.passes.scaffold import VerifiedTally, VerifyReport, select_cells
-from reach.store.bounds import merge_sound_bounds_and_lines
+from reach.store.bounds import merge_sound_bounds, merge_sound_bounds_and_lines
 
-__all__ = ["METHOD", "bounds_pass_hash", "verify_run_from_bounds"]
+__all__ = ["METHOD", "bounds_pass_hash", "pass_hash_for", "verify_run_from_bounds"]
 
 METHOD = "cell-bounds"
 _CHUNK = 64     # cells per task, reached together: a task takes a few seconds
@@ -37,6 +37,12 @@ def bounds_pass_hash(meta: dict, bounds_hash: str, options: BoundedUOptions) -> 
     """Hash of everything this pass's fields depend on."""
     return pass_hash_of([METHOD, meta.get("options_hash"), meta.get("network_sha256"),
                          bounds_hash, options.to_dict()])
+
+
+def pass_hash_for(meta: dict, bounds_runs: list[str], options: BoundedUOptions) -> str:
+    """The hash this pass stores in a cell's fields for the run with metadata ``meta``, proven
+    from ``bounds_runs`` with ``options`` (what ``reach certify`` keeps and names its proofs by)."""
+    return bounds_pass_hash(meta, merge_sound_bounds(bounds_runs, meta)[1], options)
 
 
 @dataclass(frozen=True)
