@@ -24,42 +24,30 @@ from reach.base.options import PipelineOptions, options_hash, options_to_dict
 from reach.store.rerun_check import check_rerun
 from reach.systems.registry import build_system
 from reach.systems.inputs import load_controller
-from reach.runner import (Executor, Job, NetworkFile, RunLock, check_scheduler, check_workers,
+from reach.runner import (Executor, NetworkFile, RunLock, check_scheduler, check_workers,
                           chunked, run_job)
 from reach.store.run_store import RunStore
-from reach.passes.scaffold import RunReport, RunRequest, check_meta
+from reach.passes.scaffold import (CellSpec, RunReport, RunRequest, Worker, cell_job,
+                                   check_meta)
 
 __all__ = ["run"]
 
 @dataclass(frozen=True)
-class _Spec:
-    """What a worker needs for the cells of an ∞ Hz run (travels with the job)."""
+class _Inputs:
+    """The ∞ Hz pass's own inputs (travel with the job)."""
 
-    system: str
-    grid_shape: tuple[int, ...]
-    network: NetworkFile
     options: PipelineOptions
     reach_options: ReachOptions
 
 
-def _setup(spec: _Spec, threads: int) -> tuple:
-    """Per worker process: the system and the network evaluator."""
-    import torch
-
+def _work(worker: Worker, cells: Sequence[int]) -> list[CellRecord]:
+    """One chunk: its cells' models and bookkeeping (the network batched across the chunk)."""
     from reach.engine.abstraction.network_eval import NetworkEvaluator
-
-    torch.set_num_threads(threads)
-    system = build_system(spec.system, spec.grid_shape)
-    net = NetworkEvaluator(load_controller(spec.network.local_path(), system))
-    return system, net, spec.options, spec.reach_options
-
-
-def _work(context: tuple, cells: Sequence[int]) -> list[CellRecord]:
-    """One chunk: its cells' models and bookkeeping."""
     from reach.engine.cell_step import process_cells
 
-    system, network, options, reach_options = context
-    results = process_cells(system, network, list(cells), options, reach_options)
+    network = worker.once("evaluator", lambda: NetworkEvaluator(worker.network))
+    results = process_cells(worker.system, network, list(cells), worker.inputs.options,
+                            worker.inputs.reach_options)
     return [CellRecord(r.k, r.model(), r.stats()) for r in results]
 
 
@@ -99,8 +87,9 @@ def run(req: RunRequest, options: PipelineOptions, reach_options: ReachOptions,
             evaluations += sum(int(r.stats.get("evaluations", 0)) for r in records)
 
         if todo:
-            job = Job("reach", _Spec(req.system, tuple(req.grid_shape), network, options,
-                                     reach_options), _setup, _work)
+            job = cell_job("reach", CellSpec(req.system, tuple(req.grid_shape),
+                                             _Inputs(options, reach_options), network,
+                                             torch_threads=True), _work)
             run_job(job, chunked(todo, req.chunk_cells), write, workers=req.workers,
                     scheduler=req.scheduler, executor=executor, desc="reach",
                     progress=progress)

@@ -18,9 +18,8 @@ from reach.base.options import pass_hash_of
 from reach.engine.proofs.verified_step import VerifyPassOptions, verify_cell
 from reach.engine.reach_step.reachability import ReachOptions
 from reach.graph.time_property import step_time_boxes
-from reach.runner import Job, NetworkFile, run_job
-from reach.systems.registry import build_system
-from reach.systems.inputs import load_controller
+from reach.passes.scaffold import CellSpec, Worker, cell_job
+from reach.runner import NetworkFile, run_job
 
 __all__ = ["pass_hash", "run_checker_cells"]
 
@@ -33,28 +32,19 @@ def pass_hash(meta: dict, verify_options: VerifyOptions, options: VerifyPassOpti
 
 
 @dataclass(frozen=True)
-class _Spec:
-    """What a worker needs to verify cells of a run (travels with the job)."""
+class _Inputs:
+    """The checker pass's own inputs (travel with the job)."""
 
-    system: str
-    grid_shape: tuple[int, ...]
-    network: NetworkFile
     verify_options: VerifyOptions
     options: VerifyPassOptions
     reach_options: ReachOptions
     digest: str
 
 
-def _setup(spec: _Spec, threads: int) -> tuple:
-    """Per worker process: system, network (the checker keeps to one thread: shared machine)."""
-    system = build_system(spec.system, spec.grid_shape)
-    return system, load_controller(spec.network.local_path(), system), spec
-
-
-def _work(context: tuple, items: Sequence[tuple[int, dict]]) -> list[CellRecord]:
+def _work(worker: Worker, items: Sequence[tuple[int, dict]]) -> list[CellRecord]:
     """Cells (k, stored model): the verified fields of each (and, for a system with a
     time-window property, the sets of a new reach step per sub-interval)."""
-    system, network, spec = context
+    system, network, spec = worker.system, worker.network, worker.inputs
     out = []
     for k, model in items:
         r = verify_cell(system, network, k, model, spec.verify_options, spec.reach_options,
@@ -76,9 +66,12 @@ def run_checker_cells(meta: dict, items: list[tuple[int, dict]], verify_options:
     if not items:
         return
     digest = pass_hash(meta, verify_options, options)
-    spec = _Spec(meta["system"], tuple(meta["grid"]), NetworkFile.read(meta["network"]),
-                 verify_options, options, ReachOptions(**meta.get("reach_options", {})), digest)
+    # the checker keeps torch to one thread: a shared machine
+    spec = CellSpec(meta["system"], tuple(meta["grid"]),
+                    _Inputs(verify_options, options,
+                            ReachOptions(**meta.get("reach_options", {})), digest),
+                    NetworkFile.read(meta["network"]))
     # one cell per task: a cell takes seconds to minutes of verifier time
     with checker_executor(workers, scheduler) as executor:
-        run_job(Job("verify", spec, _setup, _work), [[item] for item in items], write,
+        run_job(cell_job("verify", spec, _work), [[item] for item in items], write,
                 executor=executor, desc="verify", progress=progress)

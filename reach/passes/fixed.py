@@ -17,7 +17,6 @@ import os
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 
@@ -34,7 +33,8 @@ from reach.passes.scaffold import RunReport, RunRequest, check_meta
 from reach.store.rerun_check import check_rerun
 from reach.systems.registry import build_system
 from reach.systems.inputs import load_controller
-from reach.runner import (Executor, Job, NetworkFile, RunLock, check_scheduler, check_workers,
+from reach.passes.scaffold import CellSpec, Worker, cell_job
+from reach.runner import (Executor, NetworkFile, RunLock, check_scheduler, check_workers,
                           chunked, make_executor, run_job)
 from reach.store.run_store import RunStore
 
@@ -42,12 +42,9 @@ __all__ = ["run_fixed", "cached_bounds", "load_controller"]
 
 
 @dataclass(frozen=True)
-class _Spec:
-    """What a worker needs for the cells of a fixed-frequency run (travels with the job)."""
+class _Inputs:
+    """The fixed-frequency pass's own inputs (travel with the job)."""
 
-    system: str
-    grid_shape: tuple[int, ...]
-    network: NetworkFile
     ff: FixedFrequencyOptions
     cb: ControlBoundsOptions
     ro: ReachOptions
@@ -55,24 +52,23 @@ class _Spec:
     engine: str
 
 
-def _setup(spec: _Spec, threads: int) -> dict[str, Any]:
-    """Per worker process: system, network evaluator, bounder."""
-    import torch
-
+def _tools(worker: Worker) -> tuple:
+    """Per worker process: the batched network evaluator and the sound bounder (None when the
+    bounds are sampled)."""
     from reach.engine.abstraction.network_eval import NetworkEvaluator
 
-    torch.set_num_threads(threads)
-    system = build_system(spec.system, spec.grid_shape)
-    net = load_controller(spec.network.local_path(), system)
-    sound = spec.cb.mode is ControlBoundsMode.SOUND
-    return {"system": system, "ev": NetworkEvaluator(net), "ff": spec.ff, "cb": spec.cb,
-            "ro": spec.ro, "cached": spec.cached,
-            "bounder": network_bounder(net, spec.engine, float_safety=spec.cb.float_safety)
-            if sound else None}
+    cb = worker.inputs.cb
+    sound = cb.mode is ControlBoundsMode.SOUND
+    return (NetworkEvaluator(worker.network),
+            network_bounder(worker.network, worker.inputs.engine, float_safety=cb.float_safety)
+            if sound else None)
 
 
-def _work(w: dict[str, Any], cells: Sequence[int]) -> list[CellRecord]:
+def _work(worker: Worker, cells: Sequence[int]) -> list[CellRecord]:
     """One chunk: control bounds (batched), then one period per cell."""
+    ev, bounder = worker.once("tools", lambda: _tools(worker))
+    w = {"system": worker.system, "ev": ev, "bounder": bounder, "ff": worker.inputs.ff,
+         "cb": worker.inputs.cb, "ro": worker.inputs.ro, "cached": worker.inputs.cached}
     t0 = time.perf_counter()
     todo = [k for k in cells if k not in w["cached"]]
     got, lines = {}, {}
@@ -166,8 +162,9 @@ def run_fixed(req: RunRequest, ff: FixedFrequencyOptions, cb: ControlBoundsOptio
         # within a chunk: order them block by block (chunks hold whole blocks: 64 = 16 x 4)
         todo = block_order(todo, system.grid, cb.block_side)
         if todo:
-            job = Job("reach-fixed", _Spec(req.system, tuple(req.grid_shape), network, ff, cb,
-                                           ro, cached, engine), _setup, _work)
+            job = cell_job("reach-fixed", CellSpec(req.system, tuple(req.grid_shape),
+                                                   _Inputs(ff, cb, ro, cached, engine), network,
+                                                   torch_threads=True), _work)
             own = executor is None
             runner = make_executor(req.workers, req.scheduler) if own else executor
             try:

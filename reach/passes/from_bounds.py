@@ -22,7 +22,8 @@ from reach.base.cells import CellRecord
 from checker.errors import InputError
 from reach.base.options import pass_hash_of
 from reach.systems.registry import build_system
-from reach.runner import Job, RunLock, check_workers, chunked, run_job
+from reach.passes.scaffold import CellSpec, Worker, cell_job
+from reach.runner import RunLock, check_workers, chunked, run_job
 from reach.store.run_store import RunStore
 from reach.passes.scaffold import VerifiedTally, VerifyReport, select_cells
 from reach.store.bounds import merge_sound_bounds, merge_sound_bounds_and_lines
@@ -46,11 +47,10 @@ def pass_hash_for(meta: dict, bounds_runs: list[str], options: BoundedUOptions) 
 
 
 @dataclass(frozen=True)
-class _Spec:
-    """What a worker needs for the cell-bounds pass (travels with the job)."""
+class _Inputs:
+    """The cell-bounds pass's own inputs (travel with the job; no network: the bounds stand
+    for it)."""
 
-    system: str
-    grid_shape: tuple[int, ...]
     bounds: dict
     lines: dict                 # cell -> sound (lower, upper) lines in the state; may be empty
     options: BoundedUOptions
@@ -58,15 +58,10 @@ class _Spec:
     digest: str
 
 
-def _setup(spec: _Spec, threads: int) -> tuple:
-    """Per worker process: the system (no network: the bounds stand for it)."""
-    return build_system(spec.system, spec.grid_shape), spec
-
-
-def _work(context: tuple, items: Sequence[tuple[int, dict]]) -> list[CellRecord]:
+def _work(worker: Worker, items: Sequence[tuple[int, dict]]) -> list[CellRecord]:
     """Cells (k, stored model): the verified fields of each from the sound cell bounds (and,
     for a system with a time-window property, the re-reached step's sets per sub-interval)."""
-    system, spec = context
+    system, spec = worker.system, worker.inputs
     out = []
     for r in verify_cells_from_bounds(system, list(items), spec.bounds, spec.reach_options,
                                       spec.options, lines=spec.lines or None):
@@ -99,9 +94,10 @@ def verify_run_from_bounds(run_dir: str, bounds_run: str | list[str], cells: lis
         models, wanted, todo = select_cells(store, meta, cells, digest)
         todo = [k for k in todo if models[k].get("verified_hash") not in keep_hashes]
         if todo:
-            spec = _Spec(meta["system"], tuple(meta["grid"]), bounds, lines, options,
-                         ReachOptions(**meta.get("reach_options", {})), digest)
-            run_job(Job("verify-cell-bounds", spec, _setup, _work),
+            spec = CellSpec(meta["system"], tuple(meta["grid"]),
+                            _Inputs(bounds, lines, options,
+                                    ReachOptions(**meta.get("reach_options", {})), digest))
+            run_job(cell_job("verify-cell-bounds", spec, _work),
                     chunked([(k, models[k]) for k in todo], _CHUNK),
                     tally.write,
                     workers=workers, scheduler=scheduler, desc="verify (cell bounds)",

@@ -1,24 +1,86 @@
-"""What the passes share: a run's request and report, the metadata check, the verified tally.
+"""The one pass scaffold: how a pass's cells reach the workers, and what the passes share.
 
 A pass is one kind of work over a run's cells (:mod:`reach.passes`); it imports this module,
-the engine, the store and the run layer, never another pass. Here: what a run pass is asked
-(:class:`RunRequest`) and reports (:class:`RunReport`), the refusal of a store made for another
-system or grid (:func:`check_meta`), and for the passes that write a cell's ``verified_*``
-fields the selection of their cells (:func:`select_cells`), their single writer and counts
-(:class:`VerifiedTally`) and report (:class:`VerifyReport`).
+the engine, the store and the run layer, never another pass. Every pass runs its cells the
+same way: a :class:`CellSpec` (the run's system and grid, the network file if the pass runs
+the network, the pass's own frozen inputs) travels with the job; each worker process builds a
+:class:`Worker` from it once (:func:`setup_worker`: the system, the loaded network) and the
+pass's ``work(worker, chunk)`` turns a chunk into cell records; :func:`cell_job` ties them.
+
+Also here: what a run pass is asked (:class:`RunRequest`) and reports (:class:`RunReport`), the
+refusal of a store made for another system or grid (:func:`check_meta`), and for the passes
+that write a cell's ``verified_*`` fields the selection of their cells (:func:`select_cells`),
+their single writer and counts (:class:`VerifiedTally`) and report (:class:`VerifyReport`).
 """
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
 
 from checker.errors import InputError
+from checker.io.onnx_graph import Network
 from reach.base.cells import CellRecord, cell_name, models_by_cell
 from reach.base.verdicts import VerifiedStatus
+from reach.runner import Job, NetworkFile
 from reach.store.run_store import RunStore
+from reach.systems.closed_loop import ClosedLoopSystem
+from reach.systems.inputs import load_controller
+from reach.systems.registry import build_system
 
-__all__ = ["RunReport", "RunRequest", "VerifiedTally", "VerifyReport", "check_meta",
-           "select_cells"]
+__all__ = ["CellSpec", "RunReport", "RunRequest", "VerifiedTally", "VerifyReport", "Worker",
+           "cell_job", "check_meta", "select_cells", "setup_worker"]
+
+
+@dataclass(frozen=True)
+class CellSpec:
+    """What every worker of a pass needs (travels with the job, so it is picklable): the run's
+    system and grid, the network file if the pass evaluates the network (None: it never does,
+    e.g. its bounds stand for it), whether torch may use the worker's threads, and the pass's
+    own frozen ``inputs`` (options, bounds, hashes)."""
+
+    system: str
+    grid_shape: tuple[int, ...]
+    inputs: Any
+    network: NetworkFile | None = None
+    torch_threads: bool = False
+
+
+@dataclass
+class Worker:
+    """One worker process's context of a pass: built once per process, reused by its chunks."""
+
+    system: ClosedLoopSystem
+    network: Network | None
+    inputs: Any
+    _made: dict[str, Any] = field(default_factory=dict, repr=False)
+
+    def once(self, key: str, make: Callable[[], Any]) -> Any:
+        """``make()`` the first time ``key`` is asked for in this process, the same object after
+        (what a pass builds per worker: a batched evaluator, a bounder)."""
+        if key not in self._made:
+            self._made[key] = make()
+        return self._made[key]
+
+
+def setup_worker(spec: CellSpec, threads: int) -> Worker:
+    """Per worker process: the system, the network checked against it (the checker passes keep
+    torch to one thread on a shared machine; the network passes give it the worker's)."""
+    if spec.torch_threads:
+        import torch
+        torch.set_num_threads(threads)
+    system = build_system(spec.system, spec.grid_shape)
+    network = None if spec.network is None else load_controller(spec.network.local_path(),
+                                                                 system)
+    return Worker(system, network, spec.inputs)
+
+
+def cell_job(name: str, spec: CellSpec,
+             work: Callable[[Worker, Sequence[Any]], list[CellRecord]]) -> Job:
+    """The run layer's job of a pass: ``work`` (a module-level function: it is pickled by
+    reference) on each chunk, in a worker set up from ``spec``."""
+    return Job(name, spec, setup_worker, work)
 
 
 @dataclass(frozen=True)

@@ -38,7 +38,8 @@ from reach.base.cells import CellRecord, cell_name, cell_numbers
 from reach.passes.gap_roots import certified_run_meta, check_budget, stored_gap
 from reach.base.options import pass_hash_of
 from reach.systems.registry import build_system
-from reach.runner import Job, RunLock, check_workers, chunked, run_job
+from reach.passes.scaffold import CellSpec, Worker, cell_job
+from reach.runner import RunLock, check_workers, chunked, run_job
 from reach.store.run_store import RunStore
 from reach.store.bounds import merge_sound_bounds_and_lines
 
@@ -75,25 +76,19 @@ def sharpen_pass_hash(meta: dict, bounds_hash: str, options: SharpenOptions) -> 
 
 
 @dataclass(frozen=True)
-class _Spec:
-    """What a worker needs (travels with the job): the system, the bounds, the options."""
+class _Inputs:
+    """The sharpen pass's own inputs (travel with the job; no network: the bounds stand for
+    it)."""
 
-    system: str
-    grid_shape: tuple[int, ...]
     bounds: dict
     lines: dict
     options: SharpenOptions
     reach_options: ReachOptions
 
 
-def _setup(spec: _Spec, threads: int) -> tuple:
-    """Per worker process: the system (no network: the bounds stand for it)."""
-    return build_system(spec.system, spec.grid_shape), spec
-
-
-def _work(context: tuple, items: Sequence[tuple[int, dict]]) -> list[CellRecord]:
+def _work(worker: Worker, items: Sequence[tuple[int, dict]]) -> list[CellRecord]:
     """Cells (k, own proof's box, region, model): the sharpened successors of each, or None."""
-    system, spec = context
+    system, spec = worker.system, worker.inputs
     return [CellRecord(k, {"result": None if r is None else
                            {"successors": r.successors, "parts": r.parts, "proofs": r.proofs}})
             for k, r in sharpen_cells(system, list(items), spec.bounds, spec.lines or None,
@@ -173,8 +168,9 @@ def sharpen_run(run_dir: str, bounds_runs: list[str], max_cells: int,
         bounds, lines, bounds_hash = merge_sound_bounds_and_lines(list(bounds_runs), meta,
                                                                   system)
         digest = sharpen_pass_hash(meta, bounds_hash, options)
-        spec = _Spec(meta["system"], tuple(meta["grid"]), bounds, lines, options,
-                     ReachOptions(**meta.get("reach_options", {})))
+        spec = CellSpec(meta["system"], tuple(meta["grid"]),
+                        _Inputs(bounds, lines, options,
+                                ReachOptions(**meta.get("reach_options", {}))))
         first = True
         while True:
             models, gap = stored_gap(store, meta, n_cells)
@@ -191,7 +187,7 @@ def sharpen_run(run_dir: str, bounds_runs: list[str], max_cells: int,
                 break
             batch = roots[:budget]
             writer = _Writer(store, models, digest, rep)
-            run_job(Job("sharpen", spec, _setup, _work),
+            run_job(cell_job("sharpen", spec, _work),
                     chunked([(k, _own_proof(models[k])) for k in batch], _CHUNK),
                     writer.write, workers=workers, scheduler=scheduler,
                     desc="sharpen (cells that cost P1)", progress=progress)

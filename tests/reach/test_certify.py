@@ -444,7 +444,7 @@ def test_checker_stage_tries_only_cells_safe_on_the_sampled_graph(certified_run,
     ``checker_all_cells``, and the mask is the sampled graph's P1."""
     import shutil
 
-    from reach.certify.workflow import workflow as certify_mod
+    from reach.certify import workflow as certify_mod
     from reach.passes import verify as verify_pass
 
     run = str(tmp_path / "run")
