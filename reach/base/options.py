@@ -1,4 +1,8 @@
-"""Options of the ∞ Hz pipeline's per-cell steps and of the cell-graph properties.
+"""The option dataclasses of the method: the ∞ Hz pipeline's per-cell steps, the cell-graph
+properties, the fixed-frequency baseline and the sound control bounds.
+
+Here, below every other layer and without numpy, so a front end can build its flags from the
+fields' metadata (``reach.cli.flags``) without importing the engine.
 
 The method (how many simulations, how wide γ, how U is padded, how often γ may grow) is one
 frozen dataclass per algorithm, with the paper's values as defaults (read from its companion
@@ -20,7 +24,8 @@ from enum import Enum
 from typing import Any
 
 __all__ = ["SimMethod", "GammaGrowth", "PipelineOptions", "GraphOptions", "FixedFrequencyOptions",
-           "graph_options_for", "P2_SECONDS", "options_hash",
+           "graph_options_for", "P2_SECONDS", "ControlBoundsMode", "ControlBoundsOptions",
+           "FLOAT_SAFETY", "options_hash",
            "options_to_dict", "option_help", "pass_hash_of"]
 
 
@@ -172,6 +177,119 @@ def graph_options_for(options: FixedFrequencyOptions,
                       base: GraphOptions | None = None) -> GraphOptions:
     """The ∞ Hz graph options with P2's horizon in control periods."""
     return replace(base or GraphOptions(), p2_steps=options.p2_steps)
+
+
+# -- the control bounds' method (reach.engine.bounds.control_bounds computes them)
+# the float32 safety factor of sound bounds that runs made before it was an option used
+# (checker.options.VerifyOptions.float_safety then); tests pin that the two agree
+FLOAT_SAFETY = 4.0
+
+
+class ControlBoundsMode(Enum):
+    """How the per-cell control interval is obtained."""
+
+    SOUND = "sound"
+    SAMPLED = "sampled"   # the paper's: unsound
+
+
+@dataclass(frozen=True)
+class ControlBoundsOptions:
+    """Options of :func:`compute_control_bounds` (defaults: the paper's)."""
+
+    mode: ControlBoundsMode = ControlBoundsMode.SOUND
+    tolerance_deg: float = field(default=0.05, metadata={      # sound mode's stopping rule
+        "flag": "--cb-tolerance",
+        "help": "sound mode: stop refining when bound - best sample <= this [deg]"})
+    samples_per_cell: int = field(default=256, metadata={
+        "flag": "--cb-samples", "help": "random samples per cell, plus the 16 corners"})
+    # BaB budget per cell and direction (the bound stays sound); a block of n cells shares
+    # 2 n x this for both directions, its first 16 x 16 latent grid included. On 128 random
+    # AllInOne cells (whole 2 x 2 blocks, as a full-grid run forms them) the mean width minus
+    # the largest range PGD finds is 0.19 deg at 500 against 0.42 at 250, for 1.7 x the CPU
+    # (deeper boxes have fewer unstable neurons and inherit their parent's bounds, so they
+    # cost less); docs/benchmarks-history.md "control bounds: the budget". reach certify
+    # keeps 250 for its first pass (CertifyOptions.max_boxes): its loosest-cells pass spends
+    # the rest there.
+    max_boxes_per_cell: int = field(default=500, metadata={
+        "flag": "--cb-max-boxes",
+        "help": "sound mode: branch-and-bound budget per cell and direction (a block of n cells "
+                "shares 2n x this for both directions); the bound stays sound, only wider"})
+    batch_boxes: int = 4096            # boxes per bounder call
+    float_margin_deg: float = 0.0      # extra outward margin on top of the bounder's own
+    seed: int = 0
+    # consecutive splits that did not help (child gap > 90 % of the parent's) before a box
+    # falls back from the gradient rule to the widest dimension; see _split_dims. Added later,
+    # so at 1 (what older runs did) it stays out of the options hash (they keep matching).
+    stuck_splits: int = field(default=2, metadata={
+        "omit_if": 1, "flag": "--cb-stuck-splits",
+        "help": "sound mode: splits in a row that do not narrow a box's gap (by 10 %%) before it "
+                "is bisected along its widest dimension instead of the gradient's (default 2; 1 "
+                "bisects after a single such split; 2 gives tighter bounds for the same budget "
+                "on AllInOne.onnx, see `python -m perf.run_all --only branching_rule`)"})
+    # cells per state of the blocks that share one BaB tree (compiled bounder only; see
+    # reach.engine.bounds.block_bab). 1: a tree per cell, what older runs did.
+    block_side: int = field(default=2, metadata={
+        "omit_if": 1, "flag": "--cb-block-side",
+        "help": "sound mode, compiled engine: cells per state of the aligned blocks that share "
+                "one branch-and-bound tree, each cell still getting its own bound from the "
+                "leaves' linear CROWN bounds (default 2 = 2x2 blocks; 1 = a tree per cell)"})
+    # factor on the derived float32 rounding bound each sound bound is pushed out by (the
+    # verifier's VerifyOptions.float_safety, 4, which runs before it was an option used): an
+    # option of the run, so another value can never reuse stored bounds
+    float_safety: float = field(default=FLOAT_SAFETY, metadata={
+        "omit_if": FLOAT_SAFETY, "flag": "--cb-float-safety",
+        "help": "sound mode: factor (>= 1) on the derived float32 rounding bound that each "
+                "bound is pushed out by (default 4; part of the run's options)"})
+    # after the block tree's budget is spent, this many of its open leaves per cell and side
+    # (the worst first) get ``alpha_steps`` alpha-CROWN steps on their output pass
+    # (reach.engine.bounds.block_bab._alpha_refine; compiled bounder only). 0: none, what older
+    # runs did. On 32 AllInOne cells 50 x 10 took the mean width 2.12 -> 1.97 deg (width
+    # minus PGD range 0.49 -> 0.35); 100 leaves or 20 steps gain < 0.01 deg more, 5 steps
+    # lose 0.016 (BENCHMARKS.md "control bounds")
+    alpha_leaves: int = field(default=50, metadata={
+        "omit_if": 0, "flag": "--cb-alpha-leaves",
+        "help": "sound mode, compiled engine: once a block tree's budget is spent, its open "
+                "leaves of largest gap, up to this many per cell and side, get their output "
+                "bound re-optimised by alpha-CROWN (the lower ReLU slopes; every slope in "
+                "[0, 1] is valid; 0 = none)"})
+    alpha_steps: int = field(default=10, metadata={
+        "omit_if": 0, "flag": "--cb-alpha-steps",
+        "help": "sound mode: Adam steps of that alpha-CROWN pass per leaf (default 10; "
+                "0 = none)"})
+    # block trees: rank split dimensions by the leaf's CROWN line slopes instead of a
+    # finite-difference gradient at its midpoint (no network evaluations; block_bab.
+    # _line_split_dims; on 32 AllInOne cells mean width 2.19 -> 2.12 deg with less CPU).
+    # False: the gradient, what older runs did.
+    line_split: bool = field(default=True, metadata={"omit_if": False})
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.mode, ControlBoundsMode):
+            raise ValueError(f"ControlBoundsOptions.mode must be a ControlBoundsMode, "
+                             f"got {self.mode!r}")
+        for name, ok, rule in (("tolerance_deg", self.tolerance_deg > 0, "> 0"),
+                               ("float_margin_deg", self.float_margin_deg >= 0, ">= 0")):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and ok):
+                raise ValueError(f"ControlBoundsOptions.{name} must be a finite number {rule}, "
+                                 f"got {v!r}")
+        if not (isinstance(self.float_safety, (int, float)) and math.isfinite(self.float_safety)
+                and self.float_safety >= 1.0):
+            raise ValueError("ControlBoundsOptions.float_safety must be a finite number >= 1, "
+                             f"got {self.float_safety!r}")
+        for name in ("samples_per_cell", "max_boxes_per_cell", "batch_boxes", "stuck_splits",
+                     "block_side"):
+            v = getattr(self, name)
+            if not (isinstance(v, int) and v >= 1):
+                raise ValueError(f"ControlBoundsOptions.{name} must be an integer >= 1, "
+                                 f"got {v!r}")
+        if not isinstance(self.line_split, bool):
+            raise ValueError(f"ControlBoundsOptions.line_split must be True or False, "
+                             f"got {self.line_split!r}")
+        for name in ("alpha_leaves", "alpha_steps"):
+            v = getattr(self, name)
+            if not (isinstance(v, int) and v >= 0):
+                raise ValueError(f"ControlBoundsOptions.{name} must be an integer >= 0, "
+                                 f"got {v!r}")
 
 
 def options_to_dict(opts: Any) -> dict:

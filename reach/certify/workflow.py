@@ -60,7 +60,7 @@ import os
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from typing import TYPE_CHECKING, Callable
 
 from reach.base.cells import cell_number, models_by_cell
@@ -86,38 +86,69 @@ def bounds_dir_name(system) -> str:
 
 
 # the flags whose names differ from their option's (the rest: --name-with-dashes)
-_FLAGS = {"refine_margin_deg": "--refine-margin", "loose_margin_deg": "--loose-margin",
-          "checker_timeout_s": "--checker-timeout"}
-
-
 @dataclass(frozen=True)
 class CertifyOptions:
     """The certify chain's own knobs (each stage's method options keep their defaults)."""
 
-    gamma_retries: int = 8               # γ growths towards the escape with a proven U
-    refine_margin_deg: float = 0.1       # bounds this far beyond the seen values are loose
-    refine_max_boxes: int = 2000         # branch-and-bound budget per cell and side, stage 4
-    refine_max_cells: int | None = None  # refine at most this many cells, the loosest first
+    gamma_retries: int = field(default=8, metadata={
+        "flag": "--gamma-retries", "help": "gamma growths towards the escape with a proven U"})
+    refine_margin_deg: float = field(default=0.1, metadata={
+        "flag": "--refine-margin",
+        "help": "how far (in the network output's unit: TaxiNet deg, the pendulum N·m) a "
+                "cell's bounds may exceed the values seen before it is refined"})
+    refine_max_boxes: int = field(default=2000, metadata={
+        "flag": "--refine-max-boxes",
+        "help": "branch-and-bound budget per cell and side of the refined cells (stage 4)"})
+    refine_max_cells: int | None = field(default=None, metadata={
+        "flag": "--refine-max-cells", "type": int,
+        "help": "refine at most this many cells, those whose bounds exceed the values seen "
+                "the most (default: every cell that needs it)"})
     # stage 2's budget per cell and side for every cell (None: the bounds' default, 500).
     # 250: the loosest cells (loose_margin_deg) get refine_max_boxes next, so a larger first
     # budget mostly re-buys what that pass buys anyway; on the paper grid 500 would cost ~20
     # more minutes in stage 2a and still leave ~1700 loose cells (docs/benchmarks-history.md,
     # "control bounds: the budget")
-    max_boxes: int | None = 250
-    block_side: int | None = None        # cells per state sharing a bounds tree, stages 2
-                                         # and 4 (None: the bounds' default)
-    checker_timeout_s: float = 20.0      # per side of U, stage 5
-    checker: bool = True                 # run stage 5 at all
-    checker_all_cells: bool = False      # stage 5 also on cells unsafe on the sampled graph
-                                         # (no proof makes them P1-safe; _checker_stage)
-    sharpen_max_cells: int = 2000        # stage 6: cells sharpened from the bounds in all
-                                         # (0: off)
-    sharpen_split: int = 2               # stage 6: parts per state of a sharpened cell
-    tighten_max_cells: int = 40          # stage 7: cells tried by the checker in all (0: off)
-    loose_margin_deg: float = 0.5        # stage 2: bounds this far beyond the seen values
-                                         # (both sides summed) are loose
-    loose_max_cells: int = 2000          # stage 2: refine at most this many loose cells,
-                                         # the loosest first, before U (0: off)
+    max_boxes: int | None = field(default=250, metadata={
+        "flag": "--max-boxes", "type": int,
+        "help": "branch-and-bound budget per cell and side of the first bounds run (the "
+                "loosest cells then get --refine-max-boxes)"})
+    # cells per state sharing a bounds tree, stages 2 and 4 (None: the bounds' default)
+    block_side: int | None = field(default=None, metadata={
+        "flag": "--block-side", "type": int,
+        "help": "cells per state of the blocks that share one bounds tree, both bounds runs "
+                "(default: that of `reach run --hz 1`, 2; 1 = a tree per cell, tighter on "
+                "large cells such as the 32 x 32 grid's)"})
+    checker_timeout_s: float = field(default=20.0, metadata={
+        "flag": "--checker-timeout", "help": "checker seconds per side of U"})
+    checker: bool = field(default=True, metadata={              # run stage 5 at all
+        "flag": "--no-checker", "switch": True,
+        "help": "skip the checker stages (5, and 7 whatever --tighten-max-cells says)"})
+    # stage 5 also on cells unsafe on the sampled graph (no proof makes them P1-safe)
+    checker_all_cells: bool = field(default=False, metadata={
+        "flag": "--checker-all-cells", "switch": True,
+        "help": "stage 5: also the unresolved cells that are unsafe on the sampled graph (by "
+                "default left out: no proof makes them P1-safe; systems with a time-window "
+                "property always get every cell)"})
+    sharpen_max_cells: int = field(default=2000, metadata={
+        "flag": "--sharpen-max-cells",
+        "help": "stage 6: at most this many cells that cost the certified P1 get more proofs "
+                "from the bounds, in all (counting earlier calls; 0 = off)"})
+    sharpen_split: int = field(default=2, metadata={
+        "flag": "--sharpen-split",
+        "help": "stage 6: parts per state a sharpened cell is split into, each reached on its "
+                "own (1 = the whole cell)"})
+    tighten_max_cells: int = field(default=40, metadata={
+        "flag": "--tighten-max-cells",
+        "help": "stage 7: at most this many cells that cost the certified P1 get the checker's "
+                "re-bloat, in all (counting earlier calls; 0 = off)"})
+    loose_margin_deg: float = field(default=0.5, metadata={
+        "flag": "--loose-margin",
+        "help": "stage 2: a cell whose bounds exceed the values seen there by more than this "
+                "(both sides summed, the output's unit) is loose and gets the refine budget "
+                "before any U is proven"})
+    loose_max_cells: int = field(default=2000, metadata={
+        "flag": "--loose-max-cells",
+        "help": "stage 2: refine at most this many loose cells, the loosest first (0 = off)"})
 
     def __post_init__(self) -> None:
         checks = (("gamma_retries", isinstance(self.gamma_retries, int)
@@ -149,7 +180,8 @@ class CertifyOptions:
         for name, ok, rule in checks:
             if not ok:
                 raise InputError(f"{name} must be {rule}, got {getattr(self, name)!r}",
-                                 where=_FLAGS.get(name, "--" + name.replace("_", "-")),
+                                 where=next(f.metadata["flag"] for f in fields(self)
+                                            if f.name == name),
                                  fix=f"give {rule}")
 
 
@@ -361,7 +393,7 @@ def _bounds_stage(name: str, req: CertifyRequest, run_dir: str, cells: list[int]
     ``max_boxes`` and ``block_side`` (None: the bounds' defaults) are options of that run (its
     options hash)."""
     from reach.passes.scaffold import RunRequest
-    from reach.engine.bounds.control_bounds import ControlBoundsOptions
+    from reach.base.options import ControlBoundsOptions
     from reach.base.options import FixedFrequencyOptions
     from reach.passes.fixed import run_fixed
 

@@ -24,14 +24,14 @@ import math
 import os
 import re
 import sys
-from dataclasses import fields, replace
-from enum import Enum
+from dataclasses import replace
 from typing import Any
 
 from checker.cli_args import OneLineParser, add_executor_flags
 from checker.cli_boundary import run_cli
+from reach.cli.flags import add_option_flags, options_from_flags
 from checker.errors import InputError
-from reach.base.options import PipelineOptions, option_help
+from reach.base.options import PipelineOptions
 
 from reach.cli.verify import cmd_verify
 from reach.cli.verify import add_parser as add_verify_parser
@@ -98,53 +98,6 @@ def _parse_grid(text: str, system: str = "taxinet") -> tuple[int, ...]:
     return shape
 
 
-def _add_dataclass_flags(p: argparse.ArgumentParser, cls: type, prefix: str, skip: set[str],
-                         title: str) -> None:
-    """One --flag per option field, help from the field's metadata (one registry)."""
-    g = p.add_argument_group(title)
-    helps = option_help(cls)
-    for f in fields(cls):
-        if f.name in skip:
-            continue
-        default = f.default
-        flag = "--" + (prefix + f.name).replace("_", "-")   # --reach-step-s, not --reach_step-s
-        if isinstance(default, Enum):
-            g.add_argument(flag, dest=prefix + f.name, default=None,
-                           choices=[m.value for m in type(default)],
-                           help=f"{helps[f.name]} (default {default.value})")
-        elif isinstance(default, bool):
-            g.add_argument(flag, dest=prefix + f.name, default=None, type=_parse_bool,
-                           help=f"{helps[f.name]} (default {default})")
-        elif isinstance(default, (int, float, str)):
-            g.add_argument(flag, dest=prefix + f.name, default=None, type=type(default),
-                           help=f"{helps[f.name]} (default {default})")
-
-
-def _parse_bool(text: str) -> bool:
-    """true/false, yes/no, 1/0 (any case); anything else is a usage error, never a silent no."""
-    t = text.strip().lower()
-    if t in ("1", "true", "yes"):
-        return True
-    if t in ("0", "false", "no"):
-        return False
-    raise argparse.ArgumentTypeError(f"expected true or false, got {text!r}")
-
-
-def _build(cls: type, args: argparse.Namespace, prefix: str,
-           defaults: dict | None = None) -> Any:
-    """Options dataclass from the flags that were given (over ``defaults``); bad values ->
-    InputError."""
-    values = dict(defaults or {})
-    for f in fields(cls):
-        v = getattr(args, prefix + f.name, None)
-        if v is not None:
-            values[f.name] = type(f.default)(v) if isinstance(f.default, Enum) else v
-    try:
-        return cls(**values)
-    except ValueError as exc:
-        raise InputError(str(exc), where="options", fix="see `reach run --help`") from None
-
-
 def parse_hz(text: str) -> float:
     """'10' -> 10.0, 'inf' / '∞' -> math.inf; InputError for anything not > 0."""
     t = str(text).strip().lower()
@@ -160,38 +113,6 @@ def parse_hz(text: str) -> float:
     return v
 
 
-# the ControlBoundsOptions flags of `reach run --hz F`: (dest, option field, type, help); one
-# table for the parser and for the options built from it
-_CB_FLAGS: tuple[tuple[str, str, type, str], ...] = (
-    ("cb_tolerance", "tolerance_deg", float,
-     "sound mode: stop refining when bound - best sample <= this [deg] (default 0.05)"),
-    ("cb_samples", "samples_per_cell", int,
-     "random samples per cell, plus the 16 corners (default 256)"),
-    ("cb_max_boxes", "max_boxes_per_cell", int,
-     "sound mode: branch-and-bound budget per cell and direction (a block of n cells shares "
-     "2n x this for both directions); the bound stays sound, only wider (default 500)"),
-    ("cb_stuck_splits", "stuck_splits", int,
-     "sound mode: splits in a row that do not narrow a box's gap (by 10 %%) before it is "
-     "bisected along its widest dimension instead of the gradient's (default 2; 1 bisects "
-     "after a single such split; 2 gives tighter bounds for the same budget on AllInOne.onnx, "
-     "see `python -m perf.run_all --only branching_rule`)"),
-    ("cb_block_side", "block_side", int,
-     "sound mode, compiled engine: cells per state of the aligned blocks that share one "
-     "branch-and-bound tree, each cell still getting its own bound from the leaves' linear "
-     "CROWN bounds (default 2 = 2x2 blocks; 1 = a tree per cell)"),
-    ("cb_alpha_leaves", "alpha_leaves", int,
-     "sound mode, compiled engine: once a block tree's budget is spent, its open leaves of "
-     "largest gap, up to this many per cell and side, get their output bound re-optimised by "
-     "alpha-CROWN (the lower ReLU slopes; every slope in [0, 1] is valid; default 50, "
-     "0 = none)"),
-    ("cb_alpha_steps", "alpha_steps", int,
-     "sound mode: Adam steps of that alpha-CROWN pass per leaf (default 10; 0 = none)"),
-    ("cb_float_safety", "float_safety", float,
-     "sound mode: factor (>= 1) on the derived float32 rounding bound that each bound is "
-     "pushed out by (default 4; part of the run's options)"),
-)
-
-
 def _add_hz_flags(run_parser: argparse.ArgumentParser) -> None:
     """--hz and the control-bound flags of `reach run`."""
     g = run_parser.add_argument_group(
@@ -205,9 +126,8 @@ def _add_hz_flags(run_parser: argparse.ArgumentParser) -> None:
                    help="control interval per cell: 'sound' = checker bounds refined by input "
                    "branch and bound (default), 'sampled' = the paper's min/max of samples "
                    "(UNSOUND, for comparison)")
-    for dest, _field, kind, text in _CB_FLAGS:
-        g.add_argument("--" + dest.replace("_", "-"), dest=dest, type=kind, default=None,
-                       help=text)
+    from reach.base.options import ControlBoundsOptions
+    add_option_flags(g, ControlBoundsOptions, prefix="cb_", flagged_only=True)
     g.add_argument("--cb-engine", dest="cb_engine", choices=("auto", "numpy"), default="auto",
                    help="sound mode: bound engine; 'auto' = compiled CROWN (numba) on plain "
                    "Gemm/Relu chains, numpy otherwise; 'numpy' = always numpy, a tree per cell "
@@ -221,15 +141,13 @@ def _add_hz_flags(run_parser: argparse.ArgumentParser) -> None:
 
 def _run_fixed(args: argparse.Namespace, hz: float, reach_options: Any) -> int:
     """`reach run --hz F` (finite F)."""
-    from reach.engine.bounds.control_bounds import ControlBoundsMode, ControlBoundsOptions
+    from reach.base.options import ControlBoundsMode, ControlBoundsOptions
     from reach.base.options import FixedFrequencyOptions
     from reach.passes.fixed import run_fixed
 
-    cbv: dict[str, Any] = {"mode": ControlBoundsMode(args.control_bounds)}
-    cbv.update({name: getattr(args, dest) for dest, name, _kind, _text in _CB_FLAGS
-                if getattr(args, dest, None) is not None})
+    cb = options_from_flags(ControlBoundsOptions, args, "cb_",
+                            {"mode": ControlBoundsMode(args.control_bounds)}, flagged_only=True)
     try:
-        cb = ControlBoundsOptions(**cbv)
         ff = FixedFrequencyOptions(hz=hz)
     except ValueError as exc:
         raise InputError(str(exc), where="options", fix="see `reach run --help`") from None
@@ -285,8 +203,10 @@ def _parser() -> argparse.ArgumentParser:
                    "network): compute the requested cells with these, leaving the others stale "
                    "(without it such a rerun is refused and the differing options are named)")
     add_executor_flags(r)
-    _add_dataclass_flags(r, PipelineOptions, "", set(), "linearization options (paper defaults)")
-    _add_dataclass_flags(r, ReachOptions, "reach_", set(), "reach engine options (paper defaults)")
+    add_option_flags(r.add_argument_group("linearization options (paper defaults)"),
+                     PipelineOptions)
+    add_option_flags(r.add_argument_group("reach engine options (paper defaults)"), ReachOptions,
+                     prefix="reach_")
     _add_hz_flags(r)
 
     s = sub.add_parser("show", help="print one cell's model and successors",
@@ -357,7 +277,6 @@ def _add_certify_parser(sub: Any) -> None:
     """Register ``certify``."""
     from reach.certify.workflow import CertifyOptions
 
-    d = CertifyOptions()
     c = sub.add_parser("certify", help="the certified analysis in one command (every cell "
                        "proven or unsafe with its reason)",
                        description="Chain the continuous-time analysis, sound cell bounds, U "
@@ -373,51 +292,7 @@ def _add_certify_parser(sub: Any) -> None:
     c.add_argument("--system", default=None,
                    help="registered system (default: the existing run's, else taxinet)")
     add_executor_flags(c)
-    c.add_argument("--gamma-retries", type=int, default=d.gamma_retries,
-                   help=f"gamma growths towards the escape with a proven U (default "
-                   f"{d.gamma_retries})")
-    c.add_argument("--max-boxes", type=int, default=d.max_boxes,
-                   help="branch-and-bound budget per cell and side of the first bounds run "
-                   f"(default {d.max_boxes}; the loosest cells then get --refine-max-boxes)")
-    c.add_argument("--block-side", type=int, default=None,
-                   help="cells per state of the blocks that share one bounds tree, both bounds "
-                   "runs (default: that of `reach run --hz 1`, 2; 1 = a tree per cell, tighter "
-                   "on large cells such as the 32 x 32 grid's)")
-    c.add_argument("--refine-max-boxes", type=int, default=d.refine_max_boxes,
-                   help=f"the same for the refined cells (default {d.refine_max_boxes})")
-    c.add_argument("--refine-max-cells", type=int, default=None,
-                   help="refine at most this many cells, those whose bounds exceed the values "
-                   "seen the most (default: every cell that needs it)")
-    c.add_argument("--refine-margin", type=float, default=d.refine_margin_deg,
-                   help="how far (in the network output's unit: TaxiNet deg, the pendulum "
-                   "N·m) a cell's bounds may exceed the values seen before it is refined "
-                   f"(default {d.refine_margin_deg})")
-    c.add_argument("--loose-margin", type=float, default=d.loose_margin_deg,
-                   help="stage 2: a cell whose bounds exceed the values seen there by more than "
-                   "this (both sides summed, the output's unit) is loose and gets the refine "
-                   f"budget before any U is proven (default {d.loose_margin_deg})")
-    c.add_argument("--loose-max-cells", type=int, default=d.loose_max_cells,
-                   help="stage 2: refine at most this many loose cells, the loosest first "
-                   f"(default {d.loose_max_cells}, 0 = off)")
-    c.add_argument("--checker-timeout", type=float, default=d.checker_timeout_s,
-                   help=f"checker seconds per side of U (default {d.checker_timeout_s:g})")
-    c.add_argument("--no-checker", action="store_true",
-                   help="skip the checker stages (5, and 7 whatever --tighten-max-cells says)")
-    c.add_argument("--checker-all-cells", action="store_true",
-                   help="stage 5: also the unresolved cells that are unsafe on the sampled "
-                   "graph (by default left out: no proof makes them P1-safe; systems with a "
-                   "time-window property always get every cell)")
-    c.add_argument("--sharpen-max-cells", type=int, default=d.sharpen_max_cells,
-                   help="stage 6: at most this many cells that cost the certified P1 get more "
-                   "proofs from the bounds, in all (counting earlier calls; default "
-                   f"{d.sharpen_max_cells}, 0 = off)")
-    c.add_argument("--sharpen-split", type=int, default=d.sharpen_split,
-                   help="stage 6: parts per state a sharpened cell is split into, each reached "
-                   f"on its own (default {d.sharpen_split}; 1 = the whole cell)")
-    c.add_argument("--tighten-max-cells", type=int, default=d.tighten_max_cells,
-                   help="stage 7: at most this many cells that cost the certified P1 get the "
-                   "checker's re-bloat, in all (counting earlier calls; default "
-                   f"{d.tighten_max_cells}, 0 = off)")
+    add_option_flags(c, CertifyOptions)
     c.add_argument("--recompute", action="store_true",
                    help="RUN (or its bounds folders) holds cells made with other options, e.g. "
                    "an earlier `reach run` without the escape rule: compute the cells with "
@@ -446,18 +321,9 @@ def _cmd_certify(args: argparse.Namespace) -> int:
     network = args.network or known.get("network") or _default_network()
     from reach.runner import check_workers
     check_workers(args.workers)
-    options = CertifyOptions(gamma_retries=args.gamma_retries, max_boxes=args.max_boxes,
-                             block_side=args.block_side,
-                             refine_max_boxes=args.refine_max_boxes,
-                             refine_max_cells=args.refine_max_cells,
-                             refine_margin_deg=args.refine_margin,
-                             loose_margin_deg=args.loose_margin,
-                             loose_max_cells=args.loose_max_cells,
-                             checker_timeout_s=args.checker_timeout, checker=not args.no_checker,
-                             checker_all_cells=args.checker_all_cells,
-                             sharpen_max_cells=args.sharpen_max_cells,
-                             sharpen_split=args.sharpen_split,
-                             tighten_max_cells=0 if args.no_checker else args.tighten_max_cells)
+    options = options_from_flags(CertifyOptions, args, fix="see `reach certify --help`")
+    if not options.checker:                 # --no-checker: stage 7 is the checker's too
+        options = replace(options, tighten_max_cells=0)
     req = CertifyRequest(run_dir=args.run, network_path=network,
                          system=system, grid_shape=grid_shape, workers=args.workers,
                          scheduler=args.scheduler, progress=not args.no_progress,
@@ -518,7 +384,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     from reach.base.reach_options import ReachOptions
     from reach.passes import analysis
 
-    reach_options = _build(ReachOptions, args, "reach_")
+    reach_options = options_from_flags(ReachOptions, args, "reach_")
     hz = parse_hz(getattr(args, "hz", "inf"))
     if args.out is None:
         args.out = default_run_dir(args.network or _default_network(),
@@ -526,7 +392,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     if not math.isinf(hz):
         return _run_fixed(args, hz, reach_options)
     system, grid_shape = system_and_grid(args.system, args.grid)
-    options = _build(PipelineOptions, args, "", system.pipeline_defaults())
+    options = options_from_flags(PipelineOptions, args, "", system.pipeline_defaults())
     req = _run_request(args, system, grid_shape, args.chunk_cells)
     rep = _run_cells(args, system, req, None, lambda r, ex: analysis.run(
         r, options, reach_options, progress=not args.no_progress, executor=ex), "")

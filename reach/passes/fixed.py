@@ -21,8 +21,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from reach.engine.bounds.block_bab import block_order
-from reach.engine.bounds.control_bounds import (ControlBoundsMode, ControlBoundsOptions,
-                                             compute_control_bounds, network_bounder)
+from reach.base.options import ControlBoundsMode, ControlBoundsOptions
+from reach.engine.bounds.control_bounds import compute_control_bounds, network_bounder
 from reach.base.options import FixedFrequencyOptions
 from reach.engine.reach_step.fixed_frequency import fixed_frequency_cells
 from reach.engine.reach_step.reachability import ReachOptions

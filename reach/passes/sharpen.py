@@ -29,13 +29,14 @@ from __future__ import annotations
 
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 from reach.graph.p1_gap import proof_is_usable
 from reach.engine.reach_step.reachability import ReachOptions
 from reach.engine.proofs.sharpen_step import SharpenOptions, sharpen_cells
 from reach.base.cells import CellRecord, cell_name, cell_numbers
-from reach.passes.gap_roots import certified_run_meta, check_budget, stored_gap
+from reach.passes.gap_roots import (GapRootsReport, certified_run_meta, check_budget,
+                                    run_rounds, stored_gap)
 from reach.base.options import pass_hash_of
 from reach.systems.registry import build_system
 from reach.passes.scaffold import CellSpec, Worker, cell_job
@@ -52,21 +53,12 @@ _CHUNK = 4                     # cells per task: a root takes about a second per
 
 
 @dataclass
-class SharpenReport:
+class SharpenReport(GapRootsReport):
     """What one ``sharpen_run`` call did (``earlier``: cells sharpened by an earlier call,
     which count against the budget)."""
 
-    tried: int = 0
     sharpened: int = 0          # of those tried now: fewer successors than before
     no_proof: int = 0           # of those tried now: some part had no accepted proof
-    earlier: int = 0
-    rounds: int = 0
-    roots_left: int = 0
-    sampled_p1_percent: float = 0.0
-    p1_before_percent: float = 0.0
-    p1_after_percent: float = 0.0
-    seconds: float = 0.0
-    per_round: list[dict] = field(default_factory=list)
 
 
 def sharpen_pass_hash(meta: dict, bounds_hash: str, options: SharpenOptions) -> str:
@@ -171,32 +163,16 @@ def sharpen_run(run_dir: str, bounds_runs: list[str], max_cells: int,
         spec = CellSpec(meta["system"], tuple(meta["grid"]),
                         _Inputs(bounds, lines, options,
                                 ReachOptions(**meta.get("reach_options", {}))))
-        first = True
-        while True:
-            models, gap = stored_gap(store, meta, n_cells)
-            tried = {k for k, m in models.items() if _record(m, digest) is not None}
-            if first:
-                rep.earlier, first = len(tried), False
-                rep.sampled_p1_percent = 100.0 * gap.sampled_safe / n_cells
-                rep.p1_before_percent = 100.0 * gap.certified_safe / n_cells
-            rep.p1_after_percent = 100.0 * gap.certified_safe / n_cells
-            roots = [k for k in gap.roots if k not in tried and proof_is_usable(models[k])]
-            budget = max_cells - len(tried)
-            rep.roots_left = len(roots)
-            if not roots or budget <= 0:
-                break
-            batch = roots[:budget]
+
+        def one_round(models: dict[int, dict], batch: list[int]) -> tuple[bool, dict]:
             writer = _Writer(store, models, digest, rep)
             run_job(cell_job("sharpen", spec, _work),
                     chunked([(k, _own_proof(models[k])) for k in batch], _CHUNK),
                     writer.write, workers=workers, scheduler=scheduler,
                     desc="sharpen (cells that cost P1)", progress=progress)
-            rep.rounds += 1
-            rep.per_round.append({"roots": len(roots), "tried": len(batch),
-                                  "sharpened": writer.shrunk,
-                                  "p1_percent_at_start": rep.p1_after_percent})
-            rep.roots_left = len(roots) - len(batch)
-            if not writer.shrunk:
-                break           # the graph is unchanged: its roots are the ones just tried
+            return bool(writer.shrunk), {"sharpened": writer.shrunk}
+
+        run_rounds(rep, n_cells, max_cells, lambda: stored_gap(store, meta, n_cells),
+                   lambda m: _record(m, digest) is not None, proof_is_usable, one_round)
     rep.seconds = time.perf_counter() - t0
     return rep

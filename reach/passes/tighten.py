@@ -36,14 +36,14 @@ current graph.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 from checker.options import VerifyOptions
 from reach.graph.cell_graph import safe_region
 from reach.graph.p1_gap import better_proof, intersect_proofs, p1_gap
 from reach.engine.proofs.verified_step import VerifyPassOptions
 from reach.base.cells import CellRecord, models_by_cell
-from reach.passes.gap_roots import certified_run_meta, check_budget
+from reach.passes.gap_roots import GapRootsReport, certified_run_meta, check_budget, run_rounds
 from reach.systems.registry import build_system
 from reach.runner import RunLock, check_workers
 from reach.store.run_store import RunStore
@@ -59,22 +59,13 @@ USED_CHECKER, USED_KEPT, USED_BOTH = "checker", "kept", "both"
 
 
 @dataclass
-class TightenReport:
+class TightenReport(GapRootsReport):
     """What one ``tighten_run`` call did (``tried``: checker runs made now; ``earlier``: cells
     tried by an earlier call, which count against the budget)."""
 
-    tried: int = 0
     proven: int = 0            # of those tried now: the checker's proof is usable
     switched: int = 0          # cells now using the checker's proof alone (this call)
     combined: int = 0          # cells now using both proofs' intersection (this call)
-    earlier: int = 0
-    rounds: int = 0
-    roots_left: int = 0        # roots not tried when the call ended (budget spent)
-    sampled_p1_percent: float = 0.0
-    p1_before_percent: float = 0.0
-    p1_after_percent: float = 0.0
-    seconds: float = 0.0
-    per_round: list[dict] = field(default_factory=list)
 
 
 def verified_fields(model: dict) -> dict:
@@ -96,40 +87,28 @@ def tighten_run(run_dir: str, max_cells: int, verify_options: VerifyOptions,
         meta = certified_run_meta(store)
         n_cells = build_system(meta["system"], tuple(meta["grid"])).grid.n_cells
         digest = pass_hash(meta, verify_options, options)
-        first = True
-        while True:
+        graphs: dict = {}
+
+        def state() -> tuple[dict[int, dict], object]:
             models = _rechoose(store, meta, n_cells, digest, rep)
-            sampled, certified = sampled_and_certified_graphs(n_cells, models)
-            gap = p1_gap(sampled, certified)
-            tried = {k for k, m in models.items() if _record(m, digest) is not None}
-            if first:
-                rep.earlier, first = len(tried), False
-                rep.sampled_p1_percent = 100.0 * gap.sampled_safe / n_cells
-                rep.p1_before_percent = 100.0 * gap.certified_safe / n_cells
-            rep.p1_after_percent = 100.0 * gap.certified_safe / n_cells
-            roots = [k for k in gap.roots if k not in tried
-                     and models[k].get("verified_hash") != digest]
-            budget = max_cells - len(tried)
-            rep.roots_left = len(roots)
-            if not roots or budget <= 0:
-                break
-            batch = roots[:budget]
+            graphs["sampled"], graphs["certified"] = sampled_and_certified_graphs(n_cells,
+                                                                                  models)
+            return models, p1_gap(graphs["sampled"], graphs["certified"])
+
+        def one_round(models: dict[int, dict], batch: list[int]) -> tuple[bool, dict]:
             before = (rep.switched + rep.combined, rep.proven)
-            safe_mask = safe_region(certified).safe_mask
+            safe_mask = safe_region(graphs["certified"]).safe_mask
             writer = _Writer(store, models, digest, safe_mask, rep)
             run_checker_cells(meta, [(k, models[k]) for k in batch], verify_options, options,
                               writer.write, workers, progress, scheduler)
-            rep.rounds += 1
             rep.tried += len(batch)
-            rep.per_round.append({"roots": len(roots), "tried": len(batch),
-                                  "proven": rep.proven - before[1],
-                                  "switched": rep.switched + rep.combined - before[0],
-                                  "p1_percent_at_start": rep.p1_after_percent})
-            if rep.switched + rep.combined == before[0]:
-                # nothing switched: the graph is unchanged, so its roots are the ones just
-                # tried (or cut by the budget, which is spent then)
-                rep.roots_left = len(roots) - len(batch)
-                break
+            # nothing switched: the graph is unchanged
+            return rep.switched + rep.combined != before[0], {
+                "proven": rep.proven - before[1],
+                "switched": rep.switched + rep.combined - before[0]}
+
+        run_rounds(rep, n_cells, max_cells, state, lambda m: _record(m, digest) is not None,
+                   lambda m: m.get("verified_hash") != digest, one_round)
     rep.seconds = time.perf_counter() - t0
     return rep
 

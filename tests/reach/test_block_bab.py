@@ -6,8 +6,8 @@ import pytest
 
 from checker.io.onnx_graph import load_network
 from reach.engine.bounds.block_bab import block_order, make_blocks
-from reach.engine.bounds.control_bounds import (ControlBoundsOptions, compute_control_bounds,
-                                             cross_check, network_bounder)
+from reach.base.options import ControlBoundsOptions
+from reach.engine.bounds.control_bounds import compute_control_bounds, cross_check, network_bounder
 from reach.engine.abstraction.network_eval import NetworkEvaluator
 from reach.systems.taxinet import taxinet
 

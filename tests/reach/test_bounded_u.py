@@ -18,8 +18,8 @@ import pytest
 from reach.engine.proofs.bounded_u import (BoundedUOptions, residual_bounds_from_cells,
                                         residual_bounds_from_lines)
 from reach.engine.proofs.bounded_u_step import verify_cell_from_bounds, verify_cells_from_bounds
-from reach.engine.bounds.control_bounds import (ControlBoundsOptions, compute_control_bounds,
-                                             network_bounder)
+from reach.base.options import ControlBoundsOptions
+from reach.engine.bounds.control_bounds import compute_control_bounds, network_bounder
 from reach.engine.abstraction.network_eval import NetworkEvaluator
 from reach.engine.reach_step.reachability import ReachOptions
 from reach.base.verdicts import VerifiedStatus

@@ -17,8 +17,8 @@ from checker.io.onnx_graph import load_network
 from reach.engine.proofs.bounded_u import (residual_bounds_from_cells, residual_bounds_from_lines)
 from reach.engine.bounds.block_bab import block_order
 from reach.engine.bounds.cell_lines import line_pair, lines_from_store
-from reach.engine.bounds.control_bounds import (ControlBoundsOptions, compute_control_bounds,
-                                             network_bounder)
+from reach.base.options import ControlBoundsOptions
+from reach.engine.bounds.control_bounds import compute_control_bounds, network_bounder
 from reach.engine.abstraction.network_eval import NetworkEvaluator
 from reach.systems.taxinet import taxinet
 

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from reach.engine.bounds.control_bounds import ControlBoundsOptions
+from reach.base.options import ControlBoundsOptions
 from reach.engine.reach_step.reachability import ReachOptions
 from reach.base.cells import CellRecord
 from reach.results.certified import REASONS, cell_certificate

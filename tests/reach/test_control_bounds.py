@@ -5,9 +5,9 @@ import numpy as np
 import pytest
 
 from checker.io.onnx_graph import load_network
-from reach.engine.bounds.control_bounds import (ControlBoundsMode, ControlBoundsOptions,
-                                             compute_control_bounds, cross_check,
-                                             network_bounder, sampled_bounds)
+from reach.base.options import ControlBoundsMode, ControlBoundsOptions
+from reach.engine.bounds.control_bounds import (compute_control_bounds, cross_check,
+                                                network_bounder, sampled_bounds)
 from reach.engine.abstraction.network_eval import NetworkEvaluator
 from reach.systems.taxinet import taxinet
 from tests.reach.baseline_helpers import write_random_mlp

@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from reach.engine.bounds.control_bounds import ControlBoundsMode, ControlBoundsOptions
+from reach.base.options import ControlBoundsMode, ControlBoundsOptions
 from reach.base.options import FixedFrequencyOptions, graph_options_for
 from reach.engine.reach_step.fixed_frequency import fixed_frequency_cell, fixed_frequency_cells
 from reach.engine.reach_step.reachability import ReachOptions

@@ -6,8 +6,8 @@ import pytest
 
 from checker.io.onnx_graph import load_network
 from checker.options import VerifyOptions
-from reach.engine.bounds.control_bounds import (FLOAT_SAFETY, ControlBoundsOptions,
-                                             network_bounder)
+from reach.base.options import FLOAT_SAFETY, ControlBoundsOptions
+from reach.engine.bounds.control_bounds import network_bounder
 from reach.base.options import options_hash, options_to_dict
 from tests.reach.baseline_helpers import write_random_mlp
 

@@ -44,109 +44,23 @@ states) from ``NetworkContract.input_box``; bounder = callable (lo (B, n_in), hi
 from __future__ import annotations
 
 import itertools
-from dataclasses import dataclass, field
-from enum import Enum
+from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
 
+from reach.base.options import FLOAT_SAFETY, ControlBoundsMode, ControlBoundsOptions
 from reach.engine.bounds.block_bab import (KnownBounds, block_bab, make_blocks, replace_leaves,
                                        top_per_owner)
 from reach.engine.bounds.cell_lines import CellLines, cell_lines_from_leaves
 from reach.systems.closed_loop import ClosedLoopSystem
 
-__all__ = ["ControlBoundsMode", "ControlBoundsOptions", "ControlBounds", "Bounder",
-           "compute_control_bounds", "input_boxes", "sampled_bounds", "tree_bounds",
-           "cross_check", "network_bounder", "numpy_bounder", "BOUNDER_ENGINES", "CrossCheck"]
+__all__ = ["ControlBounds", "Bounder", "compute_control_bounds", "input_boxes", "sampled_bounds",
+           "tree_bounds", "cross_check", "network_bounder", "numpy_bounder", "BOUNDER_ENGINES",
+           "CrossCheck"]
 
 Bounder = Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]
 Evaluator = Callable[[np.ndarray], np.ndarray]
-
-
-# the float32 safety factor of sound bounds that runs made before it was an option used
-# (checker.options.VerifyOptions.float_safety then); tests pin that the two agree
-FLOAT_SAFETY = 4.0
-
-
-class ControlBoundsMode(Enum):
-    """How the per-cell control interval is obtained."""
-
-    SOUND = "sound"
-    SAMPLED = "sampled"   # the paper's: unsound
-
-
-@dataclass(frozen=True)
-class ControlBoundsOptions:
-    """Options of :func:`compute_control_bounds` (defaults: the paper's)."""
-
-    mode: ControlBoundsMode = ControlBoundsMode.SOUND
-    tolerance_deg: float = 0.05        # stop when bound - best sampled value <= this
-    samples_per_cell: int = 256        # random points per cell (plus the 16 corners)
-    # BaB budget per cell and direction (the bound stays sound); a block of n cells shares
-    # 2 n x this for both directions, its first 16 x 16 latent grid included. On 128 random
-    # AllInOne cells (whole 2 x 2 blocks, as a full-grid run forms them) the mean width minus
-    # the largest range PGD finds is 0.19 deg at 500 against 0.42 at 250, for 1.7 x the CPU
-    # (deeper boxes have fewer unstable neurons and inherit their parent's bounds, so they
-    # cost less); docs/benchmarks-history.md "control bounds: the budget". reach certify
-    # keeps 250 for its first pass (CertifyOptions.max_boxes): its loosest-cells pass spends
-    # the rest there.
-    max_boxes_per_cell: int = 500
-    batch_boxes: int = 4096            # boxes per bounder call
-    float_margin_deg: float = 0.0      # extra outward margin on top of the bounder's own
-    seed: int = 0
-    # consecutive splits that did not help (child gap > 90 % of the parent's) before a box
-    # falls back from the gradient rule to the widest dimension; see _split_dims. Added later,
-    # so at 1 (what older runs did) it stays out of the options hash (they keep matching).
-    stuck_splits: int = field(default=2, metadata={"omit_if": 1})
-    # cells per state of the blocks that share one BaB tree (compiled bounder only; see
-    # reach.engine.bounds.block_bab). 1: a tree per cell, what older runs did.
-    block_side: int = field(default=2, metadata={"omit_if": 1})
-    # factor on the derived float32 rounding bound each sound bound is pushed out by (the
-    # verifier's VerifyOptions.float_safety, 4, which runs before it was an option used): an
-    # option of the run, so another value can never reuse stored bounds
-    float_safety: float = field(default=FLOAT_SAFETY, metadata={"omit_if": FLOAT_SAFETY})
-    # after the block tree's budget is spent, this many of its open leaves per cell and side
-    # (the worst first) get ``alpha_steps`` alpha-CROWN steps on their output pass
-    # (reach.engine.bounds.block_bab._alpha_refine; compiled bounder only). 0: none, what older
-    # runs did. On 32 AllInOne cells 50 x 10 took the mean width 2.12 -> 1.97 deg (width
-    # minus PGD range 0.49 -> 0.35); 100 leaves or 20 steps gain < 0.01 deg more, 5 steps
-    # lose 0.016 (BENCHMARKS.md "control bounds")
-    alpha_leaves: int = field(default=50, metadata={"omit_if": 0})
-    alpha_steps: int = field(default=10, metadata={"omit_if": 0})
-    # block trees: rank split dimensions by the leaf's CROWN line slopes instead of a
-    # finite-difference gradient at its midpoint (no network evaluations; block_bab.
-    # _line_split_dims; on 32 AllInOne cells mean width 2.19 -> 2.12 deg with less CPU).
-    # False: the gradient, what older runs did.
-    line_split: bool = field(default=True, metadata={"omit_if": False})
-
-    def __post_init__(self) -> None:
-        if not isinstance(self.mode, ControlBoundsMode):
-            raise ValueError(f"ControlBoundsOptions.mode must be a ControlBoundsMode, "
-                             f"got {self.mode!r}")
-        for name, ok, rule in (("tolerance_deg", self.tolerance_deg > 0, "> 0"),
-                               ("float_margin_deg", self.float_margin_deg >= 0, ">= 0")):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and np.isfinite(v) and ok):
-                raise ValueError(f"ControlBoundsOptions.{name} must be a finite number {rule}, "
-                                 f"got {v!r}")
-        if not (isinstance(self.float_safety, (int, float)) and np.isfinite(self.float_safety)
-                and self.float_safety >= 1.0):
-            raise ValueError("ControlBoundsOptions.float_safety must be a finite number >= 1, "
-                             f"got {self.float_safety!r}")
-        for name in ("samples_per_cell", "max_boxes_per_cell", "batch_boxes", "stuck_splits",
-                     "block_side"):
-            v = getattr(self, name)
-            if not (isinstance(v, int) and v >= 1):
-                raise ValueError(f"ControlBoundsOptions.{name} must be an integer >= 1, "
-                                 f"got {v!r}")
-        if not isinstance(self.line_split, bool):
-            raise ValueError(f"ControlBoundsOptions.line_split must be True or False, "
-                             f"got {self.line_split!r}")
-        for name in ("alpha_leaves", "alpha_steps"):
-            v = getattr(self, name)
-            if not (isinstance(v, int) and v >= 0):
-                raise ValueError(f"ControlBoundsOptions.{name} must be an integer >= 0, "
-                                 f"got {v!r}")
 
 
 @dataclass(frozen=True)

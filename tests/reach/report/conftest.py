@@ -5,7 +5,7 @@ from pathlib import Path
 
 import pytest
 
-from reach.engine.bounds.control_bounds import ControlBoundsMode, ControlBoundsOptions
+from reach.base.options import ControlBoundsMode, ControlBoundsOptions
 from reach.base.options import FixedFrequencyOptions
 from reach.engine.reach_step.reachability import ReachOptions
 from reach.passes.fixed import run_fixed

@@ -51,7 +51,7 @@ def test_all_figures_and_report(fixed_run, tmp_path):
 
 def test_control_bounds_figure_only_for_sound_bounds(fixed_run, tmp_path):
     """A sampled run gets no bounds figure; a sound one gets it, from the stored numbers."""
-    from reach.engine.bounds.control_bounds import ControlBoundsOptions
+    from reach.base.options import ControlBoundsOptions
     from reach.base.options import FixedFrequencyOptions
     from reach.engine.reach_step.reachability import ReachOptions
     from reach.passes.fixed import run_fixed
