@@ -60,8 +60,8 @@ def one(index: int) -> dict:
     import numpy as np
     import torch
 
-    from reach.engine.bounds.control_bounds import (ControlBoundsOptions, compute_control_bounds,
-                                                 network_bounder)
+    from reach.base.options import ControlBoundsOptions
+    from reach.engine.bounds.control_bounds import compute_control_bounds, network_bounder
     from reach.engine.abstraction.network_eval import NetworkEvaluator
     from reach.passes.fixed import load_controller
     from reach.systems.registry import build_system

@@ -43,8 +43,9 @@ def measure(budgets: list[int], network: str = NETWORK, n_cells: int = 128) -> l
     import torch
 
     from perf.pgd_range import pgd_range
-    from reach.engine.bounds.control_bounds import (ControlBoundsOptions, input_boxes,
-                                                 compute_control_bounds, network_bounder)
+    from reach.base.options import ControlBoundsOptions
+    from reach.engine.bounds.control_bounds import (input_boxes, compute_control_bounds,
+                                                    network_bounder)
     from reach.engine.abstraction.network_eval import NetworkEvaluator
     from reach.systems.registry import build_system
     from reach.systems.inputs import load_controller

@@ -26,8 +26,9 @@ def main(argv: list[str]) -> int:
     from checker import crown_jit
     from perf.bench_control_bounds import NET, _cells
     from perf.pgd_range import pgd_range
-    from reach.engine.bounds.control_bounds import (ControlBoundsOptions, input_boxes,
-                                                 compute_control_bounds, network_bounder)
+    from reach.base.options import ControlBoundsOptions
+    from reach.engine.bounds.control_bounds import (input_boxes, compute_control_bounds,
+                                                    network_bounder)
     from reach.engine.abstraction.network_eval import NetworkEvaluator
     from reach.passes.fixed import load_controller
     from reach.systems.registry import build_system

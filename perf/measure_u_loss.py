@@ -70,8 +70,8 @@ def main() -> None:
     from reach.engine.proofs.bounded_u import (clip_to_grid, residual_bounds_from_cells,
                                             residual_bounds_from_lines)
     from reach.engine.bounds.cell_lines import cell_lines_from_leaves
-    from reach.engine.bounds.control_bounds import (ControlBoundsOptions, input_boxes,
-                                                    network_bounder, sampled_bounds,
+    from reach.base.options import ControlBoundsOptions
+    from reach.engine.bounds.control_bounds import (input_boxes, network_bounder, sampled_bounds,
                                                     tree_bounds)
     from reach.engine.abstraction.network_eval import NetworkEvaluator
     from reach.systems.registry import build_system

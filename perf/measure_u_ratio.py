@@ -67,8 +67,8 @@ def main() -> None:
 
     from reach.engine.bounds.block_bab import block_order
     from reach.engine.cell_step import process_cells
-    from reach.engine.bounds.control_bounds import (ControlBoundsOptions, compute_control_bounds,
-                                                 network_bounder)
+    from reach.base.options import ControlBoundsOptions
+    from reach.engine.bounds.control_bounds import compute_control_bounds, network_bounder
     from reach.engine.abstraction.network_eval import NetworkEvaluator
     from reach.engine.reach_step.reachability import ReachOptions
     from reach.base.options import PipelineOptions
