@@ -18,8 +18,14 @@ object per finished row with a key = sha256 of (the row's file names, both files
 options). The file is rewritten whole through a temp file and ``os.replace`` after every
 finished chunk, so a batch killed at any point (``kill -9`` included) leaves the rows finished
 before it, never half a line; the next run with the same files and options takes those rows
-from the file and runs only the others. A row whose files or options changed runs again and
-its new record replaces the old one.
+from the file and runs only the others. A row whose files or options changed runs again.
+
+The file is a store of finished work, not of one run: rows it holds that this batch does not
+ask for (another csv, other options such as another ``--timeout``, files since edited) are
+written back unchanged, never dropped, so a rerun of that other work still finds them. One
+batch at a time writes a results file (:class:`checker.runner.file_lock.FileLock` on
+``FILE.lock``): a second batch on the same file is refused at once instead of computing every
+row again beside the first.
 """
 from __future__ import annotations
 
@@ -121,6 +127,7 @@ class ResultsFile:
     def __init__(self, path: str) -> None:
         self.path = path
         self._rows: dict[int, dict] = {}
+        self._others: list[dict] = []       # rows of other work, written back as they were
 
     def load(self, keys: dict[int, str]) -> dict[int, dict]:
         """The stored rows whose key is ``keys[index]`` (what a rerun need not decide again)."""
@@ -145,24 +152,43 @@ class ResultsFile:
                                  "not replaced), or remove it")
             if keys.get(rec["index"]) == rec["key"]:
                 self._rows[rec["index"]] = rec
+            else:
+                self._others.append(rec)
         return dict(self._rows)
 
+    @property
+    def kept_from_other_work(self) -> int:
+        """How many stored rows belong to other work (kept in the file, not used here)."""
+        return len(self._others)
+
     def add(self, records: Iterable[dict]) -> None:
-        """Store finished rows: the whole file rewritten through a temp file (atomic)."""
+        """Store finished rows: the whole file (other work's rows first, as they were, then this
+        batch's in csv order) rewritten through a temp file (atomic). A failure names the
+        results file, never the temp file, and leaves the file as it was."""
         for rec in records:
             self._rows[rec["index"]] = rec
         tmp = f"{self.path}.tmp{os.getpid()}"
         try:
             with open(tmp, "w", encoding="utf-8") as fh:
+                for rec in self._others:
+                    fh.write(json.dumps(rec, sort_keys=True) + "\n")
                 for k in sorted(self._rows):
                     fh.write(json.dumps(self._rows[k], sort_keys=True) + "\n")
                 fh.flush()
                 os.fsync(fh.fileno())
             os.replace(tmp, self.path)
-        except OSError:
-            if os.path.exists(tmp):
+        except OSError as exc:
+            if os.path.lexists(tmp) and not os.path.isdir(tmp):
                 os.remove(tmp)
-            raise
+            raise os_error_input(exc, self.path) from None
+
+    def lock(self):
+        """The one-writer lock of this results file (a context manager)."""
+        from checker.runner.file_lock import FileLock
+
+        return FileLock(self.path, what="this results file",
+                        fix="wait for the other `checker batch` to finish, or give another "
+                        "--results file")
 
 
 def run_batch(items: list[BatchItem], emit: Callable[[dict], None], *,

@@ -100,7 +100,9 @@ def _parser() -> argparse.ArgumentParser:
                        store="the results file")
     b.add_argument("--results", metavar="FILE.jsonl", help="keep each finished instance in "
                    "FILE (JSON lines, rewritten atomically after each); a rerun with the same "
-                   "files and options decides only the instances not in it")
+                   "files and options decides only the instances not in it; rows of other "
+                   "work (another csv, other options) are kept in it; one batch at a time "
+                   "per FILE")
     _add_engine_flags(b, "per-instance budget in seconds (default: the csv's timeout column)")
     b.set_defaults(func=_cmd_batch)
     return top
@@ -219,7 +221,15 @@ def _cmd_verify(args: argparse.Namespace) -> int:
 
 
 def _cmd_batch(args: argparse.Namespace) -> int:
-    """`checker batch`: every row of an instances.csv, one line each in csv order, a summary."""
+    """`checker batch`: every row of an instances.csv, one line each in csv order, a summary.
+    The results file, if any, stays locked until the batch ends (one writer)."""
+    import contextlib
+    with contextlib.ExitStack() as stack:
+        return _batch(args, stack)
+
+
+def _batch(args: argparse.Namespace, stack) -> int:
+    """The body of `checker batch` (``stack`` holds the results file's lock)."""
     from checker.batch import BatchItem, ResultsFile, row_key, run_batch
     from checker.instance import read_instances
     from checker.runner import check_workers
@@ -238,6 +248,7 @@ def _cmd_batch(args: argparse.Namespace) -> int:
         keys = {it.index: row_key(names[it.index], rows[it.index - 1], it.options, digests)
                 for it in items}
         results = ResultsFile(args.results)
+        stack.enter_context(results.lock())
         stored = results.load(keys)
     progress = not args.json and sys.stderr.isatty()
     counts = {k: 0 for k in ("sat", "unsat", "timeout", "unknown", "error")}
@@ -280,14 +291,17 @@ def _cmd_batch(args: argparse.Namespace) -> int:
     median = (srt[(len(srt) - 1) // 2] + srt[len(srt) // 2]) / 2
     summary = {"instances": len(rows), **counts, "total_s": round(sum(seconds), 3),
                "median_s": round(median, 4), "wall_s": round(time.perf_counter() - t_wall, 3),
-               "from_results_file": len(stored)}
+               "from_results_file": len(stored),
+               "other_work_kept": results.kept_from_other_work if results is not None else 0}
     if args.json:
         print(json.dumps({"summary": summary}))
     else:
         print(f"{len(rows)} instances: " + ", ".join(f"{counts[k]} {k}" for k in counts) +
               f"; total {summary['total_s']:.2f} s, median {median:.2f} s, "
               f"wall {summary['wall_s']:.2f} s"
-              + (f"; {len(stored)} taken from {args.results}" if stored else ""))
+              + (f"; {len(stored)} taken from {args.results}" if stored else "")
+              + (f"; {results.kept_from_other_work} row(s) of other work kept in it"
+                 if results is not None and results.kept_from_other_work else ""))
     return 2 if counts["error"] else 0
 
 

@@ -30,7 +30,9 @@ class OneLineParser(argparse.ArgumentParser):
 
 def add_executor_flags(p: argparse.ArgumentParser, workers_default: str = "all cores",
                        unit: str = "cells", store: str = "the store") -> None:
-    """--workers and --scheduler: where the work runs (see checker.runner)."""
+    """--workers and --scheduler: where the work runs (see checker.runner). Either one: a
+    cluster's size is its own (local:N), so a --workers beside it would be ignored."""
+    p = p.add_mutually_exclusive_group()
     p.add_argument("--workers", type=int, default=None,
                    help=f"local worker processes (default: {workers_default})")
     p.add_argument("--scheduler", default=None, metavar="ADDRESS",

@@ -24,6 +24,7 @@ from __future__ import annotations
 import contextlib
 import multiprocessing as mp
 import os
+import signal
 import sys
 import time
 
@@ -175,6 +176,9 @@ def _solve_in_process(model: dict, time_limit: float, prove_above: float,
 
 
 def _child(conn, model, time_limit, prove_above, stop_below) -> None:
+    # Ctrl-C reaches the whole process group; the parent handles it and kills this child,
+    # which must not print a KeyboardInterrupt traceback of its own
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     try:
         conn.send(_solve_in_process(model, time_limit, prove_above, stop_below))
     except Exception as exc:  # reported to the parent, which treats it as "unknown"

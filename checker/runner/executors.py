@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import multiprocessing as mp
 import os
+import signal
 from collections.abc import Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
@@ -80,7 +81,11 @@ _POOL_JOB: dict[str, Any] = {}   # per pool worker: the job and its torch thread
 
 
 def _pool_init(job: Job, threads: int) -> None:
-    """Pool worker start: end with the client; remember the job (sent once, not per chunk)."""
+    """Pool worker start: end with the client; remember the job (sent once, not per chunk).
+    Ctrl-C reaches the whole process group: the client alone handles it (it stops the pool),
+    so a worker and the solver children it forks ignore it instead of each printing a
+    KeyboardInterrupt traceback."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     exit_with_parent()
     _POOL_JOB.update(job=job, threads=threads)
 

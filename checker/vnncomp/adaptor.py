@@ -61,7 +61,9 @@ def prepare(onnx_path: str, vnnlib_path: str) -> None:
     """Parse the property and convert + cache the network (untimed in the competition)."""
     from checker.io.network_cache import load_network_cached
     from checker.io.vnnlib import check_sizes, read_vnnlib
+    from checker.io.onnx_opset import check_opset
     spec = read_vnnlib(vnnlib_path)
+    check_opset(onnx_path)
     net = load_network_cached(onnx_path)        # a rejected entry is rebuilt here
     check_sizes(spec, net.n_inputs, net.n_outputs, vnnlib_path, onnx_path)
 

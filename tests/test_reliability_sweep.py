@@ -1,0 +1,199 @@
+"""Faults a new user met after the bad-input sweep, each a test: nothing of the user's lost.
+
+Beside :mod:`tests.test_bad_input_sweep` (same promise: one line naming the file and the fix,
+exit status 2, or the right answer). Here: a results file holding other work (kept, never
+replaced) and two batches on one file (the second refused); an ONNX opset nobody here can run
+(refused before verifying, exporting or simulating, in every entry point); Ctrl-C of a pool
+(no traceback from worker or solver processes); a result path that is a folder; non-finite and
+huge timeouts, full-width digits, a cap per allocation, a slope that overflows the VNN-LIB
+text; exports that honour the umask; errors that name the user's path, never a temp file.
+"""
+from __future__ import annotations
+
+import contextlib
+import io
+import json
+import os
+import signal
+import subprocess
+import sys
+
+import onnx
+import pytest
+
+from checker.cli import main as checker
+from tests.checker.frontend_nets import write_net, write_prop
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+@pytest.fixture(autouse=True)
+def _private_cache(tmp_path, monkeypatch):
+    monkeypatch.setenv("CHECKER_CACHE_DIR", str(tmp_path / "cache"))
+
+
+def _call(fn, argv):
+    err, out = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stderr(err), contextlib.redirect_stdout(out):
+        try:
+            rc = fn(argv)
+        except SystemExit as exc:          # reach and vnngen let argparse exit
+            rc = exc.code
+    return rc, out.getvalue(), err.getvalue()
+
+
+def _one_line(fn, argv, *needles: str) -> str:
+    rc, _, err = _call(fn, argv)
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert rc == 2 and len(lines) == 1 and "Traceback" not in err, (argv, rc, err)
+    assert "error:" in lines[0] and "(fix: " in lines[0], (argv, err)
+    for n in needles:
+        assert n in lines[0], (n, lines[0])
+    return lines[0]
+
+
+@pytest.fixture
+def suite(tmp_path):
+    d = tmp_path / "suite"
+    d.mkdir()
+    write_net(d / "net.onnx")
+    for k, p in enumerate(["sat", "unsat", "joint_unsat"]):
+        write_prop(d / f"p{k}.vnnlib", p)
+    (d / "a.csv").write_text("".join(f"net.onnx,p{k}.vnnlib,30\n" for k in range(3)))
+    (d / "b.csv").write_text("net.onnx,p2.vnnlib,30\nnet.onnx,p0.vnnlib,30\n")
+    return d
+
+
+def _batch(*argv) -> tuple[int, list[dict], str]:
+    rc, out, err = _call(checker, ["batch", *map(str, argv), "--json"])
+    return rc, [json.loads(line) for line in out.splitlines()], err
+
+
+# -- checker batch: a results file is a store of finished work --------------------------------
+def test_results_of_another_csv_are_kept_and_found_again(suite, tmp_path):
+    res = tmp_path / "r.jsonl"
+    rc, first, _ = _batch(suite / "a.csv", "--results", res)
+    assert rc == 0 and len(res.read_text().splitlines()) == 3
+    a_rows = res.read_text().splitlines()
+    rc, other, _ = _batch(suite / "b.csv", "--results", res)      # another csv, same file
+    assert rc == 0 and other[-1]["summary"]["other_work_kept"] == 3
+    lines = res.read_text().splitlines()
+    assert len(lines) == 5 and all(r in lines for r in a_rows)    # nothing of a.csv is gone
+    rc, again, _ = _batch(suite / "a.csv", "--results", res)
+    assert again[-1]["summary"]["from_results_file"] == 3         # a.csv's rows found again
+    assert [o["result"] for o in again[:-1]] == [o["result"] for o in first[:-1]]
+
+
+def test_results_of_another_timeout_are_kept(suite, tmp_path):
+    res = tmp_path / "r.jsonl"
+    _batch(suite / "a.csv", "--results", res)
+    before = set(res.read_text().splitlines())
+    rc, out, _ = _batch(suite / "a.csv", "--results", res, "--timeout", "20")
+    assert out[-1]["summary"]["from_results_file"] == 0
+    assert before <= set(res.read_text().splitlines())
+    rc, out, _ = _batch(suite / "a.csv", "--results", res)
+    assert out[-1]["summary"]["from_results_file"] == 3
+
+
+def test_a_second_batch_on_one_results_file_is_refused(suite, tmp_path):
+    from checker.batch import ResultsFile
+
+    res = tmp_path / "r.jsonl"
+    with ResultsFile(str(res)).lock():           # another batch holds it
+        line = _one_line(checker, ["batch", str(suite / "a.csv"), "--results", str(res)],
+                         "r.jsonl", "in use by another process", f"pid {os.getpid()}")
+        assert "another --results" in line
+    assert not res.exists()
+    rc, out, _ = _batch(suite / "a.csv", "--results", res)        # released: runs
+    assert rc == 0 and len(res.read_text().splitlines()) == 3
+
+
+def test_a_failed_write_names_the_results_file_not_its_temp_file(suite, tmp_path):
+    res = tmp_path / "r.jsonl"
+    os.mkdir(f"{res}.tmp{os.getpid()}")          # the temp file cannot be made
+    line = _one_line(checker, ["batch", str(suite / "a.csv"), "--results", str(res)])
+    assert line.startswith(f"checker: error: {res}:") and ".tmp" not in line
+
+
+def test_workers_beside_a_scheduler_is_refused(suite):
+    _one_line(checker, ["batch", str(suite / "a.csv"), "--workers", "2", "--scheduler",
+                        "local:1"], "--scheduler", "--workers")
+
+
+# -- an ONNX opset nobody here can run: refused before anything is verified or written --------
+@pytest.fixture
+def op99(tmp_path):
+    path = tmp_path / "op99.onnx"
+    write_net(path)
+    m = onnx.load(str(path))
+    m.opset_import[0].version = 99
+    onnx.save(m, str(path))
+    write_prop(tmp_path / "sat.vnnlib", "sat")
+    write_prop(tmp_path / "unsat.vnnlib", "unsat")
+    return path
+
+
+@pytest.mark.parametrize("prop", ["sat", "unsat"])
+@pytest.mark.parametrize("cache", [[], ["--no-cache"]])
+def test_checker_verify_refuses_an_unknown_opset(op99, prop, cache):
+    _one_line(checker, ["verify", str(op99), str(op99.parent / f"{prop}.vnnlib"), *cache],
+              "op99.onnx", "opset 99 is not supported", "opset_version")
+
+
+def test_run_instance_refuses_an_unknown_opset(op99):
+    res = op99.parent / "result.txt"
+    p = subprocess.run([os.path.join(ROOT, "checker", "vnncomp", "run_instance.sh"), "v1", "t",
+                        str(op99), str(op99.parent / "sat.vnnlib"), str(res), "20"],
+                       capture_output=True, text=True, timeout=120)
+    assert p.returncode == 2 and "Traceback" not in p.stderr, p.stderr
+    assert "opset 99 is not supported" in p.stderr and res.read_text() == "error\n"
+
+
+def test_vnngen_export_and_reach_run_refuse_an_unknown_opset(op99, tmp_path):
+    from reach.cli import main as reach
+    from tests.vnngen.conftest import synthetic_models
+    from vnngen.cli import main as vnngen
+
+    models = tmp_path / "models.json"
+    models.write_text(json.dumps(synthetic_models([0, 1])))
+    _one_line(vnngen, ["export", "--models", str(models), "--network", str(op99), "--out",
+                       str(tmp_path / "b"), "--no-progress"], "opset 99")
+    _one_line(reach, ["run", "--network", str(op99), "--out", str(tmp_path / "run"), "--grid",
+                      "4x4", "--no-progress"], "opset 99")
+    assert not (tmp_path / "b").exists() and not (tmp_path / "run").exists()
+
+
+def test_a_supported_opset_is_still_verified(tmp_path):
+    write_net(tmp_path / "net.onnx")
+    write_prop(tmp_path / "sat.vnnlib", "sat")
+    rc, out, err = _call(checker, ["verify", str(tmp_path / "net.onnx"),
+                                   str(tmp_path / "sat.vnnlib")])
+    assert rc == 0 and out.strip() == "sat", err
+
+
+# -- Ctrl-C of a pool: the client's one line, no traceback of a worker or a solver ------------
+def _sigint_disposition(_context, chunk):
+    return [str(signal.getsignal(signal.SIGINT)) for _ in chunk]
+
+
+def _no_setup(spec, threads):
+    return None
+
+
+def test_pool_workers_leave_ctrl_c_to_the_client():
+    from checker.runner import Job, LocalPoolExecutor
+
+    job = Job("sigint", None, _no_setup, _sigint_disposition)
+    with LocalPoolExecutor(2) as ex:
+        got = [r for recs in ex.run(job, [[0], [1]]) for r in recs]
+    assert got == [str(signal.SIG_IGN)] * 2
+
+
+def test_milp_solver_children_leave_ctrl_c_to_their_parent(monkeypatch):
+    import checker.milp as milp
+
+    def report(*_a):
+        return {"status": str(signal.getsignal(signal.SIGINT)), "proved": False}
+
+    monkeypatch.setattr(milp, "_solve_in_process", report)
+    assert milp._solve_killable({}, 5.0, 0.0)["status"] == str(signal.SIG_IGN)
