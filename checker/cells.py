@@ -22,8 +22,8 @@ from checker.instance import read_instances
 
 __all__ = ["bench_instance", "run_query"]
 
-_FLAT = re.compile(r"(?:cell_)?(\d+)\Z")
-_MULTI = re.compile(r"cell_(\d+(?:_\d+)+)\Z")
+_FLAT = re.compile(r"(?:cell_)?(\d+)\Z", re.ASCII)
+_MULTI = re.compile(r"cell_(\d+(?:_\d+)+)\Z", re.ASCII)
 
 
 def _flat_id(folder: str, cell: str) -> str:
@@ -41,7 +41,7 @@ def _flat_id(folder: str, cell: str) -> str:
     try:
         with open(path, encoding="utf-8") as fh:
             models = json.load(fh)
-    except (OSError, ValueError):
+    except (OSError, ValueError, RecursionError):
         raise InputError(f"{cell} needs {path} to translate the index", file=path,
                          fix="use the flat id cell_<k>, or a folder written by vnngen") from None
     for entry in models if isinstance(models, list) else []:

@@ -145,7 +145,8 @@ def _config(path: str) -> dict:
         else:
             with open(path, encoding="utf-8") as fh:
                 d = json.load(fh)
-    except (OSError, ValueError) as exc:           # tomllib/json errors are ValueErrors
+    except (OSError, ValueError, RecursionError) as exc:   # json/tomllib: ValueError; nested
+                                                           # 1e5 deep: RecursionError
         raise InputError(f"cannot read the options file ({exc})", file=path,
                          fix="give a .toml or .json file of option = value pairs") from None
     names = {f.name for f in fields(VerifyOptions)}

@@ -17,6 +17,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 from checker.errors import InputError, token
+from checker.options import MAX_SECONDS
 
 __all__ = ["Instance", "Outcome", "outside_reason", "read_instances", "resolve_file",
            "run_instance"]
@@ -120,6 +121,10 @@ def read_instances(csv_path: str) -> list[Instance]:
                              f"{len(row)} field(s) starting {token(row[0] if row else '')}",
                              file=csv_path, where=str(n),
                              fix="one instance per line, no header, as VNN-COMP writes them")
+        if not timeout <= MAX_SECONDS:               # 1e400 reads as inf
+            raise InputError(f"timeout {token(row[2])} is not a finite number of seconds <= "
+                             f"{MAX_SECONDS:g}", file=csv_path, where=str(n),
+                             fix="give the instance's timeout in seconds, e.g. 60")
         where = f"{csv_path}:{n}"
         out.append(Instance(resolve_file(folder, row[0], "network", where),
                             resolve_file(folder, row[1], "property", where), timeout, n))

@@ -12,7 +12,12 @@ from dataclasses import dataclass, field, fields
 
 from checker.errors import InputError
 
-__all__ = ["VerifyOptions"]
+__all__ = ["MAX_SECONDS", "VerifyOptions"]
+
+# The longest budget a time option takes (about 31 years): "no limit" is a large finite number,
+# never inf (an infinite deadline overflows the solver's and the OS's timers), and a value such
+# as 1e400 (read as inf) is a typo, refused where it is given.
+MAX_SECONDS = 1e9
 
 
 def _opt(default, help_text: str):
@@ -62,8 +67,9 @@ class VerifyOptions:
 
         for name in ("timeout_s", "milp_time_limit_s"):
             v = getattr(self, name)
-            if not isinstance(v, (int, float)) or not v > 0:
-                raise bad(name, "a number > 0")
+            if not isinstance(v, (int, float)) or isinstance(v, bool) or \
+                    not 0 < v <= MAX_SECONDS:
+                raise bad(name, "a number > 0 and at most 1e9 seconds (finite)")
         if self.split_score not in ("full", "cheap", "hybrid"):
             raise bad("split_score", "'full', 'cheap' or 'hybrid'")
         if self.device not in ("cpu", "cuda"):

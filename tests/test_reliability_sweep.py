@@ -197,3 +197,143 @@ def test_milp_solver_children_leave_ctrl_c_to_their_parent(monkeypatch):
 
     monkeypatch.setattr(milp, "_solve_in_process", report)
     assert milp._solve_killable({}, 5.0, 0.0)["status"] == str(signal.SIG_IGN)
+
+
+# -- run_instance.sh: a result path that is a folder ------------------------------------------
+def test_run_instance_refuses_a_folder_as_result_path(tmp_path):
+    net, prop = write_net(tmp_path / "n.onnx"), write_prop(tmp_path / "p.vnnlib", "sat")
+    folder = tmp_path / "results"
+    folder.mkdir()
+    (folder / "keep.txt").write_text("mine\n")
+    p = subprocess.run([os.path.join(ROOT, "checker", "vnncomp", "run_instance.sh"), "v1", "t",
+                        net, prop, str(folder), "20"], capture_output=True, text=True,
+                       timeout=120)
+    lines = p.stderr.strip().splitlines()
+    assert p.returncode == 2 and len(lines) == 1 and "is a folder" in lines[0], p.stderr
+    assert str(folder) in lines[0] and ".tmp" not in lines[0] and "rm:" not in p.stderr
+    assert sorted(os.listdir(folder)) == ["keep.txt"]
+    assert sorted(os.listdir(tmp_path)) == ["n.onnx", "p.vnnlib", "results"]   # no temp file
+
+
+def test_the_adaptor_refuses_a_folder_as_result_path(tmp_path):
+    from checker.vnncomp.adaptor import main as adaptor
+
+    net, prop = write_net(tmp_path / "n.onnx"), write_prop(tmp_path / "p.vnnlib", "sat")
+    folder = tmp_path / "results"
+    folder.mkdir()
+    line = _one_line(adaptor, ["run", net, prop, str(folder), "20"], "is a folder")
+    assert f"{folder}:" in line and ".tmp" not in line and os.listdir(folder) == []
+
+
+def test_result_files_honour_the_umask(tmp_path):
+    from checker.vnncomp import write_result
+
+    old = os.umask(0o022)
+    try:
+        write_result(str(tmp_path / "r.txt"), "unsat\n")
+    finally:
+        os.umask(old)
+    assert (tmp_path / "r.txt").stat().st_mode & 0o777 == 0o644
+
+
+# -- timeouts: finite and at most 1e9 s, in flags, config files and instances.csv -------------
+@pytest.mark.parametrize("value", ["inf", "1e400", "nan", "2e9"])
+def test_a_non_finite_or_huge_timeout_flag_is_refused(tmp_path, value):
+    net, prop = write_net(tmp_path / "n.onnx"), write_prop(tmp_path / "p.vnnlib", "sat")
+    _one_line(checker, ["verify", net, prop, "--timeout", value], "--timeout", "1e9")
+
+
+@pytest.mark.parametrize("text", ['{"timeout_s": 1e999}', '{"milp_time_limit_s": 1e400}'])
+def test_a_non_finite_timeout_in_a_config_is_refused(tmp_path, text):
+    net, prop = write_net(tmp_path / "n.onnx"), write_prop(tmp_path / "p.vnnlib", "sat")
+    (tmp_path / "c.json").write_text(text)
+    _one_line(checker, ["verify", net, prop, "--config", str(tmp_path / "c.json")], "c.json",
+              "1e9")
+
+
+@pytest.mark.parametrize("value", ["1e400", "1e10"])
+def test_a_non_finite_timeout_in_instances_csv_is_refused(tmp_path, value):
+    write_net(tmp_path / "n.onnx")
+    write_prop(tmp_path / "p.vnnlib", "sat")
+    (tmp_path / "i.csv").write_text(f"n.onnx,p.vnnlib,30\nn.onnx,p.vnnlib,{value}\n")
+    _one_line(checker, ["batch", str(tmp_path / "i.csv")], "i.csv:2:", value)
+
+
+def test_run_instance_refuses_a_timeout_over_1e9(tmp_path):
+    net, prop = write_net(tmp_path / "n.onnx"), write_prop(tmp_path / "p.vnnlib", "sat")
+    p = subprocess.run([os.path.join(ROOT, "checker", "vnncomp", "run_instance.sh"), "v1", "t",
+                        net, prop, str(tmp_path / "r.txt"), "1e200"], capture_output=True,
+                       text=True, timeout=60)
+    assert p.returncode == 2 and "TIMEOUT" in p.stderr and len(p.stderr.splitlines()) == 1
+    assert (tmp_path / "r.txt").read_text() == "error\n"
+
+
+# -- JSON nested 1e5 deep: one line, no RecursionError ----------------------------------------
+def test_json_nested_deep_is_one_line(tmp_path):
+    from tests.vnngen.conftest import make_mlp
+    from vnngen.cli import main as vnngen
+
+    deep = tmp_path / "deep.json"
+    deep.write_text("[" * 100_000 + "]" * 100_000)
+    net = make_mlp(tmp_path / "tiny.onnx")
+    _one_line(vnngen, ["export", "--models", str(deep), "--network", str(net), "--out",
+                       str(tmp_path / "b"), "--no-progress"], "deep.json", "nested too deep")
+    prop = write_prop(tmp_path / "p.vnnlib", "sat")
+    _one_line(checker, ["verify", write_net(tmp_path / "n.onnx"), prop, "--config", str(deep)],
+              "deep.json")
+    assert not (tmp_path / "b").exists()
+
+
+# -- a slope whose query overflows: refused before any VNN-LIB is written ---------------------
+@pytest.mark.parametrize("form", ["skip", "percell", "io", "portable"])
+@pytest.mark.parametrize("slope", [[1e308, 0.5], [1e38, 0.5]])
+def test_an_overflowing_slope_is_refused_at_export(tmp_path, form, slope):
+    from tests.vnngen.conftest import make_mlp, synthetic_models
+    from vnngen.cli import main as vnngen
+
+    models = synthetic_models([0, 1])
+    models[1]["slope"] = slope
+    (tmp_path / "m.json").write_text(json.dumps(models))
+    net = make_mlp(tmp_path / "tiny.onnx")
+    argv = ["export", "--models", str(tmp_path / "m.json"), "--network", str(net), "--out",
+            str(tmp_path / "b"), "--form", form, "--no-progress"]
+    if slope[0] == 1e38 and form in ("skip", "io"):      # float64 forms hold it: exported
+        rc, _, err = _call(vnngen, argv)
+        assert rc == 0 and "inf" not in "".join(
+            p.read_text() for p in (tmp_path / "b" / "vnnlib").iterdir()), err
+        return
+    rc, _, err = _call(vnngen, argv)
+    assert "Warning" not in err, err
+    _one_line(vnngen, argv, "m.json:cell_1", "overflows")
+    assert not (tmp_path / "b").exists()
+
+
+# -- cell ids are ASCII digits ----------------------------------------------------------------
+@pytest.mark.parametrize("cid", ["cell_\uff15", "cell_\uff11_2", "\u0663"])
+def test_full_width_digits_in_cell_ids_are_refused(cid):
+    from reach.errors import InputError
+    from reach.systems import parse_cell_id, parse_cell_spec, taxinet
+
+    grid = taxinet().grid
+    with pytest.raises(InputError):
+        parse_cell_id(cid, grid)
+    with pytest.raises(InputError):
+        parse_cell_spec(f"cell_0-{cid}", grid)
+
+
+def test_checker_verify_refuses_full_width_digits_in_a_cell_id(tmp_path):
+    (tmp_path / "bench").mkdir()
+    _one_line(checker, ["verify", "cell_\uff15", "--bench", str(tmp_path / "bench")],
+              "cell id")
+
+
+def test_report_refuses_a_negative_bounds_check(tmp_path):
+    from reach.cli import main as reach
+    from tests.reach.test_verify_pass import _controller
+    from tests.test_bad_input_sweep import _store_of
+
+    net = str(_controller(tmp_path / "tiny.onnx"))
+    _store_of(tmp_path / "run", net, [4, 4])
+    _one_line(reach, ["report", str(tmp_path / "run"), "--out", str(tmp_path / "rep"),
+                      "--bounds-check", "-1"], "--bounds-check", ">= 0")
+    assert not (tmp_path / "rep").exists()

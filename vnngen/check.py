@@ -32,7 +32,7 @@ from vnngen.errors import InputError
 
 __all__ = ["CheckReport", "check_benchmark"]
 
-_DECL = re.compile(r"\(\s*declare-const\s+([XY])_(\d+)\s+Real\s*\)")
+_DECL = re.compile(r"\(\s*declare-const\s+([XY])_(\d+)\s+Real\s*\)", re.ASCII)
 
 
 @dataclass

@@ -154,8 +154,14 @@ def _export(args: argparse.Namespace, argv: list[str]) -> int:
                          timeout_s=args.timeout, gzip=args.gzip, seed=args.seed)
     prov = {"command": "vnngen " + " ".join(shlex.quote(a) for a in argv),
             "models_source": f"{mset.source} ({len(models)} cells used)"}
-    s = export_benchmark(models, system, network, args.out, opts, provenance=prov,
-                         force=args.force, progress=not args.no_progress)
+    try:
+        s = export_benchmark(models, system, network, args.out, opts, provenance=prov,
+                             force=args.force, progress=not args.no_progress)
+    except InputError as exc:
+        if exc.file is None and (exc.where or "").startswith("cell_"):   # a cell's numbers:
+            raise InputError(exc.message, file=mset.source or None,       # name their file
+                             where=exc.where, fix=exc.fix) from None
+        raise
     if args.json:
         d = {k: v for k, v in s.__dict__.items() if k != "cells"}
         print(json.dumps(d))

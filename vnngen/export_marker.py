@@ -48,7 +48,7 @@ def check_replaceable(out_dir: str) -> None:
     except FileNotFoundError:
         raise InputError(f"--force replaces only a folder written by vnngen export, and this one "
                          f"has no {MARKER}", file=out_dir, fix=_FIX) from None
-    except (OSError, ValueError) as exc:
+    except (OSError, ValueError, RecursionError) as exc:
         raise InputError(f"unreadable export marker ({type(exc).__name__})", file=path,
                          fix=_FIX) from None
     if not isinstance(marker, dict) or marker.get("format") != FORMAT or \

@@ -46,7 +46,7 @@ __all__ = ["CellModel", "Domain", "ModelSet", "load_models", "models_from_run",
 REQUIRED_FIELDS = ("id", "box", "gamma", "slope", "intercept", "U")
 _PAPER_FIELDS = ("slope_deg_per_m_and_deg_per_deg", "intercept_deg", "U_deg", "gamma_p_m",
                  "gamma_theta_deg")
-_PAPER_KEY = re.compile(r"^(\d+)_(\d+)$")
+_PAPER_KEY = re.compile(r"^(\d+)_(\d+)$", re.ASCII)
 # A box read from a file is compared with the grid's box to this tolerance (relative to the grid
 # width): files round-trip float64, so anything larger means another grid.
 _BOX_RTOL = 1e-9
@@ -236,10 +236,11 @@ def load_models(path: str, grid: Grid, use_verified: bool = False) -> ModelSet:
     try:
         with open(path, encoding="utf-8") as fh:
             data = json.load(fh)
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError, RecursionError) as exc:
         if isinstance(exc, OSError) and exc.errno:      # permission denied, a folder
             raise os_error_input(exc, path) from None
-        raise InputError(f"not a readable JSON file ({exc})", file=path,
+        why = "nested too deep" if isinstance(exc, RecursionError) else exc
+        raise InputError(f"not a readable JSON file ({why})", file=path,
                          fix="write the models as JSON") from None
     if isinstance(data, dict) and "id" in data:
         data = [data]

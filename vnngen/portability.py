@@ -53,12 +53,12 @@ __all__ = ["property_problems", "network_problems", "chain_outputs", "reader_sta
            "read_property_text"]
 
 _NUM = r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?"
-_DECLARE = re.compile(r"^\(declare-const ([XY])_(\d+) Real\)$")
+_DECLARE = re.compile(r"^\(declare-const ([XY])_(\d+) Real\)$", re.ASCII)
 _CMP = r"\((<=|>=) (\S+) (\S+)\)"
 _SIMPLE = re.compile(r"^\(assert " + _CMP + r"\)$")
 _DNF = re.compile(r"^\(assert \(or (\(and (" + _CMP + r")+\))+\)\)$")
 _CMP_ALL = re.compile(r"\((<=|>=) ([^()\s]+) ([^()\s]+)\)")
-_VAR = re.compile(r"^([XY])_(\d+)$")
+_VAR = re.compile(r"^([XY])_(\d+)$", re.ASCII)
 _MAX_OPSET = 13
 _GEMM_ATTRS = {"alpha": 1.0, "beta": 1.0, "transB": 1}
 

@@ -40,6 +40,7 @@ import numpy as np
 from checker.spec import Disjunct, Query, Spec
 from reach.systems.closed_loop import NetworkContract
 from vnngen.models import CellModel, Domain
+from vnngen.errors import InputError
 from vnngen.network import Form
 
 __all__ = ["CellQuery", "build_query", "format_number", "net_weights"]
@@ -205,18 +206,45 @@ def _portable_query(model: CellModel, contract: NetworkContract, domain: Domain)
                      carry_offset=np.array(num["lb32"], dtype=float))
 
 
+def _check_finite(model: CellModel, form: Form, box: np.ndarray, weights: np.ndarray,
+                  constants: tuple[float, ...], dtype: type) -> None:
+    """InputError (where = the cell) when a number of the query is not finite: a slope such as
+    1e308 times the state scale overflows, and `(* -inf Y_3)` is no VNN-LIB number (the
+    percell network holds the weights in ``dtype``, the portable one in float32, which
+    overflows past 3.4e38)."""
+    f32 = form in (Form.PERCELL, Form.PORTABLE) and dtype is np.float32
+    with np.errstate(over="ignore"):
+        held = weights.astype(np.float32) if f32 else weights
+        ok = np.all(np.isfinite(box)) and np.all(np.isfinite(held)) and \
+            all(np.isfinite(c) for c in constants)
+    if not ok:
+        raise InputError(f"the query of this cell overflows (slope "
+                         f"{[float(v) for v in model.slope]} times the state scale, intercept "
+                         f"{float(model.intercept)!r} and U "
+                         f"{[float(v) for v in model.residual_bounds]} must give finite "
+                         f"{'float32' if f32 else 'float64'} numbers)",
+                         where=model.id, fix="check the cell's slope, intercept and U: a "
+                         "linear model of a controller has moderate coefficients")
+
+
 def build_query(model: CellModel, contract: NetworkContract, form: Form,
                 domain: Domain = Domain.GAMMA, dtype: type = np.float32) -> CellQuery:
     """The cell's query; ``dtype`` = float type of the percell network's weights."""
-    if form is Form.PORTABLE:
-        return _portable_query(model, contract, domain)
-    box = _outward_box(model, contract, domain)
-    w_exact = net_weights(model, contract)
-    w_used = w_exact.astype(dtype).astype(float) if form is Form.PERCELL else w_exact
-    delta = _slope_margin(w_exact, w_used, box)
-    u_lb, u_ub = model.residual_bounds
-    b = float(model.intercept)
-    c_upper = _down(_down(u_ub + b) - delta) if delta else _down(u_ub + b)
-    c_lower = _up(_up(u_lb + b) + delta) if delta else _up(u_lb + b)
+    with np.errstate(over="ignore", invalid="ignore"):     # overflow is checked below
+        box = _outward_box(model, contract, domain)
+        w_exact = net_weights(model, contract)
+        if form is Form.PORTABLE:                   # it holds the weights in float32
+            _check_finite(model, form, box, w_exact, (), np.float32)
+            try:
+                return _portable_query(model, contract, domain)
+            except OverflowError:                   # its exact rationals back to floats
+                _check_finite(model, form, box, w_exact, (np.inf,), np.float32)
+        w_used = w_exact.astype(dtype).astype(float) if form is Form.PERCELL else w_exact
+        delta = _slope_margin(w_exact, w_used, box)
+        u_lb, u_ub = model.residual_bounds
+        b = float(model.intercept)
+        c_upper = _down(_down(u_ub + b) - delta) if delta else _down(u_ub + b)
+        c_lower = _up(_up(u_lb + b) + delta) if delta else _up(u_lb + b)
+    _check_finite(model, form, box, w_used, (delta, c_upper, c_lower), dtype)
     return CellQuery(model=model, form=form, domain=domain, input_box=box, weights=w_used,
                      margin=delta, c_upper=c_upper, c_lower=c_lower)

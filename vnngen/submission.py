@@ -167,7 +167,7 @@ def _adopt_config(config_file: str, network: str | None, out: str) -> None:
     try:
         with open(config_file, encoding="utf-8") as fh:
             config = json.load(fh)
-    except (OSError, ValueError) as exc:
+    except (OSError, ValueError, RecursionError) as exc:
         raise InputError(f"cannot read the calibration ({type(exc).__name__})", file=config_file,
                          fix="pass the benchmark.json written by --calibrate") from None
     if not isinstance(config, dict) or not {"network", "network_sha256", "cells"} <= set(config):

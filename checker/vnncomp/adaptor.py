@@ -44,16 +44,33 @@ def format_result(result: str, counterexample: tuple[list[float], list[float]] |
 
 
 def write_result(path: str, text: str) -> None:
-    """Write text to path atomically (temporary file in the same folder, then os.replace)."""
+    """Write text to path atomically (temporary file in the same folder, then os.replace).
+
+    The file gets the mode the umask gives a new file (mkstemp's is 0600: a result is read by
+    the organisers' harness, often as another user). A failure names ``path``, never the
+    temporary file."""
+    from checker.errors import os_error_input
+    if os.path.isdir(path):
+        raise InputError("the result path is a folder", file=path,
+                         fix="pass the path of a result file, e.g. out/result.txt")
     folder = os.path.dirname(os.path.abspath(path))
-    fd, tmp = tempfile.mkstemp(dir=folder, prefix=f".{os.path.basename(path)}.", suffix=".tmp")
     try:
+        fd, tmp = tempfile.mkstemp(dir=folder, prefix=f".{os.path.basename(path)}.",
+                                   suffix=".tmp")
+    except OSError as exc:
+        raise os_error_input(exc, path) from None
+    try:
+        umask = os.umask(0)
+        os.umask(umask)
+        os.fchmod(fd, 0o666 & ~umask)
         with os.fdopen(fd, "w", encoding="utf-8") as fh:
             fh.write(text)
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as exc:
         if os.path.exists(tmp):
             os.unlink(tmp)
+        if isinstance(exc, OSError):
+            raise os_error_input(exc, path) from None
         raise
 
 
@@ -77,6 +94,9 @@ def run(onnx_path: str, vnnlib_path: str, results: str, timeout_s: float,
     if not os.path.isdir(os.path.dirname(os.path.abspath(results))):
         raise InputError("the folder of the result file does not exist", file=results,
                          fix="create it, or pass another RESULTS path")
+    if os.path.isdir(results):
+        raise InputError("the result path is a folder", file=results,
+                         fix="pass the path of a result file, e.g. out/result.txt")
     spent = max(0.0, time.time() - started) if started else 0.0
     budget = max(timeout_s - spent - _RESERVE_S, 0.05)
     out = run_instance(onnx_path, vnnlib_path, VerifyOptions(timeout_s=budget, device=device),
@@ -113,9 +133,10 @@ def main(argv: list[str] | None = None) -> int:
         if args.command == "prepare":
             prepare(args.onnx, args.vnnlib)
         else:
-            if not (math.isfinite(args.timeout) and args.timeout > 0):
-                raise InputError(f"TIMEOUT must be a finite number of seconds > 0, got "
-                                 f"{args.timeout}", where="TIMEOUT",
+            from checker.options import MAX_SECONDS
+            if not (math.isfinite(args.timeout) and 0 < args.timeout <= MAX_SECONDS):
+                raise InputError(f"TIMEOUT must be a finite number of seconds > 0 and <= "
+                                 f"{MAX_SECONDS:g}, got {args.timeout}", where="TIMEOUT",
                                  fix="pass the per-instance timeout in seconds")
             run(args.onnx, args.vnnlib, args.results, args.timeout, args.started, args.device)
         return 0
@@ -127,6 +148,6 @@ def main(argv: list[str] | None = None) -> int:
         if args.command == "run":
             try:
                 write_result(args.results, "error\n")
-            except OSError:
+            except InputError:          # the folder cannot take it: the line above says why
                 pass
         return 2

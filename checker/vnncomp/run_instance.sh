@@ -34,11 +34,13 @@ cannot_start() {
 }
 
 [ "$1" = "v1" ] || cannot_start "expected interface version v1, got '${1:0:24}' (fix: call it as run_instance.sh v1 ...)"
-# ASCII decimal only (no sign, no nan/inf, no hex); finite and > 0
+# ASCII decimal only (no sign, no nan/inf, no hex); > 0 and at most 1e9 s (checker.options.MAX_SECONDS)
 GUARD=$(awk -v t="$TIMEOUT" 'BEGIN {
-    if (t ~ /^([0-9]+\.?[0-9]*|\.[0-9]+)([eE][+-]?[0-9]+)?$/ && t + 0 > 0 && t + 0 < 1e300)
+    if (t ~ /^([0-9]+\.?[0-9]*|\.[0-9]+)([eE][+-]?[0-9]+)?$/ && t + 0 > 0 && t + 0 <= 1e9)
         print t + 5; else exit 1 }') ||
     cannot_start "TIMEOUT must be a finite number of seconds > 0, got '${TIMEOUT:0:24}' (fix: pass the instance's timeout from instances.csv, e.g. 60)"
+[ -n "$RESULTS" ] && [ ! -d "$RESULTS" ] ||
+    cannot_start "$RESULTS: RESULTS is a folder or empty (fix: pass the path of a result file, e.g. out/result.txt)"
 rm -f -- "$RESULTS"
 timeout -k 2 "$GUARD" "$PY" -m checker.vnncomp run "$ONNX" "$VNNLIB" "$RESULTS" "$TIMEOUT" \
     --started "$STARTED" --device "${CHECKER_DEVICE:-cpu}"

@@ -202,6 +202,9 @@ def cmd_report(args: argparse.Namespace) -> int:
 
     cell = _cell_arg(args.runs[0], args.cell)
     extra = []
+    if args.bounds_check < 0:
+        raise InputError(f"--bounds-check must be >= 0 points, got {args.bounds_check}",
+                         where="--bounds-check", fix="give a number of points, or 0 to skip")
     if args.bounds_check > 0:
         from reach.report.bounds_check import check_run
         from reach.report.table import load_run

@@ -112,8 +112,8 @@ class Grid:
         return sorted(int(v) for v in np.unique(flat)), bool(not np.all(inside))
 
 
-_ID_FLAT = re.compile(r"^(?:cell_)?(\d+)$")
-_ID_MULTI = re.compile(r"^cell_(\d+(?:_\d+)+)$")
+_ID_FLAT = re.compile(r"^(?:cell_)?(\d+)$", re.ASCII)
+_ID_MULTI = re.compile(r"^cell_(\d+(?:_\d+)+)$", re.ASCII)
 
 
 def parse_cell_id(text: str, grid: Grid) -> int:
