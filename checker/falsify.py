@@ -11,6 +11,8 @@ here is believed: :mod:`checker.confirm` re-runs every candidate in onnxruntime.
 """
 from __future__ import annotations
 
+import time
+
 import numpy as np
 
 from checker.io.onnx_graph import Affine, Network, Relu
@@ -87,30 +89,57 @@ def margin_and_grad(net: Network, query: Query, x: np.ndarray):
     return dmax[np.arange(len(x)), kd], grad
 
 
+_CHUNK = 1 << 14          # sample points evaluated at a time: memory stays ~chunk x widths
+
+
+def _best(keep: int, x_best: np.ndarray, m_best: np.ndarray, x: np.ndarray,
+          m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The ``keep`` points of lowest margin among the kept ones and the new ones (stable: of
+    equal margins the earlier point stays first)."""
+    xs, ms = np.concatenate([x_best, x]), np.concatenate([m_best, m])
+    order = np.argsort(ms, kind="stable")[:keep]
+    return xs[order], ms[order]
+
+
 def falsify(net: Network, query: Query, rng: np.random.Generator, samples: int, steps: int,
-            restarts: int, box: np.ndarray | None = None) -> np.ndarray:
-    """Candidate points (K, n) sorted by margin, most violating first (may be non-violating)."""
+            restarts: int, box: np.ndarray | None = None,
+            deadline: float | None = None) -> np.ndarray:
+    """Candidate points (K, n) sorted by margin, most violating first (may be non-violating).
+
+    The random samples are drawn and evaluated in chunks of :data:`_CHUNK` (the same stream
+    as one draw), keeping only the best ``restarts``: memory does not grow with ``samples``.
+    Past ``deadline`` (``time.monotonic()``) sampling and PGD stop with the best points so far,
+    so a huge ``samples`` or ``steps`` never outlasts the time budget."""
     box = query.input_box if box is None else box
     lo, hi = box[:, 0], box[:, 1]
     n = len(lo)
+    keep = max(restarts, 1)
+
+    def late() -> bool:
+        return deadline is not None and time.monotonic() > deadline
+
     pts = [0.5 * (lo + hi)[None]]
     if n <= 10:
         corners = (np.arange(2 ** n)[:, None] >> np.arange(n)[None]) & 1
         pts.append(np.where(corners == 1, hi, lo))
-    pts.append(lo + rng.random((samples, n)) * (hi - lo))
-    x = np.concatenate(pts)
-    m = margins(net, query, x)
-    if steps == 0 or np.any(m <= 0):
-        order = np.argsort(m)
-        return x[order[:max(restarts, 1)]]
-    start = x[np.argsort(m)[:restarts]]
-    found = [start]
-    cur = start.copy()
+    x0 = np.concatenate(pts)
+    xb, mb = _best(keep, np.empty((0, n)), np.empty(0), x0, margins(net, query, x0))
+    left = samples
+    while left > 0 and not late():
+        k = min(left, _CHUNK)
+        xs = lo + rng.random((k, n)) * (hi - lo)
+        xb, mb = _best(keep, xb, mb, xs, margins(net, query, xs))
+        left -= k
+    if steps == 0 or np.any(mb <= 0) or late():
+        return xb
+    cur = xb[:restarts].copy()
     width = hi - lo
     for t in range(steps):
-        _, g = margin_and_grad(net, query, cur)
+        m, g = margin_and_grad(net, query, cur)
+        if t:                       # cur after step t-1 (the start is kept already)
+            xb, mb = _best(keep, xb, mb, cur, m)
+        if late():
+            return xb
         step = width * (0.1 * (1.0 - t / steps) + 0.002)
         cur = np.clip(cur - step * np.sign(g), lo, hi)
-        found.append(cur.copy())
-    allx = np.concatenate(found)
-    return allx[np.argsort(margins(net, query, allx))[:restarts]]
+    return _best(keep, xb, mb, cur, margins(net, query, cur))[0]

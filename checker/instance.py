@@ -143,8 +143,8 @@ def run_instance(onnx_path: str, vnnlib_path: str, options, *,
         spec = read_vnnlib(vnnlib_path)
     if load is None:
         from checker.io.onnx_graph import load_network as load
-    from checker.io.onnx_opset import check_opset
-    check_opset(onnx_path)          # before converting: an unknown opset is never verified
+    from checker.io.onnx_precheck import precheck_onnx
+    precheck_onnx(onnx_path)        # before converting: an unknown opset is never verified
     network = load(onnx_path)
     check_sizes(spec, network.n_inputs, network.n_outputs, vnnlib_path, onnx_path)
     from checker.verify import verify

@@ -102,7 +102,7 @@ def verify(network: Network, spec: Spec, options: VerifyOptions | None = None) -
         if any(q is t for t in trivial):
             continue
         cands = falsify(network, q, rng, options.falsify_samples, options.pgd_steps,
-                        options.pgd_restarts)
+                        options.pgd_restarts, deadline=deadline)
         m = margins(network, q, cands)
         if np.any(m <= 0.0):
             cex = confirm(network, q, cands[m <= 0.0])

@@ -48,6 +48,8 @@ def cmd_refine_list(args: argparse.Namespace) -> int:
     if args.out:
         d = os.path.dirname(os.path.abspath(args.out))
         fd, tmp = tempfile.mkstemp(dir=d, prefix=".refine-list.")
+        from checker.io.modes import umask_mode
+        umask_mode(fd)
         with os.fdopen(fd, "w") as f:
             f.write(text + "\n")
         os.replace(tmp, args.out)

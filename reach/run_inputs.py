@@ -25,9 +25,9 @@ def build_system(name: str, grid_shape: tuple[int, ...]) -> ClosedLoopSystem:
 
 def load_controller(path: str, system: ClosedLoopSystem) -> Network:
     """Load the ONNX network and check it fits the system's contract (inputs, one output)."""
-    from checker.io.onnx_opset import check_opset
+    from checker.io.onnx_precheck import precheck_onnx
     try:
-        check_opset(path)               # an opset onnxruntime cannot run is never simulated
+        precheck_onnx(path)             # an unknown opset or inf weights: never simulated
         net = load_network(path)
     except CheckerInputError as exc:
         raise InputError(exc.message, file=exc.file, where=exc.where, fix=exc.fix) from None

@@ -337,3 +337,121 @@ def test_report_refuses_a_negative_bounds_check(tmp_path):
     _one_line(reach, ["report", str(tmp_path / "run"), "--out", str(tmp_path / "rep"),
                       "--bounds-check", "-1"], "--bounds-check", ">= 0")
     assert not (tmp_path / "rep").exists()
+
+
+# -- every phase honours the time budget; sampling memory does not grow with its count --------
+@pytest.mark.parametrize("opts", [{"pgd_steps": 10 ** 11}, {"falsify_samples": 10 ** 11}],
+                         ids=["pgd_steps", "falsify_samples"])
+def test_the_falsifier_stops_at_the_deadline(tmp_path, opts):
+    import time
+
+    from checker.io.onnx_graph import load_network
+    from checker.io.vnnlib import read_vnnlib
+    from checker.options import VerifyOptions
+    from checker.spec import Verdict
+    from checker.verify import verify
+
+    net = load_network(write_net(tmp_path / "n.onnx"))
+    spec = read_vnnlib(write_prop(tmp_path / "p.vnnlib", "unsat"))
+    t0 = time.monotonic()
+    res = verify(net, spec, VerifyOptions(timeout_s=1.0, **opts))
+    # without the deadline these run for hours (steps) or ask for 3 TB at once (samples)
+    assert res.verdict is Verdict.TIMEOUT and time.monotonic() - t0 < 30
+
+
+def test_chunked_sampling_finds_the_best_point_of_one_draw(tmp_path):
+    import numpy as np
+
+    import checker.falsify as fz
+    from checker.io.onnx_graph import load_network
+    from checker.io.vnnlib import read_vnnlib
+
+    net = load_network(write_net(tmp_path / "n.onnx"))
+    q = read_vnnlib(write_prop(tmp_path / "p.vnnlib", "joint_unsat")).queries[0]
+    n_samples = 3 * fz._CHUNK + 5                     # four chunks, the last one short
+    got = fz.falsify(net, q, np.random.default_rng(3), n_samples, 0, 4)
+    lo, hi = q.input_box[:, 0], q.input_box[:, 1]
+    corners = np.array([[a, b] for a in (lo[0], hi[0]) for b in (lo[1], hi[1])])
+    every = np.concatenate([0.5 * (lo + hi)[None], corners,
+                            lo + np.random.default_rng(3).random((n_samples, 2)) * (hi - lo)])
+    best = np.sort(fz.margins(net, q, every))[:4]
+    assert np.array_equal(fz.margins(net, q, got), best)
+
+
+# -- inf weights: the loader's one line, no RuntimeWarning of the reference evaluator above it -
+@pytest.mark.parametrize("value", [float("inf"), float("nan")])
+def test_non_finite_weights_are_one_line_without_a_warning(tmp_path, value):
+    from onnx import numpy_helper
+
+    from reach.cli import main as reach
+    from tests.vnngen.conftest import synthetic_models
+    from vnngen.cli import main as vnngen
+
+    path = tmp_path / "inf.onnx"
+    write_net(path)
+    m = onnx.load(str(path))
+    w = numpy_helper.to_array(m.graph.initializer[0]).copy()
+    w[0, 1] = value
+    m.graph.initializer[0].CopyFrom(numpy_helper.from_array(w, "W1"))
+    onnx.save(m, str(path))
+    prop = write_prop(tmp_path / "p.vnnlib", "sat")
+    for cache in ([], ["--no-cache"]):
+        _one_line(checker, ["verify", str(path), prop, *cache], "inf.onnx", "'W1'")
+    (tmp_path / "m.json").write_text(json.dumps(synthetic_models([0])))
+    _one_line(vnngen, ["export", "--models", str(tmp_path / "m.json"), "--network", str(path),
+                       "--out", str(tmp_path / "b"), "--no-progress"], "'W1'")
+    _one_line(reach, ["run", "--network", str(path), "--out", str(tmp_path / "run"), "--grid",
+                      "4x4", "--no-progress"], "'W1'")
+    assert not (tmp_path / "b").exists() and not (tmp_path / "run").exists()
+
+
+# -- exports honour the umask: a benchmark and a report are read by others --------------------
+def _modes(root) -> set[int]:
+    out = set()
+    for d, dirs, files in os.walk(root):
+        out.add(("d", os.stat(d).st_mode & 0o777))
+        out.update(("f", os.stat(os.path.join(d, f)).st_mode & 0o777) for f in files)
+    return out
+
+
+def test_vnngen_export_honours_the_umask(tmp_path):
+    from tests.vnngen.conftest import make_mlp, synthetic_models
+    from vnngen.cli import main as vnngen
+
+    (tmp_path / "m.json").write_text(json.dumps(synthetic_models([0, 1])))
+    net = make_mlp(tmp_path / "tiny.onnx")
+    old = os.umask(0o022)
+    try:
+        rc, _, err = _call(vnngen, ["export", "--models", str(tmp_path / "m.json"), "--network",
+                                    str(net), "--out", str(tmp_path / "b"), "--no-progress"])
+    finally:
+        os.umask(old)
+    assert rc == 0, err
+    assert _modes(tmp_path / "b") == {("d", 0o755), ("f", 0o644)}
+
+
+@pytest.fixture(scope="module")
+def tiny_run(tmp_path_factory):
+    """A computed reach run of one cell (seconds), shared by the read-only tests below."""
+    from reach.cli import main as reach
+    from tests.reach.test_verify_pass import _controller
+
+    d = tmp_path_factory.mktemp("tiny_run")
+    net = str(_controller(d / "tiny.onnx"))
+    rc, _, err = _call(reach, ["run", "--network", net, "--out", str(d / "run"), "--grid", "4x4",
+                               "--cells", "5", "--workers", "1", "--n-sims", "20",
+                               "--n-regression", "500", "--no-progress"])
+    assert rc == 0, err
+    return d / "run"
+
+
+def test_reach_report_honours_the_umask(tiny_run, tmp_path):
+    from reach.cli import main as reach
+
+    old = os.umask(0o022)
+    try:
+        rc, _, err = _call(reach, ["report", str(tiny_run), "--out", str(tmp_path / "rep")])
+    finally:
+        os.umask(old)
+    assert rc == 0, err
+    assert _modes(tmp_path / "rep") == {("d", 0o755), ("f", 0o644)}

@@ -148,8 +148,8 @@ def _export(args: argparse.Namespace, argv: list[str]) -> int:
     if args.run and args.network:
         _check_run_network(args.network, mset)
     network = resolve_network(args.network, mset)
-    from checker.io.onnx_opset import check_opset
-    check_opset(network)            # a benchmark of an opset no tool here can run is refused
+    from checker.io.onnx_precheck import precheck_onnx
+    precheck_onnx(network)            # a benchmark of an opset no tool here can run is refused
     opts = ExportOptions(form=Form(args.form), domain=Domain(args.domain),
                          timeout_s=args.timeout, gzip=args.gzip, seed=args.seed)
     prov = {"command": "vnngen " + " ".join(shlex.quote(a) for a in argv),

@@ -236,6 +236,8 @@ def export_benchmark(models: list[CellModel], system: ClosedLoopSystem, network_
     prov.setdefault("network_sha256", file_sha256(network_path))
     tmp = tempfile.mkdtemp(prefix=f".{os.path.basename(out_dir)}.tmp-", dir=parent)
     try:
+        from checker.io.modes import umask_mode
+        umask_mode(tmp, folder=True)                # a benchmark is read by others
         os.makedirs(os.path.join(tmp, "onnx"))
         os.makedirs(os.path.join(tmp, "vnnlib"))
         nets = _networks(models, queries, original, shape, network_path, opts, tmp, progress)

@@ -60,9 +60,8 @@ def write_result(path: str, text: str) -> None:
     except OSError as exc:
         raise os_error_input(exc, path) from None
     try:
-        umask = os.umask(0)
-        os.umask(umask)
-        os.fchmod(fd, 0o666 & ~umask)
+        from checker.io.modes import umask_mode
+        umask_mode(fd)
         with os.fdopen(fd, "w", encoding="utf-8") as fh:
             fh.write(text)
         os.replace(tmp, path)
@@ -78,9 +77,9 @@ def prepare(onnx_path: str, vnnlib_path: str) -> None:
     """Parse the property and convert + cache the network (untimed in the competition)."""
     from checker.io.network_cache import load_network_cached
     from checker.io.vnnlib import check_sizes, read_vnnlib
-    from checker.io.onnx_opset import check_opset
+    from checker.io.onnx_precheck import precheck_onnx
     spec = read_vnnlib(vnnlib_path)
-    check_opset(onnx_path)
+    precheck_onnx(onnx_path)
     net = load_network_cached(onnx_path)        # a rejected entry is rebuilt here
     check_sizes(spec, net.n_inputs, net.n_outputs, vnnlib_path, onnx_path)
 

@@ -172,6 +172,8 @@ def write_folder(out_dir: str, build) -> list[str]:
                          fix="create it first, or choose another --out")
     tmp = tempfile.mkdtemp(prefix=f".{os.path.basename(out_dir)}.tmp-", dir=parent)
     try:
+        from checker.io.modes import umask_mode
+        umask_mode(tmp, folder=True)                # a report is read by others
         paths = build(tmp)
         if not os.path.exists(out_dir):
             os.rename(tmp, out_dir)

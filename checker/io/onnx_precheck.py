@@ -1,12 +1,14 @@
-"""Which ONNX opsets this project can run, checked before anything is verified or written.
+"""What an ONNX file must be before it is converted: an opset this project runs, finite weights.
 
 Why up front: the converter evaluates nodes with ONNX's reference evaluator, which runs a node
 of an opset it does not know with the newest semantics it has, and a ``sat`` is confirmed by
 onnxruntime, which refuses such a file. A network of an unknown opset (a typo such as 99, or a
 file from a newer exporter) would so be answered ``unsat`` from semantics the file may not have,
-or end in onnxruntime's traceback. :func:`check_opset` refuses it in one line first; every
+or end in onnxruntime's traceback. :func:`precheck_onnx` refuses it in one line first; every
 entry point that reads a user's network calls it (``checker verify | batch``, the VNN-COMP
-adaptor, ``vnngen export``, ``reach run``).
+adaptor, ``vnngen export``, ``reach run``). It also refuses NaN or infinite initializers
+(naming the first), before the reference evaluator probes a node with them and prints numpy's
+RuntimeWarning above the loader's own error.
 
 Supported: opsets 1 .. the newest that both the installed ``onnx`` and ``onnxruntime`` know
 (onnxruntime's limit is probed once per process with a one-node model, only for opsets above
@@ -21,7 +23,7 @@ import os
 
 from checker.errors import InputError
 
-__all__ = ["check_opset", "read_onnx_bytes", "supported_opset", "MAX_ONNX_BYTES"]
+__all__ = ["precheck_onnx", "read_onnx_bytes", "supported_opset", "MAX_ONNX_BYTES"]
 
 _ALWAYS_KNOWN = 17                 # every onnx / onnxruntime this project pins runs these
 # protobuf cannot parse a message over 2 GiB: a .onnx.gz that inflates beyond that is refused
@@ -72,19 +74,31 @@ def _onnxruntime_runs(version: int) -> bool:
 
 
 @functools.lru_cache(maxsize=64)
-def _file_opset(real: str, mtime_ns: int, size: int) -> int | None:
-    """The default-domain opset a file imports (None: unreadable or none); memoised per file
-    version, so a batch of many properties of one network parses it once."""
+def _file_facts(real: str, mtime_ns: int, size: int) -> tuple[int | None, str | None]:
+    """(the default-domain opset the file imports, the name of its first non-finite float
+    initializer); (None, None) when it does not parse. Memoised per file version, so a batch of
+    many properties of one network parses it once."""
+    import numpy as np
     import onnx
+    from onnx import numpy_helper
 
     try:
         model = onnx.load_model_from_string(read_onnx_bytes(real))
     except InputError:
         raise
     except Exception:               # OSError, and protobuf's several types on garbage
-        return None
+        return None, None
     versions = [int(o.version) for o in model.opset_import if o.domain in ("", "ai.onnx")]
-    return max(versions) if versions else None
+    bad = None
+    for init in model.graph.initializer:
+        try:
+            arr = numpy_helper.to_array(init)
+        except Exception:           # a damaged tensor: the loader names it
+            continue
+        if arr.dtype.kind in "fc" and not np.all(np.isfinite(arr)):
+            bad = init.name or "?"
+            break
+    return (max(versions) if versions else None), bad
 
 
 def supported_opset() -> int:
@@ -97,22 +111,24 @@ def supported_opset() -> int:
     return top
 
 
-def check_opset(path: str) -> None:
+def precheck_onnx(path: str) -> None:
     """InputError naming ``path`` when its model imports a default-domain opset this project
-    cannot run; nothing when it can (or when the file does not parse: the loader says why)."""
+    cannot run, or holds a NaN or infinite initializer; nothing when it is fine (or when the
+    file does not parse: the loader says why)."""
     import onnx
 
     try:
         st = os.stat(path)
     except OSError:
         return                      # missing, a folder, permissions: the loader's one line
-    v = _file_opset(os.path.realpath(path), st.st_mtime_ns, st.st_size)
-    if v is None:
-        return
-    if v < 1 or (v > _ALWAYS_KNOWN and (v > onnx.defs.onnx_opset_version()
-                                        or not _onnxruntime_runs(v))):
+    v, bad = _file_facts(os.path.realpath(path), st.st_mtime_ns, st.st_size)
+    if v is not None and (v < 1 or (v > _ALWAYS_KNOWN and (v > onnx.defs.onnx_opset_version()
+                                                          or not _onnxruntime_runs(v)))):
         top = supported_opset()
         raise InputError(f"ONNX opset {v} is not supported (this checker and onnxruntime run "
                          f"opsets 1 to {top})", file=os.fspath(path),
                          fix=f"export the network at an opset <= {top}, e.g. "
                          "torch.onnx.export(..., opset_version=17)")
+    if bad is not None:
+        raise InputError(f"NaN or infinite weights (initializer {bad[:40]!r})",
+                         file=os.fspath(path), fix="re-export the network; weights must be finite")
