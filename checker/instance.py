@@ -136,9 +136,24 @@ def read_instances(csv_path: str) -> list[Instance]:
 def run_instance(onnx_path: str, vnnlib_path: str, options, *,
                  load: Callable[[str], object] | None = None,
                  spec=None) -> Outcome:
-    """Read (unless spec is given), check sizes, verify; InputError on bad input."""
+    """Read (unless spec is given), check sizes, verify; InputError on bad input.
+
+    ``options.timeout_s`` covers the whole call, reading included: a ``.gz`` input is first
+    inflated against that budget (:mod:`checker.io.inflate`), and the engine gets what is
+    left after reading (``timeout`` when nothing is)."""
+    import dataclasses
+
+    from checker.io.inflate import inflate_within
     from checker.io.vnnlib import check_sizes, read_vnnlib
     t0 = time.perf_counter()
+    deadline = time.monotonic() + options.timeout_s
+
+    def timed_out() -> Outcome:
+        return Outcome("timeout", time.perf_counter() - t0, None, {"timeout_while": "reading"})
+
+    for path in (vnnlib_path if spec is None else None, onnx_path):
+        if path and str(path).endswith(".gz") and not inflate_within(path, deadline):
+            return timed_out()
     if spec is None:
         spec = read_vnnlib(vnnlib_path)
     if load is None:
@@ -148,7 +163,10 @@ def run_instance(onnx_path: str, vnnlib_path: str, options, *,
     network = load(onnx_path)
     check_sizes(spec, network.n_inputs, network.n_outputs, vnnlib_path, onnx_path)
     from checker.verify import verify
-    res = verify(network, spec, options)
+    left = deadline - time.monotonic()
+    if left <= 0:
+        return timed_out()
+    res = verify(network, spec, dataclasses.replace(options, timeout_s=left))
     cex = None
     if res.verdict.value == "sat" and res.counterexample is None:
         from checker.errors import SoundnessViolation

@@ -587,7 +587,7 @@ def _cmd_show(args: argparse.Namespace) -> int:
     from reach.store import RunStore
     from reach.systems.grid import parse_cell_id
 
-    with RunStore.open(args.run) as store:
+    with RunStore.open(args.run, read_only=True) as store:
         meta = store.meta()
         system = build_system(meta.get("system", "taxinet"), tuple(meta.get("grid", (128, 128))))
         k = parse_cell_id(args.cell, system.grid)

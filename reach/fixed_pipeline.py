@@ -139,6 +139,9 @@ def run_fixed(req: RunRequest, ff: FixedFrequencyOptions, cb: ControlBoundsOptio
     """
     check_workers(req.workers)
     check_scheduler(req.scheduler)                # before the run folder is made
+    if executor is None and req.scheduler:        # a dead address fails before it, too
+        with make_executor(req.workers, req.scheduler) as own:
+            return run_fixed(req, ff, cb, ro, chunk_cells, progress, bounds_from, engine, own)
     system = build_system(req.system, req.grid_shape)
     load_controller(req.network_path, system)
     cells = list(range(system.grid.n_cells)) if req.cells is None else list(req.cells)

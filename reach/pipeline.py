@@ -110,6 +110,10 @@ def run(req: RunRequest, options: PipelineOptions, reach_options: ReachOptions,
     default the one of ``req.workers`` / ``req.scheduler``, closed at the end."""
     check_workers(req.workers)
     check_scheduler(req.scheduler)                # before the run folder is made
+    if executor is None and req.scheduler:        # a dead address fails before it, too
+        from reach.runner import make_executor
+        with make_executor(req.workers, req.scheduler) as own:
+            return run(req, options, reach_options, progress, executor=own)
     if req.chunk_cells < 1:
         raise InputError(f"--chunk-cells must be >= 1, got {req.chunk_cells}",
                          where="--chunk-cells", fix="e.g. --chunk-cells 32")

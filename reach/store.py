@@ -256,6 +256,47 @@ SELECT k, model, stats FROM cells WHERE k > :after AND (
 """
 
 
+# SQLite's words for a store it cannot open or write although the file may be healthy
+# (permissions, a read-only folder, a full disk, another writer): never called damage
+_NOT_DAMAGE = ("unable to open", "readonly", "read-only", "disk i/o", "disk is full",
+               "locked", "permission")
+
+
+def _sqlite_problem(exc: Exception, path: str, damaged: str) -> InputError:
+    """The one line for a SQLite failure: the machine's (permissions, disk), never advice to
+    delete a store that may be healthy; or the file's (not a store, damaged), with a fix that
+    keeps it."""
+    text = str(exc)
+    if isinstance(exc, sqlite3.OperationalError) and any(w in text.lower()
+                                                         for w in _NOT_DAMAGE):
+        return InputError(f"cannot use the store ({text})", file=path,
+                          fix="check free disk space and that the file and its folder are "
+                          "readable (and, to write, writable) by you; SQLite keeps its -wal "
+                          "and -shm files beside it")
+    return InputError(f"{damaged} ({text})", file=path,
+                      fix="restore the file from a copy, or run `reach run` into a new --out "
+                      "folder (this one is left as it is)")
+
+
+def _connect_read_only(path: str) -> sqlite3.Connection:
+    """A read-only connection: ``mode=ro`` (sees the WAL, writes nothing); where SQLite cannot
+    even make its shared-memory file (a read-only folder, a full disk) and no WAL is left to
+    read, ``immutable=1`` (exact then: every commit is in the main file)."""
+    from urllib.parse import quote
+
+    uri = "file:" + quote(os.path.abspath(path))
+    conn = sqlite3.connect(uri + "?mode=ro", uri=True, timeout=30.0, isolation_level=None)
+    try:
+        conn.execute("SELECT count(*) FROM sqlite_master").fetchone()
+        return conn
+    except sqlite3.OperationalError:
+        conn.close()
+        wal = path + "-wal"
+        if os.path.exists(wal) and os.path.getsize(wal) > 0:
+            raise
+    return sqlite3.connect(uri + "?mode=ro&immutable=1", uri=True, isolation_level=None)
+
+
 class RunStore:
     """A run folder's cell results; open with :meth:`open`."""
 
@@ -267,8 +308,13 @@ class RunStore:
 
     # -- opening ---------------------------------------------------------------------------
     @classmethod
-    def open(cls, run_dir: str, create: bool = False) -> "RunStore":
-        """Open (or with ``create`` make) the store of ``run_dir``; InputError if unusable."""
+    def open(cls, run_dir: str, create: bool = False, read_only: bool = False) -> "RunStore":
+        """Open (or with ``create`` make) the store of ``run_dir``; InputError if unusable.
+
+        ``read_only`` (the commands that only read: summary, show, table, plot, report, gap,
+        exports): SQLite opens it read-only, so it writes nothing (no checkpoint at close), and
+        a folder it cannot write (read-only, a full disk) is still read (see
+        :func:`_connect_read_only`)."""
         path = os.path.join(run_dir, STORE_FILE)
         if os.path.exists(run_dir) and not os.path.isdir(run_dir):
             raise InputError("is a file, not a run folder", file=run_dir,
@@ -286,10 +332,14 @@ class RunStore:
         elif os.path.isdir(path):
             raise InputError("is a folder, not a store file", file=path, fix="remove it")
         try:
-            conn = sqlite3.connect(path, timeout=30.0, isolation_level=None)
-            # WAL + NORMAL: a commit survives any crash of the process (kill -9 included); only
-            # a power loss may drop the last commits (never corrupt): resume recomputes them
-            conn.execute("PRAGMA synchronous=NORMAL")
+            if read_only and not create:
+                conn = _connect_read_only(path)
+            else:
+                conn = sqlite3.connect(path, timeout=30.0, isolation_level=None)
+                # WAL + NORMAL: a commit survives any crash of the process (kill -9 included);
+                # only a power loss may drop the last commits (never corrupt): resume
+                # recomputes them
+                conn.execute("PRAGMA synchronous=NORMAL")
             tables = {r[0] for r in conn.execute(
                 "SELECT name FROM sqlite_master WHERE type='table'")}
             if not tables and create:
@@ -303,14 +353,7 @@ class RunStore:
                 row = conn.execute("SELECT value FROM meta WHERE key='format'").fetchone()
                 fmt = json.loads(row[0]) if row else None
         except (sqlite3.DatabaseError, json.JSONDecodeError) as exc:
-            if "unable to open" in str(exc) or isinstance(exc, sqlite3.OperationalError) and \
-                    "readonly" in str(exc):     # permissions, not damage: never say delete it
-                raise InputError(f"cannot open the store ({exc})", file=path,
-                                 fix="check that the file and its folder are readable and "
-                                 "writable by you (SQLite keeps its -wal and -shm files "
-                                 "beside it)") from None
-            raise InputError(f"corrupt or not a reach store ({exc})", file=path,
-                             fix="delete the run folder and run `reach run` again") from None
+            raise _sqlite_problem(exc, path, "corrupt or not a reach store") from None
         if fmt != FORMAT:
             conn.close()
             raise InputError(f"not a reach store (format {str(fmt)[:40]!r}, expected "
@@ -428,8 +471,7 @@ class RunStore:
         try:
             return self._conn.execute(sql, args).fetchall()
         except sqlite3.DatabaseError as exc:
-            raise InputError(f"corrupt reach store ({exc})", file=self.path,
-                             fix="delete the run folder and run `reach run` again") from None
+            raise _sqlite_problem(exc, self.path, "corrupt reach store") from None
 
     def _decode(self, text: str, where: str) -> Any:
         try:

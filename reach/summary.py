@@ -37,7 +37,7 @@ def _graph_options(system: ClosedLoopSystem, given: GraphOptions | None) -> Grap
 
 def run_summary(run_dir: str, graph_options: GraphOptions | None = None) -> dict[str, Any]:
     """Cells done, P1 and P2 of a run, read from its store (cells of the current hash only)."""
-    with RunStore.open(run_dir) as store:
+    with RunStore.open(run_dir, read_only=True) as store:
         meta = store.meta()
         if "options_hash" not in meta:
             raise InputError("the run has no metadata yet", file=store.path,
@@ -120,7 +120,7 @@ def sampled_and_certified_graphs(n_cells: int, models: dict[int, dict]
 
 def verified_summary(run_dir: str, graph_options: GraphOptions | None = None) -> dict | None:
     """P1/P2 on the verified graph, or None when no cell of the run has verified fields."""
-    with RunStore.open(run_dir) as store:
+    with RunStore.open(run_dir, read_only=True) as store:
         meta = store.meta()
         models = [m for m in store.cells(meta.get("options_hash"))
                   if m.get("verified_status") is not None]

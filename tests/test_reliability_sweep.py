@@ -455,3 +455,172 @@ def test_reach_report_honours_the_umask(tiny_run, tmp_path):
         os.umask(old)
     assert rc == 0, err
     assert _modes(tmp_path / "rep") == {("d", 0o755), ("f", 0o644)}
+
+
+# -- a gzip bomb: inflated against the budget and a size cap, never read whole first ----------
+def _bomb(path, mib: int) -> str:
+    """A .gz of ``mib`` MiB of spaces after a valid VNN-LIB head: 64 MiB gzip members, joined."""
+    import gzip as gz
+
+    head = gz.compress(b"(declare-const X_0 Real)\n", 1)
+    member = gz.compress(b" " * (64 << 20), 1)
+    with open(path, "wb") as fh:
+        fh.write(head + member * (mib // 64))
+    return str(path)
+
+
+def test_a_gzip_bomb_times_out_within_the_budget(tmp_path):
+    import time
+
+    net = write_net(tmp_path / "n.onnx")
+    bomb = _bomb(tmp_path / "p.vnnlib.gz", 3 * 1024)        # 3 GiB inflated, ~10 MB on disk
+    t0 = time.monotonic()
+    rc, out, err = _call(checker, ["verify", net, bomb, "--timeout", "1"])
+    # whichever comes first: the budget (timeout), or the cap (a fast machine inflates 2 GiB
+    # of spaces in under a second); never the whole 3 GiB read and parsed
+    assert time.monotonic() - t0 < 30
+    assert (rc, out.strip()) == (0, "timeout") or (rc == 2 and "gzip bomb" in err), (out, err)
+
+
+def test_a_gzip_bomb_past_the_cap_is_one_line(tmp_path, monkeypatch):
+    import checker.io.inflate as inflate
+
+    monkeypatch.setattr(inflate, "MAX_INFLATED_BYTES", 200 << 20)
+    net = write_net(tmp_path / "n.onnx")
+    bomb = _bomb(tmp_path / "p.vnnlib.gz", 256)
+    _one_line(checker, ["verify", net, bomb, "--timeout", "600"], "p.vnnlib.gz", "gzip bomb")
+
+
+# -- reads open the store read-only: a full disk or a read-only folder is no damage -----------
+def _under_a_full_disk(argv: list[str]) -> subprocess.CompletedProcess:
+    """``reach ...`` with RLIMIT_FSIZE 0 (as `ulimit -f 0`: no file may grow)."""
+    import resource
+
+    def no_file_may_grow() -> None:
+        resource.setrlimit(resource.RLIMIT_FSIZE, (0, 0))
+
+    return subprocess.run([sys.executable, "-m", "reach.cli", *argv], capture_output=True,
+                          text=True, timeout=300, preexec_fn=no_file_may_grow, cwd=ROOT)
+
+
+@pytest.mark.parametrize("argv", [["summary"], ["show", "@", "cell_5"], ["table"]],
+                         ids=["summary", "show", "table"])
+def test_read_only_commands_read_a_healthy_store_under_a_full_disk(tiny_run, argv):
+    before = (tiny_run / "reach.sqlite").read_bytes()
+    args = [str(tiny_run) if a == "@" else a for a in argv]
+    p = _under_a_full_disk(args if "@" in argv else [*args, str(tiny_run)])
+    assert p.returncode == 0 and "Traceback" not in p.stderr, p.stderr
+    assert p.stdout.strip() and (tiny_run / "reach.sqlite").read_bytes() == before
+
+
+@pytest.mark.parametrize("cmd", ["report", "plot"])
+def test_writing_commands_under_a_full_disk_blame_the_disk_not_the_store(tiny_run, tmp_path,
+                                                                          cmd):
+    p = _under_a_full_disk([cmd, str(tiny_run), "--out", str(tmp_path / "out")])
+    lines = p.stderr.strip().splitlines()
+    assert p.returncode == 2 and len(lines) == 1 and "Traceback" not in p.stderr, p.stderr
+    assert "corrupt" not in lines[0] and "delete" not in lines[0], lines[0]
+    assert not (tmp_path / "out").exists()
+
+
+def test_vnngen_export_of_a_run_under_a_full_disk_blames_the_disk(tiny_run, tmp_path):
+    import resource
+
+    def no_file_may_grow() -> None:
+        resource.setrlimit(resource.RLIMIT_FSIZE, (0, 0))
+
+    p = subprocess.run([sys.executable, "-m", "vnngen.cli", "export", "--run", str(tiny_run),
+                        "--out", str(tmp_path / "b"), "--no-progress"], capture_output=True,
+                       text=True, timeout=300, preexec_fn=no_file_may_grow, cwd=ROOT)
+    lines = p.stderr.strip().splitlines()
+    assert p.returncode == 2 and len(lines) == 1 and "Traceback" not in p.stderr, p.stderr
+    assert "corrupt" not in lines[0] and "delete" not in lines[0], lines[0]
+
+
+def test_a_read_only_folder_is_still_read(tiny_run, monkeypatch):
+    """SQLite cannot make its shared-memory file (a read-only folder, a full disk): the store
+    is read through immutable=1, exact as no WAL is left."""
+    import sqlite3
+
+    import reach.store as store_mod
+    from reach.summary import run_summary
+
+    real = sqlite3.connect
+
+    class NoShm:                   # what mode=ro meets in a folder it cannot write
+        def execute(self, *_a):
+            raise sqlite3.OperationalError("unable to open database file")
+
+        def close(self):
+            pass
+
+    def no_shm(target, *a, **k):
+        return real(target, *a, **k) if "immutable=1" in str(target) else NoShm()
+
+    monkeypatch.setattr(store_mod.sqlite3, "connect", no_shm)
+    assert run_summary(str(tiny_run))["cells_done"] == 1
+
+
+def test_a_damaged_store_is_never_advised_away(tmp_path):
+    from reach.errors import InputError
+    from reach.store import STORE_FILE, RunStore
+
+    (tmp_path / STORE_FILE).write_bytes(b"\x00garbage" * 500)
+    with pytest.raises(InputError) as ei:
+        RunStore.open(str(tmp_path), read_only=True)
+    assert "delete" not in ei.value.one_line() and "new --out" in ei.value.one_line()
+
+
+# -- a network with finite but huge weights: one line, no store left behind -------------------
+def test_huge_weights_are_refused_before_the_run_folder(tmp_path):
+    from onnx import numpy_helper
+
+    from reach.cli import main as reach
+    from tests.reach.test_verify_pass import _controller
+
+    path = _controller(tmp_path / "huge.onnx")
+    m = onnx.load(str(path))
+    for init in m.graph.initializer:
+        a = numpy_helper.to_array(init)
+        if a.ndim == 2:
+            init.CopyFrom(numpy_helper.from_array((a * 0 + 3e38).astype(a.dtype), init.name))
+            break
+    onnx.save(m, str(path))
+    _one_line(reach, ["run", "--network", str(path), "--out", str(tmp_path / "run"), "--grid",
+                      "4x4", "--cells", "5", "--workers", "1", "--n-sims", "20",
+                      "--n-regression", "500", "--no-progress"], "huge.onnx", "float32")
+    assert not (tmp_path / "run").exists()
+
+
+def test_a_simulation_that_overflows_is_an_input_error():
+    import numpy as np
+
+    from reach.algorithms.simulate import simulate
+    from reach.errors import InputError
+    from reach.options import PipelineOptions
+    from reach.systems import single_pendulum
+
+    system = single_pendulum((4, 4))        # torque enters linearly: 1e308 drives it to inf
+    boxes = system.grid.box(5)[None]
+    with pytest.raises(InputError, match="overflows"):
+        simulate(system, lambda inp: np.full(len(inp), 1e308), boxes,
+                 PipelineOptions(n_sims=4), [np.random.default_rng(0)])
+
+
+# -- a dead --scheduler address: refused before the run folder is made ------------------------
+def test_a_dead_scheduler_leaves_no_run_folder(tmp_path, monkeypatch):
+    import distributed
+
+    from reach.cli import main as reach
+    from tests.reach.test_verify_pass import _controller
+
+    def refused(*_a, **_k):        # as Client(...) after its 20 s of retries
+        raise OSError("Timed out trying to connect to tcp://127.0.0.1:9 after 20 s")
+
+    monkeypatch.setattr(distributed, "Client", refused)
+    net = str(_controller(tmp_path / "tiny.onnx"))
+    for hz in ([], ["--hz", "10"]):
+        _one_line(reach, ["run", "--network", net, "--out", str(tmp_path / "run"), "--grid",
+                          "4x4", "--cells", "5", "--scheduler", "tcp://127.0.0.1:9",
+                          "--no-progress", *hz], "cannot reach the Dask scheduler")
+        assert not (tmp_path / "run").exists()

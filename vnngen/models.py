@@ -283,7 +283,7 @@ def models_from_run(run_dir: str, grid: Grid, use_verified: bool = False) -> Mod
         raise InputError("this build has no reach store (reach/store.py)", file=run_dir,
                          fix="use --models FILE.json instead") from None
     try:
-        with RunStore.open(run_dir) as store:
+        with RunStore.open(run_dir, read_only=True) as store:
             meta = store.meta()
             rows = list(store.cells())
     except InputError:

@@ -77,7 +77,11 @@ def prepare(onnx_path: str, vnnlib_path: str) -> None:
     """Parse the property and convert + cache the network (untimed in the competition)."""
     from checker.io.network_cache import load_network_cached
     from checker.io.vnnlib import check_sizes, read_vnnlib
+    from checker.io.inflate import inflate_within
     from checker.io.onnx_precheck import precheck_onnx
+    for path in (vnnlib_path, onnx_path):       # untimed, but a gzip bomb is refused
+        if path.endswith(".gz"):
+            inflate_within(path, math.inf)
     spec = read_vnnlib(vnnlib_path)
     precheck_onnx(onnx_path)
     net = load_network_cached(onnx_path)        # a rejected entry is rebuilt here

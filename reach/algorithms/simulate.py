@@ -22,6 +22,7 @@ from typing import Callable
 
 import numpy as np
 
+from reach.errors import InputError
 from reach.options import PipelineOptions, SimMethod
 from reach.systems.closed_loop import ClosedLoopSystem
 
@@ -33,6 +34,11 @@ _TABLEAU: dict[SimMethod, tuple[list[list[float]], list[float]]] = {
     SimMethod.HEUN: ([[1.0]], [0.5, 0.5]),
     SimMethod.RK4: ([[0.5], [0.0, 0.5], [0.0, 0.0, 1.0]], [1 / 6, 1 / 3, 1 / 3, 1 / 6]),
 }
+
+
+# End states beyond this are an overflow in all but name: the region around them (widened by
+# bf) and a uniform draw over it would overflow float64 next.
+_STATE_LIMIT = 1e300
 
 
 @dataclass(frozen=True)
@@ -81,11 +87,19 @@ def simulate(system: ClosedLoopSystem, network: Callable[[np.ndarray], np.ndarra
     h = options.sim_time_s / n_steps
     x = start.reshape(n_cells * n, d).copy()
     calls = 0
-    for _ in range(n_steps):
-        ks: list[np.ndarray] = []
-        for stage in range(len(b)):
-            xs = x if stage == 0 else x + h * sum(w * k for w, k in zip(a[stage - 1], ks))
-            ks.append(rhs(xs))
-            calls += 1
-        x = x + h * sum(w * k for w, k in zip(b, ks))
+    with np.errstate(over="ignore", invalid="ignore"):     # an overflow is refused below
+        for _ in range(n_steps):
+            ks: list[np.ndarray] = []
+            for stage in range(len(b)):
+                xs = x if stage == 0 else x + h * sum(w * k for w, k in zip(a[stage - 1], ks))
+                ks.append(rhs(xs))
+                calls += 1
+            x = x + h * sum(w * k for w, k in zip(b, ks))
+    if not np.all(np.abs(x) <= _STATE_LIMIT):       # NaN and inf fail this too
+        # the end points choose the cell's region: an inf one is no region (huge network
+        # outputs, or a plant driven out of float64)
+        raise InputError("the simulated closed loop overflows float64 (states reach inf): "
+                         "the network's outputs are far too large for the plant",
+                         where="simulate", fix="check the controller network's weights (give "
+                         "the trained controller)")
     return SimResult(start=start, end=x.reshape(n_cells, n, d), network_calls=calls)

@@ -20,7 +20,7 @@ __all__ = ["compare_bounds"]
 
 def _load(run: str) -> tuple[dict, dict[int, tuple[list, bool, float]]]:
     """(meta, cell -> (bounds, converged, seconds)) of a run's cells with control bounds."""
-    with RunStore.open(run) as st:
+    with RunStore.open(run, read_only=True) as st:
         meta = st.meta()
         digest = meta.get("options_hash")
         pairs = list(zip(st.cells(digest), st.all_stats(digest)))   # both in cell-id order

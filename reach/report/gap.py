@@ -61,7 +61,7 @@ _SIM_KEYS = ("n_sims", "sim_time_s", "sim_step_s", "sim_method", "seed")
 
 def _sampled_from(other_dir: str, meta: dict) -> list[dict]:
     """Stats of ``other_dir`` if its simulations are those of the run with ``meta``."""
-    with RunStore.open(other_dir) as store:
+    with RunStore.open(other_dir, read_only=True) as store:
         other = store.meta()
         stats = list(store.all_stats(other.get("options_hash", "")))
     same = (other.get("network_sha256") == meta["network_sha256"]
@@ -83,7 +83,7 @@ def gap_breakdown(run_dir: str, sampled_from: str | None = None) -> dict:
     """
     from reach.run_inputs import build_system
 
-    with RunStore.open(run_dir) as store:
+    with RunStore.open(run_dir, read_only=True) as store:
         meta = store.meta()
         if "options_hash" not in meta:
             raise InputError("the run has no metadata yet", file=store.path,

@@ -100,7 +100,7 @@ def _stored(run_dir: str) -> dict | None:
     from reach.store import STORE_FILE
     if not os.path.exists(os.path.join(run_dir, STORE_FILE)):
         return None
-    with RunStore.open(run_dir) as store:
+    with RunStore.open(run_dir, read_only=True) as store:
         return store.meta().get(META_KEY)
 
 
@@ -137,7 +137,7 @@ def _mode(meta: dict) -> tuple[str, float, str]:
 
 def property_summary(run_dir: str) -> dict | None:
     """The ``property`` entry of ``reach summary RUN --json`` (None: the system has none)."""
-    with RunStore.open(run_dir) as store:
+    with RunStore.open(run_dir, read_only=True) as store:
         meta = store.meta()
         system = build_system(meta["system"], tuple(meta["grid"]))
         if system.time_property is None:

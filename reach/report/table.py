@@ -91,7 +91,7 @@ def load_run(path: str, verified: bool = False) -> LoadedRun:
 
     ``verified``: the "∞ with verified U" view of an ∞ Hz run (graph on verified successors).
     """
-    with RunStore.open(path) as store:
+    with RunStore.open(path, read_only=True) as store:
         meta = store.meta()
         if "options_hash" not in meta:
             raise InputError("the run has no metadata yet", file=store.path,
