@@ -102,6 +102,29 @@ def check_meta(store: RunStore, meta: dict, keys: tuple[str, ...] = ("system", "
                              file=store.path, fix="use another --out folder")
 
 
+def check_sample_memory(net: Any, options: PipelineOptions, chunk_cells: int,
+                        workers: int) -> None:
+    """InputError, before the run folder is made, when ``--n-sims`` / ``--n-regression`` ask
+    for more memory than the machine has: a worker holds one chunk of cells, and each sample
+    row of it goes through the network with every layer's values kept (8 bytes each, counted
+    twice for the temporaries), which must fit in half of the physical memory, as ``--grid``'s
+    check asks of a run's summary."""
+    from reach.systems.grid_check import _size, physical_memory
+
+    have = physical_memory()
+    width = int(net.n_inputs) + sum(int(n.size) for n in net.nodes if n is not None)
+    per_row = 16 * width
+    budget = have // 2 // max(1, workers)
+    for flag, rows in (("--n-sims", options.n_sims), ("--n-regression", options.n_regression)):
+        need = chunk_cells * rows * per_row
+        if have and need > budget:
+            most = max(1, budget // (chunk_cells * per_row))
+            raise InputError(f"{flag} {rows:,} needs about {_size(need)} of memory per worker "
+                             f"({chunk_cells} cells per chunk, {workers} worker(s)); this "
+                             f"machine has {_size(have)}", where=flag,
+                             fix=f"give at most {flag} {most:,}, or fewer --workers")
+
+
 def run(req: RunRequest, options: PipelineOptions, reach_options: ReachOptions,
         progress: bool = True, executor: Executor | None = None) -> RunReport:
     """Compute (or resume) the cells of ``req`` into its store; returns what was done.
@@ -118,7 +141,9 @@ def run(req: RunRequest, options: PipelineOptions, reach_options: ReachOptions,
         raise InputError(f"--chunk-cells must be >= 1, got {req.chunk_cells}",
                          where="--chunk-cells", fix="e.g. --chunk-cells 32")
     system = build_system(req.system, req.grid_shape)
-    load_controller(req.network_path, system)             # fail fast, in the client
+    net = load_controller(req.network_path, system)       # fail fast, in the client
+    check_sample_memory(net, options, req.chunk_cells,
+                        1 if req.scheduler else (req.workers or os.cpu_count() or 1))
     cells = list(range(system.grid.n_cells)) if req.cells is None else list(req.cells)
     network = NetworkFile.read(req.network_path)
     digest = options_hash(req.system, list(req.grid_shape), network.sha256, options,

@@ -624,3 +624,17 @@ def test_a_dead_scheduler_leaves_no_run_folder(tmp_path, monkeypatch):
                           "4x4", "--cells", "5", "--scheduler", "tcp://127.0.0.1:9",
                           "--no-progress", *hz], "cannot reach the Dask scheduler")
         assert not (tmp_path / "run").exists()
+
+
+# -- --n-sims / --n-regression: the memory they need is checked up front, as --grid's ---------
+@pytest.mark.parametrize("flag", ["--n-sims", "--n-regression"])
+def test_sample_counts_beyond_memory_are_refused_before_the_run_folder(tmp_path, flag):
+    from reach.cli import main as reach
+    from tests.reach.test_verify_pass import _controller
+
+    net = str(_controller(tmp_path / "tiny.onnx"))
+    line = _one_line(reach, ["run", "--network", net, "--out", str(tmp_path / "run"), "--grid",
+                             "4x4", "--cells", "5", "--workers", "1", flag, "1000000000",
+                             "--no-progress"], flag, "of memory")
+    assert "at most " + flag in line
+    assert not (tmp_path / "run").exists()
