@@ -51,6 +51,8 @@ class SoundnessViolation(AssertionError):
 
 _OS_FIXES = {
     28: "free disk space (or write elsewhere) and run the command again",      # ENOSPC
+    27: "a file may not grow this large here (`ulimit -f`, or the file system's limit): "
+        "raise the limit or write elsewhere",                                  # EFBIG
     122: "free space within your disk quota and run the command again",        # EDQUOT
     13: "check the permissions of the path, or write elsewhere",               # EACCES
     1: "check the permissions of the path, or write elsewhere",                # EPERM

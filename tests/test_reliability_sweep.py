@@ -520,6 +520,7 @@ def test_writing_commands_under_a_full_disk_blame_the_disk_not_the_store(tiny_ru
     lines = p.stderr.strip().splitlines()
     assert p.returncode == 2 and len(lines) == 1 and "Traceback" not in p.stderr, p.stderr
     assert "corrupt" not in lines[0] and "delete" not in lines[0], lines[0]
+    assert lines[0].startswith(f"reach: error: {tmp_path / 'out'}: ") and ".tmp" not in lines[0]
     assert not (tmp_path / "out").exists()
 
 
@@ -535,6 +536,8 @@ def test_vnngen_export_of_a_run_under_a_full_disk_blames_the_disk(tiny_run, tmp_
     lines = p.stderr.strip().splitlines()
     assert p.returncode == 2 and len(lines) == 1 and "Traceback" not in p.stderr, p.stderr
     assert "corrupt" not in lines[0] and "delete" not in lines[0], lines[0]
+    assert lines[0].startswith(f"vnngen: error: {tmp_path / 'b'}: ") and ".tmp" not in lines[0]
+    assert not (tmp_path / "b").exists()
 
 
 def test_a_read_only_folder_is_still_read(tiny_run, monkeypatch):

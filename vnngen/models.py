@@ -318,7 +318,7 @@ def run_system_spec(run_dir: str) -> tuple[str | None, tuple[int, ...] | None]:
     """(system name, grid shape) recorded in a reach run's meta, None where absent."""
     try:
         from reach.store import RunStore
-        with RunStore.open(run_dir) as store:
+        with RunStore.open(run_dir, read_only=True) as store:
             meta = store.meta()
     except ImportError:
         raise InputError("this build has no reach store (reach/store.py)", file=run_dir,

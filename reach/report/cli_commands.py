@@ -184,6 +184,9 @@ def write_folder(out_dir: str, build) -> list[str]:
                 for f in files:
                     os.replace(os.path.join(root, f), os.path.join(dest, f))
         return [os.path.join(out_dir, os.path.relpath(os.path.abspath(p), tmp)) for p in paths]
+    except OSError as exc:          # disk full, permissions: name --out, never the temp folder
+        from checker.errors import os_error_input
+        raise os_error_input(exc, out_dir) from None
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
 
