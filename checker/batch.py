@@ -23,7 +23,7 @@ from the file and runs only the others. A row whose files or options changed run
 The file is a store of finished work, not of one run: rows it holds that this batch does not
 ask for (another csv, other options such as another ``--timeout``, files since edited) are
 written back unchanged, never dropped, so a rerun of that other work still finds them. One
-batch at a time writes a results file (:class:`checker.runner.file_lock.FileLock` on
+batch at a time writes a results file (:class:`checker.file_lock.FileLock` on
 ``FILE.lock``): a second batch on the same file is refused at once instead of computing every
 row again beside the first.
 """
@@ -184,7 +184,7 @@ class ResultsFile:
 
     def lock(self):
         """The one-writer lock of this results file (a context manager)."""
-        from checker.runner.file_lock import FileLock
+        from checker.file_lock import FileLock
 
         return FileLock(self.path, what="this results file",
                         fix="wait for the other `checker batch` to finish, or give another "

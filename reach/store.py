@@ -262,14 +262,14 @@ _NOT_DAMAGE = ("unable to open", "readonly", "read-only", "disk i/o", "disk is f
                "locked", "permission")
 
 
-def _sqlite_problem(exc: Exception, path: str, damaged: str) -> InputError:
+def _sqlite_problem(exc: Exception, path: str, damaged: str, verb: str = "open") -> InputError:
     """The one line for a SQLite failure: the machine's (permissions, disk), never advice to
     delete a store that may be healthy; or the file's (not a store, damaged), with a fix that
     keeps it."""
     text = str(exc)
     if isinstance(exc, sqlite3.OperationalError) and any(w in text.lower()
                                                          for w in _NOT_DAMAGE):
-        return InputError(f"cannot use the store ({text})", file=path,
+        return InputError(f"cannot {verb} the store ({text})", file=path,
                           fix="check free disk space and that the file and its folder are "
                           "readable (and, to write, writable) by you; SQLite keeps its -wal "
                           "and -shm files beside it")
@@ -471,7 +471,7 @@ class RunStore:
         try:
             return self._conn.execute(sql, args).fetchall()
         except sqlite3.DatabaseError as exc:
-            raise _sqlite_problem(exc, self.path, "corrupt reach store") from None
+            raise _sqlite_problem(exc, self.path, "corrupt reach store", "read") from None
 
     def _decode(self, text: str, where: str) -> Any:
         try:

@@ -162,6 +162,11 @@ def _export(args: argparse.Namespace, argv: list[str]) -> int:
             raise InputError(exc.message, file=mset.source or None,       # name their file
                              where=exc.where, fix=exc.fix) from None
         raise
+    except OSError as exc:     # a write failed (disk full): name --out, not the temp folder
+        from checker.errors import os_error_input
+        name = str(exc.filename or "")
+        temp = f"{os.sep}.{os.path.basename(os.path.abspath(args.out))}.tmp-"
+        raise os_error_input(exc, args.out if not name or temp in name else name) from None
     if args.json:
         d = {k: v for k, v in s.__dict__.items() if k != "cells"}
         print(json.dumps(d))

@@ -261,11 +261,8 @@ def export_benchmark(models: list[CellModel], system: ClosedLoopSystem, network_
         write_marker(tmp)
         size = sum(os.path.getsize(os.path.join(d, f)) for d, _, fs in os.walk(tmp) for f in fs)
         _place(tmp, out_dir, force)
-    except BaseException as exc:
+    except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
-        if isinstance(exc, OSError):   # disk full, permissions: name --out, not the temp folder
-            from checker.errors import os_error_input
-            raise os_error_input(exc, out_dir) from None
         raise
     return ExportSummary(out_dir=out_dir, form=opts.form.value, domain=opts.domain.value,
                          n_instances=len(pool), n_networks=len(set(nets)), n_selected=len(chosen),
