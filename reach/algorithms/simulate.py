@@ -73,6 +73,7 @@ def _controlled_field(system: ClosedLoopSystem, network: Callable[[np.ndarray], 
     return rhs
 
 
+@np.errstate(over="ignore", invalid="ignore")          # an overflow is refused at the end
 def simulate(system: ClosedLoopSystem, network: Callable[[np.ndarray], np.ndarray],
              boxes: np.ndarray, options: PipelineOptions,
              rngs: list[np.random.Generator]) -> SimResult:
@@ -87,14 +88,13 @@ def simulate(system: ClosedLoopSystem, network: Callable[[np.ndarray], np.ndarra
     h = options.sim_time_s / n_steps
     x = start.reshape(n_cells * n, d).copy()
     calls = 0
-    with np.errstate(over="ignore", invalid="ignore"):     # an overflow is refused below
-        for _ in range(n_steps):
-            ks: list[np.ndarray] = []
-            for stage in range(len(b)):
-                xs = x if stage == 0 else x + h * sum(w * k for w, k in zip(a[stage - 1], ks))
-                ks.append(rhs(xs))
-                calls += 1
-            x = x + h * sum(w * k for w, k in zip(b, ks))
+    for _ in range(n_steps):
+        ks: list[np.ndarray] = []
+        for stage in range(len(b)):
+            xs = x if stage == 0 else x + h * sum(w * k for w, k in zip(a[stage - 1], ks))
+            ks.append(rhs(xs))
+            calls += 1
+        x = x + h * sum(w * k for w, k in zip(b, ks))
     if not np.all(np.abs(x) <= _STATE_LIMIT):       # NaN and inf fail this too
         # the end points choose the cell's region: an inf one is no region (huge network
         # outputs, or a plant driven out of float64)
