@@ -11,6 +11,7 @@ a VNN-LIB text of that size would not be parsed within any budget either).
 from __future__ import annotations
 
 import gzip
+import os
 import time
 import zlib
 
@@ -20,6 +21,7 @@ __all__ = ["MAX_INFLATED_BYTES", "inflate_within"]
 
 MAX_INFLATED_BYTES = 2 ** 31 - 1
 _CHUNK = 1 << 24
+_INFLATED: set[tuple] = set()        # file versions known to inflate within their cap
 
 
 def inflate_within(path: str, deadline: float, limit: int | None = None) -> bool:
@@ -28,6 +30,13 @@ def inflate_within(path: str, deadline: float, limit: int | None = None) -> bool
     bytes (default :data:`MAX_INFLATED_BYTES`); a file that is not gzip is left to its reader
     (whose one line says so)."""
     limit = MAX_INFLATED_BYTES if limit is None else limit
+    try:
+        st = os.stat(path)
+        version = (os.path.realpath(path), st.st_mtime_ns, st.st_size, limit)
+    except OSError:
+        version = None
+    if version in _INFLATED:         # a batch lists one network for many properties
+        return True
     total = 0
     try:
         with gzip.open(path, "rb") as fh:
@@ -45,4 +54,6 @@ def inflate_within(path: str, deadline: float, limit: int | None = None) -> bool
         if exc.errno:
             raise os_error_input(exc, path) from None
         return True
+    if version is not None:
+        _INFLATED.add(version)
     return True
