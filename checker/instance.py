@@ -17,6 +17,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 from checker.errors import InputError, token
+from checker.options import MAX_SECONDS
 
 __all__ = ["Instance", "Outcome", "outside_reason", "read_instances", "resolve_file",
            "run_instance"]
@@ -120,6 +121,10 @@ def read_instances(csv_path: str) -> list[Instance]:
                              f"{len(row)} field(s) starting {token(row[0] if row else '')}",
                              file=csv_path, where=str(n),
                              fix="one instance per line, no header, as VNN-COMP writes them")
+        if not timeout <= MAX_SECONDS:               # 1e400 reads as inf
+            raise InputError(f"timeout {token(row[2])} is not a finite number of seconds <= "
+                             f"{MAX_SECONDS:g}", file=csv_path, where=str(n),
+                             fix="give the instance's timeout in seconds, e.g. 60")
         where = f"{csv_path}:{n}"
         out.append(Instance(resolve_file(folder, row[0], "network", where),
                             resolve_file(folder, row[1], "property", where), timeout, n))
@@ -131,17 +136,37 @@ def read_instances(csv_path: str) -> list[Instance]:
 def run_instance(onnx_path: str, vnnlib_path: str, options, *,
                  load: Callable[[str], object] | None = None,
                  spec=None) -> Outcome:
-    """Read (unless spec is given), check sizes, verify; InputError on bad input."""
+    """Read (unless spec is given), check sizes, verify; InputError on bad input.
+
+    ``options.timeout_s`` covers the whole call, reading included: a ``.gz`` input is first
+    inflated against that budget (:mod:`checker.io.inflate`), and the engine gets what is
+    left after reading (``timeout`` when nothing is)."""
+    import dataclasses
+
+    from checker.io.inflate import inflate_within
     from checker.io.vnnlib import check_sizes, read_vnnlib
     t0 = time.perf_counter()
+    deadline = time.monotonic() + options.timeout_s
+
+    def timed_out() -> Outcome:
+        return Outcome("timeout", time.perf_counter() - t0, None, {"timeout_while": "reading"})
+
+    for path in (vnnlib_path if spec is None else None, onnx_path):
+        if path and str(path).endswith(".gz") and not inflate_within(path, deadline):
+            return timed_out()
     if spec is None:
         spec = read_vnnlib(vnnlib_path)
     if load is None:
         from checker.io.onnx_graph import load_network as load
+    from checker.io.onnx_precheck import precheck_onnx
+    precheck_onnx(onnx_path)        # before converting: an unknown opset is never verified
     network = load(onnx_path)
     check_sizes(spec, network.n_inputs, network.n_outputs, vnnlib_path, onnx_path)
     from checker.verify import verify
-    res = verify(network, spec, options)
+    left = deadline - time.monotonic()
+    if left <= 0:
+        return timed_out()
+    res = verify(network, spec, dataclasses.replace(options, timeout_s=left))
     cex = None
     if res.verdict.value == "sat" and res.counterexample is None:
         from checker.errors import SoundnessViolation

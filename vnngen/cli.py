@@ -146,12 +146,25 @@ def _export(args: argparse.Namespace, argv: list[str]) -> int:
     if args.run and args.network:
         _check_run_network(args.network, mset)
     network = resolve_network(args.network, mset)
+    from checker.io.onnx_precheck import precheck_onnx
+    precheck_onnx(network)            # a benchmark of an opset no tool here can run is refused
     opts = ExportOptions(form=Form(args.form), domain=Domain(args.domain),
                          timeout_s=args.timeout, gzip=args.gzip, seed=args.seed)
     prov = {"command": "vnngen " + " ".join(shlex.quote(a) for a in argv),
             "models_source": f"{mset.source} ({len(models)} cells used)"}
-    s = export_benchmark(models, system, network, args.out, opts, provenance=prov,
-                         force=args.force, progress=not args.no_progress)
+    try:
+        s = export_benchmark(models, system, network, args.out, opts, provenance=prov,
+                             force=args.force, progress=not args.no_progress)
+    except InputError as exc:
+        if exc.file is None and (exc.where or "").startswith("cell_"):   # a cell's numbers:
+            raise InputError(exc.message, file=mset.source or None,       # name their file
+                             where=exc.where, fix=exc.fix) from None
+        raise
+    except OSError as exc:     # a write failed (disk full): name --out, not the temp folder
+        from checker.errors import os_error_input
+        name = str(exc.filename or "")
+        temp = f"{os.sep}.{os.path.basename(os.path.abspath(args.out))}.tmp-"
+        raise os_error_input(exc, args.out if not name or temp in name else name) from None
     if args.json:
         d = {k: v for k, v in s.__dict__.items() if k != "cells"}
         print(json.dumps(d))

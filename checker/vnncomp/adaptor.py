@@ -44,16 +44,32 @@ def format_result(result: str, counterexample: tuple[list[float], list[float]] |
 
 
 def write_result(path: str, text: str) -> None:
-    """Write text to path atomically (temporary file in the same folder, then os.replace)."""
+    """Write text to path atomically (temporary file in the same folder, then os.replace).
+
+    The file gets the mode the umask gives a new file (mkstemp's is 0600: a result is read by
+    the organisers' harness, often as another user). A failure names ``path``, never the
+    temporary file."""
+    from checker.errors import os_error_input
+    if os.path.isdir(path):
+        raise InputError("the result path is a folder", file=path,
+                         fix="pass the path of a result file, e.g. out/result.txt")
     folder = os.path.dirname(os.path.abspath(path))
-    fd, tmp = tempfile.mkstemp(dir=folder, prefix=f".{os.path.basename(path)}.", suffix=".tmp")
     try:
+        fd, tmp = tempfile.mkstemp(dir=folder, prefix=f".{os.path.basename(path)}.",
+                                   suffix=".tmp")
+    except OSError as exc:
+        raise os_error_input(exc, path) from None
+    try:
+        from checker.io.modes import umask_mode
+        umask_mode(fd)
         with os.fdopen(fd, "w", encoding="utf-8") as fh:
             fh.write(text)
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as exc:
         if os.path.exists(tmp):
             os.unlink(tmp)
+        if isinstance(exc, OSError):
+            raise os_error_input(exc, path) from None
         raise
 
 
@@ -61,7 +77,13 @@ def prepare(onnx_path: str, vnnlib_path: str) -> None:
     """Parse the property and convert + cache the network (untimed in the competition)."""
     from checker.io.network_cache import load_network_cached
     from checker.io.vnnlib import check_sizes, read_vnnlib
+    from checker.io.inflate import inflate_within
+    from checker.io.onnx_precheck import precheck_onnx
+    for path in (vnnlib_path, onnx_path):       # untimed, but a gzip bomb is refused
+        if path.endswith(".gz"):
+            inflate_within(path, math.inf)
     spec = read_vnnlib(vnnlib_path)
+    precheck_onnx(onnx_path)
     net = load_network_cached(onnx_path)        # a rejected entry is rebuilt here
     check_sizes(spec, net.n_inputs, net.n_outputs, vnnlib_path, onnx_path)
 
@@ -75,6 +97,9 @@ def run(onnx_path: str, vnnlib_path: str, results: str, timeout_s: float,
     if not os.path.isdir(os.path.dirname(os.path.abspath(results))):
         raise InputError("the folder of the result file does not exist", file=results,
                          fix="create it, or pass another RESULTS path")
+    if os.path.isdir(results):
+        raise InputError("the result path is a folder", file=results,
+                         fix="pass the path of a result file, e.g. out/result.txt")
     spent = max(0.0, time.time() - started) if started else 0.0
     budget = max(timeout_s - spent - _RESERVE_S, 0.05)
     out = run_instance(onnx_path, vnnlib_path, VerifyOptions(timeout_s=budget, device=device),
@@ -111,9 +136,10 @@ def main(argv: list[str] | None = None) -> int:
         if args.command == "prepare":
             prepare(args.onnx, args.vnnlib)
         else:
-            if not (math.isfinite(args.timeout) and args.timeout > 0):
-                raise InputError(f"TIMEOUT must be a finite number of seconds > 0, got "
-                                 f"{args.timeout}", where="TIMEOUT",
+            from checker.options import MAX_SECONDS
+            if not (math.isfinite(args.timeout) and 0 < args.timeout <= MAX_SECONDS):
+                raise InputError(f"TIMEOUT must be a finite number of seconds > 0 and <= "
+                                 f"{MAX_SECONDS:g}, got {args.timeout}", where="TIMEOUT",
                                  fix="pass the per-instance timeout in seconds")
             run(args.onnx, args.vnnlib, args.results, args.timeout, args.started, args.device)
         return 0
@@ -125,6 +151,6 @@ def main(argv: list[str] | None = None) -> int:
         if args.command == "run":
             try:
                 write_result(args.results, "error\n")
-            except OSError:
+            except InputError:          # the folder cannot take it: the line above says why
                 pass
         return 2

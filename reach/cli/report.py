@@ -172,6 +172,8 @@ def write_folder(out_dir: str, build) -> list[str]:
                          fix="create it first, or choose another --out")
     tmp = tempfile.mkdtemp(prefix=f".{os.path.basename(out_dir)}.tmp-", dir=parent)
     try:
+        from checker.io.modes import umask_mode
+        umask_mode(tmp, folder=True)                # a report is read by others
         paths = build(tmp)
         if not os.path.exists(out_dir):
             os.rename(tmp, out_dir)
@@ -182,6 +184,9 @@ def write_folder(out_dir: str, build) -> list[str]:
                 for f in files:
                     os.replace(os.path.join(root, f), os.path.join(dest, f))
         return [os.path.join(out_dir, os.path.relpath(os.path.abspath(p), tmp)) for p in paths]
+    except OSError as exc:          # disk full, permissions: name --out, never the temp folder
+        from checker.errors import os_error_input
+        raise os_error_input(exc, out_dir) from None
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
 
@@ -202,6 +207,9 @@ def cmd_report(args: argparse.Namespace) -> int:
 
     cell = _cell_arg(args.runs[0], args.cell)
     extra = []
+    if args.bounds_check < 0:
+        raise InputError(f"--bounds-check must be >= 0 points, got {args.bounds_check}",
+                         where="--bounds-check", fix="give a number of points, or 0 to skip")
     if args.bounds_check > 0:
         from reach.report.bounds_check import check_run
         from reach.report.table import load_run
