@@ -350,7 +350,8 @@ def test_cell_bounds_pass_stores_the_new_steps_sets_tagged_and_sound():
     from dataclasses import replace
 
     from reach.engine.proofs.bounded_u import BoundedUOptions
-    from reach.passes.from_bounds import _Spec, _work
+    from reach.passes.from_bounds import _Inputs, _work
+    from reach.passes.scaffold import CellSpec, Worker
 
     system = single_pendulum((22, 18))
     grid = system.grid
@@ -364,9 +365,11 @@ def test_cell_bounds_pass_stores_the_new_steps_sets_tagged_and_sound():
         t = -0.25 * np.sin(grid.box(c)[0].mean())
         return (t - 0.005, t + 0.005)
 
-    spec = _Spec("single_pendulum", (22, 18), {c: hold(c) for c in range(grid.n_cells)}, {},
-                 BoundedUOptions(), ReachOptions(), "pass1")
-    m = _work((system, spec), [(k, model)])[0].model
+    inputs = _Inputs({c: hold(c) for c in range(grid.n_cells)}, {}, BoundedUOptions(),
+                     ReachOptions(), "pass1")
+    spec = CellSpec("single_pendulum", (22, 18), inputs)     # what travels with the job
+    assert spec.network is None                              # the bounds stand for the network
+    m = _work(Worker(system, None, spec.inputs), [(k, model)])[0].model
     assert m["verified_status"] == "verified" and m["verified_grew"]
     tb = m["verified_time_boxes"]
     assert tb["verified_hash"] == "pass1"
@@ -385,5 +388,5 @@ def test_cell_bounds_pass_stores_the_new_steps_sets_tagged_and_sound():
         for t0, t1, gbox in groups:
             sel = (t >= float(t0)) & (t <= float(t1))
             assert np.all(xs[sel] >= gbox[:, 0] - 1e-9) and np.all(xs[sel] <= gbox[:, 1] + 1e-9)
-    plain = _work((replace(system, time_property=None), spec), [(k, model)])[0].model
+    plain = _work(Worker(replace(system, time_property=None), None, inputs), [(k, model)])[0].model
     assert plain["verified_status"] == "verified" and plain["verified_time_boxes"] is None
