@@ -135,9 +135,9 @@ class Declarations:
         if not m or not re.fullmatch(r"[A-Za-z]\w*", items[1].text, re.ASCII):
             raise self.src.error(form.pos, "malformed tensor declaration",
                                  "write (declare-input X Real [3]) or (declare-output Y Real [])")
-        if m.group(1) not in ("Real", "float32", "float64", "float16"):
+        if m.group(1) not in ("Real", "real", "float32", "float64"):
             raise self.src.error(items[2].pos, f"element type {token(m.group(1))} is not supported",
-                                 "use Real")
+                                 "use real, float32 or float64")
         shape = tuple(int(d) for d in m.group(2).split(",")) if m.group(2) else ()
         return items[1].text, math.prod(shape), shape
 

@@ -74,6 +74,10 @@ class Source:
         line = bisect.bisect_right(self._line_starts, pos)
         return f"{line}:{pos - self._line_starts[line - 1] + 1}"
 
+    def line_start(self, line: int) -> int:
+        """Offset of the first character of a 1-based line (clamped to the file)."""
+        return self._line_starts[min(max(line, 1), len(self._line_starts)) - 1]
+
     def error(self, pos: int | None, message: str, fix: str) -> InputError:
         """An InputError at `pos` of this file."""
         return InputError(message, file=self.name, where=None if pos is None else self.where(pos),

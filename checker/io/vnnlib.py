@@ -42,6 +42,7 @@ import gzip
 import math
 import os
 import re
+from collections.abc import Callable
 
 import numpy as np
 
@@ -50,7 +51,8 @@ from checker.io._declarations import Declarations, unsupported, xname
 from checker.io._sexpr import SAtom, SList, Source, fold, read_sexprs
 from checker.spec import Disjunct, Query, Spec
 
-__all__ = ["read_vnnlib", "parse_vnnlib", "check_sizes", "MAX_DISJUNCTS"]
+__all__ = ["read_vnnlib", "read_text", "parse_vnnlib", "parse_vnnlib_own", "check_sizes",
+           "conjoin", "disjoin", "normalise_conjunctions", "MAX_DISJUNCTS"]
 
 MAX_DISJUNCTS = 100_000          # DNF expansion limit: past it the file is rejected, not truncated
 
@@ -68,26 +70,45 @@ _Con = tuple[dict[int, float], float, int, bool]
 
 def read_vnnlib(path: str) -> Spec:
     """Parse a .vnnlib (or .vnnlib.gz) file into a Spec; InputError on anything malformed."""
+    return parse_vnnlib(read_text(path), os.fspath(path))
+
+
+def read_text(path: str) -> str:
+    """The text of a .vnnlib (or .vnnlib.gz) file; InputError if it cannot be read."""
     path = os.fspath(path)
     if not os.path.exists(path):
         raise InputError("file not found", file=path, fix="check the path of the VNN-LIB file")
     try:
         if path.endswith(".gz"):
             with gzip.open(path, "rt", encoding="utf-8") as fh:
-                text = fh.read()
-        else:
-            with open(path, encoding="utf-8") as fh:
-                text = fh.read()
+                return fh.read()
+        with open(path, encoding="utf-8") as fh:
+            return fh.read()
     except (OSError, UnicodeDecodeError, EOFError) as exc:
         if isinstance(exc, OSError) and exc.errno:      # permission denied, a folder
             raise os_error_input(exc, path) from None
         raise InputError(f"cannot read the file ({type(exc).__name__}: {exc})", file=path,
                          fix="give a UTF-8 text .vnnlib file (or a gzip of one)") from None
-    return parse_vnnlib(text, path)
 
 
 def parse_vnnlib(text: str, name: str = "<string>") -> Spec:
-    """Parse VNN-LIB text; `name` is used in error messages."""
+    """Parse VNN-LIB text; `name` is used in error messages.
+
+    A file that starts with ``(vnnlib-version ...)`` is read by the VNN-LIB 2.0 reference parser
+    (:mod:`checker.io.vnnlib2`) and must declare one network; any other by this module's reader.
+    """
+    from checker.io.vnnlib2 import is_vnnlib2, parse_vnnlib2
+    if is_vnnlib2(text):
+        return parse_vnnlib2(text, name).single_network_spec()
+    return parse_vnnlib_own(text, name)
+
+
+def parse_vnnlib_own(text: str, name: str = "<string>") -> Spec:
+    """This module's own reader: VNN-LIB 1.0, and the single-network subset of 2.0.
+
+    The 2.0 subset is kept as an independent second reader: tests compare it with the
+    reference parser on every 2.0 file this project writes (two readers, one truth).
+    """
     src = Source(text, name)
     forms = read_sexprs(src)
     vars_ = Declarations(src, forms)
@@ -107,7 +128,8 @@ def parse_vnnlib(text: str, name: str = "<string>") -> Spec:
         else:
             cases.append(dnf)
     pos = asserts[0].pos if asserts else 0
-    return _normalise(src, vars_, common, _and(src, pos, cases))
+    return normalise_conjunctions(src, vars_.n_x, vars_.n_y, lambda i: xname(vars_, i), common,
+                                  conjoin(src, pos, cases))
 
 
 def check_sizes(spec: Spec, n_inputs: int, n_outputs: int, vnnlib: str, onnx: str) -> None:
@@ -206,12 +228,9 @@ def _formula(src: Source, vars_: Declarations, node: SAtom | SList) -> list[tupl
 
     def combine(n: SList, vals: list[list[tuple[_Con, ...]]]) -> list[tuple[_Con, ...]]:
         if n.head == "and":
-            return _and(src, n.pos, vals)
+            return conjoin(src, n.pos, vals)
         if n.head == "or":
-            out = [t for v in vals for t in v]
-            if len(out) > MAX_DISJUNCTS:
-                raise _too_many(src, n.pos)
-            return out
+            return disjoin(src, n.pos, vals)
         return [_comparison(src, vars_, n)]
 
     return fold(node, children, combine)
@@ -248,13 +267,21 @@ def _comparison(src: Source, vars_: Declarations, n: SList) -> tuple[_Con, ...]:
     return ((*diff, n.pos, False), (*neg, n.pos, False))
 
 
-def _and(src: Source, pos: int, vals: list[list[tuple[_Con, ...]]]) -> list[tuple[_Con, ...]]:
+def conjoin(src: Source, pos: int, vals: list[list[tuple[_Con, ...]]]) -> list[tuple[_Con, ...]]:
     """Conjunction of DNFs: all combinations of one conjunction from each."""
     out: list[tuple[_Con, ...]] = [()]
     for v in vals:
         if len(out) * len(v) > MAX_DISJUNCTS:
             raise _too_many(src, pos)
         out = [a + b for a in out for b in v]
+    return out
+
+
+def disjoin(src: Source, pos: int, vals: list[list[tuple[_Con, ...]]]) -> list[tuple[_Con, ...]]:
+    """Disjunction of DNFs: their conjunctions side by side."""
+    out = [t for v in vals for t in v]
+    if len(out) > MAX_DISJUNCTS:
+        raise _too_many(src, pos)
     return out
 
 
@@ -310,14 +337,15 @@ class _Conjunction:
                 self.rows.append((nz, -const))
 
 
-def _normalise(src: Source, vars_: Declarations, common: list[_Con],
-               cases: list[tuple[_Con, ...]]) -> Spec:
+def normalise_conjunctions(src: Source, n_x: int, n_y: int, xname: Callable[[int], str],
+                           common: list[_Con], cases: list[tuple[_Con, ...]]) -> Spec:
     """Boxes from one-input bounds, rows from the rest, grouped into queries by box.
 
     ``common`` holds the constraints shared by every conjunction (asserts without ``or``), so
-    they are folded once; ``cases`` is the DNF of the remaining asserts.
+    they are folded once; ``cases`` is the DNF of the remaining asserts; ``xname(i)`` is the
+    file's name of input i (for messages). Variables 0..n_x-1 are inputs, then n_y outputs.
     """
-    n_x, n = vars_.n_x, vars_.n_x + vars_.n_y
+    n = n_x + n_y
     if n_x == 0:
         raise src.error(None, "no input variables declared",
                         "declare the network's inputs, e.g. (declare-const X_0 Real)")
@@ -331,12 +359,12 @@ def _normalise(src: Source, vars_: Declarations, common: list[_Con],
         if not conj.feasible:
             continue
         lo, hi = np.array(conj.lo), np.array(conj.hi)
-        _check_bounded(src, vars_, lo, hi)
-        _check_float32(src, vars_, conj)
+        _check_bounded(src, xname, lo, hi)
+        _check_float32(src, xname, conj)
         bad = np.flatnonzero(lo > hi)
         if bad.size:
             i = int(bad[0])
-            empty = empty or (f"empty input box: {xname(vars_, i)} >= {float(lo[i])!r} (at "
+            empty = empty or (f"empty input box: {xname(i)} >= {float(lo[i])!r} (at "
                               f"{src.where(conj.lo_at[i])}) and <= {float(hi[i])!r} (at "
                               f"{src.where(conj.hi_at[i])})")
             continue
@@ -350,13 +378,13 @@ def _normalise(src: Source, vars_: Declarations, common: list[_Con],
         raise src.error(None, empty or "the assertions can never hold together (a comparison "
                         "of constants is false)", "check the input bounds and the constants")
     queries = tuple(Query(box, tuple(ds)) for box, ds in groups.values())
-    return Spec(n_x, vars_.n_y, queries)
+    return Spec(n_x, n_y, queries)
 
 
 _F32_MAX = float(np.finfo(np.float32).max)
 
 
-def _check_float32(src: Source, vars_: Declarations, conj: _Conjunction) -> None:
+def _check_float32(src: Source, xname: Callable[[int], str], conj: _Conjunction) -> None:
     """InputError for an input bound beyond the float32 range.
 
     Why refused rather than clipped: networks read float32 inputs, so no input can take such a
@@ -366,16 +394,17 @@ def _check_float32(src: Source, vars_: Declarations, conj: _Conjunction) -> None
     for arr, at, word in ((conj.lo, conj.lo_at, "lower"), (conj.hi, conj.hi_at, "upper")):
         for i, v in enumerate(arr):
             if abs(v) > _F32_MAX:
-                raise src.error(at[i], f"the {word} bound {v:.6g} of {xname(vars_, i)} is beyond "
+                raise src.error(at[i], f"the {word} bound {v:.6g} of {xname(i)} is beyond "
                                 "the float32 range (|x| <= 3.4e38), which network inputs have",
                                 "bound every input within -3.4e38 .. 3.4e38")
 
 
-def _check_bounded(src: Source, vars_: Declarations, lo: np.ndarray, hi: np.ndarray) -> None:
+def _check_bounded(src: Source, xname: Callable[[int], str], lo: np.ndarray,
+                   hi: np.ndarray) -> None:
     """InputError naming the first input without a finite lower or upper bound."""
     for side, arr, word in (("lower", lo, ">="), ("upper", hi, "<=")):
         bad = np.flatnonzero(~np.isfinite(arr))
         if bad.size:
-            name = xname(vars_, int(bad[0]))
+            name = xname(int(bad[0]))
             raise src.error(None, f"input {name} has no {side} bound, so the input box is "
                             "unbounded", f"add (assert ({word} {name} <number>))")
