@@ -308,8 +308,9 @@ def vnnlib_text(box, c0: float, c1: float, comments=(), version: str = "1.0") ->
         lines += [""] + [f"(declare-const Y_{j} Real)" for j in range(2)] + ["", "; Input box:"]
         xs, ys = [f"X_{i}" for i in range(n)], ["Y_0", "Y_1"]
     else:
+        # 'real' in lowercase: the reference parser (vnnlib 1.0.2) types 'Real' as Unknown
         lines += ["", "(vnnlib-version <2.0>)", "", "(declare-network N",
-                  f"    (declare-input X Real [{n}])", "    (declare-output Y Real [2])", ")",
+                  f"    (declare-input X real [{n}])", "    (declare-output Y real [2])", ")",
                   "", "; Input box:"]
         xs, ys = [f"X[{i}]" for i in range(n)], ["Y[0]", "Y[1]"]
     for i, (lo, hi) in enumerate(box):
