@@ -7,6 +7,10 @@ Commands (`checker COMMAND --help` explains each):
     checker verify cell_123 --run RUN       the cell's query built in memory from a reach run
     checker batch instances.csv [--json] [--workers N | --scheduler ADDRESS|local:N]
                                [--results FILE.jsonl]    a whole benchmark, resumable
+    checker verify QUERY.vnnlib --network N=FILE.onnx [--network M=G.onnx ...] [--timeout S]
+                                            a VNN-LIB 2.0 query, as the 2.0 standard's solver
+                                            interface (sat is followed by the assignment)
+    checker supports --onnx-operators       what the checker handles (see `supports --help`)
 
 Verdict words: sat (a counterexample exists and onnxruntime on the original file confirmed
 it), unsat (proved), timeout, unknown. Exit status 0 for every verdict; 2 for bad
@@ -25,6 +29,7 @@ import sys
 import time
 from dataclasses import MISSING, fields
 
+from checker.capabilities import CAPABILITIES
 from checker.cli_args import OneLineParser, add_executor_flags
 from checker.errors import InputError
 from checker.options import VerifyOptions
@@ -67,11 +72,17 @@ def _parser() -> argparse.ArgumentParser:
         'object {"result", "seconds", "counterexample": {"X": [...], "Y": [...]} | null} '
         "(seconds: reading + verifying).",
         epilog="examples:\n  checker verify net.onnx prop.vnnlib --timeout 60\n"
+        "  checker verify query.vnnlib --network f=f.onnx --network g=g.onnx --timeout 60\n"
         "  checker verify cell_1290 --bench bench_all --json   (a `vnngen export` folder)\n"
         "  checker verify cell_10_10 --run runs/default")
-    v.add_argument("target", nargs="+", metavar="MODEL.onnx PROP.vnnlib | CELL",
+    v.add_argument("target", nargs="+", metavar="MODEL.onnx PROP.vnnlib | CELL | QUERY.vnnlib",
                    help="a network and a property (.gz accepted), or a cell id "
-                   "(cell_<k> or cell_<i>_<j>) with --bench or --run")
+                   "(cell_<k> or cell_<i>_<j>) with --bench or --run, or a VNN-LIB 2.0 query "
+                   "with --network")
+    v.add_argument("--network", action="append", metavar="NAME=FILE.onnx",
+                   help="VNN-LIB 2.0: the ONNX file of the query's network NAME, once per "
+                   "network not marked equal-to; prints sat (then NAME TYPE [dims] and the "
+                   "values of each tensor), unsat, unknown or timed-out")
     src = v.add_mutually_exclusive_group()
     src.add_argument("--bench", metavar="DIR", help="vnngen benchmark folder holding the cell "
                      "(DIR/pool.csv or DIR/instances.csv, DIR/vnnlib/cell_<k>.vnnlib)")
@@ -103,7 +114,39 @@ def _parser() -> argparse.ArgumentParser:
                    "files and options decides only the instances not in it")
     _add_engine_flags(b, "per-instance budget in seconds (default: the csv's timeout column)")
     b.set_defaults(func=_cmd_batch)
+    c = sub.add_parser("supports", help="what the checker handles (VNN-LIB 2.0 capabilities)",
+                       description="Answer one capability question of the VNN-LIB 2.0 "
+                       "standard's solver interface, one item per line on stdout.")
+    g = c.add_mutually_exclusive_group(required=True)
+    for flag, (text, _) in CAPABILITIES.items():
+        g.add_argument("--" + flag, dest="capability", action="store_const", const=flag,
+                       help=text)
+    c.set_defaults(func=_cmd_supports)
+    top.add_argument("--name", action=_PrintAction, text=lambda: "nncs-conformance checker",
+                     help="print the solver's name")
+    top.add_argument("--version", action=_PrintAction, text=_version,
+                     help="print the solver's version")
     return top
+
+
+class _PrintAction(argparse.Action):
+    """A global option that prints one line and exits 0 (--name, --version)."""
+
+    def __init__(self, option_strings, dest, text, **kwargs):
+        super().__init__(option_strings, dest, nargs=0, default=argparse.SUPPRESS, **kwargs)
+        self.text = text
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        print(self.text())
+        parser.exit(0)
+
+
+def _version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+    try:
+        return version("nncs-conformance")
+    except PackageNotFoundError:       # run from a source tree that was never installed
+        return "unknown (not installed)"
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -185,6 +228,9 @@ def _loader(args: argparse.Namespace):
 def _cmd_verify(args: argparse.Namespace) -> int:
     """`checker verify`: one instance (files, a benchmark's cell, or a run's cell)."""
     from checker.instance import run_instance
+    if args.network or (len(args.target) == 1 and not (args.bench or args.run)
+                        and args.target[0].endswith((".vnnlib", ".vnnlib.gz"))):
+        return _cmd_verify_query(args)
     t0 = time.perf_counter()
     spec = None
     if args.bench or args.run:
@@ -215,6 +261,32 @@ def _cmd_verify(args: argparse.Namespace) -> int:
         print(out.result)
     if args.verbose:
         print(json.dumps(out.stats, default=str), file=sys.stderr)
+    return 0
+
+
+def _cmd_verify_query(args: argparse.Namespace) -> int:
+    """`checker verify QUERY --network N=FILE ...`: the VNN-LIB 2.0 solver interface."""
+    from checker.solver_interface import parse_network_flags, verify_query
+    if args.bench or args.run or len(args.target) != 1:
+        raise InputError(f"--network takes one VNN-LIB 2.0 query, got {len(args.target)} "
+                         "argument(s)" + (" and --bench/--run" if args.bench or args.run else ""),
+                         where="verify", fix="checker verify query.vnnlib --network N=net.onnx")
+    ans = verify_query(args.target[0], parse_network_flags(args.network or []),
+                       _options(args, None), load=_loader(args))
+    if ans.reason:
+        print(f"checker: unknown: {ans.reason}", file=sys.stderr)
+    print(json.dumps(ans.as_json()) if args.json else "\n".join([ans.result,
+                                                                 *(ans.assignment or [])]))
+    if args.verbose and ans.stats is not None:
+        print(json.dumps(ans.stats, default=str), file=sys.stderr)
+    return 0
+
+
+def _cmd_supports(args: argparse.Namespace) -> int:
+    """`checker supports --CAPABILITY`: one answer item per line."""
+    from checker.capabilities import supports
+    for line in supports(args.capability):
+        print(line)
     return 0
 
 

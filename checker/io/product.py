@@ -1,0 +1,120 @@
+"""Several ONNX networks as one: the product graph of a VNN-LIB 2.0 query over several networks.
+
+The product reads one input X = [x_1, ..., x_k] (each network's input flattened in C order, in
+the query's declaration order) and writes one output Y = [y_1, ..., y_k] (outputs likewise).
+Each part is the network's own graph, unchanged but for a name prefix: a Gather of its slice of
+X, a Reshape to its input shape, its nodes, and a Reshape of its output to one row, all joined
+by one Concat. Gather, Reshape and Concat move values without arithmetic, so the product
+computes exactly what the networks compute one by one, in the same precision; a query over
+several networks (one network called twice, two networks whose outputs are compared) is then an
+ordinary one-network query of the product, decided by the ordinary verifier, and its
+counterexamples are re-checked by onnxruntime on the product file like any other.
+
+Refused, with one line: networks of different opsets (one graph has one opset) or different
+float element types (the product has one input type), networks with several inputs or outputs.
+"""
+from __future__ import annotations
+
+import os
+from collections.abc import Sequence
+
+import numpy as np
+
+from checker.errors import InputError
+
+__all__ = ["product_model", "write_product"]
+
+# the ONNX element types the product accepts: float and double
+_FLOAT_TYPES = {1: "float32", 11: "float64"}
+
+
+def _io(model, path: str):
+    """(input ValueInfo, output ValueInfo) of a one-input one-output graph."""
+    inits = {t.name for t in model.graph.initializer}
+    inputs = [i for i in model.graph.input if i.name not in inits]
+    if len(inputs) != 1 or len(model.graph.output) != 1:
+        raise InputError(f"{len(inputs)} inputs and {len(model.graph.output)} outputs; need one "
+                         "each", file=path, fix="export the network with one input and one output")
+    return inputs[0], model.graph.output[0]
+
+
+def _dims(vi) -> list[int]:
+    """A tensor's shape, symbolic or unknown dimensions (a batch) read as 1."""
+    return [d.dim_value if d.dim_value > 0 else 1 for d in vi.type.tensor_type.shape.dim]
+
+
+def _opset(model) -> int:
+    return max((o.version for o in model.opset_import if o.domain in ("", "ai.onnx")),
+               default=1)
+
+
+def product_model(models: Sequence, paths: Sequence[str]):
+    """The product ModelProto of ``models`` (read from ``paths``, named in messages)."""
+    import onnx
+    from onnx import helper, numpy_helper
+    opsets = {_opset(m) for m in models}
+    if len(opsets) != 1:
+        each = ", ".join(f"{os.path.basename(p)}: {_opset(m)}" for m, p in zip(models, paths))
+        raise InputError(f"the networks have different ONNX opsets ({each})", file=paths[0],
+                         fix="export the networks with one opset")
+    (opset,) = opsets
+    if opset < 7:
+        raise InputError(f"opset {opset} is older than 7, the oldest onnxruntime runs",
+                         file=paths[0], fix="re-export the network with opset 7 or newer")
+    types = set()
+    nodes, inits, sizes, outs = [], [], [], []
+    for k, (m, path) in enumerate(zip(models, paths)):
+        m = onnx.compose.add_prefix(m, prefix=f"n{k}_")       # a copy; names made unique
+        vin, vout = _io(m, path)
+        elem = vin.type.tensor_type.elem_type
+        if elem not in _FLOAT_TYPES or vout.type.tensor_type.elem_type != elem:
+            raise InputError("input and output must be float32 or float64, of one type",
+                             file=path, fix="export the network with float tensors")
+        types.add(elem)
+        shape = _dims(vin)
+        n = int(np.prod(shape)) if shape else 1
+        start = sum(sizes)
+        sizes.append(n)
+        inits += [numpy_helper.from_array(np.arange(start, start + n, dtype=np.int64),
+                                          f"n{k}__take"),
+                  numpy_helper.from_array(np.array(shape, dtype=np.int64), f"n{k}__shape")]
+        nodes += [helper.make_node("Gather", ["X", f"n{k}__take"], [f"n{k}__flat"], axis=1),
+                  helper.make_node("Reshape", [f"n{k}__flat", f"n{k}__shape"], [vin.name])]
+        nodes += list(m.graph.node)
+        inits += list(m.graph.initializer)
+        inits.append(numpy_helper.from_array(np.array([1, -1], dtype=np.int64), f"n{k}__row"))
+        nodes.append(helper.make_node("Reshape", [vout.name, f"n{k}__row"], [f"n{k}__out"]))
+        outs.append(f"n{k}__out")
+    if len(types) != 1:
+        raise InputError("the networks mix float32 and float64 tensors", file=paths[0],
+                         fix="export the networks with one float type")
+    (elem,) = types
+    nodes.append(helper.make_node("Concat", outs, ["Y"], axis=1))
+    graph = helper.make_graph(
+        nodes, "product",
+        [helper.make_tensor_value_info("X", elem, [1, sum(sizes)])],
+        [helper.make_tensor_value_info("Y", elem, [1, "n_y"])], initializer=inits)
+    ir = max(m.ir_version for m in models)
+    product = helper.make_model(graph, opset_imports=[helper.make_opsetid("", opset)],
+                                producer_name="checker-product")
+    product.ir_version = ir
+    return product
+
+
+def write_product(paths: Sequence[str], folder: str) -> str:
+    """Read the networks, write their product into ``folder``; the product file's path."""
+    import onnx
+    from checker.io.onnx_graph import _read_model
+    models = [_read_model(p) for p in paths]
+    product = product_model(models, paths)
+    try:
+        onnx.checker.check_model(product)
+    except onnx.checker.ValidationError as exc:
+        raise InputError(f"the networks do not combine into one valid graph "
+                         f"({str(exc).splitlines()[0][:120]})", file=paths[0],
+                         fix="check each network with onnx.checker") from None
+    out = os.path.join(folder, "product.onnx")
+    with open(out + ".tmp", "wb") as fh:
+        fh.write(product.SerializeToString())
+    os.replace(out + ".tmp", out)
+    return out
