@@ -5,7 +5,8 @@ chapter "Solver Command-line Interface").
 declaration not marked ``equal-to`` needs exactly one ``--network NAME=FILE.onnx``, and a
 declared element type other than ``real`` must be the ONNX file's (else an error, as the
 standard requires). One network is verified as it is; several are composed into their product
-graph (:mod:`checker.io.product`) and verified as one. The first line on stdout is ``sat``,
+graph (:mod:`checker.io.product`) and verified as one; inputs the query ties together
+(``(== A[0] X[0])``) are fed from one product input (:mod:`checker.io.ties`). The first line on stdout is ``sat``,
 ``unsat``, ``unknown`` or ``timed-out``; after ``sat`` come the assignment lines of every
 declared tensor (:mod:`checker.io.assignment`), whose outputs are onnxruntime's on each original
 file, and the property is checked on exactly those values before anything is printed (a product
@@ -154,12 +155,23 @@ def verify_query(query_path: str, networks: dict[str, str], options,
     if load is None:
         from checker.io.onnx_graph import load_network as load
     from checker.verify import verify
+    spec, ties = query.spec, None
+    if len(files) > 1:
+        from checker.io.ties import find_ties
+        ties = find_ties(spec)
+        if ties is not None:
+            spec = ties.reduce_spec(spec)
+            if spec is None:            # no input meets the ties and the boxes together
+                return Answer("unsat", time.perf_counter() - t0,
+                              stats={"found_by": "the tied inputs' boxes do not meet"})
     with tempfile.TemporaryDirectory(prefix="checker-product-") as tmp:
         if len(files) == 1:
             path = files[0]
         else:
             from checker.io.product import write_product
-            path = write_product(files, tmp)
+            takes = None if ties is None else [
+                ties.rep[d.input.offset:d.input.offset + d.input.size] for d in query.networks]
+            path = write_product(files, tmp, takes)
         net = load(path)
         outs = _run_each(files, sizes, np.zeros(query.spec.n_x))      # output sizes, as run
         for decl, y, path_k in zip(query.networks, outs, files):
@@ -168,15 +180,17 @@ def verify_query(query_path: str, networks: dict[str, str], options,
                                  f"elements ({decl.output.name} {list(decl.output.shape)}) but "
                                  f"the file computes {y.size}", file=path_k,
                                  fix="pair each network with its own file")
-        if (net.n_inputs, net.n_outputs) != (query.spec.n_x, query.spec.n_y):
+        if (net.n_inputs, net.n_outputs) != (spec.n_x, spec.n_y):
             raise InputError(f"the networks have {net.n_inputs} inputs and {net.n_outputs} "
-                             f"outputs in all, the query {query.spec.n_x} and {query.spec.n_y}",
+                             f"outputs in all, the query {spec.n_x} and {spec.n_y}",
                              file=query_path, fix="pair the query with its networks")
-        res = verify(net, query.spec, options)
+        res = verify(net, spec, options)
     word = VERDICT_WORDS[res.verdict.value]
     if word != "sat":
         return Answer(word, time.perf_counter() - t0, stats=dict(res.stats))
     x = np.asarray(res.counterexample[0], dtype=np.float64)
+    if ties is not None:
+        x = ties.expand(x)
     y = np.concatenate(_run_each(files, sizes, x))
     if not any(bool(q.violated_at(x[None], y[None])[0]) for q in query.spec.queries):
         return Answer("unknown", time.perf_counter() - t0, stats=dict(res.stats),

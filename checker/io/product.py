@@ -10,6 +10,9 @@ several networks (one network called twice, two networks whose outputs are compa
 ordinary one-network query of the product, decided by the ordinary verifier, and its
 counterexamples are re-checked by onnxruntime on the product file like any other.
 
+Several networks may read the same product input (``takes``): the inputs a query ties
+together (:mod:`checker.io.ties`).
+
 Refused, with one line: networks of different opsets (one graph has one opset) or different
 float element types (the product has one input type), networks with several inputs or outputs.
 """
@@ -48,8 +51,13 @@ def _opset(model) -> int:
                default=1)
 
 
-def product_model(models: Sequence, paths: Sequence[str]):
-    """The product ModelProto of ``models`` (read from ``paths``, named in messages)."""
+def product_model(models: Sequence, paths: Sequence[str],
+                  takes: Sequence[np.ndarray] | None = None):
+    """The product ModelProto of ``models`` (read from ``paths``, named in messages).
+
+    ``takes[k]``: the product inputs that feed network k's input elements (default: each
+    network its own consecutive slice); several networks may take the same product input.
+    """
     import onnx
     from onnx import helper, numpy_helper
     opsets = {_opset(m) for m in models}
@@ -73,10 +81,13 @@ def product_model(models: Sequence, paths: Sequence[str]):
         types.add(elem)
         shape = _dims(vin)
         n = int(np.prod(shape)) if shape else 1
-        start = sum(sizes)
+        take = (np.arange(sum(sizes), sum(sizes) + n) if takes is None
+                else np.asarray(takes[k])).astype(np.int64)
+        if take.shape != (n,):
+            raise InputError(f"the query gives the network {take.size} input elements, the file "
+                             f"takes {n}", file=path, fix="pair each network with its own file")
         sizes.append(n)
-        inits += [numpy_helper.from_array(np.arange(start, start + n, dtype=np.int64),
-                                          f"n{k}__take"),
+        inits += [numpy_helper.from_array(take, f"n{k}__take"),
                   numpy_helper.from_array(np.array(shape, dtype=np.int64), f"n{k}__shape")]
         nodes += [helper.make_node("Gather", ["X", f"n{k}__take"], [f"n{k}__flat"], axis=1),
                   helper.make_node("Reshape", [f"n{k}__flat", f"n{k}__shape"], [vin.name])]
@@ -90,9 +101,11 @@ def product_model(models: Sequence, paths: Sequence[str]):
                          fix="export the networks with one float type")
     (elem,) = types
     nodes.append(helper.make_node("Concat", outs, ["Y"], axis=1))
+    n_x = sum(sizes) if takes is None else int(max(int(t.max(initial=-1)) for t in
+                                                   map(np.asarray, takes))) + 1
     graph = helper.make_graph(
         nodes, "product",
-        [helper.make_tensor_value_info("X", elem, [1, sum(sizes)])],
+        [helper.make_tensor_value_info("X", elem, [1, n_x])],
         [helper.make_tensor_value_info("Y", elem, [1, "n_y"])], initializer=inits)
     ir = max(m.ir_version for m in models)
     product = helper.make_model(graph, opset_imports=[helper.make_opsetid("", opset)],
@@ -101,12 +114,13 @@ def product_model(models: Sequence, paths: Sequence[str]):
     return product
 
 
-def write_product(paths: Sequence[str], folder: str) -> str:
+def write_product(paths: Sequence[str], folder: str,
+                  takes: Sequence[np.ndarray] | None = None) -> str:
     """Read the networks, write their product into ``folder``; the product file's path."""
     import onnx
     from checker.io.onnx_graph import _read_model
     models = [_read_model(p) for p in paths]
-    product = product_model(models, paths)
+    product = product_model(models, paths, takes)
     try:
         onnx.checker.check_model(product)
     except onnx.checker.ValidationError as exc:

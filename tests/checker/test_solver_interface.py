@@ -1,0 +1,229 @@
+"""The VNN-LIB 2.0 solver command line: verify QUERY --network N=FILE, supports, assignments.
+
+Every sat is replayed as the scorer does: the printed inputs through onnxruntime on each original
+file, the property checked on those outputs with the absolute tolerance 1e-4. Every unsat of the
+several-network queries is tested against dense sampling of the same networks in onnxruntime
+(one violating sample would contradict it), and queries whose answer is known by construction
+(one network called twice on the same input cannot differ) must come out as built.
+"""
+from __future__ import annotations
+
+import numpy as np
+import onnxruntime as ort
+import pytest
+
+from checker.cli import main
+from checker.io.assignment import read_assignment
+from checker.io.onnx_graph import AFFINE_OPS, load_network
+from checker.io.product import write_product
+from checker.io.vnnlib2 import parse_vnnlib2
+from tests.checker.nets import save_relu_net
+
+TOL = 1e-4           # the scorer's absolute tolerance on the specification
+
+
+def _ort(path, x: np.ndarray) -> np.ndarray:
+    """onnxruntime outputs (N, m) of a float32 one-input network on rows x (N, n)."""
+    sess = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+    inp = sess.get_inputs()[0]
+    shape = [d if isinstance(d, int) else 1 for d in inp.shape]
+    return np.stack([np.asarray(sess.run(None, {inp.name: r.astype(np.float32).reshape(shape)})[0],
+                                dtype=np.float64).ravel() for r in np.atleast_2d(x)])
+
+
+def _net(tmp_path, name, seed, n_in=2, widths=(8, 8), n_out=2, **kw):
+    return save_relu_net(tmp_path / f"{name}.onnx", np.random.default_rng(seed), n_in,
+                         list(widths), n_out, **kw)
+
+
+def _decl(net: str, x: str, y: str, n_in: int, n_out: int, typ: str = "float32",
+          equal_to: str | None = None) -> str:
+    eq = f"    (equal-to {equal_to})\n" if equal_to else ""
+    return (f"(declare-network {net}\n{eq}    (declare-input {x} {typ} [1,{n_in}])\n"
+            f"    (declare-output {y} {typ} [1,{n_out}])\n)\n")
+
+
+def _box(x: str, n: int, lo=-1.0, hi=1.0) -> str:
+    return "".join(f"(assert (>= {x}[0,{i}] {lo!r}))(assert (<= {x}[0,{i}] {hi!r}))\n"
+                   for i in range(n))
+
+
+def _verify(capsys, query, *networks, timeout="30"):
+    argv = ["verify", str(query)]
+    for n in networks:
+        argv += ["--network", n]
+    rc = main(argv + ["--timeout", timeout])
+    out = capsys.readouterr()
+    return rc, out.out.splitlines(), out.err
+
+
+def _replay(text: str, lines: list[str], files: dict[str, tuple]) -> None:
+    """The scorer's check of a sat: inputs through onnxruntime, property within TOL."""
+    got = read_assignment("\n".join(lines[1:]))
+    q = parse_vnnlib2(text, "q.vnnlib")
+    xs, ys = [], []
+    for d in q.networks:
+        path = files[d.model]
+        x = got[d.input.name][2]
+        y = _ort(path, x[None])[0]
+        assert np.allclose(y, got[d.output.name][2], atol=TOL, rtol=0)     # printed = computed
+        assert got[d.input.name][:2] == (d.input.element_type, d.input.shape)
+        xs.append(x)
+        ys.append(y)
+    x, y = np.concatenate(xs)[None], np.concatenate(ys)[None]
+    assert any(qq.violated_at(x, y, tol=TOL)[0] for qq in q.spec.queries)
+
+
+def test_product_graph_computes_each_network_exactly(tmp_path):
+    a = _net(tmp_path, "a", 0, 3, (5,), 2)
+    b = _net(tmp_path, "b", 1, 2, (4, 4), 1, skip=True, batch=False)
+    prod = write_product([str(a), str(b), str(a)], str(tmp_path))
+    x = np.random.default_rng(2).uniform(-2, 2, (20, 8))
+    want = np.concatenate([_ort(a, x[:, :3]), _ort(b, x[:, 3:5]), _ort(a, x[:, 5:])], axis=1)
+    assert np.array_equal(_ort(prod, x), want)           # bit for bit: no arithmetic added
+    net = load_network(prod)
+    assert (net.n_inputs, net.n_outputs) == (8, 5)
+    assert np.max(np.abs(net.evaluate(x) - want)) < 1e-5
+
+
+def test_one_network_called_twice_on_one_input_cannot_differ(tmp_path, capsys):
+    f = _net(tmp_path, "f", 3)
+    text = ("(vnnlib-version <2.0>)\n" + _decl("f", "X", "Y", 2, 2)
+            + _decl("f2", "A", "B", 2, 2, equal_to="f") + _box("X", 2) + _box("A", 2)
+            + "(assert (== X[0,0] A[0,0]))(assert (== X[0,1] A[0,1]))\n"
+            + "(assert (or (>= (- Y[0,0] B[0,0]) 0.001) (>= (- B[0,1] Y[0,1]) 0.001)))\n")
+    q = tmp_path / "twice.vnnlib"
+    q.write_text(text)
+    rc, lines, err = _verify(capsys, q, f"f={f}")
+    assert (rc, lines) == (0, ["unsat"]), err
+
+
+def test_one_network_called_twice_finds_a_difference_and_the_scorer_accepts_it(tmp_path, capsys):
+    f = _net(tmp_path, "f", 4)
+    # f(X) - f(X + 0.5 e0) >= c: c below the largest sampled difference, so a violation exists
+    rng = np.random.default_rng(0)
+    x = rng.uniform(-1, 0.5, (4000, 2))
+    diff = _ort(f, x)[:, 0] - _ort(f, x + [0.5, 0.0])[:, 0]
+    c = float(np.round(np.max(diff) - 0.05, 3))
+    text = ("(vnnlib-version <2.0>)\n" + _decl("f", "X", "Y", 2, 2)
+            + _decl("g", "A", "B", 2, 2, equal_to="f") + _box("X", 2, -1.0, 0.5)
+            + _box("A", 2, -0.5, 1.0)
+            + "(assert (== A[0,0] (+ X[0,0] 0.5)))(assert (== A[0,1] X[0,1]))\n"
+            + f"(assert (>= (- Y[0,0] B[0,0]) {c!r}))\n")
+    q = tmp_path / "shift.vnnlib"
+    q.write_text(text)
+    rc, lines, err = _verify(capsys, q, f"f={f}")
+    assert rc == 0 and lines[0] == "sat", err
+    assert [ln.split()[0] for ln in lines if ln[0].isalpha()] == ["sat", "X", "Y", "A", "B"]
+    _replay(text, lines, {"f": f})
+
+
+@pytest.mark.parametrize("offset, seed", [(-0.02, 5), (0.3, 6), (-0.02, 7), (0.3, 8)])
+def test_two_networks_whose_outputs_are_compared(tmp_path, capsys, offset, seed):
+    """f against a perturbed copy g: is f(x) - g(x) >= c somewhere on the box? c is set from
+    the sampled maximum (below it: sat by construction; far above: unsat, checked by samples)."""
+    f = _net(tmp_path, "f", seed)
+    g = _net(tmp_path, "g", seed)
+    import onnx
+    from onnx import numpy_helper
+    m = onnx.load(str(g))
+    for init in m.graph.initializer:                       # g = f with perturbed weights
+        w = numpy_helper.to_array(init)
+        w = (w * (1 + 0.05 * np.random.default_rng(seed).standard_normal(w.shape))).astype(w.dtype)
+        init.CopyFrom(numpy_helper.from_array(w, init.name))
+    onnx.save(m, str(g))
+    rng = np.random.default_rng(seed)
+    x = rng.uniform(-1, 1, (20000, 2))
+    d = _ort(f, x)[:, 1] - _ort(g, x)[:, 1]
+    c = float(np.round(d.max() + offset, 4))
+    text = ("(vnnlib-version <2.0>)\n" + _decl("f", "X", "Y", 2, 2) + _decl("g", "U", "W", 2, 2)
+            + _box("X", 2) + _box("U", 2)
+            + "(assert (== U[0,0] X[0,0]))(assert (== U[0,1] X[0,1]))\n"
+            + f"(assert (>= (- Y[0,1] W[0,1]) {c!r}))\n")
+    q = tmp_path / "cmp.vnnlib"
+    q.write_text(text)
+    rc, lines, err = _verify(capsys, q, f"f={f}", f"g={g}")
+    assert rc == 0, err
+    if offset < 0:
+        assert lines[0] == "sat"                           # a sample violates: must be found
+    assert lines[0] in ("sat", "unsat")
+    if lines[0] == "sat":
+        _replay(text, lines, {"f": f, "g": g})
+    else:
+        assert not np.any(d >= c)                          # no sample contradicts the proof
+
+
+def test_single_network_sat_assignment_replays_and_the_old_form_agrees(tmp_path, capsys):
+    f = _net(tmp_path, "f", 9)
+    y = _ort(f, np.random.default_rng(1).uniform(-1, 1, (2000, 2)))
+    c = float(np.round(np.quantile(y[:, 0] - y[:, 1], 0.9), 3))
+    text = ("(vnnlib-version <2.0>)\n" + _decl("N", "X", "Y", 2, 2, typ="real") + _box("X", 2)
+            + f"(assert (>= (- Y[0,0] Y[0,1]) {c!r}))\n")
+    q = tmp_path / "one.vnnlib"
+    q.write_text(text)
+    rc, lines, err = _verify(capsys, q, f"N={f}")
+    assert rc == 0 and lines[0] == "sat", err
+    assert lines[1] == "X real [1,2]" and lines[4] == "Y real [1,2]" and len(lines) == 7
+    _replay(text, lines, {"N": f})
+    assert main(["verify", str(f), str(q), "--timeout", "30"]) == 0       # today's form
+    assert capsys.readouterr().out.strip() == "sat"
+
+
+def test_unsupported_queries_are_unknown_with_one_line(tmp_path, capsys):
+    f = _net(tmp_path, "f", 10)
+    head = "(vnnlib-version <2.0>)\n" + _decl("N", "X", "Y", 2, 2) + _box("X", 2)
+    for body, why in [("(assert (>= (* Y[0,0] Y[0,1]) 1.0))", "Non-linear expression"),
+                      ("(assert (!= Y[0,0] 1.0))", "'!=' is not a convex constraint")]:
+        q = tmp_path / "u.vnnlib"
+        q.write_text(head + body)
+        rc, lines, err = _verify(capsys, q, f"N={f}")
+        assert (rc, lines) == (0, ["unknown"])
+        assert err.count("\n") == 1 and err.startswith("checker: unknown: ") and why in err
+
+
+def test_bad_network_flags_and_types_are_one_line_errors(tmp_path, capsys):
+    f = _net(tmp_path, "f", 11)
+    q = tmp_path / "q.vnnlib"
+    q.write_text("(vnnlib-version <2.0>)\n" + _decl("N", "X", "Y", 2, 2) + _box("X", 2)
+                 + "(assert (>= Y[0,0] 0.0))")
+    q64 = tmp_path / "q64.vnnlib"
+    q64.write_text(q.read_text().replace("float32", "float64"))
+    qint = tmp_path / "qi.vnnlib"
+    qint.write_text("(vnnlib-version <2.0>)\n" + _decl("N", "X", "Y", 2, 2, typ="int32")
+                    + "(assert (>= X[0,0] 0))(assert (<= X[0,0] 3))")
+    cases = [((q,), "no --network for 'N'"), ((q, f"M={f}"), "no --network for 'N'"),
+             ((q, f"N={f}", f"M={f}"), "--network 'M' is not declared"),
+             ((q, "N"), "is not NAME=FILE"), ((q, f"N={f}", f"N={f}"), "given twice"),
+             ((q, f"N={tmp_path / 'none.onnx'}"), "file not found"),
+             ((q64, f"N={f}"), "X is declared float64 but the network's input 'x' is float32"),
+             ((qint, f"N={f}"), "element type int32 (of X) is not supported")]
+    for (query, *nets), message in cases:
+        rc, lines, err = _verify(capsys, query, *nets)
+        assert rc == 2 and lines == [], message
+        assert err.count("\n") == 1 and message in err and "Traceback" not in err, err
+
+
+def test_supports_answers_come_from_the_code(capsys):
+    from checker.io import onnx_graph
+    assert main(["supports", "--onnx-operators"]) == 0
+    ops = capsys.readouterr().out.split()
+    assert set(AFFINE_OPS) | {"Relu"} <= set(ops)
+    assert set(ops) <= set(AFFINE_OPS) | set(onnx_graph._CONST_ONLY_OPS) | {"Relu", "Constant"}
+    assert "Conv" not in ops or "Conv" in getattr(onnx_graph, "SUPPORTED_OPS", ())
+    expected = {"--onnx-element-types": ["real", "float32", "float64"],
+                "--vnnlib-versions": ["1.0", "2.0"], "--hidden-node-theories": ["NH"],
+                "--multiple-input-output-theories": ["SIO"],
+                "--arithmetic-complexity-theories": ["BND", "OUTC", "LIN"],
+                "--serialise-assignments": ["false"], "--unsat-proofs": ["false"]}
+    for flag, want in expected.items():
+        assert main(["supports", flag]) == 0
+        assert capsys.readouterr().out.split() == want, flag
+    assert main(["supports", "--onnx-opset-versions"]) == 0
+    lo, hi = map(int, capsys.readouterr().out.split())
+    assert 7 == lo < 13 < hi
+    assert main(["supports"]) == 2
+    assert capsys.readouterr().err.count("\n") == 1
+    for flag in ("--name", "--version"):
+        assert main([flag]) == 0
+        out = capsys.readouterr().out
+        assert out.count("\n") == 1 and out.strip()
