@@ -146,11 +146,16 @@ def parse_vnnlib2(text: str, name: str = "<string>") -> Query2:
     """Parse VNN-LIB 2.0 text with the reference parser; `name` is used in messages."""
     import vnnlib
     src = Source(text, name)
+    _check_ascii(src)
     with _stderr_captured() as captured:
         try:
             ast = vnnlib.parse_query_string(text)
         except vnnlib.VNNLibException as exc:
             raise _parser_error(str(exc), src) from None
+        except UnicodeDecodeError:     # a message the C++ side cut inside a UTF-8 sequence
+            raise InputError("the VNN-LIB 2.0 parser refused the file (its message was not "
+                             "readable text)", file=name,
+                             fix="check the file against the VNN-LIB 2.0 grammar") from None
     for line in _parser_warnings(captured(), name):
         print(f"checker: warning: {line}", file=sys.stderr)
     networks = _networks(ast, src)
@@ -163,6 +168,20 @@ def parse_vnnlib2(text: str, name: str = "<string>") -> Query2:
 
 # --------------------------------------------------------------------------------------------
 # The parser's messages
+
+
+_NON_ASCII = re.compile(r'(;[^\n]*)|("(?:[^"\\\n]|\\.)*")|([^\x00-\x7f])')
+
+
+def _check_ascii(src: Source) -> None:
+    """InputError at the first non-ASCII character outside comments and strings: the grammar's
+    tokens are ASCII (a fullwidth digit is not a digit), and the parser's message about one
+    would cut it in half."""
+    for m in _NON_ASCII.finditer(src.text):
+        if m.group(3):
+            c = m.group(3)
+            raise src.error(m.start(3), f"non-ASCII character {c!r} (U+{ord(c):04X})",
+                            "VNN-LIB names and numbers are ASCII: 0-9, a-z, A-Z, _")
 
 
 @contextmanager

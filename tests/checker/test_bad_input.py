@@ -183,7 +183,7 @@ def test_fullwidth_tensor_index_is_refused():
             "(declare-output Y Real [1]))\n(assert (>= X[0] 0))(assert (<= X[0] 1))"
             "(assert (>= X[1] 0))(assert (<= X[1] 1))(assert (>= Y[0] 1))")
     assert len(parse_vnnlib(text).queries) == 1
-    with pytest.raises(InputError, match="not an element of X"):
+    with pytest.raises(InputError, match=r"<string>:3:75: non-ASCII character '１' \(U\+FF11\)"):
         parse_vnnlib(text.replace("(<= X[1] 1)", "(<= X[\uff11] 1)"))
 
 
