@@ -229,7 +229,8 @@ def _parser_error(message: str, src: Source) -> InputError:
     m = re.search(r"syntax error at line (\d+), column (\d+): '(.*)'", message)
     if m:
         what = f"syntax error at {token(m.group(3))}" if m.group(3) else "unexpected end of file"
-        return InputError(what, file=src.name, where=f"{m.group(1)}:{m.group(2)}",
+        # the parser counts columns from 0, this project's messages from 1
+        return InputError(what, file=src.name, where=f"{m.group(1)}:{int(m.group(2)) + 1}",
                           fix="follow the VNN-LIB 2.0 grammar: numbers as 0.5 or -2 (no exponent, "
                           "no leading '.'), every '(' closed")
     d = _json_block(message)

@@ -78,7 +78,7 @@ def test_vnnlib2_files_the_reference_parser_accepts_are_read(name, n_x, n_y, n_d
     ("acc.vnnlib", "8", "Type mismatch in arithmetic expression: 'X' (and 4 more)"),
     ("single_network.vnnlib", "7", "Type mismatch in arithmetic expression"),
     ("test_linearise.vnnlib", "23", "Type mismatch in arithmetic expression"),
-    ("initialized.vnnlib", "4:27", "syntax error at 'initialized'"),
+    ("initialized.vnnlib", "4:28", "syntax error at 'initialized'"),
     ("intermediate_nodes.vnnlib", "8", "Type mismatch"),
     ("mnist.vnnlib", None, "X[0,1] has no lower bound"),     # the file elides its bounds ('; ...')
     ("multiple_networks.vnnlib", None, "A[1] has no lower bound"),   # bounds only some elements
