@@ -63,6 +63,49 @@ def test_generated_2_0_twins_pass_the_reference_parser_and_match_both_readers(tm
         assert np.array_equal(hit, (y[:, 0] >= thresholds[0]) | (y[:, 1] >= thresholds[1]))
 
 
+def test_generated_2_0_twins_through_the_2_0_command_line(tmp_path, capsys):
+    """`checker verify TWIN --network N=FILE` answers as the 1.0 twin does; every sat's
+    assignment replays through onnxruntime within the scorer's 1e-4."""
+    import onnxruntime as ort
+    from checker.cli import main
+    from checker.io.assignment import read_assignment
+    folder = _small_copy(tmp_path)
+    _generate(folder, 0)
+    rows = [r.split(",") for r in (folder / "2.0" / "instances.csv").read_text().splitlines()]
+    verdicts = []
+    for onnx_rel, prop_rel, _ in rows:
+        twin = folder / "2.0" / prop_rel
+        assert main(["verify", str(twin), "--network", f"N={folder / '2.0' / onnx_rel}",
+                     "--timeout", "60"]) == 0
+        lines = capsys.readouterr().out.splitlines()
+        assert main(["verify", str(folder / "1.0" / onnx_rel), str(folder / "1.0" / prop_rel),
+                     "--timeout", "60"]) == 0
+        assert capsys.readouterr().out.strip() == lines[0]
+        verdicts.append(lines[0])
+        if lines[0] != "sat":
+            assert lines == ["unsat"]
+            continue
+        got = read_assignment("\n".join(lines[1:]))
+        spec = read_vnnlib2(str(twin)).spec
+        assert list(got) == ["X", "Y"] and got["X"][:2] == ("real", (spec.n_x,))
+        sess = ort.InferenceSession(str(folder / "2.0" / onnx_rel),
+                                    providers=["CPUExecutionProvider"])
+        inp = sess.get_inputs()[0]
+        x = got["X"][2]
+        y = np.asarray(sess.run(None, {inp.name: x.astype(np.float32).reshape(1, -1)})[0],
+                       dtype=np.float64).ravel()
+        assert np.allclose(y, got["Y"][2], atol=1e-4, rtol=0)
+        assert _violated_tol(spec, x[None], y[None], 1e-4)[0]
+    assert sorted(verdicts) == ["sat", "sat", "unsat", "unsat"]    # the draw: 2 sat, 2 unsat
+
+
+def _violated_tol(spec, x, y, tol):
+    got = np.zeros(len(x), dtype=bool)
+    for q in spec.queries:
+        got |= q.violated_at(x, y, tol=tol)
+    return got
+
+
 def _as_2_0(text: str, n_x: int, n_y: int) -> str:
     """A VNN-LIB 1.0 file restated in 2.0 syntax: X_i -> X[i], Y_j -> Y[j], one network."""
     body = "\n".join(ln for ln in text.splitlines() if not ln.startswith("(declare-const"))
