@@ -188,7 +188,11 @@ def _check_ascii(src: Source) -> None:
 def _stderr_captured():
     """Collect what the C++ parser writes on file descriptor 2 (its warnings, as JSON)."""
     sys.stderr.flush()
-    saved = os.dup(2)
+    try:
+        saved = os.dup(2)
+    except OSError:                    # no file descriptor 2 (a daemon): nothing to capture
+        yield lambda: ""
+        return
     with tempfile.TemporaryFile() as tmp:
         os.dup2(tmp.fileno(), 2)
         text: list[str] = []

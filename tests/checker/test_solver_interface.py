@@ -169,6 +169,15 @@ def test_single_network_sat_assignment_replays_and_the_old_form_agrees(tmp_path,
     assert capsys.readouterr().out.strip() == "sat"
 
 
+def test_out_of_time_is_the_standards_timed_out(tmp_path, capsys):
+    f = _net(tmp_path, "f", 12, widths=(16, 16))
+    q = tmp_path / "t.vnnlib"
+    q.write_text("(vnnlib-version <2.0>)\n" + _decl("N", "X", "Y", 2, 2) + _box("X", 2)
+                 + "(assert (>= Y[0,0] 1000.0))")
+    rc, lines, err = _verify(capsys, q, f"N={f}", timeout="0.0001")
+    assert (rc, lines) == (0, ["timed-out"]), err
+
+
 def test_unsupported_queries_are_unknown_with_one_line(tmp_path, capsys):
     f = _net(tmp_path, "f", 10)
     head = "(vnnlib-version <2.0>)\n" + _decl("N", "X", "Y", 2, 2) + _box("X", 2)
