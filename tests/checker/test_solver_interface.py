@@ -216,9 +216,11 @@ def test_supports_answers_come_from_the_code(capsys):
     from checker.io import onnx_graph
     assert main(["supports", "--onnx-operators"]) == 0
     ops = capsys.readouterr().out.split()
-    assert set(AFFINE_OPS) | {"Relu"} <= set(ops)
-    assert set(ops) <= set(AFFINE_OPS) | set(onnx_graph._CONST_ONLY_OPS) | {"Relu", "Constant"}
-    assert "Conv" not in ops or "Conv" in getattr(onnx_graph, "SUPPORTED_OPS", ())
+    assert ops == sorted(ops) and set(AFFINE_OPS) | {"Relu"} <= set(ops)
+    table = getattr(onnx_graph, "SUPPORTED_OPS", None)     # the reader's own table, if it has one
+    if table is None:
+        table = set(AFFINE_OPS) | set(onnx_graph._CONST_ONLY_OPS) | {"Relu", "Constant"}
+    assert set(ops) == set(table)
     expected = {"--onnx-element-types": ["real", "float32", "float64"],
                 "--vnnlib-versions": ["1.0", "2.0"], "--hidden-node-theories": ["NH"],
                 "--multiple-input-output-theories": ["SIO"],
