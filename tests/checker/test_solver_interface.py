@@ -13,6 +13,7 @@ import onnxruntime as ort
 import pytest
 
 from checker.cli import main
+from checker.errors import InputError
 from checker.io.assignment import read_assignment
 from checker.io.onnx_graph import AFFINE_OPS, load_network
 from checker.io.product import write_product
@@ -212,7 +213,7 @@ def test_bad_network_flags_and_types_are_one_line_errors(tmp_path, capsys):
         assert err.count("\n") == 1 and message in err and "Traceback" not in err, err
 
 
-def test_supports_answers_come_from_the_code(capsys):
+def test_supports_answers_come_from_the_code(tmp_path, capsys):
     from checker.io import onnx_graph
     assert main(["supports", "--onnx-operators"]) == 0
     ops = capsys.readouterr().out.split()
@@ -221,6 +222,18 @@ def test_supports_answers_come_from_the_code(capsys):
     if table is None:
         table = set(AFFINE_OPS) | set(onnx_graph._CONST_ONLY_OPS) | {"Relu", "Constant"}
     assert set(ops) == set(table)
+    import onnx
+    from onnx import TensorProto, helper
+    for op in ("Sigmoid", "Tanh", "Softmax", "Exp"):          # and what it leaves out is refused
+        if op in ops:
+            continue
+        g = helper.make_graph([helper.make_node(op, ["x"], ["y"])], "g",
+                              [helper.make_tensor_value_info("x", TensorProto.FLOAT, [1, 2])],
+                              [helper.make_tensor_value_info("y", TensorProto.FLOAT, [1, 2])])
+        path = tmp_path / f"{op}.onnx"
+        onnx.save(helper.make_model(g, opset_imports=[helper.make_opsetid("", 13)]), str(path))
+        with pytest.raises(InputError, match=f"unsupported operator {op}"):
+            load_network(str(path))
     expected = {"--onnx-element-types": ["real", "float32", "float64"],
                 "--vnnlib-versions": ["1.0", "2.0"], "--hidden-node-theories": ["NH"],
                 "--multiple-input-output-theories": ["SIO"],
