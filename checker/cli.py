@@ -13,12 +13,13 @@ Commands (`checker COMMAND --help` explains each):
     checker supports --onnx-operators       what the checker handles (see `supports --help`)
 
 Verdict words: sat (a counterexample exists and onnxruntime on the original file confirmed
-it), unsat (proved), timeout, unknown. Exit status 0 for every verdict; 2 for bad
-input (one line on stderr: file, place, fix; no traceback), 130 when interrupted. Only
-InputError is caught: anything else is a bug and keeps its traceback.
+it), unsat (proved), timeout (timed-out in the 2.0 form), unknown. Exit status 0 for every
+verdict; 2 for bad input (one line on stderr: file, place, fix; no traceback), 130 when
+interrupted. Only InputError is caught: anything else is a bug and keeps its traceback.
 
 Start-up is kept cheap (one process per instance in VNN-COMP): this module imports only the
-standard library and the options dataclass; the parser, the engine and onnx load on first use.
+standard library, the options dataclass and the capability table; the parser, the engine and
+onnx load on first use.
 """
 from __future__ import annotations
 
@@ -30,7 +31,7 @@ import time
 from dataclasses import MISSING, fields
 
 from checker.capabilities import CAPABILITIES
-from checker.cli_args import OneLineParser, add_executor_flags
+from checker.cli_args import OneLineParser, PrintAction, add_executor_flags
 from checker.errors import InputError
 from checker.options import VerifyOptions
 
@@ -122,23 +123,11 @@ def _parser() -> argparse.ArgumentParser:
         g.add_argument("--" + flag, dest="capability", action="store_const", const=flag,
                        help=text)
     c.set_defaults(func=_cmd_supports)
-    top.add_argument("--name", action=_PrintAction, text=lambda: "nncs-conformance checker",
+    top.add_argument("--name", action=PrintAction, text=lambda: "nncs-conformance checker",
                      help="print the solver's name")
-    top.add_argument("--version", action=_PrintAction, text=_version,
+    top.add_argument("--version", action=PrintAction, text=_version,
                      help="print the solver's version")
     return top
-
-
-class _PrintAction(argparse.Action):
-    """A global option that prints one line and exits 0 (--name, --version)."""
-
-    def __init__(self, option_strings, dest, text, **kwargs):
-        super().__init__(option_strings, dest, nargs=0, default=argparse.SUPPRESS, **kwargs)
-        self.text = text
-
-    def __call__(self, parser, namespace, values, option_string=None):
-        print(self.text())
-        parser.exit(0)
 
 
 def _version() -> str:

@@ -4,6 +4,9 @@
 flag is several lines on stderr; the project's promise is one line (what, and a fix) with exit
 status 2. ``--help`` is unchanged.
 
+:class:`PrintAction`: a global option that prints one line and exits 0 (``--name``,
+``--version`` of the VNN-LIB 2.0 solver interface); the line is computed when asked.
+
 :func:`add_executor_flags`: ``--workers N`` and ``--scheduler ADDRESS|local:N``, the same two
 flags on every command that fans out on the run layer (:mod:`checker.runner`).
 """
@@ -12,7 +15,7 @@ from __future__ import annotations
 import argparse
 from typing import NoReturn
 
-__all__ = ["OneLineParser", "add_executor_flags"]
+__all__ = ["OneLineParser", "PrintAction", "add_executor_flags"]
 
 
 class OneLineParser(argparse.ArgumentParser):
@@ -26,6 +29,17 @@ class OneLineParser(argparse.ArgumentParser):
         kwargs.setdefault("parser_class", OneLineParser)
         return super().add_subparsers(**kwargs)
 
+
+class PrintAction(argparse.Action):
+    """``--flag``: print ``text()`` and exit 0, before any required argument is checked."""
+
+    def __init__(self, option_strings, dest, text, **kwargs):
+        super().__init__(option_strings, dest, nargs=0, default=argparse.SUPPRESS, **kwargs)
+        self.text = text
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        print(self.text())
+        parser.exit(0)
 
 
 def add_executor_flags(p: argparse.ArgumentParser, workers_default: str = "all cores",
