@@ -1,18 +1,21 @@
 """VNN-LIB property file -> :class:`checker.spec.Spec` (a union of input boxes x disjuncts).
 
-What it reads:
+Which reader: a file that starts with ``(vnnlib-version ...)`` is VNN-LIB 2.0 and goes to the
+reference parser (:mod:`checker.io.vnnlib2`, which hands its DNF back to this module's normal
+form); every other file is read here (:func:`parse_vnnlib_own`):
 
 * VNN-LIB 1.0: ``(declare-const X_i Real)`` / ``(declare-const Y_j Real)``, ``(assert F)`` where F
   nests ``and`` / ``or`` to any depth over comparisons ``<= >= < > =`` of linear terms built with
   ``+ - *`` (constants times variables in any order and nesting), numbers in any float notation
   (``1``, ``-1.5``, ``1e-3``, ``.5``, ``1.0E+2``), ``;`` comments, whitespace anywhere;
 * comparisons that mix inputs X and outputs Y in one term (the joint conformance form
-  ``U_lb <= Y_0 - (a . X + b) <= U_ub`` of this project), written as plain VNN-LIB 1.0 text;
-* the single-network subset of VNN-LIB 2.0: ``(vnnlib-version <2.0>)``, one
-  ``(declare-network N (declare-input X Real [shape]) (declare-output Y Real [shape]))``, tensor
-  elements ``X[i,j]`` (flattened in C order, as the ONNX loader flattens), ``==``. Other 2.0
-  constructs (several networks, hidden nodes, ``initialized``, ``!=``, equal-to/isomorphic-to)
-  are rejected with an 'unsupported' error, never guessed at. ``.gz`` files are read too.
+  ``U_lb <= Y_0 - (a . X + b) <= U_ub`` of this project), written as plain VNN-LIB 1.0 text.
+
+This reader also knows the single-network subset of VNN-LIB 2.0 (one ``declare-network`` with one
+input and one output tensor, elements ``X[i,j]`` flattened in C order, ``==``; other 2.0
+constructs are rejected as unsupported): not used for 2.0 files any more, it is kept as the
+independent second reader that the tests run beside the reference parser. ``.gz`` files are
+read too.
 
 Normal form (why it is exact): the conjunction of all asserts is expanded into disjunctive normal
 form. In each conjunction, comparisons on one input variable alone are bounds of that query's
