@@ -107,7 +107,8 @@ def product_model(models: Sequence, paths: Sequence[str],
         nodes, "product",
         [helper.make_tensor_value_info("X", elem, [1, n_x])],
         [helper.make_tensor_value_info("Y", elem, [1, "n_y"])], initializer=inits)
-    ir = max(m.ir_version for m in models)
+    # IR 4 or later: initializers need not be graph inputs (the parts' constants are not)
+    ir = max(4, *(m.ir_version for m in models))
     product = helper.make_model(graph, opset_imports=[helper.make_opsetid("", opset)],
                                 producer_name="checker-product")
     product.ir_version = ir

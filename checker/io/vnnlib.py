@@ -317,6 +317,14 @@ class _Conjunction:
             list(self.hi_at)
         return c
 
+    def share_bounds(self, group: list[int]) -> None:
+        """Inputs known equal: each gets the tightest bounds of the group."""
+        k_lo = max(group, key=lambda i: self.lo[i])
+        k_hi = min(group, key=lambda i: self.hi[i])
+        for i in group:
+            self.lo[i], self.lo_at[i] = self.lo[k_lo], self.lo_at[k_lo]
+            self.hi[i], self.hi_at[i] = self.hi[k_hi], self.hi_at[k_hi]
+
     def add(self, constraints) -> None:
         """Fold constraints `term <= 0` in: one-input ones tighten the box, others are rows."""
         n_x = self.n_x
@@ -341,12 +349,16 @@ class _Conjunction:
 
 
 def normalise_conjunctions(src: Source, n_x: int, n_y: int, xname: Callable[[int], str],
-                           common: list[_Con], cases: list[tuple[_Con, ...]]) -> Spec:
+                           common: list[_Con], cases: list[tuple[_Con, ...]],
+                           tied: list[list[int]] = ()) -> Spec:
     """Boxes from one-input bounds, rows from the rest, grouped into queries by box.
 
     ``common`` holds the constraints shared by every conjunction (asserts without ``or``), so
     they are folded once; ``cases`` is the DNF of the remaining asserts; ``xname(i)`` is the
     file's name of input i (for messages). Variables 0..n_x-1 are inputs, then n_y outputs.
+    ``tied``: groups of inputs that ``common`` asserts equal (``(== A[0] X[0])``); each member
+    gets the intersection of the group's bounds (implied, so the set is unchanged; a tied copy
+    needs no bounds of its own), and the equalities stay as rows.
     """
     n = n_x + n_y
     if n_x == 0:
@@ -361,6 +373,8 @@ def normalise_conjunctions(src: Source, n_x: int, n_y: int, xname: Callable[[int
         conj.add(case)
         if not conj.feasible:
             continue
+        for group in tied:
+            conj.share_bounds(group)
         lo, hi = np.array(conj.lo), np.array(conj.hi)
         _check_bounded(src, xname, lo, hi)
         _check_float32(src, xname, conj)

@@ -162,7 +162,8 @@ def parse_vnnlib2(text: str, name: str = "<string>") -> Query2:
     layout = _Layout(networks)
     from checker.io.vnnlib import normalise_conjunctions
     common, cases = _assertions(ast, src, layout)
-    spec = normalise_conjunctions(src, layout.n_x, layout.n_y, layout.xname, common, cases)
+    spec = normalise_conjunctions(src, layout.n_x, layout.n_y, layout.xname, common, cases,
+                                  _tied_inputs(common, layout.n_x))
     return Query2(name, networks, spec)
 
 
@@ -374,6 +375,31 @@ class _Layout:
 
 # --------------------------------------------------------------------------------------------
 # Assertions
+
+
+def _tied_inputs(common: list[tuple], n_x: int) -> list[list[int]]:
+    """Groups of inputs that the unconditional asserts make equal (x_i - x_j <= 0 both ways)."""
+    rows = set()
+    for coefs, const, _, strict in common:
+        nz = {k: v for k, v in coefs.items() if v != 0.0}
+        if const == 0.0 and not strict and len(nz) == 2 and all(k < n_x for k in nz) and \
+                sorted(nz.values()) == [-1.0, 1.0]:
+            rows.add(tuple(sorted(nz, key=lambda k: -nz[k])))          # (plus, minus)
+    parent = list(range(n_x))
+
+    def root(i: int) -> int:
+        while parent[i] != i:
+            i = parent[i]
+        return i
+
+    for p, m in rows:
+        if (m, p) in rows:
+            a, b = root(p), root(m)
+            parent[max(a, b)] = min(a, b)
+    groups: dict[int, list[int]] = {}
+    for i in range(n_x):
+        groups.setdefault(root(i), []).append(i)
+    return [g for g in groups.values() if len(g) > 1]
 
 
 def _first_line(node) -> int | None:

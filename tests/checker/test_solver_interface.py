@@ -251,3 +251,33 @@ def test_supports_answers_come_from_the_code(tmp_path, capsys):
         assert main([flag]) == 0
         out = capsys.readouterr().out
         assert out.count("\n") == 1 and out.strip()
+
+
+@pytest.mark.shared
+def test_two_acas_xu_networks_compared_on_one_input(tmp_path, capsys):
+    """ACAS Xu 1_1 against 1_5 on property 3's region: COC of 1_1 above that of 1_5 by c.
+    0.0 is exceeded somewhere (sat, replayed), 0.5 nowhere (unsat; dense samples agree)."""
+    from tests.conftest import SHARED
+    onnx_dir = SHARED / "acasxu_dev" / "onnx"
+    a, b = (onnx_dir / f"ACASXU_run2a_1_{k}_batch_2000.onnx" for k in (1, 5))
+    if not a.exists():
+        pytest.skip("../shared/acasxu_dev absent")
+    lo = [-0.303531156, -0.009549297, 0.493380324, 0.3, 0.3]
+    hi = [-0.298552812, 0.009549297, 0.5, 0.5, 0.5]
+    decl = "".join(f"(declare-network {n}\n (declare-input {x} float32 [1,1,1,5])\n"
+                   f" (declare-output {y} float32 [1,5]))\n"
+                   for n, x, y in (("a", "X", "Y"), ("b", "U", "W")))
+    box = "".join(f"(assert (>= X[0,0,0,{i}] {lo[i]!r}))(assert (<= X[0,0,0,{i}] {hi[i]!r}))"
+                  f"(assert (== U[0,0,0,{i}] X[0,0,0,{i}]))\n" for i in range(5))
+    x = np.random.default_rng(0).uniform(lo, hi, (3000, 5))
+    d = _ort(a, x)[:, 0] - _ort(b, x)[:, 0]
+    for c, want in ((0.0, "sat"), (0.5, "unsat")):
+        text = f"(vnnlib-version <2.0>)\n{decl}{box}(assert (>= (- Y[0,0] W[0,0]) {c!r}))\n"
+        q = tmp_path / f"acas_{c}.vnnlib"
+        q.write_text(text)
+        rc, lines, err = _verify(capsys, q, f"a={a}", f"b={b}", timeout="60")
+        assert rc == 0 and lines[0] == want, err
+        if want == "sat":
+            _replay(text, lines, {"a": a, "b": b})
+        else:
+            assert not np.any(d >= c)

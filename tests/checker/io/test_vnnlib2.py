@@ -124,6 +124,24 @@ def test_several_networks_lay_out_inputs_then_outputs_in_declaration_order():
         q.single_network_spec()
 
 
+def test_a_tied_copy_takes_the_bounds_of_its_original():
+    text = ("(vnnlib-version <2.0>)\n"
+            "(declare-network f (declare-input A real [2]) (declare-output B real [1]))\n"
+            "(declare-network g (equal-to f) (declare-input C real [2]) (declare-output D real [1]))\n"
+            "(assert (>= A[0] -1.0))(assert (<= A[0] 1.0))(assert (>= A[1] 0.0))"
+            "(assert (<= C[1] 2.0))(assert (<= A[1] 3.0))(assert (>= C[1] 0.5))\n"
+            "(assert (== C[0] A[0]))(assert (== A[1] C[1]))\n"
+            "(assert (or (>= (- B[0] D[0]) 0.5) (>= (- D[0] B[0]) 0.5)))")
+    spec = parse_vnnlib2(text, "q.vnnlib").spec
+    for q in spec.queries:                         # C[0] has no bounds of its own
+        assert np.array_equal(q.input_box, [[-1, 1], [0.5, 2], [-1, 1], [0.5, 2]])
+        for d in q.disjuncts:                      # the equalities stay as rows
+            assert sum(1 for r in d.a_x if sorted(r[r != 0]) == [-1, 1]) == 4
+    with pytest.raises(InputError, match=r"C\[0\] has no lower bound"):   # a conditional tie
+        parse_vnnlib2(text.replace("(assert (== C[0] A[0]))",             # does not bound
+                                   "(assert (or (== C[0] A[0]) (>= B[0] 9.0)))"), "q.vnnlib")
+
+
 def test_non_finite_folded_constants_are_refused():
     big = "1" + "0" * 300 + ".0"
     with pytest.raises(InputError, match="overflow float64 when folded"):
