@@ -44,8 +44,9 @@ CAPABILITIES: dict[str, tuple[str, Callable[[], list[str]]]] = {
                                     lambda: []),
     "vnnlib-versions": ("oldest and newest VNN-LIB version read", lambda: ["1.0", "2.0"]),
     "hidden-node-theories": ("hidden-node theories (NH: no hidden nodes)", lambda: ["NH"]),
-    "multiple-input-output-theories": ("input/output theories (SIO: one input and one output "
-                                       "per network)", lambda: ["SIO"]),
+    "multiple-input-output-theories": ("input/output theories (several inputs and outputs per "
+                                       "network, as one product graph)",
+                                       lambda: ["SIO", "MIO"]),
     "multiple-network-theories": ("several-network theories (any number, as one product "
                                   "graph)", lambda: ["SNET", "MENET", "MINET", "MNET"]),
     "multiple-node-comparison-theories": ("node-comparison theories (inputs and outputs mixed "

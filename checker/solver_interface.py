@@ -5,13 +5,14 @@ chapter "Solver Command-line Interface").
 declaration not marked ``equal-to`` needs exactly one ``--network NAME=FILE.onnx``, and a
 declared element type other than ``real`` must be the ONNX file's (else an error, as the
 standard requires). One network is verified as it is; several are composed into their product
-graph (:mod:`checker.io.product`) and verified as one; inputs the query ties together
+graph (:mod:`checker.io.product`) and verified as one (so is a network of several inputs or
+outputs, mapped to its graph's inputs and outputs by declaration order); inputs the query ties together
 (``(== A[0] X[0])``) are fed from one product input (:mod:`checker.io.ties`). The first line on stdout is ``sat``,
 ``unsat``, ``unknown`` or ``timed-out``; after ``sat`` come the assignment lines of every
 declared tensor (:mod:`checker.io.assignment`), whose outputs are onnxruntime's on each original
 file, and the property is checked on exactly those values before anything is printed (a product
 whose counterexample the separate files do not reproduce is answered ``unknown``). A valid query
-beyond the bounds (hidden nodes, several inputs per network, products of variables, ``!=``) is
+beyond the bounds (hidden nodes, products of variables, ``!=``) is
 ``unknown`` with its one-line reason on stderr; bad input is one line on stderr and exit 2.
 ``supports`` is :mod:`checker.capabilities`.
 """
@@ -91,47 +92,59 @@ def _files_per_network(query, given: dict[str, str]) -> list[str]:
 
 
 def _check_types(query, files: list[str]) -> list[tuple[int, int]]:
-    """Declared element types against the ONNX files; (input size, output size) per network."""
+    """Declared tensors against the ONNX files (count, element type, size), in declaration
+    order; (input elements, output elements) per network."""
     from checker.io.onnx_graph import _read_model
-    from checker.io.product import _dims, _io
+    from checker.io.product import _dims, graph_io
     sizes = []
     for decl, path in zip(query.networks, files):
-        vin, vout = _io(_read_model(path), path)
-        for t, vi in ((decl.input, vin), (decl.output, vout)):
-            onnx_type = _ONNX_TYPES.get(vi.type.tensor_type.elem_type,
-                                        f"element type {vi.type.tensor_type.elem_type}")
-            if t.element_type != "real" and t.element_type != onnx_type:
-                raise InputError(f"{t.name} is declared {t.element_type} but the network's "
-                                 f"{'input' if t is decl.input else 'output'} {token(vi.name)} is "
-                                 f"{onnx_type}", file=path, fix=f"declare {t.name} as "
-                                 f"{onnx_type} (or real) in {os.path.basename(query.path)}")
-        n_in = int(np.prod(_dims(vin)))
-        if n_in != decl.input.size:
-            raise InputError(f"network {decl.name!r} declares {decl.input.size} input elements "
-                             f"({decl.input.name} {list(decl.input.shape)}) but the file has "
-                             f"{n_in}", file=path, fix="pair each network with its own file")
-        sizes.append((n_in, decl.output.size))
+        vins, vouts = graph_io(_read_model(path), path)
+        for word, declared, infos in (("input", decl.inputs, vins), ("output", decl.outputs,
+                                                                      vouts)):
+            if len(declared) != len(infos):
+                raise InputError(f"network {decl.name!r} declares {len(declared)} {word}s, the "
+                                 f"file has {len(infos)}", file=path,
+                                 fix="declare one tensor per graph " + word + ", in its order")
+            for t, vi in zip(declared, infos):
+                onnx_type = _ONNX_TYPES.get(vi.type.tensor_type.elem_type,
+                                            f"element type {vi.type.tensor_type.elem_type}")
+                if t.element_type != "real" and t.element_type != onnx_type:
+                    raise InputError(f"{t.name} is declared {t.element_type} but the network's "
+                                     f"{word} {token(vi.name)} is {onnx_type}", file=path,
+                                     fix=f"declare {t.name} as {onnx_type} (or real) in "
+                                     f"{os.path.basename(query.path)}")
+                if word == "input" and int(np.prod(_dims(vi))) != t.size:
+                    raise InputError(f"{t.name} {list(t.shape)} has {t.size} elements but the "
+                                     f"network's input {token(vi.name)} has "
+                                     f"{int(np.prod(_dims(vi)))}", file=path,
+                                     fix="pair each network with its own file")
+        sizes.append((decl.n_in, decl.n_out))
     return sizes
 
 
-def _run_each(files: list[str], sizes: list[tuple[int, int]], x: np.ndarray) -> list[np.ndarray]:
-    """onnxruntime outputs of each original network on its slice of the product input x."""
+def _run_each(files: list[str], x: np.ndarray) -> list[list[np.ndarray]]:
+    """onnxruntime outputs (each flattened) of each original network, fed its consecutive
+    slice of the product input x, graph input by graph input."""
     import onnxruntime as ort
     from checker.io.onnx_graph import _read_model
-    from checker.io.product import _dims, _io
+    from checker.io.product import _dims, graph_io
     outs, start = [], 0
-    for path, (n_in, _) in zip(files, sizes):
+    for path in files:
         model = _read_model(path)
-        vin, _ = _io(model, path)
+        vins, _ = graph_io(model, path)
         so = ort.SessionOptions()
         so.intra_op_num_threads = 1
         so.log_severity_level = 3
         sess = ort.InferenceSession(model.SerializeToString(), so,
                                     providers=["CPUExecutionProvider"])
-        dtype = np.float64 if vin.type.tensor_type.elem_type == 11 else np.float32
-        feed = x[start:start + n_in].astype(dtype).reshape(_dims(vin))
-        outs.append(np.asarray(sess.run(None, {vin.name: feed})[0], dtype=np.float64).ravel())
-        start += n_in
+        feed = {}
+        for vin in vins:
+            shape = _dims(vin)
+            n = int(np.prod(shape))
+            dtype = np.float64 if vin.type.tensor_type.elem_type == 11 else np.float32
+            feed[vin.name] = x[start:start + n].astype(dtype).reshape(shape)
+            start += n
+        outs.append([np.asarray(o, dtype=np.float64).ravel() for o in sess.run(None, feed)])
     return outs
 
 
@@ -151,12 +164,13 @@ def verify_query(query_path: str, networks: dict[str, str], options,
     except Unsupported as exc:
         return Answer("unknown", time.perf_counter() - t0, reason=exc.one_line())
     files = _files_per_network(query, networks)
-    sizes = _check_types(query, files)
+    _check_types(query, files)
     if load is None:
         from checker.io.onnx_graph import load_network as load
     from checker.verify import verify
     spec, ties = query.spec, None
-    if len(files) > 1:
+    product = query.needs_product()
+    if product:
         from checker.io.ties import find_ties
         ties = find_ties(spec)
         if ties is not None:
@@ -165,21 +179,21 @@ def verify_query(query_path: str, networks: dict[str, str], options,
                 return Answer("unsat", time.perf_counter() - t0,
                               stats={"found_by": "the tied inputs' boxes do not meet"})
     with tempfile.TemporaryDirectory(prefix="checker-product-") as tmp:
-        if len(files) == 1:
+        if not product:
             path = files[0]
         else:
             from checker.io.product import write_product
             takes = None if ties is None else [
-                ties.rep[d.input.offset:d.input.offset + d.input.size] for d in query.networks]
+                ties.rep[d.inputs[0].offset:d.inputs[0].offset + d.n_in] for d in query.networks]
             path = write_product(files, tmp, takes)
         net = load(path)
-        outs = _run_each(files, sizes, np.zeros(query.spec.n_x))      # output sizes, as run
-        for decl, y, path_k in zip(query.networks, outs, files):
-            if y.size != decl.output.size:
-                raise InputError(f"network {decl.name!r} declares {decl.output.size} output "
-                                 f"elements ({decl.output.name} {list(decl.output.shape)}) but "
-                                 f"the file computes {y.size}", file=path_k,
-                                 fix="pair each network with its own file")
+        outs = _run_each(files, np.zeros(query.spec.n_x))      # the output sizes, as run
+        for decl, ys, path_k in zip(query.networks, outs, files):
+            for t, y in zip(decl.outputs, ys):
+                if y.size != t.size:
+                    raise InputError(f"{t.name} {list(t.shape)} has {t.size} elements but the "
+                                     f"network {decl.name!r} computes {y.size} there",
+                                     file=path_k, fix="pair each network with its own file")
         if (net.n_inputs, net.n_outputs) != (spec.n_x, spec.n_y):
             raise InputError(f"the networks have {net.n_inputs} inputs and {net.n_outputs} "
                              f"outputs in all, the query {spec.n_x} and {spec.n_y}",
@@ -191,7 +205,7 @@ def verify_query(query_path: str, networks: dict[str, str], options,
     x = np.asarray(res.counterexample[0], dtype=np.float64)
     if ties is not None:
         x = ties.expand(x)
-    y = np.concatenate(_run_each(files, sizes, x))
+    y = np.concatenate([y for ys in _run_each(files, x) for y in ys])
     if not any(bool(q.violated_at(x[None], y[None])[0]) for q in query.spec.queries):
         return Answer("unknown", time.perf_counter() - t0, stats=dict(res.stats),
                       reason="the product graph's counterexample does not violate the property "
@@ -200,10 +214,12 @@ def verify_query(query_path: str, networks: dict[str, str], options,
 
 
 def _assignment(query, x: np.ndarray, y: np.ndarray) -> list[str]:
-    """The standard's assignment lines: per network its input, then its output."""
+    """The standard's assignment lines: per network its inputs, then its outputs."""
     from checker.io.assignment import assignment_lines
     tensors = []
     for d in query.networks:
-        for t, vec in ((d.input, x), (d.output, y)):
-            tensors.append((t.name, t.element_type, t.shape, vec[t.offset:t.offset + t.size]))
+        for group, vec in ((d.inputs, x), (d.outputs, y)):
+            for t in group:
+                tensors.append((t.name, t.element_type, t.shape,
+                                vec[t.offset:t.offset + t.size]))
     return assignment_lines(tensors)

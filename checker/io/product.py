@@ -1,10 +1,11 @@
 """Several ONNX networks as one: the product graph of a VNN-LIB 2.0 query over several networks.
 
-The product reads one input X = [x_1, ..., x_k] (each network's input flattened in C order, in
+The product reads one input X = [x_1, ..., x_k] (each network's inputs flattened in C order, in
 the query's declaration order) and writes one output Y = [y_1, ..., y_k] (outputs likewise).
-Each part is the network's own graph, unchanged but for a name prefix: a Gather of its slice of
-X, a Reshape to its input shape, its nodes, and a Reshape of its output to one row, all joined
-by one Concat. Gather, Reshape and Concat move values without arithmetic, so the product
+Each part is the network's own graph, unchanged but for a name prefix: per graph input a Gather
+of its slice of X and a Reshape to its shape, its nodes, and per graph output a Reshape to one
+row, all joined by one Concat. A network of several inputs or outputs is its own product, so the
+one-input one-output ONNX reader takes it. Gather, Reshape and Concat move values without arithmetic, so the product
 computes exactly what the networks compute one by one, in the same precision; a query over
 several networks (one network called twice, two networks whose outputs are compared) is then an
 ordinary one-network query of the product, decided by the ordinary verifier, and its
@@ -14,7 +15,7 @@ Several networks may read the same product input (``takes``): the inputs a query
 together (:mod:`checker.io.ties`).
 
 Refused, with one line: networks of different opsets (one graph has one opset) or different
-float element types (the product has one input type), networks with several inputs or outputs.
+float element types (the product has one input type).
 """
 from __future__ import annotations
 
@@ -31,14 +32,14 @@ __all__ = ["product_model", "write_product"]
 _FLOAT_TYPES = {1: "float32", 11: "float64"}
 
 
-def _io(model, path: str):
-    """(input ValueInfo, output ValueInfo) of a one-input one-output graph."""
+def graph_io(model, path: str) -> tuple[list, list]:
+    """(input ValueInfos without the initializers, output ValueInfos) of a graph, in order."""
     inits = {t.name for t in model.graph.initializer}
     inputs = [i for i in model.graph.input if i.name not in inits]
-    if len(inputs) != 1 or len(model.graph.output) != 1:
-        raise InputError(f"{len(inputs)} inputs and {len(model.graph.output)} outputs; need one "
-                         "each", file=path, fix="export the network with one input and one output")
-    return inputs[0], model.graph.output[0]
+    if not inputs or not model.graph.output:
+        raise InputError(f"{len(inputs)} inputs and {len(model.graph.output)} outputs",
+                         file=path, fix="export the network with its inputs and outputs")
+    return inputs, list(model.graph.output)
 
 
 def _dims(vi) -> list[int]:
@@ -55,8 +56,9 @@ def product_model(models: Sequence, paths: Sequence[str],
                   takes: Sequence[np.ndarray] | None = None):
     """The product ModelProto of ``models`` (read from ``paths``, named in messages).
 
-    ``takes[k]``: the product inputs that feed network k's input elements (default: each
-    network its own consecutive slice); several networks may take the same product input.
+    ``takes[k]``: the product inputs that feed network k's input elements, its graph inputs one
+    after the other (default: each network its own consecutive slice); several networks may take
+    the same product input. The outputs are every network's graph outputs, in order.
     """
     import onnx
     from onnx import helper, numpy_helper
@@ -73,29 +75,36 @@ def product_model(models: Sequence, paths: Sequence[str],
     nodes, inits, sizes, outs = [], [], [], []
     for k, (m, path) in enumerate(zip(models, paths)):
         m = onnx.compose.add_prefix(m, prefix=f"n{k}_")       # a copy; names made unique
-        vin, vout = _io(m, path)
-        elem = vin.type.tensor_type.elem_type
-        if elem not in _FLOAT_TYPES or vout.type.tensor_type.elem_type != elem:
-            raise InputError("input and output must be float32 or float64, of one type",
+        vins, vouts = graph_io(m, path)
+        elems = {v.type.tensor_type.elem_type for v in vins + vouts}
+        if len(elems) != 1 or not elems <= set(_FLOAT_TYPES):
+            raise InputError("inputs and outputs must be float32 or float64, all of one type",
                              file=path, fix="export the network with float tensors")
-        types.add(elem)
-        shape = _dims(vin)
-        n = int(np.prod(shape)) if shape else 1
+        types |= elems
+        shapes = [_dims(v) for v in vins]
+        n = sum(int(np.prod(sh)) if sh else 1 for sh in shapes)
         take = (np.arange(sum(sizes), sum(sizes) + n) if takes is None
                 else np.asarray(takes[k])).astype(np.int64)
         if take.shape != (n,):
             raise InputError(f"the query gives the network {take.size} input elements, the file "
                              f"takes {n}", file=path, fix="pair each network with its own file")
         sizes.append(n)
-        inits += [numpy_helper.from_array(take, f"n{k}__take"),
-                  numpy_helper.from_array(np.array(shape, dtype=np.int64), f"n{k}__shape")]
-        nodes += [helper.make_node("Gather", ["X", f"n{k}__take"], [f"n{k}__flat"], axis=1),
-                  helper.make_node("Reshape", [f"n{k}__flat", f"n{k}__shape"], [vin.name])]
+        start = 0
+        for j, (vin, shape) in enumerate(zip(vins, shapes)):
+            size = int(np.prod(shape)) if shape else 1
+            tag = f"n{k}_{j}_"
+            inits += [numpy_helper.from_array(take[start:start + size], f"{tag}_take"),
+                      numpy_helper.from_array(np.array(shape, dtype=np.int64), f"{tag}_shape")]
+            nodes += [helper.make_node("Gather", ["X", f"{tag}_take"], [f"{tag}_flat"], axis=1),
+                      helper.make_node("Reshape", [f"{tag}_flat", f"{tag}_shape"], [vin.name])]
+            start += size
         nodes += list(m.graph.node)
         inits += list(m.graph.initializer)
         inits.append(numpy_helper.from_array(np.array([1, -1], dtype=np.int64), f"n{k}__row"))
-        nodes.append(helper.make_node("Reshape", [vout.name, f"n{k}__row"], [f"n{k}__out"]))
-        outs.append(f"n{k}__out")
+        for j, vout in enumerate(vouts):
+            nodes.append(helper.make_node("Reshape", [vout.name, f"n{k}__row"],
+                                          [f"n{k}_{j}__out"]))
+            outs.append(f"n{k}_{j}__out")
     if len(types) != 1:
         raise InputError("the networks mix float32 and float64 tensors", file=paths[0],
                          fix="export the networks with one float type")

@@ -8,9 +8,10 @@ into one ``checker: warning:`` line each on stderr.
 
 What it decides (everything else is refused, never guessed at):
 
-* any number of ``declare-network`` blocks, each with one input and one output tensor (the SIO
-  theory); ``equal-to`` networks reuse their model's file (one network called twice),
-  ``isomorphic-to`` ones get their own;
+* any number of ``declare-network`` blocks, each with any number of input and output tensors
+  (mapped to the ONNX graph's inputs and outputs by declaration order, as the standard says);
+  ``equal-to`` networks reuse their model's file (one network called twice), ``isomorphic-to``
+  ones get their own;
 * element types ``real``, ``float32`` and ``float64`` (``Real``, the spelling of the standard's
   examples, which vnnlib 1.0.2 types as Unknown, is read as ``real``); other ONNX types (integer,
   float16, ...) are refused as the standard requires of a solver whose analysis is not sound for
@@ -19,12 +20,14 @@ What it decides (everything else is refused, never guessed at):
   linearisation ``to_linear_expr``), mixing inputs and outputs of every network.
 
 :class:`Unsupported` (an :class:`InputError`) marks a valid query beyond the bounds: hidden nodes,
-several inputs or outputs in one network, products of variables, ``!=``. The solver command line
+products of variables, ``!=``. The solver command line
 answers it ``unknown`` with that one line; ``read_vnnlib`` reports it as an error.
 
 Variable layout of the :class:`Spec` (the product of the networks): X = the input tensors of the
 networks in declaration order, each flattened in C order; Y = their output tensors in the same
-order. For one network this is the layout of VNN-LIB 1.0 (X_i, Y_j). The Boolean structure is
+order. A query that needs a product graph (several networks, or a network of several inputs or
+outputs) is decided by the 2.0 command line; a pair MODEL.onnx PROP.vnnlib takes one network
+with one input and one output. For one network this is the layout of VNN-LIB 1.0 (X_i, Y_j). The Boolean structure is
 expanded and normalised by :mod:`checker.io.vnnlib` (same DNF limit, same outward rounding of
 scaled bounds, strict comparisons read as their closure).
 """
@@ -62,7 +65,7 @@ _DTYPE_NAMES = {
     "String": "string",
 }
 _VERSION_FIRST = re.compile(r"(?:\s|;[^\n]*)*\(\s*vnnlib-version\b")
-_SUPPORTED = ("supported: one input and one output tensor per network (real, float32 or float64), "
+_SUPPORTED = ("supported: networks of input and output tensors (real, float32 or float64), "
               "and/or of <= >= < > == over linear terms")
 
 
@@ -95,13 +98,24 @@ class Tensor:
 
 @dataclass(frozen=True)
 class NetworkDecl:
-    """One ``declare-network``: its input and output tensor, and which network it equals."""
+    """One ``declare-network``: its input and output tensors (in declaration order, which maps
+    them to the ONNX graph's inputs and outputs), and which network it equals."""
 
     name: str
-    input: Tensor
-    output: Tensor
+    inputs: tuple[Tensor, ...]
+    outputs: tuple[Tensor, ...]
     equal_to: str | None = None
     isomorphic_to: str | None = None
+
+    @property
+    def n_in(self) -> int:
+        """Input elements in all (its inputs are consecutive in X, from inputs[0].offset)."""
+        return sum(t.size for t in self.inputs)
+
+    @property
+    def n_out(self) -> int:
+        """Output elements in all (consecutive in Y)."""
+        return sum(t.size for t in self.outputs)
 
     @property
     def model(self) -> str:
@@ -121,12 +135,21 @@ class Query2:
         """The networks that need an ONNX file (``--network NAME=FILE``): all but equal-to."""
         return [n.name for n in self.networks if n.equal_to is None]
 
+    def needs_product(self) -> bool:
+        """Several networks, or a network of several inputs or outputs: one product graph."""
+        return len(self.networks) != 1 or any(len(n.inputs) != 1 or len(n.outputs) != 1
+                                              for n in self.networks)
+
     def single_network_spec(self) -> Spec:
-        """The Spec for a one-network query; InputError naming the 2.0 command otherwise."""
-        if len(self.networks) != 1:
+        """The Spec for a one-network one-input one-output query; InputError naming the 2.0
+        command otherwise."""
+        if self.needs_product():
             names = " ".join(f"--network {m}=FILE.onnx" for m in self.models())
-            raise InputError(f"the query declares {len(self.networks)} networks; a pair "
-                             "MODEL.onnx PROP.vnnlib has one", file=self.path,
+            (n,) = self.networks if len(self.networks) == 1 else (None,)
+            what = (f"{len(self.networks)} networks" if n is None else
+                    f"{len(n.inputs)} inputs and {len(n.outputs)} outputs of network {n.name!r}")
+            raise InputError(f"the query declares {what}; a pair MODEL.onnx PROP.vnnlib has one "
+                             "network with one input and one output", file=self.path,
                              fix=f"checker verify {os.path.basename(self.path)} {names}")
         return self.spec
 
@@ -318,17 +341,20 @@ def _networks(ast, src: Source) -> tuple[NetworkDecl, ...]:
             raise Unsupported(f"network {token(net.name)} declares hidden nodes "
                               f"({net.hidden[0].name}), which this checker does not bound",
                               file=src.name, where=where, fix=_SUPPORTED)
-        if len(net.inputs) != 1 or len(net.outputs) != 1:
-            raise Unsupported(f"network {token(net.name)} declares {len(net.inputs)} inputs and "
-                              f"{len(net.outputs)} outputs; the ONNX reader takes one of each",
-                              file=src.name, where=where, fix=_SUPPORTED)
-        (i,), (o,) = net.inputs, net.outputs
-        ti = Tensor(i.name, _element_type(i, src, _line_of(src, i.name, "declare-input")),
-                    tuple(int(d) for d in i.shape), x_off)
-        to = Tensor(o.name, _element_type(o, src, _line_of(src, o.name, "declare-output")),
-                    tuple(int(d) for d in o.shape), y_off)
-        x_off, y_off = x_off + ti.size, y_off + to.size
-        out.append(NetworkDecl(net.name, ti, to, net.equal_to or None, net.isometric_to or None))
+        tensors: dict[str, list[Tensor]] = {"declare-input": [], "declare-output": []}
+        for keyword, decls in (("declare-input", net.inputs), ("declare-output", net.outputs)):
+            for d in decls:
+                t = Tensor(d.name, _element_type(d, src, _line_of(src, d.name, keyword)),
+                           tuple(int(k) for k in d.shape),
+                           x_off if keyword == "declare-input" else y_off)
+                tensors[keyword].append(t)
+                if keyword == "declare-input":
+                    x_off += t.size
+                else:
+                    y_off += t.size
+        out.append(NetworkDecl(net.name, tuple(tensors["declare-input"]),
+                               tuple(tensors["declare-output"]), net.equal_to or None,
+                               net.isometric_to or None))
     if not out:
         raise InputError("no network declared", file=src.name,
                          fix="declare one with (declare-network N (declare-input X real [n]) "
@@ -346,8 +372,8 @@ class _Layout:
     """Tensor names -> (X or Y, offset); element names for messages."""
 
     def __init__(self, networks: tuple[NetworkDecl, ...]) -> None:
-        self.inputs = {n.input.name: n.input for n in networks}
-        self.outputs = {n.output.name: n.output for n in networks}
+        self.inputs = {t.name: t for n in networks for t in n.inputs}
+        self.outputs = {t.name: t for n in networks for t in n.outputs}
         self.n_x = sum(t.size for t in self.inputs.values())
         self.n_y = sum(t.size for t in self.outputs.values())
         self._x_starts = sorted((t.offset, t) for t in self.inputs.values())

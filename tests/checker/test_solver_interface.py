@@ -64,13 +64,17 @@ def _replay(text: str, lines: list[str], files: dict[str, tuple]) -> None:
     q = parse_vnnlib2(text, "q.vnnlib")
     xs, ys = [], []
     for d in q.networks:
-        path = files[d.model]
-        x = got[d.input.name][2]
-        y = _ort(path, x[None])[0]
-        assert np.allclose(y, got[d.output.name][2], atol=TOL, rtol=0)     # printed = computed
-        assert got[d.input.name][:2] == (d.input.element_type, d.input.shape)
-        xs.append(x)
-        ys.append(y)
+        sess = ort.InferenceSession(str(files[d.model]), providers=["CPUExecutionProvider"])
+        feed = {}
+        for t, vi in zip(d.inputs, sess.get_inputs()):
+            assert got[t.name][:2] == (t.element_type, t.shape)
+            shape = [k if isinstance(k, int) else 1 for k in vi.shape]
+            feed[vi.name] = got[t.name][2].astype(np.float32).reshape(shape)
+            xs.append(got[t.name][2])
+        for t, y in zip(d.outputs, sess.run(None, feed)):
+            y = np.asarray(y, dtype=np.float64).ravel()
+            assert np.allclose(y, got[t.name][2], atol=TOL, rtol=0)     # printed = computed
+            ys.append(y)
     x, y = np.concatenate(xs)[None], np.concatenate(ys)[None]
     assert any(qq.violated_at(x, y, tol=TOL)[0] for qq in q.spec.queries)
 
@@ -152,6 +156,56 @@ def test_two_networks_whose_outputs_are_compared(tmp_path, capsys, offset, seed)
         _replay(text, lines, {"f": f, "g": g})
     else:
         assert not np.any(d >= c)                          # no sample contradicts the proof
+
+
+def _two_in_two_out(path, seed: int):
+    """A network of inputs a [1,2], b [1,1] and outputs p [1,2] = MLP([a, b]), q [1,1] = w.a."""
+    import onnx
+    from onnx import TensorProto, helper, numpy_helper
+    rng = np.random.default_rng(seed)
+    w1, b1 = rng.normal(size=(6, 3)), rng.normal(size=6) * 0.3
+    w2, w3 = rng.normal(size=(2, 6)) / 2, rng.normal(size=(1, 2))
+    inits = [numpy_helper.from_array(v.astype(np.float32), k) for k, v in
+             (("W1", w1), ("B1", b1), ("W2", w2), ("B2", np.zeros(2)), ("W3", w3),
+              ("B3", np.zeros(1)))]
+    nodes = [helper.make_node("Concat", ["a", "b"], ["ab"], axis=1),
+             helper.make_node("Gemm", ["ab", "W1", "B1"], ["h"], transB=1),
+             helper.make_node("Relu", ["h"], ["r"]),
+             helper.make_node("Gemm", ["r", "W2", "B2"], ["p"], transB=1),
+             helper.make_node("Gemm", ["a", "W3", "B3"], ["q"], transB=1)]
+    vi = helper.make_tensor_value_info
+    g = helper.make_graph(nodes, "mio", [vi("a", TensorProto.FLOAT, [1, 2]),
+                                         vi("b", TensorProto.FLOAT, [1, 1])],
+                          [vi("p", TensorProto.FLOAT, [1, 2]), vi("q", TensorProto.FLOAT, [1, 1])],
+                          inits)
+    onnx.save(helper.make_model(g, opset_imports=[helper.make_opsetid("", 13)]), str(path))
+    return path
+
+
+@pytest.mark.parametrize("offset", [-0.05, 0.5])
+def test_a_network_of_two_inputs_and_two_outputs(tmp_path, capsys, offset):
+    f = _two_in_two_out(tmp_path / "mio.onnx", 13)
+    sess = ort.InferenceSession(str(f), providers=["CPUExecutionProvider"])
+    rng = np.random.default_rng(0)
+    pts = rng.uniform(-1, 1, (5000, 3)).astype(np.float32)
+    p, q = (np.stack(v) for v in zip(*[sess.run(None, {"a": r[None, :2], "b": r[None, 2:]})
+                                       for r in pts]))
+    d = p[:, 0, 1] - q[:, 0, 0] + pts[:, 2]                    # P[0,1] - Q[0,0] + B[0,0]
+    c = float(np.round(d.max() + offset, 4))
+    text = ("(vnnlib-version <2.0>)\n(declare-network m\n (declare-input A float32 [1,2])\n"
+            " (declare-input B float32 [1,1])\n (declare-output P float32 [1,2])\n"
+            " (declare-output Q float32 [1,1]))\n" + _box("A", 2) + _box("B", 1)
+            + f"(assert (>= (+ (- P[0,1] Q[0,0]) B[0,0]) {c!r}))\n")
+    qf = tmp_path / "mio.vnnlib"
+    qf.write_text(text)
+    rc, lines, err = _verify(capsys, qf, f"m={f}")
+    assert rc == 0, err
+    if offset < 0:
+        assert lines[0] == "sat"
+        assert [ln.split()[0] for ln in lines if ln[0].isalpha()] == ["sat", "A", "B", "P", "Q"]
+        _replay(text, lines, {"m": f})
+    else:
+        assert lines == ["unsat"] and not np.any(d >= c)
 
 
 def test_single_network_sat_assignment_replays_and_the_old_form_agrees(tmp_path, capsys):
@@ -236,7 +290,7 @@ def test_supports_answers_come_from_the_code(tmp_path, capsys):
             load_network(str(path))
     expected = {"--onnx-element-types": ["real", "float32", "float64"],
                 "--vnnlib-versions": ["1.0", "2.0"], "--hidden-node-theories": ["NH"],
-                "--multiple-input-output-theories": ["SIO"],
+                "--multiple-input-output-theories": ["SIO", "MIO"],
                 "--arithmetic-complexity-theories": ["BND", "OUTC", "LIN"],
                 "--serialise-assignments": ["false"], "--unsat-proofs": ["false"]}
     for flag, want in expected.items():

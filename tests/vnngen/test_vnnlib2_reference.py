@@ -50,7 +50,8 @@ def test_generated_2_0_twins_pass_the_reference_parser_and_match_both_readers(tm
         assert "X real [" in text and "Y real [2]" in text
         q = read_vnnlib2(str(path))                        # the reference parser
         assert [n.name for n in q.networks] == ["N"]
-        assert (q.networks[0].input.element_type, q.networks[0].output.shape) == ("real", (2,))
+        assert (q.networks[0].inputs[0].element_type, q.networks[0].outputs[0].shape) == \
+            ("real", (2,))
         _same_spec(q.spec, parse_vnnlib_own(text, str(path)))               # our 2.0 reader
         _same_spec(q.spec, read_vnnlib(str(folder / rel.replace("2.0/", "1.0/", 1))))   # 1.0 twin
         rng = np.random.default_rng(1)                      # and a non-trivial property at that

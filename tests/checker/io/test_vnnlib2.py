@@ -29,7 +29,8 @@ def test_is_vnnlib2_looks_past_comments_only():
 def test_sound_element_types_are_read(t, element):
     q = parse_vnnlib2(_q("(assert (>= Y[2] 0.5))", t))
     (n,) = q.networks
-    assert (n.input.element_type, n.input.shape, n.output.shape) == (element, (2, 2), (3,))
+    assert (n.inputs[0].element_type, n.inputs[0].shape, n.outputs[0].shape) == (element, (2, 2),
+                                                                                (3,))
     assert (q.spec.n_x, q.spec.n_y) == (4, 3)
 
 
@@ -91,15 +92,28 @@ def test_beyond_the_bounds_is_unsupported_with_its_line(body, message):
     assert err.value.one_line().startswith("q.vnnlib:14: ") and message in err.value.one_line()
 
 
-def test_hidden_nodes_and_several_inputs_are_unsupported():
+def test_hidden_nodes_are_unsupported():
     hidden = NET.format(t="real").replace('    (declare-output',
                                           '    (declare-hidden H real [2] "h")\n    (declare-output')
     with pytest.raises(Unsupported, match=r"^q.vnnlib:2: network 'n' declares hidden nodes"):
         parse_vnnlib2(hidden + BOX, "q.vnnlib")
+
+
+def test_several_inputs_and_outputs_of_one_network_are_laid_out_in_order():
     two = NET.format(t="real").replace('    (declare-output',
                                        '    (declare-input Z real [1])\n    (declare-output')
-    with pytest.raises(Unsupported, match=r"declares 2 inputs and 1 outputs"):
-        parse_vnnlib2(two + BOX + "(assert (>= Z[0] 0.0))(assert (<= Z[0] 1.0))", "q.vnnlib")
+    two = two.replace("(declare-output Y real [3])", "(declare-output Y real [3])\n"
+                      "    (declare-output V real [2])")
+    q = parse_vnnlib2(two + BOX + "(assert (>= Z[0] 0.0))(assert (<= Z[0] 1.0))"
+                      "(assert (>= (- V[1] Z[0]) Y[0]))", "q.vnnlib")
+    (n,) = q.networks
+    assert [(t.name, t.offset) for t in n.inputs] == [("X", 0), ("Z", 4)]
+    assert [(t.name, t.offset) for t in n.outputs] == [("Y", 0), ("V", 3)]
+    assert (n.n_in, n.n_out, q.spec.n_x, q.spec.n_y) == (5, 5, 5, 5) and q.needs_product()
+    (d,) = q.spec.queries[0].disjuncts
+    assert np.array_equal(d.a_x, [[0, 0, 0, 0, 1]]) and np.array_equal(d.a_y, [[1, 0, 0, 0, -1]])
+    with pytest.raises(InputError, match=r"declares 2 inputs and 2 outputs of network 'n'"):
+        q.single_network_spec()
 
 
 def test_several_networks_lay_out_inputs_then_outputs_in_declaration_order():
@@ -113,14 +127,15 @@ def test_several_networks_lay_out_inputs_then_outputs_in_declaration_order():
     q = parse_vnnlib2(text, "q.vnnlib")
     assert [n.name for n in q.networks] == ["f", "g", "h"] and q.models() == ["f", "h"]
     assert [n.model for n in q.networks] == ["f", "f", "h"]
-    assert [(n.input.offset, n.output.offset) for n in q.networks] == [(0, 0), (2, 1), (4, 2)]
+    assert [(n.inputs[0].offset, n.outputs[0].offset) for n in q.networks] == [(0, 0), (2, 1),
+                                                                                (4, 2)]
     (query,) = q.spec.queries
     assert np.array_equal(query.input_box[:, 1], [1, 2, 1, 2, 1, 2, 3])
     (d,) = query.disjuncts
     assert np.array_equal(d.a_y, [[-1, -2, 0, 3]]) and np.array_equal(d.a_x, [[0] * 6 + [-1]])
     with pytest.raises(InputError, match=r"declares 3 networks; a pair MODEL.onnx PROP.vnnlib "
-                       r"has one \(fix: checker verify q.vnnlib --network f=FILE.onnx "
-                       r"--network h=FILE.onnx\)"):
+                       r"has one network with one input and one output \(fix: checker verify "
+                       r"q.vnnlib --network f=FILE.onnx --network h=FILE.onnx\)"):
         q.single_network_spec()
 
 
