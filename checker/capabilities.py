@@ -43,7 +43,8 @@ CAPABILITIES: dict[str, tuple[str, Callable[[], list[str]]]] = {
     "onnx-operators-unsat-proofs": ("operators with unsat proofs (none: no proofs are written)",
                                     lambda: []),
     "vnnlib-versions": ("oldest and newest VNN-LIB version read", lambda: ["1.0", "2.0"]),
-    "hidden-node-theories": ("hidden-node theories (NH: no hidden nodes)", lambda: ["NH"]),
+    "hidden-node-theories": ("hidden-node theories (hidden tensors as outputs of the product "
+                             "graph)", lambda: ["NH", "H"]),
     "multiple-input-output-theories": ("input/output theories (several inputs and outputs per "
                                        "network, as one product graph)",
                                        lambda: ["SIO", "MIO"]),

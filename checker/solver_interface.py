@@ -6,13 +6,14 @@ declaration not marked ``equal-to`` needs exactly one ``--network NAME=FILE.onnx
 declared element type other than ``real`` must be the ONNX file's (else an error, as the
 standard requires). One network is verified as it is; several are composed into their product
 graph (:mod:`checker.io.product`) and verified as one (so is a network of several inputs or
-outputs, mapped to its graph's inputs and outputs by declaration order); inputs the query ties together
+outputs, mapped to its graph's inputs and outputs by declaration order, or with hidden tensors,
+which become outputs of the product); inputs the query ties together
 (``(== A[0] X[0])``) are fed from one product input (:mod:`checker.io.ties`). The first line on stdout is ``sat``,
 ``unsat``, ``unknown`` or ``timed-out``; after ``sat`` come the assignment lines of every
 declared tensor (:mod:`checker.io.assignment`), whose outputs are onnxruntime's on each original
 file, and the property is checked on exactly those values before anything is printed (a product
 whose counterexample the separate files do not reproduce is answered ``unknown``). A valid query
-beyond the bounds (hidden nodes, products of variables, ``!=``) is
+beyond the bounds (products of variables, ``!=``) is
 ``unknown`` with its one-line reason on stderr; bad input is one line on stderr and exit 2.
 ``supports`` is :mod:`checker.capabilities`.
 """
@@ -122,15 +123,15 @@ def _check_types(query, files: list[str]) -> list[tuple[int, int]]:
     return sizes
 
 
-def _run_each(files: list[str], x: np.ndarray) -> list[list[np.ndarray]]:
-    """onnxruntime outputs (each flattened) of each original network, fed its consecutive
-    slice of the product input x, graph input by graph input."""
+def _run_each(query, files: list[str], x: np.ndarray) -> list[list[np.ndarray]]:
+    """onnxruntime values (each flattened) of each original network's hidden tensors and
+    outputs, fed its consecutive slice of the product input x, graph input by graph input."""
     import onnxruntime as ort
     from checker.io.onnx_graph import _read_model
-    from checker.io.product import _dims, graph_io
+    from checker.io.product import _dims, exposed, graph_io
     outs, start = [], 0
-    for path in files:
-        model = _read_model(path)
+    for decl, path in zip(query.networks, files):
+        model = exposed(_read_model(path), [t.onnx_name for t in decl.hidden], path)
         vins, _ = graph_io(model, path)
         so = ort.SessionOptions()
         so.intra_op_num_threads = 1
@@ -185,11 +186,12 @@ def verify_query(query_path: str, networks: dict[str, str], options,
             from checker.io.product import write_product
             takes = None if ties is None else [
                 ties.rep[d.inputs[0].offset:d.inputs[0].offset + d.n_in] for d in query.networks]
-            path = write_product(files, tmp, takes)
+            path = write_product(files, tmp, takes,
+                                 [[t.onnx_name for t in d.hidden] for d in query.networks])
         net = load(path)
-        outs = _run_each(files, np.zeros(query.spec.n_x))      # the output sizes, as run
+        outs = _run_each(query, files, np.zeros(query.spec.n_x))      # the sizes, as run
         for decl, ys, path_k in zip(query.networks, outs, files):
-            for t, y in zip(decl.outputs, ys):
+            for t, y in zip(decl.y_tensors, ys):
                 if y.size != t.size:
                     raise InputError(f"{t.name} {list(t.shape)} has {t.size} elements but the "
                                      f"network {decl.name!r} computes {y.size} there",
@@ -205,7 +207,7 @@ def verify_query(query_path: str, networks: dict[str, str], options,
     x = np.asarray(res.counterexample[0], dtype=np.float64)
     if ties is not None:
         x = ties.expand(x)
-    y = np.concatenate([y for ys in _run_each(files, x) for y in ys])
+    y = np.concatenate([y for ys in _run_each(query, files, x) for y in ys])
     if not any(bool(q.violated_at(x[None], y[None])[0]) for q in query.spec.queries):
         return Answer("unknown", time.perf_counter() - t0, stats=dict(res.stats),
                       reason="the product graph's counterexample does not violate the property "
@@ -214,11 +216,11 @@ def verify_query(query_path: str, networks: dict[str, str], options,
 
 
 def _assignment(query, x: np.ndarray, y: np.ndarray) -> list[str]:
-    """The standard's assignment lines: per network its inputs, then its outputs."""
+    """The standard's assignment lines: per network its inputs, hidden tensors, outputs."""
     from checker.io.assignment import assignment_lines
     tensors = []
     for d in query.networks:
-        for group, vec in ((d.inputs, x), (d.outputs, y)):
+        for group, vec in ((d.inputs, x), (d.y_tensors, y)):
             for t in group:
                 tensors.append((t.name, t.element_type, t.shape,
                                 vec[t.offset:t.offset + t.size]))

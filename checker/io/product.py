@@ -5,7 +5,9 @@ the query's declaration order) and writes one output Y = [y_1, ..., y_k] (output
 Each part is the network's own graph, unchanged but for a name prefix: per graph input a Gather
 of its slice of X and a Reshape to its shape, its nodes, and per graph output a Reshape to one
 row, all joined by one Concat. A network of several inputs or outputs is its own product, so the
-one-input one-output ONNX reader takes it. Gather, Reshape and Concat move values without arithmetic, so the product
+one-input one-output ONNX reader takes it; a hidden tensor of the query (a node output named in
+``declare-hidden``) becomes one more output of its part, so constraints on it are output
+constraints of the product. Gather, Reshape and Concat move values without arithmetic, so the product
 computes exactly what the networks compute one by one, in the same precision; a query over
 several networks (one network called twice, two networks whose outputs are compared) is then an
 ordinary one-network query of the product, decided by the ordinary verifier, and its
@@ -42,6 +44,34 @@ def graph_io(model, path: str) -> tuple[list, list]:
     return inputs, list(model.graph.output)
 
 
+def exposed(model, hidden: Sequence[str], path: str):
+    """A copy of the model whose outputs are the named node outputs (hidden tensors of a query),
+    then its own outputs; InputError naming one that no node writes."""
+    import onnx
+    from onnx import helper
+    if not hidden:
+        return model
+    written = {o for n in model.graph.node for o in n.output if o}
+    missing = [h for h in hidden if h not in written]
+    if missing:
+        raise InputError(f"no node of the network writes a tensor {missing[0]!r} (a hidden "
+                         "tensor of the query)", file=path,
+                         fix="give declare-hidden the name of a node output of this ONNX file")
+    try:
+        inferred = onnx.shape_inference.infer_shapes(model)
+        types = {v.name: v.type.tensor_type.elem_type for v in inferred.graph.value_info}
+    except Exception:                  # inference is best effort: the outputs' type then
+        types = {}
+    out_type = model.graph.output[0].type.tensor_type.elem_type
+    copy = onnx.ModelProto()
+    copy.CopyFrom(model)
+    own = list(copy.graph.output)
+    del copy.graph.output[:]
+    copy.graph.output.extend([helper.make_tensor_value_info(h, types.get(h) or out_type, None)
+                              for h in hidden] + own)
+    return copy
+
+
 def _dims(vi) -> list[int]:
     """A tensor's shape, symbolic or unknown dimensions (a batch) read as 1."""
     return [d.dim_value if d.dim_value > 0 else 1 for d in vi.type.tensor_type.shape.dim]
@@ -53,12 +83,14 @@ def _opset(model) -> int:
 
 
 def product_model(models: Sequence, paths: Sequence[str],
-                  takes: Sequence[np.ndarray] | None = None):
+                  takes: Sequence[np.ndarray] | None = None,
+                  hidden: Sequence[Sequence[str]] | None = None):
     """The product ModelProto of ``models`` (read from ``paths``, named in messages).
 
     ``takes[k]``: the product inputs that feed network k's input elements, its graph inputs one
     after the other (default: each network its own consecutive slice); several networks may take
-    the same product input. The outputs are every network's graph outputs, in order.
+    the same product input. The outputs are, network by network, the node outputs named in
+    ``hidden[k]`` (the query's hidden tensors), then the network's graph outputs, in order.
     """
     import onnx
     from onnx import helper, numpy_helper
@@ -74,6 +106,7 @@ def product_model(models: Sequence, paths: Sequence[str],
     types = set()
     nodes, inits, sizes, outs = [], [], [], []
     for k, (m, path) in enumerate(zip(models, paths)):
+        m = exposed(m, hidden[k] if hidden else (), path)
         m = onnx.compose.add_prefix(m, prefix=f"n{k}_")       # a copy; names made unique
         vins, vouts = graph_io(m, path)
         elems = {v.type.tensor_type.elem_type for v in vins + vouts}
@@ -125,12 +158,13 @@ def product_model(models: Sequence, paths: Sequence[str],
 
 
 def write_product(paths: Sequence[str], folder: str,
-                  takes: Sequence[np.ndarray] | None = None) -> str:
+                  takes: Sequence[np.ndarray] | None = None,
+                  hidden: Sequence[Sequence[str]] | None = None) -> str:
     """Read the networks, write their product into ``folder``; the product file's path."""
     import onnx
     from checker.io.onnx_graph import _read_model
     models = [_read_model(p) for p in paths]
-    product = product_model(models, paths, takes)
+    product = product_model(models, paths, takes, hidden)
     try:
         onnx.checker.check_model(product)
     except onnx.checker.ValidationError as exc:

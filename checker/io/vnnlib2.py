@@ -9,7 +9,9 @@ into one ``checker: warning:`` line each on stderr.
 What it decides (everything else is refused, never guessed at):
 
 * any number of ``declare-network`` blocks, each with any number of input and output tensors
-  (mapped to the ONNX graph's inputs and outputs by declaration order, as the standard says);
+  (mapped to the ONNX graph's inputs and outputs by declaration order, as the standard says)
+  and hidden tensors (``declare-hidden H real [n] "onnx-name"``: that node output, made an
+  output of the product graph);
   ``equal-to`` networks reuse their model's file (one network called twice), ``isomorphic-to``
   ones get their own;
 * element types ``real``, ``float32`` and ``float64`` (``Real``, the spelling of the standard's
@@ -19,17 +21,18 @@ What it decides (everything else is refused, never guessed at):
 * assertions over and/or of comparisons ``<= >= < > ==`` of linear terms (the parser's own
   linearisation ``to_linear_expr``), mixing inputs and outputs of every network.
 
-:class:`Unsupported` (an :class:`InputError`) marks a valid query beyond the bounds: hidden nodes,
-products of variables, ``!=``. The solver command line
-answers it ``unknown`` with that one line; ``read_vnnlib`` reports it as an error.
+:class:`Unsupported` (an :class:`InputError`) marks a valid query beyond the bounds: products of
+variables, ``!=``. The solver command line answers it ``unknown`` with that one line;
+``read_vnnlib`` reports it as an error.
 
 Variable layout of the :class:`Spec` (the product of the networks): X = the input tensors of the
-networks in declaration order, each flattened in C order; Y = their output tensors in the same
-order. A query that needs a product graph (several networks, or a network of several inputs or
-outputs) is decided by the 2.0 command line; a pair MODEL.onnx PROP.vnnlib takes one network
-with one input and one output. For one network this is the layout of VNN-LIB 1.0 (X_i, Y_j). The Boolean structure is
-expanded and normalised by :mod:`checker.io.vnnlib` (same DNF limit, same outward rounding of
-scaled bounds, strict comparisons read as their closure).
+networks in declaration order, each flattened in C order; Y = their hidden and output tensors in
+the same order (per network: hidden ones, then outputs). For one network of one input and one
+output this is the layout of VNN-LIB 1.0 (X_i, Y_j), and ``checker verify MODEL.onnx
+PROP.vnnlib`` takes it; a query that needs a product graph (several networks, several inputs or
+outputs, hidden tensors) is decided by the 2.0 command line. The Boolean structure is expanded
+and normalised by :mod:`checker.io.vnnlib` (same DNF limit, same outward rounding of scaled
+bounds, strict comparisons read as their closure).
 """
 from __future__ import annotations
 
@@ -75,13 +78,15 @@ class Unsupported(InputError):
 
 @dataclass(frozen=True)
 class Tensor:
-    """A declared input or output: name, element type (standard spelling), shape, and the index
-    of its first element in the X (inputs) or Y (outputs) vector of the product."""
+    """A declared input, hidden or output tensor: name, element type (standard spelling), shape,
+    the index of its first element in the X (inputs) or Y (hidden and outputs) vector of the
+    product, and for a hidden tensor the ONNX name of the node output it is."""
 
     name: str
     element_type: str
     shape: tuple[int, ...]
     offset: int
+    onnx_name: str | None = None
 
     @property
     def size(self) -> int:
@@ -106,6 +111,7 @@ class NetworkDecl:
     outputs: tuple[Tensor, ...]
     equal_to: str | None = None
     isomorphic_to: str | None = None
+    hidden: tuple[Tensor, ...] = ()
 
     @property
     def n_in(self) -> int:
@@ -113,9 +119,14 @@ class NetworkDecl:
         return sum(t.size for t in self.inputs)
 
     @property
+    def y_tensors(self) -> tuple[Tensor, ...]:
+        """Its tensors in Y, consecutive and in declaration order: hidden ones, then outputs."""
+        return self.hidden + self.outputs
+
+    @property
     def n_out(self) -> int:
-        """Output elements in all (consecutive in Y)."""
-        return sum(t.size for t in self.outputs)
+        """Y elements in all (hidden and outputs)."""
+        return sum(t.size for t in self.y_tensors)
 
     @property
     def model(self) -> str:
@@ -136,8 +147,8 @@ class Query2:
         return [n.name for n in self.networks if n.equal_to is None]
 
     def needs_product(self) -> bool:
-        """Several networks, or a network of several inputs or outputs: one product graph."""
-        return len(self.networks) != 1 or any(len(n.inputs) != 1 or len(n.outputs) != 1
+        """Several networks, several inputs or outputs, hidden tensors: one product graph."""
+        return len(self.networks) != 1 or any(len(n.inputs) != 1 or len(n.y_tensors) != 1
                                               for n in self.networks)
 
     def single_network_spec(self) -> Spec:
@@ -147,7 +158,8 @@ class Query2:
             names = " ".join(f"--network {m}=FILE.onnx" for m in self.models())
             (n,) = self.networks if len(self.networks) == 1 else (None,)
             what = (f"{len(self.networks)} networks" if n is None else
-                    f"{len(n.inputs)} inputs and {len(n.outputs)} outputs of network {n.name!r}")
+                    f"{len(n.inputs)} inputs, {len(n.hidden)} hidden and {len(n.outputs)} "
+                    f"outputs in network {n.name!r}")
             raise InputError(f"the query declares {what}; a pair MODEL.onnx PROP.vnnlib has one "
                              "network with one input and one output", file=self.path,
                              fix=f"checker verify {os.path.basename(self.path)} {names}")
@@ -337,16 +349,15 @@ def _networks(ast, src: Source) -> tuple[NetworkDecl, ...]:
             raise InputError(f"network {token(net.name)} is declared twice", file=src.name,
                              where=where, fix="give every network a name of its own")
         seen.add(net.name)
-        if len(net.hidden):
-            raise Unsupported(f"network {token(net.name)} declares hidden nodes "
-                              f"({net.hidden[0].name}), which this checker does not bound",
-                              file=src.name, where=where, fix=_SUPPORTED)
-        tensors: dict[str, list[Tensor]] = {"declare-input": [], "declare-output": []}
-        for keyword, decls in (("declare-input", net.inputs), ("declare-output", net.outputs)):
+        tensors: dict[str, list[Tensor]] = {"declare-input": [], "declare-hidden": [],
+                                            "declare-output": []}
+        for keyword, decls in (("declare-input", net.inputs), ("declare-hidden", net.hidden),
+                               ("declare-output", net.outputs)):
             for d in decls:
+                onnx_name = _unquote(d.onnx_name) if keyword == "declare-hidden" else None
                 t = Tensor(d.name, _element_type(d, src, _line_of(src, d.name, keyword)),
                            tuple(int(k) for k in d.shape),
-                           x_off if keyword == "declare-input" else y_off)
+                           x_off if keyword == "declare-input" else y_off, onnx_name)
                 tensors[keyword].append(t)
                 if keyword == "declare-input":
                     x_off += t.size
@@ -354,7 +365,7 @@ def _networks(ast, src: Source) -> tuple[NetworkDecl, ...]:
                     y_off += t.size
         out.append(NetworkDecl(net.name, tuple(tensors["declare-input"]),
                                tuple(tensors["declare-output"]), net.equal_to or None,
-                               net.isometric_to or None))
+                               net.isometric_to or None, tuple(tensors["declare-hidden"])))
     if not out:
         raise InputError("no network declared", file=src.name,
                          fix="declare one with (declare-network N (declare-input X real [n]) "
@@ -368,12 +379,20 @@ def _networks(ast, src: Source) -> tuple[NetworkDecl, ...]:
     return tuple(out)
 
 
+def _unquote(text: str | None) -> str | None:
+    """An OnnxString token without its quotes, escapes resolved (\\" \\\\ \\n \\t)."""
+    if text is None:
+        return None
+    body = text[1:-1] if len(text) >= 2 and text[0] == text[-1] == '"' else text
+    return re.sub(r"\\(.)", lambda m: {"n": "\n", "t": "\t"}.get(m.group(1), m.group(1)), body)
+
+
 class _Layout:
     """Tensor names -> (X or Y, offset); element names for messages."""
 
     def __init__(self, networks: tuple[NetworkDecl, ...]) -> None:
         self.inputs = {t.name: t for n in networks for t in n.inputs}
-        self.outputs = {t.name: t for n in networks for t in n.outputs}
+        self.outputs = {t.name: t for n in networks for t in n.y_tensors}     # hidden too
         self.n_x = sum(t.size for t in self.inputs.values())
         self.n_y = sum(t.size for t in self.outputs.values())
         self._x_starts = sorted((t.offset, t) for t in self.inputs.values())

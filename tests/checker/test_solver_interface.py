@@ -208,6 +208,40 @@ def test_a_network_of_two_inputs_and_two_outputs(tmp_path, capsys, offset):
         assert lines == ["unsat"] and not np.any(d >= c)
 
 
+@pytest.mark.parametrize("offset", [-0.05, 0.5])
+def test_a_hidden_tensor_is_constrained_like_an_output(tmp_path, capsys, offset):
+    """declare-hidden H for the first ReLU layer "h0" of save_relu_net's chain: H[0,3] - Y[0,0]
+    >= c, c from samples of both (onnxruntime reads h0 from the file exposed as an output)."""
+    import onnx
+    from checker.io.product import exposed
+    f = _net(tmp_path, "f", 14, widths=(6, 6))
+    m = exposed(onnx.load(str(f)), ["h0"], str(f))
+    sess = ort.InferenceSession(m.SerializeToString(), providers=["CPUExecutionProvider"])
+    pts = np.random.default_rng(0).uniform(-1, 1, (5000, 2)).astype(np.float32)
+    h, y = (np.stack(v) for v in zip(*[sess.run(None, {"x": r[None]}) for r in pts]))
+    d = h[:, 0, 3] - y[:, 0, 0]
+    c = float(np.round(d.max() + offset, 4))
+    text = ("(vnnlib-version <2.0>)\n(declare-network f\n (declare-input X float32 [1,2])\n"
+            ' (declare-hidden H float32 [1,6] "h0")\n (declare-output Y float32 [1,2]))\n'
+            + _box("X", 2) + f"(assert (>= (- H[0,3] Y[0,0]) {c!r}))\n")
+    q = tmp_path / "hidden.vnnlib"
+    q.write_text(text)
+    rc, lines, err = _verify(capsys, q, f"f={f}")
+    assert rc == 0, err
+    if offset > 0:
+        assert lines == ["unsat"] and not np.any(d >= c)
+        return
+    assert lines[0] == "sat"
+    assert [ln.split()[0] for ln in lines if ln[0].isalpha()] == ["sat", "X", "H", "Y"]
+    got = read_assignment("\n".join(lines[1:]))
+    hh, yy = sess.run(None, {"x": got["X"][2].astype(np.float32)[None]})
+    assert np.allclose(hh.ravel(), got["H"][2], atol=TOL, rtol=0)
+    assert np.allclose(yy.ravel(), got["Y"][2], atol=TOL, rtol=0)
+    assert hh.ravel()[3] - yy.ravel()[0] >= c - TOL
+    with pytest.raises(InputError, match="no node of the network writes a tensor 'nope'"):
+        exposed(onnx.load(str(f)), ["nope"], str(f))
+
+
 def test_single_network_sat_assignment_replays_and_the_old_form_agrees(tmp_path, capsys):
     f = _net(tmp_path, "f", 9)
     y = _ort(f, np.random.default_rng(1).uniform(-1, 1, (2000, 2)))
@@ -289,7 +323,7 @@ def test_supports_answers_come_from_the_code(tmp_path, capsys):
         with pytest.raises(InputError, match=f"unsupported operator {op}"):
             load_network(str(path))
     expected = {"--onnx-element-types": ["real", "float32", "float64"],
-                "--vnnlib-versions": ["1.0", "2.0"], "--hidden-node-theories": ["NH"],
+                "--vnnlib-versions": ["1.0", "2.0"], "--hidden-node-theories": ["NH", "H"],
                 "--multiple-input-output-theories": ["SIO", "MIO"],
                 "--arithmetic-complexity-theories": ["BND", "OUTC", "LIN"],
                 "--serialise-assignments": ["false"], "--unsat-proofs": ["false"]}

@@ -92,11 +92,16 @@ def test_beyond_the_bounds_is_unsupported_with_its_line(body, message):
     assert err.value.one_line().startswith("q.vnnlib:14: ") and message in err.value.one_line()
 
 
-def test_hidden_nodes_are_unsupported():
+def test_hidden_tensors_are_laid_out_before_the_outputs_of_their_network():
     hidden = NET.format(t="real").replace('    (declare-output',
-                                          '    (declare-hidden H real [2] "h")\n    (declare-output')
-    with pytest.raises(Unsupported, match=r"^q.vnnlib:2: network 'n' declares hidden nodes"):
-        parse_vnnlib2(hidden + BOX, "q.vnnlib")
+                                          '    (declare-hidden H real [2] "a\\"b")\n    (declare-output')
+    q = parse_vnnlib2(hidden + BOX + "(assert (>= (- H[1] Y[0]) 0.5))", "q.vnnlib")
+    (n,) = q.networks
+    assert [(t.name, t.offset, t.onnx_name) for t in n.y_tensors] == [("H", 0, 'a"b'),
+                                                                      ("Y", 2, None)]
+    assert q.spec.n_y == 5 and q.needs_product()
+    (d,) = q.spec.queries[0].disjuncts
+    assert np.array_equal(d.a_y, [[0, -1, 1, 0, 0]]) and np.array_equal(d.b, [-0.5])
 
 
 def test_several_inputs_and_outputs_of_one_network_are_laid_out_in_order():
@@ -112,7 +117,7 @@ def test_several_inputs_and_outputs_of_one_network_are_laid_out_in_order():
     assert (n.n_in, n.n_out, q.spec.n_x, q.spec.n_y) == (5, 5, 5, 5) and q.needs_product()
     (d,) = q.spec.queries[0].disjuncts
     assert np.array_equal(d.a_x, [[0, 0, 0, 0, 1]]) and np.array_equal(d.a_y, [[1, 0, 0, 0, -1]])
-    with pytest.raises(InputError, match=r"declares 2 inputs and 2 outputs of network 'n'"):
+    with pytest.raises(InputError, match=r"declares 2 inputs, 0 hidden and 2 outputs in network 'n'"):
         q.single_network_spec()
 
 

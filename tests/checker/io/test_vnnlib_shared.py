@@ -135,11 +135,12 @@ def test_acc_keeps_the_non_box_input_constraint_as_a_row():
         assert any(np.array_equal(r, [0, -1.5, 1]) and b == -15 for r, b in zip(d.a_x, d.b))
 
 
-def test_vnnlib2_hidden_nodes_are_unsupported_by_both_readers():
+def test_vnnlib2_hidden_nodes_are_read_by_the_reference_parser_only():
     _need(VNNLIB2)
     text = _respelled("intermediate_nodes.vnnlib")
-    with pytest.raises(Unsupported, match=r"^n.vnnlib:2: network 'acc' declares hidden nodes"):
-        parse_vnnlib2(text, "n.vnnlib")
+    q = parse_vnnlib2(text, "n.vnnlib")
+    (net,) = q.networks
+    assert [t.name for t in net.hidden] == ["N"] and q.needs_product()
     with pytest.raises(InputError, match=r"declare-hidden\) are unsupported"):
         parse_vnnlib_own(text, "n.vnnlib")
 
