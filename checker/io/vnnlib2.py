@@ -52,7 +52,11 @@ from checker.io._sexpr import Source
 from checker.spec import Spec
 
 __all__ = ["Tensor", "NetworkDecl", "Query2", "Unsupported", "parse_vnnlib2", "read_vnnlib2",
-           "is_vnnlib2", "SOUND_ELEMENT_TYPES"]
+           "is_vnnlib2", "SOUND_ELEMENT_TYPES", "MAX_ELEMENTS"]
+
+# More tensor elements than any network the verifier can bound (VGG-16's input is 1.5e5): a
+# declared shape past it is refused before arrays of that size are made.
+MAX_ELEMENTS = 50_000_000
 
 # Element types whose analysis is sound here: the verifier's margins bound float32 rounding,
 # which also bounds float64 rounding; 'real' asks for no more than that.
@@ -191,6 +195,13 @@ def parse_vnnlib2(text: str, name: str = "<string>") -> Query2:
             raise InputError("the VNN-LIB 2.0 parser refused the file (its message was not "
                              "readable text)", file=name,
                              fix="check the file against the VNN-LIB 2.0 grammar") from None
+        except (ValueError, OverflowError, RuntimeError, IndexError) as exc:
+            # the C++ side's std exceptions (pybind11 maps invalid_argument to ValueError,
+            # out_of_range to IndexError): 'stoi'/'stoll' for a shape or index out of range
+            raise InputError(f"the VNN-LIB 2.0 parser failed ({type(exc).__name__}: "
+                             f"{token(str(exc), 60)}); a shape or index number out of the "
+                             "integer range?", file=name,
+                             fix="write shapes and indices as small non-negative integers") from None
     for line in _parser_warnings(captured(), name):
         print(f"checker: warning: {line}", file=sys.stderr)
     networks = _networks(ast, src)
@@ -366,6 +377,10 @@ def _networks(ast, src: Source) -> tuple[NetworkDecl, ...]:
         out.append(NetworkDecl(net.name, tuple(tensors["declare-input"]),
                                tuple(tensors["declare-output"]), net.equal_to or None,
                                net.isometric_to or None, tuple(tensors["declare-hidden"])))
+    if max(x_off, y_off) > MAX_ELEMENTS:
+        raise InputError(f"the query declares {x_off} input and {y_off} output elements; this "
+                         f"checker takes at most {MAX_ELEMENTS} of each", file=src.name,
+                         fix="check the declared shapes")
     if not out:
         raise InputError("no network declared", file=src.name,
                          fix="declare one with (declare-network N (declare-input X real [n]) "

@@ -162,6 +162,18 @@ def test_a_tied_copy_takes_the_bounds_of_its_original():
                                    "(assert (or (== C[0] A[0]) (>= B[0] 9.0)))"), "q.vnnlib")
 
 
+def test_a_huge_declared_shape_is_refused_before_any_array_is_made():
+    text = ("(vnnlib-version <2.0>)\n(declare-network n (declare-input X real [99999,99999])"
+            " (declare-output Y real [1]))\n(assert (<= X[0,0] 1.0))")
+    with pytest.raises(InputError, match=r"declares 9999800001 input and 1 output elements"):
+        parse_vnnlib2(text, "q.vnnlib")
+    one = text.replace("[99999,99999]", "[99999999999]").replace("X[0,0]", "X[0]")
+    with pytest.raises(InputError, match=r"declares 99999999999 input"):
+        parse_vnnlib2(one, "q.vnnlib")
+    with pytest.raises(InputError, match=r"a shape or index number out of the integer range"):
+        parse_vnnlib2(one.replace("99999999999", "9" * 30), "q.vnnlib")
+
+
 def test_non_finite_folded_constants_are_refused():
     big = "1" + "0" * 300 + ".0"
     with pytest.raises(InputError, match="overflow float64 when folded"):
@@ -227,3 +239,34 @@ def test_both_readers_agree_on_random_linear_properties():
         assert np.array_equal(*hits), body
         nontrivial += 0 < hits[0].sum() < 3000
     assert nontrivial >= 30                       # the comparison saw both sides, most times
+
+
+def test_mutated_files_are_read_or_refused_in_one_line():
+    """The C++ parser behind the reader never crashes, hangs or leaks another exception type:
+    600 random edits of a valid 2.0 file (tokens inserted, replaced, cut)."""
+    import random
+    base = _q("(assert (or (and (>= (- Y[0] (* 2.5 X[1,0])) 0.5) (<= Y[2] Y[1])) (== Y[1] 1.0)))")
+    pieces = ["(", ")", "[", "]", ",", " ", "\n", "X", "Y", "0", "1.5", "-", "+", "*", "and", "or",
+              "==", "!=", "<=", '"', ";", "declare-network", "declare-input", "real", "int32",
+              "<2.0>", "(vnnlib-version", "equal-to", "1e5", "\x00", "\\", "Z", "9" * 30, "é"]
+    rng = random.Random(0)
+    read = refused = 0
+    for _ in range(600):
+        t = list(base)
+        for _ in range(rng.randint(1, 5)):
+            k = rng.randrange(len(t))
+            r = rng.random()
+            if r < 0.4:
+                del t[k:k + rng.randint(1, 5)]
+            elif r < 0.8:
+                t.insert(k, rng.choice(pieces))
+            else:
+                t[k] = rng.choice(pieces)
+        text = "".join(t)
+        try:
+            parse_vnnlib(text, "m.vnnlib")
+            read += 1
+        except InputError as exc:
+            assert "\n" not in exc.one_line() and exc.one_line().startswith("m.vnnlib")
+            refused += 1
+    assert read > 0 and refused > 300
