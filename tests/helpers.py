@@ -1,0 +1,155 @@
+"""What many test files need: independent oracles and small builders, in one place.
+
+* RK4 loops (``rk4_step``, ``rk4_feedback_step``, ``rk4_held_step``): the tests' own integrator,
+  independent of the reach engine's (dense simulation inside reach sets).
+* onnxruntime replays (``ort_eval``): the field's reference inference of an ONNX file, float32
+  as a VNN-COMP checker runs it, independent of the checker's and reach's own evaluators.
+* network builders (``save_gemm_chain``, ``exact_chain``): a Gemm/Relu chain saved as a real
+  ONNX file, and its exact output in rational arithmetic on the float32 weights the file holds.
+* the one-line-error assertion (``assert_one_line_error``): bad input gets exactly one line on
+  stderr, starting ``PROG: error:``, naming the fix, without a traceback.
+"""
+from __future__ import annotations
+
+from fractions import Fraction
+from pathlib import Path
+from typing import Callable, Sequence
+
+import numpy as np
+
+__all__ = ["rk4_step", "rk4_feedback_step", "rk4_held_step", "ort_eval", "save_gemm_chain",
+           "exact_chain", "to_fractions", "assert_one_line_error"]
+
+Field = Callable[[np.ndarray], np.ndarray]
+
+
+# ---------------------------------------------------------------- RK4 loops
+
+def rk4_step(f: Field, x: np.ndarray, dt: float) -> np.ndarray:
+    """One classic Runge-Kutta step of x' = f(x)."""
+    k1 = f(x)
+    k2 = f(x + 0.5 * dt * k1)
+    k3 = f(x + 0.5 * dt * k2)
+    k4 = f(x + dt * k3)
+    return x + dt / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+
+
+def rk4_feedback_step(f: Callable, x: np.ndarray, phi: Callable, dt: float) -> np.ndarray:
+    """One RK4 step of x' = f(x, phi(x)): the control re-evaluated at every stage (continuous)."""
+    return rk4_step(lambda y: f(y, phi(y)), x, dt)
+
+
+def rk4_held_step(f: Callable, x: np.ndarray, u, dt: float) -> np.ndarray:
+    """One RK4 step of x' = f(x, u) with the control u held over the step (fixed frequency)."""
+    return rk4_step(lambda y: f(y, u), x, dt)
+
+
+# ---------------------------------------------------------------- onnxruntime replays
+
+_SESSIONS: dict[str, object] = {}
+
+
+def _session(path: str):
+    if path not in _SESSIONS:
+        import onnxruntime as ort
+
+        so = ort.SessionOptions()
+        so.intra_op_num_threads = 1
+        so.log_severity_level = 3
+        _SESSIONS[path] = ort.InferenceSession(path, so, providers=["CPUExecutionProvider"])
+    return _SESSIONS[path]
+
+
+def ort_eval(path: str | Path, x: np.ndarray) -> np.ndarray:
+    """onnxruntime outputs (N, n_out) as float64 for points x (N, n_in) of the file's first input.
+
+    The points are cast to the input's element type (float32 unless the file says double), as
+    a VNN-COMP checker feeds them; a fixed batch of 1 is run point by point.
+    """
+    sess = _session(str(path))
+    inp = sess.get_inputs()[0]
+    dtype = np.float64 if inp.type == "tensor(double)" else np.float32
+    x = np.atleast_2d(np.asarray(x, dtype=np.float64))
+    shape = list(inp.shape)
+    if shape and isinstance(shape[0], int) and shape[0] == 1 and len(x) > 1:
+        rows = [ort_eval(path, row[None]) for row in x]
+        return np.concatenate(rows)
+    feed = x.astype(dtype).reshape([len(x)] + [int(s) for s in shape[1:]])
+    out = sess.run(None, {inp.name: feed})[0]
+    return np.asarray(out, dtype=np.float64).reshape(len(x), -1)
+
+
+# ---------------------------------------------------------------- network builders
+
+Layer = tuple[np.ndarray, np.ndarray]        # (W (out, in), b (out,)), as the file stores them
+
+
+def save_gemm_chain(path: str | Path, layers: Sequence[Layer], batch: int | None = 1,
+                    input_name: str = "x", output_name: str = "y", opset: int = 13) -> Path:
+    """Gemm, Relu, Gemm, ..., Gemm (no Relu after the last) with float32 weights, saved to path.
+
+    ``batch`` None gives a symbolic batch dimension. Returns the path.
+    """
+    import onnx
+    from onnx import TensorProto, helper, numpy_helper
+
+    nodes, inits, prev = [], [], input_name
+    for i, (w, b) in enumerate(layers):
+        inits += [numpy_helper.from_array(np.asarray(w, np.float32), f"W{i}"),
+                  numpy_helper.from_array(np.asarray(b, np.float32).reshape(-1), f"B{i}")]
+        last = i == len(layers) - 1
+        out = output_name if last else f"z{i}"
+        nodes.append(helper.make_node("Gemm", [prev, f"W{i}", f"B{i}"], [out], transB=1))
+        if not last:
+            nodes.append(helper.make_node("Relu", [out], [f"h{i}"]))
+            prev = f"h{i}"
+    n_in, n_out = np.shape(layers[0][0])[1], np.shape(layers[-1][0])[0]
+    dim0 = batch if batch is not None else "N"
+    graph = helper.make_graph(
+        nodes, "chain", [helper.make_tensor_value_info(input_name, TensorProto.FLOAT, [dim0, n_in])],
+        [helper.make_tensor_value_info(output_name, TensorProto.FLOAT, [dim0, n_out])], inits)
+    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", opset)])
+    model.ir_version = 8
+    onnx.checker.check_model(model)
+    onnx.save(model, str(path))
+    return Path(path)
+
+
+def to_fractions(a) -> np.ndarray:
+    """An object array of the exact rational values of the floats in a."""
+    arr = np.asarray(a, dtype=np.float64)
+    return np.vectorize(Fraction, otypes=[object])(arr)
+
+
+def exact_chain(layers: Sequence[Layer], x: np.ndarray) -> np.ndarray:
+    """Exact (rational) outputs (N, n_out) of the chain on the float32 weights, at the exact x.
+
+    The reference the float32 error bounds are measured against: no rounding anywhere, the
+    weights as the file holds them (float32), the inputs as given (float64, not rounded).
+    """
+    h = to_fractions(np.atleast_2d(x))
+    for i, (w, b) in enumerate(layers):
+        wf = to_fractions(np.asarray(w, np.float32).astype(np.float64))
+        bf = to_fractions(np.asarray(b, np.float32).astype(np.float64).reshape(-1))
+        h = h.dot(wf.T) + bf[None, :]
+        if i < len(layers) - 1:
+            h = np.vectorize(lambda v: v if v > 0 else Fraction(0), otypes=[object])(h)
+    return h
+
+
+# ---------------------------------------------------------------- one-line errors
+
+def assert_one_line_error(err: str, prog: str, *needles: str, fix: bool = True) -> str:
+    """Assert that stderr ``err`` is one line ``PROG: error: ...`` holding every needle.
+
+    ``fix``: the line must also name the fix (``(fix: ...)``). Returns the stripped line.
+    """
+    line = err.strip()
+    assert line.count("\n") == 0, line
+    assert line.startswith(f"{prog}: error:"), line
+    assert "Traceback" not in line, line
+    if fix:
+        assert "(fix: " in line, line
+    for n in needles:
+        assert n in line, line
+    return line
