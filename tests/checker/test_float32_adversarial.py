@@ -1,0 +1,133 @@
+"""Float32-sized soundness: instances the exact network satisfies and float32 inference does not.
+
+The verifier bounds the exact network (float64 on the file's float32 weights) and proves
+``unsat`` only when a row's lower bound clears the float32 error bound of that row
+(:func:`checker.float_margin.float32_error` times ``float_safety``, :func:`checker.bab.row_margins`).
+Sampling cannot test that margin: a margin a million times too small passes every sampled check.
+Here each network carries a large bias that float32 inference rounds away (h = W x + 2^20,
+whose float32 ulp is 1/8, then y = W2 h - W2 2^20): the exact output is W2 W1 x, float32's is
+off by up to ~0.06 per neuron. The property ``y <= t`` is set so that the exact minimum is
+above t by less than that error while onnxruntime, at some input of the box, gives y < t: a
+real float32 violation. The verdict must never be ``unsat``; and the float32 error bound must
+cover what onnxruntime does, measured against the exact (rational) network.
+"""
+from __future__ import annotations
+
+from fractions import Fraction
+
+import numpy as np
+import pytest
+
+from checker.bab import row_margins
+from checker.bounds import crown_pre, linear_lower
+from checker.float_margin import float32_error
+from checker.io.onnx_graph import load_network
+from checker.options import VerifyOptions
+from checker.spec import Disjunct, Query, Spec, Verdict
+from checker.verify import verify
+from tests.helpers import exact_chain, ort_eval, save_gemm_chain, to_fractions
+
+BIG = 2.0 ** 20          # float32 ulp 0.125 here: x + BIG keeps x to the nearest 1/8
+
+
+def _big_bias_draws(seed: int):
+    """(layers, box) draws: 1-d x + BIG - BIG (seed 0), else 3 inputs, 4 hidden, dyadic weights."""
+    if seed == 0:
+        yield [(np.array([[1.0]]), np.array([BIG])), (np.array([[1.0]]), np.array([-BIG]))], \
+            np.array([[0.3, 0.31]])
+        return
+    rng = np.random.default_rng(seed)
+    while True:
+        w1 = rng.integers(-16, 17, (4, 3)) / 8.0                 # exact in float32
+        w2 = rng.choice([-1.0, -0.5, 0.5, 1.0], (1, 4))
+        b1 = np.full(4, BIG)                                      # every neuron active
+        b2 = -(w2 @ b1)                                           # a multiple of 2^19: exact
+        lo = rng.uniform(0.05, 0.4, 3)
+        yield [(w1, b1), (w2, b2)], np.stack([lo, lo + 0.01], axis=1)
+
+
+def _exact_min(layers, box) -> Fraction:
+    """min over the box of the exact output: the net is the linear map W2 W1 x (all active)."""
+    (w1, _), (w2, _) = layers
+    c = to_fractions(w2).dot(to_fractions(w1))[0]                 # exact W2 W1
+    lo, hi = to_fractions(box[:, 0]), to_fractions(box[:, 1])
+    return sum((min(ci * a, ci * b) for ci, a, b in zip(c, lo, hi)), Fraction(0))
+
+
+def _grid(box, per_dim: int) -> np.ndarray:
+    axes = [np.linspace(a, b, per_dim) for a, b in box]
+    return np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, len(box))
+
+
+def _adversarial_case(tmp_path, seed):
+    """Network, spec, exact margin min (> 0) and the worst onnxruntime margin (< 0), at x."""
+    for draw, (layers, box) in enumerate(_big_bias_draws(seed)):
+        assert draw < 50, "no draw where float32 rounds the minimum down"
+        path = save_gemm_chain(tmp_path / f"big{seed}_{draw}.onnx", layers)
+        m_exact = _exact_min(layers, box)
+        pts = _grid(box, 41 if box.shape[0] == 1 else 9)
+        y32 = ort_eval(path, pts)[:, 0]
+        k = int(np.argmin(y32))
+        if y32[k] < float(m_exact) - 0.01:            # float32 rounds the minimum down
+            break
+    # threshold halfway between the float32 minimum and the exact minimum
+    t = float((m_exact + Fraction(float(y32[k]))) / 2)
+    spec = Spec(box.shape[0], 1, (Query(box, (Disjunct(np.zeros((1, box.shape[0])),
+                                                        np.ones((1, 1)), np.array([t])),)),))
+    return path, load_network(str(path)), spec, m_exact - Fraction(t), y32[k] - t, pts[k]
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_exact_holds_float32_violates_never_unsat(tmp_path, seed):
+    """The exact minimum is above t by less than float32's error; onnxruntime goes below t."""
+    path, net, spec, exact_margin, ort_margin, x_bad = _adversarial_case(tmp_path, seed)
+    assert 0 < exact_margin < Fraction(1, 10), float(exact_margin)    # exact network: holds
+    assert exact_margin > Fraction(1, 1000)
+    assert ort_margin < 0.0                                            # float32: violated
+    q = spec.queries[0]
+    lo, hi = q.input_box[None, :, 0], q.input_box[None, :, 1]
+    bnd = crown_pre(net, lo, hi)
+    lb, _ = linear_lower(net, bnd, np.zeros((1, net.n_inputs)), np.ones((1, 1)), -q.disjuncts[0].b)
+    # the exact bound alone would prove it (CROWN is exact on this linear net) ...
+    assert lb[0, 0] > 0.0
+    # ... only the float32 margin stands between it and a wrong 'unsat'
+    assert row_margins(net, bnd, np.zeros((1, net.n_inputs)), np.ones((1, 1)), 4.0)[0, 0] \
+        > lb[0, 0]
+    res = verify(net, spec, VerifyOptions(timeout_s=30.0, bab_max_boxes=400, milp_depth=100))
+    assert res.verdict in (Verdict.UNKNOWN, Verdict.VIOLATED, Verdict.TIMEOUT), res.verdict
+    if res.verdict == Verdict.VIOLATED:                 # a counterexample replays in onnxruntime
+        x, _ = res.counterexample
+        assert ort_eval(path, x[None])[0, 0] <= q.disjuncts[0].b[0]
+
+
+def _random_layers(seed: int):
+    rng = np.random.default_rng(seed)
+    dims = [3, 8, 8, 2]
+    return [(rng.normal(size=(b, a)) / np.sqrt(a), rng.normal(size=b) * 0.3)
+            for a, b in zip(dims[:-1], dims[1:])], np.array([[-1.0, 1.0]] * 3)
+
+
+@pytest.mark.parametrize("kind, seed", [("big", 0), ("big", 1), ("big", 2), ("random", 10),
+                                        ("random", 11)])
+def test_float32_error_covers_onnxruntime_against_the_exact_network(tmp_path, kind, seed):
+    """|onnxruntime(fl32(x)) - N(x)| <= float32_error (no safety factor), N exact in Fractions.
+
+    x is a float64 point (not float32-representable), so the input rounding counts too. On the
+    big-bias networks the float32 error is large (~0.06), so a bound that forgot float32's
+    unit roundoff (or used float64's) is caught here.
+    """
+    layers, box = next(_big_bias_draws(seed)) if kind == "big" else _random_layers(seed)
+    path = save_gemm_chain(tmp_path / "n.onnx", layers)
+    net = load_network(str(path))
+    rng = np.random.default_rng(seed)
+    x = box[:, 0] + rng.random((150, box.shape[0])) * (box[:, 1] - box[:, 0])
+    bnd = crown_pre(net, box[None, :, 0], box[None, :, 1])
+    bound = float32_error(net, bnd, np.eye(net.n_outputs))[0]
+    exact = exact_chain(layers, x)
+    got = to_fractions(ort_eval(path, x))
+    err = np.vectorize(abs, otypes=[object])(got - exact)
+    worst = [max(err[:, j]) for j in range(net.n_outputs)]
+    for j in range(net.n_outputs):
+        assert worst[j] <= Fraction(float(bound[j])), (j, float(worst[j]), bound[j])
+    if kind == "big":             # float32 did round here: the check is not vacuous
+        assert max(worst) > Fraction(1, 100)
