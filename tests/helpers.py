@@ -8,6 +8,8 @@
   ONNX file, and its exact output in rational arithmetic on the float32 weights the file holds.
 * the one-line-error assertion (``assert_one_line_error``): bad input gets exactly one line on
   stderr, starting ``PROG: error:``, naming the fix, without a traceback.
+* polling (``wait_until``): wait for another process with a deadline instead of sleeping and
+  then asserting.
 """
 from __future__ import annotations
 
@@ -18,7 +20,7 @@ from typing import Callable, Sequence
 import numpy as np
 
 __all__ = ["rk4_step", "rk4_feedback_step", "rk4_held_step", "ort_eval", "save_gemm_chain",
-           "exact_chain", "to_fractions", "assert_one_line_error"]
+           "exact_chain", "to_fractions", "assert_one_line_error", "wait_until"]
 
 Field = Callable[[np.ndarray], np.ndarray]
 
@@ -153,3 +155,23 @@ def assert_one_line_error(err: str, prog: str, *needles: str, fix: bool = True) 
     for n in needles:
         assert n in line, line
     return line
+
+
+# ---------------------------------------------------------------- polling
+
+def wait_until(condition: Callable[[], bool], timeout_s: float = 60.0,
+               interval_s: float = 0.05) -> bool:
+    """Poll ``condition`` until it holds (True) or ``timeout_s`` passes (False).
+
+    For waits on other processes: the deadline only bounds a hang, it is no timing claim
+    (timings belong to ``make bench``), so it is generous; the poll returns as soon as it can.
+    """
+    import time
+
+    deadline = time.monotonic() + timeout_s
+    while True:
+        if condition():
+            return True
+        if time.monotonic() > deadline:
+            return False
+        time.sleep(interval_s)

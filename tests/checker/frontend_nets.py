@@ -13,11 +13,14 @@ from onnx import TensorProto, helper, numpy_helper
 
 BOX = "(assert (>= X_0 -1))(assert (<= X_0 1))(assert (>= X_1 -1))(assert (<= X_1 1))\n"
 HEAD = "(declare-const X_0 Real)\n(declare-const X_1 Real)\n(declare-const Y_0 Real)\n"
+# Thresholds next to the optimum: a sat case violated by 1e-6 (at a corner, where float32 is
+# exact), an unsat case that holds by 1e-5 (just above the float32 margin the verifier must
+# keep, ~3e-6 here: 4 x the rounding bound of two float32 layers on |y| <= 2).
 PROPS = {
-    "sat": HEAD + BOX + "(assert (>= Y_0 1.5))\n",                     # at x = (1, 1): y = 2
-    "unsat": HEAD + BOX + "(assert (>= Y_0 2.5))\n",
-    "joint_sat": HEAD + BOX + "(assert (>= (- Y_0 (+ X_0 X_1)) 1.5))\n",  # x = (-1, -1): 2
-    "joint_unsat": HEAD + BOX + "(assert (<= (- Y_0 X_0 X_1) -0.1))\n",   # min is 0
+    "sat": HEAD + BOX + "(assert (>= Y_0 1.999999))\n",                # at x = (1, 1): y = 2
+    "unsat": HEAD + BOX + "(assert (>= Y_0 2.00001))\n",               # max is 2
+    "joint_sat": HEAD + BOX + "(assert (>= (- Y_0 (+ X_0 X_1)) 1.999999))\n",  # (-1, -1): 2
+    "joint_unsat": HEAD + BOX + "(assert (<= (- Y_0 X_0 X_1) -0.00001))\n",    # min is 0
     "malformed": HEAD + BOX + "(assert (>= Y_0))\n",
     "empty_box": HEAD + "(assert (>= X_0 1))(assert (<= X_0 0))(assert (>= X_1 -1))"
                  "(assert (<= X_1 1))(assert (>= Y_0 0))\n",

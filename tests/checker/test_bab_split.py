@@ -37,17 +37,28 @@ def test_split_boxes_keep_bounded_aspect_ratio(tmp_path, monkeypatch, score):
     assert worst and min(worst) >= 1.0 / (2.0 * bab._ASPECT) - 1e-12
 
 
-@pytest.mark.parametrize("seed", range(10))
+# seeds 900-909 with both scorings: 4 sat, 6 unsat, each decided in well under a second
+SPLIT_SEEDS = range(10)
+
+
+@pytest.mark.parametrize("seed", SPLIT_SEEDS)
 def test_cheap_and_full_scoring_agree_with_grid(tmp_path, seed):
-    """Both split scorings give the same decided verdicts; no 'unsat' against a dense grid."""
+    """Both split scorings decide, and the same way; no 'unsat' against a dense grid."""
     net, spec = random_case(tmp_path, 900 + seed, n_in=2, widths=(12, 12), n_out=2)
     verdicts = {}
     for score in ("full", "cheap"):
-        res = verify(net, spec, VerifyOptions(timeout_s=20.0, split_score=score))
+        res = verify(net, spec, VerifyOptions(timeout_s=60.0, split_score=score))
         verdicts[score] = res.verdict
     grid = grid_min_margin(net, spec.queries[0], 201)
     for v in verdicts.values():
+        assert v in (Verdict.HOLDS, Verdict.VIOLATED), (seed, verdicts)
         if v == Verdict.HOLDS:
             assert grid > 0.0
-    decided = {v for v in verdicts.values() if v in (Verdict.HOLDS, Verdict.VIOLATED)}
-    assert len(decided) <= 1
+    assert verdicts["full"] == verdicts["cheap"], (seed, verdicts)
+
+
+def test_the_scoring_cases_hold_both_verdicts(tmp_path):
+    """The cases above are not all of one kind: at least 4 sat and 4 unsat."""
+    kinds = [verify(*random_case(tmp_path, 900 + seed, n_in=2, widths=(12, 12), n_out=2),
+                    VerifyOptions(timeout_s=60.0)).verdict for seed in SPLIT_SEEDS]
+    assert kinds.count(Verdict.VIOLATED) >= 4 and kinds.count(Verdict.HOLDS) >= 4, kinds

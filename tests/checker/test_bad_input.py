@@ -9,6 +9,7 @@ import pytest
 
 from checker.cli import main
 from tests.checker.frontend_nets import BOX, HEAD, write_net, write_prop
+from tests.helpers import assert_one_line_error
 
 
 @pytest.fixture(autouse=True)
@@ -17,13 +18,7 @@ def _private_cache(tmp_path, monkeypatch):
 
 
 def _one_line(capsys, *needles) -> str:
-    out, err = capsys.readouterr()
-    err = err.strip()
-    assert err.count("\n") == 0 and err.startswith("checker: error:"), err
-    assert "Traceback" not in err and "(fix: " in err
-    for n in needles:
-        assert n in err, err
-    return err
+    return assert_one_line_error(capsys.readouterr().err, "checker", *needles)
 
 
 def test_batch_on_a_binary_csv(tmp_path, capsys):

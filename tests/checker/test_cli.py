@@ -45,7 +45,7 @@ def test_verify_json_counterexample_is_confirmed_independently(tmp_path, capsys,
     x, y = np.array(obj["counterexample"]["X"]), np.array(obj["counterexample"]["Y"])
     assert x.shape == (2,) and y.shape == (1,) and np.all(np.abs(x) <= 1)
     assert np.array_equal(y, onnxruntime_y(net, x))          # the reported Y is the network's
-    assert y[0] - x[0] - x[1] >= 1.5                           # and it violates the property
+    assert y[0] - x[0] - x[1] >= 1.999999                      # and it violates the property
     assert obj["seconds"] > 0
 
 

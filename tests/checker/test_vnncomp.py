@@ -98,7 +98,7 @@ def test_run_instance_sat_writes_every_input_and_output(tmp_path, gz):
     assert sorted(vals) == ["X_0", "X_1", "Y_0"]
     x = np.array([vals["X_0"], vals["X_1"]])
     assert np.all(np.abs(x) <= 1) and vals["Y_0"] == onnxruntime_y(net, x)[0]
-    assert vals["Y_0"] - x.sum() >= 1.5
+    assert vals["Y_0"] - x.sum() >= 1.999999
     assert os.listdir(res.parent) == ["res.txt"]
 
 

@@ -14,17 +14,13 @@ import reach.store as store_mod
 from reach.cli import main
 from reach.store import RunStore
 from tests.reach.report.conftest import make_store
+from tests.helpers import assert_one_line_error
 
 FAST = ["--n-sims", "12", "--n-regression", "200", "--no-progress"]
 
 
 def _one_line(capsys, *needles) -> str:
-    err = capsys.readouterr().err.strip()
-    assert err.count("\n") == 0 and err.startswith("reach: error:"), err
-    assert "Traceback" not in err and "(fix: " in err
-    for n in needles:
-        assert n in err, err
-    return err
+    return assert_one_line_error(capsys.readouterr().err, "reach", *needles)
 
 
 @pytest.mark.parametrize("grid, needle", [

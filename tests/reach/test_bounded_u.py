@@ -26,7 +26,7 @@ from reach.algorithms.verified_step import VerifiedStatus
 from reach.cli import main
 from reach.store import RunStore
 from tests.reach.test_verify_pass import (CELLS, _residual_extremes, _rk4, _setup,  # noqa: F401
-                                          small_run)
+                                          small_run, small_run_base)
 
 
 def _gamma_cells(system, models, grow: float = 1.0) -> list[int]:
@@ -40,10 +40,10 @@ def _gamma_cells(system, models, grow: float = 1.0) -> list[int]:
 
 
 @pytest.fixture(scope="module")
-def sound_bounds(small_run):
+def sound_bounds(small_run_base):
     """Sound control bounds (and lines) of every cell the two γ, grown by half, touch (room
     for retries)."""
-    system, net, models = _setup(small_run)
+    system, net, models = _setup(small_run_base)
     cells = _gamma_cells(system, models, grow=1.5)
     b = compute_control_bounds(system, NetworkEvaluator(net), np.array(cells),
                                ControlBoundsOptions(max_boxes_per_cell=200),

@@ -7,6 +7,7 @@ import sqlite3
 import pytest
 
 from reach.cli import main
+from tests.helpers import assert_one_line_error
 from tests.reach.conftest import write_controller
 
 FAST = ["--grid", "8x8", "--n-sims", "12", "--n-regression", "200", "--no-progress"]
@@ -15,10 +16,7 @@ KEYS = {"id", "index", "box", "gamma", "slope", "intercept", "U", "bloat", "succ
 
 
 def _one_line_error(capsys, needle: str) -> str:
-    err = capsys.readouterr().err.strip()
-    assert err.count("\n") == 0 and err.startswith("reach: error:"), err
-    assert needle in err, err
-    return err
+    return assert_one_line_error(capsys.readouterr().err, "reach", needle, fix=False)
 
 
 def test_run_show_summary_resume(tmp_path, tiny_onnx, capsys):

@@ -15,6 +15,7 @@ from reach.pipeline import RunRequest
 from reach.algorithms.cell_lines import line_pair
 from reach.store import RunStore
 from reach.systems.taxinet import taxinet
+from tests.helpers import rk4_held_step
 from tests.reach.baseline_helpers import write_random_mlp
 
 
@@ -25,11 +26,7 @@ def _held_trajectories(system, box, lo, hi, period, n, rng, substeps=40):
     phi[: n // 4], phi[n // 4: n // 2] = lo, hi
     f, h, path = system.plant.f, period / substeps, [x]
     for _ in range(substeps):
-        k1 = f(x, phi)
-        k2 = f(x + 0.5 * h * k1, phi)
-        k3 = f(x + 0.5 * h * k2, phi)
-        k4 = f(x + h * k3, phi)
-        x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        x = rk4_held_step(f, x, phi, h)
         path.append(x)
     return np.stack(path)                                   # (substeps + 1, n, d)
 

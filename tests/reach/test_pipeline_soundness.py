@@ -17,6 +17,7 @@ from reach.algorithms.network_eval import NetworkEvaluator
 from reach.algorithms.reachability import ReachOptions
 from reach.options import PipelineOptions
 from reach.systems import taxinet
+from tests.helpers import rk4_held_step
 
 TOL = 1e-9
 SUB = 4          # RK4 substeps per reach step
@@ -59,12 +60,7 @@ def _dense_check(system, result, rng: np.random.Generator, n_starts: int = 150) 
 
     check(x, 0)
     for j in range(n_t):
-        uu = u[j]
-        k1 = rhs(x, uu)
-        k2 = rhs(x + 0.5 * h * k1, uu)
-        k3 = rhs(x + 0.5 * h * k2, uu)
-        k4 = rhs(x + h * k3, uu)
-        x = x + (h / 6) * (k1 + 2 * k2 + 2 * k3 + k4)
+        x = rk4_held_step(rhs, x, u[j], h)
         check(x, j // SUB)                       # time (j+1)h lies in step j // SUB
     fb = res.final_box
     assert np.all(x >= fb[:, 0] - TOL) and np.all(x <= fb[:, 1] + TOL), "end state outside final box"

@@ -15,6 +15,7 @@ from reach.errors import InputError
 from reach.runner import (DaskExecutor, Job, LocalPoolExecutor, RunLock, chunked, drain,
                           make_executor)
 from reach.store import RunStore
+from tests.helpers import wait_until
 from tests.reach.runner_jobs import setup_slow, work_failing, work_meeting, work_slow
 
 CELLS = list(range(40))
@@ -23,6 +24,14 @@ CELLS = list(range(40))
 # LocalCluster closes (a ResourceWarning, raised from a finalizer): its own, not ours
 pytestmark = [pytest.mark.filterwarnings("ignore::ResourceWarning"),
               pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")]
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    return True
 
 
 def _drain_all(executor, job, chunks, on_first=None) -> list[CellRecord]:
@@ -89,10 +98,8 @@ def test_the_pool_serves_runs_of_the_same_job_until_closed(tmp_path):
     finally:
         ex.close()
     assert ex._pool is None
-    time.sleep(0.5)
-    for pid in pids:                                   # close() ended the workers
-        with pytest.raises(ProcessLookupError):
-            os.kill(pid, 0)
+    assert wait_until(lambda: not any(_pid_alive(p) for p in pids)), \
+        "close() left workers running"                 # close() ended the workers
     with make_executor(2) as own:                      # the context manager closes too
         list(own.run(job, chunked(CELLS, 20)))
         assert own._pool is not None
@@ -234,10 +241,8 @@ def test_ctrl_c_stops_the_dask_run_and_keeps_what_was_written(dask_executor):
     with pytest.raises(KeyboardInterrupt):
         drain(_KeepOpen(dask_executor), job, chunked(CELLS, 2), write, progress=False)
     assert 4 <= len(got) < len(CELLS)
-    t0 = time.time()                                     # the rest was cancelled
-    while any(dask_executor.client.processing().values()):
-        assert time.time() - t0 < 10, "tasks still running after Ctrl-C"
-        time.sleep(0.1)
+    assert wait_until(lambda: not any(dask_executor.client.processing().values()),
+                      interval_s=0.1), "tasks still running after Ctrl-C"   # the rest cancelled
 
 
 # -- the drivers on the run layer -------------------------------------------------------------

@@ -21,19 +21,21 @@ from reach.errors import InputError
 from reach.systems import SYSTEMS, single_pendulum
 from reach.systems.linear_controller import LinearControllerModel
 from reach.systems.single_pendulum import SinglePendulumPlant, _sin_bounds
+from tests.helpers import assert_one_line_error, ort_eval
 
 SHARED = Path(__file__).resolve().parents[3] / "shared"
 ONNX = SHARED / "archcomp" / "single_pendulum.onnx"
-needs_onnx = pytest.mark.skipif(not ONNX.exists(), reason="../shared/archcomp not present")
+
+
+def needs_onnx(test):
+    """Reads ../shared/archcomp: marked ``shared`` (tests/conftest.py), skipped without it."""
+    return pytest.mark.shared(pytest.mark.skipif(not ONNX.exists(),
+                                                 reason="../shared/archcomp not present")(test))
 
 
 def _ort(path: Path):
     """The ONNX controller run by onnxruntime (independent of reach's own evaluators)."""
-    import onnxruntime as ort
-
-    sess = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
-    name = sess.get_inputs()[0].name
-    return lambda x: sess.run(None, {name: np.asarray(x, np.float32)})[0][:, 0].astype(float)
+    return lambda x: ort_eval(path, x)[:, 0]
 
 
 def test_plant_matches_the_benchmark_and_its_derivatives():
@@ -200,8 +202,7 @@ def test_grid_not_covering_the_initial_set_is_an_input_error():
 
 
 def _one_line(capsys, needle: str) -> None:
-    err = capsys.readouterr().err.strip()
-    assert err.count("\n") == 0 and err.startswith("reach: error:") and needle in err, err
+    assert_one_line_error(capsys.readouterr().err, "reach", needle, fix=False)
 
 
 def test_bad_system_name_is_one_line(tmp_path, capsys):

@@ -13,20 +13,24 @@ import pytest
 
 from reach.cli import main
 from reach.store import RunStore
+from tests.helpers import assert_one_line_error, ort_eval
 
 SHARED = Path(__file__).resolve().parents[3] / "shared"
 ONNX = SHARED / "archcomp" / "single_pendulum.onnx"
-needs_onnx = pytest.mark.skipif(not ONNX.exists(), reason="../shared/archcomp not present")
+
+
+def needs_onnx(test):
+    """Reads ../shared/archcomp: marked ``shared`` (tests/conftest.py), skipped without it."""
+    return pytest.mark.shared(pytest.mark.skipif(not ONNX.exists(),
+                                                 reason="../shared/archcomp not present")(test))
+
+
 GRID = "11x9"
 
 
 def _ort(path: Path):
     """The ONNX controller run by onnxruntime (independent of reach's own evaluators)."""
-    import onnxruntime as ort
-
-    sess = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
-    name = sess.get_inputs()[0].name
-    return lambda x: sess.run(None, {name: np.asarray(x, np.float32)})[0][:, 0].astype(float)
+    return lambda x: ort_eval(path, x)[:, 0]
 
 
 def _certify(run: Path) -> tuple[list, str]:
@@ -166,9 +170,7 @@ def test_pendulum_queries_through_vnngen_and_checker(certified, tmp_path, capsys
 
 
 def _one_line(capsys, *needles: str) -> None:
-    err = capsys.readouterr().err.strip()
-    assert err.count("\n") == 0 and err.startswith("reach: error:"), err
-    assert all(n in err for n in needles), err
+    assert_one_line_error(capsys.readouterr().err, "reach", *needles, fix=False)
 
 
 def test_certify_bad_system_is_one_line(tmp_path, capsys):

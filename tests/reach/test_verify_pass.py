@@ -8,6 +8,7 @@ network loop and checks both stay in the new reach sets.
 """
 from __future__ import annotations
 
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -26,6 +27,7 @@ from reach.options import PipelineOptions
 from reach.pipeline import RunRequest, build_system, load_controller, run
 from reach.store import RunStore
 from reach.verify_pass import verified_graph, verified_summary, verify_run
+from tests.helpers import rk4_feedback_step
 
 CELLS = [8256, 8257]     # near p = 0, theta = 0 on 128 x 128
 VO = VerifyOptions(timeout_s=60.0)
@@ -54,13 +56,21 @@ def _controller(path: Path, seed: int = 3) -> Path:
 
 
 @pytest.fixture(scope="module")
-def small_run(tmp_path_factory: pytest.TempPathFactory) -> str:
-    """A run of the tiny controller on CELLS (cheap linearization options)."""
+def small_run_base(tmp_path_factory: pytest.TempPathFactory) -> str:
+    """A run of the tiny controller on CELLS (cheap linearization options), built once per
+    module and never written: tests get their own copy (``small_run``)."""
     d = tmp_path_factory.mktemp("vrun")
     net = _controller(d / "tiny.onnx")
     req = RunRequest(network_path=str(net), run_dir=str(d / "run"), cells=CELLS)
     run(req, PipelineOptions(n_sims=40, n_regression=2000), ReachOptions(), progress=False)
     return str(d / "run")
+
+
+@pytest.fixture
+def small_run(small_run_base: str, tmp_path: Path) -> str:
+    """This test's own copy of the small run (tests store verified U and stats into it)."""
+    shutil.copytree(small_run_base, tmp_path / "small_run")
+    return str(tmp_path / "small_run")
 
 
 def _setup(run_dir: str):
@@ -157,13 +167,7 @@ def test_broken_sampled_u_grows_and_reach_contains_simulations(small_run: str) -
                        for s in r.successors) or r.leaves_grid
 
 
-def _rk4(f, x, phi, dt):
-    """One RK4 step of x' = f(x, phi(x))."""
-    k1 = f(x, phi(x))
-    k2 = f(x + 0.5 * dt * k1, phi(x + 0.5 * dt * k1))
-    k3 = f(x + 0.5 * dt * k2, phi(x + 0.5 * dt * k2))
-    k4 = f(x + dt * k3, phi(x + dt * k3))
-    return x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+_rk4 = rk4_feedback_step                 # one RK4 step of x' = f(x, phi(x))
 
 
 def test_timeout_claims_nothing_and_retries_with_wider_u(small_run: str) -> None:

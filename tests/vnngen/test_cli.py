@@ -6,6 +6,7 @@ import os
 
 import pytest
 
+from tests.helpers import assert_one_line_error
 from tests.vnngen.conftest import make_mlp, synthetic_models
 from vnngen.cli import main
 
@@ -16,12 +17,7 @@ def _export(tmp_path, models, net, *extra):
 
 
 def _one_line_error(capsys, *needles):
-    err = capsys.readouterr().err.strip()
-    assert len(err.splitlines()) == 1 and err.startswith("vnngen: error: ")
-    assert "Traceback" not in err
-    for n in needles:
-        assert n in err, err
-    return err
+    return assert_one_line_error(capsys.readouterr().err, "vnngen", *needles, fix=False)
 
 
 def test_export_then_check(tmp_path, models_file, tiny_net, capsys):

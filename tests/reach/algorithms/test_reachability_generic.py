@@ -8,6 +8,7 @@ import numpy as np
 
 from reach.algorithms.reachability import ReachOptions, ReachStatus, reach_step
 from reach.systems.linear_controller import LinearControllerModel
+from tests.helpers import rk4_step
 
 
 class LinearPlant:
@@ -78,13 +79,7 @@ def test_three_state_unicycle_simulations_stay_inside():
     u = np.where(rng.random(n) < 0.5, lo, hi)
     for s in range(1000):
         u = np.where(rng.random(n) < 0.01, lo + hi - u, u)
-
-        def f(xx):
-            return plant.f(xx, model.control(xx, u))
-        k1 = f(x)
-        k2 = f(x + 0.5 * dt * k1)
-        k3 = f(x + 0.5 * dt * k2)
-        x = x + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + f(x + dt * k3))
+        x = rk4_step(lambda xx: plant.f(xx, model.control(xx, u)), x, dt)
         b = res.interval_boxes[min(int((s + 1) * dt / res.step_s - 1e-9), 99)]
         assert np.all((x >= b[:, 0] - 1e-9) & (x <= b[:, 1] + 1e-9))
     fb = res.final_box

@@ -15,6 +15,7 @@ import pytest
 from reach.algorithms.reachability import ReachOptions, ReachResult, ReachStatus, reach_step
 from reach.systems.linear_controller import LinearControllerModel
 from reach.systems.taxinet import TaxiNetPlant, taxinet
+from tests.helpers import rk4_held_step, rk4_step
 
 PLANT = TaxiNetPlant()
 GRID = taxinet().grid
@@ -84,12 +85,7 @@ def check_trajectories(res: ReachResult, model: LinearControllerModel, x0: np.nd
     for s in range(u.shape[0]):
         if (s + 1) * dt > k_all * r + 1e-12:   # a partial result (region left) ends here
             return
-        uu = u[s]
-        k1 = f(x, uu)
-        k2 = f(x + 0.5 * dt * k1, uu)
-        k3 = f(x + 0.5 * dt * k2, uu)
-        k4 = f(x + dt * k3, uu)
-        x = x + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+        x = rk4_held_step(f, x, u[s], dt)
         t = (s + 1) * dt
         kf = t / r
         for k in {int(np.floor(kf - 1e-9)), int(np.floor(kf + 1e-9))}:
@@ -175,12 +171,7 @@ def test_paper_like_cells_are_tight_enough():
     u = u_signals(rng, model, n, 1000)
     x = x0.copy()
     for s in range(1000):
-        def f(xx):
-            return PLANT.f(xx, model.control(xx, u[s]))
-        k1 = f(x)
-        k2 = f(x + 0.5 * dt * k1)
-        k3 = f(x + 0.5 * dt * k2)
-        x = x + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + f(x + dt * k3))
+        x = rk4_step(lambda xx: PLANT.f(xx, model.control(xx, u[s])), x, dt)
     sim = np.ptp(x, axis=0)
     ratio = float(np.prod(res.final_box[:, 1] - res.final_box[:, 0]) / np.prod(sim))
     assert 1.0 <= ratio < 1.5

@@ -9,15 +9,11 @@ import matplotlib.figure
 import pytest
 
 from reach.cli import main
+from tests.helpers import assert_one_line_error
 
 
 def _one_line(capsys, *needles):
-    err = capsys.readouterr().err.strip()
-    assert err.count("\n") == 0 and err.startswith("reach: error:"), err
-    assert "Traceback" not in err and "(fix: " in err
-    for n in needles:
-        assert n in err, err
-    return err
+    return assert_one_line_error(capsys.readouterr().err, "reach", *needles)
 
 
 @pytest.mark.parametrize("cmd", ["plot", "report"])
