@@ -80,6 +80,12 @@ def _audit(event: str, args: tuple) -> None:
 sys.addaudithook(_audit)
 
 
+def pytest_collection_modifyitems(config, items) -> None:
+    for item in items:            # the paper network's fixture reads ../shared
+        if "paper_onnx" in getattr(item, "fixturenames", ()):
+            item.add_marker(pytest.mark.shared)
+
+
 @pytest.hookimpl(tryfirst=True)
 def pytest_runtest_setup(item) -> None:
     _shared_touched.clear()
