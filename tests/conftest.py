@@ -5,13 +5,15 @@
   skip, unless ``REQUIRE_SHARED=1`` (set by .ci/run): then the run stops at once with one line,
   and a ``shared`` test that skips anyway fails.
 * isolation: every test runs with CHECKER_CACHE_DIR, XDG_CACHE_HOME, MPLCONFIGDIR, TMPDIR (and
-  Python's tempfile) and Dask's temporary directory inside pytest's tmp dirs, so a run writes
-  nothing into the user's caches or /tmp (``python -m tests.outside_writes`` lists what a run
-  wrote elsewhere).
+  Python's tempfile), Dask's temporary directory and hypothesis's folder inside pytest's tmp
+  dirs (before the first test: a tmp dir of the run, removed at its end), so a run writes
+  nothing into the user's caches, the repository or /tmp (``python -m tests.outside_writes``
+  lists what a run wrote elsewhere).
 """
 from __future__ import annotations
 
 import os
+import shutil
 import sys
 import tempfile
 from pathlib import Path
@@ -22,6 +24,7 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import pytest
 from hypothesis import HealthCheck, settings
+from hypothesis.configuration import set_hypothesis_home_dir
 from hypothesis.database import DirectoryBasedExampleDatabase
 
 # Property-based fuzzing (tests/checker/io/test_fuzz_*.py): the default profile is derandomized
@@ -42,11 +45,29 @@ LINEARIZENN = SHARED / "vnncomp2024" / "linearizenn"
 REQUIRE_SHARED = os.environ.get("REQUIRE_SHARED", "") not in ("", "0")
 
 
+_RUN_TMP: list[Path] = []      # this process's own tmp dir, from configure to unconfigure
+
+
 def pytest_configure(config) -> None:
     if REQUIRE_SHARED and not SHARED.is_dir():
         raise pytest.UsageError(f"REQUIRE_SHARED=1 but {SHARED} is missing: put the shared data "
                                 f"beside the repository (../shared), or unset REQUIRE_SHARED to "
                                 f"skip the tests marked 'shared'")
+    # caches written before any test's fixtures run (collection, module fixtures): into a tmp
+    # dir of this process, removed at the end; each test then gets its own (_isolated_caches).
+    # onnxruntime keeps a database under $XDG_CACHE_HOME, hypothesis its constants in ./.hypothesis
+    run_tmp = Path(tempfile.mkdtemp(prefix="nncs-tests-"))
+    _RUN_TMP.append(run_tmp)
+    for key, sub in (("XDG_CACHE_HOME", "xdg"), ("CHECKER_CACHE_DIR", "nncs-checker"),
+                     ("MPLCONFIGDIR", "mpl"), ("DASK_TEMPORARY_DIRECTORY", "dask")):
+        os.environ[key] = str(run_tmp / sub)
+    if os.environ.get("HYPOTHESIS_PROFILE") != "fuzz":      # `make fuzz` keeps its database
+        set_hypothesis_home_dir(run_tmp / "hypothesis")
+
+
+def pytest_unconfigure(config) -> None:
+    while _RUN_TMP:
+        shutil.rmtree(_RUN_TMP.pop(), ignore_errors=True)
 
 
 # ---- which tests read ../shared: an audit hook notes opens and process starts that name it

@@ -9,12 +9,17 @@ from onnx import TensorProto, helper, numpy_helper
 
 from checker.io.onnx_graph import Network, load_network
 from checker.spec import Disjunct, Query, Spec
+from tests.helpers import save_gemm_chain
 
 
 def save_relu_net(path: Path, rng: np.random.Generator, n_in: int, widths: list[int],
                   n_out: int, skip: bool = False, batch: bool = True) -> Path:
     """Gemm/Relu chain (float32 weights); ``skip`` adds Gemm(x) to the output (a DAG)."""
     dims = [n_in] + widths + [n_out]
+    if not skip:                           # a plain chain: the shared builder
+        layers = [(rng.normal(size=(dims[i + 1], dims[i])) / np.sqrt(dims[i]),
+                   rng.normal(size=dims[i + 1]) * 0.3) for i in range(len(dims) - 1)]
+        return save_gemm_chain(path, layers, batch=1 if batch else None)
     nodes, inits, prev = [], [], "x"
     for i in range(len(dims) - 1):
         w = rng.normal(size=(dims[i + 1], dims[i])) / np.sqrt(dims[i])

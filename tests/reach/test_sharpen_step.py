@@ -19,7 +19,8 @@ from reach.algorithms.reachability import ReachOptions
 from reach.algorithms.sharpen_step import SharpenOptions, sharpen_cell, split_box
 from reach.errors import InputError
 from tests.reach.test_bounded_u import cell_bounds, cell_lines, sound_bounds  # noqa: F401
-from tests.reach.test_verify_pass import _residual_extremes, _rk4, _setup, small_run  # noqa: F401
+from tests.reach.test_verify_pass import (_residual_extremes, _rk4, _setup,  # noqa: F401
+                                          small_run, small_run_base)
 
 
 def _width(u) -> float:

@@ -6,6 +6,7 @@ onnxruntime-confirmed counterexample)."""
 from __future__ import annotations
 
 import json
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -108,8 +109,8 @@ def test_certify_falsifies_first_then_certifies_the_reachable_cells(certified, c
 
 @needs_onnx
 @pytest.mark.slow
-def test_certify_rerun_redoes_nothing(certified, capsys):
-    run, _ = certified
+def test_certify_rerun_redoes_nothing(certified, capsys, tmp_path):
+    run = Path(shutil.copytree(certified[0], tmp_path / "cert"))     # this test's own copy
     stages, out = _certify(run)
     assert "VIOLATED" in out and "no proof is spent" in out
     assert stages and all(st.computed == 0 for st in stages), stages
@@ -206,11 +207,12 @@ def test_certify_reachable_needs_a_time_property(tmp_path, tiny_onnx, capsys):
 @needs_onnx
 @pytest.mark.slow
 def test_blind_falsifier_rounds_close_the_verified_graph_and_prove_nothing(certified,
-                                                                          monkeypatch, capsys):
+                                                                          monkeypatch, capsys,
+                                                                          tmp_path):
     """Planted: a falsifier that finds nothing. Certify then spends proofs: rounds until the
     verified graph is closed (every successor of a reached cell computed), and the property,
-    violated in truth, must still not come out proven from the sound sets. (Last in the file:
-    it leaves the blind falsification stored in the run.)"""
+    violated in truth, must still not come out proven from the sound sets. (On its own copy of
+    the run: the blind falsification it stores is seen by no other test.)"""
     import reach.report.property as prop_report
     from reach.cells import cell_numbers, models_by_cell
 
@@ -220,7 +222,7 @@ def test_blind_falsifier_rounds_close_the_verified_graph_and_prove_nothing(certi
                 f"held every {period_s:g} s", "period_s": period_s}
 
     monkeypatch.setattr(prop_report, "falsify_for_run", blind)
-    run, _ = certified
+    run = Path(shutil.copytree(certified[0], tmp_path / "cert"))
     stages, out = _certify(run)
     assert "no proof is spent" not in out and "round 1" in out
     assert stages[0].computed > 0                     # the verified successors reach new cells
