@@ -131,3 +131,40 @@ def test_float32_error_covers_onnxruntime_against_the_exact_network(tmp_path, ki
         assert worst[j] <= Fraction(float(bound[j])), (j, float(worst[j]), bound[j])
     if kind == "big":             # float32 did round here: the check is not vacuous
         assert max(worst) > Fraction(1, 100)
+
+
+def _composed_net(path):
+    """x -> Gemm(1, 0) -> Relu -> Gemm(+BIG) -> Gemm(-BIG) -> y: the reader composes the two
+    last Gemms into y = h exactly, while float32 inference rounds h + BIG to 1/8."""
+    import onnx
+    from onnx import TensorProto, helper, numpy_helper
+
+    t = lambda a, n: numpy_helper.from_array(np.asarray(a, np.float32), n)  # noqa: E731
+    nodes = [helper.make_node("Gemm", ["x", "W1", "B1"], ["z"], transB=1),
+             helper.make_node("Relu", ["z"], ["h"]),
+             helper.make_node("Gemm", ["h", "I", "BP"], ["u"], transB=1),
+             helper.make_node("Gemm", ["u", "I", "BM"], ["y"], transB=1)]
+    graph = helper.make_graph(
+        nodes, "composed", [helper.make_tensor_value_info("x", TensorProto.FLOAT, [1, 1])],
+        [helper.make_tensor_value_info("y", TensorProto.FLOAT, [1, 1])],
+        [t([[1.0]], "W1"), t([0.0], "B1"), t([[1.0]], "I"), t([BIG], "BP"), t([-BIG], "BM")])
+    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 13)])
+    model.ir_version = 8
+    onnx.save(model, str(path))
+    return path
+
+
+@pytest.mark.xfail(strict=True, reason="known soundness gap: consecutive affine ONNX ops are "
+                   "composed when read, and float32_error does not bound the rounding between "
+                   "them (only float_safety covers it); a fix tracks each composed stage's "
+                   "rounding in the reader, float_margin and crown_jit")
+def test_rounding_between_composed_affine_ops_is_covered(tmp_path):
+    """y <= 0.29 on x in [0.3, 0.31]: exactly y = x >= 0.3, but onnxruntime gives 0.25 at 0.3."""
+    path = _composed_net(tmp_path / "composed.onnx")
+    net = load_network(str(path))
+    box = np.array([[0.3, 0.31]])
+    assert ort_eval(path, [[0.3]])[0, 0] <= 0.29 < float(net.evaluate(np.array([[0.3]]))[0, 0])
+    spec = Spec(1, 1, (Query(box, (Disjunct(np.zeros((1, 1)), np.ones((1, 1)),
+                                            np.array([0.29])),)),))
+    res = verify(net, spec, VerifyOptions(timeout_s=30.0, bab_max_boxes=400, milp_depth=100))
+    assert res.verdict != Verdict.HOLDS
