@@ -6,6 +6,7 @@ onnxruntime-confirmed counterexample)."""
 from __future__ import annotations
 
 import json
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -13,20 +14,24 @@ import pytest
 
 from reach.cli.main import main
 from reach.store.run_store import RunStore
+from tests.helpers import assert_one_line_error, ort_eval
 
 SHARED = Path(__file__).resolve().parents[3] / "shared"
 ONNX = SHARED / "archcomp" / "single_pendulum.onnx"
-needs_onnx = pytest.mark.skipif(not ONNX.exists(), reason="../shared/archcomp not present")
+
+
+def needs_onnx(test):
+    """Reads ../shared/archcomp: marked ``shared`` (tests/conftest.py), skipped without it."""
+    return pytest.mark.shared(pytest.mark.skipif(not ONNX.exists(),
+                                                 reason="../shared/archcomp not present")(test))
+
+
 GRID = "11x9"
 
 
 def _ort(path: Path):
     """The ONNX controller run by onnxruntime (independent of reach's own evaluators)."""
-    import onnxruntime as ort
-
-    sess = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
-    name = sess.get_inputs()[0].name
-    return lambda x: sess.run(None, {name: np.asarray(x, np.float32)})[0][:, 0].astype(float)
+    return lambda x: ort_eval(path, x)[:, 0]
 
 
 def _certify(run: Path) -> tuple[list, str]:
@@ -104,8 +109,8 @@ def test_certify_falsifies_first_then_certifies_the_reachable_cells(certified, c
 
 @needs_onnx
 @pytest.mark.slow
-def test_certify_rerun_redoes_nothing(certified, capsys):
-    run, _ = certified
+def test_certify_rerun_redoes_nothing(certified, capsys, tmp_path):
+    run = Path(shutil.copytree(certified[0], tmp_path / "cert"))     # this test's own copy
     stages, out = _certify(run)
     assert "VIOLATED" in out and "no proof is spent" in out
     assert stages and all(st.computed == 0 for st in stages), stages
@@ -166,9 +171,7 @@ def test_pendulum_queries_through_vnngen_and_checker(certified, tmp_path, capsys
 
 
 def _one_line(capsys, *needles: str) -> None:
-    err = capsys.readouterr().err.strip()
-    assert err.count("\n") == 0 and err.startswith("reach: error:"), err
-    assert all(n in err for n in needles), err
+    assert_one_line_error(capsys.readouterr().err, "reach", *needles, fix=False)
 
 
 def test_certify_bad_system_is_one_line(tmp_path, capsys):
@@ -204,11 +207,12 @@ def test_certify_reachable_needs_a_time_property(tmp_path, tiny_onnx, capsys):
 @needs_onnx
 @pytest.mark.slow
 def test_blind_falsifier_rounds_close_the_verified_graph_and_prove_nothing(certified,
-                                                                          monkeypatch, capsys):
+                                                                          monkeypatch, capsys,
+                                                                          tmp_path):
     """Planted: a falsifier that finds nothing. Certify then spends proofs: rounds until the
     verified graph is closed (every successor of a reached cell computed), and the property,
-    violated in truth, must still not come out proven from the sound sets. (Last in the file:
-    it leaves the blind falsification stored in the run.)"""
+    violated in truth, must still not come out proven from the sound sets. (On its own copy of
+    the run: the blind falsification it stores is seen by no other test.)"""
     import reach.results.property as prop_report
     from reach.base.cells import cell_numbers, models_by_cell
 
@@ -218,7 +222,7 @@ def test_blind_falsifier_rounds_close_the_verified_graph_and_prove_nothing(certi
                 f"held every {period_s:g} s", "period_s": period_s}
 
     monkeypatch.setattr(prop_report, "falsify_for_run", blind)
-    run, _ = certified
+    run = Path(shutil.copytree(certified[0], tmp_path / "cert"))
     stages, out = _certify(run)
     assert "no proof is spent" not in out and "round 1" in out
     assert stages[0].computed > 0                     # the verified successors reach new cells
