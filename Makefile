@@ -36,7 +36,13 @@ fuzz: venv
 	    tests/checker/io/test_fuzz_vnnlib.py tests/checker/io/test_fuzz_onnx.py
 
 # One BLAS thread: the verifier's many small matmuls run ~2-6x slower with BLAS threads on 2 cores.
-bench: venv
+# Marabou runs beside the checker (perf/bench_acasxu.py): a bench-only dependency, installed here.
+BENCH_STAMP := $(VENV)/.bench-installed
+$(BENCH_STAMP): requirements-bench.lock $(STAMP)
+	$(BIN)/python -m pip install -q --no-deps -r requirements-bench.lock
+	touch $(BENCH_STAMP)
+
+bench: venv $(BENCH_STAMP)
 	OPENBLAS_NUM_THREADS=1 $(BIN)/python -m perf.run_all --out BENCHMARKS.md
 
 # The VNN-COMP submission of the default network: redraw seed 0 into 1.0/ and 2.0/ from the

@@ -140,8 +140,13 @@ def _bound(net, lo, hi, ax, ay, b, owner, nd, pend, options, stats, known=None, 
 
 
 def branch_and_bound(net: Network, query: Query, options: VerifyOptions, deadline: float,
-                     leaf: LeafSolver | None = None) -> BabOutcome:
-    """Decide one query by input splitting; holds / violated / undecided / timeout."""
+                     leaf: LeafSolver | None = None,
+                     hook: Callable[[], tuple | None] | None = None) -> BabOutcome:
+    """Decide one query by input splitting; holds / violated / undecided / timeout.
+
+    hook, if given, is called once per round (it keeps its own time budget) and may return a
+    confirmed counterexample, which ends the search as 'violated'.
+    """
     ax, ay, b, owner = stack_rows(query)
     nd = len(query.disjuncts)
     box = np.asarray(query.input_box, dtype=np.float64)
@@ -159,6 +164,10 @@ def branch_and_bound(net: Network, query: Query, options: VerifyOptions, deadlin
             return BabOutcome("timeout", stats=stats)
         if stats["boxes"] > options.bab_max_boxes:
             return BabOutcome("undecided", stats=stats)
+        if hook is not None:
+            cex = hook()
+            if cex is not None:
+                return BabOutcome("violated", cex, stats)
         item = stack.pop()
         keep = item[5].any(axis=1)
         stats["volume_closed"] += _volume(item[0][~keep], item[1][~keep], root_width)

@@ -16,7 +16,7 @@ import numpy as np
 from checker.io.onnx_graph import Affine, Network, Relu
 from checker.spec import Query
 
-__all__ = ["margins", "margin_and_grad", "falsify", "stack_rows"]
+__all__ = ["margins", "margin_and_grad", "falsify", "stack_rows", "vjp"]
 
 
 def stack_rows(query: Query):
@@ -46,7 +46,7 @@ def margins(net: Network, query: Query, x: np.ndarray) -> np.ndarray:
     return _disjunct_max(rows, owner, len(query.disjuncts)).min(axis=1)
 
 
-def _vjp(net: Network, vals: list, v: np.ndarray) -> np.ndarray:
+def vjp(net: Network, vals: list, v: np.ndarray) -> np.ndarray:
     """v (N, n_out) -> v^T dN/dx (N, n) at the points of ``vals``."""
     grads: dict[int, np.ndarray] = {net.output_node: v}
     for k in range(net.output_node, 0, -1):
@@ -83,7 +83,7 @@ def margin_and_grad(net: Network, query: Query, x: np.ndarray):
     r = best_row[np.arange(len(x)), kd]
     if np.any(r < 0):
         return dmax[np.arange(len(x)), kd], np.zeros_like(x)
-    grad = ax[r] + _vjp(net, vals, ay[r])
+    grad = ax[r] + vjp(net, vals, ay[r])
     return dmax[np.arange(len(x)), kd], grad
 
 

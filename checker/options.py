@@ -29,6 +29,11 @@ class VerifyOptions:
     falsify_samples: int = _opt(512, "random + corner samples per query before PGD")
     pgd_steps: int = _opt(40, "projected-gradient steps on the property margin")
     pgd_restarts: int = _opt(16, "parallel PGD starting points per query")
+    attack_share: float = _opt(0.5, "cell-projected PGD rounds during branch and bound may take "
+                                     "up to this fraction of the time branch and bound has "
+                                     "run (0 = off)")
+    attack_points: int = _opt(8192, "starting points of one cell-PGD round")
+    attack_steps: int = _opt(40, "PGD steps of one cell-PGD round")
     alpha_steps: int = _opt(0, "alpha-CROWN slope-optimisation steps on undecided boxes "
                                 "(0 = plain CROWN)")
     bab_batch: int = _opt(128, "boxes bounded together in one branch-and-bound step")
@@ -69,12 +74,15 @@ class VerifyOptions:
         if self.device not in ("cpu", "cuda"):
             raise bad("device", "'cpu' or 'cuda'")
         for name, lo in (("seed", 0), ("falsify_samples", 0), ("pgd_steps", 0),
-                         ("pgd_restarts", 1), ("alpha_steps", 0), ("bab_batch", 1),
+                         ("pgd_restarts", 1), ("attack_points", 1), ("attack_steps", 1),
+                         ("alpha_steps", 0), ("bab_batch", 1),
                          ("split_trials", 1), ("split_full_depth", 0), ("split_full_boxes", 0),
                          ("bab_max_boxes", 1), ("milp_depth", 1), ("milp_max_unstable", 0)):
             v = getattr(self, name)
             if not isinstance(v, int) or isinstance(v, bool) or v < lo:
                 raise bad(name, f"an integer >= {lo}")
+        if not isinstance(self.attack_share, (int, float)) or not 0.0 <= self.attack_share <= 10:
+            raise bad("attack_share", "a number in [0, 10]")
         if not isinstance(self.float_safety, (int, float)) or not self.float_safety >= 1.0:
             raise bad("float_safety", "a number >= 1")
 

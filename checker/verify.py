@@ -118,17 +118,58 @@ def verify(network: Network, spec: Spec, options: VerifyOptions | None = None) -
     for q in spec.queries:
         if any(q is t for t in trivial):
             continue
-        out = branch_and_bound(network, q, options, deadline, leaf=leaf(q))
+        out = branch_and_bound(network, q, options, deadline, leaf=leaf(q),
+                               hook=_attack_hook(network, q, options, rng, deadline, stats))
         for k in ("boxes", "leaf_calls", "volume_closed"):
             stats[k] = stats.get(k, 0) + out.stats.get(k, 0)
         stats["max_depth"] = max(stats["max_depth"], out.stats.get("max_depth", 0))
         if out.status == "violated":
-            stats["found_by"] = "branch_and_bound"
+            stats.setdefault("found_by", "branch_and_bound")
             return done(Verdict.VIOLATED, out.counterexample)
         if out.status == "timeout":
             return done(Verdict.TIMEOUT)
         undecided |= out.status == "undecided"
     return done(Verdict.UNKNOWN if undecided else Verdict.HOLDS)
+
+
+def _attack_hook(network: Network, query, options: VerifyOptions, rng: np.random.Generator,
+                 deadline: float, stats: dict):
+    """A branch-and-bound hook that runs cell-projected PGD rounds (:mod:`checker.attack`).
+
+    A round starts only while the attack's total time stays within ``attack_share`` of the
+    time branch and bound has had, and not in the first ``_ATTACK_AFTER_S`` seconds: quick
+    proofs (most of this project's queries, well under a second) pay nothing, and a long search
+    spends at most that fraction of its time looking for the narrow counterexamples that the
+    first falsifier missed. Every candidate is confirmed by onnxruntime before it counts.
+    """
+    if options.attack_share <= 0.0:
+        return None
+    from checker.attack import cell_attack
+    t_start = time.monotonic()
+    state = {"spent": 0.0, "round": 0}
+
+    def hook():
+        now = time.monotonic()
+        searched = now - t_start - state["spent"]
+        if searched < _ATTACK_AFTER_S or state["spent"] > options.attack_share * searched:
+            return None
+        # a whole round (its annealed steps end in the fine search; its size is bounded by
+        # checker.attack.round_points), then none until the share is restored
+        cands = cell_attack(network, query, rng, state["round"], options.attack_points,
+                            options.attack_steps, deadline)
+        state["round"] += 1
+        stats["attack_rounds"] = state["round"]
+        m = margins(network, query, cands)
+        cex = confirm(network, query, cands[m <= 0.0]) if np.any(m <= 0.0) else None
+        state["spent"] += time.monotonic() - now
+        stats["seconds_attack"] = state["spent"]
+        if cex is not None:
+            stats["found_by"] = "cell attack"
+        return cex
+    return hook
+
+
+_ATTACK_AFTER_S = 2.0
 
 
 def _box_points(box: np.ndarray) -> np.ndarray:
