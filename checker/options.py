@@ -29,7 +29,7 @@ class VerifyOptions:
     falsify_samples: int = _opt(512, "random + corner samples per query before PGD")
     pgd_steps: int = _opt(40, "projected-gradient steps on the property margin")
     pgd_restarts: int = _opt(16, "parallel PGD starting points per query")
-    attack_share: float = _opt(0.5, "cell-projected PGD rounds during branch and bound may take "
+    attack_share: float = _opt(1.0, "cell-projected PGD rounds during branch and bound may take "
                                      "up to this fraction of the time branch and bound has "
                                      "run (0 = off)")
     attack_points: int = _opt(8192, "starting points of one cell-PGD round")

@@ -1,14 +1,28 @@
-"""ONNX file -> a small DAG of affine and ReLU nodes (the verifier's and the pipeline's network).
+"""ONNX file -> a small DAG of affine and ReLU nodes: the project's one ONNX reader.
 
-Every supported ONNX operator except Relu is affine in its non-constant inputs (Gemm, MatMul,
-Add, Sub, Mul/Div by constants, Neg, Flatten, Reshape, Concat, Slice, Split, Gather of constant
-indices, Identity, Dropout, Unsqueeze, Squeeze, Transpose). We never re-implement their
-semantics: each node is run by ONNX's own reference evaluator (``onnx.reference``) at the file's
-opset, on the zero vector and on the unit vectors of each non-constant input, which yields its
-exact affine map ``y = c + Σ M_k x_k`` (float64; for an affine map this probing is exact up to
-float64 rounding of the products with 0/1, i.e. exact). Chains of affine nodes are composed
-symbolically, so the result has one :class:`Affine` node before each ReLU layer and one at the
-output; skip connections become an affine node with several parents.
+Every supported ONNX operator except Relu and MaxPool is affine in its non-constant inputs
+(Gemm, MatMul, Conv with any kernel / stride / pads / dilations / groups, BatchNormalization in
+inference mode (folded), AveragePool, GlobalAveragePool, Pad with constant padding, Add, Sub,
+Mul/Div by constants, Neg, Flatten, Reshape, Concat, Slice, Split, Gather of constant indices,
+Identity, Dropout, Unsqueeze, Squeeze, Transpose). We never re-implement their semantics: each
+node is run by ONNX's own reference evaluator (``onnx.reference``) at the file's opset, on the
+zero vector and on the unit vectors of each non-constant input, which yields its exact affine
+map ``y = c + Σ M_k x_k`` (float64; for an affine map this probing is exact up to float64
+rounding of the products with 0/1, i.e. exact). Operators that treat the batch axis
+independently (Conv, BatchNormalization, the pools, Pad of the other axes) are probed with all
+unit vectors in one batched run. Chains of affine nodes are composed symbolically, so the result
+has one :class:`Affine` node before each ReLU layer and one at the output; skip connections
+become an affine node with several parents.
+
+MaxPool is exact in ReLUs: max(a, b) = b + relu(a - b), so each window is reduced pairwise
+(a tree of depth ceil(log2 window)); which inputs each output window reads is probed with the
+reference MaxPool itself (one input at 1 on a background of -1), so padding, ceil_mode and
+dilations follow the operator's own semantics. The reduction adds ReLU layers with skip
+connections; the bounds relax each relu(a - b) like any other ReLU (sound, see
+:mod:`checker.bounds`).
+
+Constant sub-graphs (Constant, ConstantOfShape, Shape of a known shape, Cast, Gather, Where,
+Range, Equal and every supported operator on constants) are folded at load.
 
 Glossary: node 0 is the input; per-sample vectors are flattened in C order; ``batch`` = whether
 the file's tensors carry a leading batch dimension (it is stripped, any size accepted).
@@ -34,7 +48,11 @@ __all__ = ["Affine", "Relu", "Network", "load_network", "AFFINE_OPS"]
 AFFINE_OPS = frozenset({
     "Gemm", "MatMul", "Add", "Sub", "Mul", "Div", "Neg", "Flatten", "Reshape", "Concat", "Slice",
     "Split", "Gather", "Identity", "Dropout", "Unsqueeze", "Squeeze", "Transpose",
+    "Conv", "BatchNormalization", "AveragePool", "GlobalAveragePool", "Pad",
 })
+# Affine ops that map each entry of the batch axis on its own: probed in one batched run.
+_BATCHED_OPS = frozenset({"Conv", "BatchNormalization", "AveragePool", "GlobalAveragePool",
+                          "Pad"})
 # Ops whose output may be computed only when every input is a constant (shape plumbing).
 _CONST_ONLY_OPS = frozenset({"Shape", "Cast", "ConstantOfShape", "Range", "Equal", "Where"})
 # Which inputs of an op may be non-constant while the op stays affine.
@@ -42,8 +60,10 @@ _VAR_SLOTS: dict[str, tuple[int, ...] | None] = {
     "Gemm": (0,), "MatMul": (0, 1), "Add": None, "Sub": None, "Mul": (0, 1), "Div": (0,),
     "Neg": (0,), "Flatten": (0,), "Reshape": (0,), "Concat": None, "Slice": (0,), "Split": (0,),
     "Gather": (0,), "Identity": (0,), "Dropout": (0,), "Unsqueeze": (0,), "Squeeze": (0,),
-    "Transpose": (0,),
+    "Transpose": (0,), "Conv": (0,), "BatchNormalization": (0,), "AveragePool": (0,),
+    "GlobalAveragePool": (0,), "Pad": (0,),
 }
+_PROBE_CHUNK = 512          # unit vectors per batched probe run (memory: chunk x tensor size)
 
 
 @dataclass
@@ -259,7 +279,17 @@ class _Builder:
                     out.append(v)
             return out
 
+        if node.op_type == "BatchNormalization" and len(node.output) > 1 and any(node.output[1:]):
+            raise self.error(node, "training-mode BatchNormalization (running-statistics "
+                             "outputs)", "export the network in inference mode (model.eval())")
+        if node.op_type == "Pad" and len(ins) > 2 and ins[2] is not None and isinstance(
+                ins[2], _Expr):
+            raise self.error(node, "a non-constant padding value", "pad with a constant")
         base = self.run_node(node, feed({}))
+        if (node.op_type in _BATCHED_OPS and len(var_slots) == 1 and len(node.output) == 1
+                and self._batched_ok(node, ins, var_slots[0])):
+            self._apply_batched(node, ins, var_slots[0], base[0])
+            return
         cols: dict[int, list[list[np.ndarray]]] = {}
         for k in var_slots:
             e = ins[k]
@@ -281,6 +311,164 @@ class _Builder:
                 for nid, w in e.terms.items():
                     terms[nid] = terms.get(nid, 0) + m @ w
             self.exprs[name] = _Expr(tuple(base[oi].shape), terms, c)
+
+    def _batched_ok(self, node: onnx.NodeProto, ins: list, slot: int) -> bool:
+        """Can this node be probed with the unit vectors stacked on the batch axis?
+
+        Needs a leading batch axis of size 1 and, for Pad, no padding of that axis."""
+        e = ins[slot]
+        if len(e.shape) < 3 or e.shape[0] != 1:
+            return False
+        if node.op_type == "Pad":
+            pads = ins[1] if len(ins) > 1 else None
+            axes = ins[3] if len(ins) > 3 else None
+            if pads is None or axes is not None or isinstance(pads, _Expr):
+                return False
+            pads = np.asarray(pads).ravel()
+            return pads.size == 2 * len(e.shape) and pads[0] == 0 and pads[len(e.shape)] == 0
+        return True
+
+    def _apply_batched(self, node: onnx.NodeProto, ins: list, slot: int,
+                       base: np.ndarray) -> None:
+        """The affine map of a batch-independent node from batched runs on the unit vectors."""
+        e = ins[slot]
+        n = e.size
+        sample = tuple(e.shape[1:])
+        out_cols = []
+        for start in range(0, n, _PROBE_CHUNK):
+            stop = min(n, start + _PROBE_CHUNK)
+            units = np.zeros((stop - start, n))
+            units[np.arange(stop - start), np.arange(start, stop)] = 1.0
+            feed = [units.reshape((stop - start,) + sample) if k == slot else v
+                    for k, v in enumerate(ins)]
+            out = self.run_node(node, feed)[0]
+            out_cols.append(out.reshape(stop - start, -1) - base.reshape(1, -1))
+        m = np.concatenate(out_cols).T                       # (out, in)
+        c = base.astype(np.float64).ravel() + m @ e.bias
+        terms = {nid: m @ w for nid, w in e.terms.items()}
+        self.exprs[node.output[0]] = _Expr(tuple(base.shape), terms, c)
+
+    def apply_batchnorm(self, node: onnx.NodeProto, ins: list) -> None:
+        """Inference-mode BatchNormalization folded: y = a_c x + (B_c - a_c mean_c) per channel
+        c (axis 1), a_c = scale_c / sqrt(var_c + epsilon), in float64.
+
+        Written out rather than probed: onnx 1.23's reference BatchNormalization disagrees with
+        onnxruntime (and with the operator's definition, which this formula is)."""
+        e = ins[0]
+        attrs = {a.name: a for a in node.attribute}
+        if (len(node.output) > 1 and any(node.output[1:])) or (
+                "training_mode" in attrs and attrs["training_mode"].i != 0):
+            raise self.error(node, "training-mode BatchNormalization",
+                             "export the network in inference mode (model.eval())")
+        if len(ins) != 5 or any(isinstance(v, _Expr) or v is None for v in ins[1:]):
+            raise self.error(node, "BatchNormalization needs constant scale, B, mean and var",
+                             "export the network in inference mode (model.eval())")
+        if len(e.shape) < 2:
+            raise self.error(node, "BatchNormalization of a tensor without a channel axis",
+                             "check the exported graph")
+        eps = attrs["epsilon"].f if "epsilon" in attrs else 1e-5
+        channels = e.shape[1]
+        scale, bias, mean, var = (np.asarray(v, dtype=np.float64).reshape(-1) for v in ins[1:])
+        if any(v.size != channels for v in (scale, bias, mean, var)) or np.any(var + eps <= 0):
+            raise self.error(node, "BatchNormalization parameters do not match the channels",
+                             "check the exported graph")
+        a = scale / np.sqrt(var + float(np.float32(eps)))
+        shift = bias - a * mean
+        per = int(np.prod(e.shape[2:])) if len(e.shape) > 2 else 1
+        a_full = np.tile(np.repeat(a, per), e.shape[0])
+        s_full = np.tile(np.repeat(shift, per), e.shape[0])
+        self.exprs[node.output[0]] = _Expr(e.shape, {k: a_full[:, None] * w
+                                                     for k, w in e.terms.items()},
+                                           a_full * e.bias + s_full)
+
+    def _ort_node(self, node: onnx.NodeProto, x: np.ndarray) -> np.ndarray:
+        """One single-input node run by onnxruntime in float32 on x."""
+        import onnx
+        import onnxruntime as ort
+        from onnx import helper
+        clone = helper.make_node(node.op_type, ["i0"], ["o0"])
+        clone.attribute.extend(node.attribute)
+        g = helper.make_graph([clone], "probe",
+                              [helper.make_tensor_value_info("i0", onnx.TensorProto.FLOAT,
+                                                             list(x.shape))],
+                              [helper.make_tensor_value_info("o0", onnx.TensorProto.FLOAT, None)])
+        opts = ort.SessionOptions()
+        opts.intra_op_num_threads = 1
+        opts.log_severity_level = 3
+        try:
+            sess = ort.InferenceSession(helper.make_model(g, opset_imports=self.opset)
+                                        .SerializeToString(), opts,
+                                        providers=["CPUExecutionProvider"])
+            return np.asarray(sess.run(None, {"i0": x.astype(np.float32)})[0], dtype=np.float64)
+        except Exception as exc:  # onnxruntime raises its own types on a bad node
+            raise self.error(node, f"cannot evaluate this node ({type(exc).__name__}: "
+                             f"{str(exc)[:120]})", "check its attributes and input shapes"
+                             ) from None
+
+    def apply_maxpool(self, node: onnx.NodeProto, ins: list) -> None:
+        """MaxPool as a pairwise tree of max(a, b) = b + relu(a - b) (exact)."""
+        e = ins[0]
+        if not isinstance(e, _Expr) or len(node.output) > 1 and any(node.output[1:]):
+            raise self.error(node, "MaxPool with an Indices output", "use MaxPool's values only")
+        if len(e.shape) < 3 or e.shape[0] != 1:
+            raise self.error(node, "MaxPool needs a (1, C, ...) input", "export with batch 1")
+        n = e.size
+        sample = tuple(e.shape[1:])
+        # membership from onnxruntime, whose semantics the answers are confirmed against (the
+        # reference evaluator of onnx 1.23 gets some asymmetric pads wrong): +-1 are exact in
+        # float32 and a max only compares
+        base = self._ort_node(node, np.full(e.shape, -1.0))
+        member = []
+        for start in range(0, n, _PROBE_CHUNK):
+            stop = min(n, start + _PROBE_CHUNK)
+            probe = np.full((stop - start, n), -1.0)
+            probe[np.arange(stop - start), np.arange(start, stop)] = 1.0
+            out = self._ort_node(node, probe.reshape((stop - start,) + sample))
+            member.append(out.reshape(stop - start, -1) > 0.0)
+        member = np.concatenate(member).T                    # (out, in): window membership
+        if not member.any(axis=1).all():
+            raise self.error(node, "a pooling window that covers only padding",
+                             "check kernel_shape, pads and strides")
+        windows = [list(np.nonzero(row)[0]) for row in member]
+        cur = self.materialize(e)
+        # each level pairs up the entries of every window: (a, b) -> b + relu(a - b)
+        while max(len(w) for w in windows) > 1:
+            size = self.nodes[cur].size if cur else e.size
+            diffs, keep = [], []            # rows of (a - b); per window its next entries
+            for w in windows:
+                nxt = []
+                for i in range(0, len(w) - 1, 2):
+                    diffs.append((w[i], w[i + 1]))
+                    nxt.append(("pair", len(diffs) - 1, w[i + 1]))
+                if len(w) % 2:
+                    nxt.append(("pass", w[-1]))
+                keep.append(nxt)
+            d = np.zeros((len(diffs), size))
+            for r, (a, b) in enumerate(diffs):
+                d[r, a] += 1.0
+                d[r, b] -= 1.0
+            dnode = self.add(Affine([cur], [d], np.zeros(len(diffs))))
+            rnode = self.add(Relu(dnode, len(diffs)))
+            entries = [x for w in keep for x in w]
+            wb = np.zeros((len(entries), size))
+            wr = np.zeros((len(entries), len(diffs)))
+            new_windows, pos = [], 0
+            for w in keep:
+                new_windows.append(list(range(pos, pos + len(w))))
+                for x in w:
+                    if x[0] == "pair":
+                        wr[pos, x[1]] = 1.0
+                        wb[pos, x[2]] = 1.0
+                    else:
+                        wb[pos, x[1]] = 1.0
+                    pos += 1
+            cur = self.add(Affine([cur, rnode], [wb, wr], np.zeros(len(entries))))
+            windows = new_windows
+        pick = np.zeros((len(windows), self.nodes[cur].size if cur else e.size))
+        for r, w in enumerate(windows):
+            pick[r, w[0]] = 1.0
+        self.exprs[node.output[0]] = _Expr(tuple(base.shape), {cur: pick},
+                                           np.zeros(len(windows)))
 
     def convert(self) -> Network:
         from onnx import numpy_helper
@@ -344,7 +532,7 @@ class _Builder:
                 raise self.error(node, f"input {token(name, 40)} is not produced by any node",
                                  "the graph must be topologically sorted and complete")
         if all(not isinstance(v, _Expr) for v in ins) and op in AFFINE_OPS | _CONST_ONLY_OPS | {
-                "Relu"}:
+                "Relu", "MaxPool"}:
             outs = self.run_node(node, [v for v in ins])
             for name, v in zip(node.output, outs):
                 self.consts[name] = v
@@ -353,6 +541,12 @@ class _Builder:
             (e,) = [v for v in ins if isinstance(v, _Expr)]
             self.consts[node.output[0]] = np.array(e.shape, dtype=np.int64)
             return
+        if op == "MaxPool":
+            self.apply_maxpool(node, ins)
+            return
+        if op == "BatchNormalization" and isinstance(ins[0], _Expr):
+            self.apply_batchnorm(node, ins)
+            return
         if op == "Relu":
             e = ins[0]
             rid = self.add(Relu(self.materialize(e), e.size))
@@ -360,11 +554,35 @@ class _Builder:
             return
         if op not in AFFINE_OPS:
             raise self.error(node, f"unsupported operator {op[:40]}",
-                             "supported: Relu and " + ", ".join(sorted(AFFINE_OPS)))
+                             "supported: Relu, MaxPool and " + ", ".join(sorted(AFFINE_OPS)))
         self.apply_affine(node, ins)
+
+
+# Operators whose conversion is also checked against onnxruntime at load (their probing relies
+# on onnx.reference semantics for pads, strides and groups, which onnxruntime defines in practice)
+_CROSS_CHECKED = frozenset({"Conv", "BatchNormalization", "AveragePool", "GlobalAveragePool",
+                            "Pad", "MaxPool"})
 
 
 def load_network(path: str) -> Network:
     """Read an ONNX (or .onnx.gz) file into a :class:`Network`; InputError on anything bad."""
     model = _read_model(path)
-    return _Builder(model, path).convert()
+    net = _Builder(model, path).convert()
+    if any(n.op_type in _CROSS_CHECKED for n in model.graph.node):
+        _cross_check(net, path)
+    return net
+
+
+def _cross_check(net: Network, path: str) -> None:
+    """The converted network agrees with onnxruntime on the file at a few random inputs (to a
+    bound on float32 rounding); InputError naming the difference otherwise."""
+    import hashlib
+
+    from checker.io.network_cache import CacheMismatch, _check_behaviour
+    key = hashlib.sha256(path.encode()).hexdigest()
+    try:
+        _check_behaviour(net, key)
+    except CacheMismatch as exc:
+        raise InputError(f"the converted network differs from onnxruntime ({exc})", file=path,
+                         fix="an operator's attributes are read differently by onnx.reference "
+                             "and onnxruntime; report this file") from None
