@@ -27,7 +27,6 @@ a bound on |w_used − a·scale|·|x| so the exported query is never easier than
 """
 from __future__ import annotations
 
-import gzip
 import os
 from dataclasses import dataclass
 
@@ -35,7 +34,7 @@ import numpy as np
 import onnx
 from onnx import TensorProto, helper, numpy_helper
 
-from checker.errors import os_error_input
+from checker.io.onnx_graph import read_model
 from vnngen.errors import InputError
 from vnngen.forms import Form
 
@@ -59,19 +58,13 @@ class GraphShape:
 
 
 def read_onnx(path: str) -> onnx.ModelProto:
-    """Load an ONNX file (``.onnx`` or ``.onnx.gz``); InputError if missing or not ONNX."""
+    """Load an ONNX file (``.onnx`` or ``.onnx.gz``); InputError if missing or not ONNX.
+
+    The file is read by the verifier's reader (:func:`checker.io.onnx_graph.read_model`), so
+    the exported queries and the checker see the same bytes the same way."""
     if not os.path.isfile(path):
         raise InputError("network file not found", file=path, fix="pass --network PATH.onnx")
-    try:
-        if path.endswith(".gz"):
-            with gzip.open(path, "rb") as fh:
-                return onnx.load_from_string(fh.read())
-        return onnx.load(path)
-    except Exception as exc:   # onnx raises DecodeError and friends
-        if isinstance(exc, OSError) and exc.errno:      # permission denied, a folder
-            raise os_error_input(exc, path) from None
-        raise InputError(f"not an ONNX model ({type(exc).__name__})", file=path,
-                         fix="pass an .onnx file") from None
+    return read_model(path, fix_missing="pass --network PATH.onnx")
 
 
 def _dims(value_info: onnx.ValueInfoProto) -> list[int | None]:

@@ -43,7 +43,7 @@ if TYPE_CHECKING:                # onnx is imported where a file is converted: `
     import onnx                  # costs ~0.9 s, and a cached Network (checker.vnncomp.cache)
     from onnx.reference import ReferenceEvaluator   # needs only these dataclasses
 
-__all__ = ["Affine", "Relu", "Network", "load_network", "AFFINE_OPS"]
+__all__ = ["Affine", "Relu", "Network", "load_network", "read_model", "AFFINE_OPS"]
 
 AFFINE_OPS = frozenset({
     "Gemm", "MatMul", "Add", "Sub", "Mul", "Div", "Neg", "Flatten", "Reshape", "Concat", "Slice",
@@ -164,10 +164,14 @@ class Network:
 # Loading
 
 
-def _read_model(path: str) -> onnx.ModelProto:
+def read_model(path: str, fix_missing: str = "check the path of the ONNX network"
+               ) -> onnx.ModelProto:
+    """The ModelProto of an .onnx or .onnx.gz file; InputError (one line) when it is missing,
+    unreadable or not ONNX. The project's one ONNX file reader (``vnngen`` edits what it
+    returns)."""
     import onnx
     if not os.path.exists(path):
-        raise InputError("file not found", file=path, fix="check the path of the ONNX network")
+        raise InputError("network file not found", file=path, fix=fix_missing)
     try:
         if path.endswith(".gz"):
             with gzip.open(path, "rb") as fh:
@@ -176,7 +180,7 @@ def _read_model(path: str) -> onnx.ModelProto:
     except Exception as exc:  # protobuf raises several unrelated types on garbage
         if isinstance(exc, OSError) and exc.errno:      # permission denied, a folder
             raise os_error_input(exc, path) from None
-        raise InputError(f"not a readable ONNX model ({type(exc).__name__})", file=path,
+        raise InputError(f"not an ONNX model ({type(exc).__name__})", file=path,
                          fix="give an .onnx (or .onnx.gz) file exported by onnx/torch") from None
 
 
@@ -566,7 +570,7 @@ _CROSS_CHECKED = frozenset({"Conv", "BatchNormalization", "AveragePool", "Global
 
 def load_network(path: str) -> Network:
     """Read an ONNX (or .onnx.gz) file into a :class:`Network`; InputError on anything bad."""
-    model = _read_model(path)
+    model = read_model(path)
     net = _Builder(model, path).convert()
     if any(n.op_type in _CROSS_CHECKED for n in model.graph.node):
         _cross_check(net, path)

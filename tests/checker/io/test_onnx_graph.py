@@ -100,5 +100,5 @@ def test_missing_and_garbage_files(tmp_path):
         load_network(str(tmp_path / "nope.onnx"))
     bad = tmp_path / "bad.onnx"
     bad.write_bytes(b"\x00garbage\xff" * 10)
-    with pytest.raises(InputError, match="not a readable ONNX"):
+    with pytest.raises(InputError, match="not an ONNX model"):
         load_network(str(bad))
