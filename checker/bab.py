@@ -129,7 +129,7 @@ def _bound(net, lo, hi, ax, ay, b, owner, nd, pend, options, stats, known=None, 
     marg = row_margins(net, bnd, ax, ay, options.float_safety)
     pend = pend & ~_refuted(lb, marg, owner, nd)
     open_ = pend.any(axis=1)
-    if options.alpha_steps and open_.any():
+    if options.alpha_steps and open_.any() and not net.has_smooth():
         sel = np.nonzero(open_)[0]
         stats["alpha_boxes"] += len(sel)
         lb_a, a0_a = optimize_alpha(net, bnd.subset(sel), ax, ay, -b, options.alpha_steps,

@@ -30,7 +30,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from checker.crown_chain import crown_rows_chain, is_chain
-from checker.io.onnx_graph import Affine, Network, Relu
+from checker import smooth
+from checker.io.onnx_graph import Affine, Network, Relu, Sigmoidal
 
 __all__ = ["Bounds", "interval", "crown_pre", "relaxation", "backward", "linear_lower",
            "backward_alpha", "concretize_min", "unstable_count", "matmul_rows"]
@@ -85,6 +86,9 @@ def interval(net: Network, lo: np.ndarray, hi: np.ndarray) -> list:
         if isinstance(node, Relu):
             l, u = vals[node.parent]
             vals.append((np.maximum(l, 0.0), np.maximum(u, 0.0)))
+        elif isinstance(node, Sigmoidal):          # monotone increasing
+            l, u = vals[node.parent]
+            vals.append((node.f(l), node.f(u)))
         else:
             vals.append(_affine_interval(node, vals))
     return vals
@@ -154,6 +158,13 @@ def backward(net: Network, start: int, coef: np.ndarray | None, relax: dict, bat
             continue
         if keep:
             kept[k] = a
+        if isinstance(node, Sigmoidal):
+            slope, b_lo, b_up = relax[k]
+            pos = np.maximum(a, 0.0)
+            const = const + _rowdot(pos, b_lo) + _rowdot(a - pos, b_up)
+            nxt = a * slope[:, None, :]
+            acc[node.parent] = acc[node.parent] + nxt if node.parent in acc else nxt
+            continue
         lo_s, up_s, up_t, ucols = relax[k][:4]
         nxt = a * up_s[:, None, :]
         if ucols.size:
@@ -241,14 +252,20 @@ def _crown_rows(net: Network, p: int, l, u, relax: dict, lo, hi):
                     contrib = a @ (wk if sq is None else wk[:, sq])
                     acc[q] = acc[q] + contrib if q in acc else contrib
                 continue
-            lo_s, up_s, up_t = (v[b, sk] for v in relax[k][:3])
-            pos = np.maximum(a, 0.0)
-            nxt = a * up_s + pos * (lo_s - up_s)
-            const = const + (a - pos) @ up_t
+            if isinstance(nd, Sigmoidal):
+                slope, b_lo, b_up = (v[b] if sk is None else v[b, sk] for v in relax[k])
+                pos = np.maximum(a, 0.0)
+                nxt = a * slope
+                const = const + pos @ b_lo + (a - pos) @ b_up
+            else:
+                lo_s, up_s, up_t = (v[b, sk] for v in relax[k][:3])
+                pos = np.maximum(a, 0.0)
+                nxt = a * up_s + pos * (lo_s - up_s)
+                const = const + (a - pos) @ up_t
             sq = support(nd.parent)
             if sup_of[nd.parent] != k:        # parent shared or the input: back to its support
                 full = np.zeros((a.shape[0], net.nodes[nd.parent].size if nd.parent else n))
-                full[:, sk] = nxt
+                full[:, slice(None) if sk is None else sk] = nxt
                 nxt = full if sq is None else full[:, sq]
             acc[nd.parent] = acc[nd.parent] + nxt if nd.parent in acc else nxt
         a0 = acc.get(0, np.zeros((2 * rows.size, n)))
@@ -319,6 +336,10 @@ def crown_pre(net: Network, lo: np.ndarray, hi: np.ndarray, known: dict | None =
         pre[k] = (l, u)
         if lk is not None:
             lin[k] = lk
+        if isinstance(node, Sigmoidal):
+            relax[k] = smooth.relaxation(node.kind, l, u) if tighten else None
+            vals.append((node.f(l), node.f(u)))
+            continue
         relax[k] = _relax_entry(l, u, rows is _crown_rows) if tighten else None
         vals.append((np.maximum(l, 0.0), np.maximum(u, 0.0)))
     return Bounds(lo, hi, pre, lin)
@@ -328,11 +349,16 @@ def linear_lower(net: Network, bounds: Bounds, a_x: np.ndarray, a_y: np.ndarray,
                  c: np.ndarray, alphas: dict | None = None):
     """Lower bounds (B, m) of rows a_x x + a_y N(x) + c over each box, and their A_0 (B, m, n).
 
-    a_x (m, n), a_y (m, n_out), c (m,); alphas[k] (B, m, size) optional lower slopes per row.
+    a_x (m, n), a_y (m, n_out), c (m,); alphas[k] (B, m, size) optional lower slopes per row
+    (ReLU networks only).
     """
+    if alphas is not None and net.has_smooth():
+        raise ValueError("alpha slopes are defined for ReLU networks only")
     batch = bounds.lo.shape[0]
     if alphas is None:
-        relax = {k: _relax_entry(l, u, False) for k, (l, u) in bounds.pre.items()}
+        relax = {k: smooth.relaxation(net.nodes[k].kind, l, u)
+                 if isinstance(net.nodes[k], Sigmoidal) else _relax_entry(l, u, False)
+                 for k, (l, u) in bounds.pre.items()}
         a0, const = backward(net, net.output_node, a_y, relax, batch)
     else:
         a0, const = backward_alpha(net, bounds, a_y, alphas)[:2]

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from checker.io.onnx_graph import Affine, Network, Relu
+from checker.io.onnx_graph import Affine, Network, Relu, Sigmoidal
 from checker.spec import Query
 
 __all__ = ["margins", "margin_and_grad", "falsify", "stack_rows", "vjp"]
@@ -56,6 +56,8 @@ def vjp(net: Network, vals: list, v: np.ndarray) -> np.ndarray:
         node = net.nodes[k]
         if isinstance(node, Affine):
             parts = [(p, g @ w) for p, w in zip(node.parents, node.weights)]
+        elif isinstance(node, Sigmoidal):
+            parts = [(node.parent, g * node.df(vals[node.parent]))]
         else:
             parts = [(node.parent, g * (vals[node.parent] > 0.0))]
         for p, gp in parts:

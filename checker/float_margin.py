@@ -11,11 +11,16 @@ from __future__ import annotations
 import numpy as np
 
 from checker.bounds import Bounds, matmul_rows
-from checker.io.onnx_graph import Network, Relu
+from checker import smooth
+from checker.io.onnx_graph import Network, Relu, Sigmoidal
 
 __all__ = ["float32_error"]
 
 _F32_U = 2.0 ** -24          # unit roundoff of float32
+# Absolute error of onnxruntime's float32 Sigmoid / Tanh (MLAS evaluates them by polynomial
+# approximations with no published bound): measured at most 1.8e-7 (Sigmoid) and 3.3e-7 (Tanh)
+# over 3.1M inputs in [-30, 30] in every vector / tail path; 4e-6 is taken, ~12x the worst seen.
+_ACT_ERR = 4e-6
 
 
 def float32_error(net: Network, bounds: Bounds, a_y: np.ndarray) -> np.ndarray:
@@ -50,6 +55,17 @@ def float32_error(net: Network, bounds: Bounds, a_y: np.ndarray) -> np.ndarray:
     delta: dict[int, np.ndarray] = {0: err[0]}
     thresh: dict[int, np.ndarray] = {}
     for k, node in enumerate(net.nodes[1:], start=1):
+        if isinstance(node, Sigmoidal):
+            # |f(h_f) - f(h)| <= max f' over the widened interval * e, plus the op's own error
+            l, u = bounds.pre[k]
+            e = err[node.parent]
+            slope = smooth.max_derivative(node.kind, l - e, u + e)
+            thresh[k] = e
+            delta[k] = np.full(l.shape, _ACT_ERR)
+            mag.append(np.maximum(np.abs(node.f(l)), np.abs(node.f(u))))
+            err.append(slope * e + delta[k])
+            live.append(np.full(l.shape, True))
+            continue
         if isinstance(node, Relu):
             l, u = bounds.pre[k]
             e = err[node.parent]
@@ -90,7 +106,12 @@ def float32_error(net: Network, bounds: Bounds, a_y: np.ndarray) -> np.ndarray:
         if k == 0:
             break
         node = net.nodes[k]
-        if isinstance(node, Relu):
+        if isinstance(node, Sigmoidal):
+            # f' in [0, max f'] on the interval widened by the float error of its input
+            l, u = bounds.pre[k]
+            dmax = smooth.max_derivative(node.kind, l - thresh[k], u + thresh[k])[:, None, :]
+            parts = [(node.parent, np.minimum(lo_k * dmax, 0.0), np.maximum(hi_k * dmax, 0.0))]
+        elif isinstance(node, Relu):
             l, u = bounds.pre[k]
             act = (l > thresh[k])[:, None, :]
             dead = (u < -thresh[k])[:, None, :]

@@ -213,6 +213,8 @@ def solve_disjunct(net: Network, query: Query, lo: np.ndarray, hi: np.ndarray, k
     known: valid bounds of the ReLUs on this box (or a larger one), e.g. branch and bound's;
     intersected with the box's own CROWN bounds, which shrinks the big-M constants.
     """
+    if net.has_smooth():            # Sigmoid / Tanh have no exact MILP encoding here
+        return "unknown", None
     bnd = crown_pre(net, lo[None], hi[None], None if known is None else known.pre,
                     known_lin=None if known is None else known.lin)
     d = query.disjuncts[k]

@@ -117,7 +117,7 @@ def _arrays_digest(arrays: dict[str, np.ndarray]) -> str:
 
 def store(network, key: str) -> str:
     """Write the network's arrays under key (temp file + os.replace); the cache file path."""
-    from checker.io.onnx_graph import Affine, Relu
+    from checker.io.onnx_graph import Affine, Relu, Sigmoidal
     arrays: dict[str, np.ndarray] = {}
     nodes = []
     for k, n in enumerate(network.nodes):
@@ -125,6 +125,8 @@ def store(network, key: str) -> str:
             nodes.append(["input"])
         elif isinstance(n, Relu):
             nodes.append(["relu", n.parent, n.size])
+        elif isinstance(n, Sigmoidal):
+            nodes.append([n.kind, n.parent, n.size])
         elif isinstance(n, Affine):
             nodes.append(["affine", list(n.parents)])
             arrays[f"b{k}"] = np.asarray(n.bias, dtype=np.float64)
@@ -152,7 +154,7 @@ def store(network, key: str) -> str:
 
 def _read_entry(path: str, onnx_path: str):
     """The Network stored at path, structure and digest checked; CacheMismatch otherwise."""
-    from checker.io.onnx_graph import Affine, Network, Relu
+    from checker.io.onnx_graph import Affine, Network, Relu, Sigmoidal
     try:
         with open(path, "rb") as fh, np.load(fh, allow_pickle=False) as z:
             arrays = {name: z[name] for name in z.files}
@@ -172,6 +174,8 @@ def _read_entry(path: str, onnx_path: str):
                 nodes.append(None)
             elif spec[0] == "relu":
                 nodes.append(Relu(_int(spec[1]), _int(spec[2])))
+            elif spec[0] in ("sigmoid", "tanh"):
+                nodes.append(Sigmoidal(_int(spec[1]), _int(spec[2]), spec[0]))
             elif spec[0] == "affine":
                 parents = [_int(p) for p in spec[1]]
                 nodes.append(Affine(parents, [arrays[f"w{k}_{j}"] for j in range(len(parents))],
@@ -198,14 +202,14 @@ def _int(v) -> int:
 
 def _check_structure(net) -> None:
     """Nodes refer to earlier nodes, shapes chain, arrays are finite float64; else CacheMismatch."""
-    from checker.io.onnx_graph import Affine, Relu
+    from checker.io.onnx_graph import Affine, Relu, Sigmoidal
     if len(net.nodes) < 2 or net.n_inputs < 1 or int(np.prod(net.input_shape)) != net.n_inputs:
         raise CacheMismatch("input size and shape disagree")
     sizes = [net.n_inputs]
     for k, n in enumerate(net.nodes[1:], start=1):
-        if isinstance(n, Relu):
+        if isinstance(n, (Relu, Sigmoidal)):
             if not 0 <= n.parent < k or n.size != sizes[n.parent]:
-                raise CacheMismatch(f"node {k}: ReLU parent or size wrong")
+                raise CacheMismatch(f"node {k}: activation parent or size wrong")
             sizes.append(n.size)
             continue
         assert isinstance(n, Affine)
@@ -232,24 +236,36 @@ def _probe_tolerance(net, x: np.ndarray) -> np.ndarray:
     a layer with dot products of length <= n is at most gamma_n m_k (Higham), and it is carried
     to the output by at most the absolute weights, so the total is <= L gamma_n m_out for L
     affine layers, plus one rounding of the input to float32. We allow 8 times that (the input
-    rounding and the gamma_n second-order term), and never less than 1e-9 absolute.
+    rounding and the gamma_n second-order term), and never less than 1e-9 absolute. Sigmoid and
+    Tanh are 1-Lipschitz like ReLU, with |f(z)| <= 1 + |z|; their own absolute error
+    (``checker.float_margin._ACT_ERR``) is carried to the output by the absolute weights too.
     """
-    from checker.io.onnx_graph import Relu
+    from checker.float_margin import _ACT_ERR
+    from checker.io.onnx_graph import Relu, Sigmoidal
     mags = [np.abs(x)]
+    extra = [np.zeros_like(x)]                 # carried absolute error of the activations
     n_max, layers = 1, 0
     for n in net.nodes[1:]:
         if isinstance(n, Relu):
             mags.append(mags[n.parent])
+            extra.append(extra[n.parent])
+            continue
+        if isinstance(n, Sigmoidal):
+            mags.append(mags[n.parent] + 1.0)
+            extra.append(extra[n.parent] + _ACT_ERR)
             continue
         out = np.broadcast_to(np.abs(n.bias), (x.shape[0], n.size)).copy()
+        ext = np.zeros_like(out)
         for p, w in zip(n.parents, n.weights):
             out += mags[p] @ np.abs(w).T
+            ext += extra[p] @ np.abs(w).T
             n_max = max(n_max, w.shape[1] + 1)
         mags.append(out)
+        extra.append(ext)
         layers += 1
     u = 2.0 ** -24
     gamma = n_max * u / (1 - n_max * u)
-    return 8.0 * (layers + 1) * gamma * mags[-1] + 1e-9
+    return 8.0 * (layers + 1) * gamma * mags[-1] + 8.0 * extra[-1] + 1e-9
 
 
 def _check_behaviour(net, key: str) -> None:

@@ -1,6 +1,7 @@
 """ONNX file -> a small DAG of affine and ReLU nodes: the project's one ONNX reader.
 
-Every supported ONNX operator except Relu and MaxPool is affine in its non-constant inputs
+Sigmoid and Tanh become :class:`Sigmoidal` nodes. Every other supported ONNX operator except
+Relu and MaxPool is affine in its non-constant inputs
 (Gemm, MatMul, Conv with any kernel / stride / pads / dilations / groups, BatchNormalization in
 inference mode (folded), AveragePool, GlobalAveragePool, Pad with constant padding, Add, Sub,
 Mul/Div by constants, Neg, Flatten, Reshape, Concat, Slice, Split, Gather of constant indices,
@@ -43,7 +44,7 @@ if TYPE_CHECKING:                # onnx is imported where a file is converted: `
     import onnx                  # costs ~0.9 s, and a cached Network (checker.vnncomp.cache)
     from onnx.reference import ReferenceEvaluator   # needs only these dataclasses
 
-__all__ = ["Affine", "Relu", "Network", "load_network", "read_model", "AFFINE_OPS"]
+__all__ = ["Affine", "Relu", "Sigmoidal", "Network", "load_network", "read_model", "AFFINE_OPS"]
 
 AFFINE_OPS = frozenset({
     "Gemm", "MatMul", "Add", "Sub", "Mul", "Div", "Neg", "Flatten", "Reshape", "Concat", "Slice",
@@ -89,11 +90,32 @@ class Relu:
 
 
 @dataclass
+class Sigmoidal:
+    """y = sigmoid(x[parent]) or tanh(x[parent]) elementwise (``kind`` 'sigmoid' / 'tanh')."""
+
+    parent: int
+    size: int
+    kind: str
+
+    def f(self, z: np.ndarray) -> np.ndarray:
+        """The activation in float64."""
+        if self.kind == "tanh":
+            return np.tanh(z)
+        return 0.5 * (1.0 + np.tanh(0.5 * z))          # = 1 / (1 + e^-z), no overflow
+
+    def df(self, z: np.ndarray) -> np.ndarray:
+        """Its derivative."""
+        y = self.f(z)
+        return 1.0 - y * y if self.kind == "tanh" else y * (1.0 - y)
+
+
+@dataclass
 class Network:
-    """A DAG of :class:`Affine` and :class:`Relu` nodes; node 0 is the input (``n_inputs``)."""
+    """A DAG of :class:`Affine`, :class:`Relu` and :class:`Sigmoidal` nodes; node 0 is the input
+    (``n_inputs``)."""
 
     n_inputs: int
-    nodes: list[Affine | Relu | None]
+    nodes: list[Affine | Relu | Sigmoidal | None]
     input_name: str
     output_name: str
     input_shape: tuple[int, ...]
@@ -112,6 +134,10 @@ class Network:
         """Index of the output node (the last one)."""
         return len(self.nodes) - 1
 
+    def has_smooth(self) -> bool:
+        """Does the network hold Sigmoid / Tanh nodes (not encodable in the MILP)?"""
+        return any(isinstance(n, Sigmoidal) for n in self.nodes)
+
     def relu_nodes(self) -> list[int]:
         """Indices of the ReLU nodes in order."""
         return [i for i, n in enumerate(self.nodes) if isinstance(n, Relu)]
@@ -127,6 +153,8 @@ class Network:
         for node in self.nodes[1:]:
             if isinstance(node, Relu):
                 vals.append(np.maximum(vals[node.parent], 0.0))
+            elif isinstance(node, Sigmoidal):
+                vals.append(node.f(vals[node.parent]))
             else:
                 out = np.broadcast_to(node.bias, (x.shape[0], node.size)).copy()
                 for p, w in zip(node.parents, node.weights):
@@ -151,6 +179,9 @@ class Network:
         for node, prm in zip(self.nodes[1:], params[1:]):
             if isinstance(node, Relu):
                 vals.append(torch.relu(vals[node.parent]))
+            elif isinstance(node, Sigmoidal):
+                fn = torch.tanh if node.kind == "tanh" else torch.sigmoid
+                vals.append(fn(vals[node.parent]))
             else:
                 ws, b = prm
                 out = b.expand(x.shape[0], -1)
@@ -250,7 +281,7 @@ class _Builder:
                                for k in range(len(node.output))])
         return ReferenceEvaluator(helper.make_model(g, opset_imports=self.opset))
 
-    def add(self, node: Affine | Relu) -> int:
+    def add(self, node: Affine | Relu | Sigmoidal) -> int:
         self.nodes.append(node)
         return len(self.nodes) - 1
 
@@ -536,7 +567,7 @@ class _Builder:
                 raise self.error(node, f"input {token(name, 40)} is not produced by any node",
                                  "the graph must be topologically sorted and complete")
         if all(not isinstance(v, _Expr) for v in ins) and op in AFFINE_OPS | _CONST_ONLY_OPS | {
-                "Relu", "MaxPool"}:
+                "Relu", "MaxPool", "Sigmoid", "Tanh"}:
             outs = self.run_node(node, [v for v in ins])
             for name, v in zip(node.output, outs):
                 self.consts[name] = v
@@ -551,6 +582,11 @@ class _Builder:
         if op == "BatchNormalization" and isinstance(ins[0], _Expr):
             self.apply_batchnorm(node, ins)
             return
+        if op in ("Sigmoid", "Tanh"):
+            e = ins[0]
+            sid = self.add(Sigmoidal(self.materialize(e), e.size, op.lower()))
+            self.exprs[node.output[0]] = _Expr(e.shape, {sid: np.eye(e.size)}, np.zeros(e.size))
+            return
         if op == "Relu":
             e = ins[0]
             rid = self.add(Relu(self.materialize(e), e.size))
@@ -558,7 +594,7 @@ class _Builder:
             return
         if op not in AFFINE_OPS:
             raise self.error(node, f"unsupported operator {op[:40]}",
-                             "supported: Relu, MaxPool and " + ", ".join(sorted(AFFINE_OPS)))
+                             "supported: Relu, Sigmoid, Tanh, MaxPool and " + ", ".join(sorted(AFFINE_OPS)))
         self.apply_affine(node, ins)
 
 

@@ -27,12 +27,13 @@ PROPS = {
 
 
 def write_net(path, kind: str = "ok", gz: bool = False) -> str:
-    """Save the network: kind 'ok', 'nan' (a NaN weight) or 'sigmoid' (unsupported op)."""
+    """Save the network: kind 'ok', 'nan' (a NaN weight) or 'unsupported' (an operator the
+    reader refuses: Softmax)."""
     w1 = np.eye(2, dtype=np.float32)
     if kind == "nan":
         w1[0, 1] = np.nan
     w2 = np.ones((1, 2), dtype=np.float32)
-    act = "Sigmoid" if kind == "sigmoid" else "Relu"
+    act = "Softmax" if kind == "unsupported" else "Relu"
     nodes = [helper.make_node("Gemm", ["x", "W1"], ["h"], transB=1, name="fc1"),
              helper.make_node(act, ["h"], ["r"], name="act"),
              helper.make_node("Gemm", ["r", "W2"], ["y"], transB=1, name="fc2")]

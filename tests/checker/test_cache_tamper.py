@@ -129,7 +129,7 @@ def _meta_forward_ref(arrays, meta):
 
 
 def _meta_kind(arrays, meta):
-    meta["nodes"][2] = ["sigmoid", [1]]
+    meta["nodes"][2] = ["softsign", [1]]
 
 
 def _meta_not_json(arrays, meta):

@@ -62,7 +62,7 @@ def test_gzipped_inputs(tmp_path, capsys):
 
 
 @pytest.mark.parametrize("net_kind, prop, message", [
-    ("sigmoid", "sat", "unsupported operator Sigmoid"),
+    ("unsupported", "sat", "unsupported operator Softmax"),
     ("nan", "sat", "NaN or infinite weights"),
     ("ok", "malformed", "p.vnnlib:5:9: malformed comparison: '>=' has 1 argument"),
     ("ok", "three_inputs", "declares 3 inputs (X_0..X_2) but the network n.onnx has 2"),
@@ -200,13 +200,13 @@ def test_batch_csv_errors(tmp_path, capsys, text, message):
 
 
 def test_console_script_bad_input_in_a_fresh_process(tmp_path):
-    net = write_net(tmp_path / "n.onnx", "sigmoid")
+    net = write_net(tmp_path / "n.onnx", "unsupported")
     proc = subprocess.run([sys.executable, "-m", "checker", "verify", net,
                            write_prop(tmp_path / "p.vnnlib", "sat")],
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2 and proc.stdout == ""
-    assert proc.stderr.count("\n") == 1 and "unsupported operator Sigmoid" in proc.stderr
-    assert "node 'act' (Sigmoid)" in proc.stderr and "Traceback" not in proc.stderr
+    assert proc.stderr.count("\n") == 1 and "unsupported operator Softmax" in proc.stderr
+    assert "node 'act' (Softmax)" in proc.stderr and "Traceback" not in proc.stderr
 
 
 def test_config_file_then_flags(tmp_path, capsys, net):

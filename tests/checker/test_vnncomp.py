@@ -113,7 +113,7 @@ def test_run_instance_unsat_and_stale_result_replaced(tmp_path):
 
 @pytest.mark.parametrize("net_kind, prop, message", [
     ("ok", "malformed", "malformed comparison"),
-    ("sigmoid", "sat", "unsupported operator Sigmoid"),
+    ("unsupported", "sat", "unsupported operator Softmax"),
     ("nan", "sat", "NaN or infinite weights"),
     ("ok", "three_inputs", "declares 3 inputs"),
     ("ok", "empty_box", "empty input box"),

@@ -152,7 +152,7 @@ def test_damaged_files_are_a_network_or_one_line(tmp_path_factory, data):
 
 
 @settings(max_examples=50 * FUZZ_SCALE)
-@given(networks(), st.sampled_from(["Sigmoid", "Tanh", "Softmax", "Exp", "Abs", "Max"]),
+@given(networks(), st.sampled_from(["Softmax", "Exp", "Abs", "Max", "Erf", "Sin"]),
        st.integers(0, 5))
 def test_unsupported_operator_is_one_line(tmp_path_factory, net_spec, op, at):
     model, _, _ = net_spec

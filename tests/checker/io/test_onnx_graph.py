@@ -80,9 +80,9 @@ def test_plumbing_ops_equal_onnxruntime(tmp_path):
 
 
 def test_unsupported_operator_is_named(tmp_path):
-    p = _save(tmp_path, [helper.make_node("Sigmoid", ["x"], ["y"], name="act1")], {}, [1, 3],
+    p = _save(tmp_path, [helper.make_node("Softmax", ["x"], ["y"], name="act1")], {}, [1, 3],
               [1, 3])
-    with pytest.raises(InputError, match=r"act1.*Sigmoid.*unsupported operator Sigmoid"):
+    with pytest.raises(InputError, match=r"act1.*Softmax.*unsupported operator Softmax"):
         load_network(str(p))
 
 
