@@ -6,7 +6,11 @@ A query holds on a box when every disjunct has a row whose CROWN (or alpha-CROWN
 all rows of that disjunct. Boxes that are not decided are split in half along the dimension whose
 two halves leave the least total gap (trial splits; candidates are all dimensions up to
 ``split_trials``, else the ``split_trials`` largest ``|slope_j| * width_j``, the "smear" estimate
-of Wang et al. 2018). ``split_score='full'`` bounds both halves of every candidate with CROWN in
+of Wang et al. 2018): a filter and then an exact test of the few survivors, as in filtered smart
+branching (De Palma et al. 2021) for ReLU splits. Three survivors (default) were faster than
+trying every dimension: the 60 linearizenn instances 9.4 s CPU against 12.0 s with all 4, ACAS
+Xu 1_1 property 6 3.4 s against 9.2 s with all 5 (the smear filter rarely drops the best
+dimension, and each trial costs two bound passes). ``split_score='full'`` bounds both halves of every candidate with CROWN in
 one batch and keeps the best pair; ``'cheap'`` scores the trial halves with bounds that need no
 CROWN rows (IBP intersected with the parent's ReLU bounds and with the parent's linear bounds
 concretized on the half), and computes CROWN only for the kept halves that these cheap bounds

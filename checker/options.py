@@ -37,8 +37,9 @@ class VerifyOptions:
     alpha_steps: int = _opt(0, "alpha-CROWN slope-optimisation steps on undecided boxes "
                                 "(0 = plain CROWN)")
     bab_batch: int = _opt(128, "boxes bounded together in one branch-and-bound step")
-    split_trials: int = _opt(8, "input dimensions tried per split (bound both halves of each, "
-                                "keep the best); the widest-gain ones when there are more")
+    split_trials: int = _opt(3, "input dimensions tried per split (bound both halves of each, "
+                                "keep the best): the ones with the largest slope x width "
+                                "(filtered smart branching)")
     split_score: str = _opt("hybrid", "how trial splits are scored: 'full' (CROWN on both "
                                        "halves of every candidate), 'cheap' (parent ReLU bounds "
                                        "and lines + IBP, full CROWN only on the halves kept and "

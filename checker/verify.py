@@ -136,8 +136,8 @@ def _attack_hook(network: Network, query, options: VerifyOptions, rng: np.random
                  deadline: float, stats: dict):
     """A branch-and-bound hook that runs cell-projected PGD rounds (:mod:`checker.attack`).
 
-    A round starts only while the attack's total time stays within ``attack_share`` of the
-    time branch and bound has had, and not in the first ``_ATTACK_AFTER_S`` seconds: quick
+    A round starts only while the attack's total CPU time stays within ``attack_share`` of the
+    CPU time branch and bound has had, and not in its first ``_ATTACK_AFTER_S`` seconds: quick
     proofs (most of this project's queries, well under a second) pay nothing, and a long search
     spends at most that fraction of its time looking for the narrow counterexamples that the
     first falsifier missed. Every candidate is confirmed by onnxruntime before it counts.
@@ -145,11 +145,13 @@ def _attack_hook(network: Network, query, options: VerifyOptions, rng: np.random
     if options.attack_share <= 0.0:
         return None
     from checker.attack import cell_attack
-    t_start = time.monotonic()
+    # CPU time of this process, not wall time: on a loaded machine the wall clock would start
+    # the attack before the search has done its first seconds of work
+    t_start = time.process_time()
     state = {"spent": 0.0, "round": 0}
 
     def hook():
-        now = time.monotonic()
+        now = time.process_time()
         searched = now - t_start - state["spent"]
         if searched < _ATTACK_AFTER_S or state["spent"] > options.attack_share * searched:
             return None
@@ -161,7 +163,7 @@ def _attack_hook(network: Network, query, options: VerifyOptions, rng: np.random
         stats["attack_rounds"] = state["round"]
         m = margins(network, query, cands)
         cex = confirm(network, query, cands[m <= 0.0]) if np.any(m <= 0.0) else None
-        state["spent"] += time.monotonic() - now
+        state["spent"] += time.process_time() - now
         stats["seconds_attack"] = state["spent"]
         if cex is not None:
             stats["found_by"] = "cell attack"

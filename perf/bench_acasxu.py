@@ -22,6 +22,7 @@ import os
 import statistics
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -37,15 +38,25 @@ def instances(limit: int | None = None) -> list[tuple[str, str, str]]:
     return rows[:limit] if limit else rows
 
 
-def _process(cmd: list[str], limit_s: float) -> tuple[float, str, int]:
-    """(wall s, stdout, exit status) of one command, killed after limit_s (+ grace)."""
+def _process(cmd: list[str], limit_s: float) -> tuple[float, float, str, int]:
+    """(wall s, CPU s of the process tree, stdout, exit status) of one command, killed after
+    limit_s + 30 s. The CPU time is what a loaded machine does not inflate."""
     env = dict(os.environ, OPENBLAS_NUM_THREADS="1")
     t0 = time.perf_counter()
-    try:
-        proc = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=limit_s + 30)
-        return time.perf_counter() - t0, proc.stdout, proc.returncode
-    except subprocess.TimeoutExpired:
-        return time.perf_counter() - t0, "", -9
+    with tempfile.TemporaryFile("w+") as out:
+        proc = subprocess.Popen(cmd, env=env, stdout=out, stderr=subprocess.DEVNULL, text=True)
+        deadline = t0 + limit_s + 30
+        while True:
+            pid, status, usage = os.wait4(proc.pid, os.WNOHANG)
+            if pid:
+                break
+            if time.perf_counter() > deadline:
+                proc.kill()
+            time.sleep(0.05)
+        proc.returncode = os.waitstatus_to_exitcode(status)
+        out.seek(0)
+        text = out.read()
+    return (time.perf_counter() - t0, usage.ru_utime + usage.ru_stime, text, proc.returncode)
 
 
 def _confirmed(onnx_path: Path, prop: Path, x: list[float], y: list[float]) -> bool:
@@ -54,13 +65,14 @@ def _confirmed(onnx_path: Path, prop: Path, x: list[float], y: list[float]) -> b
     return confirmed(onnx_path, prop, x, y)
 
 
-def run_checker(rows) -> list[tuple[float, str, bool]]:
-    """Per instance: (wall s, verdict, right: verdict as expected and any sat replayed)."""
+def run_checker(rows) -> list[tuple[float, float, str, bool]]:
+    """Per instance: (wall s, CPU s, verdict, right: as expected and any sat replayed)."""
     out = []
     for onnx_name, prop_name, expected in rows:
         onnx_path, prop = ACASXU / "onnx" / onnx_name, ACASXU / "vnnlib" / prop_name
-        wall, text, rc = _process([sys.executable, "-m", "checker", "verify", str(onnx_path),
-                                   str(prop), "--timeout", str(TIMEOUT_S), "--json"], TIMEOUT_S)
+        wall, cpu, text, rc = _process([sys.executable, "-m", "checker", "verify",
+                                        str(onnx_path), str(prop), "--timeout", str(TIMEOUT_S),
+                                        "--json"], TIMEOUT_S)
         try:
             obj = json.loads(text.strip().splitlines()[-1])
             verdict = obj["result"]
@@ -68,12 +80,12 @@ def run_checker(rows) -> list[tuple[float, str, bool]]:
             obj, verdict = {}, f"none (rc {rc})"
         ok = verdict == expected and (verdict != "sat" or _confirmed(
             onnx_path, prop, obj["counterexample"]["X"], obj["counterexample"]["Y"]))
-        out.append((wall, verdict, ok))
+        out.append((wall, cpu, verdict, ok))
     return out
 
 
-def run_marabou(rows) -> list[tuple[float, str, bool]] | str:
-    """Marabou's (wall s, verdict, right) per instance, or why it was not run."""
+def run_marabou(rows) -> list[tuple[float, float, str, bool]] | str:
+    """Marabou's (wall s, CPU s, verdict, right) per instance, or why it was not run."""
     probe = subprocess.run([sys.executable, "-c", "import maraboupy.Marabou"],
                            capture_output=True, text=True)
     if probe.returncode != 0:
@@ -81,24 +93,25 @@ def run_marabou(rows) -> list[tuple[float, str, bool]] | str:
                 "requirements-bench.lock`)")
     out = []
     for onnx_name, prop_name, expected in rows:
-        wall, text, rc = _process([sys.executable, "-m", "perf.marabou_runner",
-                                   str(ACASXU / "onnx" / onnx_name),
-                                   str(ACASXU / "vnnlib" / prop_name), str(TIMEOUT_S)],
-                                  TIMEOUT_S)
+        wall, cpu, text, rc = _process([sys.executable, "-m", "perf.marabou_runner",
+                                        str(ACASXU / "onnx" / onnx_name),
+                                        str(ACASXU / "vnnlib" / prop_name), str(TIMEOUT_S)],
+                                       TIMEOUT_S)
         verdict = text.strip().splitlines()[-1] if text.strip() else f"none (rc {rc})"
-        out.append((wall, verdict, verdict == expected))
+        out.append((wall, cpu, verdict, verdict == expected))
     return out
 
 
-def _cell(r: tuple[float, str, bool]) -> str:
-    return f"{r[1]}{'' if r[2] else ' (WRONG)' if r[1] in ('sat', 'unsat') else ''} {r[0]:.1f}"
+def _cell(r: tuple[float, float, str, bool]) -> str:
+    wrong = "" if r[3] else " (WRONG)" if r[2] in ("sat", "unsat") else ""
+    return f"{r[2]}{wrong} {r[0]:.1f} / {r[1]:.1f}"
 
 
 def _totals(name: str, runs) -> str:
-    walls = [r[0] for r in runs]
-    solved = sum(r[1] in ("sat", "unsat") for r in runs)
-    wrong = sum(r[1] in ("sat", "unsat") and not r[2] for r in runs)
-    return (f"| {name} | {solved}/{len(runs)} | {wrong} | {sum(walls):.1f} | "
+    walls, cpus = [r[0] for r in runs], [r[1] for r in runs]
+    solved = sum(r[2] in ("sat", "unsat") for r in runs)
+    wrong = sum(r[2] in ("sat", "unsat") and not r[3] for r in runs)
+    return (f"| {name} | {solved}/{len(runs)} | {wrong} | {sum(walls):.1f} | {sum(cpus):.1f} | "
             f"{statistics.median(walls):.2f} | {max(walls):.1f} |")
 
 
@@ -113,14 +126,17 @@ def run(limit: int | None = None) -> str:
     lines = [f"## acasxu: ACAS Xu sample (VNN-COMP acasxu_2023), {len(rows)} instances", ""]
     if limit:
         lines += [f"**Smoke run on the first {len(rows)} instances only, not the benchmark.**", ""]
-    lines += ["One process per instance, sequential, timeout 116 s, wall time around the whole "
-              "process. The machine's 2 cores are shared with other jobs: times are noisy.", "",
+    lines += ["One process per instance, sequential, timeout 116 s; each cell is the verdict, "
+              "then wall s / CPU s of the whole process tree (start-up and reading included). "
+              "The machine's 2 cores may be shared with other jobs: then wall times are "
+              "inflated and CPU times are the comparable figure.", "",
               "| instance | expected | checker | Marabou |", "|---|---|---|---|"]
     for k, (o, v, e) in enumerate(rows):
         peer = _cell(theirs[k]) if isinstance(theirs, list) else "-"
         lines.append(f"| {o.replace('ACASXU_run2a_', '').replace('_batch_2000.onnx', '')} "
                      f"{v.replace('.vnnlib', '')} | {e} | {_cell(ours[k])} | {peer} |")
-    lines += ["", "| tool | solved | wrong | total s | median s | max s |", "|---|---|---|---|---|---|",
+    lines += ["", "| tool | solved | wrong | total wall s | total CPU s | median wall s | "
+              "max wall s |", "|---|---|---|---|---|---|---|",
               _totals("checker", ours)]
     if isinstance(theirs, list):
         lines.append(_totals("Marabou (maraboupy)", theirs))
