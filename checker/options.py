@@ -29,9 +29,10 @@ class VerifyOptions:
     falsify_samples: int = _opt(512, "random + corner samples per query before PGD")
     pgd_steps: int = _opt(40, "projected-gradient steps on the property margin")
     pgd_restarts: int = _opt(16, "parallel PGD starting points per query")
-    attack_share: float = _opt(1.0, "cell-projected PGD rounds during branch and bound may take "
-                                     "up to this fraction of the time branch and bound has "
-                                     "run (0 = off)")
+    attack_share: float = _opt(0.5, "cell-projected PGD rounds during branch and bound may take "
+                                     "up to this fraction of the CPU time branch and bound has "
+                                     "had (0 = off) ...")
+    attack_cap: float = _opt(0.1, "... and at most this fraction of timeout_s in all")
     attack_points: int = _opt(8192, "starting points of one cell-PGD round")
     attack_steps: int = _opt(40, "PGD steps of one cell-PGD round")
     alpha_steps: int = _opt(0, "alpha-CROWN slope-optimisation steps on undecided boxes "
@@ -84,6 +85,8 @@ class VerifyOptions:
                 raise bad(name, f"an integer >= {lo}")
         if not isinstance(self.attack_share, (int, float)) or not 0.0 <= self.attack_share <= 10:
             raise bad("attack_share", "a number in [0, 10]")
+        if not isinstance(self.attack_cap, (int, float)) or not 0.0 <= self.attack_cap <= 1:
+            raise bad("attack_cap", "a number in [0, 1]")
         if not isinstance(self.float_safety, (int, float)) or not self.float_safety >= 1.0:
             raise bad("float_safety", "a number >= 1")
 

@@ -136,11 +136,12 @@ def _attack_hook(network: Network, query, options: VerifyOptions, rng: np.random
                  deadline: float, stats: dict):
     """A branch-and-bound hook that runs cell-projected PGD rounds (:mod:`checker.attack`).
 
-    A round starts only while the attack's total CPU time stays within ``attack_share`` of the
-    CPU time branch and bound has had, and not in its first ``_ATTACK_AFTER_S`` seconds: quick
-    proofs (most of this project's queries, well under a second) pay nothing, and a long search
-    spends at most that fraction of its time looking for the narrow counterexamples that the
-    first falsifier missed. Every candidate is confirmed by onnxruntime before it counts.
+    A round starts only while the attack's total CPU time stays within ``attack_share`` (0.5)
+    of the CPU time branch and bound has had and within ``attack_cap`` (0.1) of the time
+    limit, and not in the search's first ``_ATTACK_AFTER_S`` seconds: quick proofs (most of
+    this project's queries, well under a second) pay nothing, and a long proof pays at most
+    10 % of the limit (a round finds ACAS Xu 1_5 property 2's counterexample ~40 % of the time,
+    so a few rounds are what it needs). Every candidate is confirmed by onnxruntime.
     """
     if options.attack_share <= 0.0:
         return None
@@ -153,7 +154,8 @@ def _attack_hook(network: Network, query, options: VerifyOptions, rng: np.random
     def hook():
         now = time.process_time()
         searched = now - t_start - state["spent"]
-        if searched < _ATTACK_AFTER_S or state["spent"] > options.attack_share * searched:
+        if (searched < _ATTACK_AFTER_S or state["spent"] > options.attack_share * searched
+                or state["spent"] > options.attack_cap * options.timeout_s):
             return None
         # a whole round (its annealed steps end in the fine search; its size is bounded by
         # checker.attack.round_points), then none until the share is restored
