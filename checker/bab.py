@@ -10,11 +10,11 @@ of Wang et al. 2018): a filter and then an exact test of the few survivors, as i
 branching (De Palma et al. 2021) for ReLU splits. Three survivors (default) were faster than
 trying every dimension: the 60 linearizenn instances 9.4 s CPU against 12.0 s with all 4, ACAS
 Xu 1_1 property 6 3.4 s against 9.2 s with all 5 (the smear filter rarely drops the best
-dimension, and each trial costs two bound passes). ``split_score='full'`` bounds both halves of every candidate with CROWN in
-one batch and keeps the best pair; ``'cheap'`` scores the trial halves with bounds that need no
-CROWN rows (IBP intersected with the parent's ReLU bounds and with the parent's linear bounds
-concretized on the half), and computes CROWN only for the kept halves that these cheap bounds
-do not already refute; ``'hybrid'`` (default) scores boxes shallower than ``split_full_depth``
+dimension, and each trial costs two bound passes). ``split_score='full'`` bounds both halves
+of every candidate with CROWN in one batch and keeps the best pair; ``'cheap'`` scores the
+trial halves with bounds that need no CROWN rows (IBP intersected with the parent's ReLU
+bounds and with the parent's linear bounds concretized on the half), and computes CROWN only
+for the kept halves that these cheap bounds do not already refute; ``'hybrid'`` (default) scores boxes shallower than ``split_full_depth``
 in full (there the choice matters most and boxes are few), and so is every box while fewer than
 ``split_full_boxes`` have been bounded (small trees, like the linearizenn instances, are fastest
 in full: prop_120_30 489 boxes in full, 892 in cheap); the rest is scored cheaply. Measured on

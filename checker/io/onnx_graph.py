@@ -594,7 +594,8 @@ class _Builder:
             return
         if op not in AFFINE_OPS:
             raise self.error(node, f"unsupported operator {op[:40]}",
-                             "supported: Relu, Sigmoid, Tanh, MaxPool and " + ", ".join(sorted(AFFINE_OPS)))
+                             "supported: Relu, Sigmoid, Tanh, MaxPool and "
+                             + ", ".join(sorted(AFFINE_OPS)))
         self.apply_affine(node, ins)
 
 
