@@ -2,34 +2,33 @@
 
 A query holds on a box when every disjunct has a row whose CROWN (or alpha-CROWN) lower bound of
 ``A_x x + A_y N(x) - b`` exceeds the float32 rounding bound of that row (see
-:func:`checker.float_margin.float32_error`): then no float32 inference in the box can satisfy
-all rows of that disjunct. Boxes that are not decided are split in half along the dimension whose
-two halves leave the least total gap (trial splits; candidates are all dimensions up to
-``split_trials``, else the ``split_trials`` largest ``|slope_j| * width_j``, the "smear" estimate
-of Wang et al. 2018): a filter and then an exact test of the few survivors, as in filtered smart
-branching (De Palma et al. 2021) for ReLU splits. Three survivors (default) were faster than
-trying every dimension: the 60 linearizenn instances 9.4 s CPU against 12.0 s with all 4, ACAS
-Xu 1_1 property 6 3.4 s against 9.2 s with all 5 (the smear filter rarely drops the best
-dimension, and each trial costs two bound passes). ``split_score='full'`` bounds both halves
-of every candidate with CROWN in one batch and keeps the best pair; ``'cheap'`` scores the
-trial halves with bounds that need no CROWN rows (IBP intersected with the parent's ReLU
-bounds and with the parent's linear bounds concretized on the half), and computes CROWN only
-for the kept halves that these cheap bounds do not already refute; ``'hybrid'`` (default) scores boxes shallower than ``split_full_depth``
-in full (there the choice matters most and boxes are few), and so is every box while fewer than
-``split_full_boxes`` have been bounded (small trees, like the linearizenn instances, are fastest
-in full: prop_120_30 489 boxes in full, 892 in cheap); the rest is scored cheaply. Measured on
-the paper's conformance sides (hard ones, 40 s each, this machine): hybrid proved 30_30 upper in
-17 s CPU and 50_50 lower in 17 s, where full needed 24-25 s (50_50 upper: 4.2k boxes against
-16k in full). Slope-times-
-width alone misleads on these networks: the narrow p/theta inputs have large but *linear*
-effects that CROWN already captures exactly. A greedy gain can also stall (10 % of an ever
-smaller gap per split of one thin dimension), so a dimension is split only while its relative
-width is at least 1/``_ASPECT`` (16) of the box's widest. Disjuncts refuted on a box stay refuted on
-its children, so each box carries its pending set; its ReLU bounds and linear bounds are passed
-down and intersected into the children's. Each undecided box also yields two candidate points
-(centre and the minimiser of the linear bound) that are handed to the onnxruntime check; a box
-split ``milp_depth`` times with at most ``milp_max_unstable`` unstable ReLUs goes to the
-complete leaf solver (MILP, given the box's bounds); wider leaves are split further.
+:func:`checker.float_margin.float32_error`): then no float32 inference in the box can satisfy all
+rows of that disjunct. Boxes that are not decided are split in half along the dimension whose two
+halves leave the least total gap (trial splits; candidates are all dimensions up to
+``split_trials``, else the ``split_trials`` largest ``|slope_j| * width_j``, the "smear" estimate of
+Wang et al. 2018): a filter and then an exact test of the few survivors, as in filtered smart
+branching (De Palma et al. 2021) for ReLU splits. Three survivors (default) were faster than trying
+every dimension: the 60 linearizenn instances 9.4 s CPU against 12.0 s with all 4, ACAS Xu 1_1
+property 6 3.4 s against 9.2 s with all 5 (the smear filter rarely drops the best dimension, and
+each trial costs two bound passes). ``split_score='full'`` bounds both halves of every candidate
+with CROWN in one batch and keeps the best pair; ``'cheap'`` scores the trial halves with bounds
+that need no CROWN rows (IBP intersected with the parent's ReLU bounds and with the parent's linear
+bounds concretized on the half), and computes CROWN only for the kept halves that these cheap bounds
+do not already refute; ``'hybrid'`` (default) scores boxes shallower than ``split_full_depth`` in
+full (there the choice matters most and boxes are few), and so is every box while fewer than
+``split_full_boxes`` have been bounded (small trees, like the linearizenn instances, are fastest in
+full: prop_120_30 489 boxes in full, 892 in cheap); the rest is scored cheaply. Measured on the
+paper's conformance sides (hard ones, 40 s each, this machine): hybrid proved 30_30 upper in 17 s
+CPU and 50_50 lower in 17 s, where full needed 24-25 s (50_50 upper: 4.2k boxes against 16k in
+full). Slope-times-width alone misleads on these networks: the narrow p/theta inputs have large but
+*linear* effects that CROWN already captures exactly. A greedy gain can also stall (10 % of an ever
+smaller gap per split of one thin dimension), so a dimension is split only while its relative width
+is at least 1/``_ASPECT`` (16) of the box's widest. Disjuncts refuted on a box stay refuted on its
+children, so each box carries its pending set; its ReLU bounds and linear bounds are passed down and
+intersected into the children's. Each undecided box also yields two candidate points (centre and the
+minimiser of the linear bound) that are handed to the onnxruntime check; a box split ``milp_depth``
+times with at most ``milp_max_unstable`` unstable ReLUs goes to the complete leaf solver (MILP,
+given the box's bounds); wider leaves are split further.
 
 Soundness: a box is discarded only when every disjunct is refuted with the margin above, and
 the union of the children is the parent box (split at the midpoint, both halves closed).
