@@ -23,7 +23,8 @@ connections; the bounds relax each relu(a - b) like any other ReLU (sound, see
 :mod:`checker.bounds`).
 
 Constant sub-graphs (Constant, ConstantOfShape, Shape of a known shape, Cast, Gather, Where,
-Range, Equal and every supported operator on constants) are folded at load.
+Range, Expand, Equal / Greater / Less (OrEqual), Not / And / Or, and every supported operator
+on constants) are folded at load.
 
 Glossary: node 0 is the input; per-sample vectors are flattened in C order; ``batch`` = whether
 the file's tensors carry a leading batch dimension (it is stripped, any size accepted).
@@ -55,7 +56,9 @@ AFFINE_OPS = frozenset({
 _BATCHED_OPS = frozenset({"Conv", "BatchNormalization", "AveragePool", "GlobalAveragePool",
                           "Pad"})
 # Ops whose output may be computed only when every input is a constant (shape plumbing).
-_CONST_ONLY_OPS = frozenset({"Shape", "Cast", "ConstantOfShape", "Range", "Equal", "Where"})
+_CONST_ONLY_OPS = frozenset({"Shape", "Cast", "ConstantOfShape", "Range", "Equal", "Where",
+                             "Greater", "Less", "GreaterOrEqual", "LessOrEqual", "Not", "And",
+                             "Or", "Expand"})
 # Which inputs of an op may be non-constant while the op stays affine.
 _VAR_SLOTS: dict[str, tuple[int, ...] | None] = {
     "Gemm": (0,), "MatMul": (0, 1), "Add": None, "Sub": None, "Mul": (0, 1), "Div": (0,),
@@ -570,7 +573,7 @@ class _Builder:
                 "Relu", "MaxPool", "Sigmoid", "Tanh"}:
             outs = self.run_node(node, [v for v in ins])
             for name, v in zip(node.output, outs):
-                self.consts[name] = v
+                self.consts[name] = _as_f64(np.asarray(v))
             return
         if op == "Shape":
             (e,) = [v for v in ins if isinstance(v, _Expr)]

@@ -102,3 +102,41 @@ def test_missing_and_garbage_files(tmp_path):
     bad.write_bytes(b"\x00garbage\xff" * 10)
     with pytest.raises(InputError, match="not an ONNX model"):
         load_network(str(bad))
+
+
+def test_constant_subgraphs_are_folded_at_load(tmp_path):
+    # the shape plumbing of torch exports: Shape -> Gather -> Unsqueeze -> Concat -> Reshape,
+    # and ConstantOfShape / Where / Cast / Sub / Div on constants
+    rng = np.random.default_rng(6)
+    i64 = lambda a, n: numpy_helper.from_array(np.array(a, dtype=np.int64), n)  # noqa: E731
+    nodes = [
+        helper.make_node("Shape", ["x"], ["shp"]),
+        helper.make_node("Gather", ["shp", "zero"], ["n"], axis=0),
+        helper.make_node("Unsqueeze", ["n", "ax0"], ["n1"]),
+        helper.make_node("Concat", ["n1", "minus1"], ["newshape"], axis=0),
+        helper.make_node("Reshape", ["x", "newshape"], ["flat"]),
+        helper.make_node("ConstantOfShape", ["six"], ["ones"],
+                         value=numpy_helper.from_array(np.array([1.0], np.float32))),
+        helper.make_node("Greater", ["W0", "zerof"], ["pos"]),
+        helper.make_node("Where", ["pos", "W0", "ones"], ["wsel"]),
+        helper.make_node("Cast", ["wsel"], ["wc"], to=TensorProto.FLOAT),
+        helper.make_node("Sub", ["flat", "mu"], ["centred"]),
+        helper.make_node("Div", ["centred", "sd"], ["scaled"]),
+        helper.make_node("Mul", ["scaled", "wc"], ["y"]),
+    ]
+    g = helper.make_graph(nodes, "g", [helper.make_tensor_value_info("x", TensorProto.FLOAT,
+                                                                      [1, 2, 3])],
+                          [helper.make_tensor_value_info("y", TensorProto.FLOAT, None)],
+                          [i64(0, "zero"), i64([0], "ax0"), i64([-1], "minus1"), i64([6], "six"),
+                           numpy_helper.from_array(rng.normal(size=6).astype(np.float32), "W0"),
+                           numpy_helper.from_array(np.zeros(1, np.float32), "zerof"),
+                           numpy_helper.from_array(rng.normal(size=6).astype(np.float32), "mu"),
+                           numpy_helper.from_array(rng.uniform(1, 2, 6).astype(np.float32), "sd")])
+    p = tmp_path / "fold.onnx"
+    onnx.save(helper.make_model(g, opset_imports=[helper.make_opsetid("", 13)]), p)
+    net = load_network(str(p))
+    assert len(net.nodes) == 2                 # everything folded into one affine map
+    x = rng.normal(size=(20, 6)).astype(np.float32)
+    ref = np.concatenate([ort.InferenceSession(str(p)).run(None, {"x": xi.reshape(1, 2, 3)})[0]
+                          .reshape(1, -1) for xi in x])
+    assert np.max(np.abs(net.evaluate(x) - ref)) < 1e-5
