@@ -492,14 +492,23 @@ def test_a_gzip_bomb_past_the_cap_is_one_line(tmp_path, monkeypatch):
 
 
 # -- reads open the store read-only: a full disk or a read-only folder is no damage -----------
-def _under_a_full_disk(argv: list[str]) -> subprocess.CompletedProcess:
-    """``reach ...`` with RLIMIT_FSIZE 0 (as `ulimit -f 0`: no file may grow)."""
+def _under_a_full_disk(argv: list[str], module: str = "reach.cli") -> subprocess.CompletedProcess:
+    """``python -m MODULE ...`` with RLIMIT_FSIZE 0 (as `ulimit -f 0`: no file may grow).
+
+    The same command runs once before without the limit, its ``--out`` beside the real one:
+    the libraries' own caches (matplotlib's font list, onnxruntime's device id), which the
+    suite keeps in a fresh tmp folder, then exist, so what the limited run prints is ours."""
     import resource
 
     def no_file_may_grow() -> None:
         resource.setrlimit(resource.RLIMIT_FSIZE, (0, 0))
 
-    return subprocess.run([sys.executable, "-m", "reach.cli", *argv], capture_output=True,
+    if "--out" in argv:
+        warm = list(argv)
+        warm[warm.index("--out") + 1] += "-warm"
+        subprocess.run([sys.executable, "-m", module, *warm], capture_output=True, text=True,
+                       timeout=300, cwd=ROOT, check=True)
+    return subprocess.run([sys.executable, "-m", module, *argv], capture_output=True,
                           text=True, timeout=300, preexec_fn=no_file_may_grow, cwd=ROOT)
 
 
@@ -525,14 +534,8 @@ def test_writing_commands_under_a_full_disk_blame_the_disk_not_the_store(tiny_ru
 
 
 def test_vnngen_export_of_a_run_under_a_full_disk_blames_the_disk(tiny_run, tmp_path):
-    import resource
-
-    def no_file_may_grow() -> None:
-        resource.setrlimit(resource.RLIMIT_FSIZE, (0, 0))
-
-    p = subprocess.run([sys.executable, "-m", "vnngen.cli", "export", "--run", str(tiny_run),
-                        "--out", str(tmp_path / "b"), "--no-progress"], capture_output=True,
-                       text=True, timeout=300, preexec_fn=no_file_may_grow, cwd=ROOT)
+    p = _under_a_full_disk(["export", "--run", str(tiny_run), "--out", str(tmp_path / "b"),
+                            "--no-progress"], module="vnngen.cli")
     lines = p.stderr.strip().splitlines()
     assert p.returncode == 2 and len(lines) == 1 and "Traceback" not in p.stderr, p.stderr
     assert "corrupt" not in lines[0] and "delete" not in lines[0], lines[0]
