@@ -58,8 +58,13 @@ def pytest_configure(config) -> None:
     # onnxruntime keeps a database under $XDG_CACHE_HOME, hypothesis its constants in ./.hypothesis
     run_tmp = Path(tempfile.mkdtemp(prefix="nncs-tests-"))
     _RUN_TMP.append(run_tmp)
+    # TMPDIR for libraries and processes (onnxruntime leaves a .ses file there); Python's own
+    # tempfile keeps the system folder it has already chosen, so pytest's basetemp stays there
+    tempfile.gettempdir()
     for key, sub in (("XDG_CACHE_HOME", "xdg"), ("CHECKER_CACHE_DIR", "nncs-checker"),
-                     ("MPLCONFIGDIR", "mpl"), ("DASK_TEMPORARY_DIRECTORY", "dask")):
+                     ("MPLCONFIGDIR", "mpl"), ("DASK_TEMPORARY_DIRECTORY", "dask"),
+                     ("TMPDIR", "tmp")):
+        (run_tmp / sub).mkdir()
         os.environ[key] = str(run_tmp / sub)
     if os.environ.get("HYPOTHESIS_PROFILE") != "fuzz":      # `make fuzz` keeps its database
         set_hypothesis_home_dir(run_tmp / "hypothesis")
