@@ -113,10 +113,15 @@ def deepest_chain(graph: dict[str, set[str]]) -> tuple[str, ...]:
     return max((longest(m) for m in sorted(graph)), key=len, default=())
 
 
-# 11 before reach/ was split into layers; what is left is the engine's own composition, e.g.
-# passes.verify -> passes.checker_cells -> engine.proofs.verified_step -> engine.reach_step.
-# reachability -> conservative_linearization -> taylor_enclosure -> sets.rounding
-MAX_CHAIN = 7
+# a pass, a proof step, the cell step, one step of the method, the system, its parts: e.g.
+# passes.from_bounds -> engine.proofs.bounded_u_step -> engine.cell_step -> engine.abstraction.
+# linearize -> systems.closed_loop -> systems.grid. What keeps it there: the engine's reach
+# step needs only the plant's interface (systems.plant), not the system's description; the
+# Taylor weights (reach_step.taylor_coefficients) import nothing; the sampled start states
+# (abstraction.samples) are below the simulations; a pass's workers get the built system
+# (scaffold.CellSpec), so the scaffold needs no registry; the report's figures take a loaded
+# run (report.run_views reads it)
+MAX_CHAIN = 6
 
 
 def test_import_chains_in_reach_are_short():

@@ -129,7 +129,7 @@ def _cell_arg(run_dir: str, text: str | None) -> int | None:
     """Flat id of --cell (None when not given)."""
     if text is None:
         return None
-    from reach.report.table import load_run
+    from reach.report.run_views import load_run
     from reach.systems.grid import parse_cell_id
 
     return parse_cell_id(text, load_run(run_dir).system.grid)
@@ -137,8 +137,8 @@ def _cell_arg(run_dir: str, text: str | None) -> int | None:
 
 def cmd_table(args: argparse.Namespace) -> int:
     """`reach table`."""
-    from reach.report.table import format_table, load_views, missing_paper_columns, run_row, \
-        sort_rows
+    from reach.report.run_views import load_views
+    from reach.report.table import format_table, missing_paper_columns, run_row, sort_rows
 
     rows = sort_rows([run_row(v) for r in args.runs for v in load_views(r)])
     if args.json:
@@ -189,9 +189,11 @@ def write_folder(out_dir: str, build) -> list[str]:
 def cmd_plot(args: argparse.Namespace) -> int:
     """`reach plot`."""
     from reach.report.plots import make_figures
+    from reach.report.run_views import load_run
 
     cell = _cell_arg(args.run, args.cell)
-    for path in write_folder(args.out, lambda d: make_figures(args.run, d, cell, args.network)):
+    run = load_run(args.run)
+    for path in write_folder(args.out, lambda d: make_figures(run, d, cell, args.network)):
         print(path)
     return 0
 
@@ -204,7 +206,7 @@ def cmd_report(args: argparse.Namespace) -> int:
     extra = []
     if args.bounds_check > 0:
         from reach.report.bounds_check import check_run
-        from reach.report.table import load_run
+        from reach.report.run_views import load_run
 
         lines = []
         for run in args.runs:

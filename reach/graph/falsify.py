@@ -27,7 +27,7 @@ from typing import Callable
 
 import numpy as np
 
-from reach.systems.closed_loop import Plant
+from reach.systems.plant import Plant
 from reach.systems.time_property import TimeWindowProperty
 
 __all__ = ["FalsifyOptions", "Counterexample", "FalsifyResult", "simulate_loop", "margins",

@@ -87,8 +87,7 @@ def run(req: RunRequest, options: PipelineOptions, reach_options: ReachOptions,
             evaluations += sum(int(r.stats.get("evaluations", 0)) for r in records)
 
         if todo:
-            job = cell_job("reach", CellSpec(req.system, tuple(req.grid_shape),
-                                             _Inputs(options, reach_options), network,
+            job = cell_job("reach", CellSpec(system, _Inputs(options, reach_options), network,
                                              torch_threads=True), _work)
             run_job(job, chunked(todo, req.chunk_cells), write, workers=req.workers,
                     scheduler=req.scheduler, executor=executor, desc="reach",

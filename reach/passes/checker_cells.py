@@ -20,6 +20,7 @@ from reach.engine.reach_step.reachability import ReachOptions
 from reach.graph.time_property import step_time_boxes
 from reach.passes.scaffold import CellSpec, Worker, cell_job
 from reach.runner import NetworkFile, run_job
+from reach.systems.registry import build_system
 
 __all__ = ["pass_hash", "run_checker_cells"]
 
@@ -67,7 +68,7 @@ def run_checker_cells(meta: dict, items: list[tuple[int, dict]], verify_options:
         return
     digest = pass_hash(meta, verify_options, options)
     # the checker keeps torch to one thread: a shared machine
-    spec = CellSpec(meta["system"], tuple(meta["grid"]),
+    spec = CellSpec(build_system(meta["system"], tuple(meta["grid"])),
                     _Inputs(verify_options, options,
                             ReachOptions(**meta.get("reach_options", {})), digest),
                     NetworkFile.read(meta["network"]))

@@ -162,9 +162,8 @@ def run_fixed(req: RunRequest, ff: FixedFrequencyOptions, cb: ControlBoundsOptio
         # within a chunk: order them block by block (chunks hold whole blocks: 64 = 16 x 4)
         todo = block_order(todo, system.grid, cb.block_side)
         if todo:
-            job = cell_job("reach-fixed", CellSpec(req.system, tuple(req.grid_shape),
-                                                   _Inputs(ff, cb, ro, cached, engine), network,
-                                                   torch_threads=True), _work)
+            job = cell_job("reach-fixed", CellSpec(system, _Inputs(ff, cb, ro, cached, engine),
+                                                   network, torch_threads=True), _work)
             own = executor is None
             runner = make_executor(req.workers, req.scheduler) if own else executor
             try:

@@ -94,9 +94,8 @@ def verify_run_from_bounds(run_dir: str, bounds_run: str | list[str], cells: lis
         models, wanted, todo = select_cells(store, meta, cells, digest)
         todo = [k for k in todo if models[k].get("verified_hash") not in keep_hashes]
         if todo:
-            spec = CellSpec(meta["system"], tuple(meta["grid"]),
-                            _Inputs(bounds, lines, options,
-                                    ReachOptions(**meta.get("reach_options", {})), digest))
+            spec = CellSpec(system, _Inputs(bounds, lines, options,
+                                            ReachOptions(**meta.get("reach_options", {})), digest))
             run_job(cell_job("verify-cell-bounds", spec, _work),
                     chunked([(k, models[k]) for k in todo], _CHUNK),
                     tally.write,

@@ -2,9 +2,9 @@
 
 A pass is one kind of work over a run's cells (:mod:`reach.passes`); it imports this module,
 the engine, the store and the run layer, never another pass. Every pass runs its cells the
-same way: a :class:`CellSpec` (the run's system and grid, the network file if the pass runs
+same way: a :class:`CellSpec` (the run's system on its grid, the network file if the pass runs
 the network, the pass's own frozen inputs) travels with the job; each worker process builds a
-:class:`Worker` from it once (:func:`setup_worker`: the system, the loaded network) and the
+:class:`Worker` from it once (:func:`setup_worker`: the loaded network) and the
 pass's ``work(worker, chunk)`` turns a chunk into cell records; :func:`cell_job` ties them.
 
 Also here: what a run pass is asked (:class:`RunRequest`) and reports (:class:`RunReport`), the
@@ -27,7 +27,6 @@ from reach.runner import Job, NetworkFile
 from reach.store.run_store import RunStore
 from reach.systems.closed_loop import ClosedLoopSystem
 from reach.systems.inputs import load_controller
-from reach.systems.registry import build_system
 
 __all__ = ["CellSpec", "RunReport", "RunRequest", "VerifiedTally", "VerifyReport", "Worker",
            "cell_job", "check_meta", "select_cells", "setup_worker"]
@@ -36,12 +35,12 @@ __all__ = ["CellSpec", "RunReport", "RunRequest", "VerifiedTally", "VerifyReport
 @dataclass(frozen=True)
 class CellSpec:
     """What every worker of a pass needs (travels with the job, so it is picklable): the run's
-    system and grid, the network file if the pass evaluates the network (None: it never does,
-    e.g. its bounds stand for it), whether torch may use the worker's threads, and the pass's
-    own frozen ``inputs`` (options, bounds, hashes)."""
+    system on its grid (a frozen description, about 1 kB pickled: the pass built it, so the
+    scaffold runs any system, registered or not), the network file if the pass evaluates the
+    network (None: it never does, e.g. its bounds stand for it), whether torch may use the
+    worker's threads, and the pass's own frozen ``inputs`` (options, bounds, hashes)."""
 
-    system: str
-    grid_shape: tuple[int, ...]
+    system: ClosedLoopSystem
     inputs: Any
     network: NetworkFile | None = None
     torch_threads: bool = False
@@ -65,12 +64,12 @@ class Worker:
 
 
 def setup_worker(spec: CellSpec, threads: int) -> Worker:
-    """Per worker process: the system, the network checked against it (the checker passes keep
-    torch to one thread on a shared machine; the network passes give it the worker's)."""
+    """Per worker process: the network checked against the spec's system (the checker passes
+    keep torch to one thread on a shared machine; the network passes give it the worker's)."""
     if spec.torch_threads:
         import torch
         torch.set_num_threads(threads)
-    system = build_system(spec.system, spec.grid_shape)
+    system = spec.system
     network = None if spec.network is None else load_controller(spec.network.local_path(),
                                                                  system)
     return Worker(system, network, spec.inputs)

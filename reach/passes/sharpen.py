@@ -160,9 +160,8 @@ def sharpen_run(run_dir: str, bounds_runs: list[str], max_cells: int,
         bounds, lines, bounds_hash = merge_sound_bounds_and_lines(list(bounds_runs), meta,
                                                                   system)
         digest = sharpen_pass_hash(meta, bounds_hash, options)
-        spec = CellSpec(meta["system"], tuple(meta["grid"]),
-                        _Inputs(bounds, lines, options,
-                                ReachOptions(**meta.get("reach_options", {}))))
+        spec = CellSpec(system, _Inputs(bounds, lines, options,
+                                        ReachOptions(**meta.get("reach_options", {}))))
 
         def one_round(models: dict[int, dict], batch: list[int]) -> tuple[bool, dict]:
             writer = _Writer(store, models, digest, rep)

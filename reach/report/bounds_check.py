@@ -12,7 +12,7 @@ import numpy as np
 from reach.engine.bounds.control_bounds import ControlBounds, cross_check
 from reach.base.cells import cell_number
 from checker.errors import InputError
-from reach.report.table import load_run
+from reach.report.run_views import load_run
 
 __all__ = ["check_run"]
 

@@ -21,8 +21,9 @@ import math
 import os
 
 from reach.report.plots import make_figures, p1_certified_vs_sampled
+from reach.report.run_views import load_views
 from reach.report.table import (GAP_POINTS, PAPER_P1, LoadedRun, RunRow, format_table,
-                                load_views, missing_paper_columns, run_row, sort_rows)
+                                missing_paper_columns, run_row, sort_rows)
 
 __all__ = ["write_report", "gap_causes"]
 

@@ -38,7 +38,7 @@ from matplotlib.patches import Rectangle  # noqa: E402
 from reach.graph.cell_graph import safe_region  # noqa: E402
 from reach.base.cells import cell_name, cell_number
 from checker.errors import InputError  # noqa: E402
-from reach.report.table import LoadedRun, load_run, p2_sets, run_row  # noqa: E402
+from reach.report.table import LoadedRun, p2_sets, run_row  # noqa: E402
 
 __all__ = ["make_figures", "p1_map", "p1_certified_vs_sampled", "p2_snapshots", "cell_figure",
            "cell_reach_sets", "linear_models_figure",
@@ -173,7 +173,8 @@ def _network(run: LoadedRun, network: str | None):
 
 def _simulate_cell(run: LoadedRun, ev, box: np.ndarray, n: int, seed: int):
     """Start and end points from ``box``: ∞ Hz network in the loop; f Hz read once and held."""
-    from reach.engine.abstraction.simulate import simulate, start_states
+    from reach.engine.abstraction.samples import start_states
+    from reach.engine.abstraction.simulate import simulate
     from reach.base.options import PipelineOptions
 
     rng = np.random.default_rng(seed)
@@ -200,7 +201,7 @@ def _trajectories(run: LoadedRun, ev, box: np.ndarray, n: int, seed: int, horizo
                   dt: float = 0.01) -> np.ndarray:
     """Network-in-the-loop paths from ``box`` (n, T+1, d): RK4 with step ``dt``, fresh random
     latents at every stage (as ``reach.engine.abstraction.simulate`` and the paper's sim_cell.py)."""
-    from reach.engine.abstraction.simulate import start_states
+    from reach.engine.abstraction.samples import start_states
 
     rng = np.random.default_rng(seed)
     c, f = run.system.contract, run.system.plant.f
@@ -447,10 +448,10 @@ def control_bounds_figure(run: LoadedRun, path: str) -> str | None:
     return _save(fig, path)
 
 
-def make_figures(run_dir: str | LoadedRun, out_dir: str, cell: int | None = None,
+def make_figures(run: LoadedRun, out_dir: str, cell: int | None = None,
                  network: str | None = None) -> list[str]:
-    """All figures of one run (a folder or a loaded run/view) into ``out_dir``; their paths."""
-    run = load_run(run_dir) if isinstance(run_dir, str) else run_dir
+    """All figures of one loaded run or view (``reach.report.run_views``) into ``out_dir``;
+    their paths."""
     os.makedirs(out_dir, exist_ok=True)
     k = default_cell(run) if cell is None else cell
     figs = [p1_map(run, os.path.join(out_dir, "p1_map.png")),

@@ -5,7 +5,8 @@ A run is a folder made by ``reach run`` (∞ Hz, ``reach/passes/analysis.py``) o
 gives the "∞ with verified U" column: its graph uses the verified successors only
 (``reach.passes.verify.verified_graph``; cells without verified fields count as unsafe). Everything is read from the run's store and recomputed from the stored cell
 graph: P1 (safe %) by the backward closure, P2 by forward reach over 30 s of physical time
-(``round(30·f)`` graph steps at f Hz, 30 steps of 1 s at ∞ Hz).
+(``round(30·f)`` graph steps at f Hz, 30 steps of 1 s at ∞ Hz). The run folder is read by
+``reach.report.run_views``.
 
 The paper's table (P1 safe %): 1 Hz 90, 2 Hz 89, 10 Hz 76, 100 Hz 0, ∞ 84, ∞ with verified U 83.
 """
@@ -16,16 +17,12 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from reach.base.options import FixedFrequencyOptions, graph_options_for
 from reach.graph.cell_graph import CellGraph, forward_reach, initial_cells, safe_region
-from checker.errors import InputError
 from reach.base.options import GraphOptions
-from reach.systems.registry import build_system
-from reach.store.run_store import RunStore
 
-__all__ = ["PAPER_P1", "GAP_POINTS", "LoadedRun", "RunRow", "load_run", "load_views", "run_row",
-           "has_verified", "format_table",
-           "paper_key", "sort_rows", "missing_paper_columns", "successor_matrix", "p2_sets"]
+__all__ = ["PAPER_P1", "GAP_POINTS", "LoadedRun", "RunRow", "run_row", "has_verified",
+           "format_table", "paper_key", "sort_rows", "missing_paper_columns", "successor_matrix",
+           "p2_sets"]
 
 # (key, label, P1 safe %) of the paper's table, in its column order
 PAPER_P1: list[tuple[str, str, float]] = [
@@ -84,40 +81,6 @@ class RunRow:
 def has_verified(models: list[dict]) -> bool:
     """Did ``reach verify`` write verified fields into some cell of this run?"""
     return any(m.get("verified_status") is not None for m in models)
-
-
-def load_run(path: str, verified: bool = False) -> LoadedRun:
-    """Read a run folder: metadata, current cells, the cell graph and P2's horizon.
-
-    ``verified``: the "∞ with verified U" view of an ∞ Hz run (graph on verified successors).
-    """
-    with RunStore.open(path) as store:
-        meta = store.meta()
-        if "options_hash" not in meta:
-            raise InputError("the run has no metadata yet", file=store.path,
-                             fix="run `reach run --out RUN` first")
-        digest = meta["options_hash"]
-        models = list(store.cells(digest))
-        stats = list(store.all_stats(digest))
-    system = build_system(meta.get("system", "taxinet"), tuple(meta.get("grid", (128, 128))))
-    hz = float(meta["hz"]) if meta.get("hz") not in (None, "inf") else math.inf
-    base = GraphOptions(**({} if system.initial_box is None else
-                           {"p2_initial_box": system.initial_box}))
-    gopt = graph_options_for(FixedFrequencyOptions(hz=hz), base) if math.isfinite(hz) else base
-    if verified:
-        from reach.graph.stored_graphs import verified_graph
-
-        graph = verified_graph(system.grid.n_cells, models)
-        models = [m for m in models if m.get("verified_status") is not None]
-    else:
-        graph = CellGraph.from_models(system.grid, models)
-    return LoadedRun(path, meta, system, models, stats, hz, verified, graph, gopt)
-
-
-def load_views(path: str) -> list[LoadedRun]:
-    """The run, and its verified-U view when ``reach verify`` ran on it."""
-    run = load_run(path)
-    return [run] + ([load_run(path, verified=True)] if has_verified(run.models) else [])
 
 
 def paper_key(hz: float, verified: bool) -> str | None:

@@ -367,7 +367,7 @@ def test_cell_bounds_pass_stores_the_new_steps_sets_tagged_and_sound():
 
     inputs = _Inputs({c: hold(c) for c in range(grid.n_cells)}, {}, BoundedUOptions(),
                      ReachOptions(), "pass1")
-    spec = CellSpec("single_pendulum", (22, 18), inputs)     # what travels with the job
+    spec = CellSpec(system, inputs)     # what travels with the job
     assert spec.network is None                              # the bounds stand for the network
     m = _work(Worker(system, None, spec.inputs), [(k, model)])[0].model
     assert m["verified_status"] == "verified" and m["verified_grew"]

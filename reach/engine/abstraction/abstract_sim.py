@@ -17,8 +17,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from reach.engine.abstraction.simulate import start_states
-from reach.systems.closed_loop import Plant
+from reach.engine.abstraction.samples import start_states
+from reach.systems.plant import Plant
 from reach.systems.linear_controller import LinearControllerModel
 
 __all__ = ["abstract_trajectories", "escapes"]

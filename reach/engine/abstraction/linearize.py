@@ -26,7 +26,7 @@ from typing import Callable
 
 import numpy as np
 
-from reach.engine.abstraction.simulate import start_states
+from reach.engine.abstraction.samples import start_states
 from reach.systems.closed_loop import NetworkContract
 
 __all__ = ["LinearFit", "RegressionSamples", "gamma_box", "residual_bounds", "fit_linear",

@@ -16,16 +16,16 @@ Glossary: corner = vertex of the cell box; stage = one right-hand-side evaluatio
 """
 from __future__ import annotations
 
-import itertools
 from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
 
 from reach.base.options import PipelineOptions, SimMethod
+from reach.engine.abstraction.samples import start_states
 from reach.systems.closed_loop import ClosedLoopSystem
 
-__all__ = ["SimResult", "start_states", "simulate"]
+__all__ = ["SimResult", "simulate"]
 
 # Butcher tableaus (a, b) of the explicit methods; c follows from a.
 _TABLEAU: dict[SimMethod, tuple[list[list[float]], list[float]]] = {
@@ -42,14 +42,6 @@ class SimResult:
     start: np.ndarray
     end: np.ndarray
     network_calls: int
-
-
-def start_states(box: np.ndarray, n: int, rng: np.random.Generator) -> np.ndarray:
-    """n points of ``box`` (d, 2): its 2^d corners first (as many as fit), then uniform."""
-    box = np.asarray(box, dtype=float)
-    corners = np.array(list(itertools.product(*box)), dtype=float)[:n]
-    rand = rng.uniform(box[:, 0], box[:, 1], size=(n - len(corners), box.shape[0]))
-    return np.concatenate([corners, rand], axis=0)
 
 
 def _controlled_field(system: ClosedLoopSystem, network: Callable[[np.ndarray], np.ndarray],

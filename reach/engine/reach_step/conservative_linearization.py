@@ -1,8 +1,9 @@
 """The stepping loop of ``reach_step``: conservative linearization, one 0.01 s step at a time.
 
 Method and soundness argument: see ``reach.engine.reach_step.reachability`` (Althoff, Stursberg, Buss,
-CDC 2008; CORA ``linReach``). This module is the hot loop: n-vectors and n×n matrices are Python
-floats (numpy's per-call cost would dominate for n = 2), the generator matrix is numpy.
+CDC 2008; CORA ``linReach``). This module is the hot loop, with the Taylor enclosure of each
+step's linear part (:func:`taylor_enclosure`): n-vectors and n×n matrices are Python floats
+(numpy's per-call cost would dominate for n = 2), the generator matrix is numpy.
 
 Rounding: every float result that enters a set gets 1e-12 (``_REL``) times the magnitudes that
 produced it added to a box term. Each quantity here comes from at most a few hundred flops of
@@ -16,6 +17,7 @@ abstraction-error box [L̄]; fin = box terms of the end set; ti = box terms of t
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from fractions import Fraction
 from typing import TYPE_CHECKING
 
@@ -23,16 +25,18 @@ import numpy as np
 
 from reach.base.verdicts import ReachStatus
 from reach.engine.reach_step.abstraction_error import lagrange_remainder
-from reach.engine.reach_step.taylor_enclosure import TaylorCoefficients, taylor_enclosure
+from reach.engine.reach_step.taylor_coefficients import TaylorCoefficients
 from reach.sets.rounding import REL as _REL, TINY as _TINY, U2 as _U2
 from reach.sets.zonotope import Zonotope, girard_reduce
-from reach.systems.closed_loop import DifferentiablePlant
+from reach.systems.plant import DifferentiablePlant
 from reach.systems.linear_controller import LinearControllerModel
 
 if TYPE_CHECKING:
     from reach.base.reach_options import ReachOptions
 
-__all__ = ["LinearizationRun"]
+__all__ = ["LinearizationRun", "TaylorEnclosure", "taylor_enclosure"]
+
+_INFL = 1.0 + 1e-10
 
 
 def _mv(m: list[list[float]], v: list[float]) -> list[float]:
@@ -43,6 +47,84 @@ def _mv(m: list[list[float]], v: list[float]) -> list[float]:
 def _dot(u: list[float], v: list[float]) -> float:
     """Dot product of lists."""
     return sum([x * y for x, y in zip(u, v)])
+
+
+# -- the linear part: Taylor enclosures of one step (bounds and soundness in
+# ``reach.engine.reach_step.taylor_coefficients``), evaluated in Python floats --
+
+@dataclass(frozen=True, eq=False)
+class TaylorEnclosure:
+    """The matrices of one linear step: ``exp`` (numpy) maps the generators; the rest are nested
+    lists of floats (n×n); ``*_rad``, ``corr_*`` and ``input_higher`` are entrywise ≥ 0."""
+
+    exp: np.ndarray
+    exp_list: list[list[float]]
+    exp_abs: list[list[float]]
+    exp_rad: list[list[float]]
+    integral: list[list[float]]
+    integral_abs: list[list[float]]
+    integral_rad: list[list[float]]
+    corr_state: list[list[float]]
+    corr_input: list[list[float]]
+    input_higher: list[list[float]]
+
+
+def _poly(c: tuple[float, ...], x: float) -> float:
+    """Σ c_k x^k (Horner)."""
+    s = 0.0
+    for ck in reversed(c):
+        s = s * x + ck
+    return s
+
+
+def taylor_enclosure(a_mat: np.ndarray | list[list[float]], coef: TaylorCoefficients
+                     ) -> TaylorEnclosure | None:
+    """Enclosures for ẏ = A y + c + w over one step; None if ‖A‖r is too large for the tail bound."""
+    a = a_mat.tolist() if isinstance(a_mat, np.ndarray) else a_mat
+    n = len(a)
+    rn = range(n)
+    r, terms = coef.r, coef.terms
+    abs_a = [[abs(v) for v in row] for row in a]
+    nu = max(sum(row) for row in abs_a) * (1.0 + 1e-12)
+    an = nu * r
+    if not math.isfinite(an) or an > 0.5 * (terms + 2):
+        return None
+    tail = an ** (terms + 1) / math.factorial(terms + 1) / (1.0 - an / (terms + 2))
+    tail = tail * _INFL + 1e-300
+    # Σ cᵢ Aⁱ for both signed series, powers by repeated products
+    ce, ci = coef.exp, coef.integral
+    exp = [[ce[0] if i == j else 0.0 for j in rn] for i in rn]
+    integ = [[ci[0] if i == j else 0.0 for j in rn] for i in rn]
+    p = a
+    for k in range(1, terms + 1):
+        if k > 1:
+            p = [[sum([p[i][m] * a[m][j] for m in rn]) for j in rn] for i in rn]
+        e_k, i_k = ce[k], ci[k]
+        for i in rn:
+            ei, ii, pi = exp[i], integ[i], p[i]
+            for j in rn:
+                ei[j] += e_k * pi[j]
+                ii[j] += i_k * pi[j]
+    e_nu = math.exp(an) * (1.0 + 1e-12)
+    rad_e = tail + _REL * e_nu
+    rad_i = r * tail + _REL * r * e_nu
+    rt = r * tail
+    cs = (_poly(coef.corr_state_nu, nu) + tail) * _INFL + 1e-300
+    cin = (_poly(coef.corr_input_nu, nu) + rt) * _INFL + 1e-300
+    ihi = (_poly(coef.input_higher_nu, nu) + rt) * _INFL + 1e-300
+    c1, h1 = coef.corr_input_first * _INFL, coef.input_higher_first * _INFL
+    return TaylorEnclosure(
+        exp=np.array(exp),
+        exp_list=exp,
+        exp_abs=[[abs(v) for v in row] for row in exp],
+        exp_rad=[[rad_e] * n for _ in rn],
+        integral=integ,
+        integral_abs=[[abs(v) for v in row] for row in integ],
+        integral_rad=[[rad_i] * n for _ in rn],
+        corr_state=[[cs] * n for _ in rn],
+        corr_input=[[c1 * v + cin for v in row] for row in abs_a],
+        input_higher=[[h1 * v + ihi for v in row] for row in abs_a],
+    )
 
 
 class LinearizationRun:

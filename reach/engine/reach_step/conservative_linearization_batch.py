@@ -18,9 +18,9 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from reach.base.verdicts import ReachStatus
-from reach.engine.reach_step.taylor_enclosure import TaylorCoefficients
+from reach.engine.reach_step.taylor_coefficients import TaylorCoefficients
 from reach.sets.rounding import REL as _REL, TINY as _TINY, U2 as _U2
-from reach.systems.closed_loop import BatchDifferentiablePlant
+from reach.systems.plant import BatchDifferentiablePlant
 
 if TYPE_CHECKING:
     from reach.base.reach_options import ReachOptions
@@ -117,7 +117,7 @@ class BatchRun:
         bad = ~(np.isfinite(amat).all(axis=(1, 2)) & np.isfinite(fs).all(axis=1))
         self._stop(bad, ReachStatus.EXPLODED, k, f"step {k}: linearization point outside the "
                    "plant's domain")
-        # Taylor enclosures (see taylor_enclosure), batched
+        # Taylor enclosures (see conservative_linearization.taylor_enclosure), batched
         abs_amat = np.abs(amat)
         nu = abs_amat.sum(axis=2).max(axis=1) * (1.0 + 1e-12)
         an = nu * r

@@ -59,7 +59,7 @@ from reach.base.verdicts import ReachStatus
 from reach.engine.reach_step.conservative_linearization_batch import BatchRun
 from reach.base.reach_options import ReachOptions
 from reach.sets.zonotope import Zonotope
-from reach.systems.closed_loop import BatchDifferentiablePlant, DifferentiablePlant
+from reach.systems.plant import BatchDifferentiablePlant, DifferentiablePlant
 from reach.systems.linear_controller import LinearControllerModel
 
 __all__ = ["ReachOptions", "ReachStatus", "ReachResult", "reach_step", "reach_step_batch"]

@@ -10,7 +10,8 @@ import pytest
 from scipy.linalg import expm
 
 from reach.engine.reach_step.abstraction_error import lagrange_remainder
-from reach.engine.reach_step.taylor_enclosure import TaylorCoefficients, taylor_enclosure
+from reach.engine.reach_step.conservative_linearization import taylor_enclosure
+from reach.engine.reach_step.taylor_coefficients import TaylorCoefficients
 from reach.systems.taxinet import TaxiNetPlant
 
 

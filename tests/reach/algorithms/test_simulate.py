@@ -4,7 +4,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from reach.engine.abstraction.simulate import simulate, start_states
+from reach.engine.abstraction.samples import start_states
+from reach.engine.abstraction.simulate import simulate
 from reach.base.options import PipelineOptions, SimMethod
 from reach.systems import taxinet
 

@@ -10,7 +10,7 @@ import numpy as np
 
 from reach.report.html import write_report
 from reach.report.plots import make_figures, p1_map
-from reach.report.table import load_run
+from reach.report.run_views import load_run
 from tests.reach.report.conftest import make_store
 
 
@@ -29,7 +29,7 @@ def test_p1_map_is_the_right_way_up(tmp_path):
 
 
 def test_all_figures_and_report(fixed_run, tmp_path):
-    figs = make_figures(fixed_run, str(tmp_path / "figs"))
+    figs = make_figures(load_run(fixed_run), str(tmp_path / "figs"))
     names = sorted(p.split("/")[-1] for p in figs)
     assert names[0].startswith("cell_") and names[1:] == ["linear_models.png", "p1_map.png",
                                                           "p2_snapshots.png"]
@@ -134,7 +134,7 @@ def test_report_opens_with_certified_beside_sampled_p1(tmp_path, monkeypatch):
     """Cell 4 has no verified fields: unsafe in the certified map (left), safe in the sampled
     one (right); the side-by-side figure is the page's first image."""
     from reach.report.plots import p1_certified_vs_sampled
-    from reach.report.table import load_views
+    from reach.report.run_views import load_views
 
     edges = {k: [k] for k in range(9)}
     store = make_store(tmp_path / "v", edges, set(), verified=True)

@@ -5,8 +5,9 @@ import math
 
 import pytest
 
-from reach.report.table import (PAPER_P1, format_table, load_run, load_views,
-                                missing_paper_columns, p2_sets, paper_key, run_row, sort_rows)
+from reach.report.run_views import load_run, load_views
+from reach.report.table import (PAPER_P1, format_table, missing_paper_columns, p2_sets, paper_key,
+                                run_row, sort_rows)
 from tests.reach.report.conftest import make_store
 
 # 3x3 grid: 0 -> 1 -> 2 (2 leaves the grid); 3..8 loop on themselves; so 0, 1, 2 unsafe

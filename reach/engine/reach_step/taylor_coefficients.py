@@ -1,4 +1,5 @@
-"""Enclosures of e^{Ar}, ∫₀ʳ e^{As} ds and the time-interval correction terms (Taylor + remainder).
+"""The Taylor enclosures of the linear part: e^{Ar}, ∫₀ʳ e^{As} ds and the time-interval
+correction terms (Taylor + remainder), and their scalar weights per (r, η).
 
 Paper step: the linear part of the conservative linearization (Althoff, Stursberg, Buss, CDC
 2008, sec. IV; Girard, HSCC 2005, sec. 3; CORA ``linReach``/``priv_correctionMatrixState``),
@@ -26,18 +27,17 @@ Why sound in float64: the polynomials are evaluated in float with at most 4η pr
 per entry; their rounding error is below 1e-14·Σ νⁱrⁱ/i! ≤ 1e-14·e^{νr}, and we add
 1e-12·e^{νr} (and r times that for T) to the radii. The other bounds are inflated by a relative
 1e-10 plus a denormal floor.
+
+The weights (:class:`TaylorCoefficients`) are shared; both runs evaluate the bounds with them:
+the one-cell run in Python floats (``conservative_linearization.taylor_enclosure``), the batched
+run with a leading batch axis (``conservative_linearization_batch``).
 """
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
 
-import numpy as np
-
-from reach.sets.rounding import REL as _REL
-__all__ = ["TaylorEnclosure", "TaylorCoefficients", "taylor_enclosure"]
-
-_INFL = 1.0 + 1e-10
+__all__ = ["TaylorCoefficients"]
 
 
 def _gamma(i: int) -> float:
@@ -77,78 +77,3 @@ class TaylorCoefficients:
             ih[i] = r ** (i + 1) / f(i + 1)
         return cls(r, terms, exp, integral, tuple(cs), tuple(ci), tuple(ih),
                    _gamma(2) * r * r / 2.0, r * r / 2.0)
-
-
-@dataclass(frozen=True, eq=False)
-class TaylorEnclosure:
-    """The matrices of one linear step: ``exp`` (numpy) maps the generators; the rest are nested
-    lists of floats (n×n); ``*_rad``, ``corr_*`` and ``input_higher`` are entrywise ≥ 0."""
-
-    exp: np.ndarray
-    exp_list: list[list[float]]
-    exp_abs: list[list[float]]
-    exp_rad: list[list[float]]
-    integral: list[list[float]]
-    integral_abs: list[list[float]]
-    integral_rad: list[list[float]]
-    corr_state: list[list[float]]
-    corr_input: list[list[float]]
-    input_higher: list[list[float]]
-
-
-def _poly(c: tuple[float, ...], x: float) -> float:
-    """Σ c_k x^k (Horner)."""
-    s = 0.0
-    for ck in reversed(c):
-        s = s * x + ck
-    return s
-
-
-def taylor_enclosure(a_mat: np.ndarray | list[list[float]], coef: TaylorCoefficients
-                     ) -> TaylorEnclosure | None:
-    """Enclosures for ẏ = A y + c + w over one step; None if ‖A‖r is too large for the tail bound."""
-    a = a_mat.tolist() if isinstance(a_mat, np.ndarray) else a_mat
-    n = len(a)
-    rn = range(n)
-    r, terms = coef.r, coef.terms
-    abs_a = [[abs(v) for v in row] for row in a]
-    nu = max(sum(row) for row in abs_a) * (1.0 + 1e-12)
-    an = nu * r
-    if not math.isfinite(an) or an > 0.5 * (terms + 2):
-        return None
-    tail = an ** (terms + 1) / math.factorial(terms + 1) / (1.0 - an / (terms + 2))
-    tail = tail * _INFL + 1e-300
-    # Σ cᵢ Aⁱ for both signed series, powers by repeated products
-    ce, ci = coef.exp, coef.integral
-    exp = [[ce[0] if i == j else 0.0 for j in rn] for i in rn]
-    integ = [[ci[0] if i == j else 0.0 for j in rn] for i in rn]
-    p = a
-    for k in range(1, terms + 1):
-        if k > 1:
-            p = [[sum([p[i][m] * a[m][j] for m in rn]) for j in rn] for i in rn]
-        e_k, i_k = ce[k], ci[k]
-        for i in rn:
-            ei, ii, pi = exp[i], integ[i], p[i]
-            for j in rn:
-                ei[j] += e_k * pi[j]
-                ii[j] += i_k * pi[j]
-    e_nu = math.exp(an) * (1.0 + 1e-12)
-    rad_e = tail + _REL * e_nu
-    rad_i = r * tail + _REL * r * e_nu
-    rt = r * tail
-    cs = (_poly(coef.corr_state_nu, nu) + tail) * _INFL + 1e-300
-    cin = (_poly(coef.corr_input_nu, nu) + rt) * _INFL + 1e-300
-    ihi = (_poly(coef.input_higher_nu, nu) + rt) * _INFL + 1e-300
-    c1, h1 = coef.corr_input_first * _INFL, coef.input_higher_first * _INFL
-    return TaylorEnclosure(
-        exp=np.array(exp),
-        exp_list=exp,
-        exp_abs=[[abs(v) for v in row] for row in exp],
-        exp_rad=[[rad_e] * n for _ in rn],
-        integral=integ,
-        integral_abs=[[abs(v) for v in row] for row in integ],
-        integral_rad=[[rad_i] * n for _ in rn],
-        corr_state=[[cs] * n for _ in rn],
-        corr_input=[[c1 * v + cin for v in row] for row in abs_a],
-        input_higher=[[h1 * v + ihi for v in row] for row in abs_a],
-    )
