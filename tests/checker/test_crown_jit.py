@@ -1,8 +1,13 @@
 """The compiled chain CROWN (checker.crown_jit) equals the numpy engine and encloses samples."""
+from pathlib import Path
+
 import numpy as np
 import pytest
 
 from checker import crown_jit
+from checker.crown_jit import box as jit_box, jit
+from checker.crown_jit.blas import _dgemm_address, _gemm
+from checker.crown_jit.float32_error import _mirror_rows
 from checker.bounds import crown_pre, linear_lower
 from checker.float_margin import float32_error
 from checker.io.onnx_graph import load_network
@@ -59,7 +64,7 @@ def test_mirrored_rows_share_the_error_and_still_equal_the_numpy_engine(tmp_path
     lb, err = _assert_same(net, lo, hi, rng.normal(size=(6, 3)), a_y)
     assert np.array_equal(err[:, 1], err[:, 0]) and np.array_equal(err[:, 4], err[:, 2])
     assert not np.allclose(err[:, 5], err[:, 0])       # a scaled row is not a mirror
-    assert crown_jit._mirror_rows(a_y).tolist() == [0, 0, 2, 0, 2, 5]
+    assert _mirror_rows(a_y).tolist() == [0, 0, 2, 0, 2, 5]
 
 
 def test_dead_layer_and_point_boxes(tmp_path):
@@ -235,7 +240,7 @@ def test_known_bounds_are_used_and_the_error_can_be_skipped(tmp_path):
 
 
 def test_alpha_steps_raise_the_bound_and_stay_below_the_network(tmp_path):
-    """alpha-CROWN on the output pass (checker.crown_jit, alpha part): never below the two-slope bound,
+    """alpha-CROWN on the output pass (checker.crown_jit.alpha): never below the two-slope bound,
     above it on some boxes, and bound and line still below every sampled value; re-bounding
     with the box's own pre-activation bounds and no CROWN rows gives the same bound."""
     net, spec = random_case(tmp_path, 951, n_in=3, widths=(16, 16, 12), n_out=1, skip=False)
@@ -324,11 +329,11 @@ def test_row_indexed_known_and_out_give_the_copied_form_and_refuse_a_row_read(tm
 
 
 def test_the_direct_dgemm_call_gives_np_dots_numbers_bit_for_bit():
-    """crown_jit._gemm calls scipy's dgemm on raw addresses (no array views); it must give
+    """crown_jit.blas._gemm calls scipy's dgemm on raw addresses (no array views); it must give
     exactly what np.dot gives (the call numba makes), or the kernel's bounds would move."""
-    if crown_jit._nb is None:
+    if jit._nb is None:
         pytest.skip("numba not installed")
-    blas = (crown_jit._dgemm_address(), np.zeros(6, dtype=np.int32), np.array([1.0, 0.0]),
+    blas = (_dgemm_address(), np.zeros(6, dtype=np.int32), np.array([1.0, 0.0]),
             np.array([ord("n")], dtype=np.uint8))
     rng = np.random.default_rng(3)
     for m, k, n in [(2, 1, 2), (2, 3, 2), (7, 1, 300), (300, 17, 4), (64, 256, 13)] + [
@@ -336,5 +341,32 @@ def test_the_direct_dgemm_call_gives_np_dots_numbers_bit_for_bit():
         x, y = rng.standard_normal((m, k)), rng.standard_normal((k, n))
         y[rng.random((k, n)) < 0.2] = 0.0
         out = np.full((m, n), np.nan)
-        crown_jit._gemm(x.ctypes.data, y.ctypes.data, out.ctypes.data, m, k, n, blas)
+        _gemm(x.ctypes.data, y.ctypes.data, out.ctypes.data, m, k, n, blas)
         assert np.array_equal(out, np.dot(x, y)), (m, k, n)
+
+
+def test_every_kernels_cache_key_covers_every_file_of_the_package(tmp_path):
+    """numba keys a cached function on its own file, and _one_box calls the kernels of five
+    other files: each kernel's key also holds the digest of every file of the package
+    (jit.PackageCache), so a change to any of them recompiles, never reuses stale code."""
+    if jit._nb is None:
+        pytest.skip("numba not installed")
+    folder = Path(jit.__file__).parent
+    assert jit.SOURCES == jit.sources_digest(folder)
+    for changed in sorted(folder.glob("*.py")):              # one byte more in any file
+        copy = tmp_path / changed.stem
+        copy.mkdir()
+        for f in folder.glob("*.py"):
+            (copy / f.name).write_bytes(f.read_bytes() + (b"#" if f == changed else b""))
+        assert jit.sources_digest(copy) != jit.SOURCES, changed.name
+    import importlib
+    from numba.core.dispatcher import Dispatcher
+
+    kernels = {obj for f in folder.glob("*.py") if f.stem != "__init__"
+               for obj in vars(importlib.import_module(f"checker.crown_jit.{f.stem}")).values()
+               if isinstance(obj, Dispatcher)}
+    assert {jit_box._one_box, jit_box._boxes} <= kernels and len(kernels) >= 10
+    for kernel in kernels:
+        assert isinstance(kernel._cache, jit.PackageCache), kernel
+        key = kernel._cache._index_key((), kernel.targetctx.codegen())
+        assert key[-1] == jit.SOURCES

@@ -409,7 +409,7 @@ def _alpha_refine(bounder, blocks: Blocks, owner, lo, hi, ubc, lin, mg, known: K
     (the leaf's own pre-activation bounds fixed, the lower slopes optimised), so the leaves
     that decide a cell's bound go first; of a leaf only the sides whose gap is at least half
     its largest (one output row each: the cost of a step is per row). Sound: each refined
-    line is a valid lower bound on the leaf (checker.crown_jit, alpha part), the leaf's float32 margin
+    line is a valid lower bound on the leaf (checker.crown_jit.alpha), the leaf's float32 margin
     is valid on it whatever the line, and a pair keeps the smaller of its old and new bound
     (both valid); a row's line is replaced only where the new one's minimum over the leaf is
     higher."""

@@ -29,7 +29,7 @@ Two modes (:class:`ControlBoundsMode`):
   lines; split dimensions are ranked by those lines' slopes (``line_split``), and after the
   budget the worst open leaves get alpha-CROWN on their output pass (``alpha_leaves`` x
   ``alpha_steps``: every lower ReLU slope in [0, 1] is a valid relaxation, so the best bound
-  met is sound; :func:`checker.crown_jit._alpha_output_pass`). The same leaves also give each cell two sound
+  met is sound; :func:`checker.crown_jit.alpha._alpha_output_pass`). The same leaves also give each cell two sound
   lines in the state (``lines``,
   :mod:`reach.engine.bounds.cell_lines`: φ between them over cell × latents), which keep how φ
   moves with the state inside the cell. The loop below (``_bab_max``) is the per-cell,
@@ -156,7 +156,7 @@ def network_bounder(network, engine: str = "auto", inherit: bool = True,
         def refine_jit(lo: np.ndarray, hi: np.ndarray, known: KnownBounds, steps: int,
                        side: int) -> np.ndarray:
             # line ``side`` (0: below -φ, 1: below φ; lin (B, 1, n_in + 1)) of boxes whose own
-            # pre-activation bounds are known, raised by alpha-CROWN steps (checker.crown_jit, alpha part);
+            # pre-activation bounds are known, raised by alpha-CROWN steps (checker.crown_jit.alpha);
             # the box's float32 margin is unchanged
             _, _, _, _, lin = crown_jit.bound_rows_known(
                 kernel, lo, hi, np.array([[2.0 * side - 1.0]]), known.pre_l, known.pre_u,
