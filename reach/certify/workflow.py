@@ -71,7 +71,7 @@ if TYPE_CHECKING:                       # `reach --help` imports this module: no
 
 __all__ = ["CertifyRequest", "CertifyOptions", "StageReport", "certify", "run_defaults",
            "BOUNDS_DIR", "REFINED_DIR", "LOOSE_DIR", "bounds_dir_name", "CELLS_ALL",
-           "CELLS_REACHABLE"]
+           "CELLS_REACHABLE", "parse_periods"]
 
 BOUNDS_DIR = "bounds-1hz"          # the stage-2 bounds run, inside RUN
 REFINED_DIR = "bounds-refined"     # the stage-4 refined bounds run, inside RUN
@@ -83,6 +83,14 @@ def bounds_dir_name(system) -> str:
     """The stage-2 folder inside RUN: ``bounds-<F>hz`` at the system's ``certify_bounds_hz``
     (TaxiNet: ``BOUNDS_DIR``)."""
     return f"bounds-{system.certify_bounds_hz:g}hz"
+
+
+def parse_periods(text: str) -> tuple[float, ...]:
+    """``0.01,0.02,0.05`` -> (0.01, 0.02, 0.05): the periods of ``--max-period``, sorted."""
+    try:
+        return tuple(sorted({float(t) for t in text.split(",") if t.strip()}))
+    except ValueError:
+        raise ValueError(f"not a comma list of seconds: {text!r}") from None
 
 
 # the flags whose names differ from their option's (the rest: --name-with-dashes)
@@ -149,6 +157,16 @@ class CertifyOptions:
     loose_max_cells: int = field(default=2000, metadata={
         "flag": "--loose-max-cells",
         "help": "stage 2: refine at most this many loose cells, the loosest first (0 = off)"})
+    max_periods_s: tuple[float, ...] = field(default=(), metadata={
+        "flag": "--max-period", "type": parse_periods,
+        "help": "after the stages: certify each cell for every sampling of the controller with "
+                "gaps <= H seconds (any jitter; output held), for each H of a comma list, e.g. "
+                "0.01,0.02,0.05; stored beside the ∞ Hz answer, which is unchanged "
+                "(docs/sampled-data.md; default: none)"})
+    delay_s: float = field(default=0.0, metadata={
+        "flag": "--delay",
+        "help": "with --max-period: the controller's output is applied up to this many "
+                "seconds after its sample"})
 
     def __post_init__(self) -> None:
         checks = (("gamma_retries", isinstance(self.gamma_retries, int)
@@ -176,7 +194,12 @@ class CertifyOptions:
                   ("loose_max_cells", isinstance(self.loose_max_cells, int)
                    and self.loose_max_cells >= 0, "an integer >= 0"),
                   ("checker_all_cells", isinstance(self.checker_all_cells, bool),
-                   "True or False"))
+                   "True or False"),
+                  ("max_periods_s", isinstance(self.max_periods_s, tuple) and all(
+                      isinstance(h, (int, float)) and 0 <= h < float("inf")
+                      for h in self.max_periods_s), "a comma list of periods >= 0 [s]"),
+                  ("delay_s", isinstance(self.delay_s, (int, float))
+                   and 0 <= self.delay_s < float("inf"), "a number >= 0 [s]"))
         for name, ok, rule in checks:
             if not ok:
                 raise InputError(f"{name} must be {rule}, got {getattr(self, name)!r}",
@@ -229,6 +252,7 @@ def certify(req: CertifyRequest, pipeline_options=None, reach_options=None,
     system = build_system(req.system, tuple(req.grid_shape))
     load_controller(req.network_path, system)          # a network outside the contract: now
     _check_cells_mode(req, system)
+    _check_periods(options, system)
     # the simulations last one graph step of the system (TaxiNet: the defaults)
     pipeline_options = pipeline_options or PipelineOptions(gamma_growth=GammaGrowth.ESCAPE,
                                                            **system.pipeline_defaults())
@@ -256,7 +280,27 @@ def certify(req: CertifyRequest, pipeline_options=None, reach_options=None,
     _record_falsification(req.run_dir, bounds, falsified)
     _record_proofs(req, options, bounds, os.path.join(req.run_dir, LOOSE_DIR),
                    os.path.join(req.run_dir, REFINED_DIR))
+    reports.extend(_sampled_data_stages(req, options, echo))
     return reports
+
+
+def _sampled_data_stages(req: CertifyRequest, options: CertifyOptions,
+                         echo: Echo) -> list[StageReport]:
+    """Each certified cell's proof at every ``--max-period`` H (and ``--delay`` D), stored
+    beside the ∞ Hz answer (:mod:`reach.passes.sampled_data`); H = D = 0 is that answer."""
+    from reach.engine.proofs.sampled_data import SampledDataOptions
+    from reach.passes.sampled_data import sampled_data_run
+
+    out = []
+    for h in options.max_periods_s:
+        q = SampledDataOptions(max_period_s=h, delay_s=options.delay_s)
+        if q.lag_s == 0.0:
+            continue                    # the ∞ Hz answer itself
+        echo(f"sampled data: every sampling gap <= {h:g} s, delay <= {options.delay_s:g} s")
+        rep = sampled_data_run(req.run_dir, q)
+        out.append(StageReport(f"sampled-data {q.tag}", rep.computed, rep.skipped, rep.seconds,
+                               rep.counts))
+    return out
 
 
 def _later_stages(req: CertifyRequest, system, bounds: str, reach_options,
@@ -328,6 +372,17 @@ def _analysis_stage(req: CertifyRequest, system, pipeline_options, reach_options
                                              follow_verified)
     return StageReport("analysis", computed, reached - computed, time.perf_counter() - t0,
                        {"reached": reached})
+
+
+def _check_periods(options: CertifyOptions, system) -> None:
+    """Every H + D of ``--max-period``/``--delay`` within one graph step (the sampled-data
+    argument looks back at most one step); checked before any stage runs."""
+    for h in options.max_periods_s:
+        if h + options.delay_s > system.step_s:
+            raise InputError(f"max period + delay = {h + options.delay_s:g} s must be at most "
+                             f"one graph step, {system.step_s:g} s", where="--max-period/--delay",
+                             fix=f"give periods and a delay summing to at most "
+                             f"{system.step_s:g} s")
 
 
 def _check_cells_mode(req: CertifyRequest, system) -> None:

@@ -519,6 +519,9 @@ def _print_summary(s: dict) -> None:
     print(f"{'P2 (sampled U, unsound)' if s.get('certified') else 'P2'}: from "
           f"{p2['initial_box']}: {conv}{unsafe}{note}")
     print(f"    cells per step: {p2['cells_per_step']}")
+    if s.get("sampled_data"):                      # certified P1/P2 against the period
+        from reach.results.sampled_data import format_sampled_data
+        print("\n".join(format_sampled_data(s["sampled_data"])))
     if s.get("verified"):                          # P1/P2 on the verified-U graph
         from reach.results.summary import format_verified
         print("\n".join(format_verified(s["verified"])))

@@ -8,6 +8,7 @@
     sharpen       more proofs from the same bounds for the cells that cost P1
     tighten       the checker's re-bloat on the cells that cost P1
     refine        which cells' bounds to tighten next (a query)
+    sampled_data  the certified cells at a sampling period ≤ H (and delay ≤ D)
 
 What they share is in modules they import, never in another pass: ``scaffold`` (run requests
 and reports, the metadata check, the verified tally), ``checker_cells`` (the checker's
@@ -17,4 +18,4 @@ An import-linter contract (``pyproject.toml``) keeps the passes independent.
 from __future__ import annotations
 
 __all__ = ["analysis", "checker_cells", "fixed", "from_bounds", "gap_roots", "reachable", "refine",
-           "scaffold", "sharpen", "tighten", "verify"]
+           "sampled_data", "scaffold", "sharpen", "tighten", "verify"]

@@ -49,12 +49,16 @@ def run_summary(run_dir: str, graph_options: GraphOptions | None = None) -> dict
     graph_options = _graph_options(system, graph_options)
     verified = verified_summary(run_dir, graph_options)
     certified = None
+    sampled_data: list = []
     if verified is not None:
         from reach.results.certified import certified_summary
         proven = [m for m in models if m.get("verified_status") is not None]
         certified = certified_summary(models, verified_graph(grid.n_cells, proven),
                                       graph_options, initial_cells(grid, graph_options),
                                       (meta.get("certify") or {}).get("proofs"))
+        from reach.results.sampled_data import sampled_data_rows
+        sampled_data = sampled_data_rows(meta, models, verified_graph(grid.n_cells, proven),
+                                         graph_options, initial_cells(grid, graph_options))
     graph = CellGraph.from_models(grid, models)
     p1 = safe_region(graph)
     p2 = forward_reach(graph, initial_cells(grid, graph_options), graph_options)
@@ -76,6 +80,7 @@ def run_summary(run_dir: str, graph_options: GraphOptions | None = None) -> dict
                "reaches_unsafe": p2.reaches_unsafe, "first_unsafe_step": p2.first_unsafe_step},
         "verified": verified,
         "certified": certified,
+        **({"sampled_data": sampled_data} if sampled_data else {}),
         **_property(run_dir, system),
     }
 

@@ -4,7 +4,8 @@
     bounded_u_step   that U's reach step, γ grown towards the escape
     verified_step    U proven by the checker's re-bloat, the verified reach step
     sharpen_step     more proofs of one cell from the same bounds (sub-boxes, minimax model)
+    sampled_data     a certified cell at every sampling period ≤ H and delay ≤ D (the hold term)
 """
 from __future__ import annotations
 
-__all__ = ["bounded_u", "bounded_u_step", "sharpen_step", "verified_step"]
+__all__ = ["bounded_u", "bounded_u_step", "sampled_data", "sharpen_step", "verified_step"]
