@@ -3,11 +3,14 @@
 A driver (the argument and the per-cell work are :mod:`reach.engine.proofs.sampled_data`): it
 reads a certified run's proofs (the ``verified_*`` fields of the cells certified at ∞ Hz), bounds
 each cell's speed over its region, takes the hull over the cells whose region meets each box
-(the past's speed), and stores each cell's outcome at one (H, D) beside its ∞ Hz fields, in the
+(the past's speed), grows a region that the past or the reach set leaves (U proven again
+there from the run's sound cell bounds, at most ``gamma_retries`` times per round), and stores
+each cell's outcome at one (H, D) beside its ∞ Hz fields, in the
 cell's ``sampled_data`` record under the question's tag (``H=0.05,D=0``); the ∞ Hz fields are
 never written. H = D = 0 is the ∞ Hz proof itself and is never computed or stored.
 
-Resumable and idempotent: a cell whose record of this tag carries this pass's hash is skipped;
+Idempotent: when every certified cell's record of this tag carries this pass's hash nothing is
+computed; otherwise every cell is (they depend on each other's regions; a few seconds);
 the hash covers the run's options, the network, the reach options, the question and a digest of
 every certified cell's proof (the past's speed of a cell reads its neighbours' proofs), so a
 changed proof anywhere recomputes the question. One transaction per chunk of cells.
@@ -15,6 +18,7 @@ changed proof anywhere recomputes the question. One transaction per chunk of cel
 from __future__ import annotations
 
 import json
+import os
 import time
 from dataclasses import dataclass
 
@@ -24,8 +28,7 @@ from checker.errors import InputError
 from reach.base.cells import CellRecord, cell_name, cell_number, models_by_cell
 from reach.base.options import pass_hash_of
 from reach.base.reach_options import ReachOptions
-from reach.engine.proofs.sampled_data import (ProvenCell, SampledDataOptions, own_speed,
-                                             past_speeds, sampled_cells)
+from reach.engine.proofs.sampled_data import ProvenCell, SampledDataOptions, sampled_cells
 from reach.runner import RunLock
 from reach.store.run_store import RunStore
 from reach.systems.registry import build_system
@@ -34,7 +37,6 @@ __all__ = ["SAMPLED_FIELD", "SampledDataReport", "proven_cell", "sampled_data_ru
 
 METHOD = "sampled-data"
 SAMPLED_FIELD = "sampled_data"        # per cell: {tag: {"hash", "status", "U", "hold", ...}}
-_CHUNK = 128
 
 
 @dataclass
@@ -69,8 +71,27 @@ def _proofs_digest(cells: list[ProvenCell]) -> str:
     return pass_hash_of([json.dumps(rows)])
 
 
+def _prover(run_dir: str, meta: dict, system):
+    """U over a grown region from the run's sound cell bounds (every certify bounds folder,
+    their per-cell intersection and tighter lines: each sound on its own); None without any."""
+    from reach.engine.proofs.bounded_u import proven_u
+    from reach.store.bounds import merge_sound_bounds_and_lines
+
+    names = ("bounds-1hz", "bounds-loose", "bounds-refined",
+             f"bounds-{system.certify_bounds_hz:g}hz")
+    runs = sorted({os.path.join(run_dir, n) for n in names
+                   if os.path.isfile(os.path.join(run_dir, n, "reach.sqlite"))})
+    if not runs:
+        return None
+    bounds, lines, _ = merge_sound_bounds_and_lines(runs, meta, system)
+
+    def prove(gamma, slope, intercept):
+        return proven_u(system, gamma, slope, intercept, bounds, lines or None)[0]
+    return prove
+
+
 def sampled_data_run(run_dir: str, options: SampledDataOptions,
-                     progress: bool = False) -> SampledDataReport:
+                     gamma_retries: int = 4) -> SampledDataReport:
     """Compute (or resume) the cells of a certified run at one (H, D) (module docstring)."""
     t0 = time.perf_counter()
     if options.lag_s == 0.0:
@@ -90,29 +111,23 @@ def sampled_data_run(run_dir: str, options: SampledDataOptions,
         reach_options = ReachOptions(**meta.get("reach_options", {}))
         digest = pass_hash_of([METHOD, meta.get("options_hash"), meta.get("network_sha256"),
                                options.to_dict(), meta.get("reach_options", {}),
-                               _proofs_digest(proven)])
+                               _proofs_digest(proven), gamma_retries])
         tag = options.tag
         todo = [c for c in proven
                 if ((models[c.k].get(SAMPLED_FIELD) or {}).get(tag) or {}).get("hash") != digest]
-        speeds = {c.k: own_speed(system.plant, c) for c in proven}
-        v_past = past_speeds(proven, speeds)
         counts: dict[str, int] = {}
-        chunks = [todo[i:i + _CHUNK] for i in range(0, len(todo), _CHUNK)]
-        for n, chunk in enumerate(chunks):
-            res = sampled_cells(system, chunk, v_past, options, reach_options)
+        if todo:            # the cells depend on each other (V_past): all of them, or none
+            todo = proven
+            res = sampled_cells(system, proven, options, reach_options,
+                                _prover(run_dir, meta, system), gamma_retries)
             recs = []
-            for c, r in zip(chunk, res):
-                rec = {**r.to_record(), "successors": [cell_name(s) for s in r.successors],
-                       "speed": v_past[c.k].tolist(), "hash": digest}
+            for c, r in zip(proven, res):
                 old = dict(models[c.k].get(SAMPLED_FIELD) or {})
-                old[tag] = rec
-                models[c.k][SAMPLED_FIELD] = old
+                old[tag] = {**r.to_record(), "successors": [cell_name(s) for s in r.successors],
+                            "hash": digest}
                 recs.append(CellRecord(c.k, {SAMPLED_FIELD: old}))
                 counts[r.status.value] = counts.get(r.status.value, 0) + 1
             store.update_records(recs)
-            if progress:
-                print(f"   sampled data {tag}: {min((n + 1) * _CHUNK, len(todo))}/{len(todo)} "
-                      "cells", flush=True)
         done = dict(meta.get(SAMPLED_FIELD) or {})
         done[tag] = {**options.to_dict(), "hash": digest}
         store.set_meta({SAMPLED_FIELD: done})

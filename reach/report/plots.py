@@ -16,6 +16,8 @@
 * ``linear_models.png``: the network at cell centres (mean over random latents) next to the fitted
   models a·s + b at the same points (∞ Hz) or the held-control midpoints (fixed frequency), and
   the width of U / of the control interval.
+* ``sampled_data.png`` (runs certified with ``--max-period``): certified P1/P2 against the
+  largest sampling period (:mod:`reach.report.sampled_data_plot`).
 * ``control_bounds.png`` (fixed frequency with sound control bounds only): the width of each
   cell's sound interval, its excess over the network range the branch and bound saw (the price
   of soundness at the run's budget), and the excess histogram with the tolerance marked.
@@ -458,4 +460,12 @@ def make_figures(run_dir: str | LoadedRun, out_dir: str, cell: int | None = None
             cell_figure(run, k, os.path.join(out_dir, f"{cell_name(k)}.png"), network),
             linear_models_figure(run, os.path.join(out_dir, "linear_models.png"), network)]
     bounds = control_bounds_figure(run, os.path.join(out_dir, "control_bounds.png"))
-    return figs + ([bounds] if bounds else [])
+    from reach.report.sampled_data_plot import sampled_data_figure_for_run
+    sampled = sampled_data_figure_for_run(run.path, os.path.join(out_dir, "sampled_data.png")) \
+        if _has_sampled_data(run) else None
+    return figs + [f for f in (bounds, sampled) if f]
+
+
+def _has_sampled_data(run: LoadedRun) -> bool:
+    """Whether the run's store holds sampled-data questions (``reach certify --max-period``)."""
+    return bool((getattr(run, "meta", None) or {}).get("sampled_data"))

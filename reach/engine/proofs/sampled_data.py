@@ -27,8 +27,12 @@ Premises, and how each is discharged:
 1. *s(t_k) ∈ γ for every sample in use.* A sample taken during the step lies in the step's
    time-interval set at t_k, inside γ. A sample taken before the step's start t0 (at most λ
    before it) lies in the **past region** box(c) + hull(0, −λ·V_past): so the cell is certified
-   at this λ only if that region lies inside γ (else it is not, with reason
-   ``past_outside_gamma``; γ is not grown here, since U would have to be proven again).
+   at this λ only if that region lies inside γ. When it does not, or the reach set with U_λ
+   leaves γ, γ may grow (hull of γ, the past region and the escaping sets, widened) with U
+   **proven again** over the larger γ for the same a, b by the caller's prover (the run's sound
+   cell bounds); a grown γ changes that cell's V_own, so every V_past is recomputed and every
+   cell tried again, in rounds, until no γ changes (the last round grows nothing). Without a
+   proof the cell is not certified at this λ (``past_outside_gamma``, ``left_gamma_with_hold``).
 2. *the speed bound along the path.* During c's step the state is in γ and the applied control
    is NN at a sample state in γ, so it lies in Φ = hull(a·γ + b) + U (a proven range; U, not
    U_λ: the applied value *is* the network's); V_own = f(γ, Φ) bounded soundly
@@ -60,7 +64,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field, fields
 from enum import Enum
-from typing import Sequence
+from typing import Callable, Sequence
 
 import numpy as np
 
@@ -141,13 +145,15 @@ class SampledCell:
     successors: list[int]
     leaves_grid: bool
     past_box: list | None = None
+    gamma: list | None = None                 # the region of this proof (grown, or the ∞ Hz one)
+    proven_u: list | None = None              # U proven over it (U_λ = this + hold)
 
     def to_record(self) -> dict:
         """JSON-ready fields."""
         return {"status": self.status.value, "hold": list(self.hold),
                 "U": None if self.residual_bounds is None else list(self.residual_bounds),
                 "successors": list(self.successors), "leaves_grid": bool(self.leaves_grid),
-                "past_box": self.past_box}
+                "past_box": self.past_box, "gamma": self.gamma, "proven_U": self.proven_u}
 
 
 def _widen(lo: float, hi: float) -> tuple[float, float]:
@@ -241,45 +247,109 @@ def _leaves(system: ClosedLoopSystem, boxes: np.ndarray) -> bool:
                             or np.any(b[:, :, 1] > np.array(g.high))))
 
 
+def _attempt(system: ClosedLoopSystem, todo: list[ProvenCell], v_past: dict[int, np.ndarray],
+             lag: float, reach_options: ReachOptions
+             ) -> list[tuple[SampledCell, np.ndarray | None]]:
+    """Each cell at this lag with its current region: (outcome, box of what left γ or None)."""
+    out: dict[int, tuple[SampledCell, np.ndarray | None]] = {}
+    go: list[tuple[ProvenCell, LinearControllerModel]] = []
+    for c in todo:
+        v = v_past[c.k]
+        if not np.all(np.isfinite(v)):
+            out[c.k] = (SampledCell(c.k, SampledStatus.UNBOUNDED_SPEED, (-math.inf, math.inf),
+                                    None, [], True), None)
+            continue
+        hold = hold_interval(c.slope, v, lag)
+        past = np.asarray(c.box, dtype=float) + lag_box(v, lag)
+        rec = SampledCell(c.k, SampledStatus.CERTIFIED, hold, None, [], False, past.tolist(),
+                          c.gamma.tolist(), list(c.residual_bounds))
+        if not _inside(past, c.gamma):
+            rec.status, rec.leaves_grid = SampledStatus.PAST_OUTSIDE_GAMMA, True
+            out[c.k] = (rec, past)
+            continue
+        rec.residual_bounds = (float(np.nextafter(c.residual_bounds[0] + hold[0], -np.inf)),
+                               float(np.nextafter(c.residual_bounds[1] + hold[1], np.inf)))
+        out[c.k] = (rec, None)
+        go.append((c, LinearControllerModel(c.slope, c.intercept, rec.residual_bounds)))
+    if go:
+        results = reach_step_batch(system.plant, [m for _, m in go],
+                                   [np.asarray(c.box, dtype=float) for c, _ in go],
+                                   system.step_s, reach_options, [c.gamma for c, _ in go])
+        for (c, _), rr in zip(go, results):
+            rec = out[c.k][0]
+            boxes = np.asarray(rr.interval_boxes, dtype=float)
+            if rr.status is not ReachStatus.OK:
+                rec.status, rec.leaves_grid = SampledStatus.LEFT_GAMMA, True
+                esc = None if not len(boxes) else np.stack(
+                    [boxes[:, :, 0].min(axis=0), boxes[:, :, 1].max(axis=0)], axis=1)
+                out[c.k] = (rec, esc)
+                continue
+            succ, final_leaves = successor_cells(system.grid, rr.final_set, rr.final_box,
+                                                  reach_options.successors_from_set)
+            rec.successors = [int(s) for s in succ]
+            rec.leaves_grid = bool(final_leaves) or _leaves(system, boxes)
+    return [out[c.k] for c in todo]
+
+
+ProveU = Callable[[np.ndarray, np.ndarray, float], "tuple[float, float] | None"]
+
+
 def sampled_cells(system: ClosedLoopSystem, cells: Sequence[ProvenCell],
-                  v_past: dict[int, np.ndarray], options: SampledDataOptions,
-                  reach_options: ReachOptions) -> list[SampledCell]:
-    """Each cell's outcome at the lag of ``options`` (λ > 0), its reach steps batched."""
+                  options: SampledDataOptions, reach_options: ReachOptions,
+                  prove_u: ProveU | None = None, gamma_retries: int = 0, bloat: float = 0.2,
+                  max_rounds: int = 6) -> list[SampledCell]:
+    """Every cell's outcome at the lag of ``options`` (λ > 0), consistent with one V_past.
+
+    With ``prove_u`` (a sound U over a region for a fixed a, b; e.g. from the run's cell
+    bounds), a cell whose past region or reach set leaves γ gets a larger γ (the hull of γ, the
+    past region and the escaping sets widened by ``bloat``, clipped to the grid) and U proven
+    there, at most ``gamma_retries`` times per round. A grown γ changes that cell's own speed,
+    so V_past is recomputed from every cell's current region and all cells are tried again, in
+    rounds until no region changes (the last round grows nothing): the result is then the
+    argument's for one set of regions and one V_past."""
     lag = options.lag_s
     if not 0.0 < lag <= system.step_s:
         raise InputError(f"max period + delay = {lag:g} s must be in (0, {system.step_s:g}] s "
                          "(one graph step)", where="--max-period/--delay",
                          fix=f"give periods and a delay summing to at most {system.step_s:g} s")
-    out: dict[int, SampledCell] = {}
-    todo: list[tuple[ProvenCell, LinearControllerModel]] = []
-    for c in cells:
-        v = v_past[c.k]
-        if not np.all(np.isfinite(v)):
-            out[c.k] = SampledCell(c.k, SampledStatus.UNBOUNDED_SPEED, (-math.inf, math.inf),
-                                   None, [], True)
-            continue
-        hold = hold_interval(c.slope, v, lag)
-        past = np.asarray(c.box, dtype=float) + lag_box(v, lag)
-        if not _inside(past, c.gamma):
-            out[c.k] = SampledCell(c.k, SampledStatus.PAST_OUTSIDE_GAMMA, hold, None, [], True,
-                                   past.tolist())
-            continue
-        u = (float(np.nextafter(c.residual_bounds[0] + hold[0], -np.inf)),
-             float(np.nextafter(c.residual_bounds[1] + hold[1], np.inf)))
-        model = LinearControllerModel(c.slope, c.intercept, u)
-        out[c.k] = SampledCell(c.k, SampledStatus.CERTIFIED, hold, u, [], False, past.tolist())
-        todo.append((c, model))
-    if todo:
-        results = reach_step_batch(system.plant, [m for _, m in todo],
-                                   [np.asarray(c.box, dtype=float) for c, _ in todo],
-                                   system.step_s, reach_options, [c.gamma for c, _ in todo])
-        for (c, _), rr in zip(todo, results):
-            rec = out[c.k]
-            if rr.status is not ReachStatus.OK:
-                rec.status, rec.leaves_grid = SampledStatus.LEFT_GAMMA, True
-                continue
-            succ, final_leaves = successor_cells(system.grid, rr.final_set, rr.final_box,
-                                                  reach_options.successors_from_set)
-            rec.successors = [int(s) for s in succ]
-            rec.leaves_grid = bool(final_leaves) or _leaves(system, rr.interval_boxes)
-    return [out[c.k] for c in cells]
+    state = {c.k: c for c in cells}
+    final: dict[int, SampledCell] = {}
+    for rnd in range(max_rounds):
+        grow = prove_u is not None and gamma_retries > 0 and rnd < max_rounds - 1
+        speeds = {k: own_speed(system.plant, c) for k, c in state.items()}
+        v_past = past_speeds(list(state.values()), speeds)
+        changed = False
+        todo = list(state.values())
+        for attempt in range(gamma_retries + 1 if grow else 1):
+            again = []
+            for c, (rec, esc) in zip(todo, _attempt(system, todo, v_past, lag, reach_options)):
+                final[c.k] = rec
+                if rec.status is SampledStatus.CERTIFIED or not grow or esc is None \
+                        or attempt == gamma_retries:
+                    continue
+                bigger = _grown(system, c, esc, bloat, prove_u)
+                if bigger is not None:
+                    state[c.k] = bigger
+                    again.append(bigger)
+                    changed = True
+            todo = again
+            if not todo:
+                break
+        if not changed:
+            break
+    return [final[c.k] for c in cells]
+
+
+def _grown(system: ClosedLoopSystem, c: ProvenCell, escaped: np.ndarray, bloat: float,
+           prove_u: ProveU) -> ProvenCell | None:
+    """The cell with γ grown towards ``escaped`` and U proven there (None: no proof)."""
+    from reach.engine.cell_step import grow_towards
+    from reach.engine.proofs.bounded_u import clip_to_grid
+
+    gamma = clip_to_grid(system.grid, grow_towards(c.gamma, escaped, bloat))
+    if np.array_equal(gamma, c.gamma):
+        return None
+    u = prove_u(gamma, c.slope, c.intercept)
+    if u is None:
+        return None
+    return ProvenCell(c.k, c.box, gamma, c.slope, c.intercept, (float(u[0]), float(u[1])))
