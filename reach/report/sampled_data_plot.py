@@ -27,31 +27,33 @@ def sampled_data_figure(rows: list[dict], path: str, title: str,
                         paper: dict[float, float] | None = None) -> str:
     """P1 % (left) and P2's last-step cell count (right) against H; ``exact``/``paper`` map a
     frequency [Hz] to a P1 % drawn at H = 1/F."""
-    rows = sorted(rows, key=lambda r: r["max_period_s"] + r["delay_s"])
-    h = [r["max_period_s"] for r in rows]
-    delay = rows[0]["delay_s"] if rows else 0.0
+    zero = [r for r in rows if r["max_period_s"] + r["delay_s"] == 0]
+    delays = sorted({r["delay_s"] for r in rows} | {0.0})
     fig, (a1, a2) = plt.subplots(1, 2, figsize=(11.0, 4.2))
-    a1.plot(h, [r["p1"]["safe_percent"] for r in rows], "o-", color="C0",
-            label="certified for every gap ≤ H" + (f" (delay ≤ {delay:g} s)" if delay else ""))
+    for i, d in enumerate(delays):          # one line per delay, H = 0 (∞ Hz) on the D = 0 one
+        line = sorted([r for r in rows if r["delay_s"] == d and r not in zero]
+                      + (zero if d == 0 else []), key=lambda r: r["max_period_s"])
+        h = [r["max_period_s"] for r in line]
+        a1.plot(h, [r["p1"]["safe_percent"] for r in line], "o-", color=f"C{i}",
+                label="certified for every gap ≤ H" + (f", delay ≤ {d:g} s" if d else ""))
+        a2.plot(h, [r["p2"]["cells_per_step"][-1] for r in line], "o-", color=f"C{i}")
     for marks, style, name in ((exact, "s", "exact period 1/F (ours, one period only)"),
                                (paper, "x", "paper, fixed frequency")):
         if marks:
             pts = sorted((1.0 / f, p) for f, p in marks.items())
             a1.plot([p[0] for p in pts], [p[1] for p in pts], style, color="C3" if style == "s"
-                    else "k", label=name)
+                    else "k", label=name, ms=8)
     a1.axhline(50.0, color="0.6", lw=0.8, ls=":")
     a1.set_xscale("symlog", linthresh=0.01)
+    a1.set_xlim(left=0.0)
     a1.set_xlabel("largest sampling period H [s] (0 = ∞ Hz)")
     a1.set_ylabel("P1: safe cells [%]")
     a1.set_ylim(-2, 102)
     a1.legend(fontsize=8)
-    a2.plot(h, [r["p2"]["cells_per_step"][-1] for r in rows], "o-", color="C2")
     a2.set_xscale("symlog", linthresh=0.01)
+    a2.set_xlim(left=0.0)
     a2.set_xlabel("largest sampling period H [s]")
     a2.set_ylabel("P2: cells at the last step (30 s)")
-    for r, x in zip(rows, h):
-        if r["p2"]["converged"]:
-            a2.annotate("fixpoint", (x, r["p2"]["cells_per_step"][-1]), fontsize=7)
     fig.suptitle(title, fontsize=10)
     fig.tight_layout()
     tmp = path + ".tmp.png"
