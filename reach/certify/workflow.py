@@ -162,7 +162,7 @@ class CertifyOptions:
         "help": "after the stages: certify each cell for every sampling of the controller with "
                 "gaps <= H seconds (any jitter; output held), for each H of a comma list, e.g. "
                 "0.01,0.02,0.05; stored beside the ∞ Hz answer, which is unchanged "
-                "(docs/sampled-data.md; default: none)"})
+                "(docs/sampled-data.md) (default: none)"})
     delay_s: float = field(default=0.0, metadata={
         "flag": "--delay",
         "help": "with --max-period: the controller's output is applied up to this many "
