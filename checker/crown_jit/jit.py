@@ -2,8 +2,8 @@
 
 Every compiled function here is ``@njit``: nopython, no GIL, cached on disk (``__pycache__``).
 Why the key is widened: numba keys a cached function on its own source file only, so the
-machine code of :func:`checker.crown_jit.box._one_box`, which calls the kernels of five other
-files, would outlive a change to any of them. :class:`PackageCache` adds :data:`SOURCES`, the
+machine code of :func:`checker.crown_jit.box._one_box`, which calls the kernels of the other
+files (numba links them into it), would outlive a change to any of them. :class:`PackageCache` adds :data:`SOURCES`, the
 digest of every file of the package, to each kernel's key: a change to any file recompiles
 every kernel on its next call, and unchanged files keep hitting the cache in every process.
 

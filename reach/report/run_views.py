@@ -1,8 +1,8 @@
 """A run folder read for the report: its metadata, current cells, cell graph and P2 horizon
 (:class:`~reach.report.table.LoadedRun`), and its "∞ with verified U" view.
 
-The one place the report builds a run's system (from the registry, by the name in its
-metadata); the table and the figures take the loaded run.
+The run's system is built here, from the registry by the name in its metadata; the table
+and the figures take the loaded run, so they need no registry.
 """
 from __future__ import annotations
 

@@ -346,7 +346,7 @@ def test_the_direct_dgemm_call_gives_np_dots_numbers_bit_for_bit():
 
 
 def test_every_kernels_cache_key_covers_every_file_of_the_package(tmp_path):
-    """numba keys a cached function on its own file, and _one_box calls the kernels of five
+    """numba keys a cached function on its own file, and _one_box calls the kernels of the
     other files: each kernel's key also holds the digest of every file of the package
     (jit.PackageCache), so a change to any of them recompiles, never reuses stale code."""
     if jit._nb is None:
