@@ -15,11 +15,8 @@ __all__ = ["CAPABILITIES", "supports"]
 
 def _operators() -> list[str]:
     """Every ONNX operator the network reader converts (for all the element types reported)."""
-    from checker.io import onnx_graph as g
-    table = getattr(g, "SUPPORTED_OPS", None)
-    if table is None:      # the reader's tables: affine ops, ops folded on constants, and the two
-        table = (set(g.AFFINE_OPS) | set(getattr(g, "_CONST_ONLY_OPS", ()))   # it treats itself
-                 | {"Relu", "Constant"})
+    from checker.io.onnx_graph import SUPPORTED_OPS
+    table = SUPPORTED_OPS
     return sorted(table)
 
 

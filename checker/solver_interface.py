@@ -95,11 +95,11 @@ def _files_per_network(query, given: dict[str, str]) -> list[str]:
 def _check_types(query, files: list[str]) -> list[tuple[int, int]]:
     """Declared tensors against the ONNX files (count, element type, size), in declaration
     order; (input elements, output elements) per network."""
-    from checker.io.onnx_graph import _read_model
+    from checker.io.onnx_graph import read_model
     from checker.io.product import _dims, graph_io
     sizes = []
     for decl, path in zip(query.networks, files):
-        vins, vouts = graph_io(_read_model(path), path)
+        vins, vouts = graph_io(read_model(path), path)
         for word, declared, infos in (("input", decl.inputs, vins), ("output", decl.outputs,
                                                                       vouts)):
             if len(declared) != len(infos):
@@ -127,11 +127,11 @@ def _run_each(query, files: list[str], x: np.ndarray) -> list[list[np.ndarray]]:
     """onnxruntime values (each flattened) of each original network's hidden tensors and
     outputs, fed its consecutive slice of the product input x, graph input by graph input."""
     import onnxruntime as ort
-    from checker.io.onnx_graph import _read_model
+    from checker.io.onnx_graph import read_model
     from checker.io.product import _dims, exposed, graph_io
     outs, start = [], 0
     for decl, path in zip(query.networks, files):
-        model = exposed(_read_model(path), [t.onnx_name for t in decl.hidden], path)
+        model = exposed(read_model(path), [t.onnx_name for t in decl.hidden], path)
         vins, _ = graph_io(model, path)
         so = ort.SessionOptions()
         so.intra_op_num_threads = 1

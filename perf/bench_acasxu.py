@@ -115,6 +115,16 @@ def _totals(name: str, runs) -> str:
             f"{statistics.median(walls):.2f} | {max(walls):.1f} |")
 
 
+SHOWN = 3       # per-instance rows kept in BENCHMARKS.md (which holds today's figures only)
+
+
+def _shown(ours) -> list[int]:
+    """Row indices to print: the checker's SHOWN slowest, and every one it did not get right."""
+    slow = sorted(range(len(ours)), key=lambda k: -ours[k][0])[:SHOWN]
+    off = [k for k, r in enumerate(ours) if r[2] not in ("sat", "unsat") or not r[3]]
+    return sorted(set(slow) | set(off))
+
+
 def run(limit: int | None = None) -> str:
     """Markdown section: per-instance verdicts and times of the checker and Marabou."""
     if not ACASXU.exists():
@@ -127,11 +137,12 @@ def run(limit: int | None = None) -> str:
     if limit:
         lines += [f"**Smoke run on the first {len(rows)} instances only, not the benchmark.**", ""]
     lines += ["One process per instance, sequential, timeout 116 s; each cell is the verdict, "
-              "then wall s / CPU s of the whole process tree (start-up and reading included). "
-              "The machine's 2 cores may be shared with other jobs: then wall times are "
-              "inflated and CPU times are the comparable figure.", "",
+              "then wall s / CPU s of the whole process tree (start-up and reading included); "
+              f"per instance the checker's {SHOWN} slowest and any it got wrong or left "
+              "unsolved.", "",
               "| instance | expected | checker | Marabou |", "|---|---|---|---|"]
-    for k, (o, v, e) in enumerate(rows):
+    for k in _shown(ours):
+        o, v, e = rows[k]
         peer = _cell(theirs[k]) if isinstance(theirs, list) else "-"
         lines.append(f"| {o.replace('ACASXU_run2a_', '').replace('_batch_2000.onnx', '')} "
                      f"{v.replace('.vnnlib', '')} | {e} | {_cell(ours[k])} | {peer} |")

@@ -45,7 +45,8 @@ if TYPE_CHECKING:                # onnx is imported where a file is converted: `
     import onnx                  # costs ~0.9 s, and a cached Network (checker.vnncomp.cache)
     from onnx.reference import ReferenceEvaluator   # needs only these dataclasses
 
-__all__ = ["Affine", "Relu", "Sigmoidal", "Network", "load_network", "read_model", "AFFINE_OPS"]
+__all__ = ["Affine", "Relu", "Sigmoidal", "Network", "load_network", "read_model", "AFFINE_OPS",
+           "SUPPORTED_OPS"]
 
 AFFINE_OPS = frozenset({
     "Gemm", "MatMul", "Add", "Sub", "Mul", "Div", "Neg", "Flatten", "Reshape", "Concat", "Slice",
@@ -59,6 +60,10 @@ _BATCHED_OPS = frozenset({"Conv", "BatchNormalization", "AveragePool", "GlobalAv
 _CONST_ONLY_OPS = frozenset({"Shape", "Cast", "ConstantOfShape", "Range", "Equal", "Where",
                              "Greater", "Less", "GreaterOrEqual", "LessOrEqual", "Not", "And",
                              "Or", "Expand"})
+# Ops the reader relaxes itself (not affine): each has its own node type and bounds.
+_NONLINEAR_OPS = frozenset({"Relu", "MaxPool", "Sigmoid", "Tanh"})
+# Every operator the reader converts: what `checker supports --onnx-operators` reports.
+SUPPORTED_OPS = AFFINE_OPS | _CONST_ONLY_OPS | _NONLINEAR_OPS | {"Constant"}
 # Which inputs of an op may be non-constant while the op stays affine.
 _VAR_SLOTS: dict[str, tuple[int, ...] | None] = {
     "Gemm": (0,), "MatMul": (0, 1), "Add": None, "Sub": None, "Mul": (0, 1), "Div": (0,),
@@ -569,8 +574,7 @@ class _Builder:
             else:
                 raise self.error(node, f"input {token(name, 40)} is not produced by any node",
                                  "the graph must be topologically sorted and complete")
-        if all(not isinstance(v, _Expr) for v in ins) and op in AFFINE_OPS | _CONST_ONLY_OPS | {
-                "Relu", "MaxPool", "Sigmoid", "Tanh"}:
+        if all(not isinstance(v, _Expr) for v in ins) and op in SUPPORTED_OPS:
             outs = self.run_node(node, [v for v in ins])
             for name, v in zip(node.output, outs):
                 self.consts[name] = _as_f64(np.asarray(v))

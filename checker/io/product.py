@@ -162,8 +162,8 @@ def write_product(paths: Sequence[str], folder: str,
                   hidden: Sequence[Sequence[str]] | None = None) -> str:
     """Read the networks, write their product into ``folder``; the product file's path."""
     import onnx
-    from checker.io.onnx_graph import _read_model
-    models = [_read_model(p) for p in paths]
+    from checker.io.onnx_graph import read_model
+    models = [read_model(p) for p in paths]
     product = product_model(models, paths, takes, hidden)
     try:
         onnx.checker.check_model(product)
