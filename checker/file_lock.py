@@ -18,15 +18,19 @@ __all__ = ["FileLock"]
 
 
 class FileLock:
-    """``with FileLock(path, fix=...):`` holds ``path + '.lock'``; InputError (naming ``path``,
-    the holder's pid and ``fix``) while another process holds it."""
+    """``with FileLock(path, fix=...):`` holds ``lock_path`` (default ``path + '.lock'``);
+    InputError (naming ``path``, the holder's pid and ``fix``) while another process holds it.
+    ``holder`` names the kind of process the message blames."""
 
-    def __init__(self, path: str, *, what: str, fix: str) -> None:
-        self.path, self.lock_path, self.what, self.fix = path, path + ".lock", what, fix
+    def __init__(self, path: str, *, what: str, fix: str, lock_path: str | None = None,
+                 holder: str = "another process") -> None:
+        self.path, self.what, self.fix, self.holder = path, what, fix, holder
+        self.lock_path = path + ".lock" if lock_path is None else lock_path
         self._fd: int | None = None
 
     def __enter__(self) -> "FileLock":
         try:
+            os.makedirs(os.path.dirname(self.lock_path) or ".", exist_ok=True)
             fd = os.open(self.lock_path, os.O_RDWR | os.O_CREAT, 0o666)
         except OSError as exc:
             raise os_error_input(exc, self.path) from None
@@ -35,7 +39,7 @@ class FileLock:
         except BlockingIOError:
             holder = os.read(fd, 64).decode(errors="replace").strip() or "?"
             os.close(fd)
-            raise InputError(f"{self.what} is in use by another process (pid {holder})",
+            raise InputError(f"{self.what} is in use by {self.holder} (pid {holder})",
                              file=self.path, fix=self.fix) from None
         os.ftruncate(fd, 0)
         os.write(fd, str(os.getpid()).encode())

@@ -8,43 +8,20 @@ exits in any way (``kill -9`` included), so a killed run never leaves a stale lo
 """
 from __future__ import annotations
 
-import fcntl
 import os
-from typing import Any
 
-from checker.errors import InputError
+from checker.file_lock import FileLock
 
 __all__ = ["RunLock", "LOCK_FILE"]
 
 LOCK_FILE = "reach.lock"
 
 
-class RunLock:
+class RunLock(FileLock):
     """``with RunLock(run_dir):`` holds the folder's lock; InputError if another process does."""
 
     def __init__(self, run_dir: str) -> None:
-        self.path = os.path.join(run_dir, LOCK_FILE)
-        self._fd: int | None = None
-
-    def __enter__(self) -> "RunLock":
-        os.makedirs(os.path.dirname(self.path) or ".", exist_ok=True)
-        fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            holder = os.read(fd, 64).decode(errors="replace").strip() or "?"
-            os.close(fd)
-            raise InputError(f"this run folder is in use by another reach process (pid "
-                             f"{holder})", file=self.path, fix="wait for it to finish, or give "
-                             "another --out folder") from None
-        os.ftruncate(fd, 0)
-        os.write(fd, str(os.getpid()).encode())
-        self._fd = fd
-        return self
-
-    def __exit__(self, *exc: Any) -> None:
-        if self._fd is not None:
-            os.ftruncate(self._fd, 0)
-            fcntl.flock(self._fd, fcntl.LOCK_UN)
-            os.close(self._fd)
-            self._fd = None
+        path = os.path.join(run_dir, LOCK_FILE)
+        super().__init__(path, what="this run folder", lock_path=path,
+                         holder="another reach process",
+                         fix="wait for it to finish, or give another --out folder")
