@@ -320,7 +320,7 @@ def _later_stages(req: CertifyRequest, system, bounds: str, reach_options,
                   options: CertifyOptions, echo: Echo, tag: str,
                   reports: list[StageReport]) -> None:
     """Stages 2-7 on the cells RUN holds (``CELLS_ALL``: every cell of the grid)."""
-    cells = None if req.cells == CELLS_ALL else _stored_cells(req.run_dir)
+    cells = None if req.cells == CELLS_ALL else _with_regions(system, req.run_dir)
     hz = system.certify_bounds_hz
     echo(f"{tag}2/7 sound control bounds per cell (a {hz:g} Hz baseline run)"
          + (", the loosest cells refined" if _n_outputs(system) == 1 else ", per output"))
@@ -448,6 +448,24 @@ def _record_falsification(run_dir: str, bounds: str,
     for folder, f in zip((run_dir, bounds), falsified):
         if f is not None and os.path.exists(os.path.join(folder, STORE_FILE)):
             prop_report.record(folder, f)
+
+
+def _with_regions(system, run_dir: str) -> list[int]:
+    """The cells RUN holds and every cell their regions γ meet: U is proven over γ from the
+    bounds of the cells γ meets, so without those a cell at the edge of the reached set has
+    no proof from the bounds (undecided) and costs a checker call."""
+    import numpy as np
+
+    from reach.base.cells import models_by_cell
+    from reach.store.run_store import RunStore
+
+    with RunStore.open(run_dir) as store:
+        models = models_by_cell(store.cells(store.meta().get("options_hash")))
+    out = set(models)
+    for m in models.values():
+        out.update(int(c) for c in system.grid.cells_touching(
+            np.asarray(m["gamma"], dtype=float))[0])
+    return sorted(out)
 
 
 def _stored_cells(run_dir: str) -> list[int]:

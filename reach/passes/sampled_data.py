@@ -7,7 +7,11 @@ each cell's speed over its region, takes the hull over the cells whose region me
 there from the run's sound cell bounds, at most ``gamma_retries`` times per round), and stores
 each cell's outcome at one (H, D) beside its ∞ Hz fields, in the
 cell's ``sampled_data`` record under the question's tag (``H=0.05,D=0``); the ∞ Hz fields are
-never written. H = D = 0 is the ∞ Hz proof itself and is never computed or stored.
+never written. For a system with a time-window property each certified cell's record also
+keeps its step's sets with U_λ per sub-interval (``time_boxes``), and the question's metadata
+the property falsified with the network sampled at periods ≤ H
+(``reach.results.sampled_data.falsify_sampled``), so ``reach summary`` answers it per H.
+H = D = 0 is the ∞ Hz proof itself and is never computed or stored.
 
 Idempotent: when every certified cell's record of this tag carries this pass's hash nothing is
 computed; otherwise every cell is (they depend on each other's regions; a few seconds);
@@ -91,6 +95,18 @@ def _prover(run_dir: str, meta: dict, system):
     return prove
 
 
+def _falsification(system, meta: dict, old: dict | None,
+                   options: SampledDataOptions) -> dict | None:
+    """The property falsified with the network sampled at periods ≤ H (kept when the stored
+    one is of the same network and H): a counterexample needs no proof effort to read."""
+    from reach.results.sampled_data import falsify_sampled     # onnxruntime only when needed
+
+    if old is not None and old.get("network_sha256") == meta.get("network_sha256") and \
+            old.get("max_period_s") == options.max_period_s:
+        return old
+    return falsify_sampled(system, meta["network"], options.max_period_s)
+
+
 def sampled_data_run(run_dir: str, options: SampledDataOptions,
                      gamma_retries: int = 4) -> SampledDataReport:
     """Compute (or resume) the cells of a certified run at one (H, D) (module docstring)."""
@@ -114,7 +130,8 @@ def sampled_data_run(run_dir: str, options: SampledDataOptions,
         reach_options = ReachOptions(**meta.get("reach_options", {}))
         digest = pass_hash_of([METHOD, meta.get("options_hash"), meta.get("network_sha256"),
                                options.to_dict(), meta.get("reach_options", {}),
-                               _proofs_digest(proven), gamma_retries])
+                               _proofs_digest(proven), gamma_retries]
+                              + (["time-boxes"] if system.time_property is not None else []))
         tag = options.tag
         todo = [c for c in proven
                 if ((models[c.k].get(SAMPLED_FIELD) or {}).get(tag) or {}).get("hash") != digest]
@@ -132,7 +149,11 @@ def sampled_data_run(run_dir: str, options: SampledDataOptions,
                 counts[r.status.value] = counts.get(r.status.value, 0) + 1
             store.update_records(recs)
         done = dict(meta.get(SAMPLED_FIELD) or {})
-        done[tag] = {**options.to_dict(), "hash": digest}
+        entry = {**options.to_dict(), "hash": digest}
+        if system.time_property is not None:
+            entry["property_falsification"] = _falsification(
+                system, meta, (done.get(tag) or {}).get("property_falsification"), options)
+        done[tag] = entry
         store.set_meta({SAMPLED_FIELD: done})
     return SampledDataReport(tag, len(todo), len(proven) - len(todo),
                              time.perf_counter() - t0, counts)

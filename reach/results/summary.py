@@ -85,8 +85,16 @@ def run_summary(run_dir: str, graph_options: GraphOptions | None = None) -> dict
         "verified": verified,
         "certified": certified,
         **({"sampled_data": sampled_data} if sampled_data else {}),
-        **_property(run_dir, system),
+        **_with_infinite_row(_property(run_dir, system), sampled_data),
     }
+
+
+def _with_infinite_row(prop: dict[str, Any], sampled_data: list) -> dict[str, Any]:
+    """The run's property; its answer also on the sampled-data row H = 0 (the ∞ Hz one)."""
+    if sampled_data and prop.get("property"):
+        from reach.results.sampled_data import property_brief
+        sampled_data[0]["property"] = property_brief(prop["property"])
+    return prop
 
 
 def _property(run_dir: str, system: ClosedLoopSystem) -> dict[str, Any]:

@@ -11,6 +11,8 @@ region, each graph step ends in a certified successor that is itself certified a
 """
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import onnxruntime as ort
 import pytest
@@ -22,6 +24,7 @@ from reach.cli.main import main
 from reach.engine.proofs import sampled_data as sd
 from reach.engine.proofs.sampled_data import SampledDataOptions, speed_bounds
 from reach.graph.cell_graph import CellGraph, safe_region
+from reach.graph.time_property import time_boxes_of
 from reach.passes.sampled_data import SAMPLED_FIELD, proven_cell, sampled_data_run
 from reach.results.summary import run_summary
 from reach.store.run_store import RunStore
@@ -133,10 +136,12 @@ def _simulate(system, net, models, tag, lag_h, delay, x0, rng, mode, steps=3, dt
     c = system.contract
     n = len(x0)
     corners = np.array([[a, b] for a in (c.latent_low[0], c.latent_high[0])
-                        for b in (c.latent_low[1], c.latent_high[1])])
+                        for b in (c.latent_low[1], c.latent_high[1])]) if c.n_latent else None
     sign = np.where(np.arange(n) % 2 == 0, 1.0, -1.0)
 
     def sample(s):
+        if corners is None:                      # no latents: the network at the state
+            return net(s, np.zeros((len(s), 0)))
         if mode == "random":
             z = c.latent_low + rng.random((n, 2)) * (np.array(c.latent_high) -
                                                     np.array(c.latent_low))
@@ -172,10 +177,11 @@ def _simulate(system, net, models, tag, lag_h, delay, x0, rng, mode, steps=3, dt
         cells = [k for k, ok in zip(cells, keep) if ok]
         n = len(x)
         recs = [models[k][SAMPLED_FIELD][tag] for k in cells]
-        gam = np.array([models[k].get("verified_gamma") or models[k]["gamma"] for k in cells])
+        gam = np.array([r.get("gamma") or models[k].get("verified_gamma") or models[k]["gamma"]
+                        for r, k in zip(recs, cells)])         # the region of the H proof
         lin = [proven_cell(models[k]) for k in cells]
         u_h = np.array([r["U"] for r in recs])
-        t_end = (step + 1) * system.step_s
+        t0_step, t_end = step * system.step_s, (step + 1) * system.step_s
         while t < t_end - 1e-12:
             events = [t_end, next_sample] + [p[0] for p in pending]
             h = min(dt, min(e for e in events if e > t + 1e-12) - t)
@@ -186,6 +192,9 @@ def _simulate(system, net, models, tag, lag_h, delay, x0, rng, mode, steps=3, dt
             assert np.all(resid >= u_h[:, 0] - 1e-9) and np.all(resid <= u_h[:, 1] + 1e-9), \
                 (tag, mode, t, resid, u_h)
             assert np.all((x >= gam[:, :, 0] - 1e-9) & (x <= gam[:, :, 1] + 1e-9)), (tag, t)
+            if system.time_property is not None:          # the sets the window check reads
+                for r, p in zip(recs, x):
+                    assert _in_time_boxes(r["time_boxes"], t - t0_step, p), (tag, mode, t, p)
             for p in [p for p in pending if p[0] <= t + 1e-12]:
                 applied = p[1]
                 pending.remove(p)
@@ -203,6 +212,13 @@ def _simulate(system, net, models, tag, lag_h, delay, x0, rng, mode, steps=3, dt
             assert k2 in [cell_number(s) for s in models[k][SAMPLED_FIELD][tag]["successors"]]
         cells = new
     return x
+
+
+def _in_time_boxes(stored: dict, tau: float, p: np.ndarray) -> bool:
+    """The point lies in a stored time box whose sub-interval holds the step time ``tau``."""
+    return any(float(a) - 1e-12 <= tau <= float(b) + 1e-12 and
+               np.all(p >= box[:, 0] - 1e-9) and np.all(p <= box[:, 1] + 1e-9)
+               for a, b, box in time_boxes_of(stored))
 
 
 def _certified_at(m: dict, tag: str) -> bool:
@@ -279,3 +295,119 @@ def test_cli_sweep_and_summary_json(run, capsys):
     assert "H <= 0.05 s, D <= 0 s: P1" in capsys.readouterr().out
     assert main(["certify", run_dir, "--max-period", "1.5", "--no-progress"]) == 2
     assert "one graph step" in capsys.readouterr().err
+
+
+# -- the single pendulum: a time-window property answered per H --------------------------------
+SP_ONNX = Path(__file__).resolve().parents[3] / "shared" / "archcomp" / "single_pendulum.onnx"
+SP_GRID = (11, 9)
+SP_PERIODS = (0.02, 0.05)
+
+
+@pytest.fixture(scope="module")
+def sp_run(tmp_path_factory: pytest.TempPathFactory) -> str:
+    """`reach certify --system single_pendulum --cells reachable --max-period 0.02,0.05` on a
+    coarse grid, fewer simulations per cell (speed only)."""
+    if not SP_ONNX.exists():
+        pytest.skip("../shared/archcomp not present")
+    from reach.base.options import GammaGrowth, PipelineOptions
+    from reach.systems import single_pendulum
+
+    po = PipelineOptions(gamma_growth=GammaGrowth.ESCAPE, n_sims=24, n_regression=400,
+                         **single_pendulum().pipeline_defaults())
+    req = CertifyRequest(run_dir=str(tmp_path_factory.mktemp("sp_sampled") / "cert"),
+                         network_path=str(SP_ONNX), system="single_pendulum",
+                         grid_shape=SP_GRID, progress=False, cells="reachable")
+    certify(req, po, ReachOptions(), CertifyOptions(max_periods_s=SP_PERIODS), echo=lambda s: 0)
+    return req.run_dir
+
+
+class _Plain:
+    """A network without latents in onnxruntime: the state is its input."""
+
+    def __init__(self, path: Path) -> None:
+        self.sess = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+        self.name = self.sess.get_inputs()[0].name
+
+    def __call__(self, s: np.ndarray, z: np.ndarray) -> np.ndarray:
+        y = self.sess.run(None, {self.name: np.asarray(s, dtype=np.float32)})[0]
+        return np.asarray(y, dtype=float).reshape(len(s), -1)[:, 0]
+
+
+def _held_theta_max(net, start, period_s: float, t0: float, t1: float, dt: float) -> float:
+    """Largest θ on [t0, t1] of the loop sampled every ``period_s`` from ``start`` (RK4)."""
+    system = build_system("single_pendulum", SP_GRID)
+    x = np.array([start], dtype=float)
+    t, worst, u = 0.0, -np.inf, None
+    n_per = int(round(period_s / dt))
+    for j in range(int(round(t1 / dt))):
+        if j % n_per == 0:
+            u = net(x, None)
+        x = _rk4(system.plant.f, x, u, dt)
+        t = (j + 1) * dt
+        if t >= t0 - 1e-12:
+            worst = max(worst, float(x[0, 0]))
+    return worst
+
+
+@pytest.mark.shared
+def test_pendulum_property_per_period_is_violated_by_a_replayed_sampling(sp_run):
+    """Every period H > 0 admits fast sampling, which follows the continuous loop that breaks
+    the property: each row is violated, its counterexample samples at most every H and breaks
+    θ <= 1 in an independent onnxruntime replay; the ∞ Hz row carries the run's own answer."""
+    s = run_summary(sp_run)
+    rows = s["sampled_data"]
+    assert rows[0]["property"]["answer"] == s["property"]["answer"] == "violated"
+    net = _Plain(SP_ONNX)
+    for r in rows[1:]:
+        p = r["property"]
+        assert p["answer"] == "violated", p["reason"]
+        cex = p["counterexample"]
+        assert 0 < cex["period_s"] <= r["max_period_s"] + 1e-12
+        assert _held_theta_max(net, cex["start"], cex["period_s"], 0.5, 1.0,
+                               cex["period_s"] / 10) > 1.0
+        assert p["proof"]["holds"] is False
+
+
+@pytest.mark.shared
+def test_pendulum_certified_cells_keep_their_sets_with_the_hold(sp_run):
+    """Each cell certified at H keeps time boxes (what the window check reads) that contain its
+    sets' start box and lie inside its region γ."""
+    models = _models(sp_run)
+    n = 0
+    for m in models.values():
+        for tag, rec in (m.get(SAMPLED_FIELD) or {}).items():
+            if rec["status"] != "certified":
+                continue
+            n += 1
+            boxes = time_boxes_of(rec["time_boxes"])
+            assert boxes[0][0] == 0 and abs(float(boxes[-1][1]) - 0.1) < 1e-12
+            gam = np.array(rec["gamma"])
+            box = np.array(m["box"])
+            assert np.all(boxes[0][2][:, 0] <= box[:, 0]) and np.all(boxes[0][2][:, 1] >= box[:, 1])
+            for _, _, b in boxes:
+                assert np.all(b[:, 0] >= gam[:, 0] - 1e-12) and np.all(b[:, 1] <= gam[:, 1] + 1e-12)
+    assert n > 0
+
+
+@pytest.mark.shared
+@pytest.mark.parametrize("mode", ["random", "adversarial"])
+@pytest.mark.parametrize("period", SP_PERIODS)
+def test_pendulum_sampled_network_loop_stays_in_the_stored_sets(sp_run, mode, period):
+    """The ONNX pendulum loop, output held between samples (random gaps in (0, H], or the
+    largest gaps where the output moves fastest), from the initial set's certified cells:
+    U_λ, γ, the stored time boxes and the successors hold at every integration point."""
+    system = build_system("single_pendulum", SP_GRID)
+    models = _models(sp_run)
+    tag = SampledDataOptions(period, 0.0).tag
+    rng = np.random.default_rng(int(period * 1000) + len(mode))
+    init = np.array(system.time_property.initial_box, dtype=float)
+    start_cells = [k for k in system.grid.cells_touching(init)[0] if _certified_at(models[k], tag)]
+    assert start_cells, "the test needs initial cells certified at this period"
+    net = _Plain(SP_ONNX)
+    for k in start_cells:
+        box = system.grid.box(k)
+        lo, hi = np.maximum(box[:, 0], init[:, 0]), np.minimum(box[:, 1], init[:, 1])
+        x0 = lo + rng.random((6, 2)) * (hi - lo)
+        x0 = np.array([p for p in x0 if _cell_of(system, p) == k])
+        if len(x0):
+            _simulate(system, net, models, tag, period, 0.0, x0, rng, mode, steps=4)

@@ -49,6 +49,11 @@ Premises, and how each is discharged:
 
 Then the successors of c are the cells the final set meets, exactly as at ∞ Hz, and P1/P2 on
 the graph of the cells certified at λ are sound for every sampling with gaps ≤ H and delays ≤ D.
+For the same reason the step's time-interval sets with U_λ contain the sampled loop's state
+over each sub-interval of the step; a system with a time-window property keeps their boxes per
+certified cell (``time_boxes``), which the window check reads as it reads the ∞ Hz ones
+(:mod:`reach.graph.time_property`, forward from the initial set at time 0 where premise 3 is
+the first sample at 0, D = 0, or a past inside the proven cells).
 With λ = 0 nothing is added (U_0 = U, the past region is the cell): the ∞ Hz proof itself, which
 the callers use unchanged (same store, same P1).
 
@@ -73,6 +78,7 @@ from reach.base.reach_options import ReachOptions
 from reach.base.verdicts import ReachStatus
 from reach.engine.reach_step.reachability import reach_step_batch
 from reach.engine.reach_step.successors import successor_cells
+from reach.graph.time_property import compact_time_boxes
 from reach.systems.closed_loop import ClosedLoopSystem
 from reach.systems.linear_controller import LinearControllerModel
 
@@ -147,13 +153,17 @@ class SampledCell:
     past_box: list | None = None
     gamma: list | None = None                 # the region of this proof (grown, or the ∞ Hz one)
     proven_u: list | None = None              # U proven over it (U_λ = this + hold)
+    time_boxes: dict | None = None            # the step's sets with U_λ per sub-interval
+                                              # (``compact_time_boxes``; a system with a
+                                              # time-window property, a certified cell only)
 
     def to_record(self) -> dict:
         """JSON-ready fields."""
         return {"status": self.status.value, "hold": list(self.hold),
                 "U": None if self.residual_bounds is None else list(self.residual_bounds),
                 "successors": list(self.successors), "leaves_grid": bool(self.leaves_grid),
-                "past_box": self.past_box, "gamma": self.gamma, "proven_U": self.proven_u}
+                "past_box": self.past_box, "gamma": self.gamma, "proven_U": self.proven_u,
+                "time_boxes": self.time_boxes}
 
 
 def _widen(lo: float, hi: float) -> tuple[float, float]:
@@ -290,6 +300,8 @@ def _attempt(system: ClosedLoopSystem, todo: list[ProvenCell], v_past: dict[int,
                                                   reach_options.successors_from_set)
             rec.successors = [int(s) for s in succ]
             rec.leaves_grid = bool(final_leaves) or _leaves(system, boxes)
+            if system.time_property is not None:       # what the window check reads
+                rec.time_boxes = compact_time_boxes(boxes, rr.step_s, system.step_s)
     return [out[c.k] for c in todo]
 
 
