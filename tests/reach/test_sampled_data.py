@@ -411,3 +411,17 @@ def test_pendulum_sampled_network_loop_stays_in_the_stored_sets(sp_run, mode, pe
         x0 = np.array([p for p in x0 if _cell_of(system, p) == k])
         if len(x0):
             _simulate(system, net, models, tag, period, 0.0, x0, rng, mode, steps=4)
+
+
+@pytest.mark.shared
+def test_pendulum_reachable_bounds_cover_the_regions(sp_run):
+    """`--cells reachable`: the bounds run holds every cell a stored region γ meets, so no
+    cell is left undecided for lack of bounds (each such cell would cost a checker call)."""
+    system = build_system("single_pendulum", SP_GRID)
+    models = _models(sp_run)
+    with RunStore.open(str(Path(sp_run) / "bounds-20hz"), read_only=True) as st:
+        held = {cell_number(m["id"]) for m in st.cells(st.meta()["options_hash"])}
+    for m in models.values():
+        met = set(system.grid.cells_touching(np.asarray(m["gamma"], dtype=float))[0])
+        assert met <= held, sorted(met - held)[:5]
+        assert m.get("verified_status") != "undecided"
