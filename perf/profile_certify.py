@@ -1,6 +1,7 @@
 """Where `reach certify` spends its time: one cProfile per stage, on the slice of the paper grid.
 
     python -m perf.profile_certify [--grid 32x32] [--network ONNX] [--out profile.md]
+                                   [--keep RUN]
 
 Runs ``reach.certify.workflow.certify`` in this process (``workers=1``, so the profiler sees
 the work; a pool would hide it in its children) from an empty folder, with the CLI's defaults.
@@ -10,6 +11,8 @@ whole, the time inside the network's forward passes (``NetworkEvaluator.__call__
 cumulative), and its costliest functions by own time. The last table is the whole run's top
 functions. cProfile's per-call overhead inflates Python-heavy code, so shares, not seconds,
 are the figure to read; the wall and CPU columns are measured outside the profiler's hooks.
+The first line also gives the run's certified P1 and P2 (``reach summary``), so a speedup that
+changes the samples shows what it does to the answer.
 """
 from __future__ import annotations
 
@@ -79,10 +82,23 @@ def _top(stats: pstats.Stats, n: int) -> list[tuple[str, float, int]]:
     return [(_label(k), v[2], v[0]) for k, v in rows]
 
 
-def report(sp: StageProfiles, total_wall: float, total_cpu: float, n_top: int = 15) -> str:
+def _answer(run_dir: str) -> str:
+    """The run's certified P1 and P2 in words (``reach summary``'s figures)."""
+    from reach.results.summary import run_summary
+
+    c = run_summary(run_dir).get("certified") or {}
+    p1 = (c.get("p1") or {}).get("safe_percent")
+    p2 = (c.get("p2") or {}).get("converged_step")
+    return (f"certified P1 {'n/a' if p1 is None else f'{p1:.2f} %'}, "
+            f"P2 converging at step {p2}, {c.get('certified_cells')} cells certified")
+
+
+def report(sp: StageProfiles, total_wall: float, total_cpu: float, n_top: int = 15,
+           answer: str = "") -> str:
     """Markdown: the per-stage table, then the whole run's top functions by own time."""
     lines = [f"certify: {total_wall:.0f} s wall, {total_cpu:.0f} s CPU of this process "
-             f"(load average at end {os.getloadavg()[0]:.1f})", "",
+             f"(load average at end {os.getloadavg()[0]:.1f}){'; ' + answer if answer else ''}",
+             "",
              "| stage | wall s | CPU s | share of wall | forward passes | top own-time functions |",
              "|---|---|---|---|---|---|"]
     merged = None
@@ -127,7 +143,7 @@ def profile_certify(run_dir: str, network: str, grid: tuple[int, int],
     if dump:
         for name, prof in sp.profiles.items():
             prof.dump_stats(f"{dump}.{name.strip('_')}.prof")
-    return report(sp, wall, cpu)
+    return report(sp, wall, cpu, answer=_answer(run_dir))
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -138,10 +154,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", default=None, help="also write the tables to this file")
     ap.add_argument("--dump", default=None, help="prefix for the per-stage .prof files "
                     "(snakeviz / pstats)")
+    ap.add_argument("--keep", default=None, metavar="RUN", help="certify into this (new) "
+                    "folder and keep it, e.g. for `reach summary` (default: a temporary one)")
     args = ap.parse_args(argv)
     grid = tuple(int(v) for v in args.grid.lower().split("x"))
-    with tempfile.TemporaryDirectory() as tmp:
-        text = profile_certify(os.path.join(tmp, "cert"), args.network, grid, args.dump)
+    if args.keep:
+        text = profile_certify(args.keep, args.network, grid, args.dump)
+    else:
+        with tempfile.TemporaryDirectory() as tmp:
+            text = profile_certify(os.path.join(tmp, "cert"), args.network, grid, args.dump)
     print(text, end="")
     if args.out:
         Path(args.out).write_text(text)
