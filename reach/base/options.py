@@ -73,6 +73,13 @@ class PipelineOptions:
         "help": "integrator of the simulations: euler, heun or rk4"})
     n_regression: int = field(default=10000, metadata={
         "help": "samples of gamma x latents for the least-squares fit"})
+    # added after runs were stored: 0 (every cell takes all n_regression rows) hashes as before
+    regression_stop: float = field(default=0.0, metadata={
+        "omit_if": 0.0,
+        "help": "sequential regression: a cell's first fit takes its n_regression rows in "
+                "eighths and stops (after two at least) once the fit and its residual range "
+                "moved by at most this fraction of the residual width over the last eighth "
+                "(0 = every row, the paper's sampling)"})
     bloat: float = field(default=0.2, metadata={
         "help": "initial widening of gamma per side, as a fraction of its width (paper bf)"})
     bloat_growth: float = field(default=1.5, metadata={
@@ -98,6 +105,8 @@ class PipelineOptions:
                "one of " + ", ".join(m.value for m in SimMethod), self.sim_method)
         _check(c, "n_regression", isinstance(self.n_regression, int) and self.n_regression >= 8,
                "an int >= 8", self.n_regression)
+        _check(c, "regression_stop", 0 <= self.regression_stop < 1, "in [0, 1)",
+               self.regression_stop)
         _check(c, "bloat", 0 <= self.bloat <= 100, "in [0, 100]", self.bloat)
         _check(c, "bloat_growth", self.bloat_growth > 1, "> 1", self.bloat_growth)
         _check(c, "max_bloat_retries", isinstance(self.max_bloat_retries, int) and

@@ -198,7 +198,8 @@ def process_cells(system: ClosedLoopSystem, network: NetworkEvaluator, cells: li
                            for i in pending])
         fits, samples = linearize_batch(system.contract, network, gammas, options.n_regression,
                                         options.residual_scale, [rngs[i] for i in pending],
-                                        [prev_samples.get(i) for i in pending])
+                                        [prev_samples.get(i) for i in pending],
+                                        options.regression_stop)
         dist = tuple(getattr(system.contract, "disturbance_bounds", ()))
         models = [_model(fit, dist) for fit in fits]
         checks = [escapes(system.plant, m, boxes[i], fit.gamma, system.step_s,

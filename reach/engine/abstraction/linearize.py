@@ -24,6 +24,7 @@ b -> ``intercept``.
 """
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass
 from typing import Callable
 
@@ -147,28 +148,119 @@ def _draw(gamma: np.ndarray, n: int, contract: NetworkContract, rng: np.random.G
     return states, latents, keep
 
 
+# Sequential regression (``stop_tol`` > 0): rows per round, as a fraction of ``n_samples``, and
+# the rounds every cell takes before its fit may stop (so at least 2/8 of the samples).
+ROUND_FRACTION = 8
+MIN_ROUNDS = 2
+
+
+def _model_drift(corners: np.ndarray, a0: np.ndarray, b0, a1: np.ndarray, b1) -> np.ndarray:
+    """max over γ's corners (2^d, d) of |(a1 - a0)·s + (b1 - b0)|, per output ((m,), or (1,)
+    for one output): a difference of two linear models is largest at a corner."""
+    da = np.atleast_2d(np.asarray(a1, dtype=float) - np.asarray(a0, dtype=float))   # (m, d)
+    db = np.atleast_1d(np.asarray(b1, dtype=float) - np.asarray(b0, dtype=float))   # (m,)
+    return np.abs(corners @ da.T + db).max(axis=0)
+
+
+def _stable(gamma: np.ndarray, before: tuple, after: tuple, tol: float) -> bool:
+    """Whether the fit moved by at most ``tol`` × its residual width between two rounds: both
+    ends of the raw residual range and the model a·s + b anywhere on γ (per output)."""
+    (a0, b0, r0), (a1, b1, r1) = before, after
+    lo0, hi0 = np.atleast_2d(r0).T if np.ndim(r0) == 1 else np.asarray(r0).T
+    lo1, hi1 = np.atleast_2d(r1).T if np.ndim(r1) == 1 else np.asarray(r1).T
+    # an exactly linear network has a residual width of round-off only: a floor relative to
+    # the model's size lets its fit stop too
+    corners = np.array(list(itertools.product(*np.asarray(gamma, dtype=float))))
+    size = np.abs(corners @ np.atleast_2d(a1).T + np.atleast_1d(b1)).max(axis=0)
+    width = np.maximum(hi1 - lo1, 1e-9 * np.maximum(size, 1.0))
+    moved = np.maximum(np.maximum(np.abs(lo1 - lo0), np.abs(hi1 - hi0)),
+                       _model_drift(corners, a0, b0, a1, b1))
+    return bool(np.all(moved <= tol * width))
+
+
+def _sequential_phi(contract: NetworkContract, network: Callable[[np.ndarray], np.ndarray],
+                    gammas: np.ndarray, draws: list, tol: float) -> list[np.ndarray]:
+    """The network on a prefix of each cell's drawn rows, in rounds of 1/ROUND_FRACTION of
+    them (every cell of the batch in one network call a round): a cell stops after round r >=
+    MIN_ROUNDS once its least-squares fit over the prefix moved by at most ``tol`` × its
+    residual width since round r - 1 (:func:`_stable`), else it runs to all rows.
+
+    Why a prefix: the rows were drawn i.i.d. (the corners first), so any prefix is a sample of
+    the same distribution, and with no early stop the rows, the network values and the fit are
+    exactly those of the one-call path. Nothing here is a soundness step (module docstring):
+    fewer rows give a U that is sampled from fewer points; the proof of U is the verifier's."""
+    n_rows = [len(d[0]) for d in draws]
+    step = max(1, -(-max(n_rows) // ROUND_FRACTION))
+    phis: list[list[np.ndarray]] = [[] for _ in draws]
+    last: list[tuple | None] = [None] * len(draws)
+    active = list(range(len(draws)))          # every cell has rows (n_samples >= 8)
+    at, rnd = 0, 0
+    while active:
+        rnd += 1
+        ends = {c: min(at + step, n_rows[c]) for c in active}
+        x = contract.network_input(np.concatenate([draws[c][0][at:ends[c]] for c in active]),
+                                   np.concatenate([draws[c][1][at:ends[c]] for c in active]))
+        phi = network(x)
+        off, still = 0, []
+        for c in active:
+            k = ends[c] - at
+            phis[c].append(phi[off:off + k])
+            off += k
+            if ends[c] >= n_rows[c]:
+                continue                        # every row evaluated
+            slope, intercept, res = fit_linear(draws[c][0][:ends[c]], np.concatenate(phis[c]))
+            now = (slope, intercept, raw_range(res))
+            if rnd >= MIN_ROUNDS and last[c] is not None and _stable(gammas[c], last[c], now,
+                                                                     tol):
+                continue                        # stable: stop at this prefix
+            last[c] = now
+            still.append(c)
+        active, at = still, at + step
+    return [np.concatenate(p) for p in phis]
+
+
 def linearize_batch(contract: NetworkContract, network: Callable[[np.ndarray], np.ndarray],
                     gammas: np.ndarray, n_samples: int, residual_scale: float,
                     rngs: list[np.random.Generator],
-                    previous: list[RegressionSamples | None] | None = None
+                    previous: list[RegressionSamples | None] | None = None,
+                    stop_tol: float = 0.0
                     ) -> tuple[list[LinearFit], list[RegressionSamples]]:
     """One :class:`LinearFit` per γ in ``gammas`` (C, d, 2); one network call for all cells.
 
     ``previous[c]`` (the samples of a smaller γ of the same cell) lets a retry reuse the points
     that fall in the old γ (see ``_draw``); the fit is always a fresh least squares over
-    ``n_samples`` points distributed uniformly over the new γ (its corners included).
-    """
+    as many points distributed uniformly over the new γ (its corners included) as the first
+    fit of the cell had. ``stop_tol`` > 0: a cell's first fit takes its rows in rounds and
+    stops once the fit is stable (:func:`_sequential_phi`); 0 evaluates all ``n_samples``
+    rows of every cell at once (the paper's sampling)."""
     previous = previous or [None] * len(gammas)
-    draws = [_draw(np.asarray(g, dtype=float), n_samples, contract, r, p)
-             for g, r, p in zip(gammas, rngs, previous)]
-    new_phi = network(contract.network_input(np.concatenate([d[0] for d in draws]),
-                                             np.concatenate([d[1] for d in draws])))
-    fits, samples, at = [], [], 0
-    for g, (st, la, keep), prev in zip(gammas, draws, previous):
+    targets = [n_samples if p is None else len(p.states) for p in previous]
+    draws = [_draw(np.asarray(g, dtype=float), n, contract, r, p)
+             for g, n, r, p in zip(gammas, targets, rngs, previous)]
+    first = [c for c, p in enumerate(previous) if p is None]
+    if stop_tol > 0 and first:
+        seq = dict(zip(first, _sequential_phi(contract, network,
+                                              np.asarray(gammas, dtype=float)[first],
+                                              [draws[c] for c in first], stop_tol)))
+        draws = [(st[:len(seq[c])], la[:len(seq[c])], keep) if c in seq else (st, la, keep)
+                 for c, (st, la, keep) in enumerate(draws)]
+        targets = [len(seq[c]) if c in seq else n for c, n in enumerate(targets)]
+        rest = [c for c in range(len(draws)) if c not in seq]
+    else:
+        seq, rest = {}, list(range(len(draws)))
+    phis = dict(seq)
+    if rest:
+        new_phi = network(contract.network_input(np.concatenate([draws[c][0] for c in rest]),
+                                                 np.concatenate([draws[c][1] for c in rest])))
+        at = 0
+        for c in rest:
+            phis[c] = new_phi[at:at + len(draws[c][0])]
+            at += len(draws[c][0])
+    fits, samples = [], []
+    for c, (g, (st, la, keep), prev) in enumerate(zip(gammas, draws, previous)):
         n_new = len(st)
-        phi = new_phi[at:at + n_new]
-        at += n_new
-        n_corners = min(n_samples, 2 ** st.shape[1])
+        phi = phis[c]
+        n_corners = min(targets[c], 2 ** st.shape[1])      # _draw's corners come first
         if keep is not None and len(keep):
             st = np.concatenate([st[:n_corners], prev.states[keep], st[n_corners:]])
             la = np.concatenate([la[:n_corners], prev.latents[keep], la[n_corners:]])

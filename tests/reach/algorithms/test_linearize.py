@@ -78,3 +78,79 @@ def test_retry_reuses_points_and_stays_uniform():
     assert np.allclose(s1.phi, net(system.contract.network_input(s1.states, s1.latents)))
     lo, hi = fits[0].residual_bounds
     assert lo <= fits[0].raw_residuals[0] and hi >= fits[0].raw_residuals[1]
+
+
+def _linear_net(calls):
+    def net(x):                      # phi = 1.5 p - 0.3 theta + 2 + bounded latent noise
+        calls.append(len(x))
+        p, th = x[:, 2] * 6.36615, x[:, 3] * 17.247995
+        return 1.5 * p - 0.3 * th + 2.0 + 0.25 * x[:, 0]
+    return net
+
+
+def _growing_net(calls):
+    def net(x):                      # noise twice as wide each call: a residual range still
+        calls.append(len(x))         # growing (extremes still being found) at every round
+        return 2.0 ** len(calls) * np.sin(1e4 * x[:, 0] + 1e3 * x[:, 2])
+    return net
+
+
+def test_sequential_regression_is_a_prefix_of_the_full_draw():
+    """stop_tol > 0 evaluates a prefix of the very rows the one-call path draws, in eighths,
+    the cells of the batch together; a stable fit stops after two eighths, and the fit is the
+    least squares over exactly that prefix."""
+    system = taxinet((8, 8))
+    gammas = np.stack([system.grid.box(3), system.grid.box(40)])
+    full_calls, seq_calls = [], []
+    _, full = linearize_batch(system.contract, _linear_net(full_calls), gammas, 800, 1.1,
+                              [np.random.default_rng(k) for k in range(2)])
+    fits, seq = linearize_batch(system.contract, _linear_net(seq_calls), gammas, 800, 1.1,
+                                [np.random.default_rng(k) for k in range(2)], stop_tol=0.25)
+    assert full_calls == [1600] and seq_calls == [200, 200]      # two rounds of 100 per cell
+    for f, s, fit in zip(full, seq, fits):
+        assert s.n_new == len(s.states) == 200 and s.n_corners == 4
+        assert np.array_equal(s.states, f.states[:200]) and np.array_equal(s.phi, f.phi[:200])
+        slope, intercept, _ = fit_linear(s.states, s.phi)
+        assert np.array_equal(fit.slope, slope) and fit.intercept == intercept
+
+
+def test_sequential_regression_runs_on_while_the_residual_range_grows():
+    """A residual range that keeps growing never passes the stability test: every row is
+    evaluated, and the fit equals the one-call path's bit for bit."""
+    system = taxinet((8, 8))
+    gammas = np.stack([system.grid.box(3)])
+    calls = []
+    seq, smp = linearize_batch(system.contract, _growing_net(calls), gammas, 800, 1.1,
+                               [np.random.default_rng(0)], stop_tol=0.2)
+    assert calls == [100] * 8 and smp[0].n_new == len(smp[0].states) == 800
+    slope, intercept, res = fit_linear(smp[0].states, smp[0].phi)
+    assert np.array_equal(seq[0].slope, slope) and seq[0].raw_residuals == (res.min(), res.max())
+
+
+def test_sequential_regression_stops_per_cell_and_retries_keep_the_count():
+    """A stable cell stops while an unstable one of the same batch runs on; a retry over a
+    larger γ draws as many rows as that cell's first fit took (its old points reused)."""
+    system = taxinet((8, 8))
+    stable, wild = _linear_net([]), _growing_net([])
+
+    def net(x):                      # cell 0 (theta < 0) sees a constant, cell 63 noise
+        out = wild(x)                # that grows every round
+        out[x[:, 3] * 17.247995 < 0.0] = 0.0
+        return out
+
+    lo_cell, hi_cell = system.grid.box(0), system.grid.box(63)
+    gammas = np.stack([lo_cell, hi_cell])
+    fits, smp = linearize_batch(system.contract, net, gammas, 800, 1.1,
+                                [np.random.default_rng(k) for k in range(2)], stop_tol=0.05)
+    assert len(smp[0].states) < 800 and len(smp[1].states) == 800
+    grown = np.stack([lo_cell + np.array([[-0.5, 0.5], [-1.0, 1.0]]), hi_cell])
+    calls = []
+
+    def counted(x):
+        calls.append(len(x))
+        return stable(x)
+    _, again = linearize_batch(system.contract, counted, grown, 800, 1.1,
+                               [np.random.default_rng(5), np.random.default_rng(6)], smp,
+                               stop_tol=0.05)
+    assert [len(s.states) for s in again] == [len(smp[0].states), 800]
+    assert sum(calls) == sum(s.n_new for s in again) < len(smp[0].states) + 800
