@@ -71,6 +71,13 @@ class PipelineOptions:
         "help": "fixed integration step of the simulations [s] (the paper used adaptive RK45)"})
     sim_method: SimMethod = field(default=SimMethod.HEUN, metadata={
         "help": "integrator of the simulations: euler, heun or rk4"})
+    # added after runs were stored: 0 (every cell runs all n_sims) hashes as before
+    sim_stop: float = field(default=0.0, metadata={
+        "omit_if": 0.0,
+        "help": "sequential simulations: a cell's runs go in quarters of n_sims and stop "
+                "(after two at least) once the hull of the cell and the end points moved by "
+                "at most this fraction of its width over the last quarter (0 = every run, "
+                "the paper's)"})
     n_regression: int = field(default=10000, metadata={
         "help": "samples of gamma x latents for the least-squares fit"})
     # added after runs were stored: 0 (every cell takes all n_regression rows) hashes as before
@@ -107,6 +114,7 @@ class PipelineOptions:
                "an int >= 8", self.n_regression)
         _check(c, "regression_stop", 0 <= self.regression_stop < 1, "in [0, 1)",
                self.regression_stop)
+        _check(c, "sim_stop", 0 <= self.sim_stop < 1, "in [0, 1)", self.sim_stop)
         _check(c, "bloat", 0 <= self.bloat <= 100, "in [0, 100]", self.bloat)
         _check(c, "bloat_growth", self.bloat_growth > 1, "> 1", self.bloat_growth)
         _check(c, "max_bloat_retries", isinstance(self.max_bloat_retries, int) and

@@ -82,6 +82,10 @@ BOUNDS_DIR = "bounds-1hz"          # the stage-2 bounds run, inside RUN
 REFINED_DIR = "bounds-refined"     # the stage-4 refined bounds run, inside RUN
 LOOSE_DIR = "bounds-loose"         # stage 2's refined loosest cells, inside RUN
 CELLS_ALL, CELLS_REACHABLE = "all", "reachable"
+# stage 1's sequential simulations and regression (PipelineOptions.sim_stop and
+# regression_stop): on 64 paper-grid cells 0.41x the network evaluations of the paper's 300
+# runs and 10,000 rows, sampled U 0.97x as wide (median); γ only chooses where U is proven
+CERTIFY_SIM_STOP = CERTIFY_REGRESSION_STOP = 0.02
 
 
 def bounds_dir_name(system) -> str:
@@ -258,9 +262,11 @@ def certify(req: CertifyRequest, pipeline_options=None, reach_options=None,
     load_controller(req.network_path, system)          # a network outside the contract: now
     _check_cells_mode(req, system)
     _check_periods(options, system)
-    # the simulations last one graph step of the system (TaxiNet: the defaults)
-    pipeline_options = pipeline_options or PipelineOptions(gamma_growth=GammaGrowth.ESCAPE,
-                                                           **system.pipeline_defaults())
+    # the simulations last one graph step of the system (TaxiNet: the defaults); runs and
+    # fit samples stop once γ and the fit are stable (U's proof comes from the bounds)
+    pipeline_options = pipeline_options or PipelineOptions(
+        gamma_growth=GammaGrowth.ESCAPE, regression_stop=CERTIFY_REGRESSION_STOP,
+        sim_stop=CERTIFY_SIM_STOP, **system.pipeline_defaults())
     reach_options = reach_options or ReachOptions()
     _check_existing_run(req)
     bounds = os.path.join(req.run_dir, bounds_dir_name(system))

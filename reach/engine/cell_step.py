@@ -186,7 +186,7 @@ def process_cells(system: ClosedLoopSystem, network: NetworkEvaluator, cells: li
     boxes = grid.boxes(cells)
     rngs = [cell_rng(options.seed, k) for k in cells]
     sim = simulate(system, network, boxes, options, rngs)
-    evals = {k: sim.network_calls * options.n_sims for k in cells}
+    evals = {k: sim.network_calls * len(sim.end[i]) for i, k in enumerate(cells)}
     done: dict[int, CellResult] = {}
     pending = list(range(len(cells)))
     prev_samples: dict[int, Any] = {}
