@@ -11,7 +11,7 @@ whole, the time inside the network's forward passes (``NetworkEvaluator.__call__
 cumulative), and its costliest functions by own time. The last table is the whole run's top
 functions. cProfile's per-call overhead inflates Python-heavy code, so shares, not seconds,
 are the figure to read; the wall and CPU columns are measured outside the profiler's hooks.
-The first line also gives the run's certified P1 and P2 (``reach summary``), so a speedup that
+A profile stopped early (Ctrl-C, SIGTERM) still reports the stages it ran. The first line also gives the run's certified P1 and P2 (``reach summary``), so a speedup that
 changes the samples shows what it does to the answer.
 """
 from __future__ import annotations
@@ -21,6 +21,7 @@ import cProfile
 import functools
 import os
 import pstats
+import signal
 import tempfile
 import time
 from pathlib import Path
@@ -85,7 +86,10 @@ def _top(stats: pstats.Stats, n: int) -> list[tuple[str, float, int]]:
 def _answer(run_dir: str) -> str:
     """The run's certified P1 and P2 in words (``reach summary``'s figures)."""
     from reach.results.summary import run_summary
+    from reach.store.run_store import STORE_FILE
 
+    if not os.path.isfile(os.path.join(run_dir, STORE_FILE)):
+        return "no run store yet"
     c = run_summary(run_dir).get("certified") or {}
     p1 = (c.get("p1") or {}).get("safe_percent")
     p2 = (c.get("p2") or {}).get("converged_step")
@@ -135,7 +139,11 @@ def profile_certify(run_dir: str, network: str, grid: tuple[int, int],
         req = CertifyRequest(run_dir=run_dir, network_path=network, grid_shape=grid,
                              workers=1, progress=False)
         w0, c0 = time.perf_counter(), time.process_time()
-        workflow.certify(req, options=CertifyOptions())
+        try:
+            workflow.certify(req, options=CertifyOptions())
+            stopped = ""
+        except KeyboardInterrupt:        # Ctrl-C / SIGTERM: report the stages run so far
+            stopped = "stopped early, in the last stage of the table; "
         wall, cpu = time.perf_counter() - w0, time.process_time() - c0
     finally:
         for name, fn in originals.items():
@@ -143,7 +151,7 @@ def profile_certify(run_dir: str, network: str, grid: tuple[int, int],
     if dump:
         for name, prof in sp.profiles.items():
             prof.dump_stats(f"{dump}.{name.strip('_')}.prof")
-    return report(sp, wall, cpu, answer=_answer(run_dir))
+    return report(sp, wall, cpu, answer=stopped + _answer(run_dir))
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -158,6 +166,8 @@ def main(argv: list[str] | None = None) -> int:
                     "folder and keep it, e.g. for `reach summary` (default: a temporary one)")
     args = ap.parse_args(argv)
     grid = tuple(int(v) for v in args.grid.lower().split("x"))
+    # a stopped profile (SIGTERM as Ctrl-C) still reports the stages it ran
+    signal.signal(signal.SIGTERM, signal.default_int_handler)
     if args.keep:
         text = profile_certify(args.keep, args.network, grid, args.dump)
     else:

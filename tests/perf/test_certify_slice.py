@@ -37,3 +37,19 @@ def test_a_stage_called_inside_another_counts_for_the_outer_one():
     assert set(sp.profiles) == {"_outer", "_inner"}
     text = report(sp, total_wall=max(sum(sp.wall.values()), 1e-6), total_cpu=0.0)
     assert "| outer |" in text and "| inner |" in text and "(outside the stages)" in text
+
+
+def test_a_stopped_profile_reports_the_stages_it_ran(monkeypatch, tmp_path):
+    """Ctrl-C (or SIGTERM) inside certify still gives the table of the stages run so far."""
+    from perf.profile_certify import profile_certify
+    from reach.certify import workflow
+
+    def certify(req, options=None):
+        workflow._analysis_stage()
+        raise KeyboardInterrupt
+    monkeypatch.setattr(workflow, "_analysis_stage", lambda: sum(range(1000)))
+    monkeypatch.setattr(workflow, "certify", certify)
+    text = profile_certify(str(tmp_path / "cert"), "net.onnx", (4, 4))
+    assert "stopped early" in text and "no run store yet" in text
+    assert "| analysis_stage |" in text
+    assert not hasattr(workflow._analysis_stage, "__wrapped__")   # the wrapper is taken off
