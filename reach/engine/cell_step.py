@@ -25,6 +25,10 @@ would too, so the call is skipped and γ grows at once. A retry re-fits over the
 fresh uniform sample of it, reusing the old points that fall in the old γ (``linearize._draw``).
 The simulations are not redone on a retry (the paper re-simulated; γ's hull stays the same).
 
+With ``sim_stop`` / ``regression_stop`` (:class:`PipelineOptions`) steps 1 and 2 evaluate a
+prefix of their rows, stopped once the end points' hull, respectively the fit, is stable
+(``simulate``, ``linearize``); a retry draws as many regression rows as the cell's first fit.
+
 Two choices stricter or cheaper than the paper, both only ever *remove* safe cells:
 * ``leaves_grid`` is set when the final box *or any time-interval box* leaves the grid (the
   paper looked at the final set only; leaving the runway during the step is also unsafe).
