@@ -154,3 +154,22 @@ def test_sequential_regression_stops_per_cell_and_retries_keep_the_count():
                                stop_tol=0.05)
     assert [len(s.states) for s in again] == [len(smp[0].states), 800]
     assert sum(calls) == sum(s.n_new for s in again) < len(smp[0].states) + 800
+
+
+def test_sequential_regression_waits_for_every_output():
+    """m outputs: the fit stops only when every output's fit is stable (one growing output
+    keeps the cell sampling); the fit has one row per output."""
+    system = taxinet((8, 8))
+    gammas = np.stack([system.grid.box(3)])
+    lin, grow = _linear_net([]), _growing_net([])
+    calls = []
+
+    def two_stable(x):
+        calls.append(len(x))
+        return np.stack([lin(x), 2.0 * lin(x)], axis=1)
+    fits, smp = linearize_batch(system.contract, two_stable, gammas, 800, 1.1,
+                                [np.random.default_rng(0)], stop_tol=0.25)
+    assert calls == [100, 100] and np.shape(fits[0].slope) == (2, 2)
+    fits, smp = linearize_batch(system.contract, lambda x: np.stack([lin(x), grow(x)], axis=1),
+                                gammas, 800, 1.1, [np.random.default_rng(0)], stop_tol=0.1)
+    assert len(smp[0].states) == 800 and len(fits[0].residual_bounds) == 2
