@@ -25,6 +25,10 @@ would too, so the call is skipped and γ grows at once. A retry re-fits over the
 fresh uniform sample of it, reusing the old points that fall in the old γ (``linearize._draw``).
 The simulations are not redone on a retry (the paper re-simulated; γ's hull stays the same).
 
+With ``sim_stop`` / ``regression_stop`` (:class:`PipelineOptions`) steps 1 and 2 evaluate a
+prefix of their rows, stopped once the end points' hull, respectively the fit, is stable
+(``simulate``, ``linearize``); a retry draws as many regression rows as the cell's first fit.
+
 Two choices stricter or cheaper than the paper, both only ever *remove* safe cells:
 * ``leaves_grid`` is set when the final box *or any time-interval box* leaves the grid (the
   paper looked at the final set only; leaving the runway during the step is also unsafe).
@@ -186,7 +190,7 @@ def process_cells(system: ClosedLoopSystem, network: NetworkEvaluator, cells: li
     boxes = grid.boxes(cells)
     rngs = [cell_rng(options.seed, k) for k in cells]
     sim = simulate(system, network, boxes, options, rngs)
-    evals = {k: sim.network_calls * options.n_sims for k in cells}
+    evals = {k: sim.network_calls * len(sim.end[i]) for i, k in enumerate(cells)}
     done: dict[int, CellResult] = {}
     pending = list(range(len(cells)))
     prev_samples: dict[int, Any] = {}
@@ -198,7 +202,8 @@ def process_cells(system: ClosedLoopSystem, network: NetworkEvaluator, cells: li
                            for i in pending])
         fits, samples = linearize_batch(system.contract, network, gammas, options.n_regression,
                                         options.residual_scale, [rngs[i] for i in pending],
-                                        [prev_samples.get(i) for i in pending])
+                                        [prev_samples.get(i) for i in pending],
+                                        options.regression_stop)
         dist = tuple(getattr(system.contract, "disturbance_bounds", ()))
         models = [_model(fit, dist) for fit in fits]
         checks = [escapes(system.plant, m, boxes[i], fit.gamma, system.step_s,
