@@ -16,6 +16,8 @@ Adam ascent with projection on [0, 1]; one alpha per (box, row, neuron) as in al
 """
 from __future__ import annotations
 
+from typing import Callable
+
 import numpy as np
 
 from checker.bounds import Bounds, backward_alpha, concretize_min, relaxation
@@ -58,6 +60,31 @@ def _gradients(net: Network, bnd: Bounds, a0: np.ndarray, kept: dict, alphas: di
     return (out, g) if with_nodes else out
 
 
+def keep_best(bnd: Bounds, a0: np.ndarray, const: np.ndarray, a_x: np.ndarray, c: np.ndarray,
+              best_lb: np.ndarray, best_a0: np.ndarray):
+    """One iterate's bound rows: its A_0 (a_x added) and the best lower bound per row so far
+    with the A_0 that gave it (every iterate's bound is valid, so the best one is)."""
+    a0 = a0 + a_x[None]
+    lb = concretize_min(a0, const + c[None], bnd.lo, bnd.hi)
+    better = lb > best_lb
+    return a0, np.where(better, lb, best_lb), np.where(better[:, :, None], a0, best_a0)
+
+
+def adam_ascent(params: dict, grads: dict, mom: dict, vel: dict, t: int,
+                lr: Callable[[object], float], project: Callable) -> None:
+    """One Adam ascent step (step t >= 1) on params[key] along grads[key], in place, each
+    projected back by ``project(key, value)`` onto the set where the bound stays valid."""
+    for key, gk in grads.items():
+        mom[key] = 0.9 * mom[key] + 0.1 * gk
+        vel[key] = 0.999 * vel[key] + 0.001 * gk * gk
+        mhat, vhat = mom[key] / (1 - 0.9 ** t), vel[key] / (1 - 0.999 ** t)
+        params[key] = project(key, params[key] + lr(key) * mhat / (np.sqrt(vhat) + 1e-12))
+
+
+def _clip_unit(key, v: np.ndarray) -> np.ndarray:
+    return np.clip(v, 0.0, 1.0)
+
+
 def optimize_alpha(net: Network, bnd: Bounds, a_x: np.ndarray, a_y: np.ndarray, c: np.ndarray,
                    steps: int, lb0: np.ndarray, a00: np.ndarray, lr: float = 0.2):
     """Best lower bounds (B, M) of a_x x + a_y N(x) + c found in ``steps`` Adam steps, and A_0."""
@@ -71,17 +98,9 @@ def optimize_alpha(net: Network, bnd: Bounds, a_x: np.ndarray, a_y: np.ndarray, 
     vel = {k: np.zeros_like(v) for k, v in alphas.items()}
     for t in range(1, steps + 1):
         a0, const, kept = backward_alpha(net, bnd, a_y, alphas)
-        a0 = a0 + a_x[None]
-        lb = concretize_min(a0, const + c[None], bnd.lo, bnd.hi)
-        better = lb > best_lb
-        best_lb = np.where(better, lb, best_lb)
-        best_a0 = np.where(better[:, :, None], a0, best_a0)
+        a0, best_lb, best_a0 = keep_best(bnd, a0, const, a_x, c, best_lb, best_a0)
         if t == steps:
             break
-        grads = _gradients(net, bnd, a0, kept, alphas)
-        for k, gk in grads.items():
-            mom[k] = 0.9 * mom[k] + 0.1 * gk
-            vel[k] = 0.999 * vel[k] + 0.001 * gk * gk
-            mhat, vhat = mom[k] / (1 - 0.9 ** t), vel[k] / (1 - 0.999 ** t)
-            alphas[k] = np.clip(alphas[k] + lr * mhat / (np.sqrt(vhat) + 1e-12), 0.0, 1.0)
+        adam_ascent(alphas, _gradients(net, bnd, a0, kept, alphas), mom, vel, t,
+                    lambda key: lr, _clip_unit)
     return best_lb, best_a0

@@ -151,10 +151,7 @@ def backward(net: Network, start: int, coef: np.ndarray | None, relax: dict, bat
             continue
         node = net.nodes[k]
         if isinstance(node, Affine):
-            const = const + a @ node.bias
-            for p, w in zip(node.parents, node.weights):
-                contrib = matmul_rows(a, w)
-                acc[p] = acc[p] + contrib if p in acc else contrib
+            const = _affine_back(node, a, acc, const)
             continue
         if keep:
             kept[k] = a
@@ -367,34 +364,46 @@ def linear_lower(net: Network, bounds: Bounds, a_x: np.ndarray, a_y: np.ndarray,
     return concretize_min(a0, const, bounds.lo, bounds.hi), a0
 
 
-def backward_alpha(net: Network, bounds: Bounds, a_y: np.ndarray, alphas: dict):
-    """Backward pass with per-row lower slopes alphas[k] (B, m, size); returns a0, const, kept."""
+def backward_alpha(net: Network, bounds: Bounds, a_y: np.ndarray, alphas: dict,
+                   extra: dict | None = None):
+    """Backward pass with per-row lower slopes alphas[k] (B, m, size); returns a0, const, kept.
+
+    extra[k] (B, m, size), optional: a term added to node k's coefficient when the pass reaches
+    it (the split multipliers of :mod:`checker.relu_split`)."""
     batch, m = bounds.lo.shape[0], a_y.shape[0]
     acc: dict[int, np.ndarray] = {net.output_node: a_y}
     const = np.zeros((batch, m))
     kept: dict[int, np.ndarray] = {}
     for k in range(net.output_node, 0, -1):
         a = acc.pop(k, None)
+        if extra is not None and k in extra:
+            a = extra[k] if a is None else a + extra[k]
         if a is None:
             continue
         node = net.nodes[k]
         if isinstance(node, Affine):
-            const = const + a @ node.bias
-            for p, w in zip(node.parents, node.weights):
-                contrib = matmul_rows(a, w)
-                acc[p] = acc[p] + contrib if p in acc else contrib
-        else:
-            kept[k] = a
-            l, u = bounds.pre[k]
-            lo_s, up_s, up_t = relaxation(l, u)
-            unst = ((l < 0.0) & (u > 0.0))[:, None, :]
-            lo_s = np.where(unst, alphas[k], lo_s[:, None, :])
-            pos, neg = np.maximum(a, 0.0), np.minimum(a, 0.0)
-            nxt = pos * lo_s + neg * up_s[:, None, :]
-            const = const + _rowdot(neg, up_t)
-            acc[node.parent] = acc[node.parent] + nxt if node.parent in acc else nxt
+            const = _affine_back(node, a, acc, const)
+            continue
+        kept[k] = a
+        l, u = bounds.pre[k]
+        lo_s, up_s, up_t = relaxation(l, u)
+        unst = ((l < 0.0) & (u > 0.0))[:, None, :]
+        lo_s = np.where(unst, alphas[k], lo_s[:, None, :])
+        pos, neg = np.maximum(a, 0.0), np.minimum(a, 0.0)
+        nxt = pos * lo_s + neg * up_s[:, None, :]
+        const = const + _rowdot(neg, up_t)
+        acc[node.parent] = acc[node.parent] + nxt if node.parent in acc else nxt
     a0 = np.broadcast_to(acc.get(0, np.zeros((m, net.n_inputs))), (batch, m, net.n_inputs))
     return a0, const, kept
+
+
+def _affine_back(node: Affine, a: np.ndarray, acc: dict, const: np.ndarray) -> np.ndarray:
+    """Coefficients a on an affine node's output passed on to its parents (added into acc);
+    returns const plus a's product with the bias."""
+    for p, w in zip(node.parents, node.weights):
+        contrib = matmul_rows(a, w)
+        acc[p] = acc[p] + contrib if p in acc else contrib
+    return const + a @ node.bias
 
 
 def unstable_count(bounds: Bounds) -> np.ndarray:
