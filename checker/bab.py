@@ -45,7 +45,7 @@ from checker.alpha import optimize_alpha
 from checker.bounds import Bounds, crown_pre, linear_lower
 from checker.float_margin import float32_error
 from checker.confirm import confirm
-from checker.falsify import margins, stack_rows
+from checker.falsify import local_descent, stack_rows
 from checker.io.onnx_graph import Network
 from checker.options import VerifyOptions
 from checker.spec import Query
@@ -145,11 +145,12 @@ def _bound(net, lo, hi, ax, ay, b, owner, nd, pend, options, stats, known=None, 
 
 def branch_and_bound(net: Network, query: Query, options: VerifyOptions, deadline: float,
                      leaf: LeafSolver | None = None,
-                     hook: Callable[[], tuple | None] | None = None) -> BabOutcome:
+                     hook: Callable[[int], tuple | None] | None = None) -> BabOutcome:
     """Decide one query by input splitting; holds / violated / undecided / timeout.
 
-    hook, if given, is called once per round (it keeps its own time budget) and may return a
-    confirmed counterexample, which ends the search as 'violated'.
+    hook, if given, is called once per round with the number of boxes bounded so far (it keeps
+    its own work budget) and may return a confirmed counterexample, which ends the search as
+    'violated'.
     """
     ax, ay, b, owner = stack_rows(query)
     nd = len(query.disjuncts)
@@ -160,8 +161,13 @@ def branch_and_bound(net: Network, query: Query, options: VerifyOptions, deadlin
     root_width = np.maximum(hi - lo, 1e-300)
     lb, a0, marg, pend, pre = _bound(net, lo, hi, ax, ay, b, owner, nd,
                                      np.ones((1, nd), bool), options, stats)
-    # stack of open boxes whose bounds are known: (lo, hi, a0, lb, marg, pend, depth, pre)
+    # stack of open boxes whose bounds are known: (lo, hi, a0, lb, marg, pend, depth, pre);
+    # each open box is searched for a counterexample once, when it is bounded (so a box
+    # waiting deep in the stack has been searched already)
     stack = [(lo, hi, a0, lb, marg, pend, np.zeros(1, np.int64), pre)]
+    cex = _try_points(net, query, lo, hi, a0, lb, pend, owner, options.box_pgd_steps)
+    if cex is not None:
+        return BabOutcome("violated", cex, stats)
     undecided = False
     while stack:
         if time.monotonic() > deadline:
@@ -169,7 +175,7 @@ def branch_and_bound(net: Network, query: Query, options: VerifyOptions, deadlin
         if stats["boxes"] > options.bab_max_boxes:
             return BabOutcome("undecided", stats=stats)
         if hook is not None:
-            cex = hook()
+            cex = hook(stats["boxes"])
             if cex is not None:
                 return BabOutcome("violated", cex, stats)
         item = stack.pop()
@@ -177,11 +183,13 @@ def branch_and_bound(net: Network, query: Query, options: VerifyOptions, deadlin
         stats["volume_closed"] += _volume(item[0][~keep], item[1][~keep], root_width)
         if not keep.any():
             continue
-        lo, hi, a0, lb, marg, pend, depth = (v[keep] for v in item[:7])
-        pre = _take(item[7], keep)
-        cex = _try_points(net, query, lo, hi, a0, lb, pend, owner)
-        if cex is not None:
-            return BabOutcome("violated", cex, stats)
+        # the boxes whose bounds leave the widest gap first: where a violation is likeliest
+        # (the order changes no box's fate, only which the search meets first)
+        idx = np.nonzero(keep)[0]
+        idx = idx[np.argsort(_gap(item[3][idx], item[4][idx], item[5][idx], owner, nd),
+                             kind="stable")]
+        lo, hi, a0, lb, marg, pend, depth = (v[idx] for v in item[:7])
+        pre = _take(item[7], idx)
         stats["max_depth"] = max(stats["max_depth"], int(depth.max()))
         # the MILP is fast only with few unstable ReLUs; wider leaves are split further
         deep = (depth >= options.milp_depth) & (_unstable(pre) <= options.milp_max_unstable)
@@ -219,8 +227,16 @@ def branch_and_bound(net: Network, query: Query, options: VerifyOptions, deadlin
                                depth[group], dims[group], _take(pre, group), ax, ay, b, owner,
                                nd, options, stats, root_width, "full" if group is full else
                                "cheap")
-            if children is not None:
-                stack.append(children)
+            if children is None:
+                continue
+            open_ = children[5].any(axis=1)
+            if open_.any():
+                c_lo, c_hi, c_a0, c_lb, c_pend = (children[i][open_] for i in (0, 1, 2, 3, 5))
+                cex = _try_points(net, query, c_lo, c_hi, c_a0, c_lb, c_pend, owner,
+                                  options.box_pgd_steps)
+                if cex is not None:
+                    return BabOutcome("violated", cex, stats)
+            stack.append(children)
     return BabOutcome("undecided" if undecided else "holds", stats=stats)
 
 
@@ -335,14 +351,21 @@ def _expand(net, lo, hi, lb, marg, pend, depth, dims, pre, ax, ay, b, owner, nd,
             cmarg[pick], cp[pick], np.repeat(depth + 1, 2), _take(cpre, pick))
 
 
-def _try_points(net, query, lo, hi, a0, lb, pend, owner):
-    """Centre and linear-bound minimiser of each box; onnxruntime-confirmed violation or None."""
+def _try_points(net, query, lo, hi, a0, lb, pend, owner, steps: int = 0):
+    """Centre and linear-bound minimiser of each box, each followed by ``steps`` steps of
+    sign-gradient descent inside its box; an onnxruntime-confirmed violation or None.
+
+    The open boxes are where the bounds still allow a violation, and they shrink around it as
+    the search goes on, so a short descent inside each finds narrow violations that whole-box
+    PGD misses (ACAS Xu 1_5 property 2: after ~300 boxes, against rounds of 8192 cell-projected
+    starts otherwise). It costs a few forward and backward passes per box against the CROWN
+    pass that bounded it."""
     rowpend = pend[:, owner]
     worst = np.argmin(np.where(rowpend, lb, np.inf), axis=1)
     slope = a0[np.arange(len(lo)), worst]
     vert = np.where(slope > 0, lo, hi)
-    pts = np.concatenate([0.5 * (lo + hi), vert])
-    m = margins(net, query, pts)
+    pts, m = local_descent(net, query, np.concatenate([0.5 * (lo + hi), vert]),
+                           np.concatenate([lo, lo]), np.concatenate([hi, hi]), steps)
     bad = np.nonzero(m <= 0.0)[0]
     if bad.size == 0:
         return None

@@ -147,8 +147,19 @@ def _version() -> str:
         return "unknown (not installed)"
 
 
+def _one_blas_thread() -> None:
+    """One BLAS thread unless the environment says otherwise, set before numpy loads: the
+    verifier's many small products run 2-6x slower with a thread per core (ACAS Xu 1_5 property
+    2: 116 s against 34 s on 2 cores, where the threads spin on each product). In a process
+    that has loaded numpy already (a caller's), nothing is changed."""
+    if "numpy" not in sys.modules:
+        for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+            os.environ.setdefault(var, "1")
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``checker`` console script; returns the exit status."""
+    _one_blas_thread()
     try:
         args = _parser().parse_args(argv)
     except SystemExit as exc:              # argparse: --help (0) or a usage error (2)

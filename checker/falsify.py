@@ -18,7 +18,7 @@ import numpy as np
 from checker.io.onnx_graph import Affine, Network, Relu, Sigmoidal
 from checker.spec import Query
 
-__all__ = ["margins", "margin_and_grad", "falsify", "stack_rows", "vjp"]
+__all__ = ["margins", "margin_and_grad", "falsify", "local_descent", "stack_rows", "vjp"]
 
 
 def stack_rows(query: Query):
@@ -89,6 +89,31 @@ def margin_and_grad(net: Network, query: Query, x: np.ndarray):
         return dmax[np.arange(len(x)), kd], np.zeros_like(x)
     grad = ax[r] + vjp(net, vals, ay[r])
     return dmax[np.arange(len(x)), kd], grad
+
+
+def local_descent(net: Network, query: Query, x: np.ndarray, lo: np.ndarray, hi: np.ndarray,
+                  steps: int) -> tuple[np.ndarray, np.ndarray]:
+    """Sign-gradient descent on the margin from each point x[i] inside its own box
+    [lo[i], hi[i]] (all (N, n)); returns the best point of each run and its margin.
+
+    The step starts at a quarter of the box's width and halves each step, so a run can cross
+    half its box and ends at 1/2^(steps+2) of it. Runs stop once one of them violates.
+    """
+    width = hi - lo
+    cur = x.copy()
+    best_x, best_m = x.copy(), margins(net, query, x)
+    for t in range(steps):
+        if (best_m <= 0.0).any():
+            break
+        m, g = margin_and_grad(net, query, cur)
+        better = m < best_m
+        best_x[better], best_m[better] = cur[better], m[better]
+        cur = np.clip(cur - width * (0.25 * 0.5 ** t) * np.sign(g), lo, hi)
+    if steps and not (best_m <= 0.0).any():
+        m = margins(net, query, cur)
+        better = m < best_m
+        best_x[better], best_m[better] = cur[better], m[better]
+    return best_x, best_m
 
 
 _CHUNK = 1 << 14          # sample points evaluated at a time: memory stays ~chunk x widths

@@ -34,12 +34,17 @@ class VerifyOptions:
     falsify_samples: int = _opt(512, "random + corner samples per query before PGD")
     pgd_steps: int = _opt(40, "projected-gradient steps on the property margin")
     pgd_restarts: int = _opt(16, "parallel PGD starting points per query")
-    attack_share: float = _opt(0.5, "cell-projected PGD rounds during branch and bound may take "
-                                     "up to this fraction of the CPU time branch and bound has "
-                                     "had (0 = off) ...")
-    attack_cap: float = _opt(0.1, "... and at most this fraction of timeout_s in all")
+    attack_every: int = _opt(5000, "a round of cell-projected PGD after every this many boxes "
+                                   "bounded by branch and bound (a ReLU-split subdomain counts "
+                                   "as 1 + beta_steps boxes); 0 = off ...")
+    attack_rounds: int = _opt(8, "... and at most this many rounds (counted in work, never in "
+                                 "time: the same rounds at the same points of the search on "
+                                 "every run)")
     attack_points: int = _opt(8192, "starting points of one cell-PGD round")
     attack_steps: int = _opt(40, "PGD steps of one cell-PGD round")
+    box_pgd_steps: int = _opt(8, "sign-gradient steps from the centre and the linear-bound "
+                                 "minimiser of every open branch-and-bound box, inside the "
+                                 "box (0 = just those two points)")
     alpha_steps: int = _opt(0, "alpha-CROWN slope-optimisation steps on undecided boxes "
                                 "(0 = plain CROWN)")
     bab_batch: int = _opt(128, "boxes bounded together in one branch-and-bound step")
@@ -97,8 +102,9 @@ class VerifyOptions:
         if self.device not in ("cpu", "cuda"):
             raise bad("device", "'cpu' or 'cuda'")
         for name, lo in (("seed", 0), ("falsify_samples", 0), ("pgd_steps", 0),
-                         ("pgd_restarts", 1), ("attack_points", 1), ("attack_steps", 1),
-                         ("alpha_steps", 0), ("bab_batch", 1),
+                         ("pgd_restarts", 1), ("attack_every", 0), ("attack_rounds", 0), ("attack_points", 1),
+                         ("attack_steps", 1),
+                         ("box_pgd_steps", 0), ("alpha_steps", 0), ("bab_batch", 1),
                          ("split_trials", 1), ("split_full_depth", 0), ("split_full_boxes", 0),
                          ("bab_max_boxes", 1),
                          ("relu_split_inputs", 0), ("beta_steps", 0), ("branch_candidates", 1),
@@ -106,10 +112,6 @@ class VerifyOptions:
             v = getattr(self, name)
             if not isinstance(v, int) or isinstance(v, bool) or v < lo:
                 raise bad(name, f"an integer >= {lo}")
-        if not isinstance(self.attack_share, (int, float)) or not 0.0 <= self.attack_share <= 10:
-            raise bad("attack_share", "a number in [0, 10]")
-        if not isinstance(self.attack_cap, (int, float)) or not 0.0 <= self.attack_cap <= 1:
-            raise bad("attack_cap", "a number in [0, 1]")
         if not isinstance(self.float_safety, (int, float)) or not self.float_safety >= 1.0:
             raise bad("float_safety", "a number >= 1")
 

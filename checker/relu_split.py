@@ -47,10 +47,9 @@ from typing import Callable
 
 import numpy as np
 
-from checker.alpha import _gradients
+from checker.alpha import _gradients, adam_ascent, keep_best
 from checker.bab import BabOutcome, LeafSolver, _gap, _refuted, _try_points, row_margins
-from checker.bounds import Bounds, concretize_min, crown_pre, linear_lower, relaxation, \
-    matmul_rows, _rowdot
+from checker.bounds import Bounds, backward_alpha, crown_pre, linear_lower, relaxation
 from checker.falsify import stack_rows
 from checker.io.onnx_graph import Affine, Network, Relu
 from checker.options import VerifyOptions
@@ -81,37 +80,8 @@ def backward_beta(net: Network, bnd: Bounds, a_y: np.ndarray, alphas: dict, beta
     split constraints (zero where not split). The beta term is added to the coefficient of the
     ReLU's input node z when the pass reaches it.
     """
-    batch, m = bnd.lo.shape[0], a_y.shape[0]
-    beta_at = {net.nodes[k].parent: k for k in split}
-    acc: dict[int, np.ndarray] = {net.output_node: a_y}
-    const = np.zeros((batch, m))
-    kept: dict[int, np.ndarray] = {}
-    for k in range(net.output_node, 0, -1):
-        a = acc.pop(k, None)
-        if k in beta_at:
-            r = beta_at[k]
-            term = betas[r] * split[r][:, None, :]
-            a = -term if a is None else a - term
-        if a is None:
-            continue
-        node = net.nodes[k]
-        if isinstance(node, Affine):
-            const = const + a @ node.bias
-            for p, w in zip(node.parents, node.weights):
-                contrib = matmul_rows(a, w)
-                acc[p] = acc[p] + contrib if p in acc else contrib
-            continue
-        kept[k] = a
-        l, u = bnd.pre[k]
-        lo_s, up_s, up_t = relaxation(l, u)
-        unst = ((l < 0.0) & (u > 0.0))[:, None, :]
-        lo_s = np.where(unst, alphas[k], lo_s[:, None, :])
-        pos, neg = np.maximum(a, 0.0), np.minimum(a, 0.0)
-        nxt = pos * lo_s + neg * up_s[:, None, :]
-        const = const + _rowdot(neg, up_t)
-        acc[node.parent] = acc[node.parent] + nxt if node.parent in acc else nxt
-    a0 = np.broadcast_to(acc.get(0, np.zeros((m, net.n_inputs))), (batch, m, net.n_inputs))
-    return a0, const, kept
+    extra = {net.nodes[r].parent: -(betas[r] * split[r][:, None, :]) for r in split}
+    return backward_alpha(net, bnd, a_y, alphas, extra)
 
 
 def optimize_alpha_beta(net: Network, bnd: Bounds, split: Splits, a_x: np.ndarray,
@@ -137,11 +107,7 @@ def optimize_alpha_beta(net: Network, bnd: Bounds, split: Splits, a_x: np.ndarra
         alphas = {k: params[("a", k)] for k in bnd.pre}
         betas = {k: params[("b", k)] for k in split}
         a0, const, kept = backward_beta(net, bnd, a_y, alphas, betas, split)
-        a0 = a0 + a_x[None]
-        lb = concretize_min(a0, const + c[None], bnd.lo, bnd.hi)
-        better = lb > best_lb
-        best_lb = np.where(better, lb, best_lb)
-        best_a0 = np.where(better[:, :, None], a0, best_a0)
+        a0, best_lb, best_a0 = keep_best(bnd, a0, const, a_x, c, best_lb, best_a0)
         if t == steps:
             break
         g_alpha, g_node = _gradients(net, bnd, a0, kept, alphas, with_nodes=True)
@@ -149,12 +115,9 @@ def optimize_alpha_beta(net: Network, bnd: Bounds, split: Splits, a_x: np.ndarra
         for k, s in split.items():
             # d bound / d beta = d bound / d (coefficient of z) * d coefficient / d beta = -s G_z
             grads[("b", k)] = -s[:, None, :] * g_node[net.nodes[k].parent]
-        for key, gk in grads.items():
-            mom[key] = 0.9 * mom[key] + 0.1 * gk
-            vel[key] = 0.999 * vel[key] + 0.001 * gk * gk
-            step = (lr_alpha if key[0] == "a" else lr_beta) * (mom[key] / (1 - 0.9 ** t)) / \
-                (np.sqrt(vel[key] / (1 - 0.999 ** t)) + 1e-12)
-            params[key] = _project(key[0], params[key] + step)
+        adam_ascent(params, grads, mom, vel, t,
+                    lambda key: lr_alpha if key[0] == "a" else lr_beta,
+                    lambda key, v: _project(key[0], v))
     return best_lb, best_a0, kept
 
 
@@ -312,7 +275,7 @@ def _children(dom: _Domains):
 
 def relu_branch_and_bound(net: Network, query: Query, options: VerifyOptions, deadline: float,
                           leaf: LeafSolver | None = None,
-                          hook: Callable[[], tuple | None] | None = None) -> BabOutcome:
+                          hook: Callable[[int], tuple | None] | None = None) -> BabOutcome:
     """Decide one query by ReLU splits: holds / violated / undecided / timeout."""
     if net.has_smooth():
         raise ValueError("ReLU-split branch and bound needs a ReLU network")
@@ -332,14 +295,15 @@ def relu_branch_and_bound(net: Network, query: Query, options: VerifyOptions, de
         if stats["domains"] > options.bab_max_boxes:
             return BabOutcome("undecided", stats=_done(stats))
         if hook is not None:
-            cex = hook()
+            cex = hook(stats["domains"])
             if cex is not None:
                 return BabOutcome("violated", cex, _done(stats))
         dom = stack.pop()
         dom = dom.take(np.nonzero(dom.pend.any(axis=1))[0])
         if len(dom) == 0:
             continue
-        cex = _try_points(net, query, dom.lo, dom.hi, dom.a0, dom.lb, dom.pend, owner)
+        cex = _try_points(net, query, dom.lo, dom.hi, dom.a0, dom.lb, dom.pend, owner,
+                         options.box_pgd_steps)
         if cex is not None:
             return BabOutcome("violated", cex, _done(stats))
         stats["max_depth"] = max(stats["max_depth"], int(dom.depth.max()))

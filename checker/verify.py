@@ -121,9 +121,10 @@ def verify(network: Network, spec: Spec, options: VerifyOptions | None = None) -
     for q in spec.queries:
         if any(q is t for t in trivial):
             continue
-        search = relu_branch_and_bound if _relu_mode(network, options) else branch_and_bound
+        relu_mode = _relu_mode(network, options)
+        search = relu_branch_and_bound if relu_mode else branch_and_bound
         out = search(network, q, options, deadline, leaf=leaf(q),
-                     hook=_attack_hook(network, q, options, rng, deadline, stats))
+                     hook=_attack_hook(network, q, options, rng, deadline, stats, relu_mode))
         stats["bab_mode"] = "relu" if search is relu_branch_and_bound else "input"
         for k in ("boxes", "leaf_calls", "volume_closed"):
             stats[k] = stats.get(k, 0) + out.stats.get(k, 0)
@@ -150,47 +151,44 @@ def _relu_mode(network: Network, options: VerifyOptions) -> bool:
 
 
 def _attack_hook(network: Network, query, options: VerifyOptions, rng: np.random.Generator,
-                 deadline: float, stats: dict):
+                 deadline: float, stats: dict, relu_mode: bool):
     """A branch-and-bound hook that runs cell-projected PGD rounds (:mod:`checker.attack`).
 
-    A round starts only while the attack's total CPU time stays within ``attack_share`` (0.5)
-    of the CPU time branch and bound has had and within ``attack_cap`` (0.1) of the time
-    limit, and not in the search's first ``_ATTACK_AFTER_S`` seconds: quick proofs (most of
-    this project's queries, well under a second) pay nothing, and a long proof pays at most
-    10 % of the limit (a round finds ACAS Xu 1_5 property 2's counterexample ~40 % of the time,
-    so a few rounds are what it needs). Every candidate is confirmed by onnxruntime.
+    The search calls it once per step with the number of boxes (subdomains) it has bounded;
+    round r + 1 starts once that work reaches (r + 1) x ``attack_every`` boxes (a ReLU-split
+    subdomain counts 1 + ``beta_steps``: each alpha/beta step is a bound pass), ``attack_rounds``
+    rounds at most. Quick proofs (most of this project's queries, a few hundred boxes) pay
+    nothing; a long one at most 8 rounds. The schedule reads no clock, so every run of a query
+    does the same steps in the same order and gives the same verdict, on a loaded machine as on
+    an idle one (a CPU-time schedule handed out fewer rounds where BLAS threads spun: ACAS Xu
+    1_5 property 2 was sat in 34 s in one run and timed out in the next). Every candidate is
+    confirmed by onnxruntime.
     """
-    if options.attack_share <= 0.0:
+    if options.attack_every == 0 or options.attack_rounds == 0:
         return None
     from checker.attack import cell_attack
-    # CPU time of this process, not wall time: on a loaded machine the wall clock would start
-    # the attack before the search has done its first seconds of work
-    t_start = time.process_time()
-    state = {"spent": 0.0, "round": 0}
+    per_box = 1 + options.beta_steps if relu_mode else 1
+    state = {"round": 0}
 
-    def hook():
-        now = time.process_time()
-        searched = now - t_start - state["spent"]
-        if (searched < _ATTACK_AFTER_S or state["spent"] > options.attack_share * searched
-                or state["spent"] > options.attack_cap * options.timeout_s):
+    def hook(boxes: int):
+        r = state["round"]
+        if r >= options.attack_rounds or boxes * per_box < (r + 1) * options.attack_every:
             return None
+        t = time.process_time()
         # a whole round (its annealed steps end in the fine search; its size is bounded by
-        # checker.attack.round_points), then none until the share is restored
-        cands = cell_attack(network, query, rng, state["round"], options.attack_points,
+        # checker.attack.round_points)
+        cands = cell_attack(network, query, rng, r, options.attack_points,
                             options.attack_steps, deadline)
-        state["round"] += 1
-        stats["attack_rounds"] = state["round"]
+        state["round"] = r + 1
+        stats["attack_rounds"] = r + 1
+        stats.setdefault("attack_at_boxes", []).append(int(boxes))
         m = margins(network, query, cands)
         cex = confirm(network, query, cands[m <= 0.0]) if np.any(m <= 0.0) else None
-        state["spent"] += time.process_time() - now
-        stats["seconds_attack"] = state["spent"]
+        stats["seconds_attack"] = stats.get("seconds_attack", 0.0) + time.process_time() - t
         if cex is not None:
             stats["found_by"] = "cell attack"
         return cex
     return hook
-
-
-_ATTACK_AFTER_S = 2.0
 
 
 def _box_points(box: np.ndarray) -> np.ndarray:
