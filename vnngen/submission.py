@@ -152,7 +152,7 @@ def table(folder: str, seed: int, *, workers: int | None = 1,
                       encoding="utf-8") as fh:
                 fh.write(counterexample_text(cex["X"], y))
         rows.append({"vnnlib": prop_rel, "expected": inst["kind"], "verdict": rec["result"],
-                     "seconds": rec["seconds"]})
+                     "seconds": rec["seconds"], "tier": inst.get("tier")})
         print(f"{prop_rel}: expected {inst['kind']}, checker {rec['result']} "
               f"({rec['seconds']:.2f} s)", flush=True)
 
@@ -239,12 +239,21 @@ def build_submission(out: str, *, models: str | None = None, run: str | None = N
             fh.write(MIT_LICENSE)
     run_generator(out, seed)
     rows = table(out, seed, workers=workers, scheduler=scheduler) if with_table else []
-    with open(os.path.join(out, "README.md"), "w", encoding="utf-8") as fh:
-        fh.write(readme(config, rows, origin or config.get("origin") or
-                         "the project's default TaxiNet controller (`reach/default_net`, "
-                         "trained by `make retrain-default-net`)",
-                         license_note or config.get("license_note") or
-                         "MIT, the project's licence", command or "python -m vnngen.submission"))
+    origin = origin or config.get("origin") or ("the project's default TaxiNet controller "
+                                                "(`reach/default_net`, trained by "
+                                                "`make retrain-default-net`)")
+    license_note = license_note or config.get("license_note") or "MIT, the project's licence"
+    command = command or "python -m vnngen.submission"
+    if config.get("instances") is not None:
+        from vnngen.tiers_text import tiered_readme, write_plot
+        if with_table:
+            write_plot(out, config, rows)
+        text = tiered_readme(config, rows, origin, license_note, command)
+    else:
+        text = readme(config, rows, origin, license_note, command)
+    with open(os.path.join(out, "README.md") + ".tmp", "w", encoding="utf-8") as fh:
+        fh.write(text)
+    os.replace(os.path.join(out, "README.md") + ".tmp", os.path.join(out, "README.md"))
     from vnngen.check import check_benchmark
     for v in generator.VERSIONS:
         rep = check_benchmark(os.path.join(out, v), require_portable=True)

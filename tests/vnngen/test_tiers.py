@@ -1,0 +1,202 @@
+"""The tiered benchmark: residual search, ladder, calibration records, the seeded tier draw."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import onnx
+import pytest
+
+from reach.systems import taxinet
+from tests.vnngen.conftest import make_mlp, synthetic_models
+from vnngen import _portable
+from vnngen import _submission_generator as gen
+from vnngen import tiers
+from vnngen.network import run_onnx
+from vnngen.residual_search import ResidualModel, residual, search
+
+
+@pytest.fixture(scope="module")
+def setup(tmp_path_factory):
+    path = make_mlp(tmp_path_factory.mktemp("tiers") / "net.onnx", sizes=(4, 16, 16, 1))
+    layers = _portable.affine_chain(onnx.load(str(path)))
+    contract = taxinet().contract
+    cell = synthetic_models([4000])[0]
+    return str(path), layers, contract, cell
+
+
+def test_residual_is_the_published_networks_output(setup):
+    """r(x) of the search and Y_0 of the instance network differ by the threshold's offset:
+    Y_0 - c0 = r - U_hi up to float32 and the slope rounding (checked on random inputs)."""
+    _, layers, contract, cell = setup
+    model = tiers.residual_model(layers, cell, contract)
+    box = tiers.region_box(cell, contract)
+    u = (-1.0, 1.0)
+    num = _portable.cell_numbers(cell["slope"], cell["intercept"], list(u), cell["gamma"],
+                                 list(zip(contract.latent_low, contract.latent_high)),
+                                 contract.state_scale)
+    net = _portable.portable_model(layers, num["lb32"], num["w32"])
+    x = (box[:, 0] + np.random.default_rng(1).random((64, 4)) * (box[:, 1] - box[:, 0]))
+    x = x.astype(np.float32).astype(np.float64)
+    y = run_onnx(net, x)
+    r = residual(model, x)
+    assert np.max(np.abs((y[:, 0] - num["c0"]) - (r - u[1]))) < 1e-4
+    assert np.max(np.abs((y[:, 1] - num["c1"]) - (u[0] - r))) < 1e-4
+
+
+def test_search_beats_sampling_and_its_points_are_evaluated(setup):
+    _, layers, contract, cell = setup
+    model = tiers.residual_model(layers, cell, contract)
+    box = tiers.region_box(cell, contract)
+    ext = search(model, box, samples=2000)
+    assert ext.max_value >= ext.sample_max >= ext.corner_max
+    assert ext.min_value <= ext.sample_min <= ext.corner_min
+    assert residual(model, ext.max_x[None])[0] == pytest.approx(ext.max_value, abs=1e-12)
+    assert np.all(ext.max_x >= box[:, 0]) and np.all(ext.max_x <= box[:, 1])
+    dense = box[:, 0] + np.random.default_rng(7).random((100000, 4)) * (box[:, 1] - box[:, 0])
+    assert residual(model, dense).max() <= ext.max_value + 0.05 * (ext.max_value - ext.min_value)
+
+
+def test_gradient_matches_finite_differences(setup):
+    _, layers, contract, cell = setup
+    from vnngen.residual_search import _gradient
+    model = tiers.residual_model(layers, cell, contract)
+    x = np.array([[0.1, -0.2, 0.3, 0.05]])
+    g = _gradient(model, x)[0]
+    for i in range(4):
+        e = np.zeros(4)
+        e[i] = 1e-7
+        fd = (residual(model, x + e) - residual(model, x - e))[0] / 2e-7
+        assert fd == pytest.approx(g[i], abs=1e-5)
+
+
+def test_next_mu_aims_at_the_hard_tier_and_stays_above_a_failure():
+    assert tiers.next_mu([(0.3, 2.0), (0.05, 100.0)], None) is None      # already hard
+    mu = tiers.next_mu([(0.3, 2.0), (0.05, 6.0)], None)
+    assert 0.05 / 4 <= mu <= 0.05 / 1.3
+    mu = tiers.next_mu([(0.3, 2.0), (0.05, 6.0)], 0.0125)
+    assert 0.0125 < mu < 0.05                                         # between proved and failed
+    mu = tiers.next_mu([(0.05, 6.0), (0.02, 30.0)], None)
+    t = np.exp(np.log(30) + (np.log(mu) - np.log(0.02)) * (np.log(30 / 6) / np.log(0.02 / 0.05)))
+    assert t == pytest.approx(tiers.TARGET_S, rel=1e-6)               # on the line, at 80 s
+
+
+def test_tier_of_bands():
+    assert [tiers.tier_of(s) for s in (0.1, 4.99, 5.0, 59.9, 60.0, 119.0)] == \
+        ["easy", "easy", "medium", "medium", "hard", "hard"]
+
+
+def test_quotas_split_cap_and_pass_on():
+    q = gen._quotas(16, {"hard": 0.5, "medium": 0.25, "easy": 0.25},
+                    {"hard": 20, "medium": 20, "easy": 20})
+    assert q == {"hard": 8, "medium": 4, "easy": 4}
+    q = gen._quotas(16, {"hard": 0.5, "medium": 0.25, "easy": 0.25},
+                    {"hard": 3, "medium": 20, "easy": 1})
+    assert q["hard"] == 3 and q["easy"] == 1 and sum(q.values()) == 16
+    with pytest.raises(ValueError, match="too few"):
+        gen._quotas(5, {"hard": 1.0}, {"hard": 2, "easy": 1})
+
+
+def _table(setup, n_each: int = 3) -> dict:
+    """A tiered config of synthetic rows (thresholds from the generator's own numbers)."""
+    path, layers, contract, cell = setup
+    lat = list(zip(contract.latent_low, contract.latent_high))
+    model = tiers.residual_model(layers, cell, contract)
+    ext = search(model, tiers.region_box(cell, contract), samples=2000)
+    rows = []
+    for kind in ("sat", "unsat"):
+        for t, tier in enumerate(("easy", "medium", "hard")):
+            for j in range(n_each):
+                u = ([ext.min_value - 0.1, ext.max_value - 0.01 * (j + 1)] if kind == "sat"
+                     else [ext.min_value - 0.1 * (j + 1), ext.max_value + 0.1 * (j + 1)])
+                num = _portable.cell_numbers(cell["slope"], cell["intercept"], u, cell["gamma"],
+                                             lat, contract.state_scale)
+                row = {"cell": cell["id"], "kind": kind, "tier": tier, "seconds": 1.0 + t,
+                       "state_box": cell["gamma"], "U": u, "c0": num["c0"], "c1": num["c1"],
+                       "load": 1.0}
+                if kind == "sat":
+                    row["witness_x"] = ext.max_x.tolist()
+                rows.append(row)
+    return {"name": "t", "cells": [cell], "instances": rows, "n_sat": 4, "n_unsat": 8,
+            "latent_low": list(contract.latent_low), "latent_high": list(contract.latent_high),
+            "state_scale": list(contract.state_scale), "timeout_s": 120.0, "mix": tiers.MIX}
+
+
+def test_tiered_draw_is_seeded_mixed_and_exact(setup):
+    _, layers, _, _ = setup
+    cfg = _table(setup)
+    a, b = gen.draw(cfg, 0), gen.draw(cfg, 0)
+    assert [i["row"] for i in a] == [i["row"] for i in b]
+    assert [i["row"] for i in a] != [i["row"] for i in gen.draw(cfg, 1)]
+    kinds = [i["kind"] for i in a]
+    assert kinds.count("sat") == 4 and kinds.count("unsat") == 8
+    unsat_tiers = [i["tier"] for i in a if i["kind"] == "unsat"]
+    assert unsat_tiers.count("hard") == 3 and set(unsat_tiers) == {"easy", "medium", "hard"}
+    assert len({id(i["row"]) for i in a}) == len(a)                     # no repeats
+    for inst in a:
+        num = gen.build_instance(inst, cfg, layers)
+        assert num["c0"] == inst["row"]["c0"] and num["c1"] == inst["row"]["c1"]
+
+
+def test_tiered_draw_refuses_a_row_that_is_not_the_calibrated_instance(setup):
+    _, layers, _, _ = setup
+    cfg = _table(setup)
+    for r in cfg["instances"]:
+        r["c0"] = np.nextafter(r["c0"], -np.inf)       # one ulp off: another file
+    inst = gen.draw(cfg, 0)[0]
+    with pytest.raises(ValueError, match="not the calibrated one"):
+        gen.build_instance(inst, cfg, layers)
+
+
+def test_sat_row_whose_witness_does_not_violate_is_refused(setup):
+    _, layers, contract, cell = setup
+    cfg = _table(setup)
+    sat = next(i for i in gen.draw(cfg, 0) if i["kind"] == "sat")
+    sat["witness_x"] = tiers.region_box(cell, contract)[:, 0].tolist()   # a corner: no pocket
+    with pytest.raises(ValueError, match="does not break"):
+        gen.build_instance(sat, cfg, layers)
+
+
+def test_calibration_cache_resumes_and_refuses_garbage(tmp_path):
+    path = tmp_path / "c.jsonl"
+    cache = tiers.CalibrationCache(str(path))
+    cache.put({"key": "k1", "verdict": "unsat", "seconds": 2.0})
+    again = tiers.CalibrationCache(str(path))
+    assert again.get("k1")["verdict"] == "unsat" and again.get("k2") is None
+    path.write_text(path.read_text() + "not json\n")
+    from checker.errors import InputError
+    with pytest.raises(InputError, match="not a calibration record"):
+        tiers.CalibrationCache(str(path))
+
+
+def test_calibrate_cell_keeps_only_what_the_checker_decided(setup, tmp_path):
+    """One real cell on the tiny network: every kept unsat row was proved (its twin, U narrower
+    by MARGIN) and every kept sat row's witness and counterexample break the published
+    instance under onnxruntime; the second pass is served from the cache."""
+    path, layers, contract, cell = setup
+    logs: list[str] = []
+    rows = tiers.calibrate_tiers([cell], path, contract, str(tmp_path), 30.0, 600,
+                                 log=logs.append)
+    records = [json.loads(line) for line in (tmp_path / "calibration.jsonl").read_text()
+               .splitlines()]
+    assert rows and records
+    by_key = {r["key"]: r for r in records}
+    lat = list(zip(contract.latent_low, contract.latent_high))
+    for row in rows:
+        if row["kind"] == "unsat":
+            lo, hi = row["proof"]["U_proved"]
+            assert lo == pytest.approx(row["U"][0] + tiers.MARGIN)
+            assert hi == pytest.approx(row["U"][1] - tiers.MARGIN)
+            twin = _portable.cell_numbers(cell["slope"], cell["intercept"], [lo, hi],
+                                          cell["gamma"], lat, contract.state_scale)
+            assert by_key[tiers._key(twin)]["verdict"] == "unsat"
+        else:
+            pub = _portable.cell_numbers(cell["slope"], cell["intercept"], row["U"],
+                                         cell["gamma"], lat, contract.state_scale)
+            assert tiers.replay_witness(layers, pub, row["witness_x"]) > 1e-4
+            assert by_key[tiers._key(pub)]["ort_slack"] >= 0
+    n = len(records)
+    again = tiers.calibrate_tiers([cell], path, contract, str(tmp_path), 30.0, 600,
+                                  log=logs.append)
+    assert again == rows
+    assert len((tmp_path / "calibration.jsonl").read_text().splitlines()) == n   # no rerun

@@ -1,0 +1,412 @@
+"""Difficulty tiers of a VNN-COMP benchmark, calibrated by the built-in checker on whole-grid cells.
+
+``python -m vnngen.tiers --run RUN --out DIR`` draws ``--cells`` cells from every cell model of a
+reach run (the whole grid), builds candidate instances on each cell's region gamma x latents and
+times the built-in checker on them, one at a time, each within the instance timeout; every run
+is kept in ``DIR/calibration.jsonl`` (keyed by the files' numbers), so a rerun or a killed run
+recomputes nothing. The instances the checker decided become ``DIR/benchmark.json``'s table,
+which ``generate_properties.py SEED`` draws from (numpy and onnx only).
+
+The candidates of one cell, after a search of its residual r = NN(x) - (a.s + b) on the region
+(:mod:`vnngen.residual_search`: samples, corners, projected gradient; best max M and min N,
+W = M - N):
+
+- **unsat**, a ladder ``U = [N - mu W, M + mu W]`` for mu in :data:`LADDER` (loosest first; it
+  stops after the first rung the checker does not prove, or proves in more than
+  :data:`STOP_S` seconds: tighter ones are harder still and most would time out). Sound by construction: the checker proves the *twin* U shrunk by :data:`MARGIN` on
+  both sides (thresholds MARGIN lower); the published instance is the twin widened back by
+  MARGIN, so on its whole input box the residual stays at least MARGIN inside the published U
+  (a bound, not a sample), and no point can violate it even within the scoring script's 1e-4
+  tolerance and float32 rounding.
+- **sat** near the boundary, where the search's maximum (or minimum) lies at an interior point
+  that beats every corner and every uniform sample by a gap g: the U side is set
+  :data:`SAT_DEPTH` g inside the best value, so the violating inputs form a small interior
+  pocket a corner or sampling attack misses (checked: no corner and no sample violates it);
+  the search's point is the witness, replayed with onnxruntime on the published network, and
+  the checker's own counterexample is replayed the same way.
+
+Tiers come from the checker's wall-clock seconds on this machine (:data:`TIERS`; the load average
+is recorded with each run): an instance is kept only if the checker decided it within
+``timeout - GUARD_S`` seconds, so a rerun under a similar load still decides it in time.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import resource
+import sys
+import tempfile
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from checker.errors import InputError
+from vnngen import _portable
+from vnngen.residual_search import Extremes, ResidualModel, search
+
+__all__ = ["TIERS", "LADDER", "MARGIN", "SAT_DEPTH", "GUARD_S", "ADAPTIVE", "TARGET_S", "next_mu", "tier_of", "Candidate",
+           "unsat_candidate", "sat_candidate", "CalibrationCache", "calibrate_tiers", "main"]
+
+TIERS = (("easy", 0.0, 5.0), ("medium", 5.0, 60.0), ("hard", 60.0, float("inf")))
+LADDER = (0.3, 0.05)    # fixed rungs (easy, medium under load); then ADAPTIVE more
+ADAPTIVE = 3
+TARGET_S = 80.0         # where the adaptive rungs aim: the middle of the hard tier
+MARGIN = 1e-3           # output units (deg): 10x the scoring tolerance, >> float32 rounding
+SAT_DEPTH = 0.25        # the sat U side lies this fraction of the interior gap inside the max
+GUARD_S = 15.0          # kept only if decided this many seconds before the timeout
+
+
+def tier_of(seconds: float) -> str:
+    """The tier name of a checker time (seconds)."""
+    for name, lo, hi in TIERS:
+        if lo <= seconds < hi:
+            return name
+    raise ValueError(f"no tier for {seconds} s")
+
+
+@dataclass(frozen=True)
+class Candidate:
+    """One instance to calibrate: the published U, and for unsat the twin the checker proves."""
+
+    cell: dict                  # the cell model entry (id, index, box, gamma, slope, intercept, U)
+    kind: str                   # "sat" | "unsat"
+    U: tuple[float, float]      # the published instance's U
+    probe_U: tuple[float, float]  # what the checker runs: U (sat) or U shrunk by MARGIN (unsat)
+    label: str                  # "mu=0.015" or "sat-upper"
+    witness_x: tuple | None = None  # sat: the search's interior point (network units)
+
+
+def region_box(cell: dict, contract) -> np.ndarray:
+    """gamma x latents in network units (the latents first, as the controller reads them)."""
+    lat = list(zip(contract.latent_low, contract.latent_high))
+    sta = [(lo / s, hi / s) for (lo, hi), s in zip(cell["gamma"], contract.state_scale)]
+    return np.asarray(lat + sta, dtype=np.float64)
+
+
+def residual_model(layers, cell: dict, contract) -> ResidualModel:
+    """The cell's residual r(x) = NN(x) - (a.s + b) on network inputs."""
+    return ResidualModel(tuple(layers), np.asarray(cell["slope"], dtype=np.float64),
+                         float(cell["intercept"]), np.asarray(contract.state_scale, np.float64),
+                         len(contract.latent_low))
+
+
+def unsat_candidate(cell: dict, ext: Extremes, mu: float) -> Candidate:
+    """The unsat instance of one cell at ladder value ``mu``."""
+    width = ext.max_value - ext.min_value
+    u = (ext.min_value - mu * width, ext.max_value + mu * width)
+    return Candidate(cell, "unsat", u, (u[0] + MARGIN, u[1] - MARGIN), f"mu={mu:.4g}")
+
+
+def next_mu(proved: list[tuple[float, float]], failed: float | None) -> float | None:
+    """The next ladder value after the fixed rungs: where the checker's time is predicted to be
+    :data:`TARGET_S` (a line through the last two proved rungs in log mu, log seconds), kept
+    inside (failed, last proved) and at most a factor 4 below the last proved; None when the
+    last rung already reached the hard tier."""
+    mu_p, t_p = proved[-1]
+    if t_p >= TIERS[2][1]:
+        return None
+    guess = mu_p / 2.0
+    if len(proved) >= 2:
+        (m1, t1), (m2, t2) = proved[-2], proved[-1]
+        slope = (np.log(max(t2, 0.5)) - np.log(max(t1, 0.5))) / (np.log(m2) - np.log(m1))
+        if slope < -1e-3:
+            guess = float(np.exp(np.log(m2) + (np.log(TARGET_S) - np.log(max(t2, 0.5))) / slope))
+    guess = min(max(guess, mu_p / 4.0), mu_p / 1.3)
+    if failed is not None and guess <= failed * 1.05:
+        guess = float(np.sqrt(mu_p * failed))
+    return guess
+
+
+def sat_candidate(cell: dict, ext: Extremes) -> Candidate | None:
+    """The boundary sat instance of one cell, on the side whose best value beats every corner
+    and sample by the larger gap; None when neither side has an interior pocket."""
+    width = ext.max_value - ext.min_value
+    up_gap = ext.max_value - max(ext.corner_max, ext.sample_max)
+    lo_gap = min(ext.corner_min, ext.sample_min) - ext.min_value
+    if max(up_gap, lo_gap) < 20 * MARGIN:
+        return None
+    if up_gap >= lo_gap:
+        u = (ext.min_value - 0.05 * width, ext.max_value - SAT_DEPTH * up_gap)
+        return Candidate(cell, "sat", u, u, "sat-upper", tuple(float(v) for v in ext.max_x))
+    u = (ext.min_value + SAT_DEPTH * lo_gap, ext.max_value + 0.05 * width)
+    return Candidate(cell, "sat", u, u, "sat-lower", tuple(float(v) for v in ext.min_x))
+
+
+def numbers(cand: Candidate, u, contract) -> dict:
+    """The portable numbers of ``cand`` with residual bound ``u`` on its region."""
+    lat = list(zip(contract.latent_low, contract.latent_high))
+    return _portable.cell_numbers(cand.cell["slope"], cand.cell["intercept"], list(u),
+                                  cand.cell["gamma"], lat, contract.state_scale)
+
+
+def _key(num: dict) -> str:
+    """Cache key: the numbers that fix the instance file (box, lb, w, thresholds)."""
+    return json.dumps([num["box"], num["lb32"], num["w32"], num["c0"], num["c1"]])
+
+
+class CalibrationCache:
+    """JSON lines of checker runs, keyed by the instance's numbers; appended one run at a time
+    (a killed calibration keeps every finished run)."""
+
+    def __init__(self, path: str) -> None:
+        self.path = path
+        self.rows: dict[str, dict] = {}
+        if os.path.isfile(path):
+            with open(path, encoding="utf-8") as fh:
+                for n, line in enumerate(fh, start=1):
+                    if not line.strip():
+                        continue
+                    try:
+                        row = json.loads(line)
+                        self.rows[row["key"]] = row
+                    except (ValueError, KeyError, TypeError):
+                        raise InputError("not a calibration record", file=path, where=str(n),
+                                         fix="delete the line (it is recomputed)") from None
+
+    def get(self, key: str) -> dict | None:
+        return self.rows.get(key)
+
+    def put(self, row: dict) -> None:
+        self.rows[row["key"]] = row
+        with open(self.path, "a", encoding="utf-8") as fh:
+            fh.write(json.dumps(row) + "\n")
+            fh.flush()
+            os.fsync(fh.fileno())
+
+
+def _cpu_seconds() -> float:
+    """User + system CPU of this process and its waited-for children (the checker's MILP)."""
+    s, c = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return s.ru_utime + s.ru_stime + c.ru_utime + c.ru_stime
+
+
+def run_probe(layers, num: dict, timeout_s: float, tmp: str) -> dict:
+    """Write the probe instance, run the built-in checker on it, replay a counterexample with
+    onnxruntime; the record (verdict, wall and CPU seconds, load average, counterexample)."""
+    import onnx
+
+    from vnngen.calibration import check_instance
+    from vnngen.network import run_onnx
+    net = _portable.portable_model(list(layers), num["lb32"], num["w32"])
+    onnx_path, prop_path = os.path.join(tmp, "probe.onnx"), os.path.join(tmp, "probe.vnnlib")
+    onnx.save(net, onnx_path)
+    with open(prop_path, "w", encoding="utf-8") as fh:
+        fh.write(_portable.vnnlib_text(num["box"], num["c0"], num["c1"]))
+    load0, cpu0, t0 = os.getloadavg()[0], _cpu_seconds(), time.perf_counter()
+    verdict, _, cex = check_instance(onnx_path, prop_path, timeout_s)
+    wall, cpu = time.perf_counter() - t0, _cpu_seconds() - cpu0
+    row = {"verdict": verdict, "seconds": round(wall, 2), "cpu_seconds": round(cpu, 2),
+           "load": round((load0 + os.getloadavg()[0]) / 2, 2), "timeout_s": timeout_s}
+    if verdict == "sat":
+        x = np.asarray(cex[0], dtype=np.float64)
+        y = run_onnx(net, x[None, :])[0]
+        row["counterexample"] = x.tolist()
+        row["ort_slack"] = float(max(y[0] - num["c0"], y[1] - num["c1"]))
+    return row
+
+
+def replay_witness(layers, num: dict, x) -> float:
+    """onnxruntime's Y on the published network at ``x`` (clipped into the box, float32):
+    how far it exceeds the nearer threshold (> 0: violates)."""
+    from vnngen.network import run_onnx
+    net = _portable.portable_model(list(layers), num["lb32"], num["w32"])
+    box = np.asarray(num["box"], dtype=np.float64)
+    x = np.clip(np.asarray(x, np.float64).astype(np.float32).astype(np.float64),
+                box[:, 0], box[:, 1])
+    y = run_onnx(net, x[None, :])[0]
+    return float(max(y[0] - num["c0"], y[1] - num["c1"]))
+
+
+def _entry(cand: Candidate, num: dict, probe: dict, ext: Extremes) -> dict:
+    """The table row of a decided candidate."""
+    cell = cand.cell
+    row = {"cell": cell["id"], "index": list(cell["index"]), "kind": cand.kind,
+           "label": cand.label, "tier": tier_of(probe["seconds"]),
+           "seconds": probe["seconds"], "cpu_seconds": probe["cpu_seconds"],
+           "load": probe["load"], "state_box": [list(r) for r in cell["gamma"]],
+           "U": list(cand.U), "c0": num["c0"], "c1": num["c1"],
+           "search": {"max": ext.max_value, "min": ext.min_value,
+                      "corner_max": ext.corner_max, "corner_min": ext.corner_min,
+                      "sample_max": ext.sample_max, "sample_min": ext.sample_min}}
+    if cand.kind == "unsat":
+        row["proof"] = {"by": "built-in checker", "U_proved": list(cand.probe_U),
+                        "margin": MARGIN}
+    else:
+        row["witness_x"] = list(cand.witness_x)
+    return row
+
+
+def _probe_cached(layers, cand: Candidate, contract, cache: CalibrationCache,
+                 timeout_s: float, tmp: str) -> tuple[dict, dict]:
+    """(published numbers, checker record of the probe) of one candidate, from the cache or run."""
+    pub, probe_num = numbers(cand, cand.U, contract), numbers(cand, cand.probe_U, contract)
+    key = _key(probe_num)
+    probe = cache.get(key)
+    if probe is None:
+        probe = {"key": key, "cell": cand.cell["id"], "label": cand.label,
+                 **run_probe(layers, probe_num, timeout_s, tmp)}
+        cache.put(probe)
+    return pub, probe
+
+
+def calibrate_cell(layers, cell: dict, contract, cache: CalibrationCache, timeout_s: float,
+                   tmp: str, log: Callable[[str], None]) -> list[dict]:
+    """Every decided candidate of one cell: the unsat ladder (fixed rungs, then up to
+    :data:`ADAPTIVE` rungs aimed at the hard tier), then the boundary sat."""
+    model = residual_model(layers, cell, contract)
+    ext = search(model, region_box(cell, contract))
+    kept: list[dict] = []
+    proved: list[tuple[float, float]] = []
+    failed: float | None = None
+
+    def say(cand: Candidate, probe: dict) -> None:
+        log(f"{cell['id']} {cand.label}: {probe['verdict']} {probe['seconds']:.1f} s "
+            f"(cpu {probe['cpu_seconds']:.1f} s, load {probe['load']:.1f})")
+
+    mus = list(LADDER)
+    n_adaptive = 0
+    while mus:
+        mu = mus.pop(0)
+        cand = unsat_candidate(cell, ext, mu)
+        pub, probe = _probe_cached(layers, cand, contract, cache, timeout_s, tmp)
+        say(cand, probe)
+        if probe["verdict"] == "unsat" and probe["seconds"] <= timeout_s - GUARD_S:
+            kept.append(_entry(cand, pub, probe, ext))
+            proved.append((mu, probe["seconds"]))
+        else:
+            failed = mu if failed is None else max(failed, mu)
+        if not mus and proved and n_adaptive < ADAPTIVE:
+            nxt = next_mu(proved, failed)
+            if failed is not None and proved[-1][0] <= failed:
+                nxt = None                 # nothing proved above the failure is left to try
+            if nxt is not None:
+                mus.append(nxt)
+                n_adaptive += 1
+        if failed is not None and not proved:
+            break                          # the loosest rung failed: this cell has no ladder
+    sat = sat_candidate(cell, ext)
+    if sat is not None:
+        pub = numbers(sat, sat.U, contract)
+        slack = replay_witness(layers, pub, sat.witness_x)
+        if not slack > 1e-4:
+            log(f"{cell['id']} {sat.label}: witness slack {slack:.2g}, skipped")
+            return kept
+        pub, probe = _probe_cached(layers, sat, contract, cache, timeout_s, tmp)
+        say(sat, probe)
+        if (probe["verdict"] == "sat" and probe["seconds"] <= timeout_s - GUARD_S
+                and probe["ort_slack"] >= 0):
+            entry = _entry(sat, pub, probe, ext)
+            entry["witness_slack"] = slack
+            kept.append(entry)
+    return kept
+
+
+def calibrate_tiers(models: list, network: str, contract, folder: str, timeout_s: float,
+                    budget_s: float, log: Callable[[str], None] = print) -> list[dict]:
+    """The table rows of ``models`` (cell model entries), in their order, until ``budget_s``
+    wall seconds are spent (cached runs cost nothing)."""
+    import onnx
+    layers = _portable.affine_chain(onnx.load(network))
+    cache = CalibrationCache(os.path.join(folder, "calibration.jsonl"))
+    t0, rows = time.perf_counter(), []
+    with tempfile.TemporaryDirectory() as tmp:
+        for cell in models:
+            if time.perf_counter() - t0 > budget_s:
+                log(f"budget of {budget_s:.0f} s spent; {cell['id']} and later not calibrated")
+                break
+            rows += calibrate_cell(layers, cell, contract, cache, timeout_s, tmp, log)
+    return rows
+
+
+# Default share of each tier in one seed's draw (largest remainder; a tier the table lacks
+# passes its share on): the hard unsat instances are what separates tools.
+MIX = {"unsat": {"hard": 0.5, "medium": 0.25, "easy": 0.25},
+       "sat": {"hard": 1 / 3, "medium": 1 / 3, "easy": 1 / 3}}
+
+
+def write_config(folder: str, *, name: str, network: str, contract, cells: list[dict],
+                 rows: list[dict], n_sat: int, n_unsat: int, timeout_s: float, source: str,
+                 origin: str = "", license_file: str = "", license_note: str = "") -> str:
+    """DIR/benchmark.json: the calibrated table the generator draws from (atomic write)."""
+    from checker.io.digest import file_sha256
+    used = {r["cell"] for r in rows}
+    config = {"name": name, "network": f"network/{os.path.basename(network)}",
+              "network_sha256": file_sha256(network), "system": "taxinet", "n_outputs": 1,
+              "latent_low": list(contract.latent_low), "latent_high": list(contract.latent_high),
+              "state_scale": list(contract.state_scale), "n_sat": n_sat, "n_unsat": n_unsat,
+              "timeout_s": timeout_s, "models_source": source, "origin": origin,
+              "license_note": license_note, "license_file": license_file,
+              "tiers": [[n, lo, None if hi == float("inf") else hi] for n, lo, hi in TIERS],
+              "mix": MIX, "margin": MARGIN, "ladder": list(LADDER), "sat_depth": SAT_DEPTH,
+              "guard_s": GUARD_S,
+              "cells": [c for c in cells if c["id"] in used], "instances": rows}
+    os.makedirs(os.path.join(folder, "network"), exist_ok=True)
+    import shutil
+    dst = os.path.join(folder, config["network"])
+    if os.path.abspath(network) != os.path.abspath(dst):
+        shutil.copyfile(network, dst)
+    path = os.path.join(folder, "benchmark.json")
+    with open(path + ".tmp", "w", encoding="utf-8") as fh:
+        json.dump(config, fh, indent=1)
+    os.replace(path + ".tmp", path)
+    return path
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point: ``python -m vnngen.tiers --run RUN --out DIR``."""
+    from checker.cli_args import OneLineParser
+    from checker.cli_boundary import run_cli
+    p = OneLineParser(prog="python -m vnngen.tiers", description=__doc__.split("\n\n")[0],
+                      formatter_class=argparse.RawDescriptionHelpFormatter,
+                      epilog="example: python -m vnngen.tiers --run runs/default --out "
+                      "benchmarks/vnncomp_taxinet_default --cells 12 --budget-min 40\n"
+                      "then: python -m vnngen.submission --out DIR   (draws seed 0, the table)")
+    p.add_argument("--run", required=True, metavar="RUN", help="reach run whose cells to draw")
+    p.add_argument("--out", required=True, metavar="DIR", help="benchmark folder to write")
+    p.add_argument("--network", metavar="PATH", help="controller ONNX (default: the run's)")
+    p.add_argument("--cells", type=int, default=12, help="cells drawn from the grid (default 12)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the cell draw (default 0)")
+    p.add_argument("--timeout", type=float, default=120.0, help="instance timeout, s (120)")
+    p.add_argument("--budget-min", type=float, default=60.0,
+                   help="wall minutes of checker runs at most (cached runs are free; 60)")
+    p.add_argument("--sat", type=int, default=8, help="sat instances per seed (default 8)")
+    p.add_argument("--unsat", type=int, default=16, help="unsat instances per seed (16)")
+    p.add_argument("--name", default="taxinet_default", help="benchmark name (file stems)")
+    p.add_argument("--origin", default="", help="README: where the network comes from")
+    p.add_argument("--license-file", default="", help="LICENSE to ship (default: MIT, ours)")
+    p.add_argument("--license-note", default="", help="README: the network's licence")
+    a = p.parse_args(argv)
+    return run_cli("vnngen.tiers", lambda: _calibrate_and_write(a))
+
+
+def _calibrate_and_write(a: argparse.Namespace) -> int:
+    from vnngen.models import model_json
+    from vnngen.query import resolve_models, resolve_network, resolve_system
+    from vnngen.submission import sample_cells
+    sysm = resolve_system("taxinet", None, a.run)
+    mset = resolve_models(sysm, None, a.run)
+    net = resolve_network(a.network, mset)
+    picked = sample_cells(list(mset.models), a.cells, a.seed)
+    cells = [model_json(m) for m in mset.select(picked)]
+    os.makedirs(a.out, exist_ok=True)
+    rows = calibrate_tiers(cells, net, sysm.contract, a.out, a.timeout, a.budget_min * 60,
+                           log=lambda s: print(s, flush=True))
+    path = write_config(a.out, name=a.name, network=net, contract=sysm.contract, cells=cells,
+                        rows=rows, n_sat=a.sat, n_unsat=a.unsat, timeout_s=a.timeout,
+                        source=f"reach run {os.path.basename(os.path.normpath(a.run))} "
+                        f"({len(mset.models)} cell models, {a.cells} drawn with seed {a.seed})",
+                        origin=a.origin, license_file=a.license_file,
+                        license_note=a.license_note)
+    counts: dict = {}
+    for r in rows:
+        counts[(r["kind"], r["tier"])] = counts.get((r["kind"], r["tier"]), 0) + 1
+    print(f"{path}: {len(rows)} instances: " + ", ".join(
+        f"{k} {t} {n}" for (k, t), n in sorted(counts.items())))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
