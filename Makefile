@@ -10,7 +10,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 RUN    ?= runs/default
 
-.PHONY: venv run test fuzz bench benchmark-folder benchmark-folder-paper benchmark-folder-run retrain-default-net clean
+.PHONY: venv run test fuzz bench benchmark-folder benchmark-folder-paper benchmark-folder-run benchmark-tiers retrain-default-net clean
 
 venv: $(STAMP)
 
@@ -46,8 +46,8 @@ bench: venv $(BENCH_STAMP)
 	OPENBLAS_NUM_THREADS=1 $(BIN)/python -m perf.run_all --out BENCHMARKS.md
 
 # The VNN-COMP submission of the default network: redraw seed 0 into 1.0/ and 2.0/ from the
-# committed calibration, rerun the built-in checker and print its table (README.md); add
-# ARGS=--calibrate to recompute the calibration (tens of minutes of checker time).
+# committed calibration (benchmark.json's tiers table), rerun the built-in checker and print its
+# table (README.md). `make benchmark-tiers` recomputes the tiers table from a whole-grid run.
 benchmark-folder: venv
 	OPENBLAS_NUM_THREADS=1 $(BIN)/python -m vnngen.submission \
 	    --out benchmarks/vnncomp_taxinet_default $(ARGS)
@@ -66,6 +66,13 @@ benchmark-folder-paper: venv
 benchmark-folder-run: venv
 	OPENBLAS_NUM_THREADS=1 $(BIN)/python -m vnngen.submission --out build/vnncomp_$(NAME) \
 	    --run $(RUN) --calibrate --name $(NAME) $(ARGS)
+
+# The difficulty tiers of a folder from the cells of a whole-grid run (`make run` gives
+# runs/default): the built-in checker timed on each candidate, one at a time, every run kept in
+# DIR/calibration.jsonl (a rerun recomputes nothing); ARGS="--cells 14 --budget-min 40".
+TIERS_OUT ?= benchmarks/vnncomp_taxinet_default
+benchmark-tiers: venv
+	OPENBLAS_NUM_THREADS=1 $(BIN)/python -m vnngen.tiers --run $(RUN) --out $(TIERS_OUT) $(ARGS)
 
 # Retrain the embedded default network (reach/default_net/taxinet_default.onnx), ~10 min.
 retrain-default-net: venv

@@ -47,13 +47,13 @@ from checker.errors import InputError
 from vnngen import _portable
 from vnngen.residual_search import Extremes, ResidualModel, search
 
-__all__ = ["TIERS", "LADDER", "MARGIN", "SAT_DEPTH", "GUARD_S", "ADAPTIVE", "TARGET_S", "next_mu", "tier_of", "Candidate",
+__all__ = ["TIERS", "LADDER", "MARGIN", "SAT_DEPTH", "GUARD_S", "ADAPTIVE", "STEP", "next_mu", "tier_of", "Candidate",
            "unsat_candidate", "sat_candidate", "CalibrationCache", "calibrate_tiers", "main"]
 
 TIERS = (("easy", 0.0, 5.0), ("medium", 5.0, 60.0), ("hard", 60.0, float("inf")))
-LADDER = (0.3, 0.05)    # fixed rungs (easy, medium under load); then ADAPTIVE more
-ADAPTIVE = 3
-TARGET_S = 80.0         # where the adaptive rungs aim: the middle of the hard tier
+LADDER = (0.3, 0.05)    # fixed rungs (easy, then easy or medium under load); then ADAPTIVE more
+ADAPTIVE = 8
+STEP = 1.3              # each adaptive rung's mu is the last proved one / STEP
 MARGIN = 1e-3           # output units (deg): 10x the scoring tolerance, >> float32 rounding
 SAT_DEPTH = 0.25        # the sat U side lies this fraction of the interior gap inside the max
 GUARD_S = 15.0          # kept only if decided this many seconds before the timeout
@@ -101,22 +101,19 @@ def unsat_candidate(cell: dict, ext: Extremes, mu: float) -> Candidate:
 
 
 def next_mu(proved: list[tuple[float, float]], failed: float | None) -> float | None:
-    """The next ladder value after the fixed rungs: where the checker's time is predicted to be
-    :data:`TARGET_S` (a line through the last two proved rungs in log mu, log seconds), kept
-    inside (failed, last proved) and at most a factor 4 below the last proved; None when the
-    last rung already reached the hard tier."""
+    """The next ladder value after the fixed rungs: :data:`STEP` below the last proved one, or
+    halfway (geometrically) to the tightest failure when that is closer; None once the last
+    rung reached the hard tier. Small steps on purpose: the checker's time grows steeply as mu
+    shrinks (one cell: 4 s at mu 0.05, past 120 s at 0.032), and a rung past the timeout costs
+    the whole timeout while one below it is a medium instance of its own."""
     mu_p, t_p = proved[-1]
     if t_p >= TIERS[2][1]:
         return None
-    guess = mu_p / 2.0
-    if len(proved) >= 2:
-        (m1, t1), (m2, t2) = proved[-2], proved[-1]
-        slope = (np.log(max(t2, 0.5)) - np.log(max(t1, 0.5))) / (np.log(m2) - np.log(m1))
-        if slope < -1e-3:
-            guess = float(np.exp(np.log(m2) + (np.log(TARGET_S) - np.log(max(t2, 0.5))) / slope))
-    guess = min(max(guess, mu_p / 4.0), mu_p / 1.3)
+    guess = mu_p / STEP
     if failed is not None and guess <= failed * 1.05:
         guess = float(np.sqrt(mu_p * failed))
+        if guess >= mu_p / 1.05:
+            return None
     return guess
 
 
@@ -151,8 +148,9 @@ class CalibrationCache:
     """JSON lines of checker runs, keyed by the instance's numbers; appended one run at a time
     (a killed calibration keeps every finished run)."""
 
-    def __init__(self, path: str) -> None:
+    def __init__(self, path: str, read_only: bool = False) -> None:
         self.path = path
+        self.read_only = read_only
         self.rows: dict[str, dict] = {}
         if os.path.isfile(path):
             with open(path, encoding="utf-8") as fh:
@@ -239,12 +237,19 @@ def _entry(cand: Candidate, num: dict, probe: dict, ext: Extremes) -> dict:
     return row
 
 
+class NotCached(Exception):
+    """A probe that is not in the cache, with ``cached_only`` set."""
+
+
 def _probe_cached(layers, cand: Candidate, contract, cache: CalibrationCache,
-                 timeout_s: float, tmp: str) -> tuple[dict, dict]:
-    """(published numbers, checker record of the probe) of one candidate, from the cache or run."""
+                  timeout_s: float, tmp: str) -> tuple[dict, dict]:
+    """(published numbers, checker record of the probe) of one candidate, from the cache or run
+    (:class:`NotCached` instead when the cache is read-only)."""
     pub, probe_num = numbers(cand, cand.U, contract), numbers(cand, cand.probe_U, contract)
     key = _key(probe_num)
     probe = cache.get(key)
+    if probe is None and cache.read_only:
+        raise NotCached(cand.label)
     if probe is None:
         probe = {"key": key, "cell": cand.cell["id"], "label": cand.label,
                  **run_probe(layers, probe_num, timeout_s, tmp)}
@@ -266,27 +271,37 @@ def calibrate_cell(layers, cell: dict, contract, cache: CalibrationCache, timeou
         log(f"{cell['id']} {cand.label}: {probe['verdict']} {probe['seconds']:.1f} s "
             f"(cpu {probe['cpu_seconds']:.1f} s, load {probe['load']:.1f})")
 
-    mus = list(LADDER)
+    # rungs of this cell that already failed (an earlier ladder): a tighter rung is skipped
+    known = [float(r["label"][3:]) for r in cache.rows.values()
+             if r.get("cell") == cell["id"] and str(r.get("label", "")).startswith("mu=")
+             and (r["verdict"] != "unsat" or r["seconds"] > timeout_s - GUARD_S)]
+    queue = [(mu, False) for mu in LADDER]          # (mu, adaptive rung?)
     n_adaptive = 0
-    while mus:
-        mu = mus.pop(0)
-        cand = unsat_candidate(cell, ext, mu)
-        pub, probe = _probe_cached(layers, cand, contract, cache, timeout_s, tmp)
-        say(cand, probe)
-        if probe["verdict"] == "unsat" and probe["seconds"] <= timeout_s - GUARD_S:
+    while queue:
+        mu, adaptive = queue.pop(0)
+        if known and mu <= max(known) * 1.0001:      # a looser rung already failed
+            log(f"{cell['id']} mu={mu:.4g}: not run (mu={max(known):.4g} already failed)")
+            ok = False
+        else:
+            cand = unsat_candidate(cell, ext, mu)
+            try:
+                pub, probe = _probe_cached(layers, cand, contract, cache, timeout_s, tmp)
+            except NotCached:
+                break
+            say(cand, probe)
+            ok = probe["verdict"] == "unsat" and probe["seconds"] <= timeout_s - GUARD_S
+        if ok:
             kept.append(_entry(cand, pub, probe, ext))
             proved.append((mu, probe["seconds"]))
         else:
             failed = mu if failed is None else max(failed, mu)
-        if not mus and proved and n_adaptive < ADAPTIVE:
+            if adaptive or not proved:
+                break                      # past the timeout: tighter rungs are harder still
+        if not queue and proved and n_adaptive < ADAPTIVE:
             nxt = next_mu(proved, failed)
-            if failed is not None and proved[-1][0] <= failed:
-                nxt = None                 # nothing proved above the failure is left to try
             if nxt is not None:
-                mus.append(nxt)
+                queue.append((nxt, True))
                 n_adaptive += 1
-        if failed is not None and not proved:
-            break                          # the loosest rung failed: this cell has no ladder
     sat = sat_candidate(cell, ext)
     if sat is not None:
         pub = numbers(sat, sat.U, contract)
@@ -294,7 +309,10 @@ def calibrate_cell(layers, cell: dict, contract, cache: CalibrationCache, timeou
         if not slack > 1e-4:
             log(f"{cell['id']} {sat.label}: witness slack {slack:.2g}, skipped")
             return kept
-        pub, probe = _probe_cached(layers, sat, contract, cache, timeout_s, tmp)
+        try:
+            pub, probe = _probe_cached(layers, sat, contract, cache, timeout_s, tmp)
+        except NotCached:
+            return kept
         say(sat, probe)
         if (probe["verdict"] == "sat" and probe["seconds"] <= timeout_s - GUARD_S
                 and probe["ort_slack"] >= 0):
@@ -305,16 +323,18 @@ def calibrate_cell(layers, cell: dict, contract, cache: CalibrationCache, timeou
 
 
 def calibrate_tiers(models: list, network: str, contract, folder: str, timeout_s: float,
-                    budget_s: float, log: Callable[[str], None] = print) -> list[dict]:
+                    budget_s: float, log: Callable[[str], None] = print,
+                    cached_only: bool = False) -> list[dict]:
     """The table rows of ``models`` (cell model entries), in their order, until ``budget_s``
-    wall seconds are spent (cached runs cost nothing)."""
+    wall seconds are spent (cached runs cost nothing); ``cached_only``: from the cache alone
+    (no checker run; a cell's ladder ends at its first probe the cache lacks)."""
     import onnx
     layers = _portable.affine_chain(onnx.load(network))
-    cache = CalibrationCache(os.path.join(folder, "calibration.jsonl"))
+    cache = CalibrationCache(os.path.join(folder, "calibration.jsonl"), read_only=cached_only)
     t0, rows = time.perf_counter(), []
     with tempfile.TemporaryDirectory() as tmp:
         for cell in models:
-            if time.perf_counter() - t0 > budget_s:
+            if not cached_only and time.perf_counter() - t0 > budget_s:
                 log(f"budget of {budget_s:.0f} s spent; {cell['id']} and later not calibrated")
                 break
             rows += calibrate_cell(layers, cell, contract, cache, timeout_s, tmp, log)
@@ -372,6 +392,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--timeout", type=float, default=120.0, help="instance timeout, s (120)")
     p.add_argument("--budget-min", type=float, default=60.0,
                    help="wall minutes of checker runs at most (cached runs are free; 60)")
+    p.add_argument("--cached-only", action="store_true",
+                   help="write benchmark.json from calibration.jsonl alone (no checker run)")
     p.add_argument("--sat", type=int, default=8, help="sat instances per seed (default 8)")
     p.add_argument("--unsat", type=int, default=16, help="unsat instances per seed (16)")
     p.add_argument("--name", default="taxinet_default", help="benchmark name (file stems)")
@@ -393,7 +415,7 @@ def _calibrate_and_write(a: argparse.Namespace) -> int:
     cells = [model_json(m) for m in mset.select(picked)]
     os.makedirs(a.out, exist_ok=True)
     rows = calibrate_tiers(cells, net, sysm.contract, a.out, a.timeout, a.budget_min * 60,
-                           log=lambda s: print(s, flush=True))
+                           log=lambda s: print(s, flush=True), cached_only=a.cached_only)
     path = write_config(a.out, name=a.name, network=net, contract=sysm.contract, cells=cells,
                         rows=rows, n_sat=a.sat, n_unsat=a.unsat, timeout_s=a.timeout,
                         source=f"reach run {os.path.basename(os.path.normpath(a.run))} "

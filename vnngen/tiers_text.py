@@ -131,9 +131,9 @@ def tiered_readme(config: dict, rows: list[dict], origin: str, license_note: str
         *_tier_table(table), "",
         f"![checker seconds per tier]({PLOT})", "",
         "## The built-in checker on seed 0", "",
-        f"`{command}` reruns the checker on seed 0's draw ({os.path.basename(command.split()[-1])}"
-        " aside: `checker.instance.run_instance`, one instance at a time, the instance timeout, "
-        f"the same loaded machine): {len(solved)}/{len(rows)} solved within the timeout, "
+        f"`{command}` reruns the checker on seed 0's draw (`checker.instance.run_instance`, one "
+        "instance at a time, the instance timeout, the same loaded machine): "
+        f"{len(solved)}/{len(rows)} solved within the timeout, "
         f"{len(above)}/{len(rows)} ({len(above) / max(1, len(rows)):.0%}) above 30 s, median "
         f"{_median([r['seconds'] for r in rows]):.1f} s; every verdict equals the expected one "
         "where the table says yes. The sat counterexamples are in `1.0/counterexamples/` in the "

@@ -70,15 +70,12 @@ def test_gradient_matches_finite_differences(setup):
         assert fd == pytest.approx(g[i], abs=1e-5)
 
 
-def test_next_mu_aims_at_the_hard_tier_and_stays_above_a_failure():
+def test_next_mu_steps_down_gently_and_stays_above_a_failure():
     assert tiers.next_mu([(0.3, 2.0), (0.05, 100.0)], None) is None      # already hard
-    mu = tiers.next_mu([(0.3, 2.0), (0.05, 6.0)], None)
-    assert 0.05 / 4 <= mu <= 0.05 / 1.3
-    mu = tiers.next_mu([(0.3, 2.0), (0.05, 6.0)], 0.0125)
-    assert 0.0125 < mu < 0.05                                         # between proved and failed
-    mu = tiers.next_mu([(0.05, 6.0), (0.02, 30.0)], None)
-    t = np.exp(np.log(30) + (np.log(mu) - np.log(0.02)) * (np.log(30 / 6) / np.log(0.02 / 0.05)))
-    assert t == pytest.approx(tiers.TARGET_S, rel=1e-6)               # on the line, at 80 s
+    assert tiers.next_mu([(0.3, 2.0), (0.05, 6.0)], None) == pytest.approx(0.05 / tiers.STEP)
+    mu = tiers.next_mu([(0.3, 2.0)], 0.25)                              # a fixed rung failed
+    assert 0.25 < mu < 0.3 and mu == pytest.approx(np.sqrt(0.3 * 0.25))
+    assert tiers.next_mu([(0.3, 2.0)], 0.299) is None                  # nothing left between
 
 
 def test_tier_of_bands():
