@@ -369,8 +369,10 @@ def block_bab(bounder, evaluate: Evaluator, blocks: Blocks, best_hi: np.ndarray,
             pick, (owner, lo, hi, ubc, stuck, slot, lin, mg),
             (c_owner, c_lo, c_hi, c_ubc, c_stuck, c_slot, c_lin, c_margin))
     if alpha_leaves > 0 and alpha_steps > 0 and owner.size:
-        ubc, lin = _alpha_refine(bounder, blocks, owner, lo, hi, ubc, lin, mg, pool.get(slot),
-                                 pair_best, alpha_leaves * 2 * blocks.sizes, alpha_steps,
+        # the leaves' known bounds are read from the pool row by row as refined (a copy of
+        # every open leaf's rows first cost ~6 % of a bounds run; the same rows either way)
+        ubc, lin = _alpha_refine(bounder, blocks, owner, lo, hi, ubc, lin, mg,
+                                 lambda rows, slot=slot: pool.get(slot[rows]), pair_best, alpha_leaves * 2 * blocks.sizes, alpha_steps,
                                  2 * per_round * blocks.sizes, batch)
     _settle(settled, col[owner], ubc, ubc - pair_best(owner))
     done.append((owner, lo, hi, lin, mg))
@@ -399,10 +401,12 @@ def _line_split_dims(lin: np.ndarray, lo: np.ndarray, hi: np.ndarray, root_width
     return np.where(stuck, np.argmax(rel_moving, axis=1), dim)
 
 
-def _alpha_refine(bounder, blocks: Blocks, owner, lo, hi, ubc, lin, mg, known: KnownBounds,
-                  pair_best, quota_total: np.ndarray, steps: int, per_round: np.ndarray,
+def _alpha_refine(bounder, blocks: Blocks, owner, lo, hi, ubc, lin, mg,
+                  known: Callable[[np.ndarray], KnownBounds], pair_best,
+                  quota_total: np.ndarray, steps: int, per_round: np.ndarray,
                   batch: int) -> tuple[np.ndarray, np.ndarray]:
-    """The open leaves' pair bounds and lines after alpha-CROWN on the worst of them.
+    """The open leaves' pair bounds and lines after alpha-CROWN on the worst of them
+    (``known(rows)``: the :class:`KnownBounds` of those open leaves).
 
     Best-first like the tree: each round every block re-bounds its not yet refined leaves of
     largest gap (``per_round`` per block, ``quota_total`` in all) with ``bounder.refine``
@@ -432,7 +436,7 @@ def _alpha_refine(bounder, blocks: Blocks, owner, lo, hi, ubc, lin, mg, known: K
             rows = np.flatnonzero(side_gap[:, q] >= 0.5 * score[pick])
             for s in range(0, rows.size, batch):
                 r = rows[s:s + batch]
-                new[r, q] = bounder.refine(lo[pick[r]], hi[pick[r]], _take(known, pick[r]),
+                new[r, q] = bounder.refine(lo[pick[r]], hi[pick[r]], known(pick[r]),
                                            steps, q)[:, 0]
         better = _line_min(new, lo[pick], hi[pick]) > _line_min(lin[pick], lo[pick], hi[pick])
         lin[pick] = np.where(better[:, :, None], new, lin[pick])
@@ -440,12 +444,6 @@ def _alpha_refine(bounder, blocks: Blocks, owner, lo, hi, ubc, lin, mg, known: K
                                                       owner[pick], blocks))
         done[pick] = True
         np.subtract.at(left, owner[pick], 1)
-
-
-def _take(known: KnownBounds, rows: np.ndarray) -> KnownBounds:
-    """The rows ``rows`` of ``known``."""
-    return KnownBounds(known.pre_l[rows], known.pre_u[rows], known.margin[rows],
-                       known.reuse_margin_below)
 
 
 def _line_min(lin: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
