@@ -9,6 +9,7 @@ from checker.options import VerifyOptions
 from reach.base.options import FLOAT_SAFETY, ControlBoundsOptions
 from reach.engine.bounds.control_bounds import network_bounder
 from reach.base.options import options_hash, options_to_dict
+from reach.engine.reach_step.reachability import ReachOptions
 from tests.reach.baseline_helpers import write_random_mlp
 
 
@@ -36,3 +37,24 @@ def test_the_factor_reaches_the_bounder(tmp_path, engine):
     assert np.all(lo9 < lo4) and np.all(hi9 > hi4)      # a larger factor, wider bounds
     d4, d9 = network_bounder(net, engine)(lo, hi)
     assert np.array_equal(d4, lo4) and np.array_equal(d9, hi4)   # default = 4
+
+
+def test_sequential_sampling_flags_keep_older_runs_hash():
+    """sim_stop / regression_stop at 0 (the paper's sampling) are left out of the options, so
+    every run stored before them resumes; any other value is part of the hash."""
+    from dataclasses import replace
+
+    from reach.base.options import GammaGrowth, PipelineOptions
+
+    base = PipelineOptions(gamma_growth=GammaGrowth.ESCAPE)
+    assert not {"sim_stop", "regression_stop"} & set(options_to_dict(base))
+    # the main job's stage-1 hash before these options existed (make run, 32 x 32)
+    assert options_hash("taxinet", [32, 32], "41270dcf4382ae1d0e5a53cfdedc0daaeb25fb4a148855bad"
+                        "7000bd7eb92d188", base, ReachOptions()) == "670a90109a3a9ef4"
+    for field in ("sim_stop", "regression_stop"):
+        other = replace(base, **{field: 0.02})
+        assert options_to_dict(other)[field] == 0.02
+        assert options_hash(other) != options_hash(base)
+    for bad in (-0.1, 1.0, float("nan")):
+        with pytest.raises(ValueError, match="sim_stop"):
+            PipelineOptions(sim_stop=bad)
