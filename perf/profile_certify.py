@@ -11,8 +11,9 @@ whole, the time inside the network's forward passes (``NetworkEvaluator.__call__
 cumulative), and its costliest functions by own time. The last table is the whole run's top
 functions. cProfile's per-call overhead inflates Python-heavy code, so shares, not seconds,
 are the figure to read; the wall and CPU columns are measured outside the profiler's hooks.
-A profile stopped early (Ctrl-C, SIGTERM) still reports the stages it ran. The first line also gives the run's certified P1 and P2 (``reach summary``), so a speedup that
-changes the samples shows what it does to the answer.
+A profile stopped early (Ctrl-C, SIGTERM) still reports the stages it ran. The first line
+also gives the run's certified P1 and P2 (``reach summary``), so a speedup that changes the
+samples shows what it does to the answer.
 """
 from __future__ import annotations
 

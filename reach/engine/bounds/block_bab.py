@@ -369,10 +369,11 @@ def block_bab(bounder, evaluate: Evaluator, blocks: Blocks, best_hi: np.ndarray,
             pick, (owner, lo, hi, ubc, stuck, slot, lin, mg),
             (c_owner, c_lo, c_hi, c_ubc, c_stuck, c_slot, c_lin, c_margin))
     if alpha_leaves > 0 and alpha_steps > 0 and owner.size:
-        # the leaves' known bounds are read from the pool row by row as refined (a copy of
-        # every open leaf's rows first cost ~6 % of a bounds run; the same rows either way)
+        # the leaves' known bounds are read from the pool as they are refined (a copy of every
+        # open leaf's rows first is tens of MB of temporaries; the same rows either way)
         ubc, lin = _alpha_refine(bounder, blocks, owner, lo, hi, ubc, lin, mg,
-                                 lambda rows, slot=slot: pool.get(slot[rows]), pair_best, alpha_leaves * 2 * blocks.sizes, alpha_steps,
+                                 lambda rows, slot=slot: pool.get(slot[rows]), pair_best,
+                                 alpha_leaves * 2 * blocks.sizes, alpha_steps,
                                  2 * per_round * blocks.sizes, batch)
     _settle(settled, col[owner], ubc, ubc - pair_best(owner))
     done.append((owner, lo, hi, lin, mg))
