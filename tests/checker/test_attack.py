@@ -70,19 +70,10 @@ def test_verify_with_the_attack_off_or_on_gives_the_same_verdicts(tmp_path):
 def _valley_net(path):
     """y = 0.25 - relu(x - 0.3) + 2 relu(x - 0.6) on [0, 1]: y <= -0.01 only on (0.56, 0.63),
     not at the centre (0.05) nor at the ends (0.25, 0.35); the slope at the centre is -1."""
-    w1 = np.array([[1.0], [1.0]], np.float32)
-    b1 = np.array([-0.3, -0.6], np.float32)
-    w2 = np.array([[-1.0, 2.0]], np.float32)
-    nodes = [helper.make_node("Gemm", ["x", "W1", "b1"], ["h"], transB=1),
-             helper.make_node("Relu", ["h"], ["r"]),
-             helper.make_node("Gemm", ["r", "W2", "b2"], ["y"], transB=1)]
-    inits = [numpy_helper.from_array(a, n) for a, n in (
-        (w1, "W1"), (b1, "b1"), (w2, "W2"), (np.array([0.25], np.float32), "b2"))]
-    g = helper.make_graph(nodes, "g", [helper.make_tensor_value_info("x", TensorProto.FLOAT,
-                                                                      [1, 1])],
-                          [helper.make_tensor_value_info("y", TensorProto.FLOAT, [1, 1])], inits)
-    onnx.save(helper.make_model(g, opset_imports=[helper.make_opsetid("", 13)]), path)
-    return load_network(str(path))
+    from tests.helpers import save_gemm_chain
+    layers = [(np.array([[1.0], [1.0]]), np.array([-0.3, -0.6])),
+              (np.array([[-1.0, 2.0]]), np.array([0.25]))]
+    return load_network(str(save_gemm_chain(path, layers, batch=1)))
 
 
 def test_descent_inside_an_open_box_finds_a_violation_its_points_miss(tmp_path):
