@@ -40,6 +40,11 @@ MAIN_JOB_BLOCK_SIDE = 1         # a bounds tree per cell (module comment above)
 MAIN_JOB_REFINE_CELLS = 32      # the loosest cells refined with MAIN_JOB_REFINE_BOXES
 MAIN_JOB_REFINE_BOXES = 1000
 MAIN_JOB_LOOSE_CELLS = 32       # the loosest cells refined before U is proven (stage 2)
+# The checker's budget is work (boxes), not seconds: a 20 s limit made one cell's U differ
+# between a loaded and an idle run; 12,000 boxes are about 20 s of this network's proofs on
+# an idle core, and the time limit stays only as a guard against a hang.
+MAIN_JOB_CHECKER_BOXES = 12000
+MAIN_JOB_CHECKER_GUARD_S = 120.0
 
 
 def _step(title: str, fn: Callable[[list[str]], int], argv: list[str]) -> None:
@@ -88,8 +93,13 @@ def main(argv: list[str] | None = None) -> int:
                     help="worker processes for the analysis (default: all cores)")
     ap.add_argument("--check", type=int, default=6,
                     help="how many exported queries checker decides (default 6)")
-    ap.add_argument("--timeout", type=float, default=20.0,
-                    help="checker timeout per query in seconds (default 20)")
+    ap.add_argument("--timeout", type=float, default=MAIN_JOB_CHECKER_GUARD_S,
+                    help="checker time limit per query in seconds, a guard against a hang "
+                    f"(default {MAIN_JOB_CHECKER_GUARD_S:g}; --checker-boxes decides)")
+    ap.add_argument("--checker-boxes", type=int, default=MAIN_JOB_CHECKER_BOXES,
+                    help="checker branch-and-bound boxes per query, then undecided: a work "
+                    "budget, so the verdicts do not depend on machine load (default "
+                    f"{MAIN_JOB_CHECKER_BOXES})")
     ap.add_argument("--max-boxes", type=int, default=MAIN_JOB_MAX_BOXES,
                     help="branch-and-bound budget per cell and side of the sound bounds "
                     "(default 0 = that of reach certify, 250; smaller is faster and looser)")
@@ -105,7 +115,7 @@ def main(argv: list[str] | None = None) -> int:
     report = os.path.join(args.out, "report")
     _step("1/5 the certified analysis", reach_main,
           ["certify", args.out, "--grid", args.grid, "--workers", str(args.workers),
-           "--checker-timeout", str(args.timeout),
+           "--checker-timeout", str(args.timeout), "--checker-max-boxes", str(args.checker_boxes),
            "--refine-max-boxes", str(MAIN_JOB_REFINE_BOXES),
            "--refine-max-cells", str(MAIN_JOB_REFINE_CELLS),
            "--loose-max-cells", str(MAIN_JOB_LOOSE_CELLS),
@@ -119,7 +129,8 @@ def main(argv: list[str] | None = None) -> int:
           ["export", "--run", args.out, "--cells", "all", "--out", bench, "--force"])
     sample, cells = _sample_instances(bench, args.check)
     _step(f"3/5 checker on {len(cells)} of them", checker_main,
-          ["batch", sample, "--timeout", str(args.timeout)])
+          ["batch", sample, "--timeout", str(args.timeout),
+           "--bab-max-boxes", str(args.checker_boxes)])
     _step("4/5 the report", reach_main,
           ["report", args.out, os.path.join(args.out, "bounds-1hz"), "--out", report])
     _step("5/5 summary", reach_main, ["summary", args.out])

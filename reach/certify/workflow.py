@@ -133,6 +133,12 @@ class CertifyOptions:
                 "large cells such as the 32 x 32 grid's)"})
     checker_timeout_s: float = field(default=20.0, metadata={
         "flag": "--checker-timeout", "help": "checker seconds per side of U"})
+    # a work budget gives the same verdicts on a loaded machine as on an idle one; with it the
+    # timeout only guards against a hang
+    checker_max_boxes: int | None = field(default=None, metadata={
+        "flag": "--checker-max-boxes", "type": int,
+        "help": "checker branch-and-bound boxes per side of U, then undecided (default: the "
+                "checker's own, 2,000,000); the verdicts then do not depend on machine load"})
     checker: bool = field(default=True, metadata={              # run stage 5 at all
         "flag": "--no-checker", "switch": True,
         "help": "skip the checker stages (5, and 7 whatever --tighten-max-cells says)"})
@@ -189,6 +195,9 @@ class CertifyOptions:
                                                              and self.block_side >= 1),
                    "an integer >= 1"),
                   ("checker_timeout_s", self.checker_timeout_s > 0, "> 0"),
+                  ("checker_max_boxes", self.checker_max_boxes is None or (
+                      isinstance(self.checker_max_boxes, int) and self.checker_max_boxes >= 1),
+                   "an integer >= 1"),
                   ("sharpen_max_cells", isinstance(self.sharpen_max_cells, int)
                    and self.sharpen_max_cells >= 0, "an integer >= 0"),
                   ("sharpen_split", isinstance(self.sharpen_split, int)
@@ -702,7 +711,9 @@ def _checker_options(options: CertifyOptions):
     from checker.options import VerifyOptions
     from reach.engine.proofs.verified_step import VerifyPassOptions
 
-    return VerifyOptions(timeout_s=options.checker_timeout_s), VerifyPassOptions()
+    budget = {} if options.checker_max_boxes is None else \
+        {"bab_max_boxes": options.checker_max_boxes}
+    return VerifyOptions(timeout_s=options.checker_timeout_s, **budget), VerifyPassOptions()
 
 
 def _later_hashes(req: CertifyRequest, options: CertifyOptions,

@@ -481,3 +481,15 @@ def test_checker_stage_tries_only_cells_safe_on_the_sampled_graph(certified_run,
                                      lines.append)
     assert asked[-1] == sorted(set(unresolved) | set(checked_before))
     assert rep.detail["left_out_sampled_unsafe"] == 0
+
+
+def test_checker_work_budget_reaches_the_checker():
+    """--checker-max-boxes becomes the checker's box budget (the verdicts then do not depend on
+    load); without it the checker keeps its own; a budget below 1 is refused."""
+    from checker.errors import InputError
+    from checker.options import VerifyOptions
+    from reach.certify.workflow import _checker_options
+    assert _checker_options(CertifyOptions(checker_max_boxes=7))[0].bab_max_boxes == 7
+    assert _checker_options(CertifyOptions())[0].bab_max_boxes == VerifyOptions().bab_max_boxes
+    with pytest.raises(InputError):
+        CertifyOptions(checker_max_boxes=0)
