@@ -223,3 +223,17 @@ def test_config_file_then_flags(tmp_path, capsys, net):
     cfg.write_text("pgd_steps = [\n")
     rc, _, err = _run(capsys, "verify", net, prop, "--config", cfg)
     assert rc == 2 and "cannot read the options file" in err and err.count("\n") == 1
+
+
+def test_checker_command_runs_one_blas_thread_unless_told():
+    """Set before numpy loads (the small products of the search run slower with a thread per
+    core); a value in the environment is kept."""
+    import os
+    code = ("import os, sys; from checker.cli import _one_blas_thread; _one_blas_thread(); "
+            "import numpy; print(os.environ.get('OPENBLAS_NUM_THREADS'))")
+    env = {k: v for k, v in os.environ.items() if not k.endswith("_NUM_THREADS")}
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
+    assert out.stdout.strip() == "1"
+    out = subprocess.run([sys.executable, "-c", code], env=dict(env, OPENBLAS_NUM_THREADS="3"),
+                         capture_output=True, text=True)
+    assert out.stdout.strip() == "3"
