@@ -52,6 +52,10 @@ property's graph reaches (:mod:`reach.passes.reachable`): stage 1 frontier by fr
 on the cells stored, and again while the verified successors reach cells not computed yet (the
 verified graph closed, up to ``max_rounds``) -- for a violated property one round only.
 
+A system whose property is a box over a window or at an instant (the n-D ARCH-COMP systems)
+is not certified on the cell graph but by a set chain from its initial box
+(:mod:`reach.passes.set_chain`, continuous or held at ``hz``; :mod:`reach.passes.chain_certify`).
+
 A controller with m > 1 outputs runs stages 1-3 (each output's bounds and each U_j proven from
 them); the stages that refine or re-bloat one output's U (loose and refined bounds, the
 checker, sharpen, tighten) and the sampled-data proofs are skipped, and said so: every cell
@@ -228,6 +232,9 @@ class CertifyRequest:
                                             # recompute them with certify's (the rest go stale)
     cells: str = CELLS_ALL                  # or CELLS_REACHABLE (a system with a time property)
     max_rounds: int = 10                    # CELLS_REACHABLE: rounds closing the verified graph
+    hz: float | None = None                 # a box-property system: the controller held at
+                                            # 1/hz s (None: continuous; reach.passes.set_chain)
+    chain_options: object = None            # its ChainOptions (None: the defaults)
 
 
 @dataclass
@@ -256,6 +263,14 @@ def certify(req: CertifyRequest, pipeline_options=None, reach_options=None,
     options = options or CertifyOptions()
     system = build_system(req.system, tuple(req.grid_shape))
     load_controller(req.network_path, system)          # a network outside the contract: now
+    from reach.passes.set_chain import chain_applies
+    if chain_applies(system):           # a box property: a set chain from the initial box
+        from reach.passes.chain_certify import certify_chain
+        return certify_chain(req, system, req.chain_options, echo)
+    if req.hz is not None and req.hz != float("inf"):
+        raise InputError(f"--hz is for the systems with a box property; {system.name} is "
+                         f"certified continuously (its sampled-data proofs: --max-period)",
+                         where="--hz", fix="leave --hz out, or give --max-period H")
     _check_cells_mode(req, system)
     _check_periods(options, system)
     # the simulations last one graph step of the system (TaxiNet: the defaults)

@@ -314,6 +314,34 @@ def _add_certify_parser(sub: Any) -> None:
                    help="--cells reachable: at most this many rounds (default 10)")
     c.add_argument("--no-progress", action="store_true", help="no progress bars")
     c.add_argument("--json", action="store_true", help="print the stages and the summary as JSON")
+    _add_chain_flags(c)
+
+
+def _add_chain_flags(c: argparse.ArgumentParser) -> None:
+    """The set chain's flags (systems with a box property: the ARCH-COMP tora, unicycle,
+    double pendulums)."""
+    g = c.add_argument_group(
+        "set chain (systems whose property is a box: tora, unicycle, double_pendulum_*)",
+        "these systems are proven by a chain of linear models from the initial box, each "
+        "proven over a region that follows the reach set (docs/tora.md)")
+    g.add_argument("--hz", default=None, help="the controller sampled every 1/F s and held "
+                   "(the competition's: tora 1, unicycle 5, double pendulums 20 / 50); "
+                   "default: the controller acting continuously")
+    g.add_argument("--link", type=float, default=None, metavar="S",
+                   help="continuous links of S seconds (default: the system's, e.g. tora 0.1)")
+    g.add_argument("--split", type=int, default=None, metavar="K",
+                   help="the initial box in K parts per state (default: the system's)")
+    g.add_argument("--max-pieces", type=int, default=256, metavar="N",
+                   help="at most N pieces, the splits of failed links included (default 256)")
+    g.add_argument("--max-seconds", type=float, default=3600.0, metavar="S",
+                   help="wall budget of the chain (default 3600); out of it: unknown")
+
+
+def _chain_options(args: argparse.Namespace) -> Any:
+    """The ChainOptions of certify's flags."""
+    from reach.passes.set_chain import ChainOptions
+    return ChainOptions(link_s=args.link, split=args.split, max_pieces=args.max_pieces,
+                        max_seconds=args.max_seconds)
 
 
 def _cmd_certify(args: argparse.Namespace) -> int:
@@ -335,7 +363,9 @@ def _cmd_certify(args: argparse.Namespace) -> int:
                          system=system, grid_shape=grid_shape, workers=args.workers,
                          scheduler=args.scheduler, progress=not args.no_progress,
                          recompute=args.recompute, cells=args.cells or known.get("cells", "all"),
-                         max_rounds=args.max_rounds)
+                         max_rounds=args.max_rounds,
+                         hz=None if args.hz is None else parse_hz(args.hz),
+                         chain_options=_chain_options(args))
     echo = (lambda s: None) if args.json else (lambda s: print(f"== {s}", flush=True))
     stages = certify(req, options=options, echo=echo)
     s = run_summary(args.run)
@@ -506,6 +536,11 @@ def _cmd_summary(args: argparse.Namespace) -> int:
 
 def _print_summary(s: dict) -> None:
     """``reach summary``'s text: the certified figures first when the run has proofs."""
+    if s.get("method") == "set-chain":             # no cells: the property is the answer
+        from reach.results.property import format_property
+        print(f"run {s['run']}: {s['system']}, proven by a set chain from the initial box")
+        print("\n".join(format_property(s["property"])))
+        return
     p1, p2 = s["p1"], s["p2"]
     print(f"run {s['run']}: {s['system']} on {'x'.join(map(str, s['grid']))}, "
           f"{s['cells_done']}/{s['cells_total']} cells done "

@@ -211,6 +211,8 @@ def property_summary(run_dir: str) -> dict | None:
         digest = meta.get("options_hash")
         rows = list(store.cells_with_stats(digest))
     prop = system.time_property
+    if meta.get("method") == "set-chain":
+        return _chain_summary(run_dir, meta, system)
     mode, step, sound_what = _mode(meta)
     period = step if mode.startswith("fixed") else None
     if mode == "inf-verified":
@@ -268,6 +270,42 @@ def property_summary(run_dir: str) -> dict | None:
             "proof": check.to_dict(), "sampled_graph": sampled}
 
 
+def _chain_summary(run_dir: str, meta: dict, system: ClosedLoopSystem) -> dict:
+    """The ``property`` entry of a set-chain run (:mod:`reach.passes.set_chain`): violated by
+    the stored replayed counterexample, proven by the chain, else unknown with the reason."""
+    prop = system.time_property
+    period = None if meta.get("hz") is None else 1.0 / float(meta["hz"])
+    fals = meta.get(META_KEY)
+    if fals is None or fals.get("period_s") != period or \
+            fals.get("network_sha256") != meta.get("network_sha256"):
+        fals = falsify_for_run(system, meta["network"], period)
+    chain = meta.get("set_chain")
+    cex = fals.get("counterexample")
+    if cex and chain and chain.get("answer") == "proven":
+        raise SoundnessViolation(f"{run_dir}: the set chain proves the property, yet the start "
+                                 f"{cex['start']} violates it in simulation")
+    if cex:
+        answer, reason = "violated", f"counterexample from {cex['start']}"
+    elif chain is None:
+        answer, reason = "unknown", "no set chain computed yet (run `reach certify RUN`)"
+    else:
+        answer, reason = chain["answer"], chain["reason"]
+    if answer == "unknown":
+        reason += (f"; no counterexample in {fals['simulations']} simulations (smallest "
+                   f"margin {fals['best_margin']:.4g} from {fals['best_start']})")
+    states = [i for i, _, _ in prop.constraints]
+    return {"name": prop.name, "description": prop.description, **prop.to_dict(),
+            "states": [system.states[i].name for i in states],
+            "state_units": [system.states[i].unit for i in states],
+            "controller": fals["controller"], "answer": answer, "reason": reason,
+            "counterexample": cex, "counterexample_inside_sound_sets": None,
+            "method": "set-chain", "graph_step_s": None, "grid": None,
+            "falsification": {k: v for k, v in fals.items() if k != "counterexample"},
+            "proof": {"reason": reason if chain is None else chain["reason"],
+                      **({} if chain is None else {"set_chain": chain})},
+            "sampled_graph": None}
+
+
 def format_property(p: dict) -> list[str]:
     """Human lines of :func:`property_summary` for ``reach summary``."""
     lines = [f"property {p['name']} ({p['controller']} controller): {p['answer'].upper()}",
@@ -281,6 +319,13 @@ def format_property(p: dict) -> list[str]:
         lines.append(f"    counterexample: start {cex['start']}{dist}, {which}{cex['value']:.6g} "
                      f"at t = {cex['time_s']:g} s (replayed at step/4: "
                      f"{cex['replay_value']:.6g})")
+    if p.get("method") == "set-chain":
+        ch = p["proof"].get("set_chain") or {}
+        lines.append(f"    set chain ({ch.get('controller', p['controller'])}): "
+                     f"{p['proof']['reason']}"
+                     + (f" [{ch['links']} links, {ch['pieces']} pieces, {ch['seconds']:.0f} s "
+                        f"wall, {ch['cpu_seconds']:.0f} s CPU]" if ch else ""))
+        return lines
     lines.append(f"    sound graph (step {p['graph_step_s']:g} s): {p['proof']['reason']}"
                  + ("; they contain the counterexample's run"
                     if p.get("counterexample_inside_sound_sets") else ""))

@@ -85,6 +85,7 @@ def run_summary(run_dir: str, graph_options: GraphOptions | None = None) -> dict
         "verified": verified,
         "certified": certified,
         **({"sampled_data": sampled_data} if sampled_data else {}),
+        **({"method": meta["method"]} if meta.get("method") == "set-chain" else {}),
         **_property(run_dir, system),
     }
 

@@ -47,8 +47,8 @@ from checker.errors import InputError
 from reach.systems.closed_loop import ClosedLoopSystem
 from reach.systems.linear_controller import LinearControllerModel
 
-__all__ = ["VerifyPassOptions", "VerifiedCell", "cell_query", "verify_cell",
-           "query_pad"]
+__all__ = ["VerifyPassOptions", "VerifiedCell", "RegionU", "cell_query", "prove_region_u",
+           "verify_cell", "query_pad"]
 
 
 @dataclass(frozen=True)
@@ -149,20 +149,78 @@ def cell_query(system: ClosedLoopSystem, model: dict) -> tuple[ConformanceQuery,
     Proving the returned query proves the stored U itself, unless U is narrower than 4 pads
     (then the query is about mid(U) ± pad and proves only mid(U) ± 2 pad, see ``verify_cell``).
     """
+    return _output_query(system, np.asarray(model["gamma"], dtype=float), model["slope"],
+                         float(model["intercept"]), model["U"], 0)
+
+
+def _output_query(system: ClosedLoopSystem, gamma: np.ndarray, slope, intercept: float, u,
+                  output: int) -> tuple[ConformanceQuery, float]:
+    """:func:`cell_query` of one output row (slope (n,), intercept, U pair) over ``gamma``."""
     c = system.contract
-    box = np.array(c.input_box(np.asarray(model["gamma"], dtype=float)), dtype=float)
+    box = np.array(c.input_box(gamma), dtype=float)
     s = slice(c.n_latent, None)
     box[s, 0] = np.nextafter(box[s, 0], -np.inf)      # covers the ½-ulp division s/scale
     box[s, 1] = np.nextafter(box[s, 1], np.inf)
     w = np.zeros(c.n_inputs)
-    w[s] = np.asarray(model["slope"], dtype=float) * np.asarray(c.state_scale, dtype=float)
-    b = float(model["intercept"])
-    lo, hi = (float(v) for v in model["U"])
+    w[s] = np.asarray(slope, dtype=float) * np.asarray(c.state_scale, dtype=float)
+    b = float(intercept)
+    lo, hi = (float(v) for v in u)
     pad = query_pad(box, w, b, (lo, hi))
     if hi - lo < 4 * pad:                              # degenerate U: verify the midpoint ± pad
         mid = 0.5 * (lo + hi)
         lo, hi = mid - 2 * pad, mid + 2 * pad
-    return ConformanceQuery(box, w, b, (lo + pad, hi - pad)), pad
+    return ConformanceQuery(box, w, b, (lo + pad, hi - pad), output), pad
+
+
+@dataclass
+class RegionU:
+    """The U_j proven over a region, one pair per network output (None: some U_j undecided)."""
+
+    proven: list[tuple[float, float]] | None
+    rounds: list[int]
+    seconds: float
+    reason: str = ""
+
+
+def prove_region_u(system: ClosedLoopSystem, network: Network, gamma: np.ndarray, slope,
+                   intercept, residual_bounds, verify_options: VerifyOptions,
+                   options: VerifyPassOptions | None = None) -> RegionU:
+    """Each output's U_j proven over ``gamma`` × latents by the checker's re-bloat.
+
+    ``slope`` (n,) / (m, n), ``intercept`` b / (m,), ``residual_bounds`` a pair / m pairs: the
+    two layouts of a stored model. Per output j the query of :func:`cell_query` (U_j shrunk by
+    the pad) is re-bloated on its own (each side names output j only, so the rows are
+    independent questions, :func:`checker.conformance.rebloat_outputs`); the U_j returned is
+    the stored one when its shrunk query holds at once, else the proven one widened by the pad
+    outward (the argument of the module docstring, row by row). Any row undecided: nothing."""
+    from checker.conformance import _check_outputs_exist
+    t0 = time.monotonic()
+    options = options or VerifyPassOptions()
+    a = np.asarray(slope, dtype=float)
+    rows = [(a, float(intercept), tuple(residual_bounds))] if a.ndim == 1 else \
+        [(a[j], float(np.asarray(intercept)[j]), tuple(residual_bounds[j]))
+         for j in range(a.shape[0])]
+    queries = [_output_query(system, np.asarray(gamma, dtype=float), w, b, u, j)
+               for j, (w, b, u) in enumerate(rows)]
+    _check_outputs_exist(network, tuple(q for q, _ in queries))
+    proven: list[tuple[float, float]] = []
+    rounds: list[int] = []
+    for j, ((q, pad), (_, _, u)) in enumerate(zip(queries, rows)):
+        res = _rebloat_with_retries(network, q, verify_options, options)
+        rounds.append(len(res.history))
+        if not res.verified:
+            last = res.history[-1] if res.history else {}
+            return RegionU(None, rounds, time.monotonic() - t0,
+                           f"U of output {j} undecided (lower {last.get('lower')}, upper "
+                           f"{last.get('upper')} after {len(res.history)} rounds)")
+        lo, hi = (float(v) for v in u)
+        if len(res.history) == 1 and hi - lo >= 4 * pad:
+            proven.append((lo, hi))           # the shrunk query holds: U itself is proven
+        else:
+            plo, phi = res.residual_bounds
+            proven.append((float(np.nextafter(plo - pad, -np.inf)),
+                           float(np.nextafter(phi + pad, np.inf))))
+    return RegionU(proven, rounds, time.monotonic() - t0)
 
 
 def _rebloat_with_retries(network: Network, q: ConformanceQuery, verify_options: VerifyOptions,

@@ -145,7 +145,7 @@ class LinearizationRun:
 
     def __init__(self, plant: DifferentiablePlant, model: LinearControllerModel, box0: np.ndarray,
                  k_steps: int, r: float, horizon_s: float, options: ReachOptions,
-                 region: np.ndarray | None) -> None:
+                 region: np.ndarray | None, init_set: Zonotope | None = None) -> None:
         self.plant, self.opt = plant, options
         self.region = None if region is None else region.tolist()
         self.k_steps, self.r = k_steps, r
@@ -161,7 +161,7 @@ class LinearizationRun:
             mid = 0.5 * (u_lo + u_hi)
             self.u_mid.append(mid)
             self.u_rad.append(float(np.nextafter(max(u_hi - mid, mid - u_lo), np.inf)))
-        z0 = Zonotope.from_box(box0)
+        z0 = Zonotope.from_box(box0) if init_set is None else init_set
         self.c, self.g = z0.center.tolist(), z0.generators
         # generator-side rows: I (n), a_l (m), e^{Ar} (n), a_l·e^{Ar} (m)
         self.q = np.zeros((2 * n + 2 * m, n))

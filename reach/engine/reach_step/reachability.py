@@ -132,11 +132,19 @@ def _validate(plant: DifferentiablePlant, model: LinearControllerModel, init_box
 
 def reach_step(plant: DifferentiablePlant, model: LinearControllerModel, init_box: np.ndarray,
                horizon_s: float, options: ReachOptions,
-               region: np.ndarray | None = None) -> ReachResult:
-    """Sound reach sets of ẋ = f(x, a·x + b + u), u(t) ∈ U, from ``init_box`` (n, 2) over the horizon."""
+               region: np.ndarray | None = None,
+               init_set: Zonotope | None = None) -> ReachResult:
+    """Sound reach sets of ẋ = f(x, a·x + b + u), u(t) ∈ U, from ``init_box`` (n, 2) over the horizon.
+
+    ``init_set`` (a zonotope, e.g. the final set of an earlier step) replaces the box as the
+    initial set when given (``init_box`` is then ignored: its box is used for the checks); the
+    method is the same, it only starts from those generators instead of the box's."""
+    if init_set is not None:
+        init_box = init_set.box()
     box0, reg = _validate(plant, model, init_box, horizon_s, options, region)
     k_steps, r = _steps(float(horizon_s), options.step_s)
-    run = LinearizationRun(plant, model, box0, k_steps, r, float(horizon_s), options, reg)
+    run = LinearizationRun(plant, model, box0, k_steps, r, float(horizon_s), options, reg,
+                           init_set)
     status, k_done, message = run.run()
     final = Zonotope(np.array(run.c), run.g) if status is ReachStatus.OK else None
     return ReachResult(status, final, None if final is None else final.box(),
