@@ -538,7 +538,7 @@ def _print_summary(s: dict) -> None:
     """``reach summary``'s text: the certified figures first when the run has proofs."""
     if s.get("method") == "set-chain":             # no cells: the property is the answer
         from reach.results.property import format_property
-        print(f"run {s['run']}: {s['system']}, proven by a set chain from the initial box")
+        print(f"run {s['run']}: {s['system']}, answered by a set chain from the initial box")
         print("\n".join(format_property(s["property"])))
         return
     p1, p2 = s["p1"], s["p2"]

@@ -71,12 +71,20 @@ class LinkOptions:
 
     n_sims: int = 96                 # simulations from points of R (continuous links)
     sim_step_s: float = 0.01         # their RK4 step (divides the link)
-    bloat: float = 0.1               # γ widened by this × width per side (the paper's bf)
+    bloat: float = 0.1               # γ widened by this × width per side (the paper's bf is
+                                     # 0.2; TORA at 0.3: γ and U grow, the sets 2.7 wide by
+                                     # t = 7 s; at 0.1 a link is often redone with a grown γ,
+                                     # which costs a fit and a reach step, not a proof)
     bloat_growth: float = 1.5        # × after a set leaves γ (the paper's 1.5)
     bloat_retries: int = 4
     n_regression: int = 1000         # fit samples over γ
-    residual_scale: float = 1.1      # U = sampled residual range × this (the paper's 1.1)
+    residual_scale: float = 1.5      # U = sampled residual range × this (the paper: 1.1; a
+                                     # wider U is proven at once, a tight one costs the checker
+                                     # seconds: TORA's links 4.7 s at 1.6 against 22 s at 1.1)
     checker_timeout_s: float = 3.0   # per side of each U_j (then U widened: an easier query)
+    min_u_halfwidth: float = 0.005   # U_j at least ± this around its middle: a U narrower than
+                                     # the checker's float32 margin is never proven (unicycle:
+                                     # sampled U 1e-3 wide times out at 20 s a side, 2e-2 holds)
     seed: int = 0
 
     def to_dict(self) -> dict:
@@ -105,6 +113,7 @@ class LinkResult:
     checker_rounds: list = field(default_factory=list)
     seconds: float = 0.0
     sim_states: np.ndarray | None = field(default=None, repr=False)
+    worst_state: int | None = None   # the state whose bound the link's sets break, if any
 
     def boxes(self, n: int) -> np.ndarray:
         """The time-interval boxes of the state (K, n, 2) (the first n rows when augmented)."""
@@ -149,13 +158,14 @@ def sample_zonotope(z: Zonotope, n: int, rng: np.random.Generator) -> np.ndarray
     return np.concatenate([z.center[None], z.center + beta @ g.T])
 
 
-def split_zonotope(z: Zonotope) -> tuple[Zonotope, Zonotope]:
-    """Two zonotopes whose union contains z: its longest generator g cut in half.
+def split_zonotope(z: Zonotope, state: int | None = None) -> tuple[Zonotope, Zonotope]:
+    """Two zonotopes whose union contains z: one generator g cut in half, the one that spans
+    ``state`` the most (None: the longest).
 
     {c + β g + ...: β ∈ [-1, 1]} = (c - g/2 + β' g/2) ∪ (c + g/2 + β' g/2), β' ∈ [-1, 1]; g/2 is
     exact in binary and the rounding of c ± g/2 is covered by a box generator of 2 ulp."""
     g = z.generators
-    j = int(np.argmax(np.linalg.norm(g, axis=0)))
+    j = int(np.argmax(np.linalg.norm(g, axis=0) if state is None else np.abs(g[state])))
     half = 0.5 * g[:, j]
     rest = np.delete(g, j, axis=1)
     parts = []
@@ -186,6 +196,8 @@ def _fit(system: ClosedLoopSystem, evaluate: Callable, region: np.ndarray, optio
     b = np.asarray(fit.intercept, dtype=float).reshape(-1)
     u = [list(fit.residual_bounds)] if a.shape[0] == 1 and np.ndim(fit.residual_bounds[0]) == 0 \
         else [list(p) for p in fit.residual_bounds]
+    w = options.min_u_halfwidth          # a wider candidate only: the proof decides what holds
+    u = [[min(lo, 0.5 * (lo + hi) - w), max(hi, 0.5 * (lo + hi) + w)] for lo, hi in u]
     return a, b, u
 
 

@@ -9,7 +9,8 @@ the chain's file and the ONNX network, none of the chain's code. Three checks:
   step of ``h``; at every sample time the state must lie in a time-interval box of some proven
   link that covers that time (any piece: the pieces cover the initial box);
 * **regions**: during a continuous link the state must lie in that link's γ (a held link's
-  γ is its start set's box: the state at the sample instant);
+  γ is its start set's box: the state at the sample instant), and so must every recorded
+  time-interval box of a continuous link (the model is proven on γ only);
 * **models**: at random points of every link's γ the network's output minus the link's model
   a·x + b must lie in the proven U (per output).
 
@@ -35,6 +36,7 @@ class AuditResult:
     region_excess: float
     model_excess: float
     links: int
+    t_checked: float = 0.0      # the sets are checked on [0, t_checked]: every piece proven
 
     @property
     def ok(self) -> bool:
@@ -42,13 +44,24 @@ class AuditResult:
         return max(self.set_excess, self.region_excess, self.model_excess) <= 1e-9
 
 
-def read_links(path: str) -> tuple[dict, list[dict]]:
-    """(header, the proven links' records) of a chain file."""
+def read_links(path: str) -> tuple[dict, list[dict], float]:
+    """(header, the proven links' records, the time up to which every piece is proven) of a
+    chain file. The pieces are "0".."k-1" and the children its splits name; a piece never
+    split is a leaf, proven up to the end of its last proven link (or the time it was made)."""
     with open(path, encoding="utf-8") as f:
         rows = [json.loads(line) for line in f.read().split("\n") if line.strip()]
     links = [e for e in rows[1:] if e["kind"] == "link" and e["link"]["ok"]
              and e["property_ok"]]
-    return rows[0], links
+    reached = {str(i): 0.0 for i in range(rows[0]["initial_pieces"])}
+    for e in rows[1:]:
+        if e["kind"] == "split":
+            del reached[e["piece"]]
+            for c in e["children"]:
+                reached[c] = float(eval_fraction(e["t0"]))
+    for e in links:
+        if e["piece"] in reached:
+            reached[e["piece"]] = max(reached[e["piece"]], float(eval_fraction(e["t1"])))
+    return rows[0], links, min(reached.values()) if reached else 0.0
 
 
 def _box_excess(x: np.ndarray, boxes: np.ndarray) -> np.ndarray:
@@ -63,7 +76,7 @@ def audit_chain(system, network_path: str, path: str, n_starts: int = 64, h: flo
     """The three checks of the module docstring on the chain recorded at ``path``."""
     from reach.graph.falsify import simulate_loop
     from reach.results.property import controller_for
-    header, links = read_links(path)
+    header, links, t_covered = read_links(path)
     period = header["period_s"]
     ctl = controller_for(system, network_path)
     rng = np.random.default_rng(seed)
@@ -72,7 +85,9 @@ def audit_chain(system, network_path: str, path: str, n_starts: int = 64, h: flo
     corners = np.array(list(itertools.product(*box)))
     starts = np.concatenate([corners, box[:, 0] + rng.random((n_starts, n)) * (box[:, 1]
                                                                               - box[:, 0])])
-    t_end = max(float(eval_fraction(e["t1"])) for e in links) if links else 0.0
+    t_end = t_covered          # after it some piece has no proven set: nothing to check
+    if t_end <= 0:
+        return AuditResult(0, -np.inf, -np.inf, -np.inf, len(links), 0.0)
     steps = max(1, round(t_end / h))
     h = t_end / steps
     if period is not None:
@@ -111,6 +126,10 @@ def audit_chain(system, network_path: str, path: str, n_starts: int = 64, h: flo
     for e in links:
         rec = e["link"]
         g = np.asarray(rec["gamma"], dtype=float)
+        if period is None:
+            bx = np.asarray(rec["interval_boxes"], dtype=float)
+            region_ex = max(region_ex, float(np.max(np.maximum(g[None, :, 0] - bx[:, :, 0],
+                                                               bx[:, :, 1] - g[None, :, 1]))))
         pts = g[:, 0] + rng.random((n_model_points, n)) * (g[:, 1] - g[:, 0])
         pts = np.concatenate([pts, np.array(list(itertools.product(*g)))])
         y = np.asarray(ctl(pts), dtype=float).reshape(len(pts), m)
@@ -119,7 +138,7 @@ def audit_chain(system, network_path: str, path: str, n_starts: int = 64, h: flo
         u = np.asarray(rec["proven_U"], dtype=float).reshape(m, 2)
         res = y - (pts @ a.T + b)
         model_ex = max(model_ex, float(np.max(np.maximum(u[:, 0] - res, res - u[:, 1]))))
-    return AuditResult(len(starts), set_ex, region_ex, model_ex, len(links))
+    return AuditResult(len(starts), set_ex, region_ex, model_ex, len(links), t_end)
 
 
 def eval_fraction(text: str):

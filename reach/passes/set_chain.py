@@ -55,9 +55,12 @@ _FORMAT = "nncs-set-chain-1"
 # the continuous links' length per system (measured: docs/<system>.md); other systems: 0.1 s
 _LINK_S = {"tora": 0.1, "unicycle": 0.1, "double_pendulum_less_robust": 0.05,
            "double_pendulum_more_robust": 0.02}
-# initial parts per state per system (the 4-D initial boxes are wide for one linear model)
-_SPLIT = {"tora": 2, "unicycle": 1, "double_pendulum_less_robust": 2,
-          "double_pendulum_more_robust": 2}
+# initial parts per state per system, (continuous, held): one linear model over a continuous
+# link's γ must cover the whole tube of its piece (TORA: one piece's U grows to 0.8 wide by
+# t = 1 s and its sets blow up by t = 8 s; 16 pieces stay narrow); a held link's model only
+# covers the sampled set (TORA held: 1 piece proven, 56 s; 16 pieces 444 s)
+_SPLIT = {"tora": (2, 1), "unicycle": (1, 1), "double_pendulum_less_robust": (2, 2),
+          "double_pendulum_more_robust": (2, 2)}
 
 
 def chain_applies(system: ClosedLoopSystem) -> bool:
@@ -142,8 +145,9 @@ def _horizon(prop: BoxWindowProperty, link_s: float) -> int:
 
 def check_link_property(prop: BoxWindowProperty, t0: float, step_s: float,
                         boxes: np.ndarray, final_box: np.ndarray | None, t1: float
-                        ) -> tuple[bool, float, str]:
-    """(holds, smallest margin, why not) of the property on one link's sets.
+                        ) -> tuple[bool, float, str, int | None]:
+    """(holds, smallest margin, why not, the state that breaks it) of the property on one
+    link's sets.
 
     ``boxes[j]`` (n, 2) covers t ∈ [t0 + j·step_s, t0 + (j + 1)·step_s], ``final_box`` the
     set at t1 (the link's end). A window [ts, te] with ts < te: every box whose interval meets
@@ -159,7 +163,7 @@ def check_link_property(prop: BoxWindowProperty, t0: float, step_s: float,
         lo_t, hi_t = t0 + j * step_s, t0 + (j + 1) * step_s
         picked = boxes[(lo_t <= te + eps) & (hi_t >= ts - eps)]
     if not len(picked):
-        return True, math.inf, ""
+        return True, math.inf, "", None
     margin = math.inf
     for i, low, high in prop.bounds:
         lo, hi = picked[:, i, 0], picked[:, i, 1]
@@ -168,8 +172,8 @@ def check_link_property(prop: BoxWindowProperty, t0: float, step_s: float,
         if m < 0:
             bad = int(np.argmin(np.minimum(lo - low, high - hi)))
             return False, margin, (f"state {i} in [{lo[bad]:.4g}, {hi[bad]:.4g}], outside "
-                                   f"[{low:g}, {high:g}] (link from t = {t0:g} s)")
-    return True, margin, ""
+                                   f"[{low:g}, {high:g}] (link from t = {t0:g} s)"), i
+    return True, margin, "", None
 
 
 def _pieces(box: np.ndarray, split: int) -> list[tuple[str, Zonotope]]:
@@ -195,10 +199,10 @@ def _rng(seed: int, piece: str, t: Fraction) -> np.random.Generator:
 
 def _next_level(level: int, t1: Fraction, link_s: Fraction, res: LinkResult,
                 max_level: int) -> int:
-    """The next link's halvings: one more after a link whose γ had to grow twice or more (the
+    """The next link's halvings: one more after a link whose γ had to grow 3 times or more (the
     loop moves fast there: a shorter link has a smaller γ, so a narrower U), one fewer after
     one that fitted at once, when the next start lies on the longer link's grid."""
-    if res.retries >= 2 and level < max_level:
+    if res.retries >= 3 and level < max_level:
         return level + 1
     if res.retries == 0 and level > 0 and (t1 / (link_s / 2 ** (level - 1))).denominator == 1:
         return level - 1
@@ -219,15 +223,16 @@ class _Log:
                 try:
                     parsed.append(json.loads(line))
                 except json.JSONDecodeError:
-                    break                           # a torn last line: ignored
+                    break                           # a torn last line: dropped below
             if parsed and parsed[0] == header:
                 self.lines = parsed[1:]
             else:                                   # other options: start again
                 os.replace(path, path + ".old")
-        if not self.lines:
-            with open(path + ".tmp", "w", encoding="utf-8") as f:
-                f.write(json.dumps(header) + "\n")
-            os.replace(path + ".tmp", path)
+        # the file rewritten to its whole lines (temp file, then rename): a torn line must not
+        # swallow the next one appended
+        with open(path + ".tmp", "w", encoding="utf-8") as f:
+            f.write("".join(json.dumps(e) + "\n" for e in [header] + self.lines))
+        os.replace(path + ".tmp", path)
 
     def add(self, entry: dict) -> None:
         """Append one line (flushed: a killed run loses at most this line)."""
@@ -305,13 +310,14 @@ def run_chain(system: ClosedLoopSystem, network_path: str, period_s: float | Non
     if options.horizon_s is not None:
         n_links = min(n_links, max(1, round(options.horizon_s / link_s)))
     full = n_links * link_s >= prop.t_end_s - 1e-9
-    split = options.split or _SPLIT.get(system.name, 1)
+    split = options.split or _SPLIT.get(system.name, (1, 1))[period_s is not None]
     header = {"format": _FORMAT, "system": system.name, "period_s": period_s, "link_s": link_s,
               "options": options.to_dict(), "reach": vars(reach_options),
               "checker_timeout_s": verify_options.timeout_s}
     os.makedirs(run_dir, exist_ok=True)
-    log = _Log(chain_file(run_dir, period_s), header)
     pieces = _pieces(np.asarray(prop.initial_box, dtype=float), split)
+    header["initial_pieces"] = len(pieces)
+    log = _Log(chain_file(run_dir, period_s), header)
     open_pieces, count = _replay(log, pieces)
     label = "continuous" if period_s is None else f"held every {period_s:g} s"
     aug = held_plant(system) if period_s is not None else None
@@ -343,7 +349,7 @@ def run_chain(system: ClosedLoopSystem, network_path: str, period_s: float | Non
                             reach_options, verify_options, rng)
         ok_prop, margin, why = (False, math.nan, res.reason)
         if res.ok:
-            ok_prop, margin, why = check_link_property(
+            ok_prop, margin, why, res.worst_state = check_link_property(
                 prop, t0, res.reach.step_s, res.boxes(system.n_states),
                 res.final.box(), float(t + dt))
         nxt = _next_level(level, t + dt, step0, res, max_level) if res.ok else level
@@ -365,8 +371,8 @@ def run_chain(system: ClosedLoopSystem, network_path: str, period_s: float | Non
             reason = f"piece {piece} at t = {t0:g} s: {why} (the piece limit " \
                      f"{options.max_pieces} is reached: no more splits)"
             break
-        a, b = split_zonotope(start)
-        children = [piece + ".0", piece + ".1"]
+        a, b = split_zonotope(start, res.worst_state)
+        children = [str(n_pieces), str(n_pieces + 1)]
         log.add({"kind": "split", "piece": piece, "t0": str(t), "level": level, "why": why,
                  "children": children,
                  "sets": [{"center": z.center.tolist(), "generators": z.generators.tolist()}

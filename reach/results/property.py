@@ -180,7 +180,7 @@ def format_falsification(system: ClosedLoopSystem, f: dict) -> str:
                 f"outside [{low:g}, {high:g}] (replayed at step/4: {cex['replay_value']:.6g})")
     return (f"property {prop.name} ({f['controller']} controller): no counterexample in "
             f"{f['simulations']} simulations (smallest margin {f['best_margin']:.4g} from "
-            f"{f['best_start']}); proof from the cell graph")
+            f"{f['best_start']}); the proof follows")
 
 
 def _bounds_of(prop, state_index: int | None) -> tuple[int, float, float]:
