@@ -321,8 +321,8 @@ def format_property(p: dict) -> list[str]:
                      f"{cex['replay_value']:.6g})")
     if p.get("method") == "set-chain":
         ch = p["proof"].get("set_chain") or {}
-        lines.append(f"    set chain ({ch.get('controller', p['controller'])}): "
-                     f"{p['proof']['reason']}"
+        lines.append((f"    set chain ({ch['controller']}): " if ch else "    no set chain: ")
+                     + p["proof"]["reason"]
                      + (f" [{ch['links']} links, {ch['pieces']} pieces, {ch['seconds']:.0f} s "
                         f"wall, {ch['cpu_seconds']:.0f} s CPU]" if ch else ""))
         return lines
