@@ -20,7 +20,7 @@ W = M - N):
   tolerance and float32 rounding.
 - **sat** near the boundary, where the search's maximum (or minimum) lies at an interior point
   that beats every corner and every uniform sample by a gap g: the U side is set
-  :data:`SAT_DEPTH` g inside the best value, so the violating inputs form a small interior
+  :data:`SAT_DEPTHS` g inside the best value, so the violating inputs form a small interior
   pocket a corner or sampling attack misses (checked: no corner and no sample violates it);
   the search's point is the witness, replayed with onnxruntime on the published network, and
   the checker's own counterexample is replayed the same way.
@@ -47,15 +47,17 @@ from checker.errors import InputError
 from vnngen import _portable
 from vnngen.residual_search import Extremes, ResidualModel, search
 
-__all__ = ["TIERS", "LADDER", "MARGIN", "SAT_DEPTH", "GUARD_S", "ADAPTIVE", "STEP", "next_mu", "tier_of", "Candidate",
-           "unsat_candidate", "sat_candidate", "CalibrationCache", "calibrate_tiers", "main"]
+__all__ = ["TIERS", "LADDER", "MARGIN", "SAT_DEPTHS", "SAT_PROBE_S", "GUARD_S", "ADAPTIVE", "STEP", "BISECT", "next_mu", "tier_of", "Candidate",
+           "unsat_candidate", "sat_candidates", "CalibrationCache", "calibrate_tiers", "main"]
 
 TIERS = (("easy", 0.0, 5.0), ("medium", 5.0, 60.0), ("hard", 60.0, float("inf")))
 LADDER = (0.3, 0.05)    # fixed rungs (easy, then easy or medium under load); then ADAPTIVE more
 ADAPTIVE = 8
 STEP = 1.3              # each adaptive rung's mu is the last proved one / STEP
+BISECT = 5              # then rungs between the last proved one and the tightest failure
 MARGIN = 1e-3           # output units (deg): 10x the scoring tolerance, >> float32 rounding
-SAT_DEPTH = 0.25        # the sat U side lies this fraction of the interior gap inside the max
+SAT_DEPTHS = (0.25, 0.5)  # the sat U side lies these fractions of the interior gap inside the max
+SAT_PROBE_S = 30.0       # the checker's budget on a sat candidate (a pocket it finds in time)
 GUARD_S = 15.0          # kept only if decided this many seconds before the timeout
 
 
@@ -117,19 +119,24 @@ def next_mu(proved: list[tuple[float, float]], failed: float | None) -> float | 
     return guess
 
 
-def sat_candidate(cell: dict, ext: Extremes) -> Candidate | None:
-    """The boundary sat instance of one cell, on the side whose best value beats every corner
-    and sample by the larger gap; None when neither side has an interior pocket."""
+def sat_candidates(cell: dict, ext: Extremes) -> list[Candidate]:
+    """The boundary sat instances of one cell: on each side whose best value beats every
+    corner and sample by a gap g of at least 20 MARGIN, the U side at each of
+    :data:`SAT_DEPTHS` g inside the best value (the other side loose)."""
     width = ext.max_value - ext.min_value
     up_gap = ext.max_value - max(ext.corner_max, ext.sample_max)
     lo_gap = min(ext.corner_min, ext.sample_min) - ext.min_value
-    if max(up_gap, lo_gap) < 20 * MARGIN:
-        return None
-    if up_gap >= lo_gap:
-        u = (ext.min_value - 0.05 * width, ext.max_value - SAT_DEPTH * up_gap)
-        return Candidate(cell, "sat", u, u, "sat-upper", tuple(float(v) for v in ext.max_x))
-    u = (ext.min_value + SAT_DEPTH * lo_gap, ext.max_value + 0.05 * width)
-    return Candidate(cell, "sat", u, u, "sat-lower", tuple(float(v) for v in ext.min_x))
+    out = []
+    for depth in SAT_DEPTHS:
+        if up_gap >= 20 * MARGIN:
+            u = (ext.min_value - 0.05 * width, ext.max_value - depth * up_gap)
+            out.append(Candidate(cell, "sat", u, u, f"sat-upper-{depth:g}",
+                                 tuple(float(v) for v in ext.max_x)))
+        if lo_gap >= 20 * MARGIN:
+            u = (ext.min_value + depth * lo_gap, ext.max_value + 0.05 * width)
+            out.append(Candidate(cell, "sat", u, u, f"sat-lower-{depth:g}",
+                                 tuple(float(v) for v in ext.min_x)))
+    return out
 
 
 def numbers(cand: Candidate, u, contract) -> dict:
@@ -258,11 +265,13 @@ def _probe_cached(layers, cand: Candidate, contract, cache: CalibrationCache,
 
 
 def calibrate_cell(layers, cell: dict, contract, cache: CalibrationCache, timeout_s: float,
-                   tmp: str, log: Callable[[str], None]) -> list[dict]:
+                   tmp: str, log: Callable[[str], None],
+                   sat_cache: CalibrationCache | None = None) -> list[dict]:
     """Every decided candidate of one cell: the unsat ladder (fixed rungs, then up to
     :data:`ADAPTIVE` rungs aimed at the hard tier), then the boundary sat."""
     model = residual_model(layers, cell, contract)
     ext = search(model, region_box(cell, contract))
+    sat_cache = sat_cache or cache
     kept: list[dict] = []
     proved: list[tuple[float, float]] = []
     failed: float | None = None
@@ -276,12 +285,12 @@ def calibrate_cell(layers, cell: dict, contract, cache: CalibrationCache, timeou
              if r.get("cell") == cell["id"] and str(r.get("label", "")).startswith("mu=")
              and (r["verdict"] != "unsat" or r["seconds"] > timeout_s - GUARD_S)]
     queue = [(mu, False) for mu in LADDER]          # (mu, adaptive rung?)
-    n_adaptive = 0
+    n_adaptive = n_bisect = 0
     while queue:
         mu, adaptive = queue.pop(0)
-        if known and mu <= max(known) * 1.0001:      # a looser rung already failed
-            log(f"{cell['id']} mu={mu:.4g}: not run (mu={max(known):.4g} already failed)")
-            ok = False
+        if known and mu <= max(known) * 1.0001:      # this or a looser rung failed before
+            log(f"{cell['id']} mu={mu:.4g}: not run (mu={max(known):.4g} failed before)")
+            mu, ok = max(known), False
         else:
             cand = unsat_candidate(cell, ext, mu)
             try:
@@ -295,49 +304,97 @@ def calibrate_cell(layers, cell: dict, contract, cache: CalibrationCache, timeou
             proved.append((mu, probe["seconds"]))
         else:
             failed = mu if failed is None else max(failed, mu)
-            if adaptive or not proved:
-                break                      # past the timeout: tighter rungs are harder still
-        if not queue and proved and n_adaptive < ADAPTIVE:
+            if not proved:
+                break                      # the loosest rung failed: no ladder on this cell
+        if queue or not proved or proved[-1][1] >= TIERS[2][1]:
+            continue
+        if failed is not None and n_bisect < BISECT and proved[-1][0] > failed * 1.02:
+            # the time jumps past the timeout within a small step of mu: halve the gap
+            # (geometrically) between the last proved rung and the tightest failure
+            queue.append((float(np.sqrt(proved[-1][0] * failed)), True))
+            n_bisect += 1
+        elif failed is None and n_adaptive < ADAPTIVE:
             nxt = next_mu(proved, failed)
             if nxt is not None:
                 queue.append((nxt, True))
                 n_adaptive += 1
-    sat = sat_candidate(cell, ext)
-    if sat is not None:
+    for sat in sat_candidates(cell, ext):
         pub = numbers(sat, sat.U, contract)
         slack = replay_witness(layers, pub, sat.witness_x)
         if not slack > 1e-4:
             log(f"{cell['id']} {sat.label}: witness slack {slack:.2g}, skipped")
-            return kept
+            continue
         try:
-            pub, probe = _probe_cached(layers, sat, contract, cache, timeout_s, tmp)
+            pub, probe = _probe_cached(layers, sat, contract, sat_cache, SAT_PROBE_S, tmp)
         except NotCached:
-            return kept
+            continue
         say(sat, probe)
-        if (probe["verdict"] == "sat" and probe["seconds"] <= timeout_s - GUARD_S
-                and probe["ort_slack"] >= 0):
+        if probe["verdict"] == "sat" and probe["ort_slack"] >= 0:
             entry = _entry(sat, pub, probe, ext)
             entry["witness_slack"] = slack
             kept.append(entry)
     return kept
 
 
+def unsat_rows_from_cache(cell: dict, ext: Extremes, contract, cache: CalibrationCache,
+                          timeout_s: float) -> list[dict]:
+    """Every unsat row the cache proves for ``cell``, whatever ladder path ran it: each
+    proved twin's U is read back from its thresholds, the published U is it widened by
+    MARGIN, and the published thresholds are checked to lie at least MARGIN (to 1e-9
+    relative) above the twin's on the same box and network, so the twin's proof carries
+    over with the margin."""
+    lat = list(zip(contract.latent_low, contract.latent_high))
+    zero = _portable.cell_numbers(cell["slope"], cell["intercept"], [0.0, 0.0], cell["gamma"],
+                                  lat, contract.state_scale)
+    rows = []
+    for rec in cache.rows.values():
+        if rec.get("cell") != cell["id"] or not str(rec.get("label", "")).startswith("mu="):
+            continue
+        if rec["verdict"] != "unsat" or rec["seconds"] > timeout_s - GUARD_S:
+            continue
+        box, lb32, w32, c0_t, c1_t = json.loads(rec["key"])
+        if [box, lb32, w32] != json.loads(json.dumps([zero["box"], zero["lb32"], zero["w32"]])):
+            continue                               # another region or slope
+        twin = (zero["c1"] - c1_t, c0_t - zero["c0"])
+        u = (twin[0] - MARGIN, twin[1] + MARGIN)
+        cand = Candidate(cell, "unsat", u, twin, rec["label"])
+        pub = numbers(cand, u, contract)
+        tol = MARGIN * (1 - 1e-9)
+        if not (pub["c0"] - c0_t >= tol and pub["c1"] - c1_t >= tol):
+            raise ValueError(f"{cell['id']} {rec['label']}: the published thresholds are not "
+                             f"{MARGIN:g} above the proved twin's")
+        if any(abs(r["U"][0] - u[0]) < 1e-4 and abs(r["U"][1] - u[1]) < 1e-4 for r in rows):
+            continue                               # the same rung reached by two paths
+        row = _entry(cand, pub, rec, ext)
+        row["proof"].update(c0=c0_t, c1=c1_t)
+        rows.append(row)
+    return sorted(rows, key=lambda r: -(r["U"][1] - r["U"][0]))
+
+
 def calibrate_tiers(models: list, network: str, contract, folder: str, timeout_s: float,
                     budget_s: float, log: Callable[[str], None] = print,
-                    cached_only: bool = False) -> list[dict]:
+                    cached_only: bool = False, sat_only: bool = False) -> list[dict]:
     """The table rows of ``models`` (cell model entries), in their order, until ``budget_s``
     wall seconds are spent (cached runs cost nothing); ``cached_only``: from the cache alone
     (no checker run; a cell's ladder ends at its first probe the cache lacks)."""
     import onnx
     layers = _portable.affine_chain(onnx.load(network))
-    cache = CalibrationCache(os.path.join(folder, "calibration.jsonl"), read_only=cached_only)
+    path = os.path.join(folder, "calibration.jsonl")
+    cache = CalibrationCache(path, read_only=cached_only or sat_only)
+    sat_cache = CalibrationCache(path, read_only=cached_only) if sat_only else cache
     t0, rows = time.perf_counter(), []
     with tempfile.TemporaryDirectory() as tmp:
         for cell in models:
             if not cached_only and time.perf_counter() - t0 > budget_s:
                 log(f"budget of {budget_s:.0f} s spent; {cell['id']} and later not calibrated")
                 break
-            rows += calibrate_cell(layers, cell, contract, cache, timeout_s, tmp, log)
+            if cached_only:
+                ext = search(residual_model(layers, cell, contract), region_box(cell, contract))
+                rows += unsat_rows_from_cache(cell, ext, contract, cache, timeout_s)
+                rows += [r for r in calibrate_cell(layers, cell, contract, cache, timeout_s, tmp,
+                                                   log, sat_cache) if r["kind"] == "sat"]
+                continue
+            rows += calibrate_cell(layers, cell, contract, cache, timeout_s, tmp, log, sat_cache)
     return rows
 
 
@@ -345,6 +402,31 @@ def calibrate_tiers(models: list, network: str, contract, folder: str, timeout_s
 # passes its share on): the hard unsat instances are what separates tools.
 MIX = {"unsat": {"hard": 0.5, "medium": 0.25, "easy": 0.25},
        "sat": {"hard": 1 / 3, "medium": 1 / 3, "easy": 1 / 3}}
+
+
+def summary(path: str, timeout_s: float) -> dict:
+    """What the calibration runs found: counts, and per cell the loosest unsat rung the checker
+    did not decide against the tightest one it did (how sharp its time's rise is)."""
+    runs = list(CalibrationCache(path, read_only=True).rows.values())
+    unsat = [r for r in runs if str(r.get("label", "")).startswith("mu=")]
+    sat = [r for r in runs if not str(r.get("label", "")).startswith("mu=")]
+    decided = [r for r in unsat if r["verdict"] == "unsat" and r["seconds"] <= timeout_s - GUARD_S]
+    edges = []
+    for cell in sorted({r["cell"] for r in unsat}):
+        ok = [r for r in decided if r["cell"] == cell]
+        bad = [r for r in unsat if r["cell"] == cell and r not in ok]
+        if ok and bad:
+            tight = min(ok, key=lambda r: float(r["label"][3:]))
+            loose = max(bad, key=lambda r: float(r["label"][3:]))
+            edges.append({"cell": cell, "proved_mu": float(tight["label"][3:]),
+                          "proved_s": tight["seconds"], "proved_cpu_s": tight["cpu_seconds"],
+                          "undecided_mu": float(loose["label"][3:]),
+                          "undecided": loose["verdict"], "undecided_s": loose["seconds"]})
+    return {"runs": len(runs), "wall_s": round(sum(r["seconds"] for r in runs), 1),
+            "unsat_rungs": len(unsat), "unsat_proved": len(decided),
+            "unsat_undecided": len(unsat) - len(decided),
+            "sat_candidates": len(sat), "sat_found": sum(r["verdict"] == "sat" for r in sat),
+            "sat_missed": sum(r["verdict"] != "sat" for r in sat), "edges": edges}
 
 
 def write_config(folder: str, *, name: str, network: str, contract, cells: list[dict],
@@ -360,8 +442,9 @@ def write_config(folder: str, *, name: str, network: str, contract, cells: list[
               "timeout_s": timeout_s, "models_source": source, "origin": origin,
               "license_note": license_note, "license_file": license_file,
               "tiers": [[n, lo, None if hi == float("inf") else hi] for n, lo, hi in TIERS],
-              "mix": MIX, "margin": MARGIN, "ladder": list(LADDER), "sat_depth": SAT_DEPTH,
-              "guard_s": GUARD_S,
+              "mix": MIX, "margin": MARGIN, "ladder": list(LADDER), "sat_depths": list(SAT_DEPTHS),
+              "guard_s": GUARD_S, "sat_probe_s": SAT_PROBE_S,
+              "calibration_runs": summary(os.path.join(folder, "calibration.jsonl"), timeout_s),
               "cells": [c for c in cells if c["id"] in used], "instances": rows}
     os.makedirs(os.path.join(folder, "network"), exist_ok=True)
     import shutil
@@ -394,6 +477,8 @@ def main(argv: list[str] | None = None) -> int:
                    help="wall minutes of checker runs at most (cached runs are free; 60)")
     p.add_argument("--cached-only", action="store_true",
                    help="write benchmark.json from calibration.jsonl alone (no checker run)")
+    p.add_argument("--sat-only", action="store_true",
+                   help="run only the sat candidates (the unsat ladders from the cache)")
     p.add_argument("--sat", type=int, default=8, help="sat instances per seed (default 8)")
     p.add_argument("--unsat", type=int, default=16, help="unsat instances per seed (16)")
     p.add_argument("--name", default="taxinet_default", help="benchmark name (file stems)")
@@ -415,7 +500,8 @@ def _calibrate_and_write(a: argparse.Namespace) -> int:
     cells = [model_json(m) for m in mset.select(picked)]
     os.makedirs(a.out, exist_ok=True)
     rows = calibrate_tiers(cells, net, sysm.contract, a.out, a.timeout, a.budget_min * 60,
-                           log=lambda s: print(s, flush=True), cached_only=a.cached_only)
+                           log=lambda s: print(s, flush=True), cached_only=a.cached_only,
+                           sat_only=a.sat_only)
     path = write_config(a.out, name=a.name, network=net, contract=sysm.contract, cells=cells,
                         rows=rows, n_sat=a.sat, n_unsat=a.unsat, timeout_s=a.timeout,
                         source=f"reach run {os.path.basename(os.path.normpath(a.run))} "

@@ -59,6 +59,32 @@ def write_plot(folder: str, config: dict, drawn: list[dict]) -> str:
     return path
 
 
+def _findings(config: dict) -> list[str]:
+    """What the calibration runs found beyond the table (``calibration_runs``)."""
+    c = config.get("calibration_runs")
+    if not c:
+        return []
+    lines = ["### What the calibration found", "",
+             f"{c['runs']} checker runs ({c['wall_s'] / 60:.0f} min of wall time): "
+             f"{c['unsat_proved']} of {c['unsat_rungs']} unsat rungs proved in time, "
+             f"{c['unsat_undecided']} not (timeout or unknown: dropped, and every tighter rung "
+             f"of the cell with them); {c['sat_found']} of {c['sat_candidates']} sat candidates "
+             f"found within the {config.get('sat_probe_s', config['timeout_s']):g} s sat "
+             f"budget, {c['sat_missed']} not (sat by construction, their witness replayed "
+             "with onnxruntime, but not drawn: the checker leaves them unsolved).", ""]
+    if c["edges"]:
+        lines += ["Where the checker's time rises: per cell, the tightest rung it proved and the "
+                  "loosest it did not decide.", "",
+                  "| cell | proved mu | seconds (CPU) | undecided mu | checker |",
+                  "|---|---|---|---|---|"]
+        for e in c["edges"]:
+            lines.append(f"| {e['cell']} | {e['proved_mu']:.4g} | {e['proved_s']:.1f} "
+                         f"({e['proved_cpu_s']:.1f}) | {e['undecided_mu']:.4g} | "
+                         f"{e['undecided']} {e['undecided_s']:.0f} s |")
+        lines.append("")
+    return lines
+
+
 def tiered_readme(config: dict, rows: list[dict], origin: str, license_note: str,
                   command: str) -> str:
     """README.md of a tiered folder: what an instance asks, how the tiers and verdicts are made,
@@ -80,8 +106,8 @@ def tiered_readme(config: dict, rows: list[dict], origin: str, license_note: str
         "region a continuous-time reachability analysis uses the model on): **sat** = some input "
         "makes NN(x) - (a.s + b) leave U; **unsat** = it never does. The cells are drawn from "
         f"every cell model of a whole-grid run ({config['models_source']}); U is set around "
-        "the residual's range on the region, closer or farther, so that the built-in checker "
-        "needs from a second to most of the timeout.", "",
+        "the residual's range on the region, closer or farther, to make the built-in checker work "
+        "longer or shorter (the tiers below say how far that went).", "",
         "## Network", "",
         f"- `{config['network']}` (sha256 `{config['network_sha256']}`): {origin}",
         f"- licence: {license_note} (see `LICENSE`)",
@@ -111,11 +137,13 @@ def tiered_readme(config: dict, rows: list[dict], origin: str, license_note: str
         "even within the scoring script's 1e-4 tolerance or float32 rounding. U itself is "
         f"[N - mu W, M + mu W] around the best minimum N and maximum M a search found (uniform "
         "samples, every corner, projected gradient; W = M - N), for mu on a ladder "
-        f"({', '.join(f'{v:g}' for v in config['ladder'])}, then rungs aimed at "
-        "the hard tier): the smaller mu, the harder the proof.",
+        f"({', '.join(f'{v:g}' for v in config['ladder'])}, then steps of 1/1.3 and "
+        "bisections towards the first rung the checker does not decide): the smaller mu, the "
+        "harder the proof.",
         "- **sat**: near the boundary. The search's maximum (or minimum) lies at an interior point "
         "that beats every corner and every uniform sample by a gap g; the U side is set "
-        f"{config['sat_depth']:g} g inside it, so only a small interior pocket violates (no "
+        + " or ".join(f"{v:g}" for v in config["sat_depths"]) +
+        " g inside it, so only a small interior pocket violates (no "
         "corner and no sample does: a corner or sampling attack misses it). The point "
         "(`witness_x`) is replayed with onnxruntime on the published network at calibration "
         "and re-checked in float64 by `generate_properties.py`; the checker's own "
@@ -130,6 +158,7 @@ def tiered_readme(config: dict, rows: list[dict], origin: str, license_note: str
         "the checker used, close to the idle wall time).", "",
         *_tier_table(table), "",
         f"![checker seconds per tier]({PLOT})", "",
+        *_findings(config), 
         "## The built-in checker on seed 0", "",
         f"`{command}` reruns the checker on seed 0's draw (`checker.instance.run_instance`, one "
         "instance at a time, the instance timeout, the same loaded machine): "

@@ -14,6 +14,15 @@ What one seed draws (``benchmark.json`` beside this file holds the cells, calibr
 - ``n_unsat`` instances whose answer is **unsat**: a cell, its sampled U, and a random sub-box of
   the region on which the calibration proved U (unsat on a region stays unsat on a sub-box).
 
+A *tiered* ``benchmark.json`` (one with an ``instances`` table, written by ``python -m
+vnngen.tiers``) instead lists calibrated instances, each with its verdict, the built-in checker's
+seconds and its tier (easy / medium / hard); a seed then draws ``n_sat`` sat and ``n_unsat``
+unsat rows without replacement, split over the tiers by the table's ``mix`` shares (largest
+remainder; a tier with too few rows passes its share on). A drawn row is written exactly as
+calibrated (its region, U and thresholds, re-derived here and compared), so its verdict is the
+calibration's: sat rows carry a witness input re-checked here, unsat rows were proved by the
+checker with a margin (README.md).
+
 Each instance is a plain chain network ``onnx/NET_K_CELL.onnx`` and a property
 ``vnnlib/prop_K_CELL.vnnlib`` (``vnngen._portable``: outputs Y_0 = NN(x) - w.(x - lb), Y_1 = -Y_0;
 property ``Y_0 >= c0 or Y_1 >= c1``), written twice: ``1.0/`` in VNN-LIB 1.0 and ``2.0/`` in
@@ -460,8 +469,59 @@ def chain_forward64(layers, x) -> np.ndarray:
     return h
 
 
+def _quotas(n: int, shares: dict, available: dict) -> dict:
+    """``n`` split over the tiers by ``shares`` (largest remainder), each at most its
+    ``available`` count; what a tier cannot take goes to the others in share order."""
+    names = sorted(shares, key=lambda t: (-shares[t], t))
+    total = sum(shares[t] for t in names) or 1.0
+    raw = {t: n * shares[t] / total for t in names}
+    q = {t: int(raw[t]) for t in names}
+    for t in sorted(names, key=lambda t: (-(raw[t] - q[t]), names.index(t)))[:n - sum(q.values())]:
+        q[t] += 1
+    for t in names:
+        q[t] = min(q[t], available.get(t, 0))
+    left = n - sum(q.values())
+    for t in names + sorted(set(available) - set(names)):
+        take = min(left, available.get(t, 0) - q.get(t, 0))
+        q[t] = q.get(t, 0) + take
+        left -= take
+    if left:
+        raise ValueError(f"benchmark.json has too few calibrated instances ({n} asked)")
+    return q
+
+
+def draw_tiered(config: dict, seed: int) -> list:
+    """The seed's instances from a tiered table (see the module docstring)."""
+    rng = np.random.default_rng(int(seed))
+    cells = {c["id"]: c for c in config["cells"]}
+    lat_full = [list(r) for r in zip(config["latent_low"], config["latent_high"])]
+    picked = []
+    for kind in ("sat", "unsat"):
+        rows = [r for r in config["instances"] if r["kind"] == kind]
+        tiers = sorted({r["tier"] for r in rows})
+        avail = {t: sum(1 for r in rows if r["tier"] == t) for t in tiers}
+        q = _quotas(int(config["n_" + kind]), config["mix"][kind], avail)
+        for t in sorted(q):
+            pool = [r for r in rows if r["tier"] == t]
+            for j in sorted(rng.choice(len(pool), size=q[t], replace=False).tolist()):
+                picked.append(pool[int(j)])
+    out = []
+    for k, j in enumerate(rng.permutation(len(picked))):
+        r = picked[int(j)]
+        cell = dict(cells[r["cell"]], U=r["U"])
+        inst = {"k": k, "kind": r["kind"], "tier": r["tier"], "cell": cell, "row": r,
+                "latent_box": [list(b) for b in r.get("latent_box", lat_full)],
+                "state_box": [list(b) for b in r["state_box"]]}
+        if r["kind"] == "sat":
+            inst["witness_x"] = r["witness_x"]
+        out.append(inst)
+    return out
+
+
 def draw(config: dict, seed: int) -> list:
     """The seed's instances: dicts with kind, cell, state box, latent box (deterministic)."""
+    if config.get("instances") is not None:
+        return draw_tiered(config, seed)
     rng = np.random.default_rng(int(seed))
     cells = config["cells"]
     sat = [c for c in cells if c.get("witness") is not None]
@@ -492,11 +552,18 @@ def build_instance(inst: dict, config: dict, layers) -> dict:
     c = inst["cell"]
     num = cell_numbers(c["slope"], c["intercept"], c["U"], inst["state_box"],
                        inst["latent_box"], config["state_scale"])
+    row = inst.get("row")
+    if row is not None and (num["c0"] != row["c0"] or num["c1"] != row["c1"]):
+        raise ValueError(f"instance {inst['k']} ({c['id']}) is not the calibrated one "
+                         "(thresholds differ); recalibrate")
     if inst["kind"] == "sat":
-        wit = c["witness"]
-        scale = np.asarray(config["state_scale"], dtype=np.float64)
-        x = np.concatenate([np.asarray(wit["latent"], np.float64),
-                            np.asarray(wit["state"], np.float64) / scale])
+        if "witness_x" in inst:
+            x = np.asarray(inst["witness_x"], np.float64)
+        else:
+            wit = c["witness"]
+            scale = np.asarray(config["state_scale"], dtype=np.float64)
+            x = np.concatenate([np.asarray(wit["latent"], np.float64),
+                                np.asarray(wit["state"], np.float64) / scale])
         x = x.astype(np.float32).astype(np.float64)
         box = np.asarray(num["box"])
         x = np.clip(x, box[:, 0], box[:, 1])
@@ -557,7 +624,8 @@ def generate(folder: str, seed: int) -> list:
         net = portable_model(layers, num["lb32"], num["w32"], doc=f"{stem} instance {k}: {pair}")
         onnx_rel = f"onnx/{stem}_{k:03d}_{c['id']}.onnx"
         prop_rel = f"vnnlib/prop_{k:03d}_{c['id']}.vnnlib"
-        notes = [f"{stem} instance {k} (seed {seed}): {c['id']}, expected {inst['kind']}",
+        tier = f" ({inst['tier']} for the built-in checker)" if "tier" in inst else ""
+        notes = [f"{stem} instance {k} (seed {seed}): {c['id']}, expected {inst['kind']}{tier}",
                  "state box " + ", ".join(f"[{format_number(a)}, {format_number(b)}]"
                                           for a, b in inst["state_box"]),
                  f"model: phi = a.s + b + u, a = {c['slope']}, b = {c['intercept']!r}, "
