@@ -197,3 +197,26 @@ def test_calibrate_cell_keeps_only_what_the_checker_decided(setup, tmp_path):
                                   log=logs.append)
     assert again == rows
     assert len((tmp_path / "calibration.jsonl").read_text().splitlines()) == n   # no rerun
+
+
+def test_cached_only_reads_every_proved_twin_back_with_its_margin(setup, tmp_path):
+    """--cached-only: every proved unsat rung of the cache comes back (whatever path ran it),
+    its published thresholds MARGIN above the proved twin's; no checker run."""
+    path, layers, contract, cell = setup
+    live = tiers.calibrate_tiers([cell], path, contract, str(tmp_path), 30.0, 600,
+                                 log=lambda s: None)
+    n = len((tmp_path / "calibration.jsonl").read_text().splitlines())
+    back = tiers.calibrate_tiers([cell], path, contract, str(tmp_path), 30.0, 600,
+                                 log=lambda s: None, cached_only=True)
+    assert len((tmp_path / "calibration.jsonl").read_text().splitlines()) == n
+    got = sorted(tuple(np.round(r["U"], 9)) for r in back if r["kind"] == "unsat")
+    want = sorted(tuple(np.round(r["U"], 9)) for r in live if r["kind"] == "unsat")
+    assert got == want and got
+    for r in back:
+        if r["kind"] == "unsat":
+            assert r["c0"] - r["proof"]["c0"] >= tiers.MARGIN * (1 - 1e-9)
+            assert r["c1"] - r["proof"]["c1"] >= tiers.MARGIN * (1 - 1e-9)
+    (tmp_path / "empty").mkdir()
+    assert tiers.calibrate_tiers([cell], path, contract, str(tmp_path / "empty"), 30.0, 600,
+                                 log=lambda s: None, cached_only=True) == []
+    assert not (tmp_path / "empty" / "calibration.jsonl").exists()      # nothing was run
