@@ -483,6 +483,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--unsat", type=int, default=16, help="unsat instances per seed (16)")
     p.add_argument("--name", default="taxinet_default", help="benchmark name (file stems)")
     p.add_argument("--origin", default="", help="README: where the network comes from")
+    p.add_argument("--source", default="", help="README: which run the cells come from "
+                   "(default: the run folder's name and its number of cell models)")
     p.add_argument("--license-file", default="", help="LICENSE to ship (default: MIT, ours)")
     p.add_argument("--license-note", default="", help="README: the network's licence")
     a = p.parse_args(argv)
@@ -504,8 +506,9 @@ def _calibrate_and_write(a: argparse.Namespace) -> int:
                            sat_only=a.sat_only)
     path = write_config(a.out, name=a.name, network=net, contract=sysm.contract, cells=cells,
                         rows=rows, n_sat=a.sat, n_unsat=a.unsat, timeout_s=a.timeout,
-                        source=f"reach run {os.path.basename(os.path.normpath(a.run))} "
-                        f"({len(mset.models)} cell models, {a.cells} drawn with seed {a.seed})",
+                        source=(a.source or f"reach run {os.path.basename(os.path.normpath(a.run))}"
+                                f", {len(mset.models)} cell models")
+                        + f"; {a.cells} cells drawn with seed {a.seed}",
                         origin=a.origin, license_file=a.license_file,
                         license_note=a.license_note)
     counts: dict = {}

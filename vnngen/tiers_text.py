@@ -67,8 +67,8 @@ def _findings(config: dict) -> list[str]:
     lines = ["### What the calibration found", "",
              f"{c['runs']} checker runs ({c['wall_s'] / 60:.0f} min of wall time): "
              f"{c['unsat_proved']} of {c['unsat_rungs']} unsat rungs proved in time, "
-             f"{c['unsat_undecided']} not (timeout or unknown: dropped, and every tighter rung "
-             f"of the cell with them); {c['sat_found']} of {c['sat_candidates']} sat candidates "
+             f"{c['unsat_undecided']} not (the twin found sat, a timeout or unknown: dropped, "
+             f"and every tighter rung of the cell with them); {c['sat_found']} of {c['sat_candidates']} sat candidates "
              f"found within the {config.get('sat_probe_s', config['timeout_s']):g} s sat "
              f"budget, {c['sat_missed']} not (sat by construction, their witness replayed "
              "with onnxruntime, but not drawn: the checker leaves them unsolved).", ""]
