@@ -220,3 +220,44 @@ def test_cached_only_reads_every_proved_twin_back_with_its_margin(setup, tmp_pat
     assert tiers.calibrate_tiers([cell], path, contract, str(tmp_path / "empty"), 30.0, 600,
                                  log=lambda s: None, cached_only=True) == []
     assert not (tmp_path / "empty" / "calibration.jsonl").exists()      # nothing was run
+
+
+@pytest.mark.parametrize("name", ["vnncomp_taxinet_default", "vnncomp_taxinet_paper"])
+def test_shipped_tiered_tables_are_sound_by_construction(name):
+    """Every committed row: unsat thresholds MARGIN above the proved twin's on the same cell
+    numbers (re-derived here), the calibration record of the twin says unsat in time; sat
+    thresholds re-derived equal, and its record's counterexample replayed sat. Seed 0 draws
+    both verdicts and every tier the table has."""
+    from tests.vnngen.test_reader_conventions import REPO
+    folder = REPO / "benchmarks" / name
+    cfg = json.loads((folder / "benchmark.json").read_text())
+    records = {}
+    for line in (folder / "calibration.jsonl").read_text().splitlines():
+        r = json.loads(line)
+        records[r["key"]] = r
+    cells = {c["id"]: c for c in cfg["cells"]}
+    lat = list(zip(cfg["latent_low"], cfg["latent_high"]))
+    for row in cfg["instances"]:
+        c = cells[row["cell"]]
+        num = _portable.cell_numbers(c["slope"], c["intercept"], row["U"], row["state_box"],
+                                     lat, cfg["state_scale"])
+        assert (num["c0"], num["c1"]) == (row["c0"], row["c1"])
+        assert row["tier"] == tiers.tier_of(row["seconds"])
+        if row["kind"] == "unsat":
+            p = row["proof"]
+            assert row["c0"] - p["c0"] >= cfg["margin"] * (1 - 1e-9)
+            assert row["c1"] - p["c1"] >= cfg["margin"] * (1 - 1e-9)
+            key = json.dumps([json.loads(json.dumps(num["box"])), num["lb32"], num["w32"],
+                              p["c0"], p["c1"]])
+            rec = records[key]
+            assert rec["verdict"] == "unsat" and rec["seconds"] <= cfg["timeout_s"] - 15
+        else:
+            key = json.dumps([json.loads(json.dumps(num["box"])), num["lb32"], num["w32"],
+                              num["c0"], num["c1"]])
+            assert records[key]["verdict"] == "sat" and records[key]["ort_slack"] >= 0
+            assert row["witness_slack"] > 1e-4
+    drawn = gen.draw(cfg, 0)
+    assert {i["kind"] for i in drawn} == {"sat", "unsat"}
+    assert {i["tier"] for i in drawn} == {r["tier"] for r in cfg["instances"]}
+    assert len(drawn) == cfg["n_sat"] + cfg["n_unsat"]
+    assert len(drawn) * cfg["timeout_s"] <= 6 * 3600
