@@ -34,7 +34,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import resource
 import sys
 import tempfile
 import time
@@ -43,12 +42,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from checker.errors import InputError
 from vnngen import _portable
 from vnngen.residual_search import Extremes, ResidualModel, search
+from vnngen.tiers_runs import CalibrationCache, instance_key, replay_witness, run_probe
 
 __all__ = ["TIERS", "LADDER", "MARGIN", "SAT_DEPTHS", "SAT_PROBE_S", "GUARD_S", "ADAPTIVE", "STEP", "BISECT", "next_mu", "tier_of", "Candidate",
-           "unsat_candidate", "sat_candidates", "CalibrationCache", "calibrate_tiers", "main"]
+           "unsat_candidate", "sat_candidates", "calibrate_tiers", "main"]
 
 TIERS = (("easy", 0.0, 5.0), ("medium", 5.0, 60.0), ("hard", 60.0, float("inf")))
 LADDER = (0.3, 0.05)    # fixed rungs (easy, then easy or medium under load); then ADAPTIVE more
@@ -146,85 +145,6 @@ def numbers(cand: Candidate, u, contract) -> dict:
                                   cand.cell["gamma"], lat, contract.state_scale)
 
 
-def _key(num: dict) -> str:
-    """Cache key: the numbers that fix the instance file (box, lb, w, thresholds)."""
-    return json.dumps([num["box"], num["lb32"], num["w32"], num["c0"], num["c1"]])
-
-
-class CalibrationCache:
-    """JSON lines of checker runs, keyed by the instance's numbers; appended one run at a time
-    (a killed calibration keeps every finished run)."""
-
-    def __init__(self, path: str, read_only: bool = False) -> None:
-        self.path = path
-        self.read_only = read_only
-        self.rows: dict[str, dict] = {}
-        if os.path.isfile(path):
-            with open(path, encoding="utf-8") as fh:
-                for n, line in enumerate(fh, start=1):
-                    if not line.strip():
-                        continue
-                    try:
-                        row = json.loads(line)
-                        self.rows[row["key"]] = row
-                    except (ValueError, KeyError, TypeError):
-                        raise InputError("not a calibration record", file=path, where=str(n),
-                                         fix="delete the line (it is recomputed)") from None
-
-    def get(self, key: str) -> dict | None:
-        return self.rows.get(key)
-
-    def put(self, row: dict) -> None:
-        self.rows[row["key"]] = row
-        with open(self.path, "a", encoding="utf-8") as fh:
-            fh.write(json.dumps(row) + "\n")
-            fh.flush()
-            os.fsync(fh.fileno())
-
-
-def _cpu_seconds() -> float:
-    """User + system CPU of this process and its waited-for children (the checker's MILP)."""
-    s, c = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
-    return s.ru_utime + s.ru_stime + c.ru_utime + c.ru_stime
-
-
-def run_probe(layers, num: dict, timeout_s: float, tmp: str) -> dict:
-    """Write the probe instance, run the built-in checker on it, replay a counterexample with
-    onnxruntime; the record (verdict, wall and CPU seconds, load average, counterexample)."""
-    import onnx
-
-    from vnngen.calibration import check_instance
-    from vnngen.network import run_onnx
-    net = _portable.portable_model(list(layers), num["lb32"], num["w32"])
-    onnx_path, prop_path = os.path.join(tmp, "probe.onnx"), os.path.join(tmp, "probe.vnnlib")
-    onnx.save(net, onnx_path)
-    with open(prop_path, "w", encoding="utf-8") as fh:
-        fh.write(_portable.vnnlib_text(num["box"], num["c0"], num["c1"]))
-    load0, cpu0, t0 = os.getloadavg()[0], _cpu_seconds(), time.perf_counter()
-    verdict, _, cex = check_instance(onnx_path, prop_path, timeout_s)
-    wall, cpu = time.perf_counter() - t0, _cpu_seconds() - cpu0
-    row = {"verdict": verdict, "seconds": round(wall, 2), "cpu_seconds": round(cpu, 2),
-           "load": round((load0 + os.getloadavg()[0]) / 2, 2), "timeout_s": timeout_s}
-    if verdict == "sat":
-        x = np.asarray(cex[0], dtype=np.float64)
-        y = run_onnx(net, x[None, :])[0]
-        row["counterexample"] = x.tolist()
-        row["ort_slack"] = float(max(y[0] - num["c0"], y[1] - num["c1"]))
-    return row
-
-
-def replay_witness(layers, num: dict, x) -> float:
-    """onnxruntime's Y on the published network at ``x`` (clipped into the box, float32):
-    how far it exceeds the nearer threshold (> 0: violates)."""
-    from vnngen.network import run_onnx
-    net = _portable.portable_model(list(layers), num["lb32"], num["w32"])
-    box = np.asarray(num["box"], dtype=np.float64)
-    x = np.clip(np.asarray(x, np.float64).astype(np.float32).astype(np.float64),
-                box[:, 0], box[:, 1])
-    y = run_onnx(net, x[None, :])[0]
-    return float(max(y[0] - num["c0"], y[1] - num["c1"]))
-
-
 def _entry(cand: Candidate, num: dict, probe: dict, ext: Extremes) -> dict:
     """The table row of a decided candidate."""
     cell = cand.cell
@@ -253,7 +173,7 @@ def _probe_cached(layers, cand: Candidate, contract, cache: CalibrationCache,
     """(published numbers, checker record of the probe) of one candidate, from the cache or run
     (:class:`NotCached` instead when the cache is read-only)."""
     pub, probe_num = numbers(cand, cand.U, contract), numbers(cand, cand.probe_U, contract)
-    key = _key(probe_num)
+    key = instance_key(probe_num)
     probe = cache.get(key)
     if probe is None and cache.read_only:
         raise NotCached(cand.label)
@@ -404,60 +324,6 @@ MIX = {"unsat": {"hard": 0.5, "medium": 0.25, "easy": 0.25},
        "sat": {"hard": 1 / 3, "medium": 1 / 3, "easy": 1 / 3}}
 
 
-def summary(path: str, timeout_s: float) -> dict:
-    """What the calibration runs found: counts, and per cell the loosest unsat rung the checker
-    did not decide against the tightest one it did (how sharp its time's rise is)."""
-    runs = list(CalibrationCache(path, read_only=True).rows.values())
-    unsat = [r for r in runs if str(r.get("label", "")).startswith("mu=")]
-    sat = [r for r in runs if not str(r.get("label", "")).startswith("mu=")]
-    decided = [r for r in unsat if r["verdict"] == "unsat" and r["seconds"] <= timeout_s - GUARD_S]
-    edges = []
-    for cell in sorted({r["cell"] for r in unsat}):
-        ok = [r for r in decided if r["cell"] == cell]
-        bad = [r for r in unsat if r["cell"] == cell and r not in ok]
-        if ok and bad:
-            tight = min(ok, key=lambda r: float(r["label"][3:]))
-            loose = max(bad, key=lambda r: float(r["label"][3:]))
-            edges.append({"cell": cell, "proved_mu": float(tight["label"][3:]),
-                          "proved_s": tight["seconds"], "proved_cpu_s": tight["cpu_seconds"],
-                          "undecided_mu": float(loose["label"][3:]),
-                          "undecided": loose["verdict"], "undecided_s": loose["seconds"]})
-    return {"runs": len(runs), "wall_s": round(sum(r["seconds"] for r in runs), 1),
-            "unsat_rungs": len(unsat), "unsat_proved": len(decided),
-            "unsat_undecided": len(unsat) - len(decided),
-            "sat_candidates": len(sat), "sat_found": sum(r["verdict"] == "sat" for r in sat),
-            "sat_missed": sum(r["verdict"] != "sat" for r in sat), "edges": edges}
-
-
-def write_config(folder: str, *, name: str, network: str, contract, cells: list[dict],
-                 rows: list[dict], n_sat: int, n_unsat: int, timeout_s: float, source: str,
-                 origin: str = "", license_file: str = "", license_note: str = "") -> str:
-    """DIR/benchmark.json: the calibrated table the generator draws from (atomic write)."""
-    from checker.io.digest import file_sha256
-    used = {r["cell"] for r in rows}
-    config = {"name": name, "network": f"network/{os.path.basename(network)}",
-              "network_sha256": file_sha256(network), "system": "taxinet", "n_outputs": 1,
-              "latent_low": list(contract.latent_low), "latent_high": list(contract.latent_high),
-              "state_scale": list(contract.state_scale), "n_sat": n_sat, "n_unsat": n_unsat,
-              "timeout_s": timeout_s, "models_source": source, "origin": origin,
-              "license_note": license_note, "license_file": license_file,
-              "tiers": [[n, lo, None if hi == float("inf") else hi] for n, lo, hi in TIERS],
-              "mix": MIX, "margin": MARGIN, "ladder": list(LADDER), "sat_depths": list(SAT_DEPTHS),
-              "guard_s": GUARD_S, "sat_probe_s": SAT_PROBE_S,
-              "calibration_runs": summary(os.path.join(folder, "calibration.jsonl"), timeout_s),
-              "cells": [c for c in cells if c["id"] in used], "instances": rows}
-    os.makedirs(os.path.join(folder, "network"), exist_ok=True)
-    import shutil
-    dst = os.path.join(folder, config["network"])
-    if os.path.abspath(network) != os.path.abspath(dst):
-        shutil.copyfile(network, dst)
-    path = os.path.join(folder, "benchmark.json")
-    with open(path + ".tmp", "w", encoding="utf-8") as fh:
-        json.dump(config, fh, indent=1)
-    os.replace(path + ".tmp", path)
-    return path
-
-
 def main(argv: list[str] | None = None) -> int:
     """Entry point: ``python -m vnngen.tiers --run RUN --out DIR``."""
     from checker.cli_args import OneLineParser
@@ -504,6 +370,7 @@ def _calibrate_and_write(a: argparse.Namespace) -> int:
     rows = calibrate_tiers(cells, net, sysm.contract, a.out, a.timeout, a.budget_min * 60,
                            log=lambda s: print(s, flush=True), cached_only=a.cached_only,
                            sat_only=a.sat_only)
+    from vnngen.tiers_config import write_config
     path = write_config(a.out, name=a.name, network=net, contract=sysm.contract, cells=cells,
                         rows=rows, n_sat=a.sat, n_unsat=a.unsat, timeout_s=a.timeout,
                         source=(a.source or f"reach run {os.path.basename(os.path.normpath(a.run))}"

@@ -186,12 +186,12 @@ def test_calibrate_cell_keeps_only_what_the_checker_decided(setup, tmp_path):
             assert hi == pytest.approx(row["U"][1] - tiers.MARGIN)
             twin = _portable.cell_numbers(cell["slope"], cell["intercept"], [lo, hi],
                                           cell["gamma"], lat, contract.state_scale)
-            assert by_key[tiers._key(twin)]["verdict"] == "unsat"
+            assert by_key[tiers.instance_key(twin)]["verdict"] == "unsat"
         else:
             pub = _portable.cell_numbers(cell["slope"], cell["intercept"], row["U"],
                                          cell["gamma"], lat, contract.state_scale)
             assert tiers.replay_witness(layers, pub, row["witness_x"]) > 1e-4
-            assert by_key[tiers._key(pub)]["ort_slack"] >= 0
+            assert by_key[tiers.instance_key(pub)]["ort_slack"] >= 0
     n = len(records)
     again = tiers.calibrate_tiers([cell], path, contract, str(tmp_path), 30.0, 600,
                                   log=logs.append)
