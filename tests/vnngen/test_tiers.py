@@ -186,14 +186,78 @@ def test_calibrate_cell_keeps_only_what_the_checker_decided(setup, tmp_path):
             assert hi == pytest.approx(row["U"][1] - tiers.MARGIN)
             twin = _portable.cell_numbers(cell["slope"], cell["intercept"], [lo, hi],
                                           cell["gamma"], lat, contract.state_scale)
-            assert by_key[tiers._key(twin)]["verdict"] == "unsat"
+            assert by_key[tiers.instance_key(twin)]["verdict"] == "unsat"
         else:
             pub = _portable.cell_numbers(cell["slope"], cell["intercept"], row["U"],
                                          cell["gamma"], lat, contract.state_scale)
             assert tiers.replay_witness(layers, pub, row["witness_x"]) > 1e-4
-            assert by_key[tiers._key(pub)]["ort_slack"] >= 0
+            assert by_key[tiers.instance_key(pub)]["ort_slack"] >= 0
     n = len(records)
     again = tiers.calibrate_tiers([cell], path, contract, str(tmp_path), 30.0, 600,
                                   log=logs.append)
     assert again == rows
     assert len((tmp_path / "calibration.jsonl").read_text().splitlines()) == n   # no rerun
+
+
+def test_cached_only_reads_every_proved_twin_back_with_its_margin(setup, tmp_path):
+    """--cached-only: every proved unsat rung of the cache comes back (whatever path ran it),
+    its published thresholds MARGIN above the proved twin's; no checker run."""
+    path, layers, contract, cell = setup
+    live = tiers.calibrate_tiers([cell], path, contract, str(tmp_path), 30.0, 600,
+                                 log=lambda s: None)
+    n = len((tmp_path / "calibration.jsonl").read_text().splitlines())
+    back = tiers.calibrate_tiers([cell], path, contract, str(tmp_path), 30.0, 600,
+                                 log=lambda s: None, cached_only=True)
+    assert len((tmp_path / "calibration.jsonl").read_text().splitlines()) == n
+    got = sorted(tuple(np.round(r["U"], 9)) for r in back if r["kind"] == "unsat")
+    want = sorted(tuple(np.round(r["U"], 9)) for r in live if r["kind"] == "unsat")
+    assert got == want and got
+    for r in back:
+        if r["kind"] == "unsat":
+            assert r["c0"] - r["proof"]["c0"] >= tiers.MARGIN * (1 - 1e-9)
+            assert r["c1"] - r["proof"]["c1"] >= tiers.MARGIN * (1 - 1e-9)
+    (tmp_path / "empty").mkdir()
+    assert tiers.calibrate_tiers([cell], path, contract, str(tmp_path / "empty"), 30.0, 600,
+                                 log=lambda s: None, cached_only=True) == []
+    assert not (tmp_path / "empty" / "calibration.jsonl").exists()      # nothing was run
+
+
+@pytest.mark.parametrize("name", ["vnncomp_taxinet_default", "vnncomp_taxinet_paper"])
+def test_shipped_tiered_tables_are_sound_by_construction(name):
+    """Every committed row: unsat thresholds MARGIN above the proved twin's on the same cell
+    numbers (re-derived here), the calibration record of the twin says unsat in time; sat
+    thresholds re-derived equal, and its record's counterexample replayed sat. Seed 0 draws
+    both verdicts and every tier the table has."""
+    from tests.vnngen.test_reader_conventions import REPO
+    folder = REPO / "benchmarks" / name
+    cfg = json.loads((folder / "benchmark.json").read_text())
+    records = {}
+    for line in (folder / "calibration.jsonl").read_text().splitlines():
+        r = json.loads(line)
+        records[r["key"]] = r
+    cells = {c["id"]: c for c in cfg["cells"]}
+    lat = list(zip(cfg["latent_low"], cfg["latent_high"]))
+    for row in cfg["instances"]:
+        c = cells[row["cell"]]
+        num = _portable.cell_numbers(c["slope"], c["intercept"], row["U"], row["state_box"],
+                                     lat, cfg["state_scale"])
+        assert (num["c0"], num["c1"]) == (row["c0"], row["c1"])
+        assert row["tier"] == tiers.tier_of(row["seconds"])
+        if row["kind"] == "unsat":
+            p = row["proof"]
+            assert row["c0"] - p["c0"] >= cfg["margin"] * (1 - 1e-9)
+            assert row["c1"] - p["c1"] >= cfg["margin"] * (1 - 1e-9)
+            key = json.dumps([json.loads(json.dumps(num["box"])), num["lb32"], num["w32"],
+                              p["c0"], p["c1"]])
+            rec = records[key]
+            assert rec["verdict"] == "unsat" and rec["seconds"] <= cfg["timeout_s"] - 15
+        else:
+            key = json.dumps([json.loads(json.dumps(num["box"])), num["lb32"], num["w32"],
+                              num["c0"], num["c1"]])
+            assert records[key]["verdict"] == "sat" and records[key]["ort_slack"] >= 0
+            assert row["witness_slack"] > 1e-4
+    drawn = gen.draw(cfg, 0)
+    assert {i["kind"] for i in drawn} == {"sat", "unsat"}
+    assert {i["tier"] for i in drawn} == {r["tier"] for r in cfg["instances"]}
+    assert len(drawn) == cfg["n_sat"] + cfg["n_unsat"]
+    assert len(drawn) * cfg["timeout_s"] <= 6 * 3600
