@@ -54,7 +54,7 @@ verified graph closed, up to ``max_rounds``) -- for a violated property one roun
 
 A system whose property is a box over a window or at an instant (the n-D ARCH-COMP systems)
 is not certified on the cell graph but by a set chain from its initial box
-(:mod:`reach.passes.set_chain`, continuous or held at ``hz``; :mod:`reach.passes.chain_certify`).
+(:mod:`reach.passes.set_chain`, continuous or held at ``hz``; :mod:`reach.certify.chain`).
 
 A controller with m > 1 outputs runs stages 1-3 (each output's bounds and each U_j proven from
 them); the stages that refine or re-bloat one output's U (loose and refined bounds, the
@@ -74,6 +74,7 @@ from typing import TYPE_CHECKING, Callable
 
 from reach.base.cells import cell_number, models_by_cell
 from checker.errors import InputError
+from reach.certify.stage_report import StageReport
 
 if TYPE_CHECKING:                       # `reach --help` imports this module: no numpy there
     import numpy as np
@@ -250,17 +251,6 @@ class CertifyRequest:
     chain_options: object = None            # its ChainOptions (None: the defaults)
 
 
-@dataclass
-class StageReport:
-    """One stage: what it computed and skipped, its seconds."""
-
-    name: str
-    computed: int
-    skipped: int
-    seconds: float
-    detail: dict = field(default_factory=dict)
-
-
 Echo = Callable[[str], None]
 
 
@@ -278,7 +268,7 @@ def certify(req: CertifyRequest, pipeline_options=None, reach_options=None,
     load_controller(req.network_path, system)          # a network outside the contract: now
     from reach.passes.set_chain import chain_applies
     if chain_applies(system):           # a box property: a set chain from the initial box
-        from reach.passes.chain_certify import certify_chain
+        from reach.certify.chain import certify_chain
         return certify_chain(req, system, req.chain_options, echo)
     if req.hz is not None and req.hz != float("inf"):
         raise InputError(f"--hz is for the systems with a box property; {system.name} is "

@@ -49,7 +49,7 @@ def certify_chain(req: Any, system: Any, chain_options: Any = None,
                   echo: Callable[[str], None] = lambda s: None) -> list:
     """Falsify, then prove by a set chain; the answer into ``req.run_dir``'s store."""
     from reach.base.options import options_hash
-    from reach.certify.workflow import StageReport
+    from reach.certify.stage_report import StageReport
     from reach.passes.set_chain import META_KEY, ChainOptions, run_chain
     from reach.results import property as prop_report
     from reach.store.run_store import RunStore
