@@ -1,4 +1,4 @@
-"""Are two runs' summaries the same? `python -m nncs.summary_diff A B` (exit 0 same, 1 not).
+"""Are two runs' summaries the same? `python -m nncs.summary_diff A B` (exit 0 same, 1 not, 2 bad input).
 
 A and B are run folders (their ``reach summary --json`` is computed) or saved summary JSON
 files. Every field is compared exactly (floats too: the analysis is deterministic, each cell's
@@ -53,6 +53,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("a", metavar="A", help="run folder or summary JSON")
     ap.add_argument("b", metavar="B", help="run folder or summary JSON")
     args = ap.parse_args(argv)
+    for path in (args.a, args.b):
+        if not os.path.exists(path):
+            print(f"python -m nncs.summary_diff: {path}: no such run folder or summary JSON "
+                  "(give a run folder, or save one with `reach summary RUN --json > F`)",
+                  file=sys.stderr)
+            return 2
     diff = differences(load_summary(args.a), load_summary(args.b))
     for line in diff:
         print(line)

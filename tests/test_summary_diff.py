@@ -37,3 +37,11 @@ def test_a_changed_field_is_named(tmp_path, capsys):
 def test_int_and_float_are_not_equal():
     # a count turned into a float is a change of the output, even if the value is the same
     assert differences({"n": 1}, {"n": 1.0}) == ["n: 1 != 1.0"]
+
+
+def test_a_missing_summary_is_one_line_and_exit_2(tmp_path, capsys):
+    (tmp_path / "a.json").write_text(json.dumps(_summary()))
+    missing = tmp_path / "nope.summary.json"
+    assert main([str(tmp_path / "a.json"), str(missing)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and str(missing) in err and "reach summary" in err
